@@ -1,0 +1,2 @@
+//! Placeholder; the frame benchmarks follow.
+fn main() {}
