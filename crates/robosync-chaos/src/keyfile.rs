@@ -6,7 +6,7 @@
 //! eta = -0.5
 //! coupling = [[0.0, 0.0], [1.0, 0.0]]
 //! x_a = [1.0, 6.283185307179586]
-//! x_b = [1.1, 6.911503837897545]
+//! x_b = [1.1, 6.911503837897546]
 //! masked = "xa1"          # optional, default "xa1"
 //! amplitude = 2000.0
 //! ```
@@ -142,6 +142,30 @@ mod tests {
         key.amplitude = 1.0 / 3.0;
         let back = load_key_toml(&key_to_toml(&key)).unwrap();
         assert_eq!(back, key);
+    }
+
+    #[test]
+    fn serde_names_follow_the_api() {
+        #[derive(serde::Serialize, serde::Deserialize, PartialEq, Debug)]
+        struct W {
+            variant: crate::MaskVariant,
+            masked: MaskedComponent,
+            key: ChaosKey,
+        }
+        let w = W {
+            variant: crate::MaskVariant::PerValue,
+            masked: MaskedComponent::Xb2,
+            key: ChaosKey::paper(),
+        };
+        let text = toml::to_string(&w).unwrap();
+        assert!(text.contains("variant = \"per_value\""), "{text}");
+        assert!(text.contains("masked = \"xb2\""), "{text}");
+        assert!(
+            text.contains("[key.params]") && text.contains("eta = -0.5"),
+            "{text}"
+        );
+        assert!(text.contains("initial = [1.0, 6.283185307179586"), "{text}");
+        assert_eq!(toml::from_str::<W>(&text).unwrap(), w);
     }
 
     #[test]

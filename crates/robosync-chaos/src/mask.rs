@@ -119,7 +119,8 @@ impl Masker {
                 let first = frame
                     .checked_mul(self.values_per_frame as u64)
                     .ok_or(KeystreamError::IndexOverflow { frame })?;
-                let last = first
+                // The frame's whole index range must exist, not only the values present.
+                first
                     .checked_add(self.values_per_frame as u64 - 1)
                     .ok_or(KeystreamError::IndexOverflow { frame })?;
                 // Validate the whole frame before touching `values`: the cache always holds a whole
@@ -127,7 +128,6 @@ impl Masker {
                 for j in 0..values.len() as u64 {
                     self.keystream.sample(first + j)?;
                 }
-                debug_assert!(last >= first);
                 for (j, v) in values.iter_mut().enumerate() {
                     let m = self.amplitude * self.keystream.sample(first + j as u64)?;
                     *v = add_signed(*v, m, sign);

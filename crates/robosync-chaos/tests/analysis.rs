@@ -22,7 +22,7 @@ fn paper_key_spectrum_is_hyperchaotic_and_sums_to_mean_log_det() {
         "hyperchaos needs >= 2 positive exponents: {l:?}"
     );
     // Measured (2e5 iterations after 1e3 transient; 1e6 iterations give
-    // [0.5306, 0.4228, 0.2134, -0.0662]): three positive exponents.
+    // [0.5306, 0.4226, 0.2132, -0.0662]): three positive exponents.
     let measured = [0.5301, 0.4224, 0.2157, -0.0649];
     for (got, want) in l.iter().zip(measured) {
         assert!(
