@@ -58,8 +58,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let run = simulate();
 
     // 1. x, y, θ against time, three rows.
-    let mut pose =
-        Figure::new("Leader–follower synchronisation (lemniscate)").with_size_px(1600, 1800);
+    let mut pose = Figure::new("Leader–follower synchronisation (lemniscate)");
     for (j, (name, unit)) in [("x", "x [m]"), ("y", "y [m]"), ("θ", "θ [rad]")]
         .into_iter()
         .enumerate()
@@ -85,6 +84,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         pose = pose.with_panel(panel);
     }
     let saved = pose.save(&dir.join("pose_vs_time"))?;
+    println!("{}\n{}", saved.png.display(), saved.svg.display());
+    let saved = pose
+        .with_size_px(1600, 1800)
+        .save(&dir.join("pose_vs_time_tall"))?;
     println!("{}\n{}", saved.png.display(), saved.svg.display());
 
     // 2. The plane, equal aspect.

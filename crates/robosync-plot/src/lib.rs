@@ -21,7 +21,13 @@
 //! * **Bad values break the line, never the program.** NaN and ±inf points (and non-positive
 //!   values on a logarithmic axis) are gaps. An empty panel draws an empty axis saying "no data".
 //! * **PNG at about twice screen resolution** (1600 × 1000 by default), fonts and line widths
-//!   scaled with the figure, so text stays crisp when the image is shrunk into a paper.
+//!   scaled with the figure, so text stays crisp when the image is shrunk into a paper. The
+//!   bitmap is drawn at twice that size and averaged down, because plotters' bitmap backend
+//!   does not anti-alias lines.
+//! * **The legend goes where the data is not.** Candidate boxes (corners, top/bottom middle,
+//!   inner positions; one to n columns) are scored by how many curve pixels they would cover;
+//!   if every one covers data and the panel is tall enough, the y range gets headroom above
+//!   the data for a one-row legend. The box is outlined with a translucent white background.
 //!
 //! # Example
 //!
@@ -44,6 +50,7 @@
 mod decimate;
 mod error;
 mod font;
+mod legend;
 mod model;
 pub mod palette;
 mod render;

@@ -8,12 +8,16 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::decimate::{finite, finite_log_y, prepare_series, MAX_POINTS_PER_SERIES};
+use crate::legend::{place, Metrics, Placement};
 use crate::scale::{bounds, equalize, format_linear, format_log, pad_linear, pad_log, tick_step};
 use crate::{font, Annotation, Figure, Panel, PlotError, Rgb, Series, Style};
 
 /// Maximum number of labelled ticks on the x and y axes.
 const X_TICKS: usize = 10;
 const Y_TICKS: usize = 8;
+/// Largest share of the plot height given up above the data to make room for a legend that
+/// would otherwise cover curves; shorter panels let the (translucent) legend overlap instead.
+const MAX_HEADROOM_FRACTION: f64 = 0.35;
 /// Markers drawn on a [`Style::LineWithMarkers`] series.
 const MARKERS_PER_SERIES: usize = 16;
 
@@ -424,8 +428,26 @@ fn draw_plan<DB: DrawingBackend>(
     y_label_area: u32,
     theme: &Theme,
 ) -> Result<(), PlotError> {
-    let (x, y) = plan.ranges(y_label_area);
-    let (pw, _) = plan.plot_dims(y_label_area);
+    let (x, mut y) = plan.ranges(y_label_area);
+    let (pw, ph) = plan.plot_dims(y_label_area);
+    let log_y = plan.panel.log_y;
+    let legend = legend_metrics(&plan.prepared, theme).map(|metrics| {
+        let samples = pixel_samples(&plan.prepared, x, y, log_y, (pw, ph));
+        let (mut placement, covered) = place(&metrics, (pw as i32, ph as i32), &samples, None);
+        // Nowhere free: make room above the data for a legend laid out as wide as fits.
+        let free_range = plan.panel.y_range.is_none() && !plan.panel.equal_aspect;
+        if covered > 0 && free_range && ph > 0 {
+            let cols = metrics.widest_fitting(pw as i32);
+            let (_, h, _) = metrics.size(cols);
+            let fraction = f64::from(h + metrics.inset) / f64::from(ph);
+            if fraction <= MAX_HEADROOM_FRACTION {
+                y = add_headroom(y, fraction, log_y);
+                let samples = pixel_samples(&plan.prepared, x, y, log_y, (pw, ph));
+                placement = place(&metrics, (pw as i32, ph as i32), &samples, Some(cols)).0;
+            }
+        }
+        (placement, metrics)
+    });
     let layout = Layout {
         margin: plan.margin,
         x_label_area: plan.x_label_area,
@@ -440,6 +462,7 @@ fn draw_plan<DB: DrawingBackend>(
         prepared: &plan.prepared,
         has_data: plan.has_data,
         x,
+        legend,
     };
     if plan.panel.log_y {
         draw_chart(&plan.area, &ctx, (y.0..y.1).log_scale(), &|v: &f64| {
@@ -485,6 +508,7 @@ struct PanelCtx<'a> {
     prepared: &'a [Prepared<'a>],
     has_data: bool,
     x: (f64, f64),
+    legend: Option<(Placement, Metrics)>,
 }
 
 type Chart<'a, DB, Y> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, Y>>;
@@ -555,178 +579,219 @@ where
             .map_err(PlotError::draw)?;
     }
 
-    let names: Vec<&str> = ctx
-        .prepared
-        .iter()
-        .map(|p| p.series.name.as_str())
-        .filter(|n| !n.is_empty())
-        .collect();
-    if !names.is_empty() {
-        let legend_font = theme.font(theme.legend);
-        let swatch = theme.px(56.0);
-        let pad = theme.px(10.0);
-        let mut text = MultiLineText::<_, &str>::new((0, 0), legend_font.clone());
-        for n in &names {
-            text.push_line(*n);
-        }
-        let (tw, th) = text.estimate_dimension().map_err(PlotError::draw)?;
-        let box_w = tw + swatch as i32 + 2 * pad as i32;
-        let box_h = th + 2 * pad as i32;
-        let (lx, ly) = legend_position(&chart, ctx.prepared, (box_w, box_h), theme.px(12.0) as i32);
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::Coordinate(lx, ly))
-            .legend_area_size(swatch)
-            .margin(pad)
-            .label_font(legend_font.color(&BLACK))
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(0, 0, 0).mix(0.35))
-            .draw()
-            .map_err(PlotError::draw)?;
+    if let Some((placement, metrics)) = &ctx.legend {
+        draw_legend(&chart, ctx.prepared, placement, metrics, theme)?;
     }
     Ok(())
 }
 
-/// Chooses the corner (or top/bottom middle) of the plot area whose legend box would cover the
-/// fewest drawn samples; ties go to the upper right, upper left, lower right, lower left.
-fn legend_position<DB, Y>(
-    chart: &Chart<'_, DB, Y>,
-    prepared: &[Prepared<'_>],
-    (bw, bh): (i32, i32),
-    inset: i32,
-) -> (i32, i32)
-where
-    DB: DrawingBackend,
-    Y: Ranged<ValueType = f64>,
-{
-    let (pw, ph) = chart.plotting_area().dim_in_pixel();
-    let (pw, ph) = (pw as i32, ph as i32);
-    let (base_x, base_y) = chart.plotting_area().get_base_pixel();
-    let candidates = [
-        (pw - bw - inset, inset),
-        (inset, inset),
-        (pw - bw - inset, ph - bh - inset),
-        (inset, ph - bh - inset),
-        ((pw - bw) / 2, inset),
-        ((pw - bw) / 2, ph - bh - inset),
-    ];
-    let mut counts = [0usize; 6];
-    let mut count = |px: f64, py: f64| {
-        for (c, &(x0, y0)) in counts.iter_mut().zip(candidates.iter()) {
-            if px >= f64::from(x0)
-                && px <= f64::from(x0 + bw)
-                && py >= f64::from(y0)
-                && py <= f64::from(y0 + bh)
-            {
-                *c += 1;
-            }
-        }
-    };
-    for p in prepared {
-        for run in &p.runs {
-            let pixels: Vec<(f64, f64)> = run
-                .iter()
-                .map(|pt| {
-                    let (x, y) = chart.backend_coord(pt);
-                    (f64::from(x - base_x), f64::from(y - base_y))
-                })
-                .collect();
-            if let Some(&(x, y)) = pixels.first() {
-                count(x, y);
-            }
-            for pair in pixels.windows(2) {
-                let ((x0, y0), (x1, y1)) = (pair[0], pair[1]);
-                let len = (x1 - x0).hypot(y1 - y0);
-                let steps = (len / 8.0).ceil().clamp(1.0, 64.0) as u32;
-                for k in 1..=steps {
-                    let t = f64::from(k) / f64::from(steps);
-                    count(x0 + (x1 - x0) * t, y0 + (y1 - y0) * t);
-                }
-            }
-        }
-    }
-    let best = counts
-        .iter()
-        .enumerate()
-        .min_by_key(|&(i, c)| (*c, i))
-        .map(|(i, _)| i)
-        .unwrap_or(0);
-    candidates[best]
+/// Pixel sizes used to draw one series (and its legend swatch).
+#[derive(Debug, Clone, Copy)]
+struct Pen {
+    color: RGBColor,
+    width: u32,
+    dash: u32,
+    gap: u32,
+    marker_r: u32,
+    point_r: u32,
 }
 
-fn draw_series<'a, DB, Y>(
-    chart: &mut Chart<'a, DB, Y>,
+impl Pen {
+    fn new(series: &Series, theme: &Theme) -> Self {
+        let width = theme.user(series.width_px.max(1));
+        Self {
+            color: color(series.color),
+            width,
+            dash: theme.px(14.0),
+            gap: theme.px(9.0),
+            marker_r: (width * 2).max(theme.px(4.0)),
+            point_r: width.max(2 * theme.ss),
+        }
+    }
+}
+
+fn draw_series<DB, Y>(
+    chart: &mut Chart<'_, DB, Y>,
     prepared: &Prepared<'_>,
     theme: &Theme,
 ) -> Result<(), PlotError>
 where
-    DB: DrawingBackend + 'a,
+    DB: DrawingBackend,
     Y: Ranged<ValueType = f64>,
 {
     let series = prepared.series;
-    let c = color(series.color);
-    let width = theme.user(series.width_px.max(1));
-    let line = c.stroke_width(width);
-    let dash = theme.px(14.0);
-    let gap = theme.px(9.0);
-    let marker_r = (width * 2).max(theme.px(4.0));
-    let mut labelled = false;
-    let mut runs: Vec<&[(f64, f64)]> = prepared.runs.iter().map(Vec::as_slice).collect();
-    if runs.is_empty() {
-        // Keep the series in the legend even when it has nothing to draw.
-        runs.push(&[]);
-    }
-    for run in runs {
-        let anno = match series.style {
-            Style::Line => chart.draw_series(LineSeries::new(run.iter().copied(), line)),
-            Style::Dashed => {
-                chart.draw_series(DashedLineSeries::new(run.iter().copied(), dash, gap, line))
-            }
-            Style::Points => chart.draw_series(
-                run.iter()
-                    .map(|&p| Circle::new(p, width.max(2 * theme.ss), c.filled())),
-            ),
+    let pen = Pen::new(series, theme);
+    let line = pen.color.stroke_width(pen.width);
+    let total: usize = prepared.runs.iter().map(Vec::len).sum();
+    let every = total.div_ceil(MARKERS_PER_SERIES).max(1);
+    let mut index = 0usize;
+    for run in &prepared.runs {
+        match series.style {
+            Style::Line => chart
+                .draw_series(LineSeries::new(run.iter().copied(), line))
+                .map(|_| ()),
+            Style::Dashed => chart
+                .draw_series(DashedLineSeries::new(
+                    run.iter().copied(),
+                    pen.dash,
+                    pen.gap,
+                    line,
+                ))
+                .map(|_| ()),
+            Style::Points => chart
+                .draw_series(
+                    run.iter()
+                        .map(|&p| Circle::new(p, pen.point_r, pen.color.filled())),
+                )
+                .map(|_| ()),
             Style::LineWithMarkers => {
                 chart
                     .draw_series(LineSeries::new(run.iter().copied(), line))
                     .map_err(PlotError::draw)?;
-                let every = run.len().div_ceil(MARKERS_PER_SERIES).max(1);
-                chart.draw_series(
-                    run.iter()
-                        .step_by(every)
-                        .map(|&p| Circle::new(p, marker_r, c.filled())),
-                )
+                // Markers evenly spaced over the whole series, not restarted in each run.
+                let first = (every - index % every) % every;
+                chart
+                    .draw_series(
+                        run.iter()
+                            .skip(first)
+                            .step_by(every)
+                            .map(|&p| Circle::new(p, pen.marker_r, pen.color.filled())),
+                    )
+                    .map(|_| ())
             }
         }
         .map_err(PlotError::draw)?;
-        if labelled || series.name.is_empty() {
-            continue;
-        }
-        labelled = true;
-        let swatch = theme.px(44.0) as i32;
-        let anno = anno.label(series.name.as_str());
-        match series.style {
-            Style::Line => {
-                anno.legend(move |(x, y)| PathElement::new(vec![(x, y), (x + swatch, y)], line));
+        index += run.len();
+    }
+    Ok(())
+}
+
+/// Legend sizes for the named series of a panel, `None` if no series has a name.
+fn legend_metrics(prepared: &[Prepared<'_>], theme: &Theme) -> Option<Metrics> {
+    let font = theme.font(theme.legend);
+    let text_w: Vec<i32> = prepared
+        .iter()
+        .filter(|p| !p.series.name.is_empty())
+        .map(|p| text_width(&font, &p.series.name) as i32)
+        .collect();
+    if text_w.is_empty() {
+        return None;
+    }
+    Some(Metrics {
+        text_w,
+        row_h: (theme.legend * 1.15).round() as i32,
+        swatch: theme.px(48.0) as i32,
+        gap: theme.px(10.0) as i32,
+        pad: theme.px(10.0) as i32,
+        col_gap: theme.px(24.0) as i32,
+        inset: theme.px(10.0) as i32,
+    })
+}
+
+/// Samples every drawn run in plot-area pixels (y down), densely enough that a line
+/// crossing a legend box is noticed.
+fn pixel_samples(
+    prepared: &[Prepared<'_>],
+    x: (f64, f64),
+    y: (f64, f64),
+    log_y: bool,
+    (pw, ph): (u32, u32),
+) -> Vec<(f64, f64)> {
+    let (pw, ph) = (f64::from(pw), f64::from(ph));
+    let map_y = |v: f64| if log_y { v.log10() } else { v };
+    let (y0, y1) = (map_y(y.0), map_y(y.1));
+    let to_px = |&(a, b): &(f64, f64)| {
+        (
+            (a - x.0) / (x.1 - x.0) * pw,
+            (y1 - map_y(b)) / (y1 - y0) * ph,
+        )
+    };
+    let mut out = Vec::new();
+    for p in prepared {
+        for run in &p.runs {
+            let pixels: Vec<(f64, f64)> = run.iter().map(to_px).collect();
+            out.extend(pixels.first().copied());
+            if p.series.style == Style::Points {
+                out.extend(pixels.iter().skip(1).copied());
+                continue;
             }
+            for pair in pixels.windows(2) {
+                let ((x0, y0), (x1, y1)) = (pair[0], pair[1]);
+                let steps = ((x1 - x0).hypot(y1 - y0) / 6.0).ceil().clamp(1.0, 256.0) as u32;
+                for k in 1..=steps {
+                    let t = f64::from(k) / f64::from(steps);
+                    out.push((x0 + (x1 - x0) * t, y0 + (y1 - y0) * t));
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Raises the top of `y` so that the top `fraction` of the plot height is free of data.
+fn add_headroom(y: (f64, f64), fraction: f64, log_y: bool) -> (f64, f64) {
+    if log_y {
+        let (l0, l1) = (y.0.log10(), y.1.log10());
+        (y.0, 10f64.powf(l0 + (l1 - l0) / (1.0 - fraction)))
+    } else {
+        (y.0, y.0 + (y.1 - y.0) / (1.0 - fraction))
+    }
+}
+
+fn draw_legend<DB, Y>(
+    chart: &Chart<'_, DB, Y>,
+    prepared: &[Prepared<'_>],
+    placement: &Placement,
+    metrics: &Metrics,
+    theme: &Theme,
+) -> Result<(), PlotError>
+where
+    DB: DrawingBackend,
+    Y: Ranged<ValueType = f64>,
+{
+    let area = chart.plotting_area().strip_coord_spec();
+    let p = placement;
+    let rect = [(p.x, p.y), (p.x + p.w, p.y + p.h)];
+    area.draw(&Rectangle::new(rect, WHITE.mix(0.85).filled()))
+        .map_err(PlotError::draw)?;
+    area.draw(&Rectangle::new(
+        rect,
+        RGBColor(0, 0, 0).mix(0.35).stroke_width(theme.ss),
+    ))
+    .map_err(PlotError::draw)?;
+    let font = theme.font(theme.legend).color(&BLACK);
+    let text_style = font.pos(Pos::new(HPos::Left, VPos::Center));
+    let named = prepared.iter().filter(|q| !q.series.name.is_empty());
+    for (k, q) in named.enumerate() {
+        let (row, col) = ((k / p.cols) as i32, (k % p.cols) as i32);
+        let x = p.x + metrics.pad + col * (p.col_w + metrics.col_gap);
+        let y = p.y + metrics.pad + row * metrics.row_h + metrics.row_h / 2;
+        let pen = Pen::new(q.series, theme);
+        let line = pen.color.stroke_width(pen.width);
+        let ends = vec![(x, y), (x + metrics.swatch, y)];
+        let mid = (x + metrics.swatch / 2, y);
+        let drawn = match q.series.style {
+            Style::Line => area.draw(&PathElement::new(ends, line)),
             Style::Dashed => {
-                let (d, g) = (dash as i32 * 2 / 3, gap as i32 * 2 / 3);
-                anno.legend(move |(x, y)| {
-                    DashedPathElement::new(vec![(x, y), (x + swatch, y)], d, g, line)
-                });
+                let (d, g) = (pen.dash * 2 / 3, pen.gap * 2 / 3);
+                area.draw(&DashedPathElement::new(ends, d, g, line))
             }
-            Style::Points => {
-                let r = width.max(2 * theme.ss) + theme.ss;
-                anno.legend(move |(x, y)| Circle::new((x + swatch / 2, y), r, c.filled()));
-            }
-            Style::LineWithMarkers => {
-                anno.legend(move |(x, y)| {
-                    EmptyElement::at((x, y))
-                        + PathElement::new(vec![(0, 0), (swatch, 0)], line)
-                        + Circle::new((swatch / 2, 0), marker_r, c.filled())
-                });
-            }
-        }
+            Style::Points => area.draw(&Circle::new(
+                mid,
+                pen.point_r + theme.ss,
+                pen.color.filled(),
+            )),
+            Style::LineWithMarkers => area
+                .draw(&PathElement::new(ends, line))
+                .and_then(|()| area.draw(&Circle::new(mid, pen.marker_r, pen.color.filled()))),
+        };
+        drawn.map_err(PlotError::draw)?;
+        area.draw_text(
+            &q.series.name,
+            &text_style,
+            (x + metrics.swatch + metrics.gap, y),
+        )
+        .map_err(PlotError::draw)?;
     }
     Ok(())
 }
