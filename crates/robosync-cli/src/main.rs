@@ -1,1 +1,57 @@
-fn main() {}
+//! `robosync`: leader–follower synchronisation of wheeled mobile robots with secure
+//! transmission of the leader's state. A thin layer over the libraries: it parses, calls,
+//! prints.
+
+mod progress;
+mod run;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// Exit status for a scenario or argument the user must fix.
+pub const EXIT_USAGE: u8 = 2;
+
+#[derive(Parser)]
+#[command(
+    name = "robosync",
+    version,
+    about = "Leader–follower synchronisation of wheeled mobile robots with secure transmission",
+    long_about = "Leader–follower synchronisation of wheeled mobile robots with secure transmission.\n\n\
+robosync reproduces the experiment of Villalobos-Aranda et al. (a leader tracking a lemniscate, a \
+follower synchronising to it through a star graph, the leader's state masked by a hyperchaotic map) \
+and generalises it: any number of robots, directed graphs, formations, and honest measurements of \
+how secure each way of sending the leader's state is.\n\n\
+Start with `robosync run`: it runs the paper experiment and writes out/paper/.",
+    after_help = "Examples:\n  robosync run                                  the paper experiment → out/paper/\n  \
+robosync run --set follower.mode=feedforward  the same with acceleration feed-forward\n  \
+robosync run scenarios/paper.toml --json      print summary.json instead of the table\n  \
+robosync scenario show --preset paper         print the preset as TOML, to copy and edit"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a scenario in simulation and write summary.json, timeseries.csv and figures.
+    Run(run::RunArgs),
+    /// Inspect scenarios: print a preset as TOML, or check a file.
+    #[command(subcommand)]
+    Scenario(run::ScenarioCommand),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Run(a) => run::run(a),
+        Command::Scenario(c) => run::scenario(c),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -15,7 +15,7 @@
 //! sets `ω_d = 0` and flags the command, so it never produces NaN.
 
 use crate::geometry::{Heading, Vec2};
-use crate::kinematics::Twist;
+use crate::kinematics::{DiffDrive, Twist};
 use core::fmt;
 
 /// Below this `‖ξ‖` (m/s) the desired heading is held instead of computed.
@@ -168,6 +168,8 @@ pub struct Command {
     pub desired_heading: Heading,
     /// True when ‖ξ‖ was below [`XI_SINGULAR_MPS`] and r_d was held.
     pub singular: bool,
+    /// True when the wheel-speed limit scaled the twist down.
+    pub wheel_limited: bool,
 }
 
 /// Evaluates the controller at position `p`, heading vector `r` (unit, or an RK4 stage value
@@ -204,10 +206,13 @@ pub fn control(
             Heading::from_vector(rd).unwrap_or(last_rd)
         },
         singular,
+        wheel_limited: false,
     }
 }
 
 /// Time derivatives `(ṗ, ṙ, ξ̇)` of the closed loop, with the command that produced them.
+/// With `drive`, the twist the plant receives is first limited by its wheel-speed limit
+/// ([`DiffDrive::limit_twist`]); the returned command is then the limited one.
 #[inline]
 pub fn closed_loop_derivative(
     gains: &Gains,
@@ -216,8 +221,14 @@ pub fn closed_loop_derivative(
     xi: Vec2,
     reference: &Reference,
     last_rd: Heading,
+    drive: Option<&DiffDrive>,
 ) -> ([Vec2; 3], Command) {
-    let c = control(gains, p, r, xi, reference, last_rd);
+    let mut c = control(gains, p, r, xi, reference, last_rd);
+    if let Some(d) = drive {
+        let (t, clipped) = d.limit_twist(c.twist);
+        c.twist = t;
+        c.wheel_limited = clipped;
+    }
     let p_dot = r * c.twist.linear_mps;
     let r_dot = r.perp() * c.twist.angular_radps;
     ([p_dot, r_dot, c.xi_dot], c)
@@ -234,26 +245,37 @@ pub struct StepOutcome {
     pub last_rd: Heading,
     /// True when any stage hit the ‖ξ‖ ≈ 0 singularity.
     pub singular: bool,
+    /// True when any stage was limited by the wheel speeds.
+    pub wheel_limited: bool,
 }
 
 /// One classical RK4 step of the closed loop over `dt_s`. `reference_at(τ)` gives the
 /// reference at `t + τ` for τ ∈ {0, dt/2, dt} (a held reference ignores τ). The heading is
 /// integrated as a vector of R² (whose exact flow keeps it on S¹) and projected back at the end.
+/// `drive` applies a wheel-speed limit (see [`closed_loop_derivative`]).
 pub fn rk4_step(
     gains: &Gains,
     s: &TrackingState,
     dt_s: f64,
     reference_at: impl Fn(f64) -> Reference,
     last_rd: Heading,
+    drive: Option<&DiffDrive>,
 ) -> StepOutcome {
     let (p, r, xi) = (s.position, s.heading.vector(), s.xi);
     let h = dt_s / 2.0;
     let r0 = reference_at(0.0);
-    let ([k1p, k1r, k1x], c1) = closed_loop_derivative(gains, p, r, xi, &r0, last_rd);
+    let ([k1p, k1r, k1x], c1) = closed_loop_derivative(gains, p, r, xi, &r0, last_rd, drive);
     let rd1 = c1.desired_heading;
     let r_mid = reference_at(h);
-    let ([k2p, k2r, k2x], c2) =
-        closed_loop_derivative(gains, p + k1p * h, r + k1r * h, xi + k1x * h, &r_mid, rd1);
+    let ([k2p, k2r, k2x], c2) = closed_loop_derivative(
+        gains,
+        p + k1p * h,
+        r + k1r * h,
+        xi + k1x * h,
+        &r_mid,
+        rd1,
+        drive,
+    );
     let ([k3p, k3r, k3x], c3) = closed_loop_derivative(
         gains,
         p + k2p * h,
@@ -261,6 +283,7 @@ pub fn rk4_step(
         xi + k2x * h,
         &r_mid,
         c2.desired_heading,
+        drive,
     );
     let r_end = reference_at(dt_s);
     let ([k4p, k4r, k4x], c4) = closed_loop_derivative(
@@ -270,6 +293,7 @@ pub fn rk4_step(
         xi + k3x * dt_s,
         &r_end,
         c3.desired_heading,
+        drive,
     );
     let w = dt_s / 6.0;
     let p_next = p + (k1p + (k2p + k3p) * 2.0 + k4p) * w;
@@ -284,6 +308,7 @@ pub fn rk4_step(
         command: c1,
         last_rd: c4.desired_heading,
         singular: c1.singular || c2.singular || c3.singular || c4.singular,
+        wheel_limited: c1.wheel_limited || c2.wheel_limited || c3.wheel_limited || c4.wheel_limited,
     }
 }
 
@@ -312,7 +337,7 @@ mod tests {
                     acceleration: d.acceleration,
                 }
             };
-            let out = rk4_step(&Gains::PAPER, &s, dt, reference, rd);
+            let out = rk4_step(&Gains::PAPER, &s, dt, reference, rd, None);
             assert!(out.state.position.is_finite() && out.state.xi.is_finite());
             s = out.state;
             rd = out.last_rd;

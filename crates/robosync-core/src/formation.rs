@@ -18,11 +18,13 @@ use crate::graph::Digraph;
 pub type Offset = Reference;
 
 /// The reference of node `i`: the average over its in-neighbours `j` of
-/// `held(j) − offset(j)`, plus `offset(i)`. `None` when `i` listens to nobody.
+/// `held(k, j) − offset(j)`, plus `offset(i)`, where `k` is the position of `j` in
+/// [`Digraph::in_neighbors`]`(i)` (so a receiver can keep one held copy per incoming edge).
+/// `None` when `i` listens to nobody.
 pub fn neighbor_reference(
     graph: &Digraph,
     i: usize,
-    held: impl Fn(usize) -> Reference,
+    held: impl Fn(usize, usize) -> Reference,
     offset: impl Fn(usize) -> Offset,
 ) -> Option<Reference> {
     let nbrs = graph.in_neighbors(i);
@@ -30,8 +32,8 @@ pub fn neighbor_reference(
         return None;
     }
     let mut sum = Reference::default();
-    for &j in nbrs {
-        let (h, d) = (held(j), offset(j));
+    for (k, &j) in nbrs.iter().enumerate() {
+        let (h, d) = (held(k, j), offset(j));
         sum.position += h.position - d.position;
         sum.velocity += h.velocity - d.velocity;
         sum.acceleration += h.acceleration - d.acceleration;
@@ -76,7 +78,7 @@ mod tests {
         let r = neighbor_reference(
             &g,
             2,
-            |_| lead,
+            |_, _| lead,
             |j| Offset {
                 position: offs[j],
                 ..Default::default()
@@ -85,7 +87,7 @@ mod tests {
         .unwrap();
         assert_eq!(r.position, Vec2::new(1.0, 1.5));
         assert_eq!(r.velocity, lead.velocity);
-        assert!(neighbor_reference(&g, 0, |_| lead, |_| Offset::default()).is_none());
+        assert!(neighbor_reference(&g, 0, |_, _| lead, |_| Offset::default()).is_none());
     }
 
     #[test]
@@ -97,7 +99,7 @@ mod tests {
         let r = neighbor_reference(
             &g,
             2,
-            |_| Reference {
+            |_, _| Reference {
                 position: p1,
                 ..Default::default()
             },

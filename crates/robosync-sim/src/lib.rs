@@ -1,1 +1,21 @@
-//! placeholder
+//! # robosync-sim
+//!
+//! The simulator of robosync: it reads a [`Scenario`] (TOML, or the built-in `paper`
+//! preset), validates every field before anything runs, integrates the leader and followers
+//! together with classical RK4, samples what the robots broadcast every link period and holds
+//! it at the receivers, and measures tracking and synchronisation errors.
+//!
+//! * [`scenario`]: the scenario schema, presets, `--set dotted.key=value` overrides and
+//!   validation with messages that name the field, the value and what is allowed.
+//! * [`engine`]: the closed-loop simulation.
+//! * [`metrics`]: per-robot error statistics.
+//! * [`record`]: `summary.json`, `timeseries.csv` and the figures of a run folder.
+#![deny(missing_docs)]
+
+pub mod engine;
+pub mod metrics;
+pub mod record;
+pub mod scenario;
+
+pub use engine::{run, RunOutput, Timeseries};
+pub use scenario::{Scenario, ScenarioError};

@@ -1,0 +1,136 @@
+//! `robosync run` and `robosync scenario`.
+
+use crate::progress::Progress;
+use crate::EXIT_USAGE;
+use anyhow::Context;
+use clap::{Args, Subcommand};
+use robosync_sim::record::{human_summary, summary, write_run};
+use robosync_sim::scenario::{resolve, Source, PRESETS};
+use robosync_sim::{Scenario, ScenarioError};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+/// Where a scenario comes from, shared by every command that takes one.
+#[derive(Args, Clone, Debug)]
+pub struct ScenarioArgs {
+    /// Scenario file (TOML). Without it, the preset is used.
+    pub scenario: Option<PathBuf>,
+    /// Built-in preset to use when no file is given.
+    #[arg(long, default_value = "paper", value_parser = clap::builder::PossibleValuesParser::new(PRESETS))]
+    pub preset: String,
+    /// Override any scenario field, e.g. --set link.period_s=0.05 --set robots.1.theta_rad=3.1
+    /// (lists are indexed by number; values are TOML: 0.5, "chain", [0.1, 0.2]).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+}
+
+impl ScenarioArgs {
+    /// Loads, overrides and validates the scenario. `Ok(Err(code))` when the user must fix it
+    /// (the message has been printed).
+    pub fn load(&self) -> anyhow::Result<Result<Scenario, ExitCode>> {
+        let source = match &self.scenario {
+            Some(path) => Source::Toml {
+                text: std::fs::read_to_string(path)
+                    .with_context(|| format!("reading scenario file {}", path.display()))?,
+            },
+            None => Source::Preset(self.preset.clone()),
+        };
+        match resolve(&source, &self.sets) {
+            Ok(s) => Ok(Ok(s)),
+            Err(e) => {
+                let origin = match &self.scenario {
+                    Some(p) => p.display().to_string(),
+                    None => format!("preset {}", self.preset),
+                };
+                eprintln!("error in {origin}: {e}");
+                if matches!(e, ScenarioError::Invalid(_)) {
+                    eprintln!("nothing was run and nothing was written.");
+                }
+                Ok(Err(ExitCode::from(EXIT_USAGE)))
+            }
+        }
+    }
+}
+
+/// Arguments of `robosync run`.
+#[derive(Args, Debug)]
+#[command(
+    after_help = "Writes OUT/summary.json (the resolved scenario and per-robot metrics), \
+OUT/timeseries.csv and the figures OUT/{states,paths,errors}.{png,svg}. \
+A run whose scenario is invalid writes nothing and exits with status 2."
+)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// Output folder (default: out/<scenario name>); an earlier run there is replaced.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print summary.json on stdout instead of the human summary.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `robosync run`.
+pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
+    let scenario = match a.scenario.load()? {
+        Ok(s) => s,
+        Err(code) => return Ok(code),
+    };
+    let out_dir = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out").join(&scenario.name));
+    let start = Instant::now();
+    let mut progress = Progress::new(format!("simulating {}", scenario.name));
+    let output = robosync_sim::run(&scenario, |done, total| progress.update(done, total))?;
+    let wall = start.elapsed().as_secs_f64();
+    let dir = write_run(&out_dir, &scenario, &output, wall)?;
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&summary(&scenario, &output, wall))?
+        );
+    } else {
+        print!("{}", human_summary(&scenario, &output, wall));
+        println!(
+            "wrote {}/ (summary.json, timeseries.csv, states/paths/errors .png .svg)",
+            dir.display()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `robosync scenario ...`.
+#[derive(Subcommand, Debug)]
+pub enum ScenarioCommand {
+    /// Print the resolved scenario (preset or file, with --set applied) as TOML.
+    Show(ScenarioArgs),
+    /// Validate a scenario and report every problem; exit status 2 when there is one.
+    Check(ScenarioArgs),
+}
+
+/// `robosync scenario`.
+pub fn scenario(c: ScenarioCommand) -> anyhow::Result<ExitCode> {
+    match c {
+        ScenarioCommand::Show(a) => match a.load()? {
+            Ok(s) => {
+                print!("{}", s.to_toml()?);
+                Ok(ExitCode::SUCCESS)
+            }
+            Err(code) => Ok(code),
+        },
+        ScenarioCommand::Check(a) => match a.load()? {
+            Ok(s) => {
+                println!(
+                    "scenario {} is valid: {} robots, {} steps",
+                    s.name,
+                    s.robots.len(),
+                    s.step_count()
+                );
+                Ok(ExitCode::SUCCESS)
+            }
+            Err(code) => Ok(code),
+        },
+    }
+}

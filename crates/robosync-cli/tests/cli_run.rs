@@ -1,0 +1,133 @@
+//! End-to-end tests of the `robosync` binary.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn robosync(args: &[&str], cwd: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_robosync"))
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn run_writes_the_run_folder_and_json_summary() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = robosync(&["run", "--out", "paper-run", "--json"], dir.path());
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let leader = &summary["robots"]["leader"];
+    assert_eq!(leader["role"], "leader");
+    assert!(leader["error_max_after_settle_m"].as_f64().unwrap() < 1e-4);
+    assert_eq!(summary["robots"]["follower"]["role"], "follower");
+    assert_eq!(summary["scenario"]["name"], "paper");
+    for f in [
+        "summary.json",
+        "timeseries.csv",
+        "states.png",
+        "states.svg",
+        "paths.png",
+        "paths.svg",
+        "errors.png",
+        "errors.svg",
+    ] {
+        let p = dir.path().join("paper-run").join(f);
+        assert!(
+            p.metadata().map(|m| m.len() > 100).unwrap_or(false),
+            "{f} missing or empty"
+        );
+    }
+    let csv = std::fs::read_to_string(dir.path().join("paper-run/timeseries.csv")).unwrap();
+    let header = csv.lines().next().unwrap();
+    assert!(header.starts_with("t_s,leader.x_m,leader.y_m,leader.theta_rad,leader.nu_mps"));
+    assert_eq!(csv.lines().count(), 1 + 5000);
+}
+
+#[test]
+fn default_run_goes_to_out_paper_and_says_where() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = robosync(
+        &[
+            "run",
+            "--set",
+            "duration_s=5",
+            "--set",
+            "metrics.settle_s=2",
+        ],
+        dir.path(),
+    );
+    assert!(out.status.success());
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("out/paper"), "{stdout}");
+    assert!(stdout.contains("leader") && stdout.contains("follower"));
+    assert!(dir.path().join("out/paper/summary.json").exists());
+    // Not a terminal: no progress bar on stderr.
+    assert!(
+        out.stderr.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn invalid_scenario_exits_2_names_the_field_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = robosync(
+        &[
+            "run",
+            "--out",
+            "bad",
+            "--set",
+            "robots.1.xi0_mps=[0.0, 0.0]",
+        ],
+        dir.path(),
+    );
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("robots[1].xi0_mps") && err.contains("[0.0, 0.0]"),
+        "{err}"
+    );
+    assert!(!dir.path().join("bad").exists());
+    assert_eq!(
+        std::fs::read_dir(dir.path()).unwrap().count(),
+        0,
+        "no partial output"
+    );
+}
+
+#[test]
+fn scenario_file_with_a_typo_is_refused_with_its_path() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../scenarios/paper.toml"
+    ))
+    .unwrap()
+    .replace("period_s = 0.02", "periode_s = 0.02");
+    std::fs::write(dir.path().join("s.toml"), text).unwrap();
+    let out = robosync(&["run", "s.toml"], dir.path());
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("link") && err.contains("periode_s"), "{err}");
+}
+
+#[test]
+fn scenario_show_prints_the_preset_and_help_teaches() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = robosync(&["scenario", "show"], dir.path());
+    assert!(out.status.success());
+    assert!(String::from_utf8_lossy(&out.stdout).contains("kind = \"lemniscate\""));
+    let help = robosync(&["run", "--help"], dir.path());
+    let text = String::from_utf8_lossy(&help.stdout);
+    assert!(
+        text.contains("--set") && text.contains("summary.json"),
+        "{text}"
+    );
+}

@@ -1,0 +1,357 @@
+//! The run folder: `summary.json`, `timeseries.csv` and the figures.
+//!
+//! Everything is written into a temporary sibling folder that is renamed into place at the
+//! end, so an interrupted or failed write leaves either the previous complete run folder or
+//! none — never a half-written one.
+
+use crate::engine::{RobotMetrics, RunOutput};
+use crate::scenario::{Role, Scenario};
+use robosync_plot::{palette, Figure, Panel, PlotError, Rgb, Series};
+use serde_json::{json, Map, Value};
+use std::fs;
+use std::io::{self, BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// Why a run folder could not be written.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RecordError {
+    /// A file system operation failed.
+    #[error("{action} {path}: {source}")]
+    Io {
+        /// What was being done.
+        action: &'static str,
+        /// The path involved.
+        path: PathBuf,
+        /// The underlying error.
+        source: io::Error,
+    },
+    /// A figure could not be drawn.
+    #[error("drawing {name}: {source}")]
+    Plot {
+        /// The figure.
+        name: &'static str,
+        /// The underlying error.
+        source: PlotError,
+    },
+    /// JSON encoding failed.
+    #[error("encoding summary.json: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+fn io_err(action: &'static str, path: &Path) -> impl FnOnce(io::Error) -> RecordError {
+    let path = path.to_path_buf();
+    move |source| RecordError::Io {
+        action,
+        path,
+        source,
+    }
+}
+
+/// The files a run folder contains, relative to it.
+pub const RUN_FILES: &[&str] = &[
+    "summary.json",
+    "timeseries.csv",
+    "states.png",
+    "states.svg",
+    "paths.png",
+    "paths.svg",
+    "errors.png",
+    "errors.svg",
+];
+
+/// The contents of `summary.json`.
+pub fn summary(scenario: &Scenario, out: &RunOutput, wall_time_s: f64) -> Value {
+    let mut robots = Map::new();
+    for m in &out.metrics {
+        robots.insert(m.id.clone(), robot_json(m));
+    }
+    json!({
+        "robosync_version": env!("CARGO_PKG_VERSION"),
+        "scenario": scenario,
+        "robots": robots,
+        "steps": out.steps,
+        "events": out.events,
+        "link": out.link,
+        "wall_time_s": wall_time_s,
+        "files": RUN_FILES,
+    })
+}
+
+fn robot_json(m: &RobotMetrics) -> Value {
+    let mut v = serde_json::to_value(m).unwrap_or(Value::Null);
+    if let Value::Object(o) = &mut v {
+        o.remove("id");
+    }
+    v
+}
+
+/// Writes the complete run folder `dir` (replacing an earlier one) and returns its path.
+pub fn write_run(
+    dir: &Path,
+    scenario: &Scenario,
+    out: &RunOutput,
+    wall_time_s: f64,
+) -> Result<PathBuf, RecordError> {
+    let parent = dir
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    fs::create_dir_all(parent).map_err(io_err("creating", parent))?;
+    let name = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "run".into());
+    let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
+    if tmp.exists() {
+        fs::remove_dir_all(&tmp).map_err(io_err("removing", &tmp))?;
+    }
+    fs::create_dir(&tmp).map_err(io_err("creating", &tmp))?;
+    let result = write_into(&tmp, scenario, out, wall_time_s);
+    if let Err(e) = result {
+        let _ = fs::remove_dir_all(&tmp);
+        return Err(e);
+    }
+    if dir.exists() {
+        fs::remove_dir_all(dir).map_err(io_err("replacing", dir))?;
+    }
+    fs::rename(&tmp, dir).map_err(io_err("moving the run into", dir))?;
+    Ok(dir.to_path_buf())
+}
+
+fn write_into(
+    dir: &Path,
+    scenario: &Scenario,
+    out: &RunOutput,
+    wall_time_s: f64,
+) -> Result<(), RecordError> {
+    let path = dir.join("summary.json");
+    let text = serde_json::to_string_pretty(&summary(scenario, out, wall_time_s))?;
+    fs::write(&path, text + "\n").map_err(io_err("writing", &path))?;
+    let path = dir.join("timeseries.csv");
+    let f = fs::File::create(&path).map_err(io_err("creating", &path))?;
+    write_csv(BufWriter::new(f), scenario, out).map_err(io_err("writing", &path))?;
+    for (name, fig) in figures(scenario, out) {
+        fig.save(&dir.join(name))
+            .map_err(|source| RecordError::Plot { name, source })?;
+    }
+    Ok(())
+}
+
+/// Writes `timeseries.csv`: `t_s`, then per robot `<id>.x_m, .y_m, .theta_rad, .nu_mps,
+/// .omega_radps, .xi_x_mps, .xi_y_mps, .error_m, .ref_x_m, .ref_y_m`.
+pub fn write_csv(mut w: impl Write, scenario: &Scenario, out: &RunOutput) -> io::Result<()> {
+    const COLS: [&str; 10] = [
+        "x_m",
+        "y_m",
+        "theta_rad",
+        "nu_mps",
+        "omega_radps",
+        "xi_x_mps",
+        "xi_y_mps",
+        "error_m",
+        "ref_x_m",
+        "ref_y_m",
+    ];
+    write!(w, "t_s")?;
+    for r in &scenario.robots {
+        for c in COLS {
+            write!(w, ",{}.{c}", r.id)?;
+        }
+    }
+    writeln!(w)?;
+    let ts = &out.timeseries;
+    for (k, t) in ts.t_s.iter().enumerate() {
+        write!(w, "{t}")?;
+        for s in &ts.robots {
+            for col in [
+                &s.x_m,
+                &s.y_m,
+                &s.theta_rad,
+                &s.nu_mps,
+                &s.omega_radps,
+                &s.xi_x_mps,
+                &s.xi_y_mps,
+                &s.error_m,
+                &s.ref_x_m,
+                &s.ref_y_m,
+            ] {
+                write!(w, ",{}", col[k])?;
+            }
+        }
+        writeln!(w)?;
+    }
+    w.flush()
+}
+
+fn color_of(scenario: &Scenario, i: usize) -> Rgb {
+    let leader = scenario.leader_index();
+    if i == leader {
+        palette::LEADER
+    } else {
+        palette::follower(if i < leader { i } else { i - 1 })
+    }
+}
+
+/// Removes the 2π jumps of a wrapped angle signal so that a plot shows the heading turning.
+pub fn unwrap_angles(theta: &[f64]) -> Vec<f64> {
+    let mut out = Vec::with_capacity(theta.len());
+    let mut shift = 0.0;
+    let mut prev: Option<f64> = None;
+    for &a in theta {
+        if let Some(p) = prev {
+            let d = a - p;
+            if d > std::f64::consts::PI {
+                shift -= std::f64::consts::TAU;
+            } else if d < -std::f64::consts::PI {
+                shift += std::f64::consts::TAU;
+            }
+        }
+        prev = Some(a);
+        out.push(a + shift);
+    }
+    out
+}
+
+fn zip(t: &[f64], v: &[f64]) -> Vec<(f64, f64)> {
+    t.iter().copied().zip(v.iter().copied()).collect()
+}
+
+/// The three figures of a run: `states` (the seed's Fig. 4), `paths` (Fig. 5), `errors` (Fig. 6).
+pub fn figures(scenario: &Scenario, out: &RunOutput) -> Vec<(&'static str, Figure)> {
+    let ts = &out.timeseries;
+    let leader = scenario.leader_index();
+    let t = &ts.t_s;
+    let label = |i: usize| {
+        let r = &scenario.robots[i];
+        match r.role {
+            Role::Leader if !r.id.contains("leader") => format!("{} (leader)", r.id),
+            _ => r.id.clone(),
+        }
+    };
+    let ls = &ts.robots[leader];
+    let mut px = Panel::new("Position x", "t [s]", "x [m]").with_series(Series::dashed(
+        "desired",
+        zip(t, &ls.ref_x_m),
+        palette::DESIRED,
+    ));
+    let mut py = Panel::new("Position y", "t [s]", "y [m]").with_series(Series::dashed(
+        "desired",
+        zip(t, &ls.ref_y_m),
+        palette::DESIRED,
+    ));
+    let mut pth = Panel::new("Heading θ (unwrapped)", "t [s]", "θ [rad]");
+    let mut paths = Panel::new("Paths in the plane", "x [m]", "y [m]")
+        .with_equal_aspect()
+        .with_series(Series::dashed(
+            "desired",
+            zip(&ls.ref_x_m, &ls.ref_y_m),
+            palette::DESIRED,
+        ));
+    let mut err_lin = Panel::new("Position error", "t [s]", "error [m]");
+    let mut err_log = Panel::new("Position error (log scale)", "t [s]", "error [m]").with_log_y();
+    for (i, s) in ts.robots.iter().enumerate() {
+        let (c, name) = (color_of(scenario, i), label(i));
+        px = px.with_series(Series::line(name.clone(), zip(t, &s.x_m), c));
+        py = py.with_series(Series::line(name.clone(), zip(t, &s.y_m), c));
+        pth = pth.with_series(Series::line(
+            name.clone(),
+            zip(t, &unwrap_angles(&s.theta_rad)),
+            c,
+        ));
+        paths = paths.with_series(Series::line(name.clone(), zip(&s.x_m, &s.y_m), c));
+        let what = if i == leader {
+            format!("{name}: ‖p − p_d‖")
+        } else {
+            format!("{name}: ‖p − p_ref‖")
+        };
+        err_lin = err_lin.with_series(Series::line(what.clone(), zip(t, &s.error_m), c));
+        err_log = err_log.with_series(Series::line(what, zip(t, &s.error_m), c));
+    }
+    let title = |what: &str| format!("{what} — scenario {}", scenario.name);
+    vec![
+        (
+            "states",
+            Figure::new(title("Robot states versus time"))
+                .with_panel(px)
+                .with_panel(py)
+                .with_panel(pth)
+                .with_columns(1)
+                .with_size_px(1600, 1800),
+        ),
+        (
+            "paths",
+            Figure::new(title("Trajectories in the x–y plane"))
+                .with_panel(paths)
+                .with_size_px(1600, 1400),
+        ),
+        (
+            "errors",
+            Figure::new(title("Tracking and synchronisation errors"))
+                .with_panel(err_lin)
+                .with_panel(err_log)
+                .with_columns(1)
+                .with_size_px(1600, 1400),
+        ),
+    ]
+}
+
+/// A short human summary of a run for the terminal.
+pub fn human_summary(scenario: &Scenario, out: &RunOutput, wall_time_s: f64) -> String {
+    let mut s = format!(
+        "scenario {}: {} robots, {:.1} s simulated in {} RK4 steps of {} s, {:.2} s wall time\n",
+        scenario.name,
+        scenario.robots.len(),
+        scenario.duration_s,
+        out.steps,
+        scenario.step_s,
+        wall_time_s
+    );
+    s.push_str(&format!(
+        "  {:<14} {:<9} {:>12} {:>12} {:>12} {:>16}\n",
+        "robot", "role", "rms [m]", "max [m]", "final [m]", "max t≥settle [m]"
+    ));
+    for m in &out.metrics {
+        let role = match m.role {
+            Role::Leader => "leader",
+            Role::Follower => "follower",
+        };
+        s.push_str(&format!(
+            "  {:<14} {:<9} {:>12.3e} {:>12.3e} {:>12.3e} {:>16.3e}\n",
+            m.id,
+            role,
+            m.errors.error_rms_m,
+            m.errors.error_max_m,
+            m.errors.error_final_m,
+            m.errors.error_max_after_settle_m
+        ));
+    }
+    if out.events.singular_steps > 0 {
+        s.push_str(&format!(
+            "  note: {} steps held r_d at ‖ξ‖ ≈ 0\n",
+            out.events.singular_steps
+        ));
+    }
+    if out.events.wheel_limited_steps > 0 {
+        s.push_str(&format!(
+            "  note: {} steps were limited by the wheel speeds\n",
+            out.events.wheel_limited_steps
+        ));
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::unwrap_angles;
+    use std::f64::consts::PI;
+
+    #[test]
+    fn unwrap_removes_jumps() {
+        let wrapped = [3.0, PI - 0.01, -PI + 0.02, -3.0, 3.1];
+        let u = unwrap_angles(&wrapped);
+        for w in u.windows(2) {
+            assert!((w[1] - w[0]).abs() < 0.5, "{u:?}");
+        }
+    }
+}

@@ -1,0 +1,877 @@
+//! Scenarios: every parameter of an experiment, as TOML.
+//!
+//! A scenario is parsed into a [`toml::Value`], command-line overrides (`--set a.b=v`,
+//! [`apply_set`]) are applied to that tree, and only then is it deserialised (unknown and
+//! mistyped fields are reported with their dotted path) and [validated](Scenario::validate)
+//! (every problem is reported with the field, the value and what is allowed). The built-in
+//! `paper` preset ([`Scenario::paper`]) is identical to `scenarios/paper.toml`.
+
+use robosync_core::graph::Digraph;
+use robosync_core::trajectory::{check_speed, TrajectoryKind};
+use robosync_core::{ControlMode, Gains, Vec2};
+use serde::{Deserialize, Serialize};
+use std::fmt;
+
+/// The role of a robot in the network.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Role {
+    /// Tracks the desired trajectory and broadcasts its state.
+    Leader,
+    /// Tracks the robots it listens to.
+    Follower,
+}
+
+/// One robot: identity, initial state and formation offset.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    /// Unique name, used in edges, outputs and metrics.
+    pub id: String,
+    /// Leader or follower (exactly one leader).
+    pub role: Role,
+    /// Initial x, m.
+    pub x_m: f64,
+    /// Initial y, m.
+    pub y_m: f64,
+    /// Initial heading θ from the world x axis, rad (0 is `R = I`).
+    pub theta_rad: f64,
+    /// Initial dynamic extension ξ(0), m/s; must not be zero.
+    pub xi0_mps: [f64; 2],
+    /// Formation offset δ relative to the leader, m (must be zero for the leader).
+    #[serde(default)]
+    pub offset_m: [f64; 2],
+    /// Gains for this robot only (default: `gains.leader` or `gains.follower`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gains: Option<Gains>,
+}
+
+/// The differential-drive base shared by all robots.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotModel {
+    /// Wheel radius r, m.
+    pub wheel_radius_m: f64,
+    /// Wheel separation ℓ, m.
+    pub wheel_separation_m: f64,
+    /// Largest wheel speed, rad/s; none when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_wheel_speed_radps: Option<f64>,
+}
+
+/// Default gains by role.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GainSet {
+    /// Gains of the leader (Λ₂ℓ, Λ₃ℓ, λ₁ℓ).
+    pub leader: Gains,
+    /// Gains of every follower (Λ₂s, Λ₃s, λ₁s).
+    pub follower: Gains,
+}
+
+/// How followers use what they receive.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FollowerConfig {
+    /// `paper` (the seed's (28)) or `feedforward` (adds the sender's ξ̇, erratum E7).
+    pub mode: ControlMode,
+}
+
+/// Communication topology.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TopologyKind {
+    /// Every follower listens to the leader (the paper).
+    Star,
+    /// Robots in list order: each follower listens to the robot before it.
+    Chain,
+    /// The first follower listens to the leader; each next follower to the one before; the
+    /// first follower also listens to the last one.
+    Ring,
+    /// Every follower listens to the leader and to every other follower.
+    Complete,
+    /// Exactly the `edges` listed.
+    Edges,
+}
+
+/// The coupling graph.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Topology {
+    /// Builder or explicit edges.
+    pub kind: TopologyKind,
+    /// `[listener, sender]` robot ids, for `kind = "edges"`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub edges: Vec<[String; 2]>,
+}
+
+/// The link between robots.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinkConfig {
+    /// Time between frames, s; a whole multiple of `step_s`. Receivers hold the last frame.
+    pub period_s: f64,
+}
+
+/// Metric settings.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MetricsConfig {
+    /// Errors after this time count towards `error_max_after_settle_m`, s.
+    pub settle_s: f64,
+}
+
+/// What a run writes.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputConfig {
+    /// Time between rows of `timeseries.csv` and points of the figures, s; a multiple of `step_s`.
+    pub record_period_s: f64,
+}
+
+/// Every parameter of an experiment.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Short name; the default output folder is `out/<name>`.
+    pub name: String,
+    /// One line for humans.
+    #[serde(default)]
+    pub description: String,
+    /// Simulated time, s.
+    pub duration_s: f64,
+    /// RK4 integration step, s.
+    pub step_s: f64,
+    /// Lower bound α on the desired speed ‖ṗ_d‖ that the controller assumes, m/s.
+    pub alpha_mps: f64,
+    /// The leader's desired trajectory.
+    pub trajectory: TrajectoryKind,
+    /// Wheel geometry and limits.
+    pub robot_model: RobotModel,
+    /// Controller gains by role.
+    pub gains: GainSet,
+    /// Follower control mode.
+    pub follower: FollowerConfig,
+    /// Who listens to whom.
+    pub topology: Topology,
+    /// Link timing.
+    pub link: LinkConfig,
+    /// Metric settings.
+    pub metrics: MetricsConfig,
+    /// Output settings.
+    pub output: OutputConfig,
+    /// The robots, leader included.
+    pub robots: Vec<RobotConfig>,
+}
+
+/// The presets built into the binary.
+pub const PRESETS: &[&str] = &["paper"];
+
+impl Scenario {
+    /// The seed's experiment (DESIGN §1): lemniscate a = 0.8 m, w₁ = 2π/50, w₂ = 2π/25,
+    /// 50 s, both robots at the origin heading +x with ξ(0) = (0.1, 0.1), Λ₂ = 2I, Λ₃ = 3I,
+    /// λ₁ = 2.5, ROSbot 2.0 PRO wheels, RK4 at 1 ms, frames every 20 ms.
+    pub fn paper() -> Self {
+        let robot = |id: &str, role| RobotConfig {
+            id: id.into(),
+            role,
+            x_m: 0.0,
+            y_m: 0.0,
+            theta_rad: 0.0,
+            xi0_mps: [0.1, 0.1],
+            offset_m: [0.0, 0.0],
+            gains: None,
+        };
+        Scenario {
+            name: "paper".into(),
+            description:
+                "Villalobos-Aranda et al.: leader on a lemniscate, one follower through a star"
+                    .into(),
+            duration_s: 50.0,
+            step_s: 0.001,
+            alpha_mps: 0.01,
+            trajectory: TrajectoryKind::paper_lemniscate(),
+            robot_model: RobotModel {
+                wheel_radius_m: 0.0425,
+                wheel_separation_m: 0.192,
+                max_wheel_speed_radps: None,
+            },
+            gains: GainSet {
+                leader: Gains::PAPER,
+                follower: Gains::PAPER,
+            },
+            follower: FollowerConfig {
+                mode: ControlMode::Paper,
+            },
+            topology: Topology {
+                kind: TopologyKind::Star,
+                edges: vec![],
+            },
+            link: LinkConfig { period_s: 0.02 },
+            metrics: MetricsConfig { settle_s: 10.0 },
+            output: OutputConfig {
+                record_period_s: 0.01,
+            },
+            robots: vec![
+                robot("leader", Role::Leader),
+                robot("follower", Role::Follower),
+            ],
+        }
+    }
+
+    /// A preset by name.
+    pub fn preset(name: &str) -> Result<Self, ScenarioError> {
+        match name {
+            "paper" => Ok(Self::paper()),
+            other => Err(ScenarioError::UnknownPreset(other.to_string())),
+        }
+    }
+
+    /// Parses TOML text (no overrides, no validation).
+    pub fn from_toml(text: &str) -> Result<Self, ScenarioError> {
+        Self::from_value(parse_toml(text)?)
+    }
+
+    /// Deserialises a TOML tree; errors carry the dotted path of the field.
+    pub fn from_value(value: toml::Value) -> Result<Self, ScenarioError> {
+        serde_path_to_error::deserialize(value).map_err(|e| ScenarioError::Field {
+            path: e.path().to_string(),
+            message: e.inner().to_string(),
+        })
+    }
+
+    /// This scenario as a TOML tree (to apply overrides to a preset).
+    pub fn to_value(&self) -> Result<toml::Value, ScenarioError> {
+        toml::Value::try_from(self).map_err(|e| ScenarioError::Serialize(e.to_string()))
+    }
+
+    /// This scenario as TOML text.
+    pub fn to_toml(&self) -> Result<String, ScenarioError> {
+        toml::to_string_pretty(self).map_err(|e| ScenarioError::Serialize(e.to_string()))
+    }
+
+    /// Index of the leader in `robots` (validated scenarios have exactly one).
+    pub fn leader_index(&self) -> usize {
+        self.robots
+            .iter()
+            .position(|r| r.role == Role::Leader)
+            .unwrap_or(0)
+    }
+
+    /// Gains of robot `i`.
+    pub fn gains_of(&self, i: usize) -> Gains {
+        let r = &self.robots[i];
+        r.gains.unwrap_or(match r.role {
+            Role::Leader => self.gains.leader,
+            Role::Follower => self.gains.follower,
+        })
+    }
+
+    /// Integration steps per link frame (validated scenarios: a whole number ≥ 1).
+    pub fn steps_per_frame(&self) -> usize {
+        whole_multiple(self.link.period_s, self.step_s).unwrap_or(1)
+    }
+
+    /// Integration steps per recorded row.
+    pub fn steps_per_record(&self) -> usize {
+        whole_multiple(self.output.record_period_s, self.step_s).unwrap_or(1)
+    }
+
+    /// Number of integration steps.
+    pub fn step_count(&self) -> usize {
+        (self.duration_s / self.step_s).round() as usize
+    }
+
+    /// The coupling graph over `robots` (index = position in the list). Call on a validated
+    /// scenario; otherwise the first problem is returned as a field error.
+    pub fn graph(&self) -> Result<Digraph, FieldError> {
+        let leader = self.leader_index();
+        let n = self.robots.len();
+        let followers: Vec<usize> = (0..n).filter(|&i| i != leader).collect();
+        let mut edges: Vec<(usize, usize)> = Vec::new();
+        match self.topology.kind {
+            TopologyKind::Star => edges.extend(followers.iter().map(|&i| (i, leader))),
+            TopologyKind::Chain | TopologyKind::Ring => {
+                let mut prev = leader;
+                for &i in &followers {
+                    edges.push((i, prev));
+                    prev = i;
+                }
+                if self.topology.kind == TopologyKind::Ring && followers.len() > 1 {
+                    edges.push((followers[0], prev));
+                }
+            }
+            TopologyKind::Complete => {
+                for &i in &followers {
+                    edges.push((i, leader));
+                    edges.extend(followers.iter().filter(|&&j| j != i).map(|&j| (i, j)));
+                }
+            }
+            TopologyKind::Edges => {
+                for (e, [listener, sender]) in self.topology.edges.iter().enumerate() {
+                    let find = |id: &String, side: usize| {
+                        self.robots
+                            .iter()
+                            .position(|r| &r.id == id)
+                            .ok_or_else(|| FieldError {
+                                field: format!("topology.edges[{e}][{side}]"),
+                                value: format!("{id:?}"),
+                                allowed: format!(
+                                    "the id of a robot in `robots`: {}",
+                                    self.robots
+                                        .iter()
+                                        .map(|r| r.id.as_str())
+                                        .collect::<Vec<_>>()
+                                        .join(", ")
+                                ),
+                            })
+                    };
+                    let (i, j) = (find(listener, 0)?, find(sender, 1)?);
+                    if i == leader {
+                        return Err(FieldError {
+                            field: format!("topology.edges[{e}]"),
+                            value: format!("[{listener:?}, {sender:?}]"),
+                            allowed: "edges into the leader: the leader tracks the desired trajectory and listens to nobody; remove this edge".into(),
+                        });
+                    }
+                    edges.push((i, j));
+                }
+            }
+        }
+        Digraph::from_edges(n, &edges).map_err(|e| FieldError {
+            field: "topology.edges".into(),
+            value: format!("{:?}", self.topology.edges),
+            allowed: format!("a simple directed graph: {e}"),
+        })
+    }
+
+    /// Checks every field; returns all problems found (empty: the scenario can run).
+    pub fn validate(&self) -> Result<(), ScenarioError> {
+        let mut errs = Vec::new();
+        let mut push = |field: &str, value: String, allowed: &str| {
+            errs.push(FieldError {
+                field: field.into(),
+                value,
+                allowed: allowed.into(),
+            });
+        };
+        let positive = |x: f64| x.is_finite() && x > 0.0;
+        if self.name.trim().is_empty() || self.name.contains(['/', '\\']) {
+            push(
+                "name",
+                format!("{:?}", self.name),
+                "a non-empty name without slashes (it names the output folder)",
+            );
+        }
+        if !positive(self.duration_s) {
+            push(
+                "duration_s",
+                fmt_f(self.duration_s),
+                "a finite number of seconds > 0, e.g. 50.0",
+            );
+        }
+        if !positive(self.step_s) || self.step_s > self.duration_s {
+            push(
+                "step_s",
+                fmt_f(self.step_s),
+                "a finite step > 0 and ≤ duration_s, e.g. 0.001",
+            );
+        }
+        if !positive(self.alpha_mps) {
+            push(
+                "alpha_mps",
+                fmt_f(self.alpha_mps),
+                "a speed bound > 0 in m/s, e.g. 0.01",
+            );
+        }
+        if positive(self.step_s) {
+            if whole_multiple(self.link.period_s, self.step_s).is_none() {
+                push(
+                    "link.period_s",
+                    fmt_f(self.link.period_s),
+                    &format!(
+                        "a whole multiple (≥ 1) of step_s = {}, e.g. {}",
+                        self.step_s,
+                        self.step_s * 20.0
+                    ),
+                );
+            }
+            if whole_multiple(self.output.record_period_s, self.step_s).is_none() {
+                push(
+                    "output.record_period_s",
+                    fmt_f(self.output.record_period_s),
+                    &format!(
+                        "a whole multiple (≥ 1) of step_s = {}, e.g. {}",
+                        self.step_s,
+                        self.step_s * 10.0
+                    ),
+                );
+            }
+        }
+        if !(self.metrics.settle_s.is_finite()
+            && self.metrics.settle_s >= 0.0
+            && self.metrics.settle_s <= self.duration_s)
+        {
+            push(
+                "metrics.settle_s",
+                fmt_f(self.metrics.settle_s),
+                "a time in [0, duration_s] seconds",
+            );
+        }
+        let m = &self.robot_model;
+        if !positive(m.wheel_radius_m) {
+            push(
+                "robot_model.wheel_radius_m",
+                fmt_f(m.wheel_radius_m),
+                "a radius > 0 in metres, e.g. 0.0425",
+            );
+        }
+        if !positive(m.wheel_separation_m) {
+            push(
+                "robot_model.wheel_separation_m",
+                fmt_f(m.wheel_separation_m),
+                "a distance > 0 in metres, e.g. 0.192",
+            );
+        }
+        if let Some(w) = m.max_wheel_speed_radps {
+            if !positive(w) {
+                push(
+                    "robot_model.max_wheel_speed_radps",
+                    fmt_f(w),
+                    "a speed > 0 in rad/s, or remove the field for no limit",
+                );
+            }
+        }
+        for (role, g) in [
+            ("leader", &self.gains.leader),
+            ("follower", &self.gains.follower),
+        ] {
+            if let Err(e) = g.validate() {
+                push(&format!("gains.{role}"), format!("{g:?}"), &e.to_string());
+            }
+        }
+        let mut traj_ok = true;
+        for (f, v) in self.trajectory.fields() {
+            if !v.is_finite() {
+                traj_ok = false;
+                push(&format!("trajectory.{f}"), fmt_f(v), "a finite number");
+            }
+        }
+        let leaders: Vec<usize> = (0..self.robots.len())
+            .filter(|&i| self.robots[i].role == Role::Leader)
+            .collect();
+        if leaders.len() != 1 {
+            push(
+                "robots",
+                format!("{} leaders", leaders.len()),
+                "exactly one robot with role = \"leader\"",
+            );
+        }
+        if self.robots.len() < 2 {
+            push(
+                "robots",
+                format!("{} robots", self.robots.len()),
+                "a leader and at least one follower",
+            );
+        }
+        for (i, r) in self.robots.iter().enumerate() {
+            let at = |f: &str| format!("robots[{i}].{f}");
+            if r.id.trim().is_empty() {
+                push(&at("id"), format!("{:?}", r.id), "a non-empty name");
+            }
+            if let Some(j) = self.robots[..i].iter().position(|o| o.id == r.id) {
+                push(
+                    &at("id"),
+                    format!("{:?}", r.id),
+                    &format!("a unique id (robots[{j}] has it too)"),
+                );
+            }
+            for (f, v) in [("x_m", r.x_m), ("y_m", r.y_m), ("theta_rad", r.theta_rad)] {
+                if !v.is_finite() {
+                    push(&at(f), fmt_f(v), "a finite number");
+                }
+            }
+            let xi = Vec2::from(r.xi0_mps);
+            if !xi.is_finite() || xi.norm() == 0.0 {
+                push(
+                    &at("xi0_mps"),
+                    format!("{:?}", r.xi0_mps),
+                    "a finite vector with ‖ξ(0)‖ ≠ 0 (r_d = ξ/‖ξ‖ is undefined at zero), e.g. [0.1, 0.1]",
+                );
+            }
+            if !Vec2::from(r.offset_m).is_finite()
+                || (r.role == Role::Leader && r.offset_m != [0.0, 0.0])
+            {
+                push(
+                    &at("offset_m"),
+                    format!("{:?}", r.offset_m),
+                    if r.role == Role::Leader {
+                        "[0.0, 0.0] for the leader: offsets are relative to the leader"
+                    } else {
+                        "a finite offset in metres"
+                    },
+                );
+            }
+            if let Some(g) = &r.gains {
+                if let Err(e) = g.validate() {
+                    push(&at("gains"), format!("{g:?}"), &e.to_string());
+                }
+            }
+        }
+        if self.topology.kind != TopologyKind::Edges && !self.topology.edges.is_empty() {
+            push(
+                "topology.edges",
+                format!("{} edges", self.topology.edges.len()),
+                "edges only with kind = \"edges\"; remove them or set topology.kind = \"edges\"",
+            );
+        }
+        if leaders.len() == 1 && errs.is_empty() {
+            match self.graph() {
+                Err(e) => errs.push(e),
+                Ok(g) => {
+                    let lost = g.unreachable_from(leaders[0]);
+                    if !lost.is_empty() {
+                        let ids: Vec<&str> =
+                            lost.iter().map(|&i| self.robots[i].id.as_str()).collect();
+                        errs.push(FieldError {
+                            field: "topology".into(),
+                            value: format!("{:?}", self.topology.kind),
+                            allowed: format!(
+                                "a graph in which every follower is reachable from the leader; not reachable: {} (add an edge from a reachable robot to each)",
+                                ids.join(", ")
+                            ),
+                        });
+                    }
+                }
+            }
+        }
+        if traj_ok && errs.is_empty() {
+            if let Err(m) = check_speed(
+                &self.trajectory,
+                self.duration_s,
+                self.step_s,
+                self.alpha_mps,
+            ) {
+                errs.push(FieldError {
+                    field: "trajectory".into(),
+                    value: format!("‖ṗ_d‖ = {:.6} m/s at t = {:.3} s", m.speed_mps, m.t_s),
+                    allowed: format!(
+                        "a trajectory whose speed stays above alpha_mps = {} over the run (the controller assumes ‖ṗ_d(t)‖ > α > 0)",
+                        self.alpha_mps
+                    ),
+                });
+            }
+        }
+        if errs.is_empty() {
+            Ok(())
+        } else {
+            Err(ScenarioError::Invalid(errs))
+        }
+    }
+}
+
+fn fmt_f(v: f64) -> String {
+    format!("{v}")
+}
+
+/// `Some(n)` when `x = n·step` for a whole n ≥ 1 (to 1e-9 relative).
+fn whole_multiple(x: f64, step: f64) -> Option<usize> {
+    if !(x.is_finite() && step.is_finite() && step > 0.0 && x > 0.0) {
+        return None;
+    }
+    let q = x / step;
+    let n = q.round();
+    (n >= 1.0 && (q - n).abs() <= 1e-9 * n.max(1.0)).then_some(n as usize)
+}
+
+/// One invalid field.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct FieldError {
+    /// Dotted path, e.g. `robots[1].xi0_mps`.
+    pub field: String,
+    /// The value found.
+    pub value: String,
+    /// What is allowed instead, and how to fix it.
+    pub allowed: String,
+}
+
+impl fmt::Display for FieldError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "`{}` = {}: allowed is {}",
+            self.field, self.value, self.allowed
+        )
+    }
+}
+
+/// Why a scenario cannot run.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ScenarioError {
+    /// The TOML text does not parse.
+    #[error("the scenario is not valid TOML: {0}")]
+    Toml(String),
+    /// A field is unknown, missing or of the wrong type.
+    #[error("scenario field `{path}`: {message}")]
+    Field {
+        /// Dotted path of the field (`.` for the top level).
+        path: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// Values out of range or inconsistent.
+    #[error("the scenario is invalid:\n{}", .0.iter().map(|e| format!("  - {e}")).collect::<Vec<_>>().join("\n"))]
+    Invalid(Vec<FieldError>),
+    /// No preset of this name.
+    #[error("unknown preset {0:?}; the presets are: {list}", list = PRESETS.join(", "))]
+    UnknownPreset(String),
+    /// A `--set` argument that cannot be applied.
+    #[error("--set {arg}: {reason}")]
+    BadSet {
+        /// The argument as given.
+        arg: String,
+        /// Why it cannot be applied.
+        reason: String,
+    },
+    /// The scenario could not be written as TOML.
+    #[error("cannot write the scenario as TOML: {0}")]
+    Serialize(String),
+}
+
+/// Parses TOML text into a tree.
+pub fn parse_toml(text: &str) -> Result<toml::Value, ScenarioError> {
+    text.parse::<toml::Table>()
+        .map(toml::Value::Table)
+        .map_err(|e| ScenarioError::Toml(e.to_string()))
+}
+
+/// Applies one `dotted.key=value` override to a scenario tree. Path segments are table keys
+/// or array indices (`robots.1.theta_rad`); the value is read as TOML (`0.5`, `"chain"`,
+/// `[0.1, 0.2]`, `true`) and, failing that, as a string (`--set topology.kind=chain`).
+pub fn apply_set(tree: &mut toml::Value, arg: &str) -> Result<(), ScenarioError> {
+    let bad = |reason: String| ScenarioError::BadSet {
+        arg: arg.to_string(),
+        reason,
+    };
+    let (path, raw) = arg
+        .split_once('=')
+        .ok_or_else(|| bad("expected dotted.key=value, e.g. --set link.period_s=0.05".into()))?;
+    let path = path.trim();
+    if path.is_empty() {
+        return Err(bad("the key is empty".into()));
+    }
+    let value = match format!("v = {raw}").parse::<toml::Table>() {
+        Ok(mut t) => t
+            .remove("v")
+            .unwrap_or_else(|| toml::Value::String(raw.to_string())),
+        Err(_) => toml::Value::String(raw.trim().to_string()),
+    };
+    let segments: Vec<&str> = path.split('.').collect();
+    let mut node = tree;
+    let mut walked = String::new();
+    for (k, seg) in segments.iter().enumerate() {
+        let last = k + 1 == segments.len();
+        let here = if walked.is_empty() {
+            seg.to_string()
+        } else {
+            format!("{walked}.{seg}")
+        };
+        node = match node {
+            toml::Value::Table(t) => {
+                if last {
+                    t.insert(seg.to_string(), value);
+                    return Ok(());
+                }
+                t.entry(seg.to_string())
+                    .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            }
+            toml::Value::Array(a) => {
+                let idx: usize = seg.parse().map_err(|_| {
+                    bad(format!(
+                        "`{walked}` is a list; use a number to index it, e.g. {walked}.0"
+                    ))
+                })?;
+                let len = a.len();
+                let slot = a.get_mut(idx).ok_or_else(|| {
+                    bad(format!(
+                        "`{walked}` has {len} entries (0..{len}); index {idx} does not exist"
+                    ))
+                })?;
+                if last {
+                    *slot = value;
+                    return Ok(());
+                }
+                slot
+            }
+            _ => {
+                return Err(bad(format!(
+                    "`{walked}` is a value, not a table; `{here}` cannot be set"
+                )))
+            }
+        };
+        walked = here;
+    }
+    Ok(())
+}
+
+/// Where a scenario comes from.
+#[derive(Clone, Debug)]
+pub enum Source {
+    /// A built-in preset by name.
+    Preset(String),
+    /// TOML text (with a label for messages, usually the path).
+    Toml {
+        /// The text.
+        text: String,
+    },
+}
+
+/// Builds a validated scenario from a source and `--set` overrides.
+pub fn resolve(source: &Source, sets: &[String]) -> Result<Scenario, ScenarioError> {
+    let mut tree = match source {
+        Source::Preset(name) => Scenario::preset(name)?.to_value()?,
+        Source::Toml { text } => parse_toml(text)?,
+    };
+    for s in sets {
+        apply_set(&mut tree, s)?;
+    }
+    let sc = Scenario::from_value(tree)?;
+    sc.validate()?;
+    Ok(sc)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn invalid_fields(r: Result<Scenario, ScenarioError>) -> Vec<FieldError> {
+        match r {
+            Err(ScenarioError::Invalid(v)) => v,
+            other => panic!("expected Invalid, got {other:?}"),
+        }
+    }
+
+    fn with(sets: &[&str]) -> Result<Scenario, ScenarioError> {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        resolve(&Source::Preset("paper".into()), &sets)
+    }
+
+    #[test]
+    fn paper_preset_is_valid_and_round_trips_through_toml() {
+        let p = Scenario::paper();
+        p.validate().unwrap();
+        assert_eq!(Scenario::from_toml(&p.to_toml().unwrap()).unwrap(), p);
+    }
+
+    #[test]
+    fn paper_preset_equals_the_shipped_file() {
+        let text = include_str!("../../../scenarios/paper.toml");
+        assert_eq!(Scenario::from_toml(text).unwrap(), Scenario::paper());
+    }
+
+    #[test]
+    fn set_overrides_nested_fields_and_list_entries() {
+        let s = with(&[
+            "link.period_s=0.05",
+            "robots.1.theta_rad=3.0",
+            "follower.mode=feedforward",
+            "gains.follower.lambda1=4",
+        ])
+        .unwrap();
+        assert_eq!(s.link.period_s, 0.05);
+        assert_eq!(s.robots[1].theta_rad, 3.0);
+        assert_eq!(s.follower.mode, ControlMode::Feedforward);
+        assert_eq!(s.gains.follower.lambda1, 4.0);
+    }
+
+    #[test]
+    fn set_errors_say_what_is_wrong() {
+        let e = with(&["robots.7.x_m=1"]).unwrap_err().to_string();
+        assert!(e.contains("2 entries"), "{e}");
+        let e = with(&["duration_s.x=1"]).unwrap_err().to_string();
+        assert!(e.contains("not a table"), "{e}");
+        let e = with(&["no_equals"]).unwrap_err().to_string();
+        assert!(e.contains("dotted.key=value"), "{e}");
+        let e = with(&["link.perod_s=0.1"]).unwrap_err().to_string();
+        assert!(e.contains("link") && e.contains("perod_s"), "{e}");
+        let e = with(&["duration_s=\"long\""]).unwrap_err().to_string();
+        assert!(e.contains("duration_s"), "{e}");
+    }
+
+    #[test]
+    fn zero_xi_is_refused() {
+        let f = invalid_fields(with(&["robots.1.xi0_mps=[0.0, 0.0]"]));
+        assert_eq!(f[0].field, "robots[1].xi0_mps");
+        assert!(f[0].allowed.contains("‖ξ(0)‖ ≠ 0"));
+    }
+
+    #[test]
+    fn gains_not_positive_definite_are_refused() {
+        let f = invalid_fields(with(&["gains.leader.lambda2=[[1.0, 0.0], [0.0, -2.0]]"]));
+        assert_eq!(f[0].field, "gains.leader");
+        assert!(f[0].allowed.contains("lambda2") && f[0].allowed.contains("positive definite"));
+        let f = invalid_fields(with(&["gains.follower.lambda1=-1"]));
+        assert_eq!(f[0].field, "gains.follower");
+    }
+
+    #[test]
+    fn period_must_be_a_multiple_of_the_step() {
+        let f = invalid_fields(with(&["link.period_s=0.0155"]));
+        assert_eq!(f[0].field, "link.period_s");
+        assert!(f[0].allowed.contains("multiple"));
+        assert!(with(&["link.period_s=0.001"]).is_ok());
+    }
+
+    #[test]
+    fn unknown_robot_in_an_edge_is_named() {
+        let f = invalid_fields(with(&[
+            "topology.kind=edges",
+            "topology.edges=[[\"follower\", \"ghost\"]]",
+        ]));
+        assert_eq!(f[0].field, "topology.edges[0][1]");
+        assert!(f[0].value.contains("ghost") && f[0].allowed.contains("leader, follower"));
+    }
+
+    #[test]
+    fn unreachable_follower_is_refused() {
+        let f = invalid_fields(with(&["topology.kind=edges", "topology.edges=[]"]));
+        assert_eq!(f[0].field, "topology");
+        assert!(f[0].allowed.contains("not reachable: follower"));
+    }
+
+    #[test]
+    fn slow_trajectory_is_refused() {
+        let f = invalid_fields(with(&["alpha_mps=0.5"]));
+        assert_eq!(f[0].field, "trajectory");
+        assert!(f[0].value.contains("m/s at t ="));
+    }
+
+    #[test]
+    fn non_finite_numbers_are_refused() {
+        let f = invalid_fields(with(&["robots.0.x_m=nan"]));
+        assert_eq!(f[0].field, "robots[0].x_m");
+        let f = invalid_fields(with(&["trajectory.amplitude_m=inf"]));
+        assert_eq!(f[0].field, "trajectory.amplitude_m");
+        let f = invalid_fields(with(&["duration_s=-inf"]));
+        assert!(f.iter().any(|e| e.field == "duration_s"));
+    }
+
+    #[test]
+    fn leader_count_and_ids_are_checked() {
+        let f = invalid_fields(with(&["robots.1.role=leader"]));
+        assert!(f
+            .iter()
+            .any(|e| e.field == "robots" && e.value == "2 leaders"));
+        let f = invalid_fields(with(&["robots.1.id=leader"]));
+        assert!(f.iter().any(|e| e.field == "robots[1].id"));
+    }
+
+    #[test]
+    fn missing_field_is_named() {
+        let mut tree = Scenario::paper().to_value().unwrap();
+        tree.as_table_mut().unwrap().remove("step_s");
+        let e = Scenario::from_value(tree).unwrap_err().to_string();
+        assert!(e.contains("step_s"), "{e}");
+    }
+}
