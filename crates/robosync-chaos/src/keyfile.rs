@@ -17,19 +17,60 @@ use alloc::string::{String, ToString};
 use crate::key::{ChaosKey, KeyError, MaskedComponent};
 use crate::map::{ChaosState, MapParams};
 
-/// The on-disk form of a key: flat, one TOML key per field.
-#[derive(serde::Serialize, serde::Deserialize)]
+/// The on-disk form of a key: flat, one TOML key per field. Public so that other formats
+/// (a scenario's `[link.key]` table) embed exactly the layout of a key file.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
-struct KeyFile {
-    b: f64,
-    c: f64,
-    eta: f64,
-    coupling: [[f64; 2]; 2],
-    x_a: [f64; 2],
-    x_b: [f64; 2],
+pub struct KeyFields {
+    /// Map parameter b.
+    pub b: f64,
+    /// Coupling strength c.
+    pub c: f64,
+    /// Bifurcation parameter η.
+    pub eta: f64,
+    /// Coupling matrix C, row-major.
+    pub coupling: [[f64; 2]; 2],
+    /// x_a(0).
+    pub x_a: [f64; 2],
+    /// x_b(0).
+    pub x_b: [f64; 2],
+    /// The state component used as keystream.
     #[serde(default)]
-    masked: MaskedComponent,
-    amplitude: f64,
+    pub masked: MaskedComponent,
+    /// Mask amplitude A.
+    pub amplitude: f64,
+}
+
+impl From<KeyFields> for ChaosKey {
+    fn from(f: KeyFields) -> Self {
+        ChaosKey {
+            params: MapParams {
+                b: f.b,
+                c: f.c,
+                eta: f.eta,
+                coupling: f.coupling,
+            },
+            initial: ChaosState([f.x_a[0], f.x_a[1], f.x_b[0], f.x_b[1]]),
+            masked: f.masked,
+            amplitude: f.amplitude,
+        }
+    }
+}
+
+impl From<&ChaosKey> for KeyFields {
+    fn from(k: &ChaosKey) -> Self {
+        let [xa1, xa2, xb1, xb2] = k.initial.0;
+        KeyFields {
+            b: k.params.b,
+            c: k.params.c,
+            eta: k.params.eta,
+            coupling: k.params.coupling,
+            x_a: [xa1, xa2],
+            x_b: [xb1, xb2],
+            masked: k.masked,
+            amplitude: k.amplitude,
+        }
+    }
 }
 
 /// Why a key file was refused.
@@ -54,20 +95,10 @@ pub enum KeyFileError {
 
 /// Parses and validates a TOML key file.
 pub fn load_key_toml(text: &str) -> Result<ChaosKey, KeyFileError> {
-    let f: KeyFile = toml::from_str(text).map_err(|e| KeyFileError::Parse {
+    let f: KeyFields = toml::from_str(text).map_err(|e| KeyFileError::Parse {
         message: e.to_string().trim_end().into(),
     })?;
-    let key = ChaosKey {
-        params: MapParams {
-            b: f.b,
-            c: f.c,
-            eta: f.eta,
-            coupling: f.coupling,
-        },
-        initial: ChaosState([f.x_a[0], f.x_a[1], f.x_b[0], f.x_b[1]]),
-        masked: f.masked,
-        amplitude: f.amplitude,
-    };
+    let key = ChaosKey::from(f);
     key.validate()?;
     Ok(key)
 }

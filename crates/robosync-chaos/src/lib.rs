@@ -69,7 +69,7 @@ pub use key::{
     ChaosKey, KeyError, MaskedComponent, DIVERGENCE_BOUND, VALIDATION_WARMUP_ITERATIONS,
 };
 #[cfg(feature = "keyfile")]
-pub use keyfile::{key_to_toml, load_key_toml, KeyFileError};
+pub use keyfile::{key_to_toml, load_key_toml, KeyFields, KeyFileError};
 pub use keystream::{Keystream, KeystreamError};
 pub use map::{jacobian, step, ChaosState, MapParams};
 pub use mask::{MaskVariant, Masker, DEFAULT_CACHE_FRAMES};

@@ -93,10 +93,8 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
         );
     } else {
         print!("{}", human_summary(&scenario, &output, wall));
-        println!(
-            "wrote {}/ (summary.json, timeseries.csv, states/paths/errors .png .svg)",
-            dir.display()
-        );
+        let files = robosync_sim::record::run_files(&scenario).join(", ");
+        println!("wrote {}/ ({files})", dir.display());
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -11,6 +11,7 @@
 //! `‖p_i(t) − p_ref,i(t)‖` with `p_ref,i` built from the *current true* states of the robots
 //! it listens to, not from its received copies.
 
+use crate::link::{CipherTrace, LinkStats, SimLink};
 use crate::metrics::{ErrorAccumulator, ErrorMetrics};
 use crate::scenario::{Role, Scenario, ScenarioError};
 use robosync_core::controller::{control, rk4_step, Reference, TrackingState};
@@ -63,15 +64,6 @@ pub struct Events {
     pub wheel_limited_steps: u64,
 }
 
-/// Statistics of the link.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
-pub struct LinkStats {
-    /// Frames broadcast (one per sending robot per period).
-    pub frames_sent: u64,
-    /// Frames received (one per listening edge per frame).
-    pub frames_received: u64,
-}
-
 /// Metrics of one robot.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct RobotMetrics {
@@ -95,6 +87,8 @@ pub struct RunOutput {
     pub events: Events,
     /// Link statistics.
     pub link: LinkStats,
+    /// The leader's x plain, encrypted, decrypted and with a wrong key, per frame.
+    pub cipher_trace: CipherTrace,
     /// Integration steps taken.
     pub steps: u64,
 }
@@ -108,6 +102,28 @@ struct Broadcast {
 }
 
 impl Broadcast {
+    fn to_values(self, out: &mut [f64]) {
+        let v = [self.position, self.velocity, self.acceleration];
+        for (k, slot) in out.iter_mut().enumerate() {
+            *slot = if k % 2 == 0 { v[k / 2].x } else { v[k / 2].y };
+        }
+    }
+
+    fn from_values(v: &[f64]) -> Self {
+        let at = |k: usize| {
+            if k + 1 < v.len() {
+                Vec2::new(v[k], v[k + 1])
+            } else {
+                Vec2::ZERO
+            }
+        };
+        Broadcast {
+            position: at(0),
+            velocity: at(2),
+            acceleration: at(4),
+        }
+    }
+
     fn as_reference(&self) -> Reference {
         Reference {
             position: self.position,
@@ -182,8 +198,27 @@ pub fn run(
         robots: vec![RobotSeries::default(); robots.len()],
     };
     let mut events = Events::default();
-    let mut link = LinkStats::default();
-    let mut frame = vec![Broadcast::default(); robots.len()];
+    // Position and velocity; the sender's ξ̇ too in feed-forward mode (every value is masked).
+    let values = if ff { 6 } else { 4 };
+    let mut link = SimLink::new(scenario, &graph, values);
+    let mut plain = vec![0.0; robots.len() * values];
+    let mut wire = vec![0.0; robots.len() * values];
+    let mut decoded = vec![0.0; values];
+    let mut trace = CipherTrace::default();
+    let first_listener_edge = (0..robots.len())
+        .scan(0usize, |base, i| {
+            let b = *base;
+            *base += graph.in_degree(i);
+            Some(
+                graph
+                    .in_neighbors(i)
+                    .iter()
+                    .position(|&j| j == leader)
+                    .map(|k| b + k),
+            )
+        })
+        .flatten()
+        .next();
 
     let offset_of = |robots: &[Robot], j: usize| Offset {
         position: robots[j].offset,
@@ -239,8 +274,9 @@ pub fn run(
     for step in 0..n_steps {
         let t = step as f64 * dt;
         if step % per_frame == 0 {
+            let k_frame = (step / per_frame) as u64;
             // Phase 1: every sender samples its state (ξ̇ from the references in force before
-            // this frame arrives); phase 2: every receiver takes the new frames.
+            // this frame arrives) and puts it on the wire; phase 2: every receiver decodes.
             for &j in &senders {
                 let r = &robots[j];
                 let reference = held_reference(&robots, j, t);
@@ -252,17 +288,45 @@ pub fn run(
                     &reference,
                     r.last_rd,
                 );
-                frame[j] = Broadcast {
+                let b = Broadcast {
                     position: r.state.position,
                     velocity: r.state.heading.vector() * c.twist.linear_mps,
                     acceleration: c.xi_dot,
                 };
+                let slot = j * values..(j + 1) * values;
+                b.to_values(&mut plain[slot.clone()]);
+                wire[slot.clone()].copy_from_slice(&plain[slot.clone()]);
+                if link.encode(j, k_frame, &mut wire[slot.clone()]).is_err() {
+                    // A non-finite state cannot be masked: the receivers keep their copies.
+                    wire[slot].fill(f64::NAN);
+                }
             }
-            link.frames_sent += senders.len() as u64;
+            let mut edge = 0;
             for (i, robot) in robots.iter_mut().enumerate() {
                 for (k, &j) in graph.in_neighbors(i).iter().enumerate() {
-                    robot.held[k] = frame[j];
-                    link.frames_received += 1;
+                    let slot = j * values..(j + 1) * values;
+                    if link.decode(
+                        edge,
+                        k_frame,
+                        &wire[slot.clone()],
+                        &plain[slot],
+                        &mut decoded,
+                    ) {
+                        robot.held[k] = Broadcast::from_values(&decoded);
+                    }
+                    if Some(edge) == first_listener_edge {
+                        let lw = &wire[leader * values..(leader + 1) * values];
+                        trace.t_s.push(t);
+                        trace.plain_x_m.push(plain[leader * values]);
+                        trace.encrypted_x_m.push(lw[0]);
+                        trace.decrypted_x_m.push(decoded[0]);
+                        let w = link
+                            .eavesdrop_wrong_key(k_frame, lw)
+                            .map(|v| v[0])
+                            .unwrap_or(f64::NAN);
+                        trace.wrong_key_x_m.push(w);
+                    }
+                    edge += 1;
                 }
             }
         }
@@ -336,7 +400,8 @@ pub fn run(
         metrics,
         timeseries: ts,
         events,
-        link,
+        link: link.stats,
+        cipher_trace: trace,
         steps: n_steps as u64,
     })
 }

@@ -8,11 +8,14 @@
 //! * [`scenario`]: the scenario schema, presets, `--set dotted.key=value` overrides and
 //!   validation with messages that name the field, the value and what is allowed.
 //! * [`engine`]: the closed-loop simulation.
+//! * [`link`]: what senders put on the wire (plain or the paper's chaotic mask) and what
+//!   receivers recover.
 //! * [`metrics`]: per-robot error statistics.
 //! * [`record`]: `summary.json`, `timeseries.csv` and the figures of a run folder.
 #![deny(missing_docs)]
 
 pub mod engine;
+pub mod link;
 pub mod metrics;
 pub mod record;
 pub mod scenario;

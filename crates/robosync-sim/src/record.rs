@@ -5,7 +5,7 @@
 //! none — never a half-written one.
 
 use crate::engine::{RobotMetrics, RunOutput};
-use crate::scenario::{Role, Scenario};
+use crate::scenario::{Cipher, Role, Scenario};
 use robosync_plot::{palette, Figure, Panel, PlotError, Rgb, Series};
 use serde_json::{json, Map, Value};
 use std::fs;
@@ -48,7 +48,7 @@ fn io_err(action: &'static str, path: &Path) -> impl FnOnce(io::Error) -> Record
     }
 }
 
-/// The files a run folder contains, relative to it.
+/// The files every run folder contains, relative to it.
 pub const RUN_FILES: &[&str] = &[
     "summary.json",
     "timeseries.csv",
@@ -59,6 +59,18 @@ pub const RUN_FILES: &[&str] = &[
     "errors.png",
     "errors.svg",
 ];
+
+/// The files a run with `link.cipher = "chaos"` adds.
+pub const CIPHER_FILES: &[&str] = &["cipher.png", "cipher.svg"];
+
+/// The files of this run's folder.
+pub fn run_files(scenario: &Scenario) -> Vec<&'static str> {
+    let mut v = RUN_FILES.to_vec();
+    if scenario.link.cipher == Cipher::Chaos {
+        v.extend_from_slice(CIPHER_FILES);
+    }
+    v
+}
 
 /// The contents of `summary.json`.
 pub fn summary(scenario: &Scenario, out: &RunOutput, wall_time_s: f64) -> Value {
@@ -74,7 +86,7 @@ pub fn summary(scenario: &Scenario, out: &RunOutput, wall_time_s: f64) -> Value 
         "events": out.events,
         "link": out.link,
         "wall_time_s": wall_time_s,
-        "files": RUN_FILES,
+        "files": run_files(scenario),
     })
 }
 
@@ -269,7 +281,7 @@ pub fn figures(scenario: &Scenario, out: &RunOutput) -> Vec<(&'static str, Figur
         err_log = err_log.with_series(Series::line(what, zip(t, &s.error_m), c));
     }
     let title = |what: &str| format!("{what} — scenario {}", scenario.name);
-    vec![
+    let mut figs = vec![
         (
             "states",
             Figure::new(title("Robot states versus time"))
@@ -293,7 +305,70 @@ pub fn figures(scenario: &Scenario, out: &RunOutput) -> Vec<(&'static str, Figur
                 .with_columns(1)
                 .with_size_px(1600, 1400),
         ),
-    ]
+    ];
+    if scenario.link.cipher == Cipher::Chaos {
+        figs.push(("cipher", cipher_figure(scenario, out)));
+    }
+    figs
+}
+
+/// The seed's Fig. 7: the leader's x as measured, as sent (masked), as decrypted by the
+/// follower, and as decrypted with a key whose x_a1(0) is off by `link.wrong_key_relative`.
+pub fn cipher_figure(scenario: &Scenario, out: &RunOutput) -> Figure {
+    let c = &out.cipher_trace;
+    let t = &c.t_s;
+    let a = scenario.link.key.amplitude;
+    let plain = Panel::new("Leader x: plain and decrypted", "t [s]", "x [m]")
+        .with_series(
+            Series::line("plain x", zip(t, &c.plain_x_m), palette::LEADER).with_width_px(6),
+        )
+        .with_series(Series::dashed(
+            "decrypted (right key)",
+            zip(t, &c.decrypted_x_m),
+            palette::FOLLOWER,
+        ));
+    let enc = Panel::new(
+        format!("On the wire: x + A·s(k), A = {a}"),
+        "t [s]",
+        "sent value [m]",
+    )
+    .with_series(
+        Series::line("encrypted x", zip(t, &c.encrypted_x_m), palette::GREY).with_width_px(1),
+    );
+    let wrong = Panel::new(
+        format!(
+            "Decrypted with a wrong key: x_a1(0)·(1 + {:e})",
+            scenario.link.wrong_key_relative
+        ),
+        "t [s]",
+        "recovered x [m]",
+    )
+    .with_series(Series::line(
+        "plain x",
+        zip(t, &c.plain_x_m),
+        palette::LEADER,
+    ))
+    .with_series(
+        Series::line(
+            "decrypted, wrong key",
+            zip(t, &c.wrong_key_x_m),
+            palette::follower(2),
+        )
+        .with_width_px(1),
+    );
+    let masking = match scenario.link.masking {
+        robosync_chaos::MaskVariant::PerSample => "per_sample",
+        robosync_chaos::MaskVariant::PerValue => "per_value",
+    };
+    Figure::new(format!(
+        "Leader's x under the chaotic mask ({masking}) — {}",
+        scenario.name
+    ))
+    .with_panel(plain)
+    .with_panel(enc)
+    .with_panel(wrong)
+    .with_columns(1)
+    .with_size_px(1600, 1800)
 }
 
 /// A short human summary of a run for the terminal.
@@ -325,6 +400,18 @@ pub fn human_summary(scenario: &Scenario, out: &RunOutput, wall_time_s: f64) -> 
             m.errors.error_final_m,
             m.errors.error_max_after_settle_m
         ));
+    }
+    if out.link.cipher == Cipher::Chaos {
+        s.push_str(&format!(
+            "  link: {} frames masked with the hyperchaotic map, largest decryption error {:.3e}\n",
+            out.link.frames_sent, out.link.max_decryption_error
+        ));
+        if out.link.max_wrong_key_error > 0.0 {
+            s.push_str(&format!(
+                "  link: a follower with a wrong key decrypted values off by up to {:.3e}\n",
+                out.link.max_wrong_key_error
+            ));
+        }
     }
     if out.events.singular_steps > 0 {
         s.push_str(&format!(

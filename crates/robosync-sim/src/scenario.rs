@@ -6,6 +6,7 @@
 //! (every problem is reported with the field, the value and what is allowed). The built-in
 //! `paper` preset ([`Scenario::paper`]) is identical to `scenarios/paper.toml`.
 
+use robosync_chaos::{ChaosKey, KeyFields, MaskVariant, DEFAULT_CACHE_FRAMES};
 use robosync_core::graph::Digraph;
 use robosync_core::trajectory::{check_speed, TrajectoryKind};
 use robosync_core::{ControlMode, Gains, Vec2};
@@ -44,6 +45,10 @@ pub struct RobotConfig {
     /// Gains for this robot only (default: `gains.leader` or `gains.follower`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gains: Option<Gains>,
+    /// Give this follower a wrong chaos key: its x_a1(0) is multiplied by (1 + this). It
+    /// then controls with what it decrypts, so a user sees what a wrong key receives.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wrong_key_relative: Option<f64>,
 }
 
 /// The differential-drive base shared by all robots.
@@ -105,12 +110,58 @@ pub struct Topology {
     pub edges: Vec<[String; 2]>,
 }
 
+/// How frames are protected in the simulation.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Cipher {
+    /// Values are sent as they are.
+    #[default]
+    None,
+    /// The paper's additive hyperchaotic mask (DESIGN §2): `x̃ = x + A·s(k)`, k = frame number.
+    Chaos,
+}
+
+fn default_cache_frames() -> usize {
+    DEFAULT_CACHE_FRAMES
+}
+
+fn default_wrong_key_relative() -> f64 {
+    1e-6
+}
+
+fn paper_key_fields() -> KeyFields {
+    KeyFields::from(&ChaosKey::paper())
+}
+
 /// The link between robots.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LinkConfig {
     /// Time between frames, s; a whole multiple of `step_s`. Receivers hold the last frame.
     pub period_s: f64,
+    /// `none` or `chaos` (the paper's mask).
+    #[serde(default)]
+    pub cipher: Cipher,
+    /// `per_sample` (the seed's: one chaotic sample masks every value of a frame) or
+    /// `per_value` (a fresh iterate for each value).
+    #[serde(default)]
+    pub masking: MaskVariant,
+    /// Earlier keystream frames a receiver keeps for late frames.
+    #[serde(default = "default_cache_frames")]
+    pub cache_frames: usize,
+    /// Relative error of x_a1(0) for the "wrong key" trace of the cipher figure.
+    #[serde(default = "default_wrong_key_relative")]
+    pub wrong_key_relative: f64,
+    /// The shared chaos key, in the layout of a key file (default: the paper key).
+    #[serde(default = "paper_key_fields")]
+    pub key: KeyFields,
+}
+
+impl LinkConfig {
+    /// The chaos key of this link.
+    pub fn chaos_key(&self) -> ChaosKey {
+        ChaosKey::from(self.key)
+    }
 }
 
 /// Metric settings.
@@ -181,6 +232,7 @@ impl Scenario {
             xi0_mps: [0.1, 0.1],
             offset_m: [0.0, 0.0],
             gains: None,
+            wrong_key_relative: None,
         };
         Scenario {
             name: "paper".into(),
@@ -207,7 +259,14 @@ impl Scenario {
                 kind: TopologyKind::Star,
                 edges: vec![],
             },
-            link: LinkConfig { period_s: 0.02 },
+            link: LinkConfig {
+                period_s: 0.02,
+                cipher: Cipher::Chaos,
+                masking: MaskVariant::PerSample,
+                cache_frames: DEFAULT_CACHE_FRAMES,
+                wrong_key_relative: 1e-6,
+                key: paper_key_fields(),
+            },
             metrics: MetricsConfig { settle_s: 10.0 },
             output: OutputConfig {
                 record_period_s: 0.01,
@@ -418,6 +477,26 @@ impl Scenario {
                 "a time in [0, duration_s] seconds",
             );
         }
+        if self.link.cipher == Cipher::Chaos {
+            if let Err(e) = self.link.chaos_key().validate() {
+                push("link.key", format!("{:?}", self.link.key), &e.to_string());
+            }
+            if self.link.cache_frames == 0 {
+                push(
+                    "link.cache_frames",
+                    "0".into(),
+                    "at least 1 frame (default 64)",
+                );
+            }
+        }
+        let wk = self.link.wrong_key_relative;
+        if !(wk.is_finite() && wk != 0.0) {
+            push(
+                "link.wrong_key_relative",
+                fmt_f(wk),
+                "a finite, non-zero relative error, e.g. 1e-6",
+            );
+        }
         let m = &self.robot_model;
         if !positive(m.wheel_radius_m) {
             push(
@@ -515,6 +594,18 @@ impl Scenario {
             if let Some(g) = &r.gains {
                 if let Err(e) = g.validate() {
                     push(&at("gains"), format!("{g:?}"), &e.to_string());
+                }
+            }
+            if let Some(w) = r.wrong_key_relative {
+                if !(w.is_finite() && w != 0.0)
+                    || r.role == Role::Leader
+                    || self.link.cipher != Cipher::Chaos
+                {
+                    push(
+                        &at("wrong_key_relative"),
+                        fmt_f(w),
+                        "a finite, non-zero relative error on a follower, with link.cipher = \"chaos\"; remove it otherwise",
+                    );
                 }
             }
         }
