@@ -11,7 +11,7 @@
 //! `‖p_i(t) − p_ref,i(t)‖` with `p_ref,i` built from the *current true* states of the robots
 //! it listens to, not from its received copies.
 
-use crate::link::{CipherTrace, LinkStats, SimLink};
+use crate::link::{CipherTrace, LinkStats, SimNetwork};
 use crate::metrics::{ErrorAccumulator, ErrorMetrics};
 use crate::scenario::{Role, Scenario, ScenarioError};
 use robosync_core::controller::{control, rk4_step, Reference, TrackingState};
@@ -19,6 +19,7 @@ use robosync_core::formation::{neighbor_reference, Offset};
 use robosync_core::graph::Digraph;
 use robosync_core::trajectory::Trajectory;
 use robosync_core::{ControlMode, DiffDrive, Gains, Heading, Vec2};
+use robosync_link::LeaderState;
 use serde::Serialize;
 
 /// Recorded signals of one robot, one entry per recorded instant.
@@ -102,25 +103,11 @@ struct Broadcast {
 }
 
 impl Broadcast {
-    fn to_values(self, out: &mut [f64]) {
-        let v = [self.position, self.velocity, self.acceleration];
-        for (k, slot) in out.iter_mut().enumerate() {
-            *slot = if k % 2 == 0 { v[k / 2].x } else { v[k / 2].y };
-        }
-    }
-
-    fn from_values(v: &[f64]) -> Self {
-        let at = |k: usize| {
-            if k + 1 < v.len() {
-                Vec2::new(v[k], v[k + 1])
-            } else {
-                Vec2::ZERO
-            }
-        };
+    fn from_state(s: &LeaderState) -> Self {
         Broadcast {
-            position: at(0),
-            velocity: at(2),
-            acceleration: at(4),
+            position: Vec2::from(s.position),
+            velocity: Vec2::from(s.velocity),
+            acceleration: s.acceleration.map(Vec2::from).unwrap_or(Vec2::ZERO),
         }
     }
 
@@ -193,32 +180,26 @@ pub fn run(
     let senders: Vec<usize> = (0..robots.len())
         .filter(|&j| graph.out_degree(j) > 0)
         .collect();
+    let mut outgoing = vec![
+        LeaderState {
+            position: [0.0; 2],
+            velocity: [0.0; 2],
+            acceleration: None
+        };
+        robots.len()
+    ];
     let mut ts = Timeseries {
         t_s: Vec::with_capacity(n_steps / per_record + 1),
         robots: vec![RobotSeries::default(); robots.len()],
     };
     let mut events = Events::default();
-    // Position and velocity; the sender's ξ̇ too in feed-forward mode (every value is masked).
-    let values = if ff { 6 } else { 4 };
-    let mut link = SimLink::new(scenario, &graph, values);
-    let mut plain = vec![0.0; robots.len() * values];
-    let mut wire = vec![0.0; robots.len() * values];
-    let mut decoded = vec![0.0; values];
-    let mut trace = CipherTrace::default();
-    let first_listener_edge = (0..robots.len())
-        .scan(0usize, |base, i| {
-            let b = *base;
-            *base += graph.in_degree(i);
-            Some(
-                graph
-                    .in_neighbors(i)
-                    .iter()
-                    .position(|&j| j == leader)
-                    .map(|k| b + k),
-            )
-        })
-        .flatten()
-        .next();
+    let mut net = SimNetwork::new(scenario, &graph).map_err(|e| {
+        ScenarioError::Invalid(vec![crate::scenario::FieldError {
+            field: "link".into(),
+            value: format!("{:?}", scenario.link.cipher),
+            allowed: e.to_string(),
+        }])
+    })?;
 
     let offset_of = |robots: &[Robot], j: usize| Offset {
         position: robots[j].offset,
@@ -275,8 +256,8 @@ pub fn run(
         let t = step as f64 * dt;
         if step % per_frame == 0 {
             let k_frame = (step / per_frame) as u64;
-            // Phase 1: every sender samples its state (ξ̇ from the references in force before
-            // this frame arrives) and puts it on the wire; phase 2: every receiver decodes.
+            // Every sender samples its state (ξ̇ from the references in force before this
+            // frame arrives) and seals it on each of its links.
             for &j in &senders {
                 let r = &robots[j];
                 let reference = held_reference(&robots, j, t);
@@ -288,46 +269,28 @@ pub fn run(
                     &reference,
                     r.last_rd,
                 );
-                let b = Broadcast {
-                    position: r.state.position,
-                    velocity: r.state.heading.vector() * c.twist.linear_mps,
-                    acceleration: c.xi_dot,
+                let velocity = r.state.heading.vector() * c.twist.linear_mps;
+                outgoing[j] = LeaderState {
+                    position: r.state.position.to_array(),
+                    velocity: velocity.to_array(),
+                    acceleration: ff.then(|| c.xi_dot.to_array()),
                 };
-                let slot = j * values..(j + 1) * values;
-                b.to_values(&mut plain[slot.clone()]);
-                wire[slot.clone()].copy_from_slice(&plain[slot.clone()]);
-                if link.encode(j, k_frame, &mut wire[slot.clone()]).is_err() {
-                    // A non-finite state cannot be masked: the receivers keep their copies.
-                    wire[slot].fill(f64::NAN);
-                }
+                net.record_plain(j, k_frame, outgoing[j].to_values().0);
             }
             let mut edge = 0;
-            for (i, robot) in robots.iter_mut().enumerate() {
-                for (k, &j) in graph.in_neighbors(i).iter().enumerate() {
-                    let slot = j * values..(j + 1) * values;
-                    if link.decode(
-                        edge,
-                        k_frame,
-                        &wire[slot.clone()],
-                        &plain[slot],
-                        &mut decoded,
-                    ) {
-                        robot.held[k] = Broadcast::from_values(&decoded);
-                    }
-                    if Some(edge) == first_listener_edge {
-                        let lw = &wire[leader * values..(leader + 1) * values];
-                        trace.t_s.push(t);
-                        trace.plain_x_m.push(plain[leader * values]);
-                        trace.encrypted_x_m.push(lw[0]);
-                        trace.decrypted_x_m.push(decoded[0]);
-                        let w = link
-                            .eavesdrop_wrong_key(k_frame, lw)
-                            .map(|v| v[0])
-                            .unwrap_or(f64::NAN);
-                        trace.wrong_key_x_m.push(w);
-                    }
+            for i in 0..robots.len() {
+                for &j in graph.in_neighbors(i) {
+                    net.send(edge, &outgoing[j], t);
                     edge += 1;
                 }
+            }
+        }
+        // Every receiver opens what has arrived by now and holds the last state it accepted.
+        let mut edge = 0;
+        for robot in robots.iter_mut() {
+            for k in 0..robot.held.len() {
+                net.receive(edge, t, |s| robot.held[k] = Broadcast::from_state(s));
+                edge += 1;
             }
         }
         let record = step % per_record == 0;
@@ -386,6 +349,7 @@ pub fn run(
         }
     }
     progress(n_steps as u64, n_steps as u64);
+    net.finish();
     let metrics = scenario
         .robots
         .iter()
@@ -400,8 +364,8 @@ pub fn run(
         metrics,
         timeseries: ts,
         events,
-        link: link.stats,
-        cipher_trace: trace,
+        link: net.stats,
+        cipher_trace: net.trace,
         steps: n_steps as u64,
     })
 }

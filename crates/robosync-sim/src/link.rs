@@ -1,16 +1,24 @@
-//! The simulated link: what each sender puts on the wire and what each receiver recovers.
+//! The simulated network: every listening edge is a real robosync link (the versioned frame
+//! format of `robosync-link`, in the edge's channel mode) behind a seeded channel model.
 //!
-//! With `link.cipher = "chaos"` every sender masks each frame with its own keystream
-//! (index = the sender's frame number) and every listening edge unmasks it with its own copy
-//! of the key — the receiver's copy, which is wrong when a follower is given a wrong key.
+//! Each period every sender seals its state once per listening edge (per-link keys in the
+//! AEAD modes; the chaos keystream index is the sequence number), the frame goes through the
+//! edge's [`ChannelModel`] (loss, delay, duplication, reordering), and the receiver opens
+//! whatever arrives — authenticating, replay-checking and unmasking as its mode says — and
+//! holds the last state it accepted.
 
 use crate::scenario::{Cipher, Scenario};
-use robosync_chaos::{ChaosKey, KeystreamError, Masker};
+use robosync_chaos::ChaosKey;
 use robosync_core::graph::Digraph;
+use robosync_link::channel::ChannelModel;
+use robosync_link::{
+    ChaosMask, LeaderState, LinkConfig, LinkSecret, NodeId, PresharedKey, Receiver, Sender,
+};
 use serde::Serialize;
+use std::collections::BTreeMap;
 
 /// The leader's x as plain, encrypted, decrypted and decrypted with a wrong key, per frame
-/// (the seed's Fig. 7).
+/// (the seed's Fig. 7), for links in `chaos` mode.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct CipherTrace {
     /// Frame times, s.
@@ -19,128 +27,267 @@ pub struct CipherTrace {
     pub plain_x_m: Vec<f64>,
     /// x as sent on the wire.
     pub encrypted_x_m: Vec<f64>,
-    /// x as the first listener with the right key recovered it, m.
+    /// x as the first listener with the right key recovered it (NaN when not accepted), m.
     pub decrypted_x_m: Vec<f64>,
     /// x as a receiver whose x_a1(0) is off by `link.wrong_key_relative` recovers it.
     pub wrong_key_x_m: Vec<f64>,
 }
 
-/// Counters of the link, reported in `summary.json`.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+/// Counters of the network, reported in `summary.json`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct LinkStats {
-    /// `none` or `chaos`.
-    pub cipher: Cipher,
-    /// Frames broadcast (one per sending robot per period).
+    /// Frames sealed (one per listening edge per period).
     pub frames_sent: u64,
-    /// Frames received (one per listening edge per frame).
-    pub frames_received: u64,
-    /// Frames a receiver could not decode (kept its previous copy).
-    pub frames_refused: u64,
-    /// Largest |x̂ − x| over every value received with the right key.
+    /// Frames the channel model dropped.
+    pub frames_lost: u64,
+    /// Extra copies the channel model made.
+    pub frames_duplicated: u64,
+    /// Frames handed to receivers (copies included).
+    pub frames_delivered: u64,
+    /// Frames receivers accepted.
+    pub frames_accepted: u64,
+    /// Frames receivers refused, by reason (`replay`, `authentication`, `too_old`, …).
+    pub frames_refused: BTreeMap<String, u64>,
+    /// Frames accepted more than once (must be 0: the replay window forbids it).
+    pub frames_accepted_twice: u64,
+    /// Largest |x̂ − x| over every value accepted with the right key.
     pub max_decryption_error: f64,
-    /// Largest |x̂ − x| over every value received with a wrong key (0 when no robot has one).
+    /// Largest |x̂ − x| over every value accepted with a wrong chaos key (0 when none).
     pub max_wrong_key_error: f64,
 }
 
-/// Per-sender encoders and per-edge decoders.
-pub struct SimLink {
-    tx: Vec<Option<Masker>>,
-    rx: Vec<Option<Masker>>,
-    rx_wrong: Vec<bool>,
-    eavesdropper: Option<Masker>,
-    /// Counters.
-    pub stats: LinkStats,
+struct Edge {
+    sender: usize,
+    tx: Sender,
+    rx: Receiver,
+    channel: ChannelModel<(u64, Vec<u8>)>,
+    wrong_key: bool,
+    accepted: Vec<u64>,
 }
 
-impl SimLink {
-    /// Builds the encoders of every sender and the decoders of every edge of `graph`
-    /// (edges in `in_neighbors` order, receiver by receiver), for frames of `values` values.
-    pub fn new(scenario: &Scenario, graph: &Digraph, values: usize) -> Self {
-        let n = graph.len();
-        let cipher = scenario.link.cipher;
-        let key = scenario.link.chaos_key();
+/// Every listening edge of a scenario's graph, in `in_neighbors` order receiver by receiver.
+pub struct SimNetwork {
+    edges: Vec<Edge>,
+    /// What each sender measured, per sequence number (for the decryption error).
+    history: Vec<Vec<[f64; 6]>>,
+    eavesdropper: Option<(usize, Receiver)>,
+    /// Counters.
+    pub stats: LinkStats,
+    /// Fig. 7 data.
+    pub trace: CipherTrace,
+}
+
+/// Why the network of a scenario could not be built.
+#[derive(Debug, thiserror::Error)]
+#[error("link {from} → {to}: {message}")]
+pub struct NetworkError {
+    /// Sender id.
+    pub from: String,
+    /// Receiver id.
+    pub to: String,
+    /// What failed.
+    pub message: String,
+}
+
+/// The simulation's pre-shared secret: derived from `channel.seed` (a simulation needs
+/// reproducible keys, not secret ones; real nodes load key files made by `robosync keygen`).
+fn sim_psk(seed: u64) -> PresharedKey {
+    let mut bytes = [0u8; 32];
+    let mut x = seed ^ 0x726f_626f_7379_6e63;
+    for chunk in bytes.chunks_mut(8) {
+        // splitmix64
+        x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = x;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        chunk.copy_from_slice(&(z ^ (z >> 31)).to_le_bytes());
+    }
+    PresharedKey::from_bytes(bytes)
+}
+
+fn secret(cipher: Cipher, mask: ChaosMask, psk: &PresharedKey) -> LinkSecret {
+    match cipher {
+        Cipher::None => LinkSecret::Plain,
+        Cipher::Chaos => LinkSecret::Chaos(mask),
+        Cipher::Aead => LinkSecret::Aead(psk.clone()),
+        Cipher::ChaosAead => LinkSecret::ChaosAead {
+            mask,
+            psk: psk.clone(),
+        },
+    }
+}
+
+impl SimNetwork {
+    /// Builds the sender, receiver and channel of every edge of `graph`.
+    pub fn new(scenario: &Scenario, graph: &Digraph) -> Result<Self, NetworkError> {
         let cfg = &scenario.link;
-        let masker = |k: &ChaosKey| Masker::new(k, cfg.masking, values, cfg.cache_frames);
-        let chaos = cipher == Cipher::Chaos;
-        let tx = (0..n)
-            .map(|j| (chaos && graph.out_degree(j) > 0).then(|| masker(&key)))
-            .collect();
-        let mut rx = Vec::with_capacity(graph.edge_count());
-        let mut rx_wrong = Vec::with_capacity(graph.edge_count());
-        for i in 0..n {
-            let wrong = scenario.robots[i].wrong_key_relative;
-            let k = wrong.map(|w| key.with_perturbed_xa1(w)).unwrap_or(key);
-            for _ in graph.in_neighbors(i) {
-                rx.push(chaos.then(|| masker(&k)));
-                rx_wrong.push(wrong.is_some());
+        let key = cfg.chaos_key();
+        let psk = sim_psk(scenario.channel.seed);
+        let params = scenario.channel.params();
+        let mask = |k: ChaosKey| ChaosMask {
+            key: k,
+            variant: cfg.masking,
+        };
+        let mut edges = Vec::with_capacity(graph.edge_count());
+        let mut eavesdropper = None;
+        let leader = scenario.leader_index();
+        for i in 0..graph.len() {
+            for &j in graph.in_neighbors(i) {
+                let (from, to) = (&scenario.robots[j].id, &scenario.robots[i].id);
+                let err = |message: String| NetworkError {
+                    from: from.clone(),
+                    to: to.clone(),
+                    message,
+                };
+                let cipher = scenario.cipher_of(j, i);
+                let mut lc = LinkConfig::new(NodeId(j as u32), NodeId(i as u32));
+                lc.replay_window = cfg.replay_window;
+                let wrong = scenario.robots[i].wrong_key_relative;
+                let rx_key = wrong.map(|w| key.with_perturbed_xa1(w)).unwrap_or(key);
+                let tx = Sender::new(lc, &secret(cipher, mask(key), &psk))
+                    .map_err(|e| err(e.to_string()))?;
+                let rx = Receiver::new(lc, &secret(cipher, mask(rx_key), &psk))
+                    .map_err(|e| err(e.to_string()))?;
+                let edge_seed = scenario.channel.seed
+                    ^ ((edges.len() as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+                let channel =
+                    ChannelModel::new(params, edge_seed).map_err(|e| err(e.to_string()))?;
+                if j == leader && eavesdropper.is_none() && cipher == Cipher::Chaos {
+                    let wrong_key = key.with_perturbed_xa1(cfg.wrong_key_relative);
+                    let ev = Receiver::new(lc, &LinkSecret::Chaos(mask(wrong_key)))
+                        .map_err(|e| err(e.to_string()))?;
+                    eavesdropper = Some((edges.len(), ev));
+                }
+                edges.push(Edge {
+                    sender: j,
+                    tx,
+                    rx,
+                    channel,
+                    wrong_key: wrong.is_some(),
+                    accepted: Vec::new(),
+                });
             }
         }
-        let eavesdropper = chaos.then(|| masker(&key.with_perturbed_xa1(cfg.wrong_key_relative)));
-        SimLink {
-            tx,
-            rx,
-            rx_wrong,
+        Ok(SimNetwork {
+            edges,
+            history: vec![Vec::new(); graph.len()],
             eavesdropper,
-            stats: LinkStats {
-                cipher,
-                ..Default::default()
-            },
+            stats: LinkStats::default(),
+            trace: CipherTrace::default(),
+        })
+    }
+
+    /// Number of edges.
+    pub fn len(&self) -> usize {
+        self.edges.len()
+    }
+
+    /// True when there is no edge.
+    pub fn is_empty(&self) -> bool {
+        self.edges.is_empty()
+    }
+
+    /// Records what `sender` measured for its frame `sequence`.
+    pub fn record_plain(&mut self, sender: usize, sequence: u64, values: [f64; 6]) {
+        let h = &mut self.history[sender];
+        if h.len() as u64 == sequence {
+            h.push(values);
         }
     }
 
-    /// Puts frame `frame` of `sender` on the wire: masks `values` in place.
-    pub fn encode(
-        &mut self,
-        sender: usize,
-        frame: u64,
-        values: &mut [f64],
-    ) -> Result<(), KeystreamError> {
+    /// Seals `state` on `edge` at time `t_s` and hands it to the channel.
+    pub fn send(&mut self, edge: usize, state: &LeaderState, t_s: f64) {
+        let e = &mut self.edges[edge];
+        let Some(seq) = e.tx.next_sequence() else {
+            return;
+        };
+        // Non-finite states are not sealed: the receivers keep their copies.
+        let Ok(bytes) = e.tx.seal(state, (t_s.max(0.0) * 1e9) as u64) else {
+            return;
+        };
         self.stats.frames_sent += 1;
-        match &mut self.tx[sender] {
-            Some(m) => m.mask(frame, values),
-            None => Ok(()),
+        if let Some((ev_edge, ev)) = &mut self.eavesdropper {
+            if *ev_edge == edge {
+                let plain_x = state.position[0];
+                let wire_x = robosync_link::frame::decode(&bytes)
+                    .ok()
+                    .and_then(|f| f.payload.get(..8).and_then(|b| b.try_into().ok()))
+                    .map(f64::from_le_bytes)
+                    .unwrap_or(f64::NAN);
+                let wrong = ev
+                    .open(&bytes)
+                    .map(|a| a.state.position[0])
+                    .unwrap_or(f64::NAN);
+                self.trace.t_s.push(t_s);
+                self.trace.plain_x_m.push(plain_x);
+                self.trace.encrypted_x_m.push(wire_x);
+                self.trace.wrong_key_x_m.push(wrong);
+                // Filled in when the right receiver opens frame `seq` (NaN if it never does).
+                self.trace.decrypted_x_m.push(f64::NAN);
+                debug_assert_eq!(self.trace.t_s.len() as u64, seq + 1);
+            }
+        }
+        e.channel.send(t_s, (seq, bytes));
+    }
+
+    /// Opens every frame that has arrived on `edge` by `now_s`; calls `accept` with each
+    /// accepted state, in arrival order.
+    pub fn receive(&mut self, edge: usize, now_s: f64, mut accept: impl FnMut(&LeaderState)) {
+        let traced = matches!(self.eavesdropper, Some((ev, _)) if ev == edge);
+        let e = &mut self.edges[edge];
+        while let Some(d) = e.channel.poll(now_s) {
+            self.stats.frames_delivered += 1;
+            let (seq, bytes) = d.frame;
+            match e.rx.open(&bytes) {
+                Ok(a) => {
+                    self.stats.frames_accepted += 1;
+                    if e.accepted.contains(&seq) {
+                        self.stats.frames_accepted_twice += 1;
+                    }
+                    e.accepted.push(seq);
+                    if e.accepted.len() > 4096 {
+                        e.accepted.drain(..2048);
+                    }
+                    let got = a.state.to_values().0;
+                    if let Some(sent) = self.history[e.sender].get(a.header.sequence as usize) {
+                        let err = got
+                            .iter()
+                            .zip(sent)
+                            .map(|(x, y)| (x - y).abs())
+                            .fold(0.0, f64::max);
+                        let slot = if e.wrong_key {
+                            &mut self.stats.max_wrong_key_error
+                        } else {
+                            &mut self.stats.max_decryption_error
+                        };
+                        *slot = slot.max(err);
+                    }
+                    if traced {
+                        if let Some(x) =
+                            self.trace.decrypted_x_m.get_mut(a.header.sequence as usize)
+                        {
+                            *x = a.state.position[0];
+                        }
+                    }
+                    accept(&a.state);
+                }
+                Err(r) => {
+                    *self
+                        .stats
+                        .frames_refused
+                        .entry(r.reason().as_str().to_string())
+                        .or_default() += 1;
+                }
+            }
         }
     }
 
-    /// Recovers frame `frame` on edge `edge` into `out` from `wire`; `plain` is what the
-    /// sender measured (for the decryption-error statistics). `false` when it is refused.
-    pub fn decode(
-        &mut self,
-        edge: usize,
-        frame: u64,
-        wire: &[f64],
-        plain: &[f64],
-        out: &mut [f64],
-    ) -> bool {
-        self.stats.frames_received += 1;
-        out.copy_from_slice(wire);
-        let ok = match &mut self.rx[edge] {
-            Some(m) => m.unmask(frame, out).is_ok(),
-            None => true,
-        };
-        if !ok || out.iter().any(|v| !v.is_finite()) {
-            self.stats.frames_refused += 1;
-            return false;
+    /// Adds the channel models' loss and duplication counts to the statistics.
+    pub fn finish(&mut self) {
+        for e in &self.edges {
+            let c = e.channel.stats();
+            self.stats.frames_lost += c.lost;
+            self.stats.frames_duplicated += c.duplicated;
         }
-        let err = out
-            .iter()
-            .zip(plain)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
-        let slot = if self.rx_wrong[edge] {
-            &mut self.stats.max_wrong_key_error
-        } else {
-            &mut self.stats.max_decryption_error
-        };
-        *slot = slot.max(err);
-        true
-    }
-
-    /// What the wrong-key eavesdropper recovers from `wire` (for the cipher figure).
-    pub fn eavesdrop_wrong_key(&mut self, frame: u64, wire: &[f64]) -> Option<Vec<f64>> {
-        let m = self.eavesdropper.as_mut()?;
-        let mut v = wire.to_vec();
-        m.unmask(frame, &mut v).ok()?;
-        Some(v)
     }
 }

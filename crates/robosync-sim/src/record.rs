@@ -72,6 +72,16 @@ pub fn run_files(scenario: &Scenario) -> Vec<&'static str> {
     v
 }
 
+/// The name of a channel mode as scenarios spell it.
+pub fn cipher_name(c: Cipher) -> &'static str {
+    match c {
+        Cipher::None => "none",
+        Cipher::Chaos => "chaos",
+        Cipher::Aead => "aead",
+        Cipher::ChaosAead => "chaos+aead",
+    }
+}
+
 /// The contents of `summary.json`.
 pub fn summary(scenario: &Scenario, out: &RunOutput, wall_time_s: f64) -> Value {
     let mut robots = Map::new();
@@ -401,10 +411,21 @@ pub fn human_summary(scenario: &Scenario, out: &RunOutput, wall_time_s: f64) -> 
             m.errors.error_max_after_settle_m
         ));
     }
-    if out.link.cipher == Cipher::Chaos {
+    {
+        let l = &out.link;
+        let refused: Vec<String> = l
+            .frames_refused
+            .iter()
+            .map(|(k, v)| format!("{v} {k}"))
+            .collect();
         s.push_str(&format!(
-            "  link: {} frames masked with the hyperchaotic map, largest decryption error {:.3e}\n",
-            out.link.frames_sent, out.link.max_decryption_error
+            "  link ({}): {} frames sent, {} delivered, {} accepted, refused: {}; largest decryption error {:.3e}\n",
+            cipher_name(scenario.link.cipher),
+            l.frames_sent,
+            l.frames_delivered,
+            l.frames_accepted,
+            if refused.is_empty() { "none".to_string() } else { refused.join(", ") },
+            l.max_decryption_error
         ));
         if out.link.max_wrong_key_error > 0.0 {
             s.push_str(&format!(

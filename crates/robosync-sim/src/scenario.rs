@@ -6,10 +6,11 @@
 //! (every problem is reported with the field, the value and what is allowed). The built-in
 //! `paper` preset ([`Scenario::paper`]) is identical to `scenarios/paper.toml`.
 
-use robosync_chaos::{ChaosKey, KeyFields, MaskVariant, DEFAULT_CACHE_FRAMES};
+use robosync_chaos::{ChaosKey, KeyFields, MaskVariant};
 use robosync_core::graph::Digraph;
 use robosync_core::trajectory::{check_speed, TrajectoryKind};
 use robosync_core::{ControlMode, Gains, Vec2};
+use robosync_link::ChannelParams;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 
@@ -110,19 +111,44 @@ pub struct Topology {
     pub edges: Vec<[String; 2]>,
 }
 
-/// How frames are protected in the simulation.
+/// How frames are protected (the channel mode of a link).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Cipher {
-    /// Values are sent as they are.
+    /// Values are sent as they are (`plain` frames).
     #[default]
+    #[serde(alias = "plain")]
     None,
-    /// The paper's additive hyperchaotic mask (DESIGN §2): `x̃ = x + A·s(k)`, k = frame number.
+    /// The paper's additive hyperchaotic mask (DESIGN §2): `x̃ = x + A·s(k)`, k = sequence number.
     Chaos,
+    /// ChaCha20-Poly1305 with per-link keys, header authenticated, replay window.
+    Aead,
+    /// The paper's mask inside ChaCha20-Poly1305.
+    #[serde(rename = "chaos+aead")]
+    ChaosAead,
 }
 
-fn default_cache_frames() -> usize {
-    DEFAULT_CACHE_FRAMES
+impl Cipher {
+    /// True for the modes that use the chaotic key.
+    pub fn uses_chaos(self) -> bool {
+        matches!(self, Cipher::Chaos | Cipher::ChaosAead)
+    }
+}
+
+/// A different channel mode for one link.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinkOverride {
+    /// Sender id.
+    pub from: String,
+    /// Receiver id.
+    pub to: String,
+    /// The mode of this link.
+    pub cipher: Cipher,
+}
+
+fn default_replay_window() -> usize {
+    robosync_link::DEFAULT_REPLAY_WINDOW
 }
 
 fn default_wrong_key_relative() -> f64 {
@@ -139,16 +165,20 @@ fn paper_key_fields() -> KeyFields {
 pub struct LinkConfig {
     /// Time between frames, s; a whole multiple of `step_s`. Receivers hold the last frame.
     pub period_s: f64,
-    /// `none` or `chaos` (the paper's mask).
+    /// The channel mode of every link: `none` (plain), `chaos` (the paper's mask), `aead` or
+    /// `chaos+aead`.
     #[serde(default)]
     pub cipher: Cipher,
+    /// Links with another mode than `cipher`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub overrides: Vec<LinkOverride>,
     /// `per_sample` (the seed's: one chaotic sample masks every value of a frame) or
     /// `per_value` (a fresh iterate for each value).
     #[serde(default)]
     pub masking: MaskVariant,
-    /// Earlier keystream frames a receiver keeps for late frames.
-    #[serde(default = "default_cache_frames")]
-    pub cache_frames: usize,
+    /// Replay window of every receiver, frames (a multiple of 64; default 1024).
+    #[serde(default = "default_replay_window")]
+    pub replay_window: usize,
     /// Relative error of x_a1(0) for the "wrong key" trace of the cipher figure.
     #[serde(default = "default_wrong_key_relative")]
     pub wrong_key_relative: f64,
@@ -161,6 +191,40 @@ impl LinkConfig {
     /// The chaos key of this link.
     pub fn chaos_key(&self) -> ChaosKey {
         ChaosKey::from(self.key)
+    }
+}
+
+/// The seeded channel model every link goes through (default: ideal).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ChannelConfig {
+    /// Seed of the channel model (and of the simulation's pre-shared AEAD secret).
+    pub seed: u64,
+    /// Probability that a frame is lost, in [0, 1].
+    pub loss_probability: f64,
+    /// Delay of every frame, s.
+    pub fixed_delay_s: f64,
+    /// Width of a uniform random delay added to it, s.
+    pub jitter_s: f64,
+    /// Probability that a frame arrives twice, in [0, 1].
+    pub duplicate_probability: f64,
+    /// Probability that a frame is held back by `reorder_delay_s`, in [0, 1].
+    pub reorder_probability: f64,
+    /// Extra delay of a held-back frame, s.
+    pub reorder_delay_s: f64,
+}
+
+impl ChannelConfig {
+    /// The parameters of the channel model.
+    pub fn params(&self) -> ChannelParams {
+        ChannelParams {
+            loss_probability: self.loss_probability,
+            fixed_delay_s: self.fixed_delay_s,
+            jitter_s: self.jitter_s,
+            duplicate_probability: self.duplicate_probability,
+            reorder_probability: self.reorder_probability,
+            reorder_delay_s: self.reorder_delay_s,
+        }
     }
 }
 
@@ -205,8 +269,11 @@ pub struct Scenario {
     pub follower: FollowerConfig,
     /// Who listens to whom.
     pub topology: Topology,
-    /// Link timing.
+    /// Link timing and channel modes.
     pub link: LinkConfig,
+    /// The channel model between robots (default: ideal).
+    #[serde(default)]
+    pub channel: ChannelConfig,
     /// Metric settings.
     pub metrics: MetricsConfig,
     /// Output settings.
@@ -262,11 +329,13 @@ impl Scenario {
             link: LinkConfig {
                 period_s: 0.02,
                 cipher: Cipher::Chaos,
+                overrides: vec![],
                 masking: MaskVariant::PerSample,
-                cache_frames: DEFAULT_CACHE_FRAMES,
+                replay_window: 1024,
                 wrong_key_relative: 1e-6,
                 key: paper_key_fields(),
             },
+            channel: ChannelConfig::default(),
             metrics: MetricsConfig { settle_s: 10.0 },
             output: OutputConfig {
                 record_period_s: 0.01,
@@ -324,6 +393,18 @@ impl Scenario {
             Role::Leader => self.gains.leader,
             Role::Follower => self.gains.follower,
         })
+    }
+
+    /// The channel mode of the link from robot `from` to robot `to`.
+    pub fn cipher_of(&self, from: usize, to: usize) -> Cipher {
+        let (f, t) = (&self.robots[from].id, &self.robots[to].id);
+        self.link
+            .overrides
+            .iter()
+            .rev()
+            .find(|o| &o.from == f && &o.to == t)
+            .map(|o| o.cipher)
+            .unwrap_or(self.link.cipher)
     }
 
     /// Integration steps per link frame (validated scenarios: a whole number ≥ 1).
@@ -477,17 +558,34 @@ impl Scenario {
                 "a time in [0, duration_s] seconds",
             );
         }
-        if self.link.cipher == Cipher::Chaos {
+        let any_chaos = self.link.cipher.uses_chaos()
+            || self.link.overrides.iter().any(|o| o.cipher.uses_chaos());
+        if any_chaos {
             if let Err(e) = self.link.chaos_key().validate() {
                 push("link.key", format!("{:?}", self.link.key), &e.to_string());
             }
-            if self.link.cache_frames == 0 {
-                push(
-                    "link.cache_frames",
-                    "0".into(),
-                    "at least 1 frame (default 64)",
-                );
+        }
+        let w = self.link.replay_window;
+        if w == 0 || w % 64 != 0 || w > 1 << 20 {
+            push(
+                "link.replay_window",
+                w.to_string(),
+                "a multiple of 64 between 64 and 1048576 frames (default 1024)",
+            );
+        }
+        for (k, o) in self.link.overrides.iter().enumerate() {
+            for (side, id) in [("from", &o.from), ("to", &o.to)] {
+                if !self.robots.iter().any(|r| &r.id == id) {
+                    push(
+                        &format!("link.overrides[{k}].{side}"),
+                        format!("{id:?}"),
+                        "the id of a robot in `robots`",
+                    );
+                }
             }
+        }
+        if let Err(e) = self.channel.params().validate() {
+            push(&format!("channel.{}", e.field), fmt_f(e.value), e.expected);
         }
         let wk = self.link.wrong_key_relative;
         if !(wk.is_finite() && wk != 0.0) {
@@ -597,14 +695,11 @@ impl Scenario {
                 }
             }
             if let Some(w) = r.wrong_key_relative {
-                if !(w.is_finite() && w != 0.0)
-                    || r.role == Role::Leader
-                    || self.link.cipher != Cipher::Chaos
-                {
+                if !(w.is_finite() && w != 0.0) || r.role == Role::Leader || !any_chaos {
                     push(
                         &at("wrong_key_relative"),
                         fmt_f(w),
-                        "a finite, non-zero relative error on a follower, with link.cipher = \"chaos\"; remove it otherwise",
+                        "a finite, non-zero relative error on a follower, with a chaos link mode; remove it otherwise",
                     );
                 }
             }

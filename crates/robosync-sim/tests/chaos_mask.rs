@@ -1,7 +1,7 @@
 //! The paper's chaotic mask in the loop: transparent with the right key, useless with a wrong one.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
-use robosync_sim::scenario::{resolve, Cipher, Source};
+use robosync_sim::scenario::{resolve, Source};
 use robosync_sim::{run, RunOutput};
 
 fn run_with(sets: &[&str]) -> RunOutput {
@@ -29,11 +29,9 @@ fn masked_run_equals_the_unmasked_run_in_both_modes_and_variants() {
     for mode in ["paper", "feedforward"] {
         let m = format!("follower.mode={mode}");
         let plain = run_with(&[&m, "link.cipher=none"]);
-        assert_eq!(plain.link.cipher, Cipher::None);
         for variant in ["per_sample", "per_value"] {
             let v = format!("link.masking={variant}");
             let masked = run_with(&[&m, &v]);
-            assert_eq!(masked.link.cipher, Cipher::Chaos);
             assert_same_metrics(&plain, &masked, 1e-9);
             // |x̂ − x| is a rounding of A·s(k) ≈ 2000: a few ulps of 2000.
             assert!(
@@ -45,7 +43,7 @@ fn masked_run_equals_the_unmasked_run_in_both_modes_and_variants() {
                 masked.link.max_decryption_error > 0.0,
                 "the mask is really applied"
             );
-            assert_eq!(masked.link.frames_refused, 0);
+            assert!(masked.link.frames_refused.is_empty());
         }
     }
 }
