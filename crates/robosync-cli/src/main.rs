@@ -2,6 +2,8 @@
 //! transmission of the leader's state. A thin layer over the libraries: it parses, calls,
 //! prints.
 
+mod chaos;
+mod keygen;
 mod progress;
 mod run;
 
@@ -39,6 +41,13 @@ enum Command {
     /// Inspect scenarios: print a preset as TOML, or check a file.
     #[command(subcommand)]
     Scenario(run::ScenarioCommand),
+    /// Analyse the paper's hyperchaotic map: Lyapunov spectrum, bifurcation diagram, keystream,
+    /// key sensitivity.
+    #[command(subcommand)]
+    Chaos(chaos::ChaosCommand),
+    /// Write a new pre-shared secret (mode 0600) for the authenticated link modes.
+    #[command(long_about = keygen::LONG_ABOUT)]
+    Keygen(keygen::KeygenArgs),
 }
 
 fn main() -> ExitCode {
@@ -46,6 +55,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Run(a) => run::run(a),
         Command::Scenario(c) => run::scenario(c),
+        Command::Chaos(c) => chaos::chaos(c),
+        Command::Keygen(a) => keygen::keygen(a),
     };
     match result {
         Ok(code) => code,
