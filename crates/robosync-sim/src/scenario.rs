@@ -147,6 +147,10 @@ pub struct LinkOverride {
     pub cipher: Cipher,
 }
 
+fn default_timeout_s() -> f64 {
+    0.5
+}
+
 fn default_replay_window() -> usize {
     robosync_link::DEFAULT_REPLAY_WINDOW
 }
@@ -176,6 +180,10 @@ pub struct LinkConfig {
     /// `per_value` (a fresh iterate for each value).
     #[serde(default)]
     pub masking: MaskVariant,
+    /// A real-time follower that has accepted no frame for this long commands zero velocity
+    /// (like ROSbot's 0.5 s `cmd_vel` timeout), s.
+    #[serde(default = "default_timeout_s")]
+    pub timeout_s: f64,
     /// Replay window of every receiver, frames (a multiple of 64; default 1024).
     #[serde(default = "default_replay_window")]
     pub replay_window: usize,
@@ -331,6 +339,7 @@ impl Scenario {
                 cipher: Cipher::Chaos,
                 overrides: vec![],
                 masking: MaskVariant::PerSample,
+                timeout_s: 0.5,
                 replay_window: 1024,
                 wrong_key_relative: 1e-6,
                 key: paper_key_fields(),
@@ -564,6 +573,13 @@ impl Scenario {
             if let Err(e) = self.link.chaos_key().validate() {
                 push("link.key", format!("{:?}", self.link.key), &e.to_string());
             }
+        }
+        if !(self.link.timeout_s.is_finite() && self.link.timeout_s > self.link.period_s) {
+            push(
+                "link.timeout_s",
+                fmt_f(self.link.timeout_s),
+                "a time in seconds longer than link.period_s (default 0.5, ROSbot's cmd_vel timeout)",
+            );
         }
         let w = self.link.replay_window;
         if w == 0 || w % 64 != 0 || w > 1 << 20 {
