@@ -1,0 +1,40 @@
+//! # robosync-net: real robosync nodes over Zenoh
+//!
+//! The simulator runs every robot in one loop; here each robot is a *node* — a separate
+//! program (or thread) that runs its controller in real time against its own simulated
+//! plant and exchanges `robosync-link` frames with the other nodes over a network.
+//!
+//! * [`transport`]: the [`Transport`] trait (publish bytes on a key, subscribe to a key
+//!   expression) and [`MemoryBus`], an in-process implementation for tests of the node logic.
+//! * [`zenoh_transport`]: [`ZenohTransport`], a Zenoh peer session with explicit endpoints
+//!   (`tcp/127.0.0.1:7447`), multicast and gossip scouting off unless a user's configuration
+//!   file turns them on.
+//! * [`node`]: [`run_node`], the real-time loop of one robot (deadlines, timeouts, latency).
+//! * [`merge`]: the records of a run's nodes as the simulator's `RunOutput`, so `robosync
+//!   fleet` writes the same run folder as `robosync run`.
+//! * [`bench`]: the link latency benchmark behind `robosync bench link`.
+//!
+//! Key expressions: the frames of the link `sender → receiver` of fleet `F` travel on
+//! `robosync/F/<sender id>/state/<receiver id>`; `robosync/F/leader/state/*` is everything
+//! the leader sends. One key per link, because in the authenticated modes every link has its
+//! own key and its own sequence numbers (exactly as in the simulator's network).
+//!
+//! Design choice: the transport only moves bytes. Authentication, replay refusal and
+//! unmasking are `robosync-link`'s, so a node is tested on the in-memory bus with the same
+//! code that runs over Zenoh, and a client in another language needs only the documented
+//! frame layout (see `docs/net.md`).
+#![deny(missing_docs)]
+
+pub mod bench;
+pub mod merge;
+pub mod node;
+pub mod transport;
+pub mod zenoh_transport;
+
+pub use bench::{bench_link, BenchConfig, BenchReport};
+pub use merge::{merge_records, MergeError};
+pub use node::{
+    run_node, state_key, unix_ns, NodeConfig, NodeError, NodeEvent, NodeRecord, NodeStats,
+};
+pub use transport::{key_matches, Inbox, MemoryBus, Publish, Transport, TransportError};
+pub use zenoh_transport::{ZenohOptions, ZenohTransport};

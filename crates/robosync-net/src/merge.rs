@@ -1,0 +1,167 @@
+//! Gathering the records of a run's nodes into the simulator's [`RunOutput`], so that a
+//! fleet's run folder has the same `summary.json` and figures as `robosync run`.
+//!
+//! Rows are aligned by their row number (all nodes share the origin of simulated time).
+//! Errors are recomputed from the *recorded true states* as the simulator does: the leader's
+//! against `p_d(t)`, a follower's against the reference built from its in-neighbours'
+//! recorded positions. Metrics therefore use the recorded instants (every
+//! `output.record_period_s`) instead of every integration step.
+
+use crate::node::{NodeError, NodeRecord};
+use robosync_core::controller::Reference;
+use robosync_core::formation::{neighbor_reference, Offset};
+use robosync_core::trajectory::Trajectory;
+use robosync_core::Vec2;
+use robosync_sim::engine::{Events, RobotMetrics, RobotSeries};
+use robosync_sim::link::{CipherTrace, LinkStats};
+use robosync_sim::metrics::ErrorAccumulator;
+use robosync_sim::{RunOutput, Scenario, Timeseries};
+
+/// Why records cannot be merged.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum MergeError {
+    /// A robot has no record.
+    #[error("no record for robot {0:?}; every node of the run must write one")]
+    Missing(String),
+    /// The records share no recorded instant.
+    #[error("the node records share no recorded instant (did the nodes run at the same time with the same origin?)")]
+    NoOverlap,
+    /// The scenario is invalid.
+    #[error(transparent)]
+    Node(#[from] NodeError),
+}
+
+/// The records (any order, one per robot) as the simulator's output.
+pub fn merge_records(scenario: &Scenario, records: &[NodeRecord]) -> Result<RunOutput, MergeError> {
+    let graph = robosync_sim::engine::graph_of(scenario).map_err(NodeError::from)?;
+    let n = scenario.robots.len();
+    let mut by_robot: Vec<&NodeRecord> = Vec::with_capacity(n);
+    for (i, r) in scenario.robots.iter().enumerate() {
+        by_robot.push(
+            records
+                .iter()
+                .find(|rec| rec.index == i && rec.id == r.id)
+                .ok_or_else(|| MergeError::Missing(r.id.clone()))?,
+        );
+    }
+    let first = by_robot.iter().map(|r| r.first_row).max().unwrap_or(0);
+    let end = by_robot
+        .iter()
+        .map(|r| r.first_row + r.series.t_s.len() as u64)
+        .min()
+        .unwrap_or(0);
+    if end <= first {
+        return Err(MergeError::NoOverlap);
+    }
+    let row = |i: usize, k: u64| (k - by_robot[i].first_row) as usize;
+    let leader = scenario.leader_index();
+    let traj = scenario.trajectory;
+    let settle = scenario.metrics.settle_s;
+    let offsets: Vec<Vec2> = scenario.robots.iter().map(|r| Vec2::from(r.offset_m)).collect();
+    let mut ts = Timeseries {
+        t_s: Vec::new(),
+        robots: vec![RobotSeries::default(); n],
+    };
+    let mut acc = vec![ErrorAccumulator::default(); n];
+    for k in first..end {
+        let t = by_robot[leader].series.t_s[row(leader, k)];
+        ts.t_s.push(t);
+        for i in 0..n {
+            let s = &by_robot[i].series;
+            let r = row(i, k);
+            let p = Vec2::new(s.x_m[r], s.y_m[r]);
+            let p_ref = if i == leader {
+                traj.sample(t).position
+            } else {
+                neighbor_reference(
+                    &graph,
+                    i,
+                    |_, j| Reference {
+                        position: Vec2::new(
+                            by_robot[j].series.x_m[row(j, k)],
+                            by_robot[j].series.y_m[row(j, k)],
+                        ),
+                        ..Default::default()
+                    },
+                    |j| Offset {
+                        position: offsets[j],
+                        ..Default::default()
+                    },
+                )
+                .map(|x| x.position)
+                .unwrap_or(p)
+            };
+            let e = (p - p_ref).norm();
+            acc[i].push(e, t >= settle);
+            let o = &mut ts.robots[i];
+            o.x_m.push(p.x);
+            o.y_m.push(p.y);
+            o.theta_rad.push(s.theta_rad[r]);
+            o.nu_mps.push(s.nu_mps[r]);
+            o.omega_radps.push(s.omega_radps[r]);
+            o.xi_x_mps.push(s.xi_x_mps[r]);
+            o.xi_y_mps.push(s.xi_y_mps[r]);
+            o.error_m.push(e);
+            o.ref_x_m.push(p_ref.x);
+            o.ref_y_m.push(p_ref.y);
+        }
+    }
+    let mut events = Events::default();
+    let mut link = LinkStats::default();
+    for r in &by_robot {
+        events.singular_steps += r.stats.singular_steps;
+        events.wheel_limited_steps += r.stats.wheel_limited_steps;
+        link.frames_sent += r.stats.frames_sent;
+        link.frames_delivered += r.stats.frames_received;
+        link.frames_accepted += r.stats.frames_accepted;
+        link.frames_accepted_twice += r.stats.frames_accepted_twice;
+        for (reason, c) in &r.stats.frames_refused {
+            *link.frames_refused.entry(reason.clone()).or_default() += c;
+        }
+    }
+    link.frames_lost = link.frames_sent.saturating_sub(link.frames_delivered);
+    // The cipher trace: what the leader sent on its first chaos link, and what the first
+    // follower listening to it accepted.
+    let mut trace = CipherTrace::default();
+    let l = by_robot[leader];
+    if !l.sent_trace.is_empty() {
+        let receiver = graph
+            .out_neighbors(leader)
+            .first()
+            .map(|&i| by_robot[i]);
+        for s in &l.sent_trace {
+            trace.t_s.push(s.t_s);
+            trace.plain_x_m.push(s.plain_x_m);
+            trace.encrypted_x_m.push(s.wire_x_m);
+            trace.wrong_key_x_m.push(s.wrong_key_x_m);
+            let got = receiver
+                .and_then(|r| r.received_x.iter().find(|(q, _)| *q == s.sequence))
+                .map(|(_, x)| *x)
+                .unwrap_or(f64::NAN);
+            trace.decrypted_x_m.push(got);
+            if got.is_finite() {
+                link.max_decryption_error = link.max_decryption_error.max((got - s.plain_x_m).abs());
+            }
+        }
+    }
+    let metrics = scenario
+        .robots
+        .iter()
+        .zip(&acc)
+        .map(|(cfg, a)| RobotMetrics {
+            id: cfg.id.clone(),
+            role: cfg.role,
+            errors: a.finish(),
+        })
+        .collect();
+    let steps = by_robot.iter().map(|r| r.stats.steps).max().unwrap_or(0);
+    Ok(RunOutput {
+        metrics,
+        timeseries: ts,
+        events,
+        link,
+        cipher_trace: trace,
+        steps,
+    })
+}

@@ -1,0 +1,702 @@
+//! A real-time node: one robot's controller and simulated plant, driven by the wall clock,
+//! exchanging frames with the other nodes through a [`Transport`].
+//!
+//! Timing: simulated time `t = (wall − origin) · time_scale`, the same for every node of a
+//! run that shares `origin_unix_ns`. Step `k` (at `t = k·step_s`) has its deadline at
+//! `origin + k·step_s / time_scale`; the node sleeps until it, and counts a *missed
+//! deadline* when it starts a step after the deadline of the next one (it then catches up,
+//! so simulated time never drifts). At every step it first opens every frame that arrived
+//! (the latency of a frame is measured here, at the control update that first uses it),
+//! every `link.period_s` it seals its state on each outgoing link, and it integrates its plant
+//! with RK4 like the simulator. The sequence number of the frame sent at step `k` is
+//! `k / steps_per_frame`, so a node restarted with the same origin never reuses one.
+//!
+//! A follower that has accepted no frame for `link.timeout_s` (and before its first frame)
+//! commands zero velocity and freezes its controller state; it resumes on the next accepted
+//! frame. Each change is reported through the event callback.
+
+use crate::transport::{Inbox, Publish, Transport, TransportError};
+use robosync_core::controller::{control, rk4_step, Reference, TrackingState};
+use robosync_core::formation::{neighbor_reference, Offset};
+use robosync_core::graph::Digraph;
+use robosync_core::trajectory::Trajectory;
+use robosync_core::{ControlMode, DiffDrive, Heading, Vec2};
+use robosync_link::{
+    ChaosMask, ConfigError, LeaderState, LinkConfig, LinkSecret, NodeId, PresharedKey, Receiver,
+    Sender,
+};
+use robosync_sim::scenario::Cipher;
+use robosync_sim::Scenario;
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, HashSet};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+/// Nanoseconds since the Unix epoch on this machine's clock (0 before 1970).
+pub fn unix_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
+}
+
+/// The key expression on which `sender` publishes its frames for `receiver`:
+/// `robosync/<fleet>/<sender>/state/<receiver>`.
+pub fn state_key(fleet: &str, sender: &str, receiver: &str) -> String {
+    format!("robosync/{fleet}/{sender}/state/{receiver}")
+}
+
+/// Why a node could not run.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum NodeError {
+    /// The scenario is invalid.
+    #[error(transparent)]
+    Scenario(#[from] robosync_sim::ScenarioError),
+    /// No robot has this id.
+    #[error("no robot {id:?} in the scenario; robots are {known}")]
+    UnknownRobot {
+        /// The id asked for.
+        id: String,
+        /// The ids there are.
+        known: String,
+    },
+    /// A name cannot be a chunk of a key expression.
+    #[error("{what} {value:?} cannot be used in a key expression; use letters, digits, '-', '_' and '.' only")]
+    BadName {
+        /// Which name.
+        what: &'static str,
+        /// The value.
+        value: String,
+    },
+    /// An authenticated link mode but no pre-shared secret.
+    #[error("link {from} → {to} uses {mode}, which needs a pre-shared secret; pass --psk FILE (make one with `robosync keygen --out FILE`)")]
+    MissingPsk {
+        /// Sender id.
+        from: String,
+        /// Receiver id.
+        to: String,
+        /// The mode.
+        mode: &'static str,
+    },
+    /// A link could not be set up.
+    #[error("link {from} → {to}: {source}")]
+    Link {
+        /// Sender id.
+        from: String,
+        /// Receiver id.
+        to: String,
+        /// The cause.
+        source: ConfigError,
+    },
+    /// `time_scale` is not a positive finite number.
+    #[error("time scale is {0}; use a positive number (1 = real time, 10 = ten times faster)")]
+    TimeScale(f64),
+    /// The transport failed.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+}
+
+/// How a node runs.
+#[derive(Clone, Debug)]
+pub struct NodeConfig {
+    /// Index of this node's robot in `scenario.robots`.
+    pub robot: usize,
+    /// Fleet name: the second chunk of every key expression.
+    pub fleet: String,
+    /// Simulated seconds per wall-clock second (1 = real time).
+    pub time_scale: f64,
+    /// Wall-clock instant of `t = 0`, ns since the Unix epoch (shared by the nodes of a run).
+    pub origin_unix_ns: u64,
+    /// Simulated time at which the node stops, s.
+    pub duration_s: f64,
+    /// Pre-shared secret for the `aead` and `chaos+aead` modes.
+    pub psk: Option<PresharedKey>,
+}
+
+/// Something a node reports while it runs.
+#[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
+pub enum NodeEvent {
+    /// The first step is about to run.
+    Started {
+        /// Simulated time of the first step, s.
+        t_s: f64,
+    },
+    /// A follower accepted a frame after having none (at start or after a timeout).
+    Receiving {
+        /// Simulated time, s.
+        t_s: f64,
+    },
+    /// A follower has accepted no frame for `silent_s` and now commands zero velocity.
+    TimedOut {
+        /// Simulated time, s.
+        t_s: f64,
+        /// Time since the last accepted frame (or since the start), s.
+        silent_s: f64,
+    },
+    /// The node stopped its robot.
+    Stopped {
+        /// Simulated time, s.
+        t_s: f64,
+        /// `completed` or `signal`.
+        reason: &'static str,
+    },
+}
+
+/// Recorded signals of one node, one entry per recorded instant.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct NodeSeries {
+    /// Recorded instants (simulated time), s.
+    pub t_s: Vec<f64>,
+    /// x, m.
+    pub x_m: Vec<f64>,
+    /// y, m.
+    pub y_m: Vec<f64>,
+    /// Heading, rad.
+    pub theta_rad: Vec<f64>,
+    /// Commanded forward speed, m/s (0 while stopped).
+    pub nu_mps: Vec<f64>,
+    /// Commanded turn rate, rad/s (0 while stopped).
+    pub omega_radps: Vec<f64>,
+    /// ξ₁, m/s.
+    pub xi_x_mps: Vec<f64>,
+    /// ξ₂, m/s.
+    pub xi_y_mps: Vec<f64>,
+    /// The reference position this node tracked (held copies for a follower), x, m.
+    pub ref_x_m: Vec<f64>,
+    /// The reference position, y, m.
+    pub ref_y_m: Vec<f64>,
+    /// Distance to that reference, m.
+    pub error_m: Vec<f64>,
+    /// True while a follower commanded zero velocity (no fresh frames).
+    pub stopped: Vec<bool>,
+}
+
+/// Counters of one node.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct NodeStats {
+    /// Steps run.
+    pub steps: u64,
+    /// Steps started after the deadline of the next step.
+    pub missed_deadlines: u64,
+    /// Largest lateness of a step start, s (wall clock).
+    pub max_lateness_s: f64,
+    /// Frames sealed and published.
+    pub frames_sent: u64,
+    /// Frames that arrived.
+    pub frames_received: u64,
+    /// Frames accepted.
+    pub frames_accepted: u64,
+    /// Frames refused, by reason.
+    pub frames_refused: BTreeMap<String, u64>,
+    /// Frames accepted more than once (must be 0).
+    pub frames_accepted_twice: u64,
+    /// Times a follower stopped for lack of frames.
+    pub timeouts: u64,
+    /// Steps during which it commanded zero velocity.
+    pub stopped_steps: u64,
+    /// Steps with ‖ξ‖ ≈ 0.
+    pub singular_steps: u64,
+    /// Steps limited by the wheel speeds.
+    pub wheel_limited_steps: u64,
+}
+
+/// One accepted frame's end-to-end latency.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LatencySample {
+    /// Index of the sending robot.
+    pub from: usize,
+    /// Its sequence number.
+    pub sequence: u64,
+    /// From the sender's time stamp to the control update that used it, ns.
+    pub latency_ns: u64,
+    /// Simulated time of that control update, s.
+    pub t_s: f64,
+}
+
+/// The leader's x as sent on a `chaos` link, per frame (the seed's Fig. 7).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SentTrace {
+    /// Sequence number.
+    pub sequence: u64,
+    /// Simulated time, s.
+    pub t_s: f64,
+    /// x as measured, m.
+    pub plain_x_m: f64,
+    /// x on the wire.
+    pub wire_x_m: f64,
+    /// x as a receiver with a slightly wrong key recovers it.
+    pub wrong_key_x_m: f64,
+}
+
+/// Everything a node writes when it stops.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct NodeRecord {
+    /// Robot id.
+    pub id: String,
+    /// Index in `scenario.robots`.
+    pub index: usize,
+    /// Row number (multiple of `output.record_period_s`) of the first recorded row.
+    pub first_row: u64,
+    /// Recorded signals.
+    pub series: NodeSeries,
+    /// Counters.
+    pub stats: NodeStats,
+    /// Per accepted frame.
+    pub latency: Vec<LatencySample>,
+    /// Leader on a `chaos` link: what it sent on its first one.
+    pub sent_trace: Vec<SentTrace>,
+    /// `(sequence, x)` accepted from the leader on the first link from it.
+    pub received_x: Vec<(u64, f64)>,
+    /// `completed` or `signal`.
+    pub stop_reason: String,
+}
+
+impl NodeRecord {
+    /// Latency percentiles `(p50, p99, max)` in ns over every accepted frame, if any.
+    pub fn latency_summary(&self) -> Option<(u64, u64, u64)> {
+        let mut v: Vec<u64> = self.latency.iter().map(|l| l.latency_ns).collect();
+        percentiles(&mut v)
+    }
+}
+
+/// `(p50, p99, max)` of `v` (nearest rank), `None` when empty.
+pub fn percentiles(v: &mut [u64]) -> Option<(u64, u64, u64)> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_unstable();
+    let rank = |p: f64| v[((p * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
+    Some((rank(0.50), rank(0.99), v[v.len() - 1]))
+}
+
+fn valid_chunk(s: &str) -> bool {
+    !s.is_empty()
+        && s
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
+}
+
+/// The secrets of the link `from → to` of `scenario` (the receiver's view with
+/// `receiver_side`, which applies a robot's `wrong_key_relative`).
+pub fn link_secret(
+    scenario: &Scenario,
+    from: usize,
+    to: usize,
+    psk: Option<&PresharedKey>,
+    receiver_side: bool,
+) -> Result<LinkSecret, NodeError> {
+    let mut key = scenario.link.chaos_key();
+    if receiver_side {
+        if let Some(w) = scenario.robots[to].wrong_key_relative {
+            key = key.with_perturbed_xa1(w);
+        }
+    }
+    let mask = ChaosMask {
+        key,
+        variant: scenario.link.masking,
+    };
+    let cipher = scenario.cipher_of(from, to);
+    let need_psk = |mode| {
+        psk.cloned().ok_or_else(|| NodeError::MissingPsk {
+            from: scenario.robots[from].id.clone(),
+            to: scenario.robots[to].id.clone(),
+            mode,
+        })
+    };
+    Ok(match cipher {
+        Cipher::None => LinkSecret::Plain,
+        Cipher::Chaos => LinkSecret::Chaos(mask),
+        Cipher::Aead => LinkSecret::Aead(need_psk("aead")?),
+        Cipher::ChaosAead => LinkSecret::ChaosAead {
+            mask,
+            psk: need_psk("chaos+aead")?,
+        },
+    })
+}
+
+/// True when some link of the scenario's graph needs a pre-shared secret.
+pub fn needs_psk(scenario: &Scenario) -> Result<bool, NodeError> {
+    let graph = graph_of(scenario)?;
+    let any = graph
+        .edges()
+        .any(|(i, j)| matches!(scenario.cipher_of(j, i), Cipher::Aead | Cipher::ChaosAead));
+    Ok(any)
+}
+
+fn graph_of(scenario: &Scenario) -> Result<Digraph, NodeError> {
+    Ok(robosync_sim::engine::graph_of(scenario)?)
+}
+
+/// Index of robot `id`.
+pub fn robot_index(scenario: &Scenario, id: &str) -> Result<usize, NodeError> {
+    scenario
+        .robots
+        .iter()
+        .position(|r| r.id == id)
+        .ok_or_else(|| NodeError::UnknownRobot {
+            id: id.into(),
+            known: scenario
+                .robots
+                .iter()
+                .map(|r| r.id.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+        })
+}
+
+struct OutLink {
+    tx: Sender,
+    publisher: Box<dyn Publish>,
+    /// A receiver with a slightly wrong chaos key, for the cipher trace.
+    eavesdropper: Option<Receiver>,
+}
+
+struct InLink {
+    from: usize,
+    rx: Receiver,
+    inbox: Inbox,
+    held: Reference,
+    accepted: HashSet<u64>,
+}
+
+/// Runs one node until `config.duration_s` or until `stop` is set; returns its record.
+pub fn run_node(
+    scenario: &Scenario,
+    config: &NodeConfig,
+    transport: &dyn Transport,
+    stop: &AtomicBool,
+    mut on_event: impl FnMut(&NodeEvent),
+) -> Result<NodeRecord, NodeError> {
+    scenario.validate()?;
+    if !(config.time_scale.is_finite() && config.time_scale > 0.0) {
+        return Err(NodeError::TimeScale(config.time_scale));
+    }
+    if !valid_chunk(&config.fleet) {
+        return Err(NodeError::BadName {
+            what: "fleet name",
+            value: config.fleet.clone(),
+        });
+    }
+    for r in &scenario.robots {
+        if !valid_chunk(&r.id) {
+            return Err(NodeError::BadName {
+                what: "robot id",
+                value: r.id.clone(),
+            });
+        }
+    }
+    let me = config.robot;
+    let graph = graph_of(scenario)?;
+    let leader = scenario.leader_index();
+    let is_leader = me == leader;
+    let cfg = &scenario.robots[me];
+    let ids: Vec<&str> = scenario.robots.iter().map(|r| r.id.as_str()).collect();
+    let link_config = |from: usize, to: usize| {
+        let mut lc = LinkConfig::new(NodeId(from as u32), NodeId(to as u32));
+        lc.replay_window = scenario.link.replay_window;
+        lc
+    };
+    let link_err = |from: usize, to: usize| {
+        let (f, t) = (ids[from].to_string(), ids[to].to_string());
+        move |source| NodeError::Link {
+            from: f,
+            to: t,
+            source,
+        }
+    };
+
+    // Subscribe first, so that nothing sent after our start is missed.
+    let mut inputs = Vec::new();
+    for &j in graph.in_neighbors(me) {
+        let secret = link_secret(scenario, j, me, config.psk.as_ref(), true)?;
+        let rx = Receiver::new(link_config(j, me), &secret).map_err(link_err(j, me))?;
+        let inbox = transport.subscribe(&state_key(&config.fleet, ids[j], ids[me]))?;
+        inputs.push(InLink {
+            from: j,
+            rx,
+            inbox,
+            held: Reference::default(),
+            accepted: HashSet::new(),
+        });
+    }
+    let mut outputs = Vec::new();
+    for &i in graph.out_neighbors(me) {
+        let secret = link_secret(scenario, me, i, config.psk.as_ref(), false)?;
+        let tx = Sender::new(link_config(me, i), &secret).map_err(link_err(me, i))?;
+        let eavesdropper = if is_leader && outputs.is_empty() && scenario.cipher_of(me, i) == Cipher::Chaos {
+            let wrong = scenario
+                .link
+                .chaos_key()
+                .with_perturbed_xa1(scenario.link.wrong_key_relative);
+            let secret = LinkSecret::Chaos(ChaosMask {
+                key: wrong,
+                variant: scenario.link.masking,
+            });
+            Some(Receiver::new(link_config(me, i), &secret).map_err(link_err(me, i))?)
+        } else {
+            None
+        };
+        let publisher = transport.publisher(&state_key(&config.fleet, ids[me], ids[i]))?;
+        outputs.push(OutLink {
+            tx,
+            publisher,
+            eavesdropper,
+        });
+    }
+
+    let dt = scenario.step_s;
+    let per_frame = scenario.steps_per_frame() as u64;
+    let per_record = scenario.steps_per_record() as u64;
+    let n_steps = (config.duration_s / dt).round().max(0.0) as u64;
+    let ff = scenario.follower.mode == ControlMode::Feedforward;
+    let gains = scenario.gains_of(me);
+    let drive = scenario
+        .robot_model
+        .max_wheel_speed_radps
+        .map(|w| DiffDrive {
+            wheel_radius_m: scenario.robot_model.wheel_radius_m,
+            wheel_separation_m: scenario.robot_model.wheel_separation_m,
+            max_wheel_speed_radps: w,
+        });
+    let traj = scenario.trajectory;
+    let offsets: Vec<Vec2> = scenario.robots.iter().map(|r| Vec2::from(r.offset_m)).collect();
+    let timeout_s = scenario.link.timeout_s;
+    let wall_step_ns = dt / config.time_scale * 1e9;
+    let deadline = |k: u64| config.origin_unix_ns + (k as f64 * wall_step_ns) as u64;
+
+    let xi0 = Vec2::from(cfg.xi0_mps);
+    let mut state = TrackingState {
+        position: Vec2::new(cfg.x_m, cfg.y_m),
+        heading: Heading::from_angle(cfg.theta_rad),
+        xi: xi0,
+    };
+    let mut last_rd = Heading::from_vector(xi0).unwrap_or_default();
+
+    // A node that starts (or restarts) after the origin joins at the current step, so its
+    // sequence numbers continue beyond any it sent before.
+    let now = unix_ns();
+    let mut k = if now > config.origin_unix_ns {
+        (((now - config.origin_unix_ns) as f64 / wall_step_ns).ceil() as u64).next_multiple_of(per_record)
+    } else {
+        0
+    };
+    let mut rec = NodeRecord {
+        id: cfg.id.clone(),
+        index: me,
+        first_row: k / per_record,
+        ..Default::default()
+    };
+    let mut last_accept_t: Option<f64> = None;
+    let mut active = is_leader;
+    let mut reason = "completed";
+    let start_t = k as f64 * dt;
+    on_event(&NodeEvent::Started { t_s: start_t });
+    let first_from_leader = inputs.iter().position(|l| l.from == leader);
+    let mut frame_buf = Vec::with_capacity(robosync_link::frame::MAX_FRAME_LEN);
+
+    while k < n_steps {
+        if stop.load(Ordering::Relaxed) {
+            reason = "signal";
+            break;
+        }
+        let t = k as f64 * dt;
+        let due = deadline(k);
+        let now = unix_ns();
+        if now < due {
+            std::thread::sleep(Duration::from_nanos(due - now));
+        } else {
+            let late_ns = now - due;
+            rec.stats.max_lateness_s = rec.stats.max_lateness_s.max(late_ns as f64 * 1e-9);
+            if late_ns as f64 > wall_step_ns {
+                rec.stats.missed_deadlines += 1;
+            }
+        }
+
+        // 1. Open everything that has arrived; the control update below uses it.
+        for (n, link) in inputs.iter_mut().enumerate() {
+            while let Some(bytes) = link.inbox.try_recv() {
+                rec.stats.frames_received += 1;
+                match link.rx.open(&bytes) {
+                    Ok(a) => {
+                        let used_at = unix_ns();
+                        rec.stats.frames_accepted += 1;
+                        if !link.accepted.insert(a.header.sequence) {
+                            rec.stats.frames_accepted_twice += 1;
+                        }
+                        rec.latency.push(LatencySample {
+                            from: link.from,
+                            sequence: a.header.sequence,
+                            latency_ns: used_at.saturating_sub(a.header.timestamp_ns),
+                            t_s: t,
+                        });
+                        if Some(n) == first_from_leader {
+                            rec.received_x.push((a.header.sequence, a.state.position[0]));
+                        }
+                        link.held = Reference {
+                            position: Vec2::from(a.state.position),
+                            velocity: Vec2::from(a.state.velocity),
+                            acceleration: a
+                                .state
+                                .acceleration
+                                .map(Vec2::from)
+                                .unwrap_or(Vec2::ZERO),
+                        };
+                        last_accept_t = Some(t);
+                    }
+                    Err(r) => {
+                        *rec
+                            .stats
+                            .frames_refused
+                            .entry(r.reason().as_str().to_string())
+                            .or_default() += 1;
+                    }
+                }
+            }
+        }
+
+        // 2. Follower timeout.
+        if !is_leader {
+            match last_accept_t {
+                Some(ta) if t - ta <= timeout_s => {
+                    if !active {
+                        active = true;
+                        on_event(&NodeEvent::Receiving { t_s: t });
+                    }
+                }
+                other => {
+                    let silent_s = t - other.unwrap_or(start_t);
+                    if active && silent_s > timeout_s {
+                        active = false;
+                        rec.stats.timeouts += 1;
+                        on_event(&NodeEvent::TimedOut { t_s: t, silent_s });
+                    }
+                }
+            }
+        }
+
+        // 3. The reference (held copies for a follower: constant over the step).
+        let held_reference = |tau: f64| -> Reference {
+            if is_leader {
+                let d = traj.sample(t + tau);
+                return Reference {
+                    position: d.position,
+                    velocity: d.velocity,
+                    acceleration: d.acceleration,
+                };
+            }
+            let r = neighbor_reference(
+                &graph,
+                me,
+                |n, _| inputs[n].held,
+                |j| Offset {
+                    position: offsets[j],
+                    ..Default::default()
+                },
+            )
+            .unwrap_or_default();
+            Reference {
+                acceleration: if ff { r.acceleration } else { Vec2::ZERO },
+                ..r
+            }
+        };
+        let reference = held_reference(0.0);
+        let command = control(
+            &gains,
+            state.position,
+            state.heading.vector(),
+            state.xi,
+            &reference,
+            last_rd,
+        );
+
+        // 4. Send.
+        if k % per_frame == 0 && !outputs.is_empty() {
+            let sequence = k / per_frame;
+            let velocity = if active {
+                state.heading.vector() * command.twist.linear_mps
+            } else {
+                Vec2::ZERO
+            };
+            let out = LeaderState {
+                position: state.position.to_array(),
+                velocity: velocity.to_array(),
+                acceleration: ff.then(|| {
+                    if active {
+                        command.xi_dot.to_array()
+                    } else {
+                        [0.0; 2]
+                    }
+                }),
+            };
+            for link in outputs.iter_mut() {
+                if link.tx.next_sequence().is_some_and(|s| s < sequence) {
+                    link.tx.resume_at(sequence);
+                }
+                frame_buf.clear();
+                // A state that cannot be sealed (non-finite) is not sent.
+                let Ok(_) = link.tx.seal_into(&out, unix_ns(), &mut frame_buf) else {
+                    continue;
+                };
+                if let Some(ev) = &mut link.eavesdropper {
+                    let wire_x = robosync_link::frame::decode(&frame_buf)
+                        .ok()
+                        .and_then(|f| f.payload.get(..8).and_then(|b| b.try_into().ok()))
+                        .map(f64::from_le_bytes)
+                        .unwrap_or(f64::NAN);
+                    let wrong = ev
+                        .open(&frame_buf)
+                        .map(|a| a.state.position[0])
+                        .unwrap_or(f64::NAN);
+                    rec.sent_trace.push(SentTrace {
+                        sequence,
+                        t_s: t,
+                        plain_x_m: out.position[0],
+                        wire_x_m: wire_x,
+                        wrong_key_x_m: wrong,
+                    });
+                }
+                match link.publisher.put(&frame_buf) {
+                    Ok(()) => rec.stats.frames_sent += 1,
+                    Err(e) => return Err(e.into()),
+                }
+            }
+        }
+
+        // 5. Record, then integrate (or hold still).
+        if k % per_record == 0 {
+            let s = &mut rec.series;
+            s.t_s.push(t);
+            s.x_m.push(state.position.x);
+            s.y_m.push(state.position.y);
+            s.theta_rad.push(state.heading.angle());
+            s.nu_mps.push(if active { command.twist.linear_mps } else { 0.0 });
+            s.omega_radps
+                .push(if active { command.twist.angular_radps } else { 0.0 });
+            s.xi_x_mps.push(state.xi.x);
+            s.xi_y_mps.push(state.xi.y);
+            s.ref_x_m.push(reference.position.x);
+            s.ref_y_m.push(reference.position.y);
+            s.error_m.push((state.position - reference.position).norm());
+            s.stopped.push(!active);
+        }
+        if active {
+            let out = rk4_step(&gains, &state, dt, held_reference, last_rd, drive.as_ref());
+            rec.stats.singular_steps += u64::from(out.singular);
+            rec.stats.wheel_limited_steps += u64::from(out.wheel_limited);
+            state = out.state;
+            last_rd = out.last_rd;
+        } else {
+            rec.stats.stopped_steps += 1;
+        }
+        rec.stats.steps += 1;
+        k += 1;
+    }
+    on_event(&NodeEvent::Stopped {
+        t_s: k as f64 * dt,
+        reason,
+    });
+    rec.stop_reason = reason.into();
+    Ok(rec)
+}
