@@ -3,6 +3,7 @@
 //! prints.
 
 mod chaos;
+mod graph;
 mod keygen;
 mod progress;
 mod run;
@@ -48,6 +49,9 @@ enum Command {
     /// Write a new pre-shared secret (mode 0600) for the authenticated link modes.
     #[command(long_about = keygen::LONG_ABOUT)]
     Keygen(keygen::KeygenArgs),
+    /// Diagnose a scenario's communication graph: reachability from the leader, degrees,
+    /// Laplacian and leader-pinned spectrum, and a drawing (graph.png/svg).
+    Graph(graph::GraphArgs),
 }
 
 fn main() -> ExitCode {
@@ -57,6 +61,7 @@ fn main() -> ExitCode {
         Command::Scenario(c) => run::scenario(c),
         Command::Chaos(c) => chaos::chaos(c),
         Command::Keygen(a) => keygen::keygen(a),
+        Command::Graph(a) => graph::graph(a),
     };
     match result {
         Ok(code) => code,

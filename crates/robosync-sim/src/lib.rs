@@ -15,6 +15,7 @@
 #![deny(missing_docs)]
 
 pub mod engine;
+pub mod graph_report;
 pub mod link;
 pub mod metrics;
 pub mod record;
