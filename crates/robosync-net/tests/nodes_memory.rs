@@ -1,0 +1,171 @@
+//! The node logic on the in-memory bus: a leader and two followers as threads, sped up.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
+
+use robosync_link::PresharedKey;
+use robosync_net::{merge_records, run_node, unix_ns, MemoryBus, NodeConfig, NodeEvent, NodeRecord};
+use robosync_sim::scenario::Cipher;
+use robosync_sim::Scenario;
+use std::sync::atomic::AtomicBool;
+use std::sync::Mutex;
+
+const SCALE: f64 = 10.0;
+
+fn three_robots(cipher: Cipher) -> Scenario {
+    let mut s = Scenario::paper();
+    let mut f2 = s.robots[1].clone();
+    f2.id = "follower2".into();
+    f2.x_m = 0.2;
+    f2.y_m = -0.1;
+    s.robots.push(f2);
+    s.link.cipher = cipher;
+    s
+}
+
+fn config(robot: usize, origin: u64, duration_s: f64) -> NodeConfig {
+    NodeConfig {
+        robot,
+        fleet: "test".into(),
+        time_scale: SCALE,
+        origin_unix_ns: origin,
+        duration_s,
+        psk: Some(PresharedKey::from_bytes([9; 32])),
+    }
+}
+
+fn run_all(s: &Scenario, duration_s: f64) -> Vec<NodeRecord> {
+    let bus = MemoryBus::new();
+    let stop = AtomicBool::new(false);
+    let origin = unix_ns() + 100_000_000;
+    std::thread::scope(|scope| {
+        let hs: Vec<_> = (0..s.robots.len())
+            .map(|i| {
+                let (bus, stop) = (&bus, &stop);
+                scope.spawn(move || run_node(s, &config(i, origin, duration_s), bus, stop, |_| {}).unwrap())
+            })
+            .collect();
+        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    })
+}
+
+#[test]
+fn leader_and_two_followers_converge_in_every_mode_without_double_acceptance() {
+    for cipher in [Cipher::None, Cipher::Chaos, Cipher::Aead, Cipher::ChaosAead] {
+        let s = three_robots(cipher);
+        let recs = run_all(&s, 4.0);
+        for r in &recs[1..] {
+            assert!(r.stats.frames_accepted > 150, "{cipher:?} {:?}", r.stats);
+            assert_eq!(r.stats.frames_accepted_twice, 0);
+            assert!(r.stats.frames_refused.is_empty(), "{:?}", r.stats.frames_refused);
+            assert_eq!(r.latency.len() as u64, r.stats.frames_accepted);
+        }
+        let out = merge_records(&s, &recs).unwrap();
+        assert!(out.metrics[0].errors.error_final_m < 0.1, "{:?}", out.metrics[0]);
+        for m in &out.metrics[1..] {
+            // Started 0.22 m away (follower2) or together; after 4 s it has synchronised.
+            assert!(m.errors.error_final_m < 0.05, "{cipher:?} {m:?}");
+        }
+        assert_eq!(out.link.frames_accepted_twice, 0);
+        if cipher == Cipher::Chaos {
+            assert!(!out.cipher_trace.t_s.is_empty());
+            assert!(out.link.max_decryption_error < 1e-9);
+        }
+    }
+}
+
+#[test]
+fn followers_stop_within_the_timeout_when_the_leader_dies_and_resume_when_it_returns() {
+    let s = three_robots(Cipher::Aead);
+    let bus = MemoryBus::new();
+    let never = AtomicBool::new(false);
+    let origin = unix_ns() + 100_000_000;
+    let events: Mutex<Vec<(usize, NodeEvent)>> = Mutex::new(Vec::new());
+    let (first, second, followers) = std::thread::scope(|scope| {
+        let fs: Vec<_> = (1..3)
+            .map(|i| {
+                let (bus, never, events, s) = (&bus, &never, &events, &s);
+                scope.spawn(move || {
+                    run_node(s, &config(i, origin, 6.0), bus, never, |e| {
+                        events.lock().unwrap().push((i, e.clone()))
+                    })
+                    .unwrap()
+                })
+            })
+            .collect();
+        // The first leader runs until t = 2 s and then dies.
+        let first = run_node(&s, &config(0, origin, 2.0), &bus, &never, |_| {}).unwrap();
+        // Away for 1.5 s of simulated time, then a new leader process with the same origin.
+        std::thread::sleep(std::time::Duration::from_secs_f64(1.5 / SCALE));
+        let second = run_node(&s, &config(0, origin, 6.0), &bus, &never, |_| {}).unwrap();
+        let followers: Vec<NodeRecord> = fs.into_iter().map(|h| h.join().unwrap()).collect();
+        (first, second, followers)
+    });
+    assert!(second.first_row > first.first_row + first.series.t_s.len() as u64);
+    let timeout = s.link.timeout_s;
+    for f in &followers {
+        assert_eq!(f.stats.frames_accepted_twice, 0);
+        assert!(f.stats.frames_refused.is_empty(), "{:?}", f.stats.frames_refused);
+        assert_eq!(f.stats.timeouts, 1, "{:?}", f.stats);
+        // The last frame of the first leader, and the first of the second.
+        let before: Vec<_> = f.latency.iter().filter(|l| l.t_s < 2.5).collect();
+        let last_before = before.last().unwrap();
+        let first_after = f.latency.iter().find(|l| l.t_s > last_before.t_s + timeout).unwrap();
+        assert!(first_after.sequence > last_before.sequence);
+        // Stopped rows: exactly the silent stretch beyond the timeout (at row resolution).
+        let stopped_t: Vec<f64> = f
+            .series
+            .t_s
+            .iter()
+            .zip(&f.series.stopped)
+            .filter(|(t, st)| **st && **t > 1.0)
+            .map(|(t, _)| *t)
+            .collect();
+        let (t0, t1) = (stopped_t[0], *stopped_t.last().unwrap());
+        let row = s.output.record_period_s;
+        assert!(t0 > last_before.t_s + timeout - 1e-9, "{t0} vs {}", last_before.t_s);
+        assert!(t0 <= last_before.t_s + timeout + row + s.step_s + 1e-9, "{t0}");
+        assert!(t1 < first_after.t_s + 1e-9);
+        // While stopped the robot does not move.
+        let i0 = f.series.t_s.iter().position(|t| *t == t0).unwrap();
+        let i1 = f.series.t_s.iter().position(|t| *t == t1).unwrap();
+        assert_eq!(f.series.x_m[i0], f.series.x_m[i1]);
+        assert!(f.series.nu_mps[i0..=i1].iter().all(|v| *v == 0.0));
+        // After the restart it tracks again.
+        assert!(!f.series.stopped.last().unwrap());
+    }
+    let ev = events.lock().unwrap();
+    for i in 1..3 {
+        let kinds: Vec<&str> = ev
+            .iter()
+            .filter(|(j, _)| *j == i)
+            .map(|(_, e)| match e {
+                NodeEvent::Started { .. } => "started",
+                NodeEvent::Receiving { .. } => "receiving",
+                NodeEvent::TimedOut { .. } => "timed_out",
+                NodeEvent::Stopped { .. } => "stopped",
+                _ => "other",
+            })
+            .collect();
+        assert_eq!(kinds, ["started", "receiving", "timed_out", "receiving", "stopped"]);
+    }
+}
+
+#[test]
+fn a_stop_request_ends_a_node_with_its_record() {
+    let s = three_robots(Cipher::None);
+    let bus = MemoryBus::new();
+    let stop = AtomicBool::new(true);
+    let r = run_node(&s, &config(0, unix_ns(), 50.0), &bus, &stop, |_| {}).unwrap();
+    assert_eq!(r.stop_reason, "signal");
+    assert_eq!(r.stats.steps, 0);
+}
+
+#[test]
+fn an_aead_follower_without_a_secret_is_refused_with_the_fix() {
+    let s = three_robots(Cipher::Aead);
+    let bus = MemoryBus::new();
+    let stop = AtomicBool::new(false);
+    let mut c = config(1, unix_ns(), 1.0);
+    c.psk = None;
+    let e = run_node(&s, &c, &bus, &stop, |_| {}).unwrap_err();
+    assert!(e.to_string().contains("--psk"), "{e}");
+}
