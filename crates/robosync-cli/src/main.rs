@@ -3,10 +3,12 @@
 //! prints.
 
 mod chaos;
+mod check;
 mod graph;
 mod keygen;
 mod progress;
 mod run;
+mod sweep;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -52,6 +54,12 @@ enum Command {
     /// Diagnose a scenario's communication graph: reachability from the leader, degrees,
     /// Laplacian and leader-pinned spectrum, and a drawing (graph.png/svg).
     Graph(graph::GraphArgs),
+    /// Run a grid of parameter values × seeds in parallel; write a CSV of every run's metrics
+    /// and plots of sync error and energy against each swept parameter.
+    Sweep(sweep::SweepArgs),
+    /// Pre-flight check: simulate the planned run and report limit violations, robots closer
+    /// than a safety radius and speed-assumption violations (exit 1 when there is one).
+    Check(check::CheckArgs),
 }
 
 fn main() -> ExitCode {
@@ -62,6 +70,8 @@ fn main() -> ExitCode {
         Command::Chaos(c) => chaos::chaos(c),
         Command::Keygen(a) => keygen::keygen(a),
         Command::Graph(a) => graph::graph(a),
+        Command::Sweep(a) => sweep::sweep(a),
+        Command::Check(a) => check::check(a),
     };
     match result {
         Ok(code) => code,

@@ -18,8 +18,10 @@ pub mod engine;
 pub mod graph_report;
 pub mod link;
 pub mod metrics;
+pub mod preflight;
 pub mod record;
 pub mod scenario;
+pub mod sweep;
 
 pub use engine::{run, RunOutput, Timeseries};
 pub use scenario::{Scenario, ScenarioError};

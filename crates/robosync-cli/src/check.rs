@@ -1,0 +1,216 @@
+//! `robosync check`: the pre-flight check of a planned run.
+
+use crate::run::ScenarioArgs;
+use clap::Args;
+use robosync_sim::preflight::{check as preflight, CheckOptions, Interval, Limits, Report};
+use std::process::ExitCode;
+
+/// Arguments of `robosync check`.
+#[derive(Args, Debug)]
+#[command(
+    after_help = "Simulates the run and reports, before anything moves: command limit \
+violations with their times (ROSbot defaults; rates are finite differences over \
+output.record_period_s), wheel speeds when robot_model has max_wheel_speed_radps, robots closer \
+than the safety radius (with a start position and formation offset that fix it, verified in \
+simulation), and followers whose reference moves slower than alpha_mps.\n\n\
+Exit status: 0 clean, 1 the run would violate a limit, the safety radius or the speed \
+assumption, 2 the scenario is invalid."
+)]
+pub struct CheckArgs {
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// Robots closer than this are flagged, m.
+    #[arg(long, default_value_t = 0.3)]
+    pub safety_radius: f64,
+    /// Largest |ν|, m/s.
+    #[arg(long, default_value_t = Limits::ROSBOT.max_linear_mps)]
+    pub max_linear_mps: f64,
+    /// Largest |ω|, rad/s.
+    #[arg(long, default_value_t = Limits::ROSBOT.max_angular_radps)]
+    pub max_angular_radps: f64,
+    /// Largest |ν̇|, m/s².
+    #[arg(long, default_value_t = Limits::ROSBOT.max_linear_accel_mps2)]
+    pub max_linear_accel_mps2: f64,
+    /// Largest |ω̇|, rad/s².
+    #[arg(long, default_value_t = Limits::ROSBOT.max_angular_accel_radps2)]
+    pub max_angular_accel_radps2: f64,
+    /// Print the report as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn fmt_intervals(iv: &[Interval]) -> String {
+    const SHOWN: usize = 4;
+    let mut parts: Vec<String> = iv
+        .iter()
+        .take(SHOWN)
+        .map(|i| {
+            if i.start_s == i.end_s {
+                format!("{:.2} s", i.start_s)
+            } else {
+                format!("{:.2}–{:.2} s", i.start_s, i.end_s)
+            }
+        })
+        .collect();
+    if iv.len() > SHOWN {
+        parts.push(format!("and {} more", iv.len() - SHOWN));
+    }
+    parts.join(", ")
+}
+
+/// The report for a terminal.
+pub fn human(r: &Report) -> String {
+    let l = &r.limits;
+    let mut s = format!(
+        "pre-flight check of scenario {} ({:.1} s simulated; rates are finite differences over the record period {} s)\n",
+        r.scenario, r.duration_s, r.record_period_s
+    );
+    s.push_str(&format!(
+        "  limits: |ν| ≤ {} m/s, |ω| ≤ {} rad/s, |ν̇| ≤ {} m/s², |ω̇| ≤ {} rad/s², wheel speed {}; safety radius {} m\n",
+        l.max_linear_mps,
+        l.max_angular_radps,
+        l.max_linear_accel_mps2,
+        l.max_angular_accel_radps2,
+        r.max_wheel_speed_radps
+            .map(|w| format!("≤ {w} rad/s"))
+            .unwrap_or_else(|| "not limited (robot_model has no max_wheel_speed_radps)".into()),
+        r.safety_radius_m
+    ));
+    for v in &r.limit_violations {
+        let (sym, unit) = v.quantity.describe();
+        s.push_str(&format!(
+            "LIMIT     {}: {sym} reaches {:.3} {unit} at t = {:.2} s (limit {}); over it at {} recorded instants: {}\n",
+            v.robot,
+            v.peak,
+            v.peak_t_s,
+            v.limit,
+            v.samples,
+            fmt_intervals(&v.intervals)
+        ));
+    }
+    if r.wheel_limited_steps > 0 {
+        s.push_str(&format!(
+            "LIMIT     the engine scaled commands down to the wheel-speed limit in {} integration steps\n",
+            r.wheel_limited_steps
+        ));
+    }
+    for p in &r.proximity {
+        s.push_str(&format!(
+            "DISTANCE  {} and {} come within {:.3} m at t = {:.2} s (safety radius {} m); closer than it during {}\n",
+            p.a,
+            p.b,
+            p.min_distance_m,
+            p.min_t_s,
+            r.safety_radius_m,
+            fmt_intervals(&p.intervals)
+        ));
+        if p.intervals.first().is_some_and(|i| i.start_s == 0.0) {
+            s.push_str(
+                "          they start closer than the safety radius (the paper starts every robot at the origin)\n",
+            );
+        }
+        if p.intervals
+            .last()
+            .is_some_and(|i| i.end_s >= r.duration_s - 2.0 * r.record_period_s)
+        {
+            s.push_str(
+                "          and are still that close at the end: with a zero formation offset a follower converges onto its leader's position\n",
+            );
+        }
+    }
+    if !r.suggestions.is_empty() {
+        let first = &r.suggestions[0];
+        let sets: Vec<String> = r
+            .suggestions
+            .iter()
+            .flat_map(|g| g.sets.iter().map(|x| format!("--set '{x}'")))
+            .collect();
+        if first.passes_distance_check {
+            s.push_str(&format!(
+                "  fix:    start the followers behind the leader with a matching formation offset:\n            {}\n          verified in simulation: closest approach {:.3} m at t = {:.2} s (≥ {} m); with it the limits are {}\n",
+                sets.join(" "),
+                first.min_distance_m,
+                first.min_t_s,
+                r.safety_radius_m,
+                if first.passes_limits { "all kept" } else { "still exceeded (see the rates above; gentler gains or a smoother start help)" }
+            ));
+        } else {
+            s.push_str(&format!(
+                "  no tried spacing kept the safety radius; the best, {}, still comes within {:.3} m at t = {:.2} s\n",
+                sets.join(" "),
+                first.min_distance_m,
+                first.min_t_s
+            ));
+        }
+    }
+    for v in &r.slow_references {
+        s.push_str(&format!(
+            "SPEED     {}'s reference moves at {:.4} m/s at t = {:.2} s, not above alpha_mps = {} (the controller assumes ‖ṗ_ref‖ > α); during {}\n",
+            v.robot,
+            v.min_speed_mps,
+            v.t_s,
+            r.alpha_mps,
+            fmt_intervals(&v.intervals)
+        ));
+    }
+    s.push_str(&format!(
+        "  desired trajectory: slowest ‖ṗ_d‖ = {:.4} m/s at t = {:.2} s (α = {} m/s)\n",
+        r.desired_min_speed_mps, r.desired_min_speed_t_s, r.alpha_mps
+    ));
+    for n in &r.start_steps {
+        s.push_str(&format!(
+            "  note: {}'s first command steps from rest to ν = {:.3} m/s, ω = {:.3} rad/s; at the acceleration limits the base needs {:.2} s to get there\n",
+            n.robot, n.nu_mps, n.omega_radps, n.ramp_s
+        ));
+    }
+    if r.violates() {
+        s.push_str("result: the run would violate the limits above; exit status 1\n");
+    } else {
+        s.push_str("result: clean; every command, distance and reference speed is within bounds\n");
+    }
+    s
+}
+
+/// `robosync check`.
+pub fn check(a: CheckArgs) -> anyhow::Result<ExitCode> {
+    for (flag, v) in [
+        ("--safety-radius", a.safety_radius),
+        ("--max-linear-mps", a.max_linear_mps),
+        ("--max-angular-radps", a.max_angular_radps),
+        ("--max-linear-accel-mps2", a.max_linear_accel_mps2),
+        ("--max-angular-accel-radps2", a.max_angular_accel_radps2),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            eprintln!("error: {flag} {v}: give a finite number ≥ 0");
+            return Ok(ExitCode::from(crate::EXIT_USAGE));
+        }
+    }
+    let scenario = match a.scenario.load()? {
+        Ok(s) => s,
+        Err(code) => return Ok(code),
+    };
+    let opts = CheckOptions {
+        limits: Limits {
+            max_linear_mps: a.max_linear_mps,
+            max_angular_radps: a.max_angular_radps,
+            max_linear_accel_mps2: a.max_linear_accel_mps2,
+            max_angular_accel_radps2: a.max_angular_accel_radps2,
+        },
+        safety_radius_m: a.safety_radius,
+    };
+    let report = preflight(&scenario, &opts)?;
+    if a.json {
+        let mut v = serde_json::to_value(&report)?;
+        if let Some(o) = v.as_object_mut() {
+            o.insert("violates".into(), report.violates().into());
+        }
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        print!("{}", human(&report));
+    }
+    Ok(if report.violates() {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
+}

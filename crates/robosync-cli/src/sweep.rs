@@ -1,0 +1,190 @@
+//! `robosync sweep`: a grid of parameter values × seeds, run in parallel.
+
+use crate::run::ScenarioArgs;
+use crate::EXIT_USAGE;
+use anyhow::Context;
+use clap::Args;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use robosync_sim::scenario::Source;
+use robosync_sim::sweep::{
+    by_parameter, figure_stem, figures, plan, run_sweep, write_csv, SweepError, SweepRange,
+};
+use serde_json::json;
+use std::io::{BufWriter, IsTerminal};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+/// Arguments of `robosync sweep`.
+#[derive(Args, Debug)]
+#[command(after_help = "Example (125 runs, about 15 s on two cores):\n  \
+robosync sweep --set-range gains.follower.lambda1=1:5:5 --set-range link.period_s=0.01:0.05:5 \
+--seeds 5 --set channel.loss_probability=0.2\n\n\
+Seeds go to channel.seed (base seed + 0 … K−1). The paper preset's channel is ideal, so its runs do \
+not depend on the seed: give a lossy channel (channel.loss_probability, jitter_s, …) for seeds to \
+matter. Every grid point is validated before anything runs; an invalid one is named with its field \
+and the sweep exits with status 2.\n\n\
+Writes OUT/sweep.csv (one row per run: run, seed, the swept values, then per robot error_rms_m, \
+error_max_after_settle_m, error_final_m and energy_rad2_per_s = Σ(ω_L² + ω_R²)·Δt at the record \
+period) and OUT/sweep_<key>.{png,svg} for each swept key.")]
+pub struct SweepArgs {
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// A swept parameter: KEY=FROM:TO:N, N evenly spaced values with both ends (repeat for a
+    /// grid), e.g. --set-range gains.follower.lambda1=1:5:5
+    #[arg(long = "set-range", value_name = "KEY=FROM:TO:N", required = true)]
+    pub ranges: Vec<String>,
+    /// Seeds per grid point (channel.seed = base seed + 0 … K−1).
+    #[arg(long, default_value_t = 1)]
+    pub seeds: usize,
+    /// Worker threads (default: one per core).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Output folder (default: out/sweep-<scenario name>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print the rows and per-parameter statistics as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn usage(e: impl std::fmt::Display) -> ExitCode {
+    eprintln!("error: {e}");
+    eprintln!("nothing was run and nothing was written.");
+    ExitCode::from(EXIT_USAGE)
+}
+
+/// `robosync sweep`.
+pub fn sweep(a: SweepArgs) -> anyhow::Result<ExitCode> {
+    let mut ranges = Vec::new();
+    for r in &a.ranges {
+        match SweepRange::parse(r) {
+            Ok(r) => ranges.push(r),
+            Err(e) => return Ok(usage(e)),
+        }
+    }
+    if a.threads == Some(0) {
+        return Ok(usage("--threads 0: give at least one worker thread"));
+    }
+    let source = match &a.scenario.scenario {
+        Some(path) => Source::Toml {
+            text: std::fs::read_to_string(path)
+                .with_context(|| format!("reading scenario file {}", path.display()))?,
+        },
+        None => Source::Preset(a.scenario.preset.clone()),
+    };
+    let plan = match plan(&source, &a.scenario.sets, &ranges, a.seeds) {
+        Ok(p) => p,
+        Err(e @ (SweepError::Threads { .. } | SweepError::Run { .. })) => return Err(e.into()),
+        Err(e) => return Ok(usage(e)),
+    };
+    let total = plan.points.len();
+    let out_dir = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out").join(format!("sweep-{}", plan.base.name)));
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let bar = ProgressBar::with_draw_target(Some(total as u64), ProgressDrawTarget::stderr());
+        if let Ok(style) = ProgressStyle::with_template(
+            "sweep [{bar:40.cyan/blue}] {pos}/{len} runs, {elapsed} elapsed, ETA {eta}",
+        ) {
+            bar.set_style(style.progress_chars("=> "));
+        }
+        bar
+    });
+    let start = Instant::now();
+    let rows = run_sweep(&plan, a.threads, |done, _| {
+        if let Some(b) = &bar {
+            b.set_position(done as u64);
+        }
+    })?;
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let wall = start.elapsed().as_secs_f64();
+
+    std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
+    let csv = out_dir.join("sweep.csv");
+    let f = std::fs::File::create(&csv).with_context(|| format!("creating {}", csv.display()))?;
+    write_csv(BufWriter::new(f), &plan, &rows)
+        .with_context(|| format!("writing {}", csv.display()))?;
+    let mut written = vec![csv.display().to_string()];
+    for (stem, fig) in figures(&plan, &rows) {
+        let saved = fig
+            .save(&out_dir.join(&stem))
+            .with_context(|| format!("drawing {stem}"))?;
+        written.push(saved.png.display().to_string());
+        written.push(saved.svg.display().to_string());
+    }
+
+    if a.json {
+        let stats: Vec<_> = (0..plan.ranges.len())
+            .map(|k| json!({"key": plan.ranges[k].key, "points": by_parameter(&plan, &rows, k)}))
+            .collect();
+        let v = json!({
+            "scenario": plan.base.name,
+            "ranges": plan.ranges,
+            "seeds": plan.seeds,
+            "runs": rows.len(),
+            "wall_time_s": wall,
+            "rows": rows,
+            "by_parameter": stats,
+            "files": written,
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    println!(
+        "sweep of scenario {}: {} runs ({} × {} seeds) in {:.1} s wall time",
+        plan.base.name,
+        rows.len(),
+        plan.ranges
+            .iter()
+            .map(|r| format!("{} values of {}", r.values.len(), r.key))
+            .collect::<Vec<_>>()
+            .join(" × "),
+        plan.seeds.len(),
+        wall
+    );
+    for k in 0..plan.ranges.len() {
+        println!(
+            "  by {} (mean [min … max] over {} runs per value):",
+            plan.ranges[k].key,
+            total / plan.ranges[k].values.len().max(1)
+        );
+        let stats = by_parameter(&plan, &rows, k);
+        print!("    {:>10}", "value");
+        for r in &plan.base.robots {
+            print!(
+                "  {:>34}  {:>30}",
+                format!("{} rms error [m]", r.id),
+                format!("{} energy [rad²/s]", r.id)
+            );
+        }
+        println!();
+        for p in &stats {
+            print!("    {:>10}", p.value);
+            for r in &p.robots {
+                let e = r.error_rms_m;
+                let en = r.energy_rad2_per_s;
+                print!(
+                    "  {:>34}  {:>30}",
+                    format!("{:.3e} [{:.2e} … {:.2e}]", e.mean, e.min, e.max),
+                    format!("{:.1} [{:.1} … {:.1}]", en.mean, en.min, en.max)
+                );
+            }
+            println!();
+        }
+    }
+    println!(
+        "wrote sweep.csv and {} figure(s) in {}/ ({}, each also as .svg)",
+        plan.ranges.len(),
+        out_dir.display(),
+        plan.ranges
+            .iter()
+            .map(|r| format!("{}.png", figure_stem(&r.key)))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    Ok(ExitCode::SUCCESS)
+}
