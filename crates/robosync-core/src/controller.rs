@@ -200,10 +200,11 @@ pub fn control(
             angular_radps: omega,
         },
         xi_dot,
+        // ξ/‖ξ‖ is unit to within an ulp: no second normalisation on the hot path.
         desired_heading: if singular {
             last_rd
         } else {
-            Heading::from_vector(rd).unwrap_or(last_rd)
+            Heading::from_unit(rd)
         },
         singular,
         wheel_limited: false,

@@ -161,6 +161,13 @@ impl Heading {
         }
     }
 
+    /// Wraps a vector the caller has just normalised (`v / ‖v‖`), without normalising again.
+    #[inline]
+    pub(crate) fn from_unit(v: Vec2) -> Self {
+        debug_assert!((v.norm() - 1.0).abs() < 1e-12);
+        Heading(v)
+    }
+
     /// The unit vector `r`.
     #[inline]
     pub fn vector(self) -> Vec2 {

@@ -13,7 +13,8 @@
 
 use crate::link::{CipherTrace, LinkStats, SimNetwork};
 use crate::metrics::{ErrorAccumulator, ErrorMetrics};
-use crate::scenario::{Role, Scenario, ScenarioError};
+use crate::scenario::{FormationMotion, Role, Scenario, ScenarioError};
+use rayon::prelude::*;
 use robosync_core::controller::{control, rk4_step, Reference, TrackingState};
 use robosync_core::formation::{neighbor_reference, Offset};
 use robosync_core::graph::Digraph;
@@ -45,6 +46,38 @@ pub struct RobotSeries {
     pub ref_x_m: Vec<f64>,
     /// The reference position, y, m.
     pub ref_y_m: Vec<f64>,
+}
+
+impl RobotSeries {
+    fn reserve(&mut self, n: usize) {
+        for v in [
+            &mut self.x_m,
+            &mut self.y_m,
+            &mut self.theta_rad,
+            &mut self.nu_mps,
+            &mut self.omega_radps,
+            &mut self.xi_x_mps,
+            &mut self.xi_y_mps,
+            &mut self.error_m,
+            &mut self.ref_x_m,
+            &mut self.ref_y_m,
+        ] {
+            v.reserve_exact(n);
+        }
+    }
+
+    fn push(&mut self, st: &TrackingState, nu: f64, omega: f64, error: f64, p_ref: Vec2) {
+        self.x_m.push(st.position.x);
+        self.y_m.push(st.position.y);
+        self.theta_rad.push(st.heading.angle());
+        self.nu_mps.push(nu);
+        self.omega_radps.push(omega);
+        self.xi_x_mps.push(st.xi.x);
+        self.xi_y_mps.push(st.xi.y);
+        self.error_m.push(error);
+        self.ref_x_m.push(p_ref.x);
+        self.ref_y_m.push(p_ref.y);
+    }
 }
 
 /// Everything recorded during a run.
@@ -124,22 +157,64 @@ struct Robot {
     state: TrackingState,
     last_rd: Heading,
     gains: Gains,
-    offset: Vec2,
     /// One held copy per incoming edge, in `in_neighbors` order.
     held: Vec<Broadcast>,
     err: ErrorAccumulator,
+    series: RobotSeries,
+    events: Events,
 }
 
-/// Runs a validated scenario. `progress(done, total)` is called every few thousand steps
-/// and at the end (use `|_, _| {}` for none).
+/// How to run a scenario (not part of the scenario: it does not change the results).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RunOptions {
+    /// Worker threads for the robot loop (`None`: one per core). The results are
+    /// bit-identical whatever the count: every robot's step reads only its own state, its
+    /// held frames and a snapshot of positions taken before the step.
+    pub threads: Option<usize>,
+}
+
+/// Below this many robots the robot loop runs on the calling thread (the same code).
+const PARALLEL_MIN_ROBOTS: usize = 512;
+
+/// Runs a validated scenario on one thread per core. `progress(done, total)` is called every
+/// few thousand steps and at the end (use `|_, _| {}` for none).
 pub fn run(
     scenario: &Scenario,
-    mut progress: impl FnMut(u64, u64),
+    progress: impl FnMut(u64, u64),
+) -> Result<RunOutput, ScenarioError> {
+    run_with(scenario, &RunOptions::default(), progress)
+}
+
+/// [`run`] with explicit [`RunOptions`].
+pub fn run_with(
+    scenario: &Scenario,
+    options: &RunOptions,
+    progress: impl FnMut(u64, u64),
 ) -> Result<RunOutput, ScenarioError> {
     scenario.validate()?;
+    let mut builder = rayon::ThreadPoolBuilder::new();
+    if let Some(t) = options.threads {
+        builder = builder.num_threads(t.max(1));
+    }
+    let pool = builder.build().map_err(|e| {
+        ScenarioError::Invalid(vec![crate::scenario::FieldError {
+            field: "threads".into(),
+            value: format!("{:?}", options.threads),
+            allowed: format!("a thread count the system can start: {e}"),
+        }])
+    })?;
+    run_in_pool(scenario, &pool, progress)
+}
+
+fn run_in_pool(
+    scenario: &Scenario,
+    pool: &rayon::ThreadPool,
+    mut progress: impl FnMut(u64, u64),
+) -> Result<RunOutput, ScenarioError> {
     let graph = scenario
         .graph()
         .map_err(|e| ScenarioError::Invalid(vec![e]))?;
+    let n = scenario.robots.len();
     let leader = scenario.leader_index();
     let dt = scenario.step_s;
     let n_steps = scenario.step_count();
@@ -156,6 +231,17 @@ pub fn run(
         });
     let traj = scenario.trajectory;
     let settle = scenario.metrics.settle_s;
+    let records = n_steps / per_record + 1;
+    // Formation offsets δ_i(t) with their derivatives; recomputed every step when the
+    // formation moves (`formation.spin_radps`, `formation.growth_per_s`).
+    let base_offsets: Vec<Vec2> = scenario
+        .robots
+        .iter()
+        .map(|r| Vec2::from(r.offset_m))
+        .collect();
+    let motion = scenario.formation;
+    let mut offsets: Vec<Offset> = vec![Offset::default(); n];
+    formation_offsets(&base_offsets, &motion, 0.0, &mut offsets);
 
     let mut robots: Vec<Robot> = scenario
         .robots
@@ -163,6 +249,8 @@ pub fn run(
         .enumerate()
         .map(|(i, r)| {
             let xi = Vec2::from(r.xi0_mps);
+            let mut series = RobotSeries::default();
+            series.reserve(records);
             Robot {
                 state: TrackingState {
                     position: Vec2::new(r.x_m, r.y_m),
@@ -171,28 +259,23 @@ pub fn run(
                 },
                 last_rd: Heading::from_vector(xi).unwrap_or_default(),
                 gains: scenario.gains_of(i),
-                offset: Vec2::from(r.offset_m),
                 held: vec![Broadcast::default(); graph.in_degree(i)],
                 err: ErrorAccumulator::default(),
+                series,
+                events: Events::default(),
             }
         })
         .collect();
-    let senders: Vec<usize> = (0..robots.len())
-        .filter(|&j| graph.out_degree(j) > 0)
-        .collect();
+    let senders: Vec<usize> = (0..n).filter(|&j| graph.out_degree(j) > 0).collect();
     let mut outgoing = vec![
         LeaderState {
             position: [0.0; 2],
             velocity: [0.0; 2],
             acceleration: None
         };
-        robots.len()
+        n
     ];
-    let mut ts = Timeseries {
-        t_s: Vec::with_capacity(n_steps / per_record + 1),
-        robots: vec![RobotSeries::default(); robots.len()],
-    };
-    let mut events = Events::default();
+    let mut t_rec: Vec<f64> = Vec::with_capacity(records);
     let mut net = SimNetwork::new(scenario, &graph).map_err(|e| {
         ScenarioError::Invalid(vec![crate::scenario::FieldError {
             field: "link".into(),
@@ -201,12 +284,8 @@ pub fn run(
         }])
     })?;
 
-    let offset_of = |robots: &[Robot], j: usize| Offset {
-        position: robots[j].offset,
-        ..Default::default()
-    };
-    // The reference robot i tracks, from its held copies (for control) — constant over a step.
-    let held_reference = |robots: &[Robot], i: usize, t: f64| -> Reference {
+    // The reference robot i tracks from its held copies — constant over a step for followers.
+    let held_reference = |i: usize, held: &[Broadcast], off: &[Offset], t: f64| -> Reference {
         if i == leader {
             let d = traj.sample(t);
             return Reference {
@@ -215,20 +294,15 @@ pub fn run(
                 acceleration: d.acceleration,
             };
         }
-        let r = neighbor_reference(
-            &graph,
-            i,
-            |k, _| robots[i].held[k].as_reference(),
-            |j| offset_of(robots, j),
-        )
-        .unwrap_or_default();
+        let r = neighbor_reference(&graph, i, |k, _| held[k].as_reference(), |j| off[j])
+            .unwrap_or_default();
         Reference {
             acceleration: if ff { r.acceleration } else { Vec2::ZERO },
             ..r
         }
     };
-    // The reference from true current states, for metrics.
-    let true_position_reference = |robots: &[Robot], i: usize, t: f64| -> Vec2 {
+    // The position reference from the true current positions `pos`, for metrics.
+    let true_reference = |i: usize, pos: &[Vec2], off: &[Offset], t: f64| -> Vec2 {
         if i == leader {
             return traj.sample(t).position;
         }
@@ -236,31 +310,70 @@ pub fn run(
             &graph,
             i,
             |_, j| Reference {
-                position: robots[j].state.position,
+                position: pos[j],
                 ..Default::default()
             },
-            |j| offset_of(robots, j),
+            |j| off[j],
         )
         .map(|r| r.position)
-        .unwrap_or(robots[i].state.position)
+        .unwrap_or(pos[i])
     };
-    let measure = |robots: &mut [Robot], t: f64| {
-        for i in 0..robots.len() {
-            let e = (robots[i].state.position - true_position_reference(robots, i, t)).norm();
-            robots[i].err.push(e, t >= settle);
-        }
-    };
+    // One robot's step from t to t + dt: measure at t, record, integrate.
+    let step_robot =
+        |i: usize, r: &mut Robot, pos: &[Vec2], off: &[Offset], t: f64, record: bool| {
+            let p_ref_true = true_reference(i, pos, off, t);
+            let e = (r.state.position - p_ref_true).norm();
+            r.err.push(e, t >= settle);
+            let out = if i == leader {
+                rk4_step(
+                    &r.gains,
+                    &r.state,
+                    dt,
+                    |tau| held_reference(i, &r.held, off, t + tau),
+                    r.last_rd,
+                    drive.as_ref(),
+                )
+            } else {
+                let reference = held_reference(i, &r.held, off, t);
+                rk4_step(
+                    &r.gains,
+                    &r.state,
+                    dt,
+                    |_| reference,
+                    r.last_rd,
+                    drive.as_ref(),
+                )
+            };
+            r.events.singular_steps += u64::from(out.singular);
+            r.events.wheel_limited_steps += u64::from(out.wheel_limited);
+            if record {
+                let st = &r.state;
+                r.series.push(
+                    st,
+                    out.command.twist.linear_mps,
+                    out.command.twist.angular_radps,
+                    e,
+                    p_ref_true,
+                );
+            }
+            r.state = out.state;
+            r.last_rd = out.last_rd;
+        };
 
-    measure(&mut robots, 0.0);
+    let parallel = n >= PARALLEL_MIN_ROBOTS;
+    let mut pos: Vec<Vec2> = robots.iter().map(|r| r.state.position).collect();
     for step in 0..n_steps {
         let t = step as f64 * dt;
+        if motion.is_moving() && step > 0 {
+            formation_offsets(&base_offsets, &motion, t, &mut offsets);
+        }
         if step % per_frame == 0 {
             let k_frame = (step / per_frame) as u64;
             // Every sender samples its state (ξ̇ from the references in force before this
             // frame arrives) and seals it on each of its links.
             for &j in &senders {
                 let r = &robots[j];
-                let reference = held_reference(&robots, j, t);
+                let reference = held_reference(j, &r.held, &offsets, t);
                 let c = control(
                     &r.gains,
                     r.state.position,
@@ -277,79 +390,52 @@ pub fn run(
                 };
                 net.record_plain(j, k_frame, outgoing[j].to_values().0);
             }
-            let mut edge = 0;
-            for i in 0..robots.len() {
-                for &j in graph.in_neighbors(i) {
-                    net.send(edge, &outgoing[j], t);
-                    edge += 1;
-                }
-            }
+            net.send_frame(&outgoing, t);
         }
         // Every receiver opens what has arrived by now and holds the last state it accepted.
-        let mut edge = 0;
-        for robot in robots.iter_mut() {
-            for k in 0..robot.held.len() {
-                net.receive(edge, t, |s| robot.held[k] = Broadcast::from_state(s));
-                edge += 1;
-            }
-        }
+        net.receive_all(t, |i, k, s| robots[i].held[k] = Broadcast::from_state(s));
         let record = step % per_record == 0;
-        let mut next: Vec<(TrackingState, Heading)> = Vec::with_capacity(robots.len());
-        for i in 0..robots.len() {
-            let r = &robots[i];
-            let out = if i == leader {
-                rk4_step(
-                    &r.gains,
-                    &r.state,
-                    dt,
-                    |tau| held_reference(&robots, i, t + tau),
-                    r.last_rd,
-                    drive.as_ref(),
-                )
-            } else {
-                let reference = held_reference(&robots, i, t);
-                rk4_step(
-                    &r.gains,
-                    &r.state,
-                    dt,
-                    |_| reference,
-                    r.last_rd,
-                    drive.as_ref(),
-                )
-            };
-            events.singular_steps += u64::from(out.singular);
-            events.wheel_limited_steps += u64::from(out.wheel_limited);
-            if record {
-                let s = &mut ts.robots[i];
-                let st = &r.state;
-                s.x_m.push(st.position.x);
-                s.y_m.push(st.position.y);
-                s.theta_rad.push(st.heading.angle());
-                s.nu_mps.push(out.command.twist.linear_mps);
-                s.omega_radps.push(out.command.twist.angular_radps);
-                s.xi_x_mps.push(st.xi.x);
-                s.xi_y_mps.push(st.xi.y);
-                let p_ref = true_position_reference(&robots, i, t);
-                s.error_m.push((st.position - p_ref).norm());
-                s.ref_x_m.push(p_ref.x);
-                s.ref_y_m.push(p_ref.y);
-            }
-            next.push((out.state, out.last_rd));
-        }
         if record {
-            ts.t_s.push(t);
+            t_rec.push(t);
         }
-        for (r, (s, rd)) in robots.iter_mut().zip(next) {
-            r.state = s;
-            r.last_rd = rd;
+        if parallel {
+            pool.install(|| {
+                robots
+                    .par_iter_mut()
+                    .enumerate()
+                    .with_min_len(256)
+                    .for_each(|(i, r)| step_robot(i, r, &pos, &offsets, t, record));
+                pos.par_iter_mut()
+                    .zip(robots.par_iter())
+                    .with_min_len(1024)
+                    .for_each(|(p, r)| *p = r.state.position);
+            });
+        } else {
+            for (i, r) in robots.iter_mut().enumerate() {
+                step_robot(i, r, &pos, &offsets, t, record);
+            }
+            for (p, r) in pos.iter_mut().zip(&robots) {
+                *p = r.state.position;
+            }
         }
-        measure(&mut robots, t + dt);
         if step % 4096 == 0 {
             progress(step as u64, n_steps as u64);
         }
     }
+    // The error at the final instant.
+    let t_end = n_steps as f64 * dt;
+    formation_offsets(&base_offsets, &motion, t_end, &mut offsets);
+    for (i, r) in robots.iter_mut().enumerate() {
+        let e = (r.state.position - true_reference(i, &pos, &offsets, t_end)).norm();
+        r.err.push(e, t_end >= settle);
+    }
     progress(n_steps as u64, n_steps as u64);
     net.finish();
+    let mut events = Events::default();
+    for r in &robots {
+        events.singular_steps += r.events.singular_steps;
+        events.wheel_limited_steps += r.events.wheel_limited_steps;
+    }
     let metrics = scenario
         .robots
         .iter()
@@ -360,14 +446,52 @@ pub fn run(
             errors: r.err.finish(),
         })
         .collect();
+    let timeseries = Timeseries {
+        t_s: t_rec,
+        robots: robots.into_iter().map(|r| r.series).collect(),
+    };
     Ok(RunOutput {
         metrics,
-        timeseries: ts,
+        timeseries,
         events,
         link: net.stats,
         cipher_trace: net.trace,
         steps: n_steps as u64,
     })
+}
+
+/// δ_i(t) = (1 + g t) R(Ω t) δ_i(0) with its first two derivatives, for every robot
+/// (the rotation and scale are shared, so they are computed once).
+fn formation_offsets(base: &[Vec2], m: &FormationMotion, t: f64, out: &mut [Offset]) {
+    if !m.is_moving() {
+        for (o, b) in out.iter_mut().zip(base) {
+            *o = Offset {
+                position: *b,
+                ..Default::default()
+            };
+        }
+        return;
+    }
+    let unit = robosync_core::formation::moving_offset(
+        Vec2::new(1.0, 0.0),
+        m.spin_radps,
+        m.growth_per_s,
+        t,
+    );
+    let perp = robosync_core::formation::moving_offset(
+        Vec2::new(0.0, 1.0),
+        m.spin_radps,
+        m.growth_per_s,
+        t,
+    );
+    // The map δ₀ ↦ δ(t) is linear: combine the images of the two unit vectors.
+    for (o, b) in out.iter_mut().zip(base) {
+        *o = Offset {
+            position: unit.position * b.x + perp.position * b.y,
+            velocity: unit.velocity * b.x + perp.velocity * b.y,
+            acceleration: unit.acceleration * b.x + perp.acceleration * b.y,
+        };
+    }
 }
 
 /// The coupling graph of a validated scenario (re-exported for the CLI's diagnostics).

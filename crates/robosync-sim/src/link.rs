@@ -36,13 +36,14 @@ pub struct CipherTrace {
 /// Counters of the network, reported in `summary.json`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct LinkStats {
-    /// Frames sealed (one per listening edge per period).
+    /// Frames sealed: one per link per period (a broadcast link of an ideal channel seals
+    /// once for all its listeners).
     pub frames_sent: u64,
     /// Frames the channel model dropped.
     pub frames_lost: u64,
     /// Extra copies the channel model made.
     pub frames_duplicated: u64,
-    /// Frames handed to receivers (copies included).
+    /// Frames handed to receiving links (copies included).
     pub frames_delivered: u64,
     /// Frames receivers accepted.
     pub frames_accepted: u64,
@@ -56,16 +57,23 @@ pub struct LinkStats {
     pub max_wrong_key_error: f64,
 }
 
+/// One link instance: a sender, a receiver and the channel between them, serving one
+/// listener — or, on an ideal channel in the `none` and `chaos` modes (no per-link keys, no
+/// per-link losses), every listener of a sender that holds the same key, which then seals
+/// each frame once for all of them.
 struct Edge {
     sender: usize,
     tx: Sender,
     rx: Receiver,
     channel: ChannelModel<(u64, Vec<u8>)>,
     wrong_key: bool,
+    /// (receiver robot, slot in its `in_neighbors`) that get what this link accepts.
+    destinations: Vec<(usize, usize)>,
+    /// Bit `seq` set once frame `seq` has been accepted (to count double acceptance).
     accepted: Vec<u64>,
 }
 
-/// Every listening edge of a scenario's graph, in `in_neighbors` order receiver by receiver.
+/// Every link of a scenario's graph.
 pub struct SimNetwork {
     edges: Vec<Edge>,
     /// What each sender measured, per sequence number (for the decryption error).
@@ -118,31 +126,48 @@ fn secret(cipher: Cipher, mask: ChaosMask, psk: &PresharedKey) -> LinkSecret {
 }
 
 impl SimNetwork {
-    /// Builds the sender, receiver and channel of every edge of `graph`.
+    /// Builds the links of every edge of `graph`.
     pub fn new(scenario: &Scenario, graph: &Digraph) -> Result<Self, NetworkError> {
         let cfg = &scenario.link;
         let key = cfg.chaos_key();
         let psk = sim_psk(scenario.channel.seed);
         let params = scenario.channel.params();
+        let ideal = params == robosync_link::ChannelParams::IDEAL;
         let mask = |k: ChaosKey| ChaosMask {
             key: k,
             variant: cfg.masking,
         };
-        let mut edges = Vec::with_capacity(graph.edge_count());
+        let mut edges: Vec<Edge> = Vec::new();
         let mut eavesdropper = None;
         let leader = scenario.leader_index();
+        // Broadcast link of (sender, mode), when one may serve several listeners.
+        let mut shared: std::collections::HashMap<(usize, Cipher), usize> =
+            std::collections::HashMap::new();
         for i in 0..graph.len() {
-            for &j in graph.in_neighbors(i) {
+            for (slot, &j) in graph.in_neighbors(i).iter().enumerate() {
+                let cipher = scenario.cipher_of(j, i);
+                let wrong = scenario.robots[i].wrong_key_relative;
+                let broadcast =
+                    ideal && wrong.is_none() && matches!(cipher, Cipher::None | Cipher::Chaos);
+                if broadcast {
+                    if let Some(&e) = shared.get(&(j, cipher)) {
+                        edges[e].destinations.push((i, slot));
+                        continue;
+                    }
+                }
                 let (from, to) = (&scenario.robots[j].id, &scenario.robots[i].id);
                 let err = |message: String| NetworkError {
                     from: from.clone(),
                     to: to.clone(),
                     message,
                 };
-                let cipher = scenario.cipher_of(j, i);
-                let mut lc = LinkConfig::new(NodeId(j as u32), NodeId(i as u32));
+                let receiver = if broadcast {
+                    NodeId(u32::MAX)
+                } else {
+                    NodeId(i as u32)
+                };
+                let mut lc = LinkConfig::new(NodeId(j as u32), receiver);
                 lc.replay_window = cfg.replay_window;
-                let wrong = scenario.robots[i].wrong_key_relative;
                 let rx_key = wrong.map(|w| key.with_perturbed_xa1(w)).unwrap_or(key);
                 let tx = Sender::new(lc, &secret(cipher, mask(key), &psk))
                     .map_err(|e| err(e.to_string()))?;
@@ -158,12 +183,16 @@ impl SimNetwork {
                         .map_err(|e| err(e.to_string()))?;
                     eavesdropper = Some((edges.len(), ev));
                 }
+                if broadcast {
+                    shared.insert((j, cipher), edges.len());
+                }
                 edges.push(Edge {
                     sender: j,
                     tx,
                     rx,
                     channel,
                     wrong_key: wrong.is_some(),
+                    destinations: vec![(i, slot)],
                     accepted: Vec::new(),
                 });
             }
@@ -177,12 +206,12 @@ impl SimNetwork {
         })
     }
 
-    /// Number of edges.
+    /// Number of links (a broadcast link counts once).
     pub fn len(&self) -> usize {
         self.edges.len()
     }
 
-    /// True when there is no edge.
+    /// True when there is no link.
     pub fn is_empty(&self) -> bool {
         self.edges.is_empty()
     }
@@ -230,9 +259,30 @@ impl SimNetwork {
         e.channel.send(t_s, (seq, bytes));
     }
 
-    /// Opens every frame that has arrived on `edge` by `now_s`; calls `accept` with each
-    /// accepted state, in arrival order.
-    pub fn receive(&mut self, edge: usize, now_s: f64, mut accept: impl FnMut(&LeaderState)) {
+    /// Seals every sender's state (`states[sender]`) on each of its links at time `t_s`.
+    pub fn send_frame(&mut self, states: &[LeaderState], t_s: f64) {
+        for e in 0..self.edges.len() {
+            let j = self.edges[e].sender;
+            self.send(e, &states[j], t_s);
+        }
+    }
+
+    /// Opens every frame that has arrived by `now_s` on every link; calls
+    /// `accept(receiver, slot, state)` for each destination of each accepted frame.
+    pub fn receive_all(&mut self, now_s: f64, mut accept: impl FnMut(usize, usize, &LeaderState)) {
+        for e in 0..self.edges.len() {
+            self.receive(e, now_s, &mut accept);
+        }
+    }
+
+    /// Opens every frame that has arrived on `edge` by `now_s`; calls `accept` for each
+    /// destination of each accepted state, in arrival order.
+    pub fn receive(
+        &mut self,
+        edge: usize,
+        now_s: f64,
+        mut accept: impl FnMut(usize, usize, &LeaderState),
+    ) {
         let traced = matches!(self.eavesdropper, Some((ev, _)) if ev == edge);
         let e = &mut self.edges[edge];
         while let Some(d) = e.channel.poll(now_s) {
@@ -241,13 +291,14 @@ impl SimNetwork {
             match e.rx.open(&bytes) {
                 Ok(a) => {
                     self.stats.frames_accepted += 1;
-                    if e.accepted.contains(&seq) {
+                    let (word, bit) = ((seq / 64) as usize, seq % 64);
+                    if e.accepted.len() <= word {
+                        e.accepted.resize(word + 1, 0);
+                    }
+                    if e.accepted[word] & (1 << bit) != 0 {
                         self.stats.frames_accepted_twice += 1;
                     }
-                    e.accepted.push(seq);
-                    if e.accepted.len() > 4096 {
-                        e.accepted.drain(..2048);
-                    }
+                    e.accepted[word] |= 1 << bit;
                     let got = a.state.to_values().0;
                     if let Some(sent) = self.history[e.sender].get(a.header.sequence as usize) {
                         let err = got
@@ -269,7 +320,9 @@ impl SimNetwork {
                             *x = a.state.position[0];
                         }
                     }
-                    accept(&a.state);
+                    for &(i, slot) in &e.destinations {
+                        accept(i, slot, &a.state);
+                    }
                 }
                 Err(r) => {
                     *self

@@ -206,6 +206,25 @@ pub fn write_csv(mut w: impl Write, scenario: &Scenario, out: &RunOutput) -> io:
     w.flush()
 }
 
+/// Followers drawn in the figures: a figure with thousands of curves shows nothing, so large
+/// fleets draw the leader and the first [`MAX_PLOTTED_FOLLOWERS`] followers (every robot is in
+/// `timeseries.csv` and `summary.json`).
+pub const MAX_PLOTTED_FOLLOWERS: usize = 8;
+
+fn plotted(scenario: &Scenario, i: usize) -> bool {
+    let leader = scenario.leader_index();
+    i == leader || (if i < leader { i + 1 } else { i }) <= MAX_PLOTTED_FOLLOWERS
+}
+
+fn fleet_note(scenario: &Scenario) -> String {
+    let followers = scenario.robots.len() - 1;
+    if followers > MAX_PLOTTED_FOLLOWERS {
+        format!(" (first {MAX_PLOTTED_FOLLOWERS} of {followers} followers)")
+    } else {
+        String::new()
+    }
+}
+
 fn color_of(scenario: &Scenario, i: usize) -> Rgb {
     let leader = scenario.leader_index();
     if i == leader {
@@ -272,7 +291,12 @@ pub fn figures(scenario: &Scenario, out: &RunOutput) -> Vec<(&'static str, Figur
         ));
     let mut err_lin = Panel::new("Position error", "t [s]", "error [m]");
     let mut err_log = Panel::new("Position error (log scale)", "t [s]", "error [m]").with_log_y();
-    for (i, s) in ts.robots.iter().enumerate() {
+    for (i, s) in ts
+        .robots
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| plotted(scenario, *i))
+    {
         let (c, name) = (color_of(scenario, i), label(i));
         px = px.with_series(Series::line(name.clone(), zip(t, &s.x_m), c));
         py = py.with_series(Series::line(name.clone(), zip(t, &s.y_m), c));
@@ -290,7 +314,13 @@ pub fn figures(scenario: &Scenario, out: &RunOutput) -> Vec<(&'static str, Figur
         err_lin = err_lin.with_series(Series::line(what.clone(), zip(t, &s.error_m), c));
         err_log = err_log.with_series(Series::line(what, zip(t, &s.error_m), c));
     }
-    let title = |what: &str| format!("{what} — scenario {}", scenario.name);
+    let title = |what: &str| {
+        format!(
+            "{what} — scenario {}{}",
+            scenario.name,
+            fleet_note(scenario)
+        )
+    };
     let mut figs = vec![
         (
             "states",

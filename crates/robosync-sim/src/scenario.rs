@@ -112,7 +112,7 @@ pub struct Topology {
 }
 
 /// How frames are protected (the channel mode of a link).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Cipher {
     /// Values are sent as they are (`plain` frames).
@@ -252,6 +252,65 @@ pub struct OutputConfig {
     pub record_period_s: f64,
 }
 
+/// How generated followers are placed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Layout {
+    /// On a line behind the leader's start: follower k at (x₀ − k·spacing, y₀).
+    #[default]
+    Line,
+    /// On a circle around the leader's start, `spacing` apart along the circle.
+    Ring,
+    /// On a square grid behind the leader's start.
+    Grid,
+}
+
+fn default_spacing_m() -> f64 {
+    0.5
+}
+
+fn default_xi0() -> [f64; 2] {
+    [0.1, 0.1]
+}
+
+/// Generates followers instead of listing them one by one (`[fleet]`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FleetGenerator {
+    /// Number of followers to add after the listed robots.
+    pub followers: usize,
+    /// Placement.
+    #[serde(default)]
+    pub layout: Layout,
+    /// Distance between neighbouring followers, m.
+    #[serde(default = "default_spacing_m")]
+    pub spacing_m: f64,
+    /// Initial heading of every generated follower, rad.
+    #[serde(default)]
+    pub theta_rad: f64,
+    /// ξ(0) of every generated follower, m/s.
+    #[serde(default = "default_xi0")]
+    pub xi0_mps: [f64; 2],
+}
+
+/// A formation that moves: every offset turns at `spin_radps` and scales by
+/// `1 + growth_per_s·t` (`δ_i(t) = (1 + g t) R(Ω t) δ_i(0)`). Zero for a rigid formation.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FormationMotion {
+    /// Rotation rate Ω of the formation, rad/s.
+    pub spin_radps: f64,
+    /// Relative growth rate g of the formation, 1/s.
+    pub growth_per_s: f64,
+}
+
+impl FormationMotion {
+    /// True unless both rates are zero.
+    pub fn is_moving(&self) -> bool {
+        self.spin_radps != 0.0 || self.growth_per_s != 0.0
+    }
+}
+
 /// Every parameter of an experiment.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -286,6 +345,12 @@ pub struct Scenario {
     pub metrics: MetricsConfig,
     /// Output settings.
     pub output: OutputConfig,
+    /// Time-varying formation (default: rigid).
+    #[serde(default)]
+    pub formation: FormationMotion,
+    /// Followers to generate (expanded into `robots` when the scenario is resolved).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fleet: Option<FleetGenerator>,
     /// The robots, leader included.
     pub robots: Vec<RobotConfig>,
 }
@@ -349,11 +414,98 @@ impl Scenario {
             output: OutputConfig {
                 record_period_s: 0.01,
             },
+            formation: FormationMotion::default(),
+            fleet: None,
             robots: vec![
                 robot("leader", Role::Leader),
                 robot("follower", Role::Follower),
             ],
         }
+    }
+
+    /// The paper experiment with `followers` followers on a line 0.5 m apart behind the leader
+    /// (a star, paper gains, the chaotic mask): the fleet of `robosync bench sim`.
+    pub fn star_fleet(followers: usize, duration_s: f64) -> Result<Self, ScenarioError> {
+        let mut s = Scenario::paper();
+        s.name = format!("star-{followers}");
+        s.duration_s = duration_s;
+        s.metrics.settle_s = s.metrics.settle_s.min(duration_s);
+        s.output.record_period_s = duration_s;
+        s.robots.truncate(1);
+        s.fleet = Some(FleetGenerator {
+            followers,
+            layout: Layout::Line,
+            spacing_m: 0.5,
+            theta_rad: 0.0,
+            xi0_mps: [0.1, 0.1],
+        });
+        s.expand_fleet()?;
+        Ok(s)
+    }
+
+    /// Appends the followers of `fleet` to `robots` (ids `f1`, `f2`, …) and clears it.
+    pub fn expand_fleet(&mut self) -> Result<(), ScenarioError> {
+        let Some(g) = self.fleet.take() else {
+            return Ok(());
+        };
+        let bad = |field: &str, value: String, allowed: &str| {
+            ScenarioError::Invalid(vec![FieldError {
+                field: field.into(),
+                value,
+                allowed: allowed.into(),
+            }])
+        };
+        if g.followers == 0 || g.followers > 10_000_000 {
+            return Err(bad(
+                "fleet.followers",
+                g.followers.to_string(),
+                "between 1 and 10000000",
+            ));
+        }
+        if !(g.spacing_m.is_finite() && g.spacing_m > 0.0) {
+            return Err(bad(
+                "fleet.spacing_m",
+                fmt_f(g.spacing_m),
+                "a distance > 0 in metres, e.g. 0.5",
+            ));
+        }
+        let origin = self
+            .robots
+            .iter()
+            .find(|r| r.role == Role::Leader)
+            .map(|r| Vec2::new(r.x_m, r.y_m))
+            .unwrap_or(Vec2::ZERO);
+        let n = g.followers;
+        let columns = (n as f64).sqrt().ceil().max(1.0) as usize;
+        let rows = n.div_ceil(columns);
+        let radius = (g.spacing_m * n as f64 / std::f64::consts::TAU).max(g.spacing_m);
+        self.robots.reserve(n);
+        for k in 1..=n {
+            let p = match g.layout {
+                Layout::Line => origin - Vec2::new(g.spacing_m * k as f64, 0.0),
+                Layout::Ring => {
+                    let a = std::f64::consts::TAU * k as f64 / n as f64;
+                    origin + Vec2::new(a.cos(), a.sin()) * radius
+                }
+                Layout::Grid => {
+                    let (row, col) = ((k - 1) / columns, (k - 1) % columns);
+                    let y = g.spacing_m * (row as f64 - (rows as f64 - 1.0) / 2.0);
+                    origin - Vec2::new(g.spacing_m * (col + 1) as f64, y)
+                }
+            };
+            self.robots.push(RobotConfig {
+                id: format!("f{k}"),
+                role: Role::Follower,
+                x_m: p.x,
+                y_m: p.y,
+                theta_rad: g.theta_rad,
+                xi0_mps: g.xi0_mps,
+                offset_m: [0.0, 0.0],
+                gains: None,
+                wrong_key_relative: None,
+            });
+        }
+        Ok(())
     }
 
     /// A preset by name.
@@ -611,6 +763,22 @@ impl Scenario {
                 "a finite, non-zero relative error, e.g. 1e-6",
             );
         }
+        let fm = self.formation;
+        for (f, v) in [
+            ("formation.spin_radps", fm.spin_radps),
+            ("formation.growth_per_s", fm.growth_per_s),
+        ] {
+            if !v.is_finite() {
+                push(f, fmt_f(v), "a finite rate (0 for a rigid formation)");
+            }
+        }
+        if fm.growth_per_s.is_finite() && 1.0 + fm.growth_per_s * self.duration_s <= 0.0 {
+            push(
+                "formation.growth_per_s",
+                fmt_f(fm.growth_per_s),
+                "a rate with 1 + growth_per_s·duration_s > 0 (the formation must not shrink through zero)",
+            );
+        }
         let m = &self.robot_model;
         if !positive(m.wheel_radius_m) {
             push(
@@ -667,12 +835,17 @@ impl Scenario {
                 "a leader and at least one follower",
             );
         }
+        let mut first_with_id: std::collections::HashMap<&str, usize> =
+            std::collections::HashMap::new();
+        for (i, r) in self.robots.iter().enumerate() {
+            first_with_id.entry(r.id.as_str()).or_insert(i);
+        }
         for (i, r) in self.robots.iter().enumerate() {
             let at = |f: &str| format!("robots[{i}].{f}");
             if r.id.trim().is_empty() {
                 push(&at("id"), format!("{:?}", r.id), "a non-empty name");
             }
-            if let Some(j) = self.robots[..i].iter().position(|o| o.id == r.id) {
+            if let Some(&j) = first_with_id.get(r.id.as_str()).filter(|&&j| j != i) {
                 push(
                     &at("id"),
                     format!("{:?}", r.id),
@@ -938,7 +1111,8 @@ pub fn resolve(source: &Source, sets: &[String]) -> Result<Scenario, ScenarioErr
     for s in sets {
         apply_set(&mut tree, s)?;
     }
-    let sc = Scenario::from_value(tree)?;
+    let mut sc = Scenario::from_value(tree)?;
+    sc.expand_fleet()?;
     sc.validate()?;
     Ok(sc)
 }
