@@ -2,10 +2,12 @@
 //! transmission of the leader's state. A thin layer over the libraries: it parses, calls,
 //! prints.
 
+mod bench_sim;
 mod chaos;
 mod check;
 mod graph;
 mod keygen;
+mod nodes;
 mod progress;
 mod run;
 mod sweep;
@@ -54,6 +56,16 @@ enum Command {
     /// Diagnose a scenario's communication graph: reachability from the leader, degrees,
     /// Laplacian and leader-pinned spectrum, and a drawing (graph.png/svg).
     Graph(graph::GraphArgs),
+    /// Run the leader as a real-time node over Zenoh (its controller against a simulated robot).
+    Leader(nodes::NodeArgs),
+    /// Run one follower as a real-time node over Zenoh.
+    Follower(nodes::FollowerArgs),
+    /// Run the leader and every follower as separate processes on loopback and write the run
+    /// folder of `robosync run` from their records.
+    Fleet(nodes::FleetArgs),
+    /// Measure the real link: latency and delivery over Zenoh on loopback.
+    #[command(subcommand)]
+    Bench(nodes::BenchCommand),
     /// Run a grid of parameter values × seeds in parallel; write a CSV of every run's metrics
     /// and plots of sync error and energy against each swept parameter.
     Sweep(sweep::SweepArgs),
@@ -70,6 +82,10 @@ fn main() -> ExitCode {
         Command::Chaos(c) => chaos::chaos(c),
         Command::Keygen(a) => keygen::keygen(a),
         Command::Graph(a) => graph::graph(a),
+        Command::Leader(a) => nodes::leader(a),
+        Command::Follower(a) => nodes::follower(a),
+        Command::Fleet(a) => nodes::fleet(a),
+        Command::Bench(c) => nodes::bench(c),
         Command::Sweep(a) => sweep::sweep(a),
         Command::Check(a) => check::check(a),
     };

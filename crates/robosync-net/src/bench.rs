@@ -137,7 +137,10 @@ pub fn bench_link(
     for (i, t) in followers.iter().enumerate() {
         let lc = LinkConfig::new(NodeId(0), NodeId(i as u32 + 1));
         let key = state_key(fleet, "leader", &name(i));
-        rxs.push((Receiver::new(lc, &secret(config.mode, &psk))?, t.subscribe(&key)?));
+        rxs.push((
+            Receiver::new(lc, &secret(config.mode, &psk))?,
+            t.subscribe(&key)?,
+        ));
         txs.push(Sender::new(lc, &secret(config.mode, &psk))?);
         pubs.push(leader.publisher(&key)?);
     }
@@ -156,11 +159,14 @@ pub fn bench_link(
         }
         for (i, (tx, p)) in txs.iter_mut().zip(&pubs).enumerate() {
             if !heard[i] {
-                p.put(&tx.seal(&state, unix_ns()).map_err(|_| BenchError::Argument {
-                    field: "state",
-                    value: "non-finite".into(),
-                    fix: "internal error",
-                })?)?;
+                p.put(
+                    &tx.seal(&state, unix_ns())
+                        .map_err(|_| BenchError::Argument {
+                            field: "state",
+                            value: "non-finite".into(),
+                            fix: "internal error",
+                        })?,
+                )?;
             }
         }
         std::thread::sleep(Duration::from_millis(20));
@@ -243,7 +249,11 @@ pub fn bench_link(
             frames_sent: sent,
             frames_accepted: accepted,
             frames_refused: refused,
-            delivery_ratio: if sent == 0 { 0.0 } else { accepted as f64 / sent as f64 },
+            delivery_ratio: if sent == 0 {
+                0.0
+            } else {
+                accepted as f64 / sent as f64
+            },
             latency_p50_us: p50 as f64 / 1e3,
             latency_p99_us: p99 as f64 / 1e3,
             latency_max_us: max as f64 / 1e3,

@@ -58,7 +58,11 @@ pub fn merge_records(scenario: &Scenario, records: &[NodeRecord]) -> Result<RunO
     let leader = scenario.leader_index();
     let traj = scenario.trajectory;
     let settle = scenario.metrics.settle_s;
-    let offsets: Vec<Vec2> = scenario.robots.iter().map(|r| Vec2::from(r.offset_m)).collect();
+    let offsets: Vec<Vec2> = scenario
+        .robots
+        .iter()
+        .map(|r| Vec2::from(r.offset_m))
+        .collect();
     let mut ts = Timeseries {
         t_s: Vec::new(),
         robots: vec![RobotSeries::default(); n],
@@ -126,10 +130,7 @@ pub fn merge_records(scenario: &Scenario, records: &[NodeRecord]) -> Result<RunO
     let mut trace = CipherTrace::default();
     let l = by_robot[leader];
     if !l.sent_trace.is_empty() {
-        let receiver = graph
-            .out_neighbors(leader)
-            .first()
-            .map(|&i| by_robot[i]);
+        let receiver = graph.out_neighbors(leader).first().map(|&i| by_robot[i]);
         for s in &l.sent_trace {
             trace.t_s.push(s.t_s);
             trace.plain_x_m.push(s.plain_x_m);
@@ -141,7 +142,8 @@ pub fn merge_records(scenario: &Scenario, records: &[NodeRecord]) -> Result<RunO
                 .unwrap_or(f64::NAN);
             trace.decrypted_x_m.push(got);
             if got.is_finite() {
-                link.max_decryption_error = link.max_decryption_error.max((got - s.plain_x_m).abs());
+                link.max_decryption_error =
+                    link.max_decryption_error.max((got - s.plain_x_m).abs());
             }
         }
     }

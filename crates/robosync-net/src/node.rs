@@ -273,8 +273,7 @@ pub fn percentiles(v: &mut [u64]) -> Option<(u64, u64, u64)> {
 
 fn valid_chunk(s: &str) -> bool {
     !s.is_empty()
-        && s
-            .chars()
+        && s.chars()
             .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
 }
 
@@ -425,19 +424,20 @@ pub fn run_node(
     for &i in graph.out_neighbors(me) {
         let secret = link_secret(scenario, me, i, config.psk.as_ref(), false)?;
         let tx = Sender::new(link_config(me, i), &secret).map_err(link_err(me, i))?;
-        let eavesdropper = if is_leader && outputs.is_empty() && scenario.cipher_of(me, i) == Cipher::Chaos {
-            let wrong = scenario
-                .link
-                .chaos_key()
-                .with_perturbed_xa1(scenario.link.wrong_key_relative);
-            let secret = LinkSecret::Chaos(ChaosMask {
-                key: wrong,
-                variant: scenario.link.masking,
-            });
-            Some(Receiver::new(link_config(me, i), &secret).map_err(link_err(me, i))?)
-        } else {
-            None
-        };
+        let eavesdropper =
+            if is_leader && outputs.is_empty() && scenario.cipher_of(me, i) == Cipher::Chaos {
+                let wrong = scenario
+                    .link
+                    .chaos_key()
+                    .with_perturbed_xa1(scenario.link.wrong_key_relative);
+                let secret = LinkSecret::Chaos(ChaosMask {
+                    key: wrong,
+                    variant: scenario.link.masking,
+                });
+                Some(Receiver::new(link_config(me, i), &secret).map_err(link_err(me, i))?)
+            } else {
+                None
+            };
         let publisher = transport.publisher(&state_key(&config.fleet, ids[me], ids[i]))?;
         outputs.push(OutLink {
             tx,
@@ -461,7 +461,11 @@ pub fn run_node(
             max_wheel_speed_radps: w,
         });
     let traj = scenario.trajectory;
-    let offsets: Vec<Vec2> = scenario.robots.iter().map(|r| Vec2::from(r.offset_m)).collect();
+    let offsets: Vec<Vec2> = scenario
+        .robots
+        .iter()
+        .map(|r| Vec2::from(r.offset_m))
+        .collect();
     let timeout_s = scenario.link.timeout_s;
     let wall_step_ns = dt / config.time_scale * 1e9;
     let deadline = |k: u64| config.origin_unix_ns + (k as f64 * wall_step_ns) as u64;
@@ -478,7 +482,8 @@ pub fn run_node(
     // sequence numbers continue beyond any it sent before.
     let now = unix_ns();
     let mut k = if now > config.origin_unix_ns {
-        (((now - config.origin_unix_ns) as f64 / wall_step_ns).ceil() as u64).next_multiple_of(per_record)
+        (((now - config.origin_unix_ns) as f64 / wall_step_ns).ceil() as u64)
+            .next_multiple_of(per_record)
     } else {
         0
     };
@@ -532,7 +537,8 @@ pub fn run_node(
                             t_s: t,
                         });
                         if Some(n) == first_from_leader {
-                            rec.received_x.push((a.header.sequence, a.state.position[0]));
+                            rec.received_x
+                                .push((a.header.sequence, a.state.position[0]));
                         }
                         link.held = Reference {
                             position: Vec2::from(a.state.position),
@@ -546,8 +552,7 @@ pub fn run_node(
                         last_accept_t = Some(t);
                     }
                     Err(r) => {
-                        *rec
-                            .stats
+                        *rec.stats
                             .frames_refused
                             .entry(r.reason().as_str().to_string())
                             .or_default() += 1;
@@ -671,9 +676,16 @@ pub fn run_node(
             s.x_m.push(state.position.x);
             s.y_m.push(state.position.y);
             s.theta_rad.push(state.heading.angle());
-            s.nu_mps.push(if active { command.twist.linear_mps } else { 0.0 });
-            s.omega_radps
-                .push(if active { command.twist.angular_radps } else { 0.0 });
+            s.nu_mps.push(if active {
+                command.twist.linear_mps
+            } else {
+                0.0
+            });
+            s.omega_radps.push(if active {
+                command.twist.angular_radps
+            } else {
+                0.0
+            });
             s.xi_x_mps.push(state.xi.x);
             s.xi_y_mps.push(state.xi.y);
             s.ref_x_m.push(reference.position.x);

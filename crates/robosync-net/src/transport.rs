@@ -27,7 +27,9 @@ pub enum TransportError {
         message: String,
     },
     /// The user's configuration file could not be read.
-    #[error("reading Zenoh configuration file {path}: {message}; give a JSON5 Zenoh configuration")]
+    #[error(
+        "reading Zenoh configuration file {path}: {message}; give a JSON5 Zenoh configuration"
+    )]
     ConfigFile {
         /// The file.
         path: String,
@@ -167,7 +169,9 @@ fn check_key(key: &str) -> Result<(), TransportError> {
     if key.is_empty() || key.split('/').any(str::is_empty) {
         return Err(TransportError::KeyExpr {
             key: key.into(),
-            message: "empty chunk; use chunks separated by single '/' like robosync/fleet/leader/state".into(),
+            message:
+                "empty chunk; use chunks separated by single '/' like robosync/fleet/leader/state"
+                    .into(),
         });
     }
     Ok(())
@@ -208,8 +212,14 @@ mod tests {
 
     #[test]
     fn key_expressions_match_like_zenoh() {
-        assert!(key_matches("robosync/f/leader/state/*", "robosync/f/leader/state/follower"));
-        assert!(!key_matches("robosync/f/leader/state/*", "robosync/f/leader/state"));
+        assert!(key_matches(
+            "robosync/f/leader/state/*",
+            "robosync/f/leader/state/follower"
+        ));
+        assert!(!key_matches(
+            "robosync/f/leader/state/*",
+            "robosync/f/leader/state"
+        ));
         assert!(key_matches("robosync/**", "robosync/f/leader/state/x"));
         assert!(key_matches("robosync/f/**/state/x", "robosync/f/state/x"));
         assert!(!key_matches("robosync/g/**", "robosync/f/leader"));

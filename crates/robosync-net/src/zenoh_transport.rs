@@ -66,7 +66,11 @@ pub fn zenoh_config(options: &ZenohOptions) -> Result<zenoh::Config, TransportEr
         insert(&mut config, "listen/endpoints", &json_list(&options.listen))?;
     }
     if !options.connect.is_empty() {
-        insert(&mut config, "connect/endpoints", &json_list(&options.connect))?;
+        insert(
+            &mut config,
+            "connect/endpoints",
+            &json_list(&options.connect),
+        )?;
     }
     Ok(config)
 }
@@ -135,14 +139,14 @@ impl Transport for ZenohTransport {
                 message: e.to_string(),
             }
         })?;
-        let publisher = self
-            .session
-            .declare_publisher(ke)
-            .wait()
-            .map_err(|e| TransportError::Publish {
-                key: key.into(),
-                message: e.to_string(),
-            })?;
+        let publisher =
+            self.session
+                .declare_publisher(ke)
+                .wait()
+                .map_err(|e| TransportError::Publish {
+                    key: key.into(),
+                    message: e.to_string(),
+                })?;
         Ok(Box::new(ZenohPublisher {
             key: key.into(),
             publisher,
@@ -191,7 +195,10 @@ mod tests {
         assert_eq!(c.get_json("mode").unwrap(), "\"peer\"");
         assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "false");
         assert_eq!(c.get_json("scouting/gossip/enabled").unwrap(), "false");
-        assert!(c.get_json("listen/endpoints").unwrap().contains("127.0.0.1:7999"));
+        assert!(c
+            .get_json("listen/endpoints")
+            .unwrap()
+            .contains("127.0.0.1:7999"));
     }
 
     #[test]

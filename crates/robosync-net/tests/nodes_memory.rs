@@ -2,7 +2,9 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
 use robosync_link::PresharedKey;
-use robosync_net::{merge_records, run_node, unix_ns, MemoryBus, NodeConfig, NodeEvent, NodeRecord};
+use robosync_net::{
+    merge_records, run_node, unix_ns, MemoryBus, NodeConfig, NodeEvent, NodeRecord,
+};
 use robosync_sim::scenario::Cipher;
 use robosync_sim::Scenario;
 use std::sync::atomic::AtomicBool;
@@ -40,7 +42,9 @@ fn run_all(s: &Scenario, duration_s: f64) -> Vec<NodeRecord> {
         let hs: Vec<_> = (0..s.robots.len())
             .map(|i| {
                 let (bus, stop) = (&bus, &stop);
-                scope.spawn(move || run_node(s, &config(i, origin, duration_s), bus, stop, |_| {}).unwrap())
+                scope.spawn(move || {
+                    run_node(s, &config(i, origin, duration_s), bus, stop, |_| {}).unwrap()
+                })
             })
             .collect();
         hs.into_iter().map(|h| h.join().unwrap()).collect()
@@ -55,11 +59,19 @@ fn leader_and_two_followers_converge_in_every_mode_without_double_acceptance() {
         for r in &recs[1..] {
             assert!(r.stats.frames_accepted > 150, "{cipher:?} {:?}", r.stats);
             assert_eq!(r.stats.frames_accepted_twice, 0);
-            assert!(r.stats.frames_refused.is_empty(), "{:?}", r.stats.frames_refused);
+            assert!(
+                r.stats.frames_refused.is_empty(),
+                "{:?}",
+                r.stats.frames_refused
+            );
             assert_eq!(r.latency.len() as u64, r.stats.frames_accepted);
         }
         let out = merge_records(&s, &recs).unwrap();
-        assert!(out.metrics[0].errors.error_final_m < 0.1, "{:?}", out.metrics[0]);
+        assert!(
+            out.metrics[0].errors.error_final_m < 0.1,
+            "{:?}",
+            out.metrics[0]
+        );
         for m in &out.metrics[1..] {
             // Started 0.22 m away (follower2) or together; after 4 s it has synchronised.
             assert!(m.errors.error_final_m < 0.05, "{cipher:?} {m:?}");
@@ -103,12 +115,20 @@ fn followers_stop_within_the_timeout_when_the_leader_dies_and_resume_when_it_ret
     let timeout = s.link.timeout_s;
     for f in &followers {
         assert_eq!(f.stats.frames_accepted_twice, 0);
-        assert!(f.stats.frames_refused.is_empty(), "{:?}", f.stats.frames_refused);
+        assert!(
+            f.stats.frames_refused.is_empty(),
+            "{:?}",
+            f.stats.frames_refused
+        );
         assert_eq!(f.stats.timeouts, 1, "{:?}", f.stats);
         // The last frame of the first leader, and the first of the second.
         let before: Vec<_> = f.latency.iter().filter(|l| l.t_s < 2.5).collect();
         let last_before = before.last().unwrap();
-        let first_after = f.latency.iter().find(|l| l.t_s > last_before.t_s + timeout).unwrap();
+        let first_after = f
+            .latency
+            .iter()
+            .find(|l| l.t_s > last_before.t_s + timeout)
+            .unwrap();
         assert!(first_after.sequence > last_before.sequence);
         // Stopped rows: exactly the silent stretch beyond the timeout (at row resolution).
         let stopped_t: Vec<f64> = f
@@ -121,8 +141,15 @@ fn followers_stop_within_the_timeout_when_the_leader_dies_and_resume_when_it_ret
             .collect();
         let (t0, t1) = (stopped_t[0], *stopped_t.last().unwrap());
         let row = s.output.record_period_s;
-        assert!(t0 > last_before.t_s + timeout - 1e-9, "{t0} vs {}", last_before.t_s);
-        assert!(t0 <= last_before.t_s + timeout + row + s.step_s + 1e-9, "{t0}");
+        assert!(
+            t0 > last_before.t_s + timeout - 1e-9,
+            "{t0} vs {}",
+            last_before.t_s
+        );
+        assert!(
+            t0 <= last_before.t_s + timeout + row + s.step_s + 1e-9,
+            "{t0}"
+        );
         assert!(t1 < first_after.t_s + 1e-9);
         // While stopped the robot does not move.
         let i0 = f.series.t_s.iter().position(|t| *t == t0).unwrap();
@@ -145,7 +172,10 @@ fn followers_stop_within_the_timeout_when_the_leader_dies_and_resume_when_it_ret
                 _ => "other",
             })
             .collect();
-        assert_eq!(kinds, ["started", "receiving", "timed_out", "receiving", "stopped"]);
+        assert_eq!(
+            kinds,
+            ["started", "receiving", "timed_out", "receiving", "stopped"]
+        );
     }
 }
 

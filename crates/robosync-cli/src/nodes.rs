@@ -1,0 +1,596 @@
+//! `robosync leader`, `robosync follower`, `robosync fleet` and `robosync bench link`: the
+//! real-time nodes of `robosync-net` over Zenoh.
+
+use crate::run::ScenarioArgs;
+use crate::EXIT_USAGE;
+use anyhow::Context;
+use clap::{Args, Subcommand};
+use robosync_link::{generate_key_file, load_key_file, Mode};
+use robosync_net::node::{needs_psk, percentiles, robot_index};
+use robosync_net::{
+    bench_link, merge_records, run_node, unix_ns, BenchConfig, NodeConfig, NodeError, NodeEvent,
+    NodeRecord, Transport, ZenohOptions, ZenohTransport,
+};
+use robosync_sim::scenario::Role;
+use robosync_sim::Scenario;
+use std::path::{Path, PathBuf};
+use std::process::{Child, ExitCode, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Default endpoint of a leader started without `--listen` and `--connect` (followers
+/// started without either connect to it).
+pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+/// Ctrl-C and SIGTERM set [`STOP`]; nodes then stop their robot and write their record.
+fn install_signal_handler() -> anyhow::Result<()> {
+    match ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst)) {
+        Ok(()) | Err(ctrlc::Error::MultipleHandlers) => Ok(()),
+        Err(e) => Err(anyhow::anyhow!(
+            "installing the Ctrl-C/SIGTERM handler: {e}"
+        )),
+    }
+}
+
+/// Arguments shared by `robosync leader` and `robosync follower`.
+#[derive(Args, Debug, Clone)]
+pub struct NodeArgs {
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// Scenario file (TOML), the same as the positional argument.
+    #[arg(long = "scenario", value_name = "FILE")]
+    pub scenario_file: Option<PathBuf>,
+    /// Zenoh endpoint to listen on (repeatable), e.g. tcp/127.0.0.1:7447.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Zenoh endpoint to connect to (repeatable); retried until the peer is there.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// A Zenoh JSON5 configuration file, applied first (scouting stays off unless it turns it on).
+    #[arg(long, value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
+    /// Fleet name, the second chunk of the key expressions (default: the scenario name).
+    #[arg(long)]
+    pub fleet: Option<String>,
+    /// Simulated seconds per second of wall-clock time (1 = real time).
+    #[arg(long, default_value_t = 1.0)]
+    pub time_scale: f64,
+    /// Pre-shared secret for the aead and chaos+aead modes (make one with `robosync keygen`).
+    #[arg(long, value_name = "FILE")]
+    pub psk: Option<PathBuf>,
+    /// Write this node's record (signals, counters, per-frame latency) as JSON.
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
+    /// Wall-clock instant of t = 0, ns since the Unix epoch (default: now). Nodes of one run
+    /// share it; a restarted leader given the same origin joins the trajectory where it is and
+    /// never reuses a sequence number.
+    #[arg(long, value_name = "NS")]
+    pub origin_unix_ns: Option<u64>,
+    /// Stop at this simulated time, s (default: the scenario's duration_s).
+    #[arg(long, value_name = "S")]
+    pub duration_s: Option<f64>,
+}
+
+/// Arguments of `robosync follower`.
+#[derive(Args, Debug)]
+pub struct FollowerArgs {
+    /// Robot id of this follower (as in the scenario's robots list).
+    #[arg(long)]
+    pub id: String,
+    #[command(flatten)]
+    pub node: NodeArgs,
+}
+
+fn load_scenario(
+    s: &ScenarioArgs,
+    file: &Option<PathBuf>,
+) -> anyhow::Result<Result<Scenario, ExitCode>> {
+    let mut s = s.clone();
+    if file.is_some() {
+        s.scenario = file.clone();
+    }
+    s.load()
+}
+
+fn usage(msg: impl std::fmt::Display) -> ExitCode {
+    eprintln!("error: {msg}");
+    ExitCode::from(EXIT_USAGE)
+}
+
+/// `robosync leader`.
+pub fn leader(a: NodeArgs) -> anyhow::Result<ExitCode> {
+    node(a, None)
+}
+
+/// `robosync follower`.
+pub fn follower(a: FollowerArgs) -> anyhow::Result<ExitCode> {
+    node(a.node, Some(a.id))
+}
+
+fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
+    install_signal_handler()?;
+    let scenario = match load_scenario(&a.scenario, &a.scenario_file)? {
+        Ok(s) => s,
+        Err(code) => return Ok(code),
+    };
+    let robot = match &id {
+        None => scenario.leader_index(),
+        Some(id) => match robot_index(&scenario, id) {
+            Ok(i) if scenario.robots[i].role == Role::Follower => i,
+            Ok(_) => {
+                return Ok(usage(format!(
+                    "robot {id:?} is the leader; start it with `robosync leader`"
+                )))
+            }
+            Err(e) => return Ok(usage(e)),
+        },
+    };
+    let name = scenario.robots[robot].id.clone();
+    let psk = match &a.psk {
+        Some(p) => Some(load_key_file(p).map_err(|e| anyhow::anyhow!("{e}"))?),
+        None => None,
+    };
+    let (mut listen, mut connect) = (a.listen.clone(), a.connect.clone());
+    if listen.is_empty() && connect.is_empty() && a.zenoh_config.is_none() {
+        if id.is_none() {
+            listen.push(DEFAULT_ENDPOINT.into());
+        } else {
+            connect.push(DEFAULT_ENDPOINT.into());
+        }
+    }
+    let config = NodeConfig {
+        robot,
+        fleet: a.fleet.clone().unwrap_or_else(|| scenario.name.clone()),
+        time_scale: a.time_scale,
+        origin_unix_ns: a.origin_unix_ns.unwrap_or_else(unix_ns),
+        duration_s: a.duration_s.unwrap_or(scenario.duration_s),
+        psk,
+    };
+    let transport = ZenohTransport::open(&ZenohOptions {
+        listen: listen.clone(),
+        connect: connect.clone(),
+        config_file: a.zenoh_config.clone(),
+    })?;
+    eprintln!(
+        "{name}: fleet {}, listen [{}], connect [{}], origin {} ns, time scale {}",
+        config.fleet,
+        listen.join(", "),
+        connect.join(", "),
+        config.origin_unix_ns,
+        config.time_scale
+    );
+    let result = run_node(&scenario, &config, &transport, &STOP, |e| {
+        print_event(&name, e)
+    });
+    let rec = match result {
+        Ok(r) => r,
+        Err(
+            e @ (NodeError::MissingPsk { .. }
+            | NodeError::BadName { .. }
+            | NodeError::TimeScale(_)
+            | NodeError::UnknownRobot { .. }),
+        ) => return Ok(usage(e)),
+        Err(e) => return Err(e.into()),
+    };
+    let _ = transport.close();
+    if let Some(path) = &a.record {
+        write_json_atomic(path, &rec)?;
+    }
+    eprintln!("{}", node_line(&rec));
+    Ok(ExitCode::SUCCESS)
+}
+
+fn print_event(name: &str, e: &NodeEvent) {
+    match e {
+        NodeEvent::Started { t_s } => eprintln!("{name}: started at t = {t_s:.3} s"),
+        NodeEvent::Receiving { t_s } => eprintln!("{name}: t = {t_s:.3} s: frames arrive, tracking"),
+        NodeEvent::TimedOut { t_s, silent_s } => eprintln!(
+            "{name}: t = {t_s:.3} s: no frame accepted for {silent_s:.3} s, commanding zero velocity"
+        ),
+        NodeEvent::Stopped { t_s, reason } => {
+            eprintln!("{name}: t = {t_s:.3} s: stopped the robot ({reason})")
+        }
+        _ => {}
+    }
+}
+
+fn node_line(r: &NodeRecord) -> String {
+    let lat = match r.latency_summary() {
+        Some((p50, p99, max)) => format!(
+            ", latency p50 {:.0} µs p99 {:.0} µs max {:.0} µs",
+            p50 as f64 / 1e3,
+            p99 as f64 / 1e3,
+            max as f64 / 1e3
+        ),
+        None => String::new(),
+    };
+    format!(
+        "{}: {} steps, {} missed deadlines, {} frames sent, {} accepted, {} refused, {} timeouts{lat}",
+        r.id,
+        r.stats.steps,
+        r.stats.missed_deadlines,
+        r.stats.frames_sent,
+        r.stats.frames_accepted,
+        r.stats.frames_refused.values().sum::<u64>(),
+        r.stats.timeouts
+    )
+}
+
+fn write_json_atomic(path: &Path, value: &impl serde::Serialize) -> anyhow::Result<()> {
+    let tmp = path.with_extension(format!("tmp-{}", std::process::id()));
+    std::fs::write(&tmp, serde_json::to_vec(value)?)
+        .with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("moving the record to {}", path.display()))?;
+    Ok(())
+}
+
+/// Arguments of `robosync fleet`.
+#[derive(Args, Debug)]
+#[command(
+    after_help = "Starts the leader and every follower as child processes of this program, each \
+listening on its own loopback port (tcp/127.0.0.1, ephemeral), gathers their records and writes \
+the same run folder as `robosync run` (summary.json, timeseries.csv, figures) plus nodes.json \
+(per-node counters and latency). Exits non-zero if a node failed."
+)]
+pub struct FleetArgs {
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// Scenario file (TOML), the same as the positional argument.
+    #[arg(long = "scenario", value_name = "FILE")]
+    pub scenario_file: Option<PathBuf>,
+    /// Output folder (default: out/<scenario name>-fleet).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print summary.json on stdout instead of the human summary.
+    #[arg(long)]
+    pub json: bool,
+    /// Simulated seconds per wall-clock second.
+    #[arg(long, default_value_t = 1.0)]
+    pub time_scale: f64,
+    /// Wall-clock time the nodes get to open their sessions and connect before t = 0, s.
+    #[arg(long, default_value_t = 2.0)]
+    pub startup_s: f64,
+}
+
+fn free_ports(n: usize) -> anyhow::Result<Vec<u16>> {
+    let listeners: Vec<std::net::TcpListener> = (0..n)
+        .map(|_| std::net::TcpListener::bind("127.0.0.1:0"))
+        .collect::<Result<_, _>>()
+        .context("finding free loopback ports")?;
+    listeners
+        .iter()
+        .map(|l| Ok(l.local_addr()?.port()))
+        .collect()
+}
+
+fn terminate(children: &mut [(String, Child)]) {
+    for (_, c) in children.iter_mut() {
+        if let Ok(None) = c.try_wait() {
+            if let Ok(pid) = i32::try_from(c.id()) {
+                let _ = nix::sys::signal::kill(
+                    nix::unistd::Pid::from_raw(pid),
+                    nix::sys::signal::Signal::SIGTERM,
+                );
+            }
+        }
+    }
+}
+
+/// `robosync fleet`.
+pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
+    install_signal_handler()?;
+    let scenario = match load_scenario(&a.scenario, &a.scenario_file)? {
+        Ok(s) => s,
+        Err(code) => return Ok(code),
+    };
+    if !(a.time_scale.is_finite() && a.time_scale > 0.0) {
+        return Ok(usage(format!(
+            "--time-scale is {}; use a positive number (1 = real time)",
+            a.time_scale
+        )));
+    }
+    if !(a.startup_s.is_finite() && a.startup_s >= 0.0) {
+        return Ok(usage(format!(
+            "--startup-s is {}; use a non-negative number of seconds",
+            a.startup_s
+        )));
+    }
+    let out_dir = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out").join(format!("{}-fleet", scenario.name)));
+    let tmp = tempfile::Builder::new()
+        .prefix("robosync-fleet-")
+        .tempdir()?;
+    let scenario_path = tmp.path().join("scenario.toml");
+    std::fs::write(&scenario_path, scenario.to_toml()?)?;
+    let psk_path = tmp.path().join("fleet.key");
+    let psk = if needs_psk(&scenario)? {
+        generate_key_file(&psk_path).map_err(|e| anyhow::anyhow!("{e}"))?;
+        Some(psk_path)
+    } else {
+        None
+    };
+    let leader = scenario.leader_index();
+    let mut order = vec![leader];
+    order.extend((0..scenario.robots.len()).filter(|&i| i != leader));
+    let ports = free_ports(order.len())?;
+    let ep = |p: u16| format!("tcp/127.0.0.1:{p}");
+    let origin = unix_ns() + (a.startup_s * 1e9) as u64;
+    let exe = std::env::current_exe().context("finding the robosync executable")?;
+    let fleet_name = format!("{}-{}", scenario.name, std::process::id());
+    let fleet_name: String = fleet_name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    let start = Instant::now();
+    let mut children: Vec<(String, Child)> = Vec::new();
+    let mut records = Vec::new();
+    for (pos, &i) in order.iter().enumerate() {
+        let id = &scenario.robots[i].id;
+        let record = tmp.path().join(format!("node-{i}.json"));
+        let mut cmd = std::process::Command::new(&exe);
+        if i == leader {
+            cmd.arg("leader");
+        } else {
+            cmd.args(["follower", "--id", id]);
+        }
+        cmd.arg(&scenario_path)
+            .args(["--listen", &ep(ports[pos])])
+            .args(["--fleet", &fleet_name])
+            .args(["--time-scale", &a.time_scale.to_string()])
+            .args(["--origin-unix-ns", &origin.to_string()])
+            .arg("--record")
+            .arg(&record);
+        for &p in &ports[pos + 1..] {
+            cmd.args(["--connect", &ep(p)]);
+        }
+        if let Some(p) = &psk {
+            cmd.arg("--psk").arg(p);
+        }
+        cmd.stdin(Stdio::null()).stdout(Stdio::null());
+        match cmd.spawn() {
+            Ok(c) => children.push((id.clone(), c)),
+            Err(e) => {
+                terminate(&mut children);
+                reap(&mut children, Duration::from_secs(10));
+                return Err(e).context("starting a node");
+            }
+        }
+        records.push(record);
+    }
+    // Wait for every node; stop them all if one fails, on a signal, or at the deadline.
+    let deadline = Duration::from_secs_f64(a.startup_s + scenario.duration_s / a.time_scale + 30.0);
+    let mut failed: Vec<String> = Vec::new();
+    loop {
+        let mut running = 0;
+        for (id, c) in children.iter_mut() {
+            match c.try_wait() {
+                Ok(Some(status)) if !status.success() => {
+                    if !failed.contains(id) {
+                        failed.push(id.clone());
+                    }
+                }
+                Ok(Some(_)) => {}
+                Ok(None) => running += 1,
+                Err(_) => failed.push(id.clone()),
+            }
+        }
+        if running == 0 {
+            break;
+        }
+        if STOP.load(Ordering::SeqCst) || !failed.is_empty() || start.elapsed() > deadline {
+            if start.elapsed() > deadline {
+                eprintln!(
+                    "fleet: the nodes did not finish within {:.0} s; stopping them",
+                    deadline.as_secs_f64()
+                );
+            }
+            terminate(&mut children);
+            let stragglers = reap(&mut children, Duration::from_secs(10));
+            failed.extend(stragglers);
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let wall = start.elapsed().as_secs_f64();
+    if !failed.is_empty() {
+        eprintln!("fleet: node(s) failed: {}", failed.join(", "));
+        return Ok(ExitCode::FAILURE);
+    }
+    let mut recs = Vec::new();
+    for r in &records {
+        let text =
+            std::fs::read(r).with_context(|| format!("reading node record {}", r.display()))?;
+        recs.push(serde_json::from_slice::<NodeRecord>(&text)?);
+    }
+    let output = merge_records(&scenario, &recs)?;
+    let dir = robosync_sim::record::write_run(&out_dir, &scenario, &output, wall)?;
+    let nodes = nodes_json(&recs);
+    std::fs::write(
+        dir.join("nodes.json"),
+        serde_json::to_string_pretty(&nodes)? + "\n",
+    )?;
+    if a.json {
+        let mut s = robosync_sim::record::summary(&scenario, &output, wall);
+        if let Some(o) = s.as_object_mut() {
+            o.insert("nodes".into(), nodes);
+        }
+        println!("{}", serde_json::to_string_pretty(&s)?);
+    } else {
+        print!(
+            "{}",
+            robosync_sim::record::human_summary(&scenario, &output, wall)
+        );
+        for r in &recs {
+            println!("  {}", node_line(r));
+        }
+        println!(
+            "wrote {}/ (the files of `robosync run`, and nodes.json)",
+            dir.display()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Waits up to `grace` for the children, then kills the rest (by their handle); returns the
+/// ids of those that had to be killed or exited with failure.
+fn reap(children: &mut [(String, Child)], grace: Duration) -> Vec<String> {
+    let until = Instant::now() + grace;
+    let mut bad = Vec::new();
+    for (id, c) in children.iter_mut() {
+        loop {
+            match c.try_wait() {
+                Ok(Some(s)) => {
+                    if !s.success() {
+                        bad.push(id.clone());
+                    }
+                    break;
+                }
+                Ok(None) if Instant::now() < until => std::thread::sleep(Duration::from_millis(20)),
+                _ => {
+                    let _ = c.kill();
+                    let _ = c.wait();
+                    bad.push(id.clone());
+                    break;
+                }
+            }
+        }
+    }
+    bad
+}
+
+fn nodes_json(recs: &[NodeRecord]) -> serde_json::Value {
+    let mut m = serde_json::Map::new();
+    for r in recs {
+        let lat = r.latency_summary();
+        m.insert(
+            r.id.clone(),
+            serde_json::json!({
+                "stats": r.stats,
+                "stop_reason": r.stop_reason,
+                "latency_p50_us": lat.map(|l| l.0 as f64 / 1e3),
+                "latency_p99_us": lat.map(|l| l.1 as f64 / 1e3),
+                "latency_max_us": lat.map(|l| l.2 as f64 / 1e3),
+            }),
+        );
+    }
+    let mut all: Vec<u64> = recs
+        .iter()
+        .flat_map(|r| r.latency.iter().map(|l| l.latency_ns))
+        .collect();
+    let lat = percentiles(&mut all);
+    serde_json::json!({
+        "by_node": m,
+        "latency_p50_us": lat.map(|l| l.0 as f64 / 1e3),
+        "latency_p99_us": lat.map(|l| l.1 as f64 / 1e3),
+        "latency_max_us": lat.map(|l| l.2 as f64 / 1e3),
+        "missed_deadlines": recs.iter().map(|r| r.stats.missed_deadlines).sum::<u64>(),
+    })
+}
+
+/// `robosync bench ...`.
+#[derive(Subcommand, Debug)]
+pub enum BenchCommand {
+    /// Latency and delivery of the leader's frames over Zenoh on loopback.
+    Link(BenchLinkArgs),
+    /// Simulation throughput in robot-steps per second on a star fleet.
+    Sim(crate::bench_sim::BenchSimArgs),
+}
+
+/// Arguments of `robosync bench link`.
+#[derive(Args, Debug)]
+pub struct BenchLinkArgs {
+    /// Followers (one Zenoh session and one link each).
+    #[arg(long, default_value_t = 1)]
+    pub followers: usize,
+    /// Frames per second per link.
+    #[arg(long, default_value_t = 50.0)]
+    pub rate: f64,
+    /// Measured time, s.
+    #[arg(long, default_value_t = 10.0)]
+    pub duration: f64,
+    /// Channel mode: plain, chaos, aead or chaos+aead.
+    #[arg(long, default_value = "aead")]
+    pub mode: Mode,
+    /// Print the figures as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `robosync bench`.
+pub fn bench(c: BenchCommand) -> anyhow::Result<ExitCode> {
+    let a = match c {
+        BenchCommand::Link(a) => a,
+        BenchCommand::Sim(s) => return crate::bench_sim::bench_sim(s),
+    };
+    if a.followers == 0 || a.followers > 64 {
+        return Ok(usage(format!(
+            "--followers is {}; use 1 to 64",
+            a.followers
+        )));
+    }
+    let port = free_ports(1)?[0];
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let leader = ZenohTransport::open(&ZenohOptions {
+        listen: vec![ep.clone()],
+        ..Default::default()
+    })?;
+    let followers: Vec<ZenohTransport> = (0..a.followers)
+        .map(|_| {
+            ZenohTransport::open(&ZenohOptions {
+                connect: vec![ep.clone()],
+                ..Default::default()
+            })
+        })
+        .collect::<Result<_, _>>()?;
+    let refs: Vec<&dyn Transport> = followers.iter().map(|f| f as &dyn Transport).collect();
+    let report = match bench_link(
+        &BenchConfig {
+            followers: a.followers,
+            rate_hz: a.rate,
+            duration_s: a.duration,
+            mode: a.mode,
+        },
+        &leader,
+        &refs,
+    ) {
+        Ok(r) => r,
+        Err(e @ robosync_net::bench::BenchError::Argument { .. }) => return Ok(usage(e)),
+        Err(e) => return Err(e.into()),
+    };
+    for f in followers {
+        let _ = f.close();
+    }
+    let _ = leader.close();
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!(
+            "{} follower(s), {} Hz, {} s, mode {}, Zenoh over tcp/127.0.0.1",
+            report.followers, report.rate_hz, report.duration_s, report.mode
+        );
+        println!(
+            "  latency p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
+            report.latency_p50_us, report.latency_p99_us, report.latency_max_us
+        );
+        println!(
+            "  delivered {}/{} frames (ratio {:.4}), {} refused, {} late publishes",
+            report.frames_accepted,
+            report.frames_sent,
+            report.delivery_ratio,
+            report.frames_refused,
+            report.missed_deadlines
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}

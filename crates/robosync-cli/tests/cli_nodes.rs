@@ -1,0 +1,291 @@
+//! End-to-end tests of the real nodes: separate `robosync` processes over Zenoh on
+//! loopback (tcp/127.0.0.1, ephemeral ports), sped up with --time-scale. Every child is
+//! waited for with a bound and killed by its handle if it overstays.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
+
+use std::path::Path;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_robosync"))
+}
+
+fn unix_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// Waits at most `limit` for `child`; kills it (and fails) if it is still running then.
+fn wait_bounded(mut child: Child, limit: Duration) -> Output {
+    let until = Instant::now() + limit;
+    while Instant::now() < until {
+        if child.try_wait().unwrap().is_some() {
+            return child.wait_with_output().unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    let out = child.wait_with_output().unwrap();
+    panic!(
+        "a node did not finish within {limit:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn run_bounded(cmd: &mut Command, limit: Duration) -> Output {
+    let child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_bounded(child, limit)
+}
+
+fn three_robot_scenario(dir: &Path) -> std::path::PathBuf {
+    let out = bin()
+        .args(["scenario", "show", "--preset", "paper"])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let mut toml = String::from_utf8(out.stdout).unwrap();
+    toml.push_str(
+        "\n[[robots]]\nid = \"follower2\"\nrole = \"follower\"\nx_m = 0.2\ny_m = -0.1\n\
+         theta_rad = 0.0\nxi0_mps = [0.1, 0.1]\n",
+    );
+    let path = dir.join("three.toml");
+    std::fs::write(&path, toml).unwrap();
+    path
+}
+
+#[test]
+fn fleet_writes_the_run_folder_of_run_for_the_paper_preset() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = run_bounded(
+        bin().current_dir(dir.path()).args([
+            "fleet",
+            "--set",
+            "duration_s=5",
+            "--set",
+            "metrics.settle_s=2",
+            "--time-scale",
+            "10",
+            "--startup-s",
+            "1",
+            "--out",
+            "fleet-run",
+            "--json",
+        ]),
+        Duration::from_secs(90),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let f = &summary["robots"]["follower"];
+    assert_eq!(f["role"], "follower");
+    assert!(f["error_final_m"].as_f64().unwrap() < 0.05, "{f}");
+    assert!(
+        summary["robots"]["leader"]["error_final_m"]
+            .as_f64()
+            .unwrap()
+            < 0.1
+    );
+    assert_eq!(summary["link"]["frames_accepted_twice"], 0);
+    assert!(summary["link"]["frames_accepted"].as_u64().unwrap() > 200);
+    assert!(summary["nodes"]["latency_p50_us"].as_f64().is_some());
+    let run = dir.path().join("fleet-run");
+    for f in [
+        "summary.json",
+        "timeseries.csv",
+        "states.png",
+        "paths.svg",
+        "errors.png",
+        "cipher.png",
+        "nodes.json",
+    ] {
+        assert!(run.join(f).is_file(), "missing {f}");
+    }
+}
+
+#[test]
+fn followers_stop_when_the_leader_is_killed_and_resume_when_it_restarts() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = three_robot_scenario(dir.path());
+    let key = dir.path().join("fleet.key");
+    assert!(bin()
+        .arg("keygen")
+        .arg("--out")
+        .arg(&key)
+        .output()
+        .unwrap()
+        .status
+        .success());
+    let scale = 5.0;
+    let origin = unix_ns() + 1_500_000_000;
+    let ports = [free_port(), free_port()];
+    let common = |cmd: &mut Command| {
+        cmd.arg(&scenario)
+            .args(["--set", "link.cipher=\"aead\"", "--set", "duration_s=12"])
+            .args(["--fleet", "killtest", "--time-scale", "5"])
+            .args(["--origin-unix-ns", &origin.to_string()])
+            .arg("--psk")
+            .arg(&key)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped());
+    };
+    let mut followers = Vec::new();
+    for (i, id) in ["follower", "follower2"].iter().enumerate() {
+        let mut cmd = bin();
+        cmd.args(["follower", "--id", id])
+            .args(["--listen", &format!("tcp/127.0.0.1:{}", ports[i])])
+            .arg("--record")
+            .arg(dir.path().join(format!("{id}.json")));
+        common(&mut cmd);
+        followers.push(cmd.spawn().unwrap());
+    }
+    let leader = |cmd: &mut Command| {
+        cmd.arg("leader");
+        for p in ports {
+            cmd.args(["--connect", &format!("tcp/127.0.0.1:{p}")]);
+        }
+        common(cmd);
+    };
+    let mut first = bin();
+    leader(&mut first);
+    let mut first = first.spawn().unwrap();
+    // Kill the leader at t = 4 s (simulated), restart it at t = 6 s.
+    let at = |t_s: f64| {
+        let when = origin + (t_s / scale * 1e9) as u64;
+        let now = unix_ns();
+        if when > now {
+            std::thread::sleep(Duration::from_nanos(when - now));
+        }
+    };
+    at(4.0);
+    first.kill().unwrap();
+    first.wait().unwrap();
+    at(6.0);
+    let mut second = bin();
+    leader(&mut second);
+    let second = second.spawn().unwrap();
+    let second = wait_bounded(second, Duration::from_secs(30));
+    assert!(
+        second.status.success(),
+        "{}",
+        String::from_utf8_lossy(&second.stderr)
+    );
+    for (child, id) in followers.into_iter().zip(["follower", "follower2"]) {
+        let out = wait_bounded(child, Duration::from_secs(30));
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{stderr}");
+        assert!(stderr.contains("commanding zero velocity"), "{stderr}");
+        let rec: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(dir.path().join(format!("{id}.json"))).unwrap())
+                .unwrap();
+        let stats = &rec["stats"];
+        assert_eq!(stats["frames_accepted_twice"], 0, "{stats}");
+        assert!(stats["timeouts"].as_u64().unwrap() >= 1, "{stats}");
+        // The silent stretch: stopped no later than the timeout after the last frame.
+        let lat = rec["latency"].as_array().unwrap();
+        let t_of = |l: &serde_json::Value| l["t_s"].as_f64().unwrap();
+        let last_before = lat
+            .iter()
+            .filter(|l| t_of(l) < 4.5)
+            .map(t_of)
+            .fold(0.0, f64::max);
+        let t: Vec<f64> = rec["series"]["t_s"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let stopped: Vec<bool> = rec["series"]["stopped"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_bool().unwrap())
+            .collect();
+        let first_stop = t
+            .iter()
+            .zip(&stopped)
+            .find(|(ti, s)| **s && **ti > last_before)
+            .map(|(ti, _)| *ti)
+            .unwrap();
+        assert!(
+            first_stop <= last_before + 0.5 + 0.01 + 0.001 + 1e-9,
+            "{first_stop} vs {last_before}"
+        );
+        // Frames came back after the restart and the follower tracks again at the end.
+        assert!(lat.iter().any(|l| t_of(l) > 6.0));
+        assert!(!stopped.last().unwrap());
+    }
+}
+
+#[test]
+fn a_follower_in_an_aead_scenario_without_a_key_is_told_how_to_make_one() {
+    let out = run_bounded(
+        bin().args([
+            "follower",
+            "--id",
+            "follower",
+            "--set",
+            "link.cipher=\"aead\"",
+            "--listen",
+            &format!("tcp/127.0.0.1:{}", free_port()),
+        ]),
+        Duration::from_secs(30),
+    );
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("--psk") && stderr.contains("robosync keygen"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn bench_link_prints_latency_percentiles_and_delivery() {
+    let out = run_bounded(
+        bin().args([
+            "bench",
+            "link",
+            "--followers",
+            "2",
+            "--rate",
+            "200",
+            "--duration",
+            "0.5",
+            "--json",
+        ]),
+        Duration::from_secs(60),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(r["frames_sent"], 200);
+    let (p50, p99, max) = (
+        r["latency_p50_us"].as_f64().unwrap(),
+        r["latency_p99_us"].as_f64().unwrap(),
+        r["latency_max_us"].as_f64().unwrap(),
+    );
+    assert!(p50 <= p99 && p99 <= max);
+    assert!(r["delivery_ratio"].as_f64().unwrap() > 0.0);
+}
