@@ -174,7 +174,7 @@ pub struct Command {
 
 /// Evaluates the controller at position `p`, heading vector `r` (unit, or an RK4 stage value
 /// close to unit) and extension `xi` against `reference`; `last_rd` is used when ‖ξ‖ ≈ 0.
-#[inline]
+#[inline(always)]
 pub fn control(
     gains: &Gains,
     p: Vec2,
@@ -214,7 +214,7 @@ pub fn control(
 /// Time derivatives `(ṗ, ṙ, ξ̇)` of the closed loop, with the command that produced them.
 /// With `drive`, the twist the plant receives is first limited by its wheel-speed limit
 /// ([`DiffDrive::limit_twist`]); the returned command is then the limited one.
-#[inline]
+#[inline(always)]
 pub fn closed_loop_derivative(
     gains: &Gains,
     p: Vec2,

@@ -21,6 +21,7 @@ pub type Offset = Reference;
 /// `held(k, j) − offset(j)`, plus `offset(i)`, where `k` is the position of `j` in
 /// [`Digraph::in_neighbors`]`(i)` (so a receiver can keep one held copy per incoming edge).
 /// `None` when `i` listens to nobody.
+#[inline]
 pub fn neighbor_reference(
     graph: &Digraph,
     i: usize,
