@@ -52,7 +52,7 @@ pub fn state_key(fleet: &str, sender: &str, receiver: &str) -> String {
 pub enum NodeError {
     /// The scenario is invalid.
     #[error(transparent)]
-    Scenario(#[from] robosync_sim::ScenarioError),
+    Scenario(Box<robosync_sim::ScenarioError>),
     /// No robot has this id.
     #[error("no robot {id:?} in the scenario; robots are {known}")]
     UnknownRobot {
@@ -87,7 +87,7 @@ pub enum NodeError {
         /// Receiver id.
         to: String,
         /// The cause.
-        source: ConfigError,
+        source: Box<ConfigError>,
     },
     /// `time_scale` is not a positive finite number.
     #[error("time scale is {0}; use a positive number (1 = real time, 10 = ten times faster)")]
@@ -95,6 +95,12 @@ pub enum NodeError {
     /// The transport failed.
     #[error(transparent)]
     Transport(#[from] TransportError),
+}
+
+impl From<robosync_sim::ScenarioError> for NodeError {
+    fn from(e: robosync_sim::ScenarioError) -> Self {
+        NodeError::Scenario(Box::new(e))
+    }
 }
 
 /// How a node runs.
@@ -402,7 +408,7 @@ pub fn run_node(
         move |source| NodeError::Link {
             from: f,
             to: t,
-            source,
+            source: Box::new(source),
         }
     };
 
