@@ -26,8 +26,8 @@ timeout 600 python3 -m venv "$work/venv"
 timeout 600 "$work/venv/bin/pip" install --quiet "eclipse-zenoh==1.10.2" "cryptography>=42"
 py="$work/venv/bin/python"
 
-timeout 1200 cargo build --quiet -p robosync-cli
-bin="${CARGO_TARGET_DIR:-target}/debug/robosync"
+timeout 1800 cargo build --release --quiet -p robosync-cli   # the binary .ci/run has already built
+bin="${CARGO_TARGET_DIR:-target}/release/robosync"
 
 free_port() { "$py" -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
 
