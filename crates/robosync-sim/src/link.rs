@@ -73,11 +73,45 @@ struct Edge {
     accepted: Vec<u64>,
 }
 
+/// What a sender measured for its most recent frames, by sequence number. Bounded: a
+/// receiver refuses anything older than its replay window, so older entries are never asked for.
+struct History {
+    first: u64,
+    values: std::collections::VecDeque<[f64; 6]>,
+    capacity: usize,
+}
+
+impl History {
+    fn new(capacity: usize) -> Self {
+        History {
+            first: 0,
+            values: std::collections::VecDeque::with_capacity(capacity),
+            capacity,
+        }
+    }
+
+    fn record(&mut self, sequence: u64, values: [f64; 6]) {
+        if sequence != self.first + self.values.len() as u64 {
+            return;
+        }
+        self.values.push_back(values);
+        if self.values.len() > self.capacity {
+            self.values.pop_front();
+            self.first += 1;
+        }
+    }
+
+    fn get(&self, sequence: u64) -> Option<&[f64; 6]> {
+        let k = usize::try_from(sequence.checked_sub(self.first)?).ok()?;
+        self.values.get(k)
+    }
+}
+
 /// Every link of a scenario's graph.
 pub struct SimNetwork {
     edges: Vec<Edge>,
     /// What each sender measured, per sequence number (for the decryption error).
-    history: Vec<Vec<[f64; 6]>>,
+    history: Vec<History>,
     eavesdropper: Option<(usize, Receiver)>,
     /// Counters.
     pub stats: LinkStats,
@@ -199,7 +233,9 @@ impl SimNetwork {
         }
         Ok(SimNetwork {
             edges,
-            history: vec![Vec::new(); graph.len()],
+            history: (0..graph.len())
+                .map(|_| History::new(cfg.replay_window + 64))
+                .collect(),
             eavesdropper,
             stats: LinkStats::default(),
             trace: CipherTrace::default(),
@@ -218,10 +254,7 @@ impl SimNetwork {
 
     /// Records what `sender` measured for its frame `sequence`.
     pub fn record_plain(&mut self, sender: usize, sequence: u64, values: [f64; 6]) {
-        let h = &mut self.history[sender];
-        if h.len() as u64 == sequence {
-            h.push(values);
-        }
+        self.history[sender].record(sequence, values);
     }
 
     /// Seals `state` on `edge` at time `t_s` and hands it to the channel.
@@ -300,7 +333,7 @@ impl SimNetwork {
                     }
                     e.accepted[word] |= 1 << bit;
                     let got = a.state.to_values().0;
-                    if let Some(sent) = self.history[e.sender].get(a.header.sequence as usize) {
+                    if let Some(sent) = self.history[e.sender].get(a.header.sequence) {
                         let err = got
                             .iter()
                             .zip(sent)
@@ -342,5 +375,26 @@ impl SimNetwork {
             self.stats.frames_lost += c.lost;
             self.stats.frames_duplicated += c.duplicated;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::History;
+
+    #[test]
+    fn history_keeps_the_last_frames_only() {
+        let mut h = History::new(100);
+        for seq in 0..2000u64 {
+            h.record(seq, [seq as f64; 6]);
+        }
+        assert_eq!(h.get(1999), Some(&[1999.0; 6]));
+        assert_eq!(h.get(1900), Some(&[1900.0; 6]));
+        assert_eq!(h.get(1899), None);
+        assert_eq!(h.get(2000), None);
+        assert_eq!(h.values.len(), 100);
+        // A gap in the sequence is not recorded out of place.
+        h.record(2005, [0.0; 6]);
+        assert_eq!(h.get(2005), None);
     }
 }
