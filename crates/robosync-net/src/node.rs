@@ -20,7 +20,7 @@ use robosync_core::controller::{control, rk4_step, Reference, TrackingState};
 use robosync_core::formation::{neighbor_reference, Offset};
 use robosync_core::graph::Digraph;
 use robosync_core::trajectory::Trajectory;
-use robosync_core::{ControlMode, DiffDrive, Heading, Vec2};
+use robosync_core::{ControlMode, Heading, Vec2};
 use robosync_link::{
     ChaosMask, ConfigError, LeaderState, LinkConfig, LinkSecret, NodeId, PresharedKey, Receiver,
     Sender,
@@ -461,11 +461,7 @@ pub fn run_node(
     let drive = scenario
         .robot_model
         .max_wheel_speed_radps
-        .map(|w| DiffDrive {
-            wheel_radius_m: scenario.robot_model.wheel_radius_m,
-            wheel_separation_m: scenario.robot_model.wheel_separation_m,
-            max_wheel_speed_radps: w,
-        });
+        .map(|_| scenario.robot_model.drive());
     let traj = scenario.trajectory;
     let offsets: Vec<Vec2> = scenario
         .robots

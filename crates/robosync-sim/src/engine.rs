@@ -19,7 +19,7 @@ use robosync_core::controller::{control, rk4_step, Reference, TrackingState};
 use robosync_core::formation::{neighbor_reference, Offset};
 use robosync_core::graph::Digraph;
 use robosync_core::trajectory::Trajectory;
-use robosync_core::{ControlMode, DiffDrive, Gains, Heading, Vec2};
+use robosync_core::{ControlMode, DiffDrive, Gains, Heading, Twist, Vec2, WheelSpeeds};
 use robosync_link::LeaderState;
 use serde::Serialize;
 
@@ -49,6 +49,22 @@ pub struct RobotSeries {
 }
 
 impl RobotSeries {
+    /// The wheel speeds of the recorded commands (ν, ω), through `drive` (erratum E1).
+    pub fn wheel_speeds<'a>(
+        &'a self,
+        drive: &'a DiffDrive,
+    ) -> impl Iterator<Item = WheelSpeeds> + 'a {
+        self.nu_mps
+            .iter()
+            .zip(&self.omega_radps)
+            .map(|(&linear_mps, &angular_radps)| {
+                drive.wheels_from_twist(Twist {
+                    linear_mps,
+                    angular_radps,
+                })
+            })
+    }
+
     fn reserve(&mut self, n: usize) {
         for v in [
             &mut self.x_m,
@@ -224,11 +240,7 @@ fn run_in_pool(
     let drive = scenario
         .robot_model
         .max_wheel_speed_radps
-        .map(|w| DiffDrive {
-            wheel_radius_m: scenario.robot_model.wheel_radius_m,
-            wheel_separation_m: scenario.robot_model.wheel_separation_m,
-            max_wheel_speed_radps: w,
-        });
+        .map(|_| scenario.robot_model.drive());
     let traj = scenario.trajectory;
     let settle = scenario.metrics.settle_s;
     let records = n_steps / per_record + 1;

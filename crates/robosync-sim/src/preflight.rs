@@ -26,7 +26,7 @@
 use crate::engine::{run, RobotSeries, RunOutput};
 use crate::scenario::{Role, Scenario, ScenarioError};
 use robosync_core::trajectory::min_speed;
-use robosync_core::{DiffDrive, Twist};
+use robosync_core::DiffDrive;
 use serde::Serialize;
 
 /// Command limits of the real base.
@@ -306,16 +306,10 @@ fn rate(t: &[f64], v: &[f64], dt: f64) -> (Vec<f64>, Vec<f64>) {
 fn limit_violations(s: &Scenario, out: &RunOutput, limits: &Limits) -> Vec<LimitViolation> {
     let t = &out.timeseries.t_s;
     let dt = s.output.record_period_s;
-    let drive = s.robot_model.max_wheel_speed_radps.map(|w| {
-        (
-            DiffDrive {
-                wheel_radius_m: s.robot_model.wheel_radius_m,
-                wheel_separation_m: s.robot_model.wheel_separation_m,
-                max_wheel_speed_radps: w,
-            },
-            w,
-        )
-    });
+    let drive = s
+        .robot_model
+        .max_wheel_speed_radps
+        .map(|w| (s.robot_model.drive(), w));
     let mut v = Vec::new();
     for (cfg, series) in s.robots.iter().zip(&out.timeseries.robots) {
         let id = cfg.id.as_str();
@@ -366,17 +360,17 @@ fn limit_violations(s: &Scenario, out: &RunOutput, limits: &Limits) -> Vec<Limit
 
 fn wheel_peaks(drive: &DiffDrive, series: &RobotSeries) -> Vec<f64> {
     series
-        .nu_mps
-        .iter()
-        .zip(&series.omega_radps)
-        .map(|(&linear_mps, &angular_radps)| {
-            let w = drive.wheels_from_twist(Twist {
-                linear_mps,
-                angular_radps,
-            });
-            w.left_radps.abs().max(w.right_radps.abs())
-        })
+        .wheel_speeds(drive)
+        .map(|w| w.left_radps.abs().max(w.right_radps.abs()))
         .collect()
+}
+
+/// Index and value of the smallest entry (`(0, ∞)` for an empty slice).
+fn argmin(values: &[f64]) -> (usize, f64) {
+    values.iter().copied().enumerate().fold(
+        (0, f64::INFINITY),
+        |b, (k, v)| if v < b.1 { (k, v) } else { b },
+    )
 }
 
 fn proximity(s: &Scenario, out: &RunOutput, radius_m: f64) -> Vec<Proximity> {
@@ -392,14 +386,7 @@ fn proximity(s: &Scenario, out: &RunOutput, radius_m: f64) -> Vec<Proximity> {
             if !flagged.iter().any(|&f| f) {
                 continue;
             }
-            let (k, min) = d
-                .iter()
-                .copied()
-                .enumerate()
-                .fold(
-                    (0, f64::INFINITY),
-                    |b, (k, d)| if d < b.1 { (k, d) } else { b },
-                );
+            let (k, min) = argmin(&d);
             v.push(Proximity {
                 a: s.robots[i].id.clone(),
                 b: s.robots[j].id.clone(),
@@ -459,14 +446,7 @@ fn slow_references(s: &Scenario, out: &RunOutput) -> Vec<SlowReference> {
         if !flagged.iter().any(|&f| f) {
             continue;
         }
-        let (k, min) = speed
-            .iter()
-            .copied()
-            .enumerate()
-            .fold(
-                (0, f64::INFINITY),
-                |b, (k, d)| if d < b.1 { (k, d) } else { b },
-            );
+        let (k, min) = argmin(&speed);
         v.push(SlowReference {
             robot: cfg.id.clone(),
             min_speed_mps: min,

@@ -65,6 +65,17 @@ pub struct RobotModel {
     pub max_wheel_speed_radps: Option<f64>,
 }
 
+impl RobotModel {
+    /// The differential-drive base of this model (no wheel limit when none is given).
+    pub fn drive(&self) -> robosync_core::DiffDrive {
+        robosync_core::DiffDrive {
+            wheel_radius_m: self.wheel_radius_m,
+            wheel_separation_m: self.wheel_separation_m,
+            max_wheel_speed_radps: self.max_wheel_speed_radps.unwrap_or(f64::INFINITY),
+        }
+    }
+}
+
 /// Default gains by role.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

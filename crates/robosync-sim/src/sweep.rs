@@ -21,7 +21,6 @@
 use crate::engine::{run, RobotSeries, RunOutput};
 use crate::scenario::{resolve, RobotModel, Role, Scenario, ScenarioError, Source};
 use rayon::prelude::*;
-use robosync_core::{DiffDrive, Twist};
 use robosync_plot::{palette, Figure, Panel, Rgb, Series, Style};
 use serde::Serialize;
 use std::io::{self, Write};
@@ -301,22 +300,10 @@ pub struct SweepRow {
 /// The energy proxy `Σ (ω_L² + ω_R²)·dt_s` of one robot's recorded commands, rad²/s.
 /// Wheel speeds come from ν and ω through the differential-drive model (erratum E1).
 pub fn wheel_energy(series: &RobotSeries, model: &RobotModel, dt_s: f64) -> f64 {
-    let drive = DiffDrive {
-        wheel_radius_m: model.wheel_radius_m,
-        wheel_separation_m: model.wheel_separation_m,
-        max_wheel_speed_radps: f64::INFINITY,
-    };
+    let drive = model.drive(); // the conversion does not depend on the wheel limit
     series
-        .nu_mps
-        .iter()
-        .zip(&series.omega_radps)
-        .map(|(&linear_mps, &angular_radps)| {
-            let w = drive.wheels_from_twist(Twist {
-                linear_mps,
-                angular_radps,
-            });
-            (w.left_radps * w.left_radps + w.right_radps * w.right_radps) * dt_s
-        })
+        .wheel_speeds(&drive)
+        .map(|w| (w.left_radps * w.left_radps + w.right_radps * w.right_radps) * dt_s)
         .sum()
 }
 
