@@ -13,8 +13,11 @@ use std::time::Instant;
     about = "Measure simulation throughput (robot-steps per second) on a star fleet",
     long_about = "Measure simulation throughput on the paper experiment grown to a fleet: one leader on the \
 lemniscate and N followers in a star, paper gains, RK4 at 1 ms, the chaotic mask applied and removed on every \
-frame (every 20 ms). Prints robot-steps per second (robots × RK4 steps / wall seconds). Timings depend on the \
-machine and its load: compare runs made in the same session, e.g. --threads 1 against --threads 2."
+frame (every 20 ms). Prints robot-steps per second (robots × RK4 steps / wall seconds), the vector instruction \
+set the follower kernel chose on this CPU, the integration state per robot and the peak resident memory. \
+Timings depend on the machine and its load: compare runs made in the same session, e.g. --threads 1 against \
+--threads 2.\n\nExamples:\n  robosync bench sim --robots 100000 --duration 1 --threads 2 --json\n  \
+robosync bench sim --robots 1000000 --duration 1   # a million robots for 1 s of simulated time"
 )]
 pub struct BenchSimArgs {
     /// Followers in the star (the leader comes on top).
@@ -26,7 +29,7 @@ pub struct BenchSimArgs {
     /// Worker threads (default: one per core).
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Print JSON: {"robots", "steps", "seconds", "robot_steps_per_s", ...}.
+    /// Print JSON: {"robots", "steps", "seconds", "robot_steps_per_s", "state_bytes_per_robot", "peak_rss_bytes", ...}.
     #[arg(long)]
     pub json: bool,
 }
@@ -55,24 +58,49 @@ pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
         .skip(1)
         .map(|m| m.errors.error_final_m)
         .fold(0.0, f64::max);
+    let peak_rss = peak_rss_bytes();
     let summary = serde_json::json!({
         "robots": robots,
         "steps": out.steps,
         "seconds": seconds,
         "robot_steps_per_s": robot_steps / seconds,
         "threads": threads,
+        "instruction_set": robosync_sim::kernel::instruction_set(),
         "frames_sent": out.link.frames_sent,
         "cipher": "chaos",
         "worst_follower_final_error_m": worst,
+        "state_bytes_per_robot": out.memory.state_bytes_per_robot(),
+        "series_bytes": out.memory.series_bytes,
+        "peak_rss_bytes": peak_rss,
     });
     if a.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
         println!(
-            "{robots} robots × {} steps in {seconds:.3} s on {threads} threads: {:.3e} robot-steps/s",
+            "{robots} robots × {} steps in {seconds:.3} s on {threads} threads ({}): {:.3e} robot-steps/s",
             out.steps,
+            robosync_sim::kernel::instruction_set(),
             robot_steps / seconds
+        );
+        println!(
+            "memory: {:.0} bytes of integration state per robot; peak resident set {}",
+            out.memory.state_bytes_per_robot(),
+            peak_rss
+                .map(|b| format!(
+                    "{:.1} MiB ({:.0} bytes per robot, scenario and metrics included)",
+                    b as f64 / 1048576.0,
+                    b as f64 / robots as f64
+                ))
+                .unwrap_or_else(|| "unknown on this system".into())
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The process's peak resident set size (Linux `VmHWM`), bytes.
+fn peak_rss_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
 }

@@ -187,8 +187,10 @@ pub fn control(
         - gains.lambda3.apply(p - reference.position);
     let xi_sq = xi.norm_sq();
     let nu = libm::sqrt(xi_sq);
+    // One division: r_d = ξ·(1/‖ξ‖), ω_d = (ξ × ξ̇)·(1/‖ξ‖)².
     let (rd, omega_d, singular) = if nu > XI_SINGULAR_MPS {
-        (xi / nu, xi.cross(xi_dot) / xi_sq, false)
+        let inv = 1.0 / nu;
+        (xi * inv, xi.cross(xi_dot) * (inv * inv), false)
     } else {
         (last_rd.vector(), 0.0, true)
     };

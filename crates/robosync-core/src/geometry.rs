@@ -155,7 +155,7 @@ impl Heading {
     pub fn from_vector(v: Vec2) -> Option<Self> {
         let n = v.norm();
         if n.is_finite() && n > 0.0 {
-            Some(Heading(v / n))
+            Some(Heading(v * (1.0 / n)))
         } else {
             None
         }

@@ -12,7 +12,7 @@ use robosync_core::controller::Reference;
 use robosync_core::formation::{neighbor_reference, Offset};
 use robosync_core::trajectory::Trajectory;
 use robosync_core::Vec2;
-use robosync_sim::engine::{Events, RobotMetrics, RobotSeries};
+use robosync_sim::engine::{wheel_energy, Events, MemoryUse, RobotMetrics, RobotSeries};
 use robosync_sim::link::{CipherTrace, LinkStats};
 use robosync_sim::metrics::ErrorAccumulator;
 use robosync_sim::{RunOutput, Scenario, Timeseries};
@@ -147,14 +147,33 @@ pub fn merge_records(scenario: &Scenario, records: &[NodeRecord]) -> Result<RunO
             }
         }
     }
+    // Nodes record their commands at the record period: the energy proxy is summed there.
+    let drive = scenario.robot_model.drive();
+    let record_dt = scenario.output.record_period_s;
     let metrics = scenario
         .robots
         .iter()
         .zip(&acc)
-        .map(|(cfg, a)| RobotMetrics {
+        .zip(&ts.robots)
+        .map(|((cfg, a), series)| RobotMetrics {
             id: cfg.id.clone(),
             role: cfg.role,
             errors: a.finish(),
+            energy_rad2_per_s: series
+                .nu_mps
+                .iter()
+                .zip(&series.omega_radps)
+                .map(|(&linear_mps, &angular_radps)| {
+                    wheel_energy(
+                        &drive,
+                        robosync_core::Twist {
+                            linear_mps,
+                            angular_radps,
+                        },
+                        record_dt,
+                    )
+                })
+                .sum(),
         })
         .collect();
     let steps = by_robot.iter().map(|r| r.stats.steps).max().unwrap_or(0);
@@ -165,5 +184,9 @@ pub fn merge_records(scenario: &Scenario, records: &[NodeRecord]) -> Result<RunO
         link,
         cipher_trace: trace,
         steps,
+        memory: MemoryUse {
+            robots: n as u64,
+            ..MemoryUse::default()
+        },
     })
 }

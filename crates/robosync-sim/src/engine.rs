@@ -7,15 +7,26 @@
 //! All robots step from the same held values, so the result does not depend on the order in
 //! which robots are visited.
 //!
+//! Data layout: the leader runs on the scalar path ([`rk4_step`] against the desired
+//! trajectory); the followers live in structure-of-arrays packs of [`LANES`] robots
+//! ([`crate::kernel`]) whose RK4 step is the same arithmetic, lane by lane, so a two-robot
+//! run and a fleet of a million go through one code path. When nothing a follower uses can
+//! change between frames (ideal channel, fixed formation, every follower listening to the
+//! leader only) each pack integrates a whole block of steps at once, in cache; otherwise one
+//! step at a time. Nothing is allocated inside the step loop except the time series rows.
+//!
 //! Metrics use true states: the leader's error is `‖p_ℓ(t) − p_d(t)‖`; a follower's is
 //! `‖p_i(t) − p_ref,i(t)‖` with `p_ref,i` built from the *current true* states of the robots
 //! it listens to, not from its received copies.
 
+use crate::kernel::{self, Block, Pack, TrueReference, LANES};
 use crate::link::{CipherTrace, LinkStats, SimNetwork};
 use crate::metrics::{ErrorAccumulator, ErrorMetrics};
 use crate::scenario::{FormationMotion, Role, Scenario, ScenarioError};
 use rayon::prelude::*;
-use robosync_core::controller::{control, rk4_step, Reference, TrackingState};
+use robosync_core::controller::{
+    closed_loop_derivative, control, rk4_step, Reference, TrackingState,
+};
 use robosync_core::formation::{neighbor_reference, Offset};
 use robosync_core::graph::Digraph;
 use robosync_core::trajectory::Trajectory;
@@ -63,6 +74,30 @@ impl RobotSeries {
                     angular_radps,
                 })
             })
+    }
+
+    /// Bytes the series hold on the heap.
+    pub fn heap_bytes(&self) -> usize {
+        [
+            &self.x_m,
+            &self.y_m,
+            &self.theta_rad,
+            &self.nu_mps,
+            &self.omega_radps,
+            &self.xi_x_mps,
+            &self.xi_y_mps,
+            &self.error_m,
+            &self.ref_x_m,
+            &self.ref_y_m,
+        ]
+        .iter()
+        .map(|v| v.capacity() * std::mem::size_of::<f64>())
+        .sum()
+    }
+
+    /// True when nothing was recorded for this robot (see `output.recorded_followers`).
+    pub fn is_empty(&self) -> bool {
+        self.x_m.is_empty()
     }
 
     fn reserve(&mut self, n: usize) {
@@ -124,6 +159,28 @@ pub struct RobotMetrics {
     /// Error statistics.
     #[serde(flatten)]
     pub errors: ErrorMetrics,
+    /// Drive-energy proxy Σ(ω_L² + ω_R²)·dt over the run, rad²/s: the wheel speeds of the
+    /// command applied in each step (after any limit), through the robot model. Compares
+    /// gain choices: higher gains turn the wheels harder.
+    pub energy_rad2_per_s: f64,
+}
+
+/// Memory the engine used, reported by `robosync bench sim`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct MemoryUse {
+    /// Robots in the run.
+    pub robots: u64,
+    /// Bytes of integration state: packs, held frames, position snapshot, offsets.
+    pub state_bytes: u64,
+    /// Bytes of recorded time series.
+    pub series_bytes: u64,
+}
+
+impl MemoryUse {
+    /// Integration state per robot, bytes.
+    pub fn state_bytes_per_robot(&self) -> f64 {
+        self.state_bytes as f64 / self.robots.max(1) as f64
+    }
 }
 
 /// The result of [`run`].
@@ -141,6 +198,8 @@ pub struct RunOutput {
     pub cipher_trace: CipherTrace,
     /// Integration steps taken.
     pub steps: u64,
+    /// Memory the engine used.
+    pub memory: MemoryUse,
 }
 
 /// What a robot broadcasts in a frame.
@@ -169,28 +228,33 @@ impl Broadcast {
     }
 }
 
-struct Robot {
+/// The leader: one robot on the scalar path (its reference moves within a step).
+struct Leader {
     state: TrackingState,
     last_rd: Heading,
     gains: Gains,
-    /// One held copy per incoming edge, in `in_neighbors` order.
-    held: Vec<Broadcast>,
     err: ErrorAccumulator,
-    series: RobotSeries,
+    energy: f64,
     events: Events,
 }
 
 /// How to run a scenario (not part of the scenario: it does not change the results).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct RunOptions {
-    /// Worker threads for the robot loop (`None`: one per core). The results are
-    /// bit-identical whatever the count: every robot's step reads only its own state, its
-    /// held frames and a snapshot of positions taken before the step.
+    /// Worker threads for the followers (`None`: one per core). The results are
+    /// bit-identical whatever the count: every follower's step reads only its own state, the
+    /// reference built from its held frames and positions taken before the step.
     pub threads: Option<usize>,
 }
 
-/// Below this many robots the robot loop runs on the calling thread (the same code).
+/// Below this many followers the packs run on the calling thread (the same code).
 const PARALLEL_MIN_ROBOTS: usize = 512;
+
+/// Packs per parallel task.
+const PACKS_PER_TASK: usize = 32;
+
+/// Longest block of steps between two looks at the network, the recorder and the progress.
+const MAX_BLOCK_STEPS: usize = 1024;
 
 /// Runs a validated scenario on one thread per core. `progress(done, total)` is called every
 /// few thousand steps and at the end (use `|_, _| {}` for none).
@@ -222,6 +286,13 @@ pub fn run_with(
     run_in_pool(scenario, &pool, progress)
 }
 
+/// Where follower `i` (a scenario index) lives: pack and lane.
+#[derive(Clone, Copy, Debug)]
+struct Slot {
+    pack: usize,
+    lane: usize,
+}
+
 fn run_in_pool(
     scenario: &Scenario,
     pool: &rayon::ThreadPool,
@@ -231,7 +302,7 @@ fn run_in_pool(
         .graph()
         .map_err(|e| ScenarioError::Invalid(vec![e]))?;
     let n = scenario.robots.len();
-    let leader = scenario.leader_index();
+    let leader_i = scenario.leader_index();
     let dt = scenario.step_s;
     let n_steps = scenario.step_count();
     let per_frame = scenario.steps_per_frame();
@@ -241,6 +312,7 @@ fn run_in_pool(
         .robot_model
         .max_wheel_speed_radps
         .map(|_| scenario.robot_model.drive());
+    let energy_drive = scenario.robot_model.drive();
     let traj = scenario.trajectory;
     let settle = scenario.metrics.settle_s;
     let records = n_steps / per_record + 1;
@@ -255,29 +327,73 @@ fn run_in_pool(
     let mut offsets: Vec<Offset> = vec![Offset::default(); n];
     formation_offsets(&base_offsets, &motion, 0.0, &mut offsets);
 
-    let mut robots: Vec<Robot> = scenario
-        .robots
-        .iter()
-        .enumerate()
-        .map(|(i, r)| {
-            let xi = Vec2::from(r.xi0_mps);
-            let mut series = RobotSeries::default();
-            series.reserve(records);
-            Robot {
-                state: TrackingState {
-                    position: Vec2::new(r.x_m, r.y_m),
-                    heading: Heading::from_angle(r.theta_rad),
-                    xi,
-                },
-                last_rd: Heading::from_vector(xi).unwrap_or_default(),
-                gains: scenario.gains_of(i),
-                held: vec![Broadcast::default(); graph.in_degree(i)],
-                err: ErrorAccumulator::default(),
-                series,
-                events: Events::default(),
-            }
-        })
+    // Followers in scenario order, packed LANES at a time.
+    let followers: Vec<usize> = (0..n).filter(|&i| i != leader_i).collect();
+    let mut slot_of: Vec<Option<Slot>> = vec![None; n];
+    let mut packs: Vec<Pack> = vec![Pack::default(); followers.len().div_ceil(LANES)];
+    for (k, &i) in followers.iter().enumerate() {
+        let r = &scenario.robots[i];
+        let xi = Vec2::from(r.xi0_mps);
+        let slot = Slot {
+            pack: k / LANES,
+            lane: k % LANES,
+        };
+        packs[slot.pack].set_robot(
+            slot.lane,
+            &TrackingState {
+                position: Vec2::new(r.x_m, r.y_m),
+                heading: Heading::from_angle(r.theta_rad),
+                xi,
+            },
+            Heading::from_vector(xi).unwrap_or_default(),
+            &scenario.gains_of(i),
+        );
+        slot_of[i] = Some(slot);
+    }
+    // Which scenario index each lane holds (None: padding).
+    let mut lane_robot: Vec<[Option<usize>; LANES]> = vec![[None; LANES]; packs.len()];
+    for (k, &i) in followers.iter().enumerate() {
+        lane_robot[k / LANES][k % LANES] = Some(i);
+    }
+    let mut leader = {
+        let r = &scenario.robots[leader_i];
+        let xi = Vec2::from(r.xi0_mps);
+        Leader {
+            state: TrackingState {
+                position: Vec2::new(r.x_m, r.y_m),
+                heading: Heading::from_angle(r.theta_rad),
+                xi,
+            },
+            last_rd: Heading::from_vector(xi).unwrap_or_default(),
+            gains: scenario.gains_of(leader_i),
+            err: ErrorAccumulator::default(),
+            energy: 0.0,
+            events: Events::default(),
+        }
+    };
+
+    // Held frames, one per incoming edge, at `held_base[i] + slot`.
+    let mut held_base = Vec::with_capacity(n + 1);
+    held_base.push(0usize);
+    for i in 0..n {
+        held_base.push(held_base[i] + graph.in_degree(i));
+    }
+    let mut held: Vec<Broadcast> = vec![Broadcast::default(); held_base[n]];
+
+    // Time series: the leader and the first `recorded_followers` followers.
+    let recorded: Vec<usize> = std::iter::once(leader_i)
+        .chain(
+            followers
+                .iter()
+                .copied()
+                .take(scenario.output.recorded_followers),
+        )
         .collect();
+    let mut series: Vec<RobotSeries> = (0..n).map(|_| RobotSeries::default()).collect();
+    for &i in &recorded {
+        series[i].reserve(records);
+    }
+
     let senders: Vec<usize> = (0..n).filter(|&j| graph.out_degree(j) > 0).collect();
     let mut outgoing = vec![
         LeaderState {
@@ -296,9 +412,25 @@ fn run_in_pool(
         }])
     })?;
 
+    // Blocks of several steps are exact when nothing a follower uses changes inside them:
+    // frames arrive only when they are sent (ideal channel), the offsets are fixed, and every
+    // follower listens to the leader alone (so its metric needs only the leader's path).
+    let ideal = scenario.channel.params() == robosync_link::ChannelParams::IDEAL;
+    let star_like = followers
+        .iter()
+        .all(|&i| graph.in_neighbors(i) == [leader_i]);
+    let blocked = ideal && !motion.is_moving() && star_like;
+    if blocked {
+        for &i in &followers {
+            if let Some(s) = slot_of[i] {
+                packs[s.pack].set_true(s.lane, offsets[i].position);
+            }
+        }
+    }
+
     // The reference robot i tracks from its held copies — constant over a step for followers.
     let held_reference = |i: usize, held: &[Broadcast], off: &[Offset], t: f64| -> Reference {
-        if i == leader {
+        if i == leader_i {
             let d = traj.sample(t);
             return Reference {
                 position: d.position,
@@ -306,7 +438,8 @@ fn run_in_pool(
                 acceleration: d.acceleration,
             };
         }
-        let r = neighbor_reference(&graph, i, |k, _| held[k].as_reference(), |j| off[j])
+        let base = held_base[i];
+        let r = neighbor_reference(&graph, i, |k, _| held[base + k].as_reference(), |j| off[j])
             .unwrap_or_default();
         Reference {
             acceleration: if ff { r.acceleration } else { Vec2::ZERO },
@@ -315,7 +448,7 @@ fn run_in_pool(
     };
     // The position reference from the true current positions `pos`, for metrics.
     let true_reference = |i: usize, pos: &[Vec2], off: &[Offset], t: f64| -> Vec2 {
-        if i == leader {
+        if i == leader_i {
             return traj.sample(t).position;
         }
         neighbor_reference(
@@ -330,51 +463,26 @@ fn run_in_pool(
         .map(|r| r.position)
         .unwrap_or(pos[i])
     };
-    // One robot's step from t to t + dt: measure at t, record, integrate.
-    let step_robot =
-        |i: usize, r: &mut Robot, pos: &[Vec2], off: &[Offset], t: f64, record: bool| {
-            let p_ref_true = true_reference(i, pos, off, t);
-            let e = (r.state.position - p_ref_true).norm();
-            r.err.push(e, t >= settle);
-            let out = if i == leader {
-                rk4_step(
-                    &r.gains,
-                    &r.state,
-                    dt,
-                    |tau| held_reference(i, &r.held, off, t + tau),
-                    r.last_rd,
-                    drive.as_ref(),
-                )
-            } else {
-                let reference = held_reference(i, &r.held, off, t);
-                rk4_step(
-                    &r.gains,
-                    &r.state,
-                    dt,
-                    |_| reference,
-                    r.last_rd,
-                    drive.as_ref(),
-                )
-            };
-            r.events.singular_steps += u64::from(out.singular);
-            r.events.wheel_limited_steps += u64::from(out.wheel_limited);
-            if record {
-                let st = &r.state;
-                r.series.push(
-                    st,
-                    out.command.twist.linear_mps,
-                    out.command.twist.angular_radps,
-                    e,
-                    p_ref_true,
-                );
+    let state_of = |i: usize, leader: &Leader, packs: &[Pack]| -> (TrackingState, Heading, Gains) {
+        match slot_of[i] {
+            Some(s) => {
+                let p = &packs[s.pack];
+                (p.state(s.lane), p.last_rd(s.lane), p.gains(s.lane))
             }
-            r.state = out.state;
-            r.last_rd = out.last_rd;
-        };
+            None => (leader.state, leader.last_rd, leader.gains),
+        }
+    };
 
-    let parallel = n >= PARALLEL_MIN_ROBOTS;
-    let mut pos: Vec<Vec2> = robots.iter().map(|r| r.state.position).collect();
-    for step in 0..n_steps {
+    let parallel = followers.len() >= PARALLEL_MIN_ROBOTS;
+    // True positions at the start of the current step (every robot when not blocked; the
+    // leader's entry is what blocked followers' metrics read).
+    let mut pos: Vec<Vec2> = (0..n)
+        .map(|i| state_of(i, &leader, &packs).0.position)
+        .collect();
+    let mut leader_path: Vec<Vec2> = Vec::with_capacity(MAX_BLOCK_STEPS);
+    let mut step = 0usize;
+    let mut last_progress = 0usize;
+    while step < n_steps {
         let t = step as f64 * dt;
         if motion.is_moving() && step > 0 {
             formation_offsets(&base_offsets, &motion, t, &mut offsets);
@@ -384,19 +492,19 @@ fn run_in_pool(
             // Every sender samples its state (ξ̇ from the references in force before this
             // frame arrives) and seals it on each of its links.
             for &j in &senders {
-                let r = &robots[j];
-                let reference = held_reference(j, &r.held, &offsets, t);
+                let (st, last_rd, gains) = state_of(j, &leader, &packs);
+                let reference = held_reference(j, &held, &offsets, t);
                 let c = control(
-                    &r.gains,
-                    r.state.position,
-                    r.state.heading.vector(),
-                    r.state.xi,
+                    &gains,
+                    st.position,
+                    st.heading.vector(),
+                    st.xi,
                     &reference,
-                    r.last_rd,
+                    last_rd,
                 );
-                let velocity = r.state.heading.vector() * c.twist.linear_mps;
+                let velocity = st.heading.vector() * c.twist.linear_mps;
                 outgoing[j] = LeaderState {
-                    position: r.state.position.to_array(),
+                    position: st.position.to_array(),
                     velocity: velocity.to_array(),
                     acceleration: ff.then(|| c.xi_dot.to_array()),
                 };
@@ -405,62 +513,175 @@ fn run_in_pool(
             net.send_frame(&outgoing, t);
         }
         // Every receiver opens what has arrived by now and holds the last state it accepted.
-        net.receive_all(t, |i, k, s| robots[i].held[k] = Broadcast::from_state(s));
-        let record = step % per_record == 0;
-        if record {
+        net.receive_all(t, |i, k, s| {
+            held[held_base[i] + k] = Broadcast::from_state(s)
+        });
+        if step % per_record == 0 {
             t_rec.push(t);
+            for &i in &recorded {
+                let (st, last_rd, gains) = state_of(i, &leader, &packs);
+                let reference = held_reference(i, &held, &offsets, t);
+                let (_, c) = closed_loop_derivative(
+                    &gains,
+                    st.position,
+                    st.heading.vector(),
+                    st.xi,
+                    &reference,
+                    last_rd,
+                    drive.as_ref(),
+                );
+                let p_ref = true_reference(i, &pos, &offsets, t);
+                let e = (st.position - p_ref).norm();
+                series[i].push(&st, c.twist.linear_mps, c.twist.angular_radps, e, p_ref);
+            }
         }
+        // The block: up to the next frame, record or progress report.
+        let len = if blocked {
+            let next = |every: usize| (step / every + 1) * every;
+            next(per_frame)
+                .min(next(per_record))
+                .min(step + MAX_BLOCK_STEPS)
+                .min(n_steps)
+                - step
+        } else {
+            1
+        };
+        // The leader first: its path over the block is what blocked followers' metrics use.
+        leader_path.clear();
+        for s in 0..len {
+            let ts = (step + s) as f64 * dt;
+            let p = leader.state.position;
+            leader_path.push(p);
+            let e2 = (p - traj.sample(ts).position).norm_sq();
+            leader.err.push_sq(e2, ts >= settle);
+            let out = rk4_step(
+                &leader.gains,
+                &leader.state,
+                dt,
+                |tau| held_reference(leader_i, &held, &offsets, ts + tau),
+                leader.last_rd,
+                drive.as_ref(),
+            );
+            leader.energy += wheel_energy(&energy_drive, out.command.twist, dt);
+            leader.events.singular_steps += u64::from(out.singular);
+            leader.events.wheel_limited_steps += u64::from(out.wheel_limited);
+            leader.state = out.state;
+            leader.last_rd = out.last_rd;
+        }
+        let block = Block {
+            steps: len,
+            first_step: step,
+            dt,
+            settle_s: settle,
+            truth: if blocked {
+                TrueReference::LeaderPath {
+                    path: &leader_path,
+                    leader_offset: offsets[leader_i].position,
+                }
+            } else {
+                TrueReference::PerLane
+            },
+            drive: drive.as_ref(),
+            energy_drive: &energy_drive,
+        };
+        let advance_pack = |(p, lanes): (&mut Pack, &[Option<usize>; LANES])| {
+            for (l, i) in lanes.iter().enumerate() {
+                let Some(i) = *i else { continue };
+                p.set_reference(l, &held_reference(i, &held, &offsets, t));
+                if !blocked {
+                    p.set_true(l, true_reference(i, &pos, &offsets, t));
+                }
+            }
+            kernel::advance(p, &block);
+        };
         if parallel {
             pool.install(|| {
-                robots
+                packs
                     .par_iter_mut()
-                    .enumerate()
-                    .with_min_len(256)
-                    .for_each(|(i, r)| step_robot(i, r, &pos, &offsets, t, record));
-                pos.par_iter_mut()
-                    .zip(robots.par_iter())
-                    .with_min_len(1024)
-                    .for_each(|(p, r)| *p = r.state.position);
+                    .zip(lane_robot.par_iter())
+                    .with_min_len(PACKS_PER_TASK)
+                    .for_each(advance_pack)
             });
         } else {
-            for (i, r) in robots.iter_mut().enumerate() {
-                step_robot(i, r, &pos, &offsets, t, record);
-            }
-            for (p, r) in pos.iter_mut().zip(&robots) {
-                *p = r.state.position;
+            packs
+                .iter_mut()
+                .zip(lane_robot.iter())
+                .for_each(advance_pack);
+        }
+        step += len;
+        pos[leader_i] = leader.state.position;
+        if !blocked {
+            for &i in &followers {
+                if let Some(s) = slot_of[i] {
+                    pos[i] = packs[s.pack].position(s.lane);
+                }
             }
         }
-        if step % 4096 == 0 {
+        if step - last_progress >= 4096 {
+            last_progress = step;
             progress(step as u64, n_steps as u64);
         }
     }
     // The error at the final instant.
     let t_end = n_steps as f64 * dt;
     formation_offsets(&base_offsets, &motion, t_end, &mut offsets);
-    for (i, r) in robots.iter_mut().enumerate() {
-        let e = (r.state.position - true_reference(i, &pos, &offsets, t_end)).norm();
-        r.err.push(e, t_end >= settle);
+    for &i in &followers {
+        if let Some(s) = slot_of[i] {
+            pos[i] = packs[s.pack].position(s.lane);
+        }
+    }
+    let settled_end = t_end >= settle;
+    leader.err.push_sq(
+        (pos[leader_i] - traj.sample(t_end).position).norm_sq(),
+        settled_end,
+    );
+    let count = n_steps as u64 + 1;
+    let mut events = leader.events;
+    let mut metrics = Vec::with_capacity(n);
+    for (i, cfg) in scenario.robots.iter().enumerate() {
+        let (err, energy) = match slot_of[i] {
+            None => (leader.err.finish(), leader.energy),
+            Some(s) => {
+                let p = &mut packs[s.pack];
+                let l = s.lane;
+                let e2 = (pos[i] - true_reference(i, &pos, &offsets, t_end)).norm_sq();
+                p.push_error(l, e2, settled_end);
+                events.singular_steps += u64::from(p.singular_steps[l]);
+                events.wheel_limited_steps += u64::from(p.limited_steps[l]);
+                let acc = ErrorAccumulator::from_parts(
+                    p.sum_sq[l],
+                    count,
+                    p.max_sq[l],
+                    p.max_settled_sq[l],
+                    p.last_sq[l],
+                );
+                (acc.finish(), p.energy[l])
+            }
+        };
+        metrics.push(RobotMetrics {
+            id: cfg.id.clone(),
+            role: cfg.role,
+            errors: err,
+            energy_rad2_per_s: energy,
+        });
     }
     progress(n_steps as u64, n_steps as u64);
     net.finish();
-    let mut events = Events::default();
-    for r in &robots {
-        events.singular_steps += r.events.singular_steps;
-        events.wheel_limited_steps += r.events.wheel_limited_steps;
-    }
-    let metrics = scenario
-        .robots
-        .iter()
-        .zip(&robots)
-        .map(|(cfg, r)| RobotMetrics {
-            id: cfg.id.clone(),
-            role: cfg.role,
-            errors: r.err.finish(),
-        })
-        .collect();
+    let memory = MemoryUse {
+        state_bytes: (packs.len() * std::mem::size_of::<Pack>()
+            + lane_robot.len() * std::mem::size_of::<[Option<usize>; LANES]>()
+            + slot_of.len() * std::mem::size_of::<Option<Slot>>()
+            + held.len() * std::mem::size_of::<Broadcast>()
+            + held_base.len() * std::mem::size_of::<usize>()
+            + pos.len() * std::mem::size_of::<Vec2>()
+            + offsets.len() * std::mem::size_of::<Offset>() * 2
+            + outgoing.len() * std::mem::size_of::<LeaderState>()) as u64,
+        series_bytes: series.iter().map(RobotSeries::heap_bytes).sum::<usize>() as u64,
+        robots: n as u64,
+    };
     let timeseries = Timeseries {
         t_s: t_rec,
-        robots: robots.into_iter().map(|r| r.series).collect(),
+        robots: series,
     };
     Ok(RunOutput {
         metrics,
@@ -469,7 +690,23 @@ fn run_in_pool(
         link: net.stats,
         cipher_trace: net.trace,
         steps: n_steps as u64,
+        memory,
     })
+}
+
+/// Σ(ω_L² + ω_R²)·dt of one step's command: the drive-energy proxy of [`RobotMetrics`].
+/// With `ω_{R,L} = (ν ± ωℓ/2)/r`, `ω_L² + ω_R² = 2(ν² + (ωℓ/2)²)/r²`, computed in that form
+/// (no division per step; the follower kernel uses the same operations).
+#[inline]
+pub fn wheel_energy(drive: &DiffDrive, twist: Twist, dt_s: f64) -> f64 {
+    let half_turn = twist.angular_radps * (drive.wheel_separation_m / 2.0);
+    (twist.linear_mps * twist.linear_mps + half_turn * half_turn) * wheel_energy_scale(drive, dt_s)
+}
+
+/// `2·dt/r²`, the constant factor of [`wheel_energy`].
+#[inline]
+pub fn wheel_energy_scale(drive: &DiffDrive, dt_s: f64) -> f64 {
+    2.0 * dt_s / (drive.wheel_radius_m * drive.wheel_radius_m)
 }
 
 /// δ_i(t) = (1 + g t) R(Ω t) δ_i(0) with its first two derivatives, for every robot

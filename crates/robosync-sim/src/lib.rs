@@ -16,6 +16,7 @@
 
 pub mod engine;
 pub mod graph_report;
+pub mod kernel;
 pub mod link;
 pub mod metrics;
 pub mod preflight;

@@ -85,7 +85,8 @@ impl History {
     fn new(capacity: usize) -> Self {
         History {
             first: 0,
-            values: std::collections::VecDeque::with_capacity(capacity),
+            // Grows on first use: only senders record, and most robots send nothing.
+            values: std::collections::VecDeque::new(),
             capacity,
         }
     }

@@ -2,27 +2,52 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Accumulates an error signal sampled at every integration step.
+/// Accumulates an error signal sampled at every integration step. It keeps squared errors
+/// (‖Δp‖² needs no square root per step); the statistics take one root each at the end.
 #[derive(Clone, Debug, Default)]
 pub struct ErrorAccumulator {
     sum_sq: f64,
     count: u64,
-    max: f64,
-    max_after_settle: f64,
-    last: f64,
+    max_sq: f64,
+    max_after_settle_sq: f64,
+    last_sq: f64,
 }
 
 impl ErrorAccumulator {
     /// Adds the error `e_m` at time `t_s`; `settled` when `t_s ≥ settle_s`.
     #[inline]
     pub fn push(&mut self, e_m: f64, settled: bool) {
-        self.sum_sq += e_m * e_m;
+        self.push_sq(e_m * e_m, settled);
+    }
+
+    /// Adds a squared error `e2_m2` (m²).
+    #[inline]
+    pub fn push_sq(&mut self, e2_m2: f64, settled: bool) {
+        self.sum_sq += e2_m2;
         self.count += 1;
-        self.max = self.max.max(e_m);
+        self.max_sq = self.max_sq.max(e2_m2);
         if settled {
-            self.max_after_settle = self.max_after_settle.max(e_m);
+            self.max_after_settle_sq = self.max_after_settle_sq.max(e2_m2);
         }
-        self.last = e_m;
+        self.last_sq = e2_m2;
+    }
+
+    /// An accumulator from its parts (the engine's packs keep them per lane):
+    /// Σe², the number of samples, max e², max e² after settling, the last e².
+    pub fn from_parts(
+        sum_sq: f64,
+        count: u64,
+        max_sq: f64,
+        max_after_settle_sq: f64,
+        last_sq: f64,
+    ) -> Self {
+        ErrorAccumulator {
+            sum_sq,
+            count,
+            max_sq,
+            max_after_settle_sq,
+            last_sq,
+        }
     }
 
     /// The statistics so far.
@@ -33,9 +58,9 @@ impl ErrorAccumulator {
             } else {
                 (self.sum_sq / self.count as f64).sqrt()
             },
-            error_max_m: self.max,
-            error_final_m: self.last,
-            error_max_after_settle_m: self.max_after_settle,
+            error_max_m: self.max_sq.sqrt(),
+            error_final_m: self.last_sq.sqrt(),
+            error_max_after_settle_m: self.max_after_settle_sq.sqrt(),
         }
     }
 }

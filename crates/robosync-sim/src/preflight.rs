@@ -545,6 +545,10 @@ fn tidy_m(v: f64) -> f64 {
 /// formation offset, at increasing spacings, and each proposal is simulated; the first one
 /// that keeps the distance (or, failing all, the best tried) is reported.
 pub fn check(scenario: &Scenario, opts: &CheckOptions) -> Result<Report, ScenarioError> {
+    // Every robot's limits and distances are checked: record them all.
+    let mut all = scenario.clone();
+    all.output.recorded_followers = all.robots.len();
+    let scenario = &all;
     let out = run(scenario, |_, _| {})?;
     let mut report = analyse(scenario, &out, opts);
     if report.proximity.is_empty() {

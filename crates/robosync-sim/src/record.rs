@@ -176,16 +176,22 @@ pub fn write_csv(mut w: impl Write, scenario: &Scenario, out: &RunOutput) -> io:
         "ref_y_m",
     ];
     write!(w, "t_s")?;
-    for r in &scenario.robots {
+    // Robots without a series (beyond `output.recorded_followers`) have no columns.
+    let ts = &out.timeseries;
+    for (r, _) in scenario
+        .robots
+        .iter()
+        .zip(&ts.robots)
+        .filter(|(_, s)| !s.is_empty())
+    {
         for c in COLS {
             write!(w, ",{}.{c}", r.id)?;
         }
     }
     writeln!(w)?;
-    let ts = &out.timeseries;
     for (k, t) in ts.t_s.iter().enumerate() {
         write!(w, "{t}")?;
-        for s in &ts.robots {
+        for s in ts.robots.iter().filter(|s| !s.is_empty()) {
             for col in [
                 &s.x_m,
                 &s.y_m,
@@ -207,8 +213,8 @@ pub fn write_csv(mut w: impl Write, scenario: &Scenario, out: &RunOutput) -> io:
 }
 
 /// Followers drawn in the figures: a figure with thousands of curves shows nothing, so large
-/// fleets draw the leader and the first [`MAX_PLOTTED_FOLLOWERS`] followers (every robot is in
-/// `timeseries.csv` and `summary.json`).
+/// fleets draw the leader and the first [`MAX_PLOTTED_FOLLOWERS`] followers (every recorded robot is in
+/// `timeseries.csv`, every robot in `summary.json`).
 pub const MAX_PLOTTED_FOLLOWERS: usize = 8;
 
 fn plotted(scenario: &Scenario, i: usize) -> bool {
@@ -295,7 +301,7 @@ pub fn figures(scenario: &Scenario, out: &RunOutput) -> Vec<(&'static str, Figur
         .robots
         .iter()
         .enumerate()
-        .filter(|(i, _)| plotted(scenario, *i))
+        .filter(|(i, s)| plotted(scenario, *i) && !s.is_empty())
     {
         let (c, name) = (color_of(scenario, i), label(i));
         px = px.with_series(Series::line(name.clone(), zip(t, &s.x_m), c));

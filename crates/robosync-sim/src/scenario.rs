@@ -261,6 +261,18 @@ pub struct MetricsConfig {
 pub struct OutputConfig {
     /// Time between rows of `timeseries.csv` and points of the figures, s; a multiple of `step_s`.
     pub record_period_s: f64,
+    /// How many followers (the first ones in `robots` order) get time series; the leader
+    /// always does, and every robot gets its metrics in `summary.json`. Bounds the memory of
+    /// large fleets; raise it to record more.
+    #[serde(default = "default_recorded_followers")]
+    pub recorded_followers: usize,
+}
+
+/// Followers recorded by default: far more than a figure can show apart.
+pub const DEFAULT_RECORDED_FOLLOWERS: usize = 64;
+
+fn default_recorded_followers() -> usize {
+    DEFAULT_RECORDED_FOLLOWERS
 }
 
 /// How generated followers are placed.
@@ -424,6 +436,7 @@ impl Scenario {
             metrics: MetricsConfig { settle_s: 10.0 },
             output: OutputConfig {
                 record_period_s: 0.01,
+                recorded_followers: DEFAULT_RECORDED_FOLLOWERS,
             },
             formation: FormationMotion::default(),
             fleet: None,

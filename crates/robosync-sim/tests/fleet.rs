@@ -179,3 +179,47 @@ fn a_generated_fleet_expands_into_robots() {
     assert_eq!(s.robots[25].id, "f25");
     assert!((s.robots[3].x_m + 1.5).abs() < 1e-12);
 }
+
+#[test]
+fn a_large_fleet_records_a_bounded_number_of_followers_but_measures_all() {
+    let mut s = Scenario::star_fleet(100, 0.5).unwrap();
+    s.output.record_period_s = 0.1;
+    let out = run(&s, |_, _| {}).unwrap();
+    assert_eq!(out.metrics.len(), 101);
+    let recorded = out
+        .timeseries
+        .robots
+        .iter()
+        .filter(|r| !r.is_empty())
+        .count();
+    assert_eq!(
+        recorded,
+        1 + robosync_sim::scenario::DEFAULT_RECORDED_FOLLOWERS
+    );
+    // Metrics and energy exist for the unrecorded robots too.
+    let last = out.metrics.last().unwrap();
+    assert!(last.errors.error_max_m > 0.0 && last.energy_rad2_per_s > 0.0);
+    // Raising the bound records everyone, with the same metrics.
+    s.output.recorded_followers = 100;
+    let all = run(&s, |_, _| {}).unwrap();
+    assert!(all.timeseries.robots.iter().all(|r| !r.is_empty()));
+    assert_eq!(all.metrics, out.metrics);
+}
+
+#[test]
+fn blocked_and_step_by_step_integration_agree_bit_for_bit() {
+    // A star on an ideal channel integrates whole frames per pack; a chain is integrated one
+    // step at a time (its followers' metrics need each other's current positions). The
+    // chain's first follower listens to the leader only, exactly like a star follower with
+    // the same start, so the two paths must give it the same bits.
+    let star = Scenario::star_fleet(20, 2.0).unwrap();
+    let mut chain = star.clone();
+    chain.topology.kind = TopologyKind::Chain;
+    let (rs, rc) = (
+        run(&star, |_, _| {}).unwrap(),
+        run(&chain, |_, _| {}).unwrap(),
+    );
+    assert_eq!(rc.metrics[0], rs.metrics[0]);
+    assert_eq!(rc.metrics[1], rs.metrics[1]);
+    assert_ne!(rc.metrics[5], rs.metrics[5]);
+}

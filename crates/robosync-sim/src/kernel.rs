@@ -1,0 +1,688 @@
+//! The followers' inner loop: structure-of-arrays packs of [`LANES`] robots, integrated with
+//! the same classical RK4 step as [`robosync_core::controller::rk4_step`], operation for
+//! operation, so that a pack gives bit-identical results to the plain per-robot path (a test
+//! pins it). Every lane runs the same straight-line arithmetic — the singular case ‖ξ‖ ≈ 0
+//! and the wheel-speed limit are selects, not branches — so the compiler turns the lane loops
+//! into vector instructions.
+//!
+//! A pack holds its robots' state, the reference each one tracks over the current block of
+//! steps (a follower's reference is built from held frames, constant between frames), the
+//! gains, and the error and energy accumulators. Nothing is allocated here.
+
+use robosync_core::controller::{Reference, TrackingState, XI_SINGULAR_MPS};
+use robosync_core::{DiffDrive, Gains, Heading, Vec2};
+
+/// Robots per pack: one AVX-512 register, two AVX2 registers, four SSE2 registers of f64.
+pub const LANES: usize = 8;
+
+type Lanes = [f64; LANES];
+
+const ZERO: Lanes = [0.0; LANES];
+
+/// The state, reference, gains and accumulators of [`LANES`] followers.
+#[derive(Clone, Debug)]
+pub struct Pack {
+    /// Position p.
+    pub px: Lanes,
+    /// Position p, y.
+    pub py: Lanes,
+    /// Heading vector r.
+    pub rx: Lanes,
+    /// Heading vector r, y.
+    pub ry: Lanes,
+    /// ξ.
+    pub xix: Lanes,
+    /// ξ, y.
+    pub xiy: Lanes,
+    /// The last desired heading r_d (held through ‖ξ‖ ≈ 0).
+    pub rdx: Lanes,
+    /// The last desired heading, y.
+    pub rdy: Lanes,
+    /// Reference position, constant over a block.
+    pub ref_px: Lanes,
+    /// Reference position, y.
+    pub ref_py: Lanes,
+    /// Reference velocity.
+    pub ref_vx: Lanes,
+    /// Reference velocity, y.
+    pub ref_vy: Lanes,
+    /// Reference acceleration (zero in paper mode).
+    pub ref_ax: Lanes,
+    /// Reference acceleration, y.
+    pub ref_ay: Lanes,
+    /// The true-state reference used by the metrics: either the reference point itself
+    /// ([`TrueReference::PerLane`]) or the lane's formation offset relative to the leader
+    /// ([`TrueReference::LeaderPath`]).
+    pub true_x: Lanes,
+    /// The true-state reference, y.
+    pub true_y: Lanes,
+    /// λ₁.
+    pub l1: Lanes,
+    /// Λ₂ row-major.
+    pub l2: [Lanes; 4],
+    /// Λ₃ row-major.
+    pub l3: [Lanes; 4],
+    /// Σ e² over the steps.
+    pub sum_sq: Lanes,
+    /// max e².
+    pub max_sq: Lanes,
+    /// max e² for t ≥ settle.
+    pub max_settled_sq: Lanes,
+    /// The last e².
+    pub last_sq: Lanes,
+    /// Σ (ω_L² + ω_R²)·dt of the commands applied.
+    pub energy: Lanes,
+    /// Steps in which some RK4 stage was singular.
+    pub singular_steps: [u32; LANES],
+    /// Steps in which some RK4 stage was wheel-limited.
+    pub limited_steps: [u32; LANES],
+}
+
+impl Default for Pack {
+    fn default() -> Self {
+        Pack {
+            px: ZERO,
+            py: ZERO,
+            // Unused lanes integrate a robot at rest facing +x: finite, never read.
+            rx: [1.0; LANES],
+            ry: ZERO,
+            xix: [1.0; LANES],
+            xiy: ZERO,
+            rdx: [1.0; LANES],
+            rdy: ZERO,
+            ref_px: ZERO,
+            ref_py: ZERO,
+            ref_vx: ZERO,
+            ref_vy: ZERO,
+            ref_ax: ZERO,
+            ref_ay: ZERO,
+            true_x: ZERO,
+            true_y: ZERO,
+            l1: [1.0; LANES],
+            l2: [[1.0; LANES], ZERO, ZERO, [1.0; LANES]],
+            l3: [[1.0; LANES], ZERO, ZERO, [1.0; LANES]],
+            sum_sq: ZERO,
+            max_sq: ZERO,
+            max_settled_sq: ZERO,
+            last_sq: ZERO,
+            energy: ZERO,
+            singular_steps: [0; LANES],
+            limited_steps: [0; LANES],
+        }
+    }
+}
+
+impl Pack {
+    /// Puts a robot into lane `l`.
+    pub fn set_robot(&mut self, l: usize, s: &TrackingState, last_rd: Heading, g: &Gains) {
+        self.px[l] = s.position.x;
+        self.py[l] = s.position.y;
+        let r = s.heading.vector();
+        self.rx[l] = r.x;
+        self.ry[l] = r.y;
+        self.xix[l] = s.xi.x;
+        self.xiy[l] = s.xi.y;
+        let rd = last_rd.vector();
+        self.rdx[l] = rd.x;
+        self.rdy[l] = rd.y;
+        self.l1[l] = g.lambda1;
+        for (k, (a, b)) in g
+            .lambda2
+            .0
+            .iter()
+            .flatten()
+            .zip(g.lambda3.0.iter().flatten())
+            .enumerate()
+        {
+            self.l2[k][l] = *a;
+            self.l3[k][l] = *b;
+        }
+    }
+
+    /// The state of lane `l`.
+    pub fn state(&self, l: usize) -> TrackingState {
+        TrackingState {
+            position: Vec2::new(self.px[l], self.py[l]),
+            heading: Heading::from_vector(Vec2::new(self.rx[l], self.ry[l])).unwrap_or_default(),
+            xi: Vec2::new(self.xix[l], self.xiy[l]),
+        }
+    }
+
+    /// The last desired heading of lane `l`.
+    pub fn last_rd(&self, l: usize) -> Heading {
+        Heading::from_vector(Vec2::new(self.rdx[l], self.rdy[l])).unwrap_or_default()
+    }
+
+    /// The position of lane `l`.
+    pub fn position(&self, l: usize) -> Vec2 {
+        Vec2::new(self.px[l], self.py[l])
+    }
+
+    /// The gains of lane `l`.
+    pub fn gains(&self, l: usize) -> Gains {
+        let m = |a: &[Lanes; 4]| robosync_core::Mat2([[a[0][l], a[1][l]], [a[2][l], a[3][l]]]);
+        Gains {
+            lambda1: self.l1[l],
+            lambda2: m(&self.l2),
+            lambda3: m(&self.l3),
+        }
+    }
+
+    /// Sets the reference lane `l` tracks over the next block.
+    pub fn set_reference(&mut self, l: usize, r: &Reference) {
+        self.ref_px[l] = r.position.x;
+        self.ref_py[l] = r.position.y;
+        self.ref_vx[l] = r.velocity.x;
+        self.ref_vy[l] = r.velocity.y;
+        self.ref_ax[l] = r.acceleration.x;
+        self.ref_ay[l] = r.acceleration.y;
+    }
+
+    /// The reference of lane `l`.
+    pub fn reference(&self, l: usize) -> Reference {
+        Reference {
+            position: Vec2::new(self.ref_px[l], self.ref_py[l]),
+            velocity: Vec2::new(self.ref_vx[l], self.ref_vy[l]),
+            acceleration: Vec2::new(self.ref_ax[l], self.ref_ay[l]),
+        }
+    }
+
+    /// Sets lane `l`'s true-state reference (or offset, see [`TrueReference`]).
+    pub fn set_true(&mut self, l: usize, v: Vec2) {
+        self.true_x[l] = v.x;
+        self.true_y[l] = v.y;
+    }
+}
+
+/// Where the metrics' reference point of each lane comes from during a block.
+#[derive(Clone, Copy, Debug)]
+pub enum TrueReference<'a> {
+    /// `true_x/true_y` hold the point itself (blocks of one step).
+    PerLane,
+    /// Every lane listens to the leader only: the point at step `s` of the block is
+    /// `(path[s] − leader_offset) + true_{x,y}` — the formation reference of a star, as
+    /// `robosync_core::formation::neighbor_reference` computes it.
+    LeaderPath {
+        /// The leader's true position at the start of each step of the block.
+        path: &'a [Vec2],
+        /// The leader's own formation offset.
+        leader_offset: Vec2,
+    },
+}
+
+/// What the kernel needs to know about a block of steps.
+#[derive(Clone, Copy, Debug)]
+pub struct Block<'a> {
+    /// Steps to integrate.
+    pub steps: usize,
+    /// The step index of the first step (times are `(first_step + s)·dt`, as in the engine).
+    pub first_step: usize,
+    /// Step, s.
+    pub dt: f64,
+    /// Metrics count `max_after_settle` from this time on, s.
+    pub settle_s: f64,
+    /// The metrics' reference.
+    pub truth: TrueReference<'a>,
+    /// The wheel-speed limit, when the model has one.
+    pub drive: Option<&'a DiffDrive>,
+    /// The model whose wheel speeds the energy is measured on.
+    pub energy_drive: &'a DiffDrive,
+}
+
+/// The wheel model as broadcast constants.
+#[derive(Clone, Copy)]
+struct Wheels {
+    sep: f64,
+    radius: f64,
+    max: f64,
+}
+
+/// Integrates `block.steps` RK4 steps of every lane of `p`, accumulating the metrics at the
+/// start of each step (as the engine does for the leader).
+///
+/// On x86-64 the same code is also compiled for AVX2 and AVX-512 and the widest the CPU has
+/// is chosen at run time. The arithmetic is IEEE-754 lane by lane (no fused multiply-add:
+/// Rust never contracts `a·b + c`), so every variant gives bit-identical results.
+pub fn advance(p: &mut Pack, block: &Block<'_>) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has just been checked to support AVX-512F.
+            #[allow(unsafe_code)]
+            unsafe {
+                return advance_avx512(p, block);
+            }
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has just been checked to support AVX2.
+            #[allow(unsafe_code)]
+            unsafe {
+                return advance_avx2(p, block);
+            }
+        }
+    }
+    advance_portable(p, block)
+}
+
+/// The instruction set [`advance`] uses on this CPU: `avx512f`, `avx2` or `baseline`.
+pub fn instruction_set() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            return "avx512f";
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            return "avx2";
+        }
+    }
+    "baseline"
+}
+
+/// [`advance`] compiled for the baseline instruction set only.
+pub fn advance_portable(p: &mut Pack, block: &Block<'_>) {
+    advance_any(p, block)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn advance_avx2(p: &mut Pack, block: &Block<'_>) {
+    advance_any(p, block)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn advance_avx512(p: &mut Pack, block: &Block<'_>) {
+    advance_any(p, block)
+}
+
+#[inline(always)]
+fn advance_any(p: &mut Pack, block: &Block<'_>) {
+    match block.drive {
+        Some(d) if d.max_wheel_speed_radps.is_finite() => advance_with::<true>(p, block, d),
+        _ => advance_with::<false>(p, block, block.energy_drive),
+    }
+}
+
+/// One lane's integrated state and held desired heading.
+#[derive(Clone, Copy)]
+struct Lane {
+    px: f64,
+    py: f64,
+    rx: f64,
+    ry: f64,
+    xx: f64,
+    xy: f64,
+}
+
+/// One lane's derivative (as `closed_loop_derivative`) with its command.
+#[derive(Clone, Copy)]
+struct LaneDeriv {
+    d: Lane,
+    hx: f64,
+    hy: f64,
+    nu: f64,
+    omega: f64,
+    singular: bool,
+    limited: bool,
+}
+
+/// One lane's gains and reference.
+#[derive(Clone, Copy)]
+struct LaneParams {
+    l1: f64,
+    l2: [f64; 4],
+    l3: [f64; 4],
+    rpx: f64,
+    rpy: f64,
+    rvx: f64,
+    rvy: f64,
+    rax: f64,
+    ray: f64,
+}
+
+impl Lane {
+    #[inline(always)]
+    fn plus(&self, k: &Lane, h: f64) -> Lane {
+        Lane {
+            px: self.px + k.px * h,
+            py: self.py + k.py * h,
+            rx: self.rx + k.rx * h,
+            ry: self.ry + k.ry * h,
+            xx: self.xx + k.xx * h,
+            xy: self.xy + k.xy * h,
+        }
+    }
+}
+
+#[inline(always)]
+fn lane_derivative<const LIMIT: bool>(
+    k: &LaneParams,
+    s: &Lane,
+    lrx: f64,
+    lry: f64,
+    wheels: Wheels,
+) -> LaneDeriv {
+    // ξ̇ = a_ref + Λ₂(v_ref − ξ) − Λ₃(p − p_ref)   (control, in the same order)
+    let (vx, vy) = (k.rvx - s.xx, k.rvy - s.xy);
+    let (ex, ey) = (s.px - k.rpx, s.py - k.rpy);
+    let a2x = k.l2[0] * vx + k.l2[1] * vy;
+    let a2y = k.l2[2] * vx + k.l2[3] * vy;
+    let a3x = k.l3[0] * ex + k.l3[1] * ey;
+    let a3y = k.l3[2] * ex + k.l3[3] * ey;
+    let xdx = (k.rax + a2x) - a3x;
+    let xdy = (k.ray + a2y) - a3y;
+    let xi_sq = s.xx * s.xx + s.xy * s.xy;
+    let nu = xi_sq.sqrt();
+    let regular = nu > XI_SINGULAR_MPS;
+    let inv = 1.0 / nu;
+    let cross = s.xx * xdy - s.xy * xdx;
+    let hx = if regular { s.xx * inv } else { lrx };
+    let hy = if regular { s.xy * inv } else { lry };
+    let omega_d = if regular { cross * (inv * inv) } else { 0.0 };
+    let omega = omega_d + k.l1 * (hx * -s.ry + hy * s.rx);
+    let (nu, omega, limited) = if LIMIT {
+        // DiffDrive::limit_twist as selects.
+        let half_turn = omega * wheels.sep / 2.0;
+        let left = (nu - half_turn) / wheels.radius;
+        let right = (nu + half_turn) / wheels.radius;
+        let peak = left.abs().max(right.abs());
+        let clipped = peak > wheels.max;
+        let kk = wheels.max / peak;
+        let (left, right) = (left * kk, right * kk);
+        let lnu = wheels.radius * (right + left) / 2.0;
+        let lom = wheels.radius * (right - left) / wheels.sep;
+        (
+            if clipped { lnu } else { nu },
+            if clipped { lom } else { omega },
+            clipped,
+        )
+    } else {
+        (nu, omega, false)
+    };
+    LaneDeriv {
+        d: Lane {
+            px: s.rx * nu,
+            py: s.ry * nu,
+            rx: -s.ry * omega,
+            ry: s.rx * omega,
+            xx: xdx,
+            xy: xdy,
+        },
+        hx,
+        hy,
+        nu,
+        omega,
+        singular: !regular,
+        limited,
+    }
+}
+
+#[inline(always)]
+fn advance_with<const LIMIT: bool>(p: &mut Pack, block: &Block<'_>, d: &DiffDrive) {
+    let dt = block.dt;
+    let h = dt / 2.0;
+    let w = dt / 6.0;
+    let wheels = Wheels {
+        sep: d.wheel_separation_m,
+        radius: d.wheel_radius_m,
+        max: d.max_wheel_speed_radps,
+    };
+    let ed = block.energy_drive;
+    let energy_scale = crate::engine::wheel_energy_scale(ed, dt);
+    let half_sep = ed.wheel_separation_m / 2.0;
+    for step in 0..block.steps {
+        let t = (block.first_step + step) as f64 * dt;
+        let settled = t >= block.settle_s;
+        let (bx, by, per_lane) = match block.truth {
+            TrueReference::PerLane => (0.0, 0.0, true),
+            TrueReference::LeaderPath {
+                path,
+                leader_offset,
+            } => {
+                let lp = path[step];
+                (lp.x - leader_offset.x, lp.y - leader_offset.y, false)
+            }
+        };
+        for l in 0..LANES {
+            // Metrics at t, from the true state.
+            let (tx, ty) = if per_lane {
+                (p.true_x[l], p.true_y[l])
+            } else {
+                (bx * 1.0 + p.true_x[l], by * 1.0 + p.true_y[l])
+            };
+            let (dx, dy) = (p.px[l] - tx, p.py[l] - ty);
+            let e2 = dx * dx + dy * dy;
+            p.sum_sq[l] += e2;
+            p.max_sq[l] = p.max_sq[l].max(e2);
+            p.max_settled_sq[l] = if settled {
+                p.max_settled_sq[l].max(e2)
+            } else {
+                p.max_settled_sq[l]
+            };
+            p.last_sq[l] = e2;
+
+            let k = LaneParams {
+                l1: p.l1[l],
+                l2: [p.l2[0][l], p.l2[1][l], p.l2[2][l], p.l2[3][l]],
+                l3: [p.l3[0][l], p.l3[1][l], p.l3[2][l], p.l3[3][l]],
+                rpx: p.ref_px[l],
+                rpy: p.ref_py[l],
+                rvx: p.ref_vx[l],
+                rvy: p.ref_vy[l],
+                rax: p.ref_ax[l],
+                ray: p.ref_ay[l],
+            };
+            let s = Lane {
+                px: p.px[l],
+                py: p.py[l],
+                rx: p.rx[l],
+                ry: p.ry[l],
+                xx: p.xix[l],
+                xy: p.xiy[l],
+            };
+            let k1 = lane_derivative::<LIMIT>(&k, &s, p.rdx[l], p.rdy[l], wheels);
+            let k2 = lane_derivative::<LIMIT>(&k, &s.plus(&k1.d, h), k1.hx, k1.hy, wheels);
+            let k3 = lane_derivative::<LIMIT>(&k, &s.plus(&k2.d, h), k2.hx, k2.hy, wheels);
+            let k4 = lane_derivative::<LIMIT>(&k, &s.plus(&k3.d, dt), k3.hx, k3.hy, wheels);
+            let comb = |a: f64, b: f64, c: f64, d: f64| (a + (b + c) * 2.0 + d) * w;
+            let nrx = s.rx + comb(k1.d.rx, k2.d.rx, k3.d.rx, k4.d.rx);
+            let nry = s.ry + comb(k1.d.ry, k2.d.ry, k3.d.ry, k4.d.ry);
+            // Heading::from_vector, falling back to the old heading.
+            let n = (nrx * nrx + nry * nry).sqrt();
+            let ok = n.is_finite() && n > 0.0;
+            let inv = 1.0 / n;
+            p.px[l] = s.px + comb(k1.d.px, k2.d.px, k3.d.px, k4.d.px);
+            p.py[l] = s.py + comb(k1.d.py, k2.d.py, k3.d.py, k4.d.py);
+            p.rx[l] = if ok { nrx * inv } else { s.rx };
+            p.ry[l] = if ok { nry * inv } else { s.ry };
+            p.xix[l] = s.xx + comb(k1.d.xx, k2.d.xx, k3.d.xx, k4.d.xx);
+            p.xiy[l] = s.xy + comb(k1.d.xy, k2.d.xy, k3.d.xy, k4.d.xy);
+            p.rdx[l] = k4.hx;
+            p.rdy[l] = k4.hy;
+            // Energy of the command applied at the start of the step (wheel_energy).
+            let half_turn = k1.omega * half_sep;
+            p.energy[l] += (k1.nu * k1.nu + half_turn * half_turn) * energy_scale;
+            let sing = k1.singular | k2.singular | k3.singular | k4.singular;
+            let lim = k1.limited | k2.limited | k3.limited | k4.limited;
+            p.singular_steps[l] += u32::from(sing);
+            p.limited_steps[l] += u32::from(lim);
+        }
+    }
+}
+
+impl Pack {
+    /// Adds one squared error sample to lane `l` (the final instant of a run).
+    pub fn push_error(&mut self, l: usize, e2: f64, settled: bool) {
+        self.sum_sq[l] += e2;
+        self.max_sq[l] = self.max_sq[l].max(e2);
+        if settled {
+            self.max_settled_sq[l] = self.max_settled_sq[l].max(e2);
+        }
+        self.last_sq[l] = e2;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use robosync_core::controller::rk4_step;
+    use robosync_core::Mat2;
+
+    /// A small deterministic generator of test values in [−1, 1).
+    struct Lcg(u64);
+    impl Lcg {
+        fn next(&mut self) -> f64 {
+            self.0 = self
+                .0
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        }
+    }
+
+    struct Case {
+        states: Vec<TrackingState>,
+        rds: Vec<Heading>,
+        gains: Vec<Gains>,
+        refs: Vec<Reference>,
+    }
+
+    fn case(seed: u64) -> Case {
+        let mut g = Lcg(seed);
+        let mut c = Case {
+            states: vec![],
+            rds: vec![],
+            gains: vec![],
+            refs: vec![],
+        };
+        for l in 0..LANES {
+            // Lane 0 starts exactly singular (ξ = 0), lane 1 nearly so.
+            let xi = match l {
+                0 => Vec2::ZERO,
+                1 => Vec2::new(1e-12, -1e-12),
+                _ => Vec2::new(g.next() * 2.0, g.next() * 2.0),
+            };
+            c.states.push(TrackingState {
+                position: Vec2::new(g.next() * 3.0, g.next() * 3.0),
+                heading: Heading::from_angle(g.next() * 3.1),
+                xi,
+            });
+            c.rds.push(Heading::from_angle(g.next() * 3.0));
+            c.gains.push(Gains {
+                lambda1: 1.0 + g.next().abs() * 3.0,
+                lambda2: Mat2([[2.0 + g.next(), 0.3 * g.next()], [0.1 * g.next(), 2.0]]),
+                lambda3: Mat2([[3.0, 0.2 * g.next()], [0.0, 3.0 + g.next()]]),
+            });
+            c.refs.push(Reference {
+                position: Vec2::new(g.next(), g.next()),
+                velocity: Vec2::new(g.next() * 0.3, g.next() * 0.3),
+                acceleration: Vec2::new(g.next() * 0.1, g.next() * 0.1),
+            });
+        }
+        c
+    }
+
+    fn pack_of(c: &Case) -> Pack {
+        let mut p = Pack::default();
+        for l in 0..LANES {
+            p.set_robot(l, &c.states[l], c.rds[l], &c.gains[l]);
+            p.set_reference(l, &c.refs[l]);
+            p.set_true(l, c.refs[l].position);
+        }
+        p
+    }
+
+    fn block<'a>(steps: usize, drive: Option<&'a DiffDrive>, ed: &'a DiffDrive) -> Block<'a> {
+        Block {
+            steps,
+            first_step: 0,
+            dt: 0.001,
+            settle_s: 0.002,
+            truth: TrueReference::PerLane,
+            drive,
+            energy_drive: ed,
+        }
+    }
+
+    #[test]
+    fn a_pack_steps_exactly_like_rk4_step_lane_by_lane() {
+        let limited = DiffDrive {
+            max_wheel_speed_radps: 20.0,
+            ..DiffDrive::ROSBOT_2_PRO
+        };
+        for seed in 1..40u64 {
+            for drive in [None, Some(&limited)] {
+                let c = case(seed);
+                let mut p = pack_of(&c);
+                let steps = 25;
+                advance(&mut p, &block(steps, drive, &DiffDrive::ROSBOT_2_PRO));
+                for l in 0..LANES {
+                    let (mut s, mut rd) = (c.states[l], c.rds[l]);
+                    let mut energy = 0.0;
+                    let mut limited_steps = 0;
+                    for _ in 0..steps {
+                        let out = rk4_step(&c.gains[l], &s, 0.001, |_| c.refs[l], rd, drive);
+                        energy += crate::engine::wheel_energy(
+                            &DiffDrive::ROSBOT_2_PRO,
+                            out.command.twist,
+                            0.001,
+                        );
+                        limited_steps += u32::from(out.wheel_limited);
+                        s = out.state;
+                        rd = out.last_rd;
+                    }
+                    let q = p.state(l);
+                    let ctx = format!("seed {seed}, lane {l}, limited {}", drive.is_some());
+                    assert_eq!(q.position.x.to_bits(), s.position.x.to_bits(), "{ctx}");
+                    assert_eq!(q.position.y.to_bits(), s.position.y.to_bits(), "{ctx}");
+                    assert_eq!(p.rx[l].to_bits(), s.heading.vector().x.to_bits(), "{ctx}");
+                    assert_eq!(p.ry[l].to_bits(), s.heading.vector().y.to_bits(), "{ctx}");
+                    assert_eq!(q.xi.x.to_bits(), s.xi.x.to_bits(), "{ctx}");
+                    assert_eq!(q.xi.y.to_bits(), s.xi.y.to_bits(), "{ctx}");
+                    assert_eq!(p.rdx[l].to_bits(), rd.vector().x.to_bits(), "{ctx}");
+                    assert_eq!(p.energy[l].to_bits(), energy.to_bits(), "{ctx}");
+                    assert_eq!(p.limited_steps[l], limited_steps, "{ctx}");
+                }
+                // The singular lane was flagged on its first step.
+                assert!(p.singular_steps[0] >= 1);
+                if drive.is_some() {
+                    assert!(p.limited_steps.iter().any(|&k| k > 0), "seed {seed}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn every_instruction_set_gives_the_same_bits() {
+        for seed in 100..120u64 {
+            let c = case(seed);
+            let (mut a, mut b) = (pack_of(&c), pack_of(&c));
+            let bl = block(30, None, &DiffDrive::ROSBOT_2_PRO);
+            advance(&mut a, &bl);
+            advance_portable(&mut b, &bl);
+            for (x, y) in [
+                (a.px, b.px),
+                (a.py, b.py),
+                (a.rx, b.rx),
+                (a.xix, b.xix),
+                (a.sum_sq, b.sum_sq),
+                (a.max_settled_sq, b.max_settled_sq),
+                (a.energy, b.energy),
+            ] {
+                assert_eq!(x.map(f64::to_bits), y.map(f64::to_bits), "seed {seed}");
+            }
+        }
+    }
+
+    #[test]
+    fn metrics_accumulate_squared_errors_from_the_start_of_each_step() {
+        let c = case(7);
+        let mut p = pack_of(&c);
+        advance(&mut p, &block(3, None, &DiffDrive::ROSBOT_2_PRO));
+        // Step 0 measures the initial state against its reference point.
+        let e0 = (c.states[3].position - c.refs[3].position).norm_sq();
+        assert!(p.sum_sq[3] > e0 && p.max_sq[3] >= e0);
+        // settle_s = 2 ms: steps at t = 2 ms only count after settling.
+        assert!(p.max_settled_sq[3] <= p.max_sq[3] && p.max_settled_sq[3] > 0.0);
+    }
+}
