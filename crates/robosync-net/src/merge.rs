@@ -151,10 +151,17 @@ pub fn merge_records(scenario: &Scenario, records: &[NodeRecord]) -> Result<RunO
         .robots
         .iter()
         .zip(&acc)
-        .map(|(cfg, a)| RobotMetrics {
+        .enumerate()
+        .map(|(i, (cfg, a))| RobotMetrics {
             id: cfg.id.clone(),
             role: cfg.role,
             errors: a.finish(),
+            // Nodes record their commands every record period, not every step.
+            energy_rad2_per_s: robosync_sim::sweep::wheel_energy(
+                &ts.robots[i],
+                &scenario.robot_model,
+                scenario.output.record_period_s,
+            ),
         })
         .collect();
     let steps = by_robot.iter().map(|r| r.stats.steps).max().unwrap_or(0);
@@ -164,6 +171,7 @@ pub fn merge_records(scenario: &Scenario, records: &[NodeRecord]) -> Result<RunO
         events,
         link,
         cipher_trace: trace,
+        realism: Vec::new(),
         steps,
     })
 }

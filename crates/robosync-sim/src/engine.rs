@@ -12,7 +12,8 @@
 //! it listens to, not from its received copies.
 
 use crate::link::{CipherTrace, LinkStats, SimNetwork};
-use crate::metrics::{ErrorAccumulator, ErrorMetrics};
+use crate::metrics::{energy_increment, ErrorAccumulator, ErrorMetrics};
+use crate::realism::{RealismParams, RealismReport, RealismState};
 use crate::scenario::{FormationMotion, Role, Scenario, ScenarioError};
 use rayon::prelude::*;
 use robosync_core::controller::{control, rk4_step, Reference, TrackingState};
@@ -124,6 +125,12 @@ pub struct RobotMetrics {
     /// Error statistics.
     #[serde(flatten)]
     pub errors: ErrorMetrics,
+    /// Drive-energy proxy Σ (ω_L² + ω_R²)·step_s over the integration steps, rad²/s, with
+    /// (ω_L, ω_R) = `robot_model.drive().wheels_from_twist(command)` and `command` the twist
+    /// applied during the step: the RK4 step's command at its start (after the wheel limit),
+    /// or with `[realism]` the command the realism model applies. Compares gain choices; it
+    /// is not a battery model.
+    pub energy_rad2_per_s: f64,
 }
 
 /// The result of [`run`].
@@ -139,6 +146,8 @@ pub struct RunOutput {
     pub link: LinkStats,
     /// The leader's x plain, encrypted, decrypted and with a wrong key, per frame.
     pub cipher_trace: CipherTrace,
+    /// Per robot in scenario order, what the `[realism]` model saw (empty when it is off).
+    pub realism: Vec<RealismReport>,
     /// Integration steps taken.
     pub steps: u64,
 }
@@ -178,6 +187,10 @@ struct Robot {
     err: ErrorAccumulator,
     series: RobotSeries,
     events: Events,
+    /// Σ (ω_L² + ω_R²)·dt so far (`RobotMetrics::energy_rad2_per_s`).
+    energy: f64,
+    /// The realism model of this robot, when `[realism]` is on.
+    realism: Option<RealismState>,
 }
 
 /// How to run a scenario (not part of the scenario: it does not change the results).
@@ -243,6 +256,9 @@ fn run_in_pool(
         .map(|_| scenario.robot_model.drive());
     let traj = scenario.trajectory;
     let settle = scenario.metrics.settle_s;
+    // The wheel conversion of the energy proxy (independent of the wheel limit).
+    let wheels_of = scenario.robot_model.drive();
+    let realism = RealismParams::of(scenario);
     let records = n_steps / per_record + 1;
     // Formation offsets δ_i(t) with their derivatives; recomputed every step when the
     // formation moves (`formation.spin_radps`, `formation.growth_per_s`).
@@ -263,12 +279,15 @@ fn run_in_pool(
             let xi = Vec2::from(r.xi0_mps);
             let mut series = RobotSeries::default();
             series.reserve(records);
+            let state = TrackingState {
+                position: Vec2::new(r.x_m, r.y_m),
+                heading: Heading::from_angle(r.theta_rad),
+                xi,
+            };
             Robot {
-                state: TrackingState {
-                    position: Vec2::new(r.x_m, r.y_m),
-                    heading: Heading::from_angle(r.theta_rad),
-                    xi,
-                },
+                realism: realism.map(|p| RealismState::new(p, &state, i, scenario.channel.seed)),
+                energy: 0.0,
+                state,
                 last_rd: Heading::from_vector(xi).unwrap_or_default(),
                 gains: scenario.gains_of(i),
                 held: vec![Broadcast::default(); graph.in_degree(i)],
@@ -330,12 +349,31 @@ fn run_in_pool(
         .map(|r| r.position)
         .unwrap_or(pos[i])
     };
-    // One robot's step from t to t + dt: measure at t, record, integrate.
+    // One robot's step from t = step·dt to t + dt: measure at t, record, integrate.
     let step_robot =
-        |i: usize, r: &mut Robot, pos: &[Vec2], off: &[Offset], t: f64, record: bool| {
+        |i: usize, r: &mut Robot, pos: &[Vec2], off: &[Offset], step: usize, record: bool| {
+            let t = step as f64 * dt;
             let p_ref_true = true_reference(i, pos, off, t);
             let e = (r.state.position - p_ref_true).norm();
             r.err.push(e, t >= settle);
+            // --- realism: the sampled-data model of crate::realism instead of RK4 ---
+            if let Some(rs) = r.realism.as_mut() {
+                let reference = held_reference(i, &r.held, off, t);
+                let out = rs.step(&r.gains, &reference, &r.state, r.last_rd, dt, step as u64);
+                r.events.singular_steps += u64::from(out.command.singular);
+                r.events.wheel_limited_steps += u64::from(out.wheel_limited);
+                r.energy += energy_increment(out.wheels, dt);
+                if record {
+                    let st = &r.state;
+                    let a = out.applied;
+                    r.series
+                        .push(st, a.linear_mps, a.angular_radps, e, p_ref_true);
+                }
+                r.state = out.state;
+                r.last_rd = out.last_rd;
+                return;
+            }
+            // --- end realism ---
             let out = if i == leader {
                 rk4_step(
                     &r.gains,
@@ -358,6 +396,7 @@ fn run_in_pool(
             };
             r.events.singular_steps += u64::from(out.singular);
             r.events.wheel_limited_steps += u64::from(out.wheel_limited);
+            r.energy += energy_increment(wheels_of.wheels_from_twist(out.command.twist), dt);
             if record {
                 let st = &r.state;
                 r.series.push(
@@ -386,17 +425,22 @@ fn run_in_pool(
             for &j in &senders {
                 let r = &robots[j];
                 let reference = held_reference(j, &r.held, &offsets, t);
+                // With realism a robot sends the pose it measures, not the true one.
+                let seen = match &r.realism {
+                    Some(rs) => rs.measured(&r.state, step as u64),
+                    None => r.state,
+                };
                 let c = control(
                     &r.gains,
-                    r.state.position,
-                    r.state.heading.vector(),
-                    r.state.xi,
+                    seen.position,
+                    seen.heading.vector(),
+                    seen.xi,
                     &reference,
                     r.last_rd,
                 );
-                let velocity = r.state.heading.vector() * c.twist.linear_mps;
+                let velocity = seen.heading.vector() * c.twist.linear_mps;
                 outgoing[j] = LeaderState {
-                    position: r.state.position.to_array(),
+                    position: seen.position.to_array(),
                     velocity: velocity.to_array(),
                     acceleration: ff.then(|| c.xi_dot.to_array()),
                 };
@@ -416,7 +460,7 @@ fn run_in_pool(
                     .par_iter_mut()
                     .enumerate()
                     .with_min_len(256)
-                    .for_each(|(i, r)| step_robot(i, r, &pos, &offsets, t, record));
+                    .for_each(|(i, r)| step_robot(i, r, &pos, &offsets, step, record));
                 pos.par_iter_mut()
                     .zip(robots.par_iter())
                     .with_min_len(1024)
@@ -424,7 +468,7 @@ fn run_in_pool(
             });
         } else {
             for (i, r) in robots.iter_mut().enumerate() {
-                step_robot(i, r, &pos, &offsets, t, record);
+                step_robot(i, r, &pos, &offsets, step, record);
             }
             for (p, r) in pos.iter_mut().zip(&robots) {
                 *p = r.state.position;
@@ -456,7 +500,12 @@ fn run_in_pool(
             id: cfg.id.clone(),
             role: cfg.role,
             errors: r.err.finish(),
+            energy_rad2_per_s: r.energy,
         })
+        .collect();
+    let realism = robots
+        .iter()
+        .filter_map(|r| r.realism.as_ref().map(RealismState::report))
         .collect();
     let timeseries = Timeseries {
         t_s: t_rec,
@@ -468,6 +517,7 @@ fn run_in_pool(
         events,
         link: net.stats,
         cipher_trace: net.trace,
+        realism,
         steps: n_steps as u64,
     })
 }

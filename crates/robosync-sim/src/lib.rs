@@ -11,6 +11,8 @@
 //! * [`link`]: what senders put on the wire (plain or the paper's chaotic mask) and what
 //!   receivers recover.
 //! * [`metrics`]: per-robot error statistics.
+//! * [`realism`]: real-robot effects (limits, odometry with slip and noise, pose noise,
+//!   actuator delay), seeded and off by default.
 //! * [`record`]: `summary.json`, `timeseries.csv` and the figures of a run folder.
 #![deny(missing_docs)]
 
@@ -19,6 +21,7 @@ pub mod graph_report;
 pub mod link;
 pub mod metrics;
 pub mod preflight;
+pub mod realism;
 pub mod record;
 pub mod scenario;
 pub mod sweep;

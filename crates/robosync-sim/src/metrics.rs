@@ -1,6 +1,15 @@
 //! Error statistics of one robot over a run.
 
+use robosync_core::WheelSpeeds;
 use serde::{Deserialize, Serialize};
+
+/// One term of the drive-energy proxy: `(ω_L² + ω_R²)·dt_s`, rad²/s, for wheel speeds held
+/// over `dt_s`. Summed over a run it compares how hard gain choices drive the wheels
+/// (motor losses grow with the square of speed and torque); it is not a battery model.
+#[inline]
+pub fn energy_increment(w: WheelSpeeds, dt_s: f64) -> f64 {
+    (w.left_radps * w.left_radps + w.right_radps * w.right_radps) * dt_s
+}
 
 /// Accumulates an error signal sampled at every integration step.
 #[derive(Clone, Debug, Default)]

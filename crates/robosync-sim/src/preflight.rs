@@ -29,36 +29,7 @@ use robosync_core::trajectory::min_speed;
 use robosync_core::DiffDrive;
 use serde::Serialize;
 
-/// Command limits of the real base.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct Limits {
-    /// Largest |ν|, m/s.
-    pub max_linear_mps: f64,
-    /// Largest |ω|, rad/s.
-    pub max_angular_radps: f64,
-    /// Largest |ν̇|, m/s².
-    pub max_linear_accel_mps2: f64,
-    /// Largest |ω̇|, rad/s².
-    pub max_angular_accel_radps2: f64,
-}
-
-impl Limits {
-    /// ROSbot 2.0 defaults: 1.0 m/s, 3.14 rad/s, 1.0 m/s², 4 rad/s².
-    pub const ROSBOT: Limits = Limits {
-        max_linear_mps: 1.0,
-        // ROSbot's documented limit is 3.14 rad/s, not π.
-        #[allow(clippy::approx_constant)]
-        max_angular_radps: 3.14,
-        max_linear_accel_mps2: 1.0,
-        max_angular_accel_radps2: 4.0,
-    };
-}
-
-impl Default for Limits {
-    fn default() -> Self {
-        Self::ROSBOT
-    }
-}
+pub use crate::realism::Limits;
 
 /// What the check compares against.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]

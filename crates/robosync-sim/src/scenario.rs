@@ -217,7 +217,8 @@ impl LinkConfig {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ChannelConfig {
-    /// Seed of the channel model (and of the simulation's pre-shared AEAD secret).
+    /// Seed of the channel model, of the simulation's pre-shared AEAD secret and of the
+    /// `[realism]` noise (each its own stream).
     pub seed: u64,
     /// Probability that a frame is lost, in [0, 1].
     pub loss_probability: f64,
@@ -322,6 +323,200 @@ impl FormationMotion {
     }
 }
 
+/// Real-robot effects (`[realism]`), all off by default and in the `paper` preset.
+///
+/// When any of them is on, every robot runs as a sampled-data system at `step_s`
+/// ([`crate::realism`]): its controller reads the pose it *measures* (wheel odometry and/or a
+/// noisy pose), its command goes through an actuator delay and the base's limits, and the true
+/// pose integrates the command actually applied. Metrics always use the true pose. Every
+/// random draw is keyed by (`channel.seed`, robot index, step), so runs repeat exactly and
+/// `robosync sweep --seeds` varies the noise too.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RealismConfig {
+    /// Enforce the base's speed and acceleration limits on the applied command (ROSbot
+    /// defaults: |ν| ≤ 1.0 m/s, |ω| ≤ 3.14 rad/s, |ν̇| ≤ 1.0 m/s², |ω̇| ≤ 4 rad/s²).
+    pub limits: bool,
+    /// Largest |ν| with `limits`, m/s (default 1.0).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_linear_mps: Option<f64>,
+    /// Largest |ω| with `limits`, rad/s (default 3.14).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_angular_radps: Option<f64>,
+    /// Largest |ν̇| with `limits`, m/s² (default 1.0).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_linear_accel_mps2: Option<f64>,
+    /// Largest |ω̇| with `limits`, rad/s² (default 4.0).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_angular_accel_radps2: Option<f64>,
+    /// The controller reads the pose integrated from its wheel encoders instead of the true
+    /// pose.
+    pub odometry: bool,
+    /// Standard deviation of the relative wheel slip drawn for each wheel at every step:
+    /// the encoders read `ω_applied·(1 + slip)`, dimensionless.
+    pub slip_std: f64,
+    /// Constant relative slip of the `[left, right]` wheel (a wheel-radius error), added to
+    /// the random slip, dimensionless.
+    pub slip_bias: [f64; 2],
+    /// Standard deviation of the additive noise on each measured wheel speed, rad/s, drawn at
+    /// every step.
+    pub encoder_noise_std_radps: f64,
+    /// Standard deviation of the noise on each measured position coordinate, m, drawn at
+    /// every step (added to the odometry estimate, or to the true pose without odometry).
+    pub pose_noise_std_m: f64,
+    /// Standard deviation of the noise on the measured heading, rad, drawn at every step.
+    pub heading_noise_std_rad: f64,
+    /// Time between the controller's command and its application, s; a whole number of
+    /// steps (0 for none). The base is at rest until the first command arrives.
+    pub actuator_delay_s: f64,
+}
+
+impl RealismConfig {
+    /// True when any effect is on (the robots then run through [`crate::realism`]).
+    pub fn is_on(&self) -> bool {
+        self.limits
+            || self.odometry
+            || self.pose_noise_std_m != 0.0
+            || self.heading_noise_std_rad != 0.0
+            || self.actuator_delay_s != 0.0
+    }
+
+    fn is_default(&self) -> bool {
+        *self == RealismConfig::default()
+    }
+
+    /// The speed and acceleration limits when `limits` is on (ROSbot's for absent values).
+    pub fn command_limits(&self) -> Option<crate::realism::Limits> {
+        let d = crate::realism::Limits::ROSBOT;
+        self.limits.then(|| crate::realism::Limits {
+            max_linear_mps: self.max_linear_mps.unwrap_or(d.max_linear_mps),
+            max_angular_radps: self.max_angular_radps.unwrap_or(d.max_angular_radps),
+            max_linear_accel_mps2: self
+                .max_linear_accel_mps2
+                .unwrap_or(d.max_linear_accel_mps2),
+            max_angular_accel_radps2: self
+                .max_angular_accel_radps2
+                .unwrap_or(d.max_angular_accel_radps2),
+        })
+    }
+
+    /// Problems with these values, as `(field, value, allowed)` (`step_s` and `duration_s`
+    /// of the scenario for the delay).
+    fn problems(&self, step_s: f64, duration_s: f64) -> Vec<(String, String, String)> {
+        let mut v = Vec::new();
+        let mut push = |f: &str, value: String, allowed: &str| {
+            v.push((format!("realism.{f}"), value, allowed.to_string()))
+        };
+        for (f, x) in [
+            ("max_linear_mps", self.max_linear_mps),
+            ("max_angular_radps", self.max_angular_radps),
+            ("max_linear_accel_mps2", self.max_linear_accel_mps2),
+            ("max_angular_accel_radps2", self.max_angular_accel_radps2),
+        ] {
+            let Some(x) = x else { continue };
+            if !self.limits {
+                push(
+                    f,
+                    fmt_f(x),
+                    "no value while realism.limits = false: set realism.limits = true to enforce it, or remove it",
+                );
+            } else if !(x.is_finite() && x > 0.0) {
+                push(
+                    f,
+                    fmt_f(x),
+                    "a finite limit > 0 (or remove it for ROSbot's)",
+                );
+            }
+        }
+        let odometry_fields = [
+            ("slip_std", self.slip_std),
+            (
+                "slip_bias",
+                self.slip_bias[0].abs() + self.slip_bias[1].abs(),
+            ),
+            ("encoder_noise_std_radps", self.encoder_noise_std_radps),
+        ];
+        for (f, x) in odometry_fields {
+            if !self.odometry && x != 0.0 {
+                let value = if f == "slip_bias" {
+                    format!("{:?}", self.slip_bias)
+                } else {
+                    fmt_f(x)
+                };
+                push(
+                    f,
+                    value,
+                    "zero while realism.odometry = false (encoders only matter when the controller reads odometry): set realism.odometry = true, or remove it",
+                );
+            }
+        }
+        if !(self.slip_std.is_finite() && (0.0..=1.0).contains(&self.slip_std)) {
+            push(
+                "slip_std",
+                fmt_f(self.slip_std),
+                "a relative standard deviation in [0, 1], e.g. 0.02",
+            );
+        }
+        if !self
+            .slip_bias
+            .iter()
+            .all(|b| b.is_finite() && b.abs() < 1.0)
+        {
+            push(
+                "slip_bias",
+                format!("{:?}", self.slip_bias),
+                "[left, right] relative slips in (−1, 1), e.g. [0.0, 0.01]",
+            );
+        }
+        for (f, x, e) in [
+            (
+                "encoder_noise_std_radps",
+                self.encoder_noise_std_radps,
+                "0.1",
+            ),
+            ("pose_noise_std_m", self.pose_noise_std_m, "0.005"),
+        ] {
+            if !(x.is_finite() && x >= 0.0) {
+                push(
+                    f,
+                    fmt_f(x),
+                    &format!("a finite standard deviation ≥ 0, e.g. {e}"),
+                );
+            }
+        }
+        let h = self.heading_noise_std_rad;
+        if !(h.is_finite() && (0.0..=std::f64::consts::PI).contains(&h)) {
+            push(
+                "heading_noise_std_rad",
+                fmt_f(h),
+                "a standard deviation in [0, π] rad, e.g. 0.01",
+            );
+        }
+        let d = self.actuator_delay_s;
+        let whole = d == 0.0 || whole_multiple(d, step_s).is_some();
+        if !(d.is_finite() && d >= 0.0 && d <= duration_s && whole) {
+            push(
+                "actuator_delay_s",
+                fmt_f(d),
+                &format!(
+                    "0 or a whole multiple of step_s = {step_s} up to duration_s, e.g. {}",
+                    step_s * 20.0
+                ),
+            );
+        }
+        v
+    }
+
+    /// The delay in whole steps (validated scenarios).
+    pub fn delay_steps(&self, step_s: f64) -> usize {
+        if self.actuator_delay_s == 0.0 {
+            0
+        } else {
+            whole_multiple(self.actuator_delay_s, step_s).unwrap_or(0)
+        }
+    }
+}
+
 /// Every parameter of an experiment.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -359,6 +554,9 @@ pub struct Scenario {
     /// Time-varying formation (default: rigid).
     #[serde(default)]
     pub formation: FormationMotion,
+    /// Real-robot effects: limits, odometry, noise, actuator delay (default: all off).
+    #[serde(default, skip_serializing_if = "RealismConfig::is_default")]
+    pub realism: RealismConfig,
     /// Followers to generate (expanded into `robots` when the scenario is resolved).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fleet: Option<FleetGenerator>,
@@ -426,6 +624,7 @@ impl Scenario {
                 record_period_s: 0.01,
             },
             formation: FormationMotion::default(),
+            realism: RealismConfig::default(),
             fleet: None,
             robots: vec![
                 robot("leader", Role::Leader),
@@ -789,6 +988,9 @@ impl Scenario {
                 fmt_f(fm.growth_per_s),
                 "a rate with 1 + growth_per_s·duration_s > 0 (the formation must not shrink through zero)",
             );
+        }
+        for (f, value, allowed) in self.realism.problems(self.step_s, self.duration_s) {
+            push(&f, value, &allowed);
         }
         let m = &self.robot_model;
         if !positive(m.wheel_radius_m) {

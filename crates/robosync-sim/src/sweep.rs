@@ -8,17 +8,20 @@
 //! Runs are independent and deterministic (the seed is part of the scenario), so they are
 //! run in parallel with rayon and the rows come back in grid order whatever the thread count.
 //!
-//! Each row carries, per robot, the error statistics of the run and an energy proxy
-//! `E = Σ (ω_L² + ω_R²)·Δt` (rad²/s): the wheel speeds are computed from the *recorded*
-//! commands ν, ω through [`DiffDrive`] with the scenario's `robot_model`, and summed with
-//! `Δt = output.record_period_s` (a rectangle rule at the record period, not the RK4 step).
-//! It is a proxy for battery drain that lets gain choices be compared, not a power model.
+//! Each row carries, per robot, the error statistics of the run and the engine's energy proxy
+//! `E = Σ (ω_L² + ω_R²)·step_s` (rad²/s, [`RobotMetrics::energy_rad2_per_s`]: the wheel
+//! speeds of the command applied in every integration step, through the scenario's
+//! `robot_model`). It is a proxy for battery drain that lets gain choices be compared, not a
+//! power model.
+//!
+//! [`RobotMetrics::energy_rad2_per_s`]: crate::engine::RobotMetrics::energy_rad2_per_s
 //!
 //! [`by_parameter`] reduces the rows to the mean and the min–max spread of each metric for
 //! every value of one swept parameter, over the seeds *and* over the other parameters;
 //! [`figures`] draws that as sync error and energy side by side.
 
 use crate::engine::{run, RobotSeries, RunOutput};
+use crate::metrics::energy_increment;
 use crate::scenario::{resolve, RobotModel, Role, Scenario, ScenarioError, Source};
 use rayon::prelude::*;
 use robosync_plot::{palette, Figure, Panel, Rgb, Series, Style};
@@ -280,7 +283,7 @@ pub struct RobotRow {
     pub error_max_after_settle_m: f64,
     /// Error at the end of the run, m.
     pub error_final_m: f64,
-    /// Σ(ω_L² + ω_R²)·Δt over the run at the record period, rad²/s.
+    /// Σ(ω_L² + ω_R²)·step_s over the run's integration steps, rad²/s.
     pub energy_rad2_per_s: f64,
 }
 
@@ -297,30 +300,29 @@ pub struct SweepRow {
     pub robots: Vec<RobotRow>,
 }
 
-/// The energy proxy `Σ (ω_L² + ω_R²)·dt_s` of one robot's recorded commands, rad²/s.
-/// Wheel speeds come from ν and ω through the differential-drive model (erratum E1).
+/// The energy proxy `Σ (ω_L² + ω_R²)·dt_s` of recorded commands sampled every `dt_s`,
+/// rad²/s, for records without the engine's per-step sum (real nodes). Wheel speeds come from
+/// ν and ω through the differential-drive model (erratum E1).
 pub fn wheel_energy(series: &RobotSeries, model: &RobotModel, dt_s: f64) -> f64 {
     let drive = model.drive(); // the conversion does not depend on the wheel limit
     series
         .wheel_speeds(&drive)
-        .map(|w| (w.left_radps * w.left_radps + w.right_radps * w.right_radps) * dt_s)
+        .map(|w| energy_increment(w, dt_s))
         .sum()
 }
 
 /// The row of one finished run.
 pub fn row_of(point: &SweepPoint, out: &RunOutput) -> SweepRow {
-    let s = &point.scenario;
     let robots = out
         .metrics
         .iter()
-        .zip(&out.timeseries.robots)
-        .map(|(m, series)| RobotRow {
+        .map(|m| RobotRow {
             id: m.id.clone(),
             role: m.role,
             error_rms_m: m.errors.error_rms_m,
             error_max_after_settle_m: m.errors.error_max_after_settle_m,
             error_final_m: m.errors.error_final_m,
-            energy_rad2_per_s: wheel_energy(series, &s.robot_model, s.output.record_period_s),
+            energy_rad2_per_s: m.energy_rad2_per_s,
         })
         .collect();
     SweepRow {
@@ -669,7 +671,7 @@ pub fn figures(plan: &SweepPlan, rows: &[SweepRow]) -> Vec<(String, Figure)> {
             err.series = err_series;
             err.series.extend(err_const);
             let mut energy = Panel::new(
-                "Energy proxy Σ(ω_L² + ω_R²)·Δt at the record period",
+                "Energy proxy Σ(ω_L² + ω_R²)·Δt over the integration steps",
                 label.clone(),
                 "energy proxy [rad²/s]",
             );
