@@ -76,6 +76,17 @@ pub fn human(r: &Report) -> String {
             .unwrap_or_else(|| "not limited (robot_model has no max_wheel_speed_radps)".into()),
         r.safety_radius_m
     ));
+    if r.commands_as_applied {
+        s.push_str(
+            "  commands as applied: [realism] is on, so the commands checked are the ones the base receives (after the actuator delay and the model's limits)\n",
+        );
+    }
+    if let Some(e) = &r.enforced_limits {
+        s.push_str(&format!(
+            "  realism.limits enforces |ν| ≤ {} m/s, |ω| ≤ {} rad/s, |ν̇| ≤ {} m/s², |ω̇| ≤ {} rad/s² on every applied command\n",
+            e.max_linear_mps, e.max_angular_radps, e.max_linear_accel_mps2, e.max_angular_accel_radps2
+        ));
+    }
     for v in &r.limit_violations {
         let (sym, unit) = v.quantity.describe();
         s.push_str(&format!(
@@ -157,6 +168,15 @@ pub fn human(r: &Report) -> String {
         "  desired trajectory: slowest ‖ṗ_d‖ = {:.4} m/s at t = {:.2} s (α = {} m/s)\n",
         r.desired_min_speed_mps, r.desired_min_speed_t_s, r.alpha_mps
     ));
+    for v in &r.slow_at_rest_start {
+        s.push_str(&format!(
+            "  note: {}'s reference moves slower than alpha_mps = {} m/s only at the start (down to {:.4} m/s, until t = {:.2} s), while the bases leave rest\n",
+            v.robot,
+            r.alpha_mps,
+            v.min_speed_mps,
+            v.intervals.last().map_or(0.0, |i| i.end_s)
+        ));
+    }
     for n in &r.start_steps {
         s.push_str(&format!(
             "  note: {}'s first command steps from rest to ν = {:.3} m/s, ω = {:.3} rad/s; at the acceleration limits the base needs {:.2} s to get there\n",

@@ -22,6 +22,10 @@
 //!   actually drive.
 //!
 //! A report [`violates`](Report::violates) when any of the three finds something.
+//!
+//! With `[realism]` on, the recorded commands are the ones the realism model *applies*
+//! (delayed and, with `realism.limits`, limited), so the check sees what the base receives;
+//! the report names the limits the model enforced ([`Report::enforced_limits`]).
 
 use crate::engine::{run, RobotSeries, RunOutput};
 use crate::scenario::{Role, Scenario, ScenarioError};
@@ -177,6 +181,10 @@ pub struct Report {
     pub limits: Limits,
     /// The wheel-speed limit of `robot_model`, rad/s, when there is one.
     pub max_wheel_speed_radps: Option<f64>,
+    /// True when `[realism]` is on: the checked commands are the ones applied to the base.
+    pub commands_as_applied: bool,
+    /// The limits `realism.limits` enforced on the applied commands, when on.
+    pub enforced_limits: Option<Limits>,
     /// The safety radius used, m.
     pub safety_radius_m: f64,
     /// α of the scenario, m/s.
@@ -193,6 +201,9 @@ pub struct Report {
     pub proximity: Vec<Proximity>,
     /// Followers whose reference is slower than α.
     pub slow_references: Vec<SlowReference>,
+    /// With `[realism]`: references slower than α only at the start, while the senders'
+    /// bases wait for the actuator delay and accelerate from rest (notes, not violations).
+    pub slow_at_rest_start: Vec<SlowReference>,
     /// Steps from rest at t = 0 (notes, not violations).
     pub start_steps: Vec<StartStep>,
     /// Verified fixes for the proximity findings.
@@ -243,7 +254,12 @@ fn exceed(
     t: &[f64],
     values: &[f64],
 ) -> Option<LimitViolation> {
-    let flagged: Vec<bool> = values.iter().map(|v| v.abs() > limit).collect();
+    // A relative tolerance: the realism model and the engine's wheel limit put commands
+    // exactly at their limits, and finite differences of them round.
+    let flagged: Vec<bool> = values
+        .iter()
+        .map(|v| v.abs() > limit * (1.0 + 1e-9))
+        .collect();
     let samples = flagged.iter().filter(|&&f| f).count();
     if samples == 0 {
         return None;
@@ -316,14 +332,7 @@ fn limit_violations(s: &Scenario, out: &RunOutput, limits: &Limits) -> Vec<Limit
         ));
         if let Some((drive, max)) = drive {
             let wheels: Vec<f64> = wheel_peaks(&drive, series);
-            // A tiny tolerance: the engine scales commands to exactly the limit.
-            v.extend(exceed(
-                id,
-                Quantity::WheelSpeed,
-                max * (1.0 + 1e-9),
-                t,
-                &wheels,
-            ));
+            v.extend(exceed(id, Quantity::WheelSpeed, max, t, &wheels));
         }
     }
     v
@@ -388,10 +397,21 @@ fn closest(out: &RunOutput) -> (f64, f64) {
     best
 }
 
-fn slow_references(s: &Scenario, out: &RunOutput) -> Vec<SlowReference> {
+/// Followers whose reference is slower than α, and (with `[realism]`, whose bases start at
+/// rest) those that are slower only at the start, before the senders can have reached α:
+/// the actuator delay, α over the linear acceleration limit, and two record periods.
+fn slow_references(s: &Scenario, out: &RunOutput) -> (Vec<SlowReference>, Vec<SlowReference>) {
     let Ok(graph) = s.graph() else {
-        return Vec::new();
+        return (Vec::new(), Vec::new());
     };
+    let rest_start_s = s.realism.is_on().then(|| {
+        s.realism.actuator_delay_s
+            + s.realism
+                .command_limits()
+                .map_or(0.0, |l| s.alpha_mps / l.max_linear_accel_mps2)
+            + 2.0 * s.output.record_period_s
+    });
+    let mut at_rest = Vec::new();
     let t = &out.timeseries.t_s;
     let series = &out.timeseries.robots;
     let mut v = Vec::new();
@@ -418,14 +438,23 @@ fn slow_references(s: &Scenario, out: &RunOutput) -> Vec<SlowReference> {
             continue;
         }
         let (k, min) = argmin(&speed);
-        v.push(SlowReference {
+        let found = SlowReference {
             robot: cfg.id.clone(),
             min_speed_mps: min,
             t_s: t[k],
             intervals: intervals(t, &flagged),
-        });
+        };
+        let only_at_start = matches!(
+            (found.intervals.as_slice(), rest_start_s),
+            ([only], Some(rest)) if only.start_s == 0.0 && only.end_s <= rest
+        );
+        if only_at_start {
+            at_rest.push(found);
+        } else {
+            v.push(found);
+        }
     }
-    v
+    (v, at_rest)
 }
 
 fn start_steps(s: &Scenario, out: &RunOutput, limits: &Limits) -> Vec<StartStep> {
@@ -449,12 +478,15 @@ fn start_steps(s: &Scenario, out: &RunOutput, limits: &Limits) -> Vec<StartStep>
 /// The report of an already simulated run (no suggestions).
 pub fn analyse(s: &Scenario, out: &RunOutput, opts: &CheckOptions) -> Report {
     let m = min_speed(&s.trajectory, s.duration_s, s.step_s);
+    let (slow_references, slow_at_rest_start) = slow_references(s, out);
     Report {
         scenario: s.name.clone(),
         duration_s: s.duration_s,
         record_period_s: s.output.record_period_s,
         limits: opts.limits,
         max_wheel_speed_radps: s.robot_model.max_wheel_speed_radps,
+        commands_as_applied: s.realism.is_on(),
+        enforced_limits: s.realism.command_limits(),
         safety_radius_m: opts.safety_radius_m,
         alpha_mps: s.alpha_mps,
         desired_min_speed_mps: m.speed_mps,
@@ -462,7 +494,8 @@ pub fn analyse(s: &Scenario, out: &RunOutput, opts: &CheckOptions) -> Report {
         limit_violations: limit_violations(s, out, &opts.limits),
         wheel_limited_steps: out.events.wheel_limited_steps,
         proximity: proximity(s, out, opts.safety_radius_m),
-        slow_references: slow_references(s, out),
+        slow_references,
+        slow_at_rest_start,
         start_steps: start_steps(s, out, &opts.limits),
         suggestions: Vec::new(),
     }

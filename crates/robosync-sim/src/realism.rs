@@ -18,11 +18,12 @@
 //! 4. **Limits.** The delayed command is scaled down by one factor until |ν| and |ω| are
 //!    within their limits (with `limits`), then by the wheel-speed limit of `robot_model`
 //!    through [`DiffDrive::limit_twist`]; both keep the curvature ω/ν. The applied command
-//!    then moves from the last applied one towards this target, the whole change scaled by
-//!    one factor so that |Δν| ≤ ν̇_max·dt and |Δω| ≤ ω̇_max·dt. Because the target and the
-//!    last applied command both lie in the convex set the speed and wheel limits allow, so
-//!    does every point between them: **every applied command satisfies every limit, rates
-//!    included**. (Rate-limiting first and clipping speeds afterwards could break the rate.)
+//!    then moves from the last applied one towards this target with |Δν| ≤ ν̇_max·dt and
+//!    |Δω| ≤ ω̇_max·dt, each rate clamped on its own; when that would leave the wheel-speed
+//!    limit, the whole change is scaled by one factor instead. The target and the last
+//!    applied command both lie in the convex set the speed and wheel limits allow, so the
+//!    result does too: **every applied command satisfies every limit, rates included**.
+//!    (Rate-limiting first and clipping speeds afterwards could break the rate.)
 //! 5. **Plant.** The true pose moves exactly along the unicycle arc of the applied twist
 //!    held over the step ([`arc`]; the straight line when ω·dt ≈ 0).
 //! 6. **Odometry.** The encoders read the applied wheel speeds times `(1 + slip)` plus
@@ -151,25 +152,43 @@ fn limit_speeds(t: Twist, l: &Limits) -> (Twist, bool) {
     }
 }
 
-/// Moves from `last` towards `target`, the change scaled by one factor so that
-/// |Δν| ≤ ν̇_max·dt and |Δω| ≤ ω̇_max·dt; returns whether it scaled.
-fn limit_rates(last: Twist, target: Twist, l: &Limits, dt_s: f64) -> (Twist, bool) {
+/// Moves from `last` towards `target` with |Δν| ≤ ν̇_max·dt and |Δω| ≤ ω̇_max·dt; returns
+/// whether it slowed the change. Each rate is clamped on its own, as a base's firmware does;
+/// each component then lies between its values in `last` and `target`, so the speed limits
+/// hold. Only the wheel-speed limit can be broken that way (its allowed set is a diamond,
+/// not a box): then the whole change is scaled by one factor instead, which stays on the
+/// segment from `last` to `target` and so inside every limit.
+fn limit_rates(
+    last: Twist,
+    target: Twist,
+    l: &Limits,
+    drive: &DiffDrive,
+    dt_s: f64,
+) -> (Twist, bool) {
     let dv = target.linear_mps - last.linear_mps;
     let dw = target.angular_radps - last.angular_radps;
-    let k = (l.max_linear_accel_mps2 * dt_s / dv.abs())
-        .min(l.max_angular_accel_radps2 * dt_s / dw.abs())
-        .min(1.0);
-    if k < 1.0 {
-        (
-            Twist {
-                linear_mps: last.linear_mps + dv * k,
-                angular_radps: last.angular_radps + dw * k,
-            },
-            true,
-        )
-    } else {
-        (target, false)
+    let (max_dv, max_dw) = (
+        l.max_linear_accel_mps2 * dt_s,
+        l.max_angular_accel_radps2 * dt_s,
+    );
+    if dv.abs() <= max_dv && dw.abs() <= max_dw {
+        return (target, false);
     }
+    let each = Twist {
+        linear_mps: last.linear_mps + dv.clamp(-max_dv, max_dv),
+        angular_radps: last.angular_radps + dw.clamp(-max_dw, max_dw),
+    };
+    if !drive.limit_twist(each).1 {
+        return (each, true);
+    }
+    let k = (max_dv / dv.abs()).min(max_dw / dw.abs()).min(1.0);
+    (
+        Twist {
+            linear_mps: last.linear_mps + dv * k,
+            angular_radps: last.angular_radps + dw * k,
+        },
+        true,
+    )
 }
 
 /// The parameters of the model, from a scenario's `[realism]`, `robot_model` and `step_s`.
@@ -380,7 +399,7 @@ impl RealismState {
         };
         let (target, wheel_limited) = p.drive.limit_twist(target);
         let (applied, rate_limited) = match &p.limits {
-            Some(l) => limit_rates(self.last_applied, target, l, dt_s),
+            Some(l) => limit_rates(self.last_applied, target, l, &p.drive, dt_s),
             None => (target, false),
         };
         self.last_applied = applied;

@@ -85,8 +85,16 @@ pub fn cipher_name(c: Cipher) -> &'static str {
 /// The contents of `summary.json`.
 pub fn summary(scenario: &Scenario, out: &RunOutput, wall_time_s: f64) -> Value {
     let mut robots = Map::new();
-    for m in &out.metrics {
-        robots.insert(m.id.clone(), robot_json(m));
+    for (i, m) in out.metrics.iter().enumerate() {
+        let mut v = robot_json(m);
+        // With `[realism]`: the odometry drift and limit counters of this robot.
+        if let (Some(r), Value::Object(o)) = (out.realism.get(i), &mut v) {
+            o.insert(
+                "realism".into(),
+                serde_json::to_value(r).unwrap_or(Value::Null),
+            );
+        }
+        robots.insert(m.id.clone(), v);
     }
     json!({
         "robosync_version": env!("CARGO_PKG_VERSION"),
@@ -463,6 +471,18 @@ pub fn human_summary(scenario: &Scenario, out: &RunOutput, wall_time_s: f64) -> 
                 out.link.max_wrong_key_error
             ));
         }
+    }
+    for (m, r) in out.metrics.iter().zip(&out.realism) {
+        s.push_str(&format!(
+            "  realism {}: odometry drift {:.3e} m at the end (max {:.3e} m); limited steps: speed {}, rate {}, wheel {}; energy proxy {:.1} rad²/s\n",
+            m.id,
+            r.odometry_drift_final_m,
+            r.odometry_drift_max_m,
+            r.speed_limited_steps,
+            r.rate_limited_steps,
+            r.wheel_limited_steps,
+            m.energy_rad2_per_s
+        ));
     }
     if out.events.singular_steps > 0 {
         s.push_str(&format!(

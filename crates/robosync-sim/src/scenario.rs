@@ -1457,6 +1457,50 @@ mod tests {
     }
 
     #[test]
+    fn realism_values_are_checked_and_named() {
+        assert!(!Scenario::paper().realism.is_on());
+        let f = invalid_fields(with(&["realism.actuator_delay_s=0.0155"]));
+        assert_eq!(f[0].field, "realism.actuator_delay_s");
+        assert!(f[0].allowed.contains("whole multiple"), "{}", f[0].allowed);
+        let f = invalid_fields(with(&["realism.slip_std=0.1"]));
+        assert_eq!(f[0].field, "realism.slip_std");
+        assert!(f[0].allowed.contains("realism.odometry = true"));
+        let f = invalid_fields(with(&["realism.max_linear_mps=0.5"]));
+        assert_eq!(f[0].field, "realism.max_linear_mps");
+        assert!(f[0].allowed.contains("realism.limits = true"));
+        let f = invalid_fields(with(&[
+            "realism.limits=true",
+            "realism.max_angular_radps=-1",
+        ]));
+        assert_eq!(f[0].field, "realism.max_angular_radps");
+        let f = invalid_fields(with(&["realism.pose_noise_std_m=-0.1"]));
+        assert_eq!(f[0].field, "realism.pose_noise_std_m");
+        let f = invalid_fields(with(&[
+            "realism.odometry=true",
+            "realism.slip_bias=[0.0, 1.5]",
+        ]));
+        assert_eq!(f[0].field, "realism.slip_bias");
+        let e = with(&["realism.slip=0.1"]).unwrap_err().to_string();
+        assert!(e.contains("realism") && e.contains("slip"), "{e}");
+        let s = with(&[
+            "realism.limits=true",
+            "realism.max_linear_mps=0.5",
+            "realism.actuator_delay_s=0.02",
+        ])
+        .unwrap();
+        assert!(s.realism.is_on());
+        assert_eq!(s.realism.delay_steps(s.step_s), 20);
+        let l = s.realism.command_limits().unwrap();
+        assert_eq!(l.max_linear_mps, 0.5);
+        assert_eq!(
+            l.max_angular_radps,
+            crate::realism::Limits::ROSBOT.max_angular_radps
+        );
+        // The table survives the TOML round trip.
+        assert_eq!(Scenario::from_toml(&s.to_toml().unwrap()).unwrap(), s);
+    }
+
+    #[test]
     fn missing_field_is_named() {
         let mut tree = Scenario::paper().to_value().unwrap();
         tree.as_table_mut().unwrap().remove("step_s");
