@@ -333,7 +333,7 @@ impl RealismState {
         };
         if p.pose_noise_std_m > 0.0 {
             let (nx, ny) = normal_pair(self.seed, self.robot, step, PAIR_POSITION);
-            position = position + Vec2::new(nx, ny) * p.pose_noise_std_m;
+            position += Vec2::new(nx, ny) * p.pose_noise_std_m;
         }
         if p.heading_noise_std_rad > 0.0 {
             let (nh, _) = normal_pair(self.seed, self.robot, step, PAIR_HEADING);
