@@ -20,13 +20,14 @@ use std::time::Instant;
 #[command(after_help = "Example (125 runs, about 15 s on two cores):\n  \
 robosync sweep --set-range gains.follower.lambda1=1:5:5 --set-range link.period_s=0.01:0.05:5 \
 --seeds 5 --set channel.loss_probability=0.2\n\n\
-Seeds go to channel.seed (base seed + 0 … K−1). The paper preset's channel is ideal, so its runs do \
-not depend on the seed: give a lossy channel (channel.loss_probability, jitter_s, …) for seeds to \
-matter. Every grid point is validated before anything runs; an invalid one is named with its field \
+Seeds go to channel.seed (base seed + 0 … K−1), which seeds the channel model and the [realism] \
+noise. The paper preset's channel is ideal and its realism off, so its runs do not depend on the \
+seed: give a lossy channel (channel.loss_probability, jitter_s, …) or realism noise \
+(scenarios/rosbot.toml) for seeds to matter. Every grid point is validated before anything runs; an invalid one is named with its field \
 and the sweep exits with status 2.\n\n\
 Writes OUT/sweep.csv (one row per run: run, seed, the swept values, then per robot error_rms_m, \
-error_max_after_settle_m, error_final_m and energy_rad2_per_s = Σ(ω_L² + ω_R²)·Δt at the record \
-period) and OUT/sweep_<key>.{png,svg} for each swept key.")]
+error_max_after_settle_m, error_final_m and energy_rad2_per_s = Σ(ω_L² + ω_R²)·step_s over the \
+applied commands of every integration step) and OUT/sweep_<key>.{png,svg} for each swept key.")]
 pub struct SweepArgs {
     #[command(flatten)]
     pub scenario: ScenarioArgs,

@@ -422,11 +422,16 @@ pub fn cipher_figure(scenario: &Scenario, out: &RunOutput) -> Figure {
 /// A short human summary of a run for the terminal.
 pub fn human_summary(scenario: &Scenario, out: &RunOutput, wall_time_s: f64) -> String {
     let mut s = format!(
-        "scenario {}: {} robots, {:.1} s simulated in {} RK4 steps of {} s, {:.2} s wall time\n",
+        "scenario {}: {} robots, {:.1} s simulated in {} {} of {} s, {:.2} s wall time\n",
         scenario.name,
         scenario.robots.len(),
         scenario.duration_s,
         out.steps,
+        if scenario.realism.is_on() {
+            "sampled-data steps ([realism] on)"
+        } else {
+            "RK4 steps"
+        },
         scenario.step_s,
         wall_time_s
     );
