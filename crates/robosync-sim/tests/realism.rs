@@ -248,3 +248,24 @@ fn an_actuator_delay_costs_tracking_accuracy() {
     let late = |o: &RunOutput| o.metrics[0].errors.error_max_after_settle_m;
     assert!(late(&none) < late(&short) && late(&short) < late(&long));
 }
+
+#[test]
+fn the_rosbot_scenario_is_valid_and_passes_the_check() {
+    let text = include_str!("../../../scenarios/rosbot.toml");
+    let s = resolve(&Source::Toml { text: text.into() }, &[]).unwrap();
+    assert!(s.realism.limits && s.realism.odometry && s.realism.delay_steps(s.step_s) == 10);
+    let r = check(&s, &CheckOptions::default()).unwrap();
+    assert!(!r.violates(), "{r:#?}");
+    assert!(r.commands_as_applied);
+    // The start from rest is a note, not a violation.
+    assert!(r.slow_references.is_empty());
+    // Odometry drift makes the leader's true error far larger than in the ideal run.
+    let out = go(&s);
+    let ideal = go(&Scenario::paper());
+    assert!(
+        out.realism[0].odometry_drift_max_m > 0.05,
+        "{:?}",
+        out.realism[0]
+    );
+    assert!(out.metrics[0].errors.error_rms_m > 5.0 * ideal.metrics[0].errors.error_rms_m);
+}
