@@ -596,6 +596,54 @@ mod tests {
     }
 
     #[test]
+    fn rate_limits_fall_back_to_one_factor_at_the_wheel_limit() {
+        let drive = DiffDrive {
+            max_wheel_speed_radps: 20.0, // r·ω_max = 0.85 m/s
+            ..DiffDrive::ROSBOT_2_PRO
+        };
+        let l = Limits::ROSBOT;
+        let dt = 0.001;
+        // Both on the edge ν + ωℓ/2 = 0.85 of the allowed diamond.
+        let last = Twist {
+            linear_mps: 0.80,
+            angular_radps: 0.05 / 0.096,
+        };
+        let target = Twist {
+            linear_mps: 0.85,
+            angular_radps: 0.0,
+        };
+        assert!(!drive.limit_twist(last).1 && !drive.limit_twist(target).1);
+        // Clamping each axis would leave the diamond: ν + 0.001, ω − 0.004.
+        let each = Twist {
+            linear_mps: 0.801,
+            angular_radps: last.angular_radps - 0.004,
+        };
+        assert!(drive.limit_twist(each).1);
+        let (a, slowed) = limit_rates(last, target, &l, &drive, dt);
+        assert!(slowed);
+        let w = drive.wheels_from_twist(a);
+        assert!(w.left_radps.abs().max(w.right_radps.abs()) <= 20.0 * (1.0 + 1e-12));
+        assert!((a.linear_mps - last.linear_mps).abs() <= l.max_linear_accel_mps2 * dt + 1e-15);
+        assert!(
+            (a.angular_radps - last.angular_radps).abs() <= l.max_angular_accel_radps2 * dt + 1e-15
+        );
+        // Away from the wheel limit each axis is clamped on its own.
+        let (b, _) = limit_rates(Twist::default(), target, &l, &drive, dt);
+        assert_eq!((b.linear_mps, b.angular_radps), (0.001, 0.0));
+        let (c, _) = limit_rates(
+            Twist::default(),
+            Twist {
+                linear_mps: 0.5,
+                angular_radps: 2.0,
+            },
+            &l,
+            &drive,
+            dt,
+        );
+        assert_eq!((c.linear_mps, c.angular_radps), (0.001, 0.004));
+    }
+
+    #[test]
     fn the_delay_line_applies_the_command_of_d_steps_ago() {
         let p = RealismParams {
             delay_steps: 3,
