@@ -131,3 +131,56 @@ fn scenario_show_prints_the_preset_and_help_teaches() {
         "{text}"
     );
 }
+
+#[test]
+fn the_rosbot_scenario_reports_drift_and_energy() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scenarios/rosbot.toml");
+    let out = robosync(
+        &[
+            "run",
+            file,
+            "--set",
+            "duration_s=10",
+            "--out",
+            "rb",
+            "--json",
+        ],
+        dir.path(),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for id in ["leader", "follower"] {
+        let r = &summary["robots"][id];
+        assert!(r["energy_rad2_per_s"].as_f64().unwrap() > 0.0, "{r}");
+        let drift = r["realism"]["odometry_drift_max_m"].as_f64().unwrap();
+        assert!(drift > 0.0, "{r}");
+        assert!(
+            r["realism"]["rate_limited_steps"].as_u64().unwrap() > 0,
+            "{r}"
+        );
+    }
+    assert_eq!(summary["scenario"]["realism"]["limits"], true);
+    // Without realism there is no realism entry, but the energy is there.
+    let out = robosync(
+        &[
+            "run",
+            "--set",
+            "duration_s=2",
+            "--set",
+            "metrics.settle_s=1",
+            "--out",
+            "p",
+            "--json",
+        ],
+        dir.path(),
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let l = &summary["robots"]["leader"];
+    assert!(l["realism"].is_null() && l["energy_rad2_per_s"].as_f64().unwrap() > 0.0);
+    assert!(summary["scenario"]["realism"].is_null());
+}
