@@ -22,6 +22,7 @@
 use crate::kernel::{self, Block, Pack, TrueReference, LANES};
 use crate::link::{CipherTrace, LinkStats, SimNetwork};
 use crate::metrics::{ErrorAccumulator, ErrorMetrics};
+use crate::realism::{RealismParams, RealismReport, RealismState};
 use crate::scenario::{FormationMotion, Role, Scenario, ScenarioError};
 use rayon::prelude::*;
 use robosync_core::controller::{
@@ -196,6 +197,8 @@ pub struct RunOutput {
     pub link: LinkStats,
     /// The leader's x plain, encrypted, decrypted and with a wrong key, per frame.
     pub cipher_trace: CipherTrace,
+    /// Per robot in scenario order, what the `[realism]` model saw (empty when it is off).
+    pub realism: Vec<RealismReport>,
     /// Integration steps taken.
     pub steps: u64,
     /// Memory the engine used.
@@ -236,6 +239,8 @@ struct Leader {
     err: ErrorAccumulator,
     energy: f64,
     events: Events,
+    /// The `[realism]` model of the leader, when it is on.
+    realism: Option<RealismState>,
 }
 
 /// How to run a scenario (not part of the scenario: it does not change the results).
@@ -316,6 +321,12 @@ fn run_in_pool(
     let traj = scenario.trajectory;
     let settle = scenario.metrics.settle_s;
     let records = n_steps / per_record + 1;
+    // With `[realism]` every robot is a sampled-data system (crate::realism) stepped on the
+    // scalar path; otherwise followers go through the vector kernel.
+    let realism = RealismParams::of(scenario);
+    let realism_state = |i: usize, s: &TrackingState| {
+        realism.map(|p| RealismState::new(p, s, i, scenario.channel.seed))
+    };
     // Formation offsets δ_i(t) with their derivatives; recomputed every step when the
     // formation moves (`formation.spin_radps`, `formation.growth_per_s`).
     let base_offsets: Vec<Vec2> = scenario
@@ -355,15 +366,24 @@ fn run_in_pool(
     for (k, &i) in followers.iter().enumerate() {
         lane_robot[k / LANES][k % LANES] = Some(i);
     }
+    // The realism models of the followers, per pack and lane (empty when it is off).
+    let mut realism_lanes: Vec<Vec<RealismState>> = vec![Vec::new(); packs.len()];
+    for (k, &i) in followers.iter().enumerate() {
+        if let Some(rs) = realism_state(i, &packs[k / LANES].state(k % LANES)) {
+            realism_lanes[k / LANES].push(rs);
+        }
+    }
     let mut leader = {
         let r = &scenario.robots[leader_i];
         let xi = Vec2::from(r.xi0_mps);
+        let state = TrackingState {
+            position: Vec2::new(r.x_m, r.y_m),
+            heading: Heading::from_angle(r.theta_rad),
+            xi,
+        };
         Leader {
-            state: TrackingState {
-                position: Vec2::new(r.x_m, r.y_m),
-                heading: Heading::from_angle(r.theta_rad),
-                xi,
-            },
+            realism: realism_state(leader_i, &state),
+            state,
             last_rd: Heading::from_vector(xi).unwrap_or_default(),
             gains: scenario.gains_of(leader_i),
             err: ErrorAccumulator::default(),
@@ -419,7 +439,7 @@ fn run_in_pool(
     let star_like = followers
         .iter()
         .all(|&i| graph.in_neighbors(i) == [leader_i]);
-    let blocked = ideal && !motion.is_moving() && star_like;
+    let blocked = ideal && !motion.is_moving() && star_like && realism.is_none();
     if blocked {
         for &i in &followers {
             if let Some(s) = slot_of[i] {
@@ -492,7 +512,12 @@ fn run_in_pool(
             // Every sender samples its state (ξ̇ from the references in force before this
             // frame arrives) and seals it on each of its links.
             for &j in &senders {
-                let (st, last_rd, gains) = state_of(j, &leader, &packs);
+                let (true_st, last_rd, gains) = state_of(j, &leader, &packs);
+                // With realism a robot sends the pose it measures, not the true one.
+                let st = match realism_at(slot_of[j], &leader, &realism_lanes) {
+                    Some(rs) => rs.measured(&true_st, step as u64),
+                    None => true_st,
+                };
                 let reference = held_reference(j, &held, &offsets, t);
                 let c = control(
                     &gains,
@@ -554,6 +579,23 @@ fn run_in_pool(
             leader_path.push(p);
             let e2 = (p - traj.sample(ts).position).norm_sq();
             leader.err.push_sq(e2, ts >= settle);
+            if let Some(rs) = leader.realism.as_mut() {
+                let reference = held_reference(leader_i, &held, &offsets, ts);
+                let out = rs.step(
+                    &leader.gains,
+                    &reference,
+                    &leader.state,
+                    leader.last_rd,
+                    dt,
+                    (step + s) as u64,
+                );
+                leader.energy += wheel_energy(&energy_drive, out.applied, dt);
+                leader.events.singular_steps += u64::from(out.command.singular);
+                leader.events.wheel_limited_steps += u64::from(out.wheel_limited);
+                leader.state = out.state;
+                leader.last_rd = out.last_rd;
+                continue;
+            }
             let out = rk4_step(
                 &leader.gains,
                 &leader.state,
@@ -584,21 +626,45 @@ fn run_in_pool(
             drive: drive.as_ref(),
             energy_drive: &energy_drive,
         };
-        let advance_pack = |(p, lanes): (&mut Pack, &[Option<usize>; LANES])| {
+        let advance_pack = |((p, lanes), models): (
+            (&mut Pack, &[Option<usize>; LANES]),
+            &mut Vec<RealismState>,
+        )| {
             for (l, i) in lanes.iter().enumerate() {
                 let Some(i) = *i else { continue };
-                p.set_reference(l, &held_reference(i, &held, &offsets, t));
+                let reference = held_reference(i, &held, &offsets, t);
+                p.set_reference(l, &reference);
                 if !blocked {
                     p.set_true(l, true_reference(i, &pos, &offsets, t));
                 }
+                if let Some(rs) = models.get_mut(l) {
+                    // The sampled-data model instead of the kernel (never blocked: one step).
+                    let e2 = (p.position(l) - Vec2::new(p.true_x[l], p.true_y[l])).norm_sq();
+                    p.push_error(l, e2, t >= settle);
+                    let out = rs.step(
+                        &p.gains(l),
+                        &reference,
+                        &p.state(l),
+                        p.last_rd(l),
+                        dt,
+                        step as u64,
+                    );
+                    p.set_state(l, &out.state, out.last_rd);
+                    p.energy[l] += wheel_energy(&energy_drive, out.applied, dt);
+                    p.singular_steps[l] += u32::from(out.command.singular);
+                    p.limited_steps[l] += u32::from(out.wheel_limited);
+                }
             }
-            kernel::advance(p, &block);
+            if models.is_empty() {
+                kernel::advance(p, &block);
+            }
         };
         if parallel {
             pool.install(|| {
                 packs
                     .par_iter_mut()
                     .zip(lane_robot.par_iter())
+                    .zip(realism_lanes.par_iter_mut())
                     .with_min_len(PACKS_PER_TASK)
                     .for_each(advance_pack)
             });
@@ -606,7 +672,21 @@ fn run_in_pool(
             packs
                 .iter_mut()
                 .zip(lane_robot.iter())
+                .zip(realism_lanes.iter_mut())
                 .for_each(advance_pack);
+        }
+        // With realism, what a robot applied during the step is what its row records.
+        if realism.is_some() && step % per_record == 0 {
+            for &i in &recorded {
+                let Some(rs) = realism_at(slot_of[i], &leader, &realism_lanes) else {
+                    continue;
+                };
+                let a = rs.last_applied();
+                let row = &mut series[i];
+                if let (Some(nu), Some(om)) = (row.nu_mps.last_mut(), row.omega_radps.last_mut()) {
+                    (*nu, *om) = (a.linear_mps, a.angular_radps);
+                }
+            }
         }
         step += len;
         pos[leader_i] = leader.state.position;
@@ -679,6 +759,15 @@ fn run_in_pool(
         series_bytes: series.iter().map(RobotSeries::heap_bytes).sum::<usize>() as u64,
         robots: n as u64,
     };
+    let realism_reports = if realism.is_some() {
+        (0..n)
+            .filter_map(|i| {
+                realism_at(slot_of[i], &leader, &realism_lanes).map(RealismState::report)
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
     let timeseries = Timeseries {
         t_s: t_rec,
         robots: series,
@@ -689,9 +778,22 @@ fn run_in_pool(
         events,
         link: net.stats,
         cipher_trace: net.trace,
+        realism: realism_reports,
         steps: n_steps as u64,
         memory,
     })
+}
+
+/// The realism model of the robot in `slot` (the leader's when `None`).
+fn realism_at<'a>(
+    slot: Option<Slot>,
+    leader: &'a Leader,
+    lanes: &'a [Vec<RealismState>],
+) -> Option<&'a RealismState> {
+    match slot {
+        Some(s) => lanes[s.pack].get(s.lane),
+        None => leader.realism.as_ref(),
+    }
 }
 
 /// Σ(ω_L² + ω_R²)·dt of one step's command: the drive-energy proxy of [`RobotMetrics`].

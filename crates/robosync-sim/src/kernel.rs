@@ -115,16 +115,7 @@ impl Default for Pack {
 impl Pack {
     /// Puts a robot into lane `l`.
     pub fn set_robot(&mut self, l: usize, s: &TrackingState, last_rd: Heading, g: &Gains) {
-        self.px[l] = s.position.x;
-        self.py[l] = s.position.y;
-        let r = s.heading.vector();
-        self.rx[l] = r.x;
-        self.ry[l] = r.y;
-        self.xix[l] = s.xi.x;
-        self.xiy[l] = s.xi.y;
-        let rd = last_rd.vector();
-        self.rdx[l] = rd.x;
-        self.rdy[l] = rd.y;
+        self.set_state(l, s, last_rd);
         self.l1[l] = g.lambda1;
         for (k, (a, b)) in g
             .lambda2
@@ -137,6 +128,20 @@ impl Pack {
             self.l2[k][l] = *a;
             self.l3[k][l] = *b;
         }
+    }
+
+    /// Replaces the state and held desired heading of lane `l` (gains and accumulators stay).
+    pub fn set_state(&mut self, l: usize, s: &TrackingState, last_rd: Heading) {
+        self.px[l] = s.position.x;
+        self.py[l] = s.position.y;
+        let r = s.heading.vector();
+        self.rx[l] = r.x;
+        self.ry[l] = r.y;
+        self.xix[l] = s.xi.x;
+        self.xiy[l] = s.xi.y;
+        let rd = last_rd.vector();
+        self.rdx[l] = rd.x;
+        self.rdy[l] = rd.y;
     }
 
     /// The state of lane `l`.
