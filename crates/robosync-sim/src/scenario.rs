@@ -107,6 +107,9 @@ pub enum TopologyKind {
     Ring,
     /// Every follower listens to the leader and to every other follower.
     Complete,
+    /// Every follower listens to the `k` robots (leader included) nearest to its start
+    /// position; ties go to the robot earlier in `robots`.
+    KNearest,
     /// Exactly the `edges` listed.
     Edges,
 }
@@ -120,6 +123,13 @@ pub struct Topology {
     /// `[listener, sender]` robot ids, for `kind = "edges"`.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub edges: Vec<[String; 2]>,
+    /// Neighbours per follower, for `kind = "k_nearest"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub k: Option<usize>,
+    /// The pinning set: when given, exactly these followers listen to the leader (the
+    /// builder's other edges stay); the leader's edges to every other follower are removed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pinned: Option<Vec<String>>,
 }
 
 /// How frames are protected (the channel mode of a link).
@@ -619,6 +629,8 @@ impl Scenario {
             topology: Topology {
                 kind: TopologyKind::Star,
                 edges: vec![],
+                k: None,
+                pinned: None,
             },
             link: LinkConfig {
                 period_s: 0.02,
@@ -831,6 +843,20 @@ impl Scenario {
                     edges.extend(followers.iter().filter(|&&j| j != i).map(|&j| (i, j)));
                 }
             }
+            TopologyKind::KNearest => {
+                let k = self.topology.k.unwrap_or(0);
+                let start = |i: usize| Vec2::new(self.robots[i].x_m, self.robots[i].y_m);
+                for &i in &followers {
+                    let mut others: Vec<usize> = (0..n).filter(|&j| j != i).collect();
+                    // Stable sort: equal distances keep list order.
+                    others.sort_by(|&a, &b| {
+                        (start(a) - start(i))
+                            .norm_sq()
+                            .total_cmp(&(start(b) - start(i)).norm_sq())
+                    });
+                    edges.extend(others.into_iter().take(k).map(|j| (i, j)));
+                }
+            }
             TopologyKind::Edges => {
                 for (e, [listener, sender]) in self.topology.edges.iter().enumerate() {
                     let find = |id: &String, side: usize| {
@@ -859,6 +885,27 @@ impl Scenario {
                         });
                     }
                     edges.push((i, j));
+                }
+            }
+        }
+        if let Some(pinned) = &self.topology.pinned {
+            let mut pin = vec![false; n];
+            for (k, id) in pinned.iter().enumerate() {
+                match self.robots.iter().position(|r| &r.id == id) {
+                    Some(i) if i != leader => pin[i] = true,
+                    _ => return Err(FieldError {
+                        field: format!("topology.pinned[{k}]"),
+                        value: format!("{id:?}"),
+                        allowed:
+                            "the id of a follower in `robots` (the leader is not pinned to itself)"
+                                .into(),
+                    }),
+                }
+            }
+            edges.retain(|&(i, j)| j != leader || pin[i]);
+            for (i, &p) in pin.iter().enumerate() {
+                if p && !edges.contains(&(i, leader)) {
+                    edges.push((i, leader));
                 }
             }
         }
@@ -1118,6 +1165,24 @@ impl Scenario {
                     );
                 }
             }
+        }
+        match (self.topology.kind, self.topology.k) {
+            (TopologyKind::KNearest, None) => push(
+                "topology.k",
+                "missing".into(),
+                "the number of neighbours each follower listens to, e.g. k = 3",
+            ),
+            (TopologyKind::KNearest, Some(k)) if k == 0 || k >= self.robots.len() => push(
+                "topology.k",
+                k.to_string(),
+                &format!("1 ≤ k < the number of robots ({})", self.robots.len()),
+            ),
+            (TopologyKind::KNearest, _) | (_, None) => {}
+            (_, Some(k)) => push(
+                "topology.k",
+                k.to_string(),
+                "k only with kind = \"k_nearest\"; remove it or set topology.kind = \"k_nearest\"",
+            ),
         }
         if self.topology.kind != TopologyKind::Edges && !self.topology.edges.is_empty() {
             push(

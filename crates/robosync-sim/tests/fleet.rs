@@ -223,3 +223,41 @@ fn blocked_and_step_by_step_integration_agree_bit_for_bit() {
     assert_eq!(rc.metrics[1], rs.metrics[1]);
     assert_ne!(rc.metrics[5], rs.metrics[5]);
 }
+
+#[test]
+fn k_nearest_and_a_pinning_set_build_the_graph_they_describe() {
+    // Leader at the origin, followers on a line 0.5 m apart behind it.
+    let mut s = Scenario::star_fleet(6, 30.0).unwrap();
+    s.follower.mode = robosync_core::ControlMode::Feedforward;
+    s.topology.kind = TopologyKind::KNearest;
+    s.topology.k = Some(2);
+    s.validate().unwrap();
+    let g = s.graph().unwrap();
+    // f1 (at −0.5) hears the leader (0) and f2 (−1.0); f3 (−1.5) hears f2 and f4.
+    assert_eq!(g.in_neighbors(1), [0, 2]);
+    assert_eq!(g.in_neighbors(3), [2, 4]);
+    // Pin f1 and f4 only: f4 now also listens to the leader, f1 keeps its edge.
+    s.topology.pinned = Some(vec!["f1".into(), "f4".into()]);
+    let g = s.graph().unwrap();
+    assert!(g.in_neighbors(4).contains(&0) && g.in_neighbors(1).contains(&0));
+    assert!((2..=6)
+        .filter(|&i| i != 4)
+        .all(|i| !g.in_neighbors(i).contains(&0)));
+    let out = run(&s, |_, _| {}).unwrap();
+    for m in &out.metrics[1..] {
+        assert!(m.errors.error_final_m < 0.02, "{} {:?}", m.id, m.errors);
+    }
+    // Mistakes name the field.
+    s.topology.k = None;
+    assert!(s.validate().unwrap_err().to_string().contains("topology.k"));
+    s.topology.k = Some(2);
+    s.topology.pinned = Some(vec!["nobody".into()]);
+    assert!(s
+        .validate()
+        .unwrap_err()
+        .to_string()
+        .contains("topology.pinned[0]"));
+    s.topology.pinned = Some(vec![]);
+    let e = s.validate().unwrap_err().to_string();
+    assert!(e.contains("not reachable"), "{e}");
+}
