@@ -254,7 +254,8 @@ pub struct StepOutcome {
 
 /// One classical RK4 step of the closed loop over `dt_s`. `reference_at(τ)` gives the
 /// reference at `t + τ` for τ ∈ {0, dt/2, dt} (a held reference ignores τ). The heading is
-/// integrated as a vector of R² (whose exact flow keeps it on S¹) and projected back at the end.
+/// integrated as a vector of R² (whose exact flow keeps it on S¹) and projected back at the end
+/// ([`Heading::from_near_unit`]).
 /// `drive` applies a wheel-speed limit (see [`closed_loop_derivative`]).
 pub fn rk4_step(
     gains: &Gains,
@@ -305,7 +306,7 @@ pub fn rk4_step(
     StepOutcome {
         state: TrackingState {
             position: p_next,
-            heading: Heading::from_vector(r_next).unwrap_or(s.heading),
+            heading: Heading::from_near_unit(r_next).unwrap_or(s.heading),
             xi: xi_next,
         },
         command: c1,

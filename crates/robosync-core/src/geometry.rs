@@ -128,6 +128,10 @@ impl Div<f64> for Vec2 {
     }
 }
 
+/// How far from 1 a squared length may be for [`Heading::from_near_unit`]'s one Newton step
+/// (its error after the step is about (3/4)·1e-16, below one ulp of 1).
+pub const NEAR_UNIT: f64 = 1e-8;
+
 /// A heading: a point of S¹ = {r ∈ R² : rᵀr = 1}, the direction of the robot's body x axis in
 /// the world frame (`r = R x_B`, DESIGN §1).
 ///
@@ -149,6 +153,20 @@ impl Heading {
     /// The heading at angle `theta_rad` from the world x axis.
     pub fn from_angle(theta_rad: f64) -> Self {
         Heading(Vec2::new(libm::cos(theta_rad), libm::sin(theta_rad)))
+    }
+
+    /// Projects `v` back onto S¹ when it is within [`NEAR_UNIT`] of unit length squared —
+    /// an integrator's heading after one step — with one Newton step for `1/‖v‖`:
+    /// `v·(3 − ‖v‖²)/2`, which leaves `|‖r‖² − 1|` at rounding level there (the error squares).
+    /// Farther from unit length it normalises exactly, as [`Heading::from_vector`].
+    #[inline]
+    pub fn from_near_unit(v: Vec2) -> Option<Self> {
+        let s = v.norm_sq();
+        if (s - 1.0).abs() < NEAR_UNIT {
+            Some(Heading(v * (1.5 - 0.5 * s)))
+        } else {
+            Heading::from_vector(v)
+        }
     }
 
     /// Normalises `v`; `None` when it is zero or not finite.
@@ -215,6 +233,20 @@ mod tests {
             let h = Heading::from_vector(Vec2::new(x, y)).unwrap();
             prop_assert!((h.vector().norm() - 1.0).abs() < 1e-15);
         }
+    }
+
+    #[test]
+    fn near_unit_projection_is_exact_to_rounding_and_falls_back_far_away() {
+        for e in [0.0, 1e-15, -3e-13, 5e-10, -9e-9] {
+            let v = Vec2::new(0.6, 0.8) * (1.0 + e);
+            let h = Heading::from_near_unit(v).unwrap().vector();
+            assert!((h.norm_sq() - 1.0).abs() < 4e-16, "e = {e}");
+            assert!((h - Heading::from_vector(v).unwrap().vector()).norm() < 4e-16);
+        }
+        let far = Vec2::new(1.1, 0.3);
+        assert_eq!(Heading::from_near_unit(far), Heading::from_vector(far));
+        assert!(Heading::from_near_unit(Vec2::new(f64::NAN, 1.0)).is_none());
+        assert!(Heading::from_near_unit(Vec2::ZERO).is_none());
     }
 
     #[test]

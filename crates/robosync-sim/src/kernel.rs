@@ -10,6 +10,7 @@
 //! gains, and the error and energy accumulators. Nothing is allocated here.
 
 use robosync_core::controller::{Reference, TrackingState, XI_SINGULAR_MPS};
+use robosync_core::geometry::NEAR_UNIT;
 use robosync_core::{DiffDrive, Gains, Heading, Vec2};
 
 /// Robots per pack: one AVX-512 register, two AVX2 registers, four SSE2 registers of f64.
@@ -435,6 +436,8 @@ fn advance_with<const LIMIT: bool>(p: &mut Pack, block: &Block<'_>, d: &DiffDriv
     let ed = block.energy_drive;
     let energy_scale = crate::engine::wheel_energy_scale(ed, dt);
     let half_sep = ed.wheel_separation_m / 2.0;
+    let mut far = [false; LANES];
+    let mut far_r = [(0.0, 0.0, 0.0, 0.0); LANES];
     for step in 0..block.steps {
         let t = (block.first_step + step) as f64 * dt;
         let settled = t >= block.settle_s;
@@ -492,14 +495,16 @@ fn advance_with<const LIMIT: bool>(p: &mut Pack, block: &Block<'_>, d: &DiffDriv
             let comb = |a: f64, b: f64, c: f64, d: f64| (a + (b + c) * 2.0 + d) * w;
             let nrx = s.rx + comb(k1.d.rx, k2.d.rx, k3.d.rx, k4.d.rx);
             let nry = s.ry + comb(k1.d.ry, k2.d.ry, k3.d.ry, k4.d.ry);
-            // Heading::from_vector, falling back to the old heading.
-            let n = (nrx * nrx + nry * nry).sqrt();
-            let ok = n.is_finite() && n > 0.0;
-            let inv = 1.0 / n;
+            // Heading::from_near_unit: one Newton step when |r|² is within NEAR_UNIT of 1
+            // (always, in practice); other lanes are normalised exactly after the loop.
+            let n2 = nrx * nrx + nry * nry;
+            far[l] = !((n2 - 1.0).abs() < NEAR_UNIT);
+            far_r[l] = (nrx, nry, s.rx, s.ry);
+            let newton = 1.5 - 0.5 * n2;
             p.px[l] = s.px + comb(k1.d.px, k2.d.px, k3.d.px, k4.d.px);
             p.py[l] = s.py + comb(k1.d.py, k2.d.py, k3.d.py, k4.d.py);
-            p.rx[l] = if ok { nrx * inv } else { s.rx };
-            p.ry[l] = if ok { nry * inv } else { s.ry };
+            p.rx[l] = nrx * newton;
+            p.ry[l] = nry * newton;
             p.xix[l] = s.xx + comb(k1.d.xx, k2.d.xx, k3.d.xx, k4.d.xx);
             p.xiy[l] = s.xy + comb(k1.d.xy, k2.d.xy, k3.d.xy, k4.d.xy);
             p.rdx[l] = k4.hx;
@@ -511,6 +516,18 @@ fn advance_with<const LIMIT: bool>(p: &mut Pack, block: &Block<'_>, d: &DiffDriv
             let lim = k1.limited | k2.limited | k3.limited | k4.limited;
             p.singular_steps[l] += u32::from(sing);
             p.limited_steps[l] += u32::from(lim);
+        }
+        if far.iter().any(|&f| f) {
+            for l in 0..LANES {
+                if far[l] {
+                    let (x, y, ox, oy) = far_r[l];
+                    let r = Heading::from_vector(Vec2::new(x, y))
+                        .map(Heading::vector)
+                        .unwrap_or(Vec2::new(ox, oy));
+                    p.rx[l] = r.x;
+                    p.ry[l] = r.y;
+                }
+            }
         }
     }
 }
@@ -655,6 +672,34 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn long_steps_that_leave_the_unit_circle_are_normalised_exactly_like_rk4_step() {
+        // dt = 0.4 s with these gains turns the heading by radians per step: |r|² after the
+        // RK4 combination is far from 1 and the exact normalisation takes over.
+        let c = case(3);
+        let mut p = pack_of(&c);
+        let mut bl = block(5, None, &DiffDrive::ROSBOT_2_PRO);
+        bl.dt = 0.4;
+        advance(&mut p, &bl);
+        let mut far_seen = false;
+        for l in 0..LANES {
+            let (mut s, mut rd) = (c.states[l], c.rds[l]);
+            for _ in 0..5 {
+                let out = rk4_step(&c.gains[l], &s, 0.4, |_| c.refs[l], rd, None);
+                s = out.state;
+                rd = out.last_rd;
+            }
+            assert_eq!(
+                p.rx[l].to_bits(),
+                s.heading.vector().x.to_bits(),
+                "lane {l}"
+            );
+            assert_eq!(p.py[l].to_bits(), s.position.y.to_bits(), "lane {l}");
+            far_seen |= p.rx[l].abs() > 0.0;
+        }
+        assert!(far_seen);
     }
 
     #[test]
