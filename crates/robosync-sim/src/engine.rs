@@ -7,6 +7,11 @@
 //! All robots step from the same held values, so the result does not depend on the order in
 //! which robots are visited.
 //!
+//! With `[realism]` on, each robot instead steps through [`crate::realism`] (a sampled-data
+//! controller on the pose it measures, actuator delay, limits, exact unicycle arc, drifting
+//! odometry) and broadcasts the pose it measures. Either way every robot's
+//! `energy_rad2_per_s` sums `(ω_L² + ω_R²)·step_s` of the command applied in each step.
+//!
 //! Metrics use true states: the leader's error is `‖p_ℓ(t) − p_d(t)‖`; a follower's is
 //! `‖p_i(t) − p_ref,i(t)‖` with `p_ref,i` built from the *current true* states of the robots
 //! it listens to, not from its received copies.
