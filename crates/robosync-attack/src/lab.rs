@@ -1,0 +1,270 @@
+//! The lab bench: the paper's leader on its lemniscate, its frames sealed by a real
+//! `robosync-link` [`Sender`] in each channel mode, and what an eavesdropper records.
+
+use robosync_chaos::{ChaosKey, MaskVariant};
+use robosync_core::controller::{rk4_step, Gains, Reference, TrackingState};
+use robosync_core::{Heading, Trajectory, TrajectoryKind, Vec2};
+use robosync_link::frame::{decode, HEADER_LEN};
+use robosync_link::{
+    ChaosMask, LeaderState, LinkConfig, LinkSecret, Mode, NodeId, PresharedKey, Sender,
+};
+use robosync_sim::Scenario;
+use serde::Serialize;
+
+use crate::LabError;
+
+/// The four channel modes, in report column order.
+pub const MODES: [Mode; 4] = [Mode::Plain, Mode::Chaos, Mode::Aead, Mode::ChaosAead];
+
+/// Everything the lab runs on. [`LabConfig::paper`] is the paper preset.
+#[derive(Clone, Debug)]
+pub struct LabConfig {
+    /// Length of the recorded run, s.
+    pub duration_s: f64,
+    /// Integration step, s.
+    pub step_s: f64,
+    /// Time between frames, s (a whole multiple of `step_s`).
+    pub period_s: f64,
+    /// The leader's path.
+    pub trajectory: TrajectoryKind,
+    /// Controller gains (leader and follower).
+    pub gains: Gains,
+    /// ξ(0) of both robots, m/s.
+    pub xi0_mps: [f64; 2],
+    /// The chaotic key of the chaos modes.
+    pub key: ChaosKey,
+    /// per_sample (the paper's) or per_value.
+    pub masking: MaskVariant,
+    /// The pre-shared secret of the AEAD modes (the attacker never sees it).
+    pub psk: PresharedKey,
+    /// How many forged / replayed frames each active attack sends.
+    pub active_frames: usize,
+    /// Forward jump of the denial-of-service frame, frames.
+    pub dos_jump: u64,
+}
+
+impl LabConfig {
+    /// The paper preset: 50 s at 1 ms steps, a frame every 20 ms (2500 frames), the paper key
+    /// (A = 2000, per_sample masking), 500 frames per active attack, a 2²⁰-frame jump.
+    pub fn paper() -> Self {
+        Self::from_scenario(&Scenario::paper())
+    }
+
+    /// The lab for a resolved scenario (its duration, step, frame period, path, follower gains,
+    /// the first robot's ξ(0), key and masking).
+    pub fn from_scenario(s: &Scenario) -> Self {
+        let xi0 = s.robots.first().map_or([0.1, 0.1], |r| r.xi0_mps);
+        let mut psk = [0u8; 32];
+        for (i, b) in psk.iter_mut().enumerate() {
+            // A fixed lab secret (not a deployment key): the attacker is never given it.
+            *b = (i as u8).wrapping_mul(37).wrapping_add(11);
+        }
+        Self {
+            duration_s: s.duration_s,
+            step_s: s.step_s,
+            period_s: s.link.period_s,
+            trajectory: s.trajectory,
+            gains: s.gains.follower,
+            xi0_mps: xi0,
+            key: s.link.chaos_key(),
+            masking: s.link.masking,
+            psk: PresharedKey::from_bytes(psk),
+            active_frames: 500,
+            dos_jump: robosync_link::DEFAULT_MAX_SEQUENCE_JUMP,
+        }
+    }
+
+    /// Integration steps per frame.
+    pub fn steps_per_frame(&self) -> usize {
+        ((self.period_s / self.step_s).round() as usize).max(1)
+    }
+
+    /// Number of frames of the recorded run.
+    pub fn frames(&self) -> usize {
+        ((self.duration_s / self.period_s).round() as usize).max(1)
+    }
+
+    /// The link secret of `mode` with this lab's key(s).
+    pub fn secret(&self, mode: Mode) -> LinkSecret {
+        self.secret_with(mode, self.key)
+    }
+
+    /// The link secret of `mode` with another chaotic key (amplitude experiments).
+    pub fn secret_with(&self, mode: Mode, key: ChaosKey) -> LinkSecret {
+        let mask = ChaosMask {
+            key,
+            variant: self.masking,
+        };
+        match mode {
+            Mode::Plain => LinkSecret::Plain,
+            Mode::Chaos => LinkSecret::Chaos(mask),
+            Mode::Aead => LinkSecret::Aead(self.psk.clone()),
+            _ => LinkSecret::ChaosAead {
+                mask,
+                psk: self.psk.clone(),
+            },
+        }
+    }
+
+    /// The link the lab attacks: leader (node 0) → follower (node 1), default settings.
+    pub fn link(&self) -> LinkConfig {
+        LinkConfig::new(NodeId(0), NodeId(1))
+    }
+
+    /// Checks the sizes before anything runs.
+    pub fn validate(&self) -> Result<(), LabError> {
+        let bad = |field: &'static str, value: f64, fix: &'static str| {
+            Err(LabError::Config { field, value, fix })
+        };
+        if !(self.step_s > 0.0 && self.step_s.is_finite()) {
+            return bad("step_s", self.step_s, "use a positive step, e.g. 0.001");
+        }
+        if !(self.period_s >= self.step_s && self.period_s.is_finite()) {
+            return bad(
+                "period_s",
+                self.period_s,
+                "use a frame period of at least one step, e.g. 0.02",
+            );
+        }
+        if !(self.duration_s.is_finite() && self.duration_s >= 200.0 * self.period_s) {
+            return bad(
+                "duration_s",
+                self.duration_s,
+                "record at least 200 frames (duration_s >= 200 * period_s)",
+            );
+        }
+        if self.duration_s / self.step_s > 2.0e7 {
+            return bad(
+                "duration_s",
+                self.duration_s,
+                "at most 2e7 integration steps; shorten the run or enlarge step_s",
+            );
+        }
+        if self.active_frames == 0 || self.active_frames > 1_000_000 {
+            return bad(
+                "active_frames",
+                self.active_frames as f64,
+                "use between 1 and 1e6 frames per active attack",
+            );
+        }
+        if self.dos_jump == 0 {
+            return bad("dos_jump", 0.0, "use a positive jump, e.g. 1048576");
+        }
+        self.key
+            .validate()
+            .map_err(|e| LabError::Key(e.to_string()))?;
+        Ok(())
+    }
+}
+
+/// The leader's state at one frame: what it sends.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Truth {
+    /// Simulated time, s.
+    pub t_s: f64,
+    /// `[p_x, p_y, v_x, v_y]` (m, m/s).
+    pub values: [f64; 4],
+}
+
+impl Truth {
+    /// As a link payload.
+    pub fn state(&self) -> LeaderState {
+        LeaderState {
+            position: [self.values[0], self.values[1]],
+            velocity: [self.values[2], self.values[3]],
+            acceleration: None,
+        }
+    }
+}
+
+/// The leader's run, one [`Truth`] per frame (frame k is sent at `t = k·period_s`).
+pub fn leader_run(cfg: &LabConfig) -> Vec<Truth> {
+    let n = cfg.frames();
+    let spf = cfg.steps_per_frame();
+    let mut s = TrackingState {
+        position: Vec2::ZERO,
+        heading: Heading::IDENTITY,
+        xi: Vec2::new(cfg.xi0_mps[0], cfg.xi0_mps[1]),
+    };
+    let mut last_rd = Heading::from_vector(s.xi).unwrap_or(Heading::IDENTITY);
+    let traj = cfg.trajectory;
+    let mut out = Vec::with_capacity(n);
+    let mut step = 0usize;
+    for _ in 0..n {
+        let t_frame = step as f64 * cfg.step_s;
+        for j in 0..spf {
+            let t = step as f64 * cfg.step_s;
+            let o = rk4_step(
+                &cfg.gains,
+                &s,
+                cfg.step_s,
+                |tau| {
+                    let d = traj.sample(t + tau);
+                    Reference {
+                        position: d.position,
+                        velocity: d.velocity,
+                        acceleration: d.acceleration,
+                    }
+                },
+                last_rd,
+                None,
+            );
+            if j == 0 {
+                let v = s.heading.vector() * o.command.twist.linear_mps;
+                out.push(Truth {
+                    t_s: t_frame,
+                    values: [s.position.x, s.position.y, v.x, v.y],
+                });
+            }
+            s = o.state;
+            last_rd = o.last_rd;
+            step += 1;
+        }
+    }
+    out
+}
+
+/// What an eavesdropper recorded from one link.
+#[derive(Clone, Debug)]
+pub struct Capture {
+    /// The channel mode.
+    pub mode: Mode,
+    /// Every frame, in sending order (sequence numbers 0, 1, 2, …).
+    pub frames: Vec<Vec<u8>>,
+}
+
+impl Capture {
+    /// The payload of frame `k` read as little-endian f64 values — what the paper's scheme puts
+    /// on the wire. In the AEAD modes these are ChaCha20 ciphertext bytes, not values.
+    pub fn wire_values(&self, k: usize) -> Option<[f64; 4]> {
+        let f = decode(self.frames.get(k)?).ok()?;
+        let mut v = [0.0; 4];
+        for (i, chunk) in f.payload.chunks_exact(8).take(4).enumerate() {
+            let mut b = [0u8; 8];
+            b.copy_from_slice(chunk);
+            v[i] = f64::from_le_bytes(b);
+        }
+        Some(v)
+    }
+
+    /// Byte offset of value `i` in every frame.
+    pub fn value_offset(i: usize) -> usize {
+        HEADER_LEN + 8 * i
+    }
+}
+
+/// Seals `truth` with a real [`Sender`] of `secret` (time stamps = simulated time).
+pub fn capture(cfg: &LabConfig, secret: &LinkSecret, truth: &[Truth]) -> Result<Capture, LabError> {
+    let mut tx = Sender::new(cfg.link(), secret).map_err(|e| LabError::Link(e.to_string()))?;
+    let mut frames = Vec::with_capacity(truth.len());
+    for t in truth {
+        let f = tx
+            .seal(&t.state(), (t.t_s * 1e9) as u64)
+            .map_err(|e| LabError::Link(e.to_string()))?;
+        frames.push(f);
+    }
+    Ok(Capture {
+        mode: secret.mode(),
+        frames,
+    })
+}

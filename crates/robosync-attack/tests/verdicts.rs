@@ -1,0 +1,146 @@
+//! The lab's verdicts on the paper preset, asserted: the report that `robosync attack report`
+//! prints, computed once and checked row by row.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
+
+use std::sync::OnceLock;
+
+use robosync_attack::{run_report, Cell, LabConfig, Report, Selection};
+use robosync_link::Mode;
+
+fn report() -> &'static Report {
+    static R: OnceLock<Report> = OnceLock::new();
+    R.get_or_init(|| {
+        run_report(
+            LabConfig::paper(),
+            &Selection {
+                skip_unknown_params: false,
+            },
+        )
+        .unwrap()
+    })
+}
+
+fn cell(row: &str, mode: Mode) -> &'static Cell {
+    report()
+        .row(row)
+        .unwrap_or_else(|| panic!("row {row}"))
+        .cell(mode)
+        .unwrap()
+}
+
+fn fig(row: &str, mode: Mode, name: &str) -> f64 {
+    *cell(row, mode)
+        .figures
+        .get(name)
+        .unwrap_or_else(|| panic!("{row}/{mode}: no figure {name}"))
+}
+
+#[test]
+fn known_plaintext_recovers_the_chaos_state_and_fails_against_aead() {
+    let c = cell("kpa_known_params", Mode::Chaos);
+    assert!(c.attacker_succeeds, "{}", c.summary);
+    assert!(fig("kpa_known_params", Mode::Chaos, "frames_known") <= 10.0);
+    assert!(fig("kpa_known_params", Mode::Chaos, "max_error_m") < 1e-9);
+    assert!(fig("kpa_known_params", Mode::Chaos, "later_frames") >= 2400.0);
+    for m in [Mode::Aead, Mode::ChaosAead] {
+        let c = cell("kpa_known_params", m);
+        assert!(!c.attacker_succeeds, "{m}: {}", c.summary);
+        assert_eq!(fig("kpa_known_params", m, "later_frames_decrypted"), 0.0);
+    }
+    // b, c, η unknown: found (or an equivalent set) and every later frame decrypted.
+    let u = cell("kpa_unknown_params", Mode::Chaos);
+    assert!(u.attacker_succeeds, "{}", u.summary);
+    assert!(!cell("kpa_unknown_params", Mode::Aead).attacker_succeeds);
+}
+
+#[test]
+fn forged_and_replayed_frames_are_accepted_by_plain_and_chaos_and_refused_by_aead() {
+    let n = report().active_frames as f64;
+    assert_eq!(n, 500.0);
+    for row in ["forge", "forge_guessed_key", "replay"] {
+        for m in [Mode::Plain, Mode::Chaos] {
+            assert_eq!(fig(row, m, "sent"), n);
+            assert_eq!(fig(row, m, "accepted"), n, "{row}/{m}");
+            assert!(cell(row, m).attacker_succeeds);
+        }
+        for m in [Mode::Aead, Mode::ChaosAead] {
+            assert_eq!(fig(row, m, "sent"), n);
+            assert_eq!(fig(row, m, "accepted"), 0.0, "{row}/{m}: 0 of {n}");
+            assert!(!cell(row, m).attacker_succeeds);
+        }
+    }
+    // With the recovered keystream the chaos follower reads exactly the forged position.
+    assert!(fig("forge", Mode::Chaos, "max_error_m") < 1e-9);
+    // Verbatim replays are refused by every mode's replay window…
+    for m in robosync_attack::MODES {
+        assert_eq!(fig("replay_verbatim", m, "accepted"), 0.0, "{m}");
+    }
+    // …but a follower that restarts with an empty window accepts them, in every mode.
+    for m in robosync_attack::MODES {
+        assert_eq!(fig("replay_after_restart", m, "accepted"), n, "{m}");
+    }
+}
+
+#[test]
+fn a_tampered_chaos_frame_steers_the_follower_and_an_aead_one_does_not() {
+    for m in [Mode::Plain, Mode::Chaos] {
+        assert!(cell("malleability", m).attacker_succeeds);
+        let delta = fig("malleability", m, "delta_m");
+        assert!(fig("malleability", m, "offset_error_from_delta_m") < 0.2 * delta);
+    }
+    for m in [Mode::Aead, Mode::ChaosAead] {
+        assert!(!cell("malleability", m).attacker_succeeds);
+        assert_eq!(fig("malleability", m, "tampered_accepted"), 0.0);
+        assert!(fig("malleability", m, "mean_offset_m") < 0.05);
+    }
+}
+
+#[test]
+fn passive_verdicts_filtering_differences_and_key_space() {
+    assert!(!cell("filter_a2000", Mode::Chaos).attacker_succeeds);
+    assert!(fig("filter_a2000", Mode::Chaos, "rmse_best_m") > 1.0);
+    assert!(cell("filter_a1", Mode::Chaos).attacker_succeeds);
+    assert!(fig("filter_a1", Mode::Chaos, "rmse_best_m") < 0.2);
+    assert!(fig("differential", Mode::Chaos, "max_error_m") < 1e-9);
+    assert!(fig("differential", Mode::Chaos, "max_error_per_value_m") > 1.0);
+    assert!(!cell("differential", Mode::Aead).attacker_succeeds);
+    assert_eq!(
+        fig("key_space", Mode::Chaos, "distinct_keystreams"),
+        fig("key_space", Mode::Chaos, "neighbours")
+    );
+    assert!(fig("key_space", Mode::Chaos, "effective_bits") < 32.0);
+    assert_eq!(fig("key_space", Mode::Aead, "distinct_ciphertexts"), 256.0);
+}
+
+#[test]
+fn a_far_ahead_frame_cuts_off_chaos_followers_but_not_aead_ones() {
+    let jump = fig("dos_far_ahead", Mode::Chaos, "jump_frames");
+    assert_eq!(jump, (1u64 << 20) as f64);
+    assert_eq!(fig("dos_far_ahead", Mode::Chaos, "map_iterations"), jump);
+    for m in [Mode::Plain, Mode::Chaos] {
+        assert!(cell("dos_far_ahead", m).attacker_succeeds);
+        assert_eq!(fig("dos_far_ahead", m, "legit_accepted"), 0.0);
+    }
+    for m in [Mode::Aead, Mode::ChaosAead] {
+        assert!(!cell("dos_far_ahead", m).attacker_succeeds);
+        assert_eq!(fig("dos_far_ahead", m, "map_iterations"), 0.0);
+        assert_eq!(
+            fig("dos_far_ahead", m, "legit_accepted"),
+            fig("dos_far_ahead", m, "legit_after")
+        );
+    }
+}
+
+#[test]
+fn the_markdown_table_has_a_row_per_attack_and_a_column_per_mode() {
+    let r = report();
+    let md = r.markdown();
+    let table_rows = md.lines().filter(|l| l.starts_with("| ")).count();
+    assert_eq!(table_rows, r.rows.len() + 1);
+    for row in &r.rows {
+        assert_eq!(row.cells.len(), 4, "{}", row.id);
+        assert!(md.contains(&row.attack));
+    }
+    let json = serde_json::to_value(r).unwrap();
+    assert_eq!(json["rows"].as_array().unwrap().len(), r.rows.len());
+}
