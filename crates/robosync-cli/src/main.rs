@@ -2,6 +2,7 @@
 //! transmission of the leader's state. A thin layer over the libraries: it parses, calls,
 //! prints.
 
+mod attack;
 mod bench_sim;
 mod chaos;
 mod check;
@@ -73,6 +74,12 @@ enum Command {
     /// Pre-flight check: simulate the planned run and report limit violations, robots closer
     /// than a safety radius and speed-assumption violations (exit 1 when there is one).
     Check(check::CheckArgs),
+    /// The attack lab: run the attacks on every channel mode and report what each achieves
+    /// (`attack report` writes the table).
+    #[command(subcommand, long_about = attack::ABOUT)]
+    Attack(attack::AttackCommand),
+    /// Eavesdrop on (and with --inject, forge frames into) a live fleet over Zenoh.
+    Attacker(attack::AttackerArgs),
 }
 
 fn main() -> ExitCode {
@@ -89,6 +96,8 @@ fn main() -> ExitCode {
         Command::Bench(c) => nodes::bench(c),
         Command::Sweep(a) => sweep::sweep(a),
         Command::Check(a) => check::check(a),
+        Command::Attack(c) => attack::attack(c),
+        Command::Attacker(a) => attack::attacker(a),
     };
     match result {
         Ok(code) => code,
