@@ -1,0 +1,188 @@
+//! `robosync attacker` against a live leader and follower over Zenoh on loopback
+//! (tcp/127.0.0.1, ephemeral ports, scouting off). Every child is waited for with a bound and
+//! killed by its handle if it overstays.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
+
+use std::path::Path;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_robosync"))
+}
+
+fn unix_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn wait_bounded(mut child: Child, limit: Duration) -> Output {
+    let until = Instant::now() + limit;
+    while Instant::now() < until {
+        if child.try_wait().unwrap().is_some() {
+            return child.wait_with_output().unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    let out = child.wait_with_output().unwrap();
+    panic!(
+        "a process did not finish within {limit:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+struct Outcome {
+    attacker: serde_json::Value,
+    follower: serde_json::Value,
+}
+
+/// Leader and follower of the paper preset in `cipher` mode, 8 simulated seconds at 4× speed,
+/// and the attacker connected to both, injecting forged frames that claim (3, −2).
+fn live_attack(dir: &Path, cipher: &str) -> Outcome {
+    let key = dir.join("fleet.key");
+    if cipher.contains("aead") {
+        assert!(bin()
+            .arg("keygen")
+            .arg("--out")
+            .arg(&key)
+            .output()
+            .unwrap()
+            .status
+            .success());
+    }
+    let (lp, fp) = (free_port(), free_port());
+    let origin = unix_ns() + 3_000_000_000;
+    let record = dir.join("follower.json");
+    let common = |cmd: &mut Command| {
+        cmd.args(["--set", &format!("link.cipher=\"{cipher}\"")])
+            .args(["--set", "duration_s=8", "--set", "metrics.settle_s=2"])
+            .args(["--fleet", "atk", "--time-scale", "4"])
+            .args(["--origin-unix-ns", &origin.to_string()])
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped());
+        if cipher.contains("aead") {
+            cmd.arg("--psk").arg(&key);
+        }
+    };
+    let mut follower = bin();
+    follower
+        .args(["follower", "--id", "follower"])
+        .args(["--listen", &format!("tcp/127.0.0.1:{fp}")])
+        .arg("--record")
+        .arg(&record);
+    common(&mut follower);
+    let follower = follower.spawn().unwrap();
+    let mut leader = bin();
+    leader
+        .arg("leader")
+        .args(["--listen", &format!("tcp/127.0.0.1:{lp}")])
+        .args(["--connect", &format!("tcp/127.0.0.1:{fp}")]);
+    common(&mut leader);
+    let leader = leader.spawn().unwrap();
+    let attacker = bin()
+        .arg("attacker")
+        .args(["--connect", &format!("tcp/127.0.0.1:{lp}")])
+        .args(["--connect", &format!("tcp/127.0.0.1:{fp}")])
+        .args(["--fleet", "atk", "--duration-s", "7", "--inject", "--json"])
+        .args(["--set", &format!("link.cipher=\"{cipher}\"")])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let a = wait_bounded(attacker, Duration::from_secs(60));
+    let l = wait_bounded(leader, Duration::from_secs(60));
+    let f = wait_bounded(follower, Duration::from_secs(60));
+    for (name, o) in [("attacker", &a), ("leader", &l), ("follower", &f)] {
+        assert!(
+            o.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+    eprintln!(
+        "{cipher}: attacker {}\nfollower stats {}",
+        String::from_utf8_lossy(&a.stdout),
+        serde_json::from_slice::<serde_json::Value>(&std::fs::read(&record).unwrap()).unwrap()
+            ["stats"]
+    );
+    Outcome {
+        attacker: serde_json::from_slice(&a.stdout).unwrap(),
+        follower: serde_json::from_slice(&std::fs::read(&record).unwrap()).unwrap(),
+    }
+}
+
+/// Recorded instants at which the follower tracked the forged position (3, −2).
+fn steered_rows(follower: &serde_json::Value) -> usize {
+    let s = &follower["series"];
+    let xs = s["ref_x_m"].as_array().unwrap();
+    let ys = s["ref_y_m"].as_array().unwrap();
+    xs.iter()
+        .zip(ys)
+        .filter(|(x, y)| {
+            (x.as_f64().unwrap() - 3.0).abs() < 1e-6 && (y.as_f64().unwrap() + 2.0).abs() < 1e-6
+        })
+        .count()
+}
+
+#[test]
+fn the_attacker_steers_a_chaos_follower_over_zenoh() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = live_attack(dir.path(), "chaos");
+    let link = &o.attacker["links"][0];
+    assert_eq!(link["key"], "robosync/atk/leader/state/follower");
+    assert_eq!(link["mode"], "chaos");
+    assert!(link["frames_seen"].as_u64().unwrap() > 50, "{link}");
+    let injected = o.attacker["injected"].as_u64().unwrap();
+    assert!(injected > 50, "{}", o.attacker);
+    let stats = &o.follower["stats"];
+    // The leader's own frames arrive after the forgeries with the same numbers: duplicates.
+    assert!(
+        stats["frames_refused"]["replay"].as_u64().unwrap_or(0) > 50,
+        "{stats}"
+    );
+    let rows = o.follower["series"]["t_s"].as_array().unwrap().len();
+    let steered = steered_rows(&o.follower);
+    assert!(
+        steered * 2 > rows,
+        "the follower tracked the forged position in {steered} of {rows} rows"
+    );
+}
+
+#[test]
+fn an_aead_follower_refuses_every_forgery_over_zenoh() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = live_attack(dir.path(), "aead");
+    let injected = o.attacker["injected"].as_u64().unwrap();
+    assert!(injected > 50, "{}", o.attacker);
+    let stats = &o.follower["stats"];
+    let refused = stats["frames_refused"]["authentication"]
+        .as_u64()
+        .unwrap_or(0);
+    // Every forgery that reached the follower was refused: 0 accepted.
+    assert!(refused > 50, "{stats}");
+    assert_eq!(steered_rows(&o.follower), 0);
+    assert!(stats["frames_accepted"].as_u64().unwrap() > 50, "{stats}");
+    assert!(
+        o.follower["series"]["error_m"]
+            .as_array()
+            .unwrap()
+            .last()
+            .unwrap()
+            .as_f64()
+            .unwrap()
+            < 0.1
+    );
+}
