@@ -318,11 +318,11 @@ pub fn known_samples(cfg: &LabConfig, cap: &Capture, truth: &[Truth], n: usize) 
         }
         sets[i] = v;
     };
-    for k in 0..n.min(cap.frames.len()) {
+    for (k, t) in truth.iter().enumerate().take(n.min(cap.frames.len())) {
         let Some(c) = cap.wire_values(k) else {
             continue;
         };
-        let x = truth[k].values;
+        let x = t.values;
         match cfg.masking {
             MaskVariant::PerSample => {
                 let pairs: Vec<(f64, f64)> = (0..4).map(|j| (x[j], c[j])).collect();
@@ -366,21 +366,21 @@ pub fn decrypt_later(
     let ks = forecast(params, r, last_index);
     let mut max_err = 0.0f64;
     let mut ok = 0usize;
-    for k in n..cap.frames.len() {
+    for (k, t) in truth.iter().enumerate().take(cap.frames.len()).skip(n) {
         let Some(c) = cap.wire_values(k) else {
             max_err = f64::INFINITY;
             continue;
         };
         let mut e = 0.0f64;
-        for j in 0..4 {
+        for (j, (&cj, &xj)) in c.iter().zip(&t.values).enumerate() {
             let i = keystream_index(cfg.masking, k as u64, j);
             let s = i
                 .checked_sub(r.anchor)
                 .and_then(|d| ks.get(d as usize))
                 .copied()
                 .unwrap_or(f64::NAN);
-            let x = c[j] - (cfg.key.amplitude * s);
-            let d = (x - truth[k].values[j]).abs();
+            let x = cj - (cfg.key.amplitude * s);
+            let d = (x - xj).abs();
             e = if d.is_nan() { f64::INFINITY } else { e.max(d) };
         }
         if e < 1e-3 {

@@ -94,7 +94,7 @@ pub fn second_component_bound(p: &MapParams) -> Option<f64> {
 /// of 2π.
 pub fn sin_branches(s: f64, bound: f64) -> Vec<f64> {
     let mut out = Vec::new();
-    if !(s.abs() <= 1.0) {
+    if s.is_nan() || s.abs() > 1.0 {
         return out;
     }
     let base = libm::asin(s);
@@ -300,12 +300,12 @@ pub fn approx_consistent(p: &MapParams, s: &[f64], k0: usize, bound: f64, tol: f
     for &y0 in &ys0 {
         for &y1 in &ys1 {
             let w0 = ((y1 - (p.b * y0)) / p.c) - (p.eta * a0);
-            if !(w0.abs() <= 1.0 + 1e-9) {
+            if w0.is_nan() || w0.abs() > 1.0 + 1e-9 {
                 continue;
             }
             for &y2 in &ys2 {
                 let w1 = ((y2 - (p.b * y1)) / p.c) - (p.eta * a1);
-                if !(w1.abs() <= 1.0 + 1e-9) {
+                if w1.is_nan() || w1.abs() > 1.0 + 1e-9 {
                     continue;
                 }
                 for z0 in sin_branches(w1.clamp(-1.0, 1.0), bound) {
@@ -377,10 +377,9 @@ pub fn search_parameters(grid: &[MapParams], known: &KnownSamples) -> Option<Par
         .iter()
         .map_while(|v| v.first().copied())
         .collect();
-    let mut tried = 0u64;
     let mut attempts = 0u64;
-    for p in grid {
-        tried += 1;
+    for (i, p) in grid.iter().enumerate() {
+        let tried = i as u64 + 1;
         let Some(bound) = second_component_bound(p) else {
             continue;
         };
