@@ -59,7 +59,12 @@ impl Report {
                 } else {
                     "**holds**"
                 };
-                s.push_str(&format!(" {verdict}: {} |", c.summary.replace('|', "\\|")));
+                // The verdict already says it: drop a leading "fails: " / "recovered: ".
+                let text = ["fails: ", "path recovered: ", "recovered: "]
+                    .iter()
+                    .find_map(|p| c.summary.strip_prefix(p))
+                    .unwrap_or(&c.summary);
+                s.push_str(&format!(" {verdict}: {} |", text.replace('|', "\\|")));
             }
             s.push('\n');
         }
