@@ -186,3 +186,78 @@ fn an_aead_follower_refuses_every_forgery_over_zenoh() {
             < 0.1
     );
 }
+
+#[test]
+fn attack_report_writes_the_table_and_json_with_every_verdict() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("lab");
+    let run = bin()
+        .args(["attack", "report", "--json", "--skip-unknown-params"])
+        .args(["--active-frames", "50", "--set", "duration_s=10"])
+        .args(["--set", "metrics.settle_s=2", "--out"])
+        .arg(&out)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let o = wait_bounded(run, Duration::from_secs(120));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let printed: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let written: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(printed, written);
+    assert_eq!(written["active_frames"], 50);
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        md.contains("| attack | `plain` | `chaos` | `aead` | `chaos+aead` |"),
+        "{md}"
+    );
+    let row = |id: &str| {
+        written["rows"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["id"] == id)
+            .unwrap_or_else(|| panic!("row {id}"))
+            .clone()
+    };
+    let cells = |id: &str| row(id)["cells"].as_array().unwrap().clone();
+    let forge = cells("forge");
+    let accepted: Vec<f64> = forge
+        .iter()
+        .map(|c| c["figures"]["accepted"].as_f64().unwrap())
+        .collect();
+    assert_eq!(accepted, [50.0, 50.0, 0.0, 0.0]);
+    let kpa = cells("kpa_known_params");
+    assert_eq!(kpa[1]["attacker_succeeds"], true, "{}", kpa[1]);
+    assert_eq!(kpa[2]["attacker_succeeds"], false, "{}", kpa[2]);
+}
+
+#[test]
+fn attack_lab_sizes_that_cannot_work_are_refused_with_the_fix() {
+    let o = bin()
+        .args(["attack", "dos", "--active-frames", "0"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("active_frames") && e.contains("between 1 and"),
+        "{e}"
+    );
+    let o = bin()
+        .args([
+            "attack",
+            "kpa",
+            "--set",
+            "duration_s=1",
+            "--set",
+            "metrics.settle_s=0",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("duration_s") && e.contains("200 frames"), "{e}");
+}
