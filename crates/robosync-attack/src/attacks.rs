@@ -563,6 +563,14 @@ pub fn kpa_unknown_row(bench: &Bench, frames_hint: usize) -> Row {
                 .fig("exact_attempts", ps.exact_attempts as f64)
                 .fig("max_error_m", d.max_error_m)
             }
+            None if !consecutive => Cell::new(
+                mode,
+                false,
+                "not run: the parameter search needs consecutive samples (per_sample masking)"
+                    .into(),
+            )
+            .fig("frames_known", n as f64)
+            .fig("params_tried", 0.0),
             None => Cell::new(
                 mode,
                 false,

@@ -144,3 +144,18 @@ fn the_markdown_table_has_a_row_per_attack_and_a_column_per_mode() {
     let json = serde_json::to_value(r).unwrap();
     assert_eq!(json["rows"].as_array().unwrap().len(), r.rows.len());
 }
+
+#[test]
+fn known_plaintext_also_recovers_the_state_under_per_value_masking() {
+    use robosync_attack::attacks::{kpa_known_params, Bench};
+    let mut cfg = LabConfig::paper();
+    cfg.masking = robosync_chaos::MaskVariant::PerValue;
+    let bench = Bench::new(cfg).unwrap();
+    let chaos = &bench.captures[1];
+    assert_eq!(chaos.mode, Mode::Chaos);
+    let o = kpa_known_params(&bench.cfg, chaos, &bench.truth);
+    assert!(o.succeeded(), "{:?}", o.decryption);
+    assert!(o.frames_known <= 10);
+    let aead = &bench.captures[2];
+    assert!(!kpa_known_params(&bench.cfg, aead, &bench.truth).succeeded());
+}
