@@ -224,7 +224,8 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
     std::fs::rename(&tmp, path).with_context(|| format!("renaming into {}", path.display()))
 }
 
-const ATTACKER_ABOUT: &str = "\
+/// The long help of `robosync attacker`.
+pub const ATTACKER_ABOUT: &str = "\
 A network attacker for a live fleet. It connects to the fleet's Zenoh peers (explicit
 endpoints, scouting off), subscribes to every link's key expression
 robosync/<fleet>/<sender>/state/<receiver> of the scenario's graph and reports what it sees:
@@ -239,8 +240,10 @@ as a duplicate; an AEAD follower refuses the forgery (authentication).";
 
 /// Arguments of `robosync attacker`.
 #[derive(Args, Debug)]
-#[command(long_about = ATTACKER_ABOUT, after_help = "Example (a leader listening on 7447, a follower on 7448):\n  \
-robosync attacker --connect tcp/127.0.0.1:7447 --connect tcp/127.0.0.1:7448 --fleet paper --duration-s 10 --inject --json")]
+#[command(
+    after_help = "Example (a leader listening on 7447, a follower on 7448):\n  \
+robosync attacker --connect tcp/127.0.0.1:7447 --connect tcp/127.0.0.1:7448 --fleet paper --duration-s 10 --inject --json"
+)]
 pub struct AttackerArgs {
     #[command(flatten)]
     pub scenario: ScenarioArgs,

@@ -79,6 +79,7 @@ enum Command {
     #[command(subcommand, long_about = attack::ABOUT)]
     Attack(attack::AttackCommand),
     /// Eavesdrop on (and with --inject, forge frames into) a live fleet over Zenoh.
+    #[command(long_about = attack::ATTACKER_ABOUT)]
     Attacker(attack::AttackerArgs),
 }
 
