@@ -12,6 +12,7 @@
 //!   receivers recover.
 //! * [`metrics`]: per-robot error statistics.
 //! * [`record`]: `summary.json`, `timeseries.csv` and the figures of a run folder.
+//! * [`recording`]: MCAP recordings (`run.mcap`) that Foxglove opens, and reading them back.
 #![deny(missing_docs)]
 
 pub mod engine;
@@ -20,6 +21,7 @@ pub mod link;
 pub mod metrics;
 pub mod preflight;
 pub mod record;
+pub mod recording;
 pub mod scenario;
 pub mod sweep;
 

@@ -37,6 +37,16 @@ pub enum RecordError {
     /// JSON encoding failed.
     #[error("encoding summary.json: {0}")]
     Json(#[from] serde_json::Error),
+    /// The MCAP recording could not be written.
+    #[error("writing run.mcap: {0}")]
+    Recording(#[from] crate::recording::RecordingError),
+}
+
+/// What a run folder holds besides the files every run writes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RecordOptions {
+    /// Also write `run.mcap` (see [`crate::recording`]).
+    pub mcap: bool,
 }
 
 fn io_err(action: &'static str, path: &Path) -> impl FnOnce(io::Error) -> RecordError {
@@ -115,6 +125,17 @@ pub fn write_run(
     out: &RunOutput,
     wall_time_s: f64,
 ) -> Result<PathBuf, RecordError> {
+    write_run_with(dir, scenario, out, wall_time_s, RecordOptions::default())
+}
+
+/// [`write_run`] with options (for example the MCAP recording).
+pub fn write_run_with(
+    dir: &Path,
+    scenario: &Scenario,
+    out: &RunOutput,
+    wall_time_s: f64,
+    options: RecordOptions,
+) -> Result<PathBuf, RecordError> {
     let parent = dir
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -129,7 +150,7 @@ pub fn write_run(
         fs::remove_dir_all(&tmp).map_err(io_err("removing", &tmp))?;
     }
     fs::create_dir(&tmp).map_err(io_err("creating", &tmp))?;
-    let result = write_into(&tmp, scenario, out, wall_time_s);
+    let result = write_into(&tmp, scenario, out, wall_time_s, options);
     if let Err(e) = result {
         let _ = fs::remove_dir_all(&tmp);
         return Err(e);
@@ -146,10 +167,20 @@ fn write_into(
     scenario: &Scenario,
     out: &RunOutput,
     wall_time_s: f64,
+    options: RecordOptions,
 ) -> Result<(), RecordError> {
     let path = dir.join("summary.json");
-    let text = serde_json::to_string_pretty(&summary(scenario, out, wall_time_s))?;
+    let sum = summary(scenario, out, wall_time_s);
+    let text = serde_json::to_string_pretty(&sum)?;
     fs::write(&path, text + "\n").map_err(io_err("writing", &path))?;
+    if options.mcap {
+        crate::recording::write_run_mcap(
+            &dir.join(crate::recording::RUN_MCAP),
+            scenario,
+            out,
+            &sum,
+        )?;
+    }
     let path = dir.join("timeseries.csv");
     let f = fs::File::create(&path).map_err(io_err("creating", &path))?;
     write_csv(BufWriter::new(f), scenario, out).map_err(io_err("writing", &path))?;
