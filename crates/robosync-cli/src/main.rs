@@ -9,6 +9,7 @@ mod graph;
 mod keygen;
 mod nodes;
 mod progress;
+mod replay;
 mod run;
 mod sweep;
 
@@ -73,6 +74,8 @@ enum Command {
     /// Pre-flight check: simulate the planned run and report limit violations, robots closer
     /// than a safety radius and speed-assumption violations (exit 1 when there is one).
     Check(check::CheckArgs),
+    /// Summarise an MCAP recording (channels, counts, metrics) and draw its figures again.
+    Replay(replay::ReplayArgs),
 }
 
 fn main() -> ExitCode {
@@ -89,6 +92,7 @@ fn main() -> ExitCode {
         Command::Bench(c) => nodes::bench(c),
         Command::Sweep(a) => sweep::sweep(a),
         Command::Check(a) => check::check(a),
+        Command::Replay(a) => replay::replay(a),
     };
     match result {
         Ok(code) => code,

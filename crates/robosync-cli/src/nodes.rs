@@ -253,6 +253,9 @@ pub struct FleetArgs {
     /// Wall-clock time the nodes get to open their sessions and connect before t = 0, s.
     #[arg(long, default_value_t = 2.0)]
     pub startup_s: f64,
+    /// Also write OUT/run.mcap (the recording of `robosync run --mcap`).
+    #[arg(long)]
+    pub mcap: bool,
 }
 
 fn free_ports(n: usize) -> anyhow::Result<Vec<u16>> {
@@ -414,7 +417,13 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         recs.push(serde_json::from_slice::<NodeRecord>(&text)?);
     }
     let output = merge_records(&scenario, &recs)?;
-    let dir = robosync_sim::record::write_run(&out_dir, &scenario, &output, wall)?;
+    let dir = robosync_sim::record::write_run_with(
+        &out_dir,
+        &scenario,
+        &output,
+        wall,
+        robosync_sim::record::RecordOptions { mcap: a.mcap },
+    )?;
     let nodes = nodes_json(&recs);
     std::fs::write(
         dir.join("nodes.json"),

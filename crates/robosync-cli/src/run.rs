@@ -4,7 +4,7 @@ use crate::progress::Progress;
 use crate::EXIT_USAGE;
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use robosync_sim::record::{human_summary, summary, write_run};
+use robosync_sim::record::{human_summary, summary, write_run_with, RecordOptions};
 use robosync_sim::scenario::{resolve, Source, PRESETS};
 use robosync_sim::{Scenario, ScenarioError};
 use std::path::PathBuf;
@@ -69,6 +69,10 @@ pub struct RunArgs {
     /// Print summary.json on stdout instead of the human summary.
     #[arg(long)]
     pub json: bool,
+    /// Also write OUT/run.mcap: poses, references, errors, commands and the link's frames as
+    /// sent and as decoded, for Foxglove (see `robosync replay --help`).
+    #[arg(long)]
+    pub mcap: bool,
 }
 
 /// `robosync run`.
@@ -85,7 +89,13 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
     let mut progress = Progress::new(format!("simulating {}", scenario.name));
     let output = robosync_sim::run(&scenario, |done, total| progress.update(done, total))?;
     let wall = start.elapsed().as_secs_f64();
-    let dir = write_run(&out_dir, &scenario, &output, wall)?;
+    let dir = write_run_with(
+        &out_dir,
+        &scenario,
+        &output,
+        wall,
+        RecordOptions { mcap: a.mcap },
+    )?;
     if a.json {
         println!(
             "{}",
@@ -93,7 +103,11 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
         );
     } else {
         print!("{}", human_summary(&scenario, &output, wall));
-        let files = robosync_sim::record::run_files(&scenario).join(", ");
+        let mut files = robosync_sim::record::run_files(&scenario);
+        if a.mcap {
+            files.push(robosync_sim::recording::RUN_MCAP);
+        }
+        let files = files.join(", ");
         println!("wrote {}/ ({files})", dir.display());
     }
     Ok(ExitCode::SUCCESS)

@@ -10,6 +10,8 @@
 //!   (`tcp/127.0.0.1:7447`), multicast and gossip scouting off unless a user's configuration
 //!   file turns them on.
 //! * [`node`]: [`run_node`], the real-time loop of one robot (deadlines, timeouts, latency).
+//! * [`ros2`]: ROS 2 mode of a follower (Twist on `cmd_vel`, pose from Odometry on
+//!   `odometry/filtered`, CDR on the keys of zenoh-bridge-ros2dds) and a stand-in robot.
 //! * [`merge`]: the records of a run's nodes as the simulator's `RunOutput`, so `robosync
 //!   fleet` writes the same run folder as `robosync run`.
 //! * [`bench`]: the link latency benchmark behind `robosync bench link`.
@@ -28,6 +30,7 @@
 pub mod bench;
 pub mod merge;
 pub mod node;
+pub mod ros2;
 pub mod transport;
 pub mod zenoh_transport;
 

@@ -95,6 +95,9 @@ pub enum NodeError {
     /// The transport failed.
     #[error(transparent)]
     Transport(#[from] TransportError),
+    /// The ROS namespace is not a ROS name.
+    #[error("ros2.namespace: {0}")]
+    RosName(#[from] robosync_ros::NameError),
 }
 
 impl From<robosync_sim::ScenarioError> for NodeError {
@@ -140,6 +143,14 @@ pub enum NodeEvent {
         t_s: f64,
         /// Time since the last accepted frame (or since the start), s.
         silent_s: f64,
+    },
+    /// ROS 2 mode: the robot's odometry started (`receiving`) or stopped arriving.
+    Odometry {
+        /// Simulated time, s.
+        t_s: f64,
+        /// True when usable odometry arrives again, false when it has been missing for
+        /// `link.timeout_s` (the node then commands zero velocity).
+        receiving: bool,
     },
     /// The node stopped its robot.
     Stopped {
@@ -257,6 +268,9 @@ pub struct NodeRecord {
     pub received_x: Vec<(u64, f64)>,
     /// `completed` or `signal`.
     pub stop_reason: String,
+    /// ROS 2 mode: the commands published and the odometry used.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ros2: Option<crate::ros2::Ros2Trace>,
 }
 
 impl NodeRecord {
@@ -452,6 +466,16 @@ pub fn run_node(
         });
     }
 
+    // ROS 2 mode: the robot is reached through cmd_vel / odometry/filtered.
+    let mut ros = if scenario.ros2.enabled && !is_leader {
+        let (cmd_key, odom_key) = crate::ros2::robot_keys(&scenario.ros2.namespace_of(&cfg.id))?;
+        Some(crate::ros2::RosLink::open(transport, &cmd_key, &odom_key)?)
+    } else {
+        None
+    };
+    let per_command = ((scenario.ros2.command_period_s / scenario.step_s).round() as u64).max(1);
+    let mut odom_ok = ros.is_none();
+
     let dt = scenario.step_s;
     let per_frame = scenario.steps_per_frame() as u64;
     let per_record = scenario.steps_per_record() as u64;
@@ -497,6 +521,8 @@ pub fn run_node(
     };
     let mut last_accept_t: Option<f64> = None;
     let mut active = is_leader;
+    // Moving: fresh frames (follower) and, in ROS 2 mode, fresh odometry.
+    let mut driving = is_leader;
     let mut reason = "completed";
     let start_t = k as f64 * dt;
     on_event(&NodeEvent::Started { t_s: start_t });
@@ -583,6 +609,24 @@ pub fn run_node(
             }
         }
 
+        // 2b. ROS 2 mode: the pose comes from the robot's odometry.
+        if let Some(r) = &mut ros {
+            if let Some((x, y, yaw)) = r.poll_pose(t) {
+                state.position = Vec2::new(x, y);
+                state.heading = Heading::from_angle(yaw);
+            }
+            let fresh = r.pose_fresh(t, timeout_s);
+            if fresh != odom_ok {
+                odom_ok = fresh;
+                on_event(&NodeEvent::Odometry {
+                    t_s: t,
+                    receiving: fresh,
+                });
+            }
+        }
+        let was_driving = driving;
+        driving = active && odom_ok;
+
         // 3. The reference (held copies for a follower: constant over the step).
         let held_reference = |tau: f64| -> Reference {
             if is_leader {
@@ -621,7 +665,7 @@ pub fn run_node(
         // 4. Send.
         if k % per_frame == 0 && !outputs.is_empty() {
             let sequence = k / per_frame;
-            let velocity = if active {
+            let velocity = if driving {
                 state.heading.vector() * command.twist.linear_mps
             } else {
                 Vec2::ZERO
@@ -630,7 +674,7 @@ pub fn run_node(
                 position: state.position.to_array(),
                 velocity: velocity.to_array(),
                 acceleration: ff.then(|| {
-                    if active {
+                    if driving {
                         command.xi_dot.to_array()
                     } else {
                         [0.0; 2]
@@ -666,8 +710,30 @@ pub fn run_node(
                 }
                 match link.publisher.put(&frame_buf) {
                     Ok(()) => rec.stats.frames_sent += 1,
-                    Err(e) => return Err(e.into()),
+                    Err(e) => {
+                        if let Some(r) = &mut ros {
+                            let _ = r.command(t, 0.0, 0.0);
+                        }
+                        return Err(e.into());
+                    }
                 }
+            }
+        }
+
+        // 4b. ROS 2 mode: the command to the robot (wheel limits applied; zero while
+        // stopped, and at once on stopping).
+        if let Some(r) = &mut ros {
+            if k % per_command == 0 || was_driving != driving {
+                let twist = match &drive {
+                    Some(d) => d.limit_twist(command.twist).0,
+                    None => command.twist,
+                };
+                let (nu, om) = if driving {
+                    (twist.linear_mps, twist.angular_radps)
+                } else {
+                    (0.0, 0.0)
+                };
+                r.command(t, nu, om)?;
             }
         }
 
@@ -678,12 +744,12 @@ pub fn run_node(
             s.x_m.push(state.position.x);
             s.y_m.push(state.position.y);
             s.theta_rad.push(state.heading.angle());
-            s.nu_mps.push(if active {
+            s.nu_mps.push(if driving {
                 command.twist.linear_mps
             } else {
                 0.0
             });
-            s.omega_radps.push(if active {
+            s.omega_radps.push(if driving {
                 command.twist.angular_radps
             } else {
                 0.0
@@ -693,9 +759,9 @@ pub fn run_node(
             s.ref_x_m.push(reference.position.x);
             s.ref_y_m.push(reference.position.y);
             s.error_m.push((state.position - reference.position).norm());
-            s.stopped.push(!active);
+            s.stopped.push(!driving);
         }
-        if active {
+        if driving {
             let out = rk4_step(&gains, &state, dt, held_reference, last_rd, drive.as_ref());
             rec.stats.singular_steps += u64::from(out.singular);
             rec.stats.wheel_limited_steps += u64::from(out.wheel_limited);
@@ -706,6 +772,10 @@ pub fn run_node(
         }
         rec.stats.steps += 1;
         k += 1;
+    }
+    if let Some(r) = &mut ros {
+        r.command(k as f64 * dt, 0.0, 0.0)?;
+        rec.ros2 = Some(std::mem::take(&mut r.trace));
     }
     on_event(&NodeEvent::Stopped {
         t_s: k as f64 * dt,

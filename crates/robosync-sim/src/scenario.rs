@@ -322,6 +322,53 @@ impl FormationMotion {
     }
 }
 
+fn default_command_period_s() -> f64 {
+    0.05
+}
+
+/// ROS 2 mode of the follower nodes (`[ros2]`, off by default and in the `paper` preset).
+///
+/// When enabled, `robosync follower` drives a ROS 2 robot instead of its built-in plant: it
+/// takes its pose from `nav_msgs/msg/Odometry` on `<namespace>/odometry/filtered` and
+/// publishes `geometry_msgs/msg/Twist` on `<namespace>/cmd_vel`, in CDR, on the key
+/// expressions of `zenoh-bridge-ros2dds`. The simulator (`robosync run`) ignores it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ros2Config {
+    /// Drive ROS 2 robots from the follower nodes.
+    #[serde(default)]
+    pub enabled: bool,
+    /// ROS namespace of each follower's robot; `{id}` stands for the robot id
+    /// (`"/{id}"` gives `/follower/cmd_vel`). Empty: the topics `/cmd_vel` and
+    /// `/odometry/filtered` of a robot without a namespace.
+    #[serde(default)]
+    pub namespace: String,
+    /// Time between two published commands, s (the ROSbot stops after 0.5 s without one).
+    #[serde(default = "default_command_period_s")]
+    pub command_period_s: f64,
+}
+
+impl Default for Ros2Config {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            namespace: String::new(),
+            command_period_s: default_command_period_s(),
+        }
+    }
+}
+
+impl Ros2Config {
+    fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// The namespace of robot `id` (`{id}` replaced).
+    pub fn namespace_of(&self, id: &str) -> String {
+        self.namespace.replace("{id}", id)
+    }
+}
+
 /// Every parameter of an experiment.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -362,6 +409,9 @@ pub struct Scenario {
     /// Followers to generate (expanded into `robots` when the scenario is resolved).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fleet: Option<FleetGenerator>,
+    /// ROS 2 mode of the follower nodes (default: off).
+    #[serde(default, skip_serializing_if = "Ros2Config::is_default")]
+    pub ros2: Ros2Config,
     /// The robots, leader included.
     pub robots: Vec<RobotConfig>,
 }
@@ -427,6 +477,7 @@ impl Scenario {
             },
             formation: FormationMotion::default(),
             fleet: None,
+            ros2: Ros2Config::default(),
             robots: vec![
                 robot("leader", Role::Leader),
                 robot("follower", Role::Follower),
@@ -902,6 +953,27 @@ impl Scenario {
                         "a finite, non-zero relative error on a follower, with a chaos link mode; remove it otherwise",
                     );
                 }
+            }
+        }
+        let r2 = &self.ros2;
+        if !(r2.command_period_s.is_finite()
+            && r2.command_period_s >= self.step_s
+            && r2.command_period_s < 0.5)
+        {
+            push(
+                "ros2.command_period_s",
+                fmt_f(r2.command_period_s),
+                "a time in seconds ≥ step_s and < 0.5 (the ROSbot stops after 0.5 s without a command), e.g. 0.05",
+            );
+        }
+        for r in self.robots.iter().filter(|r| r.role == Role::Follower) {
+            if let Err(e) = robosync_ros::names::check_namespace(&r2.namespace_of(&r.id)) {
+                push(
+                    "ros2.namespace",
+                    format!("{:?} (for robot {:?})", r2.namespace, r.id),
+                    &format!("{e}; {{id}} stands for the robot id"),
+                );
+                break;
             }
         }
         if self.topology.kind != TopologyKind::Edges && !self.topology.edges.is_empty() {

@@ -1,0 +1,140 @@
+//! `robosync replay FILE`: what a recording holds, and the run's figures drawn again from it.
+
+use crate::EXIT_USAGE;
+use anyhow::Context;
+use clap::Args;
+use robosync_sim::recording::read_recording;
+use serde_json::json;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Arguments of `robosync replay`.
+#[derive(Args, Debug)]
+#[command(
+    long_about = "Summarise an MCAP recording: every channel with its schema, encoding, message \
+count and time span, and for a robosync run recording the scenario and its metrics. With \
+--figures DIR, draw the figures of `robosync run` (states, paths, errors and, for a chaos link, \
+cipher) again from the recording alone.\n\n\
+Recordings come from `robosync run --mcap` and `robosync fleet --mcap` (OUT/run.mcap) and from \
+`robosync leader|follower --mcap FILE`. Any other MCAP file is summarised too. To look at a run \
+in Foxglove, open the file there (File → Open local file): /tf and /robots/<id>/pose show in \
+the 3D panel, and any field of /robots/<id>/state (error_m, nu_mps, omega_radps …) plots in a \
+Plot panel.",
+    after_help = "Examples:\n  robosync run --mcap && robosync replay out/paper/run.mcap\n  \
+robosync replay out/paper/run.mcap --figures out/replayed --json"
+)]
+pub struct ReplayArgs {
+    /// The recording (.mcap).
+    pub file: PathBuf,
+    /// Draw the run's figures again into this folder (PNG and SVG).
+    #[arg(long, value_name = "DIR")]
+    pub figures: Option<PathBuf>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `robosync replay`.
+pub fn replay(a: ReplayArgs) -> anyhow::Result<ExitCode> {
+    let bytes = std::fs::read(&a.file).with_context(|| format!("reading {}", a.file.display()))?;
+    let rec = match read_recording(&bytes) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!(
+                "error: {} is not a readable MCAP recording: {e}",
+                a.file.display()
+            );
+            return Ok(ExitCode::from(EXIT_USAGE));
+        }
+    };
+    let mut drawn = Vec::new();
+    if let Some(dir) = &a.figures {
+        let (Some(scenario), Some(output)) = (&rec.scenario, &rec.output) else {
+            eprintln!(
+                "error: {} has no robosync run metadata, so there is nothing to draw; \
+                 --figures needs a recording from `robosync run --mcap` or `robosync fleet --mcap`",
+                a.file.display()
+            );
+            return Ok(ExitCode::from(EXIT_USAGE));
+        };
+        if output.timeseries.t_s.is_empty() {
+            eprintln!(
+                "error: {} has no /robots/<id>/state messages to draw",
+                a.file.display()
+            );
+            return Ok(ExitCode::from(EXIT_USAGE));
+        }
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        for (name, fig) in robosync_sim::record::figures(scenario, output) {
+            fig.save(&dir.join(name))
+                .with_context(|| format!("drawing {name} into {}", dir.display()))?;
+            drawn.push(format!("{name}.png"));
+            drawn.push(format!("{name}.svg"));
+        }
+    }
+    let metrics = rec
+        .summary
+        .as_ref()
+        .and_then(|s| s.get("robots"))
+        .cloned()
+        .unwrap_or(serde_json::Value::Null);
+    if a.json {
+        let v = json!({
+            "file": a.file.display().to_string(),
+            "robosync_version": rec.version,
+            "scenario": rec.scenario.as_ref().map(|s| s.name.clone()),
+            "channels": rec.channels,
+            "messages": rec.channels.iter().map(|c| c.messages).sum::<u64>(),
+            "robots": metrics,
+            "figures": drawn,
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    let total: u64 = rec.channels.iter().map(|c| c.messages).sum();
+    match (&rec.scenario, &rec.version) {
+        (Some(s), v) => println!(
+            "{}: robosync {} recording of scenario {} ({} robots), {} channels, {total} messages",
+            a.file.display(),
+            v.as_deref().unwrap_or("?"),
+            s.name,
+            s.robots.len(),
+            rec.channels.len()
+        ),
+        (None, _) => println!(
+            "{}: MCAP file without robosync metadata, {} channels, {total} messages",
+            a.file.display(),
+            rec.channels.len()
+        ),
+    }
+    println!(
+        "  {:<34} {:<26} {:<6} {:>9} {:>19}",
+        "topic", "schema", "enc.", "messages", "t [s]"
+    );
+    for c in &rec.channels {
+        println!(
+            "  {:<34} {:<26} {:<6} {:>9} {:>9.3}–{:<9.3}",
+            c.topic, c.schema, c.encoding, c.messages, c.first_s, c.last_s
+        );
+    }
+    if let Some(robots) = metrics.as_object() {
+        println!(
+            "  {:<14} {:>12} {:>12} {:>16}",
+            "robot", "rms [m]", "max [m]", "max t≥settle [m]"
+        );
+        for (id, m) in robots {
+            let g = |k: &str| m.get(k).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
+            println!(
+                "  {:<14} {:>12.3e} {:>12.3e} {:>16.3e}",
+                id,
+                g("error_rms_m"),
+                g("error_max_m"),
+                g("error_max_after_settle_m")
+            );
+        }
+    }
+    if let Some(dir) = &a.figures {
+        println!("drew {} into {}/", drawn.join(", "), dir.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}

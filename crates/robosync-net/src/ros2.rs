@@ -1,0 +1,384 @@
+//! ROS 2 mode of a follower node: the robot is a real ROS 2 robot reached through
+//! `zenoh-bridge-ros2dds`, instead of the node's built-in plant.
+//!
+//! The node publishes `geometry_msgs/msg/Twist` (CDR) on `<namespace>/cmd_vel` every
+//! `ros2.command_period_s` and takes its pose from the newest `nav_msgs/msg/Odometry` on
+//! `<namespace>/odometry/filtered` (position x, y and the yaw of the quaternion). Between two
+//! odometry messages it predicts the pose from its own command, as its plant would; every
+//! arriving message replaces the prediction. It commands zero velocity when the leader's
+//! frames stop for `link.timeout_s`, when odometry stops for as long, and when it exits.
+//!
+//! [`FakeRobot`] is a stand-in robot for tests and trials without hardware: it subscribes
+//! to `cmd_vel`, integrates a unicycle, publishes `odometry/filtered`, and like the ROSbot
+//! stops when no command has arrived for 0.5 s.
+
+use crate::transport::{Inbox, Publish, Transport, TransportError};
+use robosync_ros::{Header, Odometry, Pose, PoseWithCovariance, Quaternion, Time, Twist};
+use robosync_ros::{Point, TwistWithCovariance};
+use serde::{Deserialize, Serialize};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+/// The command topic, relative to the namespace.
+pub const CMD_VEL: &str = "cmd_vel";
+/// The odometry topic, relative to the namespace.
+pub const ODOMETRY: &str = "odometry/filtered";
+/// Time without a command after which the ROSbot (and [`FakeRobot`]) stops, s.
+pub const ROBOT_COMMAND_TIMEOUT_S: f64 = 0.5;
+
+/// The key expressions of a robot's topics: `(cmd_vel, odometry/filtered)`.
+pub fn robot_keys(namespace: &str) -> Result<(String, String), robosync_ros::NameError> {
+    Ok((
+        robosync_ros::topic_key(namespace, CMD_VEL)?,
+        robosync_ros::topic_key(namespace, ODOMETRY)?,
+    ))
+}
+
+/// One command a node published.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CommandSample {
+    /// Simulated time, s.
+    pub t_s: f64,
+    /// `linear.x`, m/s.
+    pub nu_mps: f64,
+    /// `angular.z`, rad/s.
+    pub omega_radps: f64,
+}
+
+/// One odometry pose a node used.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OdometrySample {
+    /// Simulated time at which it arrived, s.
+    pub t_s: f64,
+    /// The message's stamp, ns.
+    pub stamp_ns: u64,
+    /// x, m.
+    pub x_m: f64,
+    /// y, m.
+    pub y_m: f64,
+    /// Yaw, rad.
+    pub yaw_rad: f64,
+}
+
+/// What the ROS side of a node did.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Ros2Trace {
+    /// Key expression of the commands.
+    pub cmd_key: String,
+    /// Key expression of the odometry.
+    pub odom_key: String,
+    /// Every published command.
+    pub commands: Vec<CommandSample>,
+    /// Every odometry pose used.
+    pub odometry: Vec<OdometrySample>,
+    /// Odometry messages that did not decode or had no usable pose, by reason.
+    pub odometry_refused: u64,
+    /// The last refusal's message.
+    pub last_refusal: Option<String>,
+}
+
+/// The ROS side of one follower node.
+pub struct RosLink {
+    cmd: Box<dyn Publish>,
+    odom: Inbox,
+    last_pose_t: Option<f64>,
+    /// What was sent and received.
+    pub trace: Ros2Trace,
+}
+
+impl std::fmt::Debug for RosLink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RosLink")
+            .field("trace", &self.trace)
+            .finish_non_exhaustive()
+    }
+}
+
+impl RosLink {
+    /// Subscribes to the robot's odometry and opens its command publisher.
+    pub fn open(
+        transport: &dyn Transport,
+        cmd_key: &str,
+        odom_key: &str,
+    ) -> Result<Self, TransportError> {
+        let odom = transport.subscribe(odom_key)?;
+        let cmd = transport.publisher(cmd_key)?;
+        Ok(Self {
+            cmd,
+            odom,
+            last_pose_t: None,
+            trace: Ros2Trace {
+                cmd_key: cmd_key.into(),
+                odom_key: odom_key.into(),
+                ..Default::default()
+            },
+        })
+    }
+
+    /// Takes every odometry message that arrived; returns the newest usable pose
+    /// `(x_m, y_m, yaw_rad)`.
+    pub fn poll_pose(&mut self, t_s: f64) -> Option<(f64, f64, f64)> {
+        let mut newest = None;
+        while let Some(bytes) = self.odom.try_recv() {
+            match Odometry::from_cdr(&bytes) {
+                Ok(o) => match o.planar_pose() {
+                    Some(p) => {
+                        let st = o.header.stamp;
+                        self.trace.odometry.push(OdometrySample {
+                            t_s,
+                            stamp_ns: u64::try_from(st.sec).unwrap_or(0) * 1_000_000_000
+                                + u64::from(st.nanosec),
+                            x_m: p.0,
+                            y_m: p.1,
+                            yaw_rad: p.2,
+                        });
+                        newest = Some(p);
+                    }
+                    None => {
+                        self.trace.odometry_refused += 1;
+                        self.trace.last_refusal =
+                            Some("pose with a zero or non-finite quaternion or position".into());
+                    }
+                },
+                Err(e) => {
+                    self.trace.odometry_refused += 1;
+                    self.trace.last_refusal = Some(e.to_string());
+                }
+            }
+        }
+        if newest.is_some() {
+            self.last_pose_t = Some(t_s);
+        }
+        newest
+    }
+
+    /// True when a usable pose arrived within `timeout_s` of `t_s`.
+    pub fn pose_fresh(&self, t_s: f64, timeout_s: f64) -> bool {
+        self.last_pose_t.is_some_and(|t0| t_s - t0 <= timeout_s)
+    }
+
+    /// Simulated time of the last usable pose.
+    pub fn last_pose_t(&self) -> Option<f64> {
+        self.last_pose_t
+    }
+
+    /// Publishes `Twist(linear.x = nu, angular.z = omega)`.
+    pub fn command(
+        &mut self,
+        t_s: f64,
+        nu_mps: f64,
+        omega_radps: f64,
+    ) -> Result<(), TransportError> {
+        let (nu, om) = if nu_mps.is_finite() && omega_radps.is_finite() {
+            (nu_mps, omega_radps)
+        } else {
+            (0.0, 0.0)
+        };
+        self.cmd.put(&Twist::planar(nu, om).to_cdr())?;
+        self.trace.commands.push(CommandSample {
+            t_s,
+            nu_mps: nu,
+            omega_radps: om,
+        });
+        Ok(())
+    }
+}
+
+/// How a [`FakeRobot`] behaves.
+#[derive(Clone, Debug)]
+pub struct FakeRobotConfig {
+    /// ROS namespace (as in `ros2.namespace`).
+    pub namespace: String,
+    /// Start pose `(x_m, y_m, yaw_rad)`.
+    pub start: (f64, f64, f64),
+    /// Odometry messages per simulated second.
+    pub odometry_rate_hz: f64,
+    /// Simulated seconds per wall-clock second (as the nodes' `time_scale`).
+    pub time_scale: f64,
+    /// Time without a command after which it stops, s (simulated).
+    pub command_timeout_s: f64,
+}
+
+/// What a [`FakeRobot`] saw.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FakeRobotReport {
+    /// Commands that decoded.
+    pub commands: u64,
+    /// Messages on `cmd_vel` that did not decode.
+    pub refused: u64,
+    /// The last command received.
+    pub last_command: Option<Twist>,
+    /// Times it stopped because commands stopped arriving.
+    pub timeouts: u64,
+    /// Odometry messages published.
+    pub odometry_sent: u64,
+    /// Final pose `(x_m, y_m, yaw_rad)`.
+    pub pose: (f64, f64, f64),
+}
+
+/// A unicycle robot behind `cmd_vel` / `odometry/filtered`, on its own thread.
+pub struct FakeRobot {
+    stop: Arc<AtomicBool>,
+    report: Arc<Mutex<FakeRobotReport>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl std::fmt::Debug for FakeRobot {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FakeRobot").finish_non_exhaustive()
+    }
+}
+
+/// Why a fake robot could not start.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum FakeRobotError {
+    /// The namespace is not a ROS name.
+    #[error(transparent)]
+    Name(#[from] robosync_ros::NameError),
+    /// The transport failed.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// A rate or time scale is not a positive number.
+    #[error("{what} is {value}; use a positive number")]
+    NotPositive {
+        /// Which setting.
+        what: &'static str,
+        /// Its value.
+        value: f64,
+    },
+}
+
+impl FakeRobot {
+    /// Starts the robot on `transport` (which it keeps for as long as it runs).
+    pub fn start(
+        transport: Arc<dyn Transport>,
+        config: FakeRobotConfig,
+    ) -> Result<Self, FakeRobotError> {
+        for (what, value) in [
+            ("odometry rate", config.odometry_rate_hz),
+            ("time scale", config.time_scale),
+            ("command timeout", config.command_timeout_s),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(FakeRobotError::NotPositive { what, value });
+            }
+        }
+        let (cmd_key, odom_key) = robot_keys(&config.namespace)?;
+        let inbox = transport.subscribe(&cmd_key)?;
+        let odom = transport.publisher(&odom_key)?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let report = Arc::new(Mutex::new(FakeRobotReport::default()));
+        let (s2, r2) = (stop.clone(), report.clone());
+        let thread = std::thread::spawn(move || {
+            let _keep = transport;
+            fake_robot_loop(&config, &inbox, odom.as_ref(), &s2, &r2);
+        });
+        Ok(Self {
+            stop,
+            report,
+            thread: Some(thread),
+        })
+    }
+
+    /// What it has seen so far.
+    pub fn report(&self) -> FakeRobotReport {
+        self.report.lock().map(|r| r.clone()).unwrap_or_default()
+    }
+
+    /// Stops the robot's thread and returns its report.
+    pub fn stop(mut self) -> FakeRobotReport {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+        self.report()
+    }
+}
+
+impl Drop for FakeRobot {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn fake_robot_loop(
+    c: &FakeRobotConfig,
+    inbox: &Inbox,
+    odom: &dyn Publish,
+    stop: &AtomicBool,
+    report: &Mutex<FakeRobotReport>,
+) {
+    let dt = 1.0 / c.odometry_rate_hz;
+    let wall = Duration::from_secs_f64(dt / c.time_scale);
+    let (mut x, mut y, mut th) = c.start;
+    let (mut nu, mut om) = (0.0, 0.0);
+    let mut t = 0.0;
+    let mut last_cmd_t: Option<f64> = None;
+    let mut moving = false;
+    while !stop.load(Ordering::Relaxed) {
+        let mut rep = FakeRobotReport::default();
+        if let Ok(r) = report.lock() {
+            rep = r.clone();
+        }
+        while let Some(b) = inbox.try_recv() {
+            match Twist::from_cdr(&b) {
+                Ok(tw) => {
+                    rep.commands += 1;
+                    rep.last_command = Some(tw);
+                    nu = tw.linear.x;
+                    om = tw.angular.z;
+                    last_cmd_t = Some(t);
+                    moving = true;
+                }
+                Err(_) => rep.refused += 1,
+            }
+        }
+        if moving && last_cmd_t.is_some_and(|t0| t - t0 > c.command_timeout_s) {
+            moving = false;
+            rep.timeouts += 1;
+        }
+        let (v, w) = if moving { (nu, om) } else { (0.0, 0.0) };
+        // Exact unicycle motion over dt at constant (v, w).
+        if w.abs() > 1e-9 {
+            let th1 = th + w * dt;
+            x += v / w * (th1.sin() - th.sin());
+            y -= v / w * (th1.cos() - th.cos());
+            th = (th1.sin()).atan2(th1.cos());
+        } else {
+            x += v * dt * th.cos();
+            y += v * dt * th.sin();
+        }
+        t += dt;
+        let msg = Odometry {
+            header: Header {
+                stamp: Time::from_ns((t * 1e9) as u64),
+                frame_id: "odom".into(),
+            },
+            child_frame_id: "base_link".into(),
+            pose: PoseWithCovariance {
+                pose: Pose {
+                    position: Point { x, y, z: 0.0 },
+                    orientation: Quaternion::from_yaw(th),
+                },
+                ..Default::default()
+            },
+            twist: TwistWithCovariance {
+                twist: Twist::planar(v, w),
+                ..Default::default()
+            },
+        };
+        if odom.put(&msg.to_cdr()).is_ok() {
+            rep.odometry_sent += 1;
+        }
+        rep.pose = (x, y, th);
+        if let Ok(mut r) = report.lock() {
+            *r = rep;
+        }
+        std::thread::sleep(wall);
+    }
+}
