@@ -10,6 +10,7 @@ mod keygen;
 mod nodes;
 mod progress;
 mod replay;
+mod ros2;
 mod run;
 mod sweep;
 
@@ -76,6 +77,9 @@ enum Command {
     Check(check::CheckArgs),
     /// Summarise an MCAP recording (channels, counts, metrics) and draw its figures again.
     Replay(replay::ReplayArgs),
+    /// ROS 2 messages in CDR: encode and decode Twist and Odometry, and a stand-in robot.
+    #[command(subcommand)]
+    Ros2(ros2::Ros2Command),
 }
 
 fn main() -> ExitCode {
@@ -93,6 +97,7 @@ fn main() -> ExitCode {
         Command::Sweep(a) => sweep::sweep(a),
         Command::Check(a) => check::check(a),
         Command::Replay(a) => replay::replay(a),
+        Command::Ros2(c) => ros2::ros2(c),
     };
     match result {
         Ok(code) => code,

@@ -63,6 +63,10 @@ pub struct NodeArgs {
     /// Write this node's record (signals, counters, per-frame latency) as JSON.
     #[arg(long, value_name = "FILE")]
     pub record: Option<PathBuf>,
+    /// Write this node's MCAP recording (its signals, the frames it sent or decoded, and in
+    /// ROS 2 mode its Twist commands and Odometry in CDR); see `robosync replay --help`.
+    #[arg(long, value_name = "FILE")]
+    pub mcap: Option<PathBuf>,
     /// Wall-clock instant of t = 0, ns since the Unix epoch (default: now). Nodes of one run
     /// share it; a restarted leader given the same origin joins the trajectory where it is and
     /// never reuses a sequence number.
@@ -161,6 +165,15 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
         config.origin_unix_ns,
         config.time_scale
     );
+    if scenario.ros2.enabled && id.is_some() {
+        match robosync_net::ros2::robot_keys(&scenario.ros2.namespace_of(&name)) {
+            Ok((cmd, odom)) => eprintln!(
+                "{name}: ROS 2 mode: geometry_msgs/msg/Twist on {cmd} every {} s, pose from nav_msgs/msg/Odometry on {odom}",
+                scenario.ros2.command_period_s
+            ),
+            Err(e) => return Ok(usage(e)),
+        }
+    }
     let result = run_node(&scenario, &config, &transport, &STOP, |e| {
         print_event(&name, e)
     });
@@ -178,6 +191,9 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
     if let Some(path) = &a.record {
         write_json_atomic(path, &rec)?;
     }
+    if let Some(path) = &a.mcap {
+        robosync_net::node_recording::write_node_mcap(path, &scenario, &rec)?;
+    }
     eprintln!("{}", node_line(&rec));
     Ok(ExitCode::SUCCESS)
 }
@@ -188,6 +204,12 @@ fn print_event(name: &str, e: &NodeEvent) {
         NodeEvent::Receiving { t_s } => eprintln!("{name}: t = {t_s:.3} s: frames arrive, tracking"),
         NodeEvent::TimedOut { t_s, silent_s } => eprintln!(
             "{name}: t = {t_s:.3} s: no frame accepted for {silent_s:.3} s, commanding zero velocity"
+        ),
+        NodeEvent::Odometry { t_s, receiving: true } => {
+            eprintln!("{name}: t = {t_s:.3} s: odometry arrives, driving the robot")
+        }
+        NodeEvent::Odometry { t_s, receiving: false } => eprintln!(
+            "{name}: t = {t_s:.3} s: no odometry, commanding zero velocity"
         ),
         NodeEvent::Stopped { t_s, reason } => {
             eprintln!("{name}: t = {t_s:.3} s: stopped the robot ({reason})")

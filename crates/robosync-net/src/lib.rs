@@ -10,6 +10,7 @@
 //!   (`tcp/127.0.0.1:7447`), multicast and gossip scouting off unless a user's configuration
 //!   file turns them on.
 //! * [`node`]: [`run_node`], the real-time loop of one robot (deadlines, timeouts, latency).
+//! * [`node_recording`]: one node's MCAP recording (its signals, frames, ROS 2 messages).
 //! * [`ros2`]: ROS 2 mode of a follower (Twist on `cmd_vel`, pose from Odometry on
 //!   `odometry/filtered`, CDR on the keys of zenoh-bridge-ros2dds) and a stand-in robot.
 //! * [`merge`]: the records of a run's nodes as the simulator's `RunOutput`, so `robosync
@@ -30,6 +31,7 @@
 pub mod bench;
 pub mod merge;
 pub mod node;
+pub mod node_recording;
 pub mod ros2;
 pub mod transport;
 pub mod zenoh_transport;

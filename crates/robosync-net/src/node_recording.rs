@@ -1,0 +1,154 @@
+//! The MCAP recording of one node (`robosync leader|follower --mcap FILE`).
+//!
+//! The channels of a run recording for this node's robot (`/robots/<id>/pose`, `reference`,
+//! `state`, `/tf`; see `robosync_sim::recording`), and the frames as this node saw them:
+//!
+//! * leader on a `chaos` link: `/link/sent` (`robosync.SentFrame`): sequence number, the x
+//!   it measured, the x on the wire and the x a receiver with a slightly wrong key recovers;
+//! * follower: `/link/received` (`robosync.ReceivedFrame`): sequence number and the x it
+//!   decoded from the leader, at the control update that used it;
+//! * follower in ROS 2 mode: the commands it published as `geometry_msgs/msg/Twist` and the
+//!   odometry it used as `nav_msgs/msg/Odometry`, both in CDR (`ros2msg` schemas), on the
+//!   ROS topic names (`/<namespace>/cmd_vel`, `/<namespace>/odometry/filtered`). The Twist
+//!   bytes are exactly those sent; the Odometry is rebuilt from the pose the node used
+//!   (position, yaw and stamp; covariances and twist are not kept).
+
+use crate::node::NodeRecord;
+use robosync_ros::msg::{definitions, type_names};
+use robosync_ros::{Header, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time, Twist};
+use robosync_sim::engine::RobotSeries;
+use robosync_sim::recording::{log_time_ns, write_atomically, RecordingError};
+use robosync_sim::Scenario;
+use serde_json::json;
+use std::path::{Path, PathBuf};
+
+fn num(v: f64) -> serde_json::Value {
+    if v.is_finite() {
+        json!(v)
+    } else {
+        serde_json::Value::Null
+    }
+}
+
+fn series(rec: &NodeRecord) -> RobotSeries {
+    let s = &rec.series;
+    RobotSeries {
+        x_m: s.x_m.clone(),
+        y_m: s.y_m.clone(),
+        theta_rad: s.theta_rad.clone(),
+        nu_mps: s.nu_mps.clone(),
+        omega_radps: s.omega_radps.clone(),
+        xi_x_mps: s.xi_x_mps.clone(),
+        xi_y_mps: s.xi_y_mps.clone(),
+        error_m: s.error_m.clone(),
+        ref_x_m: s.ref_x_m.clone(),
+        ref_y_m: s.ref_y_m.clone(),
+    }
+}
+
+fn numbers_schema(title: &str, fields: &[&str]) -> serde_json::Value {
+    let props: serde_json::Map<String, serde_json::Value> = fields
+        .iter()
+        .map(|f| ((*f).to_string(), json!({"type": "number"})))
+        .collect();
+    json!({"title": title, "type": "object", "properties": props})
+}
+
+/// Writes the recording of node record `rec` to `path`, atomically.
+pub fn write_node_mcap(
+    path: &Path,
+    scenario: &Scenario,
+    rec: &NodeRecord,
+) -> Result<PathBuf, RecordingError> {
+    write_atomically(path, |r| {
+        let summary = json!({
+            "node": rec.id,
+            "stats": rec.stats,
+            "stop_reason": rec.stop_reason,
+        });
+        r.run_metadata(scenario, &summary)?;
+        r.robot_series(&rec.id, &rec.series.t_s, &series(rec))?;
+        if !rec.sent_trace.is_empty() {
+            let ch = r.json_channel(
+                "/link/sent",
+                "robosync.SentFrame",
+                &numbers_schema(
+                    "robosync.SentFrame",
+                    &["sequence", "t_s", "plain_x_m", "wire_x_m", "wrong_key_x_m"],
+                ),
+            )?;
+            for s in &rec.sent_trace {
+                r.write_json(
+                    ch,
+                    log_time_ns(s.t_s),
+                    &json!({"sequence": s.sequence, "t_s": num(s.t_s),
+                        "plain_x_m": num(s.plain_x_m), "wire_x_m": num(s.wire_x_m),
+                        "wrong_key_x_m": num(s.wrong_key_x_m)}),
+                )?;
+            }
+        }
+        if !rec.received_x.is_empty() {
+            let leader = scenario.leader_index();
+            let ch = r.json_channel(
+                "/link/received",
+                "robosync.ReceivedFrame",
+                &numbers_schema("robosync.ReceivedFrame", &["sequence", "t_s", "x_m"]),
+            )?;
+            for &(sequence, x) in &rec.received_x {
+                let t = rec
+                    .latency
+                    .iter()
+                    .find(|l| l.from == leader && l.sequence == sequence)
+                    .map(|l| l.t_s)
+                    .unwrap_or(f64::NAN);
+                r.write_json(
+                    ch,
+                    log_time_ns(t),
+                    &json!({"sequence": sequence, "t_s": num(t), "x_m": num(x)}),
+                )?;
+            }
+        }
+        if let Some(tr) = &rec.ros2 {
+            let cmd = r.ros2_channel(
+                &format!("/{}", tr.cmd_key),
+                type_names::TWIST,
+                &definitions::twist(),
+            )?;
+            for c in &tr.commands {
+                r.write(
+                    cmd,
+                    log_time_ns(c.t_s),
+                    &Twist::planar(c.nu_mps, c.omega_radps).to_cdr(),
+                )?;
+            }
+            let odom = r.ros2_channel(
+                &format!("/{}", tr.odom_key),
+                type_names::ODOMETRY,
+                &definitions::odometry(),
+            )?;
+            for o in &tr.odometry {
+                let msg = Odometry {
+                    header: Header {
+                        stamp: Time::from_ns(o.stamp_ns),
+                        frame_id: "odom".into(),
+                    },
+                    child_frame_id: "base_link".into(),
+                    pose: PoseWithCovariance {
+                        pose: Pose {
+                            position: Point {
+                                x: o.x_m,
+                                y: o.y_m,
+                                z: 0.0,
+                            },
+                            orientation: Quaternion::from_yaw(o.yaw_rad),
+                        },
+                        ..Default::default()
+                    },
+                    ..Default::default()
+                };
+                r.write(odom, log_time_ns(o.t_s), &msg.to_cdr())?;
+            }
+        }
+        Ok(())
+    })
+}
