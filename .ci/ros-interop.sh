@@ -30,8 +30,12 @@ venv="${CARGO_TARGET_DIR:-target}/ros-interop-venv"
 timeout 600 "$venv/bin/pip" install --quiet "mcap>=1.2,<2" "rosbags>=0.10,<0.12" "numpy"
 py="$venv/bin/python"
 
-timeout 1800 cargo build --release --quiet -p robosync-cli   # the binary .ci/run has already built
-bin="${CARGO_TARGET_DIR:-target}/release/robosync"
+if [ -n "${ROBOSYNC_BIN:-}" ]; then
+    bin="$ROBOSYNC_BIN"   # a binary given by the caller
+else
+    timeout 1800 cargo build --release --quiet -p robosync-cli   # the binary .ci/run has already built
+    bin="${CARGO_TARGET_DIR:-target}/release/robosync"
+fi
 
 free_port() { "$py" -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
 ep="tcp/127.0.0.1:$(free_port)"

@@ -40,8 +40,10 @@ pub enum MessageType {
 
 /// Arguments of `robosync ros2 encode`.
 #[derive(Args, Debug)]
-#[command(after_help = "Examples:\n  robosync ros2 encode twist --linear-x 0.2 --angular-z 0.5 --out cmd.cdr\n  \
-robosync ros2 encode odometry --x 1 --y 2 --yaw 0.3 --stamp-ns 1500000000 --out odom.cdr")]
+#[command(
+    after_help = "Examples:\n  robosync ros2 encode twist --linear-x 0.2 --angular-z 0.5 --out cmd.cdr\n  \
+robosync ros2 encode odometry --x 1 --y 2 --yaw 0.3 --stamp-ns 1500000000 --out odom.cdr"
+)]
 pub struct EncodeArgs {
     /// The message type.
     pub message: MessageType,
@@ -76,8 +78,10 @@ pub struct EncodeArgs {
 
 /// Arguments of `robosync ros2 decode`.
 #[derive(Args, Debug)]
-#[command(after_help = "Prints the message as JSON with the field names of the .msg definition. \
-Exits with status 2 and names the field when the bytes are not a valid message.")]
+#[command(
+    after_help = "Prints the message as JSON with the field names of the .msg definition. \
+Exits with status 2 and names the field when the bytes are not a valid message."
+)]
 pub struct DecodeArgs {
     /// The message type.
     pub message: MessageType,
@@ -87,10 +91,12 @@ pub struct DecodeArgs {
 
 /// Arguments of `robosync ros2 fake-robot`.
 #[derive(Args, Debug)]
-#[command(after_help = "Example, beside `robosync leader` and a follower in ROS 2 mode:\n  \
+#[command(
+    after_help = "Example, beside `robosync leader` and a follower in ROS 2 mode:\n  \
 robosync leader --listen tcp/127.0.0.1:7447\n  \
 robosync follower --id follower --connect tcp/127.0.0.1:7447 --set ros2.enabled=true\n  \
-robosync ros2 fake-robot --connect tcp/127.0.0.1:7447 --duration-s 60")]
+robosync ros2 fake-robot --connect tcp/127.0.0.1:7447 --duration-s 60"
+)]
 pub struct FakeRobotArgs {
     /// ROS namespace of the robot (as ros2.namespace with {id} replaced).
     #[arg(long, default_value = "")]
@@ -219,7 +225,10 @@ fn decode(a: DecodeArgs) -> anyhow::Result<ExitCode> {
 
 fn fake_robot(a: FakeRobotArgs) -> anyhow::Result<ExitCode> {
     if !(a.duration_s.is_finite() && a.duration_s > 0.0) {
-        eprintln!("error: --duration-s is {}; use a positive number of seconds", a.duration_s);
+        eprintln!(
+            "error: --duration-s is {}; use a positive number of seconds",
+            a.duration_s
+        );
         return Ok(ExitCode::from(EXIT_USAGE));
     }
     let mut connect = a.connect.clone();
@@ -248,7 +257,10 @@ fn fake_robot(a: FakeRobotArgs) -> anyhow::Result<ExitCode> {
         }
     };
     let (cmd, odom) = robosync_net::ros2::robot_keys(&a.namespace)?;
-    eprintln!("fake robot: commands on {cmd}, odometry on {odom}, for {} s", a.duration_s);
+    eprintln!(
+        "fake robot: commands on {cmd}, odometry on {odom}, for {} s",
+        a.duration_s
+    );
     std::thread::sleep(Duration::from_secs_f64(a.duration_s));
     let r = robot.stop();
     let (x, y, th) = r.pose;
