@@ -1,4 +1,5 @@
 //! Property tests of the CDR codec: round trips for any values, and no panic on any bytes.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
 use proptest::prelude::*;
 use robosync_ros::{

@@ -349,8 +349,7 @@ impl<W: Write + Seek> Recorder<W> {
             &robot_state_schema(),
         )?;
         let tf = self.json_channel("/tf", "foxglove.FrameTransform", &frame_transform_schema())?;
-        for k in 0..n {
-            let t = t_s[k];
+        for (k, &t) in t_s.iter().enumerate().take(n) {
             let lt = log_time_ns(t);
             let q = yaw_quaternion(s.theta_rad[k]);
             self.write_json(
