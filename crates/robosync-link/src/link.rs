@@ -31,6 +31,16 @@
 //! much traffic one derived key protects (and thereby what a key compromise exposes) to about
 //! 124 days at 100 Hz, well below the conservative 2³² messages per key often used for AEADs,
 //! while leaving every realistic run in a single epoch.
+//!
+//! # Restarts
+//!
+//! A sender that restarts cannot know which sequence numbers it used before. With
+//! [`LinkConfig::accept_restarts`], a sender starts in a fresh epoch (the nodes take it from
+//! their start time) and the receiver treats a frame of a *newer* epoch more than one ahead as
+//! the sender's restart: in AEAD modes only after the frame authenticates under that epoch's
+//! key; it then starts a fresh replay window (and keystream cache) in that epoch and refuses
+//! every older epoch from then on. So a restarted sender's `(epoch, sequence)` nonces never
+//! repeat those of an earlier start, and its receivers follow it without being restarted.
 
 use robosync_chaos::{ChaosKey, KeyError, KeystreamError, MaskVariant, Masker};
 
@@ -112,6 +122,8 @@ pub struct LinkConfig {
     pub initial_epoch: KeyEpoch,
     /// Chaos modes: largest forward jump of the sequence number a receiver follows.
     pub max_sequence_jump: u64,
+    /// Receiver: follow a sender that restarted in a newer epoch (see [Restarts](self#restarts)).
+    pub accept_restarts: bool,
 }
 
 impl LinkConfig {
@@ -124,6 +136,7 @@ impl LinkConfig {
             frames_per_epoch: DEFAULT_FRAMES_PER_EPOCH,
             initial_epoch: KeyEpoch(0),
             max_sequence_jump: DEFAULT_MAX_SEQUENCE_JUMP,
+            accept_restarts: false,
         }
     }
 }
@@ -565,6 +578,9 @@ impl ReceiverKeys {
 pub struct Receiver {
     config: LinkConfig,
     mode: Mode,
+    mask: Option<ChaosMask>,
+    /// Epochs below this one are refused (set when the sender restarted).
+    min_epoch: KeyEpoch,
     masker: Option<Masker>,
     keys: Option<ReceiverKeys>,
     epoch: KeyEpoch,
@@ -591,6 +607,8 @@ impl Receiver {
         Ok(Self {
             config,
             mode: secret.mode(),
+            mask: mask.copied(),
+            min_epoch: KeyEpoch(0),
             masker: mask.map(|m| Masker::new(&m.key, m.variant, MAX_VALUES, config.replay_window)),
             keys: psk.map(|psk| ReceiverKeys::new(psk.clone(), &config, config.initial_epoch)),
             epoch: config.initial_epoch,
@@ -629,7 +647,8 @@ impl Receiver {
                 found: h.sender,
             });
         }
-        if h.epoch.0.abs_diff(self.epoch.0) > 1 {
+        let restart = self.config.accept_restarts && h.epoch.0 > self.epoch.0.saturating_add(1);
+        if !restart && (h.epoch.0.abs_diff(self.epoch.0) > 1 || h.epoch.0 < self.min_epoch.0) {
             return Err(Refusal::WrongEpoch {
                 current: self.epoch,
                 found: h.epoch,
@@ -639,7 +658,18 @@ impl Receiver {
         let payload = &mut buf[..frame.payload.len()];
         payload.copy_from_slice(frame.payload);
         if let Some(keys) = &self.keys {
-            let (Some(cipher), Some(tag)) = (keys.cipher(h.epoch), frame.tag) else {
+            let restart_cipher = restart.then(|| {
+                Cipher::new(&keys.psk.derive_link_key(
+                    self.config.sender,
+                    self.config.receiver,
+                    h.epoch,
+                ))
+            });
+            let cipher = match &restart_cipher {
+                Some(c) => Some(c),
+                None => keys.cipher(h.epoch),
+            };
+            let (Some(cipher), Some(tag)) = (cipher, frame.tag) else {
                 return Err(Refusal::Authentication);
             };
             cipher
@@ -651,11 +681,29 @@ impl Receiver {
                 )
                 .map_err(|_| Refusal::Authentication)?;
         }
-        self.window.check(h.sequence)?;
+        // A restart starts a fresh window and keystream cache, committed only on acceptance.
+        let mut fresh = None;
+        if restart {
+            let window =
+                ReplayWindow::new(self.config.replay_window).map_err(|_| Refusal::WrongEpoch {
+                    current: self.epoch,
+                    found: h.epoch,
+                })?;
+            let masker = self
+                .mask
+                .map(|m| Masker::new(&m.key, m.variant, MAX_VALUES, self.config.replay_window));
+            fresh = Some((window, masker));
+        }
+        // The forward-seek bound counts from the newest frame before any restart.
+        let newest = self.window.top().unwrap_or(0);
+        let (window, masker) = match &mut fresh {
+            Some((w, m)) => (w, m),
+            None => (&mut self.window, &mut self.masker),
+        };
+        window.check(h.sequence)?;
         let mut values = [0.0; MAX_VALUES];
         let n = read_values(payload, &mut values)?;
-        if let Some(m) = &mut self.masker {
-            let newest = self.window.top().unwrap_or(0);
+        if let Some(m) = masker {
             let jump = h.sequence.saturating_sub(newest);
             if jump > self.config.max_sequence_jump {
                 return Err(Refusal::TooFarAhead {
@@ -668,7 +716,12 @@ impl Receiver {
                 .map_err(Refusal::Keystream)?;
         }
         let state = state_from_values(&values[..n])?;
-        self.window.accept(h.sequence)?;
+        window.accept(h.sequence)?;
+        if let Some((w, m)) = fresh {
+            self.window = w;
+            self.masker = m;
+            self.min_epoch = h.epoch;
+        }
         if h.epoch.0 > self.epoch.0 {
             self.epoch = h.epoch;
             if let Some(keys) = &mut self.keys {
