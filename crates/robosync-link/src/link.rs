@@ -36,8 +36,8 @@
 //!
 //! A sender that restarts cannot know which sequence numbers it used before. With
 //! [`LinkConfig::accept_restarts`], a sender starts in a fresh epoch (the nodes take it from
-//! their start time) and the receiver treats a frame of a *newer* epoch more than one ahead as
-//! the sender's restart: in AEAD modes only after the frame authenticates under that epoch's
+//! their start time) and the receiver treats a frame of any *newer* epoch as the sender's
+//! restart (a rotation then counts as one too, at no cost: its sequence numbers run on): in AEAD modes only after the frame authenticates under that epoch's
 //! key; it then starts a fresh replay window (and keystream cache) in that epoch and refuses
 //! every older epoch from then on. So a restarted sender's `(epoch, sequence)` nonces never
 //! repeat those of an earlier start, and its receivers follow it without being restarted.
@@ -647,7 +647,7 @@ impl Receiver {
                 found: h.sender,
             });
         }
-        let restart = self.config.accept_restarts && h.epoch.0 > self.epoch.0.saturating_add(1);
+        let restart = self.config.accept_restarts && h.epoch.0 > self.epoch.0;
         if !restart && (h.epoch.0.abs_diff(self.epoch.0) > 1 || h.epoch.0 < self.min_epoch.0) {
             return Err(Refusal::WrongEpoch {
                 current: self.epoch,

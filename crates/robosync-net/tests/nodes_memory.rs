@@ -199,3 +199,53 @@ fn an_aead_follower_without_a_secret_is_refused_with_the_fix() {
     let e = run_node(&s, &c, &bus, &stop, |_| {}).unwrap_err();
     assert!(e.to_string().contains("--psk"), "{e}");
 }
+
+#[test]
+fn a_leader_restarted_with_a_new_origin_never_reuses_a_nonce_and_the_follower_follows() {
+    use robosync_link::frame::decode;
+    use robosync_net::Transport;
+    let mut s = Scenario::paper();
+    s.link.cipher = Cipher::Aead;
+    let bus = MemoryBus::new();
+    let wire = bus
+        .subscribe(&robosync_net::state_key("test", "leader", "follower"))
+        .unwrap();
+    let never = AtomicBool::new(false);
+    let origin = unix_ns() + 100_000_000;
+    let follower = std::thread::scope(|scope| {
+        let f = scope.spawn(|| run_node(&s, &config(1, origin, 30.0), &bus, &never, |_| {}));
+        // The first start runs 1 s of simulated time from the shared origin.
+        run_node(&s, &config(0, origin, 1.0), &bus, &never, |_| {}).unwrap();
+        // A new start in a later second with its own origin: its sequence numbers begin at 0.
+        let next_second = (unix_ns() / 1_000_000_000 + 1) * 1_000_000_000;
+        std::thread::sleep(std::time::Duration::from_nanos(next_second - unix_ns()));
+        run_node(&s, &config(0, unix_ns(), 1.0), &bus, &never, |_| {}).unwrap();
+        f.join().unwrap().unwrap()
+    });
+    let mut pairs = Vec::new();
+    while let Some(b) = wire.try_recv() {
+        let h = decode(&b).unwrap().header;
+        pairs.push((h.epoch.0, h.sequence));
+    }
+    let epochs: std::collections::BTreeSet<u32> = pairs.iter().map(|p| p.0).collect();
+    assert_eq!(epochs.len(), 2, "{epochs:?}");
+    let unique: std::collections::BTreeSet<(u32, u64)> = pairs.iter().copied().collect();
+    assert_eq!(
+        unique.len(),
+        pairs.len(),
+        "an (epoch, sequence) pair repeated"
+    );
+    assert!(pairs.iter().filter(|p| p.1 == 0).count() >= 1);
+    // The follower accepted the frames of both starts and refused none.
+    assert!(
+        follower.stats.frames_refused.is_empty(),
+        "{:?}",
+        follower.stats.frames_refused
+    );
+    assert!(
+        follower.stats.frames_accepted as usize >= pairs.len() - 2,
+        "{:?}",
+        follower.stats
+    );
+    assert_eq!(follower.stats.frames_accepted_twice, 0);
+}
