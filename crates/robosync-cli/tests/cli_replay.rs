@@ -64,6 +64,12 @@ fn a_recorded_run_replays_with_its_channels_and_figures() {
     for f in ["states.png", "paths.svg", "errors.png", "cipher.png"] {
         assert!(dir.path().join("again").join(f).is_file(), "{f}");
     }
+    // Drawn from the recording alone, the figures are the run's own, byte for byte.
+    for f in ["states.svg", "paths.svg", "errors.svg", "cipher.svg"] {
+        let a = std::fs::read(dir.path().join("r").join(f)).unwrap();
+        let b = std::fs::read(dir.path().join("again").join(f)).unwrap();
+        assert!(a == b, "{f} drawn from run.mcap differs from the run's");
+    }
 }
 
 #[test]
