@@ -10,6 +10,8 @@ mod graph;
 mod keygen;
 mod nodes;
 mod progress;
+mod replay;
+mod ros2;
 mod run;
 mod sweep;
 
@@ -81,6 +83,11 @@ enum Command {
     /// Eavesdrop on (and with --inject, forge frames into) a live fleet over Zenoh.
     #[command(long_about = attack::ATTACKER_ABOUT)]
     Attacker(attack::AttackerArgs),
+    /// Summarise an MCAP recording (channels, counts, metrics) and draw its figures again.
+    Replay(replay::ReplayArgs),
+    /// ROS 2 messages in CDR: encode and decode Twist and Odometry, and a stand-in robot.
+    #[command(subcommand)]
+    Ros2(ros2::Ros2Command),
 }
 
 fn main() -> ExitCode {
@@ -99,6 +106,8 @@ fn main() -> ExitCode {
         Command::Check(a) => check::check(a),
         Command::Attack(c) => attack::attack(c),
         Command::Attacker(a) => attack::attacker(a),
+        Command::Replay(a) => replay::replay(a),
+        Command::Ros2(c) => ros2::ros2(c),
     };
     match result {
         Ok(code) => code,

@@ -11,6 +11,15 @@
 //! with RK4 like the simulator. The sequence number of the frame sent at step `k` is
 //! `k / steps_per_frame`, so a node restarted with the same origin never reuses one.
 //!
+//! Every start of a node seals in its own key epoch, the Unix second of its start: a node
+//! restarted without the same origin counts its sequence numbers from 0 again, and in the
+//! authenticated modes the nonce is `epoch || sequence`, so the epoch is what keeps nonces
+//! from repeating. Two starts therefore never share an `(epoch, sequence)` pair when they
+//! begin in different seconds (different epochs) or share the origin (sequence numbers run
+//! on from it); only a restart within the same second *and* with a different origin would.
+//! Receivers follow a sender into a newer epoch (after authentication in the AEAD modes) and
+//! refuse the older ones (`robosync_link::LinkConfig::accept_restarts`).
+//!
 //! A follower that has accepted no frame for `link.timeout_s` (and before its first frame)
 //! commands zero velocity and freezes its controller state; it resumes on the next accepted
 //! frame. Each change is reported through the event callback.
@@ -95,6 +104,9 @@ pub enum NodeError {
     /// The transport failed.
     #[error(transparent)]
     Transport(#[from] TransportError),
+    /// The ROS namespace is not a ROS name.
+    #[error("ros2.namespace: {0}")]
+    RosName(#[from] robosync_ros::NameError),
 }
 
 impl From<robosync_sim::ScenarioError> for NodeError {
@@ -140,6 +152,14 @@ pub enum NodeEvent {
         t_s: f64,
         /// Time since the last accepted frame (or since the start), s.
         silent_s: f64,
+    },
+    /// ROS 2 mode: the robot's odometry started (`receiving`) or stopped arriving.
+    Odometry {
+        /// Simulated time, s.
+        t_s: f64,
+        /// True when usable odometry arrives again, false when it has been missing for
+        /// `link.timeout_s` (the node then commands zero velocity).
+        receiving: bool,
     },
     /// The node stopped its robot.
     Stopped {
@@ -257,6 +277,9 @@ pub struct NodeRecord {
     pub received_x: Vec<(u64, f64)>,
     /// `completed` or `signal`.
     pub stop_reason: String,
+    /// ROS 2 mode: the commands published and the odometry used.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ros2: Option<crate::ros2::Ros2Trace>,
 }
 
 impl NodeRecord {
@@ -275,6 +298,12 @@ pub fn percentiles(v: &mut [u64]) -> Option<(u64, u64, u64)> {
     v.sort_unstable();
     let rank = |p: f64| v[((p * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
     Some((rank(0.50), rank(0.99), v[v.len() - 1]))
+}
+
+/// The key epoch of a node started at `now_unix_ns`: its Unix second (saturating at
+/// `u32::MAX`, reached in 2106).
+pub fn start_epoch(now_unix_ns: u64) -> u32 {
+    u32::try_from(now_unix_ns / 1_000_000_000).unwrap_or(u32::MAX)
 }
 
 fn valid_chunk(s: &str) -> bool {
@@ -363,7 +392,9 @@ struct InLink {
     rx: Receiver,
     inbox: Inbox,
     held: Reference,
-    accepted: HashSet<u64>,
+    /// `(epoch, sequence)` of every accepted frame: a restarted sender reuses sequence
+    /// numbers in a new epoch.
+    accepted: HashSet<(u32, u64)>,
 }
 
 /// Runs one node until `config.duration_s` or until `stop` is set; returns its record.
@@ -398,9 +429,18 @@ pub fn run_node(
     let is_leader = me == leader;
     let cfg = &scenario.robots[me];
     let ids: Vec<&str> = scenario.robots.iter().map(|r| r.id.as_str()).collect();
+    // This start's key epoch (see the module docs).
+    let start_epoch = start_epoch(unix_ns());
+    // Receivers start in epoch 0 and follow each sender into its start epoch.
     let link_config = |from: usize, to: usize| {
         let mut lc = LinkConfig::new(NodeId(from as u32), NodeId(to as u32));
         lc.replay_window = scenario.link.replay_window;
+        lc.accept_restarts = true;
+        lc
+    };
+    let sender_config = |from: usize, to: usize| {
+        let mut lc = link_config(from, to);
+        lc.initial_epoch = robosync_link::KeyEpoch(start_epoch);
         lc
     };
     let link_err = |from: usize, to: usize| {
@@ -429,7 +469,7 @@ pub fn run_node(
     let mut outputs = Vec::new();
     for &i in graph.out_neighbors(me) {
         let secret = link_secret(scenario, me, i, config.psk.as_ref(), false)?;
-        let tx = Sender::new(link_config(me, i), &secret).map_err(link_err(me, i))?;
+        let tx = Sender::new(sender_config(me, i), &secret).map_err(link_err(me, i))?;
         let eavesdropper =
             if is_leader && outputs.is_empty() && scenario.cipher_of(me, i) == Cipher::Chaos {
                 let wrong = scenario
@@ -451,6 +491,16 @@ pub fn run_node(
             eavesdropper,
         });
     }
+
+    // ROS 2 mode: the robot is reached through cmd_vel / odometry/filtered.
+    let mut ros = if scenario.ros2.enabled && !is_leader {
+        let (cmd_key, odom_key) = crate::ros2::robot_keys(&scenario.ros2.namespace_of(&cfg.id))?;
+        Some(crate::ros2::RosLink::open(transport, &cmd_key, &odom_key)?)
+    } else {
+        None
+    };
+    let per_command = ((scenario.ros2.command_period_s / scenario.step_s).round() as u64).max(1);
+    let mut odom_ok = ros.is_none();
 
     let dt = scenario.step_s;
     let per_frame = scenario.steps_per_frame() as u64;
@@ -497,6 +547,8 @@ pub fn run_node(
     };
     let mut last_accept_t: Option<f64> = None;
     let mut active = is_leader;
+    // Moving: fresh frames (follower) and, in ROS 2 mode, fresh odometry.
+    let mut driving = is_leader;
     let mut reason = "completed";
     let start_t = k as f64 * dt;
     on_event(&NodeEvent::Started { t_s: start_t });
@@ -529,7 +581,7 @@ pub fn run_node(
                     Ok(a) => {
                         let used_at = unix_ns();
                         rec.stats.frames_accepted += 1;
-                        if !link.accepted.insert(a.header.sequence) {
+                        if !link.accepted.insert((a.header.epoch.0, a.header.sequence)) {
                             rec.stats.frames_accepted_twice += 1;
                         }
                         rec.latency.push(LatencySample {
@@ -583,6 +635,24 @@ pub fn run_node(
             }
         }
 
+        // 2b. ROS 2 mode: the pose comes from the robot's odometry.
+        if let Some(r) = &mut ros {
+            if let Some((x, y, yaw)) = r.poll_pose(t) {
+                state.position = Vec2::new(x, y);
+                state.heading = Heading::from_angle(yaw);
+            }
+            let fresh = r.pose_fresh(t, timeout_s);
+            if fresh != odom_ok {
+                odom_ok = fresh;
+                on_event(&NodeEvent::Odometry {
+                    t_s: t,
+                    receiving: fresh,
+                });
+            }
+        }
+        let was_driving = driving;
+        driving = active && odom_ok;
+
         // 3. The reference (held copies for a follower: constant over the step).
         let held_reference = |tau: f64| -> Reference {
             if is_leader {
@@ -621,7 +691,7 @@ pub fn run_node(
         // 4. Send.
         if k % per_frame == 0 && !outputs.is_empty() {
             let sequence = k / per_frame;
-            let velocity = if active {
+            let velocity = if driving {
                 state.heading.vector() * command.twist.linear_mps
             } else {
                 Vec2::ZERO
@@ -630,7 +700,7 @@ pub fn run_node(
                 position: state.position.to_array(),
                 velocity: velocity.to_array(),
                 acceleration: ff.then(|| {
-                    if active {
+                    if driving {
                         command.xi_dot.to_array()
                     } else {
                         [0.0; 2]
@@ -666,8 +736,30 @@ pub fn run_node(
                 }
                 match link.publisher.put(&frame_buf) {
                     Ok(()) => rec.stats.frames_sent += 1,
-                    Err(e) => return Err(e.into()),
+                    Err(e) => {
+                        if let Some(r) = &mut ros {
+                            let _ = r.command(t, 0.0, 0.0);
+                        }
+                        return Err(e.into());
+                    }
                 }
+            }
+        }
+
+        // 4b. ROS 2 mode: the command to the robot (wheel limits applied; zero while
+        // stopped, and at once on stopping).
+        if let Some(r) = &mut ros {
+            if k % per_command == 0 || was_driving != driving {
+                let twist = match &drive {
+                    Some(d) => d.limit_twist(command.twist).0,
+                    None => command.twist,
+                };
+                let (nu, om) = if driving {
+                    (twist.linear_mps, twist.angular_radps)
+                } else {
+                    (0.0, 0.0)
+                };
+                r.command(t, nu, om)?;
             }
         }
 
@@ -678,12 +770,12 @@ pub fn run_node(
             s.x_m.push(state.position.x);
             s.y_m.push(state.position.y);
             s.theta_rad.push(state.heading.angle());
-            s.nu_mps.push(if active {
+            s.nu_mps.push(if driving {
                 command.twist.linear_mps
             } else {
                 0.0
             });
-            s.omega_radps.push(if active {
+            s.omega_radps.push(if driving {
                 command.twist.angular_radps
             } else {
                 0.0
@@ -693,9 +785,9 @@ pub fn run_node(
             s.ref_x_m.push(reference.position.x);
             s.ref_y_m.push(reference.position.y);
             s.error_m.push((state.position - reference.position).norm());
-            s.stopped.push(!active);
+            s.stopped.push(!driving);
         }
-        if active {
+        if driving {
             let out = rk4_step(&gains, &state, dt, held_reference, last_rd, drive.as_ref());
             rec.stats.singular_steps += u64::from(out.singular);
             rec.stats.wheel_limited_steps += u64::from(out.wheel_limited);
@@ -706,6 +798,10 @@ pub fn run_node(
         }
         rec.stats.steps += 1;
         k += 1;
+    }
+    if let Some(r) = &mut ros {
+        r.command(k as f64 * dt, 0.0, 0.0)?;
+        rec.ros2 = Some(std::mem::take(&mut r.trace));
     }
     on_event(&NodeEvent::Stopped {
         t_s: k as f64 * dt,

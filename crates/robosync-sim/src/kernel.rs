@@ -498,7 +498,9 @@ fn advance_with<const LIMIT: bool>(p: &mut Pack, block: &Block<'_>, d: &DiffDriv
             // Heading::from_near_unit: one Newton step when |r|² is within NEAR_UNIT of 1
             // (always, in practice); other lanes are normalised exactly after the loop.
             let n2 = nrx * nrx + nry * nry;
-            far[l] = !((n2 - 1.0).abs() < NEAR_UNIT);
+            // NaN counts as far: the exact path then keeps the old heading.
+            let near = (n2 - 1.0).abs() < NEAR_UNIT;
+            far[l] = !near;
             far_r[l] = (nrx, nry, s.rx, s.ry);
             let newton = 1.5 - 0.5 * n2;
             p.px[l] = s.px + comb(k1.d.px, k2.d.px, k3.d.px, k4.d.px);

@@ -14,6 +14,7 @@
 //! * [`realism`]: real-robot effects (limits, odometry with slip and noise, pose noise,
 //!   actuator delay), seeded and off by default.
 //! * [`record`]: `summary.json`, `timeseries.csv` and the figures of a run folder.
+//! * [`recording`]: MCAP recordings (`run.mcap`) that Foxglove opens, and reading them back.
 #![deny(missing_docs)]
 
 pub mod engine;
@@ -24,6 +25,7 @@ pub mod metrics;
 pub mod preflight;
 pub mod realism;
 pub mod record;
+pub mod recording;
 pub mod scenario;
 pub mod sweep;
 
