@@ -397,13 +397,12 @@ fn run_in_pool(
         }
     };
 
-    // Held frames, one per incoming edge, at `held_base[i] + slot`.
+    // Incoming edge `slot` of robot i is entry `held_base[i] + slot`.
     let mut held_base = Vec::with_capacity(n + 1);
     held_base.push(0usize);
     for i in 0..n {
         held_base.push(held_base[i] + graph.in_degree(i));
     }
-    let mut held: Vec<Broadcast> = vec![Broadcast::default(); held_base[n]];
 
     // Time series: the leader and the first `recorded_followers` followers.
     let recorded: Vec<usize> = std::iter::once(leader_i)
@@ -436,6 +435,15 @@ fn run_in_pool(
             allowed: e.to_string(),
         }])
     })?;
+    // The last frame each link accepted, one copy per link (a broadcast link serves all its
+    // listeners with one), and which link each incoming edge hears.
+    let mut held: Vec<Broadcast> = vec![Broadcast::default(); net.len()];
+    let mut held_link: Vec<u32> = vec![0; held_base[n]];
+    for e in 0..net.len() {
+        for &(i, slot) in net.destinations(e) {
+            held_link[held_base[i] + slot] = e as u32;
+        }
+    }
 
     // Blocks of several steps are exact when nothing a follower uses changes inside them:
     // frames arrive only when they are sent (ideal channel), the offsets are fixed, and every
@@ -464,8 +472,13 @@ fn run_in_pool(
             };
         }
         let base = held_base[i];
-        let r = neighbor_reference(&graph, i, |k, _| held[base + k].as_reference(), |j| off[j])
-            .unwrap_or_default();
+        let r = neighbor_reference(
+            &graph,
+            i,
+            |k, _| held[held_link[base + k] as usize].as_reference(),
+            |j| off[j],
+        )
+        .unwrap_or_default();
         Reference {
             acceleration: if ff { r.acceleration } else { Vec2::ZERO },
             ..r
@@ -543,9 +556,7 @@ fn run_in_pool(
             net.send_frame(&outgoing, t);
         }
         // Every receiver opens what has arrived by now and holds the last state it accepted.
-        net.receive_all(t, |i, k, s| {
-            held[held_base[i] + k] = Broadcast::from_state(s)
-        });
+        net.receive_links(t, |e, s| held[e] = Broadcast::from_state(s));
         if step % per_record == 0 {
             t_rec.push(t);
             for &i in &recorded {
@@ -758,6 +769,7 @@ fn run_in_pool(
             + slot_of.len() * std::mem::size_of::<Option<Slot>>()
             + held.len() * std::mem::size_of::<Broadcast>()
             + held_base.len() * std::mem::size_of::<usize>()
+            + held_link.len() * std::mem::size_of::<u32>()
             + pos.len() * std::mem::size_of::<Vec2>()
             + offsets.len() * std::mem::size_of::<Offset>() * 2
             + outgoing.len() * std::mem::size_of::<LeaderState>()) as u64,

@@ -305,18 +305,34 @@ impl SimNetwork {
     /// `accept(receiver, slot, state)` for each destination of each accepted frame.
     pub fn receive_all(&mut self, now_s: f64, mut accept: impl FnMut(usize, usize, &LeaderState)) {
         for e in 0..self.edges.len() {
-            self.receive(e, now_s, &mut accept);
+            let mut last = None;
+            self.receive(e, now_s, |s| last = Some(*s));
+            if let Some(s) = last {
+                for &(i, slot) in &self.edges[e].destinations {
+                    accept(i, slot, &s);
+                }
+            }
         }
     }
 
-    /// Opens every frame that has arrived on `edge` by `now_s`; calls `accept` for each
-    /// destination of each accepted state, in arrival order.
-    pub fn receive(
-        &mut self,
-        edge: usize,
-        now_s: f64,
-        mut accept: impl FnMut(usize, usize, &LeaderState),
-    ) {
+    /// Opens every frame that has arrived by `now_s` on every link; calls `accept(link, state)`
+    /// for each accepted frame, in arrival order. Every destination of the link
+    /// ([`SimNetwork::destinations`]) holds that same state, so a receiver can keep one copy
+    /// per link instead of one per listener.
+    pub fn receive_links(&mut self, now_s: f64, mut accept: impl FnMut(usize, &LeaderState)) {
+        for e in 0..self.edges.len() {
+            self.receive(e, now_s, |s| accept(e, s));
+        }
+    }
+
+    /// The `(receiver robot, slot in its in_neighbors)` pairs that link `edge` serves.
+    pub fn destinations(&self, edge: usize) -> &[(usize, usize)] {
+        &self.edges[edge].destinations
+    }
+
+    /// Opens every frame that has arrived on `edge` by `now_s`; calls `accept` with each
+    /// accepted state, in arrival order.
+    pub fn receive(&mut self, edge: usize, now_s: f64, mut accept: impl FnMut(&LeaderState)) {
         let traced = matches!(self.eavesdropper, Some((ev, _)) if ev == edge);
         let e = &mut self.edges[edge];
         while let Some(d) = e.channel.poll(now_s) {
@@ -354,9 +370,7 @@ impl SimNetwork {
                             *x = a.state.position[0];
                         }
                     }
-                    for &(i, slot) in &e.destinations {
-                        accept(i, slot, &a.state);
-                    }
+                    accept(&a.state);
                 }
                 Err(r) => {
                     *self
