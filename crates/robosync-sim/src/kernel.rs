@@ -2,8 +2,10 @@
 //! the same classical RK4 step as [`robosync_core::controller::rk4_step`], operation for
 //! operation, so that a pack gives bit-identical results to the plain per-robot path (a test
 //! pins it). Every lane runs the same straight-line arithmetic — the singular case ‖ξ‖ ≈ 0
-//! and the wheel-speed limit are selects, not branches — so the compiler turns the lane loops
-//! into vector instructions.
+//! and the wheel-speed limit are selects, not branches, and the heading's projection back
+//! onto S¹ is one Newton step ([`Heading::from_near_unit`]; a lane that is not near unit
+//! length is normalised exactly after the loop) — so the compiler turns the lane loops into
+//! vector instructions.
 //!
 //! A pack holds its robots' state, the reference each one tracks over the current block of
 //! steps (a follower's reference is built from held frames, constant between frames), the
