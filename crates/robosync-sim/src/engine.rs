@@ -82,8 +82,23 @@ impl RobotSeries {
             })
     }
 
-    /// Bytes the series hold on the heap.
-    pub fn heap_bytes(&self) -> usize {
+    /// The names of the recorded signals, in the order of [`RobotSeries::columns`] (the
+    /// column suffixes of `timeseries.csv` and the fields of the recordings).
+    pub const COLUMNS: [&'static str; 10] = [
+        "x_m",
+        "y_m",
+        "theta_rad",
+        "nu_mps",
+        "omega_radps",
+        "xi_x_mps",
+        "xi_y_mps",
+        "error_m",
+        "ref_x_m",
+        "ref_y_m",
+    ];
+
+    /// The recorded signals, in the order of [`RobotSeries::COLUMNS`].
+    pub fn columns(&self) -> [&Vec<f64>; 10] {
         [
             &self.x_m,
             &self.y_m,
@@ -96,18 +111,11 @@ impl RobotSeries {
             &self.ref_x_m,
             &self.ref_y_m,
         ]
-        .iter()
-        .map(|v| v.capacity() * std::mem::size_of::<f64>())
-        .sum()
     }
 
-    /// True when nothing was recorded for this robot (see `output.recorded_followers`).
-    pub fn is_empty(&self) -> bool {
-        self.x_m.is_empty()
-    }
-
-    fn reserve(&mut self, n: usize) {
-        for v in [
+    /// The recorded signals, mutable, in the order of [`RobotSeries::COLUMNS`].
+    pub fn columns_mut(&mut self) -> [&mut Vec<f64>; 10] {
+        [
             &mut self.x_m,
             &mut self.y_m,
             &mut self.theta_rad,
@@ -118,7 +126,24 @@ impl RobotSeries {
             &mut self.error_m,
             &mut self.ref_x_m,
             &mut self.ref_y_m,
-        ] {
+        ]
+    }
+
+    /// Bytes the series hold on the heap.
+    pub fn heap_bytes(&self) -> usize {
+        self.columns()
+            .iter()
+            .map(|v| v.capacity() * std::mem::size_of::<f64>())
+            .sum()
+    }
+
+    /// True when nothing was recorded for this robot (see `output.recorded_followers`).
+    pub fn is_empty(&self) -> bool {
+        self.x_m.is_empty()
+    }
+
+    fn reserve(&mut self, n: usize) {
+        for v in self.columns_mut() {
             v.reserve_exact(n);
         }
     }

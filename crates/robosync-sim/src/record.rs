@@ -4,7 +4,7 @@
 //! end, so an interrupted or failed write leaves either the previous complete run folder or
 //! none — never a half-written one.
 
-use crate::engine::{RobotMetrics, RunOutput};
+use crate::engine::{RobotMetrics, RobotSeries, RunOutput};
 use crate::scenario::{Cipher, Role, Scenario};
 use robosync_plot::{palette, Figure, Panel, PlotError, Rgb, Series};
 use serde_json::{json, Map, Value};
@@ -202,18 +202,6 @@ fn write_into(
 /// Writes `timeseries.csv`: `t_s`, then per robot `<id>.x_m, .y_m, .theta_rad, .nu_mps,
 /// .omega_radps, .xi_x_mps, .xi_y_mps, .error_m, .ref_x_m, .ref_y_m`.
 pub fn write_csv(mut w: impl Write, scenario: &Scenario, out: &RunOutput) -> io::Result<()> {
-    const COLS: [&str; 10] = [
-        "x_m",
-        "y_m",
-        "theta_rad",
-        "nu_mps",
-        "omega_radps",
-        "xi_x_mps",
-        "xi_y_mps",
-        "error_m",
-        "ref_x_m",
-        "ref_y_m",
-    ];
     write!(w, "t_s")?;
     // Robots without a series (beyond `output.recorded_followers`) have no columns.
     let ts = &out.timeseries;
@@ -223,7 +211,7 @@ pub fn write_csv(mut w: impl Write, scenario: &Scenario, out: &RunOutput) -> io:
         .zip(&ts.robots)
         .filter(|(_, s)| !s.is_empty())
     {
-        for c in COLS {
+        for c in RobotSeries::COLUMNS {
             write!(w, ",{}.{c}", r.id)?;
         }
     }
@@ -231,18 +219,7 @@ pub fn write_csv(mut w: impl Write, scenario: &Scenario, out: &RunOutput) -> io:
     for (k, t) in ts.t_s.iter().enumerate() {
         write!(w, "{t}")?;
         for s in ts.robots.iter().filter(|s| !s.is_empty()) {
-            for col in [
-                &s.x_m,
-                &s.y_m,
-                &s.theta_rad,
-                &s.nu_mps,
-                &s.omega_radps,
-                &s.xi_x_mps,
-                &s.xi_y_mps,
-                &s.error_m,
-                &s.ref_x_m,
-                &s.ref_y_m,
-            ] {
+            for col in s.columns() {
                 write!(w, ",{}", col[k])?;
             }
         }

@@ -61,19 +61,10 @@ pub enum RecordingError {
     NotARecording(String),
 }
 
-const STATE_FIELDS: [&str; 11] = [
-    "t_s",
-    "x_m",
-    "y_m",
-    "theta_rad",
-    "nu_mps",
-    "omega_radps",
-    "xi_x_mps",
-    "xi_y_mps",
-    "error_m",
-    "ref_x_m",
-    "ref_y_m",
-];
+/// The fields of a `robosync.RobotState` message: the time, then the recorded signals.
+fn state_fields() -> impl Iterator<Item = &'static str> {
+    std::iter::once("t_s").chain(RobotSeries::COLUMNS)
+}
 
 fn time_schema() -> Value {
     json!({
@@ -137,7 +128,7 @@ pub fn robot_state_schema() -> Value {
         "robosync.RobotState",
         "Pose (x_m, y_m, theta_rad), commands (nu_mps, omega_radps), controller state ξ, \
          tracking error and reference position of one robot at simulated time t_s",
-        &STATE_FIELDS,
+        &state_fields().collect::<Vec<_>>(),
     )
 }
 
@@ -366,23 +357,10 @@ impl<W: Write + Seek> Recorder<W> {
                     "position": {"x": num(s.ref_x_m[k]), "y": num(s.ref_y_m[k]), "z": 0.0},
                     "orientation": yaw_quaternion(0.0)}}),
             )?;
-            let values = [
-                t,
-                s.x_m[k],
-                s.y_m[k],
-                s.theta_rad[k],
-                s.nu_mps[k],
-                s.omega_radps[k],
-                s.xi_x_mps[k],
-                s.xi_y_mps[k],
-                s.error_m[k],
-                s.ref_x_m[k],
-                s.ref_y_m[k],
-            ];
-            let obj: serde_json::Map<String, Value> = STATE_FIELDS
-                .iter()
+            let values = std::iter::once(t).chain(s.columns().map(|c| c[k]));
+            let obj: serde_json::Map<String, Value> = state_fields()
                 .zip(values)
-                .map(|(f, v)| ((*f).to_string(), num(v)))
+                .map(|(f, v)| (f.to_string(), num(v)))
                 .collect();
             self.write_json(state, lt, &Value::Object(obj))?;
             self.write_json(
@@ -632,16 +610,9 @@ fn rebuild_output(
             continue;
         }
         for r in rows {
-            s.x_m.push(field(r, "x_m"));
-            s.y_m.push(field(r, "y_m"));
-            s.theta_rad.push(field(r, "theta_rad"));
-            s.nu_mps.push(field(r, "nu_mps"));
-            s.omega_radps.push(field(r, "omega_radps"));
-            s.xi_x_mps.push(field(r, "xi_x_mps"));
-            s.xi_y_mps.push(field(r, "xi_y_mps"));
-            s.error_m.push(field(r, "error_m"));
-            s.ref_x_m.push(field(r, "ref_x_m"));
-            s.ref_y_m.push(field(r, "ref_y_m"));
+            for (name, col) in RobotSeries::COLUMNS.iter().zip(s.columns_mut()) {
+                col.push(field(r, name));
+            }
         }
     }
     let mut c = CipherTrace::default();
