@@ -1215,14 +1215,7 @@ pub fn steer(
             &cfg.gains,
             &leader,
             cfg.step_s,
-            |tau| {
-                let d = traj.sample(t + tau);
-                Reference {
-                    position: d.position,
-                    velocity: d.velocity,
-                    acceleration: d.acceleration,
-                }
-            },
+            |tau| Reference::from(traj.sample(t + tau)),
             rd_l,
             None,
         );

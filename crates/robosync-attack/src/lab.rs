@@ -198,14 +198,7 @@ pub fn leader_run(cfg: &LabConfig) -> Vec<Truth> {
                 &cfg.gains,
                 &s,
                 cfg.step_s,
-                |tau| {
-                    let d = traj.sample(t + tau);
-                    Reference {
-                        position: d.position,
-                        velocity: d.velocity,
-                        acceleration: d.acceleration,
-                    }
-                },
+                |tau| Reference::from(traj.sample(t + tau)),
                 last_rd,
                 None,
             );

@@ -146,6 +146,18 @@ pub struct Reference {
     pub acceleration: Vec2,
 }
 
+impl From<crate::trajectory::TrajectorySample> for Reference {
+    /// The leader's reference: the desired trajectory with its acceleration.
+    #[inline]
+    fn from(d: crate::trajectory::TrajectorySample) -> Self {
+        Reference {
+            position: d.position,
+            velocity: d.velocity,
+            acceleration: d.acceleration,
+        }
+    }
+}
+
 /// The integrated state of one robot with its controller: pose `(p, r)` and ξ.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TrackingState {

@@ -656,12 +656,7 @@ pub fn run_node(
         // 3. The reference (held copies for a follower: constant over the step).
         let held_reference = |tau: f64| -> Reference {
             if is_leader {
-                let d = traj.sample(t + tau);
-                return Reference {
-                    position: d.position,
-                    velocity: d.velocity,
-                    acceleration: d.acceleration,
-                };
+                return Reference::from(traj.sample(t + tau));
             }
             let r = neighbor_reference(
                 &graph,

@@ -489,12 +489,7 @@ fn run_in_pool(
     // The reference robot i tracks from its held copies — constant over a step for followers.
     let held_reference = |i: usize, held: &[Broadcast], off: &[Offset], t: f64| -> Reference {
         if i == leader_i {
-            let d = traj.sample(t);
-            return Reference {
-                position: d.position,
-                velocity: d.velocity,
-                acceleration: d.acceleration,
-            };
+            return Reference::from(traj.sample(t));
         }
         let base = held_base[i];
         let r = neighbor_reference(
