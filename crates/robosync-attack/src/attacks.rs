@@ -3,6 +3,7 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
+use crate::lab::LAB_STREAM;
 use robosync_chaos::{ChaosKey, Keystream, MaskVariant};
 use robosync_core::controller::{rk4_step, Reference, TrackingState};
 use robosync_core::{Heading, Trajectory, Vec2};
@@ -706,7 +707,7 @@ fn aead_neighbours(cfg: &LabConfig, truth: &[Truth]) -> usize {
         return 0;
     };
     let seal = |psk: PresharedKey| -> Option<Vec<u8>> {
-        let mut tx = Sender::new(cfg.link(), &LinkSecret::Aead(psk)).ok()?;
+        let mut tx = Sender::with_stream(cfg.link(), &LinkSecret::Aead(psk), LAB_STREAM).ok()?;
         tx.seal(&t.state(), 0).ok()
     };
     let Some(base) = seal(cfg.psk.clone()) else {
@@ -736,13 +737,15 @@ fn aead_neighbours(cfg: &LabConfig, truth: &[Truth]) -> usize {
 // Active attacks
 // ---------------------------------------------------------------------------------------
 
-/// A hand-made frame: header (mode, leader id, epoch 0, `sequence`) and the given wire values.
+/// A hand-made frame: header (mode, leader id, epoch 0, the lab's stream, `sequence`) and
+/// the given wire values.
 pub fn forge_clear_frame(mode: Mode, sequence: u64, wire: &[f64; 4]) -> Vec<u8> {
     let h = Header {
         mode,
         payload_len: 32,
         sender: NodeId(0),
         epoch: KeyEpoch(0),
+        stream: LAB_STREAM,
         sequence,
         timestamp_ns: 0,
     };
@@ -754,8 +757,8 @@ pub fn forge_clear_frame(mode: Mode, sequence: u64, wire: &[f64; 4]) -> Vec<u8> 
 /// Rewrites the sequence number of a recorded frame (the tag, if any, is left as it is).
 pub fn restamp(frame: &[u8], sequence: u64) -> Vec<u8> {
     let mut f = frame.to_vec();
-    if f.len() >= 24 {
-        f[16..24].copy_from_slice(&sequence.to_le_bytes());
+    if f.len() >= 32 {
+        f[24..32].copy_from_slice(&sequence.to_le_bytes());
     }
     f
 }
@@ -839,8 +842,8 @@ fn forged_frames(
                 LinkSecret::ChaosAead { mask, .. } => LinkSecret::ChaosAead { mask, psk: guess },
                 _ => LinkSecret::Aead(guess),
             };
-            let mut tx =
-                Sender::new(cfg.link(), &secret).map_err(|e| LabError::Link(e.to_string()))?;
+            let mut tx = Sender::with_stream(cfg.link(), &secret, LAB_STREAM)
+                .map_err(|e| LabError::Link(e.to_string()))?;
             tx.resume_at(from);
             let st = robosync_link::LeaderState {
                 position: target,
@@ -1191,7 +1194,8 @@ pub fn steer(
     attack_from_s: f64,
 ) -> Result<SteerResult, LabError> {
     let secret = cfg.secret(mode);
-    let mut tx = Sender::new(cfg.link(), &secret).map_err(|e| LabError::Link(e.to_string()))?;
+    let mut tx = Sender::with_stream(cfg.link(), &secret, LAB_STREAM)
+        .map_err(|e| LabError::Link(e.to_string()))?;
     let mut rx = Receiver::new(cfg.link(), &secret).map_err(|e| LabError::Link(e.to_string()))?;
     let xi0 = Vec2::new(cfg.xi0_mps[0], cfg.xi0_mps[1]);
     let start = TrackingState {

@@ -13,6 +13,9 @@ use serde::Serialize;
 
 use crate::LabError;
 
+/// The stream id of the lab's recorded leader run (fixed, so runs repeat bit for bit).
+pub const LAB_STREAM: robosync_link::StreamId = robosync_link::StreamId(1);
+
 /// The four channel modes, in report column order.
 pub const MODES: [Mode; 4] = [Mode::Plain, Mode::Chaos, Mode::Aead, Mode::ChaosAead];
 
@@ -107,6 +110,8 @@ impl LabConfig {
     }
 
     /// The link the lab attacks: leader (node 0) → follower (node 1), default settings.
+    ///
+    /// The lab's leader seals in stream [`LAB_STREAM`] so that runs repeat bit for bit.
     pub fn link(&self) -> LinkConfig {
         LinkConfig::new(NodeId(0), NodeId(1))
     }
@@ -248,7 +253,8 @@ impl Capture {
 
 /// Seals `truth` with a real [`Sender`] of `secret` (time stamps = simulated time).
 pub fn capture(cfg: &LabConfig, secret: &LinkSecret, truth: &[Truth]) -> Result<Capture, LabError> {
-    let mut tx = Sender::new(cfg.link(), secret).map_err(|e| LabError::Link(e.to_string()))?;
+    let mut tx = Sender::with_stream(cfg.link(), secret, LAB_STREAM)
+        .map_err(|e| LabError::Link(e.to_string()))?;
     let mut frames = Vec::with_capacity(truth.len());
     for t in truth {
         let f = tx

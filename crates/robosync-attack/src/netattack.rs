@@ -14,7 +14,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use robosync_chaos::{ChaosKey, MaskVariant, Masker};
-use robosync_link::frame::{decode, KeyEpoch, MAX_VALUES};
+use robosync_link::frame::{decode, MAX_VALUES};
 use robosync_link::{
     ChaosMask, LeaderState, LinkConfig, LinkSecret, Mode, NodeId, PresharedKey, Sender,
 };
@@ -201,11 +201,7 @@ fn observe(tap: &mut Tap, bytes: &[u8], forgery: Option<&Forgery>) -> Result<(),
     };
     let plain = [f.target[0], f.target[1], 0.0, 0.0];
     let forged = match h.mode {
-        Mode::Plain => with_link(
-            forge_clear_frame(Mode::Plain, seq, &plain),
-            h.sender,
-            h.epoch,
-        ),
+        Mode::Plain => with_link(forge_clear_frame(Mode::Plain, seq, &plain), &h),
         Mode::Chaos => {
             let mut w = plain;
             let Some(m) = tap.masker.as_mut() else {
@@ -214,11 +210,11 @@ fn observe(tap: &mut Tap, bytes: &[u8], forgery: Option<&Forgery>) -> Result<(),
             if m.mask(seq, &mut w).is_err() {
                 return Ok(());
             }
-            with_link(forge_clear_frame(Mode::Chaos, seq, &w), h.sender, h.epoch)
+            with_link(forge_clear_frame(Mode::Chaos, seq, &w), &h)
         }
         mode => {
             let mut lc = LinkConfig::new(NodeId(tap.from as u32), NodeId(tap.to as u32));
-            // The epoch the leader uses now (nodes start a new one on every start).
+            // The stream and epoch the leader uses now (a new stream on every start).
             lc.initial_epoch = h.epoch;
             let secret = if mode == Mode::Aead {
                 LinkSecret::Aead(f.psk_guess.clone())
@@ -231,8 +227,8 @@ fn observe(tap: &mut Tap, bytes: &[u8], forgery: Option<&Forgery>) -> Result<(),
                     psk: f.psk_guess.clone(),
                 }
             };
-            let mut tx =
-                Sender::new(lc, &secret).map_err(|e| NetAttackError::Forge(e.to_string()))?;
+            let mut tx = Sender::with_stream(lc, &secret, h.stream)
+                .map_err(|e| NetAttackError::Forge(e.to_string()))?;
             tx.resume_at(seq);
             let st = LeaderState {
                 position: f.target,
@@ -249,12 +245,13 @@ fn observe(tap: &mut Tap, bytes: &[u8], forgery: Option<&Forgery>) -> Result<(),
     Ok(())
 }
 
-/// Sets the sender id and key epoch of a hand-made frame (header bytes 8..12 and 12..16,
-/// docs/frame-format.md) to those of the link it imitates.
-fn with_link(mut frame: Vec<u8>, sender: NodeId, epoch: KeyEpoch) -> Vec<u8> {
-    if frame.len() >= 16 {
-        frame[8..12].copy_from_slice(&sender.0.to_le_bytes());
-        frame[12..16].copy_from_slice(&epoch.0.to_le_bytes());
+/// Sets the sender id, key epoch and stream id of a hand-made frame (header bytes 8..12,
+/// 12..16 and 16..24, docs/frame-format.md) to those of the link it imitates.
+fn with_link(mut frame: Vec<u8>, h: &robosync_link::Header) -> Vec<u8> {
+    if frame.len() >= 24 {
+        frame[8..12].copy_from_slice(&h.sender.0.to_le_bytes());
+        frame[12..16].copy_from_slice(&h.epoch.0.to_le_bytes());
+        frame[16..24].copy_from_slice(&h.stream.0.to_le_bytes());
     }
     frame
 }

@@ -96,6 +96,32 @@ impl Masker {
         self.amplitude
     }
 
+    /// The newest frame whose keystream is reached without iterating the map (the frame that
+    /// holds the keystream's head sample).
+    pub fn ready_frame(&self) -> u64 {
+        match self.variant {
+            MaskVariant::PerSample => self.keystream.head(),
+            MaskVariant::PerValue => self.keystream.head() / self.values_per_frame as u64,
+        }
+    }
+
+    /// Iterates the map until every sample of frame `frame` is computed (no-op when it is
+    /// already). Costs `(frame − ready_frame)` map iterations per sample of a frame; callers
+    /// bound the distance (the link receivers seek at most a fixed budget per frame).
+    pub fn seek_frame(&mut self, frame: u64) -> Result<(), KeystreamError> {
+        let last = match self.variant {
+            MaskVariant::PerSample => frame,
+            MaskVariant::PerValue => frame
+                .checked_mul(self.values_per_frame as u64)
+                .and_then(|f| f.checked_add(self.values_per_frame as u64 - 1))
+                .ok_or(KeystreamError::IndexOverflow { frame })?,
+        };
+        if last > self.keystream.head() {
+            self.keystream.sample(last)?;
+        }
+        Ok(())
+    }
+
     /// The underlying keystream (for inspection of the cache window).
     pub fn keystream(&self) -> &Keystream {
         &self.keystream

@@ -1,12 +1,17 @@
 //! ChaCha20-Poly1305 (RFC 8439) through the RustCrypto `aead` traits, and the nonce layout.
 //!
 //! ```text
-//! nonce (96 bit) = key epoch u32 LE (4 bytes) || sequence number u64 LE (8 bytes)
+//! pre-shared-key modes: nonce (96 bit) = key epoch u32 LE (4 bytes) || sequence u64 LE (8 bytes)
+//! session modes:        nonce (96 bit) = 0u32 (4 bytes)             || sequence u64 LE (8 bytes)
 //! ```
 //!
-//! The key already depends on the epoch (see [`crate::keys`]); the epoch in the nonce costs
-//! nothing and keeps nonces unique even if one key were (wrongly) used for two epochs. The
-//! sequence number never repeats within a link, so no (key, nonce) pair is ever used twice.
+//! In the pre-shared-key modes the key depends on the sender's random per-start stream id and
+//! on the epoch (see [`crate::keys`]); the epoch in the nonce costs nothing and keeps nonces
+//! unique even if one key were (wrongly) used for two epochs. In the session modes the key is
+//! one direction of a Noise handshake's split and the nonce is the Noise ChaChaPoly nonce of
+//! the counter (so a Noise library's cipher state opens the frames too). The sequence number
+//! never repeats within a stream, and a stream's key is never used by another stream, so no
+//! (key, nonce) pair is ever used twice — whatever any clock does.
 
 use chacha20poly1305::aead::{AeadInPlace, KeyInit};
 use chacha20poly1305::{ChaCha20Poly1305, Key, Nonce, Tag};
@@ -26,6 +31,14 @@ pub struct AuthError;
 pub fn nonce(epoch: KeyEpoch, sequence: u64) -> [u8; NONCE_LEN] {
     let mut n = [0u8; NONCE_LEN];
     n[0..4].copy_from_slice(&epoch.0.to_le_bytes());
+    n[4..12].copy_from_slice(&sequence.to_le_bytes());
+    n
+}
+
+/// The nonce of frame `sequence` of a session (the Noise ChaChaPoly nonce of counter
+/// `sequence`).
+pub fn session_nonce(sequence: u64) -> [u8; NONCE_LEN] {
+    let mut n = [0u8; NONCE_LEN];
     n[4..12].copy_from_slice(&sequence.to_le_bytes());
     n
 }

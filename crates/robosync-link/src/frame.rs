@@ -4,17 +4,21 @@
 //! offset  size  field            encoding
 //! ------  ----  ---------------  ------------------------------------------------------------
 //!      0     4  magic            b"RSYN" (0x52 0x53 0x59 0x4E)
-//!      4     1  version          u8, = 1
-//!      5     1  mode             u8: 0 plain | 1 chaos | 2 aead | 3 chaos+aead
+//!      4     1  version          u8, = 2
+//!      5     1  mode             u8: 0 plain | 1 chaos | 2 aead | 3 chaos+aead | 4 session |
+//!                                5 chaos+session
 //!      6     2  payload length   u16 LE, bytes of payload (tag excluded): 32 or 48
 //!      8     4  sender id        u32 LE
-//!     12     4  key epoch        u32 LE
-//!     16     8  sequence number  u64 LE, never repeats on one link (also the keystream index)
-//!     24     8  time stamp       u64 LE, nanoseconds on the sender's clock (simulation time in
-//!                                the simulator)
-//!     32     n  payload          n/8 f64 LE: p_x p_y v_x v_y [a_x a_y] (SI units, world frame);
-//!                                masked in chaos modes, ciphertext in AEAD modes
-//!   32+n    16  tag              Poly1305 tag, only in aead and chaos+aead
+//!     12     4  key epoch        u32 LE (rotations within one start; 0 in session modes)
+//!     16     8  stream id        u64 LE: session modes, the session id (from the handshake);
+//!                                other modes, a random id drawn at every start of the sender
+//!     24     8  sequence number  u64 LE, never repeats within one stream (also the keystream
+//!                                index); the AEAD nonce counter
+//!     32     8  time stamp       u64 LE, nanoseconds on the sender's clock (simulation time in
+//!                                the simulator); informative, never used for uniqueness
+//!     40     n  payload          n/8 f64 LE: p_x p_y v_x v_y [a_x a_y] (SI units, world frame);
+//!                                masked in chaos modes, ciphertext in AEAD and session modes
+//!   40+n    16  tag              Poly1305 tag, only in aead, chaos+aead and the session modes
 //!
 //!  0               4       5       6               8
 //!  +---+---+---+---+-------+-------+-------+-------+
@@ -22,18 +26,22 @@
 //!  +---+---+---+---+-------+-------+-------+-------+
 //!  |   sender id (u32)     |   key epoch (u32)     |  8..16
 //!  +-----------------------+-----------------------+
-//!  |          sequence number (u64)                |  16..24
+//!  |          stream id (u64)                      |  16..24
 //!  +-----------------------------------------------+
-//!  |          time stamp, ns (u64)                 |  24..32
+//!  |          sequence number (u64)                |  24..32
+//!  +-----------------------------------------------+
+//!  |          time stamp, ns (u64)                 |  32..40
 //!  +-----------------------------------------------+
 //!  |          payload (32 or 48 bytes) ...         |
 //!  +-----------------------------------------------+
-//!  |          tag (16 bytes, AEAD modes only)      |
+//!  |          tag (16 bytes, authenticated modes)  |
 //!  +-----------------------------------------------+
 //! ```
 //!
-//! The whole 32-byte header is the associated data of the AEAD modes, so every header bit is
-//! authenticated there. A frame is exactly `32 + n + tag` bytes long; trailing bytes are refused.
+//! The whole 40-byte header is the associated data of the authenticated modes, so every header
+//! bit (the stream id included) is authenticated there. A frame is exactly `40 + n + tag` bytes
+//! long; trailing bytes are refused. Version 1 (a 32-byte header without the stream id) is
+//! refused with [`FrameError::UnsupportedVersion`].
 //!
 //! Decoding follows check-then-parse: [`check`] looks at the length, magic, version, mode and
 //! payload length before any field is interpreted; [`decode`] then parses. Neither allocates and
@@ -45,10 +53,10 @@ use core::str::FromStr;
 /// The four magic bytes that open every frame.
 pub const MAGIC: [u8; 4] = *b"RSYN";
 /// The frame format version this crate writes and reads.
-pub const VERSION: u8 = 1;
+pub const VERSION: u8 = 2;
 /// Length of the fixed header in bytes.
-pub const HEADER_LEN: usize = 32;
-/// Length of the Poly1305 tag in bytes (AEAD modes only).
+pub const HEADER_LEN: usize = 40;
+/// Length of the Poly1305 tag in bytes (authenticated modes only).
 pub const TAG_LEN: usize = 16;
 /// Most `f64` values a payload carries (position, velocity, acceleration).
 pub const MAX_VALUES: usize = 6;
@@ -70,11 +78,22 @@ pub enum Mode {
     Aead,
     /// The chaotic mask inside ChaCha20-Poly1305.
     ChaosAead,
+    /// ChaCha20-Poly1305 under the keys of a per-link Noise session (see [`crate::handshake`]).
+    Session,
+    /// The chaotic mask inside a per-link Noise session.
+    ChaosSession,
 }
 
 impl Mode {
     /// Every mode, in wire-code order.
-    pub const ALL: [Mode; 4] = [Mode::Plain, Mode::Chaos, Mode::Aead, Mode::ChaosAead];
+    pub const ALL: [Mode; 6] = [
+        Mode::Plain,
+        Mode::Chaos,
+        Mode::Aead,
+        Mode::ChaosAead,
+        Mode::Session,
+        Mode::ChaosSession,
+    ];
 
     /// The byte that stands for this mode on the wire.
     pub const fn wire_code(self) -> u8 {
@@ -83,6 +102,8 @@ impl Mode {
             Mode::Chaos => 1,
             Mode::Aead => 2,
             Mode::ChaosAead => 3,
+            Mode::Session => 4,
+            Mode::ChaosSession => 5,
         }
     }
 
@@ -93,18 +114,28 @@ impl Mode {
             1 => Some(Mode::Chaos),
             2 => Some(Mode::Aead),
             3 => Some(Mode::ChaosAead),
+            4 => Some(Mode::Session),
+            5 => Some(Mode::ChaosSession),
             _ => None,
         }
     }
 
     /// Whether frames of this mode carry a Poly1305 tag.
     pub const fn is_authenticated(self) -> bool {
-        matches!(self, Mode::Aead | Mode::ChaosAead)
+        matches!(
+            self,
+            Mode::Aead | Mode::ChaosAead | Mode::Session | Mode::ChaosSession
+        )
+    }
+
+    /// Whether the keys come from a per-link handshake (the session modes).
+    pub const fn is_session(self) -> bool {
+        matches!(self, Mode::Session | Mode::ChaosSession)
     }
 
     /// Whether the payload values are masked with the chaotic keystream.
     pub const fn is_masked(self) -> bool {
-        matches!(self, Mode::Chaos | Mode::ChaosAead)
+        matches!(self, Mode::Chaos | Mode::ChaosAead | Mode::ChaosSession)
     }
 
     /// Tag length in bytes for this mode (0 or [`TAG_LEN`]).
@@ -123,6 +154,8 @@ impl Mode {
             Mode::Chaos => "chaos",
             Mode::Aead => "aead",
             Mode::ChaosAead => "chaos+aead",
+            Mode::Session => "session",
+            Mode::ChaosSession => "chaos+session",
         }
     }
 }
@@ -135,7 +168,7 @@ impl fmt::Display for Mode {
 
 /// A mode name that is none of `plain`, `chaos`, `aead`, `chaos+aead`.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("unknown channel mode {found:?}; use one of plain, chaos, aead, chaos+aead")]
+#[error("unknown channel mode {found:?}; use one of plain, chaos, aead, chaos+aead, session, chaos+session")]
 pub struct ParseModeError {
     /// The text that was given.
     pub found: String,
@@ -170,6 +203,27 @@ pub struct KeyEpoch(pub u32);
 impl fmt::Display for KeyEpoch {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "epoch {}", self.0)
+    }
+}
+
+/// Which stream of frames a frame belongs to: the session id in the session modes, the
+/// sender's random per-start id in the others. Frames of one stream share a key and a
+/// sequence-number space; a new start or a new session is a new stream.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Default)]
+pub struct StreamId(pub u64);
+
+impl StreamId {
+    /// A fresh id from the operating system's random source (never from a clock).
+    pub fn random() -> Result<Self, getrandom::Error> {
+        let mut b = [0u8; 8];
+        getrandom::fill(&mut b)?;
+        Ok(Self(u64::from_le_bytes(b)))
+    }
+}
+
+impl fmt::Display for StreamId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "stream {:016x}", self.0)
     }
 }
 
@@ -253,6 +307,8 @@ pub struct Header {
     pub sender: NodeId,
     /// Key epoch of the sealing key (carried in every mode, authenticated in AEAD modes).
     pub epoch: KeyEpoch,
+    /// Session id (session modes) or the sender's random per-start id (other modes).
+    pub stream: StreamId,
     /// Sequence number; unique per link, also the chaotic keystream index.
     pub sequence: u64,
     /// Sender's time stamp in nanoseconds.
@@ -274,8 +330,9 @@ impl Header {
         b[6..8].copy_from_slice(&self.payload_len.to_le_bytes());
         b[8..12].copy_from_slice(&self.sender.0.to_le_bytes());
         b[12..16].copy_from_slice(&self.epoch.0.to_le_bytes());
-        b[16..24].copy_from_slice(&self.sequence.to_le_bytes());
-        b[24..32].copy_from_slice(&self.timestamp_ns.to_le_bytes());
+        b[16..24].copy_from_slice(&self.stream.0.to_le_bytes());
+        b[24..32].copy_from_slice(&self.sequence.to_le_bytes());
+        b[32..40].copy_from_slice(&self.timestamp_ns.to_le_bytes());
         b
     }
 }
@@ -304,7 +361,7 @@ pub enum FrameError {
     },
     /// A mode byte that names no mode.
     #[error(
-        "frame mode byte is {found}, expected 0 (plain), 1 (chaos), 2 (aead) or 3 (chaos+aead)"
+        "frame mode byte is {found}, expected 0 (plain), 1 (chaos), 2 (aead), 3 (chaos+aead), 4 (session) or 5 (chaos+session)"
     )]
     UnknownMode {
         /// The mode byte found.
@@ -407,8 +464,9 @@ pub fn decode(bytes: &[u8]) -> Result<FrameRef<'_>, FrameError> {
         payload_len,
         sender: NodeId(u32_at(header_bytes, 8)),
         epoch: KeyEpoch(u32_at(header_bytes, 12)),
-        sequence: u64_at(header_bytes, 16),
-        timestamp_ns: u64_at(header_bytes, 24),
+        stream: StreamId(u64_at(header_bytes, 16)),
+        sequence: u64_at(header_bytes, 24),
+        timestamp_ns: u64_at(header_bytes, 32),
     };
     Ok(FrameRef {
         header,
@@ -456,6 +514,7 @@ pub fn state_from_values(values: &[f64]) -> Result<LeaderState, FrameError> {
 pub fn encode_plain(
     sender: NodeId,
     epoch: KeyEpoch,
+    stream: StreamId,
     sequence: u64,
     timestamp_ns: u64,
     state: &LeaderState,
@@ -466,6 +525,7 @@ pub fn encode_plain(
         payload_len: if n == 6 { 48 } else { 32 },
         sender,
         epoch,
+        stream,
         sequence,
         timestamp_ns,
     };
@@ -490,22 +550,27 @@ mod tests {
     #[test]
     fn header_golden_bytes() {
         let h = Header {
-            mode: Mode::Aead,
+            mode: Mode::Session,
             payload_len: 48,
             sender: NodeId(0x0403_0201),
             epoch: KeyEpoch(7),
+            stream: StreamId(0xa1a2_a3a4_a5a6_a7a8),
             sequence: 0x1122_3344_5566_7788,
             timestamp_ns: 1_000_000_000,
         };
         let b = h.to_bytes();
-        assert_eq!(&b[0..8], &[b'R', b'S', b'Y', b'N', 1, 2, 48, 0]);
+        assert_eq!(&b[0..8], &[b'R', b'S', b'Y', b'N', 2, 4, 48, 0]);
         assert_eq!(&b[8..16], &[1, 2, 3, 4, 7, 0, 0, 0]);
         assert_eq!(
             &b[16..24],
+            &[0xa8, 0xa7, 0xa6, 0xa5, 0xa4, 0xa3, 0xa2, 0xa1]
+        );
+        assert_eq!(
+            &b[24..32],
             &[0x88, 0x77, 0x66, 0x55, 0x44, 0x33, 0x22, 0x11]
         );
-        assert_eq!(&b[24..32], &1_000_000_000u64.to_le_bytes());
-        assert_eq!(h.frame_len(), 32 + 48 + 16);
+        assert_eq!(&b[32..40], &1_000_000_000u64.to_le_bytes());
+        assert_eq!(h.frame_len(), 40 + 48 + 16);
     }
 
     #[test]
@@ -517,9 +582,10 @@ mod tests {
                 ..state()
             },
         ] {
-            let bytes = encode_plain(NodeId(1), KeyEpoch(0), 42, 99, &s);
+            let bytes = encode_plain(NodeId(1), KeyEpoch(0), StreamId(5), 42, 99, &s);
             let f = decode(&bytes).unwrap();
             assert_eq!(f.header.sequence, 42);
+            assert_eq!(f.header.stream, StreamId(5));
             assert_eq!(f.header.timestamp_ns, 99);
             assert_eq!(f.tag, None);
             let mut v = [0.0; MAX_VALUES];
@@ -530,17 +596,17 @@ mod tests {
 
     #[test]
     fn check_order_and_errors() {
-        let good = encode_plain(NodeId(1), KeyEpoch(0), 1, 2, &state());
-        assert_eq!(check(&good[..31]), Err(FrameError::TooShort { len: 31 }));
+        let good = encode_plain(NodeId(1), KeyEpoch(0), StreamId(5), 1, 2, &state());
+        assert_eq!(check(&good[..39]), Err(FrameError::TooShort { len: 39 }));
         let mut b = good.clone();
         b[0] = b'X';
         assert!(matches!(check(&b), Err(FrameError::BadMagic { .. })));
         let mut b = good.clone();
-        b[4] = 2;
-        assert_eq!(check(&b), Err(FrameError::UnsupportedVersion { found: 2 }));
+        b[4] = 1;
+        assert_eq!(check(&b), Err(FrameError::UnsupportedVersion { found: 1 }));
         let mut b = good.clone();
-        b[5] = 9;
-        assert_eq!(check(&b), Err(FrameError::UnknownMode { found: 9 }));
+        b[5] = 6;
+        assert_eq!(check(&b), Err(FrameError::UnknownMode { found: 6 }));
         let mut b = good.clone();
         b[6] = 40;
         assert_eq!(check(&b), Err(FrameError::BadPayloadLength { found: 40 }));
@@ -549,8 +615,8 @@ mod tests {
         assert_eq!(
             check(&b),
             Err(FrameError::LengthMismatch {
-                expected: 80,
-                found: 81
+                expected: 88,
+                found: 89
             })
         );
         // An aead mode byte on a plain-length frame: the tag is missing.
@@ -559,8 +625,8 @@ mod tests {
         assert_eq!(
             check(&b),
             Err(FrameError::LengthMismatch {
-                expected: 96,
-                found: 80
+                expected: 104,
+                found: 88
             })
         );
     }
@@ -569,7 +635,7 @@ mod tests {
     fn non_finite_values_refused() {
         let mut s = state();
         s.velocity[1] = f64::NAN;
-        let bytes = encode_plain(NodeId(1), KeyEpoch(0), 1, 2, &s);
+        let bytes = encode_plain(NodeId(1), KeyEpoch(0), StreamId(5), 1, 2, &s);
         let f = decode(&bytes).unwrap();
         let mut v = [0.0; MAX_VALUES];
         let n = read_values(f.payload, &mut v).unwrap();

@@ -1,17 +1,23 @@
 //! Pre-shared secrets, per-link key derivation and key files.
 //!
-//! Every node of a deployment shares one 32-byte secret ([`PresharedKey`]). The key of one
-//! direction of one link in one epoch is derived from it with HKDF-SHA256 (RFC 5869):
+//! In the `aead` and `chaos+aead` modes every node of a deployment shares one 32-byte secret
+//! ([`PresharedKey`]). The key of one direction of one link, in one start of its sender and
+//! one epoch, is derived from it with HKDF-SHA256 (RFC 5869):
 //!
 //! ```text
-//! salt = "robosync-link/v1"
+//! salt = "robosync-link/v2"
 //! ikm  = pre-shared secret (32 bytes)
-//! info = "robosync-link/v1 chacha20poly1305" || sender u32 LE || receiver u32 LE || epoch u32 LE
+//! info = "robosync-link/v2 chacha20poly1305" || fleet tag (32 bytes) || sender u32 LE
+//!        || receiver u32 LE || stream id u64 LE || epoch u32 LE
 //! key  = HKDF-Expand(HKDF-Extract(salt, ikm), info, 32)
+//! fleet tag = SHA-256("robosync-fleet/v1" || fleet name)
 //! ```
 //!
-//! so two directions of a link, two links and two epochs never share a key (and so never share
-//! a nonce under one key).
+//! so two fleets, two directions of a link, two links, two starts of a sender (each draws a
+//! random 64-bit stream id, carried in the header) and two epochs never share a key, and so
+//! never share a nonce under one key — two starts within one clock second included. What the
+//! pre-shared secret cannot give: every holder can derive every link key, so any robot holding
+//! it can impersonate the leader; use the session modes ([`crate::handshake`]) for that.
 //!
 //! A key file is one line of text, `robosync-psk-v1 <64 hex digits>\n`, created with mode 0600
 //! on unix. [`load_key_file`] refuses files that group or others may read or write.
@@ -20,18 +26,53 @@ use std::fmt;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
-use hkdf::Hkdf;
 use sha2::Sha256;
 use zeroize::{Zeroize, ZeroizeOnDrop};
 
-use crate::frame::{KeyEpoch, NodeId};
+use crate::frame::{KeyEpoch, NodeId, StreamId};
+use sha2::Digest;
+
+/// A fleet's name as 32 bytes, `SHA-256("robosync-fleet/v1" || name)`: part of every key
+/// derivation and handshake, so frames of one fleet are refused by another under the same
+/// secret.
+#[derive(Clone, Copy, PartialEq, Eq, Hash)]
+pub struct FleetTag(pub [u8; 32]);
+
+impl FleetTag {
+    /// The tag of fleet `name`.
+    pub fn from_name(name: &str) -> Self {
+        let mut h = Sha256::new();
+        h.update(FLEET_TAG_PREFIX);
+        h.update(name.as_bytes());
+        Self(h.finalize().into())
+    }
+}
+
+impl Default for FleetTag {
+    /// The tag of the empty fleet name.
+    fn default() -> Self {
+        Self::from_name("")
+    }
+}
+
+impl fmt::Debug for FleetTag {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "FleetTag({:02x}{:02x}{:02x}{:02x}…)",
+            self.0[0], self.0[1], self.0[2], self.0[3]
+        )
+    }
+}
 
 /// Length of the pre-shared secret and of every derived key, in bytes.
 pub const KEY_LEN: usize = 32;
 /// HKDF salt (domain separation from any other use of the secret).
-pub const HKDF_SALT: &[u8] = b"robosync-link/v1";
+pub const HKDF_SALT: &[u8] = b"robosync-link/v2";
 /// Fixed prefix of the HKDF info string; sender, receiver and epoch follow it.
-pub const HKDF_INFO_PREFIX: &[u8] = b"robosync-link/v1 chacha20poly1305";
+pub const HKDF_INFO_PREFIX: &[u8] = b"robosync-link/v2 chacha20poly1305";
+/// Domain prefix of the fleet tag.
+pub const FLEET_TAG_PREFIX: &[u8] = b"robosync-fleet/v1";
 /// First word of a key file line.
 pub const KEY_FILE_TAG: &str = "robosync-psk-v1";
 /// Key files longer than this are refused without being read further.
@@ -61,22 +102,127 @@ impl PresharedKey {
         &self.0
     }
 
-    /// The key of the direction `sender → receiver` in `epoch` (see the [module docs](self)).
-    pub fn derive_link_key(&self, sender: NodeId, receiver: NodeId, epoch: KeyEpoch) -> LinkKey {
-        let hk = Hkdf::<Sha256>::new(Some(HKDF_SALT), &self.0);
-        let mut info = [0u8; HKDF_INFO_PREFIX.len() + 12];
-        let (prefix, ids) = info.split_at_mut(HKDF_INFO_PREFIX.len());
+    /// The key of the direction `sender → receiver` of `fleet`, in the sender's start
+    /// `stream` and `epoch` (see the [module docs](self)). The HKDF state is wiped before
+    /// returning.
+    pub fn derive_link_key(
+        &self,
+        fleet: &FleetTag,
+        sender: NodeId,
+        receiver: NodeId,
+        stream: StreamId,
+        epoch: KeyEpoch,
+    ) -> LinkKey {
+        let mut info = [0u8; HKDF_INFO_PREFIX.len() + 32 + 20];
+        let (prefix, rest) = info.split_at_mut(HKDF_INFO_PREFIX.len());
         prefix.copy_from_slice(HKDF_INFO_PREFIX);
-        ids[0..4].copy_from_slice(&sender.0.to_le_bytes());
-        ids[4..8].copy_from_slice(&receiver.0.to_le_bytes());
-        ids[8..12].copy_from_slice(&epoch.0.to_le_bytes());
-        let mut okm = [0u8; KEY_LEN];
-        // 32 bytes is far below HKDF-SHA256's 255 × 32 output limit: expand cannot fail.
-        if hk.expand(&info, &mut okm).is_err() {
-            unreachable!("HKDF-SHA256 expand of 32 bytes")
-        }
-        LinkKey(okm)
+        rest[0..32].copy_from_slice(&fleet.0);
+        rest[32..36].copy_from_slice(&sender.0.to_le_bytes());
+        rest[36..40].copy_from_slice(&receiver.0.to_le_bytes());
+        rest[40..48].copy_from_slice(&stream.0.to_le_bytes());
+        rest[48..52].copy_from_slice(&epoch.0.to_le_bytes());
+        LinkKey(hkdf_sha256(HKDF_SALT, &self.0, &info))
     }
+}
+
+/// HKDF-SHA256 (RFC 5869) with 32 bytes of output, every key-dependent state wiped.
+///
+/// The `hkdf`/`hmac`/`sha2` hashers do not wipe their internal state on drop, and with a
+/// secret HMAC key that state (the hash of `K ⊕ ipad`) is key material. So HMAC is written
+/// here over `sha2::compress256` with buffers this function owns and zeroises: Extract
+/// `PRK = HMAC(salt, IKM)`, Expand `T(1) = HMAC(PRK, info || 0x01)`. Checked against the
+/// `hkdf` crate and RFC 5869 test case 1 in the tests.
+pub(crate) fn hkdf_sha256(salt: &[u8], ikm: &[u8], info: &[u8]) -> [u8; KEY_LEN] {
+    let mut prk = hmac_sha256(salt, &[ikm]);
+    let okm = hmac_sha256(&prk, &[info, &[1]]);
+    prk.zeroize();
+    okm
+}
+
+const SHA256_IV: [u32; 8] = [
+    0x6a09_e667,
+    0xbb67_ae85,
+    0x3c6e_f372,
+    0xa54f_f53a,
+    0x510e_527f,
+    0x9b05_688c,
+    0x1f83_d9ab,
+    0x5be0_cd19,
+];
+
+/// SHA-256 of the concatenation of `prefix_block` (exactly 64 bytes) and `parts`, with every
+/// internal buffer wiped before returning.
+fn sha256_keyed(prefix_block: &[u8; 64], parts: &[&[u8]]) -> [u8; 32] {
+    use sha2::digest::generic_array::GenericArray;
+    let mut state = SHA256_IV;
+    let mut block = GenericArray::clone_from_slice(prefix_block);
+    sha2::compress256(&mut state, core::slice::from_ref(&block));
+    let mut fill = 0usize;
+    let mut total: u64 = 64;
+    for part in parts {
+        for &byte in *part {
+            block[fill] = byte;
+            fill += 1;
+            total += 1;
+            if fill == 64 {
+                sha2::compress256(&mut state, core::slice::from_ref(&block));
+                fill = 0;
+            }
+        }
+    }
+    // Padding: 0x80, zeros, the length in bits (u64 BE).
+    block[fill] = 0x80;
+    fill += 1;
+    if fill > 56 {
+        block[fill..].fill(0);
+        sha2::compress256(&mut state, core::slice::from_ref(&block));
+        fill = 0;
+    }
+    block[fill..56].fill(0);
+    block[56..].copy_from_slice(&(total * 8).to_be_bytes());
+    sha2::compress256(&mut state, core::slice::from_ref(&block));
+    let mut out = [0u8; 32];
+    for (chunk, word) in out.chunks_exact_mut(4).zip(state) {
+        chunk.copy_from_slice(&word.to_be_bytes());
+    }
+    state.zeroize();
+    block.as_mut_slice().zeroize();
+    out
+}
+
+/// HMAC-SHA256 (RFC 2104) of the concatenation of `parts` under `key` (at most 64 bytes,
+/// which covers every use here), all key-dependent buffers wiped.
+fn hmac_sha256(key: &[u8], parts: &[&[u8]]) -> [u8; 32] {
+    let mut k = [0u8; 64];
+    if key.len() <= 64 {
+        k[..key.len()].copy_from_slice(key);
+    } else {
+        let mut hashed = sha256_keyed(&[0u8; 64], &[]);
+        // Keys longer than a block are hashed first (not used by robosync, kept exact).
+        hashed = {
+            use sha2::Digest;
+            let mut h = Sha256::new();
+            h.update(key);
+            let d: [u8; 32] = h.finalize().into();
+            hashed.zeroize();
+            d
+        };
+        k[..32].copy_from_slice(&hashed);
+        hashed.zeroize();
+    }
+    let mut ipad = [0u8; 64];
+    let mut opad = [0u8; 64];
+    for i in 0..64 {
+        ipad[i] = k[i] ^ 0x36;
+        opad[i] = k[i] ^ 0x5c;
+    }
+    let mut inner = sha256_keyed(&ipad, parts);
+    let out = sha256_keyed(&opad, &[&inner]);
+    k.zeroize();
+    ipad.zeroize();
+    opad.zeroize();
+    inner.zeroize();
+    out
 }
 
 impl fmt::Debug for PresharedKey {
@@ -321,27 +467,74 @@ pub fn load_key_file(path: &Path) -> Result<PresharedKey, KeyFileError> {
 mod tests {
     use super::*;
 
-    /// Independent computation of the key schedule (Python `hmac`/`hashlib`, RFC 5869 by hand):
-    /// psk = 00 01 .. 1f, sender 1, receiver 2, epoch 3.
+    fn hex(b: &[u8]) -> String {
+        b.iter().map(|b| format!("{b:02x}")).collect()
+    }
+
+    /// RFC 5869 appendix A.1 (SHA-256, test case 1): the first 32 bytes of its OKM.
+    #[test]
+    fn hkdf_rfc5869_case_1() {
+        let ikm = [0x0b; 22];
+        let salt: Vec<u8> = (0x00..=0x0c).collect();
+        let info: Vec<u8> = (0xf0..=0xf9).collect();
+        assert_eq!(
+            hex(&hkdf_sha256(&salt, &ikm, &info)),
+            "3cb25f25faacd57a90434f64d0362f2a2d2d0a90cf1a5a4c5db02d56ecc4c5bf"
+        );
+    }
+
+    /// The wiping HKDF equals the `hkdf` crate's on inputs of every length around the
+    /// SHA-256 block boundaries.
+    #[test]
+    fn hkdf_matches_the_hkdf_crate() {
+        for n in [0usize, 1, 31, 55, 56, 63, 64, 65, 119, 120, 200] {
+            let ikm: Vec<u8> = (0..n).map(|i| (i * 7 + 3) as u8).collect();
+            let info: Vec<u8> = (0..(n + 13)).map(|i| (i * 5) as u8).collect();
+            let mut want = [0u8; 32];
+            hkdf::Hkdf::<Sha256>::new(Some(HKDF_SALT), &ikm)
+                .expand(&info, &mut want)
+                .unwrap();
+            assert_eq!(hkdf_sha256(HKDF_SALT, &ikm, &info), want, "n = {n}");
+        }
+    }
+
+    /// Independent computation of the key schedule (Python `hmac`/`hashlib`, RFC 5869 by hand,
+    /// see docs/frame-format.md): psk = 00 01 .. 1f, fleet "paper", sender 1, receiver 2,
+    /// stream 0x0102030405060708, epoch 3.
     #[test]
     fn hkdf_golden_vector() {
         let psk = PresharedKey::from_bytes(core::array::from_fn(|i| i as u8));
-        let k = psk.derive_link_key(NodeId(1), NodeId(2), KeyEpoch(3));
-        let hex: String = k.as_bytes().iter().map(|b| format!("{b:02x}")).collect();
-        assert_eq!(
-            hex,
-            "a0e1d72d88a68ab5f9faf8b12a2ae56307863fdbcfa28a61ac2a098dbabb13f2"
+        let k = psk.derive_link_key(
+            &FleetTag::from_name("paper"),
+            NodeId(1),
+            NodeId(2),
+            StreamId(0x0102_0304_0506_0708),
+            KeyEpoch(3),
         );
+        assert_eq!(hex(k.as_bytes()), GOLDEN_LINK_KEY);
     }
+
+    const GOLDEN_LINK_KEY: &str =
+        "7e0f9960dedac6a2022640b11dd7e29ce362d51d79a8029a26daf76459e4fad8";
 
     #[test]
     fn keys_differ_by_direction_link_and_epoch() {
         let psk = PresharedKey::from_bytes([7; KEY_LEN]);
-        let base = psk.derive_link_key(NodeId(1), NodeId(2), KeyEpoch(0));
+        let f = FleetTag::from_name("a");
+        let s0 = StreamId(0);
+        let base = psk.derive_link_key(&f, NodeId(1), NodeId(2), s0, KeyEpoch(0));
         for other in [
-            psk.derive_link_key(NodeId(2), NodeId(1), KeyEpoch(0)),
-            psk.derive_link_key(NodeId(1), NodeId(3), KeyEpoch(0)),
-            psk.derive_link_key(NodeId(1), NodeId(2), KeyEpoch(1)),
+            psk.derive_link_key(&f, NodeId(2), NodeId(1), s0, KeyEpoch(0)),
+            psk.derive_link_key(&f, NodeId(1), NodeId(3), s0, KeyEpoch(0)),
+            psk.derive_link_key(&f, NodeId(1), NodeId(2), s0, KeyEpoch(1)),
+            psk.derive_link_key(&f, NodeId(1), NodeId(2), StreamId(1), KeyEpoch(0)),
+            psk.derive_link_key(
+                &FleetTag::from_name("b"),
+                NodeId(1),
+                NodeId(2),
+                s0,
+                KeyEpoch(0),
+            ),
         ] {
             assert_ne!(base.as_bytes(), other.as_bytes());
         }
@@ -351,7 +544,13 @@ mod tests {
     fn debug_does_not_print_secrets() {
         let psk = PresharedKey::from_bytes([0xab; KEY_LEN]);
         assert_eq!(format!("{psk:?}"), "PresharedKey(<redacted>)");
-        let k = psk.derive_link_key(NodeId(0), NodeId(1), KeyEpoch(0));
+        let k = psk.derive_link_key(
+            &FleetTag::default(),
+            NodeId(0),
+            NodeId(1),
+            StreamId(0),
+            KeyEpoch(0),
+        );
         assert!(!format!("{k:?}").contains("ab"));
     }
 

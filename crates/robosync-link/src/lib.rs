@@ -42,15 +42,18 @@
 pub mod channel;
 pub mod crypto;
 pub mod frame;
+pub mod handshake;
+pub mod identity;
 pub mod keys;
 pub mod link;
 pub mod replay;
 
 pub use channel::{ChannelModel, ChannelParams, ChannelStats, Delivery};
-pub use frame::{FrameError, Header, KeyEpoch, LeaderState, Mode, NodeId};
-pub use keys::{generate_key_file, load_key_file, KeyFileError, LinkKey, PresharedKey};
+pub use frame::{FrameError, Header, KeyEpoch, LeaderState, Mode, NodeId, StreamId};
+pub use keys::{generate_key_file, load_key_file, FleetTag, KeyFileError, LinkKey, PresharedKey};
 pub use link::{
     Accepted, ChaosMask, ConfigError, LinkConfig, LinkSecret, Receiver, Refusal, RefusalReason,
-    SealError, Sender, DEFAULT_FRAMES_PER_EPOCH, DEFAULT_MAX_SEQUENCE_JUMP,
+    SealError, Sender, SessionKeys, DEFAULT_FRAMES_PER_EPOCH, DEFAULT_MAX_SEQUENCE_JUMP,
+    REJOIN_AFTER_REFUSALS, SESSIONS_KEPT, UNAUTHENTICATED_STREAMS,
 };
 pub use replay::{ReplayWindow, DEFAULT_REPLAY_WINDOW};

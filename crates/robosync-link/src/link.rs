@@ -1,62 +1,92 @@
 //! One direction of one link: a [`Sender`] that seals leader states into frames and a
-//! [`Receiver`] that opens them, in one of the four [`Mode`]s.
+//! [`Receiver`] that opens them, in one of the six [`Mode`]s.
+//!
+//! # Streams
+//!
+//! Every frame belongs to a *stream* ([`StreamId`], in the header): in the session modes the
+//! stream is one Noise session of the link (its id comes from the handshake, see
+//! [`crate::handshake`]); in the other modes it is one start of the sender, which draws a
+//! random 64-bit id from the operating system when it is created. A stream has its own key
+//! (session modes: the handshake's split; aead modes: HKDF over the pre-shared secret, the
+//! fleet, both ends, the stream id and the epoch), its own sequence numbers from 0, its own
+//! replay window and, in the chaos modes, its own keystream (index = sequence number). So no
+//! two starts and no two sessions ever share a (key, nonce) pair, whatever the clocks do: two
+//! leader starts within one second differ in their random stream ids, or (session modes) in
+//! both ends' fresh ephemeral keys.
 //!
 //! Receiving follows one order, whatever the mode:
 //!
 //! 1. check and parse the frame ([`Refusal::Malformed`]);
-//! 2. the mode, the sender id and the key epoch must be the ones this link expects
-//!    ([`Refusal::WrongMode`], [`Refusal::UnknownSender`], [`Refusal::WrongEpoch`]);
-//! 3. AEAD modes: verify the tag over header and ciphertext, decrypt ([`Refusal::Authentication`],
-//!    one opaque variant whatever was wrong);
-//! 4. the replay window ([`Refusal::Replay`], [`Refusal::TooOld`]) — checked, not yet recorded;
-//! 5. chaos modes: bound the forward seek ([`Refusal::TooFarAhead`]), unmask with keystream
-//!    index = sequence number;
-//! 6. the values must be finite ([`Refusal::Malformed`]);
-//! 7. only now the sequence number is recorded and a next-epoch frame moves the epoch on.
+//! 2. the mode and the sender id must be the ones this link expects ([`Refusal::WrongMode`],
+//!    [`Refusal::UnknownSender`]);
+//! 3. find the frame's stream: session modes, one of the installed sessions
+//!    ([`Refusal::UnknownSession`]); aead modes, the current start or — after the tag verifies
+//!    under that start's key and its time stamp is newer than every accepted frame's — a newer
+//!    start ([`Refusal::StaleStream`]); unauthenticated modes, any of the last
+//!    [`UNAUTHENTICATED_STREAMS`] streams seen;
+//! 4. authenticated modes: the epoch (one either side of the stream's, [`Refusal::WrongEpoch`]),
+//!    then the tag over header and ciphertext ([`Refusal::Authentication`], one opaque variant);
+//! 5. the replay window ([`Refusal::Replay`], [`Refusal::TooOld`]) — checked, not yet recorded;
+//! 6. chaos modes: the keystream seek, at most `max_sequence_jump` frames per frame
+//!    ([`Refusal::TooFarAhead`], [`Refusal::Syncing`]), then unmasking;
+//! 7. the values must be finite ([`Refusal::Malformed`]);
+//! 8. only now the sequence number is recorded (and an authenticated next-epoch frame moves the
+//!    stream's epoch on).
 //!
-//! In `plain` and `chaos` modes nothing is authenticated: anyone can forge frames, including
-//! far-ahead sequence numbers that slide the replay window. Those modes exist to reproduce the
-//! paper and to measure attacks, not for deployment.
+//! # What a forged frame can do
 //!
-//! # Key epochs and the usage limit
+//! In `plain` and `chaos` nothing is authenticated: anyone can forge frames (those modes exist
+//! to reproduce the paper and to measure attacks). But no forged frame can lock a receiver
+//! out: epochs are not followed there (they name no key), a new stream id only adds one of
+//! [`UNAUTHENTICATED_STREAMS`] streams, and a stream that refuses
+//! [`REJOIN_AFTER_REFUSALS`] frames in a row starts over, so a receiver hears its real sender
+//! again within that many frames after a forgery stops. In the authenticated modes only a key
+//! holder can move a receiver's state.
 //!
-//! Sequence numbers run on across epochs (they never restart on a link), so the replay window
-//! and the chaotic keystream index are unaffected by rotation. The receiver accepts frames of
-//! the previous, the current and the next epoch; an authenticated next-epoch frame makes it the
-//! current one. A sender seals at most `frames_per_epoch` frames per epoch (default
+//! # Chaos keystream seeks are bounded
+//!
+//! Unmasking frame `k` needs the map iterated `k` times from the key's initial state. A
+//! receiver iterates at most `max_sequence_jump` frames' worth of keystream per frame
+//! ([`DEFAULT_MAX_SEQUENCE_JUMP`] = 2¹⁶ ≈ a few ms): a receiver joining a stream late
+//! (sequence 10⁶ after 5.5 h at 50 Hz) catches up over ⌈k / 2¹⁶⌉ frames, refusing them as
+//! [`Refusal::Syncing`] meanwhile, and then decodes every frame; an authenticated stream
+//! follows any jump this way. In `chaos` a synchronised stream refuses a jump beyond the
+//! budget ([`Refusal::TooFarAhead`]); the catch-up there works on a copy of the keystream that
+//! a forged far-ahead frame can delay but never push past the real sender.
+//!
+//! # Epochs and the usage limit (pre-shared-key modes)
+//!
+//! A sender seals at most `frames_per_epoch` frames per epoch (default
 //! [`DEFAULT_FRAMES_PER_EPOCH`] = 2³⁰) and then refuses with [`SealError::UsageLimit`] until
-//! [`Sender::rotate_epoch`] is called. Why 2³⁰: with counter nonces ChaCha20-Poly1305 never
-//! reuses a nonce below 2⁶⁴ frames, and its confidentiality bound is not reached by any
-//! realistic count, so the limit is a rotation policy, not a nonce-space limit: it bounds how
-//! much traffic one derived key protects (and thereby what a key compromise exposes) to about
-//! 124 days at 100 Hz, well below the conservative 2³² messages per key often used for AEADs,
-//! while leaving every realistic run in a single epoch.
-//!
-//! # Restarts
-//!
-//! A sender that restarts cannot know which sequence numbers it used before. With
-//! [`LinkConfig::accept_restarts`], a sender starts in a fresh epoch (the nodes take it from
-//! their start time) and the receiver treats a frame of any *newer* epoch as the sender's
-//! restart (a rotation then counts as one too, at no cost: its sequence numbers run on): in AEAD modes only after the frame authenticates under that epoch's
-//! key; it then starts a fresh replay window (and keystream cache) in that epoch and refuses
-//! every older epoch from then on. So a restarted sender's `(epoch, sequence)` nonces never
-//! repeat those of an earlier start, and its receivers follow it without being restarted.
+//! [`Sender::rotate_epoch`] is called; the receiver follows an authenticated next-epoch frame.
+//! Why 2³⁰: with counter nonces ChaCha20-Poly1305 never reuses a nonce below 2⁶⁴ frames and its
+//! confidentiality bound is not reached by any realistic count, so the limit is a rotation
+//! policy: it bounds how much traffic one derived key protects to about 124 days at 100 Hz,
+//! below the conservative 2³² messages per key often used for AEADs. Sessions have their own
+//! limits (see [`crate::handshake`]).
 
 use robosync_chaos::{ChaosKey, KeyError, KeystreamError, MaskVariant, Masker};
 
-use crate::crypto::{nonce, Cipher};
+use crate::crypto::{nonce, session_nonce, Cipher};
 use crate::frame::{
     decode, read_values, state_from_values, write_values, FrameError, Header, KeyEpoch,
-    LeaderState, Mode, NodeId, HEADER_LEN, MAX_VALUES, PAYLOAD_LEN_PVA,
+    LeaderState, Mode, NodeId, StreamId, HEADER_LEN, MAX_VALUES, PAYLOAD_LEN_PVA,
 };
-use crate::keys::PresharedKey;
+use crate::keys::{FleetTag, LinkKey, PresharedKey};
 use crate::replay::{ReplayRefusal, ReplayWindow, WindowSizeError, DEFAULT_REPLAY_WINDOW};
 
 /// Default usage limit: frames sealed under one key epoch (2³⁰, see the module docs).
 pub const DEFAULT_FRAMES_PER_EPOCH: u64 = 1 << 30;
-/// Default bound on how far ahead of the newest accepted frame a chaos-mode frame may be (the
-/// receiver iterates the map forward that many frames; 2²⁰ ≈ 2.9 h at 100 Hz).
-pub const DEFAULT_MAX_SEQUENCE_JUMP: u64 = 1 << 20;
+/// Default keystream seek budget of the chaos modes: frames a receiver iterates the map
+/// forward per received frame (2¹⁶ frames ≈ 1.3 ms of map iterations per sample here).
+pub const DEFAULT_MAX_SEQUENCE_JUMP: u64 = 1 << 16;
+/// Streams an unauthenticated receiver keeps apart (a forged stream id evicts the least
+/// recently used one, never the one the real sender is using right now).
+pub const UNAUTHENTICATED_STREAMS: usize = 4;
+/// An unauthenticated stream that refuses this many frames in a row starts over.
+pub const REJOIN_AFTER_REFUSALS: u32 = 64;
+/// Sessions a receiver keeps: the current one and the one before it (during a rekey).
+pub const SESSIONS_KEPT: usize = 2;
 
 /// The chaotic mask of the chaos modes.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -66,6 +96,12 @@ pub struct ChaosMask {
     /// Which keystream sample masks which value; the keystream has [`MAX_VALUES`] samples per
     /// frame in [`MaskVariant::PerValue`].
     pub variant: MaskVariant,
+}
+
+impl ChaosMask {
+    fn masker(&self, cache_frames: usize) -> Masker {
+        Masker::new(&self.key, self.variant, MAX_VALUES, cache_frames)
+    }
 }
 
 /// The secrets of a link, one variant per [`Mode`]: a mode cannot be built without its keys.
@@ -84,6 +120,11 @@ pub enum LinkSecret {
         /// The pre-shared secret.
         psk: PresharedKey,
     },
+    /// ChaCha20-Poly1305 under per-link session keys, installed after each handshake
+    /// ([`Sender::install_session`], [`Receiver::install_session`]).
+    Session,
+    /// The mask inside a per-link session.
+    ChaosSession(ChaosMask),
 }
 
 impl LinkSecret {
@@ -94,50 +135,88 @@ impl LinkSecret {
             LinkSecret::Chaos(_) => Mode::Chaos,
             LinkSecret::Aead(_) => Mode::Aead,
             LinkSecret::ChaosAead { .. } => Mode::ChaosAead,
+            LinkSecret::Session => Mode::Session,
+            LinkSecret::ChaosSession(_) => Mode::ChaosSession,
         }
     }
 
     fn parts(&self) -> (Option<&ChaosMask>, Option<&PresharedKey>) {
         match self {
-            LinkSecret::Plain => (None, None),
-            LinkSecret::Chaos(m) => (Some(m), None),
+            LinkSecret::Plain | LinkSecret::Session => (None, None),
+            LinkSecret::Chaos(m) | LinkSecret::ChaosSession(m) => (Some(m), None),
             LinkSecret::Aead(k) => (None, Some(k)),
             LinkSecret::ChaosAead { mask, psk } => (Some(mask), Some(psk)),
         }
     }
 }
 
+/// The keys of one session of one link direction, as a handshake produced them: the session
+/// id (in every frame's header) and the ChaCha20-Poly1305 key of the direction
+/// sender → receiver. Wiped on drop.
+#[derive(Clone)]
+pub struct SessionKeys {
+    /// The session id.
+    pub id: StreamId,
+    key: LinkKey,
+}
+
+impl SessionKeys {
+    /// Keys from raw parts (the handshake, test vectors, the simulator).
+    pub fn new(id: StreamId, key: LinkKey) -> Self {
+        Self { id, key }
+    }
+
+    /// The frame key of the session.
+    pub fn key(&self) -> &LinkKey {
+        &self.key
+    }
+}
+
+impl core::fmt::Debug for SessionKeys {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("SessionKeys")
+            .field("id", &self.id)
+            .finish_non_exhaustive()
+    }
+}
+
 /// Settings shared by both ends of one link direction.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct LinkConfig {
+    /// The fleet (part of every pre-shared-key derivation).
+    pub fleet: FleetTag,
     /// The sending node (the leader).
     pub sender: NodeId,
     /// The receiving node (a follower).
     pub receiver: NodeId,
     /// Replay window size in frames (multiple of 64; default 1024).
     pub replay_window: usize,
-    /// Usage limit: frames sealed per key epoch (default 2³⁰).
+    /// Usage limit: frames sealed per key epoch (default 2³⁰; pre-shared-key modes).
     pub frames_per_epoch: u64,
-    /// Epoch both ends start in.
+    /// Epoch a sender starts in (pre-shared-key modes; default 0).
     pub initial_epoch: KeyEpoch,
-    /// Chaos modes: largest forward jump of the sequence number a receiver follows.
+    /// Chaos modes: keystream seek budget, frames per received frame (default 2¹⁶).
     pub max_sequence_jump: u64,
-    /// Receiver: follow a sender that restarted in a newer epoch (see [Restarts](self#restarts)).
-    pub accept_restarts: bool,
 }
 
 impl LinkConfig {
-    /// Defaults for the link `sender → receiver`.
+    /// Defaults for the link `sender → receiver` of the unnamed fleet.
     pub fn new(sender: NodeId, receiver: NodeId) -> Self {
         Self {
+            fleet: FleetTag::default(),
             sender,
             receiver,
             replay_window: DEFAULT_REPLAY_WINDOW,
             frames_per_epoch: DEFAULT_FRAMES_PER_EPOCH,
             initial_epoch: KeyEpoch(0),
             max_sequence_jump: DEFAULT_MAX_SEQUENCE_JUMP,
-            accept_restarts: false,
         }
+    }
+
+    /// The same link in fleet `name`.
+    pub fn in_fleet(mut self, name: &str) -> Self {
+        self.fleet = FleetTag::from_name(name);
+        self
     }
 }
 
@@ -151,12 +230,15 @@ pub enum ConfigError {
     /// A usage limit of zero frames.
     #[error("frames_per_epoch is 0; use at least 1 (default {DEFAULT_FRAMES_PER_EPOCH})")]
     ZeroUsageLimit,
-    /// A max sequence jump of zero frames.
+    /// A seek budget of zero frames.
     #[error("max_sequence_jump is 0; use at least 1 (default {DEFAULT_MAX_SEQUENCE_JUMP})")]
     ZeroSequenceJump,
     /// The chaotic key is not usable.
     #[error("chaos key: {0}")]
     ChaosKey(#[from] KeyError),
+    /// The operating system's random source failed (a stream id could not be drawn).
+    #[error("could not draw a random stream id from the operating system: {0}")]
+    Random(String),
 }
 
 fn validate(config: &LinkConfig, secret: &LinkSecret) -> Result<ReplayWindow, ConfigError> {
@@ -193,35 +275,42 @@ pub enum SealError {
         /// The limit.
         limit: u64,
     },
-    /// Sequence number `u64::MAX` was used: the link can send no more frames.
-    #[error("sequence numbers of this link are exhausted (u64::MAX reached); set up a new link")]
+    /// Sequence number `u64::MAX` was used: the stream can send no more frames.
+    #[error("sequence numbers of this stream are exhausted (u64::MAX reached); start a new one")]
     SequenceExhausted,
     /// Epoch `u32::MAX` was reached and cannot rotate further.
-    #[error(
-        "key epochs of this link are exhausted (u32::MAX reached); replace the pre-shared secret"
-    )]
+    #[error("key epochs of this stream are exhausted (u32::MAX reached); restart the sender")]
     EpochExhausted,
+    /// Session modes: no session is installed (the handshake has not completed), or the
+    /// session reached its limit.
+    #[error(
+        "no session with the receiver yet (or the last one expired); the handshake installs one"
+    )]
+    NoSession,
     /// The chaotic keystream failed.
     #[error("chaotic mask: {0}")]
     Keystream(#[from] KeystreamError),
 }
 
-/// The ChaCha20-Poly1305 key of one link direction in the current epoch.
-struct EpochCipher {
-    psk: PresharedKey,
+/// The sending side of one stream.
+struct SendStream {
+    id: StreamId,
     epoch: KeyEpoch,
-    cipher: Cipher,
+    cipher: Option<Cipher>,
+    masker: Option<Masker>,
+    next_sequence: Option<u64>,
+    frames_in_epoch: u64,
+    /// Session modes: most frames this session may seal.
+    frame_limit: u64,
 }
 
 /// The sending end of a link direction.
 pub struct Sender {
     config: LinkConfig,
     mode: Mode,
-    masker: Option<Masker>,
-    aead: Option<EpochCipher>,
-    epoch: KeyEpoch,
-    next_sequence: Option<u64>,
-    frames_in_epoch: u64,
+    mask: Option<ChaosMask>,
+    psk: Option<PresharedKey>,
+    stream: Option<SendStream>,
 }
 
 impl core::fmt::Debug for Sender {
@@ -229,39 +318,94 @@ impl core::fmt::Debug for Sender {
         f.debug_struct("Sender")
             .field("config", &self.config)
             .field("mode", &self.mode)
-            .field("epoch", &self.epoch)
-            .field("next_sequence", &self.next_sequence)
-            .field("frames_in_epoch", &self.frames_in_epoch)
+            .field("stream", &self.stream.as_ref().map(|s| s.id))
+            .field("next_sequence", &self.next_sequence())
             .finish_non_exhaustive()
     }
 }
 
 impl Sender {
-    /// A sender for `config.sender → config.receiver`, starting at sequence number 0.
+    /// A sender for `config.sender → config.receiver`. In the pre-shared-key and
+    /// unauthenticated modes it starts a stream with a random id from the operating system;
+    /// in the session modes it seals nothing until [`install_session`](Self::install_session).
     pub fn new(config: LinkConfig, secret: &LinkSecret) -> Result<Self, ConfigError> {
+        let id = if secret.mode().is_session() {
+            StreamId(0)
+        } else {
+            StreamId::random().map_err(|e| ConfigError::Random(e.to_string()))?
+        };
+        Self::with_stream(config, secret, id)
+    }
+
+    /// As [`new`](Self::new) with a given stream id (deterministic simulations and tests;
+    /// the id must never be reused with the same secret — use `new` on real robots).
+    pub fn with_stream(
+        config: LinkConfig,
+        secret: &LinkSecret,
+        id: StreamId,
+    ) -> Result<Self, ConfigError> {
         validate(&config, secret)?;
         let (mask, psk) = secret.parts();
-        let epoch = config.initial_epoch;
-        Ok(Self {
+        let mode = secret.mode();
+        let mut tx = Self {
             config,
-            mode: secret.mode(),
-            masker: mask.map(|m| {
-                Masker::new(
-                    &m.key,
-                    m.variant,
-                    MAX_VALUES,
-                    robosync_chaos::DEFAULT_CACHE_FRAMES,
-                )
-            }),
-            aead: psk.map(|psk| EpochCipher {
-                cipher: Cipher::new(&psk.derive_link_key(config.sender, config.receiver, epoch)),
-                psk: psk.clone(),
-                epoch,
-            }),
+            mode,
+            mask: mask.copied(),
+            psk: psk.cloned(),
+            stream: None,
+        };
+        if !mode.is_session() {
+            let cipher = tx
+                .psk
+                .as_ref()
+                .map(|p| Cipher::new(&tx.derive(p, id, config.initial_epoch)));
+            tx.stream = Some(SendStream {
+                id,
+                epoch: config.initial_epoch,
+                cipher,
+                masker: tx
+                    .mask
+                    .map(|m| m.masker(robosync_chaos::DEFAULT_CACHE_FRAMES)),
+                next_sequence: Some(0),
+                frames_in_epoch: 0,
+                frame_limit: u64::MAX,
+            });
+        }
+        Ok(tx)
+    }
+
+    fn derive(&self, psk: &PresharedKey, id: StreamId, epoch: KeyEpoch) -> LinkKey {
+        psk.derive_link_key(
+            &self.config.fleet,
+            self.config.sender,
+            self.config.receiver,
+            id,
             epoch,
+        )
+    }
+
+    /// Session modes: seal from now on under `keys`, from sequence number 0, at most
+    /// `frame_limit` frames (the handshake's reject-after count). Replaces any earlier
+    /// session (its receiver keeps the previous one for a grace period).
+    pub fn install_session(&mut self, keys: &SessionKeys, frame_limit: u64) {
+        self.stream = Some(SendStream {
+            id: keys.id,
+            epoch: KeyEpoch(0),
+            cipher: Some(Cipher::new(&keys.key)),
+            masker: self
+                .mask
+                .map(|m| m.masker(robosync_chaos::DEFAULT_CACHE_FRAMES)),
             next_sequence: Some(0),
             frames_in_epoch: 0,
-        })
+            frame_limit,
+        });
+    }
+
+    /// Session modes: stop sealing (the session expired or the receiver went away).
+    pub fn drop_session(&mut self) {
+        if self.mode.is_session() {
+            self.stream = None;
+        }
     }
 
     /// The mode of this link.
@@ -269,45 +413,73 @@ impl Sender {
         self.mode
     }
 
-    /// The current key epoch.
-    pub fn epoch(&self) -> KeyEpoch {
-        self.epoch
+    /// The configuration.
+    pub fn config(&self) -> &LinkConfig {
+        &self.config
     }
 
-    /// The sequence number the next frame gets (`None` once exhausted).
+    /// The current stream (start or session), if any.
+    pub fn stream(&self) -> Option<StreamId> {
+        self.stream.as_ref().map(|s| s.id)
+    }
+
+    /// The current key epoch.
+    pub fn epoch(&self) -> KeyEpoch {
+        self.stream.as_ref().map(|s| s.epoch).unwrap_or_default()
+    }
+
+    /// The sequence number the next frame gets (`None` once exhausted or without a stream).
     pub fn next_sequence(&self) -> Option<u64> {
-        self.next_sequence
+        self.stream.as_ref().and_then(|s| s.next_sequence)
+    }
+
+    /// Frames sealed in the current stream.
+    pub fn frames_sealed(&self) -> u64 {
+        self.stream
+            .as_ref()
+            .map(|s| s.next_sequence.unwrap_or(u64::MAX))
+            .unwrap_or(0)
     }
 
     /// Frames left in the current epoch before [`SealError::UsageLimit`].
     pub fn frames_left_in_epoch(&self) -> u64 {
-        self.config.frames_per_epoch - self.frames_in_epoch
+        self.config.frames_per_epoch - self.stream.as_ref().map(|s| s.frames_in_epoch).unwrap_or(0)
     }
 
-    /// Starts at sequence number `sequence` instead (a sender resuming a link must never
-    /// reuse a number: persist the next one and resume from it).
+    /// Continues the current stream at sequence number `sequence` (only forwards: a smaller
+    /// number is ignored, so no number is ever used twice in a stream).
     pub fn resume_at(&mut self, sequence: u64) {
-        self.next_sequence = Some(sequence);
+        if let Some(s) = &mut self.stream {
+            if s.next_sequence.is_some_and(|n| n < sequence) {
+                s.next_sequence = Some(sequence);
+            }
+        }
     }
 
     /// Moves to the next key epoch: a fresh derived key and a fresh usage budget.
     pub fn rotate_epoch(&mut self) -> Result<KeyEpoch, SealError> {
-        let next = KeyEpoch(
-            self.epoch
-                .0
-                .checked_add(1)
-                .ok_or(SealError::EpochExhausted)?,
-        );
-        if let Some(a) = &mut self.aead {
-            a.cipher = Cipher::new(&a.psk.derive_link_key(
+        let psk = self.psk.clone();
+        let Some(s) = &mut self.stream else {
+            return Err(SealError::NoSession);
+        };
+        let next = KeyEpoch(s.epoch.0.checked_add(1).ok_or(SealError::EpochExhausted)?);
+        if let Some(psk) = psk {
+            let id = s.id;
+            let key = psk.derive_link_key(
+                &self.config.fleet,
                 self.config.sender,
                 self.config.receiver,
+                id,
                 next,
-            ));
-            a.epoch = next;
+            );
+            if let Some(s) = &mut self.stream {
+                s.cipher = Some(Cipher::new(&key));
+            }
         }
-        self.epoch = next;
-        self.frames_in_epoch = 0;
+        if let Some(s) = &mut self.stream {
+            s.epoch = next;
+            s.frames_in_epoch = 0;
+        }
         Ok(next)
     }
 
@@ -328,22 +500,32 @@ impl Sender {
         if let Some((field, value)) = state.first_non_finite() {
             return Err(SealError::NonFinite { field, value });
         }
-        if self.frames_in_epoch >= self.config.frames_per_epoch {
+        let mode = self.mode;
+        let limit = self.config.frames_per_epoch;
+        let sender = self.config.sender;
+        let Some(s) = &mut self.stream else {
+            return Err(SealError::NoSession);
+        };
+        if !mode.is_session() && s.frames_in_epoch >= limit {
             return Err(SealError::UsageLimit {
-                epoch: self.epoch,
-                limit: self.config.frames_per_epoch,
+                epoch: s.epoch,
+                limit,
             });
         }
-        let sequence = self.next_sequence.ok_or(SealError::SequenceExhausted)?;
+        let sequence = s.next_sequence.ok_or(SealError::SequenceExhausted)?;
+        if mode.is_session() && sequence >= s.frame_limit {
+            return Err(SealError::NoSession);
+        }
         let (mut values, n) = state.to_values();
-        if let Some(m) = &mut self.masker {
+        if let Some(m) = &mut s.masker {
             m.mask(sequence, &mut values[..n])?;
         }
         let header = Header {
-            mode: self.mode,
+            mode,
             payload_len: if n == MAX_VALUES { 48 } else { 32 },
-            sender: self.config.sender,
-            epoch: self.epoch,
+            sender,
+            epoch: s.epoch,
+            stream: s.id,
             sequence,
             timestamp_ns,
         };
@@ -351,16 +533,17 @@ impl Sender {
         out.clear();
         out.extend_from_slice(&header_bytes);
         write_values(&values[..n], out);
-        if let Some(a) = &self.aead {
-            let tag = a.cipher.seal_in_place(
-                &nonce(self.epoch, sequence),
-                &header_bytes,
-                &mut out[HEADER_LEN..],
-            );
+        if let Some(c) = &s.cipher {
+            let n = if mode.is_session() {
+                session_nonce(sequence)
+            } else {
+                nonce(s.epoch, sequence)
+            };
+            let tag = c.seal_in_place(&n, &header_bytes, &mut out[HEADER_LEN..]);
             out.extend_from_slice(&tag);
         }
-        self.next_sequence = sequence.checked_add(1);
-        self.frames_in_epoch += 1;
+        s.next_sequence = sequence.checked_add(1);
+        s.frames_in_epoch += 1;
         Ok(header)
     }
 }
@@ -388,10 +571,12 @@ pub enum Refusal {
         /// The frame's sender.
         found: NodeId,
     },
-    /// A key epoch other than the previous, current or next one.
-    #[error("frame is sealed in {found}, the receiver is in {current} and accepts one epoch either side")]
+    /// A key epoch other than the previous, current or next one of its stream.
+    #[error(
+        "frame is sealed in {found}, the stream is in {current} and accepts one epoch either side"
+    )]
     WrongEpoch {
-        /// The receiver's current epoch.
+        /// The stream's current epoch.
         current: KeyEpoch,
         /// The frame's epoch.
         found: KeyEpoch,
@@ -399,6 +584,22 @@ pub enum Refusal {
     /// The tag did not verify. Deliberately says nothing more.
     #[error("authentication failed")]
     Authentication,
+    /// Session modes: the frame's session is not one the receiver holds (no handshake yet, a
+    /// session of an earlier start, or one that expired).
+    #[error("frame is of {stream}, which is not a session of this receiver")]
+    UnknownSession {
+        /// The frame's session id.
+        stream: StreamId,
+    },
+    /// Aead modes: an authentic frame of another start of the sender, not newer than what was
+    /// accepted (an old recording).
+    #[error(
+        "frame is of {stream}, an earlier start of the sender than the frames accepted so far"
+    )]
+    StaleStream {
+        /// The frame's stream id.
+        stream: StreamId,
+    },
     /// The sequence number was accepted before.
     #[error("frame {sequence} was already accepted (replay or duplicate)")]
     Replay {
@@ -415,8 +616,8 @@ pub enum Refusal {
         /// The oldest sequence number the window accepts.
         oldest_acceptable: u64,
     },
-    /// Chaos modes: further ahead than the receiver follows the keystream.
-    #[error("frame {sequence} is {jump} frames ahead of the newest accepted one, more than max_sequence_jump = {max_jump}")]
+    /// `chaos`: further ahead than the seek budget of one frame.
+    #[error("frame {sequence} is {jump} frames ahead of the keystream, more than max_sequence_jump = {max_jump}")]
     TooFarAhead {
         /// The frame's sequence number.
         sequence: u64,
@@ -424,6 +625,15 @@ pub enum Refusal {
         jump: u64,
         /// The limit.
         max_jump: u64,
+    },
+    /// Chaos modes: the receiver is still iterating its keystream towards the stream's
+    /// sequence numbers (a late join); later frames will decode.
+    #[error("keystream catching up: {remaining} frames to go before frame {sequence} decodes")]
+    Syncing {
+        /// The frame's sequence number.
+        sequence: u64,
+        /// Frames of keystream still to compute.
+        remaining: u64,
     },
     /// Chaos modes: the keystream could not produce the mask.
     #[error("chaotic mask: {0}")]
@@ -444,27 +654,36 @@ pub enum RefusalReason {
     WrongEpoch,
     /// [`Refusal::Authentication`].
     Authentication,
+    /// [`Refusal::UnknownSession`].
+    UnknownSession,
+    /// [`Refusal::StaleStream`].
+    StaleStream,
     /// [`Refusal::Replay`].
     Replay,
     /// [`Refusal::TooOld`].
     TooOld,
     /// [`Refusal::TooFarAhead`].
     TooFarAhead,
+    /// [`Refusal::Syncing`].
+    Syncing,
     /// [`Refusal::Keystream`].
     Keystream,
 }
 
 impl RefusalReason {
     /// Every reason, in declaration order.
-    pub const ALL: [RefusalReason; 9] = [
+    pub const ALL: [RefusalReason; 12] = [
         RefusalReason::Malformed,
         RefusalReason::WrongMode,
         RefusalReason::UnknownSender,
         RefusalReason::WrongEpoch,
         RefusalReason::Authentication,
+        RefusalReason::UnknownSession,
+        RefusalReason::StaleStream,
         RefusalReason::Replay,
         RefusalReason::TooOld,
         RefusalReason::TooFarAhead,
+        RefusalReason::Syncing,
         RefusalReason::Keystream,
     ];
 
@@ -476,9 +695,12 @@ impl RefusalReason {
             RefusalReason::UnknownSender => "unknown_sender",
             RefusalReason::WrongEpoch => "wrong_epoch",
             RefusalReason::Authentication => "authentication",
+            RefusalReason::UnknownSession => "unknown_session",
+            RefusalReason::StaleStream => "stale_stream",
             RefusalReason::Replay => "replay",
             RefusalReason::TooOld => "too_old",
             RefusalReason::TooFarAhead => "too_far_ahead",
+            RefusalReason::Syncing => "syncing",
             RefusalReason::Keystream => "keystream",
         }
     }
@@ -493,9 +715,12 @@ impl Refusal {
             Refusal::UnknownSender { .. } => RefusalReason::UnknownSender,
             Refusal::WrongEpoch { .. } => RefusalReason::WrongEpoch,
             Refusal::Authentication => RefusalReason::Authentication,
+            Refusal::UnknownSession { .. } => RefusalReason::UnknownSession,
+            Refusal::StaleStream { .. } => RefusalReason::StaleStream,
             Refusal::Replay { .. } => RefusalReason::Replay,
             Refusal::TooOld { .. } => RefusalReason::TooOld,
             Refusal::TooFarAhead { .. } => RefusalReason::TooFarAhead,
+            Refusal::Syncing { .. } => RefusalReason::Syncing,
             Refusal::Keystream(_) => RefusalReason::Keystream,
         }
     }
@@ -519,59 +744,33 @@ impl From<ReplayRefusal> for Refusal {
 /// An accepted frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Accepted {
-    /// Its header (sequence number, time stamp, epoch, …).
+    /// Its header (stream, sequence number, time stamp, epoch, …).
     pub header: Header,
     /// The leader state it carried.
     pub state: LeaderState,
 }
 
-/// Ciphers of the previous, current and next epoch (`None` where the epoch does not exist).
-struct ReceiverKeys {
-    psk: PresharedKey,
-    ciphers: [(KeyEpoch, Option<Cipher>); 3],
+/// Where a receiving stream's keystream stands.
+#[derive(Clone, Debug)]
+enum Keystream {
+    /// Frames are unmasked directly (within the seek budget).
+    Synced(Masker),
+    /// Catching up: a copy iterated towards the stream's frames, adopted once it reaches one.
+    Joining(Masker),
 }
 
-impl ReceiverKeys {
-    fn new(psk: PresharedKey, config: &LinkConfig, current: KeyEpoch) -> Self {
-        let mut k = Self {
-            psk,
-            ciphers: [
-                (KeyEpoch(0), None),
-                (KeyEpoch(0), None),
-                (KeyEpoch(0), None),
-            ],
-        };
-        k.set_current(config, current);
-        k
-    }
-
-    fn set_current(&mut self, config: &LinkConfig, current: KeyEpoch) {
-        let around = [
-            current.0.checked_sub(1),
-            Some(current.0),
-            current.0.checked_add(1),
-        ];
-        for (slot, e) in self.ciphers.iter_mut().zip(around) {
-            *slot = match e {
-                Some(e) => (
-                    KeyEpoch(e),
-                    Some(Cipher::new(&self.psk.derive_link_key(
-                        config.sender,
-                        config.receiver,
-                        KeyEpoch(e),
-                    ))),
-                ),
-                None => (KeyEpoch(0), None),
-            };
-        }
-    }
-
-    fn cipher(&self, epoch: KeyEpoch) -> Option<&Cipher> {
-        self.ciphers
-            .iter()
-            .find(|(e, c)| *e == epoch && c.is_some())
-            .and_then(|(_, c)| c.as_ref())
-    }
+/// The receiving side of one stream.
+struct RecvStream {
+    id: StreamId,
+    epoch: KeyEpoch,
+    /// Authenticated modes: ciphers of the epochs accepted (aead: previous, current, next;
+    /// session: the one key).
+    ciphers: Vec<(KeyEpoch, Cipher)>,
+    window: ReplayWindow,
+    keystream: Option<Keystream>,
+    refusals_in_a_row: u32,
+    last_used: u64,
+    newest_timestamp_ns: u64,
 }
 
 /// The receiving end of a link direction.
@@ -579,12 +778,11 @@ pub struct Receiver {
     config: LinkConfig,
     mode: Mode,
     mask: Option<ChaosMask>,
-    /// Epochs below this one are refused (set when the sender restarted).
-    min_epoch: KeyEpoch,
-    masker: Option<Masker>,
-    keys: Option<ReceiverKeys>,
-    epoch: KeyEpoch,
-    window: ReplayWindow,
+    psk: Option<PresharedKey>,
+    /// Unauthenticated: up to [`UNAUTHENTICATED_STREAMS`]; aead: the current start; session:
+    /// newest first, up to [`SESSIONS_KEPT`].
+    streams: Vec<RecvStream>,
+    uses: u64,
 }
 
 impl core::fmt::Debug for Receiver {
@@ -592,8 +790,10 @@ impl core::fmt::Debug for Receiver {
         f.debug_struct("Receiver")
             .field("config", &self.config)
             .field("mode", &self.mode)
-            .field("epoch", &self.epoch)
-            .field("window_top", &self.window.top())
+            .field(
+                "streams",
+                &self.streams.iter().map(|s| s.id).collect::<Vec<_>>(),
+            )
             .finish_non_exhaustive()
     }
 }
@@ -602,17 +802,15 @@ impl Receiver {
     /// A receiver for `config.sender → config.receiver`. In chaos modes the keystream cache
     /// covers the whole replay window, so every frame the window accepts can be unmasked.
     pub fn new(config: LinkConfig, secret: &LinkSecret) -> Result<Self, ConfigError> {
-        let window = validate(&config, secret)?;
+        validate(&config, secret)?;
         let (mask, psk) = secret.parts();
         Ok(Self {
             config,
             mode: secret.mode(),
             mask: mask.copied(),
-            min_epoch: KeyEpoch(0),
-            masker: mask.map(|m| Masker::new(&m.key, m.variant, MAX_VALUES, config.replay_window)),
-            keys: psk.map(|psk| ReceiverKeys::new(psk.clone(), &config, config.initial_epoch)),
-            epoch: config.initial_epoch,
-            window,
+            psk: psk.cloned(),
+            streams: Vec::new(),
+            uses: 0,
         })
     }
 
@@ -621,14 +819,121 @@ impl Receiver {
         self.mode
     }
 
-    /// The receiver's current key epoch.
-    pub fn epoch(&self) -> KeyEpoch {
-        self.epoch
+    /// The configuration.
+    pub fn config(&self) -> &LinkConfig {
+        &self.config
     }
 
-    /// The replay window.
-    pub fn window(&self) -> &ReplayWindow {
-        &self.window
+    /// The key epoch of the most recently used stream.
+    pub fn epoch(&self) -> KeyEpoch {
+        self.newest().map(|s| s.epoch).unwrap_or_default()
+    }
+
+    /// The streams held, most recently used first.
+    pub fn streams(&self) -> Vec<StreamId> {
+        let mut v: Vec<&RecvStream> = self.streams.iter().collect();
+        v.sort_by_key(|s| core::cmp::Reverse(s.last_used));
+        v.into_iter().map(|s| s.id).collect()
+    }
+
+    /// The replay window of the most recently used stream.
+    pub fn window(&self) -> Option<&ReplayWindow> {
+        self.newest().map(|s| &s.window)
+    }
+
+    fn newest(&self) -> Option<&RecvStream> {
+        self.streams.iter().max_by_key(|s| s.last_used)
+    }
+
+    fn fresh_stream(
+        &self,
+        id: StreamId,
+        epoch: KeyEpoch,
+        ciphers: Vec<(KeyEpoch, Cipher)>,
+    ) -> RecvStream {
+        RecvStream {
+            id,
+            epoch,
+            ciphers,
+            // validate() checked the size in new().
+            window: ReplayWindow::new(self.config.replay_window).unwrap_or_default(),
+            keystream: self
+                .mask
+                .map(|m| Keystream::Joining(m.masker(self.config.replay_window))),
+            refusals_in_a_row: 0,
+            last_used: 0,
+            newest_timestamp_ns: 0,
+        }
+    }
+
+    /// Session modes: accept frames of `keys` from now on. The session installed before stays
+    /// acceptable (a rekey in flight) until the next one or [`drop_previous_session`]; older
+    /// ones are forgotten, so their frames are refused.
+    ///
+    /// [`drop_previous_session`]: Self::drop_previous_session
+    pub fn install_session(&mut self, keys: &SessionKeys) {
+        if !self.mode.is_session() || self.streams.iter().any(|s| s.id == keys.id) {
+            return;
+        }
+        self.uses += 1;
+        let mut s = self.fresh_stream(
+            keys.id,
+            KeyEpoch(0),
+            vec![(KeyEpoch(0), Cipher::new(&keys.key))],
+        );
+        s.last_used = self.uses;
+        // Newest first; keep SESSIONS_KEPT.
+        self.streams.insert(0, s);
+        self.streams.truncate(SESSIONS_KEPT);
+    }
+
+    /// Session modes: forget every session but the newest (its grace period is over).
+    pub fn drop_previous_session(&mut self) {
+        if self.mode.is_session() {
+            self.streams.truncate(1);
+        }
+    }
+
+    /// Session modes: forget every session (the sender restarted or went silent).
+    pub fn drop_sessions(&mut self) {
+        if self.mode.is_session() {
+            self.streams.clear();
+        }
+    }
+
+    /// The newest installed session, if any.
+    pub fn current_session(&self) -> Option<StreamId> {
+        if self.mode.is_session() {
+            self.streams.first().map(|s| s.id)
+        } else {
+            None
+        }
+    }
+
+    fn aead_ciphers(
+        &self,
+        psk: &PresharedKey,
+        id: StreamId,
+        epoch: KeyEpoch,
+    ) -> Vec<(KeyEpoch, Cipher)> {
+        [
+            epoch.0.checked_sub(1),
+            Some(epoch.0),
+            epoch.0.checked_add(1),
+        ]
+        .into_iter()
+        .flatten()
+        .map(|e| {
+            let key = psk.derive_link_key(
+                &self.config.fleet,
+                self.config.sender,
+                self.config.receiver,
+                id,
+                KeyEpoch(e),
+            );
+            (KeyEpoch(e), Cipher::new(&key))
+        })
+        .collect()
     }
 
     /// Opens one frame (see the [module docs](self) for the order of the checks).
@@ -647,87 +952,208 @@ impl Receiver {
                 found: h.sender,
             });
         }
-        let restart = self.config.accept_restarts && h.epoch.0 > self.epoch.0;
-        if !restart && (h.epoch.0.abs_diff(self.epoch.0) > 1 || h.epoch.0 < self.min_epoch.0) {
-            return Err(Refusal::WrongEpoch {
-                current: self.epoch,
-                found: h.epoch,
-            });
-        }
-        let mut buf = [0u8; PAYLOAD_LEN_PVA];
-        let payload = &mut buf[..frame.payload.len()];
+        let mut payload_buf = [0u8; PAYLOAD_LEN_PVA];
+        let payload = &mut payload_buf[..frame.payload.len()];
         payload.copy_from_slice(frame.payload);
-        if let Some(keys) = &self.keys {
-            let restart_cipher = restart.then(|| {
-                Cipher::new(&keys.psk.derive_link_key(
-                    self.config.sender,
-                    self.config.receiver,
-                    h.epoch,
-                ))
-            });
-            let cipher = match &restart_cipher {
-                Some(c) => Some(c),
-                None => keys.cipher(h.epoch),
+
+        // 3–4. Find (or, after authentication, make) the frame's stream.
+        let mut candidate: Option<RecvStream> = None;
+        let index = self.streams.iter().position(|s| s.id == h.stream);
+        let open_with =
+            |ciphers: &[(KeyEpoch, Cipher)], payload: &mut [u8]| -> Result<(), Refusal> {
+                let cipher = ciphers
+                    .iter()
+                    .find(|(e, _)| *e == h.epoch)
+                    .map(|(_, c)| c)
+                    .ok_or(Refusal::Authentication)?;
+                let tag = frame.tag.ok_or(Refusal::Authentication)?;
+                let n = if h.mode.is_session() {
+                    session_nonce(h.sequence)
+                } else {
+                    nonce(h.epoch, h.sequence)
+                };
+                cipher
+                    .open_in_place(&n, frame.header_bytes, payload, tag)
+                    .map_err(|_| Refusal::Authentication)
             };
-            let (Some(cipher), Some(tag)) = (cipher, frame.tag) else {
-                return Err(Refusal::Authentication);
-            };
-            cipher
-                .open_in_place(
-                    &nonce(h.epoch, h.sequence),
-                    frame.header_bytes,
+        match (self.mode.is_session(), &self.psk, index) {
+            (true, _, None) => return Err(Refusal::UnknownSession { stream: h.stream }),
+            (true, _, Some(i)) => {
+                if h.epoch != self.streams[i].epoch {
+                    return Err(Refusal::WrongEpoch {
+                        current: self.streams[i].epoch,
+                        found: h.epoch,
+                    });
+                }
+                open_with(&self.streams[i].ciphers, payload)?;
+            }
+            (false, Some(_), Some(i)) => {
+                let s = &self.streams[i];
+                if h.epoch.0.abs_diff(s.epoch.0) > 1 {
+                    return Err(Refusal::WrongEpoch {
+                        current: s.epoch,
+                        found: h.epoch,
+                    });
+                }
+                open_with(&s.ciphers, payload)?;
+            }
+            (false, Some(psk), None) => {
+                // Another start of the sender: authentic under its own key, and newer than
+                // everything accepted, or an old recording.
+                let ciphers = self.aead_ciphers(psk, h.stream, h.epoch);
+                open_with(&ciphers, payload)?;
+                let newest = self.streams.iter().map(|s| s.newest_timestamp_ns).max();
+                if newest.is_some_and(|t| h.timestamp_ns <= t) {
+                    return Err(Refusal::StaleStream { stream: h.stream });
+                }
+                candidate = Some(self.fresh_stream(h.stream, h.epoch, ciphers));
+            }
+            (false, None, None) => {
+                candidate = Some(self.fresh_stream(h.stream, h.epoch, Vec::new()));
+            }
+            (false, None, Some(_)) => {}
+        }
+        let authenticated = self.mode.is_authenticated();
+        let budget = self.config.max_sequence_jump;
+        let mask = self.mask;
+        let cache_frames = self.config.replay_window;
+        let result = match (&mut candidate, index) {
+            (Some(c), _) => open_stream(
+                c,
+                &h,
+                payload,
+                authenticated,
+                budget,
+                mask.as_ref().map(|m| (m, cache_frames)),
+            ),
+            (None, Some(i)) => {
+                let s = &mut self.streams[i];
+                let r = open_stream(
+                    s,
+                    &h,
                     payload,
-                    tag,
-                )
-                .map_err(|_| Refusal::Authentication)?;
-        }
-        // A restart starts a fresh window and keystream cache, committed only on acceptance.
-        let mut fresh = None;
-        if restart {
-            let window =
-                ReplayWindow::new(self.config.replay_window).map_err(|_| Refusal::WrongEpoch {
-                    current: self.epoch,
-                    found: h.epoch,
-                })?;
-            let masker = self
-                .mask
-                .map(|m| Masker::new(&m.key, m.variant, MAX_VALUES, self.config.replay_window));
-            fresh = Some((window, masker));
-        }
-        // The forward-seek bound counts from the newest frame before any restart.
-        let newest = self.window.top().unwrap_or(0);
-        let (window, masker) = match &mut fresh {
-            Some((w, m)) => (w, m),
-            None => (&mut self.window, &mut self.masker),
+                    authenticated,
+                    budget,
+                    mask.as_ref().map(|m| (m, cache_frames)),
+                );
+                if r.is_err() && !authenticated {
+                    s.refusals_in_a_row += 1;
+                    if s.refusals_in_a_row >= REJOIN_AFTER_REFUSALS {
+                        // The stream is lost (a forgery moved it, or the sender restarted
+                        // at the same id): start it over.
+                        let (id, epoch) = (s.id, s.epoch);
+                        self.streams[i] = self.fresh_stream(id, epoch, Vec::new());
+                    }
+                }
+                r
+            }
+            (None, None) => return Err(Refusal::UnknownSession { stream: h.stream }),
         };
-        window.check(h.sequence)?;
-        let mut values = [0.0; MAX_VALUES];
-        let n = read_values(payload, &mut values)?;
-        if let Some(m) = masker {
-            let jump = h.sequence.saturating_sub(newest);
-            if jump > self.config.max_sequence_jump {
-                return Err(Refusal::TooFarAhead {
-                    sequence: h.sequence,
-                    jump,
-                    max_jump: self.config.max_sequence_jump,
-                });
+        // A new stream is kept once its first frame decoded or started its keystream
+        // catch-up (an aead one only after it authenticated and proved newer, above).
+        let keep = matches!(result, Ok(_) | Err(Refusal::Syncing { .. }));
+        self.uses += 1;
+        let uses = self.uses;
+        if let Some(mut c) = candidate {
+            if keep {
+                c.last_used = uses;
+                c.newest_timestamp_ns = c.newest_timestamp_ns.max(h.timestamp_ns);
+                if self.psk.is_some() {
+                    // One start at a time: the newer start replaces the older.
+                    self.streams.clear();
+                } else if self.streams.len() >= UNAUTHENTICATED_STREAMS {
+                    if let Some(lru) =
+                        (0..self.streams.len()).min_by_key(|&i| self.streams[i].last_used)
+                    {
+                        self.streams.swap_remove(lru);
+                    }
+                }
+                self.streams.push(c);
             }
-            m.unmask(h.sequence, &mut values[..n])
-                .map_err(Refusal::Keystream)?;
-        }
-        let state = state_from_values(&values[..n])?;
-        window.accept(h.sequence)?;
-        if let Some((w, m)) = fresh {
-            self.window = w;
-            self.masker = m;
-            self.min_epoch = h.epoch;
-        }
-        if h.epoch.0 > self.epoch.0 {
-            self.epoch = h.epoch;
-            if let Some(keys) = &mut self.keys {
-                keys.set_current(&self.config, h.epoch);
+        } else if let (Some(i), Ok(_)) = (index, &result) {
+            let next = match &self.psk {
+                Some(psk) if h.epoch.0 > self.streams[i].epoch.0 => {
+                    Some(self.aead_ciphers(psk, h.stream, h.epoch))
+                }
+                _ => None,
+            };
+            let s = &mut self.streams[i];
+            s.last_used = uses;
+            s.refusals_in_a_row = 0;
+            if let Some(ciphers) = next {
+                s.ciphers = ciphers;
+                s.epoch = h.epoch;
             }
         }
+        let state = result?;
         Ok(Accepted { header: h, state })
     }
+}
+
+/// Steps 5–8 on one stream: window, keystream, values; records the frame on success.
+fn open_stream(
+    s: &mut RecvStream,
+    h: &Header,
+    payload: &[u8],
+    authenticated: bool,
+    budget: u64,
+    mask: Option<(&ChaosMask, usize)>,
+) -> Result<LeaderState, Refusal> {
+    s.window.check(h.sequence)?;
+    let mut values = [0.0; MAX_VALUES];
+    let n = read_values(payload, &mut values)?;
+    if let Some(ks) = &mut s.keystream {
+        let seq = h.sequence;
+        match ks {
+            Keystream::Synced(m) => {
+                let ahead = seq.saturating_sub(m.ready_frame());
+                if ahead > budget {
+                    if !authenticated {
+                        return Err(Refusal::TooFarAhead {
+                            sequence: seq,
+                            jump: ahead,
+                            max_jump: budget,
+                        });
+                    }
+                    // Authentic: the sender really is there; catch up a budget per frame.
+                    let target = m.ready_frame().saturating_add(budget);
+                    m.seek_frame(target).map_err(Refusal::Keystream)?;
+                    return Err(Refusal::Syncing {
+                        sequence: seq,
+                        remaining: seq.saturating_sub(m.ready_frame()),
+                    });
+                }
+                m.unmask(seq, &mut values[..n])
+                    .map_err(Refusal::Keystream)?;
+            }
+            Keystream::Joining(probe) => {
+                let cache = mask.map_or(0, |(_, c)| c as u64);
+                if !authenticated && probe.ready_frame() > seq.saturating_add(cache) {
+                    // A forged far-ahead frame drew the copy past the real sender: start the
+                    // copy over (costs nothing but time; the real frames lead it back).
+                    if let Some((m, cache_frames)) = mask {
+                        *probe = m.masker(cache_frames);
+                    }
+                }
+                let ahead = seq.saturating_sub(probe.ready_frame());
+                if ahead > budget {
+                    let target = probe.ready_frame().saturating_add(budget);
+                    probe.seek_frame(target).map_err(Refusal::Keystream)?;
+                    return Err(Refusal::Syncing {
+                        sequence: seq,
+                        remaining: seq.saturating_sub(probe.ready_frame()),
+                    });
+                }
+                probe
+                    .unmask(seq, &mut values[..n])
+                    .map_err(Refusal::Keystream)?;
+                let synced = probe.clone();
+                *ks = Keystream::Synced(synced);
+            }
+        }
+    }
+    let state = state_from_values(&values[..n])?;
+    s.window.accept(h.sequence)?;
+    s.newest_timestamp_ns = s.newest_timestamp_ns.max(h.timestamp_ns);
+    Ok(state)
 }

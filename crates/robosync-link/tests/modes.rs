@@ -79,7 +79,7 @@ fn every_mode_round_trips_and_refuses_replays() {
         let mut frames = Vec::new();
         for k in 0..300 {
             let f = tx.seal(&state(k), k * 10_000_000).unwrap();
-            let len = if k % 2 == 0 { 80 } else { 64 } + secret.mode().tag_len();
+            let len = if k % 2 == 0 { 88 } else { 72 } + secret.mode().tag_len();
             assert_eq!(f.len(), len);
             let a = rx.open(&f).unwrap();
             assert_eq!(a.header.sequence, k);
@@ -104,8 +104,15 @@ fn masked_and_encrypted_payloads_hide_the_values() {
     for secret in secrets().into_iter().skip(1) {
         let (mut tx, _) = pair(&secret);
         let f = tx.seal(&s, 0).unwrap();
-        let clear = robosync_link::frame::encode_plain(LEADER, KeyEpoch(0), 0, 0, &s);
-        assert_ne!(&f[32..80], &clear[32..80], "{}", secret.mode());
+        let clear = robosync_link::frame::encode_plain(
+            LEADER,
+            KeyEpoch(0),
+            robosync_link::StreamId(0),
+            0,
+            0,
+            &s,
+        );
+        assert_ne!(&f[40..88], &clear[40..88], "{}", secret.mode());
     }
 }
 
@@ -230,7 +237,12 @@ fn usage_limit_and_rotation() {
         let f = tx.seal(&state(3), 0).unwrap();
         let a = rx.open(&f).unwrap();
         assert_eq!((a.header.sequence, a.header.epoch), (3, KeyEpoch(1)));
-        assert_eq!(rx.epoch(), KeyEpoch(1));
+        // Epochs name keys: only the authenticated modes follow them (an unauthenticated
+        // receiver ignores the field, so a forged epoch cannot lock it out).
+        let authenticated = secret.mode().is_authenticated();
+        if authenticated {
+            assert_eq!(rx.epoch(), KeyEpoch(1));
+        }
         // A late frame of the previous epoch is still accepted, once.
         assert!(rx.open(&late[0]).is_ok());
         assert_eq!(
@@ -244,13 +256,17 @@ fn usage_limit_and_rotation() {
         tx.rotate_epoch().unwrap();
         tx.rotate_epoch().unwrap();
         let f = tx.seal(&state(9), 0).unwrap();
-        assert!(matches!(
-            rx.open(&f),
-            Err(Refusal::WrongEpoch {
-                current: KeyEpoch(1),
-                found: KeyEpoch(3)
-            })
-        ));
+        if authenticated {
+            assert!(matches!(
+                rx.open(&f),
+                Err(Refusal::WrongEpoch {
+                    current: KeyEpoch(1),
+                    found: KeyEpoch(3)
+                })
+            ));
+        } else {
+            assert!(rx.open(&f).is_ok());
+        }
     }
 }
 
@@ -297,7 +313,7 @@ fn chaos_receiver_bounds_the_forward_seek() {
     rx.open(&tx.seal(&state(0), 0).unwrap()).unwrap();
     // A forged frame far ahead (plain chaos has no integrity): refused, cheaply.
     let mut forged = tx.seal(&state(1), 0).unwrap();
-    forged[16..24].copy_from_slice(&(1u64 << 40).to_le_bytes());
+    forged[24..32].copy_from_slice(&(1u64 << 40).to_le_bytes());
     assert!(matches!(
         rx.open(&forged),
         Err(Refusal::TooFarAhead { max_jump: 1000, .. })

@@ -95,6 +95,8 @@ fn secret(mode: Mode, psk: &PresharedKey) -> LinkSecret {
             mask,
             psk: psk.clone(),
         },
+        Mode::Session => LinkSecret::Session,
+        Mode::ChaosSession => LinkSecret::ChaosSession(mask),
     }
 }
 

@@ -11,14 +11,12 @@
 //! with RK4 like the simulator. The sequence number of the frame sent at step `k` is
 //! `k / steps_per_frame`, so a node restarted with the same origin never reuses one.
 //!
-//! Every start of a node seals in its own key epoch, the Unix second of its start: a node
-//! restarted without the same origin counts its sequence numbers from 0 again, and in the
-//! authenticated modes the nonce is `epoch || sequence`, so the epoch is what keeps nonces
-//! from repeating. Two starts therefore never share an `(epoch, sequence)` pair when they
-//! begin in different seconds (different epochs) or share the origin (sequence numbers run
-//! on from it); only a restart within the same second *and* with a different origin would.
-//! Receivers follow a sender into a newer epoch (after authentication in the AEAD modes) and
-//! refuse the older ones (`robosync_link::LinkConfig::accept_restarts`).
+//! Every start of a node seals in a stream of its own: its senders draw a random 64-bit
+//! stream id from the operating system (pre-shared-key and unauthenticated modes) or get one
+//! from each link's handshake (session modes), and the stream id is in every key derivation,
+//! so two starts never share a key and nonce — two starts in the same second included, and
+//! nothing about it depends on a clock. Receivers follow a restarted sender into its new
+//! stream (see `robosync_link::link`).
 //!
 //! A follower that has accepted no frame for `link.timeout_s` (and before its first frame)
 //! commands zero velocity and freezes its controller state; it resumes on the next accepted
@@ -300,12 +298,6 @@ pub fn percentiles(v: &mut [u64]) -> Option<(u64, u64, u64)> {
     Some((rank(0.50), rank(0.99), v[v.len() - 1]))
 }
 
-/// The key epoch of a node started at `now_unix_ns`: its Unix second (saturating at
-/// `u32::MAX`, reached in 2106).
-pub fn start_epoch(now_unix_ns: u64) -> u32 {
-    u32::try_from(now_unix_ns / 1_000_000_000).unwrap_or(u32::MAX)
-}
-
 fn valid_chunk(s: &str) -> bool {
     !s.is_empty()
         && s.chars()
@@ -347,6 +339,8 @@ pub fn link_secret(
             mask,
             psk: need_psk("chaos+aead")?,
         },
+        Cipher::Session => LinkSecret::Session,
+        Cipher::ChaosSession => LinkSecret::ChaosSession(mask),
     })
 }
 
@@ -392,9 +386,9 @@ struct InLink {
     rx: Receiver,
     inbox: Inbox,
     held: Reference,
-    /// `(epoch, sequence)` of every accepted frame: a restarted sender reuses sequence
-    /// numbers in a new epoch.
-    accepted: HashSet<(u32, u64)>,
+    /// `(stream, sequence)` of every accepted frame: a restarted sender reuses sequence
+    /// numbers in a new stream.
+    accepted: HashSet<(u64, u64)>,
 }
 
 /// Runs one node until `config.duration_s` or until `stop` is set; returns its record.
@@ -429,20 +423,14 @@ pub fn run_node(
     let is_leader = me == leader;
     let cfg = &scenario.robots[me];
     let ids: Vec<&str> = scenario.robots.iter().map(|r| r.id.as_str()).collect();
-    // This start's key epoch (see the module docs).
-    let start_epoch = start_epoch(unix_ns());
-    // Receivers start in epoch 0 and follow each sender into its start epoch.
+    // Every start of a sender is a new stream with a random id (see the module docs).
     let link_config = |from: usize, to: usize| {
-        let mut lc = LinkConfig::new(NodeId(from as u32), NodeId(to as u32));
+        let mut lc =
+            LinkConfig::new(NodeId(from as u32), NodeId(to as u32)).in_fleet(&config.fleet);
         lc.replay_window = scenario.link.replay_window;
-        lc.accept_restarts = true;
         lc
     };
-    let sender_config = |from: usize, to: usize| {
-        let mut lc = link_config(from, to);
-        lc.initial_epoch = robosync_link::KeyEpoch(start_epoch);
-        lc
-    };
+    let sender_config = link_config;
     let link_err = |from: usize, to: usize| {
         let (f, t) = (ids[from].to_string(), ids[to].to_string());
         move |source| NodeError::Link {
@@ -581,7 +569,7 @@ pub fn run_node(
                     Ok(a) => {
                         let used_at = unix_ns();
                         rec.stats.frames_accepted += 1;
-                        if !link.accepted.insert((a.header.epoch.0, a.header.sequence)) {
+                        if !link.accepted.insert((a.header.stream.0, a.header.sequence)) {
                             rec.stats.frames_accepted_twice += 1;
                         }
                         rec.latency.push(LatencySample {

@@ -157,7 +157,45 @@ fn secret(cipher: Cipher, mask: ChaosMask, psk: &PresharedKey) -> LinkSecret {
             mask,
             psk: psk.clone(),
         },
+        Cipher::Session => LinkSecret::Session,
+        Cipher::ChaosSession => LinkSecret::ChaosSession(mask),
     }
+}
+
+/// One handshake of the link `sender → receiver` as the nodes run it (Noise KK between two
+/// fresh identities, in memory): the simulator's sessions use the real handshake, so a
+/// session run costs what it costs on robots.
+fn simulated_session(
+    fleet: &str,
+    sender: NodeId,
+    receiver: NodeId,
+) -> Result<robosync_link::SessionKeys, String> {
+    use robosync_link::handshake::{run_in_memory, Initiator, LinkIdentity, Responder};
+    use robosync_link::identity::StaticKeypair;
+    let fleet = robosync_link::FleetTag::from_name(fleet);
+    let s = StaticKeypair::generate().map_err(|e| e.to_string())?;
+    let r = StaticKeypair::generate().map_err(|e| e.to_string())?;
+    let mut responder = Responder::new(
+        LinkIdentity {
+            fleet,
+            local: s.clone(),
+            remote: r.public(),
+            psk: None,
+        },
+        sender,
+        receiver,
+    );
+    let mut initiator = Initiator::new(
+        LinkIdentity {
+            fleet,
+            local: r,
+            remote: s.public(),
+            psk: None,
+        },
+        receiver,
+        sender,
+    );
+    run_in_memory(&mut initiator, &mut responder, 0).map_err(|e| e.to_string())
 }
 
 impl SimNetwork {
@@ -204,10 +242,19 @@ impl SimNetwork {
                 let mut lc = LinkConfig::new(NodeId(j as u32), receiver);
                 lc.replay_window = cfg.replay_window;
                 let rx_key = wrong.map(|w| key.with_perturbed_xa1(w)).unwrap_or(key);
-                let tx = Sender::new(lc, &secret(cipher, mask(key), &psk))
+                // Deterministic stream ids: a simulation repeats bit for bit (each link's
+                // id is unique within the run, and the run's secret is its own).
+                let stream = robosync_link::StreamId(edges.len() as u64 + 1);
+                let mut tx = Sender::with_stream(lc, &secret(cipher, mask(key), &psk), stream)
                     .map_err(|e| err(e.to_string()))?;
-                let rx = Receiver::new(lc, &secret(cipher, mask(rx_key), &psk))
+                let mut rx = Receiver::new(lc, &secret(cipher, mask(rx_key), &psk))
                     .map_err(|e| err(e.to_string()))?;
+                if cipher.is_session() {
+                    let keys =
+                        simulated_session(&scenario.name, lc.sender, lc.receiver).map_err(err)?;
+                    tx.install_session(&keys, robosync_link::handshake::REJECT_AFTER_FRAMES);
+                    rx.install_session(&keys);
+                }
                 let edge_seed = scenario.channel.seed
                     ^ ((edges.len() as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
                 let channel =

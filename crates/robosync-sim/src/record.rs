@@ -84,12 +84,7 @@ pub fn run_files(scenario: &Scenario) -> Vec<&'static str> {
 
 /// The name of a channel mode as scenarios spell it.
 pub fn cipher_name(c: Cipher) -> &'static str {
-    match c {
-        Cipher::None => "none",
-        Cipher::Chaos => "chaos",
-        Cipher::Aead => "aead",
-        Cipher::ChaosAead => "chaos+aead",
-    }
+    c.as_str()
 }
 
 /// The contents of `summary.json`.

@@ -147,12 +147,38 @@ pub enum Cipher {
     /// The paper's mask inside ChaCha20-Poly1305.
     #[serde(rename = "chaos+aead")]
     ChaosAead,
+    /// ChaCha20-Poly1305 under per-link Noise KK session keys (an identity per robot, a
+    /// handshake per start): the mode for real use.
+    Session,
+    /// The paper's mask inside a per-link session.
+    #[serde(rename = "chaos+session")]
+    ChaosSession,
 }
 
 impl Cipher {
     /// True for the modes that use the chaotic key.
     pub fn uses_chaos(self) -> bool {
-        matches!(self, Cipher::Chaos | Cipher::ChaosAead)
+        matches!(
+            self,
+            Cipher::Chaos | Cipher::ChaosAead | Cipher::ChaosSession
+        )
+    }
+
+    /// True for the modes whose keys come from a per-link handshake.
+    pub fn is_session(self) -> bool {
+        matches!(self, Cipher::Session | Cipher::ChaosSession)
+    }
+
+    /// The name used in scenarios.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Cipher::None => "none",
+            Cipher::Chaos => "chaos",
+            Cipher::Aead => "aead",
+            Cipher::ChaosAead => "chaos+aead",
+            Cipher::Session => "session",
+            Cipher::ChaosSession => "chaos+session",
+        }
     }
 }
 
