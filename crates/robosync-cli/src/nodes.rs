@@ -6,7 +6,7 @@ use crate::EXIT_USAGE;
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use robosync_link::{generate_key_file, load_key_file, Mode};
-use robosync_net::node::{needs_psk, percentiles, robot_index};
+use robosync_net::node::{needs_psk, robot_index};
 use robosync_net::{
     bench_link, merge_records, run_node, unix_ns, BenchConfig, NodeConfig, NodeError, NodeEvent,
     NodeRecord, Transport, ZenohOptions, ZenohTransport,
@@ -153,15 +153,15 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
         psk,
     };
     let transport = ZenohTransport::open(&ZenohOptions {
-        listen: listen.clone(),
-        connect: connect.clone(),
+        listen,
+        connect,
         config_file: a.zenoh_config.clone(),
     })?;
+    // What the session really opened, from its effective configuration.
     eprintln!(
-        "{name}: fleet {}, listen [{}], connect [{}], origin {} ns, time scale {}",
+        "{name}: fleet {}, {}, origin {} ns, time scale {}",
         config.fleet,
-        listen.join(", "),
-        connect.join(", "),
+        transport.plan(),
         config.origin_unix_ns,
         config.time_scale
     );
@@ -515,11 +515,11 @@ fn nodes_json(recs: &[NodeRecord]) -> serde_json::Value {
             }),
         );
     }
-    let mut all: Vec<u64> = recs
-        .iter()
-        .flat_map(|r| r.latency.iter().map(|l| l.latency_ns))
-        .collect();
-    let lat = percentiles(&mut all);
+    let mut all = robosync_net::LatencyHistogram::default();
+    for r in recs {
+        all.merge(&r.latency.histogram);
+    }
+    let lat = all.summary();
     serde_json::json!({
         "by_node": m,
         "latency_p50_us": lat.map(|l| l.0 as f64 / 1e3),

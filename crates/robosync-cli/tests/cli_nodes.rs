@@ -201,7 +201,7 @@ fn followers_stop_when_the_leader_is_killed_and_resume_when_it_restarts() {
         assert_eq!(stats["frames_accepted_twice"], 0, "{stats}");
         assert!(stats["timeouts"].as_u64().unwrap() >= 1, "{stats}");
         // The silent stretch: stopped no later than the timeout after the last frame.
-        let lat = rec["latency"].as_array().unwrap();
+        let lat = rec["latency"]["recent"].as_array().unwrap();
         let t_of = |l: &serde_json::Value| l["t_s"].as_f64().unwrap();
         let last_before = lat
             .iter()
@@ -288,4 +288,86 @@ fn bench_link_prints_latency_percentiles_and_delivery() {
     );
     assert!(p50 <= p99 && p99 <= max);
     assert!(r["delivery_ratio"].as_f64().unwrap() > 0.0);
+}
+
+/// Socket inodes of process `pid` in `/proc/<pid>/net/<table>` with state `state` (hex, as the
+/// kernel prints it; `None`: any state).
+#[cfg(target_os = "linux")]
+fn sockets_of(pid: u32, table: &str, state: Option<&str>) -> Vec<String> {
+    let mine: std::collections::HashSet<String> = std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .unwrap()
+        .filter_map(|e| std::fs::read_link(e.ok()?.path()).ok())
+        .filter_map(|l| {
+            let l = l.to_string_lossy().to_string();
+            Some(l.strip_prefix("socket:[")?.strip_suffix(']')?.to_string())
+        })
+        .collect();
+    let text = std::fs::read_to_string(format!("/proc/{pid}/net/{table}")).unwrap_or_default();
+    text.lines()
+        .skip(1)
+        .filter_map(|line| {
+            let f: Vec<&str> = line.split_whitespace().collect();
+            let (local, st, inode) = (f.get(1)?, f.get(3)?, f.get(9)?);
+            (mine.contains(*inode) && state.is_none_or(|s| s == *st))
+                .then(|| format!("{local} ({inode})"))
+        })
+        .collect()
+}
+
+#[cfg(target_os = "linux")]
+#[test]
+fn a_follower_started_with_only_connect_opens_no_listener_and_no_udp_socket() {
+    use std::io::BufRead;
+    // Nobody listens on this port: the follower keeps retrying its connection.
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
+    let mut child = bin()
+        .args(["follower", "--id", "follower", "--connect", &ep])
+        .args(["--set", "duration_s=60"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            let _ = tx.send(line);
+        }
+    });
+    let mut seen = Vec::new();
+    let until = Instant::now() + Duration::from_secs(30);
+    while !seen.iter().any(|l: &String| l.contains("started at")) && Instant::now() < until {
+        if let Ok(l) = rx.recv_timeout(Duration::from_millis(100)) {
+            seen.push(l);
+        }
+    }
+    let listening: Vec<String> = ["tcp", "tcp6"]
+        .iter()
+        .flat_map(|t| sockets_of(pid, t, Some("0A")))
+        .collect();
+    let udp: Vec<String> = ["udp", "udp6"]
+        .iter()
+        .flat_map(|t| sockets_of(pid, t, None))
+        .collect();
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let text = seen.join("\n");
+    assert!(text.contains("started at"), "{text}");
+    assert!(
+        listening.is_empty(),
+        "listening sockets {listening:?}\n{text}"
+    );
+    assert!(udp.is_empty(), "UDP sockets {udp:?}\n{text}");
+    // It says what it opened.
+    assert!(
+        text.contains(&format!(
+            "listen [none], connect [{ep}], multicast scouting off, gossip scouting off"
+        )),
+        "{text}"
+    );
 }

@@ -10,6 +10,10 @@
 //!   (`tcp/127.0.0.1:7447`), multicast and gossip scouting off unless a user's configuration
 //!   file turns them on.
 //! * [`node`]: [`run_node`], the real-time loop of one robot (deadlines, timeouts, latency).
+//! * [`clock`]: the monotonic clock of its deadlines and the wall clock of its time stamps,
+//!   and a fake clock for tests.
+//! * [`history`]: what a node keeps of its past (latency histogram, bounded traces and
+//!   series), so its memory does not grow with run time.
 //! * [`node_recording`]: one node's MCAP recording (its signals, frames, ROS 2 messages).
 //! * [`ros2`]: ROS 2 mode of a follower (Twist on `cmd_vel`, pose from Odometry on
 //!   `odometry/filtered`, CDR on the keys of zenoh-bridge-ros2dds) and a stand-in robot.
@@ -29,6 +33,8 @@
 #![deny(missing_docs)]
 
 pub mod bench;
+pub mod clock;
+pub mod history;
 pub mod merge;
 pub mod node;
 pub mod node_recording;
@@ -37,9 +43,15 @@ pub mod transport;
 pub mod zenoh_transport;
 
 pub use bench::{bench_link, BenchConfig, BenchReport};
+pub use clock::{Clock, FakeClock, SystemClock};
+pub use history::{LatencyHistogram, LatencyRecord};
 pub use merge::{merge_records, MergeError};
 pub use node::{
-    run_node, state_key, unix_ns, NodeConfig, NodeError, NodeEvent, NodeRecord, NodeStats,
+    run_node, run_node_with, state_key, unix_ns, NodeConfig, NodeError, NodeEvent, NodeRecord,
+    NodeStats,
 };
-pub use transport::{key_matches, Inbox, MemoryBus, Publish, Transport, TransportError};
-pub use zenoh_transport::{ZenohOptions, ZenohTransport};
+pub use transport::{
+    key_matches, Inbox, InboxCounters, InboxFeed, InboxLimits, MemoryBus, Publish, Transport,
+    TransportError, Urgency, INBOX_CAPACITY, MAX_SAMPLE_LEN,
+};
+pub use zenoh_transport::{SessionPlan, ZenohOptions, ZenohTransport};

@@ -137,8 +137,8 @@ pub fn merge_records(scenario: &Scenario, records: &[NodeRecord]) -> Result<RunO
             trace.encrypted_x_m.push(s.wire_x_m);
             trace.wrong_key_x_m.push(s.wrong_key_x_m);
             let got = receiver
-                .and_then(|r| r.received_x.iter().find(|(q, _)| *q == s.sequence))
-                .map(|(_, x)| *x)
+                .and_then(|r| r.received_x.iter().find(|x| x.sequence == s.sequence))
+                .map(|x| x.x_m)
                 .unwrap_or(f64::NAN);
             trace.decrypted_x_m.push(got);
             if got.is_finite() {

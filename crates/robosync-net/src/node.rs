@@ -1,15 +1,28 @@
-//! A real-time node: one robot's controller and simulated plant, driven by the wall clock,
-//! exchanging frames with the other nodes through a [`Transport`].
+//! A real-time node: one robot's controller and simulated plant, driven by a monotonic
+//! clock, exchanging frames with the other nodes through a [`Transport`].
 //!
 //! Timing: simulated time `t = (wall − origin) · time_scale`, the same for every node of a
-//! run that shares `origin_unix_ns`. Step `k` (at `t = k·step_s`) has its deadline at
-//! `origin + k·step_s / time_scale`; the node sleeps until it, and counts a *missed
-//! deadline* when it starts a step after the deadline of the next one (it then catches up,
-//! so simulated time never drifts). At every step it first opens every frame that arrived
-//! (the latency of a frame is measured here, at the control update that first uses it),
-//! every `link.period_s` it seals its state on each outgoing link, and it integrates its plant
-//! with RK4 like the simulator. The sequence number of the frame sent at step `k` is
+//! run that shares `origin_unix_ns`. The node reads the wall clock once, at its start, to
+//! place the origin on its monotonic clock ([`crate::clock`]); step `k` (at `t = k·step_s`)
+//! has its deadline at `origin + k·step_s / time_scale` on that monotonic clock, so a step of
+//! the wall clock (NTP) changes nothing. The node waits for a deadline in sleeps of at most
+//! one step (and at most 100 ms), checking the stop request between them, and counts a
+//! *missed deadline* when it starts a step after the deadline of the next one (it then
+//! catches up, so simulated time never drifts). At every step it first opens the frames that
+//! arrived, at most [`FRAMES_PER_STEP`] per link (the rest wait for the next step; the
+//! latency of a frame is measured here, at the control update that first uses it), every
+//! `link.period_s` it seals its state on each outgoing link, and it integrates its plant with
+//! RK4 like the simulator. The sequence number of the frame sent at step `k` is
 //! `k / steps_per_frame`, so a node restarted with the same origin never reuses one.
+//!
+//! Held state: a follower holds, per link, the newest frame it accepted — the highest
+//! sequence number of the sender's newest start (key epoch). A frame that arrives late (a
+//! lower sequence number the replay window still accepts) is counted (`frames_late`) and
+//! never replaces it; a frame from a newer start always does.
+//!
+//! Memory does not grow with run time: the inboxes are bounded
+//! ([`crate::transport::InboxLimits`]) and the record keeps the newest rows and frames only
+//! ([`crate::history`]).
 //!
 //! Every start of a node seals in its own key epoch, the Unix second of its start: a node
 //! restarted without the same origin counts its sequence numbers from 0 again, and in the
@@ -24,6 +37,8 @@
 //! commands zero velocity and freezes its controller state; it resumes on the next accepted
 //! frame. Each change is reported through the event callback.
 
+use crate::clock::{Clock, SystemClock};
+use crate::history::{push_bounded, LatencyRecord, RECORD_ROWS, TRACE_LEN};
 use crate::transport::{Inbox, Publish, Transport, TransportError};
 use robosync_core::controller::{control, rk4_step, Reference, TrackingState};
 use robosync_core::formation::{neighbor_reference, Offset};
@@ -37,9 +52,21 @@ use robosync_link::{
 use robosync_sim::scenario::Cipher;
 use robosync_sim::Scenario;
 use serde::{Deserialize, Serialize};
-use std::collections::{BTreeMap, HashSet};
+use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+/// Frames a node opens per link and control step at most; more wait for the next step (and
+/// a full inbox drops its oldest), so a flood cannot stretch a control step.
+pub const FRAMES_PER_STEP: usize = 8;
+
+/// Accepted `(epoch, sequence)` pairs a node remembers per link to count frames accepted
+/// twice (the newest; far more than a replay window, which refuses anything older).
+pub const ACCEPTED_MEMORY: usize = 4_096;
+
+/// The longest single sleep of a node waiting for a deadline (it checks the stop request
+/// after each).
+pub const MAX_SLEEP: Duration = Duration::from_millis(100);
 
 /// Nanoseconds since the Unix epoch on this machine's clock (0 before 1970).
 pub fn unix_ns() -> u64 {
@@ -199,6 +226,51 @@ pub struct NodeSeries {
     pub stopped: Vec<bool>,
 }
 
+impl NodeSeries {
+    /// Room for `rows` rows in every column.
+    fn with_capacity(rows: usize) -> Self {
+        let mut s = Self::default();
+        s.t_s.reserve_exact(rows);
+        for c in [
+            &mut s.x_m,
+            &mut s.y_m,
+            &mut s.theta_rad,
+            &mut s.nu_mps,
+            &mut s.omega_radps,
+            &mut s.xi_x_mps,
+            &mut s.xi_y_mps,
+            &mut s.ref_x_m,
+            &mut s.ref_y_m,
+            &mut s.error_m,
+        ] {
+            c.reserve_exact(rows);
+        }
+        s.stopped.reserve_exact(rows);
+        s
+    }
+
+    /// Drops the oldest `n` rows.
+    fn drop_oldest(&mut self, n: usize) {
+        let n = n.min(self.t_s.len());
+        self.t_s.drain(..n);
+        for c in [
+            &mut self.x_m,
+            &mut self.y_m,
+            &mut self.theta_rad,
+            &mut self.nu_mps,
+            &mut self.omega_radps,
+            &mut self.xi_x_mps,
+            &mut self.xi_y_mps,
+            &mut self.ref_x_m,
+            &mut self.ref_y_m,
+            &mut self.error_m,
+        ] {
+            c.drain(..n);
+        }
+        self.stopped.drain(..n);
+    }
+}
+
 /// Counters of one node.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct NodeStats {
@@ -218,6 +290,19 @@ pub struct NodeStats {
     pub frames_refused: BTreeMap<String, u64>,
     /// Frames accepted more than once (must be 0).
     pub frames_accepted_twice: u64,
+    /// Frames accepted that were older than the held one (lower sequence number of the same
+    /// sender start), so not used as the reference.
+    #[serde(default)]
+    pub frames_late: u64,
+    /// Samples dropped on arrival because they were longer than the inbox takes.
+    #[serde(default)]
+    pub samples_too_large: u64,
+    /// Samples dropped unopened because newer ones filled the inbox.
+    #[serde(default)]
+    pub samples_overflowed: u64,
+    /// Rows of the series dropped to keep the newest [`RECORD_ROWS`].
+    #[serde(default)]
+    pub rows_dropped: u64,
     /// Times a follower stopped for lack of frames.
     pub timeouts: u64,
     /// Steps during which it commanded zero velocity.
@@ -239,6 +324,18 @@ pub struct LatencySample {
     pub latency_ns: u64,
     /// Simulated time of that control update, s.
     pub t_s: f64,
+}
+
+/// The leader's x as a follower decoded it from an accepted frame (first link from the
+/// leader).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReceivedSample {
+    /// Sequence number.
+    pub sequence: u64,
+    /// Simulated time of the control update that opened it, s.
+    pub t_s: f64,
+    /// x, m.
+    pub x_m: f64,
 }
 
 /// The leader's x as sent on a `chaos` link, per frame (the seed's Fig. 7).
@@ -265,16 +362,16 @@ pub struct NodeRecord {
     pub index: usize,
     /// Row number (multiple of `output.record_period_s`) of the first recorded row.
     pub first_row: u64,
-    /// Recorded signals.
+    /// Recorded signals: the newest [`RECORD_ROWS`] rows.
     pub series: NodeSeries,
     /// Counters.
     pub stats: NodeStats,
-    /// Per accepted frame.
-    pub latency: Vec<LatencySample>,
-    /// Leader on a `chaos` link: what it sent on its first one.
+    /// Latency of every accepted frame (histogram) and of the newest [`TRACE_LEN`].
+    pub latency: LatencyRecord,
+    /// Leader on a `chaos` link: what it sent on its first one (the newest [`TRACE_LEN`]).
     pub sent_trace: Vec<SentTrace>,
-    /// `(sequence, x)` accepted from the leader on the first link from it.
-    pub received_x: Vec<(u64, f64)>,
+    /// Accepted from the leader on the first link from it (the newest [`TRACE_LEN`]).
+    pub received_x: Vec<ReceivedSample>,
     /// `completed` or `signal`.
     pub stop_reason: String,
     /// ROS 2 mode: the commands published and the odometry used.
@@ -283,10 +380,10 @@ pub struct NodeRecord {
 }
 
 impl NodeRecord {
-    /// Latency percentiles `(p50, p99, max)` in ns over every accepted frame, if any.
+    /// Latency percentiles `(p50, p99, max)` in ns over every accepted frame, if any (from
+    /// the histogram: p50 and p99 at most 6.25 % above the exact ones, max exact).
     pub fn latency_summary(&self) -> Option<(u64, u64, u64)> {
-        let mut v: Vec<u64> = self.latency.iter().map(|l| l.latency_ns).collect();
-        percentiles(&mut v)
+        self.latency.histogram.summary()
     }
 }
 
@@ -392,9 +489,21 @@ struct InLink {
     rx: Receiver,
     inbox: Inbox,
     held: Reference,
-    /// `(epoch, sequence)` of every accepted frame: a restarted sender reuses sequence
-    /// numbers in a new epoch.
-    accepted: HashSet<(u32, u64)>,
+    /// Sender start and sequence number of the held frame.
+    held_from: Option<(u32, u64)>,
+    /// `(epoch, sequence)` of the newest [`ACCEPTED_MEMORY`] accepted frames: a restarted
+    /// sender reuses sequence numbers in a new epoch.
+    accepted: BTreeSet<(u32, u64)>,
+}
+
+/// True when a frame from sender start `epoch` with `sequence` replaces the held frame
+/// `held`: a newer start, or a higher sequence number of the same start. (Sequence numbers
+/// are compared only within one start: a restarted sender counts them again.)
+fn replaces_held(epoch: u32, sequence: u64, held: Option<(u32, u64)>) -> bool {
+    match held {
+        None => true,
+        Some((e, q)) => epoch > e || (epoch == e && sequence > q),
+    }
 }
 
 /// Runs one node until `config.duration_s` or until `stop` is set; returns its record.
@@ -402,6 +511,26 @@ pub fn run_node(
     scenario: &Scenario,
     config: &NodeConfig,
     transport: &dyn Transport,
+    stop: &AtomicBool,
+    on_event: impl FnMut(&NodeEvent),
+) -> Result<NodeRecord, NodeError> {
+    run_node_with(
+        scenario,
+        config,
+        transport,
+        &SystemClock::new(),
+        stop,
+        on_event,
+    )
+}
+
+/// [`run_node`] on `clock` (deadlines from its monotonic reading, time stamps from its wall
+/// reading).
+pub fn run_node_with(
+    scenario: &Scenario,
+    config: &NodeConfig,
+    transport: &dyn Transport,
+    clock: &dyn Clock,
     stop: &AtomicBool,
     mut on_event: impl FnMut(&NodeEvent),
 ) -> Result<NodeRecord, NodeError> {
@@ -430,7 +559,7 @@ pub fn run_node(
     let cfg = &scenario.robots[me];
     let ids: Vec<&str> = scenario.robots.iter().map(|r| r.id.as_str()).collect();
     // This start's key epoch (see the module docs).
-    let start_epoch = start_epoch(unix_ns());
+    let start_epoch = start_epoch(clock.unix_ns());
     // Receivers start in epoch 0 and follow each sender into its start epoch.
     let link_config = |from: usize, to: usize| {
         let mut lc = LinkConfig::new(NodeId(from as u32), NodeId(to as u32));
@@ -463,7 +592,8 @@ pub fn run_node(
             rx,
             inbox,
             held: Reference::default(),
-            accepted: HashSet::new(),
+            held_from: None,
+            accepted: BTreeSet::new(),
         });
     }
     let mut outputs = Vec::new();
@@ -520,7 +650,6 @@ pub fn run_node(
         .collect();
     let timeout_s = scenario.link.timeout_s;
     let wall_step_ns = dt / config.time_scale * 1e9;
-    let deadline = |k: u64| config.origin_unix_ns + (k as f64 * wall_step_ns) as u64;
 
     let xi0 = Vec2::from(cfg.xi0_mps);
     let mut state = TrackingState {
@@ -530,19 +659,27 @@ pub fn run_node(
     };
     let mut last_rd = Heading::from_vector(xi0).unwrap_or_default();
 
+    // The one reading of the wall clock that places the origin on the monotonic clock:
+    // deadlines are monotonic from here on (ns on `clock.monotonic()`, signed).
+    let now_wall = clock.unix_ns();
+    let origin_mono_ns = clock.monotonic().as_nanos() as i128
+        - (i128::from(now_wall) - i128::from(config.origin_unix_ns));
+    let deadline = |k: u64| origin_mono_ns + (k as f64 * wall_step_ns) as i128;
+    let mono_ns = || clock.monotonic().as_nanos() as i128;
     // A node that starts (or restarts) after the origin joins at the current step, so its
     // sequence numbers continue beyond any it sent before.
-    let now = unix_ns();
-    let mut k = if now > config.origin_unix_ns {
-        (((now - config.origin_unix_ns) as f64 / wall_step_ns).ceil() as u64)
+    let mut k = if now_wall > config.origin_unix_ns {
+        (((now_wall - config.origin_unix_ns) as f64 / wall_step_ns).ceil() as u64)
             .next_multiple_of(per_record)
     } else {
         0
     };
+    let rows_expected = (n_steps.saturating_sub(k) / per_record + 1) as usize;
     let mut rec = NodeRecord {
         id: cfg.id.clone(),
         index: me,
         first_row: k / per_record,
+        series: NodeSeries::with_capacity(rows_expected.min(RECORD_ROWS)),
         ..Default::default()
     };
     let mut last_accept_t: Option<f64> = None;
@@ -555,45 +692,70 @@ pub fn run_node(
     let first_from_leader = inputs.iter().position(|l| l.from == leader);
     let mut frame_buf = Vec::with_capacity(robosync_link::frame::MAX_FRAME_LEN);
 
-    while k < n_steps {
-        if stop.load(Ordering::Relaxed) {
-            reason = "signal";
-            break;
-        }
+    // Sleeps of at most one step (and `MAX_SLEEP`), checking the stop request between them.
+    let max_sleep_ns = (wall_step_ns as i128).clamp(1_000, MAX_SLEEP.as_nanos() as i128);
+    'steps: while k < n_steps {
         let t = k as f64 * dt;
         let due = deadline(k);
-        let now = unix_ns();
-        if now < due {
-            std::thread::sleep(Duration::from_nanos(due - now));
-        } else {
-            let late_ns = now - due;
-            rec.stats.max_lateness_s = rec.stats.max_lateness_s.max(late_ns as f64 * 1e-9);
-            if late_ns as f64 > wall_step_ns {
-                rec.stats.missed_deadlines += 1;
+        let now = loop {
+            if stop.load(Ordering::Relaxed) {
+                reason = "signal";
+                break 'steps;
             }
+            let now = mono_ns();
+            if now >= due {
+                break now;
+            }
+            let wait = (due - now).min(max_sleep_ns);
+            clock.sleep(Duration::from_nanos(wait as u64));
+        };
+        let late_ns = now - due;
+        rec.stats.max_lateness_s = rec.stats.max_lateness_s.max(late_ns as f64 * 1e-9);
+        if late_ns as f64 > wall_step_ns {
+            rec.stats.missed_deadlines += 1;
         }
 
-        // 1. Open everything that has arrived; the control update below uses it.
+        // 1. Open what has arrived (a bounded number per link); the control update below
+        // uses the newest.
         for (n, link) in inputs.iter_mut().enumerate() {
-            while let Some(bytes) = link.inbox.try_recv() {
+            for _ in 0..FRAMES_PER_STEP {
+                let Some(bytes) = link.inbox.try_recv() else {
+                    break;
+                };
                 rec.stats.frames_received += 1;
                 match link.rx.open(&bytes) {
                     Ok(a) => {
-                        let used_at = unix_ns();
+                        let used_at = clock.unix_ns();
+                        let (epoch, sequence) = (a.header.epoch.0, a.header.sequence);
                         rec.stats.frames_accepted += 1;
-                        if !link.accepted.insert((a.header.epoch.0, a.header.sequence)) {
+                        if !link.accepted.insert((epoch, sequence)) {
                             rec.stats.frames_accepted_twice += 1;
+                        }
+                        if link.accepted.len() > ACCEPTED_MEMORY {
+                            link.accepted.pop_first();
                         }
                         rec.latency.push(LatencySample {
                             from: link.from,
-                            sequence: a.header.sequence,
+                            sequence,
                             latency_ns: used_at.saturating_sub(a.header.timestamp_ns),
                             t_s: t,
                         });
                         if Some(n) == first_from_leader {
-                            rec.received_x
-                                .push((a.header.sequence, a.state.position[0]));
+                            push_bounded(
+                                &mut rec.received_x,
+                                ReceivedSample {
+                                    sequence,
+                                    t_s: t,
+                                    x_m: a.state.position[0],
+                                },
+                                TRACE_LEN,
+                            );
                         }
+                        if !replaces_held(epoch, sequence, link.held_from) {
+                            rec.stats.frames_late += 1;
+                            continue;
+                        }
+                        link.held_from = Some((epoch, sequence));
                         link.held = Reference {
                             position: Vec2::from(a.state.position),
                             velocity: Vec2::from(a.state.velocity),
@@ -708,7 +870,7 @@ pub fn run_node(
                 }
                 frame_buf.clear();
                 // A state that cannot be sealed (non-finite) is not sent.
-                let Ok(_) = link.tx.seal_into(&out, unix_ns(), &mut frame_buf) else {
+                let Ok(_) = link.tx.seal_into(&out, clock.unix_ns(), &mut frame_buf) else {
                     continue;
                 };
                 if let Some(ev) = &mut link.eavesdropper {
@@ -721,23 +883,21 @@ pub fn run_node(
                         .open(&frame_buf)
                         .map(|a| a.state.position[0])
                         .unwrap_or(f64::NAN);
-                    rec.sent_trace.push(SentTrace {
-                        sequence,
-                        t_s: t,
-                        plain_x_m: out.position[0],
-                        wire_x_m: wire_x,
-                        wrong_key_x_m: wrong,
-                    });
+                    push_bounded(
+                        &mut rec.sent_trace,
+                        SentTrace {
+                            sequence,
+                            t_s: t,
+                            plain_x_m: out.position[0],
+                            wire_x_m: wire_x,
+                            wrong_key_x_m: wrong,
+                        },
+                        TRACE_LEN,
+                    );
                 }
-                match link.publisher.put(&frame_buf) {
-                    Ok(()) => rec.stats.frames_sent += 1,
-                    Err(e) => {
-                        if let Some(r) = &mut ros {
-                            let _ = r.command(t, 0.0, 0.0);
-                        }
-                        return Err(e.into());
-                    }
-                }
+                // On an error the robot is stopped when `ros` is dropped.
+                link.publisher.put(&frame_buf)?;
+                rec.stats.frames_sent += 1;
             }
         }
 
@@ -760,6 +920,12 @@ pub fn run_node(
 
         // 5. Record, then integrate (or hold still).
         if k % per_record == 0 {
+            if rec.series.t_s.len() >= RECORD_ROWS {
+                let n = RECORD_ROWS / 8;
+                rec.series.drop_oldest(n);
+                rec.first_row += n as u64;
+                rec.stats.rows_dropped += n as u64;
+            }
             let s = &mut rec.series;
             s.t_s.push(t);
             s.x_m.push(state.position.x);
@@ -794,8 +960,13 @@ pub fn run_node(
         rec.stats.steps += 1;
         k += 1;
     }
+    for link in &inputs {
+        let c = link.inbox.counters();
+        rec.stats.samples_too_large += c.too_large;
+        rec.stats.samples_overflowed += c.overflowed;
+    }
     if let Some(r) = &mut ros {
-        r.command(k as f64 * dt, 0.0, 0.0)?;
+        r.stop_robot(k as f64 * dt)?;
         rec.ros2 = Some(std::mem::take(&mut r.trace));
     }
     on_event(&NodeEvent::Stopped {

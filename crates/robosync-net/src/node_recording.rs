@@ -88,23 +88,16 @@ pub fn write_node_mcap(
             }
         }
         if !rec.received_x.is_empty() {
-            let leader = scenario.leader_index();
             let ch = r.json_channel(
                 "/link/received",
                 "robosync.ReceivedFrame",
                 &numbers_schema("robosync.ReceivedFrame", &["sequence", "t_s", "x_m"]),
             )?;
-            for &(sequence, x) in &rec.received_x {
-                let t = rec
-                    .latency
-                    .iter()
-                    .find(|l| l.from == leader && l.sequence == sequence)
-                    .map(|l| l.t_s)
-                    .unwrap_or(f64::NAN);
+            for x in &rec.received_x {
                 r.write_json(
                     ch,
-                    log_time_ns(t),
-                    &json!({"sequence": sequence, "t_s": num(t), "x_m": num(x)}),
+                    log_time_ns(x.t_s),
+                    &json!({"sequence": x.sequence, "t_s": num(x.t_s), "x_m": num(x.x_m)}),
                 )?;
             }
         }

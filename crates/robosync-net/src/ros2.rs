@@ -8,11 +8,14 @@
 //! arriving message replaces the prediction. It commands zero velocity when the leader's
 //! frames stop for `link.timeout_s`, when odometry stops for as long, and when it exits.
 //!
-//! [`FakeRobot`] is a stand-in robot for tests and trials without hardware: it subscribes
-//! to `cmd_vel`, integrates a unicycle, publishes `odometry/filtered`, and like the ROSbot
-//! stops when no command has arrived for 0.5 s.
+//! The zero command of the exit is sent [`STOP_REPEATS`] times on a publisher that must not
+//! drop ([`Urgency::Critical`]: over Zenoh, congestion control `Block` and priority
+//! `RealTime`, the priority of every command, so that it never overtakes one), and also when
+//! the node ends by an error or a panic: dropping a [`RosLink`] that has not stopped its
+//! robot stops it.
 
-use crate::transport::{Inbox, Publish, Transport, TransportError};
+use crate::history::{push_bounded, TRACE_LEN};
+use crate::transport::{Inbox, InboxLimits, Publish, Transport, TransportError, Urgency};
 use robosync_ros::{Header, Odometry, Pose, PoseWithCovariance, Quaternion, Time, Twist};
 use robosync_ros::{Point, TwistWithCovariance};
 use serde::{Deserialize, Serialize};
@@ -24,6 +27,14 @@ use std::time::Duration;
 pub const CMD_VEL: &str = "cmd_vel";
 /// The odometry topic, relative to the namespace.
 pub const ODOMETRY: &str = "odometry/filtered";
+/// The largest odometry message a follower takes, bytes (a `nav_msgs/msg/Odometry` with
+/// the usual frame ids is about 724 bytes in CDR; longer frame ids need more).
+pub const ODOMETRY_MAX_LEN: usize = 2048;
+/// How many times the zero command of a stop is sent.
+pub const STOP_REPEATS: usize = 3;
+/// Odometry messages opened per control step at most (the rest wait; a full inbox drops its
+/// oldest).
+pub const ODOMETRY_PER_STEP: usize = 8;
 /// Time without a command after which the ROSbot (and [`FakeRobot`]) stops, s.
 pub const ROBOT_COMMAND_TIMEOUT_S: f64 = 0.5;
 
@@ -68,9 +79,9 @@ pub struct Ros2Trace {
     pub cmd_key: String,
     /// Key expression of the odometry.
     pub odom_key: String,
-    /// Every published command.
+    /// The published commands (the newest [`TRACE_LEN`]).
     pub commands: Vec<CommandSample>,
-    /// Every odometry pose used.
+    /// The odometry poses used (the newest [`TRACE_LEN`]).
     pub odometry: Vec<OdometrySample>,
     /// Odometry messages that did not decode or had no usable pose, by reason.
     pub odometry_refused: u64,
@@ -78,9 +89,13 @@ pub struct Ros2Trace {
     pub last_refusal: Option<String>,
 }
 
-/// The ROS side of one follower node.
+/// The ROS side of one follower node. Dropped before [`RosLink::stop_robot`], it stops the
+/// robot (on an error or a panic of the node).
 pub struct RosLink {
     cmd: Box<dyn Publish>,
+    /// For the zero commands of a stop: must not be dropped.
+    stop_cmd: Box<dyn Publish>,
+    stopped: bool,
     odom: Inbox,
     last_pose_t: Option<f64>,
     /// What was sent and received.
@@ -102,10 +117,15 @@ impl RosLink {
         cmd_key: &str,
         odom_key: &str,
     ) -> Result<Self, TransportError> {
-        let odom = transport.subscribe(odom_key)?;
-        let cmd = transport.publisher(cmd_key)?;
+        let odom = transport
+            .subscribe_with(odom_key, InboxLimits::with_max_sample_len(ODOMETRY_MAX_LEN))?;
+        // Commands and stops share a priority, so a stop never overtakes a command.
+        let cmd = transport.publisher_with(cmd_key, Urgency::Control)?;
+        let stop_cmd = transport.publisher_with(cmd_key, Urgency::Critical)?;
         Ok(Self {
             cmd,
+            stop_cmd,
+            stopped: false,
             odom,
             last_pose_t: None,
             trace: Ros2Trace {
@@ -116,23 +136,27 @@ impl RosLink {
         })
     }
 
-    /// Takes every odometry message that arrived; returns the newest usable pose
-    /// `(x_m, y_m, yaw_rad)`.
+    /// Takes the odometry messages that arrived (at most [`ODOMETRY_PER_STEP`]); returns the
+    /// newest usable pose `(x_m, y_m, yaw_rad)`.
     pub fn poll_pose(&mut self, t_s: f64) -> Option<(f64, f64, f64)> {
         let mut newest = None;
-        while let Some(bytes) = self.odom.try_recv() {
+        for _ in 0..ODOMETRY_PER_STEP {
+            let Some(bytes) = self.odom.try_recv() else {
+                break;
+            };
             match Odometry::from_cdr(&bytes) {
                 Ok(o) => match o.planar_pose() {
                     Some(p) => {
                         let st = o.header.stamp;
-                        self.trace.odometry.push(OdometrySample {
+                        let sample = OdometrySample {
                             t_s,
                             stamp_ns: u64::try_from(st.sec).unwrap_or(0) * 1_000_000_000
                                 + u64::from(st.nanosec),
                             x_m: p.0,
                             y_m: p.1,
                             yaw_rad: p.2,
-                        });
+                        };
+                        push_bounded(&mut self.trace.odometry, sample, TRACE_LEN);
                         newest = Some(p);
                     }
                     None => {
@@ -176,12 +200,45 @@ impl RosLink {
             (0.0, 0.0)
         };
         self.cmd.put(&Twist::planar(nu, om).to_cdr())?;
-        self.trace.commands.push(CommandSample {
-            t_s,
-            nu_mps: nu,
-            omega_radps: om,
-        });
+        self.record_command(t_s, nu, om);
         Ok(())
+    }
+
+    fn record_command(&mut self, t_s: f64, nu_mps: f64, omega_radps: f64) {
+        let c = CommandSample {
+            t_s,
+            nu_mps,
+            omega_radps,
+        };
+        push_bounded(&mut self.trace.commands, c, TRACE_LEN);
+    }
+
+    /// Stops the robot: the zero Twist [`STOP_REPEATS`] times on the publisher that must not
+    /// drop. Every attempt is made; the first error is returned.
+    pub fn stop_robot(&mut self, t_s: f64) -> Result<(), TransportError> {
+        self.stopped = true;
+        let zero = Twist::planar(0.0, 0.0).to_cdr();
+        let mut result = Ok(());
+        for _ in 0..STOP_REPEATS {
+            match self.stop_cmd.put(&zero) {
+                Ok(()) => self.record_command(t_s, 0.0, 0.0),
+                Err(e) => {
+                    if result.is_ok() {
+                        result = Err(e);
+                    }
+                }
+            }
+        }
+        result
+    }
+}
+
+impl Drop for RosLink {
+    fn drop(&mut self) {
+        if !self.stopped {
+            let t = self.trace.commands.last().map_or(0.0, |c| c.t_s);
+            let _ = self.stop_robot(t);
+        }
     }
 }
 
@@ -325,7 +382,10 @@ fn fake_robot_loop(
         if let Ok(r) = report.lock() {
             rep = r.clone();
         }
-        while let Some(b) = inbox.try_recv() {
+        for _ in 0..ODOMETRY_PER_STEP {
+            let Some(b) = inbox.try_recv() else {
+                break;
+            };
             match Twist::from_cdr(&b) {
                 Ok(tw) => {
                     rep.commands += 1;

@@ -1,15 +1,29 @@
 //! The Zenoh transport: one peer-mode session with explicit endpoints.
 //!
-//! Defaults are chosen so that a node talks only to the endpoints it was given: peer mode,
-//! multicast scouting off (no UDP multicast on the LAN) and gossip scouting off (a peer does
-//! not learn other peers' locators through its neighbours). A user's JSON5 configuration
-//! file is loaded first; `--listen`/`--connect` endpoints are added to it, and scouting stays
-//! off unless that file turns it on.
+//! Defaults are chosen so that a node opens only what it was told to: peer mode, no listener
+//! unless endpoints are given (Zenoh peers otherwise listen on `tcp/[::]:0`, every
+//! interface), multicast scouting off (no UDP multicast on the LAN) and gossip scouting off
+//! (a peer does not learn other peers' locators through its neighbours). A user's JSON5
+//! configuration file is loaded first; `--listen`/`--connect` endpoints replace its own, and
+//! scouting stays off unless the file sets `scouting/multicast/enabled` or
+//! `scouting/gossip/enabled` (read from the parsed file, not its text).
+//!
+//! Resources: a fragmented message larger than [`MAX_MESSAGE_SIZE`] is dropped by Zenoh
+//! itself (its default is 1 GiB), each peer has one link, and at most [`MAX_SESSIONS`]
+//! sessions; every subscription drops samples beyond its
+//! [`InboxLimits::max_sample_len`](crate::transport::InboxLimits) before copying them.
 
-use crate::transport::{Inbox, Publish, Transport, TransportError};
+use crate::transport::{Inbox, InboxLimits, Publish, Transport, TransportError, Urgency};
 use std::path::Path;
-use std::sync::mpsc;
+use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Wait;
+
+/// The largest (reassembled) message a session takes, bytes: one Zenoh batch, so no
+/// fragmented message is reassembled beyond it (`transport/link/rx/max_message_size`).
+pub const MAX_MESSAGE_SIZE: usize = 65_536;
+
+/// The most unicast sessions a node keeps open (`transport/unicast/max_sessions`).
+pub const MAX_SESSIONS: usize = 256;
 
 /// Where a Zenoh session listens and what it connects to.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
@@ -25,6 +39,7 @@ pub struct ZenohOptions {
 /// A Zenoh peer session.
 pub struct ZenohTransport {
     session: zenoh::Session,
+    plan: SessionPlan,
 }
 
 impl std::fmt::Debug for ZenohTransport {
@@ -54,17 +69,33 @@ fn json_list(items: &[String]) -> String {
 pub fn zenoh_config(options: &ZenohOptions) -> Result<zenoh::Config, TransportError> {
     let mut config = match &options.config_file {
         Some(path) => load_config_file(path)?,
-        None => {
-            let mut c = zenoh::Config::default();
-            insert(&mut c, "scouting/multicast/enabled", "false")?;
-            insert(&mut c, "scouting/gossip/enabled", "false")?;
-            c
-        }
+        None => zenoh::Config::default(),
     };
+    // Scouting stays off unless the configuration file sets it (an unset value is null).
+    for key in ["scouting/multicast/enabled", "scouting/gossip/enabled"] {
+        let set = config.get_json(key).is_ok_and(|v| v != "null");
+        if !set {
+            insert(&mut config, key, "false")?;
+        }
+    }
     insert(&mut config, "mode", "\"peer\"")?;
     if !options.listen.is_empty() {
         insert(&mut config, "listen/endpoints", &json_list(&options.listen))?;
+    } else if config.get_json("listen/endpoints").ok() == default_listen() {
+        // Zenoh's default peer listener is tcp/[::]:0 on every interface: none instead.
+        insert(&mut config, "listen/endpoints", "[]")?;
     }
+    insert(
+        &mut config,
+        "transport/link/rx/max_message_size",
+        &MAX_MESSAGE_SIZE.to_string(),
+    )?;
+    insert(&mut config, "transport/unicast/max_links", "1")?;
+    insert(
+        &mut config,
+        "transport/unicast/max_sessions",
+        &MAX_SESSIONS.to_string(),
+    )?;
     if !options.connect.is_empty() {
         insert(
             &mut config,
@@ -80,29 +111,98 @@ fn load_config_file(path: &Path) -> Result<zenoh::Config, TransportError> {
         path: path.display().to_string(),
         message: e.to_string(),
     })?;
-    let mut c = zenoh::Config::from_json5(&text).map_err(|e| TransportError::ConfigFile {
+    let c = zenoh::Config::from_json5(&text).map_err(|e| TransportError::ConfigFile {
         path: path.display().to_string(),
         message: e.to_string(),
     })?;
-    // Scouting stays off unless the file says otherwise.
-    let lower = text.to_ascii_lowercase();
-    if !lower.contains("multicast") {
-        insert(&mut c, "scouting/multicast/enabled", "false")?;
-    }
-    if !lower.contains("gossip") {
-        insert(&mut c, "scouting/gossip/enabled", "false")?;
-    }
     Ok(c)
+}
+
+fn default_listen() -> Option<String> {
+    zenoh::Config::default().get_json("listen/endpoints").ok()
+}
+
+/// What a session opens and how it finds peers, read from its effective configuration.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct SessionPlan {
+    /// Endpoints it listens on (none: it accepts no connection).
+    pub listen: Vec<String>,
+    /// Endpoints it connects to.
+    pub connect: Vec<String>,
+    /// UDP multicast scouting (`scouting/multicast/enabled`).
+    pub multicast_scouting: bool,
+    /// Gossip scouting (`scouting/gossip/enabled`).
+    pub gossip_scouting: bool,
+}
+
+impl std::fmt::Display for SessionPlan {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let on = |b: bool| if b { "on" } else { "off" };
+        let list = |v: &[String]| {
+            if v.is_empty() {
+                "none".to_string()
+            } else {
+                v.join(", ")
+            }
+        };
+        write!(
+            f,
+            "listen [{}], connect [{}], multicast scouting {}, gossip scouting {}",
+            list(&self.listen),
+            list(&self.connect),
+            on(self.multicast_scouting),
+            on(self.gossip_scouting)
+        )
+    }
+}
+
+/// The endpoints of a `listen/endpoints` or `connect/endpoints` value as a peer sees them
+/// (a list, or an object by mode).
+fn peer_endpoints(json: &str) -> Vec<String> {
+    let v: serde_json::Value = serde_json::from_str(json).unwrap_or_default();
+    let list = match &v {
+        serde_json::Value::Object(m) => m.get("peer").cloned().unwrap_or_default(),
+        other => other.clone(),
+    };
+    list.as_array()
+        .map(|a| {
+            a.iter()
+                .map(|e| match e {
+                    serde_json::Value::String(s) => s.clone(),
+                    other => other.to_string(),
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// What a session with `config` opens (see [`SessionPlan`]).
+pub fn session_plan(config: &zenoh::Config) -> SessionPlan {
+    let get = |key: &str| config.get_json(key).unwrap_or_default();
+    // Scouting counts as on unless it is explicitly off (Zenoh's default is on).
+    let enabled = |key: &str| get(key) != "false";
+    SessionPlan {
+        listen: peer_endpoints(&get("listen/endpoints")),
+        connect: peer_endpoints(&get("connect/endpoints")),
+        multicast_scouting: enabled("scouting/multicast/enabled"),
+        gossip_scouting: enabled("scouting/gossip/enabled"),
+    }
 }
 
 impl ZenohTransport {
     /// Opens a peer session.
     pub fn open(options: &ZenohOptions) -> Result<Self, TransportError> {
         let config = zenoh_config(options)?;
+        let plan = session_plan(&config);
         let session = zenoh::open(config)
             .wait()
             .map_err(|e| TransportError::Open(e.to_string()))?;
-        Ok(Self { session })
+        Ok(Self { session, plan })
+    }
+
+    /// What this session opened: its listeners, its connections and its scouting.
+    pub fn plan(&self) -> &SessionPlan {
+        &self.plan
     }
 
     /// Closes the session (also done on drop).
@@ -133,50 +233,63 @@ impl Publish for ZenohPublisher {
 
 impl Transport for ZenohTransport {
     fn publisher(&self, key: &str) -> Result<Box<dyn Publish>, TransportError> {
+        self.publisher_with(key, Urgency::Data)
+    }
+
+    fn publisher_with(
+        &self,
+        key: &str,
+        urgency: Urgency,
+    ) -> Result<Box<dyn Publish>, TransportError> {
         let ke = zenoh::key_expr::KeyExpr::try_from(key.to_string()).map_err(|e| {
             TransportError::KeyExpr {
                 key: key.into(),
                 message: e.to_string(),
             }
         })?;
-        let publisher =
-            self.session
-                .declare_publisher(ke)
-                .wait()
-                .map_err(|e| TransportError::Publish {
-                    key: key.into(),
-                    message: e.to_string(),
-                })?;
+        let (congestion, priority) = match urgency {
+            Urgency::Critical => (CongestionControl::Block, Priority::RealTime),
+            Urgency::Control => (CongestionControl::Drop, Priority::RealTime),
+            Urgency::Data => (CongestionControl::Drop, Priority::Data),
+        };
+        let publisher = self
+            .session
+            .declare_publisher(ke)
+            .congestion_control(congestion)
+            .priority(priority)
+            .wait()
+            .map_err(|e| TransportError::Publish {
+                key: key.into(),
+                message: e.to_string(),
+            })?;
         Ok(Box::new(ZenohPublisher {
             key: key.into(),
             publisher,
         }))
     }
 
-    fn subscribe(&self, key_expr: &str) -> Result<Inbox, TransportError> {
+    fn subscribe_with(&self, key_expr: &str, limits: InboxLimits) -> Result<Inbox, TransportError> {
         let ke = zenoh::key_expr::KeyExpr::try_from(key_expr.to_string()).map_err(|e| {
             TransportError::KeyExpr {
                 key: key_expr.into(),
                 message: e.to_string(),
             }
         })?;
-        let (tx, rx) = mpsc::channel::<Vec<u8>>();
-        let tx = std::sync::Mutex::new(tx);
+        let (feed, inbox) = Inbox::bounded(limits);
         let sub = self
             .session
             .declare_subscriber(ke)
             .callback(move |sample| {
-                let bytes = sample.payload().to_bytes().into_owned();
-                if let Ok(tx) = tx.lock() {
-                    let _ = tx.send(bytes);
-                }
+                // The length first: an oversized sample is counted, never copied.
+                let payload = sample.payload();
+                feed.offer(payload.len(), || payload.to_bytes().into_owned());
             })
             .wait()
             .map_err(|e| TransportError::Subscribe {
                 key: key_expr.into(),
                 message: e.to_string(),
             })?;
-        Ok(Inbox::new(rx, Box::new(sub)))
+        Ok(inbox.with_guard(Box::new(sub)))
     }
 }
 
@@ -209,5 +322,69 @@ mod tests {
         })
         .unwrap_err();
         assert!(e.to_string().contains("nonsense"), "{e}");
+    }
+
+    #[test]
+    fn a_connect_only_peer_listens_nowhere_and_limits_messages() {
+        let c = zenoh_config(&ZenohOptions {
+            connect: vec!["tcp/127.0.0.1:7999".into()],
+            ..Default::default()
+        })
+        .unwrap();
+        assert_eq!(c.get_json("listen/endpoints").unwrap(), "[]");
+        assert_eq!(
+            c.get_json("transport/link/rx/max_message_size").unwrap(),
+            MAX_MESSAGE_SIZE.to_string()
+        );
+        assert_eq!(c.get_json("transport/unicast/max_links").unwrap(), "1");
+        let plan = session_plan(&c);
+        assert_eq!(
+            plan,
+            SessionPlan {
+                listen: vec![],
+                connect: vec!["tcp/127.0.0.1:7999".into()],
+                multicast_scouting: false,
+                gossip_scouting: false,
+            }
+        );
+        assert_eq!(
+            plan.to_string(),
+            "listen [none], connect [tcp/127.0.0.1:7999], multicast scouting off, gossip scouting off"
+        );
+    }
+
+    fn with_file(text: &str) -> zenoh::Config {
+        let dir = std::env::temp_dir().join(format!(
+            "robosync-zcfg-{}-{}",
+            std::process::id(),
+            text.len()
+        ));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("zenoh.json5");
+        std::fs::write(&path, text).unwrap();
+        let c = zenoh_config(&ZenohOptions {
+            config_file: Some(path),
+            ..Default::default()
+        })
+        .unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        c
+    }
+
+    #[test]
+    fn scouting_is_read_from_the_parsed_file_not_its_text() {
+        // Comments that mention multicast and gossip do not turn scouting on.
+        let c = with_file("// no multicast here, and no gossip either\n{ mode: \"peer\" }\n");
+        let plan = session_plan(&c);
+        assert!(!plan.multicast_scouting && !plan.gossip_scouting, "{plan}");
+        assert!(plan.listen.is_empty(), "{plan}");
+        // A file that sets them is obeyed.
+        let c = with_file(
+            "{ scouting: { multicast: { enabled: true }, gossip: { enabled: false } },\n  \
+             listen: { endpoints: [\"tcp/127.0.0.1:7998\"] } }",
+        );
+        let plan = session_plan(&c);
+        assert!(plan.multicast_scouting && !plan.gossip_scouting, "{plan}");
+        assert_eq!(plan.listen, ["tcp/127.0.0.1:7998"]);
     }
 }

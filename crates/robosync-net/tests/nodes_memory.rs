@@ -64,7 +64,7 @@ fn leader_and_two_followers_converge_in_every_mode_without_double_acceptance() {
                 "{:?}",
                 r.stats.frames_refused
             );
-            assert_eq!(r.latency.len() as u64, r.stats.frames_accepted);
+            assert_eq!(r.latency.histogram.count(), r.stats.frames_accepted);
         }
         let out = merge_records(&s, &recs).unwrap();
         assert!(
@@ -122,10 +122,11 @@ fn followers_stop_within_the_timeout_when_the_leader_dies_and_resume_when_it_ret
         );
         assert_eq!(f.stats.timeouts, 1, "{:?}", f.stats);
         // The last frame of the first leader, and the first of the second.
-        let before: Vec<_> = f.latency.iter().filter(|l| l.t_s < 2.5).collect();
+        let before: Vec<_> = f.latency.recent.iter().filter(|l| l.t_s < 2.5).collect();
         let last_before = before.last().unwrap();
         let first_after = f
             .latency
+            .recent
             .iter()
             .find(|l| l.t_s > last_before.t_s + timeout)
             .unwrap();
@@ -207,8 +208,15 @@ fn a_leader_restarted_with_a_new_origin_never_reuses_a_nonce_and_the_follower_fo
     let mut s = Scenario::paper();
     s.link.cipher = Cipher::Aead;
     let bus = MemoryBus::new();
+    // An observer that keeps every frame (an inbox holds the newest 64 by default).
     let wire = bus
-        .subscribe(&robosync_net::state_key("test", "leader", "follower"))
+        .subscribe_with(
+            &robosync_net::state_key("test", "leader", "follower"),
+            robosync_net::InboxLimits {
+                capacity: 100_000,
+                ..Default::default()
+            },
+        )
         .unwrap();
     let never = AtomicBool::new(false);
     let origin = unix_ns() + 100_000_000;
