@@ -573,6 +573,13 @@ fn run_in_pool(
                 };
                 net.record_plain(j, k_frame, outgoing[j].to_values().0);
             }
+            net.run_events(t).map_err(|e| {
+                ScenarioError::Invalid(vec![crate::scenario::FieldError {
+                    field: "link.restarts".into(),
+                    value: format!("t = {t} s"),
+                    allowed: e.to_string(),
+                }])
+            })?;
             net.send_frame(&outgoing, t);
         }
         // Every receiver opens what has arrived by now and holds the last state it accepted.

@@ -55,6 +55,10 @@ pub struct LinkStats {
     pub max_decryption_error: f64,
     /// Largest |x̂ − x| over every value accepted with a wrong chaos key (0 when none).
     pub max_wrong_key_error: f64,
+    /// Session modes: handshakes run (one per link at start, then rekeys and restarts).
+    pub handshakes: u64,
+    /// Links restarted by `link.restarts` (sender or receiver side).
+    pub link_restarts: u64,
 }
 
 /// One link instance: a sender, a receiver and the channel between them, serving one
@@ -65,6 +69,13 @@ struct Edge {
     sender: usize,
     tx: Sender,
     rx: Receiver,
+    /// What rebuilds the link's ends on a restart or a rekey.
+    config: LinkConfig,
+    tx_secret: LinkSecret,
+    rx_secret: LinkSecret,
+    session: bool,
+    /// Starts of this link's sender so far (for its next deterministic stream id).
+    starts: u64,
     channel: ChannelModel<(u64, Vec<u8>)>,
     wrong_key: bool,
     /// (receiver robot, slot in its `in_neighbors`) that get what this link accepts.
@@ -114,10 +125,24 @@ pub struct SimNetwork {
     /// What each sender measured, per sequence number (for the decryption error).
     history: Vec<History>,
     eavesdropper: Option<(usize, Receiver)>,
+    /// `(t_s, event)` in time order, and how many have happened.
+    events: Vec<(f64, NetEvent)>,
+    next_event: usize,
+    fleet: String,
     /// Counters.
     pub stats: LinkStats,
     /// Fig. 7 data.
     pub trace: CipherTrace,
+}
+
+/// Something that happens to the links during a run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum NetEvent {
+    /// A robot's process restarts: its outgoing links get a new sender start (or session),
+    /// its incoming links an empty receiver (and a new session).
+    Restart(usize),
+    /// Every session link runs a new handshake.
+    Rekey,
 }
 
 /// Why the network of a scenario could not be built.
@@ -159,6 +184,18 @@ fn secret(cipher: Cipher, mask: ChaosMask, psk: &PresharedKey) -> LinkSecret {
         },
         Cipher::Session => LinkSecret::Session,
         Cipher::ChaosSession => LinkSecret::ChaosSession(mask),
+    }
+}
+
+/// The deterministic stream id of start `start` of link `edge` (a simulation repeats bit for
+/// bit; real senders draw theirs at random).
+fn stream_id(edge: usize, start: u64) -> robosync_link::StreamId {
+    robosync_link::StreamId(((start + 1) << 32) | (edge as u64 + 1))
+}
+
+impl Edge {
+    fn cipher_is_session(&self) -> bool {
+        self.session
     }
 }
 
@@ -244,11 +281,12 @@ impl SimNetwork {
                 let rx_key = wrong.map(|w| key.with_perturbed_xa1(w)).unwrap_or(key);
                 // Deterministic stream ids: a simulation repeats bit for bit (each link's
                 // id is unique within the run, and the run's secret is its own).
-                let stream = robosync_link::StreamId(edges.len() as u64 + 1);
-                let mut tx = Sender::with_stream(lc, &secret(cipher, mask(key), &psk), stream)
+                let lc = lc.in_fleet(&scenario.name);
+                let tx_secret = secret(cipher, mask(key), &psk);
+                let rx_secret = secret(cipher, mask(rx_key), &psk);
+                let mut tx = Sender::with_stream(lc, &tx_secret, stream_id(edges.len(), 0))
                     .map_err(|e| err(e.to_string()))?;
-                let mut rx = Receiver::new(lc, &secret(cipher, mask(rx_key), &psk))
-                    .map_err(|e| err(e.to_string()))?;
+                let mut rx = Receiver::new(lc, &rx_secret).map_err(|e| err(e.to_string()))?;
                 if cipher.is_session() {
                     let keys =
                         simulated_session(&scenario.name, lc.sender, lc.receiver).map_err(err)?;
@@ -272,6 +310,11 @@ impl SimNetwork {
                     sender: j,
                     tx,
                     rx,
+                    config: lc,
+                    tx_secret,
+                    rx_secret,
+                    session: cipher.is_session(),
+                    starts: 1,
                     channel,
                     wrong_key: wrong.is_some(),
                     destinations: vec![(i, slot)],
@@ -279,13 +322,34 @@ impl SimNetwork {
                 });
             }
         }
+        let mut events: Vec<(f64, NetEvent)> = Vec::new();
+        for r in &cfg.restarts {
+            if let Some(i) = scenario.robots.iter().position(|x| x.id == r.robot) {
+                events.push((r.t_s, NetEvent::Restart(i)));
+            }
+        }
+        if edges.iter().any(|e| e.cipher_is_session()) {
+            let mut t = cfg.rekey_s;
+            while t < scenario.duration_s {
+                events.push((t, NetEvent::Rekey));
+                t += cfg.rekey_s;
+            }
+        }
+        events.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let handshakes = edges.iter().filter(|e| e.session).count() as u64;
         Ok(SimNetwork {
+            events,
+            next_event: 0,
+            fleet: scenario.name.clone(),
             edges,
             history: (0..graph.len())
                 .map(|_| History::new(cfg.replay_window + 64))
                 .collect(),
             eavesdropper,
-            stats: LinkStats::default(),
+            stats: LinkStats {
+                handshakes,
+                ..LinkStats::default()
+            },
             trace: CipherTrace::default(),
         })
     }
@@ -303,6 +367,62 @@ impl SimNetwork {
     /// Records what `sender` measured for its frame `sequence`.
     pub fn record_plain(&mut self, sender: usize, sequence: u64, values: [f64; 6]) {
         self.history[sender].record(sequence, values);
+    }
+
+    /// Runs every restart and rekey due by `t_s` (see `link.restarts`, `link.rekey_s`).
+    ///
+    /// A restarted sender seals in a new stream (pre-shared-key and unauthenticated modes) or
+    /// after a new handshake (session modes); a restarted receiver starts empty. The sequence
+    /// numbers on the wire run on from the previous start (real nodes do the same when they
+    /// share the fleet's origin), so the recorded history keeps its meaning. Rekeys install a
+    /// new session at both ends; the receiver keeps the previous one for frames in flight.
+    pub fn run_events(&mut self, t_s: f64) -> Result<(), NetworkError> {
+        while let Some(&(t, ev)) = self.events.get(self.next_event) {
+            if t > t_s {
+                break;
+            }
+            self.next_event += 1;
+            for k in 0..self.edges.len() {
+                let (restart_tx, restart_rx) = match ev {
+                    NetEvent::Restart(i) => (
+                        self.edges[k].sender == i,
+                        self.edges[k].destinations.iter().any(|&(d, _)| d == i),
+                    ),
+                    NetEvent::Rekey => (false, false),
+                };
+                let e = &mut self.edges[k];
+                if !(restart_tx || restart_rx || (ev == NetEvent::Rekey && e.session)) {
+                    continue;
+                }
+                let err = |message: String| NetworkError {
+                    from: format!("robot {}", e.config.sender.0),
+                    to: format!("robot {}", e.config.receiver.0),
+                    message,
+                };
+                // Sequence numbers run on across the restart (see above).
+                let next = e.tx.next_sequence().unwrap_or(u64::MAX);
+                if restart_tx {
+                    e.tx = Sender::with_stream(e.config, &e.tx_secret, stream_id(k, e.starts))
+                        .map_err(|x| err(x.to_string()))?;
+                    e.tx.resume_at(next);
+                    e.starts += 1;
+                    self.stats.link_restarts += 1;
+                }
+                if restart_rx {
+                    e.rx = Receiver::new(e.config, &e.rx_secret).map_err(|x| err(x.to_string()))?;
+                    self.stats.link_restarts += 1;
+                }
+                if e.session {
+                    let keys = simulated_session(&self.fleet, e.config.sender, e.config.receiver)
+                        .map_err(err)?;
+                    e.tx.install_session(&keys, robosync_link::handshake::REJECT_AFTER_FRAMES);
+                    e.tx.resume_at(next);
+                    e.rx.install_session(&keys);
+                    self.stats.handshakes += 1;
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Seals `state` on `edge` at time `t_s` and hands it to the channel.

@@ -210,14 +210,34 @@ fn paper_key_fields() -> KeyFields {
     KeyFields::from(&ChaosKey::paper())
 }
 
+/// A robot's process restarting during a simulated run (its links start anew: a sender in a
+/// new stream or session, a receiver empty; the robot itself keeps its pose).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RestartEvent {
+    /// The robot whose process restarts.
+    pub robot: String,
+    /// When, s.
+    pub t_s: f64,
+}
+
+fn is_default_rekey(v: &f64) -> bool {
+    *v == default_rekey_s()
+}
+
+fn default_rekey_s() -> f64 {
+    robosync_link::handshake::REKEY_AFTER_NS as f64 * 1e-9
+}
+
 /// The link between robots.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LinkConfig {
     /// Time between frames, s; a whole multiple of `step_s`. Receivers hold the last frame.
     pub period_s: f64,
-    /// The channel mode of every link: `none` (plain), `chaos` (the paper's mask), `aead` or
-    /// `chaos+aead`.
+    /// The channel mode of every link: `none` (plain), `chaos` (the paper's mask), `aead`,
+    /// `chaos+aead`, `session` (per-link Noise sessions: the mode for real use) or
+    /// `chaos+session`.
     #[serde(default)]
     pub cipher: Cipher,
     /// Links with another mode than `cipher`.
@@ -240,6 +260,14 @@ pub struct LinkConfig {
     /// The shared chaos key, in the layout of a key file (default: the paper key).
     #[serde(default = "paper_key_fields")]
     pub key: KeyFields,
+    /// Session modes: every link runs a new handshake this often, s (default 120, the
+    /// handshake's rekey age).
+    #[serde(default = "default_rekey_s", skip_serializing_if = "is_default_rekey")]
+    pub rekey_s: f64,
+    /// Robots whose process restarts during the run, e.g.
+    /// `restarts = [{ robot = "leader", t_s = 20.0 }]`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub restarts: Vec<RestartEvent>,
 }
 
 impl LinkConfig {
@@ -717,6 +745,8 @@ impl Scenario {
                 replay_window: 1024,
                 wrong_key_relative: 1e-6,
                 key: paper_key_fields(),
+                rekey_s: default_rekey_s(),
+                restarts: vec![],
             },
             channel: ChannelConfig::default(),
             metrics: MetricsConfig { settle_s: 10.0 },
@@ -1087,6 +1117,29 @@ impl Scenario {
                 w.to_string(),
                 "a multiple of 64 between 64 and 1048576 frames (default 1024)",
             );
+        }
+        if !(self.link.rekey_s.is_finite() && self.link.rekey_s > self.link.period_s) {
+            push(
+                "link.rekey_s",
+                fmt_f(self.link.rekey_s),
+                "a time in seconds longer than link.period_s (default 120, the session rekey age)",
+            );
+        }
+        for (k, r) in self.link.restarts.iter().enumerate() {
+            if !self.robots.iter().any(|x| x.id == r.robot) {
+                push(
+                    &format!("link.restarts[{k}].robot"),
+                    format!("{:?}", r.robot),
+                    "the id of a robot in `robots`",
+                );
+            }
+            if !(r.t_s.is_finite() && r.t_s >= 0.0) {
+                push(
+                    &format!("link.restarts[{k}].t_s"),
+                    fmt_f(r.t_s),
+                    "a time in seconds ≥ 0 within the run",
+                );
+            }
         }
         for (k, o) in self.link.overrides.iter().enumerate() {
             for (side, id) in [("from", &o.from), ("to", &o.to)] {
