@@ -3,6 +3,8 @@
 //! `raw_seal_48` is the ChaCha20-Poly1305 crate alone on a 48-byte payload with 32 bytes of
 //! associated data: the floor under the AEAD modes.
 //!
+//! `handshake_kk` is one whole Noise KK handshake of the session modes (both ends).
+//!
 //! `cargo bench -p robosync-link --bench frame`
 
 // `criterion_group!` generates an undocumented public function.
@@ -25,7 +27,32 @@ fn secrets() -> Vec<LinkSecret> {
         LinkSecret::Chaos(mask),
         LinkSecret::Aead(psk.clone()),
         LinkSecret::ChaosAead { mask, psk },
+        LinkSecret::Session,
+        LinkSecret::ChaosSession(mask),
     ]
+}
+
+/// One Noise KK handshake between two fresh identities, in memory (both ends' work).
+fn handshake(c: &mut Criterion) {
+    use robosync_link::handshake::{run_in_memory, Initiator, LinkIdentity, Responder};
+    use robosync_link::identity::StaticKeypair;
+    let (Ok(a), Ok(b)) = (StaticKeypair::generate(), StaticKeypair::generate()) else {
+        panic!("key generation failed");
+    };
+    let fleet = robosync_link::FleetTag::from_name("bench");
+    let id = |l: &StaticKeypair, r: &StaticKeypair| LinkIdentity {
+        fleet,
+        local: l.clone(),
+        remote: r.public(),
+        psk: None,
+    };
+    c.bench_function("handshake_kk", |bch| {
+        bch.iter(|| {
+            let mut resp = Responder::new(id(&a, &b), NodeId(0), NodeId(1));
+            let mut init = Initiator::new(id(&b, &a), NodeId(1), NodeId(0));
+            black_box(run_in_memory(&mut init, &mut resp, 0).is_ok())
+        })
+    });
 }
 
 fn seal_open(c: &mut Criterion) {
@@ -42,6 +69,13 @@ fn seal_open(c: &mut Criterion) {
         else {
             panic!("bench link setup failed");
         };
+        // Session modes: keys as a handshake installs them.
+        let keys = robosync_link::SessionKeys::new(
+            robosync_link::StreamId(1),
+            robosync_link::LinkKey::from_bytes([5; 32]),
+        );
+        tx.install_session(&keys, u64::MAX);
+        rx.install_session(&keys);
         let mut buf = Vec::with_capacity(robosync_link::frame::MAX_FRAME_LEN);
         let mut ts = 0u64;
         group.bench_function(secret.mode().as_str(), |b| {
@@ -65,5 +99,5 @@ fn raw_cipher(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, seal_open, raw_cipher);
+criterion_group!(benches, seal_open, raw_cipher, handshake);
 criterion_main!(benches);

@@ -13,7 +13,7 @@ use robosync_link::{
     ChaosMask, LeaderState, LinkConfig, LinkSecret, NodeId, PresharedKey, Receiver, Sender,
 };
 
-fn secrets() -> [LinkSecret; 4] {
+fn secrets() -> [LinkSecret; 6] {
     let mask = ChaosMask {
         key: ChaosKey::paper(),
         variant: MaskVariant::PerValue,
@@ -24,6 +24,8 @@ fn secrets() -> [LinkSecret; 4] {
         LinkSecret::Chaos(mask),
         LinkSecret::Aead(psk.clone()),
         LinkSecret::ChaosAead { mask, psk },
+        LinkSecret::Session,
+        LinkSecret::ChaosSession(mask),
     ]
 }
 
@@ -38,11 +40,16 @@ fn random_and_mutated_inputs_never_panic() {
     let mut links: Vec<(Sender, Receiver, bool)> = secrets()
         .iter()
         .map(|s| {
-            (
-                Sender::new(c, s).unwrap(),
-                Receiver::new(c, s).unwrap(),
-                s.mode().is_authenticated(),
-            )
+            let mut tx = Sender::new(c, s).unwrap();
+            let mut rx = Receiver::new(c, s).unwrap();
+            // Session modes: a fixed session as a handshake would install it.
+            let keys = robosync_link::SessionKeys::new(
+                robosync_link::StreamId(0x5e55),
+                robosync_link::LinkKey::from_bytes([7; 32]),
+            );
+            tx.install_session(&keys, u64::MAX);
+            rx.install_session(&keys);
+            (tx, rx, s.mode().is_authenticated())
         })
         .collect();
     let mut seeds: Vec<Vec<u8>> = Vec::new();
