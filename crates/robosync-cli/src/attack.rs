@@ -271,6 +271,9 @@ pub struct AttackerArgs {
     /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
+    /// TLS: the attacker with a certificate (a stolen one, or one of another CA).
+    #[command(flatten)]
+    pub tls: crate::certs::TlsArgs,
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -302,6 +305,7 @@ pub fn attacker(a: AttackerArgs) -> anyhow::Result<ExitCode> {
         listen: a.listen.clone(),
         connect: a.connect.clone(),
         config_file: None,
+        security: a.tls.security(),
     })?;
     let fleet = a.fleet.clone().unwrap_or_else(|| scenario.name.clone());
     let config = NetAttackConfig {

@@ -4,6 +4,7 @@
 
 mod attack;
 mod bench_sim;
+mod certs;
 mod chaos;
 mod check;
 mod graph;
@@ -56,6 +57,13 @@ enum Command {
     /// Write a new pre-shared secret (mode 0600) for the authenticated link modes.
     #[command(long_about = keygen::LONG_ABOUT)]
     Keygen(keygen::KeygenArgs),
+    /// Make a development CA and one TLS certificate per node (for --tls-ca/--tls-cert/--tls-key).
+    #[command(long_about = certs::LONG_ABOUT)]
+    Certs(certs::CertsArgs),
+    /// Print the Zenoh access-control configuration of a fleet (each robot may put only on its
+    /// own keys; subjects are TLS certificate common names).
+    #[command(long_about = certs::ACL_ABOUT)]
+    Acl(certs::AclArgs),
     /// Diagnose a scenario's communication graph: reachability from the leader, degrees,
     /// Laplacian and leader-pinned spectrum, and a drawing (graph.png/svg).
     Graph(graph::GraphArgs),
@@ -97,6 +105,8 @@ fn main() -> ExitCode {
         Command::Scenario(c) => run::scenario(c),
         Command::Chaos(c) => chaos::chaos(c),
         Command::Keygen(a) => keygen::keygen(a),
+        Command::Certs(a) => certs::certs(a),
+        Command::Acl(a) => certs::acl(a),
         Command::Graph(a) => graph::graph(a),
         Command::Leader(a) => nodes::leader(a),
         Command::Follower(a) => nodes::follower(a),

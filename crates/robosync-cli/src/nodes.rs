@@ -75,6 +75,13 @@ pub struct NodeArgs {
     /// Stop at this simulated time, s (default: the scenario's duration_s).
     #[arg(long, value_name = "S")]
     pub duration_s: Option<f64>,
+    // --- TLS and access control (certs.rs) ---
+    #[command(flatten)]
+    pub tls: crate::certs::TlsArgs,
+    /// With TLS: enforce the fleet's access control (as printed by `robosync acl`) on what
+    /// reaches this node; peers are identified by their certificates' common names.
+    #[arg(long, requires = "tls_ca")]
+    pub acl: bool,
 }
 
 /// Arguments of `robosync follower`.
@@ -138,10 +145,11 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
     };
     let (mut listen, mut connect) = (a.listen.clone(), a.connect.clone());
     if listen.is_empty() && connect.is_empty() && a.zenoh_config.is_none() {
+        let default = crate::certs::endpoint_for(a.tls.files().is_some(), DEFAULT_ENDPOINT);
         if id.is_none() {
-            listen.push(DEFAULT_ENDPOINT.into());
+            listen.push(default);
         } else {
-            connect.push(DEFAULT_ENDPOINT.into());
+            connect.push(default);
         }
     }
     let config = NodeConfig {
@@ -152,10 +160,19 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
         duration_s: a.duration_s.unwrap_or(scenario.duration_s),
         psk,
     };
+    // --- TLS and access control (certs.rs) ---
+    let mut security = a.tls.security();
+    if let (Some(sec), true) = (&mut security, a.acl) {
+        match robosync_net::security::fleet_acl(&scenario, &config.fleet) {
+            Ok(acl) => sec.access_control = Some(acl),
+            Err(e) => return Ok(usage(e)),
+        }
+    }
     let transport = ZenohTransport::open(&ZenohOptions {
         listen: listen.clone(),
         connect: connect.clone(),
         config_file: a.zenoh_config.clone(),
+        security,
     })?;
     eprintln!(
         "{name}: fleet {}, listen [{}], connect [{}], origin {} ns, time scale {}",
@@ -278,6 +295,13 @@ pub struct FleetArgs {
     /// Also write OUT/run.mcap (the recording of `robosync run --mcap`).
     #[arg(long)]
     pub mcap: bool,
+    /// Run every node over mutual TLS (tls/127.0.0.1) with a development CA and one
+    /// certificate per robot made for this run (`robosync certs`).
+    #[arg(long)]
+    pub tls: bool,
+    /// With --tls: every node enforces the fleet's access control (`robosync acl`).
+    #[arg(long, requires = "tls")]
+    pub acl: bool,
 }
 
 fn free_ports(n: usize) -> anyhow::Result<Vec<u16>> {
@@ -343,7 +367,13 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
     let mut order = vec![leader];
     order.extend((0..scenario.robots.len()).filter(|&i| i != leader));
     let ports = free_ports(order.len())?;
-    let ep = |p: u16| format!("tcp/127.0.0.1:{p}");
+    let scheme = if a.tls { "tls" } else { "tcp" };
+    let ep = |p: u16| format!("{scheme}/127.0.0.1:{p}");
+    let pki = tmp.path().join("pki");
+    if a.tls {
+        let ids: Vec<String> = scenario.robots.iter().map(|r| r.id.clone()).collect();
+        crate::certs::write_pki(&pki, &ids, &[], 1)?;
+    }
     let origin = unix_ns() + (a.startup_s * 1e9) as u64;
     let exe = std::env::current_exe().context("finding the robosync executable")?;
     let fleet_name = format!("{}-{}", scenario.name, std::process::id());
@@ -381,6 +411,17 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         }
         if let Some(p) = &psk {
             cmd.arg("--psk").arg(p);
+        }
+        if a.tls {
+            cmd.arg("--tls-ca")
+                .arg(pki.join("ca.pem"))
+                .arg("--tls-cert")
+                .arg(pki.join(format!("{id}.pem")))
+                .arg("--tls-key")
+                .arg(pki.join(format!("{id}.key")));
+            if a.acl {
+                cmd.arg("--acl");
+            }
         }
         cmd.stdin(Stdio::null()).stdout(Stdio::null());
         match cmd.spawn() {

@@ -125,6 +125,9 @@ pub struct FakeRobotArgs {
     /// Run for this many wall-clock seconds.
     #[arg(long, default_value_t = 60.0)]
     pub duration_s: f64,
+    /// TLS: the robot side (bridge) with its certificate (CN ID-bridge under `robosync acl`).
+    #[command(flatten)]
+    pub tls: crate::certs::TlsArgs,
 }
 
 /// `robosync ros2`.
@@ -233,12 +236,16 @@ fn fake_robot(a: FakeRobotArgs) -> anyhow::Result<ExitCode> {
     }
     let mut connect = a.connect.clone();
     if connect.is_empty() && a.listen.is_empty() {
-        connect.push(DEFAULT_ENDPOINT.into());
+        connect.push(crate::certs::endpoint_for(
+            a.tls.files().is_some(),
+            DEFAULT_ENDPOINT,
+        ));
     }
     let transport: Arc<dyn Transport> = Arc::new(ZenohTransport::open(&ZenohOptions {
         listen: a.listen.clone(),
         connect,
         config_file: None,
+        security: a.tls.security(),
     })?);
     let robot = match FakeRobot::start(
         transport,

@@ -13,6 +13,8 @@
 //! * [`node_recording`]: one node's MCAP recording (its signals, frames, ROS 2 messages).
 //! * [`ros2`]: ROS 2 mode of a follower (Twist on `cmd_vel`, pose from Odometry on
 //!   `odometry/filtered`, CDR on the keys of zenoh-bridge-ros2dds) and a stand-in robot.
+//! * [`security`]: TLS / mutual TLS for a session and Zenoh access control generated from a
+//!   fleet (each robot may put only on its own keys, identified by its certificate's name).
 //! * [`merge`]: the records of a run's nodes as the simulator's `RunOutput`, so `robosync
 //!   fleet` writes the same run folder as `robosync run`.
 //! * [`bench`]: the link latency benchmark behind `robosync bench link`.
@@ -33,6 +35,7 @@ pub mod merge;
 pub mod node;
 pub mod node_recording;
 pub mod ros2;
+pub mod security;
 pub mod transport;
 pub mod zenoh_transport;
 

@@ -20,6 +20,9 @@ pub struct ZenohOptions {
     pub connect: Vec<String>,
     /// A Zenoh JSON5 configuration file applied first (it may enable scouting).
     pub config_file: Option<std::path::PathBuf>,
+    // --- TLS and access control (crate::security) ---
+    /// TLS / mutual TLS and access control, applied last (see [`crate::security`]).
+    pub security: Option<crate::security::Security>,
 }
 
 /// A Zenoh peer session.
@@ -71,6 +74,10 @@ pub fn zenoh_config(options: &ZenohOptions) -> Result<zenoh::Config, TransportEr
             "connect/endpoints",
             &json_list(&options.connect),
         )?;
+    }
+    // --- TLS and access control (crate::security) ---
+    if let Some(security) = &options.security {
+        crate::security::apply(&mut config, security, &options.listen, &options.connect)?;
     }
     Ok(config)
 }
@@ -188,8 +195,7 @@ mod tests {
     fn default_config_is_peer_with_scouting_off() {
         let c = zenoh_config(&ZenohOptions {
             listen: vec!["tcp/127.0.0.1:7999".into()],
-            connect: vec![],
-            config_file: None,
+            ..Default::default()
         })
         .unwrap();
         assert_eq!(c.get_json("mode").unwrap(), "\"peer\"");

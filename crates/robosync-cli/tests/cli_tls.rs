@@ -1,0 +1,154 @@
+//! `robosync certs`, `robosync acl` and a fleet over mutual TLS with access control, end to
+//! end (loopback, ephemeral ports, every child bounded).
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
+
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_robosync"))
+}
+
+fn run_bounded(cmd: &mut Command, limit: Duration) -> Output {
+    let mut child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let until = Instant::now() + limit;
+    while Instant::now() < until {
+        if child.try_wait().unwrap().is_some() {
+            return child.wait_with_output().unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    let out = child.wait_with_output().unwrap();
+    panic!(
+        "did not finish within {limit:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn certs_writes_a_ca_and_node_certificates_and_refuses_to_overwrite() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let pki = dir.path().join("pki");
+    let make = || {
+        bin()
+            .args(["certs", "--nodes", "leader,follower", "--out"])
+            .arg(&pki)
+            .output()
+            .unwrap()
+    };
+    let out = make();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in [
+        "ca.pem",
+        "ca.key",
+        "leader.pem",
+        "leader.key",
+        "follower.pem",
+        "follower.key",
+    ] {
+        assert!(pki.join(f).is_file(), "missing {f}");
+    }
+    let mode = std::fs::metadata(pki.join("follower.key"))
+        .unwrap()
+        .permissions()
+        .mode();
+    assert_eq!(mode & 0o777, 0o600);
+    let again = make();
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("refusing to overwrite"));
+}
+
+#[test]
+fn acl_prints_the_access_control_section_of_the_fleet() {
+    let out = bin().args(["acl", "--fleet", "lab"]).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let acl = &v["access_control"];
+    assert_eq!(acl["default_permission"], "deny");
+    let rules = acl["rules"].as_array().unwrap();
+    let leader = rules.iter().find(|r| r["id"] == "leader-puts").unwrap();
+    assert_eq!(
+        leader["key_exprs"],
+        serde_json::json!([
+            "robosync/lab/leader/hs/follower",
+            "robosync/lab/leader/state/follower"
+        ])
+    );
+    let bad = bin().args(["acl", "--fleet", "a b"]).output().unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+}
+
+#[test]
+fn a_tcp_endpoint_with_tls_flags_is_refused_with_the_fix() {
+    let dir = tempfile::tempdir().unwrap();
+    let pki = dir.path().join("pki");
+    assert!(bin()
+        .args(["certs", "--nodes", "leader", "--out"])
+        .arg(&pki)
+        .output()
+        .unwrap()
+        .status
+        .success());
+    let out = run_bounded(
+        bin()
+            .args(["leader", "--listen", "tcp/127.0.0.1:1", "--tls-ca"])
+            .arg(pki.join("ca.pem"))
+            .arg("--tls-cert")
+            .arg(pki.join("leader.pem"))
+            .arg("--tls-key")
+            .arg(pki.join("leader.key")),
+        Duration::from_secs(30),
+    );
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("tls/127.0.0.1:1"), "{err}");
+}
+
+#[test]
+fn a_fleet_runs_over_mutual_tls_with_access_control() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = run_bounded(
+        bin().current_dir(dir.path()).args([
+            "fleet",
+            "--tls",
+            "--acl",
+            "--set",
+            "duration_s=4",
+            "--set",
+            "metrics.settle_s=2",
+            "--time-scale",
+            "10",
+            "--startup-s",
+            "2",
+            "--out",
+            "tls-run",
+            "--json",
+        ]),
+        Duration::from_secs(120),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let accepted = summary["link"]["frames_accepted"].as_u64().unwrap();
+    println!("fleet --tls --acl: {accepted} frames accepted");
+    assert!(accepted > 150, "{}", summary["link"]);
+    assert_eq!(summary["link"]["frames_accepted_twice"], 0);
+}
