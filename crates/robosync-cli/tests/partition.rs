@@ -1,0 +1,359 @@
+//! A real network partition: the leader and two followers run as `robosync` processes in
+//! three network namespaces of their own, joined by veth pairs (addresses 10.99.x.x exist
+//! only inside those namespaces). One follower's link is cut for 2 s (`ip link set eth0
+//! down`) and restored. The cut-off follower must command zero velocity within its link
+//! timeout of the cut and track again soon after the link returns; the other follower must
+//! not notice; no frame may be accepted twice. The measured times are printed.
+//!
+//! Needs root and `ip netns`; elsewhere the test says why and returns. The namespaces carry
+//! this process's id and are deleted (after the nodes are killed) even when the test fails.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+/// Seconds of silence after which a follower stops (`link.timeout_s` of the paper preset).
+const TIMEOUT_S: f64 = 0.5;
+/// Slack for scheduling on a loaded machine and the 10 ms recording period.
+const SLACK_S: f64 = 0.15;
+
+fn unix_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64
+}
+
+fn ip(args: &[&str]) -> Result<(), String> {
+    let out = Command::new("ip")
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .map_err(|e| format!("running ip {}: {e}", args.join(" ")))?;
+    if out.status.success() {
+        Ok(())
+    } else {
+        Err(format!(
+            "ip {}: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&out.stderr).trim()
+        ))
+    }
+}
+
+/// The namespaces and the node processes of one run: on drop, the nodes are killed (by
+/// their handles) and the namespaces deleted.
+struct Lab {
+    namespaces: Vec<String>,
+    nodes: Vec<(String, Child)>,
+}
+
+impl Drop for Lab {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.nodes {
+            if let Ok(None) = c.try_wait() {
+                let _ = c.kill();
+            }
+            let _ = c.wait();
+        }
+        for ns in &self.namespaces {
+            let _ = ip(&["netns", "del", ns]);
+        }
+    }
+}
+
+impl Lab {
+    /// Leader namespace `L` with `vf1` 10.99.1.1/24 and `vf2` 10.99.2.1/24; follower
+    /// namespaces with `eth0` 10.99.1.2/24 and 10.99.2.2/24.
+    fn new() -> Result<Lab, String> {
+        let pid = std::process::id();
+        let names = ["l", "f1", "f2"].map(|n| format!("robosync-{pid}-{n}"));
+        let mut lab = Lab {
+            namespaces: Vec::new(),
+            nodes: Vec::new(),
+        };
+        for ns in &names {
+            ip(&["netns", "add", ns])?;
+            lab.namespaces.push(ns.clone());
+            ip(&["-n", ns, "link", "set", "lo", "up"])?;
+        }
+        let [l, f1, f2] = &names;
+        for (k, f) in [(1, f1), (2, f2)] {
+            let v = format!("vf{k}");
+            ip(&[
+                "link", "add", &v, "netns", l, "type", "veth", "peer", "name", "eth0", "netns", f,
+            ])?;
+            ip(&[
+                "-n",
+                l,
+                "addr",
+                "add",
+                &format!("10.99.{k}.1/24"),
+                "dev",
+                &v,
+            ])?;
+            ip(&[
+                "-n",
+                f,
+                "addr",
+                "add",
+                &format!("10.99.{k}.2/24"),
+                "dev",
+                "eth0",
+            ])?;
+            ip(&["-n", l, "link", "set", &v, "up"])?;
+            ip(&["-n", f, "link", "set", "eth0", "up"])?;
+        }
+        Ok(lab)
+    }
+
+    fn spawn(&mut self, name: &str, ns_index: usize, args: &[String]) {
+        let child = Command::new("ip")
+            .args(["netns", "exec", &self.namespaces[ns_index]])
+            .arg(env!("CARGO_BIN_EXE_robosync"))
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        self.nodes.push((name.to_string(), child));
+    }
+
+    /// Waits at most `limit` for every node; returns each one's output.
+    fn wait_all(&mut self, limit: Duration) -> Vec<(String, Output)> {
+        let until = Instant::now() + limit;
+        while Instant::now() < until {
+            if self
+                .nodes
+                .iter_mut()
+                .all(|(_, c)| c.try_wait().unwrap().is_some())
+            {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        std::mem::take(&mut self.nodes)
+            .into_iter()
+            .map(|(n, mut c)| {
+                let late = c.try_wait().unwrap().is_none();
+                if late {
+                    let _ = c.kill();
+                }
+                let out = c.wait_with_output().unwrap();
+                assert!(
+                    !late,
+                    "{n} did not finish within {limit:?}: {}",
+                    String::from_utf8_lossy(&out.stderr)
+                );
+                (n, out)
+            })
+            .collect()
+    }
+}
+
+fn three_robot_scenario(dir: &Path) -> PathBuf {
+    let out = Command::new(env!("CARGO_BIN_EXE_robosync"))
+        .args(["scenario", "show", "--preset", "paper"])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let mut toml = String::from_utf8(out.stdout).unwrap();
+    toml.push_str(
+        "\n[[robots]]\nid = \"follower2\"\nrole = \"follower\"\nx_m = 0.2\ny_m = -0.1\n\
+         theta_rad = 0.0\nxi0_mps = [0.1, 0.1]\n",
+    );
+    let path = dir.join("three.toml");
+    std::fs::write(&path, toml).unwrap();
+    path
+}
+
+/// Zenoh settings for quick recovery: a lost peer is noticed after 1 s without traffic
+/// (keep-alives every 250 ms), a connection attempt gives up after 1 s, and a connector
+/// retries every 100–200 ms.
+const RECOVERY_JSON5: &str = r#"{
+  transport: {
+    link: { tx: { lease: 1000, keep_alive: 4 } },
+    unicast: { open_timeout: 1000, accept_timeout: 1000 },
+  },
+  connect: { retry: { period_init_ms: 100, period_max_ms: 200, period_increase_factor: 2.0 } },
+}"#;
+
+struct Series {
+    t: Vec<f64>,
+    stopped: Vec<bool>,
+}
+
+fn series(rec: &serde_json::Value) -> Series {
+    let f = |k: &str| rec["series"][k].as_array().unwrap().clone();
+    Series {
+        t: f("t_s").iter().map(|v| v.as_f64().unwrap()).collect(),
+        stopped: f("stopped").iter().map(|v| v.as_bool().unwrap()).collect(),
+    }
+}
+
+#[test]
+fn a_follower_cut_off_for_two_seconds_stops_in_time_and_resumes_while_the_other_is_unaffected() {
+    let mut lab = match Lab::new() {
+        Ok(lab) => lab,
+        Err(why) => {
+            println!("skipped: network namespaces are not available here ({why})");
+            return;
+        }
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = three_robot_scenario(dir.path());
+    let key = dir.path().join("fleet.key");
+    let zenoh = dir.path().join("recovery.json5");
+    std::fs::write(&zenoh, RECOVERY_JSON5).unwrap();
+    let keygen = Command::new(env!("CARGO_BIN_EXE_robosync"))
+        .arg("keygen")
+        .arg("--out")
+        .arg(&key)
+        .output()
+        .unwrap();
+    assert!(keygen.status.success());
+    let origin = unix_ns() + 3_000_000_000;
+    let (cut_at_s, restore_at_s, duration_s) = (5.0, 7.0, 11.0);
+    let record = |id: &str| dir.path().join(format!("{id}.json"));
+    let common = |mut v: Vec<String>| {
+        v.extend([
+            scenario.display().to_string(),
+            "--set".into(),
+            "link.cipher=\"aead\"".into(),
+            "--set".into(),
+            format!("duration_s={duration_s}"),
+            "--fleet".into(),
+            "partition".into(),
+            "--origin-unix-ns".into(),
+            origin.to_string(),
+            "--psk".into(),
+            key.display().to_string(),
+            "--zenoh-config".into(),
+            zenoh.display().to_string(),
+        ]);
+        v
+    };
+    let s = |x: &str| x.to_string();
+    lab.spawn(
+        "leader",
+        0,
+        &common(vec![
+            s("leader"),
+            s("--listen"),
+            s("tcp/10.99.1.1:7447"),
+            s("--listen"),
+            s("tcp/10.99.2.1:7447"),
+        ]),
+    );
+    for (k, id) in [(1, "follower"), (2, "follower2")] {
+        lab.spawn(
+            id,
+            k,
+            &common(vec![
+                s("follower"),
+                s("--id"),
+                s(id),
+                s("--connect"),
+                format!("tcp/10.99.{k}.1:7447"),
+                s("--record"),
+                record(id).display().to_string(),
+            ]),
+        );
+    }
+    let at = |t_s: f64| {
+        let when = origin + (t_s * 1e9) as u64;
+        let now = unix_ns();
+        if when > now {
+            std::thread::sleep(Duration::from_nanos(when - now));
+        }
+    };
+    let sim_now = || (unix_ns() as f64 - origin as f64) / 1e9;
+    at(cut_at_s);
+    let f1 = lab.namespaces[1].clone();
+    ip(&["-n", &f1, "link", "set", "eth0", "down"]).unwrap();
+    let t_cut = sim_now();
+    at(restore_at_s);
+    ip(&["-n", &f1, "link", "set", "eth0", "up"]).unwrap();
+    let t_restore = sim_now();
+    let outputs = lab.wait_all(Duration::from_secs(60));
+    for (name, out) in &outputs {
+        assert!(
+            out.status.success(),
+            "{name} failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let stderr_of = |name: &str| {
+        outputs
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, o)| String::from_utf8_lossy(&o.stderr).to_string())
+            .unwrap()
+    };
+    let read = |id: &str| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(record(id)).unwrap()).unwrap()
+    };
+
+    // The cut-off follower.
+    let rec = read("follower");
+    let stats = &rec["stats"];
+    assert_eq!(stats["frames_accepted_twice"], 0, "{stats}");
+    let sr = series(&rec);
+    let first_stop =
+        sr.t.iter()
+            .zip(&sr.stopped)
+            .find(|(t, s)| **s && **t > t_cut)
+            .map(|(t, _)| *t)
+            .unwrap_or_else(|| panic!("follower never stopped: {}", stderr_of("follower")));
+    let resumed =
+        sr.t.iter()
+            .zip(&sr.stopped)
+            .find(|(t, s)| !**s && **t > first_stop)
+            .map(|(t, _)| *t)
+            .unwrap_or_else(|| panic!("follower never resumed: {}", stderr_of("follower")));
+    let time_to_stop = first_stop - t_cut;
+    let time_to_resume = resumed - t_restore;
+    println!(
+        "partition: link cut at t = {t_cut:.3} s, restored at t = {t_restore:.3} s; \
+         follower stopped {time_to_stop:.3} s after the cut (timeout {TIMEOUT_S} s) and \
+         resumed {time_to_resume:.3} s after the link returned; {} timeouts, {} frames accepted",
+        stats["timeouts"], stats["frames_accepted"]
+    );
+    println!("follower events:\n{}", stderr_of("follower"));
+    assert!(
+        time_to_stop <= TIMEOUT_S + SLACK_S,
+        "stopped {time_to_stop:.3} s after the cut"
+    );
+    assert!(resumed > t_restore, "resumed before the link returned");
+    assert!(
+        time_to_resume <= 1.0,
+        "resumed {time_to_resume:.3} s after the link returned"
+    );
+    assert!(stats["timeouts"].as_u64().unwrap() >= 1, "{stats}");
+
+    // The other follower tracked throughout.
+    let rec2 = read("follower2");
+    let stats2 = &rec2["stats"];
+    assert_eq!(stats2["frames_accepted_twice"], 0, "{stats2}");
+    assert_eq!(
+        stats2["timeouts"],
+        0,
+        "{stats2}: {}",
+        stderr_of("follower2")
+    );
+    let s2 = series(&rec2);
+    let stopped_during =
+        s2.t.iter()
+            .zip(&s2.stopped)
+            .filter(|(t, s)| **s && **t > 1.0)
+            .count();
+    assert_eq!(
+        stopped_during,
+        0,
+        "follower2 stopped: {}",
+        stderr_of("follower2")
+    );
+    drop(lab);
+}
