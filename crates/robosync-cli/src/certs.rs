@@ -246,7 +246,8 @@ pub fn acl(a: AclArgs) -> anyhow::Result<ExitCode> {
     match fleet_acl(&scenario, &fleet) {
         Ok(acl) => {
             let doc = serde_json::json!({ "access_control": acl });
-            println!("{}", serde_json::to_string_pretty(&doc)?);
+            let mut out = std::io::stdout().lock();
+            writeln!(out, "{}", serde_json::to_string_pretty(&doc)?)?;
             Ok(ExitCode::SUCCESS)
         }
         Err(e) => {
