@@ -597,6 +597,9 @@ pub struct BenchLinkArgs {
     /// Print the figures as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Over mutual TLS (tls/127.0.0.1) with a development CA made for this run.
+    #[arg(long)]
+    pub tls: bool,
 }
 
 /// `robosync bench`.
@@ -612,15 +615,37 @@ pub fn bench(c: BenchCommand) -> anyhow::Result<ExitCode> {
         )));
     }
     let port = free_ports(1)?[0];
-    let ep = format!("tcp/127.0.0.1:{port}");
+    let scheme = if a.tls { "tls" } else { "tcp" };
+    let ep = format!("{scheme}/127.0.0.1:{port}");
+    // --- TLS (certs.rs): one certificate for the leader's session, one per follower's ---
+    let pki = tempfile::Builder::new()
+        .prefix("robosync-bench-pki-")
+        .tempdir()?;
+    let security = |id: &str| {
+        a.tls.then(|| robosync_net::security::Security {
+            tls: Some(robosync_net::security::TlsFiles {
+                ca: pki.path().join("ca.pem"),
+                cert: pki.path().join(format!("{id}.pem")),
+                key: pki.path().join(format!("{id}.key")),
+            }),
+            access_control: None,
+        })
+    };
+    if a.tls {
+        let mut ids = vec!["leader".to_string()];
+        ids.extend((0..a.followers).map(|i| format!("follower{i}")));
+        crate::certs::write_pki(pki.path(), &ids, &[], 1)?;
+    }
     let leader = ZenohTransport::open(&ZenohOptions {
         listen: vec![ep.clone()],
+        security: security("leader"),
         ..Default::default()
     })?;
     let followers: Vec<ZenohTransport> = (0..a.followers)
-        .map(|_| {
+        .map(|i| {
             ZenohTransport::open(&ZenohOptions {
                 connect: vec![ep.clone()],
+                security: security(&format!("follower{i}")),
                 ..Default::default()
             })
         })
@@ -648,7 +673,7 @@ pub fn bench(c: BenchCommand) -> anyhow::Result<ExitCode> {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         println!(
-            "{} follower(s), {} Hz, {} s, mode {}, Zenoh over tcp/127.0.0.1",
+            "{} follower(s), {} Hz, {} s, mode {}, Zenoh over {scheme}/127.0.0.1",
             report.followers, report.rate_hz, report.duration_s, report.mode
         );
         println!(

@@ -152,3 +152,33 @@ fn a_fleet_runs_over_mutual_tls_with_access_control() {
     assert!(accepted > 150, "{}", summary["link"]);
     assert_eq!(summary["link"]["frames_accepted_twice"], 0);
 }
+
+#[test]
+fn bench_link_runs_over_mutual_tls() {
+    let out = run_bounded(
+        bin().args([
+            "bench",
+            "link",
+            "--tls",
+            "--followers",
+            "2",
+            "--rate",
+            "50",
+            "--duration",
+            "1",
+            "--json",
+        ]),
+        Duration::from_secs(60),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    println!(
+        "bench link --tls: {} of {} frames, p50 {} µs",
+        r["frames_accepted"], r["frames_sent"], r["latency_p50_us"]
+    );
+    assert!(r["frames_accepted"].as_u64().unwrap() > 0, "{r}");
+}
