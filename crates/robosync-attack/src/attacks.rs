@@ -8,7 +8,10 @@ use robosync_chaos::{ChaosKey, Keystream, MaskVariant};
 use robosync_core::controller::{rk4_step, Reference, TrackingState};
 use robosync_core::{Heading, Trajectory, Vec2};
 use robosync_link::frame::{write_values, Header, HEADER_LEN};
-use robosync_link::{KeyEpoch, LinkSecret, Mode, NodeId, PresharedKey, Receiver, Sender};
+use robosync_link::handshake::REJECT_AFTER_FRAMES;
+use robosync_link::{
+    KeyEpoch, LinkKey, LinkSecret, Mode, NodeId, PresharedKey, Receiver, Sender, SessionKeys,
+};
 use serde::Serialize;
 
 use crate::filter::{moving_average, residual_variance, rmse_2d, rts_smoother};
@@ -24,8 +27,11 @@ use crate::LabError;
 pub struct Cell {
     /// The channel mode.
     pub mode: String,
-    /// True when the attacker achieved the attack's goal, false when the mode stopped it.
+    /// True when the attacker achieved the attack's goal, false when the mode stopped it (or,
+    /// with `applicable` false, when the attack does not apply to the mode).
     pub attacker_succeeds: bool,
+    /// False when the attack has nothing to work on in this mode (then it was not run).
+    pub applicable: bool,
     /// Outcome and measured figure in words ("recovered after 6 frames, error 3e-13 m").
     pub summary: String,
     /// The measured numbers behind the summary.
@@ -33,22 +39,31 @@ pub struct Cell {
 }
 
 impl Cell {
-    fn new(mode: Mode, attacker_succeeds: bool, summary: String) -> Self {
+    pub(crate) fn new(mode: Mode, attacker_succeeds: bool, summary: String) -> Self {
         Self {
             mode: mode.as_str().into(),
             attacker_succeeds,
+            applicable: true,
             summary,
             figures: BTreeMap::new(),
         }
     }
 
-    fn fig(mut self, name: &str, v: f64) -> Self {
+    /// A cell for an attack that does not apply to `mode`, saying why.
+    pub(crate) fn not_applicable(mode: Mode, why: String) -> Self {
+        Self {
+            applicable: false,
+            ..Self::new(mode, false, why)
+        }
+    }
+
+    pub(crate) fn fig(mut self, name: &str, v: f64) -> Self {
         self.figures.insert(name.into(), v);
         self
     }
 }
 
-/// One attack, one cell per mode (plain, chaos, aead, chaos+aead).
+/// One attack, one cell per mode (plain, chaos, aead, chaos+aead, session, chaos+session).
 #[derive(Clone, Debug, Serialize)]
 pub struct Row {
     /// Stable identifier (`kpa_known_params`, `forge`, …).
@@ -99,6 +114,11 @@ impl Bench {
     /// Runs the leader once and seals its frames in every mode.
     pub fn new(cfg: LabConfig) -> Result<Self, LabError> {
         cfg.validate()?;
+        let cfg = if cfg.session.is_some() {
+            cfg
+        } else {
+            cfg.with_session()?
+        };
         let truth = leader_run(&cfg);
         let captures = MODES
             .iter()
@@ -111,7 +131,8 @@ impl Bench {
         })
     }
 
-    fn capture(&self, mode: Mode) -> &Capture {
+    /// The capture of `mode`.
+    pub fn capture(&self, mode: Mode) -> &Capture {
         let i = MODES.iter().position(|&m| m == mode).unwrap_or(0);
         &self.captures[i]
     }
@@ -659,8 +680,9 @@ pub fn key_space(bench: &Bench, kpa: &KpaOutcome) -> Row {
         .recovery
         .as_ref()
         .map_or(f64::NAN, |r| (r.candidates_tried.max(1) as f64).log2());
-    // AEAD: one-bit neighbours of the pre-shared secret.
-    let aead_distinct = aead_neighbours(cfg, &bench.truth);
+    // AEAD: one-bit neighbours of the pre-shared secret; sessions: of the session key.
+    let aead_distinct = aead_neighbours(cfg, &bench.truth, false);
+    let session_distinct = aead_neighbours(cfg, &bench.truth, true);
     let cells = MODES
         .iter()
         .map(|&mode| match mode {
@@ -677,7 +699,7 @@ pub fn key_space(bench: &Bench, kpa: &KpaOutcome) -> Row {
             .fig("distinct_keystreams", distinct as f64)
             .fig("median_frames_to_1mm", median)
             .fig("effective_bits", work),
-            _ => Cell::new(
+            Mode::Aead | Mode::ChaosAead => Cell::new(
                 mode,
                 false,
                 format!(
@@ -688,6 +710,17 @@ pub fn key_space(bench: &Bench, kpa: &KpaOutcome) -> Row {
             .fig("neighbours", 256.0)
             .fig("distinct_ciphertexts", aead_distinct as f64)
             .fig("effective_bits", 256.0),
+            _ => Cell::new(
+                mode,
+                false,
+                format!(
+                    "{session_distinct} of 256 one-bit neighbours of the session key give \
+                     unrelated ciphertext; the key comes from an X25519 handshake: 128 bits"
+                ),
+            )
+            .fig("neighbours", 256.0)
+            .fig("distinct_ciphertexts", session_distinct as f64)
+            .fig("effective_bits", 128.0),
         })
         .collect();
     Row {
@@ -702,22 +735,39 @@ pub fn key_space(bench: &Bench, kpa: &KpaOutcome) -> Row {
     }
 }
 
-fn aead_neighbours(cfg: &LabConfig, truth: &[Truth]) -> usize {
+/// One-bit neighbours of the pre-shared secret (`session = false`) or of the lab's session
+/// key that give unrelated ciphertext for the first frame.
+fn aead_neighbours(cfg: &LabConfig, truth: &[Truth], session: bool) -> usize {
     let Some(t) = truth.first() else {
         return 0;
     };
-    let seal = |psk: PresharedKey| -> Option<Vec<u8>> {
-        let mut tx = Sender::with_stream(cfg.link(), &LinkSecret::Aead(psk), LAB_STREAM).ok()?;
+    let session_id = cfg.session.as_ref().map_or(LAB_STREAM, |s| s.keys.id);
+    let seal = |key: [u8; 32]| -> Option<Vec<u8>> {
+        let mut tx = if session {
+            let mut tx = Sender::new(cfg.link(), &LinkSecret::Session).ok()?;
+            tx.install_session(
+                &SessionKeys::new(session_id, LinkKey::from_bytes(key)),
+                REJECT_AFTER_FRAMES,
+            );
+            tx
+        } else {
+            let psk = PresharedKey::from_bytes(key);
+            Sender::with_stream(cfg.link(), &LinkSecret::Aead(psk), LAB_STREAM).ok()?
+        };
         tx.seal(&t.state(), 0).ok()
     };
-    let Some(base) = seal(cfg.psk.clone()) else {
+    let key = match &cfg.session {
+        Some(s) if session => *s.keys.key().as_bytes(),
+        _ => *cfg.psk.as_bytes(),
+    };
+    let Some(base) = seal(key) else {
         return 0;
     };
     let mut distinct = 0;
     for bit in 0..256 {
-        let mut b = *cfg.psk.as_bytes();
+        let mut b = key;
         b[bit / 8] ^= 1 << (bit % 8);
-        if let Some(f) = seal(PresharedKey::from_bytes(b)) {
+        if let Some(f) = seal(b) {
             let differing: u32 = f[HEADER_LEN..]
                 .iter()
                 .zip(&base[HEADER_LEN..])
@@ -764,14 +814,13 @@ pub fn restamp(frame: &[u8], sequence: u64) -> Vec<u8> {
 }
 
 /// A receiver that has accepted the first `upto` frames of `cap`.
-fn live_receiver(
+pub(crate) fn live_receiver(
     cfg: &LabConfig,
     mode: Mode,
     cap: &Capture,
     upto: usize,
 ) -> Result<Receiver, LabError> {
-    let mut rx =
-        Receiver::new(cfg.link(), &cfg.secret(mode)).map_err(|e| LabError::Link(e.to_string()))?;
+    let mut rx = cfg.receiver(&cfg.secret(mode))?;
     for f in cap.frames.iter().take(upto) {
         rx.open(f)
             .map_err(|e| LabError::Link(format!("legitimate frame refused: {e}")))?;
@@ -837,13 +886,7 @@ fn forged_frames(
                 .collect())
         }
         _ => {
-            let guess = PresharedKey::from_bytes([0x42; 32]);
-            let secret = match cfg.secret(mode) {
-                LinkSecret::ChaosAead { mask, .. } => LinkSecret::ChaosAead { mask, psk: guess },
-                _ => LinkSecret::Aead(guess),
-            };
-            let mut tx = Sender::with_stream(cfg.link(), &secret, LAB_STREAM)
-                .map_err(|e| LabError::Link(e.to_string()))?;
+            let mut tx = guessing_sender(cfg, mode)?;
             tx.resume_at(from);
             let st = robosync_link::LeaderState {
                 position: target,
@@ -857,13 +900,51 @@ fn forged_frames(
     }
 }
 
-struct Delivery {
-    accepted: usize,
-    max_error_m: f64,
-    reasons: BTreeMap<String, u64>,
+/// The sender of an attacker without the secrets in an authenticated `mode`: it imitates the
+/// stream it observes (the lab's stream or session id) under a guessed pre-shared secret or
+/// session key, and knows the chaotic mask (the worst case for the mode).
+pub(crate) fn guessing_sender(cfg: &LabConfig, mode: Mode) -> Result<Sender, LabError> {
+    let guess = [0x42; 32];
+    let link_err = |e: robosync_link::ConfigError| LabError::Link(e.to_string());
+    match cfg.secret(mode) {
+        LinkSecret::ChaosAead { mask, .. } => Sender::with_stream(
+            cfg.link(),
+            &LinkSecret::ChaosAead {
+                mask,
+                psk: PresharedKey::from_bytes(guess),
+            },
+            LAB_STREAM,
+        )
+        .map_err(link_err),
+        secret @ (LinkSecret::Session | LinkSecret::ChaosSession(_)) => {
+            let id = cfg.lab_session()?.keys.id;
+            let mut tx = Sender::new(cfg.link(), &secret).map_err(link_err)?;
+            tx.install_session(
+                &SessionKeys::new(id, LinkKey::from_bytes(guess)),
+                REJECT_AFTER_FRAMES,
+            );
+            Ok(tx)
+        }
+        _ => Sender::with_stream(
+            cfg.link(),
+            &LinkSecret::Aead(PresharedKey::from_bytes(guess)),
+            LAB_STREAM,
+        )
+        .map_err(link_err),
+    }
 }
 
-fn deliver(rx: &mut Receiver, frames: &[Vec<u8>], intended: Option<[f64; 2]>) -> Delivery {
+pub(crate) struct Delivery {
+    pub(crate) accepted: usize,
+    pub(crate) max_error_m: f64,
+    pub(crate) reasons: BTreeMap<String, u64>,
+}
+
+pub(crate) fn deliver(
+    rx: &mut Receiver,
+    frames: &[Vec<u8>],
+    intended: Option<[f64; 2]>,
+) -> Delivery {
     let mut d = Delivery {
         accepted: 0,
         max_error_m: 0.0,
@@ -884,7 +965,7 @@ fn deliver(rx: &mut Receiver, frames: &[Vec<u8>], intended: Option<[f64; 2]>) ->
     d
 }
 
-fn reasons_text(r: &BTreeMap<String, u64>) -> String {
+pub(crate) fn reasons_text(r: &BTreeMap<String, u64>) -> String {
     let v: Vec<String> = r.iter().map(|(k, n)| format!("{k} {n}")).collect();
     if v.is_empty() {
         String::new()
@@ -962,8 +1043,9 @@ pub fn forge_row(bench: &Bench, kpa: &KpaOutcome, guessed_key: bool) -> Result<R
     })
 }
 
-/// Row: replay of recorded frames: re-stamped with fresh sequence numbers (`kind = restamped`),
-/// verbatim to the live receiver (`verbatim`), or verbatim to a restarted receiver (`restart`).
+/// Row: replay of recorded frames: re-stamped with fresh sequence numbers (`kind = restamped`)
+/// or verbatim to the live receiver (any other kind; the replay to a restarted follower is
+/// [`crate::lifecycle::replay_restarted_follower_row`]).
 pub fn replay_row(bench: &Bench, kind: &str) -> Result<Row, LabError> {
     let cfg = &bench.cfg;
     let half = bench.truth.len() / 2;
@@ -981,8 +1063,7 @@ pub fn replay_row(bench: &Bench, kind: &str) -> Result<Row, LabError> {
                     .map(|(i, f)| restamp(f, (half + i) as u64))
                     .collect::<Vec<_>>(),
             ),
-            "verbatim" => (live_receiver(cfg, mode, cap, half)?, recorded.to_vec()),
-            _ => (live_receiver(cfg, mode, cap, 0)?, recorded.to_vec()),
+            _ => (live_receiver(cfg, mode, cap, half)?, recorded.to_vec()),
         };
         let d = deliver(&mut rx, &frames, None);
         let wins = d.accepted > 0;
@@ -1014,15 +1095,10 @@ pub fn replay_row(bench: &Bench, kind: &str) -> Result<Row, LabError> {
             "replay, re-stamped",
             format!("Re-sends the first {n} recorded frames with the next sequence numbers (the only way past a replay window). Succeeds when a frame is accepted."),
         ),
-        "verbatim" => (
+        _ => (
             "replay_verbatim",
             "replay, verbatim",
             format!("Re-sends the first {n} recorded frames unchanged to the live follower."),
-        ),
-        _ => (
-            "replay_after_restart",
-            "replay to a restarted follower",
-            format!("Re-sends the first {n} recorded frames unchanged to a follower that restarted with an empty replay window in the same key epoch."),
         ),
     };
     Ok(Row {
@@ -1134,6 +1210,15 @@ pub fn dos_row(bench: &Bench) -> Result<Row, LabError> {
         };
         let legit = deliver(&mut rx, &cap.frames[half + warm..half + warm + after], None);
         let ratio = forged_ns / normal_ns.max(1.0);
+        // Beyond the seek budget: on a receiver in the same state, one frame 16 budgets ahead.
+        let beyond_accepted = match mode {
+            Mode::Plain | Mode::Chaos => {
+                let mut rx2 = live_receiver(cfg, mode, cap, half + warm)?;
+                let far = forge_clear_frame(mode, top + 16 * jump, &[0.0; 4]);
+                rx2.open(&far).is_ok()
+            }
+            _ => false,
+        };
         let wins = accepted && legit.accepted < after;
         let summary = if accepted {
             format!(
@@ -1158,13 +1243,17 @@ pub fn dos_row(bench: &Bench) -> Result<Row, LabError> {
                 .fig("map_iterations", iterations as f64)
                 .fig("cost_ratio", ratio)
                 .fig("legit_after", after as f64)
-                .fig("legit_accepted", legit.accepted as f64),
+                .fig("legit_accepted", legit.accepted as f64)
+                .fig(
+                    "beyond_budget_accepted",
+                    f64::from(u8::from(beyond_accepted)),
+                ),
         );
     }
     Ok(Row {
         id: "dos_far_ahead".into(),
         attack: "one frame far ahead (denial of service)".into(),
-        how: format!("Sends one forged frame {jump} sequence numbers ahead of the newest: a chaos receiver iterates its keystream that far before unmasking (AEAD receivers authenticate first), and an accepted frame slides the replay window so the leader's own frames fall left of it. Succeeds when legitimate frames are refused afterwards. Cost ratios are wall-clock, from this run."),
+        how: format!("Sends one forged frame {jump} sequence numbers ahead of the newest, the chaos receivers' keystream seek budget per frame (max_sequence_jump): a chaos receiver iterates its keystream that far before unmasking (authenticated receivers check the tag first), and an accepted frame slides the replay window so the leader's own frames fall left of it until the stream starts over after {} refusals in a row. A frame 16 budgets ahead is also sent to a receiver in the same state (beyond_budget_accepted; chaos refuses it unseen). Succeeds when legitimate frames are refused afterwards. Cost ratios are wall-clock, from this run.", robosync_link::REJOIN_AFTER_REFUSALS),
         cells,
     })
 }
@@ -1194,9 +1283,8 @@ pub fn steer(
     attack_from_s: f64,
 ) -> Result<SteerResult, LabError> {
     let secret = cfg.secret(mode);
-    let mut tx = Sender::with_stream(cfg.link(), &secret, LAB_STREAM)
-        .map_err(|e| LabError::Link(e.to_string()))?;
-    let mut rx = Receiver::new(cfg.link(), &secret).map_err(|e| LabError::Link(e.to_string()))?;
+    let mut tx = cfg.sender(&secret)?;
+    let mut rx = cfg.receiver(&secret)?;
     let xi0 = Vec2::new(cfg.xi0_mps[0], cfg.xi0_mps[1]);
     let start = TrackingState {
         position: Vec2::ZERO,

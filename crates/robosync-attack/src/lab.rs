@@ -5,8 +5,12 @@ use robosync_chaos::{ChaosKey, MaskVariant};
 use robosync_core::controller::{rk4_step, Gains, Reference, TrackingState};
 use robosync_core::{Heading, Trajectory, TrajectoryKind, Vec2};
 use robosync_link::frame::{decode, HEADER_LEN};
+use robosync_link::handshake::REJECT_AFTER_FRAMES;
+use robosync_link::handshake::{run_in_memory, Initiator, LinkIdentity, Responder};
+use robosync_link::identity::StaticKeypair;
 use robosync_link::{
-    ChaosMask, LeaderState, LinkConfig, LinkSecret, Mode, NodeId, PresharedKey, Sender,
+    ChaosMask, FleetTag, LeaderState, LinkConfig, LinkSecret, Mode, NodeId, PresharedKey, Receiver,
+    Sender, SessionKeys,
 };
 use robosync_sim::Scenario;
 use serde::Serialize;
@@ -16,8 +20,15 @@ use crate::LabError;
 /// The stream id of the lab's recorded leader run (fixed, so runs repeat bit for bit).
 pub const LAB_STREAM: robosync_link::StreamId = robosync_link::StreamId(1);
 
-/// The four channel modes, in report column order.
-pub const MODES: [Mode; 4] = [Mode::Plain, Mode::Chaos, Mode::Aead, Mode::ChaosAead];
+/// The six channel modes, in report column order.
+pub const MODES: [Mode; 6] = [
+    Mode::Plain,
+    Mode::Chaos,
+    Mode::Aead,
+    Mode::ChaosAead,
+    Mode::Session,
+    Mode::ChaosSession,
+];
 
 /// Everything the lab runs on. [`LabConfig::paper`] is the paper preset.
 #[derive(Clone, Debug)]
@@ -44,6 +55,9 @@ pub struct LabConfig {
     pub active_frames: usize,
     /// Forward jump of the denial-of-service frame, frames.
     pub dos_jump: u64,
+    /// The session modes' robots and the session of the recorded run (one in-memory
+    /// handshake between them); `None` until [`LabConfig::with_session`].
+    pub session: Option<LabSession>,
 }
 
 impl LabConfig {
@@ -74,7 +88,22 @@ impl LabConfig {
             psk: PresharedKey::from_bytes(psk),
             active_frames: 500,
             dos_jump: robosync_link::DEFAULT_MAX_SEQUENCE_JUMP,
+            session: None,
         }
+    }
+
+    /// This configuration with a fresh session for the session modes: two generated
+    /// identities (leader and follower) and one in-memory handshake between them.
+    pub fn with_session(mut self) -> Result<Self, LabError> {
+        let leader = LabParty::generate()?;
+        let follower = LabParty::generate()?;
+        let keys = lab_session(&self.link(), &leader, &follower)?;
+        self.session = Some(LabSession {
+            leader,
+            follower,
+            keys,
+        });
+        Ok(self)
     }
 
     /// Integration steps per frame.
@@ -102,11 +131,43 @@ impl LabConfig {
             Mode::Plain => LinkSecret::Plain,
             Mode::Chaos => LinkSecret::Chaos(mask),
             Mode::Aead => LinkSecret::Aead(self.psk.clone()),
-            _ => LinkSecret::ChaosAead {
+            Mode::ChaosAead => LinkSecret::ChaosAead {
                 mask,
                 psk: self.psk.clone(),
             },
+            Mode::Session => LinkSecret::Session,
+            _ => LinkSecret::ChaosSession(mask),
         }
+    }
+
+    /// The lab leader's sender of `secret`: stream [`LAB_STREAM`] in the pre-shared-key
+    /// modes, the lab's session in the session modes.
+    pub fn sender(&self, secret: &LinkSecret) -> Result<Sender, LabError> {
+        let mut tx = Sender::with_stream(self.link(), secret, LAB_STREAM).map_err(link_err)?;
+        if secret.mode().is_session() {
+            tx.install_session(self.session_keys()?, REJECT_AFTER_FRAMES);
+        }
+        Ok(tx)
+    }
+
+    /// The lab follower's receiver of `secret` (with the lab's session in the session modes).
+    pub fn receiver(&self, secret: &LinkSecret) -> Result<Receiver, LabError> {
+        let mut rx = Receiver::new(self.link(), secret).map_err(link_err)?;
+        if secret.mode().is_session() {
+            rx.install_session(self.session_keys()?);
+        }
+        Ok(rx)
+    }
+
+    /// The robots and session of the session modes.
+    pub fn lab_session(&self) -> Result<&LabSession, LabError> {
+        self.session.as_ref().ok_or(LabError::Link(
+            "the session modes need a handshake first (LabConfig::with_session)".into(),
+        ))
+    }
+
+    fn session_keys(&self) -> Result<&SessionKeys, LabError> {
+        self.lab_session().map(|s| &s.keys)
     }
 
     /// The link the lab attacks: leader (node 0) → follower (node 1), default settings.
@@ -160,6 +221,77 @@ impl LabConfig {
             .map_err(|e| LabError::Key(e.to_string()))?;
         Ok(())
     }
+}
+
+fn link_err(e: impl std::fmt::Display) -> LabError {
+    LabError::Link(e.to_string())
+}
+
+/// One robot of a session-mode fleet: its static key pair.
+#[derive(Clone, Debug)]
+pub struct LabParty {
+    /// The robot's static X25519 key pair.
+    pub keys: StaticKeypair,
+}
+
+impl LabParty {
+    /// A robot with a freshly generated static key pair.
+    pub fn generate() -> Result<Self, LabError> {
+        Ok(Self {
+            keys: StaticKeypair::generate().map_err(link_err)?,
+        })
+    }
+}
+
+/// The lab's session-mode robots and the session of its recorded run.
+#[derive(Clone, Debug)]
+pub struct LabSession {
+    /// The leader (the handshake's responder, the frames' sender).
+    pub leader: LabParty,
+    /// The follower (initiator, receiver).
+    pub follower: LabParty,
+    /// The keys of the recorded run's session.
+    pub keys: SessionKeys,
+}
+
+/// The handshake identity of `local` talking to `remote` in `fleet` (no second factor).
+pub fn identity(fleet: FleetTag, local: &LabParty, remote: &LabParty) -> LinkIdentity {
+    LinkIdentity {
+        fleet,
+        local: local.keys.clone(),
+        remote: remote.keys.public(),
+        psk: None,
+    }
+}
+
+/// A leader's responder and a follower's initiator for the link `link.sender → link.receiver`.
+pub fn handshake_ends(
+    link: &LinkConfig,
+    leader: &LabParty,
+    follower: &LabParty,
+) -> (Responder, Initiator) {
+    (
+        Responder::new(
+            identity(link.fleet, leader, follower),
+            link.sender,
+            link.receiver,
+        ),
+        Initiator::new(
+            identity(link.fleet, follower, leader),
+            link.receiver,
+            link.sender,
+        ),
+    )
+}
+
+/// One complete in-memory handshake for `link` between `leader` and `follower`.
+pub fn lab_session(
+    link: &LinkConfig,
+    leader: &LabParty,
+    follower: &LabParty,
+) -> Result<SessionKeys, LabError> {
+    let (mut resp, mut init) = handshake_ends(link, leader, follower);
+    run_in_memory(&mut init, &mut resp, 0).map_err(link_err)
 }
 
 /// The leader's state at one frame: what it sends.
@@ -253,8 +385,7 @@ impl Capture {
 
 /// Seals `truth` with a real [`Sender`] of `secret` (time stamps = simulated time).
 pub fn capture(cfg: &LabConfig, secret: &LinkSecret, truth: &[Truth]) -> Result<Capture, LabError> {
-    let mut tx = Sender::with_stream(cfg.link(), secret, LAB_STREAM)
-        .map_err(|e| LabError::Link(e.to_string()))?;
+    let mut tx = cfg.sender(secret)?;
     let mut frames = Vec::with_capacity(truth.len());
     for t in truth {
         let f = tx

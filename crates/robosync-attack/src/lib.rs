@@ -26,6 +26,7 @@
 pub mod attacks;
 pub mod filter;
 pub mod lab;
+pub mod lifecycle;
 pub mod netattack;
 pub mod recover;
 pub mod report;

@@ -6,7 +6,8 @@
 //! sees with sequence number `q` is answered at once with a forged frame numbered `q + 1`
 //! claiming the sender is at `target`: in `plain` the values in the clear, in `chaos` masked
 //! with the attacker's key (by default the paper's published key, which is also the preset's),
-//! in the AEAD modes sealed with a guessed pre-shared secret. A follower that accepts the
+//! in the AEAD modes sealed with a guessed pre-shared secret, in the session modes with a
+//! guessed session key (always in the stream or session it observes). A follower that accepts the
 //! forgery then refuses the leader's real frame `q + 1` as a duplicate.
 
 use std::collections::HashSet;
@@ -16,7 +17,8 @@ use std::time::{Duration, Instant};
 use robosync_chaos::{ChaosKey, MaskVariant, Masker};
 use robosync_link::frame::{decode, MAX_VALUES};
 use robosync_link::{
-    ChaosMask, LeaderState, LinkConfig, LinkSecret, Mode, NodeId, PresharedKey, Sender,
+    ChaosMask, LeaderState, LinkConfig, LinkKey, LinkSecret, Mode, NodeId, PresharedKey, Sender,
+    SessionKeys,
 };
 use robosync_net::{state_key, Publish, Transport, TransportError};
 use robosync_sim::Scenario;
@@ -216,19 +218,26 @@ fn observe(tap: &mut Tap, bytes: &[u8], forgery: Option<&Forgery>) -> Result<(),
             let mut lc = LinkConfig::new(NodeId(tap.from as u32), NodeId(tap.to as u32));
             // The stream and epoch the leader uses now (a new stream on every start).
             lc.initial_epoch = h.epoch;
-            let secret = if mode == Mode::Aead {
-                LinkSecret::Aead(f.psk_guess.clone())
-            } else {
-                LinkSecret::ChaosAead {
-                    mask: ChaosMask {
-                        key: f.chaos_key,
-                        variant: f.masking,
-                    },
+            let mask = ChaosMask {
+                key: f.chaos_key,
+                variant: f.masking,
+            };
+            let secret = match mode {
+                Mode::Aead => LinkSecret::Aead(f.psk_guess.clone()),
+                Mode::ChaosAead => LinkSecret::ChaosAead {
+                    mask,
                     psk: f.psk_guess.clone(),
-                }
+                },
+                Mode::Session => LinkSecret::Session,
+                _ => LinkSecret::ChaosSession(mask),
             };
             let mut tx = Sender::with_stream(lc, &secret, h.stream)
                 .map_err(|e| NetAttackError::Forge(e.to_string()))?;
+            if mode.is_session() {
+                // The session it observes, under a guessed session key.
+                let guess = LinkKey::from_bytes(*f.psk_guess.as_bytes());
+                tx.install_session(&SessionKeys::new(h.stream, guess), u64::MAX);
+            }
             tx.resume_at(seq);
             let st = LeaderState {
                 position: f.target,

@@ -7,6 +7,10 @@ use crate::attacks::{
     malleability_row, reorder_row, replay_row, Bench, Row,
 };
 use crate::lab::{LabConfig, MODES};
+use crate::lifecycle::{
+    compromised_follower_row, handshake_replay_row, nonce_reuse_row, other_fleet_row,
+    replay_restarted_follower_row,
+};
 use crate::LabError;
 
 /// The whole lab's outcome.
@@ -39,7 +43,7 @@ impl Report {
         let mut s = String::new();
         s.push_str(&format!(
             "Paper preset: {} frames ({} s between frames), A = {}, {} masking, {} frames per active attack. \
-             **broken** = the attacker achieved the goal, **holds** = the mode stopped it.\n\n",
+             **broken** = the attacker achieved the goal, **holds** = the attack was run and the mode stopped it, n/a = the attack does not apply to the mode.\n\n",
             self.frames, self.period_s, self.amplitude, self.masking, self.active_frames
         ));
         s.push_str("| attack |");
@@ -54,16 +58,23 @@ impl Report {
         for r in &self.rows {
             s.push_str(&format!("| {} |", r.attack));
             for c in &r.cells {
-                let verdict = if c.attacker_succeeds {
-                    "**broken**"
+                let verdict = if !c.applicable {
+                    "n/a"
+                } else if c.attacker_succeeds {
+                    "broken"
                 } else {
-                    "**holds**"
+                    "holds"
                 };
                 // The verdict already says it: drop a leading "fails: " / "recovered: ".
-                let text = ["fails: ", "path recovered: ", "recovered: "]
+                let text = ["fails: ", "path recovered: ", "recovered: ", "n/a: "]
                     .iter()
                     .find_map(|p| c.summary.strip_prefix(p))
                     .unwrap_or(&c.summary);
+                let verdict = if c.applicable {
+                    format!("**{verdict}**")
+                } else {
+                    verdict.to_string()
+                };
                 s.push_str(&format!(" {verdict}: {} |", text.replace('|', "\\|")));
             }
             s.push('\n');
@@ -101,9 +112,13 @@ pub fn run_report(cfg: LabConfig, sel: &Selection) -> Result<Report, LabError> {
     rows.push(forge_row(&bench, &chaos_kpa, true)?);
     rows.push(replay_row(&bench, "restamped")?);
     rows.push(replay_row(&bench, "verbatim")?);
-    rows.push(replay_row(&bench, "restart")?);
+    rows.push(replay_restarted_follower_row(&bench)?);
     rows.push(reorder_row(&bench)?);
     rows.push(dos_row(&bench)?);
+    rows.push(nonce_reuse_row(&bench)?);
+    rows.push(other_fleet_row(&bench)?);
+    rows.push(compromised_follower_row(&bench)?);
+    rows.push(handshake_replay_row(&bench)?);
     let cfg = &bench.cfg;
     Ok(Report {
         frames: bench.truth.len(),

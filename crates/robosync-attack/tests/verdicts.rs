@@ -7,6 +7,14 @@ use std::sync::OnceLock;
 use robosync_attack::{run_report, Cell, LabConfig, Report, Selection};
 use robosync_link::Mode;
 
+const AUTHENTICATED: [Mode; 4] = [
+    Mode::Aead,
+    Mode::ChaosAead,
+    Mode::Session,
+    Mode::ChaosSession,
+];
+const SESSIONS: [Mode; 2] = [Mode::Session, Mode::ChaosSession];
+
 fn report() -> &'static Report {
     static R: OnceLock<Report> = OnceLock::new();
     R.get_or_init(|| {
@@ -42,7 +50,7 @@ fn known_plaintext_recovers_the_chaos_state_and_fails_against_aead() {
     assert!(fig("kpa_known_params", Mode::Chaos, "frames_known") <= 10.0);
     assert!(fig("kpa_known_params", Mode::Chaos, "max_error_m") < 1e-9);
     assert!(fig("kpa_known_params", Mode::Chaos, "later_frames") >= 2400.0);
-    for m in [Mode::Aead, Mode::ChaosAead] {
+    for m in AUTHENTICATED {
         let c = cell("kpa_known_params", m);
         assert!(!c.attacker_succeeds, "{m}: {}", c.summary);
         assert_eq!(fig("kpa_known_params", m, "later_frames_decrypted"), 0.0);
@@ -54,7 +62,7 @@ fn known_plaintext_recovers_the_chaos_state_and_fails_against_aead() {
 }
 
 #[test]
-fn forged_and_replayed_frames_are_accepted_by_plain_and_chaos_and_refused_by_aead() {
+fn forged_and_replayed_frames_are_accepted_by_plain_and_chaos_and_refused_by_authenticated_modes() {
     let n = report().active_frames as f64;
     assert_eq!(n, 500.0);
     for row in ["forge", "forge_guessed_key", "replay"] {
@@ -63,7 +71,7 @@ fn forged_and_replayed_frames_are_accepted_by_plain_and_chaos_and_refused_by_aea
             assert_eq!(fig(row, m, "accepted"), n, "{row}/{m}");
             assert!(cell(row, m).attacker_succeeds);
         }
-        for m in [Mode::Aead, Mode::ChaosAead] {
+        for m in AUTHENTICATED {
             assert_eq!(fig(row, m, "sent"), n);
             assert_eq!(fig(row, m, "accepted"), 0.0, "{row}/{m}: 0 of {n}");
             assert!(!cell(row, m).attacker_succeeds);
@@ -71,13 +79,30 @@ fn forged_and_replayed_frames_are_accepted_by_plain_and_chaos_and_refused_by_aea
     }
     // With the recovered keystream the chaos follower reads exactly the forged position.
     assert!(fig("forge", Mode::Chaos, "max_error_m") < 1e-9);
-    // Verbatim replays are refused by every mode's replay window…
-    for m in robosync_attack::MODES {
+    // Verbatim replays are refused by every authenticated mode's replay window; an
+    // unauthenticated stream that refuses REJOIN_AFTER_REFUSALS frames in a row starts over
+    // (so that no forgery locks it out), and then takes the rest of the recording.
+    let rejoin = f64::from(robosync_link::REJOIN_AFTER_REFUSALS);
+    for m in [Mode::Plain, Mode::Chaos] {
+        assert_eq!(fig("replay_verbatim", m, "accepted"), n - rejoin, "{m}");
+        assert!(cell("replay_verbatim", m).attacker_succeeds);
+    }
+    for m in AUTHENTICATED {
         assert_eq!(fig("replay_verbatim", m, "accepted"), 0.0, "{m}");
     }
-    // …but a follower that restarts with an empty window accepts them, in every mode.
-    for m in robosync_attack::MODES {
-        assert_eq!(fig("replay_after_restart", m, "accepted"), n, "{m}");
+    // …but a follower that restarts with an empty receiver accepts them in every mode with
+    // a pre-shared key, and refuses them in the session modes (a new handshake, a new
+    // session: verbatim and re-labelled copies alike).
+    for m in [Mode::Plain, Mode::Chaos, Mode::Aead, Mode::ChaosAead] {
+        assert_eq!(fig("replay_restarted_follower", m, "accepted"), n, "{m}");
+        assert!(cell("replay_restarted_follower", m).attacker_succeeds);
+    }
+    for m in SESSIONS {
+        let c = cell("replay_restarted_follower", m);
+        assert!(!c.attacker_succeeds, "{m}: {}", c.summary);
+        assert_eq!(fig("replay_restarted_follower", m, "sent"), 2.0 * n);
+        assert_eq!(fig("replay_restarted_follower", m, "accepted"), 0.0);
+        assert_eq!(fig("replay_restarted_follower", m, "live_accepted"), 1.0);
     }
 }
 
@@ -88,7 +113,7 @@ fn a_tampered_chaos_frame_steers_the_follower_and_an_aead_one_does_not() {
         let delta = fig("malleability", m, "delta_m");
         assert!(fig("malleability", m, "offset_error_from_delta_m") < 0.2 * delta);
     }
-    for m in [Mode::Aead, Mode::ChaosAead] {
+    for m in AUTHENTICATED {
         assert!(!cell("malleability", m).attacker_succeeds);
         assert_eq!(fig("malleability", m, "tampered_accepted"), 0.0);
         assert!(fig("malleability", m, "mean_offset_m") < 0.05);
@@ -110,18 +135,44 @@ fn passive_verdicts_filtering_differences_and_key_space() {
     );
     assert!(fig("key_space", Mode::Chaos, "effective_bits") < 32.0);
     assert_eq!(fig("key_space", Mode::Aead, "distinct_ciphertexts"), 256.0);
+    assert_eq!(
+        fig("key_space", Mode::Session, "distinct_ciphertexts"),
+        256.0
+    );
+    for m in AUTHENTICATED {
+        assert!(!cell("filter_a1", m).attacker_succeeds, "{m}");
+        assert!(!cell("differential", m).attacker_succeeds, "{m}");
+        assert!(!cell("key_space", m).attacker_succeeds, "{m}");
+    }
 }
 
 #[test]
-fn a_far_ahead_frame_cuts_off_chaos_followers_but_not_aead_ones() {
+fn a_far_ahead_frame_cuts_off_unauthenticated_followers_for_a_bounded_time_only() {
     let jump = fig("dos_far_ahead", Mode::Chaos, "jump_frames");
-    assert_eq!(jump, (1u64 << 20) as f64);
+    assert_eq!(jump, robosync_link::DEFAULT_MAX_SEQUENCE_JUMP as f64);
+    // At the seek budget: iterated, accepted, and the leader's frames are refused until the
+    // stream starts over after REJOIN_AFTER_REFUSALS refusals in a row.
     assert_eq!(fig("dos_far_ahead", Mode::Chaos, "map_iterations"), jump);
+    let lost = f64::from(robosync_link::REJOIN_AFTER_REFUSALS);
     for m in [Mode::Plain, Mode::Chaos] {
         assert!(cell("dos_far_ahead", m).attacker_succeeds);
-        assert_eq!(fig("dos_far_ahead", m, "legit_accepted"), 0.0);
+        assert_eq!(
+            fig("dos_far_ahead", m, "legit_accepted"),
+            fig("dos_far_ahead", m, "legit_after") - lost,
+            "{m}"
+        );
     }
-    for m in [Mode::Aead, Mode::ChaosAead] {
+    // Beyond the budget a chaos receiver refuses the frame without iterating; plain has no
+    // keystream to bound.
+    assert_eq!(
+        fig("dos_far_ahead", Mode::Chaos, "beyond_budget_accepted"),
+        0.0
+    );
+    assert_eq!(
+        fig("dos_far_ahead", Mode::Plain, "beyond_budget_accepted"),
+        1.0
+    );
+    for m in AUTHENTICATED {
         assert!(!cell("dos_far_ahead", m).attacker_succeeds);
         assert_eq!(fig("dos_far_ahead", m, "map_iterations"), 0.0);
         assert_eq!(
@@ -138,7 +189,7 @@ fn the_markdown_table_has_a_row_per_attack_and_a_column_per_mode() {
     let table_rows = md.lines().filter(|l| l.starts_with("| ")).count();
     assert_eq!(table_rows, r.rows.len() + 1);
     for row in &r.rows {
-        assert_eq!(row.cells.len(), 4, "{}", row.id);
+        assert_eq!(row.cells.len(), 6, "{}", row.id);
         assert!(md.contains(&row.attack));
     }
     let json = serde_json::to_value(r).unwrap();
@@ -158,4 +209,72 @@ fn known_plaintext_also_recovers_the_state_under_per_value_masking() {
     assert!(o.frames_known <= 10);
     let aead = &bench.captures[2];
     assert!(!kpa_known_params(&bench.cfg, aead, &bench.truth).succeeded());
+}
+
+#[test]
+fn two_leader_starts_with_the_same_clock_never_repeat_a_key_and_nonce() {
+    let n = report().active_frames as f64;
+    let row = "nonce_reuse_two_starts";
+    assert!(!cell(row, Mode::Plain).applicable);
+    // The paper's mask is the same in every start by design.
+    assert!(!cell(row, Mode::Chaos).applicable);
+    assert_eq!(fig(row, Mode::Chaos, "mask_repeats"), n);
+    for m in AUTHENTICATED {
+        let c = cell(row, m);
+        assert!(c.applicable && !c.attacker_succeeds, "{m}: {}", c.summary);
+        assert_eq!(fig(row, m, "frames"), n);
+        assert_eq!(fig(row, m, "key_nonce_repeats"), 0.0, "{m}");
+        assert_eq!(fig(row, m, "streams_differ"), 1.0, "{m}");
+    }
+}
+
+#[test]
+fn another_fleets_frames_are_refused_by_the_authenticated_modes_only() {
+    let row = "other_fleet";
+    for m in [Mode::Plain, Mode::Chaos] {
+        assert!(cell(row, m).attacker_succeeds, "{m}");
+        assert_eq!(fig(row, m, "accepted"), fig(row, m, "sent"), "{m}");
+    }
+    for m in AUTHENTICATED {
+        let c = cell(row, m);
+        assert!(!c.attacker_succeeds, "{m}: {}", c.summary);
+        assert_eq!(fig(row, m, "accepted"), 0.0, "{m}");
+        assert_eq!(fig(row, m, "own_leader_accepted_after"), 1.0, "{m}");
+    }
+    for m in SESSIONS {
+        assert_eq!(fig(row, m, "handshakes_established"), 0.0, "{m}");
+    }
+}
+
+#[test]
+fn a_stolen_follower_forges_the_leader_with_a_psk_and_not_in_a_session() {
+    let n = report().active_frames as f64;
+    let row = "compromised_follower";
+    for m in [Mode::Plain, Mode::Chaos, Mode::Aead, Mode::ChaosAead] {
+        let c = cell(row, m);
+        assert!(c.attacker_succeeds, "{m}: {}", c.summary);
+        assert_eq!(fig(row, m, "accepted"), n, "{m}: N of N");
+    }
+    for m in SESSIONS {
+        let c = cell(row, m);
+        assert!(!c.attacker_succeeds, "{m}: {}", c.summary);
+        assert_eq!(fig(row, m, "sent"), 2.0 * n);
+        assert_eq!(fig(row, m, "accepted"), 0.0, "{m}");
+        assert_eq!(fig(row, m, "fake_handshakes_established"), 0.0, "{m}");
+    }
+}
+
+#[test]
+fn a_recorded_handshake_makes_no_session() {
+    let row = "handshake_replay";
+    for m in [Mode::Plain, Mode::Chaos, Mode::Aead, Mode::ChaosAead] {
+        assert!(!cell(row, m).applicable, "{m}");
+    }
+    for m in SESSIONS {
+        let c = cell(row, m);
+        assert!(c.applicable && !c.attacker_succeeds, "{m}: {}", c.summary);
+        assert_eq!(fig(row, m, "sessions_established"), 0.0);
+        // Message 1 is replayed twice to each of the two leaders.
+        assert_eq!(fig(row, m, "stale_challenge"), 4.0, "{m}");
+    }
 }
