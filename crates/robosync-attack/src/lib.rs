@@ -2,7 +2,9 @@
 //!
 //! The paper calls its chaotic mask "virtually impossible to crack". This crate measures what
 //! an attacker actually achieves against every channel mode of `robosync-link` (`plain`,
-//! `chaos`, `aead`, `chaos+aead`), on the paper preset by default:
+//! `chaos`, `aead`, `chaos+aead`, `session`, `chaos+session`; the session modes' leader and
+//! follower shake hands in memory between two generated identities), on the paper preset by
+//! default:
 //!
 //! * passive (the eavesdropper sees every frame): [`attacks::filtering`] (moving average and a
 //!   Kalman/RTS smoother of the ciphertext), [`attacks::differential`] (`x̃ − ỹ = x − y` with
@@ -12,6 +14,9 @@
 //!   ciphertext steers a follower by δ, in a closed loop), injection with a recovered or a
 //!   guessed key, replay (re-stamped, verbatim, to a restarted follower), reordering, and one
 //!   far-ahead frame that makes a chaos receiver iterate its keystream (denial of service);
+//! * attacks on a link's life ([`lifecycle`]): two leader starts with the same clock (nonce
+//!   reuse), replay to a restarted follower, another fleet's frames, a stolen follower posing
+//!   as the leader, a replayed handshake;
 //! * [`report::run_report`] runs them all and gives one [`attacks::Row`] per attack with a
 //!   [`attacks::Cell`] per mode: the outcome and its measured figure;
 //! * [`netattack`]: the same injection over a real network (any [`robosync_net::Transport`],
