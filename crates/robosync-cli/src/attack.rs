@@ -11,6 +11,10 @@ use robosync_attack::attacks::{
     differential, dos_row, filtering, forge_row, key_space, kpa_row, kpa_unknown_row,
     malleability_row, reorder_row, replay_row, Bench, Row,
 };
+use robosync_attack::lifecycle::{
+    compromised_follower_row, handshake_replay_row, nonce_reuse_row, other_fleet_row,
+    replay_restarted_follower_row,
+};
 use robosync_attack::netattack::{run_attacker, Forgery, NetAttackConfig};
 use robosync_attack::{run_report, LabConfig, Selection};
 use robosync_chaos::ChaosKey;
@@ -22,8 +26,8 @@ use crate::run::ScenarioArgs;
 /// The long help of `robosync attack`.
 pub const ABOUT: &str = "\
 The attack lab: runs the attacks a reviewer of chaos-based secure communication expects against
-every channel mode (plain, chaos, aead, chaos+aead) and reports what each attacker achieves,
-on the paper preset unless told otherwise. Every attack drives the real robosync-link sender
+every channel mode (plain, chaos, aead, chaos+aead, session, chaos+session) and reports what
+each attacker achieves, on the paper preset unless told otherwise. Every attack drives the real robosync-link sender
 and receiver of the mode; the active ones also close the loop with the robosync controller.
 
 Passive (the eavesdropper sees every frame):
@@ -33,8 +37,11 @@ Passive (the eavesdropper sees every frame):
   keyspace   distinct keystreams of 1-ulp key neighbours and the effective key bits
 Active (the attacker can publish):
   steer      add δ to the ciphertext and move a follower by δ (closed loop)
-  inject     forged frames (recovered and guessed key), replays, reordering
-  dos        one forged frame 2^20 sequence numbers ahead
+  inject     forged frames (recovered and guessed key), replays, reordering, and the
+             attacks on a link's life: two leader starts with the same clock (nonce reuse),
+             replay to a restarted follower, another fleet's frames, a stolen follower
+             posing as the leader, a replayed handshake
+  dos        one forged frame a keystream seek budget (2^16 frames) ahead
 All of them:
   report     the table (Markdown and JSON), one row per attack, one column per mode";
 
@@ -61,7 +68,8 @@ robosync attack report --active-frames 100 --set duration_s=20   a quicker run")
     /// Malleability: δ added to the ciphertext steers a follower by δ (closed loop).
     Steer(LabArgs),
     /// Injection with a recovered and a guessed key, replay (re-stamped, verbatim, to a
-    /// restarted follower) and reordering.
+    /// restarted follower), reordering, two starts with one clock, another fleet, a stolen
+    /// follower and a replayed handshake.
     Inject(LabArgs),
     /// Denial of service: one forged frame far ahead (keystream iterations, window slide).
     Dos(LabArgs),
@@ -124,7 +132,9 @@ fn print_rows(rows: &[Row], json: bool) -> anyhow::Result<ExitCode> {
         for r in rows {
             println!("{}  ({})", r.attack, r.id);
             for c in &r.cells {
-                let v = if c.attacker_succeeds {
+                let v = if !c.applicable {
+                    "n/a   "
+                } else if c.attacker_succeeds {
                     "broken"
                 } else {
                     "holds "
@@ -206,8 +216,12 @@ pub fn attack(c: AttackCommand) -> anyhow::Result<ExitCode> {
                 forge_row(&bench, &o, true)?,
                 replay_row(&bench, "restamped")?,
                 replay_row(&bench, "verbatim")?,
-                replay_row(&bench, "restart")?,
+                replay_restarted_follower_row(&bench)?,
                 reorder_row(&bench)?,
+                nonce_reuse_row(&bench)?,
+                other_fleet_row(&bench)?,
+                compromised_follower_row(&bench)?,
+                handshake_replay_row(&bench)?,
             ]
         }
         AttackCommand::Dos(_) => vec![dos_row(&bench)?],
@@ -235,8 +249,9 @@ chaos: p_x − v_x).
 With --inject it answers every frame numbered q with a forged frame numbered q + 1 that claims
 the sender is at --target: clear in plain, masked with --chaos-key (default: the paper's
 published key, which is also the preset's) in chaos, sealed with a guessed secret in the AEAD
-modes. A plain or chaos follower accepts the forgery and then refuses the leader's real frame
-as a duplicate; an AEAD follower refuses the forgery (authentication).";
+modes and with a guessed session key in the session modes, always in the stream (start or
+session) it observes. A plain or chaos follower accepts the forgery and then refuses the
+leader's real frame as a duplicate; an authenticated follower refuses the forgery.";
 
 /// Arguments of `robosync attacker`.
 #[derive(Args, Debug)]

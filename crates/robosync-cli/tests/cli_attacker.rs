@@ -210,7 +210,9 @@ fn attack_report_writes_the_table_and_json_with_every_verdict() {
     assert_eq!(written["active_frames"], 50);
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(
-        md.contains("| attack | `plain` | `chaos` | `aead` | `chaos+aead` |"),
+        md.contains(
+            "| attack | `plain` | `chaos` | `aead` | `chaos+aead` | `session` | `chaos+session` |"
+        ),
         "{md}"
     );
     let row = |id: &str| {
@@ -228,10 +230,24 @@ fn attack_report_writes_the_table_and_json_with_every_verdict() {
         .iter()
         .map(|c| c["figures"]["accepted"].as_f64().unwrap())
         .collect();
-    assert_eq!(accepted, [50.0, 50.0, 0.0, 0.0]);
+    assert_eq!(accepted, [50.0, 50.0, 0.0, 0.0, 0.0, 0.0]);
     let kpa = cells("kpa_known_params");
     assert_eq!(kpa[1]["attacker_succeeds"], true, "{}", kpa[1]);
-    assert_eq!(kpa[2]["attacker_succeeds"], false, "{}", kpa[2]);
+    for c in &kpa[2..] {
+        assert_eq!(c["attacker_succeeds"], false, "{c}");
+    }
+    // The attacks on a link's life: a pre-shared key falls to a stolen follower, a session
+    // does not; a replayed handshake makes no session.
+    let stolen = cells("compromised_follower");
+    let verdicts: Vec<bool> = stolen
+        .iter()
+        .map(|c| c["attacker_succeeds"].as_bool().unwrap())
+        .collect();
+    assert_eq!(verdicts, [true, true, true, true, false, false]);
+    let hs = cells("handshake_replay");
+    assert_eq!(hs[0]["applicable"], false);
+    assert_eq!(hs[4]["applicable"], true);
+    assert_eq!(hs[4]["figures"]["sessions_established"], 0.0);
 }
 
 #[test]
