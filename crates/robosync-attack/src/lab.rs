@@ -62,7 +62,7 @@ pub struct LabConfig {
 
 impl LabConfig {
     /// The paper preset: 50 s at 1 ms steps, a frame every 20 ms (2500 frames), the paper key
-    /// (A = 2000, per_sample masking), 500 frames per active attack, a 2²⁰-frame jump.
+    /// (A = 2000, per_sample masking), 500 frames per active attack, a far-ahead jump of the default seek budget (2¹⁶ frames).
     pub fn paper() -> Self {
         Self::from_scenario(&Scenario::paper())
     }
