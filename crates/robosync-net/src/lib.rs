@@ -17,6 +17,8 @@
 //! * [`node_recording`]: one node's MCAP recording (its signals, frames, ROS 2 messages).
 //! * [`ros2`]: ROS 2 mode of a follower (Twist on `cmd_vel`, pose from Odometry on
 //!   `odometry/filtered`, CDR on the keys of zenoh-bridge-ros2dds) and a stand-in robot.
+//! * [`session`]: the session modes' handshakes between nodes (follower initiates, on
+//!   `robosync/F/<from>/hs/<to>`), and a node's identity (key pair and roster).
 //! * [`merge`]: the records of a run's nodes as the simulator's `RunOutput`, so `robosync
 //!   fleet` writes the same run folder as `robosync run`.
 //! * [`bench`]: the link latency benchmark behind `robosync bench link`.
@@ -39,6 +41,7 @@ pub mod merge;
 pub mod node;
 pub mod node_recording;
 pub mod ros2;
+pub mod session;
 pub mod transport;
 pub mod zenoh_transport;
 
@@ -47,9 +50,10 @@ pub use clock::{Clock, FakeClock, SystemClock};
 pub use history::{LatencyHistogram, LatencyRecord};
 pub use merge::{merge_records, MergeError};
 pub use node::{
-    run_node, run_node_with, state_key, unix_ns, NodeConfig, NodeError, NodeEvent, NodeRecord,
-    NodeStats,
+    hs_key, run_node, run_node_with, state_key, unix_ns, NodeConfig, NodeError, NodeEvent,
+    NodeRecord, NodeStats,
 };
+pub use session::{HandshakeCounts, SessionIdentity};
 pub use transport::{
     key_matches, Inbox, InboxCounters, InboxFeed, InboxLimits, MemoryBus, Publish, Transport,
     TransportError, Urgency, INBOX_CAPACITY, MAX_SAMPLE_LEN,

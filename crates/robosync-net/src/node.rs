@@ -38,12 +38,14 @@
 
 use crate::clock::{Clock, SystemClock};
 use crate::history::{push_bounded, LatencyRecord, RECORD_ROWS, TRACE_LEN};
+use crate::session::{HandshakeCounts, InitiatorLink, ResponderLink, SessionIdentity};
 use crate::transport::{Inbox, Publish, Transport, TransportError};
 use robosync_core::controller::{control, rk4_step, Reference, TrackingState};
 use robosync_core::formation::{neighbor_reference, Offset};
 use robosync_core::graph::Digraph;
 use robosync_core::trajectory::Trajectory;
 use robosync_core::{ControlMode, Heading, Vec2};
+use robosync_link::identity::PublicKey;
 use robosync_link::{
     ChaosMask, ConfigError, LeaderState, LinkConfig, LinkSecret, NodeId, PresharedKey, Receiver,
     Sender,
@@ -81,6 +83,12 @@ pub fn state_key(fleet: &str, sender: &str, receiver: &str) -> String {
     format!("robosync/{fleet}/{sender}/state/{receiver}")
 }
 
+/// The key expression on which `from` publishes its handshake messages for `to` (session
+/// modes): `robosync/<fleet>/<from>/hs/<to>`.
+pub fn hs_key(fleet: &str, from: &str, to: &str) -> String {
+    format!("robosync/{fleet}/{from}/hs/{to}")
+}
+
 /// Why a node could not run.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -113,6 +121,37 @@ pub enum NodeError {
         to: String,
         /// The mode.
         mode: &'static str,
+    },
+    /// A session-mode link but no identity (key pair and roster).
+    #[error("link {from} → {to} uses {mode}, which needs each robot's key pair and the fleet's roster; pass --roster FILE --identity FILE (make them with `robosync keygen --fleet FLEET --nodes {from},{to} --out DIR`)")]
+    MissingIdentity {
+        /// Sender id.
+        from: String,
+        /// Receiver id.
+        to: String,
+        /// The mode.
+        mode: &'static str,
+    },
+    /// The roster is another fleet's.
+    #[error("the roster is fleet {roster:?}'s but this node runs in fleet {fleet:?}; pass --fleet {roster} or the roster of fleet {fleet:?}")]
+    RosterFleet {
+        /// The roster's fleet.
+        roster: String,
+        /// The node's fleet.
+        fleet: String,
+    },
+    /// A robot of the graph is not in the roster, or this node's key is not its entry.
+    #[error(transparent)]
+    Identity(Box<robosync_link::identity::IdentityError>),
+    /// This node's key pair is not the roster's entry for its robot.
+    #[error("this node's key pair (public key {found}) is not robot {id:?}'s in the roster ({expected}); pass --identity DIR/{id}.key")]
+    IdentityMismatch {
+        /// The robot id.
+        id: String,
+        /// Public key of the key pair given.
+        found: robosync_link::identity::PublicKey,
+        /// Public key in the roster.
+        expected: robosync_link::identity::PublicKey,
     },
     /// A link could not be set up.
     #[error("link {from} → {to}: {source}")]
@@ -154,8 +193,11 @@ pub struct NodeConfig {
     pub origin_unix_ns: u64,
     /// Simulated time at which the node stops, s.
     pub duration_s: f64,
-    /// Pre-shared secret for the `aead` and `chaos+aead` modes.
+    /// Pre-shared secret for the `aead` and `chaos+aead` modes; in the session modes the
+    /// optional fleet-wide second factor of the handshake (Noise KKpsk2).
     pub psk: Option<PresharedKey>,
+    /// Key pair and roster for the `session` and `chaos+session` modes.
+    pub identity: Option<SessionIdentity>,
 }
 
 /// Something a node reports while it runs.
@@ -302,6 +344,13 @@ pub struct NodeStats {
     /// Rows of the series dropped to keep the newest [`RECORD_ROWS`].
     #[serde(default)]
     pub rows_dropped: u64,
+    /// Session modes: handshakes completed (sessions installed).
+    #[serde(default)]
+    pub handshakes_completed: u64,
+    /// Session modes: handshake messages refused (malformed, replayed, unauthenticated or
+    /// unexpected).
+    #[serde(default)]
+    pub handshakes_refused: u64,
     /// Times a follower stopped for lack of frames.
     pub timeouts: u64,
     /// Steps during which it commanded zero velocity.
@@ -451,6 +500,16 @@ pub fn needs_psk(scenario: &Scenario) -> Result<bool, NodeError> {
     Ok(any)
 }
 
+/// True when some link of the scenario's graph uses a session mode (its nodes need key pairs
+/// and a roster).
+pub fn needs_identity(scenario: &Scenario) -> Result<bool, NodeError> {
+    let graph = graph_of(scenario)?;
+    let any = graph
+        .edges()
+        .any(|(i, j)| scenario.cipher_of(j, i).is_session());
+    Ok(any)
+}
+
 fn graph_of(scenario: &Scenario) -> Result<Digraph, NodeError> {
     Ok(robosync_sim::engine::graph_of(scenario)?)
 }
@@ -474,6 +533,8 @@ pub fn robot_index(scenario: &Scenario, id: &str) -> Result<usize, NodeError> {
 
 struct OutLink {
     tx: Sender,
+    /// Session modes: the handshakes with the receiver.
+    session: Option<ResponderLink>,
     publisher: Box<dyn Publish>,
     /// A receiver with a slightly wrong chaos key, for the cipher trace.
     eavesdropper: Option<Receiver>,
@@ -482,6 +543,10 @@ struct OutLink {
 struct InLink {
     from: usize,
     rx: Receiver,
+    /// Session modes: the handshakes with the sender.
+    session: Option<InitiatorLink>,
+    /// Simulated time of the newest frame accepted on this link.
+    last_accept_t: Option<f64>,
     inbox: Inbox,
     held: Reference,
     /// Sender stream and sequence number of the held frame.
@@ -500,6 +565,58 @@ fn replaces_held(stream: u64, sequence: u64, held: Option<(u64, u64)>) -> bool {
         None => true,
         Some((s, q)) => stream != s || sequence > q,
     }
+}
+
+/// Session modes: the node's identity, checked against the scenario (`None` when no link of
+/// this node uses a session mode).
+fn check_identity<'a>(
+    scenario: &Scenario,
+    config: &'a NodeConfig,
+    graph: &Digraph,
+) -> Result<Option<&'a SessionIdentity>, NodeError> {
+    let me = config.robot;
+    let session_link = graph
+        .in_neighbors(me)
+        .iter()
+        .map(|&j| (j, me))
+        .chain(graph.out_neighbors(me).iter().map(|&i| (me, i)))
+        .find(|&(f, t)| scenario.cipher_of(f, t).is_session());
+    let Some((from, to)) = session_link else {
+        return Ok(None);
+    };
+    let id = |i: usize| scenario.robots[i].id.clone();
+    let identity = config
+        .identity
+        .as_ref()
+        .ok_or_else(|| NodeError::MissingIdentity {
+            from: id(from),
+            to: id(to),
+            mode: scenario.cipher_of(from, to).as_str(),
+        })?;
+    let roster = &identity.roster;
+    if roster.fleet != config.fleet {
+        return Err(NodeError::RosterFleet {
+            roster: roster.fleet.clone(),
+            fleet: config.fleet.clone(),
+        });
+    }
+    let in_graph: BTreeSet<usize> = graph.edges().flat_map(|(i, j)| [i, j]).collect();
+    for &i in &in_graph {
+        roster
+            .key_of(&scenario.robots[i].id)
+            .map_err(|e| NodeError::Identity(Box::new(e)))?;
+    }
+    let expected = roster
+        .key_of(&scenario.robots[me].id)
+        .map_err(|e| NodeError::Identity(Box::new(e)))?;
+    if identity.keypair.public() != expected {
+        return Err(NodeError::IdentityMismatch {
+            id: id(me),
+            found: identity.keypair.public(),
+            expected,
+        });
+    }
+    Ok(Some(identity))
 }
 
 /// Runs one node until `config.duration_s` or until `stop` is set; returns its record.
@@ -571,15 +688,41 @@ pub fn run_node_with(
         }
     };
 
+    let identity = check_identity(scenario, config, &graph)?;
+    let link_identity = |peer: usize| {
+        identity.map(|id| {
+            // `check_identity` found every robot of the graph in the roster.
+            let key = id.roster.robots.get(ids[peer]).copied();
+            id.link(
+                &config.fleet,
+                key.unwrap_or(PublicKey([0; 32])),
+                config.psk.as_ref(),
+            )
+        })
+    };
+    let node_id = |i: usize| NodeId(i as u32);
+
     // Subscribe first, so that nothing sent after our start is missed.
     let mut inputs = Vec::new();
     for &j in graph.in_neighbors(me) {
         let secret = link_secret(scenario, j, me, config.psk.as_ref(), true)?;
         let rx = Receiver::new(link_config(j, me), &secret).map_err(link_err(j, me))?;
         let inbox = transport.subscribe(&state_key(&config.fleet, ids[j], ids[me]))?;
+        let session = match link_identity(j) {
+            Some(id) if scenario.cipher_of(j, me).is_session() => Some(InitiatorLink::open(
+                transport,
+                &config.fleet,
+                (ids[me], ids[j]),
+                (node_id(me), node_id(j)),
+                id,
+            )?),
+            _ => None,
+        };
         inputs.push(InLink {
             from: j,
             rx,
+            session,
+            last_accept_t: None,
             inbox,
             held: Reference::default(),
             held_from: None,
@@ -605,8 +748,19 @@ pub fn run_node_with(
                 None
             };
         let publisher = transport.publisher(&state_key(&config.fleet, ids[me], ids[i]))?;
+        let session = match link_identity(i) {
+            Some(id) if scenario.cipher_of(me, i).is_session() => Some(ResponderLink::open(
+                transport,
+                &config.fleet,
+                (ids[me], ids[i]),
+                (node_id(me), node_id(i)),
+                id,
+            )?),
+            _ => None,
+        };
         outputs.push(OutLink {
             tx,
+            session,
             publisher,
             eavesdropper,
         });
@@ -681,6 +835,7 @@ pub fn run_node_with(
     on_event(&NodeEvent::Started { t_s: start_t });
     let first_from_leader = inputs.iter().position(|l| l.from == leader);
     let mut frame_buf = Vec::with_capacity(robosync_link::frame::MAX_FRAME_LEN);
+    let mut handshakes = HandshakeCounts::default();
 
     // Sleeps of at most one step (and `MAX_SLEEP`), checking the stop request between them.
     let max_sleep_ns = (wall_step_ns as i128).clamp(1_000, MAX_SLEEP.as_nanos() as i128);
@@ -703,6 +858,26 @@ pub fn run_node_with(
         rec.stats.max_lateness_s = rec.stats.max_lateness_s.max(late_ns as f64 * 1e-9);
         if late_ns as f64 > wall_step_ns {
             rec.stats.missed_deadlines += 1;
+        }
+
+        // 0. Session modes: the handshakes (before the frames, so that a session that comes
+        // up now opens this step's frames).
+        let now_hs = now.max(0) as u64;
+        for link in inputs.iter_mut() {
+            if let Some(hs) = &mut link.session {
+                let silent_since = |from: Option<f64>| from.is_none_or(|ta| t - ta > timeout_s);
+                let session_s = hs
+                    .established_at_ns()
+                    .map(|e| now_hs.saturating_sub(e) as f64 * 1e-9 * config.time_scale);
+                let silent =
+                    session_s.is_some_and(|s| s > timeout_s) && silent_since(link.last_accept_t);
+                hs.step(&mut link.rx, now_hs, silent, &mut handshakes)?;
+            }
+        }
+        for link in outputs.iter_mut() {
+            if let Some(hs) = &mut link.session {
+                hs.step(&mut link.tx, now_hs, &mut handshakes)?;
+            }
         }
 
         // 1. Open what has arrived (a bounded number per link); the control update below
@@ -756,6 +931,10 @@ pub fn run_node_with(
                                 .unwrap_or(Vec2::ZERO),
                         };
                         last_accept_t = Some(t);
+                        link.last_accept_t = Some(t);
+                        if let Some(hs) = &mut link.session {
+                            hs.frame_accepted();
+                        }
                     }
                     Err(r) => {
                         *rec.stats
@@ -855,7 +1034,10 @@ pub fn run_node_with(
                 }),
             };
             for link in outputs.iter_mut() {
-                if link.tx.next_sequence().is_some_and(|s| s < sequence) {
+                // A session counts its frames from 0 (and the chaos keystream index with it).
+                if !link.tx.mode().is_session()
+                    && link.tx.next_sequence().is_some_and(|s| s < sequence)
+                {
                     link.tx.resume_at(sequence);
                 }
                 frame_buf.clear();
@@ -955,6 +1137,20 @@ pub fn run_node_with(
         rec.stats.samples_too_large += c.too_large;
         rec.stats.samples_overflowed += c.overflowed;
     }
+    let hs_dropped = inputs
+        .iter()
+        .filter_map(|l| l.session.as_ref().map(InitiatorLink::dropped))
+        .chain(
+            outputs
+                .iter()
+                .filter_map(|l| l.session.as_ref().map(ResponderLink::dropped)),
+        );
+    for (too_large, overflowed) in hs_dropped {
+        rec.stats.samples_too_large += too_large;
+        rec.stats.samples_overflowed += overflowed;
+    }
+    rec.stats.handshakes_completed = handshakes.completed;
+    rec.stats.handshakes_refused = handshakes.refused;
     if let Some(r) = &mut ros {
         r.stop_robot(k as f64 * dt)?;
         rec.ros2 = Some(std::mem::take(&mut r.trace));

@@ -22,6 +22,7 @@ fn config(robot: usize, origin: u64, duration_s: f64, time_scale: f64) -> NodeCo
         origin_unix_ns: origin,
         duration_s,
         psk: None,
+        identity: None,
     }
 }
 

@@ -31,6 +31,7 @@ fn config(robot: usize, origin: u64, duration_s: f64) -> NodeConfig {
         origin_unix_ns: origin,
         duration_s,
         psk: Some(PresharedKey::from_bytes([9; 32])),
+        identity: None,
     }
 }
 

@@ -32,6 +32,7 @@ fn config(robot: usize, origin: u64, duration_s: f64) -> NodeConfig {
         origin_unix_ns: origin,
         duration_s,
         psk: None,
+        identity: None,
     }
 }
 

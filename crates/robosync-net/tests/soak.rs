@@ -59,6 +59,7 @@ fn a_follower_s_memory_does_not_grow_over_1000_simulated_seconds() {
         origin_unix_ns: origin,
         duration_s: DURATION_S,
         psk: psk.clone(),
+        identity: None,
     };
     let origin = unix_ns() + 1_000_000_000;
     let stop = AtomicBool::new(false);

@@ -1,0 +1,245 @@
+//! The session modes' handshakes between real nodes (`robosync_link::handshake` over a
+//! [`Transport`]).
+//!
+//! Every link `leader → follower` whose mode is `session` or `chaos+session` runs its own
+//! Noise KK handshake (KKpsk2 with a fleet pre-shared secret). The follower (the receiver of
+//! the state) initiates; the messages of `from` for `to` travel on
+//! `robosync/<fleet>/<from>/hs/<to>` ([`hs_key`](crate::node::hs_key)), each at most
+//! [`HS_MAX_SAMPLE_LEN`] bytes.
+//!
+//! * Follower ([`InitiatorLink`]): every control step it handles the messages that arrived,
+//!   then polls its initiator with the monotonic clock (a hello when no session is up, a
+//!   retry after 0.1 s doubling to 2 s, a rekey after 120 s). On `Established` it installs the
+//!   keys into its receiver and sends the confirmation; it forgets the previous session
+//!   [`PREVIOUS_SESSION_GRACE_NS`] later. When the link has been silent for `link.timeout_s`
+//!   since its newest accepted frame (or since the session came up) it starts a new
+//!   handshake, once per silent period — the leader may have restarted and lost its session.
+//! * Leader ([`ResponderLink`]): it answers hellos with challenges and message 1 with
+//!   message 2, and seals under a session only once the follower's confirmation verified. A
+//!   session older than [`REJECT_AFTER_NS`] seals no more.
+//!
+//! Until its session is up a follower accepts no frame, so it commands zero velocity (the
+//! node's timeout logic).
+
+use crate::node::hs_key;
+use crate::transport::{Inbox, InboxLimits, Publish, Transport, TransportError};
+use robosync_link::handshake::{
+    Initiator, InitiatorStep, LinkIdentity, Message, Responder, ResponderStep, HEADER_LEN,
+    MAX_BODY_LEN, PREVIOUS_SESSION_GRACE_NS, REJECT_AFTER_FRAMES, REJECT_AFTER_NS,
+};
+use robosync_link::identity::{PublicKey, Roster, StaticKeypair};
+use robosync_link::{FleetTag, NodeId, PresharedKey, Receiver, Sender};
+
+/// Largest handshake message a node takes from the network, bytes.
+pub const HS_MAX_SAMPLE_LEN: usize = HEADER_LEN + MAX_BODY_LEN;
+
+/// Handshake messages a node holds per link (the newest; a flood drops the oldest).
+pub const HS_INBOX_CAPACITY: usize = 16;
+
+/// Handshake messages a node handles per link and control step at most.
+pub const HS_PER_STEP: usize = 8;
+
+/// Who a node is in the session modes: its key pair and the fleet's roster.
+#[derive(Clone, Debug)]
+pub struct SessionIdentity {
+    /// This robot's static key pair (its `ID.key`).
+    pub keypair: StaticKeypair,
+    /// The fleet's roster: every robot's public key.
+    pub roster: Roster,
+}
+
+impl SessionIdentity {
+    /// The handshake identity of the link with robot `peer` (a robot the roster names).
+    pub(crate) fn link(
+        &self,
+        fleet: &str,
+        peer: PublicKey,
+        psk: Option<&PresharedKey>,
+    ) -> LinkIdentity {
+        LinkIdentity {
+            fleet: FleetTag::from_name(fleet),
+            local: self.keypair.clone(),
+            remote: peer,
+            psk: psk.cloned(),
+        }
+    }
+}
+
+/// Handshake counters of a node.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct HandshakeCounts {
+    /// Handshakes completed (sessions installed).
+    pub completed: u64,
+    /// Handshake messages refused (malformed, replayed, unauthenticated, unexpected).
+    pub refused: u64,
+}
+
+fn limits() -> InboxLimits {
+    InboxLimits {
+        max_sample_len: HS_MAX_SAMPLE_LEN,
+        capacity: HS_INBOX_CAPACITY,
+    }
+}
+
+/// A follower's side of the handshakes of one in-link.
+pub(crate) struct InitiatorLink {
+    initiator: Initiator,
+    publisher: Box<dyn Publish>,
+    inbox: Inbox,
+    /// Monotonic time at which the previous session is forgotten.
+    drop_previous_at_ns: Option<u64>,
+    /// True after a restart for silence, until a frame is accepted or a session comes up.
+    restarted_for_silence: bool,
+}
+
+impl InitiatorLink {
+    /// Subscribes to `peer → me` handshake messages and publishes on `me → peer`.
+    pub(crate) fn open(
+        transport: &dyn Transport,
+        fleet: &str,
+        ids: (&str, &str),
+        nodes: (NodeId, NodeId),
+        identity: LinkIdentity,
+    ) -> Result<Self, TransportError> {
+        let (me, peer) = ids;
+        let inbox = transport.subscribe_with(&hs_key(fleet, peer, me), limits())?;
+        let publisher = transport.publisher(&hs_key(fleet, me, peer))?;
+        Ok(Self {
+            initiator: Initiator::new(identity, nodes.0, nodes.1),
+            publisher,
+            inbox,
+            drop_previous_at_ns: None,
+            restarted_for_silence: false,
+        })
+    }
+
+    /// One control step at monotonic time `now_ns`: handles arrived messages, installs a new
+    /// session into `rx`, sends what is due. `silent` says whether the link has accepted no
+    /// frame for `link.timeout_s` since its newest frame or since its session came up.
+    pub(crate) fn step(
+        &mut self,
+        rx: &mut Receiver,
+        now_ns: u64,
+        silent: bool,
+        counts: &mut HandshakeCounts,
+    ) -> Result<(), TransportError> {
+        for _ in 0..HS_PER_STEP {
+            let Some(bytes) = self.inbox.try_recv() else {
+                break;
+            };
+            let step = Message::decode(&bytes).and_then(|m| self.initiator.on_message(&m, now_ns));
+            match step {
+                Ok(InitiatorStep::Send(m)) => self.publisher.put(&m.encode())?,
+                Ok(InitiatorStep::Established { confirm, keys }) => {
+                    rx.install_session(&keys);
+                    self.publisher.put(&confirm.encode())?;
+                    self.drop_previous_at_ns =
+                        Some(now_ns.saturating_add(PREVIOUS_SESSION_GRACE_NS));
+                    self.restarted_for_silence = false;
+                    counts.completed += 1;
+                }
+                Ok(_) => {}
+                Err(_) => counts.refused += 1,
+            }
+        }
+        if silent && self.initiator.established() && !self.restarted_for_silence {
+            self.initiator.restart();
+            self.restarted_for_silence = true;
+        }
+        match self.initiator.poll(now_ns) {
+            Ok(Some(hello)) => self.publisher.put(&hello.encode())?,
+            Ok(None) => {}
+            // The random source failed: try again at the next step.
+            Err(_) => {}
+        }
+        if self.drop_previous_at_ns.is_some_and(|t| now_ns >= t) {
+            rx.drop_previous_session();
+            self.drop_previous_at_ns = None;
+        }
+        Ok(())
+    }
+
+    /// A frame was accepted on this link: a silent period ended.
+    pub(crate) fn frame_accepted(&mut self) {
+        self.restarted_for_silence = false;
+    }
+
+    /// Monotonic time the current session came up.
+    pub(crate) fn established_at_ns(&self) -> Option<u64> {
+        self.initiator.established_at_ns()
+    }
+
+    /// Samples dropped by the handshake inbox `(too large, overflowed)`.
+    pub(crate) fn dropped(&self) -> (u64, u64) {
+        let c = self.inbox.counters();
+        (c.too_large, c.overflowed)
+    }
+}
+
+/// A leader's side of the handshakes of one out-link.
+pub(crate) struct ResponderLink {
+    responder: Responder,
+    publisher: Box<dyn Publish>,
+    inbox: Inbox,
+    established_ns: Option<u64>,
+}
+
+impl ResponderLink {
+    /// Subscribes to `peer → me` handshake messages and publishes on `me → peer`.
+    pub(crate) fn open(
+        transport: &dyn Transport,
+        fleet: &str,
+        ids: (&str, &str),
+        nodes: (NodeId, NodeId),
+        identity: LinkIdentity,
+    ) -> Result<Self, TransportError> {
+        let (me, peer) = ids;
+        let inbox = transport.subscribe_with(&hs_key(fleet, peer, me), limits())?;
+        let publisher = transport.publisher(&hs_key(fleet, me, peer))?;
+        Ok(Self {
+            responder: Responder::new(identity, nodes.0, nodes.1),
+            publisher,
+            inbox,
+            established_ns: None,
+        })
+    }
+
+    /// One control step at monotonic time `now_ns`: answers arrived messages, installs a
+    /// confirmed session into `tx`, stops sealing under a session [`REJECT_AFTER_NS`] old.
+    pub(crate) fn step(
+        &mut self,
+        tx: &mut Sender,
+        now_ns: u64,
+        counts: &mut HandshakeCounts,
+    ) -> Result<(), TransportError> {
+        for _ in 0..HS_PER_STEP {
+            let Some(bytes) = self.inbox.try_recv() else {
+                break;
+            };
+            match Message::decode(&bytes).and_then(|m| self.responder.on_message(&m)) {
+                Ok(ResponderStep::Send(m)) => self.publisher.put(&m.encode())?,
+                Ok(ResponderStep::Established(keys)) => {
+                    tx.install_session(&keys, REJECT_AFTER_FRAMES);
+                    self.established_ns = Some(now_ns);
+                    counts.completed += 1;
+                }
+                Ok(_) => {}
+                Err(_) => counts.refused += 1,
+            }
+        }
+        if self
+            .established_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) >= REJECT_AFTER_NS)
+        {
+            tx.drop_session();
+            self.established_ns = None;
+        }
+        Ok(())
+    }
+
+    /// Samples dropped by the handshake inbox `(too large, overflowed)`.
+    pub(crate) fn dropped(&self) -> (u64, u64) {
+        let c = self.inbox.counters();
+        (c.too_large, c.overflowed)
+    }
+}

@@ -1,0 +1,328 @@
+//! Nodes in the session modes on the in-memory bus: handshakes over the transport, zero
+//! commands until a session is up, a restarted leader, a replayed handshake.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
+
+use robosync_link::identity::{Roster, StaticKeypair};
+use robosync_link::PresharedKey;
+use robosync_net::{
+    hs_key, merge_records, run_node, unix_ns, InboxLimits, MemoryBus, NodeConfig, NodeRecord,
+    SessionIdentity, Transport,
+};
+use robosync_sim::scenario::Cipher;
+use robosync_sim::Scenario;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+const SCALE: f64 = 10.0;
+
+fn scenario(cipher: Cipher, followers: usize) -> Scenario {
+    let mut s = Scenario::paper();
+    for n in 2..=followers {
+        let mut f = s.robots[1].clone();
+        f.id = format!("follower{n}");
+        f.x_m = 0.1 * n as f64;
+        f.y_m = -0.1;
+        s.robots.push(f);
+    }
+    s.link.cipher = cipher;
+    s
+}
+
+/// A key pair per robot and the roster of fleet "test".
+fn keys(s: &Scenario) -> (Vec<StaticKeypair>, Roster) {
+    let kps: Vec<StaticKeypair> = s
+        .robots
+        .iter()
+        .map(|_| StaticKeypair::generate().unwrap())
+        .collect();
+    let roster = Roster {
+        fleet: "test".into(),
+        robots: s
+            .robots
+            .iter()
+            .zip(&kps)
+            .map(|(r, k)| (r.id.clone(), k.public()))
+            .collect(),
+    };
+    (kps, roster)
+}
+
+fn config(
+    robot: usize,
+    origin: u64,
+    duration_s: f64,
+    kps: &[StaticKeypair],
+    roster: &Roster,
+) -> NodeConfig {
+    NodeConfig {
+        robot,
+        fleet: "test".into(),
+        time_scale: SCALE,
+        origin_unix_ns: origin,
+        duration_s,
+        psk: None,
+        identity: Some(SessionIdentity {
+            keypair: kps[robot].clone(),
+            roster: roster.clone(),
+        }),
+    }
+}
+
+fn run_all(s: &Scenario, configs: &[NodeConfig], bus: &MemoryBus) -> Vec<NodeRecord> {
+    let stop = AtomicBool::new(false);
+    std::thread::scope(|scope| {
+        let hs: Vec<_> = configs
+            .iter()
+            .map(|c| {
+                let stop = &stop;
+                scope.spawn(move || run_node(s, c, bus, stop, |_| {}).unwrap())
+            })
+            .collect();
+        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    })
+}
+
+/// Rows of a follower before its first accepted frame: all stopped, zero commands.
+fn assert_zero_until_first_frame(f: &NodeRecord) {
+    let first = f.latency.recent.first().map(|l| l.t_s).unwrap();
+    for (i, t) in f.series.t_s.iter().enumerate() {
+        if *t < first {
+            assert!(f.series.stopped[i], "row at {t} s moved before the session");
+            assert_eq!(f.series.nu_mps[i], 0.0);
+            assert_eq!(f.series.omega_radps[i], 0.0);
+        }
+    }
+}
+
+#[test]
+fn leader_and_two_followers_track_in_session_modes_after_their_handshakes() {
+    for (cipher, psk) in [
+        (Cipher::Session, None),
+        (Cipher::ChaosSession, None),
+        (Cipher::Session, Some(PresharedKey::from_bytes([5; 32]))),
+    ] {
+        let s = scenario(cipher, 2);
+        let (kps, roster) = keys(&s);
+        let origin = unix_ns() + 100_000_000;
+        let configs: Vec<NodeConfig> = (0..3)
+            .map(|i| NodeConfig {
+                psk: psk.clone(),
+                ..config(i, origin, 4.0, &kps, &roster)
+            })
+            .collect();
+        let recs = run_all(&s, &configs, &MemoryBus::new());
+        assert_eq!(recs[0].stats.handshakes_completed, 2, "{:?}", recs[0].stats);
+        for r in &recs[1..] {
+            assert_eq!(r.stats.handshakes_completed, 1, "{cipher:?} {:?}", r.stats);
+            assert_eq!(r.stats.handshakes_refused, 0);
+            assert!(r.stats.frames_accepted > 150, "{cipher:?} {:?}", r.stats);
+            assert_eq!(r.stats.frames_accepted_twice, 0);
+            assert!(
+                r.stats.frames_refused.is_empty(),
+                "{:?}",
+                r.stats.frames_refused
+            );
+            assert_zero_until_first_frame(r);
+            let first = r.latency.recent.first().unwrap();
+            println!(
+                "{cipher:?} psk {}: {} first frame at t = {:.3} s, sequence {}",
+                psk.is_some(),
+                r.id,
+                first.t_s,
+                first.sequence
+            );
+        }
+        let out = merge_records(&s, &recs).unwrap();
+        for m in &out.metrics[1..] {
+            assert!(m.errors.error_final_m < 0.05, "{cipher:?} {m:?}");
+        }
+    }
+}
+
+#[test]
+fn a_follower_whose_roster_names_another_leader_key_never_moves() {
+    let s = scenario(Cipher::Session, 1);
+    let (kps, roster) = keys(&s);
+    let mut wrong = roster.clone();
+    wrong
+        .robots
+        .insert("leader".into(), StaticKeypair::generate().unwrap().public());
+    let origin = unix_ns() + 100_000_000;
+    let mut follower = config(1, origin, 2.0, &kps, &roster);
+    follower.identity.as_mut().unwrap().roster = wrong;
+    let recs = run_all(
+        &s,
+        &[config(0, origin, 2.0, &kps, &roster), follower],
+        &MemoryBus::new(),
+    );
+    let (l, f) = (&recs[0], &recs[1]);
+    assert_eq!(l.stats.handshakes_completed, 0);
+    assert!(l.stats.handshakes_refused > 0, "{:?}", l.stats);
+    assert_eq!(l.stats.frames_sent, 0);
+    assert_eq!(f.stats.frames_accepted, 0);
+    assert_eq!(f.stats.stopped_steps, f.stats.steps);
+    assert!(f.series.nu_mps.iter().all(|v| *v == 0.0));
+    assert!(f.series.omega_radps.iter().all(|v| *v == 0.0));
+}
+
+#[test]
+fn a_restarted_leader_gets_a_new_session_and_no_frame_is_accepted_twice() {
+    let s = scenario(Cipher::Session, 1);
+    let (kps, roster) = keys(&s);
+    let bus = MemoryBus::new();
+    let never = AtomicBool::new(false);
+    let origin = unix_ns() + 100_000_000;
+    let (first, second, follower) = std::thread::scope(|scope| {
+        let f = scope.spawn(|| {
+            run_node(
+                &s,
+                &config(1, origin, 6.0, &kps, &roster),
+                &bus,
+                &never,
+                |_| {},
+            )
+            .unwrap()
+        });
+        let first = run_node(
+            &s,
+            &config(0, origin, 2.0, &kps, &roster),
+            &bus,
+            &never,
+            |_| {},
+        )
+        .unwrap();
+        std::thread::sleep(std::time::Duration::from_secs_f64(1.0 / SCALE));
+        // A new leader process: same key pair, new responder, no session.
+        let second = run_node(
+            &s,
+            &config(0, origin, 6.0, &kps, &roster),
+            &bus,
+            &never,
+            |_| {},
+        )
+        .unwrap();
+        (first, second, f.join().unwrap())
+    });
+    assert_eq!(first.stats.handshakes_completed, 1);
+    assert_eq!(second.stats.handshakes_completed, 1, "{:?}", second.stats);
+    assert_eq!(
+        follower.stats.handshakes_completed, 2,
+        "{:?}",
+        follower.stats
+    );
+    assert_eq!(follower.stats.frames_accepted_twice, 0);
+    assert_eq!(follower.stats.timeouts, 1, "{:?}", follower.stats);
+    assert!(
+        follower.stats.frames_refused.is_empty(),
+        "{:?}",
+        follower.stats.frames_refused
+    );
+    // Both sessions count from 0: the second one's frames are accepted too.
+    let after: Vec<_> = follower
+        .latency
+        .recent
+        .iter()
+        .filter(|l| l.t_s > 3.0)
+        .collect();
+    assert!(after.len() > 50, "{}", after.len());
+    assert!(!follower.series.stopped.last().unwrap());
+    let gap = after.first().unwrap().t_s - 2.0;
+    println!(
+        "leader away 1.0 s (simulated); follower tracked again {gap:.2} s after it stopped, \
+         {} frames of the second session",
+        after.len()
+    );
+}
+
+#[test]
+fn a_replayed_recorded_handshake_gets_no_session_from_a_new_leader() {
+    let s = scenario(Cipher::Session, 1);
+    let (kps, roster) = keys(&s);
+    let bus = MemoryBus::new();
+    let all = InboxLimits {
+        capacity: 10_000,
+        ..InboxLimits::default()
+    };
+    let tape = bus
+        .subscribe_with(&hs_key("test", "follower", "leader"), all)
+        .unwrap();
+    let origin = unix_ns() + 100_000_000;
+    let recs = run_all(
+        &s,
+        &[
+            config(0, origin, 1.0, &kps, &roster),
+            config(1, origin, 1.0, &kps, &roster),
+        ],
+        &bus,
+    );
+    assert_eq!(recs[1].stats.handshakes_completed, 1);
+    let mut recorded = Vec::new();
+    while let Some(b) = tape.try_recv() {
+        recorded.push(b);
+    }
+    assert!(recorded.len() >= 3, "{}", recorded.len());
+
+    // A new leader, and an attacker that replays the recorded follower messages over and over.
+    let bus = MemoryBus::new();
+    let done = AtomicBool::new(false);
+    let never = AtomicBool::new(false);
+    let leader = std::thread::scope(|scope| {
+        let replayer = scope.spawn(|| {
+            let p = bus
+                .publisher(&hs_key("test", "follower", "leader"))
+                .unwrap();
+            let mut sent = 0u64;
+            while !done.load(Ordering::Relaxed) {
+                for m in &recorded {
+                    p.put(m).unwrap();
+                    sent += 1;
+                }
+                std::thread::sleep(std::time::Duration::from_millis(5));
+            }
+            sent
+        });
+        let r = run_node(
+            &s,
+            &config(0, unix_ns(), 1.5, &kps, &roster),
+            &bus,
+            &never,
+            |_| {},
+        )
+        .unwrap();
+        done.store(true, Ordering::Relaxed);
+        println!("replayed {} messages", replayer.join().unwrap());
+        r
+    });
+    assert_eq!(leader.stats.handshakes_completed, 0);
+    assert!(leader.stats.handshakes_refused > 0, "{:?}", leader.stats);
+    assert_eq!(leader.stats.frames_sent, 0);
+}
+
+#[test]
+fn a_session_node_without_an_identity_or_with_a_roster_of_another_fleet_is_refused() {
+    let s = scenario(Cipher::Session, 1);
+    let (kps, roster) = keys(&s);
+    let bus = MemoryBus::new();
+    let stop = AtomicBool::new(false);
+    let mut c = config(1, unix_ns(), 1.0, &kps, &roster);
+    c.identity = None;
+    let e = run_node(&s, &c, &bus, &stop, |_| {}).unwrap_err();
+    assert!(e.to_string().contains("--roster"), "{e}");
+    assert!(e.to_string().contains("robosync keygen --fleet"), "{e}");
+    let mut c = config(1, unix_ns(), 1.0, &kps, &roster);
+    c.fleet = "other".into();
+    let e = run_node(&s, &c, &bus, &stop, |_| {}).unwrap_err();
+    assert!(e.to_string().contains("fleet \"test\""), "{e}");
+    let mut small = roster.clone();
+    small.robots.remove("leader");
+    let mut c = config(1, unix_ns(), 1.0, &kps, &roster);
+    c.identity.as_mut().unwrap().roster = small;
+    let e = run_node(&s, &c, &bus, &stop, |_| {}).unwrap_err();
+    assert!(
+        e.to_string().contains("\"leader\" is not in the roster"),
+        "{e}"
+    );
+    let mut c = config(1, unix_ns(), 1.0, &kps, &roster);
+    c.identity.as_mut().unwrap().keypair = kps[0].clone();
+    let e = run_node(&s, &c, &bus, &stop, |_| {}).unwrap_err();
+    assert!(e.to_string().contains("follower.key"), "{e}");
+}
