@@ -234,15 +234,15 @@ fn a_leader_restarted_with_a_new_origin_never_reuses_a_nonce_and_the_follower_fo
     let mut pairs = Vec::new();
     while let Some(b) = wire.try_recv() {
         let h = decode(&b).unwrap().header;
-        pairs.push((h.epoch.0, h.sequence));
+        pairs.push((h.stream.0, h.sequence));
     }
-    let epochs: std::collections::BTreeSet<u32> = pairs.iter().map(|p| p.0).collect();
-    assert_eq!(epochs.len(), 2, "{epochs:?}");
-    let unique: std::collections::BTreeSet<(u32, u64)> = pairs.iter().copied().collect();
+    let streams: std::collections::BTreeSet<u64> = pairs.iter().map(|p| p.0).collect();
+    assert_eq!(streams.len(), 2, "{streams:?}");
+    let unique: std::collections::BTreeSet<(u64, u64)> = pairs.iter().copied().collect();
     assert_eq!(
         unique.len(),
         pairs.len(),
-        "an (epoch, sequence) pair repeated"
+        "a (stream, sequence) pair repeated"
     );
     assert!(pairs.iter().filter(|p| p.1 == 0).count() >= 1);
     // The follower accepted the frames of both starts and refused none.
