@@ -53,15 +53,18 @@ enum Command {
     /// key sensitivity.
     #[command(subcommand)]
     Chaos(chaos::ChaosCommand),
-    /// Write a new pre-shared secret (mode 0600) for the authenticated link modes.
+    /// Write a new pre-shared secret (mode 0600) for the aead modes, or robots' key pairs and
+    /// the fleet's roster for the session modes.
     #[command(long_about = keygen::LONG_ABOUT)]
     Keygen(keygen::KeygenArgs),
     /// Diagnose a scenario's communication graph: reachability from the leader, degrees,
     /// Laplacian and leader-pinned spectrum, and a drawing (graph.png/svg).
     Graph(graph::GraphArgs),
     /// Run the leader as a real-time node over Zenoh (its controller against a simulated robot).
+    #[command(after_help = nodes::NODE_HELP)]
     Leader(nodes::NodeArgs),
     /// Run one follower as a real-time node over Zenoh.
+    #[command(after_help = nodes::NODE_HELP)]
     Follower(nodes::FollowerArgs),
     /// Run the leader and every follower as separate processes on loopback and write the run
     /// folder of `robosync run` from their records.

@@ -5,11 +5,14 @@ use crate::run::ScenarioArgs;
 use crate::EXIT_USAGE;
 use anyhow::Context;
 use clap::{Args, Subcommand};
+use robosync_link::identity::{
+    generate_identity, identity_paths, load_identity_for, load_roster, write_roster, Roster,
+};
 use robosync_link::{generate_key_file, load_key_file, Mode};
-use robosync_net::node::{needs_psk, robot_index};
+use robosync_net::node::{needs_identity, needs_psk, robot_index};
 use robosync_net::{
     bench_link, merge_records, run_node, unix_ns, BenchConfig, NodeConfig, NodeError, NodeEvent,
-    NodeRecord, Transport, ZenohOptions, ZenohTransport,
+    NodeRecord, SessionIdentity, Transport, ZenohOptions, ZenohTransport,
 };
 use robosync_sim::scenario::Role;
 use robosync_sim::Scenario;
@@ -34,6 +37,21 @@ fn install_signal_handler() -> anyhow::Result<()> {
     }
 }
 
+/// Help after the options of `robosync leader` and `robosync follower`.
+pub const NODE_HELP: &str = "Link modes (link.cipher): plain and chaos send the state unauthenticated; \
+aead and chaos+aead seal it under keys derived from one pre-shared secret (--psk FILE, made by \
+`robosync keygen --out FILE`); session and chaos+session run a Noise KK handshake per link: the \
+follower proves its key to the leader and the leader its key to the follower, and the leader seals \
+that link's frames under the session's fresh key. A follower commands zero velocity until its \
+session is up, and starts a new handshake when the leader falls silent (it may have restarted).\n\n\
+Session mode, step by step:\n  \
+robosync keygen --fleet paper --nodes leader,follower --out keys\n  \
+robosync leader --set 'link.cipher=\"session\"' --fleet paper --roster keys/roster.toml --identity keys/leader.key\n  \
+robosync follower --id follower --set 'link.cipher=\"session\"' --fleet paper --roster keys/roster.toml --identity keys/follower.key\n\
+Each robot holds the roster and only its own ID.key (mode 0600).\n\n\
+Exit status: 0 done, 1 a failure while running, 2 a scenario, argument, key or roster to fix \
+(the message names it).";
+
 /// Arguments shared by `robosync leader` and `robosync follower`.
 #[derive(Args, Debug, Clone)]
 pub struct NodeArgs {
@@ -57,9 +75,18 @@ pub struct NodeArgs {
     /// Simulated seconds per second of wall-clock time (1 = real time).
     #[arg(long, default_value_t = 1.0)]
     pub time_scale: f64,
-    /// Pre-shared secret for the aead and chaos+aead modes (make one with `robosync keygen`).
+    /// Pre-shared secret for the aead and chaos+aead modes (make one with `robosync keygen
+    /// --out FILE`); in the session modes an optional second factor of the handshake (every
+    /// robot of the fleet then needs the same file).
     #[arg(long, value_name = "FILE")]
     pub psk: Option<PathBuf>,
+    /// Session modes: the fleet's roster, every robot's public key (make it with `robosync
+    /// keygen --fleet NAME --nodes leader,follower --out DIR`).
+    #[arg(long, value_name = "FILE", requires = "identity")]
+    pub roster: Option<PathBuf>,
+    /// Session modes: this robot's private key, DIR/ID.key (mode 0600) from `robosync keygen`.
+    #[arg(long, value_name = "FILE", requires = "roster")]
+    pub identity: Option<PathBuf>,
     /// Write this node's record (signals, counters, per-frame latency) as JSON.
     #[arg(long, value_name = "FILE")]
     pub record: Option<PathBuf>,
@@ -136,6 +163,19 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
         Some(p) => Some(load_key_file(p).map_err(|e| anyhow::anyhow!("{e}"))?),
         None => None,
     };
+    let identity = match (&a.roster, &a.identity) {
+        (Some(r), Some(k)) => {
+            let loaded = load_roster(r).and_then(|roster| {
+                load_identity_for(k, &roster, &name)
+                    .map(|keypair| SessionIdentity { keypair, roster })
+            });
+            match loaded {
+                Ok(i) => Some(i),
+                Err(e) => return Ok(usage(e)),
+            }
+        }
+        _ => None,
+    };
     let (mut listen, mut connect) = (a.listen.clone(), a.connect.clone());
     if listen.is_empty() && connect.is_empty() && a.zenoh_config.is_none() {
         if id.is_none() {
@@ -151,6 +191,7 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
         origin_unix_ns: a.origin_unix_ns.unwrap_or_else(unix_ns),
         duration_s: a.duration_s.unwrap_or(scenario.duration_s),
         psk,
+        identity,
     };
     let transport = ZenohTransport::open(&ZenohOptions {
         listen,
@@ -181,6 +222,10 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
         Ok(r) => r,
         Err(
             e @ (NodeError::MissingPsk { .. }
+            | NodeError::MissingIdentity { .. }
+            | NodeError::RosterFleet { .. }
+            | NodeError::Identity(_)
+            | NodeError::IdentityMismatch { .. }
             | NodeError::BadName { .. }
             | NodeError::TimeScale(_)
             | NodeError::UnknownRobot { .. }),
@@ -340,12 +385,6 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         None
     };
     let leader = scenario.leader_index();
-    let mut order = vec![leader];
-    order.extend((0..scenario.robots.len()).filter(|&i| i != leader));
-    let ports = free_ports(order.len())?;
-    let ep = |p: u16| format!("tcp/127.0.0.1:{p}");
-    let origin = unix_ns() + (a.startup_s * 1e9) as u64;
-    let exe = std::env::current_exe().context("finding the robosync executable")?;
     let fleet_name = format!("{}-{}", scenario.name, std::process::id());
     let fleet_name: String = fleet_name
         .chars()
@@ -357,6 +396,28 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
             }
         })
         .collect();
+    // Session modes: a fresh key pair per robot and the roster, in the private temporary
+    // folder (0700, removed with it).
+    let keys_dir = tmp.path().join("keys");
+    let roster_path = keys_dir.join("roster.toml");
+    let identities = needs_identity(&scenario)?;
+    if identities {
+        let mut roster = Roster {
+            fleet: fleet_name.clone(),
+            robots: Default::default(),
+        };
+        for r in &scenario.robots {
+            let kp = generate_identity(&keys_dir, &r.id).map_err(|e| anyhow::anyhow!("{e}"))?;
+            roster.robots.insert(r.id.clone(), kp.public());
+        }
+        write_roster(&roster_path, &roster).map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    let mut order = vec![leader];
+    order.extend((0..scenario.robots.len()).filter(|&i| i != leader));
+    let ports = free_ports(order.len())?;
+    let ep = |p: u16| format!("tcp/127.0.0.1:{p}");
+    let origin = unix_ns() + (a.startup_s * 1e9) as u64;
+    let exe = std::env::current_exe().context("finding the robosync executable")?;
     let start = Instant::now();
     let mut children: Vec<(String, Child)> = Vec::new();
     let mut records = Vec::new();
@@ -381,6 +442,12 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         }
         if let Some(p) = &psk {
             cmd.arg("--psk").arg(p);
+        }
+        if identities {
+            cmd.arg("--roster")
+                .arg(&roster_path)
+                .arg("--identity")
+                .arg(identity_paths(&keys_dir, id).0);
         }
         cmd.stdin(Stdio::null()).stdout(Stdio::null());
         match cmd.spawn() {

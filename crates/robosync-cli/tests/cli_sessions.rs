@@ -1,0 +1,133 @@
+//! End-to-end tests of the session modes: `robosync keygen` for identities and a roster,
+//! `robosync fleet` in session mode, and the exit status of a node with a missing key.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
+
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_robosync"))
+}
+
+fn run_bounded(cmd: &mut Command, limit: Duration) -> Output {
+    let mut child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let until = Instant::now() + limit;
+    while child.try_wait().unwrap().is_none() {
+        if Instant::now() > until {
+            let _ = child.kill();
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn keygen_writes_identities_and_a_roster_and_never_overwrites() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let keys = dir.path().join("keys");
+    let out = run_bounded(
+        bin()
+            .args([
+                "keygen",
+                "--fleet",
+                "paper",
+                "--nodes",
+                "leader,follower",
+                "--out",
+            ])
+            .arg(&keys),
+        Duration::from_secs(30),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in ["leader.key", "follower.key"] {
+        let mode = std::fs::metadata(keys.join(f))
+            .unwrap()
+            .permissions()
+            .mode();
+        assert_eq!(mode & 0o777, 0o600, "{f}");
+    }
+    let roster = std::fs::read_to_string(keys.join("roster.toml")).unwrap();
+    assert!(roster.contains("fleet = \"paper\""), "{roster}");
+    let again = run_bounded(
+        bin()
+            .args(["keygen", "--node", "follower", "--out"])
+            .arg(&keys),
+        Duration::from_secs(30),
+    );
+    assert_eq!(again.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&again.stderr).contains("already exists"));
+}
+
+#[test]
+fn a_session_follower_without_keys_exits_2_with_the_fix() {
+    let out = run_bounded(
+        bin().args([
+            "follower",
+            "--id",
+            "follower",
+            "--set",
+            "link.cipher=\"session\"",
+            "--connect",
+            "tcp/127.0.0.1:9",
+        ]),
+        Duration::from_secs(30),
+    );
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("--roster") && stderr.contains("robosync keygen"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn fleet_runs_end_to_end_in_session_mode() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = run_bounded(
+        bin()
+            .args([
+                "fleet",
+                "--set",
+                "link.cipher=\"session\"",
+                "--set",
+                "duration_s=3",
+                "--set",
+                "metrics.settle_s=1",
+                "--time-scale",
+                "5",
+                "--startup-s",
+                "1",
+                "--json",
+                "--out",
+            ])
+            .arg(dir.path().join("run")),
+        Duration::from_secs(120),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let f = &s["nodes"]["by_node"]["follower"]["stats"];
+    let l = &s["nodes"]["by_node"]["leader"]["stats"];
+    assert_eq!(f["handshakes_completed"], 1, "{f}");
+    assert_eq!(l["handshakes_completed"], 1, "{l}");
+    assert!(f["frames_accepted"].as_u64().unwrap() > 50, "{f}");
+    assert_eq!(f["frames_accepted_twice"], 0);
+    println!(
+        "fleet in session mode: follower accepted {} frames",
+        f["frames_accepted"]
+    );
+}
