@@ -18,8 +18,9 @@ import time
 
 import zenoh
 
-HEADER = struct.Struct("<4sBBHIIQQ")  # magic, version, mode, payload len, sender, epoch, seq, ts
-MODES = {0: "plain", 1: "chaos", 2: "aead", 3: "chaos+aead"}
+# Frame format version 2: magic, version, mode, payload len, sender, epoch, stream id, seq, ts.
+HEADER = struct.Struct("<4sBBHIIQQQ")
+MODES = {0: "plain", 1: "chaos", 2: "aead", 3: "chaos+aead", 4: "session", 5: "chaos+session"}
 TAG_LEN = 16
 
 
@@ -31,24 +32,32 @@ def load_psk(path):
     return bytes.fromhex(hexkey)
 
 
-def link_key(psk, sender, receiver, epoch):
+def link_key(psk, fleet, sender, receiver, stream, epoch):
+    """HKDF-SHA256 as docs/frame-format.md gives it (fleet tag, both ends, stream id, epoch)."""
+    import hashlib
+
     from cryptography.hazmat.primitives import hashes
     from cryptography.hazmat.primitives.kdf.hkdf import HKDF
 
-    info = b"robosync-link/v1 chacha20poly1305" + struct.pack("<III", sender, receiver, epoch)
-    return HKDF(algorithm=hashes.SHA256(), length=32, salt=b"robosync-link/v1", info=info).derive(psk)
+    fleet_tag = hashlib.sha256(b"robosync-fleet/v1" + fleet.encode()).digest()
+    info = (
+        b"robosync-link/v2 chacha20poly1305"
+        + fleet_tag
+        + struct.pack("<IIQI", sender, receiver, stream, epoch)
+    )
+    return HKDF(algorithm=hashes.SHA256(), length=32, salt=b"robosync-link/v2", info=info).derive(psk)
 
 
-def decode(frame, psk, receiver):
+def decode(frame, psk, receiver, fleet):
     """Returns (header dict, values) or raises ValueError."""
     if len(frame) < HEADER.size:
         raise ValueError(f"frame of {len(frame)} bytes is shorter than the header")
-    magic, version, mode, plen, sender, epoch, seq, ts = HEADER.unpack_from(frame)
-    if magic != b"RSYN" or version != 1 or mode not in MODES or plen not in (32, 48):
+    magic, version, mode, plen, sender, epoch, stream, seq, ts = HEADER.unpack_from(frame)
+    if magic != b"RSYN" or version != 2 or mode not in MODES or plen not in (32, 48):
         raise ValueError(f"bad header {magic!r} v{version} mode {mode} len {plen}")
-    tag = TAG_LEN if mode in (2, 3) else 0
+    tag = TAG_LEN if mode in (2, 3, 4, 5) else 0
     if len(frame) != HEADER.size + plen + tag:
-        raise ValueError(f"frame length {len(frame)} != 32 + {plen} + {tag}")
+        raise ValueError(f"frame length {len(frame)} != {HEADER.size} + {plen} + {tag}")
     header = frame[: HEADER.size]
     body = frame[HEADER.size :]
     if mode in (2, 3):
@@ -56,11 +65,11 @@ def decode(frame, psk, receiver):
 
         if psk is None:
             raise ValueError("an aead frame but no --psk")
-        key = link_key(psk, sender, receiver, epoch)
+        key = link_key(psk, fleet, sender, receiver, stream, epoch)
         nonce = struct.pack("<IQ", epoch, seq)
         body = ChaCha20Poly1305(key).decrypt(nonce, body, header)
     values = struct.unpack(f"<{plen // 8}d", body)
-    h = dict(mode=MODES[mode], sender=sender, epoch=epoch, sequence=seq, timestamp_ns=ts)
+    h = dict(mode=MODES[mode], sender=sender, epoch=epoch, stream=stream, sequence=seq, timestamp_ns=ts)
     return h, values
 
 
@@ -105,7 +114,7 @@ def main():
         if k != f"robosync/{a.fleet}/leader/state/{a.receiver}":
             continue
         try:
-            h, v = decode(f, psk, a.receiver_index)
+            h, v = decode(f, psk, a.receiver_index, a.fleet)
         except Exception as e:  # noqa: BLE001 - every failure is a finding
             problems.append(f"{k}: {e}")
             continue

@@ -1,5 +1,6 @@
 //! Sessions and starts, as a user's robots live them: leaders that start twice in one
 //! second, followers that restart, compromised siblings, late joiners and forged frames.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
 use std::collections::HashSet;
 

@@ -19,6 +19,8 @@
 //!   `odometry/filtered`, CDR on the keys of zenoh-bridge-ros2dds) and a stand-in robot.
 //! * [`security`]: TLS / mutual TLS for a session and Zenoh access control generated from a
 //!   fleet (each robot may put only on its own keys, identified by its certificate's name).
+//! * [`session`]: the session modes' handshakes between nodes (follower initiates, on
+//!   `robosync/F/<from>/hs/<to>`), and a node's identity (key pair and roster).
 //! * [`merge`]: the records of a run's nodes as the simulator's `RunOutput`, so `robosync
 //!   fleet` writes the same run folder as `robosync run`.
 //! * [`bench`]: the link latency benchmark behind `robosync bench link`.
@@ -42,6 +44,7 @@ pub mod node;
 pub mod node_recording;
 pub mod ros2;
 pub mod security;
+pub mod session;
 pub mod transport;
 pub mod zenoh_transport;
 
@@ -50,9 +53,10 @@ pub use clock::{Clock, FakeClock, SystemClock};
 pub use history::{LatencyHistogram, LatencyRecord};
 pub use merge::{merge_records, MergeError};
 pub use node::{
-    run_node, run_node_with, state_key, unix_ns, NodeConfig, NodeError, NodeEvent, NodeRecord,
-    NodeStats,
+    hs_key, run_node, run_node_with, state_key, unix_ns, NodeConfig, NodeError, NodeEvent,
+    NodeRecord, NodeStats,
 };
+pub use session::{HandshakeCounts, SessionIdentity};
 pub use transport::{
     key_matches, Inbox, InboxCounters, InboxFeed, InboxLimits, MemoryBus, Publish, Transport,
     TransportError, Urgency, INBOX_CAPACITY, MAX_SAMPLE_LEN,
