@@ -127,6 +127,7 @@ fn a_leader_and_a_follower_with_mutual_tls_exchange_frames() {
         origin_unix_ns: origin,
         duration_s: 4.0,
         psk: None,
+        identity: None,
     };
     let (l, f) = std::thread::scope(|scope| {
         let l = scope.spawn(|| run_node(&s, &config(0), &leader, &stop, |_| {}).unwrap());
