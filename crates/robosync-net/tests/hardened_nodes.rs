@@ -2,7 +2,7 @@
 //! NTP, late frames, and the zero command of a panicking ROS 2 follower.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
-use robosync_link::{KeyEpoch, LeaderState, LinkConfig, LinkSecret, NodeId, Sender};
+use robosync_link::{LeaderState, LinkConfig, LinkSecret, NodeId, Sender};
 use robosync_net::clock::FakeAction;
 use robosync_net::{
     merge_records, run_node, run_node_with, state_key, unix_ns, Clock, FakeClock, MemoryBus,
@@ -209,10 +209,11 @@ fn a_stop_request_ends_a_node_waiting_for_a_far_origin_within_one_sleep() {
     assert!(mono <= Duration::from_millis(1100), "waited {mono:?}");
 }
 
-fn frame(epoch: u32, sequence: u64, x: f64) -> Vec<u8> {
-    let mut lc = LinkConfig::new(NodeId(0), NodeId(1));
-    lc.initial_epoch = KeyEpoch(epoch);
-    let mut tx = Sender::new(lc, &LinkSecret::Plain).unwrap();
+/// A plain frame of sender start `start` (its stream id) with `sequence`.
+fn frame(start: u64, sequence: u64, x: f64) -> Vec<u8> {
+    let lc = LinkConfig::new(NodeId(0), NodeId(1)).in_fleet("hard");
+    let mut tx =
+        Sender::with_stream(lc, &LinkSecret::Plain, robosync_link::StreamId(start)).unwrap();
     tx.resume_at(sequence);
     let mut out = Vec::new();
     let state = LeaderState {
@@ -244,7 +245,7 @@ fn a_late_frame_never_replaces_the_newer_held_state_but_a_new_start_does() {
                 wire.put(&frame(100, 10, 5.0)).unwrap();
                 wire.put(&frame(100, 9, -5.0)).unwrap();
             }
-            // After step 0 opened them: a restarted leader (newer epoch) counts from 0 (x = 7).
+            // After step 0 opened them: a restarted leader (a new stream) counts from 0 (x = 7).
             NodeEvent::Receiving { .. } => wire.put(&frame(101, 0, 7.0)).unwrap(),
             _ => {}
         },
