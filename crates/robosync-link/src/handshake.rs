@@ -250,6 +250,19 @@ fn random_u64() -> Result<u64, HandshakeError> {
     Ok(u64::from_le_bytes(b))
 }
 
+/// A message must come from `from` and be addressed to `to`.
+fn check_peer(msg: &Message, from: NodeId, to: NodeId) -> Result<(), HandshakeError> {
+    if msg.from != from || msg.to != to {
+        return Err(HandshakeError::WrongPeer {
+            from: msg.from,
+            to: msg.to,
+            expected_from: from,
+            expected_to: to,
+        });
+    }
+    Ok(())
+}
+
 /// What both ends of one link's handshake share.
 #[derive(Clone)]
 pub struct LinkIdentity {
@@ -448,14 +461,7 @@ impl Initiator {
         msg: &Message,
         now_ns: u64,
     ) -> Result<InitiatorStep, HandshakeError> {
-        if msg.from != self.peer || msg.to != self.me {
-            return Err(HandshakeError::WrongPeer {
-                from: msg.from,
-                to: msg.to,
-                expected_from: self.peer,
-                expected_to: self.me,
-            });
-        }
+        check_peer(msg, self.peer, self.me)?;
         if msg.attempt != self.attempt {
             return Err(HandshakeError::Unexpected(msg.kind));
         }
@@ -522,7 +528,7 @@ pub struct Responder {
     pending: Option<(u64, SessionKeys, Cipher)>,
     /// Handshakes completed.
     pub completed: u64,
-    /// Messages refused, by the error's text.
+    /// Messages refused.
     pub refused: u64,
 }
 
@@ -560,14 +566,7 @@ impl Responder {
     }
 
     fn handle(&mut self, msg: &Message) -> Result<ResponderStep, HandshakeError> {
-        if msg.from != self.peer || msg.to != self.me {
-            return Err(HandshakeError::WrongPeer {
-                from: msg.from,
-                to: msg.to,
-                expected_from: self.peer,
-                expected_to: self.me,
-            });
-        }
+        check_peer(msg, self.peer, self.me)?;
         let reply = |kind, body| Message {
             kind,
             from: self.me,

@@ -458,25 +458,21 @@ impl Sender {
 
     /// Moves to the next key epoch: a fresh derived key and a fresh usage budget.
     pub fn rotate_epoch(&mut self) -> Result<KeyEpoch, SealError> {
-        let psk = self.psk.clone();
-        let Some(s) = &mut self.stream else {
+        let Some(s) = &self.stream else {
             return Err(SealError::NoSession);
         };
-        let next = KeyEpoch(s.epoch.0.checked_add(1).ok_or(SealError::EpochExhausted)?);
-        if let Some(psk) = psk {
-            let id = s.id;
-            let key = psk.derive_link_key(
-                &self.config.fleet,
-                self.config.sender,
-                self.config.receiver,
-                id,
-                next,
-            );
-            if let Some(s) = &mut self.stream {
-                s.cipher = Some(Cipher::new(&key));
-            }
-        }
+        let (id, next) = (
+            s.id,
+            KeyEpoch(s.epoch.0.checked_add(1).ok_or(SealError::EpochExhausted)?),
+        );
+        let cipher = self
+            .psk
+            .as_ref()
+            .map(|p| Cipher::new(&self.derive(p, id, next)));
         if let Some(s) = &mut self.stream {
+            if cipher.is_some() {
+                s.cipher = cipher;
+            }
             s.epoch = next;
             s.frames_in_epoch = 0;
         }
