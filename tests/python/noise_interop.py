@@ -6,8 +6,8 @@ client.
 It runs hello -> challenge -> Noise KK message 1 (payload = the challenge) -> message 2 ->
 confirmation (the first transport message, empty payload) with a robosync leader, then
 decodes the leader's session frames: ChaCha20-Poly1305 under the responder->initiator key,
-nonce = 4 zero bytes || sequence u64 LE (the noise library's own cipher state with its
-counter set to the frame's sequence), the 40-byte header as associated data.
+nonce = 4 zero bytes || sequence u64 LE (the noise library's own receiving cipher state,
+its nonce set to the frame's sequence), the 40-byte header as associated data.
 
 Exit status 0 when --count frames were decoded and every check held, 1 otherwise.
 """
@@ -19,6 +19,7 @@ import queue
 import struct
 import sys
 import time
+import tomllib
 
 import zenoh
 from noise.connection import Keypair, NoiseConnection
@@ -39,11 +40,12 @@ def read_key(path, tag):
 
 
 def read_roster_key(path, robot):
-    for line in open(path, encoding="utf-8"):
-        k, _, v = line.partition("=")
-        if k.strip() == robot:
-            return bytes.fromhex(v.strip().strip('"'))
-    raise ValueError(f"{robot} is not in {path}")
+    with open(path, "rb") as f:
+        roster = tomllib.load(f)
+    try:
+        return bytes.fromhex(roster["robots"][robot])
+    except KeyError:
+        raise ValueError(f"{robot} is not in {path}") from None
 
 
 def hs_message(kind, frm, to, attempt, body=b""):
@@ -161,7 +163,7 @@ def main():
         if seq in seqs:
             raise ValueError(f"sequence {seq} seen twice")
         seqs.add(seq)
-        cs.n = seq
+        cs.set_nonce(seq)
         plain = cs.decrypt_with_ad(f[: FRAME.size], f[FRAME.size :])
         values = struct.unpack(f"<{plen // 8}d", plain)
         x, y = values[0], values[1]

@@ -644,6 +644,72 @@ pub enum BenchCommand {
     Link(BenchLinkArgs),
     /// Simulation throughput in robot-steps per second on a star fleet.
     Sim(crate::bench_sim::BenchSimArgs),
+    /// The leader's seal cost per control period for fleets of 1, 100 and 10 000 followers.
+    Seal(BenchSealArgs),
+}
+
+/// Arguments of `robosync bench seal`.
+#[derive(Args, Debug)]
+#[command(
+    long_about = "Measure what sealing the leader's state costs per control period when every follower has \
+its own link (sessions are per link, so the leader seals once per follower). For each fleet size and mode: \
+that many links (the session modes after a real in-memory Noise handshake per link, whose median time is \
+reported), then the time to seal one state for every link, median over many periods, as µs per period, ns \
+per frame, percent of the period at --rate, and the ratio to plain at the same size measured in the same run. \
+Modes are interleaved over rounds so that a load change hits them alike.\n\nExamples:\n  \
+robosync bench seal\n  robosync bench seal --followers 1,100,10000 --modes plain,aead,session --json"
+)]
+pub struct BenchSealArgs {
+    /// Fleet sizes, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [1usize, 100, 10_000])]
+    pub followers: Vec<usize>,
+    /// Modes, comma-separated (plain is always measured: the ratios refer to it).
+    #[arg(long, value_delimiter = ',', default_values_t = [Mode::Plain, Mode::Chaos, Mode::Aead, Mode::ChaosAead, Mode::Session, Mode::ChaosSession])]
+    pub modes: Vec<Mode>,
+    /// Control rate the budget refers to, Hz.
+    #[arg(long, default_value_t = 50.0)]
+    pub rate: f64,
+    /// Measured time per (size, mode), s.
+    #[arg(long, default_value_t = 0.5)]
+    pub time: f64,
+    /// Print the figures as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn bench_seal(a: BenchSealArgs) -> anyhow::Result<ExitCode> {
+    let report = match robosync_net::bench::bench_fanout(&a.followers, &a.modes, a.rate, a.time, 5)
+    {
+        Ok(r) => r,
+        Err(e @ robosync_net::bench::BenchError::Argument { .. }) => return Ok(usage(e)),
+        Err(e) => return Err(e.into()),
+    };
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    println!(
+        "seal cost per period at {} Hz (one seal per follower; ratios to plain, same run)",
+        report.rate_hz
+    );
+    println!(
+        "{:>9} {:>14} {:>12} {:>10} {:>9} {:>8} {:>13}",
+        "followers", "mode", "µs/period", "ns/frame", "% period", "× plain", "handshake µs"
+    );
+    for c in &report.cells {
+        println!(
+            "{:>9} {:>14} {:>12.1} {:>10.0} {:>9.3} {:>8.2} {:>13}",
+            c.followers,
+            c.mode,
+            c.period_us,
+            c.per_frame_ns,
+            c.budget_percent,
+            c.ratio_to_plain,
+            c.handshake_us
+                .map_or("-".to_string(), |h| format!("{h:.0}"))
+        );
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Arguments of `robosync bench link`.
@@ -658,7 +724,8 @@ pub struct BenchLinkArgs {
     /// Measured time, s.
     #[arg(long, default_value_t = 10.0)]
     pub duration: f64,
-    /// Channel mode: plain, chaos, aead or chaos+aead.
+    /// Channel mode: plain, chaos, aead, chaos+aead, session or chaos+session (the session
+    /// modes first run each link's Noise handshake over Zenoh and report its time).
     #[arg(long, default_value = "aead")]
     pub mode: Mode,
     /// Print the figures as JSON.
@@ -674,6 +741,7 @@ pub fn bench(c: BenchCommand) -> anyhow::Result<ExitCode> {
     let a = match c {
         BenchCommand::Link(a) => a,
         BenchCommand::Sim(s) => return crate::bench_sim::bench_sim(s),
+        BenchCommand::Seal(s) => return bench_seal(s),
     };
     if a.followers == 0 || a.followers > 64 {
         return Ok(usage(format!(
@@ -755,6 +823,12 @@ pub fn bench(c: BenchCommand) -> anyhow::Result<ExitCode> {
             report.frames_refused,
             report.missed_deadlines
         );
+        if let Some(h) = &report.handshake {
+            println!(
+                "  handshake (hello to verified confirmation, over Zenoh) p50 {:.0} µs, max {:.0} µs over {} link(s), {} message(s) refused",
+                h.p50_us, h.max_us, h.links, h.refused
+            );
+        }
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -1,13 +1,21 @@
 //! `robosync bench link`: one leader publishing sealed frames to N followers at a fixed
 //! rate, each follower opening them as it receives them; end-to-end latency is the
 //! follower's clock at acceptance minus the frame's send time stamp (one machine, one clock).
+//!
+//! In the session modes every link first runs its Noise KK handshake over the transport
+//! (the node's own [`InitiatorLink`]/[`ResponderLink`], fresh identities made for the run);
+//! the report gives each link's handshake time, from the follower's first hello to the
+//! leader's verified confirmation, on the monotonic clock.
 
 use crate::node::{percentiles, state_key, unix_ns};
+use crate::session::{HandshakeCounts, InitiatorLink, ResponderLink};
 use crate::transport::{Inbox, Transport, TransportError};
 use robosync_chaos::ChaosKey;
+use robosync_link::handshake::LinkIdentity;
+use robosync_link::identity::{IdentityError, StaticKeypair};
 use robosync_link::{
-    ChaosMask, ConfigError, LeaderState, LinkConfig, LinkSecret, Mode, NodeId, PresharedKey,
-    Receiver, Sender,
+    ChaosMask, ConfigError, FleetTag, LeaderState, LinkConfig, LinkSecret, Mode, NodeId,
+    PresharedKey, Receiver, Sender,
 };
 use serde::Serialize;
 use std::time::{Duration, Instant};
@@ -52,6 +60,22 @@ pub struct BenchReport {
     pub latency_max_us: f64,
     /// Publish instants that were more than one period late.
     pub missed_deadlines: u64,
+    /// Session modes: each link's handshake over the transport, first hello to verified
+    /// confirmation (`None` in the other modes).
+    pub handshake: Option<HandshakeTimes>,
+}
+
+/// Handshake times of the session modes, µs on the monotonic clock.
+#[derive(Clone, Debug, Serialize)]
+pub struct HandshakeTimes {
+    /// Links whose handshake completed (all of them, or the benchmark fails).
+    pub links: usize,
+    /// Median over the links.
+    pub p50_us: f64,
+    /// Slowest link.
+    pub max_us: f64,
+    /// Handshake messages refused on either side (0 on a clean run).
+    pub refused: u64,
 }
 
 /// Why the benchmark could not run.
@@ -80,6 +104,20 @@ pub enum BenchError {
     /// The followers never heard the leader.
     #[error("follower {0} received nothing within {1} s of warm-up; are the sessions connected?")]
     NoRoute(usize, u64),
+    /// An identity for the session modes could not be generated.
+    #[error("generating an identity: {0}")]
+    Identity(#[from] IdentityError),
+    /// An in-memory handshake failed (a bug: both ends are made here).
+    #[error("handshake: {0}")]
+    Handshake(String),
+    /// Sealing or opening a frame failed (a bug: the state is finite, the keys agree).
+    #[error("sealing: {0}")]
+    Seal(String),
+    /// A session-mode link did not complete its handshake.
+    #[error(
+        "the handshake of link {0} did not complete within {1} s; are the sessions connected?"
+    )]
+    NoHandshake(usize, u64),
 }
 
 fn secret(mode: Mode, psk: &PresharedKey) -> LinkSecret {
@@ -102,6 +140,83 @@ fn secret(mode: Mode, psk: &PresharedKey) -> LinkSecret {
 
 /// Warm-up limit, s.
 const WARMUP_S: u64 = 10;
+
+/// Runs every link's handshake over the transports (session modes): the follower of link
+/// `i` initiates on `followers[i]`, the leader answers on `leader`. Installs the sessions
+/// into `txs`/`rxs` and returns the handshake times.
+fn handshakes(
+    fleet: &str,
+    leader: &dyn Transport,
+    followers: &[&dyn Transport],
+    txs: &mut [Sender],
+    rxs: &mut [(Receiver, Inbox)],
+) -> Result<HandshakeTimes, BenchError> {
+    let tag = FleetTag::from_name(fleet);
+    let leader_key = StaticKeypair::generate()?;
+    let mut ends = Vec::new();
+    for (i, t) in followers.iter().enumerate() {
+        let follower_key = StaticKeypair::generate()?;
+        let (l, f) = (NodeId(0), NodeId(i as u32 + 1));
+        let name = format!("f{i}");
+        let ini = InitiatorLink::open(
+            *t,
+            fleet,
+            (&name, "leader"),
+            (f, l),
+            LinkIdentity {
+                fleet: tag,
+                local: follower_key.clone(),
+                remote: leader_key.public(),
+                psk: None,
+            },
+        )?;
+        let resp = ResponderLink::open(
+            leader,
+            fleet,
+            ("leader", &name),
+            (l, f),
+            LinkIdentity {
+                fleet: tag,
+                local: leader_key.clone(),
+                remote: follower_key.public(),
+                psk: None,
+            },
+        )?;
+        ends.push((ini, resp));
+    }
+    // Let the subscriptions propagate before the first hello, as a node's startup does.
+    std::thread::sleep(Duration::from_millis(200));
+    let origin = Instant::now();
+    let mut done: Vec<Option<Duration>> = vec![None; ends.len()];
+    let mut counts = HandshakeCounts::default();
+    while done.iter().any(Option::is_none) {
+        if origin.elapsed() > Duration::from_secs(WARMUP_S) {
+            let i = done.iter().position(Option::is_none).unwrap_or(0);
+            return Err(BenchError::NoHandshake(i, WARMUP_S));
+        }
+        let now_ns = origin.elapsed().as_nanos() as u64;
+        for (i, (ini, resp)) in ends.iter_mut().enumerate() {
+            ini.step(&mut rxs[i].0, now_ns, false, &mut counts)?;
+            resp.step(&mut txs[i], now_ns, &mut counts)?;
+            // The leader's verified confirmation (it seals from then on) ends the handshake.
+            if done[i].is_none() && txs[i].stream().is_some() {
+                done[i] = Some(origin.elapsed());
+            }
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    let mut us: Vec<u64> = done
+        .iter()
+        .map(|d| d.map_or(0, |d| d.as_micros() as u64))
+        .collect();
+    let (p50, _, max) = percentiles(&mut us).unwrap_or((0, 0, 0));
+    Ok(HandshakeTimes {
+        links: ends.len(),
+        p50_us: p50 as f64,
+        max_us: max as f64,
+        refused: counts.refused,
+    })
+}
 
 /// Runs the benchmark: `leader` publishes, `followers[i]` receives link `i`.
 pub fn bench_link(
@@ -146,6 +261,11 @@ pub fn bench_link(
         txs.push(Sender::new(lc, &secret(config.mode, &psk))?);
         pubs.push(leader.publisher(&key)?);
     }
+    let handshake = if config.mode.is_session() {
+        Some(handshakes(fleet, leader, followers, &mut txs, &mut rxs)?)
+    } else {
+        None
+    };
     let state = LeaderState {
         position: [0.5, -0.25],
         velocity: [0.1, 0.2],
@@ -260,9 +380,184 @@ pub fn bench_link(
             latency_p99_us: p99 as f64 / 1e3,
             latency_max_us: max as f64 / 1e3,
             missed_deadlines: missed,
+            handshake,
         })
     })?;
     Ok(report)
+}
+
+/// One cell of [`bench_fanout`]: a mode at a fleet size.
+#[derive(Clone, Debug, Serialize)]
+pub struct FanoutCell {
+    /// Channel mode.
+    pub mode: String,
+    /// Followers (one link, one seal each per period).
+    pub followers: usize,
+    /// Periods measured.
+    pub periods: usize,
+    /// Median time to seal one state for every follower, µs.
+    pub period_us: f64,
+    /// `period_us / followers`, ns.
+    pub per_frame_ns: f64,
+    /// Share of the period (1 / rate) spent sealing, in percent.
+    pub budget_percent: f64,
+    /// `period_us` over the plain mode's at the same fleet size, measured in the same run.
+    pub ratio_to_plain: f64,
+    /// Session modes: median in-memory handshake time per link (CPU only; the network
+    /// round trips are in `robosync bench link`), µs.
+    pub handshake_us: Option<f64>,
+}
+
+/// What [`bench_fanout`] measured.
+#[derive(Clone, Debug, Serialize)]
+pub struct FanoutReport {
+    /// Frames per second per link the budget refers to.
+    pub rate_hz: f64,
+    /// Every (mode, fleet size), fleet sizes in the order given, modes within.
+    pub cells: Vec<FanoutCell>,
+}
+
+/// Measures the leader's seal cost per control period: for each fleet size `n` in
+/// `followers` and each mode in `modes`, `n` links (the session modes after a real
+/// in-memory handshake per link), then the time to seal one state once per link, over
+/// periods until `min_time_s` has passed per cell (at least 10). The modes of one fleet size
+/// are measured in `rounds` interleaved rounds so that a load change on the machine hits
+/// them alike; ratios are to `plain` of the same size (measured whether or not it is asked
+/// for). Every link's last frame is opened by its receiver, so the figures are of frames
+/// that verify.
+pub fn bench_fanout(
+    followers: &[usize],
+    modes: &[Mode],
+    rate_hz: f64,
+    min_time_s: f64,
+    rounds: usize,
+) -> Result<FanoutReport, BenchError> {
+    use robosync_link::handshake::{run_in_memory, Initiator, Responder, REJECT_AFTER_FRAMES};
+    if !(rate_hz.is_finite() && rate_hz > 0.0) {
+        return Err(BenchError::Argument {
+            field: "rate",
+            value: rate_hz.to_string(),
+            fix: "use a positive rate in Hz",
+        });
+    }
+    if let Some(&n) = followers.iter().find(|&&n| n == 0 || n > 1_000_000) {
+        return Err(BenchError::Argument {
+            field: "followers",
+            value: n.to_string(),
+            fix: "use fleet sizes from 1 to 1000000",
+        });
+    }
+    let mut all_modes = vec![Mode::Plain];
+    all_modes.extend(modes.iter().copied().filter(|m| *m != Mode::Plain));
+    let psk = PresharedKey::generate()?;
+    let tag = FleetTag::from_name("bench");
+    let state = LeaderState {
+        position: [0.5, -0.25],
+        velocity: [0.1, 0.2],
+        acceleration: None,
+    };
+    let mut cells = Vec::new();
+    for &n in followers {
+        struct Links {
+            mode: Mode,
+            txs: Vec<Sender>,
+            rxs: Vec<Receiver>,
+            handshake_us: Option<f64>,
+            samples: Vec<u64>,
+        }
+        let mut set = Vec::new();
+        for &mode in &all_modes {
+            let secret = secret(mode, &psk);
+            let leader_key = if mode.is_session() {
+                Some(StaticKeypair::generate()?)
+            } else {
+                None
+            };
+            let mut txs = Vec::with_capacity(n);
+            let mut rxs = Vec::with_capacity(n);
+            let mut hs = Vec::new();
+            for i in 0..n {
+                let lc = LinkConfig::new(NodeId(0), NodeId(i as u32 + 1));
+                let mut tx = Sender::new(lc, &secret)?;
+                let mut rx = Receiver::new(lc, &secret)?;
+                if let Some(lk) = &leader_key {
+                    let fk = StaticKeypair::generate()?;
+                    let id = |local: &StaticKeypair, remote: &StaticKeypair| LinkIdentity {
+                        fleet: tag,
+                        local: local.clone(),
+                        remote: remote.public(),
+                        psk: None,
+                    };
+                    let mut ini = Initiator::new(id(&fk, lk), lc.receiver, lc.sender);
+                    let mut resp = Responder::new(id(lk, &fk), lc.sender, lc.receiver);
+                    let t0 = Instant::now();
+                    let keys = run_in_memory(&mut ini, &mut resp, 0)
+                        .map_err(|e| BenchError::Handshake(e.to_string()))?;
+                    hs.push(t0.elapsed().as_nanos() as u64);
+                    tx.install_session(&keys, REJECT_AFTER_FRAMES);
+                    rx.install_session(&keys);
+                }
+                txs.push(tx);
+                rxs.push(rx);
+            }
+            let handshake_us = percentiles(&mut hs).map(|(p50, _, _)| p50 as f64 / 1e3);
+            set.push(Links {
+                mode,
+                txs,
+                rxs,
+                handshake_us,
+                samples: Vec::new(),
+            });
+        }
+        let mut out = Vec::with_capacity(robosync_link::frame::MAX_FRAME_LEN);
+        let per_round = Duration::from_secs_f64(min_time_s.max(0.0) / rounds.max(1) as f64);
+        for _ in 0..rounds.max(1) {
+            for links in &mut set {
+                let t_round = Instant::now();
+                let mut k = 0;
+                while k < 10 || t_round.elapsed() < per_round {
+                    let ts = unix_ns();
+                    let t0 = Instant::now();
+                    for tx in &mut links.txs {
+                        tx.seal_into(&state, ts, &mut out)
+                            .map_err(|e| BenchError::Seal(e.to_string()))?;
+                        std::hint::black_box(&out);
+                    }
+                    links.samples.push(t0.elapsed().as_nanos() as u64);
+                    k += 1;
+                }
+            }
+        }
+        // The frames are real: each link's receiver opens its last frame.
+        for links in &mut set {
+            for (tx, rx) in links.txs.iter_mut().zip(&mut links.rxs) {
+                let frame = tx
+                    .seal(&state, unix_ns())
+                    .map_err(|e| BenchError::Seal(e.to_string()))?;
+                rx.open(&frame)
+                    .map_err(|e| BenchError::Seal(format!("a sealed frame did not open: {e}")))?;
+            }
+        }
+        let median = |v: &mut Vec<u64>| percentiles(v).map_or(0.0, |(p50, _, _)| p50 as f64);
+        let plain_ns = median(&mut set[0].samples).max(1.0);
+        for links in &mut set {
+            if links.mode == Mode::Plain && !modes.contains(&Mode::Plain) {
+                continue;
+            }
+            let ns = median(&mut links.samples);
+            cells.push(FanoutCell {
+                mode: links.mode.as_str().to_string(),
+                followers: n,
+                periods: links.samples.len(),
+                period_us: ns / 1e3,
+                per_frame_ns: ns / n as f64,
+                budget_percent: ns * rate_hz / 1e9 * 100.0,
+                ratio_to_plain: ns / plain_ns,
+                handshake_us: links.handshake_us,
+            });
+        }
+    }
+    Ok(FanoutReport { rate_hz, cells })
 }
 
 #[cfg(test)]
@@ -289,6 +584,59 @@ mod tests {
         assert_eq!(r.frames_accepted, 100);
         assert_eq!(r.delivery_ratio, 1.0);
         assert!(r.latency_p50_us <= r.latency_p99_us && r.latency_p99_us <= r.latency_max_us);
+    }
+
+    #[test]
+    fn session_links_shake_hands_first_and_deliver_every_frame() {
+        let bus = MemoryBus::new();
+        let f: Vec<&dyn Transport> = vec![&bus, &bus, &bus];
+        for mode in [Mode::Session, Mode::ChaosSession] {
+            let r = bench_link(
+                &BenchConfig {
+                    followers: 3,
+                    rate_hz: 500.0,
+                    duration_s: 0.1,
+                    mode,
+                },
+                &bus,
+                &f,
+            )
+            .unwrap();
+            assert_eq!(r.frames_sent, 150, "{mode:?}");
+            assert_eq!(r.frames_accepted, 150, "{mode:?}");
+            let h = r.handshake.expect("session modes report their handshakes");
+            assert_eq!(h.links, 3);
+            assert_eq!(h.refused, 0);
+            assert!(h.p50_us > 0.0 && h.p50_us <= h.max_us, "{h:?}");
+        }
+        let plain = bench_link(
+            &BenchConfig {
+                followers: 1,
+                rate_hz: 500.0,
+                duration_s: 0.02,
+                mode: Mode::Plain,
+            },
+            &bus,
+            &f[..1],
+        )
+        .unwrap();
+        assert!(plain.handshake.is_none());
+    }
+
+    #[test]
+    fn fanout_measures_every_mode_and_size_and_ratios_to_plain() {
+        let modes = [Mode::Plain, Mode::Aead, Mode::Session];
+        let r = bench_fanout(&[1, 3], &modes, 50.0, 0.0, 1).unwrap();
+        assert_eq!(r.cells.len(), 6);
+        for c in &r.cells {
+            assert!(c.periods >= 10 && c.period_us > 0.0, "{c:?}");
+            assert_eq!(c.handshake_us.is_some(), c.mode == "session", "{c:?}");
+            if c.mode == "plain" {
+                assert_eq!(c.ratio_to_plain, 1.0);
+            }
+        }
+        let e = bench_fanout(&[0], &modes, 50.0, 0.0, 1).unwrap_err();
+        assert!(e.to_string().contains("followers is 0"), "{e}");
     }
 
     #[test]

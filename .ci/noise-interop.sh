@@ -1,0 +1,58 @@
+#!/usr/bin/env bash
+# Session-mode interop with a client nobody here wrote: the Python `noiseprotocol` package,
+# over the Python eclipse-zenoh client, acts as a follower. It completes the Noise KK
+# handshake with a robosync leader on loopback (hello, challenge, message 1 carrying the
+# challenge, message 2, confirmation) and decodes the leader's session frames. Every process
+# this script starts is stopped by its pid; every step is bounded in time.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+work=$(mktemp -d -t robosync-noise-XXXXXX)
+pids=()
+cleanup() {
+    for pid in "${pids[@]}"; do
+        if kill -0 "$pid" 2>/dev/null; then
+            kill -TERM "$pid" 2>/dev/null || true
+            for _ in $(seq 50); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
+            kill -KILL "$pid" 2>/dev/null || true
+        fi
+        wait "$pid" 2>/dev/null || true
+    done
+    rm -rf "$work"
+}
+trap cleanup EXIT
+
+echo "== noise interop: Python noiseprotocol + eclipse-zenoh as a session follower"
+timeout 600 python3 -m venv "$work/venv"
+timeout 600 "$work/venv/bin/pip" install --quiet "noiseprotocol==0.3.1" "eclipse-zenoh==1.10.2"
+py="$work/venv/bin/python"
+
+if [ -n "${ROBOSYNC_BIN:-}" ]; then
+    bin=$ROBOSYNC_BIN   # a binary built elsewhere (a debug build, say)
+else
+    timeout 1800 cargo build --release --quiet -p robosync-cli   # .ci/run has already built it
+    bin="${CARGO_TARGET_DIR:-target}/release/robosync"
+fi
+
+free_port() { "$py" -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
+
+timeout 10 "$bin" keygen --fleet interop --nodes leader,follower --out "$work/keys" >/dev/null
+port=$(free_port)
+ep="tcp/127.0.0.1:$port"
+"$bin" leader --set 'link.cipher="session"' --fleet interop \
+    --roster "$work/keys/roster.toml" --identity "$work/keys/leader.key" \
+    --listen "$ep" --duration-s 120 2>"$work/leader.log" &
+leader=$!
+pids+=("$leader")
+if ! timeout 60 "$py" tests/python/noise_interop.py --connect "$ep" --fleet interop \
+    --key "$work/keys/follower.key" --roster "$work/keys/roster.toml" --count 50 --timeout 40; then
+    echo "noise interop FAILED; leader log:"; cat "$work/leader.log"; exit 1
+fi
+kill -TERM "$leader"
+for _ in $(seq 100); do kill -0 "$leader" 2>/dev/null || break; sleep 0.1; done
+if kill -0 "$leader" 2>/dev/null; then
+    echo "the leader did not stop within 10 s of SIGTERM"; exit 1
+fi
+wait "$leader"
+grep -q "stopped the robot (signal)" "$work/leader.log"
+echo "noise interop: ok"
