@@ -509,6 +509,16 @@ pub fn bench_fanout(
                 samples: Vec::new(),
             });
         }
+        // The frames are real: each link's receiver opens its first frame.
+        for links in &mut set {
+            for (tx, rx) in links.txs.iter_mut().zip(&mut links.rxs) {
+                let frame = tx
+                    .seal(&state, unix_ns())
+                    .map_err(|e| BenchError::Seal(e.to_string()))?;
+                rx.open(&frame)
+                    .map_err(|e| BenchError::Seal(format!("a sealed frame did not open: {e}")))?;
+            }
+        }
         let mut out = Vec::with_capacity(robosync_link::frame::MAX_FRAME_LEN);
         let per_round = Duration::from_secs_f64(min_time_s.max(0.0) / rounds.max(1) as f64);
         for _ in 0..rounds.max(1) {
@@ -526,16 +536,6 @@ pub fn bench_fanout(
                     links.samples.push(t0.elapsed().as_nanos() as u64);
                     k += 1;
                 }
-            }
-        }
-        // The frames are real: each link's receiver opens its last frame.
-        for links in &mut set {
-            for (tx, rx) in links.txs.iter_mut().zip(&mut links.rxs) {
-                let frame = tx
-                    .seal(&state, unix_ns())
-                    .map_err(|e| BenchError::Seal(e.to_string()))?;
-                rx.open(&frame)
-                    .map_err(|e| BenchError::Seal(format!("a sealed frame did not open: {e}")))?;
             }
         }
         let median = |v: &mut Vec<u64>| percentiles(v).map_or(0.0, |(p50, _, _)| p50 as f64);
