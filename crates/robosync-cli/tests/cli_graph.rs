@@ -1,16 +1,9 @@
 //! End-to-end tests of `robosync graph`.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly
 
-use std::path::Path;
-use std::process::{Command, Output};
+mod common;
 
-fn robosync(args: &[&str], cwd: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_robosync"))
-        .args(args)
-        .current_dir(cwd)
-        .output()
-        .unwrap()
-}
+use common::{assert_success, ok_json, robosync};
 
 /// The paper preset with `followers` followers in a line behind the leader.
 fn fleet_toml(followers: usize) -> String {
@@ -40,11 +33,7 @@ fn robosync_cli_scenario_show() -> String {
 fn paper_graph_prints_the_star_and_writes_the_drawing() {
     let dir = tempfile::tempdir().unwrap();
     let out = robosync(&["graph"], dir.path());
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let text = String::from_utf8(out.stdout).unwrap();
     assert!(text.contains("every follower hears the leader"), "{text}");
     assert!(text.contains("all real parts > 0: yes"), "{text}");
@@ -70,12 +59,7 @@ fn ring_json_has_complex_eigenvalues_and_the_matrices() {
         ],
         dir.path(),
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = ok_json(&out);
     assert_eq!(v["robots"], 4);
     assert_eq!(v["edges"], 4);
     assert_eq!(v["reachability"]["all_reachable"], true);

@@ -1,16 +1,9 @@
 //! End-to-end tests of `robosync run --mcap` and `robosync replay`.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
-use std::path::Path;
-use std::process::{Command, Output};
+mod common;
 
-fn robosync(args: &[&str], cwd: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_robosync"))
-        .args(args)
-        .current_dir(cwd)
-        .output()
-        .unwrap()
-}
+use common::{assert_success, ok_json, robosync};
 
 #[test]
 fn a_recorded_run_replays_with_its_channels_and_figures() {
@@ -28,22 +21,13 @@ fn a_recorded_run_replays_with_its_channels_and_figures() {
         ],
         dir.path(),
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     assert!(String::from_utf8_lossy(&out.stdout).contains("run.mcap"));
     let out = robosync(
         &["replay", "r/run.mcap", "--figures", "again", "--json"],
         dir.path(),
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = ok_json(&out);
     assert_eq!(v["scenario"], "paper");
     let rows = std::fs::read_to_string(dir.path().join("r/timeseries.csv"))
         .unwrap()

@@ -1,27 +1,15 @@
 //! End-to-end tests of the `robosync` binary.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
-use std::path::Path;
-use std::process::{Command, Output};
+mod common;
 
-fn robosync(args: &[&str], cwd: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_robosync"))
-        .args(args)
-        .current_dir(cwd)
-        .output()
-        .unwrap()
-}
+use common::{ok_json, robosync};
 
 #[test]
 fn run_writes_the_run_folder_and_json_summary() {
     let dir = tempfile::tempdir().unwrap();
     let out = robosync(&["run", "--out", "paper-run", "--json"], dir.path());
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let summary = ok_json(&out);
     let leader = &summary["robots"]["leader"];
     assert_eq!(leader["role"], "leader");
     assert!(leader["error_max_after_settle_m"].as_f64().unwrap() < 1e-4);
@@ -148,12 +136,7 @@ fn the_rosbot_scenario_reports_drift_and_energy() {
         ],
         dir.path(),
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let summary = ok_json(&out);
     for id in ["leader", "follower"] {
         let r = &summary["robots"][id];
         assert!(r["energy_rad2_per_s"].as_f64().unwrap() > 0.0, "{r}");

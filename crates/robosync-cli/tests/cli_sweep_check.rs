@@ -1,16 +1,9 @@
 //! End-to-end tests of `robosync sweep` and `robosync check`.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly
 
-use std::path::Path;
-use std::process::{Command, Output};
+mod common;
 
-fn robosync(args: &[&str], cwd: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_robosync"))
-        .args(args)
-        .current_dir(cwd)
-        .output()
-        .unwrap()
-}
+use common::{ok_json, robosync};
 
 const SHORT: [&str; 4] = ["--set", "duration_s=5", "--set", "metrics.settle_s=2"];
 
@@ -31,12 +24,7 @@ fn sweep_writes_csv_and_figures() {
     ];
     args.extend(SHORT);
     let out = robosync(&args, dir.path());
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = ok_json(&out);
     assert_eq!(v["runs"], 6);
     assert_eq!(v["rows"].as_array().unwrap().len(), 6);
     let csv = std::fs::read_to_string(dir.path().join("sw/sweep.csv")).unwrap();
