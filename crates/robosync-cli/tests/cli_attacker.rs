@@ -3,44 +3,15 @@
 //! killed by its handle if it overstays.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
+mod common;
+
+use common::{
+    bin, free_ports, keygen_psk, ok_json, read_json, run_bounded, spawn_piped, unix_ns,
+    wait_bounded,
+};
 use std::path::Path;
-use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_robosync"))
-}
-
-fn unix_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .unwrap()
-        .as_nanos() as u64
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-fn wait_bounded(mut child: Child, limit: Duration) -> Output {
-    let until = Instant::now() + limit;
-    while Instant::now() < until {
-        if child.try_wait().unwrap().is_some() {
-            return child.wait_with_output().unwrap();
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.kill().unwrap();
-    let out = child.wait_with_output().unwrap();
-    panic!(
-        "a process did not finish within {limit:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
+use std::process::Command;
+use std::time::Duration;
 
 struct Outcome {
     attacker: serde_json::Value,
@@ -52,26 +23,16 @@ struct Outcome {
 fn live_attack(dir: &Path, cipher: &str) -> Outcome {
     let key = dir.join("fleet.key");
     if cipher.contains("aead") {
-        assert!(bin()
-            .arg("keygen")
-            .arg("--out")
-            .arg(&key)
-            .output()
-            .unwrap()
-            .status
-            .success());
+        keygen_psk(&key);
     }
-    let (lp, fp) = (free_port(), free_port());
+    let [lp, fp] = free_ports();
     let origin = unix_ns() + 3_000_000_000;
     let record = dir.join("follower.json");
     let common = |cmd: &mut Command| {
         cmd.args(["--set", &format!("link.cipher=\"{cipher}\"")])
             .args(["--set", "duration_s=8", "--set", "metrics.settle_s=2"])
             .args(["--fleet", "atk", "--time-scale", "4"])
-            .args(["--origin-unix-ns", &origin.to_string()])
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped());
+            .args(["--origin-unix-ns", &origin.to_string()]);
         if cipher.contains("aead") {
             cmd.arg("--psk").arg(&key);
         }
@@ -83,25 +44,22 @@ fn live_attack(dir: &Path, cipher: &str) -> Outcome {
         .arg("--record")
         .arg(&record);
     common(&mut follower);
-    let follower = follower.spawn().unwrap();
+    let follower = spawn_piped(&mut follower);
     let mut leader = bin();
     leader
         .arg("leader")
         .args(["--listen", &format!("tcp/127.0.0.1:{lp}")])
         .args(["--connect", &format!("tcp/127.0.0.1:{fp}")]);
     common(&mut leader);
-    let leader = leader.spawn().unwrap();
-    let attacker = bin()
-        .arg("attacker")
-        .args(["--connect", &format!("tcp/127.0.0.1:{lp}")])
-        .args(["--connect", &format!("tcp/127.0.0.1:{fp}")])
-        .args(["--fleet", "atk", "--duration-s", "7", "--inject", "--json"])
-        .args(["--set", &format!("link.cipher=\"{cipher}\"")])
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let leader = spawn_piped(&mut leader);
+    let attacker = spawn_piped(
+        bin()
+            .arg("attacker")
+            .args(["--connect", &format!("tcp/127.0.0.1:{lp}")])
+            .args(["--connect", &format!("tcp/127.0.0.1:{fp}")])
+            .args(["--fleet", "atk", "--duration-s", "7", "--inject", "--json"])
+            .args(["--set", &format!("link.cipher=\"{cipher}\"")]),
+    );
     let a = wait_bounded(attacker, Duration::from_secs(60));
     let l = wait_bounded(leader, Duration::from_secs(60));
     let f = wait_bounded(follower, Duration::from_secs(60));
@@ -115,12 +73,11 @@ fn live_attack(dir: &Path, cipher: &str) -> Outcome {
     eprintln!(
         "{cipher}: attacker {}\nfollower stats {}",
         String::from_utf8_lossy(&a.stdout),
-        serde_json::from_slice::<serde_json::Value>(&std::fs::read(&record).unwrap()).unwrap()
-            ["stats"]
+        read_json(&record)["stats"]
     );
     Outcome {
         attacker: serde_json::from_slice(&a.stdout).unwrap(),
-        follower: serde_json::from_slice(&std::fs::read(&record).unwrap()).unwrap(),
+        follower: read_json(&record),
     }
 }
 
@@ -191,21 +148,16 @@ fn an_aead_follower_refuses_every_forgery_over_zenoh() {
 fn attack_report_writes_the_table_and_json_with_every_verdict() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("lab");
-    let run = bin()
-        .args(["attack", "report", "--json", "--skip-unknown-params"])
-        .args(["--active-frames", "50", "--set", "duration_s=10"])
-        .args(["--set", "metrics.settle_s=2", "--out"])
-        .arg(&out)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let o = wait_bounded(run, Duration::from_secs(120));
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let printed: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    let written: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    let o = run_bounded(
+        bin()
+            .args(["attack", "report", "--json", "--skip-unknown-params"])
+            .args(["--active-frames", "50", "--set", "duration_s=10"])
+            .args(["--set", "metrics.settle_s=2", "--out"])
+            .arg(&out),
+        Duration::from_secs(120),
+    );
+    let printed = ok_json(&o);
+    let written = read_json(&out.join("report.json"));
     assert_eq!(printed, written);
     assert_eq!(written["active_frames"], 50);
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();

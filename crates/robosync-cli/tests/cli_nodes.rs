@@ -3,71 +3,14 @@
 //! waited for with a bound and killed by its handle if it overstays.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
-use std::path::Path;
-use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+mod common;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_robosync"))
-}
-
-fn unix_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .unwrap()
-        .as_nanos() as u64
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-/// Waits at most `limit` for `child`; kills it (and fails) if it is still running then.
-fn wait_bounded(mut child: Child, limit: Duration) -> Output {
-    let until = Instant::now() + limit;
-    while Instant::now() < until {
-        if child.try_wait().unwrap().is_some() {
-            return child.wait_with_output().unwrap();
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.kill().unwrap();
-    let out = child.wait_with_output().unwrap();
-    panic!(
-        "a node did not finish within {limit:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
-
-fn run_bounded(cmd: &mut Command, limit: Duration) -> Output {
-    let child = cmd
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    wait_bounded(child, limit)
-}
-
-fn three_robot_scenario(dir: &Path) -> std::path::PathBuf {
-    let out = bin()
-        .args(["scenario", "show", "--preset", "paper"])
-        .output()
-        .unwrap();
-    assert!(out.status.success());
-    let mut toml = String::from_utf8(out.stdout).unwrap();
-    toml.push_str(
-        "\n[[robots]]\nid = \"follower2\"\nrole = \"follower\"\nx_m = 0.2\ny_m = -0.1\n\
-         theta_rad = 0.0\nxi0_mps = [0.1, 0.1]\n",
-    );
-    let path = dir.join("three.toml");
-    std::fs::write(&path, toml).unwrap();
-    path
-}
+use common::{
+    assert_success, bin, free_port, free_ports, keygen_psk, ok_json, read_json, run_bounded,
+    sleep_until_unix_ns, spawn_piped, three_robot_scenario, unix_ns, wait_bounded,
+};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
 
 #[test]
 fn fleet_writes_the_run_folder_of_run_for_the_paper_preset() {
@@ -89,12 +32,7 @@ fn fleet_writes_the_run_folder_of_run_for_the_paper_preset() {
         ]),
         Duration::from_secs(90),
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let summary = ok_json(&out);
     let f = &summary["robots"]["follower"];
     assert_eq!(f["role"], "follower");
     assert!(f["error_final_m"].as_f64().unwrap() < 0.05, "{f}");
@@ -126,27 +64,17 @@ fn followers_stop_when_the_leader_is_killed_and_resume_when_it_restarts() {
     let dir = tempfile::tempdir().unwrap();
     let scenario = three_robot_scenario(dir.path());
     let key = dir.path().join("fleet.key");
-    assert!(bin()
-        .arg("keygen")
-        .arg("--out")
-        .arg(&key)
-        .output()
-        .unwrap()
-        .status
-        .success());
+    keygen_psk(&key);
     let scale = 5.0;
     let origin = unix_ns() + 1_500_000_000;
-    let ports = [free_port(), free_port()];
+    let ports: [u16; 2] = free_ports();
     let common = |cmd: &mut Command| {
         cmd.arg(&scenario)
             .args(["--set", "link.cipher=\"aead\"", "--set", "duration_s=12"])
             .args(["--fleet", "killtest", "--time-scale", "5"])
             .args(["--origin-unix-ns", &origin.to_string()])
             .arg("--psk")
-            .arg(&key)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped());
+            .arg(&key);
     };
     let mut followers = Vec::new();
     for (i, id) in ["follower", "follower2"].iter().enumerate() {
@@ -156,7 +84,7 @@ fn followers_stop_when_the_leader_is_killed_and_resume_when_it_restarts() {
             .arg("--record")
             .arg(dir.path().join(format!("{id}.json")));
         common(&mut cmd);
-        followers.push(cmd.spawn().unwrap());
+        followers.push(spawn_piped(&mut cmd));
     }
     let leader = |cmd: &mut Command| {
         cmd.arg("leader");
@@ -167,36 +95,23 @@ fn followers_stop_when_the_leader_is_killed_and_resume_when_it_restarts() {
     };
     let mut first = bin();
     leader(&mut first);
-    let mut first = first.spawn().unwrap();
+    let mut first = spawn_piped(&mut first);
     // Kill the leader at t = 4 s (simulated), restart it at t = 6 s.
-    let at = |t_s: f64| {
-        let when = origin + (t_s / scale * 1e9) as u64;
-        let now = unix_ns();
-        if when > now {
-            std::thread::sleep(Duration::from_nanos(when - now));
-        }
-    };
+    let at = |t_s: f64| sleep_until_unix_ns(origin + (t_s / scale * 1e9) as u64);
     at(4.0);
     first.kill().unwrap();
     first.wait().unwrap();
     at(6.0);
     let mut second = bin();
     leader(&mut second);
-    let second = second.spawn().unwrap();
-    let second = wait_bounded(second, Duration::from_secs(30));
-    assert!(
-        second.status.success(),
-        "{}",
-        String::from_utf8_lossy(&second.stderr)
-    );
+    let second = wait_bounded(spawn_piped(&mut second), Duration::from_secs(30));
+    assert_success(&second);
     for (child, id) in followers.into_iter().zip(["follower", "follower2"]) {
         let out = wait_bounded(child, Duration::from_secs(30));
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(out.status.success(), "{stderr}");
         assert!(stderr.contains("commanding zero velocity"), "{stderr}");
-        let rec: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(dir.path().join(format!("{id}.json"))).unwrap())
-                .unwrap();
+        let rec = read_json(&dir.path().join(format!("{id}.json")));
         let stats = &rec["stats"];
         assert_eq!(stats["frames_accepted_twice"], 0, "{stats}");
         assert!(stats["timeouts"].as_u64().unwrap() >= 1, "{stats}");
@@ -274,12 +189,7 @@ fn bench_link_prints_latency_percentiles_and_delivery() {
         ]),
         Duration::from_secs(60),
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let r = ok_json(&out);
     assert_eq!(r["frames_sent"], 200);
     let (p50, p99, max) = (
         r["latency_p50_us"].as_f64().unwrap(),

@@ -2,30 +2,10 @@
 //! `robosync fleet` in session mode, and the exit status of a node with a missing key.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
-use std::process::{Command, Output, Stdio};
-use std::time::{Duration, Instant};
+mod common;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_robosync"))
-}
-
-fn run_bounded(cmd: &mut Command, limit: Duration) -> Output {
-    let mut child = cmd
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let until = Instant::now() + limit;
-    while child.try_wait().unwrap().is_none() {
-        if Instant::now() > until {
-            let _ = child.kill();
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.wait_with_output().unwrap()
-}
+use common::{assert_success, bin, ok_json, run_bounded};
+use std::time::Duration;
 
 #[test]
 fn keygen_writes_identities_and_a_roster_and_never_overwrites() {
@@ -45,11 +25,7 @@ fn keygen_writes_identities_and_a_roster_and_never_overwrites() {
             .arg(&keys),
         Duration::from_secs(30),
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     for f in ["leader.key", "follower.key"] {
         let mode = std::fs::metadata(keys.join(f))
             .unwrap()
@@ -114,12 +90,7 @@ fn fleet_runs_end_to_end_in_session_mode() {
             .arg(dir.path().join("run")),
         Duration::from_secs(120),
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let s = ok_json(&out);
     let f = &s["nodes"]["by_node"]["follower"]["stats"];
     let l = &s["nodes"]["by_node"]["leader"]["stats"];
     assert_eq!(f["handshakes_completed"], 1, "{f}");

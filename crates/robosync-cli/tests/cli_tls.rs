@@ -2,34 +2,10 @@
 //! end (loopback, ephemeral ports, every child bounded).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
-use std::process::{Command, Output, Stdio};
-use std::time::{Duration, Instant};
+mod common;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_robosync"))
-}
-
-fn run_bounded(cmd: &mut Command, limit: Duration) -> Output {
-    let mut child = cmd
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let until = Instant::now() + limit;
-    while Instant::now() < until {
-        if child.try_wait().unwrap().is_some() {
-            return child.wait_with_output().unwrap();
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.kill().unwrap();
-    let out = child.wait_with_output().unwrap();
-    panic!(
-        "did not finish within {limit:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
+use common::{assert_success, bin, ok_json, run_bounded};
+use std::time::Duration;
 
 #[test]
 fn certs_writes_a_ca_and_node_certificates_and_refuses_to_overwrite() {
@@ -44,11 +20,7 @@ fn certs_writes_a_ca_and_node_certificates_and_refuses_to_overwrite() {
             .unwrap()
     };
     let out = make();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     for f in [
         "ca.pem",
         "ca.key",
@@ -72,12 +44,7 @@ fn certs_writes_a_ca_and_node_certificates_and_refuses_to_overwrite() {
 #[test]
 fn acl_prints_the_access_control_section_of_the_fleet() {
     let out = bin().args(["acl", "--fleet", "lab"]).output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = ok_json(&out);
     let acl = &v["access_control"];
     assert_eq!(acl["default_permission"], "deny");
     let rules = acl["rules"].as_array().unwrap();
@@ -141,12 +108,7 @@ fn a_fleet_runs_over_mutual_tls_with_access_control() {
         ]),
         Duration::from_secs(120),
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let summary = ok_json(&out);
     let accepted = summary["link"]["frames_accepted"].as_u64().unwrap();
     println!("fleet --tls --acl: {accepted} frames accepted");
     assert!(accepted > 150, "{}", summary["link"]);
@@ -170,12 +132,7 @@ fn bench_link_runs_over_mutual_tls() {
         ]),
         Duration::from_secs(60),
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let r = ok_json(&out);
     println!(
         "bench link --tls: {} of {} frames, p50 {} µs",
         r["frames_accepted"], r["frames_sent"], r["latency_p50_us"]
