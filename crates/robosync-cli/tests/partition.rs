@@ -9,21 +9,18 @@
 //! this process's id and are deleted (after the nodes are killed) even when the test fails.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::{
+    keygen_psk, read_json, sleep_until_unix_ns, spawn_piped, three_robot_scenario, unix_ns, BIN,
+};
 use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 /// Seconds of silence after which a follower stops (`link.timeout_s` of the paper preset).
 const TIMEOUT_S: f64 = 0.5;
 /// Slack for scheduling on a loaded machine and the 10 ms recording period.
 const SLACK_S: f64 = 0.15;
-
-fn unix_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .unwrap()
-        .as_nanos() as u64
-}
 
 fn ip(args: &[&str]) -> Result<(), String> {
     let out = Command::new("ip")
@@ -109,15 +106,12 @@ impl Lab {
     }
 
     fn spawn(&mut self, name: &str, ns_index: usize, args: &[String]) {
-        let child = Command::new("ip")
-            .args(["netns", "exec", &self.namespaces[ns_index]])
-            .arg(env!("CARGO_BIN_EXE_robosync"))
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
+        let child = spawn_piped(
+            Command::new("ip")
+                .args(["netns", "exec", &self.namespaces[ns_index]])
+                .arg(BIN)
+                .args(args),
+        );
         self.nodes.push((name.to_string(), child));
     }
 
@@ -151,22 +145,6 @@ impl Lab {
             })
             .collect()
     }
-}
-
-fn three_robot_scenario(dir: &Path) -> PathBuf {
-    let out = Command::new(env!("CARGO_BIN_EXE_robosync"))
-        .args(["scenario", "show", "--preset", "paper"])
-        .output()
-        .unwrap();
-    assert!(out.status.success());
-    let mut toml = String::from_utf8(out.stdout).unwrap();
-    toml.push_str(
-        "\n[[robots]]\nid = \"follower2\"\nrole = \"follower\"\nx_m = 0.2\ny_m = -0.1\n\
-         theta_rad = 0.0\nxi0_mps = [0.1, 0.1]\n",
-    );
-    let path = dir.join("three.toml");
-    std::fs::write(&path, toml).unwrap();
-    path
 }
 
 /// Zenoh settings for quick recovery: a lost peer is noticed after 1 s without traffic
@@ -207,13 +185,7 @@ fn a_follower_cut_off_for_two_seconds_stops_in_time_and_resumes_while_the_other_
     let key = dir.path().join("fleet.key");
     let zenoh = dir.path().join("recovery.json5");
     std::fs::write(&zenoh, RECOVERY_JSON5).unwrap();
-    let keygen = Command::new(env!("CARGO_BIN_EXE_robosync"))
-        .arg("keygen")
-        .arg("--out")
-        .arg(&key)
-        .output()
-        .unwrap();
-    assert!(keygen.status.success());
+    keygen_psk(&key);
     let origin = unix_ns() + 3_000_000_000;
     let (cut_at_s, restore_at_s, duration_s) = (5.0, 7.0, 11.0);
     let record = |id: &str| dir.path().join(format!("{id}.json"));
@@ -262,13 +234,7 @@ fn a_follower_cut_off_for_two_seconds_stops_in_time_and_resumes_while_the_other_
             ]),
         );
     }
-    let at = |t_s: f64| {
-        let when = origin + (t_s * 1e9) as u64;
-        let now = unix_ns();
-        if when > now {
-            std::thread::sleep(Duration::from_nanos(when - now));
-        }
-    };
+    let at = |t_s: f64| sleep_until_unix_ns(origin + (t_s * 1e9) as u64);
     let sim_now = || (unix_ns() as f64 - origin as f64) / 1e9;
     at(cut_at_s);
     let f1 = lab.namespaces[1].clone();
@@ -292,9 +258,7 @@ fn a_follower_cut_off_for_two_seconds_stops_in_time_and_resumes_while_the_other_
             .map(|(_, o)| String::from_utf8_lossy(&o.stderr).to_string())
             .unwrap()
     };
-    let read = |id: &str| -> serde_json::Value {
-        serde_json::from_slice(&std::fs::read(record(id)).unwrap()).unwrap()
-    };
+    let read = |id: &str| read_json(&record(id));
 
     // The cut-off follower.
     let rec = read("follower");
