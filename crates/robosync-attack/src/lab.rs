@@ -12,7 +12,7 @@ use robosync_link::{
     ChaosMask, FleetTag, LeaderState, LinkConfig, LinkSecret, Mode, NodeId, PresharedKey, Receiver,
     Sender, SessionKeys,
 };
-use robosync_sim::Scenario;
+use robosync_scenario::Scenario;
 use serde::Serialize;
 
 use crate::LabError;

@@ -21,7 +21,7 @@ use robosync_link::{
     SessionKeys,
 };
 use robosync_net::{state_key, Publish, Transport, TransportError};
-use robosync_sim::Scenario;
+use robosync_scenario::Scenario;
 use serde::Serialize;
 
 use crate::attacks::forge_clear_frame;

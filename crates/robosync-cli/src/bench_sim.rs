@@ -2,8 +2,8 @@
 
 use anyhow::Context;
 use clap::Args;
+use robosync_scenario::Scenario;
 use robosync_sim::engine::{run_with, RunOptions};
-use robosync_sim::Scenario;
 use std::process::ExitCode;
 use std::time::Instant;
 

@@ -2,7 +2,8 @@
 
 use crate::run::ScenarioArgs;
 use clap::Args;
-use robosync_sim::preflight::{check as preflight, CheckOptions, Interval, Limits, Report};
+use robosync_scenario::Limits;
+use robosync_sim::preflight::{check as preflight, CheckOptions, Interval, Report};
 use std::process::ExitCode;
 
 /// Arguments of `robosync check`.

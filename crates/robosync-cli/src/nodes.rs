@@ -14,8 +14,8 @@ use robosync_net::{
     bench_link, merge_records, run_node, unix_ns, BenchConfig, NodeConfig, NodeError, NodeEvent,
     NodeRecord, SessionIdentity, Transport, ZenohOptions, ZenohTransport,
 };
-use robosync_sim::scenario::Role;
-use robosync_sim::Scenario;
+use robosync_scenario::Role;
+use robosync_scenario::Scenario;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ExitCode, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -5,7 +5,7 @@ use crate::EXIT_USAGE;
 use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use robosync_sim::scenario::Source;
+use robosync_scenario::Source;
 use robosync_sim::sweep::{
     by_parameter, figure_stem, figures, plan, run_sweep, write_csv, SweepError, SweepRange,
 };

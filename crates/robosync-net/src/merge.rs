@@ -12,10 +12,11 @@ use robosync_core::controller::Reference;
 use robosync_core::formation::{neighbor_reference, Offset};
 use robosync_core::trajectory::Trajectory;
 use robosync_core::Vec2;
+use robosync_scenario::Scenario;
 use robosync_sim::engine::{Events, MemoryUse, RobotMetrics, RobotSeries};
 use robosync_sim::link::{CipherTrace, LinkStats};
 use robosync_sim::metrics::ErrorAccumulator;
-use robosync_sim::{RunOutput, Scenario, Timeseries};
+use robosync_sim::{RunOutput, Timeseries};
 
 /// Why records cannot be merged.
 #[derive(Debug, thiserror::Error)]

@@ -50,8 +50,8 @@ use robosync_link::{
     ChaosMask, ConfigError, LeaderState, LinkConfig, LinkSecret, NodeId, PresharedKey, Receiver,
     Sender,
 };
-use robosync_sim::scenario::Cipher;
-use robosync_sim::Scenario;
+use robosync_scenario::Cipher;
+use robosync_scenario::Scenario;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -95,7 +95,7 @@ pub fn hs_key(fleet: &str, from: &str, to: &str) -> String {
 pub enum NodeError {
     /// The scenario is invalid.
     #[error(transparent)]
-    Scenario(Box<robosync_sim::ScenarioError>),
+    Scenario(Box<robosync_scenario::ScenarioError>),
     /// No robot has this id.
     #[error("no robot {id:?} in the scenario; robots are {known}")]
     UnknownRobot {
@@ -174,8 +174,8 @@ pub enum NodeError {
     RosName(#[from] robosync_ros::NameError),
 }
 
-impl From<robosync_sim::ScenarioError> for NodeError {
-    fn from(e: robosync_sim::ScenarioError) -> Self {
+impl From<robosync_scenario::ScenarioError> for NodeError {
+    fn from(e: robosync_scenario::ScenarioError) -> Self {
         NodeError::Scenario(Box::new(e))
     }
 }

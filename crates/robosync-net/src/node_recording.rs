@@ -16,9 +16,9 @@
 use crate::node::NodeRecord;
 use robosync_ros::msg::{definitions, type_names};
 use robosync_ros::{Header, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time, Twist};
+use robosync_scenario::Scenario;
 use robosync_sim::engine::RobotSeries;
 use robosync_sim::recording::{log_time_ns, write_atomically, RecordingError};
-use robosync_sim::Scenario;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 

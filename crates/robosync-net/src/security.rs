@@ -40,7 +40,7 @@
 
 use crate::node::state_key;
 use crate::transport::TransportError;
-use robosync_sim::Scenario;
+use robosync_scenario::Scenario;
 use serde_json::{json, Value};
 use std::collections::BTreeSet;
 use std::path::PathBuf;
@@ -71,7 +71,7 @@ pub struct Security {
 pub enum AclError {
     /// The scenario's graph is invalid.
     #[error(transparent)]
-    Scenario(Box<robosync_sim::ScenarioError>),
+    Scenario(Box<robosync_scenario::ScenarioError>),
     /// A name cannot be a chunk of a key expression.
     #[error("{what} {value:?} cannot be used in a key expression; use letters, digits, '-', '_' and '.' only")]
     BadName {

@@ -8,8 +8,8 @@ use robosync_net::{
     merge_records, run_node, run_node_with, state_key, unix_ns, Clock, FakeClock, MemoryBus,
     NodeConfig, NodeEvent, Transport,
 };
-use robosync_sim::scenario::Cipher;
-use robosync_sim::Scenario;
+use robosync_scenario::Cipher;
+use robosync_scenario::Scenario;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Duration;

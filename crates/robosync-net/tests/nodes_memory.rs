@@ -5,8 +5,8 @@ use robosync_link::PresharedKey;
 use robosync_net::{
     merge_records, run_node, unix_ns, MemoryBus, NodeConfig, NodeEvent, NodeRecord,
 };
-use robosync_sim::scenario::Cipher;
-use robosync_sim::Scenario;
+use robosync_scenario::Cipher;
+use robosync_scenario::Scenario;
 use std::sync::atomic::AtomicBool;
 use std::sync::Mutex;
 

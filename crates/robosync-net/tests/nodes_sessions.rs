@@ -8,8 +8,8 @@ use robosync_net::{
     hs_key, merge_records, run_node, unix_ns, InboxLimits, MemoryBus, NodeConfig, NodeRecord,
     SessionIdentity, Transport,
 };
-use robosync_sim::scenario::Cipher;
-use robosync_sim::Scenario;
+use robosync_scenario::Cipher;
+use robosync_scenario::Scenario;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 const SCALE: f64 = 10.0;

@@ -8,8 +8,8 @@ use robosync_net::{
     run_node, unix_ns, MemoryBus, NodeConfig, NodeEvent, NodeRecord, Transport, ZenohOptions,
     ZenohTransport,
 };
-use robosync_sim::scenario::Cipher;
-use robosync_sim::Scenario;
+use robosync_scenario::Cipher;
+use robosync_scenario::Scenario;
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 

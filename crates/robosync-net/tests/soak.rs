@@ -4,8 +4,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
 use robosync_net::{run_node, unix_ns, NodeConfig, NodeRecord, ZenohOptions, ZenohTransport};
-use robosync_sim::scenario::Cipher;
-use robosync_sim::Scenario;
+use robosync_scenario::Cipher;
+use robosync_scenario::Scenario;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};

@@ -8,7 +8,7 @@ use robosync_net::security::{fleet_acl, Security, TlsFiles};
 use robosync_net::{
     run_node, state_key, unix_ns, Inbox, NodeConfig, Transport, ZenohOptions, ZenohTransport,
 };
-use robosync_sim::Scenario;
+use robosync_scenario::Scenario;
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};

@@ -6,8 +6,8 @@
 
 use robosync_link::identity::{Roster, StaticKeypair};
 use robosync_net::{run_node, unix_ns, NodeConfig, SessionIdentity, ZenohOptions, ZenohTransport};
-use robosync_sim::scenario::Cipher;
-use robosync_sim::Scenario;
+use robosync_scenario::Cipher;
+use robosync_scenario::Scenario;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 

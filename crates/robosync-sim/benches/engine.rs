@@ -5,9 +5,9 @@
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use robosync_core::controller::{Reference, TrackingState};
 use robosync_core::{DiffDrive, Gains, Heading, Vec2};
+use robosync_scenario::Scenario;
 use robosync_sim::engine::{run_with, RunOptions};
 use robosync_sim::kernel::{self, Block, Pack, TrueReference, LANES};
-use robosync_sim::Scenario;
 
 fn bench_engine(c: &mut Criterion) {
     let mut g = c.benchmark_group("engine_step");

@@ -28,7 +28,6 @@ use crate::kernel::{self, Block, Pack, TrueReference, LANES};
 use crate::link::{CipherTrace, LinkStats, SimNetwork};
 use crate::metrics::{ErrorAccumulator, ErrorMetrics};
 use crate::realism::{RealismParams, RealismReport, RealismState};
-use crate::scenario::{FormationMotion, Role, Scenario, ScenarioError};
 use rayon::prelude::*;
 use robosync_core::controller::{
     closed_loop_derivative, control, rk4_step, Reference, TrackingState,
@@ -38,6 +37,7 @@ use robosync_core::graph::Digraph;
 use robosync_core::trajectory::Trajectory;
 use robosync_core::{ControlMode, DiffDrive, Gains, Heading, Twist, Vec2, WheelSpeeds};
 use robosync_link::LeaderState;
+use robosync_scenario::{FormationMotion, Role, Scenario, ScenarioError};
 use serde::Serialize;
 
 /// Recorded signals of one robot, one entry per recorded instant.
@@ -312,7 +312,7 @@ pub fn run_with(
         builder = builder.num_threads(t.max(1));
     }
     let pool = builder.build().map_err(|e| {
-        ScenarioError::Invalid(vec![crate::scenario::FieldError {
+        ScenarioError::Invalid(vec![robosync_scenario::FieldError {
             field: "threads".into(),
             value: format!("{:?}", options.threads),
             allowed: format!("a thread count the system can start: {e}"),
@@ -454,7 +454,7 @@ fn run_in_pool(
     ];
     let mut t_rec: Vec<f64> = Vec::with_capacity(records);
     let mut net = SimNetwork::new(scenario, &graph).map_err(|e| {
-        ScenarioError::Invalid(vec![crate::scenario::FieldError {
+        ScenarioError::Invalid(vec![robosync_scenario::FieldError {
             field: "link".into(),
             value: format!("{:?}", scenario.link.cipher),
             allowed: e.to_string(),
@@ -574,7 +574,7 @@ fn run_in_pool(
                 net.record_plain(j, k_frame, outgoing[j].to_values().0);
             }
             net.run_events(t).map_err(|e| {
-                ScenarioError::Invalid(vec![crate::scenario::FieldError {
+                ScenarioError::Invalid(vec![robosync_scenario::FieldError {
                     field: "link.restarts".into(),
                     value: format!("t = {t} s"),
                     allowed: e.to_string(),

@@ -20,10 +20,10 @@
 //! circle of radius ≈ ε^(1/n) around 1 instead of 1; by components it is exact, and a star of
 //! 10⁶ followers costs O(n).
 
-use crate::scenario::{Role, Scenario, ScenarioError};
 use nalgebra::DMatrix;
 use robosync_core::graph::Digraph;
 use robosync_plot::{palette, Annotation, Figure, Panel, Rgb};
+use robosync_scenario::{Role, Scenario, ScenarioError};
 use serde::Serialize;
 
 /// Dense matrices (`L`, `A`, `L_f + G`) are included for graphs of at most this many robots.

@@ -1,12 +1,10 @@
 //! # robosync-sim
 //!
-//! The simulator of robosync: it reads a [`Scenario`] (TOML, or the built-in `paper`
-//! preset), validates every field before anything runs, integrates the leader and followers
+//! The simulator of robosync: it takes a validated `robosync_scenario::Scenario` and
+//! integrates the leader and followers
 //! together with classical RK4, samples what the robots broadcast every link period and holds
 //! it at the receivers, and measures tracking and synchronisation errors.
 //!
-//! * [`scenario`]: the scenario schema, presets, `--set dotted.key=value` overrides and
-//!   validation with messages that name the field, the value and what is allowed.
 //! * [`engine`]: the closed-loop simulation.
 //! * [`link`]: what senders put on the wire (plain or the paper's chaotic mask) and what
 //!   receivers recover.
@@ -26,8 +24,6 @@ pub mod preflight;
 pub mod realism;
 pub mod record;
 pub mod recording;
-pub mod scenario;
 pub mod sweep;
 
 pub use engine::{run, RunOutput, Timeseries};
-pub use scenario::{Scenario, ScenarioError};

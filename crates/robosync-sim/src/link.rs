@@ -7,13 +7,13 @@
 //! whatever arrives — authenticating, replay-checking and unmasking as its mode says — and
 //! holds the last state it accepted.
 
-use crate::scenario::{Cipher, Scenario};
 use robosync_chaos::ChaosKey;
 use robosync_core::graph::Digraph;
 use robosync_link::channel::ChannelModel;
 use robosync_link::{
     ChaosMask, LeaderState, LinkConfig, LinkSecret, NodeId, PresharedKey, Receiver, Sender,
 };
+use robosync_scenario::{Cipher, Scenario};
 use serde::Serialize;
 use std::collections::BTreeMap;
 

@@ -28,12 +28,10 @@
 //! the report names the limits the model enforced ([`Report::enforced_limits`]).
 
 use crate::engine::{run, RobotSeries, RunOutput};
-use crate::scenario::{Role, Scenario, ScenarioError};
 use robosync_core::trajectory::min_speed;
 use robosync_core::DiffDrive;
+use robosync_scenario::{Limits, Role, Scenario, ScenarioError};
 use serde::Serialize;
-
-pub use crate::realism::Limits;
 
 /// What the check compares against.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]

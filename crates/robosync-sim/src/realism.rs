@@ -46,41 +46,10 @@
 //! [`RealismStep::wheels`] are the wheel speeds of the applied twist; the engine sums
 //! `(ω_L² + ω_R²)·dt` of them into `RobotMetrics::energy_rad2_per_s`.
 
-use crate::scenario::RealismConfig;
 use robosync_core::controller::{control, Command, Reference, TrackingState};
 use robosync_core::{DiffDrive, Gains, Heading, Twist, Vec2, WheelSpeeds};
+use robosync_scenario::{Limits, RealismConfig};
 use serde::Serialize;
-
-/// Command limits of the real base.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct Limits {
-    /// Largest |ν|, m/s.
-    pub max_linear_mps: f64,
-    /// Largest |ω|, rad/s.
-    pub max_angular_radps: f64,
-    /// Largest |ν̇|, m/s².
-    pub max_linear_accel_mps2: f64,
-    /// Largest |ω̇|, rad/s².
-    pub max_angular_accel_radps2: f64,
-}
-
-impl Limits {
-    /// ROSbot 2.0 defaults: 1.0 m/s, 3.14 rad/s, 1.0 m/s², 4 rad/s².
-    pub const ROSBOT: Limits = Limits {
-        max_linear_mps: 1.0,
-        // ROSbot's documented limit is 3.14 rad/s, not π.
-        #[allow(clippy::approx_constant)]
-        max_angular_radps: 3.14,
-        max_linear_accel_mps2: 1.0,
-        max_angular_accel_radps2: 4.0,
-    };
-}
-
-impl Default for Limits {
-    fn default() -> Self {
-        Self::ROSBOT
-    }
-}
 
 /// The stream of the realism draws (the channel model uses its own generator).
 const STREAM: u64 = 0x7265_616c_6973_6d00; // "realism\0"
@@ -231,7 +200,7 @@ impl RealismParams {
     }
 
     /// The parameters of a scenario, `None` when its `[realism]` is off.
-    pub fn of(scenario: &crate::Scenario) -> Option<Self> {
+    pub fn of(scenario: &robosync_scenario::Scenario) -> Option<Self> {
         scenario.realism.is_on().then(|| {
             RealismParams::new(
                 &scenario.realism,

@@ -5,8 +5,8 @@
 //! none — never a half-written one.
 
 use crate::engine::{RobotMetrics, RobotSeries, RunOutput};
-use crate::scenario::{Cipher, Role, Scenario};
 use robosync_plot::{palette, Figure, Panel, PlotError, Rgb, Series};
+use robosync_scenario::{Cipher, Role, Scenario};
 use serde_json::{json, Map, Value};
 use std::fs;
 use std::io::{self, BufWriter, Write};

@@ -23,7 +23,7 @@
 
 use crate::engine::{RobotSeries, RunOutput, Timeseries};
 use crate::link::CipherTrace;
-use crate::scenario::{Scenario, Source};
+use robosync_scenario::{Scenario, Source};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::fs;
@@ -565,7 +565,7 @@ pub fn read_recording(bytes: &[u8]) -> Result<Recording, RecordingError> {
     }
     let scenario = match meta.get("scenario_toml") {
         Some(text) => Some(
-            crate::scenario::resolve(&Source::Toml { text: text.clone() }, &[]).map_err(|e| {
+            robosync_scenario::resolve(&Source::Toml { text: text.clone() }, &[]).map_err(|e| {
                 RecordingError::NotARecording(format!(
                     "the recording's scenario does not load in this robosync version: {e}"
                 ))

@@ -21,9 +21,9 @@
 //! [`figures`] draws that as sync error and energy side by side.
 
 use crate::engine::{run, RobotSeries, RunOutput};
-use crate::scenario::{resolve, RobotModel, Role, Scenario, ScenarioError, Source};
 use rayon::prelude::*;
 use robosync_plot::{palette, Figure, Panel, Rgb, Series, Style};
+use robosync_scenario::{resolve, RobotModel, Role, Scenario, ScenarioError, Source};
 use serde::Serialize;
 use std::io::{self, Write};
 use std::sync::atomic::{AtomicUsize, Ordering};

@@ -1,7 +1,7 @@
 //! Every channel mode in the loop, over an ideal and over a hostile channel.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
-use robosync_sim::scenario::{resolve, Source};
+use robosync_scenario::{resolve, Source};
 use robosync_sim::{run, RunOutput};
 
 const MODES: [&str; 4] = ["none", "chaos", "aead", "chaos+aead"];

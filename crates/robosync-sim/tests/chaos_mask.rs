@@ -1,7 +1,7 @@
 //! The paper's chaotic mask in the loop: transparent with the right key, useless with a wrong one.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
-use robosync_sim::scenario::{resolve, Source};
+use robosync_scenario::{resolve, Source};
 use robosync_sim::{run, RunOutput};
 
 fn run_with(sets: &[&str]) -> RunOutput {

@@ -5,9 +5,10 @@
 use robosync_core::controller::{control, rk4_step, Reference, TrackingState};
 use robosync_core::trajectory::Trajectory;
 use robosync_core::{Gains, Heading, Vec2};
+use robosync_scenario::Scenario;
+use robosync_scenario::{Cipher, RobotConfig, Role, TopologyKind};
 use robosync_sim::engine::{run_with, RunOptions};
-use robosync_sim::scenario::{Cipher, RobotConfig, Role, TopologyKind};
-use robosync_sim::{run, Scenario};
+use robosync_sim::run;
 
 fn follower_ring(n: usize) -> Scenario {
     let mut s = Scenario::paper();
@@ -192,10 +193,7 @@ fn a_large_fleet_records_a_bounded_number_of_followers_but_measures_all() {
         .iter()
         .filter(|r| !r.is_empty())
         .count();
-    assert_eq!(
-        recorded,
-        1 + robosync_sim::scenario::DEFAULT_RECORDED_FOLLOWERS
-    );
+    assert_eq!(recorded, 1 + robosync_scenario::DEFAULT_RECORDED_FOLLOWERS);
     // Metrics and energy exist for the unrecorded robots too.
     let last = out.metrics.last().unwrap();
     assert!(last.errors.error_max_m > 0.0 && last.energy_rad2_per_s > 0.0);

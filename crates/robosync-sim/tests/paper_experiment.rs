@@ -1,8 +1,9 @@
 //! The paper experiment end to end through the library: convergence in both follower modes.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
-use robosync_sim::scenario::{resolve, Source};
-use robosync_sim::{run, RunOutput, Scenario};
+use robosync_scenario::Scenario;
+use robosync_scenario::{resolve, Source};
+use robosync_sim::{run, RunOutput};
 
 fn paper_with(sets: &[&str]) -> Scenario {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();

@@ -1,11 +1,11 @@
 //! MCAP recordings: what `run.mcap` holds, and that reading it back gives the run's signals.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
+use robosync_scenario::{resolve, Source};
 use robosync_sim::record::{summary, write_run_with, RecordOptions};
 use robosync_sim::recording::{read_recording, write_run_mcap, RUN_MCAP};
-use robosync_sim::scenario::{resolve, Source};
 
-fn short(sets: &[&str]) -> robosync_sim::Scenario {
+fn short(sets: &[&str]) -> robosync_scenario::Scenario {
     let mut all = vec![
         "duration_s=2.0".to_string(),
         "metrics.settle_s=1.0".to_string(),

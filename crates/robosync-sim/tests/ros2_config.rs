@@ -1,10 +1,10 @@
 //! The `[ros2]` table: off in the paper preset, validated like every other field.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
-use robosync_sim::scenario::{resolve, Source};
-use robosync_sim::ScenarioError;
+use robosync_scenario::ScenarioError;
+use robosync_scenario::{resolve, Source};
 
-fn with(sets: &[&str]) -> Result<robosync_sim::Scenario, ScenarioError> {
+fn with(sets: &[&str]) -> Result<robosync_scenario::Scenario, ScenarioError> {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
     resolve(&Source::Preset("paper".into()), &sets)
 }

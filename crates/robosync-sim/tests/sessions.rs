@@ -3,8 +3,9 @@
 //! decoded state.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
-use robosync_sim::scenario::{Cipher, RestartEvent};
-use robosync_sim::{run, Scenario};
+use robosync_scenario::Scenario;
+use robosync_scenario::{Cipher, RestartEvent};
+use robosync_sim::run;
 
 fn paper(cipher: Cipher) -> Scenario {
     let mut s = Scenario::paper();

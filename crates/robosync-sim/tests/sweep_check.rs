@@ -1,8 +1,8 @@
 //! Sweeps and the pre-flight check on short paper runs (5 s, settling after 2 s).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly
 
+use robosync_scenario::{resolve, Source};
 use robosync_sim::preflight::{check, CheckOptions, Quantity};
-use robosync_sim::scenario::{resolve, Source};
 use robosync_sim::sweep::{
     by_parameter, figures, plan, run_sweep, write_csv, SweepError, SweepRange,
 };
@@ -140,7 +140,7 @@ fn the_check_passes_with_an_offset_start_and_gentler_gains() {
     assert!(!r.violates(), "{r:#?}");
     // A tighter angular acceleration limit makes the same run fail, with times.
     let tight = CheckOptions {
-        limits: robosync_sim::preflight::Limits {
+        limits: robosync_scenario::Limits {
             max_angular_accel_radps2: 1.0,
             ..Default::default()
         },

@@ -1,0 +1,108 @@
+//! Where a scenario comes from (a preset or TOML text) and `--set dotted.key=value`
+//! overrides applied to its tree before it is read.
+
+use crate::error::ScenarioError;
+use crate::schema::Scenario;
+
+/// Parses TOML text into a tree.
+pub fn parse_toml(text: &str) -> Result<toml::Value, ScenarioError> {
+    text.parse::<toml::Table>()
+        .map(toml::Value::Table)
+        .map_err(|e| ScenarioError::Toml(e.to_string()))
+}
+
+/// Applies one `dotted.key=value` override to a scenario tree. Path segments are table keys
+/// or array indices (`robots.1.theta_rad`); the value is read as TOML (`0.5`, `"chain"`,
+/// `[0.1, 0.2]`, `true`) and, failing that, as a string (`--set topology.kind=chain`).
+pub fn apply_set(tree: &mut toml::Value, arg: &str) -> Result<(), ScenarioError> {
+    let bad = |reason: String| ScenarioError::BadSet {
+        arg: arg.to_string(),
+        reason,
+    };
+    let (path, raw) = arg
+        .split_once('=')
+        .ok_or_else(|| bad("expected dotted.key=value, e.g. --set link.period_s=0.05".into()))?;
+    let path = path.trim();
+    if path.is_empty() {
+        return Err(bad("the key is empty".into()));
+    }
+    let value = match format!("v = {raw}").parse::<toml::Table>() {
+        Ok(mut t) => t
+            .remove("v")
+            .unwrap_or_else(|| toml::Value::String(raw.to_string())),
+        Err(_) => toml::Value::String(raw.trim().to_string()),
+    };
+    let segments: Vec<&str> = path.split('.').collect();
+    let mut node = tree;
+    let mut walked = String::new();
+    for (k, seg) in segments.iter().enumerate() {
+        let last = k + 1 == segments.len();
+        let here = if walked.is_empty() {
+            seg.to_string()
+        } else {
+            format!("{walked}.{seg}")
+        };
+        node = match node {
+            toml::Value::Table(t) => {
+                if last {
+                    t.insert(seg.to_string(), value);
+                    return Ok(());
+                }
+                t.entry(seg.to_string())
+                    .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            }
+            toml::Value::Array(a) => {
+                let idx: usize = seg.parse().map_err(|_| {
+                    bad(format!(
+                        "`{walked}` is a list; use a number to index it, e.g. {walked}.0"
+                    ))
+                })?;
+                let len = a.len();
+                let slot = a.get_mut(idx).ok_or_else(|| {
+                    bad(format!(
+                        "`{walked}` has {len} entries (0..{len}); index {idx} does not exist"
+                    ))
+                })?;
+                if last {
+                    *slot = value;
+                    return Ok(());
+                }
+                slot
+            }
+            _ => {
+                return Err(bad(format!(
+                    "`{walked}` is a value, not a table; `{here}` cannot be set"
+                )))
+            }
+        };
+        walked = here;
+    }
+    Ok(())
+}
+
+/// Where a scenario comes from.
+#[derive(Clone, Debug)]
+pub enum Source {
+    /// A built-in preset by name.
+    Preset(String),
+    /// TOML text (with a label for messages, usually the path).
+    Toml {
+        /// The text.
+        text: String,
+    },
+}
+
+/// Builds a validated scenario from a source and `--set` overrides.
+pub fn resolve(source: &Source, sets: &[String]) -> Result<Scenario, ScenarioError> {
+    let mut tree = match source {
+        Source::Preset(name) => Scenario::preset(name)?.to_value()?,
+        Source::Toml { text } => parse_toml(text)?,
+    };
+    for s in sets {
+        apply_set(&mut tree, s)?;
+    }
+    let mut sc = Scenario::from_value(tree)?;
+    sc.expand_fleet()?;
+    sc.validate()?;
+    Ok(sc)
+}

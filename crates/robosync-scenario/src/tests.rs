@@ -1,0 +1,175 @@
+//! Unit tests of parsing, overrides, validation and fleets.
+
+use crate::*;
+use robosync_core::ControlMode;
+
+fn invalid_fields(r: Result<Scenario, ScenarioError>) -> Vec<FieldError> {
+    match r {
+        Err(ScenarioError::Invalid(v)) => v,
+        other => panic!("expected Invalid, got {other:?}"),
+    }
+}
+
+fn with(sets: &[&str]) -> Result<Scenario, ScenarioError> {
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    resolve(&Source::Preset("paper".into()), &sets)
+}
+
+#[test]
+fn paper_preset_is_valid_and_round_trips_through_toml() {
+    let p = Scenario::paper();
+    p.validate().unwrap();
+    assert_eq!(Scenario::from_toml(&p.to_toml().unwrap()).unwrap(), p);
+}
+
+#[test]
+fn paper_preset_equals_the_shipped_file() {
+    let text = include_str!("../../../scenarios/paper.toml");
+    assert_eq!(Scenario::from_toml(text).unwrap(), Scenario::paper());
+}
+
+#[test]
+fn set_overrides_nested_fields_and_list_entries() {
+    let s = with(&[
+        "link.period_s=0.05",
+        "robots.1.theta_rad=3.0",
+        "follower.mode=feedforward",
+        "gains.follower.lambda1=4",
+    ])
+    .unwrap();
+    assert_eq!(s.link.period_s, 0.05);
+    assert_eq!(s.robots[1].theta_rad, 3.0);
+    assert_eq!(s.follower.mode, ControlMode::Feedforward);
+    assert_eq!(s.gains.follower.lambda1, 4.0);
+}
+
+#[test]
+fn set_errors_say_what_is_wrong() {
+    let e = with(&["robots.7.x_m=1"]).unwrap_err().to_string();
+    assert!(e.contains("2 entries"), "{e}");
+    let e = with(&["duration_s.x=1"]).unwrap_err().to_string();
+    assert!(e.contains("not a table"), "{e}");
+    let e = with(&["no_equals"]).unwrap_err().to_string();
+    assert!(e.contains("dotted.key=value"), "{e}");
+    let e = with(&["link.perod_s=0.1"]).unwrap_err().to_string();
+    assert!(e.contains("link") && e.contains("perod_s"), "{e}");
+    let e = with(&["duration_s=\"long\""]).unwrap_err().to_string();
+    assert!(e.contains("duration_s"), "{e}");
+}
+
+#[test]
+fn zero_xi_is_refused() {
+    let f = invalid_fields(with(&["robots.1.xi0_mps=[0.0, 0.0]"]));
+    assert_eq!(f[0].field, "robots[1].xi0_mps");
+    assert!(f[0].allowed.contains("‖ξ(0)‖ ≠ 0"));
+}
+
+#[test]
+fn gains_not_positive_definite_are_refused() {
+    let f = invalid_fields(with(&["gains.leader.lambda2=[[1.0, 0.0], [0.0, -2.0]]"]));
+    assert_eq!(f[0].field, "gains.leader");
+    assert!(f[0].allowed.contains("lambda2") && f[0].allowed.contains("positive definite"));
+    let f = invalid_fields(with(&["gains.follower.lambda1=-1"]));
+    assert_eq!(f[0].field, "gains.follower");
+}
+
+#[test]
+fn period_must_be_a_multiple_of_the_step() {
+    let f = invalid_fields(with(&["link.period_s=0.0155"]));
+    assert_eq!(f[0].field, "link.period_s");
+    assert!(f[0].allowed.contains("multiple"));
+    assert!(with(&["link.period_s=0.001"]).is_ok());
+}
+
+#[test]
+fn unknown_robot_in_an_edge_is_named() {
+    let f = invalid_fields(with(&[
+        "topology.kind=edges",
+        "topology.edges=[[\"follower\", \"ghost\"]]",
+    ]));
+    assert_eq!(f[0].field, "topology.edges[0][1]");
+    assert!(f[0].value.contains("ghost") && f[0].allowed.contains("leader, follower"));
+}
+
+#[test]
+fn unreachable_follower_is_refused() {
+    let f = invalid_fields(with(&["topology.kind=edges", "topology.edges=[]"]));
+    assert_eq!(f[0].field, "topology");
+    assert!(f[0].allowed.contains("not reachable: follower"));
+}
+
+#[test]
+fn slow_trajectory_is_refused() {
+    let f = invalid_fields(with(&["alpha_mps=0.5"]));
+    assert_eq!(f[0].field, "trajectory");
+    assert!(f[0].value.contains("m/s at t ="));
+}
+
+#[test]
+fn non_finite_numbers_are_refused() {
+    let f = invalid_fields(with(&["robots.0.x_m=nan"]));
+    assert_eq!(f[0].field, "robots[0].x_m");
+    let f = invalid_fields(with(&["trajectory.amplitude_m=inf"]));
+    assert_eq!(f[0].field, "trajectory.amplitude_m");
+    let f = invalid_fields(with(&["duration_s=-inf"]));
+    assert!(f.iter().any(|e| e.field == "duration_s"));
+}
+
+#[test]
+fn leader_count_and_ids_are_checked() {
+    let f = invalid_fields(with(&["robots.1.role=leader"]));
+    assert!(f
+        .iter()
+        .any(|e| e.field == "robots" && e.value == "2 leaders"));
+    let f = invalid_fields(with(&["robots.1.id=leader"]));
+    assert!(f.iter().any(|e| e.field == "robots[1].id"));
+}
+
+#[test]
+fn realism_values_are_checked_and_named() {
+    assert!(!Scenario::paper().realism.is_on());
+    let f = invalid_fields(with(&["realism.actuator_delay_s=0.0155"]));
+    assert_eq!(f[0].field, "realism.actuator_delay_s");
+    assert!(f[0].allowed.contains("whole multiple"), "{}", f[0].allowed);
+    let f = invalid_fields(with(&["realism.slip_std=0.1"]));
+    assert_eq!(f[0].field, "realism.slip_std");
+    assert!(f[0].allowed.contains("realism.odometry = true"));
+    let f = invalid_fields(with(&["realism.max_linear_mps=0.5"]));
+    assert_eq!(f[0].field, "realism.max_linear_mps");
+    assert!(f[0].allowed.contains("realism.limits = true"));
+    let f = invalid_fields(with(&[
+        "realism.limits=true",
+        "realism.max_angular_radps=-1",
+    ]));
+    assert_eq!(f[0].field, "realism.max_angular_radps");
+    let f = invalid_fields(with(&["realism.pose_noise_std_m=-0.1"]));
+    assert_eq!(f[0].field, "realism.pose_noise_std_m");
+    let f = invalid_fields(with(&[
+        "realism.odometry=true",
+        "realism.slip_bias=[0.0, 1.5]",
+    ]));
+    assert_eq!(f[0].field, "realism.slip_bias");
+    let e = with(&["realism.slip=0.1"]).unwrap_err().to_string();
+    assert!(e.contains("realism") && e.contains("slip"), "{e}");
+    let s = with(&[
+        "realism.limits=true",
+        "realism.max_linear_mps=0.5",
+        "realism.actuator_delay_s=0.02",
+    ])
+    .unwrap();
+    assert!(s.realism.is_on());
+    assert_eq!(s.realism.delay_steps(s.step_s), 20);
+    let l = s.realism.command_limits().unwrap();
+    assert_eq!(l.max_linear_mps, 0.5);
+    assert_eq!(l.max_angular_radps, Limits::ROSBOT.max_angular_radps);
+    // The table survives the TOML round trip.
+    assert_eq!(Scenario::from_toml(&s.to_toml().unwrap()).unwrap(), s);
+}
+
+#[test]
+fn missing_field_is_named() {
+    let mut tree = Scenario::paper().to_value().unwrap();
+    tree.as_table_mut().unwrap().remove("step_s");
+    let e = Scenario::from_value(tree).unwrap_err().to_string();
+    assert!(e.contains("step_s"), "{e}");
+}

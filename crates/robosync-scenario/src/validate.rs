@@ -1,0 +1,570 @@
+//! Validation, one section of the scenario at a time: every problem is collected with the
+//! field's dotted path, the value found and what is allowed (the fix).
+
+use crate::error::{fmt_f, whole_multiple, FieldError, ScenarioError};
+use crate::schema::{RealismConfig, Role, Scenario, TopologyKind};
+use robosync_core::trajectory::check_speed;
+use robosync_core::Vec2;
+
+/// The problems found so far.
+#[derive(Default)]
+struct Problems(Vec<FieldError>);
+
+impl Problems {
+    fn push(&mut self, field: &str, value: String, allowed: &str) {
+        self.0.push(FieldError {
+            field: field.into(),
+            value,
+            allowed: allowed.into(),
+        });
+    }
+
+    fn add(&mut self, e: FieldError) {
+        self.0.push(e);
+    }
+
+    fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+}
+
+fn positive(x: f64) -> bool {
+    x.is_finite() && x > 0.0
+}
+
+impl Scenario {
+    /// Checks every field; returns all problems found (empty: the scenario can run).
+    pub fn validate(&self) -> Result<(), ScenarioError> {
+        let mut p = Problems::default();
+        self.check_run(&mut p);
+        let any_chaos = self.any_chaos();
+        self.check_link(&mut p, any_chaos);
+        self.check_channel(&mut p);
+        self.check_formation(&mut p);
+        self.check_realism(&mut p);
+        self.check_robot_model(&mut p);
+        self.check_gains(&mut p);
+        let trajectory_finite = self.check_trajectory(&mut p);
+        let leaders = self.check_robots(&mut p, any_chaos);
+        self.check_topology(&mut p);
+        self.check_ros2(&mut p);
+        // Only a scenario whose fields are all valid is checked as a whole.
+        if leaders.len() == 1 && p.is_empty() {
+            self.check_reachable(&mut p, leaders[0]);
+        }
+        if trajectory_finite && p.is_empty() {
+            self.check_trajectory_speed(&mut p);
+        }
+        if p.is_empty() {
+            Ok(())
+        } else {
+            Err(ScenarioError::Invalid(p.0))
+        }
+    }
+
+    /// True when any link uses the chaotic mask.
+    fn any_chaos(&self) -> bool {
+        self.link.cipher.uses_chaos() || self.link.overrides.iter().any(|o| o.cipher.uses_chaos())
+    }
+
+    /// `name`, `duration_s`, `step_s`, `alpha_mps`, the periods as multiples of the step, `metrics.settle_s`.
+    fn check_run(&self, p: &mut Problems) {
+        if self.name.trim().is_empty() || self.name.contains(['/', '\\']) {
+            p.push(
+                "name",
+                format!("{:?}", self.name),
+                "a non-empty name without slashes (it names the output folder)",
+            );
+        }
+        if !positive(self.duration_s) {
+            p.push(
+                "duration_s",
+                fmt_f(self.duration_s),
+                "a finite number of seconds > 0, e.g. 50.0",
+            );
+        }
+        if !positive(self.step_s) || self.step_s > self.duration_s {
+            p.push(
+                "step_s",
+                fmt_f(self.step_s),
+                "a finite step > 0 and ≤ duration_s, e.g. 0.001",
+            );
+        }
+        if !positive(self.alpha_mps) {
+            p.push(
+                "alpha_mps",
+                fmt_f(self.alpha_mps),
+                "a speed bound > 0 in m/s, e.g. 0.01",
+            );
+        }
+        if positive(self.step_s) {
+            if whole_multiple(self.link.period_s, self.step_s).is_none() {
+                p.push(
+                    "link.period_s",
+                    fmt_f(self.link.period_s),
+                    &format!(
+                        "a whole multiple (≥ 1) of step_s = {}, e.g. {}",
+                        self.step_s,
+                        self.step_s * 20.0
+                    ),
+                );
+            }
+            if whole_multiple(self.output.record_period_s, self.step_s).is_none() {
+                p.push(
+                    "output.record_period_s",
+                    fmt_f(self.output.record_period_s),
+                    &format!(
+                        "a whole multiple (≥ 1) of step_s = {}, e.g. {}",
+                        self.step_s,
+                        self.step_s * 10.0
+                    ),
+                );
+            }
+        }
+        if !(self.metrics.settle_s.is_finite()
+            && self.metrics.settle_s >= 0.0
+            && self.metrics.settle_s <= self.duration_s)
+        {
+            p.push(
+                "metrics.settle_s",
+                fmt_f(self.metrics.settle_s),
+                "a time in [0, duration_s] seconds",
+            );
+        }
+    }
+
+    /// `[link]`: the chaos key, timeout, replay window, rekey age, restarts, overrides, the wrong-key error.
+    fn check_link(&self, p: &mut Problems, any_chaos: bool) {
+        if any_chaos {
+            if let Err(e) = self.link.chaos_key().validate() {
+                p.push("link.key", format!("{:?}", self.link.key), &e.to_string());
+            }
+        }
+        if !(self.link.timeout_s.is_finite() && self.link.timeout_s > self.link.period_s) {
+            p.push(
+                "link.timeout_s",
+                fmt_f(self.link.timeout_s),
+                "a time in seconds longer than link.period_s (default 0.5, ROSbot's cmd_vel timeout)",
+            );
+        }
+        let w = self.link.replay_window;
+        if w == 0 || w % 64 != 0 || w > 1 << 20 {
+            p.push(
+                "link.replay_window",
+                w.to_string(),
+                "a multiple of 64 between 64 and 1048576 frames (default 1024)",
+            );
+        }
+        if !(self.link.rekey_s.is_finite() && self.link.rekey_s > self.link.period_s) {
+            p.push(
+                "link.rekey_s",
+                fmt_f(self.link.rekey_s),
+                "a time in seconds longer than link.period_s (default 120, the session rekey age)",
+            );
+        }
+        for (k, r) in self.link.restarts.iter().enumerate() {
+            if !self.robots.iter().any(|x| x.id == r.robot) {
+                p.push(
+                    &format!("link.restarts[{k}].robot"),
+                    format!("{:?}", r.robot),
+                    "the id of a robot in `robots`",
+                );
+            }
+            if !(r.t_s.is_finite() && r.t_s >= 0.0) {
+                p.push(
+                    &format!("link.restarts[{k}].t_s"),
+                    fmt_f(r.t_s),
+                    "a time in seconds ≥ 0 within the run",
+                );
+            }
+        }
+        for (k, o) in self.link.overrides.iter().enumerate() {
+            for (side, id) in [("from", &o.from), ("to", &o.to)] {
+                if !self.robots.iter().any(|r| &r.id == id) {
+                    p.push(
+                        &format!("link.overrides[{k}].{side}"),
+                        format!("{id:?}"),
+                        "the id of a robot in `robots`",
+                    );
+                }
+            }
+        }
+        let wk = self.link.wrong_key_relative;
+        if !(wk.is_finite() && wk != 0.0) {
+            p.push(
+                "link.wrong_key_relative",
+                fmt_f(wk),
+                "a finite, non-zero relative error, e.g. 1e-6",
+            );
+        }
+    }
+
+    /// `[channel]`: the channel model's own checks.
+    fn check_channel(&self, p: &mut Problems) {
+        if let Err(e) = self.channel.params().validate() {
+            p.push(&format!("channel.{}", e.field), fmt_f(e.value), e.expected);
+        }
+    }
+
+    /// `[formation]`: finite rates that never shrink the formation through zero.
+    fn check_formation(&self, p: &mut Problems) {
+        let fm = self.formation;
+        for (f, v) in [
+            ("formation.spin_radps", fm.spin_radps),
+            ("formation.growth_per_s", fm.growth_per_s),
+        ] {
+            if !v.is_finite() {
+                p.push(f, fmt_f(v), "a finite rate (0 for a rigid formation)");
+            }
+        }
+        if fm.growth_per_s.is_finite() && 1.0 + fm.growth_per_s * self.duration_s <= 0.0 {
+            p.push(
+                "formation.growth_per_s",
+                fmt_f(fm.growth_per_s),
+                "a rate with 1 + growth_per_s·duration_s > 0 (the formation must not shrink through zero)",
+            );
+        }
+    }
+
+    /// `[realism]`.
+    fn check_realism(&self, p: &mut Problems) {
+        for (f, value, allowed) in self.realism.problems(self.step_s, self.duration_s) {
+            p.push(&f, value, &allowed);
+        }
+    }
+
+    /// `[robot_model]`: wheel radius, separation, speed limit.
+    fn check_robot_model(&self, p: &mut Problems) {
+        let m = &self.robot_model;
+        if !positive(m.wheel_radius_m) {
+            p.push(
+                "robot_model.wheel_radius_m",
+                fmt_f(m.wheel_radius_m),
+                "a radius > 0 in metres, e.g. 0.0425",
+            );
+        }
+        if !positive(m.wheel_separation_m) {
+            p.push(
+                "robot_model.wheel_separation_m",
+                fmt_f(m.wheel_separation_m),
+                "a distance > 0 in metres, e.g. 0.192",
+            );
+        }
+        if let Some(w) = m.max_wheel_speed_radps {
+            if !positive(w) {
+                p.push(
+                    "robot_model.max_wheel_speed_radps",
+                    fmt_f(w),
+                    "a speed > 0 in rad/s, or remove the field for no limit",
+                );
+            }
+        }
+    }
+
+    /// `[gains]`: the controller's own gain checks per role.
+    fn check_gains(&self, p: &mut Problems) {
+        for (role, g) in [
+            ("leader", &self.gains.leader),
+            ("follower", &self.gains.follower),
+        ] {
+            if let Err(e) = g.validate() {
+                p.push(&format!("gains.{role}"), format!("{g:?}"), &e.to_string());
+            }
+        }
+    }
+
+    /// `[trajectory]`: finite parameters (true when they are).
+    fn check_trajectory(&self, p: &mut Problems) -> bool {
+        let mut traj_ok = true;
+        for (f, v) in self.trajectory.fields() {
+            if !v.is_finite() {
+                traj_ok = false;
+                p.push(&format!("trajectory.{f}"), fmt_f(v), "a finite number");
+            }
+        }
+        traj_ok
+    }
+
+    /// `[[robots]]`: one leader, unique ids, finite poses, ξ(0) ≠ 0, offsets, per-robot gains and key errors. Returns the leaders' indices.
+    fn check_robots(&self, p: &mut Problems, any_chaos: bool) -> Vec<usize> {
+        let leaders: Vec<usize> = (0..self.robots.len())
+            .filter(|&i| self.robots[i].role == Role::Leader)
+            .collect();
+        if leaders.len() != 1 {
+            p.push(
+                "robots",
+                format!("{} leaders", leaders.len()),
+                "exactly one robot with role = \"leader\"",
+            );
+        }
+        if self.robots.len() < 2 {
+            p.push(
+                "robots",
+                format!("{} robots", self.robots.len()),
+                "a leader and at least one follower",
+            );
+        }
+        let mut first_with_id: std::collections::HashMap<&str, usize> =
+            std::collections::HashMap::new();
+        for (i, r) in self.robots.iter().enumerate() {
+            first_with_id.entry(r.id.as_str()).or_insert(i);
+        }
+        for (i, r) in self.robots.iter().enumerate() {
+            let at = |f: &str| format!("robots[{i}].{f}");
+            if r.id.trim().is_empty() {
+                p.push(&at("id"), format!("{:?}", r.id), "a non-empty name");
+            }
+            if let Some(&j) = first_with_id.get(r.id.as_str()).filter(|&&j| j != i) {
+                p.push(
+                    &at("id"),
+                    format!("{:?}", r.id),
+                    &format!("a unique id (robots[{j}] has it too)"),
+                );
+            }
+            for (f, v) in [("x_m", r.x_m), ("y_m", r.y_m), ("theta_rad", r.theta_rad)] {
+                if !v.is_finite() {
+                    p.push(&at(f), fmt_f(v), "a finite number");
+                }
+            }
+            let xi = Vec2::from(r.xi0_mps);
+            if !xi.is_finite() || xi.norm() == 0.0 {
+                p.push(
+                    &at("xi0_mps"),
+                    format!("{:?}", r.xi0_mps),
+                    "a finite vector with ‖ξ(0)‖ ≠ 0 (r_d = ξ/‖ξ‖ is undefined at zero), e.g. [0.1, 0.1]",
+                );
+            }
+            if !Vec2::from(r.offset_m).is_finite()
+                || (r.role == Role::Leader && r.offset_m != [0.0, 0.0])
+            {
+                p.push(
+                    &at("offset_m"),
+                    format!("{:?}", r.offset_m),
+                    if r.role == Role::Leader {
+                        "[0.0, 0.0] for the leader: offsets are relative to the leader"
+                    } else {
+                        "a finite offset in metres"
+                    },
+                );
+            }
+            if let Some(g) = &r.gains {
+                if let Err(e) = g.validate() {
+                    p.push(&at("gains"), format!("{g:?}"), &e.to_string());
+                }
+            }
+            if let Some(w) = r.wrong_key_relative {
+                if !(w.is_finite() && w != 0.0) || r.role == Role::Leader || !any_chaos {
+                    p.push(
+                        &at("wrong_key_relative"),
+                        fmt_f(w),
+                        "a finite, non-zero relative error on a follower, with a chaos link mode; remove it otherwise",
+                    );
+                }
+            }
+        }
+        leaders
+    }
+
+    /// `[topology]`: `k` only and always with `k_nearest`, `edges` only with `edges`.
+    fn check_topology(&self, p: &mut Problems) {
+        match (self.topology.kind, self.topology.k) {
+            (TopologyKind::KNearest, None) => p.push(
+                "topology.k",
+                "missing".into(),
+                "the number of neighbours each follower listens to, e.g. k = 3",
+            ),
+            (TopologyKind::KNearest, Some(k)) if k == 0 || k >= self.robots.len() => p.push(
+                "topology.k",
+                k.to_string(),
+                &format!("1 ≤ k < the number of robots ({})", self.robots.len()),
+            ),
+            (TopologyKind::KNearest, _) | (_, None) => {}
+            (_, Some(k)) => p.push(
+                "topology.k",
+                k.to_string(),
+                "k only with kind = \"k_nearest\"; remove it or set topology.kind = \"k_nearest\"",
+            ),
+        }
+        if self.topology.kind != TopologyKind::Edges && !self.topology.edges.is_empty() {
+            p.push(
+                "topology.edges",
+                format!("{} edges", self.topology.edges.len()),
+                "edges only with kind = \"edges\"; remove them or set topology.kind = \"edges\"",
+            );
+        }
+    }
+
+    /// `[ros2]`: the command period and the namespace of every follower.
+    fn check_ros2(&self, p: &mut Problems) {
+        let r2 = &self.ros2;
+        if !(r2.command_period_s.is_finite()
+            && r2.command_period_s >= self.step_s
+            && r2.command_period_s < 0.5)
+        {
+            p.push(
+                "ros2.command_period_s",
+                fmt_f(r2.command_period_s),
+                "a time in seconds ≥ step_s and < 0.5 (the ROSbot stops after 0.5 s without a command), e.g. 0.05",
+            );
+        }
+        for r in self.robots.iter().filter(|r| r.role == Role::Follower) {
+            if let Err(e) = robosync_ros::names::check_namespace(&r2.namespace_of(&r.id)) {
+                p.push(
+                    "ros2.namespace",
+                    format!("{:?} (for robot {:?})", r2.namespace, r.id),
+                    &format!("{e}; {{id}} stands for the robot id"),
+                );
+                break;
+            }
+        }
+    }
+
+    /// The coupling graph: well formed, every follower reachable from `leader`.
+    fn check_reachable(&self, p: &mut Problems, leader: usize) {
+        match self.graph() {
+            Err(e) => p.add(e),
+            Ok(g) => {
+                let lost = g.unreachable_from(leader);
+                if !lost.is_empty() {
+                    let ids: Vec<&str> = lost.iter().map(|&i| self.robots[i].id.as_str()).collect();
+                    p.add(FieldError {
+                        field: "topology".into(),
+                        value: format!("{:?}", self.topology.kind),
+                        allowed: format!(
+                            "a graph in which every follower is reachable from the leader; not reachable: {} (add an edge from a reachable robot to each)",
+                            ids.join(", ")
+                        ),
+                    });
+                }
+            }
+        }
+    }
+
+    /// The leader's desired speed stays above `alpha_mps` over the run.
+    fn check_trajectory_speed(&self, p: &mut Problems) {
+        if let Err(m) = check_speed(
+            &self.trajectory,
+            self.duration_s,
+            self.step_s,
+            self.alpha_mps,
+        ) {
+            p.add(FieldError {
+                field: "trajectory".into(),
+                value: format!("‖ṗ_d‖ = {:.6} m/s at t = {:.3} s", m.speed_mps, m.t_s),
+                allowed: format!(
+                    "a trajectory whose speed stays above alpha_mps = {} over the run (the controller assumes ‖ṗ_d(t)‖ > α > 0)",
+                    self.alpha_mps
+                ),
+            });
+        }
+    }
+}
+
+impl RealismConfig {
+    /// Problems with these values, as `(field, value, allowed)` (`step_s` and `duration_s`
+    /// of the scenario for the delay).
+    pub(crate) fn problems(&self, step_s: f64, duration_s: f64) -> Vec<(String, String, String)> {
+        let mut v = Vec::new();
+        let mut push = |f: &str, value: String, allowed: &str| {
+            v.push((format!("realism.{f}"), value, allowed.to_string()))
+        };
+        for (f, x) in [
+            ("max_linear_mps", self.max_linear_mps),
+            ("max_angular_radps", self.max_angular_radps),
+            ("max_linear_accel_mps2", self.max_linear_accel_mps2),
+            ("max_angular_accel_radps2", self.max_angular_accel_radps2),
+        ] {
+            let Some(x) = x else { continue };
+            if !self.limits {
+                push(
+                    f,
+                    fmt_f(x),
+                    "no value while realism.limits = false: set realism.limits = true to enforce it, or remove it",
+                );
+            } else if !(x.is_finite() && x > 0.0) {
+                push(
+                    f,
+                    fmt_f(x),
+                    "a finite limit > 0 (or remove it for ROSbot's)",
+                );
+            }
+        }
+        let odometry_fields = [
+            ("slip_std", self.slip_std),
+            (
+                "slip_bias",
+                self.slip_bias[0].abs() + self.slip_bias[1].abs(),
+            ),
+            ("encoder_noise_std_radps", self.encoder_noise_std_radps),
+        ];
+        for (f, x) in odometry_fields {
+            if !self.odometry && x != 0.0 {
+                let value = if f == "slip_bias" {
+                    format!("{:?}", self.slip_bias)
+                } else {
+                    fmt_f(x)
+                };
+                push(
+                    f,
+                    value,
+                    "zero while realism.odometry = false (encoders only matter when the controller reads odometry): set realism.odometry = true, or remove it",
+                );
+            }
+        }
+        if !(self.slip_std.is_finite() && (0.0..=1.0).contains(&self.slip_std)) {
+            push(
+                "slip_std",
+                fmt_f(self.slip_std),
+                "a relative standard deviation in [0, 1], e.g. 0.02",
+            );
+        }
+        if !self
+            .slip_bias
+            .iter()
+            .all(|b| b.is_finite() && b.abs() < 1.0)
+        {
+            push(
+                "slip_bias",
+                format!("{:?}", self.slip_bias),
+                "[left, right] relative slips in (−1, 1), e.g. [0.0, 0.01]",
+            );
+        }
+        for (f, x, e) in [
+            (
+                "encoder_noise_std_radps",
+                self.encoder_noise_std_radps,
+                "0.1",
+            ),
+            ("pose_noise_std_m", self.pose_noise_std_m, "0.005"),
+        ] {
+            if !(x.is_finite() && x >= 0.0) {
+                push(
+                    f,
+                    fmt_f(x),
+                    &format!("a finite standard deviation ≥ 0, e.g. {e}"),
+                );
+            }
+        }
+        let h = self.heading_noise_std_rad;
+        if !(h.is_finite() && (0.0..=std::f64::consts::PI).contains(&h)) {
+            push(
+                "heading_noise_std_rad",
+                fmt_f(h),
+                "a standard deviation in [0, π] rad, e.g. 0.01",
+            );
+        }
+        let d = self.actuator_delay_s;
+        let whole = d == 0.0 || whole_multiple(d, step_s).is_some();
+        if !(d.is_finite() && d >= 0.0 && d <= duration_s && whole) {
+            push(
+                "actuator_delay_s",
+                fmt_f(d),
+                &format!(
+                    "0 or a whole multiple of step_s = {step_s} up to duration_s, e.g. {}",
+                    step_s * 20.0
+                ),
+            );
+        }
+        v
+    }
+}
