@@ -19,8 +19,8 @@
 //!   as the leader, a replayed handshake;
 //! * [`report::run_report`] runs them all and gives one [`attacks::Row`] per attack with a
 //!   [`attacks::Cell`] per mode: the outcome and its measured figure;
-//! * [`netattack`]: the same injection over a real network (any [`robosync_net::Transport`],
-//!   Zenoh in `robosync attacker`).
+//! * `netattack` (feature `network`, on by default): the same injection over a real network
+//!   (any `robosync_net::Transport`, Zenoh in `robosync attacker`).
 //!
 //! Design choice: every attack runs against the real `robosync-link` `Sender`/`Receiver` of the
 //! mode (no model of them), and the closed loop uses `robosync-core`'s controller, so a verdict
@@ -32,6 +32,7 @@ pub mod attacks;
 pub mod filter;
 pub mod lab;
 pub mod lifecycle;
+#[cfg(feature = "network")]
 pub mod netattack;
 pub mod recover;
 pub mod report;

@@ -547,12 +547,12 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         recs.push(serde_json::from_slice::<NodeRecord>(&text)?);
     }
     let output = merge_records(&scenario, &recs)?;
-    let dir = robosync_sim::record::write_run_with(
+    let dir = robosync_sim::run_folder::write_run_with(
         &out_dir,
         &scenario,
         &output,
         wall,
-        robosync_sim::record::RecordOptions { mcap: a.mcap },
+        robosync_sim::run_folder::RecordOptions { mcap: a.mcap },
     )?;
     let nodes = nodes_json(&recs);
     std::fs::write(
@@ -560,7 +560,7 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         serde_json::to_string_pretty(&nodes)? + "\n",
     )?;
     if a.json {
-        let mut s = robosync_sim::record::summary(&scenario, &output, wall);
+        let mut s = robosync_sim::run_folder::summary(&scenario, &output, wall);
         if let Some(o) = s.as_object_mut() {
             o.insert("nodes".into(), nodes);
         }
@@ -568,7 +568,7 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
     } else {
         print!(
             "{}",
-            robosync_sim::record::human_summary(&scenario, &output, wall)
+            robosync_sim::run_folder::human_summary(&scenario, &output, wall)
         );
         for r in &recs {
             println!("  {}", node_line(r));

@@ -3,7 +3,7 @@
 use crate::EXIT_USAGE;
 use anyhow::Context;
 use clap::Args;
-use robosync_sim::recording::read_recording;
+use robosync_records::mcap::read_recording;
 use serde_json::json;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -65,7 +65,7 @@ pub fn replay(a: ReplayArgs) -> anyhow::Result<ExitCode> {
             return Ok(ExitCode::from(EXIT_USAGE));
         }
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        for (name, fig) in robosync_sim::record::figures(scenario, output) {
+        for (name, fig) in robosync_sim::run_folder::figures(scenario, output) {
             fig.save(&dir.join(name))
                 .with_context(|| format!("drawing {name} into {}", dir.display()))?;
             drawn.push(format!("{name}.png"));

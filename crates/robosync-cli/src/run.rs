@@ -6,7 +6,7 @@ use anyhow::Context;
 use clap::{Args, Subcommand};
 use robosync_scenario::{resolve, Source, PRESETS};
 use robosync_scenario::{Scenario, ScenarioError};
-use robosync_sim::record::{human_summary, summary, write_run_with, RecordOptions};
+use robosync_sim::run_folder::{human_summary, summary, write_run_with, RecordOptions};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -103,9 +103,9 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
         );
     } else {
         print!("{}", human_summary(&scenario, &output, wall));
-        let mut files = robosync_sim::record::run_files(&scenario);
+        let mut files = robosync_sim::run_folder::run_files(&scenario);
         if a.mcap {
-            files.push(robosync_sim::recording::RUN_MCAP);
+            files.push(robosync_records::mcap::RUN_MCAP);
         }
         let files = files.join(", ");
         println!("wrote {}/ ({files})", dir.display());

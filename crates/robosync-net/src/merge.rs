@@ -12,11 +12,11 @@ use robosync_core::controller::Reference;
 use robosync_core::formation::{neighbor_reference, Offset};
 use robosync_core::trajectory::Trajectory;
 use robosync_core::Vec2;
+use robosync_records::metrics::ErrorAccumulator;
+use robosync_records::{
+    CipherTrace, Events, LinkStats, MemoryUse, RobotMetrics, RobotSeries, RunOutput, Timeseries,
+};
 use robosync_scenario::Scenario;
-use robosync_sim::engine::{Events, MemoryUse, RobotMetrics, RobotSeries};
-use robosync_sim::link::{CipherTrace, LinkStats};
-use robosync_sim::metrics::ErrorAccumulator;
-use robosync_sim::{RunOutput, Timeseries};
 
 /// Why records cannot be merged.
 #[derive(Debug, thiserror::Error)]
@@ -35,7 +35,7 @@ pub enum MergeError {
 
 /// The records (any order, one per robot) as the simulator's output.
 pub fn merge_records(scenario: &Scenario, records: &[NodeRecord]) -> Result<RunOutput, MergeError> {
-    let graph = robosync_sim::engine::graph_of(scenario).map_err(NodeError::from)?;
+    let graph = robosync_scenario::graph_of(scenario).map_err(NodeError::from)?;
     let n = scenario.robots.len();
     let mut by_robot: Vec<&NodeRecord> = Vec::with_capacity(n);
     for (i, r) in scenario.robots.iter().enumerate() {
@@ -158,7 +158,7 @@ pub fn merge_records(scenario: &Scenario, records: &[NodeRecord]) -> Result<RunO
             role: cfg.role,
             errors: a.finish(),
             // Nodes record their commands every record period, not every step.
-            energy_rad2_per_s: robosync_sim::sweep::recorded_energy(
+            energy_rad2_per_s: robosync_records::recorded_energy(
                 series,
                 &scenario.robot_model,
                 scenario.output.record_period_s,

@@ -511,7 +511,7 @@ pub fn needs_identity(scenario: &Scenario) -> Result<bool, NodeError> {
 }
 
 fn graph_of(scenario: &Scenario) -> Result<Digraph, NodeError> {
-    Ok(robosync_sim::engine::graph_of(scenario)?)
+    Ok(robosync_scenario::graph_of(scenario)?)
 }
 
 /// Index of robot `id`.

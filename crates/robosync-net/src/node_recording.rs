@@ -1,7 +1,7 @@
 //! The MCAP recording of one node (`robosync leader|follower --mcap FILE`).
 //!
 //! The channels of a run recording for this node's robot (`/robots/<id>/pose`, `reference`,
-//! `state`, `/tf`; see `robosync_sim::recording`), and the frames as this node saw them:
+//! `state`, `/tf`; see `robosync_records::mcap`), and the frames as this node saw them:
 //!
 //! * leader on a `chaos` link: `/link/sent` (`robosync.SentFrame`): sequence number, the x
 //!   it measured, the x on the wire and the x a receiver with a slightly wrong key recovers;
@@ -14,11 +14,11 @@
 //!   (position, yaw and stamp; covariances and twist are not kept).
 
 use crate::node::NodeRecord;
+use robosync_records::mcap::{log_time_ns, write_atomically, RecordingError};
+use robosync_records::RobotSeries;
 use robosync_ros::msg::{definitions, type_names};
 use robosync_ros::{Header, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time, Twist};
 use robosync_scenario::Scenario;
-use robosync_sim::engine::RobotSeries;
-use robosync_sim::recording::{log_time_ns, write_atomically, RecordingError};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 

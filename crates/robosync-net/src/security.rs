@@ -130,8 +130,7 @@ pub fn fleet_acl(scenario: &Scenario, fleet: &str) -> Result<Value, AclError> {
             value: fleet.into(),
         });
     }
-    let graph =
-        robosync_sim::engine::graph_of(scenario).map_err(|e| AclError::Scenario(e.into()))?;
+    let graph = robosync_scenario::graph_of(scenario).map_err(|e| AclError::Scenario(e.into()))?;
     let ids: Vec<&str> = scenario.robots.iter().map(|r| r.id.as_str()).collect();
     for id in &ids {
         if !valid_chunk(id) {

@@ -1,6 +1,6 @@
 //! The coupling graph a scenario's `[topology]` describes.
 
-use crate::error::FieldError;
+use crate::error::{FieldError, ScenarioError};
 use crate::schema::{Scenario, TopologyKind};
 use robosync_core::graph::Digraph;
 use robosync_core::Vec2;
@@ -103,4 +103,11 @@ impl Scenario {
             allowed: format!("a simple directed graph: {e}"),
         })
     }
+}
+
+/// The coupling graph of a validated scenario (a field error becomes a [`ScenarioError`]).
+pub fn graph_of(scenario: &Scenario) -> Result<Digraph, ScenarioError> {
+    scenario
+        .graph()
+        .map_err(|e| ScenarioError::Invalid(vec![e]))
 }

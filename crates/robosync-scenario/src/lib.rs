@@ -28,6 +28,7 @@ pub mod schema;
 mod validate;
 
 pub use error::{FieldError, ScenarioError};
+pub use graph::graph_of;
 pub use overrides::{apply_set, parse_toml, resolve, Source};
 pub use presets::PRESETS;
 pub use schema::*;

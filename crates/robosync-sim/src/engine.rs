@@ -25,215 +25,21 @@
 //! it listens to, not from its received copies.
 
 use crate::kernel::{self, Block, Pack, TrueReference, LANES};
-use crate::link::{CipherTrace, LinkStats, SimNetwork};
-use crate::metrics::{ErrorAccumulator, ErrorMetrics};
-use crate::realism::{RealismParams, RealismReport, RealismState};
+use crate::network::SimNetwork;
+use crate::realism::{RealismParams, RealismState};
 use rayon::prelude::*;
 use robosync_core::controller::{
     closed_loop_derivative, control, rk4_step, Reference, TrackingState,
 };
 use robosync_core::formation::{neighbor_reference, Offset};
-use robosync_core::graph::Digraph;
 use robosync_core::trajectory::Trajectory;
-use robosync_core::{ControlMode, DiffDrive, Gains, Heading, Twist, Vec2, WheelSpeeds};
+use robosync_core::{ControlMode, Gains, Heading, Vec2};
 use robosync_link::LeaderState;
-use robosync_scenario::{FormationMotion, Role, Scenario, ScenarioError};
-use serde::Serialize;
-
-/// Recorded signals of one robot, one entry per recorded instant.
-#[derive(Clone, Debug, Default, Serialize)]
-pub struct RobotSeries {
-    /// x, m.
-    pub x_m: Vec<f64>,
-    /// y, m.
-    pub y_m: Vec<f64>,
-    /// Heading θ, rad, in (−π, π].
-    pub theta_rad: Vec<f64>,
-    /// Forward speed ν, m/s.
-    pub nu_mps: Vec<f64>,
-    /// Turn rate ω, rad/s.
-    pub omega_radps: Vec<f64>,
-    /// ξ₁, m/s.
-    pub xi_x_mps: Vec<f64>,
-    /// ξ₂, m/s.
-    pub xi_y_mps: Vec<f64>,
-    /// Tracking (leader) or synchronisation (follower) error, m.
-    pub error_m: Vec<f64>,
-    /// The reference position this robot tracks (true-state version), x, m.
-    pub ref_x_m: Vec<f64>,
-    /// The reference position, y, m.
-    pub ref_y_m: Vec<f64>,
-}
-
-impl RobotSeries {
-    /// The wheel speeds of the recorded commands (ν, ω), through `drive` (erratum E1).
-    pub fn wheel_speeds<'a>(
-        &'a self,
-        drive: &'a DiffDrive,
-    ) -> impl Iterator<Item = WheelSpeeds> + 'a {
-        self.nu_mps
-            .iter()
-            .zip(&self.omega_radps)
-            .map(|(&linear_mps, &angular_radps)| {
-                drive.wheels_from_twist(Twist {
-                    linear_mps,
-                    angular_radps,
-                })
-            })
-    }
-
-    /// The names of the recorded signals, in the order of [`RobotSeries::columns`] (the
-    /// column suffixes of `timeseries.csv` and the fields of the recordings).
-    pub const COLUMNS: [&'static str; 10] = [
-        "x_m",
-        "y_m",
-        "theta_rad",
-        "nu_mps",
-        "omega_radps",
-        "xi_x_mps",
-        "xi_y_mps",
-        "error_m",
-        "ref_x_m",
-        "ref_y_m",
-    ];
-
-    /// The recorded signals, in the order of [`RobotSeries::COLUMNS`].
-    pub fn columns(&self) -> [&Vec<f64>; 10] {
-        [
-            &self.x_m,
-            &self.y_m,
-            &self.theta_rad,
-            &self.nu_mps,
-            &self.omega_radps,
-            &self.xi_x_mps,
-            &self.xi_y_mps,
-            &self.error_m,
-            &self.ref_x_m,
-            &self.ref_y_m,
-        ]
-    }
-
-    /// The recorded signals, mutable, in the order of [`RobotSeries::COLUMNS`].
-    pub fn columns_mut(&mut self) -> [&mut Vec<f64>; 10] {
-        [
-            &mut self.x_m,
-            &mut self.y_m,
-            &mut self.theta_rad,
-            &mut self.nu_mps,
-            &mut self.omega_radps,
-            &mut self.xi_x_mps,
-            &mut self.xi_y_mps,
-            &mut self.error_m,
-            &mut self.ref_x_m,
-            &mut self.ref_y_m,
-        ]
-    }
-
-    /// Bytes the series hold on the heap.
-    pub fn heap_bytes(&self) -> usize {
-        self.columns()
-            .iter()
-            .map(|v| v.capacity() * std::mem::size_of::<f64>())
-            .sum()
-    }
-
-    /// True when nothing was recorded for this robot (see `output.recorded_followers`).
-    pub fn is_empty(&self) -> bool {
-        self.x_m.is_empty()
-    }
-
-    fn reserve(&mut self, n: usize) {
-        for v in self.columns_mut() {
-            v.reserve_exact(n);
-        }
-    }
-
-    fn push(&mut self, st: &TrackingState, nu: f64, omega: f64, error: f64, p_ref: Vec2) {
-        self.x_m.push(st.position.x);
-        self.y_m.push(st.position.y);
-        self.theta_rad.push(st.heading.angle());
-        self.nu_mps.push(nu);
-        self.omega_radps.push(omega);
-        self.xi_x_mps.push(st.xi.x);
-        self.xi_y_mps.push(st.xi.y);
-        self.error_m.push(error);
-        self.ref_x_m.push(p_ref.x);
-        self.ref_y_m.push(p_ref.y);
-    }
-}
-
-/// Everything recorded during a run.
-#[derive(Clone, Debug, Default, Serialize)]
-pub struct Timeseries {
-    /// Recorded instants, s.
-    pub t_s: Vec<f64>,
-    /// One series per robot, in scenario order.
-    pub robots: Vec<RobotSeries>,
-}
-
-/// Counters of exceptional events.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
-pub struct Events {
-    /// Steps in which some stage met ‖ξ‖ ≈ 0 and held the desired heading.
-    pub singular_steps: u64,
-    /// Steps in which the wheel-speed limit scaled a command down.
-    pub wheel_limited_steps: u64,
-}
-
-/// Metrics of one robot.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct RobotMetrics {
-    /// Robot id.
-    pub id: String,
-    /// Leader or follower.
-    pub role: Role,
-    /// Error statistics.
-    #[serde(flatten)]
-    pub errors: ErrorMetrics,
-    /// Drive-energy proxy Σ(ω_L² + ω_R²)·dt over the run, rad²/s: the wheel speeds of the
-    /// command applied in each step (after any limit), through the robot model. Compares
-    /// gain choices: higher gains turn the wheels harder.
-    pub energy_rad2_per_s: f64,
-}
-
-/// Memory the engine used, reported by `robosync bench sim`.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
-pub struct MemoryUse {
-    /// Robots in the run.
-    pub robots: u64,
-    /// Bytes of integration state: packs, held frames, position snapshot, offsets.
-    pub state_bytes: u64,
-    /// Bytes of recorded time series.
-    pub series_bytes: u64,
-}
-
-impl MemoryUse {
-    /// Integration state per robot, bytes.
-    pub fn state_bytes_per_robot(&self) -> f64 {
-        self.state_bytes as f64 / self.robots.max(1) as f64
-    }
-}
-
-/// The result of [`run`].
-#[derive(Clone, Debug, Serialize)]
-pub struct RunOutput {
-    /// Per-robot metrics in scenario order.
-    pub metrics: Vec<RobotMetrics>,
-    /// Recorded signals.
-    pub timeseries: Timeseries,
-    /// Exceptional events.
-    pub events: Events,
-    /// Link statistics.
-    pub link: LinkStats,
-    /// The leader's x plain, encrypted, decrypted and with a wrong key, per frame.
-    pub cipher_trace: CipherTrace,
-    /// Per robot in scenario order, what the `[realism]` model saw (empty when it is off).
-    pub realism: Vec<RealismReport>,
-    /// Integration steps taken.
-    pub steps: u64,
-    /// Memory the engine used.
-    pub memory: MemoryUse,
-}
+use robosync_records::{
+    wheel_energy, ErrorAccumulator, Events, MemoryUse, RobotMetrics, RobotSeries, RunOutput,
+    Timeseries,
+};
+use robosync_scenario::{FormationMotion, Scenario, ScenarioError};
 
 /// What a robot broadcasts in a frame.
 #[derive(Clone, Copy, Debug, Default)]
@@ -840,21 +646,6 @@ fn realism_at<'a>(
     }
 }
 
-/// Σ(ω_L² + ω_R²)·dt of one step's command: the drive-energy proxy of [`RobotMetrics`].
-/// With `ω_{R,L} = (ν ± ωℓ/2)/r`, `ω_L² + ω_R² = 2(ν² + (ωℓ/2)²)/r²`, computed in that form
-/// (no division per step; the follower kernel uses the same operations).
-#[inline]
-pub fn wheel_energy(drive: &DiffDrive, twist: Twist, dt_s: f64) -> f64 {
-    let half_turn = twist.angular_radps * (drive.wheel_separation_m / 2.0);
-    (twist.linear_mps * twist.linear_mps + half_turn * half_turn) * wheel_energy_scale(drive, dt_s)
-}
-
-/// `2·dt/r²`, the constant factor of [`wheel_energy`].
-#[inline]
-pub fn wheel_energy_scale(drive: &DiffDrive, dt_s: f64) -> f64 {
-    2.0 * dt_s / (drive.wheel_radius_m * drive.wheel_radius_m)
-}
-
 /// δ_i(t) = (1 + g t) R(Ω t) δ_i(0) with its first two derivatives, for every robot
 /// (the rotation and scale are shared, so they are computed once).
 fn formation_offsets(base: &[Vec2], m: &FormationMotion, t: f64, out: &mut [Offset]) {
@@ -887,11 +678,4 @@ fn formation_offsets(base: &[Vec2], m: &FormationMotion, t: f64, out: &mut [Offs
             acceleration: unit.acceleration * b.x + perp.acceleration * b.y,
         };
     }
-}
-
-/// The coupling graph of a validated scenario (re-exported for the CLI's diagnostics).
-pub fn graph_of(scenario: &Scenario) -> Result<Digraph, ScenarioError> {
-    scenario
-        .graph()
-        .map_err(|e| ScenarioError::Invalid(vec![e]))
 }

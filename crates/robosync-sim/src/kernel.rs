@@ -436,7 +436,7 @@ fn advance_with<const LIMIT: bool>(p: &mut Pack, block: &Block<'_>, d: &DiffDriv
         max: d.max_wheel_speed_radps,
     };
     let ed = block.energy_drive;
-    let energy_scale = crate::engine::wheel_energy_scale(ed, dt);
+    let energy_scale = robosync_records::wheel_energy_scale(ed, dt);
     let half_sep = ed.wheel_separation_m / 2.0;
     let mut far = [false; LANES];
     let mut far_r = [(0.0, 0.0, 0.0, 0.0); LANES];
@@ -648,7 +648,7 @@ mod tests {
                     let mut limited_steps = 0;
                     for _ in 0..steps {
                         let out = rk4_step(&c.gains[l], &s, 0.001, |_| c.refs[l], rd, drive);
-                        energy += crate::engine::wheel_energy(
+                        energy += robosync_records::wheel_energy(
                             &DiffDrive::ROSBOT_2_PRO,
                             out.command.twist,
                             0.001,

@@ -1,29 +1,27 @@
 //! # robosync-sim
 //!
-//! The simulator of robosync: it takes a validated `robosync_scenario::Scenario` and
-//! integrates the leader and followers
-//! together with classical RK4, samples what the robots broadcast every link period and holds
-//! it at the receivers, and measures tracking and synchronisation errors.
+//! The simulator of robosync: it takes a validated scenario (`robosync-scenario`),
+//! integrates the leader and followers together with classical RK4, samples what the robots
+//! broadcast every link period through the simulated network, holds it at the receivers,
+//! and measures tracking and synchronisation errors into the types of `robosync-records`.
 //!
-//! * [`engine`]: the closed-loop simulation.
-//! * [`link`]: what senders put on the wire (plain or the paper's chaotic mask) and what
-//!   receivers recover.
-//! * [`metrics`]: per-robot error statistics.
+//! * [`engine`]: the closed-loop simulation; [`kernel`]: the follower packs' vectorised RK4.
+//! * [`network`]: the simulated network: every listening edge a real robosync link behind a
+//!   seeded channel model.
 //! * [`realism`]: real-robot effects (limits, odometry with slip and noise, pose noise,
 //!   actuator delay), seeded and off by default.
-//! * [`record`]: `summary.json`, `timeseries.csv` and the figures of a run folder.
-//! * [`recording`]: MCAP recordings (`run.mcap`) that Foxglove opens, and reading them back.
+//! * [`run_folder`]: `summary.json`, `timeseries.csv` and the figures of a run folder.
+//! * Tools that run the engine: [`sweep`] (parameter grids), [`preflight`] (`robosync
+//!   check`), [`graph_report`] (the coupling graph's structure and spectra).
 #![deny(missing_docs)]
 
 pub mod engine;
 pub mod graph_report;
 pub mod kernel;
-pub mod link;
-pub mod metrics;
+pub mod network;
 pub mod preflight;
 pub mod realism;
-pub mod record;
-pub mod recording;
+pub mod run_folder;
 pub mod sweep;
 
-pub use engine::{run, RunOutput, Timeseries};
+pub use engine::run;

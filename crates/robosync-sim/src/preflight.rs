@@ -27,9 +27,10 @@
 //! (delayed and, with `realism.limits`, limited), so the check sees what the base receives;
 //! the report names the limits the model enforced ([`Report::enforced_limits`]).
 
-use crate::engine::{run, RobotSeries, RunOutput};
+use crate::engine::run;
 use robosync_core::trajectory::min_speed;
 use robosync_core::DiffDrive;
+use robosync_records::{RobotSeries, RunOutput};
 use robosync_scenario::{Limits, Role, Scenario, ScenarioError};
 use serde::Serialize;
 

@@ -48,8 +48,8 @@
 
 use robosync_core::controller::{control, Command, Reference, TrackingState};
 use robosync_core::{DiffDrive, Gains, Heading, Twist, Vec2, WheelSpeeds};
+use robosync_records::RealismReport;
 use robosync_scenario::{Limits, RealismConfig};
-use serde::Serialize;
 
 /// The stream of the realism draws (the channel model uses its own generator).
 const STREAM: u64 = 0x7265_616c_6973_6d00; // "realism\0"
@@ -232,23 +232,6 @@ pub struct RealismStep {
     pub wheel_limited: bool,
     /// The acceleration limits slowed the change of the command.
     pub rate_limited: bool,
-}
-
-/// What the realism model saw of one robot over a run (the `realism` entry of `summary.json`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
-pub struct RealismReport {
-    /// ‖p_true − p_odometry‖ at the end of the run, m (0 without odometry).
-    pub odometry_drift_final_m: f64,
-    /// Largest ‖p_true − p_odometry‖ over the run, m.
-    pub odometry_drift_max_m: f64,
-    /// |θ_true − θ_odometry| at the end of the run, rad.
-    pub odometry_heading_drift_final_rad: f64,
-    /// Steps in which the speed limits scaled the command down.
-    pub speed_limited_steps: u64,
-    /// Steps in which the acceleration limits slowed the command.
-    pub rate_limited_steps: u64,
-    /// Steps in which the wheel-speed limit scaled the command down.
-    pub wheel_limited_steps: u64,
 }
 
 /// One robot's realism state: its odometry estimate, the actuator delay line and the last

@@ -20,10 +20,11 @@
 //! every value of one swept parameter, over the seeds *and* over the other parameters;
 //! [`figures`] draws that as sync error and energy side by side.
 
-use crate::engine::{run, RobotSeries, RunOutput};
+use crate::engine::run;
 use rayon::prelude::*;
 use robosync_plot::{palette, Figure, Panel, Rgb, Series, Style};
-use robosync_scenario::{resolve, RobotModel, Role, Scenario, ScenarioError, Source};
+use robosync_records::RunOutput;
+use robosync_scenario::{resolve, Role, Scenario, ScenarioError, Source};
 use serde::Serialize;
 use std::io::{self, Write};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -297,28 +298,6 @@ pub struct SweepRow {
     pub seed: u64,
     /// Per-robot metrics, in scenario order.
     pub robots: Vec<RobotRow>,
-}
-
-/// The energy proxy `Σ (ω_L² + ω_R²)·dt_s` of recorded commands sampled every `dt_s`,
-/// rad²/s, for records without the engine's per-step sum (real nodes): the same
-/// [`crate::engine::wheel_energy`] per recorded command.
-pub fn recorded_energy(series: &RobotSeries, model: &RobotModel, dt_s: f64) -> f64 {
-    let drive = model.drive(); // the conversion does not depend on the wheel limit
-    series
-        .nu_mps
-        .iter()
-        .zip(&series.omega_radps)
-        .map(|(&linear_mps, &angular_radps)| {
-            crate::engine::wheel_energy(
-                &drive,
-                robosync_core::Twist {
-                    linear_mps,
-                    angular_radps,
-                },
-                dt_s,
-            )
-        })
-        .sum()
 }
 
 /// The row of one finished run.
@@ -731,30 +710,6 @@ mod tests {
             let e = SweepRange::parse(arg).unwrap_err().to_string();
             assert!(e.contains(needle), "{arg}: {e}");
         }
-    }
-
-    #[test]
-    fn energy_of_a_straight_run_is_twice_the_wheel_speed_squared() {
-        let model = RobotModel {
-            wheel_radius_m: 0.05,
-            wheel_separation_m: 0.2,
-            max_wheel_speed_radps: None,
-        };
-        let series = RobotSeries {
-            nu_mps: vec![0.1; 10],
-            omega_radps: vec![0.0; 10],
-            ..Default::default()
-        };
-        // ω_L = ω_R = ν/r = 2 rad/s: (4 + 4)·0.01 per sample, 10 samples.
-        let e = recorded_energy(&series, &model, 0.01);
-        assert!((e - 0.8).abs() < 1e-12, "{e}");
-        // Turning on the spot: ω_R = −ω_L = ωℓ/(2r) = 2 rad/s for ω = 1 rad/s.
-        let spin = RobotSeries {
-            nu_mps: vec![0.0; 10],
-            omega_radps: vec![1.0; 10],
-            ..Default::default()
-        };
-        assert!((recorded_energy(&spin, &model, 0.01) - 0.8).abs() < 1e-12);
     }
 
     #[test]

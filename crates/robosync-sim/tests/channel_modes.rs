@@ -1,8 +1,9 @@
 //! Every channel mode in the loop, over an ideal and over a hostile channel.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
+use robosync_records::RunOutput;
 use robosync_scenario::{resolve, Source};
-use robosync_sim::{run, RunOutput};
+use robosync_sim::run;
 
 const MODES: [&str; 4] = ["none", "chaos", "aead", "chaos+aead"];
 
@@ -11,7 +12,7 @@ fn run_with(sets: &[String]) -> RunOutput {
     run(&s, |_, _| {}).unwrap()
 }
 
-fn follower(out: &RunOutput) -> robosync_sim::metrics::ErrorMetrics {
+fn follower(out: &RunOutput) -> robosync_records::metrics::ErrorMetrics {
     out.metrics
         .iter()
         .find(|m| m.id == "follower")

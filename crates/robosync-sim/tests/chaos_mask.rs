@@ -1,8 +1,9 @@
 //! The paper's chaotic mask in the loop: transparent with the right key, useless with a wrong one.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
+use robosync_records::RunOutput;
 use robosync_scenario::{resolve, Source};
-use robosync_sim::{run, RunOutput};
+use robosync_sim::run;
 
 fn run_with(sets: &[&str]) -> RunOutput {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();

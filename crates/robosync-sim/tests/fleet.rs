@@ -166,7 +166,7 @@ fn a_rotating_and_growing_formation_of_ten_converges() {
     }
     // And the formation really turned: follower 1 ends far from where a rigid ring puts it.
     let rigid = run(&follower_ring(10), |_, _| {}).unwrap();
-    let last = |o: &robosync_sim::RunOutput| {
+    let last = |o: &robosync_records::RunOutput| {
         let r = &o.timeseries.robots[1];
         Vec2::new(*r.x_m.last().unwrap(), *r.y_m.last().unwrap())
     };

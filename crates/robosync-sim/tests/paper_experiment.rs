@@ -1,16 +1,17 @@
 //! The paper experiment end to end through the library: convergence in both follower modes.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
+use robosync_records::RunOutput;
 use robosync_scenario::Scenario;
 use robosync_scenario::{resolve, Source};
-use robosync_sim::{run, RunOutput};
+use robosync_sim::run;
 
 fn paper_with(sets: &[&str]) -> Scenario {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
     resolve(&Source::Preset("paper".into()), &sets).unwrap()
 }
 
-fn errors(out: &RunOutput, id: &str) -> robosync_sim::metrics::ErrorMetrics {
+fn errors(out: &RunOutput, id: &str) -> robosync_records::metrics::ErrorMetrics {
     out.metrics.iter().find(|m| m.id == id).unwrap().errors
 }
 

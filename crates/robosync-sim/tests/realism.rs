@@ -3,13 +3,14 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly
 
 use robosync_core::DiffDrive;
+use robosync_records::recorded_energy;
+use robosync_records::RunOutput;
 use robosync_scenario::Limits;
 use robosync_scenario::Scenario;
 use robosync_scenario::{resolve, Source};
 use robosync_sim::engine::{run_with, RunOptions};
 use robosync_sim::preflight::{check, CheckOptions};
-use robosync_sim::sweep::recorded_energy;
-use robosync_sim::{run, RunOutput};
+use robosync_sim::run;
 
 fn paper_with(sets: &[&str]) -> Scenario {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();

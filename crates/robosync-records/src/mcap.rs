@@ -21,8 +21,8 @@
 //! leaves a complete recording or none. The writer does not compress: the files open in
 //! every MCAP reader without codec support.
 
-use crate::engine::{RobotSeries, RunOutput, Timeseries};
-use crate::link::CipherTrace;
+use crate::output::{CipherTrace, RunOutput};
+use crate::series::{RobotSeries, Timeseries};
 use robosync_scenario::{Scenario, Source};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;

@@ -13,53 +13,8 @@ use robosync_link::channel::ChannelModel;
 use robosync_link::{
     ChaosMask, LeaderState, LinkConfig, LinkSecret, NodeId, PresharedKey, Receiver, Sender,
 };
+use robosync_records::{CipherTrace, LinkStats};
 use robosync_scenario::{Cipher, Scenario};
-use serde::Serialize;
-use std::collections::BTreeMap;
-
-/// The leader's x as plain, encrypted, decrypted and decrypted with a wrong key, per frame
-/// (the seed's Fig. 7), for links in `chaos` mode.
-#[derive(Clone, Debug, Default, Serialize)]
-pub struct CipherTrace {
-    /// Frame times, s.
-    pub t_s: Vec<f64>,
-    /// x as the leader measured it, m.
-    pub plain_x_m: Vec<f64>,
-    /// x as sent on the wire.
-    pub encrypted_x_m: Vec<f64>,
-    /// x as the first listener with the right key recovered it (NaN when not accepted), m.
-    pub decrypted_x_m: Vec<f64>,
-    /// x as a receiver whose x_a1(0) is off by `link.wrong_key_relative` recovers it.
-    pub wrong_key_x_m: Vec<f64>,
-}
-
-/// Counters of the network, reported in `summary.json`.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
-pub struct LinkStats {
-    /// Frames sealed: one per link per period (a broadcast link of an ideal channel seals
-    /// once for all its listeners).
-    pub frames_sent: u64,
-    /// Frames the channel model dropped.
-    pub frames_lost: u64,
-    /// Extra copies the channel model made.
-    pub frames_duplicated: u64,
-    /// Frames handed to receiving links (copies included).
-    pub frames_delivered: u64,
-    /// Frames receivers accepted.
-    pub frames_accepted: u64,
-    /// Frames receivers refused, by reason (`replay`, `authentication`, `too_old`, …).
-    pub frames_refused: BTreeMap<String, u64>,
-    /// Frames accepted more than once (must be 0: the replay window forbids it).
-    pub frames_accepted_twice: u64,
-    /// Largest |x̂ − x| over every value accepted with the right key.
-    pub max_decryption_error: f64,
-    /// Largest |x̂ − x| over every value accepted with a wrong chaos key (0 when none).
-    pub max_wrong_key_error: f64,
-    /// Session modes: handshakes run (one per link at start, then rekeys and restarts).
-    pub handshakes: u64,
-    /// Links restarted by `link.restarts` (sender or receiver side).
-    pub link_restarts: u64,
-}
 
 /// One link instance: a sender, a receiver and the channel between them, serving one
 /// listener — or, on an ideal channel in the `none` and `chaos` modes (no per-link keys, no

@@ -4,8 +4,8 @@
 //! end, so an interrupted or failed write leaves either the previous complete run folder or
 //! none — never a half-written one.
 
-use crate::engine::{RobotMetrics, RobotSeries, RunOutput};
 use robosync_plot::{palette, Figure, Panel, PlotError, Rgb, Series};
+use robosync_records::{RobotMetrics, RobotSeries, RunOutput};
 use robosync_scenario::{Cipher, Role, Scenario};
 use serde_json::{json, Map, Value};
 use std::fs;
@@ -39,7 +39,7 @@ pub enum RecordError {
     Json(#[from] serde_json::Error),
     /// The MCAP recording could not be written.
     #[error("writing run.mcap: {0}")]
-    Recording(#[from] crate::recording::RecordingError),
+    Recording(#[from] robosync_records::mcap::RecordingError),
 }
 
 /// What a run folder holds besides the files every run writes.
@@ -177,8 +177,8 @@ fn write_into(
     let text = serde_json::to_string_pretty(&sum)?;
     fs::write(&path, text + "\n").map_err(io_err("writing", &path))?;
     if options.mcap {
-        crate::recording::write_run_mcap(
-            &dir.join(crate::recording::RUN_MCAP),
+        robosync_records::mcap::write_run_mcap(
+            &dir.join(robosync_records::mcap::RUN_MCAP),
             scenario,
             out,
             &sum,
