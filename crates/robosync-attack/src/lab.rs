@@ -20,15 +20,8 @@ use crate::LabError;
 /// The stream id of the lab's recorded leader run (fixed, so runs repeat bit for bit).
 pub const LAB_STREAM: robosync_link::StreamId = robosync_link::StreamId(1);
 
-/// The six channel modes, in report column order.
-pub const MODES: [Mode; 6] = [
-    Mode::Plain,
-    Mode::Chaos,
-    Mode::Aead,
-    Mode::ChaosAead,
-    Mode::Session,
-    Mode::ChaosSession,
-];
+/// The six channel modes, in report column order (the link's wire-code order).
+pub const MODES: [Mode; 6] = Mode::ALL;
 
 /// Everything the lab runs on. [`LabConfig::paper`] is the paper preset.
 #[derive(Clone, Debug)]
