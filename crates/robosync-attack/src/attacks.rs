@@ -5,8 +5,8 @@ use std::time::Instant;
 
 use crate::lab::LAB_STREAM;
 use robosync_chaos::{ChaosKey, Keystream, MaskVariant};
-use robosync_core::controller::{rk4_step, Reference, TrackingState};
-use robosync_core::{Heading, Trajectory, Vec2};
+use robosync_core::controller::{rk4_step, Reference};
+use robosync_core::Vec2;
 use robosync_link::frame::{write_values, Header, HEADER_LEN};
 use robosync_link::handshake::REJECT_AFTER_FRAMES;
 use robosync_link::{
@@ -1285,14 +1285,8 @@ pub fn steer(
     let secret = cfg.secret(mode);
     let mut tx = cfg.sender(&secret)?;
     let mut rx = cfg.receiver(&secret)?;
-    let xi0 = Vec2::new(cfg.xi0_mps[0], cfg.xi0_mps[1]);
-    let start = TrackingState {
-        position: Vec2::ZERO,
-        heading: Heading::IDENTITY,
-        xi: xi0,
-    };
+    let (start, rd0) = cfg.start();
     let (mut leader, mut follower) = (start, start);
-    let rd0 = Heading::from_vector(xi0).unwrap_or(Heading::IDENTITY);
     let (mut rd_l, mut rd_f) = (rd0, rd0);
     let mut reference = Reference::default();
     let spf = cfg.steps_per_frame();
@@ -1300,17 +1294,9 @@ pub fn steer(
     let measure_from = attack_from_s + 0.5 * (cfg.duration_s - attack_from_s);
     let (mut sum, mut count) = ([0.0f64; 2], 0usize);
     let (mut tampered, mut tampered_accepted) = (0usize, 0usize);
-    let traj = cfg.trajectory;
     for step in 0..steps {
         let t = step as f64 * cfg.step_s;
-        let o = rk4_step(
-            &cfg.gains,
-            &leader,
-            cfg.step_s,
-            |tau| Reference::from(traj.sample(t + tau)),
-            rd_l,
-            None,
-        );
+        let o = cfg.leader_step(&leader, t, rd_l);
         if step % spf == 0 {
             let v = leader.heading.vector() * o.command.twist.linear_mps;
             let st = robosync_link::LeaderState {

@@ -2,7 +2,7 @@
 //! `robosync-link` [`Sender`] in each channel mode, and what an eavesdropper records.
 
 use robosync_chaos::{ChaosKey, MaskVariant};
-use robosync_core::controller::{rk4_step, Gains, Reference, TrackingState};
+use robosync_core::controller::{rk4_step, Gains, Reference, StepOutcome, TrackingState};
 use robosync_core::{Heading, Trajectory, TrajectoryKind, Vec2};
 use robosync_link::frame::{decode, HEADER_LEN};
 use robosync_link::handshake::REJECT_AFTER_FRAMES;
@@ -107,6 +107,31 @@ impl LabConfig {
     /// Number of frames of the recorded run.
     pub fn frames(&self) -> usize {
         ((self.duration_s / self.period_s).round() as usize).max(1)
+    }
+
+    /// Where the lab's robots start (the origin, heading +x, ξ(0) = `xi0_mps`) with the
+    /// desired heading of ξ(0) (held while ‖ξ‖ ≈ 0).
+    pub(crate) fn start(&self) -> (TrackingState, Heading) {
+        let xi = Vec2::new(self.xi0_mps[0], self.xi0_mps[1]);
+        let state = TrackingState {
+            position: Vec2::ZERO,
+            heading: Heading::IDENTITY,
+            xi,
+        };
+        (state, Heading::from_vector(xi).unwrap_or(Heading::IDENTITY))
+    }
+
+    /// One integration step of the leader on its path, from `s` at time `t_s`.
+    pub(crate) fn leader_step(&self, s: &TrackingState, t_s: f64, last_rd: Heading) -> StepOutcome {
+        let traj = self.trajectory;
+        rk4_step(
+            &self.gains,
+            s,
+            self.step_s,
+            |tau| Reference::from(traj.sample(t_s + tau)),
+            last_rd,
+            None,
+        )
     }
 
     /// The link secret of `mode` with this lab's key(s).
@@ -311,27 +336,14 @@ impl Truth {
 pub fn leader_run(cfg: &LabConfig) -> Vec<Truth> {
     let n = cfg.frames();
     let spf = cfg.steps_per_frame();
-    let mut s = TrackingState {
-        position: Vec2::ZERO,
-        heading: Heading::IDENTITY,
-        xi: Vec2::new(cfg.xi0_mps[0], cfg.xi0_mps[1]),
-    };
-    let mut last_rd = Heading::from_vector(s.xi).unwrap_or(Heading::IDENTITY);
-    let traj = cfg.trajectory;
+    let (mut s, mut last_rd) = cfg.start();
     let mut out = Vec::with_capacity(n);
     let mut step = 0usize;
     for _ in 0..n {
         let t_frame = step as f64 * cfg.step_s;
         for j in 0..spf {
             let t = step as f64 * cfg.step_s;
-            let o = rk4_step(
-                &cfg.gains,
-                &s,
-                cfg.step_s,
-                |tau| Reference::from(traj.sample(t + tau)),
-                last_rd,
-                None,
-            );
+            let o = cfg.leader_step(&s, t, last_rd);
             if j == 0 {
                 let v = s.heading.vector() * o.command.twist.linear_mps;
                 out.push(Truth {
