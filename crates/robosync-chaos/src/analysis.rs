@@ -104,21 +104,8 @@ pub struct BifurcationReport {
 
 /// Bifurcation diagram: for `steps` parameter values evenly spaced over `[from, to]` (both ends
 /// included; `steps == 1` gives `from`), iterate the key's initial state `transient` times, then
-/// record `samples` values of the masked component. Diverging orbits are skipped (see
-/// [`bifurcation_report`] for their count), never returned as NaN or ∞.
-pub fn bifurcation(
-    key: &ChaosKey,
-    param: BifurcationParam,
-    from: f64,
-    to: f64,
-    steps: usize,
-    transient: usize,
-    samples: usize,
-) -> Vec<(f64, f64)> {
-    bifurcation_report(key, param, from, to, steps, transient, samples).points
-}
-
-/// [`bifurcation`] together with the parameter values that diverged.
+/// record `samples` values of the masked component. Diverging orbits are skipped and listed in
+/// [`BifurcationReport::diverged`], never returned as NaN or ∞.
 pub fn bifurcation_report(
     key: &ChaosKey,
     param: BifurcationParam,
@@ -307,9 +294,5 @@ mod tests {
         assert!(!r.diverged.is_empty());
         assert!(r.diverged.iter().all(|&b| b > 1.0));
         assert_eq!(r.points.len() + 20 * r.diverged.len(), 11 * 20);
-        assert_eq!(
-            bifurcation(&key, BifurcationParam::B, 0.5, 1.5, 11, 200, 20),
-            r.points
-        );
     }
 }

@@ -61,7 +61,7 @@ mod map;
 mod mask;
 
 pub use analysis::{
-    bifurcation, bifurcation_report, key_sensitivity, key_sensitivity_horizon, lyapunov_spectrum,
+    bifurcation_report, key_sensitivity, key_sensitivity_horizon, lyapunov_spectrum,
     mean_log_abs_det_jacobian, BifurcationParam, BifurcationReport, KeySensitivity,
     KEY_SENSITIVITY_MAX_ITERATIONS,
 };
