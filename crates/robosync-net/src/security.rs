@@ -40,6 +40,7 @@
 
 use crate::node::state_key;
 use crate::transport::TransportError;
+use crate::zenoh_transport::insert;
 use robosync_scenario::Scenario;
 use serde_json::{json, Value};
 use std::collections::BTreeSet;
@@ -218,16 +219,6 @@ pub fn fleet_acl(scenario: &Scenario, fleet: &str) -> Result<Value, AclError> {
         "subjects": subject_list,
         "policies": policies,
     }))
-}
-
-fn insert(config: &mut zenoh::Config, key: &str, value: &str) -> Result<(), TransportError> {
-    config
-        .insert_json5(key, value)
-        .map_err(|e| TransportError::Config {
-            key: key.into(),
-            value: value.into(),
-            message: e.to_string(),
-        })
 }
 
 /// Adds `security` to `config`, whose endpoints are `listen` and `connect` (with TLS on,

@@ -53,7 +53,12 @@ impl std::fmt::Debug for ZenohTransport {
     }
 }
 
-fn insert(config: &mut zenoh::Config, key: &str, value: &str) -> Result<(), TransportError> {
+/// Sets `key` of `config` to the JSON5 `value`; the error names both.
+pub(crate) fn insert(
+    config: &mut zenoh::Config,
+    key: &str,
+    value: &str,
+) -> Result<(), TransportError> {
     config
         .insert_json5(key, value)
         .map_err(|e| TransportError::Config {
