@@ -24,8 +24,8 @@
 use crate::node::hs_key;
 use crate::transport::{Inbox, InboxLimits, Publish, Transport, TransportError};
 use robosync_link::handshake::{
-    Initiator, InitiatorStep, LinkIdentity, Message, Responder, ResponderStep, HEADER_LEN,
-    MAX_BODY_LEN, PREVIOUS_SESSION_GRACE_NS, REJECT_AFTER_FRAMES, REJECT_AFTER_NS,
+    HandshakeError, Initiator, InitiatorStep, LinkIdentity, Message, Responder, ResponderStep,
+    HEADER_LEN, MAX_BODY_LEN, PREVIOUS_SESSION_GRACE_NS, REJECT_AFTER_FRAMES, REJECT_AFTER_NS,
 };
 use robosync_link::identity::{PublicKey, Roster, StaticKeypair};
 use robosync_link::{FleetTag, NodeId, PresharedKey, Receiver, Sender};
@@ -81,18 +81,21 @@ fn limits() -> InboxLimits {
     }
 }
 
-/// A follower's side of the handshakes of one in-link.
-pub(crate) struct InitiatorLink {
-    initiator: Initiator,
+/// One end of a link's handshakes: its state `E`, the inbox of `peer → me` messages and the
+/// publisher of `me → peer` ones.
+pub(crate) struct HsLink<E> {
+    end: E,
     publisher: Box<dyn Publish>,
     inbox: Inbox,
-    /// Monotonic time at which the previous session is forgotten.
-    drop_previous_at_ns: Option<u64>,
-    /// True after a restart for silence, until a frame is accepted or a session comes up.
-    restarted_for_silence: bool,
 }
 
-impl InitiatorLink {
+/// The handshake state of a link end, made from the link's identity and its two nodes.
+pub(crate) trait HsEnd {
+    /// The state before any message.
+    fn new(identity: LinkIdentity, nodes: (NodeId, NodeId)) -> Self;
+}
+
+impl<E: HsEnd> HsLink<E> {
     /// Subscribes to `peer → me` handshake messages and publishes on `me → peer`.
     pub(crate) fn open(
         transport: &dyn Transport,
@@ -105,14 +108,67 @@ impl InitiatorLink {
         let inbox = transport.subscribe_with(&hs_key(fleet, peer, me), limits())?;
         let publisher = transport.publisher(&hs_key(fleet, me, peer))?;
         Ok(Self {
-            initiator: Initiator::new(identity, nodes.0, nodes.1),
+            end: E::new(identity, nodes),
             publisher,
             inbox,
-            drop_previous_at_ns: None,
-            restarted_for_silence: false,
         })
     }
+}
 
+impl<E> HsLink<E> {
+    /// Hands at most [`HS_PER_STEP`] arrived messages, decoded, to `handle` with the state and
+    /// the publisher for the answers; stops at the first error of `handle`.
+    fn handle_arrived(
+        &mut self,
+        mut handle: impl FnMut(
+            Result<Message, HandshakeError>,
+            &mut E,
+            &dyn Publish,
+        ) -> Result<(), TransportError>,
+    ) -> Result<(), TransportError> {
+        for _ in 0..HS_PER_STEP {
+            let Some(bytes) = self.inbox.try_recv() else {
+                break;
+            };
+            handle(
+                Message::decode(&bytes),
+                &mut self.end,
+                self.publisher.as_ref(),
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Samples dropped by the handshake inbox `(too large, overflowed)`.
+    pub(crate) fn dropped(&self) -> (u64, u64) {
+        let c = self.inbox.counters();
+        (c.too_large, c.overflowed)
+    }
+}
+
+/// The follower's handshake state of one in-link.
+pub(crate) struct FollowerEnd {
+    initiator: Initiator,
+    /// Monotonic time at which the previous session is forgotten.
+    drop_previous_at_ns: Option<u64>,
+    /// True after a restart for silence, until a frame is accepted or a session comes up.
+    restarted_for_silence: bool,
+}
+
+impl HsEnd for FollowerEnd {
+    fn new(identity: LinkIdentity, nodes: (NodeId, NodeId)) -> Self {
+        Self {
+            initiator: Initiator::new(identity, nodes.0, nodes.1),
+            drop_previous_at_ns: None,
+            restarted_for_silence: false,
+        }
+    }
+}
+
+/// A follower's side of the handshakes of one in-link.
+pub(crate) type InitiatorLink = HsLink<FollowerEnd>;
+
+impl InitiatorLink {
     /// One control step at monotonic time `now_ns`: handles arrived messages, installs a new
     /// session into `rx`, sends what is due. `silent` says whether the link has accepted no
     /// frame for `link.timeout_s` since its newest frame or since its session came up.
@@ -123,87 +179,70 @@ impl InitiatorLink {
         silent: bool,
         counts: &mut HandshakeCounts,
     ) -> Result<(), TransportError> {
-        for _ in 0..HS_PER_STEP {
-            let Some(bytes) = self.inbox.try_recv() else {
-                break;
-            };
-            let step = Message::decode(&bytes).and_then(|m| self.initiator.on_message(&m, now_ns));
-            match step {
-                Ok(InitiatorStep::Send(m)) => self.publisher.put(&m.encode())?,
+        self.handle_arrived(|message, end, publisher| {
+            match message.and_then(|m| end.initiator.on_message(&m, now_ns)) {
+                Ok(InitiatorStep::Send(m)) => publisher.put(&m.encode())?,
                 Ok(InitiatorStep::Established { confirm, keys }) => {
                     rx.install_session(&keys);
-                    self.publisher.put(&confirm.encode())?;
-                    self.drop_previous_at_ns =
+                    publisher.put(&confirm.encode())?;
+                    end.drop_previous_at_ns =
                         Some(now_ns.saturating_add(PREVIOUS_SESSION_GRACE_NS));
-                    self.restarted_for_silence = false;
+                    end.restarted_for_silence = false;
                     counts.completed += 1;
                 }
                 Ok(_) => {}
                 Err(_) => counts.refused += 1,
             }
+            Ok(())
+        })?;
+        let end = &mut self.end;
+        if silent && end.initiator.established() && !end.restarted_for_silence {
+            end.initiator.restart();
+            end.restarted_for_silence = true;
         }
-        if silent && self.initiator.established() && !self.restarted_for_silence {
-            self.initiator.restart();
-            self.restarted_for_silence = true;
-        }
-        match self.initiator.poll(now_ns) {
+        match end.initiator.poll(now_ns) {
             Ok(Some(hello)) => self.publisher.put(&hello.encode())?,
             Ok(None) => {}
             // The random source failed: try again at the next step.
             Err(_) => {}
         }
-        if self.drop_previous_at_ns.is_some_and(|t| now_ns >= t) {
+        if end.drop_previous_at_ns.is_some_and(|t| now_ns >= t) {
             rx.drop_previous_session();
-            self.drop_previous_at_ns = None;
+            end.drop_previous_at_ns = None;
         }
         Ok(())
     }
 
     /// A frame was accepted on this link: a silent period ended.
     pub(crate) fn frame_accepted(&mut self) {
-        self.restarted_for_silence = false;
+        self.end.restarted_for_silence = false;
     }
 
     /// Monotonic time the current session came up.
     pub(crate) fn established_at_ns(&self) -> Option<u64> {
-        self.initiator.established_at_ns()
+        self.end.initiator.established_at_ns()
     }
+}
 
-    /// Samples dropped by the handshake inbox `(too large, overflowed)`.
-    pub(crate) fn dropped(&self) -> (u64, u64) {
-        let c = self.inbox.counters();
-        (c.too_large, c.overflowed)
+/// The leader's handshake state of one out-link.
+pub(crate) struct LeaderEnd {
+    responder: Responder,
+    established_ns: Option<u64>,
+}
+
+impl HsEnd for LeaderEnd {
+    fn new(identity: LinkIdentity, nodes: (NodeId, NodeId)) -> Self {
+        Self {
+            responder: Responder::new(identity, nodes.0, nodes.1),
+            established_ns: None,
+        }
     }
 }
 
 /// A leader's side of the handshakes of one out-link.
-pub(crate) struct ResponderLink {
-    responder: Responder,
-    publisher: Box<dyn Publish>,
-    inbox: Inbox,
-    established_ns: Option<u64>,
-}
+pub(crate) type ResponderLink = HsLink<LeaderEnd>;
 
 impl ResponderLink {
-    /// Subscribes to `peer → me` handshake messages and publishes on `me → peer`.
-    pub(crate) fn open(
-        transport: &dyn Transport,
-        fleet: &str,
-        ids: (&str, &str),
-        nodes: (NodeId, NodeId),
-        identity: LinkIdentity,
-    ) -> Result<Self, TransportError> {
-        let (me, peer) = ids;
-        let inbox = transport.subscribe_with(&hs_key(fleet, peer, me), limits())?;
-        let publisher = transport.publisher(&hs_key(fleet, me, peer))?;
-        Ok(Self {
-            responder: Responder::new(identity, nodes.0, nodes.1),
-            publisher,
-            inbox,
-            established_ns: None,
-        })
-    }
-
     /// One control step at monotonic time `now_ns`: answers arrived messages, installs a
     /// confirmed session into `tx`, stops sealing under a session [`REJECT_AFTER_NS`] old.
     pub(crate) fn step(
@@ -212,34 +251,27 @@ impl ResponderLink {
         now_ns: u64,
         counts: &mut HandshakeCounts,
     ) -> Result<(), TransportError> {
-        for _ in 0..HS_PER_STEP {
-            let Some(bytes) = self.inbox.try_recv() else {
-                break;
-            };
-            match Message::decode(&bytes).and_then(|m| self.responder.on_message(&m)) {
-                Ok(ResponderStep::Send(m)) => self.publisher.put(&m.encode())?,
+        self.handle_arrived(|message, end, publisher| {
+            match message.and_then(|m| end.responder.on_message(&m)) {
+                Ok(ResponderStep::Send(m)) => publisher.put(&m.encode())?,
                 Ok(ResponderStep::Established(keys)) => {
                     tx.install_session(&keys, REJECT_AFTER_FRAMES);
-                    self.established_ns = Some(now_ns);
+                    end.established_ns = Some(now_ns);
                     counts.completed += 1;
                 }
                 Ok(_) => {}
                 Err(_) => counts.refused += 1,
             }
-        }
+            Ok(())
+        })?;
         if self
+            .end
             .established_ns
             .is_some_and(|t| now_ns.saturating_sub(t) >= REJECT_AFTER_NS)
         {
             tx.drop_session();
-            self.established_ns = None;
+            self.end.established_ns = None;
         }
         Ok(())
-    }
-
-    /// Samples dropped by the handshake inbox `(too large, overflowed)`.
-    pub(crate) fn dropped(&self) -> (u64, u64) {
-        let c = self.inbox.counters();
-        (c.too_large, c.overflowed)
     }
 }
