@@ -1,6 +1,6 @@
 //! `robosync attack …` (the attack lab) and `robosync attacker` (the network attacker).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -21,6 +21,7 @@ use robosync_chaos::ChaosKey;
 use robosync_link::PresharedKey;
 use robosync_net::{ZenohOptions, ZenohTransport};
 
+use crate::chaos::write_atomic;
 use crate::run::ScenarioArgs;
 
 /// The long help of `robosync attack`.
@@ -228,14 +229,6 @@ pub fn attack(c: AttackCommand) -> anyhow::Result<ExitCode> {
         AttackCommand::Report(_) => Vec::new(),
     };
     print_rows(&rows, json)
-}
-
-fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming into {}", path.display()))
 }
 
 /// The long help of `robosync attacker`.
