@@ -2,7 +2,6 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use anyhow::Context;
@@ -21,8 +20,8 @@ use robosync_chaos::ChaosKey;
 use robosync_link::PresharedKey;
 use robosync_net::{ZenohOptions, ZenohTransport};
 
-use crate::chaos::write_atomic;
 use crate::run::ScenarioArgs;
+use crate::ui::{usage, write_atomic};
 
 /// The long help of `robosync attack`.
 pub const ABOUT: &str = "\
@@ -112,26 +111,20 @@ pub struct KpaArgs {
     pub unknown_params: bool,
 }
 
-fn lab_config(a: &LabArgs) -> anyhow::Result<Result<LabConfig, ExitCode>> {
-    let scenario = match a.scenario.load()? {
-        Ok(s) => s,
-        Err(code) => return Ok(Err(code)),
-    };
+fn lab_config(a: &LabArgs) -> anyhow::Result<LabConfig> {
+    let scenario = a.scenario.load()?;
     let mut cfg = LabConfig::from_scenario(&scenario);
     cfg.active_frames = a.active_frames;
-    if let Err(e) = cfg.validate() {
-        eprintln!("error: {e}");
-        return Ok(Err(ExitCode::from(2)));
-    }
-    Ok(Ok(cfg))
+    cfg.validate().map_err(usage)?;
+    Ok(cfg)
 }
 
 fn print_rows(rows: &[Row], json: bool) -> anyhow::Result<ExitCode> {
     if json {
-        println!("{}", serde_json::to_string_pretty(rows)?);
+        outln!("{}", serde_json::to_string_pretty(rows)?)?;
     } else {
         for r in rows {
-            println!("{}  ({})", r.attack, r.id);
+            outln!("{}  ({})", r.attack, r.id)?;
             for c in &r.cells {
                 let v = if !c.applicable {
                     "n/a   "
@@ -140,9 +133,9 @@ fn print_rows(rows: &[Row], json: bool) -> anyhow::Result<ExitCode> {
                 } else {
                     "holds "
                 };
-                println!("  {:<11} {v}  {}", c.mode, c.summary);
+                outln!("  {:<11} {v}  {}", c.mode, c.summary)?;
             }
-            println!("  how: {}\n", r.how);
+            outln!("  how: {}\n", r.how)?;
         }
     }
     Ok(ExitCode::SUCCESS)
@@ -161,10 +154,7 @@ pub fn attack(c: AttackCommand) -> anyhow::Result<ExitCode> {
         | AttackCommand::Dos(a) => a,
     };
     let json = lab.json;
-    let cfg = match lab_config(lab)? {
-        Ok(c) => c,
-        Err(code) => return Ok(code),
-    };
+    let cfg = lab_config(lab)?;
     if let AttackCommand::Report(a) = &c {
         let report = run_report(
             cfg,
@@ -179,9 +169,9 @@ pub fn attack(c: AttackCommand) -> anyhow::Result<ExitCode> {
         write_atomic(&a.out.join("report.md"), md.as_bytes())?;
         write_atomic(&a.out.join("report.json"), js.as_bytes())?;
         if json {
-            println!("{js}");
+            outln!("{js}")?;
         } else {
-            println!("{md}");
+            outln!("{md}")?;
             eprintln!(
                 "wrote {} and {}",
                 a.out.join("report.md").display(),
@@ -284,21 +274,15 @@ pub struct AttackerArgs {
     pub tls: crate::certs::TlsArgs,
 }
 
-static STOP: AtomicBool = AtomicBool::new(false);
-
 /// `robosync attacker`.
 pub fn attacker(a: AttackerArgs) -> anyhow::Result<ExitCode> {
     if !(a.duration_s.is_finite() && a.duration_s > 0.0 && a.duration_s <= 86_400.0) {
-        eprintln!(
-            "error: --duration-s {} is not usable; give a positive number of seconds (at most 86400)",
+        return Err(usage(format!(
+            "--duration-s {} is not usable; give a positive number of seconds (at most 86400)",
             a.duration_s
-        );
-        return Ok(ExitCode::from(2));
+        )));
     }
-    let scenario = match a.scenario.load()? {
-        Ok(s) => s,
-        Err(code) => return Ok(code),
-    };
+    let scenario = a.scenario.load()?;
     let chaos_key = match &a.chaos_key {
         None => ChaosKey::paper(),
         Some(p) => {
@@ -308,7 +292,7 @@ pub fn attacker(a: AttackerArgs) -> anyhow::Result<ExitCode> {
                 .with_context(|| format!("parsing the attacker's chaos key {}", p.display()))?
         }
     };
-    let _ = ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst));
+    let stop = crate::ui::stop_flag()?;
     let transport = ZenohTransport::open(&ZenohOptions {
         listen: a.listen.clone(),
         connect: a.connect.clone(),
@@ -337,12 +321,12 @@ pub fn attacker(a: AttackerArgs) -> anyhow::Result<ExitCode> {
         a.duration_s,
         a.connect.join(", ")
     );
-    let report = run_attacker(&scenario, &config, &transport, &STOP)?;
+    let report = run_attacker(&scenario, &config, &transport, stop)?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?)?;
     } else {
         for l in &report.links {
-            println!(
+            outln!(
                 "{}: mode {}, {} frames seen{}, {} injected{}",
                 l.key,
                 l.mode.as_deref().unwrap_or("?"),
@@ -356,7 +340,7 @@ pub fn attacker(a: AttackerArgs) -> anyhow::Result<ExitCode> {
                     (_, Some(d)) => format!("; p_x − v_x leaked: {d:.6}"),
                     _ => String::new(),
                 }
-            );
+            )?;
         }
     }
     let _ = transport.close();

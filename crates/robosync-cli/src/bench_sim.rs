@@ -37,8 +37,9 @@ pub struct BenchSimArgs {
 /// `robosync bench sim`.
 pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
     if a.robots == 0 || !(a.duration.is_finite() && a.duration > 0.0) {
-        eprintln!("error: --robots must be ≥ 1 and --duration a positive number of seconds");
-        return Ok(ExitCode::from(crate::EXIT_USAGE));
+        return Err(crate::ui::usage(format!(
+            "--robots must be ≥ 1 and --duration a positive number of seconds"
+        )));
     }
     let scenario =
         Scenario::star_fleet(a.robots, a.duration).context("building the bench fleet")?;
@@ -74,15 +75,15 @@ pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
         "peak_rss_bytes": peak_rss,
     });
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        outln!("{}", serde_json::to_string_pretty(&summary)?)?;
     } else {
-        println!(
+        outln!(
             "{robots} robots × {} steps in {seconds:.3} s on {threads} threads ({}): {:.3e} robot-steps/s",
             out.steps,
             robosync_sim::kernel::instruction_set(),
             robot_steps / seconds
-        );
-        println!(
+        )?;
+        outln!(
             "memory: {:.0} bytes of integration state per robot; peak resident set {}",
             out.memory.state_bytes_per_robot(),
             peak_rss
@@ -92,7 +93,7 @@ pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
                     b as f64 / robots as f64
                 ))
                 .unwrap_or_else(|| "unknown on this system".into())
-        );
+        )?;
     }
     Ok(ExitCode::SUCCESS)
 }

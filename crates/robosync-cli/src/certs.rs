@@ -45,27 +45,27 @@ pub struct CertsArgs {
 /// `robosync certs`.
 pub fn certs(a: CertsArgs) -> anyhow::Result<ExitCode> {
     if let Some(bad) = a.nodes.iter().find(|n| !valid_id(n)) {
-        eprintln!(
-            "error: --nodes: {bad:?} is not a node id; use letters, digits, '-', '_' and '.' only"
-        );
-        return Ok(ExitCode::from(crate::EXIT_USAGE));
+        return Err(crate::ui::usage(format!(
+            "--nodes: {bad:?} is not a node id; use letters, digits, '-', '_' and '.' only"
+        )));
     }
     if a.days == 0 {
-        eprintln!("error: --days is 0; give the validity in days (at least 1)");
-        return Ok(ExitCode::from(crate::EXIT_USAGE));
+        return Err(crate::ui::usage(format!(
+            "--days is 0; give the validity in days (at least 1)"
+        )));
     }
     let ca = write_pki(&a.out, &a.nodes, &a.san, a.days)?;
-    println!(
+    outln!(
         "wrote {} (CA) and its key {}",
         ca.display(),
         a.out.join("ca.key").display()
-    );
+    )?;
     for n in &a.nodes {
-        println!(
+        outln!(
             "  {n}: {} {}",
             a.out.join(format!("{n}.pem")).display(),
             a.out.join(format!("{n}.key")).display()
-        );
+        )?;
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -238,10 +238,7 @@ pub struct AclArgs {
 
 /// `robosync acl`: prints `{ access_control: { ... } }`.
 pub fn acl(a: AclArgs) -> anyhow::Result<ExitCode> {
-    let scenario = match a.scenario.load()? {
-        Ok(s) => s,
-        Err(code) => return Ok(code),
-    };
+    let scenario = a.scenario.load()?;
     let fleet = a.fleet.unwrap_or_else(|| scenario.name.clone());
     match fleet_acl(&scenario, &fleet) {
         Ok(acl) => {
@@ -250,10 +247,7 @@ pub fn acl(a: AclArgs) -> anyhow::Result<ExitCode> {
             writeln!(out, "{}", serde_json::to_string_pretty(&doc)?)?;
             Ok(ExitCode::SUCCESS)
         }
-        Err(e) => {
-            eprintln!("error: {e}");
-            Ok(ExitCode::from(crate::EXIT_USAGE))
-        }
+        Err(e) => Err(crate::ui::usage(format!("{e}"))),
     }
 }
 

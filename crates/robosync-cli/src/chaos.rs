@@ -5,7 +5,7 @@
 //! (the layout of `crates/robosync-chaos/keys/paper.toml`). A key that fails validation is a
 //! user mistake: exit status 2 with the library's message, which names the field.
 
-use crate::EXIT_USAGE;
+use crate::ui::{emit, usage, with_usage_errors, write_atomic};
 use anyhow::Context;
 use clap::{Args, Subcommand, ValueEnum};
 use robosync_chaos::{
@@ -17,43 +17,13 @@ use robosync_plot::{palette, Annotation, Figure, Panel, Series, MAX_POINTS_PER_S
 use serde_json::json;
 use std::fmt::Write as _;
 use std::io::{self, Write};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// Most keystream samples `robosync chaos keystream` prints (the JSON is ~25 bytes a sample).
 pub const MAX_KEYSTREAM_COUNT: u64 = 10_000_000;
 /// Most points (`--steps` × `--samples`) of a bifurcation diagram.
 pub const MAX_BIFURCATION_POINTS: usize = 1_000_000;
-
-/// A mistake the user must fix: printed as `error: …`, exit status 2.
-#[derive(Debug)]
-pub struct UsageError(pub String);
-
-impl std::fmt::Display for UsageError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl std::error::Error for UsageError {}
-
-fn usage(msg: impl Into<String>) -> anyhow::Error {
-    anyhow::Error::new(UsageError(msg.into()))
-}
-
-/// Runs `f`; a [`UsageError`] anywhere in it becomes its message on stderr and exit status 2.
-pub fn with_usage_errors(f: impl FnOnce() -> anyhow::Result<()>) -> anyhow::Result<ExitCode> {
-    match f() {
-        Ok(()) => Ok(ExitCode::SUCCESS),
-        Err(e) => match e.downcast_ref::<UsageError>() {
-            Some(u) => {
-                eprintln!("error: {u}");
-                Ok(ExitCode::from(EXIT_USAGE))
-            }
-            None => Err(e),
-        },
-    }
-}
 
 /// Which chaos key a command analyses.
 #[derive(Args, Clone, Debug)]
@@ -66,7 +36,7 @@ pub struct KeyArgs {
 }
 
 impl KeyArgs {
-    /// The key, validated. An unreadable or invalid file is a [`UsageError`].
+    /// The key, validated. An unreadable or invalid file is a [`UsageError`](crate::ui::UsageError).
     pub fn load(&self) -> anyhow::Result<ChaosKey> {
         let Some(path) = &self.key else {
             return Ok(ChaosKey::paper());
@@ -663,15 +633,6 @@ fn bifurcation(a: &BifurcationArgs) -> anyhow::Result<()> {
     }
 }
 
-/// Writes `bytes` to a temporary file beside `path` and renames it into place.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming into {}", path.display()))
-}
-
 // ---------------------------------------------------------------------------------------------
 // keystream
 
@@ -855,17 +816,6 @@ fn sensitivity(a: &SensitivityArgs) -> anyhow::Result<()> {
 
 fn pretty(v: &serde_json::Value) -> String {
     serde_json::to_string_pretty(v).unwrap_or_else(|_| v.to_string())
-}
-
-/// Writes to stdout through a buffer. A closed pipe (`| head`) ends the output quietly.
-pub fn emit(f: impl FnOnce(&mut dyn Write) -> io::Result<()>) -> anyhow::Result<()> {
-    let stdout = io::stdout();
-    let mut w = io::BufWriter::new(stdout.lock());
-    match f(&mut w).and_then(|()| w.flush()) {
-        Ok(()) => Ok(()),
-        Err(e) if e.kind() == io::ErrorKind::BrokenPipe => Ok(()),
-        Err(e) => Err(anyhow::Error::new(e).context("writing to stdout")),
-    }
 }
 
 #[cfg(test)]

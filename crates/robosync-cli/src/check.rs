@@ -202,14 +202,12 @@ pub fn check(a: CheckArgs) -> anyhow::Result<ExitCode> {
         ("--max-angular-accel-radps2", a.max_angular_accel_radps2),
     ] {
         if !(v.is_finite() && v >= 0.0) {
-            eprintln!("error: {flag} {v}: give a finite number ≥ 0");
-            return Ok(ExitCode::from(crate::EXIT_USAGE));
+            return Err(crate::ui::usage(format!(
+                "{flag} {v}: give a finite number ≥ 0"
+            )));
         }
     }
-    let scenario = match a.scenario.load()? {
-        Ok(s) => s,
-        Err(code) => return Ok(code),
-    };
+    let scenario = a.scenario.load()?;
     let opts = CheckOptions {
         limits: Limits {
             max_linear_mps: a.max_linear_mps,
@@ -225,7 +223,7 @@ pub fn check(a: CheckArgs) -> anyhow::Result<ExitCode> {
         if let Some(o) = v.as_object_mut() {
             o.insert("violates".into(), report.violates().into());
         }
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        outln!("{}", serde_json::to_string_pretty(&v)?)?;
     } else {
         print!("{}", human(&report));
     }

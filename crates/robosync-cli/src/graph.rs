@@ -31,10 +31,7 @@ pub struct GraphArgs {
 
 /// `robosync graph`.
 pub fn graph(a: GraphArgs) -> anyhow::Result<ExitCode> {
-    let scenario = match a.scenario.load()? {
-        Ok(s) => s,
-        Err(code) => return Ok(code),
-    };
+    let scenario = a.scenario.load()?;
     let report = GraphReport::of_scenario(&scenario)?;
     let graph = scenario
         .graph()
@@ -62,15 +59,15 @@ pub fn graph(a: GraphArgs) -> anyhow::Result<ExitCode> {
                 },
             );
         }
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        outln!("{}", serde_json::to_string_pretty(&v)?)?;
     } else {
         print!("{}", report.human());
         match &saved {
-            Some(s) => println!("wrote {} and {}", s.png.display(), s.svg.display()),
-            None => println!(
+            Some(s) => outln!("wrote {} and {}", s.png.display(), s.svg.display())?,
+            None => outln!(
                 "no drawing: {} robots > {DRAWING_MAX_ROBOTS}",
                 report.robots
-            ),
+            )?,
         }
     }
     Ok(ExitCode::SUCCESS)

@@ -1,7 +1,7 @@
 //! `robosync keygen`: a new pre-shared secret for the authenticated link modes, or robots'
 //! key pairs and the fleet's roster for the session modes.
 
-use crate::chaos::{emit, with_usage_errors, UsageError};
+use crate::ui::{emit, with_usage_errors, UsageError};
 use clap::Args;
 use robosync_link::identity::{
     generate_identity, identity_paths, write_roster, IdentityError, Roster,

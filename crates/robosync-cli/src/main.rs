@@ -2,6 +2,9 @@
 //! transmission of the leader's state. A thin layer over the libraries: it parses, calls,
 //! prints.
 
+// First, so that its `outln!` macro is in scope in every module below.
+#[macro_use]
+mod ui;
 mod attack;
 mod bench_sim;
 mod certs;
@@ -19,8 +22,7 @@ mod sweep;
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
-/// Exit status for a scenario or argument the user must fix.
-pub const EXIT_USAGE: u8 = 2;
+pub use ui::EXIT_USAGE;
 
 #[derive(Parser)]
 #[command(
@@ -122,11 +124,5 @@ fn main() -> ExitCode {
         Command::Replay(a) => replay::replay(a),
         Command::Ros2(c) => ros2::ros2(c),
     };
-    match result {
-        Ok(code) => code,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    ui::exit_status(result)
 }

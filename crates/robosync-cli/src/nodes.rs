@@ -2,7 +2,7 @@
 //! real-time nodes of `robosync-net` over Zenoh.
 
 use crate::run::ScenarioArgs;
-use crate::EXIT_USAGE;
+use crate::ui::usage;
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use robosync_link::identity::{
@@ -18,24 +18,12 @@ use robosync_scenario::Role;
 use robosync_scenario::Scenario;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ExitCode, Stdio};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 /// Default endpoint of a leader started without `--listen` and `--connect` (followers
 /// started without either connect to it).
 pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
-
-static STOP: AtomicBool = AtomicBool::new(false);
-
-/// Ctrl-C and SIGTERM set [`STOP`]; nodes then stop their robot and write their record.
-fn install_signal_handler() -> anyhow::Result<()> {
-    match ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst)) {
-        Ok(()) | Err(ctrlc::Error::MultipleHandlers) => Ok(()),
-        Err(e) => Err(anyhow::anyhow!(
-            "installing the Ctrl-C/SIGTERM handler: {e}"
-        )),
-    }
-}
 
 /// Help after the options of `robosync leader` and `robosync follower`.
 pub const NODE_HELP: &str = "Link modes (link.cipher): plain and chaos send the state unauthenticated; \
@@ -121,20 +109,12 @@ pub struct FollowerArgs {
     pub node: NodeArgs,
 }
 
-fn load_scenario(
-    s: &ScenarioArgs,
-    file: &Option<PathBuf>,
-) -> anyhow::Result<Result<Scenario, ExitCode>> {
+fn load_scenario(s: &ScenarioArgs, file: &Option<PathBuf>) -> anyhow::Result<Scenario> {
     let mut s = s.clone();
     if file.is_some() {
         s.scenario = file.clone();
     }
     s.load()
-}
-
-fn usage(msg: impl std::fmt::Display) -> ExitCode {
-    eprintln!("error: {msg}");
-    ExitCode::from(EXIT_USAGE)
 }
 
 /// `robosync leader`.
@@ -148,21 +128,18 @@ pub fn follower(a: FollowerArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
-    install_signal_handler()?;
-    let scenario = match load_scenario(&a.scenario, &a.scenario_file)? {
-        Ok(s) => s,
-        Err(code) => return Ok(code),
-    };
+    let stop = crate::ui::stop_flag()?;
+    let scenario = load_scenario(&a.scenario, &a.scenario_file)?;
     let robot = match &id {
         None => scenario.leader_index(),
         Some(id) => match robot_index(&scenario, id) {
             Ok(i) if scenario.robots[i].role == Role::Follower => i,
             Ok(_) => {
-                return Ok(usage(format!(
+                return Err(usage(format!(
                     "robot {id:?} is the leader; start it with `robosync leader`"
                 )))
             }
-            Err(e) => return Ok(usage(e)),
+            Err(e) => return Err(usage(e)),
         },
     };
     let name = scenario.robots[robot].id.clone();
@@ -178,7 +155,7 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
             });
             match loaded {
                 Ok(i) => Some(i),
-                Err(e) => return Ok(usage(e)),
+                Err(e) => return Err(usage(e)),
             }
         }
         _ => None,
@@ -206,7 +183,7 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
     if let (Some(sec), true) = (&mut security, a.acl) {
         match robosync_net::security::fleet_acl(&scenario, &config.fleet) {
             Ok(acl) => sec.access_control = Some(acl),
-            Err(e) => return Ok(usage(e)),
+            Err(e) => return Err(usage(e)),
         }
     }
     let transport = ZenohTransport::open(&ZenohOptions {
@@ -229,10 +206,10 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
                 "{name}: ROS 2 mode: geometry_msgs/msg/Twist on {cmd} every {} s, pose from nav_msgs/msg/Odometry on {odom}",
                 scenario.ros2.command_period_s
             ),
-            Err(e) => return Ok(usage(e)),
+            Err(e) => return Err(usage(e)),
         }
     }
-    let result = run_node(&scenario, &config, &transport, &STOP, |e| {
+    let result = run_node(&scenario, &config, &transport, stop, |e| {
         print_event(&name, e)
     });
     let rec = match result {
@@ -246,7 +223,7 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
             | NodeError::BadName { .. }
             | NodeError::TimeScale(_)
             | NodeError::UnknownRobot { .. }),
-        ) => return Ok(usage(e)),
+        ) => return Err(usage(e)),
         Err(e) => return Err(e.into()),
     };
     let _ = transport.close();
@@ -303,12 +280,7 @@ fn node_line(r: &NodeRecord) -> String {
 }
 
 fn write_json_atomic(path: &Path, value: &impl serde::Serialize) -> anyhow::Result<()> {
-    let tmp = path.with_extension(format!("tmp-{}", std::process::id()));
-    std::fs::write(&tmp, serde_json::to_vec(value)?)
-        .with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("moving the record to {}", path.display()))?;
-    Ok(())
+    crate::ui::write_atomic(path, &serde_json::to_vec(value)?)
 }
 
 /// Arguments of `robosync fleet`.
@@ -375,19 +347,16 @@ fn terminate(children: &mut [(String, Child)]) {
 
 /// `robosync fleet`.
 pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
-    install_signal_handler()?;
-    let scenario = match load_scenario(&a.scenario, &a.scenario_file)? {
-        Ok(s) => s,
-        Err(code) => return Ok(code),
-    };
+    let stop = crate::ui::stop_flag()?;
+    let scenario = load_scenario(&a.scenario, &a.scenario_file)?;
     if !(a.time_scale.is_finite() && a.time_scale > 0.0) {
-        return Ok(usage(format!(
+        return Err(usage(format!(
             "--time-scale is {}; use a positive number (1 = real time)",
             a.time_scale
         )));
     }
     if !(a.startup_s.is_finite() && a.startup_s >= 0.0) {
-        return Ok(usage(format!(
+        return Err(usage(format!(
             "--startup-s is {}; use a non-negative number of seconds",
             a.startup_s
         )));
@@ -521,7 +490,7 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         if running == 0 {
             break;
         }
-        if STOP.load(Ordering::SeqCst) || !failed.is_empty() || start.elapsed() > deadline {
+        if stop.load(Ordering::SeqCst) || !failed.is_empty() || start.elapsed() > deadline {
             if start.elapsed() > deadline {
                 eprintln!(
                     "fleet: the nodes did not finish within {:.0} s; stopping them",
@@ -564,19 +533,19 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         if let Some(o) = s.as_object_mut() {
             o.insert("nodes".into(), nodes);
         }
-        println!("{}", serde_json::to_string_pretty(&s)?);
+        outln!("{}", serde_json::to_string_pretty(&s)?)?;
     } else {
         print!(
             "{}",
             robosync_sim::run_folder::human_summary(&scenario, &output, wall)
         );
         for r in &recs {
-            println!("  {}", node_line(r));
+            outln!("  {}", node_line(r))?;
         }
-        println!(
+        outln!(
             "wrote {}/ (the files of `robosync run`, and nodes.json)",
             dir.display()
-        );
+        )?;
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -681,23 +650,29 @@ fn bench_seal(a: BenchSealArgs) -> anyhow::Result<ExitCode> {
     let report = match robosync_net::bench::bench_fanout(&a.followers, &a.modes, a.rate, a.time, 5)
     {
         Ok(r) => r,
-        Err(e @ robosync_net::bench::BenchError::Argument { .. }) => return Ok(usage(e)),
+        Err(e @ robosync_net::bench::BenchError::Argument { .. }) => return Err(usage(e)),
         Err(e) => return Err(e.into()),
     };
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?)?;
         return Ok(ExitCode::SUCCESS);
     }
-    println!(
+    outln!(
         "seal cost per period at {} Hz (one seal per follower; ratios to plain, same run)",
         report.rate_hz
-    );
-    println!(
+    )?;
+    outln!(
         "{:>9} {:>14} {:>12} {:>10} {:>9} {:>8} {:>13}",
-        "followers", "mode", "µs/period", "ns/frame", "% period", "× plain", "handshake µs"
-    );
+        "followers",
+        "mode",
+        "µs/period",
+        "ns/frame",
+        "% period",
+        "× plain",
+        "handshake µs"
+    )?;
     for c in &report.cells {
-        println!(
+        outln!(
             "{:>9} {:>14} {:>12.1} {:>10.0} {:>9.3} {:>8.2} {:>13}",
             c.followers,
             c.mode,
@@ -707,7 +682,7 @@ fn bench_seal(a: BenchSealArgs) -> anyhow::Result<ExitCode> {
             c.ratio_to_plain,
             c.handshake_us
                 .map_or("-".to_string(), |h| format!("{h:.0}"))
-        );
+        )?;
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -744,7 +719,7 @@ pub fn bench(c: BenchCommand) -> anyhow::Result<ExitCode> {
         BenchCommand::Seal(s) => return bench_seal(s),
     };
     if a.followers == 0 || a.followers > 64 {
-        return Ok(usage(format!(
+        return Err(usage(format!(
             "--followers is {}; use 1 to 64",
             a.followers
         )));
@@ -797,7 +772,7 @@ pub fn bench(c: BenchCommand) -> anyhow::Result<ExitCode> {
         &refs,
     ) {
         Ok(r) => r,
-        Err(e @ robosync_net::bench::BenchError::Argument { .. }) => return Ok(usage(e)),
+        Err(e @ robosync_net::bench::BenchError::Argument { .. }) => return Err(usage(e)),
         Err(e) => return Err(e.into()),
     };
     for f in followers {
@@ -805,29 +780,34 @@ pub fn bench(c: BenchCommand) -> anyhow::Result<ExitCode> {
     }
     let _ = leader.close();
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?)?;
     } else {
-        println!(
+        outln!(
             "{} follower(s), {} Hz, {} s, mode {}, Zenoh over {scheme}/127.0.0.1",
-            report.followers, report.rate_hz, report.duration_s, report.mode
-        );
-        println!(
+            report.followers,
+            report.rate_hz,
+            report.duration_s,
+            report.mode
+        )?;
+        outln!(
             "  latency p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
-            report.latency_p50_us, report.latency_p99_us, report.latency_max_us
-        );
-        println!(
+            report.latency_p50_us,
+            report.latency_p99_us,
+            report.latency_max_us
+        )?;
+        outln!(
             "  delivered {}/{} frames (ratio {:.4}), {} refused, {} late publishes",
             report.frames_accepted,
             report.frames_sent,
             report.delivery_ratio,
             report.frames_refused,
             report.missed_deadlines
-        );
+        )?;
         if let Some(h) = &report.handshake {
-            println!(
+            outln!(
                 "  handshake (hello to verified confirmation, over Zenoh) p50 {:.0} µs, max {:.0} µs over {} link(s), {} message(s) refused",
                 h.p50_us, h.max_us, h.links, h.refused
-            );
+            )?;
         }
     }
     Ok(ExitCode::SUCCESS)

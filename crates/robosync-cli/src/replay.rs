@@ -1,6 +1,5 @@
 //! `robosync replay FILE`: what a recording holds, and the run's figures drawn again from it.
 
-use crate::EXIT_USAGE;
 use anyhow::Context;
 use clap::Args;
 use robosync_records::mcap::read_recording;
@@ -40,29 +39,26 @@ pub fn replay(a: ReplayArgs) -> anyhow::Result<ExitCode> {
     let rec = match read_recording(&bytes) {
         Ok(r) => r,
         Err(e) => {
-            eprintln!(
-                "error: {} is not a readable MCAP recording: {e}",
+            return Err(crate::ui::usage(format!(
+                "{} is not a readable MCAP recording: {e}",
                 a.file.display()
-            );
-            return Ok(ExitCode::from(EXIT_USAGE));
+            )));
         }
     };
     let mut drawn = Vec::new();
     if let Some(dir) = &a.figures {
         let (Some(scenario), Some(output)) = (&rec.scenario, &rec.output) else {
-            eprintln!(
-                "error: {} has no robosync run metadata, so there is nothing to draw; \
+            return Err(crate::ui::usage(format!(
+                "{} has no robosync run metadata, so there is nothing to draw; \
                  --figures needs a recording from `robosync run --mcap` or `robosync fleet --mcap`",
                 a.file.display()
-            );
-            return Ok(ExitCode::from(EXIT_USAGE));
+            )));
         };
         if output.timeseries.t_s.is_empty() {
-            eprintln!(
-                "error: {} has no /robots/<id>/state messages to draw",
+            return Err(crate::ui::usage(format!(
+                "{} has no /robots/<id>/state messages to draw",
                 a.file.display()
-            );
-            return Ok(ExitCode::from(EXIT_USAGE));
+            )));
         }
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         for (name, fig) in robosync_sim::run_folder::figures(scenario, output) {
@@ -88,53 +84,65 @@ pub fn replay(a: ReplayArgs) -> anyhow::Result<ExitCode> {
             "robots": metrics,
             "figures": drawn,
         });
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        outln!("{}", serde_json::to_string_pretty(&v)?)?;
         return Ok(ExitCode::SUCCESS);
     }
     let total: u64 = rec.channels.iter().map(|c| c.messages).sum();
     match (&rec.scenario, &rec.version) {
-        (Some(s), v) => println!(
+        (Some(s), v) => outln!(
             "{}: robosync {} recording of scenario {} ({} robots), {} channels, {total} messages",
             a.file.display(),
             v.as_deref().unwrap_or("?"),
             s.name,
             s.robots.len(),
             rec.channels.len()
-        ),
-        (None, _) => println!(
+        )?,
+        (None, _) => outln!(
             "{}: MCAP file without robosync metadata, {} channels, {total} messages",
             a.file.display(),
             rec.channels.len()
-        ),
+        )?,
     }
-    println!(
+    outln!(
         "  {:<34} {:<26} {:<6} {:>9} {:>19}",
-        "topic", "schema", "enc.", "messages", "t [s]"
-    );
+        "topic",
+        "schema",
+        "enc.",
+        "messages",
+        "t [s]"
+    )?;
     for c in &rec.channels {
-        println!(
+        outln!(
             "  {:<34} {:<26} {:<6} {:>9} {:>9.3}–{:<9.3}",
-            c.topic, c.schema, c.encoding, c.messages, c.first_s, c.last_s
-        );
+            c.topic,
+            c.schema,
+            c.encoding,
+            c.messages,
+            c.first_s,
+            c.last_s
+        )?;
     }
     if let Some(robots) = metrics.as_object() {
-        println!(
+        outln!(
             "  {:<14} {:>12} {:>12} {:>16}",
-            "robot", "rms [m]", "max [m]", "max t≥settle [m]"
-        );
+            "robot",
+            "rms [m]",
+            "max [m]",
+            "max t≥settle [m]"
+        )?;
         for (id, m) in robots {
             let g = |k: &str| m.get(k).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
-            println!(
+            outln!(
                 "  {:<14} {:>12.3e} {:>12.3e} {:>16.3e}",
                 id,
                 g("error_rms_m"),
                 g("error_max_m"),
                 g("error_max_after_settle_m")
-            );
+            )?;
         }
     }
     if let Some(dir) = &a.figures {
-        println!("drew {} into {}/", drawn.join(", "), dir.display());
+        outln!("drew {} into {}/", drawn.join(", "), dir.display())?;
     }
     Ok(ExitCode::SUCCESS)
 }

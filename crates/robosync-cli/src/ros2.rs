@@ -2,7 +2,6 @@
 //! for checks against other ROS tools and for trials without a robot.
 
 use crate::nodes::DEFAULT_ENDPOINT;
-use crate::EXIT_USAGE;
 use anyhow::Context;
 use clap::{Args, Subcommand, ValueEnum};
 use robosync_net::ros2::{FakeRobot, FakeRobotConfig};
@@ -171,7 +170,7 @@ fn encode(a: EncodeArgs) -> anyhow::Result<ExitCode> {
         Some(p) => std::fs::write(p, &bytes).with_context(|| format!("writing {}", p.display()))?,
         None => {
             let hex: String = bytes.iter().map(|b| format!("{b:02x}")).collect();
-            println!("{hex}");
+            outln!("{hex}")?;
         }
     }
     Ok(ExitCode::SUCCESS)
@@ -219,20 +218,16 @@ fn decode(a: DecodeArgs) -> anyhow::Result<ExitCode> {
             writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
             Ok(ExitCode::SUCCESS)
         }
-        Err(e) => {
-            eprintln!("error: {}: {e}", a.file.display());
-            Ok(ExitCode::from(EXIT_USAGE))
-        }
+        Err(e) => Err(crate::ui::usage(format!("{}: {e}", a.file.display()))),
     }
 }
 
 fn fake_robot(a: FakeRobotArgs) -> anyhow::Result<ExitCode> {
     if !(a.duration_s.is_finite() && a.duration_s > 0.0) {
-        eprintln!(
-            "error: --duration-s is {}; use a positive number of seconds",
+        return Err(crate::ui::usage(format!(
+            "--duration-s is {}; use a positive number of seconds",
             a.duration_s
-        );
-        return Ok(ExitCode::from(EXIT_USAGE));
+        )));
     }
     let mut connect = a.connect.clone();
     if connect.is_empty() && a.listen.is_empty() {
@@ -259,8 +254,7 @@ fn fake_robot(a: FakeRobotArgs) -> anyhow::Result<ExitCode> {
     ) {
         Ok(r) => r,
         Err(e) => {
-            eprintln!("error: {e}");
-            return Ok(ExitCode::from(EXIT_USAGE));
+            return Err(crate::ui::usage(format!("{e}")));
         }
     };
     let (cmd, odom) = robosync_net::ros2::robot_keys(&a.namespace)?;
@@ -271,10 +265,10 @@ fn fake_robot(a: FakeRobotArgs) -> anyhow::Result<ExitCode> {
     std::thread::sleep(Duration::from_secs_f64(a.duration_s));
     let r = robot.stop();
     let (x, y, th) = r.pose;
-    println!(
+    outln!(
         "{}",
         json!({"commands": r.commands, "refused": r.refused, "timeouts": r.timeouts,
                "odometry_sent": r.odometry_sent, "pose": {"x_m": x, "y_m": y, "yaw_rad": th}})
-    );
+    )?;
     Ok(ExitCode::SUCCESS)
 }

@@ -1,7 +1,6 @@
 //! `robosync run` and `robosync scenario`.
 
 use crate::progress::Progress;
-use crate::EXIT_USAGE;
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use robosync_scenario::{resolve, Source, PRESETS};
@@ -26,9 +25,9 @@ pub struct ScenarioArgs {
 }
 
 impl ScenarioArgs {
-    /// Loads, overrides and validates the scenario. `Ok(Err(code))` when the user must fix it
-    /// (the message has been printed).
-    pub fn load(&self) -> anyhow::Result<Result<Scenario, ExitCode>> {
+    /// Loads, overrides and validates the scenario; a scenario the user must fix is a usage
+    /// error that names the file or preset.
+    pub fn load(&self) -> anyhow::Result<Scenario> {
         let source = match &self.scenario {
             Some(path) => Source::Toml {
                 text: std::fs::read_to_string(path)
@@ -36,20 +35,18 @@ impl ScenarioArgs {
             },
             None => Source::Preset(self.preset.clone()),
         };
-        match resolve(&source, &self.sets) {
-            Ok(s) => Ok(Ok(s)),
-            Err(e) => {
-                let origin = match &self.scenario {
-                    Some(p) => p.display().to_string(),
-                    None => format!("preset {}", self.preset),
-                };
-                eprintln!("error in {origin}: {e}");
-                if matches!(e, ScenarioError::Invalid(_)) {
-                    eprintln!("nothing was run and nothing was written.");
-                }
-                Ok(Err(ExitCode::from(EXIT_USAGE)))
-            }
-        }
+        resolve(&source, &self.sets).map_err(|e| {
+            let origin = match &self.scenario {
+                Some(p) => p.display().to_string(),
+                None => format!("preset {}", self.preset),
+            };
+            let tail = if matches!(e, ScenarioError::Invalid(_)) {
+                "\nnothing was run and nothing was written."
+            } else {
+                ""
+            };
+            crate::ui::usage(format!("in {origin}: {e}{tail}"))
+        })
     }
 }
 
@@ -77,10 +74,7 @@ pub struct RunArgs {
 
 /// `robosync run`.
 pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
-    let scenario = match a.scenario.load()? {
-        Ok(s) => s,
-        Err(code) => return Ok(code),
-    };
+    let scenario = a.scenario.load()?;
     let out_dir = a
         .out
         .clone()
@@ -97,10 +91,10 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
         RecordOptions { mcap: a.mcap },
     )?;
     if a.json {
-        println!(
+        outln!(
             "{}",
             serde_json::to_string_pretty(&summary(&scenario, &output, wall))?
-        );
+        )?;
     } else {
         print!("{}", human_summary(&scenario, &output, wall));
         let mut files = robosync_sim::run_folder::run_files(&scenario);
@@ -108,7 +102,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
             files.push(robosync_records::mcap::RUN_MCAP);
         }
         let files = files.join(", ");
-        println!("wrote {}/ ({files})", dir.display());
+        outln!("wrote {}/ ({files})", dir.display())?;
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -125,24 +119,20 @@ pub enum ScenarioCommand {
 /// `robosync scenario`.
 pub fn scenario(c: ScenarioCommand) -> anyhow::Result<ExitCode> {
     match c {
-        ScenarioCommand::Show(a) => match a.load()? {
-            Ok(s) => {
-                print!("{}", s.to_toml()?);
-                Ok(ExitCode::SUCCESS)
-            }
-            Err(code) => Ok(code),
-        },
-        ScenarioCommand::Check(a) => match a.load()? {
-            Ok(s) => {
-                println!(
-                    "scenario {} is valid: {} robots, {} steps",
-                    s.name,
-                    s.robots.len(),
-                    s.step_count()
-                );
-                Ok(ExitCode::SUCCESS)
-            }
-            Err(code) => Ok(code),
-        },
+        ScenarioCommand::Show(a) => {
+            let s = a.load()?;
+            crate::ui::emit(|w| write!(w, "{}", s.to_toml().map_err(std::io::Error::other)?))?;
+            Ok(ExitCode::SUCCESS)
+        }
+        ScenarioCommand::Check(a) => {
+            let s = a.load()?;
+            outln!(
+                "scenario {} is valid: {} robots, {} steps",
+                s.name,
+                s.robots.len(),
+                s.step_count()
+            )?;
+            Ok(ExitCode::SUCCESS)
+        }
     }
 }

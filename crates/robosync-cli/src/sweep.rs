@@ -1,7 +1,6 @@
 //! `robosync sweep`: a grid of parameter values × seeds, run in parallel.
 
 use crate::run::ScenarioArgs;
-use crate::EXIT_USAGE;
 use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -49,10 +48,8 @@ pub struct SweepArgs {
     pub json: bool,
 }
 
-fn usage(e: impl std::fmt::Display) -> ExitCode {
-    eprintln!("error: {e}");
-    eprintln!("nothing was run and nothing was written.");
-    ExitCode::from(EXIT_USAGE)
+fn usage(e: impl std::fmt::Display) -> anyhow::Error {
+    crate::ui::usage(format!("{e}\nnothing was run and nothing was written."))
 }
 
 /// `robosync sweep`.
@@ -61,11 +58,11 @@ pub fn sweep(a: SweepArgs) -> anyhow::Result<ExitCode> {
     for r in &a.ranges {
         match SweepRange::parse(r) {
             Ok(r) => ranges.push(r),
-            Err(e) => return Ok(usage(e)),
+            Err(e) => return Err(usage(e)),
         }
     }
     if a.threads == Some(0) {
-        return Ok(usage("--threads 0: give at least one worker thread"));
+        return Err(usage("--threads 0: give at least one worker thread"));
     }
     let source = match &a.scenario.scenario {
         Some(path) => Source::Toml {
@@ -77,7 +74,7 @@ pub fn sweep(a: SweepArgs) -> anyhow::Result<ExitCode> {
     let plan = match plan(&source, &a.scenario.sets, &ranges, a.seeds) {
         Ok(p) => p,
         Err(e @ (SweepError::Threads { .. } | SweepError::Run { .. })) => return Err(e.into()),
-        Err(e) => return Ok(usage(e)),
+        Err(e) => return Err(usage(e)),
     };
     let total = plan.points.len();
     let out_dir = a
@@ -132,10 +129,10 @@ pub fn sweep(a: SweepArgs) -> anyhow::Result<ExitCode> {
             "by_parameter": stats,
             "files": written,
         });
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        outln!("{}", serde_json::to_string_pretty(&v)?)?;
         return Ok(ExitCode::SUCCESS);
     }
-    println!(
+    outln!(
         "sweep of scenario {}: {} runs ({} × {} seeds) in {:.1} s wall time",
         plan.base.name,
         rows.len(),
@@ -146,13 +143,13 @@ pub fn sweep(a: SweepArgs) -> anyhow::Result<ExitCode> {
             .join(" × "),
         plan.seeds.len(),
         wall
-    );
+    )?;
     for k in 0..plan.ranges.len() {
-        println!(
+        outln!(
             "  by {} (mean [min … max] over {} runs per value):",
             plan.ranges[k].key,
             total / plan.ranges[k].values.len().max(1)
-        );
+        )?;
         let stats = by_parameter(&plan, &rows, k);
         print!("    {:>10}", "value");
         for r in &plan.base.robots {
@@ -162,7 +159,7 @@ pub fn sweep(a: SweepArgs) -> anyhow::Result<ExitCode> {
                 format!("{} energy [rad²/s]", r.id)
             );
         }
-        println!();
+        outln!()?;
         for p in &stats {
             print!("    {:>10}", p.value);
             for r in &p.robots {
@@ -174,10 +171,10 @@ pub fn sweep(a: SweepArgs) -> anyhow::Result<ExitCode> {
                     format!("{:.1} [{:.1} … {:.1}]", en.mean, en.min, en.max)
                 );
             }
-            println!();
+            outln!()?;
         }
     }
-    println!(
+    outln!(
         "wrote sweep.csv and {} figure(s) in {}/ ({}, each also as .svg)",
         plan.ranges.len(),
         out_dir.display(),
@@ -186,6 +183,6 @@ pub fn sweep(a: SweepArgs) -> anyhow::Result<ExitCode> {
             .map(|r| format!("{}.png", figure_stem(&r.key)))
             .collect::<Vec<_>>()
             .join(", ")
-    );
+    )?;
     Ok(ExitCode::SUCCESS)
 }

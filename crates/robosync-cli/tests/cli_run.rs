@@ -167,3 +167,26 @@ fn the_rosbot_scenario_reports_drift_and_energy() {
     assert!(l["realism"].is_null() && l["energy_rad2_per_s"].as_f64().unwrap() > 0.0);
     assert!(summary["scenario"]["realism"].is_null());
 }
+
+/// `robosync … | head -1`: a reader that closes the pipe early ends the output quietly
+/// (exit 0, no panic), for the printed lines and for a long emitted text alike.
+#[test]
+fn a_closed_pipe_ends_the_output_without_a_panic() {
+    use std::io::{BufRead, BufReader};
+    for args in [
+        // ~15 lines per robot: far more than a pipe buffer holds.
+        &["scenario", "show", "--set", "fleet.followers=20000"][..],
+        &["scenario", "check", "--set", "fleet.followers=10"][..],
+    ] {
+        let mut child = common::spawn_piped(common::bin().args(args));
+        let mut first = String::new();
+        let stdout = child.stdout.take().unwrap();
+        BufReader::new(stdout).read_line(&mut first).unwrap();
+        // The reader is gone: the rest of the output meets a closed pipe.
+        let out = common::wait_bounded(child, std::time::Duration::from_secs(60));
+        let err = common::stderr(&out);
+        assert!(!first.is_empty(), "{args:?}: no first line; {err}");
+        assert!(out.status.success(), "{args:?}: {:?} {err}", out.status);
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+}
