@@ -32,12 +32,12 @@ use robosync_core::controller::{
     closed_loop_derivative, control, rk4_step, Reference, TrackingState,
 };
 use robosync_core::formation::{neighbor_reference, Offset};
-use robosync_core::trajectory::Trajectory;
-use robosync_core::{ControlMode, Gains, Heading, Vec2};
+use robosync_core::trajectory::{Trajectory, TrajectoryKind};
+use robosync_core::{ControlMode, DiffDrive, Digraph, Gains, Heading, Vec2};
 use robosync_link::LeaderState;
 use robosync_records::{
-    wheel_energy, ErrorAccumulator, Events, MemoryUse, RobotMetrics, RobotSeries, RunOutput,
-    Timeseries,
+    wheel_energy, ErrorAccumulator, ErrorMetrics, Events, MemoryUse, RealismReport, RobotMetrics,
+    RobotSeries, RunOutput, Timeseries,
 };
 use robosync_scenario::{FormationMotion, Scenario, ScenarioError};
 
@@ -139,45 +139,218 @@ fn run_in_pool(
     pool: &rayon::ThreadPool,
     mut progress: impl FnMut(u64, u64),
 ) -> Result<RunOutput, ScenarioError> {
-    let graph = scenario
-        .graph()
-        .map_err(|e| ScenarioError::Invalid(vec![e]))?;
-    let n = scenario.robots.len();
-    let leader_i = scenario.leader_index();
-    let dt = scenario.step_s;
-    let n_steps = scenario.step_count();
-    let per_frame = scenario.steps_per_frame();
-    let per_record = scenario.steps_per_record();
-    let ff = scenario.follower.mode == ControlMode::Feedforward;
-    let drive = scenario
-        .robot_model
-        .max_wheel_speed_radps
-        .map(|_| scenario.robot_model.drive());
-    let energy_drive = scenario.robot_model.drive();
-    let traj = scenario.trajectory;
-    let settle = scenario.metrics.settle_s;
-    let records = n_steps / per_record + 1;
-    // With `[realism]` every robot is a sampled-data system (crate::realism) stepped on the
-    // scalar path; otherwise followers go through the vector kernel.
-    let realism = RealismParams::of(scenario);
-    let realism_state = |i: usize, s: &TrackingState| {
-        realism.map(|p| RealismState::new(p, s, i, scenario.channel.seed))
-    };
-    // Formation offsets δ_i(t) with their derivatives; recomputed every step when the
-    // formation moves (`formation.spin_radps`, `formation.growth_per_s`).
-    let base_offsets: Vec<Vec2> = scenario
-        .robots
-        .iter()
-        .map(|r| Vec2::from(r.offset_m))
-        .collect();
-    let motion = scenario.formation;
-    let mut offsets: Vec<Offset> = vec![Offset::default(); n];
-    formation_offsets(&base_offsets, &motion, 0.0, &mut offsets);
+    let mut sim = Simulation::new(scenario)?;
+    let n_steps = sim.plan.n_steps;
+    let mut last_progress = 0usize;
+    while sim.step < n_steps {
+        sim.step_block(pool)?;
+        if sim.step - last_progress >= 4096 {
+            last_progress = sim.step;
+            progress(sim.step as u64, n_steps as u64);
+        }
+    }
+    let (metrics, events) = sim.final_metrics();
+    progress(n_steps as u64, n_steps as u64);
+    Ok(sim.finish(metrics, events))
+}
 
-    // Followers in scenario order, packed LANES at a time.
-    let followers: Vec<usize> = (0..n).filter(|&i| i != leader_i).collect();
-    let mut slot_of: Vec<Option<Slot>> = vec![None; n];
+/// A scenario field the run could not use.
+fn invalid(field: &str, value: String, allowed: String) -> ScenarioError {
+    ScenarioError::Invalid(vec![robosync_scenario::FieldError {
+        field: field.into(),
+        value,
+        allowed,
+    }])
+}
+
+/// What stays fixed through a run: the scenario's constants, the coupling graph, where each
+/// robot lives and which entries of the held frames it reads.
+struct Plan<'a> {
+    scenario: &'a Scenario,
+    graph: Digraph,
+    n: usize,
+    leader_i: usize,
+    dt: f64,
+    n_steps: usize,
+    per_frame: usize,
+    per_record: usize,
+    ff: bool,
+    drive: Option<DiffDrive>,
+    energy_drive: DiffDrive,
+    traj: TrajectoryKind,
+    settle: f64,
+    /// With `[realism]` every robot is a sampled-data system (crate::realism) stepped on the
+    /// scalar path; otherwise followers go through the vector kernel.
+    realism: Option<RealismParams>,
+    /// Formation offsets δ_i(0); δ_i(t) is recomputed every step when the formation moves
+    /// (`formation.spin_radps`, `formation.growth_per_s`).
+    base_offsets: Vec<Vec2>,
+    motion: FormationMotion,
+    /// Followers in scenario order, packed LANES at a time.
+    followers: Vec<usize>,
+    slot_of: Vec<Option<Slot>>,
+    /// Which scenario index each lane holds (None: padding).
+    lane_robot: Vec<[Option<usize>; LANES]>,
+    /// Incoming edge `slot` of robot i is entry `held_base[i] + slot`.
+    held_base: Vec<usize>,
+    /// Which link each incoming edge hears.
+    held_link: Vec<u32>,
+    /// Time series: the leader and the first `recorded_followers` followers.
+    recorded: Vec<usize>,
+    senders: Vec<usize>,
+    /// Blocks of several steps are exact when nothing a follower uses changes inside them:
+    /// frames arrive only when they are sent (ideal channel), the offsets are fixed, and
+    /// every follower listens to the leader alone (so its metric needs only the leader's
+    /// path).
+    blocked: bool,
+    parallel: bool,
+}
+
+impl<'a> Plan<'a> {
+    /// The plan of `scenario` and its followers' packs in their initial state.
+    fn new(scenario: &'a Scenario, graph: Digraph, net: &SimNetwork) -> (Self, Vec<Pack>) {
+        let n = scenario.robots.len();
+        let leader_i = scenario.leader_index();
+        let followers: Vec<usize> = (0..n).filter(|&i| i != leader_i).collect();
+        let (packs, slot_of, lane_robot) = pack_followers(scenario, &followers);
+        let held_base = held_base_of(&graph, n);
+        let held_link = held_link_of(net, &held_base);
+        let recorded: Vec<usize> = std::iter::once(leader_i)
+            .chain(
+                followers
+                    .iter()
+                    .copied()
+                    .take(scenario.output.recorded_followers),
+            )
+            .collect();
+        let senders: Vec<usize> = (0..n).filter(|&j| graph.out_degree(j) > 0).collect();
+        let realism = RealismParams::of(scenario);
+        let motion = scenario.formation;
+        let ideal = scenario.channel.params() == robosync_link::ChannelParams::IDEAL;
+        let star_like = followers
+            .iter()
+            .all(|&i| graph.in_neighbors(i) == [leader_i]);
+        let plan = Plan {
+            scenario,
+            n,
+            leader_i,
+            dt: scenario.step_s,
+            n_steps: scenario.step_count(),
+            per_frame: scenario.steps_per_frame(),
+            per_record: scenario.steps_per_record(),
+            ff: scenario.follower.mode == ControlMode::Feedforward,
+            drive: scenario
+                .robot_model
+                .max_wheel_speed_radps
+                .map(|_| scenario.robot_model.drive()),
+            energy_drive: scenario.robot_model.drive(),
+            traj: scenario.trajectory,
+            settle: scenario.metrics.settle_s,
+            realism,
+            base_offsets: scenario
+                .robots
+                .iter()
+                .map(|r| Vec2::from(r.offset_m))
+                .collect(),
+            motion,
+            blocked: ideal && !motion.is_moving() && star_like && realism.is_none(),
+            parallel: followers.len() >= PARALLEL_MIN_ROBOTS,
+            followers,
+            slot_of,
+            lane_robot,
+            held_base,
+            held_link,
+            recorded,
+            senders,
+            graph,
+        };
+        (plan, packs)
+    }
+
+    /// The `[realism]` model of robot `i` starting from `s`, when it is on.
+    fn realism_state(&self, i: usize, s: &TrackingState) -> Option<RealismState> {
+        self.realism
+            .map(|p| RealismState::new(p, s, i, self.scenario.channel.seed))
+    }
+
+    /// The reference robot i tracks from its held copies — constant over a step for
+    /// followers.
+    fn held_reference(&self, i: usize, held: &[Broadcast], off: &[Offset], t: f64) -> Reference {
+        if i == self.leader_i {
+            return Reference::from(self.traj.sample(t));
+        }
+        let base = self.held_base[i];
+        let r = neighbor_reference(
+            &self.graph,
+            i,
+            |k, _| held[self.held_link[base + k] as usize].as_reference(),
+            |j| off[j],
+        )
+        .unwrap_or_default();
+        Reference {
+            acceleration: if self.ff { r.acceleration } else { Vec2::ZERO },
+            ..r
+        }
+    }
+
+    /// The position reference from the true current positions `pos`, for metrics.
+    fn true_reference(&self, i: usize, pos: &[Vec2], off: &[Offset], t: f64) -> Vec2 {
+        if i == self.leader_i {
+            return self.traj.sample(t).position;
+        }
+        neighbor_reference(
+            &self.graph,
+            i,
+            |_, j| Reference {
+                position: pos[j],
+                ..Default::default()
+            },
+            |j| off[j],
+        )
+        .map(|r| r.position)
+        .unwrap_or(pos[i])
+    }
+
+    /// Robot i's state, last desired heading and gains.
+    fn state_of(
+        &self,
+        i: usize,
+        leader: &Leader,
+        packs: &[Pack],
+    ) -> (TrackingState, Heading, Gains) {
+        match self.slot_of[i] {
+            Some(s) => {
+                let p = &packs[s.pack];
+                (p.state(s.lane), p.last_rd(s.lane), p.gains(s.lane))
+            }
+            None => (leader.state, leader.last_rd, leader.gains),
+        }
+    }
+
+    /// Steps in the block from `step`: up to the next frame, record or progress report when
+    /// blocked, else one.
+    fn block_len(&self, step: usize) -> usize {
+        if !self.blocked {
+            return 1;
+        }
+        let next = |every: usize| (step / every + 1) * every;
+        next(self.per_frame)
+            .min(next(self.per_record))
+            .min(step + MAX_BLOCK_STEPS)
+            .min(self.n_steps)
+            - step
+    }
+}
+
+/// The followers in `followers` order packed LANES at a time, where each one lives, and
+/// which robot each lane holds.
+fn pack_followers(
+    scenario: &Scenario,
+    followers: &[usize],
+) -> (Vec<Pack>, Vec<Option<Slot>>, Vec<[Option<usize>; LANES]>) {
+    let mut slot_of: Vec<Option<Slot>> = vec![None; scenario.robots.len()];
     let mut packs: Vec<Pack> = vec![Pack::default(); followers.len().div_ceil(LANES)];
+    let mut lane_robot: Vec<[Option<usize>; LANES]> = vec![[None; LANES]; packs.len()];
     for (k, &i) in followers.iter().enumerate() {
         let r = &scenario.robots[i];
         let xi = Vec2::from(r.xi0_mps);
@@ -196,21 +369,35 @@ fn run_in_pool(
             &scenario.gains_of(i),
         );
         slot_of[i] = Some(slot);
+        lane_robot[slot.pack][slot.lane] = Some(i);
     }
-    // Which scenario index each lane holds (None: padding).
-    let mut lane_robot: Vec<[Option<usize>; LANES]> = vec![[None; LANES]; packs.len()];
-    for (k, &i) in followers.iter().enumerate() {
-        lane_robot[k / LANES][k % LANES] = Some(i);
+    (packs, slot_of, lane_robot)
+}
+
+/// Where each robot's incoming edges start among the held entries (n + 1 bounds).
+fn held_base_of(graph: &Digraph, n: usize) -> Vec<usize> {
+    let mut held_base = Vec::with_capacity(n + 1);
+    held_base.push(0usize);
+    for i in 0..n {
+        held_base.push(held_base[i] + graph.in_degree(i));
     }
-    // The realism models of the followers, per pack and lane (empty when it is off).
-    let mut realism_lanes: Vec<Vec<RealismState>> = vec![Vec::new(); packs.len()];
-    for (k, &i) in followers.iter().enumerate() {
-        if let Some(rs) = realism_state(i, &packs[k / LANES].state(k % LANES)) {
-            realism_lanes[k / LANES].push(rs);
+    held_base
+}
+
+/// Which link each incoming edge hears (a broadcast link serves all its listeners).
+fn held_link_of(net: &SimNetwork, held_base: &[usize]) -> Vec<u32> {
+    let mut held_link: Vec<u32> = vec![0; held_base[held_base.len() - 1]];
+    for e in 0..net.len() {
+        for &(i, slot) in net.destinations(e) {
+            held_link[held_base[i] + slot] = e as u32;
         }
     }
-    let mut leader = {
-        let r = &scenario.robots[leader_i];
+    held_link
+}
+
+impl Leader {
+    fn new(plan: &Plan<'_>) -> Self {
+        let r = &plan.scenario.robots[plan.leader_i];
         let xi = Vec2::from(r.xi0_mps);
         let state = TrackingState {
             position: Vec2::new(r.x_m, r.y_m),
@@ -218,420 +405,483 @@ fn run_in_pool(
             xi,
         };
         Leader {
-            realism: realism_state(leader_i, &state),
+            realism: plan.realism_state(plan.leader_i, &state),
             state,
             last_rd: Heading::from_vector(xi).unwrap_or_default(),
-            gains: scenario.gains_of(leader_i),
+            gains: plan.scenario.gains_of(plan.leader_i),
             err: ErrorAccumulator::default(),
             energy: 0.0,
             events: Events::default(),
         }
-    };
-
-    // Incoming edge `slot` of robot i is entry `held_base[i] + slot`.
-    let mut held_base = Vec::with_capacity(n + 1);
-    held_base.push(0usize);
-    for i in 0..n {
-        held_base.push(held_base[i] + graph.in_degree(i));
     }
 
-    // Time series: the leader and the first `recorded_followers` followers.
-    let recorded: Vec<usize> = std::iter::once(leader_i)
-        .chain(
-            followers
-                .iter()
-                .copied()
-                .take(scenario.output.recorded_followers),
-        )
-        .collect();
-    let mut series: Vec<RobotSeries> = (0..n).map(|_| RobotSeries::default()).collect();
-    for &i in &recorded {
-        series[i].reserve(records);
+    /// Step `k` at `ts`: the error at its start, then the plant through it.
+    fn step(&mut self, plan: &Plan<'_>, held: &[Broadcast], offsets: &[Offset], ts: f64, k: u64) {
+        let (dt, leader_i) = (plan.dt, plan.leader_i);
+        let e2 = (self.state.position - plan.traj.sample(ts).position).norm_sq();
+        self.err.push_sq(e2, ts >= plan.settle);
+        if let Some(rs) = self.realism.as_mut() {
+            let reference = plan.held_reference(leader_i, held, offsets, ts);
+            let out = rs.step(&self.gains, &reference, &self.state, self.last_rd, dt, k);
+            self.energy += wheel_energy(&plan.energy_drive, out.applied, dt);
+            self.events.singular_steps += u64::from(out.command.singular);
+            self.events.wheel_limited_steps += u64::from(out.wheel_limited);
+            self.state = out.state;
+            self.last_rd = out.last_rd;
+            return;
+        }
+        let out = rk4_step(
+            &self.gains,
+            &self.state,
+            dt,
+            |tau| plan.held_reference(leader_i, held, offsets, ts + tau),
+            self.last_rd,
+            plan.drive.as_ref(),
+        );
+        self.energy += wheel_energy(&plan.energy_drive, out.command.twist, dt);
+        self.events.singular_steps += u64::from(out.singular);
+        self.events.wheel_limited_steps += u64::from(out.wheel_limited);
+        self.state = out.state;
+        self.last_rd = out.last_rd;
+    }
+}
+
+/// What every follower pack reads in one block: the held frames, the offsets and true
+/// positions at the block's start.
+struct PackStep<'s, 'a> {
+    plan: &'s Plan<'a>,
+    held: &'s [Broadcast],
+    offsets: &'s [Offset],
+    pos: &'s [Vec2],
+    t: f64,
+    step: usize,
+    block: Block<'s>,
+}
+
+impl PackStep<'_, '_> {
+    /// Sets each lane's references, then steps the pack: the kernel over the block, or each
+    /// lane's realism model over one step.
+    fn advance(&self, p: &mut Pack, lanes: &[Option<usize>; LANES], models: &mut [RealismState]) {
+        let plan = self.plan;
+        for (l, i) in lanes.iter().enumerate() {
+            let Some(i) = *i else { continue };
+            let reference = plan.held_reference(i, self.held, self.offsets, self.t);
+            p.set_reference(l, &reference);
+            if !plan.blocked {
+                p.set_true(l, plan.true_reference(i, self.pos, self.offsets, self.t));
+            }
+            if let Some(rs) = models.get_mut(l) {
+                self.step_realism(p, l, rs, &reference);
+            }
+        }
+        if models.is_empty() {
+            kernel::advance(p, &self.block);
+        }
     }
 
-    let senders: Vec<usize> = (0..n).filter(|&j| graph.out_degree(j) > 0).collect();
-    let mut outgoing = vec![
-        LeaderState {
+    /// Lane `l` through the sampled-data model instead of the kernel (never blocked: one
+    /// step).
+    fn step_realism(&self, p: &mut Pack, l: usize, rs: &mut RealismState, reference: &Reference) {
+        let (dt, t) = (self.plan.dt, self.t);
+        let e2 = (p.position(l) - Vec2::new(p.true_x[l], p.true_y[l])).norm_sq();
+        p.push_error(l, e2, t >= self.plan.settle);
+        let out = rs.step(
+            &p.gains(l),
+            reference,
+            &p.state(l),
+            p.last_rd(l),
+            dt,
+            self.step as u64,
+        );
+        p.set_state(l, &out.state, out.last_rd);
+        p.energy[l] += wheel_energy(&self.plan.energy_drive, out.applied, dt);
+        p.singular_steps[l] += u32::from(out.command.singular);
+        p.limited_steps[l] += u32::from(out.wheel_limited);
+    }
+}
+
+/// A run in progress: the plan and everything that changes from step to step.
+struct Simulation<'a> {
+    plan: Plan<'a>,
+    leader: Leader,
+    packs: Vec<Pack>,
+    /// The realism models of the followers, per pack and lane (empty when it is off).
+    realism_lanes: Vec<Vec<RealismState>>,
+    /// Formation offsets δ_i(t) with their derivatives.
+    offsets: Vec<Offset>,
+    net: SimNetwork,
+    /// The last frame each link accepted, one copy per link.
+    held: Vec<Broadcast>,
+    outgoing: Vec<LeaderState>,
+    series: Vec<RobotSeries>,
+    t_rec: Vec<f64>,
+    /// True positions at the start of the current step (every robot when not blocked; the
+    /// leader's entry is what blocked followers' metrics read).
+    pos: Vec<Vec2>,
+    /// The leader's positions over the current block.
+    leader_path: Vec<Vec2>,
+    /// The first step not yet integrated.
+    step: usize,
+}
+
+impl<'a> Simulation<'a> {
+    /// Every robot at its initial state, the network set up, nothing yet sent.
+    fn new(scenario: &'a Scenario) -> Result<Self, ScenarioError> {
+        let graph = scenario
+            .graph()
+            .map_err(|e| ScenarioError::Invalid(vec![e]))?;
+        let net = SimNetwork::new(scenario, &graph)
+            .map_err(|e| invalid("link", format!("{:?}", scenario.link.cipher), e.to_string()))?;
+        let (plan, mut packs) = Plan::new(scenario, graph, &net);
+        let n = plan.n;
+        let mut offsets: Vec<Offset> = vec![Offset::default(); n];
+        formation_offsets(&plan.base_offsets, &plan.motion, 0.0, &mut offsets);
+        let mut realism_lanes: Vec<Vec<RealismState>> = vec![Vec::new(); packs.len()];
+        for (k, &i) in plan.followers.iter().enumerate() {
+            if let Some(rs) = plan.realism_state(i, &packs[k / LANES].state(k % LANES)) {
+                realism_lanes[k / LANES].push(rs);
+            }
+        }
+        let leader = Leader::new(&plan);
+        let records = plan.n_steps / plan.per_record + 1;
+        let mut series: Vec<RobotSeries> = (0..n).map(|_| RobotSeries::default()).collect();
+        for &i in &plan.recorded {
+            series[i].reserve(records);
+        }
+        if plan.blocked {
+            for &i in &plan.followers {
+                if let Some(s) = plan.slot_of[i] {
+                    packs[s.pack].set_true(s.lane, offsets[i].position);
+                }
+            }
+        }
+        let pos: Vec<Vec2> = (0..n)
+            .map(|i| plan.state_of(i, &leader, &packs).0.position)
+            .collect();
+        let outgoing = LeaderState {
             position: [0.0; 2],
             velocity: [0.0; 2],
-            acceleration: None
+            acceleration: None,
         };
-        n
-    ];
-    let mut t_rec: Vec<f64> = Vec::with_capacity(records);
-    let mut net = SimNetwork::new(scenario, &graph).map_err(|e| {
-        ScenarioError::Invalid(vec![robosync_scenario::FieldError {
-            field: "link".into(),
-            value: format!("{:?}", scenario.link.cipher),
-            allowed: e.to_string(),
-        }])
-    })?;
-    // The last frame each link accepted, one copy per link (a broadcast link serves all its
-    // listeners with one), and which link each incoming edge hears.
-    let mut held: Vec<Broadcast> = vec![Broadcast::default(); net.len()];
-    let mut held_link: Vec<u32> = vec![0; held_base[n]];
-    for e in 0..net.len() {
-        for &(i, slot) in net.destinations(e) {
-            held_link[held_base[i] + slot] = e as u32;
-        }
+        Ok(Simulation {
+            held: vec![Broadcast::default(); net.len()],
+            outgoing: vec![outgoing; n],
+            t_rec: Vec::with_capacity(records),
+            leader_path: Vec::with_capacity(MAX_BLOCK_STEPS),
+            step: 0,
+            plan,
+            leader,
+            packs,
+            realism_lanes,
+            offsets,
+            net,
+            series,
+            pos,
+        })
     }
 
-    // Blocks of several steps are exact when nothing a follower uses changes inside them:
-    // frames arrive only when they are sent (ideal channel), the offsets are fixed, and every
-    // follower listens to the leader alone (so its metric needs only the leader's path).
-    let ideal = scenario.channel.params() == robosync_link::ChannelParams::IDEAL;
-    let star_like = followers
-        .iter()
-        .all(|&i| graph.in_neighbors(i) == [leader_i]);
-    let blocked = ideal && !motion.is_moving() && star_like && realism.is_none();
-    if blocked {
-        for &i in &followers {
-            if let Some(s) = slot_of[i] {
-                packs[s.pack].set_true(s.lane, offsets[i].position);
-            }
+    /// One pass of the loop at the current step: offsets, frames, a recorded row, then a
+    /// block of steps of every robot.
+    fn step_block(&mut self, pool: &rayon::ThreadPool) -> Result<(), ScenarioError> {
+        let step = self.step;
+        let t = step as f64 * self.plan.dt;
+        if self.plan.motion.is_moving() && step > 0 {
+            formation_offsets(
+                &self.plan.base_offsets,
+                &self.plan.motion,
+                t,
+                &mut self.offsets,
+            );
         }
-    }
-
-    // The reference robot i tracks from its held copies — constant over a step for followers.
-    let held_reference = |i: usize, held: &[Broadcast], off: &[Offset], t: f64| -> Reference {
-        if i == leader_i {
-            return Reference::from(traj.sample(t));
-        }
-        let base = held_base[i];
-        let r = neighbor_reference(
-            &graph,
-            i,
-            |k, _| held[held_link[base + k] as usize].as_reference(),
-            |j| off[j],
-        )
-        .unwrap_or_default();
-        Reference {
-            acceleration: if ff { r.acceleration } else { Vec2::ZERO },
-            ..r
-        }
-    };
-    // The position reference from the true current positions `pos`, for metrics.
-    let true_reference = |i: usize, pos: &[Vec2], off: &[Offset], t: f64| -> Vec2 {
-        if i == leader_i {
-            return traj.sample(t).position;
-        }
-        neighbor_reference(
-            &graph,
-            i,
-            |_, j| Reference {
-                position: pos[j],
-                ..Default::default()
-            },
-            |j| off[j],
-        )
-        .map(|r| r.position)
-        .unwrap_or(pos[i])
-    };
-    let state_of = |i: usize, leader: &Leader, packs: &[Pack]| -> (TrackingState, Heading, Gains) {
-        match slot_of[i] {
-            Some(s) => {
-                let p = &packs[s.pack];
-                (p.state(s.lane), p.last_rd(s.lane), p.gains(s.lane))
-            }
-            None => (leader.state, leader.last_rd, leader.gains),
-        }
-    };
-
-    let parallel = followers.len() >= PARALLEL_MIN_ROBOTS;
-    // True positions at the start of the current step (every robot when not blocked; the
-    // leader's entry is what blocked followers' metrics read).
-    let mut pos: Vec<Vec2> = (0..n)
-        .map(|i| state_of(i, &leader, &packs).0.position)
-        .collect();
-    let mut leader_path: Vec<Vec2> = Vec::with_capacity(MAX_BLOCK_STEPS);
-    let mut step = 0usize;
-    let mut last_progress = 0usize;
-    while step < n_steps {
-        let t = step as f64 * dt;
-        if motion.is_moving() && step > 0 {
-            formation_offsets(&base_offsets, &motion, t, &mut offsets);
-        }
-        if step % per_frame == 0 {
-            let k_frame = (step / per_frame) as u64;
-            // Every sender samples its state (ξ̇ from the references in force before this
-            // frame arrives) and seals it on each of its links.
-            for &j in &senders {
-                let (true_st, last_rd, gains) = state_of(j, &leader, &packs);
-                // With realism a robot sends the pose it measures, not the true one.
-                let st = match realism_at(slot_of[j], &leader, &realism_lanes) {
-                    Some(rs) => rs.measured(&true_st, step as u64),
-                    None => true_st,
-                };
-                let reference = held_reference(j, &held, &offsets, t);
-                let c = control(
-                    &gains,
-                    st.position,
-                    st.heading.vector(),
-                    st.xi,
-                    &reference,
-                    last_rd,
-                );
-                let velocity = st.heading.vector() * c.twist.linear_mps;
-                outgoing[j] = LeaderState {
-                    position: st.position.to_array(),
-                    velocity: velocity.to_array(),
-                    acceleration: ff.then(|| c.xi_dot.to_array()),
-                };
-                net.record_plain(j, k_frame, outgoing[j].to_values().0);
-            }
-            net.run_events(t).map_err(|e| {
-                ScenarioError::Invalid(vec![robosync_scenario::FieldError {
-                    field: "link.restarts".into(),
-                    value: format!("t = {t} s"),
-                    allowed: e.to_string(),
-                }])
-            })?;
-            net.send_frame(&outgoing, t);
+        if step % self.plan.per_frame == 0 {
+            self.broadcast(t)?;
         }
         // Every receiver opens what has arrived by now and holds the last state it accepted.
-        net.receive_links(t, |e, s| held[e] = Broadcast::from_state(s));
-        if step % per_record == 0 {
-            t_rec.push(t);
-            for &i in &recorded {
-                let (st, last_rd, gains) = state_of(i, &leader, &packs);
-                let reference = held_reference(i, &held, &offsets, t);
-                let (_, c) = closed_loop_derivative(
-                    &gains,
-                    st.position,
-                    st.heading.vector(),
-                    st.xi,
-                    &reference,
-                    last_rd,
-                    drive.as_ref(),
-                );
-                let p_ref = true_reference(i, &pos, &offsets, t);
-                let e = (st.position - p_ref).norm();
-                series[i].push(&st, c.twist.linear_mps, c.twist.angular_radps, e, p_ref);
-            }
+        let held = &mut self.held;
+        self.net
+            .receive_links(t, |e, s| held[e] = Broadcast::from_state(s));
+        let recording = step % self.plan.per_record == 0;
+        if recording {
+            self.record(t);
         }
-        // The block: up to the next frame, record or progress report.
-        let len = if blocked {
-            let next = |every: usize| (step / every + 1) * every;
-            next(per_frame)
-                .min(next(per_record))
-                .min(step + MAX_BLOCK_STEPS)
-                .min(n_steps)
-                - step
-        } else {
-            1
-        };
+        let len = self.plan.block_len(step);
         // The leader first: its path over the block is what blocked followers' metrics use.
-        leader_path.clear();
-        for s in 0..len {
-            let ts = (step + s) as f64 * dt;
-            let p = leader.state.position;
-            leader_path.push(p);
-            let e2 = (p - traj.sample(ts).position).norm_sq();
-            leader.err.push_sq(e2, ts >= settle);
-            if let Some(rs) = leader.realism.as_mut() {
-                let reference = held_reference(leader_i, &held, &offsets, ts);
-                let out = rs.step(
-                    &leader.gains,
-                    &reference,
-                    &leader.state,
-                    leader.last_rd,
-                    dt,
-                    (step + s) as u64,
-                );
-                leader.energy += wheel_energy(&energy_drive, out.applied, dt);
-                leader.events.singular_steps += u64::from(out.command.singular);
-                leader.events.wheel_limited_steps += u64::from(out.wheel_limited);
-                leader.state = out.state;
-                leader.last_rd = out.last_rd;
-                continue;
-            }
-            let out = rk4_step(
-                &leader.gains,
-                &leader.state,
-                dt,
-                |tau| held_reference(leader_i, &held, &offsets, ts + tau),
-                leader.last_rd,
-                drive.as_ref(),
-            );
-            leader.energy += wheel_energy(&energy_drive, out.command.twist, dt);
-            leader.events.singular_steps += u64::from(out.singular);
-            leader.events.wheel_limited_steps += u64::from(out.wheel_limited);
-            leader.state = out.state;
-            leader.last_rd = out.last_rd;
+        self.step_leader(len);
+        self.step_packs(pool, t, len);
+        if self.plan.realism.is_some() && recording {
+            self.record_applied();
         }
-        let block = Block {
-            steps: len,
-            first_step: step,
-            dt,
-            settle_s: settle,
-            truth: if blocked {
-                TrueReference::LeaderPath {
-                    path: &leader_path,
-                    leader_offset: offsets[leader_i].position,
-                }
-            } else {
-                TrueReference::PerLane
+        self.step += len;
+        self.pos[self.plan.leader_i] = self.leader.state.position;
+        if !self.plan.blocked {
+            self.follower_positions();
+        }
+        Ok(())
+    }
+
+    /// Every sender samples its state (ξ̇ from the references in force before this frame
+    /// arrives) and seals it on each of its links; then the network sends the frame.
+    fn broadcast(&mut self, t: f64) -> Result<(), ScenarioError> {
+        let plan = &self.plan;
+        let k_frame = (self.step / plan.per_frame) as u64;
+        for &j in &plan.senders {
+            let (true_st, last_rd, gains) = plan.state_of(j, &self.leader, &self.packs);
+            // With realism a robot sends the pose it measures, not the true one.
+            let st = match realism_at(plan.slot_of[j], &self.leader, &self.realism_lanes) {
+                Some(rs) => rs.measured(&true_st, self.step as u64),
+                None => true_st,
+            };
+            let reference = plan.held_reference(j, &self.held, &self.offsets, t);
+            let c = control(
+                &gains,
+                st.position,
+                st.heading.vector(),
+                st.xi,
+                &reference,
+                last_rd,
+            );
+            let velocity = st.heading.vector() * c.twist.linear_mps;
+            self.outgoing[j] = LeaderState {
+                position: st.position.to_array(),
+                velocity: velocity.to_array(),
+                acceleration: plan.ff.then(|| c.xi_dot.to_array()),
+            };
+            self.net
+                .record_plain(j, k_frame, self.outgoing[j].to_values().0);
+        }
+        self.net
+            .run_events(t)
+            .map_err(|e| invalid("link.restarts", format!("t = {t} s"), e.to_string()))?;
+        self.net.send_frame(&self.outgoing, t);
+        Ok(())
+    }
+
+    /// The row at `t` of every recorded robot.
+    fn record(&mut self, t: f64) {
+        self.t_rec.push(t);
+        let plan = &self.plan;
+        for &i in &plan.recorded {
+            let (st, last_rd, gains) = plan.state_of(i, &self.leader, &self.packs);
+            let reference = plan.held_reference(i, &self.held, &self.offsets, t);
+            let (_, c) = closed_loop_derivative(
+                &gains,
+                st.position,
+                st.heading.vector(),
+                st.xi,
+                &reference,
+                last_rd,
+                plan.drive.as_ref(),
+            );
+            let p_ref = plan.true_reference(i, &self.pos, &self.offsets, t);
+            let e = (st.position - p_ref).norm();
+            self.series[i].push(&st, c.twist.linear_mps, c.twist.angular_radps, e, p_ref);
+        }
+    }
+
+    /// With realism, what a robot applied during the step is what its row records.
+    fn record_applied(&mut self) {
+        for &i in &self.plan.recorded {
+            let Some(rs) = realism_at(self.plan.slot_of[i], &self.leader, &self.realism_lanes)
+            else {
+                continue;
+            };
+            let a = rs.last_applied();
+            let row = &mut self.series[i];
+            if let (Some(nu), Some(om)) = (row.nu_mps.last_mut(), row.omega_radps.last_mut()) {
+                (*nu, *om) = (a.linear_mps, a.angular_radps);
+            }
+        }
+    }
+
+    /// The leader through `len` steps, its path kept.
+    fn step_leader(&mut self, len: usize) {
+        self.leader_path.clear();
+        for s in 0..len {
+            let k = self.step + s;
+            let ts = k as f64 * self.plan.dt;
+            self.leader_path.push(self.leader.state.position);
+            self.leader
+                .step(&self.plan, &self.held, &self.offsets, ts, k as u64);
+        }
+    }
+
+    /// The follower packs through `len` steps from `t`, in parallel for large fleets.
+    fn step_packs(&mut self, pool: &rayon::ThreadPool, t: f64, len: usize) {
+        let plan = &self.plan;
+        let work = PackStep {
+            plan,
+            held: &self.held,
+            offsets: &self.offsets,
+            pos: &self.pos,
+            t,
+            step: self.step,
+            block: Block {
+                steps: len,
+                first_step: self.step,
+                dt: plan.dt,
+                settle_s: plan.settle,
+                truth: if plan.blocked {
+                    TrueReference::LeaderPath {
+                        path: &self.leader_path,
+                        leader_offset: self.offsets[plan.leader_i].position,
+                    }
+                } else {
+                    TrueReference::PerLane
+                },
+                drive: plan.drive.as_ref(),
+                energy_drive: &plan.energy_drive,
             },
-            drive: drive.as_ref(),
-            energy_drive: &energy_drive,
         };
-        let advance_pack = |((p, lanes), models): (
+        let advance = |((p, lanes), models): (
             (&mut Pack, &[Option<usize>; LANES]),
             &mut Vec<RealismState>,
-        )| {
-            for (l, i) in lanes.iter().enumerate() {
-                let Some(i) = *i else { continue };
-                let reference = held_reference(i, &held, &offsets, t);
-                p.set_reference(l, &reference);
-                if !blocked {
-                    p.set_true(l, true_reference(i, &pos, &offsets, t));
-                }
-                if let Some(rs) = models.get_mut(l) {
-                    // The sampled-data model instead of the kernel (never blocked: one step).
-                    let e2 = (p.position(l) - Vec2::new(p.true_x[l], p.true_y[l])).norm_sq();
-                    p.push_error(l, e2, t >= settle);
-                    let out = rs.step(
-                        &p.gains(l),
-                        &reference,
-                        &p.state(l),
-                        p.last_rd(l),
-                        dt,
-                        step as u64,
-                    );
-                    p.set_state(l, &out.state, out.last_rd);
-                    p.energy[l] += wheel_energy(&energy_drive, out.applied, dt);
-                    p.singular_steps[l] += u32::from(out.command.singular);
-                    p.limited_steps[l] += u32::from(out.wheel_limited);
-                }
-            }
-            if models.is_empty() {
-                kernel::advance(p, &block);
-            }
-        };
-        if parallel {
+        )| { work.advance(p, lanes, models) };
+        if plan.parallel {
             pool.install(|| {
-                packs
+                self.packs
                     .par_iter_mut()
-                    .zip(lane_robot.par_iter())
-                    .zip(realism_lanes.par_iter_mut())
+                    .zip(plan.lane_robot.par_iter())
+                    .zip(self.realism_lanes.par_iter_mut())
                     .with_min_len(PACKS_PER_TASK)
-                    .for_each(advance_pack)
+                    .for_each(advance)
             });
         } else {
-            packs
+            self.packs
                 .iter_mut()
-                .zip(lane_robot.iter())
-                .zip(realism_lanes.iter_mut())
-                .for_each(advance_pack);
+                .zip(plan.lane_robot.iter())
+                .zip(self.realism_lanes.iter_mut())
+                .for_each(advance);
         }
-        // With realism, what a robot applied during the step is what its row records.
-        if realism.is_some() && step % per_record == 0 {
-            for &i in &recorded {
-                let Some(rs) = realism_at(slot_of[i], &leader, &realism_lanes) else {
-                    continue;
-                };
-                let a = rs.last_applied();
-                let row = &mut series[i];
-                if let (Some(nu), Some(om)) = (row.nu_mps.last_mut(), row.omega_radps.last_mut()) {
-                    (*nu, *om) = (a.linear_mps, a.angular_radps);
+    }
+
+    /// Every follower's true position from its pack.
+    fn follower_positions(&mut self) {
+        for &i in &self.plan.followers {
+            if let Some(s) = self.plan.slot_of[i] {
+                self.pos[i] = self.packs[s.pack].position(s.lane);
+            }
+        }
+    }
+
+    /// The error at the final instant, then every robot's metrics in scenario order and the
+    /// events summed over the robots.
+    fn final_metrics(&mut self) -> (Vec<RobotMetrics>, Events) {
+        let t_end = self.plan.n_steps as f64 * self.plan.dt;
+        formation_offsets(
+            &self.plan.base_offsets,
+            &self.plan.motion,
+            t_end,
+            &mut self.offsets,
+        );
+        self.follower_positions();
+        let plan = &self.plan;
+        let settled_end = t_end >= plan.settle;
+        self.leader.err.push_sq(
+            (self.pos[plan.leader_i] - plan.traj.sample(t_end).position).norm_sq(),
+            settled_end,
+        );
+        let count = plan.n_steps as u64 + 1;
+        let mut events = self.leader.events;
+        let mut metrics = Vec::with_capacity(plan.n);
+        for (i, cfg) in plan.scenario.robots.iter().enumerate() {
+            let (err, energy) = match plan.slot_of[i] {
+                None => (self.leader.err.finish(), self.leader.energy),
+                Some(s) => {
+                    let e2 = (self.pos[i]
+                        - plan.true_reference(i, &self.pos, &self.offsets, t_end))
+                    .norm_sq();
+                    let p = &mut self.packs[s.pack];
+                    lane_metrics(p, s.lane, e2, settled_end, count, &mut events)
                 }
-            }
+            };
+            metrics.push(RobotMetrics {
+                id: cfg.id.clone(),
+                role: cfg.role,
+                errors: err,
+                energy_rad2_per_s: energy,
+            });
         }
-        step += len;
-        pos[leader_i] = leader.state.position;
-        if !blocked {
-            for &i in &followers {
-                if let Some(s) = slot_of[i] {
-                    pos[i] = packs[s.pack].position(s.lane);
-                }
-            }
-        }
-        if step - last_progress >= 4096 {
-            last_progress = step;
-            progress(step as u64, n_steps as u64);
+        (metrics, events)
+    }
+
+    /// The run's output, with `metrics` and `events` from [`Self::final_metrics`].
+    fn finish(mut self, metrics: Vec<RobotMetrics>, events: Events) -> RunOutput {
+        self.net.finish();
+        let memory = self.memory();
+        let realism = self.realism_reports();
+        RunOutput {
+            metrics,
+            timeseries: Timeseries {
+                t_s: self.t_rec,
+                robots: self.series,
+            },
+            events,
+            link: self.net.stats,
+            cipher_trace: self.net.trace,
+            realism,
+            steps: self.plan.n_steps as u64,
+            memory,
         }
     }
-    // The error at the final instant.
-    let t_end = n_steps as f64 * dt;
-    formation_offsets(&base_offsets, &motion, t_end, &mut offsets);
-    for &i in &followers {
-        if let Some(s) = slot_of[i] {
-            pos[i] = packs[s.pack].position(s.lane);
+
+    /// The integration state and the time series' heap, bytes.
+    fn memory(&self) -> MemoryUse {
+        let plan = &self.plan;
+        MemoryUse {
+            state_bytes: (self.packs.len() * std::mem::size_of::<Pack>()
+                + plan.lane_robot.len() * std::mem::size_of::<[Option<usize>; LANES]>()
+                + plan.slot_of.len() * std::mem::size_of::<Option<Slot>>()
+                + self.held.len() * std::mem::size_of::<Broadcast>()
+                + plan.held_base.len() * std::mem::size_of::<usize>()
+                + plan.held_link.len() * std::mem::size_of::<u32>()
+                + self.pos.len() * std::mem::size_of::<Vec2>()
+                + self.offsets.len() * std::mem::size_of::<Offset>() * 2
+                + self.outgoing.len() * std::mem::size_of::<LeaderState>())
+                as u64,
+            series_bytes: self
+                .series
+                .iter()
+                .map(RobotSeries::heap_bytes)
+                .sum::<usize>() as u64,
+            robots: plan.n as u64,
         }
     }
-    let settled_end = t_end >= settle;
-    leader.err.push_sq(
-        (pos[leader_i] - traj.sample(t_end).position).norm_sq(),
-        settled_end,
-    );
-    let count = n_steps as u64 + 1;
-    let mut events = leader.events;
-    let mut metrics = Vec::with_capacity(n);
-    for (i, cfg) in scenario.robots.iter().enumerate() {
-        let (err, energy) = match slot_of[i] {
-            None => (leader.err.finish(), leader.energy),
-            Some(s) => {
-                let p = &mut packs[s.pack];
-                let l = s.lane;
-                let e2 = (pos[i] - true_reference(i, &pos, &offsets, t_end)).norm_sq();
-                p.push_error(l, e2, settled_end);
-                events.singular_steps += u64::from(p.singular_steps[l]);
-                events.wheel_limited_steps += u64::from(p.limited_steps[l]);
-                let acc = ErrorAccumulator::from_parts(
-                    p.sum_sq[l],
-                    count,
-                    p.max_sq[l],
-                    p.max_settled_sq[l],
-                    p.last_sq[l],
-                );
-                (acc.finish(), p.energy[l])
-            }
-        };
-        metrics.push(RobotMetrics {
-            id: cfg.id.clone(),
-            role: cfg.role,
-            errors: err,
-            energy_rad2_per_s: energy,
-        });
-    }
-    progress(n_steps as u64, n_steps as u64);
-    net.finish();
-    let memory = MemoryUse {
-        state_bytes: (packs.len() * std::mem::size_of::<Pack>()
-            + lane_robot.len() * std::mem::size_of::<[Option<usize>; LANES]>()
-            + slot_of.len() * std::mem::size_of::<Option<Slot>>()
-            + held.len() * std::mem::size_of::<Broadcast>()
-            + held_base.len() * std::mem::size_of::<usize>()
-            + held_link.len() * std::mem::size_of::<u32>()
-            + pos.len() * std::mem::size_of::<Vec2>()
-            + offsets.len() * std::mem::size_of::<Offset>() * 2
-            + outgoing.len() * std::mem::size_of::<LeaderState>()) as u64,
-        series_bytes: series.iter().map(RobotSeries::heap_bytes).sum::<usize>() as u64,
-        robots: n as u64,
-    };
-    let realism_reports = if realism.is_some() {
-        (0..n)
+
+    /// Every robot's realism report in scenario order (none when it is off).
+    fn realism_reports(&self) -> Vec<RealismReport> {
+        if self.plan.realism.is_none() {
+            return Vec::new();
+        }
+        (0..self.plan.n)
             .filter_map(|i| {
-                realism_at(slot_of[i], &leader, &realism_lanes).map(RealismState::report)
+                realism_at(self.plan.slot_of[i], &self.leader, &self.realism_lanes)
+                    .map(RealismState::report)
             })
             .collect()
-    } else {
-        Vec::new()
-    };
-    let timeseries = Timeseries {
-        t_s: t_rec,
-        robots: series,
-    };
-    Ok(RunOutput {
-        metrics,
-        timeseries,
-        events,
-        link: net.stats,
-        cipher_trace: net.trace,
-        realism: realism_reports,
-        steps: n_steps as u64,
-        memory,
-    })
+    }
+}
+
+/// Lane `l`'s final error `e2` pushed, its events added to `events`, and its error metrics
+/// and energy.
+fn lane_metrics(
+    p: &mut Pack,
+    l: usize,
+    e2: f64,
+    settled: bool,
+    count: u64,
+    events: &mut Events,
+) -> (ErrorMetrics, f64) {
+    p.push_error(l, e2, settled);
+    events.singular_steps += u64::from(p.singular_steps[l]);
+    events.wheel_limited_steps += u64::from(p.limited_steps[l]);
+    let acc = ErrorAccumulator::from_parts(
+        p.sum_sq[l],
+        count,
+        p.max_sq[l],
+        p.max_settled_sq[l],
+        p.last_sq[l],
+    );
+    (acc.finish(), p.energy[l])
 }
 
 /// The realism model of the robot in `slot` (the leader's when `None`).
