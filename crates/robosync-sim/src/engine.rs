@@ -127,6 +127,9 @@ pub fn run_with(
     run_in_pool(scenario, &pool, progress)
 }
 
+/// Which scenario index each lane of a pack holds (None: padding).
+type LaneRobots = [Option<usize>; LANES];
+
 /// Where follower `i` (a scenario index) lives: pack and lane.
 #[derive(Clone, Copy, Debug)]
 struct Slot {
@@ -134,6 +137,7 @@ struct Slot {
     lane: usize,
 }
 
+/// The run on `pool`: blocks of steps to the end, then the metrics.
 fn run_in_pool(
     scenario: &Scenario,
     pool: &rayon::ThreadPool,
@@ -190,19 +194,21 @@ struct Plan<'a> {
     followers: Vec<usize>,
     slot_of: Vec<Option<Slot>>,
     /// Which scenario index each lane holds (None: padding).
-    lane_robot: Vec<[Option<usize>; LANES]>,
+    lane_robot: Vec<LaneRobots>,
     /// Incoming edge `slot` of robot i is entry `held_base[i] + slot`.
     held_base: Vec<usize>,
     /// Which link each incoming edge hears.
     held_link: Vec<u32>,
     /// Time series: the leader and the first `recorded_followers` followers.
     recorded: Vec<usize>,
+    /// The robots somebody listens to.
     senders: Vec<usize>,
     /// Blocks of several steps are exact when nothing a follower uses changes inside them:
     /// frames arrive only when they are sent (ideal channel), the offsets are fixed, and
     /// every follower listens to the leader alone (so its metric needs only the leader's
     /// path).
     blocked: bool,
+    /// Whether the packs run on the pool (at least [`PARALLEL_MIN_ROBOTS`] followers).
     parallel: bool,
 }
 
@@ -347,10 +353,10 @@ impl<'a> Plan<'a> {
 fn pack_followers(
     scenario: &Scenario,
     followers: &[usize],
-) -> (Vec<Pack>, Vec<Option<Slot>>, Vec<[Option<usize>; LANES]>) {
+) -> (Vec<Pack>, Vec<Option<Slot>>, Vec<LaneRobots>) {
     let mut slot_of: Vec<Option<Slot>> = vec![None; scenario.robots.len()];
     let mut packs: Vec<Pack> = vec![Pack::default(); followers.len().div_ceil(LANES)];
-    let mut lane_robot: Vec<[Option<usize>; LANES]> = vec![[None; LANES]; packs.len()];
+    let mut lane_robot: Vec<LaneRobots> = vec![[None; LANES]; packs.len()];
     for (k, &i) in followers.iter().enumerate() {
         let r = &scenario.robots[i];
         let xi = Vec2::from(r.xi0_mps);
@@ -461,7 +467,7 @@ struct PackStep<'s, 'a> {
 impl PackStep<'_, '_> {
     /// Sets each lane's references, then steps the pack: the kernel over the block, or each
     /// lane's realism model over one step.
-    fn advance(&self, p: &mut Pack, lanes: &[Option<usize>; LANES], models: &mut [RealismState]) {
+    fn advance(&self, p: &mut Pack, lanes: &LaneRobots, models: &mut [RealismState]) {
         let plan = self.plan;
         for (l, i) in lanes.iter().enumerate() {
             let Some(i) = *i else { continue };
@@ -732,10 +738,9 @@ impl<'a> Simulation<'a> {
                 energy_drive: &plan.energy_drive,
             },
         };
-        let advance = |((p, lanes), models): (
-            (&mut Pack, &[Option<usize>; LANES]),
-            &mut Vec<RealismState>,
-        )| { work.advance(p, lanes, models) };
+        let advance = |((p, lanes), models): ((&mut Pack, &LaneRobots), &mut Vec<RealismState>)| {
+            work.advance(p, lanes, models)
+        };
         if plan.parallel {
             pool.install(|| {
                 self.packs
@@ -829,7 +834,7 @@ impl<'a> Simulation<'a> {
         let plan = &self.plan;
         MemoryUse {
             state_bytes: (self.packs.len() * std::mem::size_of::<Pack>()
-                + plan.lane_robot.len() * std::mem::size_of::<[Option<usize>; LANES]>()
+                + plan.lane_robot.len() * std::mem::size_of::<LaneRobots>()
                 + plan.slot_of.len() * std::mem::size_of::<Option<Slot>>()
                 + self.held.len() * std::mem::size_of::<Broadcast>()
                 + plan.held_base.len() * std::mem::size_of::<usize>()
