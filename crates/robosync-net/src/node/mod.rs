@@ -36,25 +36,20 @@
 //! commands zero velocity and freezes its controller state; it resumes on the next accepted
 //! frame. Each change is reported through the event callback.
 
+mod node_loop;
+
 use crate::clock::{Clock, SystemClock};
-use crate::history::{push_bounded, LatencyRecord, RECORD_ROWS, TRACE_LEN};
-use crate::session::{HandshakeCounts, InitiatorLink, ResponderLink, SessionIdentity};
-use crate::transport::{Inbox, Publish, Transport, TransportError};
-use robosync_core::controller::{control, rk4_step, Reference, TrackingState};
-use robosync_core::formation::{neighbor_reference, Offset};
+use crate::history::LatencyRecord;
+use crate::session::SessionIdentity;
+use crate::transport::{Transport, TransportError};
+use node_loop::NodeLoop;
 use robosync_core::graph::Digraph;
-use robosync_core::trajectory::Trajectory;
-use robosync_core::{ControlMode, Heading, Vec2};
-use robosync_link::identity::PublicKey;
-use robosync_link::{
-    ChaosMask, ConfigError, LeaderState, LinkConfig, LinkSecret, NodeId, PresharedKey, Receiver,
-    Sender,
-};
+use robosync_link::{ChaosMask, ConfigError, LinkSecret, PresharedKey};
 use robosync_scenario::Cipher;
 use robosync_scenario::Scenario;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 /// Frames a node opens per link and control step at most; more wait for the next step (and
@@ -341,7 +336,8 @@ pub struct NodeStats {
     /// Samples dropped unopened because newer ones filled the inbox.
     #[serde(default)]
     pub samples_overflowed: u64,
-    /// Rows of the series dropped to keep the newest [`RECORD_ROWS`].
+    /// Rows of the series dropped to keep the newest
+    /// [`RECORD_ROWS`](crate::history::RECORD_ROWS).
     #[serde(default)]
     pub rows_dropped: u64,
     /// Session modes: handshakes completed (sessions installed).
@@ -410,15 +406,18 @@ pub struct NodeRecord {
     pub index: usize,
     /// Row number (multiple of `output.record_period_s`) of the first recorded row.
     pub first_row: u64,
-    /// Recorded signals: the newest [`RECORD_ROWS`] rows.
+    /// Recorded signals: the newest [`RECORD_ROWS`](crate::history::RECORD_ROWS) rows.
     pub series: NodeSeries,
     /// Counters.
     pub stats: NodeStats,
-    /// Latency of every accepted frame (histogram) and of the newest [`TRACE_LEN`].
+    /// Latency of every accepted frame (histogram) and of the newest
+    /// [`TRACE_LEN`](crate::history::TRACE_LEN).
     pub latency: LatencyRecord,
-    /// Leader on a `chaos` link: what it sent on its first one (the newest [`TRACE_LEN`]).
+    /// Leader on a `chaos` link: what it sent on its first one (the newest
+    /// [`TRACE_LEN`](crate::history::TRACE_LEN)).
     pub sent_trace: Vec<SentTrace>,
-    /// Accepted from the leader on the first link from it (the newest [`TRACE_LEN`]).
+    /// Accepted from the leader on the first link from it (the newest
+    /// [`TRACE_LEN`](crate::history::TRACE_LEN)).
     pub received_x: Vec<ReceivedSample>,
     /// `completed` or `signal`.
     pub stop_reason: String,
@@ -531,42 +530,6 @@ pub fn robot_index(scenario: &Scenario, id: &str) -> Result<usize, NodeError> {
         })
 }
 
-struct OutLink {
-    tx: Sender,
-    /// Session modes: the handshakes with the receiver.
-    session: Option<ResponderLink>,
-    publisher: Box<dyn Publish>,
-    /// A receiver with a slightly wrong chaos key, for the cipher trace.
-    eavesdropper: Option<Receiver>,
-}
-
-struct InLink {
-    from: usize,
-    rx: Receiver,
-    /// Session modes: the handshakes with the sender.
-    session: Option<InitiatorLink>,
-    /// Simulated time of the newest frame accepted on this link.
-    last_accept_t: Option<f64>,
-    inbox: Inbox,
-    held: Reference,
-    /// Sender stream and sequence number of the held frame.
-    held_from: Option<(u64, u64)>,
-    /// `(stream, sequence)` of the newest [`ACCEPTED_MEMORY`] accepted frames: a restarted
-    /// sender reuses sequence numbers in a new stream.
-    accepted: BTreeSet<(u64, u64)>,
-}
-
-/// True when a frame of sender stream `stream` with `sequence` replaces the held frame
-/// `held`: another stream (the receiver accepted it: a restarted sender or a new session),
-/// or a higher sequence number of the same stream. (Sequence numbers are compared only
-/// within one stream: each stream counts from 0.)
-fn replaces_held(stream: u64, sequence: u64, held: Option<(u64, u64)>) -> bool {
-    match held {
-        None => true,
-        Some((s, q)) => stream != s || sequence > q,
-    }
-}
-
 /// Session modes: the node's identity, checked against the scenario (`None` when no link of
 /// this node uses a session mode).
 fn check_identity<'a>(
@@ -645,7 +608,7 @@ pub fn run_node_with(
     transport: &dyn Transport,
     clock: &dyn Clock,
     stop: &AtomicBool,
-    mut on_event: impl FnMut(&NodeEvent),
+    on_event: impl FnMut(&NodeEvent),
 ) -> Result<NodeRecord, NodeError> {
     scenario.validate()?;
     if !(config.time_scale.is_finite() && config.time_scale > 0.0) {
@@ -665,500 +628,5 @@ pub fn run_node_with(
             });
         }
     }
-    let me = config.robot;
-    let graph = graph_of(scenario)?;
-    let leader = scenario.leader_index();
-    let is_leader = me == leader;
-    let cfg = &scenario.robots[me];
-    let ids: Vec<&str> = scenario.robots.iter().map(|r| r.id.as_str()).collect();
-    // Every start of a sender is a new stream with a random id (see the module docs).
-    let link_config = |from: usize, to: usize| {
-        let mut lc =
-            LinkConfig::new(NodeId(from as u32), NodeId(to as u32)).in_fleet(&config.fleet);
-        lc.replay_window = scenario.link.replay_window;
-        lc
-    };
-    let sender_config = link_config;
-    let link_err = |from: usize, to: usize| {
-        let (f, t) = (ids[from].to_string(), ids[to].to_string());
-        move |source| NodeError::Link {
-            from: f,
-            to: t,
-            source: Box::new(source),
-        }
-    };
-
-    let identity = check_identity(scenario, config, &graph)?;
-    let link_identity = |peer: usize| {
-        identity.map(|id| {
-            // `check_identity` found every robot of the graph in the roster.
-            let key = id.roster.robots.get(ids[peer]).copied();
-            id.link(
-                &config.fleet,
-                key.unwrap_or(PublicKey([0; 32])),
-                config.psk.as_ref(),
-            )
-        })
-    };
-    let node_id = |i: usize| NodeId(i as u32);
-
-    // Subscribe first, so that nothing sent after our start is missed.
-    let mut inputs = Vec::new();
-    for &j in graph.in_neighbors(me) {
-        let secret = link_secret(scenario, j, me, config.psk.as_ref(), true)?;
-        let rx = Receiver::new(link_config(j, me), &secret).map_err(link_err(j, me))?;
-        let inbox = transport.subscribe(&state_key(&config.fleet, ids[j], ids[me]))?;
-        let session = match link_identity(j) {
-            Some(id) if scenario.cipher_of(j, me).is_session() => Some(InitiatorLink::open(
-                transport,
-                &config.fleet,
-                (ids[me], ids[j]),
-                (node_id(me), node_id(j)),
-                id,
-            )?),
-            _ => None,
-        };
-        inputs.push(InLink {
-            from: j,
-            rx,
-            session,
-            last_accept_t: None,
-            inbox,
-            held: Reference::default(),
-            held_from: None,
-            accepted: BTreeSet::new(),
-        });
-    }
-    let mut outputs = Vec::new();
-    for &i in graph.out_neighbors(me) {
-        let secret = link_secret(scenario, me, i, config.psk.as_ref(), false)?;
-        let tx = Sender::new(sender_config(me, i), &secret).map_err(link_err(me, i))?;
-        let eavesdropper =
-            if is_leader && outputs.is_empty() && scenario.cipher_of(me, i) == Cipher::Chaos {
-                let wrong = scenario
-                    .link
-                    .chaos_key()
-                    .with_perturbed_xa1(scenario.link.wrong_key_relative);
-                let secret = LinkSecret::Chaos(ChaosMask {
-                    key: wrong,
-                    variant: scenario.link.masking,
-                });
-                Some(Receiver::new(link_config(me, i), &secret).map_err(link_err(me, i))?)
-            } else {
-                None
-            };
-        let publisher = transport.publisher(&state_key(&config.fleet, ids[me], ids[i]))?;
-        let session = match link_identity(i) {
-            Some(id) if scenario.cipher_of(me, i).is_session() => Some(ResponderLink::open(
-                transport,
-                &config.fleet,
-                (ids[me], ids[i]),
-                (node_id(me), node_id(i)),
-                id,
-            )?),
-            _ => None,
-        };
-        outputs.push(OutLink {
-            tx,
-            session,
-            publisher,
-            eavesdropper,
-        });
-    }
-
-    // ROS 2 mode: the robot is reached through cmd_vel / odometry/filtered.
-    let mut ros = if scenario.ros2.enabled && !is_leader {
-        let (cmd_key, odom_key) = crate::ros2::robot_keys(&scenario.ros2.namespace_of(&cfg.id))?;
-        Some(crate::ros2::RosLink::open(transport, &cmd_key, &odom_key)?)
-    } else {
-        None
-    };
-    let per_command = ((scenario.ros2.command_period_s / scenario.step_s).round() as u64).max(1);
-    let mut odom_ok = ros.is_none();
-
-    let dt = scenario.step_s;
-    let per_frame = scenario.steps_per_frame() as u64;
-    let per_record = scenario.steps_per_record() as u64;
-    let n_steps = (config.duration_s / dt).round().max(0.0) as u64;
-    let ff = scenario.follower.mode == ControlMode::Feedforward;
-    let gains = scenario.gains_of(me);
-    let drive = scenario
-        .robot_model
-        .max_wheel_speed_radps
-        .map(|_| scenario.robot_model.drive());
-    let traj = scenario.trajectory;
-    let offsets: Vec<Vec2> = scenario
-        .robots
-        .iter()
-        .map(|r| Vec2::from(r.offset_m))
-        .collect();
-    let timeout_s = scenario.link.timeout_s;
-    let wall_step_ns = dt / config.time_scale * 1e9;
-
-    let xi0 = Vec2::from(cfg.xi0_mps);
-    let mut state = TrackingState {
-        position: Vec2::new(cfg.x_m, cfg.y_m),
-        heading: Heading::from_angle(cfg.theta_rad),
-        xi: xi0,
-    };
-    let mut last_rd = Heading::from_vector(xi0).unwrap_or_default();
-
-    // The one reading of the wall clock that places the origin on the monotonic clock:
-    // deadlines are monotonic from here on (ns on `clock.monotonic()`, signed).
-    let now_wall = clock.unix_ns();
-    let origin_mono_ns = clock.monotonic().as_nanos() as i128
-        - (i128::from(now_wall) - i128::from(config.origin_unix_ns));
-    let deadline = |k: u64| origin_mono_ns + (k as f64 * wall_step_ns) as i128;
-    let mono_ns = || clock.monotonic().as_nanos() as i128;
-    // A node that starts (or restarts) after the origin joins at the current step, so its
-    // sequence numbers continue beyond any it sent before.
-    let mut k = if now_wall > config.origin_unix_ns {
-        (((now_wall - config.origin_unix_ns) as f64 / wall_step_ns).ceil() as u64)
-            .next_multiple_of(per_record)
-    } else {
-        0
-    };
-    let rows_expected = (n_steps.saturating_sub(k) / per_record + 1) as usize;
-    let mut rec = NodeRecord {
-        id: cfg.id.clone(),
-        index: me,
-        first_row: k / per_record,
-        series: NodeSeries::with_capacity(rows_expected.min(RECORD_ROWS)),
-        ..Default::default()
-    };
-    let mut last_accept_t: Option<f64> = None;
-    let mut active = is_leader;
-    // Moving: fresh frames (follower) and, in ROS 2 mode, fresh odometry.
-    let mut driving = is_leader;
-    let mut reason = "completed";
-    let start_t = k as f64 * dt;
-    on_event(&NodeEvent::Started { t_s: start_t });
-    let first_from_leader = inputs.iter().position(|l| l.from == leader);
-    let mut frame_buf = Vec::with_capacity(robosync_link::frame::MAX_FRAME_LEN);
-    let mut handshakes = HandshakeCounts::default();
-
-    // Sleeps of at most one step (and `MAX_SLEEP`), checking the stop request between them.
-    let max_sleep_ns = (wall_step_ns as i128).clamp(1_000, MAX_SLEEP.as_nanos() as i128);
-    'steps: while k < n_steps {
-        let t = k as f64 * dt;
-        let due = deadline(k);
-        let now = loop {
-            if stop.load(Ordering::Relaxed) {
-                reason = "signal";
-                break 'steps;
-            }
-            let now = mono_ns();
-            if now >= due {
-                break now;
-            }
-            let wait = (due - now).min(max_sleep_ns);
-            clock.sleep(Duration::from_nanos(wait as u64));
-        };
-        let late_ns = now - due;
-        rec.stats.max_lateness_s = rec.stats.max_lateness_s.max(late_ns as f64 * 1e-9);
-        if late_ns as f64 > wall_step_ns {
-            rec.stats.missed_deadlines += 1;
-        }
-
-        // 0. Session modes: the handshakes (before the frames, so that a session that comes
-        // up now opens this step's frames).
-        let now_hs = now.max(0) as u64;
-        for link in inputs.iter_mut() {
-            if let Some(hs) = &mut link.session {
-                let silent_since = |from: Option<f64>| from.is_none_or(|ta| t - ta > timeout_s);
-                let session_s = hs
-                    .established_at_ns()
-                    .map(|e| now_hs.saturating_sub(e) as f64 * 1e-9 * config.time_scale);
-                let silent =
-                    session_s.is_some_and(|s| s > timeout_s) && silent_since(link.last_accept_t);
-                hs.step(&mut link.rx, now_hs, silent, &mut handshakes)?;
-            }
-        }
-        for link in outputs.iter_mut() {
-            if let Some(hs) = &mut link.session {
-                hs.step(&mut link.tx, now_hs, &mut handshakes)?;
-            }
-        }
-
-        // 1. Open what has arrived (a bounded number per link); the control update below
-        // uses the newest.
-        for (n, link) in inputs.iter_mut().enumerate() {
-            for _ in 0..FRAMES_PER_STEP {
-                let Some(bytes) = link.inbox.try_recv() else {
-                    break;
-                };
-                rec.stats.frames_received += 1;
-                match link.rx.open(&bytes) {
-                    Ok(a) => {
-                        let used_at = clock.unix_ns();
-                        let (stream, sequence) = (a.header.stream.0, a.header.sequence);
-                        rec.stats.frames_accepted += 1;
-                        if !link.accepted.insert((stream, sequence)) {
-                            rec.stats.frames_accepted_twice += 1;
-                        }
-                        if link.accepted.len() > ACCEPTED_MEMORY {
-                            link.accepted.pop_first();
-                        }
-                        rec.latency.push(LatencySample {
-                            from: link.from,
-                            sequence,
-                            latency_ns: used_at.saturating_sub(a.header.timestamp_ns),
-                            t_s: t,
-                        });
-                        if Some(n) == first_from_leader {
-                            push_bounded(
-                                &mut rec.received_x,
-                                ReceivedSample {
-                                    sequence,
-                                    t_s: t,
-                                    x_m: a.state.position[0],
-                                },
-                                TRACE_LEN,
-                            );
-                        }
-                        if !replaces_held(stream, sequence, link.held_from) {
-                            rec.stats.frames_late += 1;
-                            continue;
-                        }
-                        link.held_from = Some((stream, sequence));
-                        link.held = Reference {
-                            position: Vec2::from(a.state.position),
-                            velocity: Vec2::from(a.state.velocity),
-                            acceleration: a
-                                .state
-                                .acceleration
-                                .map(Vec2::from)
-                                .unwrap_or(Vec2::ZERO),
-                        };
-                        last_accept_t = Some(t);
-                        link.last_accept_t = Some(t);
-                        if let Some(hs) = &mut link.session {
-                            hs.frame_accepted();
-                        }
-                    }
-                    Err(r) => {
-                        *rec.stats
-                            .frames_refused
-                            .entry(r.reason().as_str().to_string())
-                            .or_default() += 1;
-                    }
-                }
-            }
-        }
-
-        // 2. Follower timeout.
-        if !is_leader {
-            match last_accept_t {
-                Some(ta) if t - ta <= timeout_s => {
-                    if !active {
-                        active = true;
-                        on_event(&NodeEvent::Receiving { t_s: t });
-                    }
-                }
-                other => {
-                    let silent_s = t - other.unwrap_or(start_t);
-                    if active && silent_s > timeout_s {
-                        active = false;
-                        rec.stats.timeouts += 1;
-                        on_event(&NodeEvent::TimedOut { t_s: t, silent_s });
-                    }
-                }
-            }
-        }
-
-        // 2b. ROS 2 mode: the pose comes from the robot's odometry.
-        if let Some(r) = &mut ros {
-            if let Some((x, y, yaw)) = r.poll_pose(t) {
-                state.position = Vec2::new(x, y);
-                state.heading = Heading::from_angle(yaw);
-            }
-            let fresh = r.pose_fresh(t, timeout_s);
-            if fresh != odom_ok {
-                odom_ok = fresh;
-                on_event(&NodeEvent::Odometry {
-                    t_s: t,
-                    receiving: fresh,
-                });
-            }
-        }
-        let was_driving = driving;
-        driving = active && odom_ok;
-
-        // 3. The reference (held copies for a follower: constant over the step).
-        let held_reference = |tau: f64| -> Reference {
-            if is_leader {
-                return Reference::from(traj.sample(t + tau));
-            }
-            let r = neighbor_reference(
-                &graph,
-                me,
-                |n, _| inputs[n].held,
-                |j| Offset {
-                    position: offsets[j],
-                    ..Default::default()
-                },
-            )
-            .unwrap_or_default();
-            Reference {
-                acceleration: if ff { r.acceleration } else { Vec2::ZERO },
-                ..r
-            }
-        };
-        let reference = held_reference(0.0);
-        let command = control(
-            &gains,
-            state.position,
-            state.heading.vector(),
-            state.xi,
-            &reference,
-            last_rd,
-        );
-
-        // 4. Send.
-        if k % per_frame == 0 && !outputs.is_empty() {
-            let sequence = k / per_frame;
-            let velocity = if driving {
-                state.heading.vector() * command.twist.linear_mps
-            } else {
-                Vec2::ZERO
-            };
-            let out = LeaderState {
-                position: state.position.to_array(),
-                velocity: velocity.to_array(),
-                acceleration: ff.then(|| {
-                    if driving {
-                        command.xi_dot.to_array()
-                    } else {
-                        [0.0; 2]
-                    }
-                }),
-            };
-            for link in outputs.iter_mut() {
-                // A session counts its frames from 0 (and the chaos keystream index with it).
-                if !link.tx.mode().is_session()
-                    && link.tx.next_sequence().is_some_and(|s| s < sequence)
-                {
-                    link.tx.resume_at(sequence);
-                }
-                frame_buf.clear();
-                // A state that cannot be sealed (non-finite) is not sent.
-                let Ok(_) = link.tx.seal_into(&out, clock.unix_ns(), &mut frame_buf) else {
-                    continue;
-                };
-                if let Some(ev) = &mut link.eavesdropper {
-                    let wire_x = robosync_link::frame::decode(&frame_buf)
-                        .ok()
-                        .and_then(|f| f.payload.get(..8).and_then(|b| b.try_into().ok()))
-                        .map(f64::from_le_bytes)
-                        .unwrap_or(f64::NAN);
-                    let wrong = ev
-                        .open(&frame_buf)
-                        .map(|a| a.state.position[0])
-                        .unwrap_or(f64::NAN);
-                    push_bounded(
-                        &mut rec.sent_trace,
-                        SentTrace {
-                            sequence,
-                            t_s: t,
-                            plain_x_m: out.position[0],
-                            wire_x_m: wire_x,
-                            wrong_key_x_m: wrong,
-                        },
-                        TRACE_LEN,
-                    );
-                }
-                // On an error the robot is stopped when `ros` is dropped.
-                link.publisher.put(&frame_buf)?;
-                rec.stats.frames_sent += 1;
-            }
-        }
-
-        // 4b. ROS 2 mode: the command to the robot (wheel limits applied; zero while
-        // stopped, and at once on stopping).
-        if let Some(r) = &mut ros {
-            if k % per_command == 0 || was_driving != driving {
-                let twist = match &drive {
-                    Some(d) => d.limit_twist(command.twist).0,
-                    None => command.twist,
-                };
-                let (nu, om) = if driving {
-                    (twist.linear_mps, twist.angular_radps)
-                } else {
-                    (0.0, 0.0)
-                };
-                r.command(t, nu, om)?;
-            }
-        }
-
-        // 5. Record, then integrate (or hold still).
-        if k % per_record == 0 {
-            if rec.series.t_s.len() >= RECORD_ROWS {
-                let n = RECORD_ROWS / 8;
-                rec.series.drop_oldest(n);
-                rec.first_row += n as u64;
-                rec.stats.rows_dropped += n as u64;
-            }
-            let s = &mut rec.series;
-            s.t_s.push(t);
-            s.x_m.push(state.position.x);
-            s.y_m.push(state.position.y);
-            s.theta_rad.push(state.heading.angle());
-            s.nu_mps.push(if driving {
-                command.twist.linear_mps
-            } else {
-                0.0
-            });
-            s.omega_radps.push(if driving {
-                command.twist.angular_radps
-            } else {
-                0.0
-            });
-            s.xi_x_mps.push(state.xi.x);
-            s.xi_y_mps.push(state.xi.y);
-            s.ref_x_m.push(reference.position.x);
-            s.ref_y_m.push(reference.position.y);
-            s.error_m.push((state.position - reference.position).norm());
-            s.stopped.push(!driving);
-        }
-        if driving {
-            let out = rk4_step(&gains, &state, dt, held_reference, last_rd, drive.as_ref());
-            rec.stats.singular_steps += u64::from(out.singular);
-            rec.stats.wheel_limited_steps += u64::from(out.wheel_limited);
-            state = out.state;
-            last_rd = out.last_rd;
-        } else {
-            rec.stats.stopped_steps += 1;
-        }
-        rec.stats.steps += 1;
-        k += 1;
-    }
-    for link in &inputs {
-        let c = link.inbox.counters();
-        rec.stats.samples_too_large += c.too_large;
-        rec.stats.samples_overflowed += c.overflowed;
-    }
-    let hs_dropped = inputs
-        .iter()
-        .filter_map(|l| l.session.as_ref().map(InitiatorLink::dropped))
-        .chain(
-            outputs
-                .iter()
-                .filter_map(|l| l.session.as_ref().map(ResponderLink::dropped)),
-        );
-    for (too_large, overflowed) in hs_dropped {
-        rec.stats.samples_too_large += too_large;
-        rec.stats.samples_overflowed += overflowed;
-    }
-    rec.stats.handshakes_completed = handshakes.completed;
-    rec.stats.handshakes_refused = handshakes.refused;
-    if let Some(r) = &mut ros {
-        r.stop_robot(k as f64 * dt)?;
-        rec.ros2 = Some(std::mem::take(&mut r.trace));
-    }
-    on_event(&NodeEvent::Stopped {
-        t_s: k as f64 * dt,
-        reason,
-    });
-    rec.stop_reason = reason.into();
-    Ok(rec)
+    NodeLoop::new(scenario, config, transport, clock, stop, on_event)?.run()
 }
