@@ -37,9 +37,9 @@ pub struct BenchSimArgs {
 /// `robosync bench sim`.
 pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
     if a.robots == 0 || !(a.duration.is_finite() && a.duration > 0.0) {
-        return Err(crate::ui::usage(format!(
-            "--robots must be ≥ 1 and --duration a positive number of seconds"
-        )));
+        return Err(crate::ui::usage(
+            "--robots must be ≥ 1 and --duration a positive number of seconds",
+        ));
     }
     let scenario =
         Scenario::star_fleet(a.robots, a.duration).context("building the bench fleet")?;

@@ -50,9 +50,9 @@ pub fn certs(a: CertsArgs) -> anyhow::Result<ExitCode> {
         )));
     }
     if a.days == 0 {
-        return Err(crate::ui::usage(format!(
-            "--days is 0; give the validity in days (at least 1)"
-        )));
+        return Err(crate::ui::usage(
+            "--days is 0; give the validity in days (at least 1)",
+        ));
     }
     let ca = write_pki(&a.out, &a.nodes, &a.san, a.days)?;
     outln!(
