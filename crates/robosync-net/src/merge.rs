@@ -73,7 +73,7 @@ pub fn merge_records(scenario: &Scenario, records: &[NodeRecord]) -> Result<RunO
         let t = by_robot[leader].series.t_s[row(leader, k)];
         ts.t_s.push(t);
         for i in 0..n {
-            let s = &by_robot[i].series;
+            let s = &by_robot[i].series.robot;
             let r = row(i, k);
             let p = Vec2::new(s.x_m[r], s.y_m[r]);
             let p_ref = if i == leader {
@@ -84,8 +84,8 @@ pub fn merge_records(scenario: &Scenario, records: &[NodeRecord]) -> Result<RunO
                     i,
                     |_, j| Reference {
                         position: Vec2::new(
-                            by_robot[j].series.x_m[row(j, k)],
-                            by_robot[j].series.y_m[row(j, k)],
+                            by_robot[j].series.robot.x_m[row(j, k)],
+                            by_robot[j].series.robot.y_m[row(j, k)],
                         ),
                         ..Default::default()
                     },

@@ -15,7 +15,6 @@
 
 use crate::node::NodeRecord;
 use robosync_records::mcap::{log_time_ns, write_atomically, RecordingError};
-use robosync_records::RobotSeries;
 use robosync_ros::msg::{definitions, type_names};
 use robosync_ros::{Header, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time, Twist};
 use robosync_scenario::Scenario;
@@ -27,22 +26,6 @@ fn num(v: f64) -> serde_json::Value {
         json!(v)
     } else {
         serde_json::Value::Null
-    }
-}
-
-fn series(rec: &NodeRecord) -> RobotSeries {
-    let s = &rec.series;
-    RobotSeries {
-        x_m: s.x_m.clone(),
-        y_m: s.y_m.clone(),
-        theta_rad: s.theta_rad.clone(),
-        nu_mps: s.nu_mps.clone(),
-        omega_radps: s.omega_radps.clone(),
-        xi_x_mps: s.xi_x_mps.clone(),
-        xi_y_mps: s.xi_y_mps.clone(),
-        error_m: s.error_m.clone(),
-        ref_x_m: s.ref_x_m.clone(),
-        ref_y_m: s.ref_y_m.clone(),
     }
 }
 
@@ -67,7 +50,7 @@ pub fn write_node_mcap(
             "stop_reason": rec.stop_reason,
         });
         r.run_metadata(scenario, &summary)?;
-        r.robot_series(&rec.id, &rec.series.t_s, &series(rec))?;
+        r.robot_series(&rec.id, &rec.series.t_s, &rec.series.robot)?;
         if !rec.sent_trace.is_empty() {
             let ch = r.json_channel(
                 "/link/sent",

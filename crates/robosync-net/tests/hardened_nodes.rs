@@ -254,7 +254,7 @@ fn a_late_frame_never_replaces_the_newer_held_state_but_a_new_start_does() {
     let st = &rec.stats;
     assert_eq!(st.frames_accepted, 3, "{st:?}");
     assert_eq!(st.frames_late, 1, "{st:?}");
-    let r = &rec.series.ref_x_m;
+    let r = &rec.series.robot.ref_x_m;
     // The follower's reference is the held leader position plus its offset.
     let offset = r[0] - 5.0;
     assert!((r[1] - offset - 7.0).abs() < 1e-12, "{r:?}");

@@ -156,8 +156,8 @@ fn followers_stop_within_the_timeout_when_the_leader_dies_and_resume_when_it_ret
         // While stopped the robot does not move.
         let i0 = f.series.t_s.iter().position(|t| *t == t0).unwrap();
         let i1 = f.series.t_s.iter().position(|t| *t == t1).unwrap();
-        assert_eq!(f.series.x_m[i0], f.series.x_m[i1]);
-        assert!(f.series.nu_mps[i0..=i1].iter().all(|v| *v == 0.0));
+        assert_eq!(f.series.robot.x_m[i0], f.series.robot.x_m[i1]);
+        assert!(f.series.robot.nu_mps[i0..=i1].iter().all(|v| *v == 0.0));
         // After the restart it tracks again.
         assert!(!f.series.stopped.last().unwrap());
     }

@@ -87,8 +87,8 @@ fn assert_zero_until_first_frame(f: &NodeRecord) {
     for (i, t) in f.series.t_s.iter().enumerate() {
         if *t < first {
             assert!(f.series.stopped[i], "row at {t} s moved before the session");
-            assert_eq!(f.series.nu_mps[i], 0.0);
-            assert_eq!(f.series.omega_radps[i], 0.0);
+            assert_eq!(f.series.robot.nu_mps[i], 0.0);
+            assert_eq!(f.series.robot.omega_radps[i], 0.0);
         }
     }
 }
@@ -160,8 +160,8 @@ fn a_follower_whose_roster_names_another_leader_key_never_moves() {
     assert_eq!(l.stats.frames_sent, 0);
     assert_eq!(f.stats.frames_accepted, 0);
     assert_eq!(f.stats.stopped_steps, f.stats.steps);
-    assert!(f.series.nu_mps.iter().all(|v| *v == 0.0));
-    assert!(f.series.omega_radps.iter().all(|v| *v == 0.0));
+    assert!(f.series.robot.nu_mps.iter().all(|v| *v == 0.0));
+    assert!(f.series.robot.omega_radps.iter().all(|v| *v == 0.0));
 }
 
 #[test]

@@ -108,14 +108,14 @@ fn check_synchronised(o: &Outcome) {
     assert_eq!((c.nu_mps, c.omega_radps), (0.0, 0.0));
     // The robot itself (not the node's model) ended where the leader is.
     let l = &o.leader.series;
-    let n = l.x_m.len() - 1;
+    let n = l.robot.x_m.len() - 1;
     let (x, y, _) = o.robot.pose;
-    let d = ((x - l.x_m[n]).powi(2) + (y - l.y_m[n]).powi(2)).sqrt();
+    let d = ((x - l.robot.x_m[n]).powi(2) + (y - l.robot.y_m[n]).powi(2)).sqrt();
     assert!(
         d < 0.1,
         "robot at ({x}, {y}), leader at ({}, {}): {d} m",
-        l.x_m[n],
-        l.y_m[n]
+        l.robot.x_m[n],
+        l.robot.y_m[n]
     );
     assert!(o.follower.stats.frames_accepted > 100);
     // The node's recorded pose follows the odometry.

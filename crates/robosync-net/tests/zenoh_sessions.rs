@@ -139,8 +139,8 @@ fn a_restarted_leader_process_over_zenoh_gets_a_new_session() {
             "moved at {} s",
             follower.series.t_s[k]
         );
-        assert_eq!(follower.series.nu_mps[k], 0.0);
-        assert_eq!(follower.series.omega_radps[k], 0.0);
+        assert_eq!(follower.series.robot.nu_mps[k], 0.0);
+        assert_eq!(follower.series.robot.omega_radps[k], 0.0);
     }
     // Frames of the second session arrived and the follower tracks again at the end.
     let after = times.iter().filter(|&&t| t >= first_new).count();

@@ -2,10 +2,10 @@
 
 use robosync_core::controller::TrackingState;
 use robosync_core::{DiffDrive, Twist, Vec2, WheelSpeeds};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Recorded signals of one robot, one entry per recorded instant.
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct RobotSeries {
     /// x, m.
     pub x_m: Vec<f64>,
@@ -104,6 +104,14 @@ impl RobotSeries {
     /// True when nothing was recorded for this robot (see `output.recorded_followers`).
     pub fn is_empty(&self) -> bool {
         self.x_m.is_empty()
+    }
+
+    /// Drops the oldest `n` rows (all of them when there are fewer).
+    pub fn drop_oldest(&mut self, n: usize) {
+        for v in self.columns_mut() {
+            let n = n.min(v.len());
+            v.drain(..n);
+        }
     }
 
     /// Reserves room for `n` more rows in every signal.

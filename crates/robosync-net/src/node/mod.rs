@@ -45,6 +45,7 @@ use crate::transport::{Transport, TransportError};
 use node_loop::NodeLoop;
 use robosync_core::graph::Digraph;
 use robosync_link::{ChaosMask, ConfigError, LinkSecret, PresharedKey};
+use robosync_records::RobotSeries;
 use robosync_scenario::Cipher;
 use robosync_scenario::Scenario;
 use serde::{Deserialize, Serialize};
@@ -233,76 +234,35 @@ pub enum NodeEvent {
     },
 }
 
-/// Recorded signals of one node, one entry per recorded instant.
+/// Recorded signals of one node, one entry per recorded instant: the simulator's
+/// [`RobotSeries`] (commands are 0 while stopped; the reference is the held copies a follower
+/// tracked), with the time and whether the node stood still.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct NodeSeries {
     /// Recorded instants (simulated time), s.
     pub t_s: Vec<f64>,
-    /// x, m.
-    pub x_m: Vec<f64>,
-    /// y, m.
-    pub y_m: Vec<f64>,
-    /// Heading, rad.
-    pub theta_rad: Vec<f64>,
-    /// Commanded forward speed, m/s (0 while stopped).
-    pub nu_mps: Vec<f64>,
-    /// Commanded turn rate, rad/s (0 while stopped).
-    pub omega_radps: Vec<f64>,
-    /// ξ₁, m/s.
-    pub xi_x_mps: Vec<f64>,
-    /// ξ₂, m/s.
-    pub xi_y_mps: Vec<f64>,
-    /// The reference position this node tracked (held copies for a follower), x, m.
-    pub ref_x_m: Vec<f64>,
-    /// The reference position, y, m.
-    pub ref_y_m: Vec<f64>,
-    /// Distance to that reference, m.
-    pub error_m: Vec<f64>,
+    /// The robot's signals, as the simulator records them.
+    #[serde(flatten)]
+    pub robot: RobotSeries,
     /// True while a follower commanded zero velocity (no fresh frames).
     pub stopped: Vec<bool>,
 }
 
 impl NodeSeries {
     /// Room for `rows` rows in every column.
-    fn with_capacity(rows: usize) -> Self {
+    pub(crate) fn with_capacity(rows: usize) -> Self {
         let mut s = Self::default();
         s.t_s.reserve_exact(rows);
-        for c in [
-            &mut s.x_m,
-            &mut s.y_m,
-            &mut s.theta_rad,
-            &mut s.nu_mps,
-            &mut s.omega_radps,
-            &mut s.xi_x_mps,
-            &mut s.xi_y_mps,
-            &mut s.ref_x_m,
-            &mut s.ref_y_m,
-            &mut s.error_m,
-        ] {
-            c.reserve_exact(rows);
-        }
+        s.robot.reserve(rows);
         s.stopped.reserve_exact(rows);
         s
     }
 
     /// Drops the oldest `n` rows.
-    fn drop_oldest(&mut self, n: usize) {
+    pub(crate) fn drop_oldest(&mut self, n: usize) {
         let n = n.min(self.t_s.len());
         self.t_s.drain(..n);
-        for c in [
-            &mut self.x_m,
-            &mut self.y_m,
-            &mut self.theta_rad,
-            &mut self.nu_mps,
-            &mut self.omega_radps,
-            &mut self.xi_x_mps,
-            &mut self.xi_y_mps,
-            &mut self.ref_x_m,
-            &mut self.ref_y_m,
-            &mut self.error_m,
-        ] {
-            c.drain(..n);
-        }
+        self.robot.drop_oldest(n);
         self.stopped.drain(..n);
     }
 }

@@ -712,25 +712,14 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
         let (state, driving) = (&self.state, self.driving);
         let (command, reference) = (&c.command, &c.reference);
         let s = &mut rec.series;
+        let (nu, omega) = if driving {
+            (command.twist.linear_mps, command.twist.angular_radps)
+        } else {
+            (0.0, 0.0)
+        };
         s.t_s.push(t);
-        s.x_m.push(state.position.x);
-        s.y_m.push(state.position.y);
-        s.theta_rad.push(state.heading.angle());
-        s.nu_mps.push(if driving {
-            command.twist.linear_mps
-        } else {
-            0.0
-        });
-        s.omega_radps.push(if driving {
-            command.twist.angular_radps
-        } else {
-            0.0
-        });
-        s.xi_x_mps.push(state.xi.x);
-        s.xi_y_mps.push(state.xi.y);
-        s.ref_x_m.push(reference.position.x);
-        s.ref_y_m.push(reference.position.y);
-        s.error_m.push((state.position - reference.position).norm());
+        let error = (state.position - reference.position).norm();
+        s.robot.push(state, nu, omega, error, reference.position);
         s.stopped.push(!driving);
     }
 
