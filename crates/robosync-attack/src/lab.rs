@@ -3,6 +3,7 @@
 
 use robosync_chaos::{ChaosKey, MaskVariant};
 use robosync_core::controller::{rk4_step, Gains, Reference, StepOutcome, TrackingState};
+use robosync_core::kinematics::unicycle_velocity;
 use robosync_core::{Heading, Trajectory, TrajectoryKind, Vec2};
 use robosync_link::frame::{decode, HEADER_LEN};
 use robosync_link::handshake::REJECT_AFTER_FRAMES;
@@ -345,7 +346,7 @@ pub fn leader_run(cfg: &LabConfig) -> Vec<Truth> {
             let t = step as f64 * cfg.step_s;
             let o = cfg.leader_step(&s, t, last_rd);
             if j == 0 {
-                let v = s.heading.vector() * o.command.twist.linear_mps;
+                let v = unicycle_velocity(s.heading, o.command.twist);
                 out.push(Truth {
                     t_s: t_frame,
                     values: [s.position.x, s.position.y, v.x, v.y],

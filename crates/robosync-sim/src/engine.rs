@@ -32,6 +32,7 @@ use robosync_core::controller::{
     closed_loop_derivative, control, rk4_step, Reference, TrackingState,
 };
 use robosync_core::formation::{neighbor_reference, Offset};
+use robosync_core::kinematics::unicycle_velocity;
 use robosync_core::trajectory::{Trajectory, TrajectoryKind};
 use robosync_core::{ControlMode, DiffDrive, Digraph, Gains, Heading, Vec2};
 use robosync_link::LeaderState;
@@ -646,7 +647,7 @@ impl<'a> Simulation<'a> {
                 &reference,
                 last_rd,
             );
-            let velocity = st.heading.vector() * c.twist.linear_mps;
+            let velocity = unicycle_velocity(st.heading, c.twist);
             self.outgoing[j] = LeaderState {
                 position: st.position.to_array(),
                 velocity: velocity.to_array(),

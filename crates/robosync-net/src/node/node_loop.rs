@@ -15,6 +15,7 @@ use crate::transport::{Inbox, Publish, Transport};
 use robosync_core::controller::{self, rk4_step, Command, Reference, TrackingState};
 use robosync_core::formation::{neighbor_reference, Offset};
 use robosync_core::graph::Digraph;
+use robosync_core::kinematics::unicycle_velocity;
 use robosync_core::trajectory::{Trajectory, TrajectoryKind};
 use robosync_core::{ControlMode, DiffDrive, Gains, Heading, Vec2};
 use robosync_link::handshake::LinkIdentity;
@@ -658,7 +659,7 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
     fn sent_state(&self, command: &Command) -> LeaderState {
         let (state, driving) = (&self.state, self.driving);
         let velocity = if driving {
-            state.heading.vector() * command.twist.linear_mps
+            unicycle_velocity(state.heading, command.twist)
         } else {
             Vec2::ZERO
         };
