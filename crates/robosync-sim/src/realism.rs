@@ -160,25 +160,16 @@ fn limit_rates(
     )
 }
 
-/// The parameters of the model, from a scenario's `[realism]`, `robot_model` and `step_s`.
+/// The parameters of the model: a scenario's `[realism]` table as it reads, and what it
+/// resolves to with `robot_model` and `step_s`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RealismParams {
-    /// Speed and acceleration limits (none when `limits` is off).
+    /// The `[realism]` table (noise, slip and odometry settings are read from it).
+    pub config: RealismConfig,
+    /// Speed and acceleration limits (none when `limits` is off; ROSbot's for absent values).
     pub limits: Option<Limits>,
     /// The wheel model, with the wheel-speed limit of `robot_model` (∞ for none).
     pub drive: DiffDrive,
-    /// The controller reads odometry.
-    pub odometry: bool,
-    /// Relative slip standard deviation per wheel and step.
-    pub slip_std: f64,
-    /// Constant relative slip, `[left, right]`.
-    pub slip_bias: [f64; 2],
-    /// Encoder noise standard deviation, rad/s.
-    pub encoder_noise_std_radps: f64,
-    /// Position measurement noise standard deviation, m.
-    pub pose_noise_std_m: f64,
-    /// Heading measurement noise standard deviation, rad.
-    pub heading_noise_std_rad: f64,
     /// Actuator delay, whole steps.
     pub delay_steps: usize,
 }
@@ -187,14 +178,9 @@ impl RealismParams {
     /// The parameters of a validated scenario's `[realism]` table.
     pub fn new(config: &RealismConfig, drive: DiffDrive, step_s: f64) -> Self {
         RealismParams {
+            config: *config,
             limits: config.command_limits(),
             drive,
-            odometry: config.odometry,
-            slip_std: config.slip_std,
-            slip_bias: config.slip_bias,
-            encoder_noise_std_radps: config.encoder_noise_std_radps,
-            pose_noise_std_m: config.pose_noise_std_m,
-            heading_noise_std_rad: config.heading_noise_std_rad,
             delay_steps: config.delay_steps(step_s),
         }
     }
@@ -278,18 +264,18 @@ impl RealismState {
     /// state, so a broadcast at the start of step `step` sends what the controller reads.
     pub fn measured(&self, true_state: &TrackingState, step: u64) -> TrackingState {
         let p = &self.params;
-        let (mut position, mut heading) = if p.odometry {
+        let (mut position, mut heading) = if p.config.odometry {
             self.estimate
         } else {
             (true_state.position, true_state.heading)
         };
-        if p.pose_noise_std_m > 0.0 {
+        if p.config.pose_noise_std_m > 0.0 {
             let (nx, ny) = normal_pair(self.seed, self.robot, step, PAIR_POSITION);
-            position += Vec2::new(nx, ny) * p.pose_noise_std_m;
+            position += Vec2::new(nx, ny) * p.config.pose_noise_std_m;
         }
-        if p.heading_noise_std_rad > 0.0 {
+        if p.config.heading_noise_std_rad > 0.0 {
             let (nh, _) = normal_pair(self.seed, self.robot, step, PAIR_HEADING);
-            heading = heading.rotated(nh * p.heading_noise_std_rad);
+            heading = heading.rotated(nh * p.config.heading_noise_std_rad);
         }
         TrackingState {
             position,
@@ -358,14 +344,16 @@ impl RealismState {
         let wheels = p.drive.wheels_from_twist(applied);
 
         let (position, heading) = arc(state.position, state.heading, applied, dt_s);
-        if p.odometry {
+        if p.config.odometry {
             let (s_l, s_r) = normal_pair(self.seed, self.robot, step, PAIR_SLIP);
             let (e_l, e_r) = normal_pair(self.seed, self.robot, step, PAIR_ENCODER);
             let read = WheelSpeeds {
-                left_radps: wheels.left_radps * (1.0 + p.slip_bias[0] + p.slip_std * s_l)
-                    + p.encoder_noise_std_radps * e_l,
-                right_radps: wheels.right_radps * (1.0 + p.slip_bias[1] + p.slip_std * s_r)
-                    + p.encoder_noise_std_radps * e_r,
+                left_radps: wheels.left_radps
+                    * (1.0 + p.config.slip_bias[0] + p.config.slip_std * s_l)
+                    + p.config.encoder_noise_std_radps * e_l,
+                right_radps: wheels.right_radps
+                    * (1.0 + p.config.slip_bias[1] + p.config.slip_std * s_r)
+                    + p.config.encoder_noise_std_radps * e_r,
             };
             let (ep, eh) = self.estimate;
             self.estimate = arc(ep, eh, p.drive.twist_from_wheels(read), dt_s);
@@ -404,7 +392,11 @@ mod tests {
     use super::*;
 
     fn params() -> RealismParams {
-        RealismParams::new(&RealismConfig::default(), DiffDrive::ROSBOT_2_PRO, 0.001)
+        with(RealismConfig::default())
+    }
+
+    fn with(config: RealismConfig) -> RealismParams {
+        RealismParams::new(&config, DiffDrive::ROSBOT_2_PRO, 0.001)
     }
 
     fn start() -> TrackingState {
@@ -630,12 +622,12 @@ mod tests {
     #[test]
     fn odometry_without_noise_is_the_true_pose_and_slip_makes_it_drift() {
         let run = |slip_bias: [f64; 2], noise: f64| {
-            let p = RealismParams {
+            let p = with(RealismConfig {
                 odometry: true,
                 slip_bias,
                 encoder_noise_std_radps: noise,
-                ..params()
-            };
+                ..RealismConfig::default()
+            });
             let mut st = RealismState::new(p, &start(), 2, 5);
             let mut state = start();
             let mut rd = Heading::IDENTITY;
@@ -661,11 +653,11 @@ mod tests {
 
     #[test]
     fn measured_is_what_the_controller_reads() {
-        let p = RealismParams {
+        let p = with(RealismConfig {
             pose_noise_std_m: 0.01,
             heading_noise_std_rad: 0.02,
-            ..params()
-        };
+            ..RealismConfig::default()
+        });
         let st = RealismState::new(p, &start(), 1, 3);
         let mut copy = st.clone();
         let m = st.measured(&start(), 17);
