@@ -19,8 +19,10 @@ use std::collections::BinaryHeap;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-/// Parameters of [`ChannelModel`]. Times in seconds.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// Parameters of [`ChannelModel`]. Times in seconds. A scenario's `[channel]` table reads
+/// straight into it (absent fields: the ideal channel's).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct ChannelParams {
     /// Probability that a frame is lost, in `[0, 1]`.
     pub loss_probability: f64,

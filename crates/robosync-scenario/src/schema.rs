@@ -271,38 +271,30 @@ impl LinkConfig {
     }
 }
 
-/// The seeded channel model every link goes through (default: ideal).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+/// The seeded channel model every link goes through (default: ideal): the seed and the link
+/// crate's own [`ChannelParams`], in one `[channel]` table.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct ChannelConfig {
     /// Seed of the channel model, of the simulation's pre-shared AEAD secret and of the
     /// `[realism]` noise (each its own stream).
     pub seed: u64,
-    /// Probability that a frame is lost, in [0, 1].
-    pub loss_probability: f64,
-    /// Delay of every frame, s.
-    pub fixed_delay_s: f64,
-    /// Width of a uniform random delay added to it, s.
-    pub jitter_s: f64,
-    /// Probability that a frame arrives twice, in [0, 1].
-    pub duplicate_probability: f64,
-    /// Probability that a frame is held back by `reorder_delay_s`, in [0, 1].
-    pub reorder_probability: f64,
-    /// Extra delay of a held-back frame, s.
-    pub reorder_delay_s: f64,
+    /// Loss, delay, jitter, duplication and reordering.
+    #[serde(flatten)]
+    pub model: ChannelParams,
 }
 
-impl ChannelConfig {
-    /// The parameters of the channel model.
-    pub fn params(&self) -> ChannelParams {
-        ChannelParams {
-            loss_probability: self.loss_probability,
-            fixed_delay_s: self.fixed_delay_s,
-            jitter_s: self.jitter_s,
-            duplicate_probability: self.duplicate_probability,
-            reorder_probability: self.reorder_probability,
-            reorder_delay_s: self.reorder_delay_s,
-        }
+impl<'de> Deserialize<'de> for ChannelConfig {
+    /// `seed`, and every other key read by [`ChannelParams`] (which refuses unknown ones).
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        let mut table = toml::Table::deserialize(d)?;
+        let seed = match table.remove("seed") {
+            None => 0,
+            Some(v) => u64::deserialize(v).map_err(|e| D::Error::custom(format!("seed: {e}")))?,
+        };
+        let model =
+            ChannelParams::deserialize(toml::Value::Table(table)).map_err(D::Error::custom)?;
+        Ok(ChannelConfig { seed, model })
     }
 }
 

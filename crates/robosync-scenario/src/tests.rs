@@ -173,3 +173,22 @@ fn missing_field_is_named() {
     let e = Scenario::from_value(tree).unwrap_err().to_string();
     assert!(e.contains("step_s"), "{e}");
 }
+
+#[test]
+fn the_channel_table_reads_into_the_link_s_parameters_and_refuses_unknown_keys() {
+    let s = with(&["channel.seed=7", "channel.loss_probability=0.25"]).unwrap();
+    assert_eq!(s.channel.seed, 7);
+    assert_eq!(s.channel.model.loss_probability, 0.25);
+    assert_eq!(s.channel.model.jitter_s, 0.0);
+    // The preset round-trips through TOML with the table as it was.
+    assert_eq!(Scenario::from_toml(&s.to_toml().unwrap()).unwrap(), s);
+    let e = with(&["channel.loss_probabilty=0.25"])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("channel") && e.contains("loss_probabilty") && e.contains("loss_probability"),
+        "{e}"
+    );
+    let e = with(&["channel.seed=-1"]).unwrap_err().to_string();
+    assert!(e.contains("channel") && e.contains("seed"), "{e}");
+}

@@ -201,7 +201,7 @@ impl Scenario {
 
     /// `[channel]`: the channel model's own checks.
     fn check_channel(&self, p: &mut Problems) {
-        if let Err(e) = self.channel.params().validate() {
+        if let Err(e) = self.channel.model.validate() {
             p.push(&format!("channel.{}", e.field), fmt_f(e.value), e.expected);
         }
     }

@@ -233,7 +233,7 @@ impl<'a> Plan<'a> {
         let senders: Vec<usize> = (0..n).filter(|&j| graph.out_degree(j) > 0).collect();
         let realism = RealismParams::of(scenario);
         let motion = scenario.formation;
-        let ideal = scenario.channel.params() == robosync_link::ChannelParams::IDEAL;
+        let ideal = scenario.channel.model == robosync_link::ChannelParams::IDEAL;
         let star_like = followers
             .iter()
             .all(|&i| graph.in_neighbors(i) == [leader_i]);

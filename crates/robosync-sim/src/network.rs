@@ -196,7 +196,7 @@ impl SimNetwork {
         let cfg = &scenario.link;
         let key = cfg.chaos_key();
         let psk = sim_psk(scenario.channel.seed);
-        let params = scenario.channel.params();
+        let params = scenario.channel.model;
         let ideal = params == robosync_link::ChannelParams::IDEAL;
         let mask = |k: ChaosKey| ChaosMask {
             key: k,
