@@ -243,8 +243,7 @@ pub fn acl(a: AclArgs) -> anyhow::Result<ExitCode> {
     match fleet_acl(&scenario, &fleet) {
         Ok(acl) => {
             let doc = serde_json::json!({ "access_control": acl });
-            let mut out = std::io::stdout().lock();
-            writeln!(out, "{}", serde_json::to_string_pretty(&doc)?)?;
+            outln!("{}", serde_json::to_string_pretty(&doc)?)?;
             Ok(ExitCode::SUCCESS)
         }
         Err(e) => Err(crate::ui::usage(format!("{e}"))),

@@ -225,7 +225,7 @@ pub fn check(a: CheckArgs) -> anyhow::Result<ExitCode> {
         }
         outln!("{}", serde_json::to_string_pretty(&v)?)?;
     } else {
-        print!("{}", human(&report));
+        out!("{}", human(&report))?;
     }
     Ok(if report.violates() {
         ExitCode::from(1)

@@ -61,7 +61,7 @@ pub fn graph(a: GraphArgs) -> anyhow::Result<ExitCode> {
         }
         outln!("{}", serde_json::to_string_pretty(&v)?)?;
     } else {
-        print!("{}", report.human());
+        out!("{}", report.human())?;
         match &saved {
             Some(s) => outln!("wrote {} and {}", s.png.display(), s.svg.display())?,
             None => outln!(

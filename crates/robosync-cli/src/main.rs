@@ -2,7 +2,7 @@
 //! transmission of the leader's state. A thin layer over the libraries: it parses, calls,
 //! prints.
 
-// First, so that its `outln!` macro is in scope in every module below.
+// First, so that its `out!` and `outln!` macros are in scope in every module below.
 #[macro_use]
 mod ui;
 mod attack;

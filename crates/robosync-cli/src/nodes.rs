@@ -535,10 +535,10 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         }
         outln!("{}", serde_json::to_string_pretty(&s)?)?;
     } else {
-        print!(
+        out!(
             "{}",
             robosync_sim::run_folder::human_summary(&scenario, &output, wall)
-        );
+        )?;
         for r in &recs {
             outln!("  {}", node_line(r))?;
         }

@@ -10,7 +10,7 @@ use robosync_ros::{
     Header, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time, Twist, Vector3,
 };
 use serde_json::json;
-use std::io::{Read, Write};
+use std::io::Read;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -214,8 +214,7 @@ fn decode(a: DecodeArgs) -> anyhow::Result<ExitCode> {
     };
     match v {
         Ok(v) => {
-            let mut out = std::io::stdout().lock();
-            writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
+            outln!("{}", serde_json::to_string_pretty(&v)?)?;
             Ok(ExitCode::SUCCESS)
         }
         Err(e) => Err(crate::ui::usage(format!("{}: {e}", a.file.display()))),

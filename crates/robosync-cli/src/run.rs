@@ -96,7 +96,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
             serde_json::to_string_pretty(&summary(&scenario, &output, wall))?
         )?;
     } else {
-        print!("{}", human_summary(&scenario, &output, wall));
+        out!("{}", human_summary(&scenario, &output, wall))?;
         let mut files = robosync_sim::run_folder::run_files(&scenario);
         if a.mcap {
             files.push(robosync_records::mcap::RUN_MCAP);

@@ -151,25 +151,25 @@ pub fn sweep(a: SweepArgs) -> anyhow::Result<ExitCode> {
             total / plan.ranges[k].values.len().max(1)
         )?;
         let stats = by_parameter(&plan, &rows, k);
-        print!("    {:>10}", "value");
+        out!("    {:>10}", "value")?;
         for r in &plan.base.robots {
-            print!(
+            out!(
                 "  {:>34}  {:>30}",
                 format!("{} rms error [m]", r.id),
                 format!("{} energy [rad²/s]", r.id)
-            );
+            )?;
         }
         outln!()?;
         for p in &stats {
-            print!("    {:>10}", p.value);
+            out!("    {:>10}", p.value)?;
             for r in &p.robots {
                 let e = r.error_rms_m;
                 let en = r.energy_rad2_per_s;
-                print!(
+                out!(
                     "  {:>34}  {:>30}",
                     format!("{:.3e} [{:.2e} … {:.2e}]", e.mean, e.min, e.max),
                     format!("{:.1} [{:.1} … {:.1}]", en.mean, en.min, en.max)
-                );
+                )?;
             }
             outln!()?;
         }

@@ -28,6 +28,18 @@ pub fn line(args: fmt::Arguments<'_>) -> anyhow::Result<()> {
     emit(|w| writeln!(w, "{args}"))
 }
 
+/// Text on stdout without a newline (see [`emit`]); the `out!` macro formats it.
+pub fn text(args: fmt::Arguments<'_>) -> anyhow::Result<()> {
+    emit(|w| write!(w, "{args}"))
+}
+
+/// `print!` that a closed pipe does not break; evaluates to `anyhow::Result<()>`.
+macro_rules! out {
+    ($($arg:tt)*) => {
+        $crate::ui::text(format_args!($($arg)*))
+    };
+}
+
 /// `println!` that a closed pipe does not break; evaluates to `anyhow::Result<()>`.
 macro_rules! outln {
     () => {
