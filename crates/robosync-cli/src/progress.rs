@@ -1,45 +1,56 @@
-//! A progress bar on stderr for long runs: it appears only after a second and only when stderr
-//! is a terminal.
+//! The progress bar on stderr of long runs and sweeps: it appears only after its delay and
+//! only when stderr is a terminal.
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::io::IsTerminal;
 use std::time::{Duration, Instant};
 
-/// Reports `(done, total)` steps; draws nothing for the first second or off a terminal.
+/// Reports `(done, total)` units of work; draws nothing before `delay` or off a terminal.
 pub struct Progress {
     start: Instant,
-    bar: Option<ProgressBar>,
+    bar: std::sync::OnceLock<ProgressBar>,
     enabled: bool,
     label: String,
+    unit: &'static str,
+    delay: Duration,
 }
 
 impl Progress {
-    /// A progress reporter labelled `label`.
+    /// Steps of one run, labelled `label`: a bar after the first second.
     pub fn new(label: impl Into<String>) -> Self {
+        Self::counting(label, "steps", Duration::from_secs(1))
+    }
+
+    /// `unit`s of work (e.g. "runs"), labelled `label`: a bar once `delay` has passed.
+    pub fn counting(label: impl Into<String>, unit: &'static str, delay: Duration) -> Self {
         Progress {
             start: Instant::now(),
-            bar: None,
+            bar: std::sync::OnceLock::new(),
             enabled: std::io::stderr().is_terminal(),
             label: label.into(),
+            unit,
+            delay,
         }
     }
 
     /// Records progress.
-    pub fn update(&mut self, done: u64, total: u64) {
+    pub fn update(&self, done: u64, total: u64) {
         if !self.enabled {
             return;
         }
-        if self.bar.is_none() && self.start.elapsed() > Duration::from_secs(1) && done < total {
+        if self.bar.get().is_none() && self.start.elapsed() >= self.delay && done < total {
             let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
-            if let Ok(style) = ProgressStyle::with_template(
-                "{msg} [{bar:40.cyan/blue}] {percent:>3}% {human_pos}/{human_len} steps, ETA {eta}",
-            ) {
+            let template = format!(
+                "{{msg}} [{{bar:40.cyan/blue}}] {{percent:>3}}% {{human_pos}}/{{human_len}} {}, {{elapsed}} elapsed, ETA {{eta}}",
+                self.unit
+            );
+            if let Ok(style) = ProgressStyle::with_template(&template) {
                 bar.set_style(style.progress_chars("=> "));
             }
             bar.set_message(self.label.clone());
-            self.bar = Some(bar);
+            let _ = self.bar.set(bar);
         }
-        if let Some(bar) = &self.bar {
+        if let Some(bar) = self.bar.get() {
             bar.set_position(done);
             if done >= total {
                 bar.finish_and_clear();

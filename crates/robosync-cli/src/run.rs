@@ -80,7 +80,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(&scenario.name));
     let start = Instant::now();
-    let mut progress = Progress::new(format!("simulating {}", scenario.name));
+    let progress = Progress::new(format!("simulating {}", scenario.name));
     let output = robosync_sim::run(&scenario, |done, total| progress.update(done, total))?;
     let wall = start.elapsed().as_secs_f64();
     let dir = write_run_with(

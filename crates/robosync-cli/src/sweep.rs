@@ -3,16 +3,15 @@
 use crate::run::ScenarioArgs;
 use anyhow::Context;
 use clap::Args;
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use robosync_scenario::Source;
 use robosync_sim::sweep::{
     by_parameter, figure_stem, figures, plan, run_sweep, write_csv, SweepError, SweepRange,
 };
 use serde_json::json;
-use std::io::{BufWriter, IsTerminal};
+use std::io::BufWriter;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 /// Arguments of `robosync sweep`.
 #[derive(Args, Debug)]
@@ -81,24 +80,12 @@ pub fn sweep(a: SweepArgs) -> anyhow::Result<ExitCode> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(format!("sweep-{}", plan.base.name)));
-    let bar = std::io::stderr().is_terminal().then(|| {
-        let bar = ProgressBar::with_draw_target(Some(total as u64), ProgressDrawTarget::stderr());
-        if let Ok(style) = ProgressStyle::with_template(
-            "sweep [{bar:40.cyan/blue}] {pos}/{len} runs, {elapsed} elapsed, ETA {eta}",
-        ) {
-            bar.set_style(style.progress_chars("=> "));
-        }
-        bar
-    });
+    let bar = crate::progress::Progress::counting("sweep", "runs", Duration::ZERO);
+    bar.update(0, total as u64);
     let start = Instant::now();
     let rows = run_sweep(&plan, a.threads, |done, _| {
-        if let Some(b) = &bar {
-            b.set_position(done as u64);
-        }
+        bar.update(done as u64, total as u64)
     })?;
-    if let Some(b) = &bar {
-        b.finish_and_clear();
-    }
     let wall = start.elapsed().as_secs_f64();
 
     std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
