@@ -195,9 +195,11 @@ fn write_into(
 }
 
 /// Writes `timeseries.csv`: `t_s`, then per robot `<id>.x_m, .y_m, .theta_rad, .nu_mps,
-/// .omega_radps, .xi_x_mps, .xi_y_mps, .error_m, .ref_x_m, .ref_y_m`.
-pub fn write_csv(mut w: impl Write, scenario: &Scenario, out: &RunOutput) -> io::Result<()> {
-    write!(w, "t_s")?;
+/// .omega_radps, .xi_x_mps, .xi_y_mps, .error_m, .ref_x_m, .ref_y_m` (RFC 4180: a robot id
+/// with a comma or a quote is quoted).
+pub fn write_csv(w: impl Write, scenario: &Scenario, out: &RunOutput) -> io::Result<()> {
+    let mut csv = CsvOut::new(w);
+    csv.field("t_s")?;
     // Robots without a series (beyond `output.recorded_followers`) have no columns.
     let ts = &out.timeseries;
     for (r, _) in scenario
@@ -207,20 +209,55 @@ pub fn write_csv(mut w: impl Write, scenario: &Scenario, out: &RunOutput) -> io:
         .filter(|(_, s)| !s.is_empty())
     {
         for c in RobotSeries::COLUMNS {
-            write!(w, ",{}.{c}", r.id)?;
+            csv.field(format_args!("{}.{c}", r.id))?;
         }
     }
-    writeln!(w)?;
+    csv.end_row()?;
     for (k, t) in ts.t_s.iter().enumerate() {
-        write!(w, "{t}")?;
+        csv.field(t)?;
         for s in ts.robots.iter().filter(|s| !s.is_empty()) {
             for col in s.columns() {
-                write!(w, ",{}", col[k])?;
+                csv.field(col[k])?;
             }
         }
-        writeln!(w)?;
+        csv.end_row()?;
     }
-    w.flush()
+    csv.finish()
+}
+
+/// A CSV writer (the `csv` crate: quoting where RFC 4180 needs it) that formats each field
+/// with `Display` into one reused buffer.
+pub struct CsvOut<W: Write> {
+    w: csv::Writer<W>,
+    buf: String,
+}
+
+impl<W: Write> CsvOut<W> {
+    /// A writer of rows of any length.
+    pub fn new(w: W) -> Self {
+        CsvOut {
+            w: csv::WriterBuilder::new().flexible(true).from_writer(w),
+            buf: String::new(),
+        }
+    }
+
+    /// Appends a field to the current row.
+    pub fn field(&mut self, v: impl std::fmt::Display) -> io::Result<()> {
+        use std::fmt::Write as _;
+        self.buf.clear();
+        let _ = write!(self.buf, "{v}");
+        self.w.write_field(&self.buf).map_err(io::Error::other)
+    }
+
+    /// Ends the current row.
+    pub fn end_row(&mut self) -> io::Result<()> {
+        self.w.write_record(None::<&[u8]>).map_err(io::Error::other)
+    }
+
+    /// Flushes everything written.
+    pub fn finish(mut self) -> io::Result<()> {
+        self.w.flush()
+    }
 }
 
 /// Followers drawn in the figures: a figure with thousands of curves shows nothing, so large
@@ -517,6 +554,28 @@ pub fn human_summary(scenario: &Scenario, out: &RunOutput, wall_time_s: f64) -> 
 mod tests {
     use super::unwrap_angles;
     use std::f64::consts::PI;
+
+    #[test]
+    fn a_robot_id_with_a_comma_or_a_quote_is_one_quoted_csv_field() {
+        let mut s = robosync_scenario::Scenario::paper();
+        s.duration_s = 0.02;
+        s.metrics.settle_s = 0.0;
+        s.robots[1].id = "f,1 \"east\"".into();
+        let out = crate::run(&s, |_, _| {}).unwrap();
+        let mut bytes = Vec::new();
+        super::write_csv(&mut bytes, &s, &out).unwrap();
+        let text = String::from_utf8(bytes).unwrap();
+        let header = text.lines().next().unwrap();
+        assert!(header.contains(r#","f,1 ""east"".x_m","#), "{header}");
+        // Every row has as many fields as the header, read back by a CSV parser.
+        let mut r = csv::Reader::from_reader(text.as_bytes());
+        let n = r.headers().unwrap().len();
+        assert_eq!(n, 1 + 2 * 10);
+        assert_eq!(r.headers().unwrap().get(11), Some("f,1 \"east\".x_m"));
+        for row in r.records() {
+            assert_eq!(row.unwrap().len(), n);
+        }
+    }
 
     #[test]
     fn unwrap_removes_jumps() {

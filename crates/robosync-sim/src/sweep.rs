@@ -21,6 +21,7 @@
 //! [`figures`] draws that as sync error and energy side by side.
 
 use crate::engine::run;
+use crate::run_folder::CsvOut;
 use rayon::prelude::*;
 use robosync_plot::{palette, Figure, Panel, Rgb, Series, Style};
 use robosync_records::RunOutput;
@@ -372,32 +373,38 @@ pub const ROBOT_COLUMNS: [&str; 4] = [
 
 /// Writes the CSV: `run, seed, <swept keys…>`, then per robot
 /// `<id>.error_rms_m, <id>.error_max_after_settle_m, <id>.error_final_m, <id>.energy_rad2_per_s`.
-pub fn write_csv(mut w: impl Write, plan: &SweepPlan, rows: &[SweepRow]) -> io::Result<()> {
-    write!(w, "run,seed")?;
+pub fn write_csv(w: impl Write, plan: &SweepPlan, rows: &[SweepRow]) -> io::Result<()> {
+    let mut csv = CsvOut::new(w);
+    csv.field("run")?;
+    csv.field("seed")?;
     for r in &plan.ranges {
-        write!(w, ",{}", r.key)?;
+        csv.field(&r.key)?;
     }
     for r in &plan.base.robots {
         for c in ROBOT_COLUMNS {
-            write!(w, ",{}.{c}", r.id)?;
+            csv.field(format_args!("{}.{c}", r.id))?;
         }
     }
-    writeln!(w)?;
+    csv.end_row()?;
     for row in rows {
-        write!(w, "{},{}", row.index, row.seed)?;
+        csv.field(row.index)?;
+        csv.field(row.seed)?;
         for v in &row.values {
-            write!(w, ",{v}")?;
+            csv.field(v)?;
         }
         for r in &row.robots {
-            write!(
-                w,
-                ",{},{},{},{}",
-                r.error_rms_m, r.error_max_after_settle_m, r.error_final_m, r.energy_rad2_per_s
-            )?;
+            for v in [
+                r.error_rms_m,
+                r.error_max_after_settle_m,
+                r.error_final_m,
+                r.energy_rad2_per_s,
+            ] {
+                csv.field(v)?;
+            }
         }
-        writeln!(w)?;
+        csv.end_row()?;
     }
-    w.flush()
+    csv.finish()
 }
 
 /// Mean and min–max of one metric over a group of runs.
