@@ -1,6 +1,7 @@
 //! Malleability in a closed loop.
 
 use robosync_core::controller::{rk4_step, Reference};
+use robosync_core::kinematics::unicycle_velocity;
 use robosync_core::Vec2;
 use robosync_link::Mode;
 
@@ -44,7 +45,7 @@ pub fn steer(
         let t = step as f64 * cfg.step_s;
         let o = cfg.leader_step(&leader, t, rd_l);
         if step % spf == 0 {
-            let v = leader.heading.vector() * o.command.twist.linear_mps;
+            let v = unicycle_velocity(leader.heading, o.command.twist);
             let st = robosync_link::LeaderState {
                 position: leader.position.to_array(),
                 velocity: v.to_array(),
