@@ -4,7 +4,7 @@ use serde::Serialize;
 
 use crate::attacks::{
     differential, dos_row, filtering, forge_row, key_space, kpa_row, kpa_unknown_row,
-    malleability_row, reorder_row, replay_row, Bench, Row,
+    malleability_row, reorder_row, replay_row, Bench, ReplayKind, Row,
 };
 use crate::lab::{LabConfig, MODES};
 use crate::lifecycle::{
@@ -110,8 +110,8 @@ pub fn run_report(cfg: LabConfig, sel: &Selection) -> Result<Report, LabError> {
     rows.push(malleability_row(&bench)?);
     rows.push(forge_row(&bench, &chaos_kpa, false)?);
     rows.push(forge_row(&bench, &chaos_kpa, true)?);
-    rows.push(replay_row(&bench, "restamped")?);
-    rows.push(replay_row(&bench, "verbatim")?);
+    rows.push(replay_row(&bench, ReplayKind::Restamped)?);
+    rows.push(replay_row(&bench, ReplayKind::Verbatim)?);
     rows.push(replay_restarted_follower_row(&bench)?);
     rows.push(reorder_row(&bench)?);
     rows.push(dos_row(&bench)?);

@@ -194,6 +194,24 @@ fn the_markdown_table_has_a_row_per_attack_and_a_column_per_mode() {
     }
     let json = serde_json::to_value(r).unwrap();
     assert_eq!(json["rows"].as_array().unwrap().len(), r.rows.len());
+    // Cells hold a Mode; the JSON names it as the CLI does (CI reads these names).
+    let names: Vec<&str> = json["rows"][0]["cells"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["mode"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "plain",
+            "chaos",
+            "aead",
+            "chaos+aead",
+            "session",
+            "chaos+session"
+        ]
+    );
 }
 
 #[test]

@@ -8,7 +8,7 @@ use anyhow::Context;
 use clap::{Args, Subcommand};
 use robosync_attack::attacks::{
     differential, dos_row, filtering, forge_row, key_space, kpa_row, kpa_unknown_row,
-    malleability_row, reorder_row, replay_row, Bench, Row,
+    malleability_row, reorder_row, replay_row, Bench, ReplayKind, Row,
 };
 use robosync_attack::lifecycle::{
     compromised_follower_row, handshake_replay_row, nonce_reuse_row, other_fleet_row,
@@ -205,8 +205,8 @@ pub fn attack(c: AttackCommand) -> anyhow::Result<ExitCode> {
             vec![
                 forge_row(&bench, &o, false)?,
                 forge_row(&bench, &o, true)?,
-                replay_row(&bench, "restamped")?,
-                replay_row(&bench, "verbatim")?,
+                replay_row(&bench, ReplayKind::Restamped)?,
+                replay_row(&bench, ReplayKind::Verbatim)?,
                 replay_restarted_follower_row(&bench)?,
                 reorder_row(&bench)?,
                 nonce_reuse_row(&bench)?,

@@ -160,6 +160,13 @@ impl Mode {
     }
 }
 
+/// A mode serialises as its name (`"chaos+aead"`), as the CLI and the reports write it.
+impl serde::Serialize for Mode {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.as_str())
+    }
+}
+
 impl fmt::Display for Mode {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.as_str())

@@ -42,8 +42,8 @@ pub struct BenchReport {
     pub rate_hz: f64,
     /// Measured time, s.
     pub duration_s: f64,
-    /// Channel mode.
-    pub mode: String,
+    /// Channel mode (serialised as its name).
+    pub mode: Mode,
     /// Frames published (all links).
     pub frames_sent: u64,
     /// Frames accepted (all followers).
@@ -367,7 +367,7 @@ pub fn bench_link(
             followers: config.followers,
             rate_hz: config.rate_hz,
             duration_s: config.duration_s,
-            mode: config.mode.as_str().to_string(),
+            mode: config.mode,
             frames_sent: sent,
             frames_accepted: accepted,
             frames_refused: refused,
@@ -389,8 +389,8 @@ pub fn bench_link(
 /// One cell of [`bench_fanout`]: a mode at a fleet size.
 #[derive(Clone, Debug, Serialize)]
 pub struct FanoutCell {
-    /// Channel mode.
-    pub mode: String,
+    /// Channel mode (serialised as its name).
+    pub mode: Mode,
     /// Followers (one link, one seal each per period).
     pub followers: usize,
     /// Periods measured.
@@ -546,7 +546,7 @@ pub fn bench_fanout(
             }
             let ns = median(&mut links.samples);
             cells.push(FanoutCell {
-                mode: links.mode.as_str().to_string(),
+                mode: links.mode,
                 followers: n,
                 periods: links.samples.len(),
                 period_us: ns / 1e3,
@@ -630,8 +630,8 @@ mod tests {
         assert_eq!(r.cells.len(), 6);
         for c in &r.cells {
             assert!(c.periods >= 10 && c.period_us > 0.0, "{c:?}");
-            assert_eq!(c.handshake_us.is_some(), c.mode == "session", "{c:?}");
-            if c.mode == "plain" {
+            assert_eq!(c.handshake_us.is_some(), c.mode == Mode::Session, "{c:?}");
+            if c.mode == Mode::Plain {
                 assert_eq!(c.ratio_to_plain, 1.0);
             }
         }

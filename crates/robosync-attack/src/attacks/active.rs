@@ -273,10 +273,18 @@ pub fn forge_row(bench: &Bench, kpa: &KpaOutcome, guessed_key: bool) -> Result<R
     })
 }
 
-/// Row: replay of recorded frames: re-stamped with fresh sequence numbers (`kind = restamped`)
-/// or verbatim to the live receiver (any other kind; the replay to a restarted follower is
-/// [`crate::lifecycle::replay_restarted_follower_row`]).
-pub fn replay_row(bench: &Bench, kind: &str) -> Result<Row, LabError> {
+/// How recorded frames are replayed to the live follower.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ReplayKind {
+    /// With fresh sequence numbers (the only way past a replay window).
+    Restamped,
+    /// Unchanged.
+    Verbatim,
+}
+
+/// Row: replay of recorded frames to the live receiver, re-stamped or verbatim (the replay
+/// to a restarted follower is [`crate::lifecycle::replay_restarted_follower_row`]).
+pub fn replay_row(bench: &Bench, kind: ReplayKind) -> Result<Row, LabError> {
     let cfg = &bench.cfg;
     let half = bench.truth.len() / 2;
     let n = cfg.active_frames.min(half);
@@ -285,7 +293,7 @@ pub fn replay_row(bench: &Bench, kind: &str) -> Result<Row, LabError> {
         let cap = bench.capture(mode);
         let recorded = &cap.frames[..n];
         let (mut rx, frames) = match kind {
-            "restamped" => (
+            ReplayKind::Restamped => (
                 live_receiver(cfg, mode, cap, half)?,
                 recorded
                     .iter()
@@ -293,14 +301,14 @@ pub fn replay_row(bench: &Bench, kind: &str) -> Result<Row, LabError> {
                     .map(|(i, f)| restamp(f, (half + i) as u64))
                     .collect::<Vec<_>>(),
             ),
-            _ => (live_receiver(cfg, mode, cap, half)?, recorded.to_vec()),
+            ReplayKind::Verbatim => (live_receiver(cfg, mode, cap, half)?, recorded.to_vec()),
         };
         let d = deliver(&mut rx, &frames, None);
         let wins = d.accepted > 0;
         let mut extra = String::new();
-        if wins && kind == "restamped" && mode == Mode::Chaos {
+        if wins && kind == ReplayKind::Restamped && mode == Mode::Chaos {
             extra = "; decoded with another index's mask: garbage, not the old state".into();
-        } else if wins && kind == "restamped" {
+        } else if wins && kind == ReplayKind::Restamped {
             extra = "; the follower takes a 0–10 s old state for the current one".into();
         } else if wins {
             extra = "; the follower takes the old states for current ones".into();
@@ -320,12 +328,12 @@ pub fn replay_row(bench: &Bench, kind: &str) -> Result<Row, LabError> {
         );
     }
     let (id, attack, how) = match kind {
-        "restamped" => (
+        ReplayKind::Restamped => (
             "replay",
             "replay, re-stamped",
             format!("Re-sends the first {n} recorded frames with the next sequence numbers (the only way past a replay window). Succeeds when a frame is accepted."),
         ),
-        _ => (
+        ReplayKind::Verbatim => (
             "replay_verbatim",
             "replay, verbatim",
             format!("Re-sends the first {n} recorded frames unchanged to the live follower."),

@@ -16,7 +16,9 @@ mod known_plaintext;
 mod malleability;
 
 pub(crate) use active::{deliver, live_receiver, reasons_text};
-pub use active::{dos_row, forge_clear_frame, forge_row, reorder_row, replay_row, restamp};
+pub use active::{
+    dos_row, forge_clear_frame, forge_row, reorder_row, replay_row, restamp, ReplayKind,
+};
 pub use differential::differential;
 pub use filtering::filtering;
 pub use key_space::key_space;
@@ -29,8 +31,8 @@ pub use malleability::{malleability_row, steer, SteerResult};
 /// The outcome of one attack against one mode.
 #[derive(Clone, Debug, Serialize)]
 pub struct Cell {
-    /// The channel mode.
-    pub mode: String,
+    /// The channel mode (serialised as its name).
+    pub mode: Mode,
     /// True when the attacker achieved the attack's goal, false when the mode stopped it (or,
     /// with `applicable` false, when the attack does not apply to the mode).
     pub attacker_succeeds: bool,
@@ -45,7 +47,7 @@ pub struct Cell {
 impl Cell {
     pub(crate) fn new(mode: Mode, attacker_succeeds: bool, summary: String) -> Self {
         Self {
-            mode: mode.as_str().into(),
+            mode,
             attacker_succeeds,
             applicable: true,
             summary,
@@ -83,7 +85,7 @@ pub struct Row {
 impl Row {
     /// The cell of `mode`.
     pub fn cell(&self, mode: Mode) -> Option<&Cell> {
-        self.cells.iter().find(|c| c.mode == mode.as_str())
+        self.cells.iter().find(|c| c.mode == mode)
     }
 }
 
