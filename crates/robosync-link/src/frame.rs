@@ -168,8 +168,9 @@ impl serde::Serialize for Mode {
 }
 
 impl fmt::Display for Mode {
+    /// The name; width and alignment (`{:<11}`) apply.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.as_str())
+        f.pad(self.as_str())
     }
 }
 
@@ -545,6 +546,13 @@ pub fn encode_plain(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_mode_is_printed_by_name_with_width_and_alignment() {
+        assert_eq!(format!("[{:>12}]", Mode::ChaosAead), "[  chaos+aead]");
+        assert_eq!(format!("[{:<7}]", Mode::Aead), "[aead   ]");
+        assert_eq!(Mode::ChaosSession.to_string(), "chaos+session");
+    }
 
     fn state() -> LeaderState {
         LeaderState {
