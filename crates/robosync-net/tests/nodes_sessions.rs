@@ -2,6 +2,7 @@
 //! commands until a session is up, a restarted leader, a replayed handshake.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
+mod common;
 use robosync_link::identity::{Roster, StaticKeypair};
 use robosync_link::PresharedKey;
 use robosync_net::{
@@ -29,21 +30,7 @@ fn scenario(cipher: Cipher, followers: usize) -> Scenario {
 
 /// A key pair per robot and the roster of fleet "test".
 fn keys(s: &Scenario) -> (Vec<StaticKeypair>, Roster) {
-    let kps: Vec<StaticKeypair> = s
-        .robots
-        .iter()
-        .map(|_| StaticKeypair::generate().unwrap())
-        .collect();
-    let roster = Roster {
-        fleet: "test".into(),
-        robots: s
-            .robots
-            .iter()
-            .zip(&kps)
-            .map(|(r, k)| (r.id.clone(), k.public()))
-            .collect(),
-    };
-    (kps, roster)
+    common::keys(s, "test")
 }
 
 fn config(

@@ -3,6 +3,8 @@
 //! `<ns>/odometry/filtered`, over the in-memory bus and over Zenoh on loopback, sped up.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
+mod common;
+use common::free_port;
 use robosync_net::ros2::{FakeRobot, FakeRobotConfig, FakeRobotReport, Ros2Trace};
 use robosync_net::{
     run_node, unix_ns, MemoryBus, NodeConfig, NodeEvent, NodeRecord, Transport, ZenohOptions,
@@ -227,14 +229,6 @@ fn bad_odometry_is_counted_and_ignored() {
         .as_deref()
         .unwrap()
         .contains("nav_msgs/msg/Odometry"));
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
 }
 
 #[test]

@@ -3,6 +3,8 @@
 //! Alone in its test binary, so nothing else allocates in the process while it runs.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
+mod common;
+use common::free_port;
 use robosync_net::{run_node, unix_ns, NodeConfig, NodeRecord, ZenohOptions, ZenohTransport};
 use robosync_scenario::Cipher;
 use robosync_scenario::Scenario;
@@ -22,14 +24,6 @@ fn rss_bytes() -> Option<u64> {
     let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
     let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb * 1024)
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
 }
 
 #[test]

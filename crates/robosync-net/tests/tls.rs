@@ -4,6 +4,8 @@
 //! leader's state key. Every wait is bounded; nothing is timed.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
+mod common;
+use common::free_port;
 use robosync_net::security::{fleet_acl, Security, TlsFiles};
 use robosync_net::{
     run_node, state_key, unix_ns, Inbox, NodeConfig, Transport, ZenohOptions, ZenohTransport,
@@ -47,14 +49,6 @@ fn pki(dir: &Path, names: &[&str]) -> Vec<TlsFiles> {
             files
         })
         .collect()
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
 }
 
 fn tls(files: &TlsFiles) -> Option<Security> {

@@ -3,16 +3,10 @@
 //! dropped before it is copied, and the session goes on delivering frames.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
+mod common;
+use common::free_port;
 use robosync_net::{InboxCounters, Transport, ZenohOptions, ZenohTransport, MAX_SAMPLE_LEN};
 use std::time::{Duration, Instant};
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 #[test]
 fn a_huge_sample_and_an_oversized_one_are_dropped_and_frames_still_flow() {

@@ -4,6 +4,8 @@
 //! leader is away and accepts no frame twice.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
+mod common;
+use common::free_port;
 use robosync_link::identity::{Roster, StaticKeypair};
 use robosync_net::{run_node, unix_ns, NodeConfig, SessionIdentity, ZenohOptions, ZenohTransport};
 use robosync_scenario::Cipher;
@@ -13,14 +15,6 @@ use std::time::Duration;
 
 /// Simulated seconds per wall second: slow enough for Zenoh to reconnect within the run.
 const SCALE: f64 = 2.0;
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 fn config(
     robot: usize,
@@ -47,16 +41,7 @@ fn config(
 fn a_restarted_leader_process_over_zenoh_gets_a_new_session() {
     let mut s = Scenario::paper();
     s.link.cipher = Cipher::Session;
-    let kps: Vec<StaticKeypair> = (0..2).map(|_| StaticKeypair::generate().unwrap()).collect();
-    let roster = Roster {
-        fleet: "zs".into(),
-        robots: s
-            .robots
-            .iter()
-            .zip(&kps)
-            .map(|(r, k)| (r.id.clone(), k.public()))
-            .collect(),
-    };
+    let (kps, roster) = common::keys(&s, "zs");
     let ep = format!("tcp/127.0.0.1:{}", free_port());
     let listen = ZenohOptions {
         listen: vec![ep.clone()],
