@@ -6,28 +6,15 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-work=$(mktemp -d -t robosync-interop-XXXXXX)
-pids=()
-cleanup() {
-    for pid in "${pids[@]}"; do
-        if kill -0 "$pid" 2>/dev/null; then
-            kill -TERM "$pid" 2>/dev/null || true
-            for _ in $(seq 50); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
-            kill -KILL "$pid" 2>/dev/null || true
-        fi
-        wait "$pid" 2>/dev/null || true
-    done
-    rm -rf "$work"
-}
-trap cleanup EXIT
+# shellcheck source=.ci/lib.sh
+source .ci/lib.sh interop
 
 echo "== net interop: Python eclipse-zenoh + cryptography"
 timeout 600 python3 -m venv "$work/venv"
 timeout 600 "$work/venv/bin/pip" install --quiet "eclipse-zenoh==1.10.2" "cryptography>=42"
 py="$work/venv/bin/python"
 
-timeout 1800 cargo build --release --quiet -p robosync-cli   # the binary .ci/run has already built
-bin="${CARGO_TARGET_DIR:-target}/release/robosync"
+bin=$(robosync_bin)
 
 free_port() { "$py" -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
 

@@ -9,20 +9,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-work=$(mktemp -d -t robosync-ros-XXXXXX)
-pids=()
-cleanup() {
-    for pid in "${pids[@]}"; do
-        if kill -0 "$pid" 2>/dev/null; then
-            kill -TERM "$pid" 2>/dev/null || true
-            for _ in $(seq 50); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
-            kill -KILL "$pid" 2>/dev/null || true
-        fi
-        wait "$pid" 2>/dev/null || true
-    done
-    rm -rf "$work"
-}
-trap cleanup EXIT
+# shellcheck source=.ci/lib.sh
+source .ci/lib.sh ros
 
 echo "== ros interop: Python mcap + rosbags"
 venv="${CARGO_TARGET_DIR:-target}/ros-interop-venv"
@@ -30,12 +18,7 @@ venv="${CARGO_TARGET_DIR:-target}/ros-interop-venv"
 timeout 600 "$venv/bin/pip" install --quiet "mcap>=1.2,<2" "rosbags>=0.10,<0.12" "numpy"
 py="$venv/bin/python"
 
-if [ -n "${ROBOSYNC_BIN:-}" ]; then
-    bin="$ROBOSYNC_BIN"   # a binary given by the caller
-else
-    timeout 1800 cargo build --release --quiet -p robosync-cli   # the binary .ci/run has already built
-    bin="${CARGO_TARGET_DIR:-target}/release/robosync"
-fi
+bin=$(robosync_bin)
 
 free_port() { "$py" -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
 ep="tcp/127.0.0.1:$(free_port)"
