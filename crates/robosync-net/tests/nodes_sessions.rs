@@ -7,7 +7,7 @@ use robosync_link::identity::{Roster, StaticKeypair};
 use robosync_link::PresharedKey;
 use robosync_net::{
     hs_key, merge_records, run_node, unix_ns, InboxLimits, MemoryBus, NodeConfig, NodeRecord,
-    SessionIdentity, Transport,
+    Transport,
 };
 use robosync_scenario::Cipher;
 use robosync_scenario::Scenario;
@@ -40,18 +40,7 @@ fn config(
     kps: &[StaticKeypair],
     roster: &Roster,
 ) -> NodeConfig {
-    NodeConfig {
-        robot,
-        fleet: "test".into(),
-        time_scale: SCALE,
-        origin_unix_ns: origin,
-        duration_s,
-        psk: None,
-        identity: Some(SessionIdentity {
-            keypair: kps[robot].clone(),
-            roster: roster.clone(),
-        }),
-    }
+    common::session_config(robot, "test", SCALE, origin, duration_s, kps, roster)
 }
 
 fn run_all(s: &Scenario, configs: &[NodeConfig], bus: &MemoryBus) -> Vec<NodeRecord> {

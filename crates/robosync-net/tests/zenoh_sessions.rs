@@ -7,7 +7,7 @@
 mod common;
 use common::free_port;
 use robosync_link::identity::{Roster, StaticKeypair};
-use robosync_net::{run_node, unix_ns, NodeConfig, SessionIdentity, ZenohOptions, ZenohTransport};
+use robosync_net::{run_node, unix_ns, NodeConfig, ZenohOptions, ZenohTransport};
 use robosync_scenario::Cipher;
 use robosync_scenario::Scenario;
 use std::sync::atomic::AtomicBool;
@@ -23,18 +23,7 @@ fn config(
     kps: &[StaticKeypair],
     roster: &Roster,
 ) -> NodeConfig {
-    NodeConfig {
-        robot,
-        fleet: "zs".into(),
-        time_scale: SCALE,
-        origin_unix_ns: origin,
-        duration_s,
-        psk: None,
-        identity: Some(SessionIdentity {
-            keypair: kps[robot].clone(),
-            roster: roster.clone(),
-        }),
-    }
+    common::session_config(robot, "zs", SCALE, origin, duration_s, kps, roster)
 }
 
 #[test]

@@ -3,6 +3,7 @@
 #![allow(dead_code, clippy::unwrap_used)]
 
 use robosync_link::identity::{Roster, StaticKeypair};
+use robosync_net::{NodeConfig, SessionIdentity};
 use robosync_scenario::Scenario;
 
 /// A free TCP port on 127.0.0.1 (the OS picks it; the listener is closed again).
@@ -31,4 +32,29 @@ pub fn keys(s: &Scenario, fleet: &str) -> (Vec<StaticKeypair>, Roster) {
             .collect(),
     };
     (kps, roster)
+}
+
+/// The session-mode configuration of robot `robot` in fleet `fleet`: its own key pair from
+/// `kps`, the roster, no pre-shared secret.
+pub fn session_config(
+    robot: usize,
+    fleet: &str,
+    time_scale: f64,
+    origin_unix_ns: u64,
+    duration_s: f64,
+    kps: &[StaticKeypair],
+    roster: &Roster,
+) -> NodeConfig {
+    NodeConfig {
+        robot,
+        fleet: fleet.into(),
+        time_scale,
+        origin_unix_ns,
+        duration_s,
+        psk: None,
+        identity: Some(SessionIdentity {
+            keypair: kps[robot].clone(),
+            roster: roster.clone(),
+        }),
+    }
 }
