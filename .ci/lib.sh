@@ -27,3 +27,8 @@ robosync_bin() {
         echo "${CARGO_TARGET_DIR:-target}/release/robosync"
     fi
 }
+
+# A free TCP port on 127.0.0.1 (the OS picks it; the socket is closed again).
+free_port() {
+    python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'
+}

@@ -16,7 +16,6 @@ py="$work/venv/bin/python"
 
 bin=$(robosync_bin)
 
-free_port() { "$py" -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
 
 timeout 10 "$bin" keygen --out "$work/fleet.key" >/dev/null
 

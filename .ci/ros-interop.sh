@@ -20,7 +20,6 @@ py="$venv/bin/python"
 
 bin=$(robosync_bin)
 
-free_port() { "$py" -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
 ep="tcp/127.0.0.1:$(free_port)"
 robot_ep="tcp/127.0.0.1:$(free_port)"
 origin=$(( $(date +%s%N) + 2000000000 ))
