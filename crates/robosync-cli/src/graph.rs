@@ -4,7 +4,7 @@
 use crate::run::ScenarioArgs;
 use anyhow::Context;
 use clap::Args;
-use robosync_sim::graph_report::{GraphReport, DRAWING_MAX_ROBOTS, MATRIX_MAX_ROBOTS};
+use robosync_report::graph_report::{GraphReport, DRAWING_MAX_ROBOTS, MATRIX_MAX_ROBOTS};
 use std::path::PathBuf;
 use std::process::ExitCode;
 

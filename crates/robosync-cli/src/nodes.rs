@@ -516,12 +516,12 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         recs.push(serde_json::from_slice::<NodeRecord>(&text)?);
     }
     let output = merge_records(&scenario, &recs)?;
-    let dir = robosync_sim::run_folder::write_run_with(
+    let dir = robosync_report::run_folder::write_run_with(
         &out_dir,
         &scenario,
         &output,
         wall,
-        robosync_sim::run_folder::RecordOptions { mcap: a.mcap },
+        robosync_report::run_folder::RecordOptions { mcap: a.mcap },
     )?;
     let nodes = nodes_json(&recs);
     std::fs::write(
@@ -529,7 +529,7 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         serde_json::to_string_pretty(&nodes)? + "\n",
     )?;
     if a.json {
-        let mut s = robosync_sim::run_folder::summary(&scenario, &output, wall);
+        let mut s = robosync_report::run_folder::summary(&scenario, &output, wall);
         if let Some(o) = s.as_object_mut() {
             o.insert("nodes".into(), nodes);
         }
@@ -537,7 +537,7 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
     } else {
         out!(
             "{}",
-            robosync_sim::run_folder::human_summary(&scenario, &output, wall)
+            robosync_report::run_folder::human_summary(&scenario, &output, wall)
         )?;
         for r in &recs {
             outln!("  {}", node_line(r))?;

@@ -61,7 +61,7 @@ pub fn replay(a: ReplayArgs) -> anyhow::Result<ExitCode> {
             )));
         }
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        for (name, fig) in robosync_sim::run_folder::figures(scenario, output) {
+        for (name, fig) in robosync_report::run_folder::figures(scenario, output) {
             fig.save(&dir.join(name))
                 .with_context(|| format!("drawing {name} into {}", dir.display()))?;
             drawn.push(format!("{name}.png"));

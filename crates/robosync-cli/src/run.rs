@@ -3,9 +3,9 @@
 use crate::progress::Progress;
 use anyhow::Context;
 use clap::{Args, Subcommand};
+use robosync_report::run_folder::{human_summary, summary, write_run_with, RecordOptions};
 use robosync_scenario::{resolve, Source, PRESETS};
 use robosync_scenario::{Scenario, ScenarioError};
-use robosync_sim::run_folder::{human_summary, summary, write_run_with, RecordOptions};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -97,7 +97,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
         )?;
     } else {
         out!("{}", human_summary(&scenario, &output, wall))?;
-        let mut files = robosync_sim::run_folder::run_files(&scenario);
+        let mut files = robosync_report::run_folder::run_files(&scenario);
         if a.mcap {
             files.push(robosync_records::mcap::RUN_MCAP);
         }

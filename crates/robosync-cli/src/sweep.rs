@@ -3,10 +3,10 @@
 use crate::run::ScenarioArgs;
 use anyhow::Context;
 use clap::Args;
-use robosync_scenario::Source;
-use robosync_sim::sweep::{
+use robosync_report::sweep::{
     by_parameter, figure_stem, figures, plan, run_sweep, write_csv, SweepError, SweepRange,
 };
+use robosync_scenario::Source;
 use serde_json::json;
 use std::io::BufWriter;
 use std::path::PathBuf;

@@ -319,61 +319,65 @@ impl Digraph {
         }
         depth
     }
-}
 
-/// Eigenvalues of a symmetric n×n matrix (row-major) by cyclic Jacobi rotations, ascending.
-/// Accurate to about 1e-12 relative for the small matrices of graph diagnostics.
-pub fn symmetric_eigenvalues(matrix: &[f64], n: usize) -> Vec<f64> {
-    let mut a = matrix.to_vec();
-    for _sweep in 0..100 {
-        let off: f64 = (0..n)
-            .flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j)))
-            .map(|(i, j)| a[i * n + j] * a[i * n + j])
-            .sum();
-        if off < 1e-26 {
-            break;
-        }
-        for p in 0..n {
-            for q in p + 1..n {
-                let apq = a[p * n + q];
-                if apq.abs() < 1e-300 {
-                    continue;
-                }
-                let theta = (a[q * n + q] - a[p * n + p]) / (2.0 * apq);
-                let t = theta.signum() / (theta.abs() + libm::sqrt(theta * theta + 1.0));
-                let t = if theta == 0.0 { 1.0 } else { t };
-                let c = 1.0 / libm::sqrt(t * t + 1.0);
-                let s = t * c;
-                for k in 0..n {
-                    let (akp, akq) = (a[k * n + p], a[k * n + q]);
-                    a[k * n + p] = c * akp - s * akq;
-                    a[k * n + q] = s * akp + c * akq;
-                }
-                for k in 0..n {
-                    let (apk, aqk) = (a[p * n + k], a[q * n + k]);
-                    a[p * n + k] = c * apk - s * aqk;
-                    a[q * n + k] = s * apk + c * aqk;
+    /// Strongly connected components of the subgraph induced by the nodes for which
+    /// `keep` holds (edges sender → listener), by Kosaraju's algorithm without recursion.
+    /// Each component's nodes are sorted; components come in topological order of the
+    /// condensation (a component before those it reaches).
+    pub fn strongly_connected_components(&self, keep: impl Fn(usize) -> bool) -> Vec<Vec<usize>> {
+        let n = self.len();
+        // Pass 1: finishing order along out-edges.
+        let mut seen = vec![false; n];
+        let mut order = Vec::with_capacity(n);
+        for s in (0..n).filter(|&i| keep(i)) {
+            if seen[s] {
+                continue;
+            }
+            seen[s] = true;
+            let mut stack = vec![(s, 0usize)];
+            while let Some(&mut (v, ref mut k)) = stack.last_mut() {
+                if let Some(&w) = self.out_neighbors(v).get(*k) {
+                    *k += 1;
+                    if keep(w) && !seen[w] {
+                        seen[w] = true;
+                        stack.push((w, 0));
+                    }
+                } else {
+                    order.push(v);
+                    stack.pop();
                 }
             }
         }
+        // Pass 2: reverse finishing order along in-edges.
+        let mut comp = vec![usize::MAX; n];
+        let mut out = Vec::new();
+        for &s in order.iter().rev() {
+            if comp[s] != usize::MAX {
+                continue;
+            }
+            let id = out.len();
+            let mut members = vec![s];
+            comp[s] = id;
+            let mut stack = vec![s];
+            while let Some(v) = stack.pop() {
+                for &w in self.in_neighbors(v) {
+                    if keep(w) && comp[w] == usize::MAX {
+                        comp[w] = id;
+                        members.push(w);
+                        stack.push(w);
+                    }
+                }
+            }
+            members.sort_unstable();
+            out.push(members);
+        }
+        out
     }
-    let mut ev: Vec<f64> = (0..n).map(|i| a[i * n + i]).collect();
-    ev.sort_by(|x, y| x.total_cmp(y));
-    ev
-}
-
-/// The undirected version of `g`: every edge in both directions.
-pub fn symmetrized(g: &Digraph) -> Digraph {
-    let mut edges: Vec<(usize, usize)> = g.edges().flat_map(|(i, j)| [(i, j), (j, i)]).collect();
-    edges.sort_unstable();
-    edges.dedup();
-    Digraph::from_valid(g.len(), &edges)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use core::f64::consts::PI;
 
     #[test]
     fn laplacian_rows_sum_to_zero_and_a_is_minus_l() {
@@ -409,35 +413,18 @@ mod tests {
     }
 
     #[test]
-    fn complete_graph_spectrum_is_0_and_n() {
-        let n = 5;
-        let ev = symmetric_eigenvalues(&Digraph::complete(n).laplacian(), n);
-        assert!(ev[0].abs() < 1e-12);
-        for v in &ev[1..] {
-            assert!((v - n as f64).abs() < 1e-12, "{ev:?}");
-        }
-    }
-
-    #[test]
-    fn undirected_cycle_spectrum() {
-        let n = 6;
-        let g = symmetrized(&Digraph::ring(n));
-        let ev = symmetric_eigenvalues(&g.laplacian(), n);
-        let mut want: Vec<f64> = (0..n)
-            .map(|k| 2.0 - 2.0 * (2.0 * PI * k as f64 / n as f64).cos())
-            .collect();
-        want.sort_by(|a, b| a.total_cmp(b));
-        for (a, b) in ev.iter().zip(&want) {
-            assert!((a - b).abs() < 1e-12, "{ev:?} vs {want:?}");
-        }
-    }
-
-    #[test]
-    fn path_graph_algebraic_connectivity() {
-        // Undirected path P_n: λ_k = 2 − 2cos(kπ/n); λ₂ = 2 − 2cos(π/n).
-        let n = 5;
-        let ev = symmetric_eigenvalues(&symmetrized(&Digraph::chain(n)).laplacian(), n);
-        assert!((ev[1] - (2.0 - 2.0 * (PI / n as f64).cos())).abs() < 1e-12);
+    fn components_of_a_chain_with_a_cycle() {
+        // 0 → 1 → 2 ⇄ 3 → 4: {1}, {2, 3}, {4} among the followers, in topological order.
+        let g = Digraph::from_edges(5, &[(1, 0), (2, 1), (3, 2), (2, 3), (4, 3)]).unwrap();
+        assert_eq!(
+            g.strongly_connected_components(|i| i != 0),
+            vec![vec![1], vec![2, 3], vec![4]]
+        );
+        // A ring is one component; keeping every node includes the leader.
+        assert_eq!(
+            Digraph::ring(4).strongly_connected_components(|_| true),
+            vec![vec![0, 1, 2, 3]]
+        );
     }
 
     #[test]

@@ -10,18 +10,14 @@
 //!   seeded channel model.
 //! * [`realism`]: real-robot effects (limits, odometry with slip and noise, pose noise,
 //!   actuator delay), seeded and off by default.
-//! * [`run_folder`]: `summary.json`, `timeseries.csv` and the figures of a run folder.
-//! * Tools that run the engine: [`sweep`] (parameter grids), [`preflight`] (`robosync
-//!   check`), [`graph_report`] (the coupling graph's structure and spectra).
+//!
+//! What a person reads of a run (run folders, figures, sweeps, the pre-flight check, the
+//! graph report) is built above this crate, in `robosync-report`.
 #![deny(missing_docs)]
 
 pub mod engine;
-pub mod graph_report;
 pub mod kernel;
 pub mod network;
-pub mod preflight;
 pub mod realism;
-pub mod run_folder;
-pub mod sweep;
 
 pub use engine::run;

@@ -9,7 +9,6 @@ use robosync_scenario::Limits;
 use robosync_scenario::Scenario;
 use robosync_scenario::{resolve, Source};
 use robosync_sim::engine::{run_with, RunOptions};
-use robosync_sim::preflight::{check, CheckOptions};
 use robosync_sim::run;
 
 fn paper_with(sets: &[&str]) -> Scenario {
@@ -140,10 +139,6 @@ fn saturation_keeps_every_applied_command_inside_its_limits() {
         rep.rate_limited_steps > 0 && rep.wheel_limited_steps > 0,
         "{rep:?}"
     );
-    // The pre-flight check sees the applied commands: no limit is exceeded.
-    let r = check(&limited_s, &CheckOptions::default()).unwrap();
-    assert!(r.commands_as_applied && r.enforced_limits == Some(l));
-    assert!(r.limit_violations.is_empty(), "{:#?}", r.limit_violations);
 }
 
 #[test]
@@ -252,15 +247,10 @@ fn an_actuator_delay_costs_tracking_accuracy() {
 }
 
 #[test]
-fn the_rosbot_scenario_is_valid_and_passes_the_check() {
+fn the_rosbot_scenario_drifts_far_more_than_the_ideal_run() {
     let text = include_str!("../../../scenarios/rosbot.toml");
     let s = resolve(&Source::Toml { text: text.into() }, &[]).unwrap();
     assert!(s.realism.limits && s.realism.odometry && s.realism.delay_steps(s.step_s) == 10);
-    let r = check(&s, &CheckOptions::default()).unwrap();
-    assert!(!r.violates(), "{r:#?}");
-    assert!(r.commands_as_applied);
-    // The start from rest is a note, not a violation.
-    assert!(r.slow_references.is_empty());
     // Odometry drift makes the leader's true error far larger than in the ideal run.
     let out = go(&s);
     let ideal = go(&Scenario::paper());

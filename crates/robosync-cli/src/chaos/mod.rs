@@ -24,8 +24,6 @@ use sensitivity::{sensitivity, SensitivityArgs};
 
 /// Most keystream samples `robosync chaos keystream` prints (the JSON is ~25 bytes a sample).
 pub const MAX_KEYSTREAM_COUNT: u64 = 10_000_000;
-/// Most points (`--steps` × `--samples`) of a bifurcation diagram.
-pub const MAX_BIFURCATION_POINTS: usize = 1_000_000;
 
 /// Which chaos key a command analyses.
 #[derive(Args, Clone, Debug)]

@@ -2,8 +2,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
 use robosync_records::mcap::{read_recording, write_run_mcap, RUN_MCAP};
+use robosync_report::run_folder::{summary, write_run_with, RecordOptions};
 use robosync_scenario::{resolve, Source};
-use robosync_sim::run_folder::{summary, write_run_with, RecordOptions};
 
 fn short(sets: &[&str]) -> robosync_scenario::Scenario {
     let mut all = vec![

@@ -1,11 +1,11 @@
 //! Sweeps and the pre-flight check on short paper runs (5 s, settling after 2 s).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly
 
-use robosync_scenario::{resolve, Source};
-use robosync_sim::preflight::{check, CheckOptions, Quantity};
-use robosync_sim::sweep::{
+use robosync_report::preflight::{check, CheckOptions, Quantity};
+use robosync_report::sweep::{
     by_parameter, figures, plan, run_sweep, write_csv, SweepError, SweepRange,
 };
+use robosync_scenario::{resolve, Source};
 use std::collections::BTreeSet;
 
 fn short() -> Vec<String> {
@@ -158,4 +158,39 @@ fn wheel_limits_are_checked_when_the_model_has_them() {
     let r = check(&resolve(&paper(), &sets).unwrap(), &CheckOptions::default()).unwrap();
     assert!(r.wheel_limited_steps > 0);
     assert!(r.violates());
+}
+
+#[test]
+fn the_check_of_a_limited_realism_run_sees_the_applied_commands() {
+    // A follower 2 m behind with no offset asks for ≈ 3 m/s: the limits saturate it.
+    let sets: Vec<String> = [
+        "duration_s=8",
+        "metrics.settle_s=4",
+        "output.record_period_s=0.001",
+        "robots.1.x_m=-2.0",
+        "realism.limits=true",
+        "robot_model.max_wheel_speed_radps=20.0",
+    ]
+    .map(String::from)
+    .to_vec();
+    let s = resolve(&paper(), &sets).unwrap();
+    let r = check(&s, &CheckOptions::default()).unwrap();
+    assert!(r.commands_as_applied);
+    assert_eq!(r.enforced_limits, Some(robosync_scenario::Limits::ROSBOT));
+    assert!(r.limit_violations.is_empty(), "{:#?}", r.limit_violations);
+    // Without the limits the same start exceeds them: the check can fail.
+    let free = resolve(&paper(), &sets[..4]).unwrap();
+    let rf = check(&free, &CheckOptions::default()).unwrap();
+    assert!(!rf.commands_as_applied);
+}
+
+#[test]
+fn the_rosbot_scenario_is_valid_and_passes_the_check() {
+    let text = include_str!("../../../scenarios/rosbot.toml");
+    let s = resolve(&Source::Toml { text: text.into() }, &[]).unwrap();
+    let r = check(&s, &CheckOptions::default()).unwrap();
+    assert!(!r.violates(), "{r:#?}");
+    assert!(r.commands_as_applied);
+    // The start from rest is a note, not a violation.
+    assert!(r.slow_references.is_empty());
 }

@@ -27,11 +27,13 @@
 //! (delayed and, with `realism.limits`, limited), so the check sees what the base receives;
 //! the report names the limits the model enforced ([`Report::enforced_limits`]).
 
-use crate::engine::run;
+mod text;
+
 use robosync_core::trajectory::min_speed;
 use robosync_core::DiffDrive;
 use robosync_records::{RobotSeries, RunOutput};
 use robosync_scenario::{Limits, Role, Scenario, ScenarioError};
+use robosync_sim::run;
 use serde::Serialize;
 
 /// What the check compares against.

@@ -14,18 +14,18 @@
 //! `robot_model`). It is a proxy for battery drain that lets gain choices be compared, not a
 //! power model.
 //!
-//! [`RobotMetrics::energy_rad2_per_s`]: crate::engine::RobotMetrics::energy_rad2_per_s
+//! [`RobotMetrics::energy_rad2_per_s`]: robosync_records::RobotMetrics::energy_rad2_per_s
 //!
 //! [`by_parameter`] reduces the rows to the mean and the min–max spread of each metric for
 //! every value of one swept parameter, over the seeds *and* over the other parameters;
 //! [`figures`] draws that as sync error and energy side by side.
 
-use crate::engine::run;
 use crate::run_folder::CsvOut;
 use rayon::prelude::*;
 use robosync_plot::{palette, Figure, Panel, Rgb, Series, Style};
 use robosync_records::RunOutput;
 use robosync_scenario::{resolve, Role, Scenario, ScenarioError, Source};
+use robosync_sim::run;
 use serde::Serialize;
 use std::io::{self, Write};
 use std::sync::atomic::{AtomicUsize, Ordering};

@@ -662,58 +662,9 @@ fn write_matrix(s: &mut String, title: &str, ids: &[String], m: &[Vec<f64>]) {
     }
 }
 
-/// Strongly connected components of the follower graph (edges sender → listener), by
-/// Kosaraju's algorithm without recursion. Each component is a list of node indices.
+/// Strongly connected components of the follower graph (the leader left out).
 fn follower_components(graph: &Digraph, leader: usize) -> Vec<Vec<usize>> {
-    let n = graph.len();
-    let is_f = |i: usize| i != leader;
-    // Pass 1: finishing order along out-edges.
-    let mut seen = vec![false; n];
-    let mut order = Vec::with_capacity(n);
-    for s in (0..n).filter(|&i| is_f(i)) {
-        if seen[s] {
-            continue;
-        }
-        seen[s] = true;
-        let mut stack = vec![(s, 0usize)];
-        while let Some(&mut (v, ref mut k)) = stack.last_mut() {
-            let out = graph.out_neighbors(v);
-            if let Some(&w) = out.get(*k) {
-                *k += 1;
-                if is_f(w) && !seen[w] {
-                    seen[w] = true;
-                    stack.push((w, 0));
-                }
-            } else {
-                order.push(v);
-                stack.pop();
-            }
-        }
-    }
-    // Pass 2: reverse finishing order along in-edges.
-    let mut comp = vec![usize::MAX; n];
-    let mut out = Vec::new();
-    for &s in order.iter().rev() {
-        if comp[s] != usize::MAX {
-            continue;
-        }
-        let id = out.len();
-        let mut members = vec![s];
-        comp[s] = id;
-        let mut stack = vec![s];
-        while let Some(v) = stack.pop() {
-            for &w in graph.in_neighbors(v) {
-                if is_f(w) && comp[w] == usize::MAX {
-                    comp[w] = id;
-                    members.push(w);
-                    stack.push(w);
-                }
-            }
-        }
-        members.sort_unstable();
-        out.push(members);
-    }
-    out
+    graph.strongly_connected_components(|i| i != leader)
 }
 
 /// The block of `L_f + G` on `members`, row-major.
@@ -985,6 +936,25 @@ mod tests {
         let mut c = follower_components(&g, 0);
         c.sort();
         assert_eq!(c, vec![vec![1], vec![2, 3]]);
+    }
+
+    #[test]
+    fn algebraic_connectivity_of_undirected_cycles_and_paths() {
+        // Undirected cycle C_n: λ_k = 2 − 2cos(2πk/n); path P_n: λ₂ = 2 − 2cos(π/n).
+        let both = |edges: &[(usize, usize)], n| {
+            let e: Vec<_> = edges.iter().flat_map(|&(i, j)| [(i, j), (j, i)]).collect();
+            Digraph::from_edges(n, &e).unwrap()
+        };
+        let n = 6;
+        let cycle: Vec<_> = (0..n).map(|i| (i, (i + 1) % n)).collect();
+        let l2 = lambda2(both(&cycle, n).laplacian(), n).unwrap();
+        let want = 2.0 - 2.0 * (2.0 * std::f64::consts::PI / n as f64).cos();
+        assert!((l2 - want).abs() < 1e-12, "{l2} vs {want}");
+        let path: Vec<_> = (0..n - 1).map(|i| (i, i + 1)).collect();
+        let l2 = lambda2(both(&path, n).laplacian(), n).unwrap();
+        let want = 2.0 - 2.0 * (std::f64::consts::PI / n as f64).cos();
+        assert!((l2 - want).abs() < 1e-12, "{l2} vs {want}");
+        assert_eq!(lambda2(vec![0.0], 1), None);
     }
 
     #[test]

@@ -45,7 +45,7 @@ pub enum RecordError {
 /// What a run folder holds besides the files every run writes.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct RecordOptions {
-    /// Also write `run.mcap` (see [`crate::recording`]).
+    /// Also write `run.mcap` (see [`robosync_records::mcap`]).
     pub mcap: bool,
 }
 
@@ -561,7 +561,7 @@ mod tests {
         s.duration_s = 0.02;
         s.metrics.settle_s = 0.0;
         s.robots[1].id = "f,1 \"east\"".into();
-        let out = crate::run(&s, |_, _| {}).unwrap();
+        let out = robosync_sim::run(&s, |_, _| {}).unwrap();
         let mut bytes = Vec::new();
         super::write_csv(&mut bytes, &s, &out).unwrap();
         let text = String::from_utf8(bytes).unwrap();
