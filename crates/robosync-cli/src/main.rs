@@ -85,7 +85,7 @@ enum Command {
     Bench(nodes::BenchCommand),
     /// Run a grid of parameter values × seeds in parallel; write a CSV of every run's metrics
     /// and plots of sync error and energy against each swept parameter.
-    Sweep(sweep::SweepArgs),
+    Sweep(sweep::SweepCommand),
     /// Pre-flight check: simulate the planned run and report limit violations, robots closer
     /// than a safety radius and speed-assumption violations (exit 1 when there is one).
     Check(check::CheckArgs),

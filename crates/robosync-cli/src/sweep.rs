@@ -2,9 +2,11 @@
 
 use crate::run::ScenarioArgs;
 use anyhow::Context;
-use clap::Args;
+use clap::{Args, Subcommand};
 use robosync_report::sweep::{
-    by_parameter, figure_stem, figures, plan, run_sweep, write_csv, SweepError, SweepRange,
+    by_parameter, figure_stem, figures, merge_shards, run_sweep, write_csv, write_shard, Shard,
+    ShardManifest, SweepDefinition, SweepError, SweepPlan, SweepRange, SweepRow, SweepSource,
+    MANIFEST,
 };
 use robosync_scenario::Source;
 use serde_json::json;
@@ -25,7 +27,11 @@ seed: give a lossy channel (channel.loss_probability, jitter_s, …) or realism 
 and the sweep exits with status 2.\n\n\
 Writes OUT/sweep.csv (one row per run: run, seed, the swept values, then per robot error_rms_m, \
 error_max_after_settle_m, error_final_m and energy_rad2_per_s = Σ(ω_L² + ω_R²)·step_s over the \
-applied commands of every integration step) and OUT/sweep_<key>.{png,svg} for each swept key.")]
+applied commands of every integration step) and OUT/sweep_<key>.{png,svg} for each swept key.\n\n\
+Past one machine: --shard K/N runs the K-th of N slices of the grid (K = 0 … N−1) and writes its \
+rows and a manifest (OUT/sweep.csv, OUT/shard.json); `robosync sweep merge DIR…` joins the \
+shards' folders into the sweep.csv and figures of the whole grid. docs/sweep-check.md shows a \
+Slurm array job and a Kubernetes indexed Job.")]
 pub struct SweepArgs {
     #[command(flatten)]
     pub scenario: ScenarioArgs,
@@ -45,14 +51,71 @@ pub struct SweepArgs {
     /// Print the rows and per-parameter statistics as JSON on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Run only the K-th of N contiguous slices of the grid (K = 0 … N−1), e.g. --shard
+    /// $SLURM_ARRAY_TASK_ID/16; join the shards with `robosync sweep merge`.
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<String>,
+}
+
+/// `robosync sweep`: run a grid, or `merge` the shards of one.
+#[derive(Args, Debug)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+pub struct SweepCommand {
+    #[command(subcommand)]
+    pub merge: Option<SweepSubcommand>,
+    #[command(flatten)]
+    pub run: SweepArgs,
+}
+
+/// Subcommands of `robosync sweep`.
+#[derive(Subcommand, Debug)]
+pub enum SweepSubcommand {
+    /// Join the folders of `robosync sweep --shard K/N` into the whole sweep's sweep.csv and
+    /// figures (identical to one unsharded run); refused unless every shard of one sweep is
+    /// there exactly once.
+    #[command(
+        after_help = "Example:\n  robosync sweep merge out/sweep-paper-shard-*-of-4 --out out/sweep-paper"
+    )]
+    Merge(MergeArgs),
+}
+
+/// Arguments of `robosync sweep merge`.
+#[derive(Args, Debug)]
+pub struct MergeArgs {
+    /// The shards' output folders (each with sweep.csv and shard.json).
+    #[arg(required = true, value_name = "DIR")]
+    pub dirs: Vec<PathBuf>,
+    /// Output folder (default: out/sweep-<scenario name>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print the rows and per-parameter statistics as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
 }
 
 fn usage(e: impl std::fmt::Display) -> anyhow::Error {
     crate::ui::usage(format!("{e}\nnothing was run and nothing was written."))
 }
 
-/// `robosync sweep`.
-pub fn sweep(a: SweepArgs) -> anyhow::Result<ExitCode> {
+/// `robosync sweep` and `robosync sweep merge`.
+pub fn sweep(c: SweepCommand) -> anyhow::Result<ExitCode> {
+    match c.merge {
+        Some(SweepSubcommand::Merge(m)) => merge(m),
+        None => run(c.run),
+    }
+}
+
+fn merge(m: MergeArgs) -> anyhow::Result<ExitCode> {
+    let (plan, rows) = merge_shards(&m.dirs).map_err(usage)?;
+    let out_dir = m
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out").join(format!("sweep-{}", plan.base.name)));
+    let written = write_sweep(&out_dir, &plan, &rows)?;
+    report(&plan, &rows, &written, &out_dir, m.json, None)
+}
+
+fn run(a: SweepArgs) -> anyhow::Result<ExitCode> {
     let mut ranges = Vec::new();
     for r in &a.ranges {
         match SweepRange::parse(r) {
@@ -63,6 +126,12 @@ pub fn sweep(a: SweepArgs) -> anyhow::Result<ExitCode> {
     if a.threads == Some(0) {
         return Err(usage("--threads 0: give at least one worker thread"));
     }
+    let shard = a
+        .shard
+        .as_deref()
+        .map(Shard::parse)
+        .transpose()
+        .map_err(usage)?;
     let source = match &a.scenario.scenario {
         Some(path) => Source::Toml {
             text: std::fs::read_to_string(path)
@@ -70,16 +139,25 @@ pub fn sweep(a: SweepArgs) -> anyhow::Result<ExitCode> {
         },
         None => Source::Preset(a.scenario.preset.clone()),
     };
-    let plan = match plan(&source, &a.scenario.sets, &ranges, a.seeds) {
+    let definition = SweepDefinition {
+        scenario: SweepSource::of(&source),
+        sets: a.scenario.sets.clone(),
+        ranges,
+        seeds: a.seeds,
+    };
+    let plan = match definition.plan(shard) {
         Ok(p) => p,
         Err(e @ (SweepError::Threads { .. } | SweepError::Run { .. })) => return Err(e.into()),
         Err(e) => return Err(usage(e)),
     };
     let total = plan.points.len();
-    let out_dir = a
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("out").join(format!("sweep-{}", plan.base.name)));
+    let out_dir = a.out.clone().unwrap_or_else(|| {
+        let name = match shard {
+            Some(s) => format!("sweep-{}-shard-{}-of-{}", plan.base.name, s.index, s.count),
+            None => format!("sweep-{}", plan.base.name),
+        };
+        PathBuf::from("out").join(name)
+    });
     let bar = crate::progress::Progress::counting("sweep", "runs", Duration::ZERO);
     bar.update(0, total as u64);
     let start = Instant::now();
@@ -87,24 +165,69 @@ pub fn sweep(a: SweepArgs) -> anyhow::Result<ExitCode> {
         bar.update(done as u64, total as u64)
     })?;
     let wall = start.elapsed().as_secs_f64();
+    let Some(shard) = shard else {
+        let written = write_sweep(&out_dir, &plan, &rows)?;
+        return report(&plan, &rows, &written, &out_dir, a.json, Some(wall));
+    };
+    // A shard: its rows and the manifest, no figures (a slice's figures would mislead).
+    let manifest = ShardManifest::new(definition, shard).map_err(usage)?;
+    write_shard(&out_dir, &manifest, &plan, &rows)
+        .with_context(|| format!("writing the shard into {}", out_dir.display()))?;
+    if a.json {
+        let v = json!({ "shard": manifest, "runs": rows.len(), "wall_time_s": wall, "rows": rows });
+        outln!("{}", serde_json::to_string_pretty(&v)?)?;
+    } else {
+        outln!(
+            "shard {}/{} of the sweep of scenario {}: runs {}…{} of {} in {wall:.1} s; wrote \
+             {}/sweep.csv and {MANIFEST}\njoin every shard with: robosync sweep merge DIR…",
+            shard.index,
+            shard.count,
+            plan.base.name,
+            manifest.runs[0],
+            manifest.runs[1],
+            manifest.total_runs,
+            out_dir.display()
+        )?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
 
-    std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
+/// Writes OUT/sweep.csv and one figure per swept key; returns the files written.
+fn write_sweep(
+    out_dir: &std::path::Path,
+    plan: &SweepPlan,
+    rows: &[SweepRow],
+) -> anyhow::Result<Vec<String>> {
+    std::fs::create_dir_all(out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
     let csv = out_dir.join("sweep.csv");
     let f = std::fs::File::create(&csv).with_context(|| format!("creating {}", csv.display()))?;
-    write_csv(BufWriter::new(f), &plan, &rows)
+    write_csv(BufWriter::new(f), plan, rows)
         .with_context(|| format!("writing {}", csv.display()))?;
     let mut written = vec![csv.display().to_string()];
-    for (stem, fig) in figures(&plan, &rows) {
+    for (stem, fig) in figures(plan, rows) {
         let saved = fig
             .save(&out_dir.join(&stem))
             .with_context(|| format!("drawing {stem}"))?;
         written.push(saved.png.display().to_string());
         written.push(saved.svg.display().to_string());
     }
+    Ok(written)
+}
 
-    if a.json {
+/// Prints the sweep's statistics (JSON or a table). `wall`: the run's wall time (`None` for
+/// a merge).
+fn report(
+    plan: &SweepPlan,
+    rows: &[SweepRow],
+    written: &[String],
+    out_dir: &std::path::Path,
+    json: bool,
+    wall: Option<f64>,
+) -> anyhow::Result<ExitCode> {
+    let total = rows.len();
+    if json {
         let stats: Vec<_> = (0..plan.ranges.len())
-            .map(|k| json!({"key": plan.ranges[k].key, "points": by_parameter(&plan, &rows, k)}))
+            .map(|k| json!({"key": plan.ranges[k].key, "points": by_parameter(plan, rows, k)}))
             .collect();
         let v = json!({
             "scenario": plan.base.name,
@@ -120,7 +243,7 @@ pub fn sweep(a: SweepArgs) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::SUCCESS);
     }
     outln!(
-        "sweep of scenario {}: {} runs ({} × {} seeds) in {:.1} s wall time",
+        "sweep of scenario {}: {} runs ({} × {} seeds){}",
         plan.base.name,
         rows.len(),
         plan.ranges
@@ -129,7 +252,10 @@ pub fn sweep(a: SweepArgs) -> anyhow::Result<ExitCode> {
             .collect::<Vec<_>>()
             .join(" × "),
         plan.seeds.len(),
-        wall
+        match wall {
+            Some(w) => format!(" in {w:.1} s wall time"),
+            None => " (merged from shards)".into(),
+        }
     )?;
     for k in 0..plan.ranges.len() {
         outln!(
@@ -137,7 +263,7 @@ pub fn sweep(a: SweepArgs) -> anyhow::Result<ExitCode> {
             plan.ranges[k].key,
             total / plan.ranges[k].values.len().max(1)
         )?;
-        let stats = by_parameter(&plan, &rows, k);
+        let stats = by_parameter(plan, rows, k);
         out!("    {:>10}", "value")?;
         for r in &plan.base.robots {
             out!(

@@ -41,6 +41,58 @@ fn sweep_writes_csv_and_figures() {
 }
 
 #[test]
+fn shards_merged_give_the_unsharded_sweep() {
+    let dir = tempfile::tempdir().unwrap();
+    let grid = [
+        "sweep",
+        "--set-range",
+        "gains.follower.lambda1=1:3:3",
+        "--seeds",
+        "2",
+        "--set",
+        "channel.loss_probability=0.2",
+    ];
+    let run = |extra: &[&str]| {
+        let mut args = grid.to_vec();
+        args.extend(SHORT);
+        args.extend(extra);
+        let out = robosync(&args, dir.path());
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    run(&["--out", "whole"]);
+    for k in ["0/2", "1/2"] {
+        run(&["--shard", k, "--out", &format!("s{}", &k[..1])]);
+    }
+    assert!(!dir
+        .path()
+        .join("s0/sweep_gains_follower_lambda1.png")
+        .exists());
+    let out = robosync(
+        &["sweep", "merge", "s1", "s0", "--out", "merged"],
+        dir.path(),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let read = |f: &str| std::fs::read(dir.path().join(f)).unwrap();
+    assert_eq!(read("whole/sweep.csv"), read("merged/sweep.csv"));
+    assert_eq!(
+        read("whole/sweep_gains_follower_lambda1.svg"),
+        read("merged/sweep_gains_follower_lambda1.svg")
+    );
+    // One shard alone is refused with the missing one named, exit status 2.
+    let out = robosync(&["sweep", "merge", "s0"], dir.path());
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("missing: 1/2"));
+}
+
+#[test]
 fn sweep_refuses_an_invalid_point_before_running() {
     let dir = tempfile::tempdir().unwrap();
     let mut args = vec![

@@ -194,3 +194,71 @@ fn the_rosbot_scenario_is_valid_and_passes_the_check() {
     // The start from rest is a note, not a violation.
     assert!(r.slow_references.is_empty());
 }
+
+#[test]
+fn merged_shards_equal_the_unsharded_sweep_to_the_byte() {
+    use robosync_report::sweep::{
+        merge_shards, write_shard, Shard, ShardManifest, SweepDefinition, SweepSource,
+    };
+    let mut sets = short();
+    sets.push("channel.loss_probability=0.3".into());
+    let definition = SweepDefinition {
+        scenario: SweepSource::of(&paper()),
+        sets,
+        ranges: vec![
+            SweepRange::parse("gains.follower.lambda1=1:3:3").unwrap(),
+            SweepRange::parse("link.period_s=0.01:0.03:2").unwrap(),
+        ],
+        seeds: 2,
+    };
+    let whole = definition.plan(None).unwrap();
+    let rows = run_sweep(&whole, Some(2), |_, _| {}).unwrap();
+    let mut want = Vec::new();
+    write_csv(&mut want, &whole, &rows).unwrap();
+
+    let tmp = tempfile::tempdir().unwrap();
+    let mut dirs = Vec::new();
+    // 12 runs in 5 shards: slices of 2 and 3 runs; written in reverse to test the order.
+    for index in (0..5).rev() {
+        let shard = Shard { index, count: 5 };
+        let plan = definition.plan(Some(shard)).unwrap();
+        assert_eq!(plan.points.len(), shard.runs(12).len());
+        let part = run_sweep(&plan, Some(1), |_, _| {}).unwrap();
+        let dir = tmp.path().join(format!("s{index}"));
+        let manifest = ShardManifest::new(definition.clone(), shard).unwrap();
+        write_shard(&dir, &manifest, &plan, &part).unwrap();
+        dirs.push(dir);
+    }
+    let (merged_plan, merged) = merge_shards(&dirs).unwrap();
+    assert_eq!(merged, rows);
+    let mut got = Vec::new();
+    write_csv(&mut got, &merged_plan, &merged).unwrap();
+    assert_eq!(
+        String::from_utf8(got).unwrap(),
+        String::from_utf8(want).unwrap()
+    );
+
+    // A missing shard and a shard of another sweep are refused, naming the folder.
+    let e = merge_shards(&dirs[1..]).unwrap_err().to_string();
+    assert!(e.contains("missing: 4/5"), "{e}");
+    let other = SweepDefinition {
+        seeds: 1,
+        ..definition.clone()
+    };
+    let odir = tmp.path().join("other");
+    let oplan = other.plan(Some(Shard { index: 0, count: 5 })).unwrap();
+    let orows = run_sweep(&oplan, Some(1), |_, _| {}).unwrap();
+    let om = ShardManifest::new(other, Shard { index: 0, count: 5 }).unwrap();
+    write_shard(&odir, &om, &oplan, &orows).unwrap();
+    let mut mixed = dirs[..4].to_vec();
+    mixed.push(odir);
+    let e = merge_shards(&mixed).unwrap_err().to_string();
+    assert!(e.contains("another sweep"), "{e}");
+    // A shard whose CSV lost a row (it did not finish) is refused.
+    let csv = dirs[0].join("sweep.csv");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let cut: Vec<&str> = text.lines().collect();
+    std::fs::write(&csv, cut[..cut.len() - 1].join("\n") + "\n").unwrap();
+    let e = merge_shards(&dirs).unwrap_err().to_string();
+    assert!(e.contains("did not finish"), "{e}");
+}

@@ -20,21 +20,33 @@
 //! every value of one swept parameter, over the seeds *and* over the other parameters;
 //! [`figures`] draws that as sync error and energy side by side.
 
+mod shard;
+
+pub use shard::{
+    merge_shards, read_shard, write_shard, Shard, ShardManifest, SweepDefinition, SweepSource,
+    MANIFEST, SHARD_FORMAT,
+};
+
 use crate::run_folder::CsvOut;
 use rayon::prelude::*;
 use robosync_plot::{palette, Figure, Panel, Rgb, Series, Style};
 use robosync_records::RunOutput;
 use robosync_scenario::{resolve, Role, Scenario, ScenarioError, Source};
 use robosync_sim::run;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::io::{self, Write};
+use std::ops::Range;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-/// The most runs one sweep may plan (a guard against a typo such as `n = 10000`).
+/// The most runs one sweep (or one shard of a sweep) may plan on one machine: a guard against
+/// a typo such as `n = 10000`. Larger grids are split with `--shard K/N`.
 pub const MAX_RUNS: usize = 100_000;
 
+/// The most runs a whole grid may have, over all its shards.
+pub const MAX_GRID_RUNS: usize = 1_000_000_000;
+
 /// One swept parameter: a scenario key and the values it takes.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SweepRange {
     /// Dotted scenario key, as for `--set` (e.g. `gains.follower.lambda1`).
     pub key: String,
@@ -148,6 +160,10 @@ pub enum SweepError {
         #[source]
         source: ScenarioError,
     },
+    /// A shard argument, manifest or folder that does not fit (the message names the
+    /// folder and the fix).
+    #[error("{0}")]
+    Shard(String),
     /// The thread pool could not be built.
     #[error("cannot start {threads} worker threads: {reason}")]
     Threads {
@@ -210,6 +226,12 @@ pub fn plan(
     ranges: &[SweepRange],
     seeds: usize,
 ) -> Result<SweepPlan, SweepError> {
+    plan_runs(source, sets, ranges, seeds, None)
+}
+
+/// Number of runs of a grid: the product of the ranges' lengths × `seeds`, refused above
+/// [`MAX_GRID_RUNS`] or for no seed, and with a key swept twice.
+pub fn run_count(ranges: &[SweepRange], seeds: usize) -> Result<usize, SweepError> {
     if seeds == 0 {
         return Err(SweepError::Size(
             "--seeds 0: a sweep needs at least one seed, e.g. --seeds 1".into(),
@@ -220,19 +242,44 @@ pub fn plan(
             return Err(SweepError::DuplicateKey { key: r.key.clone() });
         }
     }
-    let grid: usize = ranges.iter().map(|r| r.values.len()).product();
-    let total = grid.saturating_mul(seeds);
-    if total > MAX_RUNS {
+    let total = ranges
+        .iter()
+        .try_fold(seeds, |n, r| n.checked_mul(r.values.len()))
+        .filter(|&n| n <= MAX_GRID_RUNS)
+        .ok_or_else(|| {
+            SweepError::Size(format!(
+                "the sweep has more than {MAX_GRID_RUNS} runs; use fewer values or seeds"
+            ))
+        })?;
+    Ok(total)
+}
+
+/// Plans the runs of `only` (run indices; `None`: every run) of the grid of [`plan`]. Only
+/// those points are built and validated: a shard of a sweep checks its own slice.
+pub fn plan_runs(
+    source: &Source,
+    sets: &[String],
+    ranges: &[SweepRange],
+    seeds: usize,
+    only: Option<Range<usize>>,
+) -> Result<SweepPlan, SweepError> {
+    let total = run_count(ranges, seeds)?;
+    let grid = total / seeds;
+    let only = only.unwrap_or(0..total);
+    if only.len() > MAX_RUNS {
         return Err(SweepError::Size(format!(
-            "the sweep has {total} runs, more than {MAX_RUNS}; use fewer values or seeds"
+            "the sweep has {} runs, more than {MAX_RUNS} on one machine; use fewer values or \
+             seeds, or split it with --shard K/N (N ≥ {})",
+            only.len(),
+            only.len().div_ceil(MAX_RUNS)
         )));
     }
     let base = resolve(source, sets).map_err(SweepError::Base)?;
     let seed_list: Vec<u64> = (0..seeds as u64)
         .map(|k| base.channel.seed.wrapping_add(k))
         .collect();
-    let mut points = Vec::with_capacity(total);
-    for g in 0..grid {
+    let mut points = Vec::with_capacity(only.len());
+    for g in (only.start / seeds)..grid.min(only.end.div_ceil(seeds)) {
         // Mixed-radix digits of g, the last range fastest.
         let mut rest = g;
         let mut values = vec![0.0; ranges.len()];
@@ -240,8 +287,11 @@ pub fn plan(
             *slot = r.values[rest % r.values.len()];
             rest /= r.values.len();
         }
-        for &seed in &seed_list {
-            let index = points.len();
+        for (k, &seed) in seed_list.iter().enumerate() {
+            let index = g * seeds + k;
+            if !only.contains(&index) {
+                continue;
+            }
             let mut all = sets.to_vec();
             all.extend(
                 ranges
