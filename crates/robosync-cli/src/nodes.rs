@@ -5,21 +5,19 @@ use crate::run::ScenarioArgs;
 use crate::ui::usage;
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use robosync_link::identity::{
-    generate_identity, identity_paths, load_identity_for, load_roster, write_roster, Roster,
-};
-use robosync_link::{generate_key_file, load_key_file, Mode};
-use robosync_net::node::{needs_identity, needs_psk, robot_index};
+use robosync_link::identity::{load_identity_for, load_roster};
+use robosync_link::{load_key_file, Mode};
+use robosync_net::fleet::{free_ports, nodes_json, STOP_GRACE};
+use robosync_net::node::robot_index;
 use robosync_net::{
-    bench_link, merge_records, run_node, unix_ns, BenchConfig, NodeConfig, NodeError, NodeEvent,
-    NodeRecord, SessionIdentity, Transport, ZenohOptions, ZenohTransport,
+    bench_link, run_node, unix_ns, BenchConfig, FleetOptions, FleetPlan, FleetResults, NodeConfig,
+    NodeError, NodeEvent, NodeRecord, SessionIdentity, Transport, WaitEnd, ZenohOptions,
+    ZenohTransport,
 };
 use robosync_scenario::Role;
 use robosync_scenario::Scenario;
 use std::path::{Path, PathBuf};
-use std::process::{Child, ExitCode, Stdio};
-use std::sync::atomic::Ordering;
-use std::time::{Duration, Instant};
+use std::process::ExitCode;
 
 /// Default endpoint of a leader started without `--listen` and `--connect` (followers
 /// started without either connect to it).
@@ -321,30 +319,6 @@ pub struct FleetArgs {
     pub acl: bool,
 }
 
-fn free_ports(n: usize) -> anyhow::Result<Vec<u16>> {
-    let listeners: Vec<std::net::TcpListener> = (0..n)
-        .map(|_| std::net::TcpListener::bind("127.0.0.1:0"))
-        .collect::<Result<_, _>>()
-        .context("finding free loopback ports")?;
-    listeners
-        .iter()
-        .map(|l| Ok(l.local_addr()?.port()))
-        .collect()
-}
-
-fn terminate(children: &mut [(String, Child)]) {
-    for (_, c) in children.iter_mut() {
-        if let Ok(None) = c.try_wait() {
-            if let Ok(pid) = i32::try_from(c.id()) {
-                let _ = nix::sys::signal::kill(
-                    nix::unistd::Pid::from_raw(pid),
-                    nix::sys::signal::Signal::SIGTERM,
-                );
-            }
-        }
-    }
-}
-
 /// `robosync fleet`.
 pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
     let stop = crate::ui::stop_flag()?;
@@ -365,157 +339,42 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(format!("{}-fleet", scenario.name)));
+    // The shared files, keys among them, in a private temporary folder (0700, removed with it).
     let tmp = tempfile::Builder::new()
         .prefix("robosync-fleet-")
         .tempdir()?;
-    let scenario_path = tmp.path().join("scenario.toml");
-    std::fs::write(&scenario_path, scenario.to_toml()?)?;
-    let psk_path = tmp.path().join("fleet.key");
-    let psk = if needs_psk(&scenario)? {
-        generate_key_file(&psk_path).map_err(|e| anyhow::anyhow!("{e}"))?;
-        Some(psk_path)
-    } else {
-        None
+    let options = FleetOptions {
+        time_scale: a.time_scale,
+        startup_s: a.startup_s,
+        tls: a.tls,
+        acl: a.acl,
     };
-    let leader = scenario.leader_index();
-    let fleet_name = format!("{}-{}", scenario.name, std::process::id());
-    let fleet_name: String = fleet_name
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect();
-    // Session modes: a fresh key pair per robot and the roster, in the private temporary
-    // folder (0700, removed with it).
-    let keys_dir = tmp.path().join("keys");
-    let roster_path = keys_dir.join("roster.toml");
-    let identities = needs_identity(&scenario)?;
-    if identities {
-        let mut roster = Roster {
-            fleet: fleet_name.clone(),
-            robots: Default::default(),
-        };
-        for r in &scenario.robots {
-            let kp = generate_identity(&keys_dir, &r.id).map_err(|e| anyhow::anyhow!("{e}"))?;
-            roster.robots.insert(r.id.clone(), kp.public());
-        }
-        write_roster(&roster_path, &roster).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let plan = FleetPlan::prepare(&scenario, tmp.path(), options, std::process::id())?;
+    if let Some(pki) = plan.pki_dir() {
+        crate::certs::write_pki(&pki, &plan.robot_ids(), &[], 1)?;
     }
-    let mut order = vec![leader];
-    order.extend((0..scenario.robots.len()).filter(|&i| i != leader));
-    let ports = free_ports(order.len())?;
-    let scheme = if a.tls { "tls" } else { "tcp" };
-    let ep = |p: u16| format!("{scheme}/127.0.0.1:{p}");
-    let pki = tmp.path().join("pki");
-    if a.tls {
-        let ids: Vec<String> = scenario.robots.iter().map(|r| r.id.clone()).collect();
-        crate::certs::write_pki(&pki, &ids, &[], 1)?;
-    }
-    let origin = unix_ns() + (a.startup_s * 1e9) as u64;
     let exe = std::env::current_exe().context("finding the robosync executable")?;
-    let start = Instant::now();
-    let mut children: Vec<(String, Child)> = Vec::new();
-    let mut records = Vec::new();
-    for (pos, &i) in order.iter().enumerate() {
-        let id = &scenario.robots[i].id;
-        let record = tmp.path().join(format!("node-{i}.json"));
-        let mut cmd = std::process::Command::new(&exe);
-        if i == leader {
-            cmd.arg("leader");
-        } else {
-            cmd.args(["follower", "--id", id]);
-        }
-        cmd.arg(&scenario_path)
-            .args(["--listen", &ep(ports[pos])])
-            .args(["--fleet", &fleet_name])
-            .args(["--time-scale", &a.time_scale.to_string()])
-            .args(["--origin-unix-ns", &origin.to_string()])
-            .arg("--record")
-            .arg(&record);
-        for &p in &ports[pos + 1..] {
-            cmd.args(["--connect", &ep(p)]);
-        }
-        if let Some(p) = &psk {
-            cmd.arg("--psk").arg(p);
-        }
-        if a.tls {
-            cmd.arg("--tls-ca")
-                .arg(pki.join("ca.pem"))
-                .arg("--tls-cert")
-                .arg(pki.join(format!("{id}.pem")))
-                .arg("--tls-key")
-                .arg(pki.join(format!("{id}.key")));
-            if a.acl {
-                cmd.arg("--acl");
-            }
-        }
-        if identities {
-            cmd.arg("--roster")
-                .arg(&roster_path)
-                .arg("--identity")
-                .arg(identity_paths(&keys_dir, id).0);
-        }
-        cmd.stdin(Stdio::null()).stdout(Stdio::null());
-        match cmd.spawn() {
-            Ok(c) => children.push((id.clone(), c)),
-            Err(e) => {
-                terminate(&mut children);
-                reap(&mut children, Duration::from_secs(10));
-                return Err(e).context("starting a node");
-            }
-        }
-        records.push(record);
-    }
+    let mut nodes = plan.spawn(&exe)?;
     // Wait for every node; stop them all if one fails, on a signal, or at the deadline.
-    let deadline = Duration::from_secs_f64(a.startup_s + scenario.duration_s / a.time_scale + 30.0);
-    let mut failed: Vec<String> = Vec::new();
-    loop {
-        let mut running = 0;
-        for (id, c) in children.iter_mut() {
-            match c.try_wait() {
-                Ok(Some(status)) if !status.success() => {
-                    if !failed.contains(id) {
-                        failed.push(id.clone());
-                    }
-                }
-                Ok(Some(_)) => {}
-                Ok(None) => running += 1,
-                Err(_) => failed.push(id.clone()),
-            }
-        }
-        if running == 0 {
-            break;
-        }
-        if stop.load(Ordering::SeqCst) || !failed.is_empty() || start.elapsed() > deadline {
-            if start.elapsed() > deadline {
-                eprintln!(
-                    "fleet: the nodes did not finish within {:.0} s; stopping them",
-                    deadline.as_secs_f64()
-                );
-            }
-            terminate(&mut children);
-            let stragglers = reap(&mut children, Duration::from_secs(10));
-            failed.extend(stragglers);
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(50));
+    let end = nodes.wait(stop);
+    if end == WaitEnd::TimedOut {
+        eprintln!(
+            "fleet: the nodes did not finish within {:.0} s; stopping them",
+            nodes.deadline().as_secs_f64()
+        );
     }
-    let wall = start.elapsed().as_secs_f64();
-    if !failed.is_empty() {
-        eprintln!("fleet: node(s) failed: {}", failed.join(", "));
+    if end != WaitEnd::Exited {
+        nodes.stop(STOP_GRACE);
+    }
+    let wall = nodes.elapsed_s();
+    if !nodes.failed().is_empty() {
+        eprintln!("fleet: node(s) failed: {}", nodes.failed().join(", "));
         return Ok(ExitCode::FAILURE);
     }
-    let mut recs = Vec::new();
-    for r in &records {
-        let text =
-            std::fs::read(r).with_context(|| format!("reading node record {}", r.display()))?;
-        recs.push(serde_json::from_slice::<NodeRecord>(&text)?);
-    }
-    let output = merge_records(&scenario, &recs)?;
+    let FleetResults {
+        records: recs,
+        output,
+    } = nodes.results(&scenario)?;
     let dir = robosync_sim::run_folder::write_run_with(
         &out_dir,
         &scenario,
@@ -548,62 +407,6 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         )?;
     }
     Ok(ExitCode::SUCCESS)
-}
-
-/// Waits up to `grace` for the children, then kills the rest (by their handle); returns the
-/// ids of those that had to be killed or exited with failure.
-fn reap(children: &mut [(String, Child)], grace: Duration) -> Vec<String> {
-    let until = Instant::now() + grace;
-    let mut bad = Vec::new();
-    for (id, c) in children.iter_mut() {
-        loop {
-            match c.try_wait() {
-                Ok(Some(s)) => {
-                    if !s.success() {
-                        bad.push(id.clone());
-                    }
-                    break;
-                }
-                Ok(None) if Instant::now() < until => std::thread::sleep(Duration::from_millis(20)),
-                _ => {
-                    let _ = c.kill();
-                    let _ = c.wait();
-                    bad.push(id.clone());
-                    break;
-                }
-            }
-        }
-    }
-    bad
-}
-
-fn nodes_json(recs: &[NodeRecord]) -> serde_json::Value {
-    let mut m = serde_json::Map::new();
-    for r in recs {
-        let lat = r.latency_summary();
-        m.insert(
-            r.id.clone(),
-            serde_json::json!({
-                "stats": r.stats,
-                "stop_reason": r.stop_reason,
-                "latency_p50_us": lat.map(|l| l.0 as f64 / 1e3),
-                "latency_p99_us": lat.map(|l| l.1 as f64 / 1e3),
-                "latency_max_us": lat.map(|l| l.2 as f64 / 1e3),
-            }),
-        );
-    }
-    let mut all = robosync_net::LatencyHistogram::default();
-    for r in recs {
-        all.merge(&r.latency.histogram);
-    }
-    let lat = all.summary();
-    serde_json::json!({
-        "by_node": m,
-        "latency_p50_us": lat.map(|l| l.0 as f64 / 1e3),
-        "latency_p99_us": lat.map(|l| l.1 as f64 / 1e3),
-        "latency_max_us": lat.map(|l| l.2 as f64 / 1e3),
-        "missed_deadlines": recs.iter().map(|r| r.stats.missed_deadlines).sum::<u64>(),
-    })
 }
 
 /// `robosync bench ...`.

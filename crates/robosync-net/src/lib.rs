@@ -23,6 +23,8 @@
 //!   `robosync/F/<from>/hs/<to>`), and a node's identity (key pair and roster).
 //! * [`merge`]: the records of a run's nodes as the simulator's `RunOutput`, so `robosync
 //!   fleet` writes the same run folder as `robosync run`.
+//! * [`fleet`]: a whole fleet on one machine, every node a child process (`robosync
+//!   fleet`): plan, spawn, wait, stop, gather.
 //! * [`bench`]: the link latency benchmark behind `robosync bench link`.
 //!
 //! Key expressions: the frames of the link `sender → receiver` of fleet `F` travel on
@@ -38,6 +40,7 @@
 
 pub mod bench;
 pub mod clock;
+pub mod fleet;
 pub mod history;
 pub mod merge;
 pub mod node;
@@ -50,6 +53,7 @@ pub mod zenoh_transport;
 
 pub use bench::{bench_link, BenchConfig, BenchReport};
 pub use clock::{Clock, FakeClock, SystemClock};
+pub use fleet::{Fleet, FleetError, FleetOptions, FleetPlan, FleetResults, WaitEnd};
 pub use history::{LatencyHistogram, LatencyRecord};
 pub use merge::{merge_records, MergeError};
 pub use node::{

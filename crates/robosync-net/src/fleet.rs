@@ -1,0 +1,706 @@
+//! A whole fleet on one machine, as `robosync fleet` runs it: every robot a child process of
+//! the node binary (`robosync leader` / `robosync follower`), each listening on its own
+//! loopback port and connecting to the ports of the nodes started after it.
+//!
+//! The steps, one type each:
+//!
+//! 1. [`FleetPlan::prepare`] writes what the nodes share into a private work folder the
+//!    caller owns (the scenario as TOML, a fresh pre-shared key in the aead modes, a key pair
+//!    per robot and the roster in the session modes) and picks free ports. With TLS the
+//!    caller writes the certificates into [`FleetPlan::pki_dir`] (the CA and one per
+//!    robot, named by [`FleetPlan::robot_ids`]) before spawning.
+//! 2. [`FleetPlan::spawn`] starts the nodes with a shared origin of simulated time
+//!    `startup_s` in the future, and returns the running [`Fleet`].
+//! 3. [`Fleet::wait`] returns when every node has exited, one has failed, the stop flag is
+//!    set or the deadline has passed; [`Fleet::stop`] then ends the rest (SIGTERM by pid,
+//!    a grace period, then a kill by pid).
+//! 4. [`Fleet::results`] reads the nodes' records and merges them into the simulator's
+//!    output ([`merge_records`]); [`nodes_json`] is the per-node summary of `nodes.json`.
+//!
+//! Writing the run folder is the caller's: this crate compiles no simulator or figures.
+
+use crate::merge::{merge_records, MergeError};
+use crate::node::{needs_identity, needs_psk, unix_ns, NodeError, NodeRecord};
+use crate::LatencyHistogram;
+use robosync_link::identity::{
+    generate_identity, identity_paths, write_roster, IdentityError, Roster,
+};
+use robosync_link::{generate_key_file, KeyFileError};
+use robosync_records::RunOutput;
+use robosync_scenario::{Scenario, ScenarioError};
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// How long stopped nodes get to exit before they are killed.
+pub const STOP_GRACE: Duration = Duration::from_secs(10);
+/// Wall-clock time a fleet gets beyond its start-up and its scaled duration before it is
+/// stopped.
+pub const DEADLINE_MARGIN_S: f64 = 30.0;
+/// How often [`Fleet::wait`] looks at the nodes.
+const POLL: Duration = Duration::from_millis(50);
+
+/// Why a fleet could not be planned, started or gathered.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum FleetError {
+    /// A file of the work folder could not be written or read.
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+    /// An operating-system step failed (finding ports, starting a node, reading a record).
+    #[error("{what}")]
+    System {
+        /// What was being done.
+        what: String,
+        /// Why it failed.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The scenario could not be written as TOML.
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    /// The scenario's graph is invalid.
+    #[error(transparent)]
+    Node(#[from] NodeError),
+    /// The pre-shared key could not be written.
+    #[error(transparent)]
+    KeyFile(#[from] KeyFileError),
+    /// A robot's key pair or the roster could not be written.
+    #[error(transparent)]
+    Identity(#[from] IdentityError),
+    /// A node's record is not a record.
+    #[error(transparent)]
+    Record(#[from] serde_json::Error),
+    /// The records do not merge into one run.
+    #[error(transparent)]
+    Merge(#[from] MergeError),
+}
+
+fn system(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> FleetError {
+    let what = what.into();
+    move |source| FleetError::System { what, source }
+}
+
+/// `n` loopback ports that were free a moment ago (bound together, then released).
+pub fn free_ports(n: usize) -> Result<Vec<u16>, FleetError> {
+    let listeners: Vec<std::net::TcpListener> = (0..n)
+        .map(|_| std::net::TcpListener::bind("127.0.0.1:0"))
+        .collect::<Result<_, _>>()
+        .map_err(system("finding free loopback ports"))?;
+    listeners
+        .iter()
+        .map(|l| Ok(l.local_addr()?.port()))
+        .collect()
+}
+
+/// The fleet name of one run: `<scenario>-<pid>`, every character but ASCII letters, digits,
+/// `-` and `_` replaced by `_` (it is a chunk of the key expressions).
+pub fn fleet_name(scenario: &str, pid: u32) -> String {
+    format!("{scenario}-{pid}")
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+/// How the nodes of a fleet run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FleetOptions {
+    /// Simulated seconds per wall-clock second.
+    pub time_scale: f64,
+    /// Wall-clock time the nodes get to open their sessions before t = 0, s.
+    pub startup_s: f64,
+    /// Every node over mutual TLS (certificates in [`FleetPlan::pki_dir`]).
+    pub tls: bool,
+    /// With TLS: every node enforces the fleet's access control.
+    pub acl: bool,
+}
+
+/// One node of a planned fleet.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlannedNode {
+    /// The robot's index in the scenario.
+    pub index: usize,
+    /// The robot's id.
+    pub id: String,
+    /// Whether it is the leader.
+    pub leader: bool,
+    /// The endpoint it listens on.
+    pub listen: String,
+    /// The endpoints it connects to (those of the nodes after it).
+    pub connect: Vec<String>,
+    /// Where it writes its record.
+    pub record: PathBuf,
+}
+
+/// Everything the nodes of a fleet need, written and chosen, before any is started.
+#[derive(Clone, Debug)]
+pub struct FleetPlan {
+    /// The fleet name (see [`fleet_name`]).
+    pub name: String,
+    /// The scenario file every node reads.
+    pub scenario_path: PathBuf,
+    /// The pre-shared key file (aead modes).
+    pub psk: Option<PathBuf>,
+    /// The roster and the folder of the robots' key pairs (session modes).
+    pub identities: Option<(PathBuf, PathBuf)>,
+    /// The nodes, the leader first.
+    pub nodes: Vec<PlannedNode>,
+    work: PathBuf,
+    options: FleetOptions,
+    duration_s: f64,
+}
+
+impl FleetPlan {
+    /// Writes the shared files into `work` (a private folder the caller removes) and picks
+    /// a free port per robot; `pid` goes into the fleet name.
+    pub fn prepare(
+        scenario: &Scenario,
+        work: &Path,
+        options: FleetOptions,
+        pid: u32,
+    ) -> Result<Self, FleetError> {
+        let scenario_path = work.join("scenario.toml");
+        std::fs::write(&scenario_path, scenario.to_toml()?)?;
+        let psk = if needs_psk(scenario)? {
+            let path = work.join("fleet.key");
+            generate_key_file(&path)?;
+            Some(path)
+        } else {
+            None
+        };
+        let name = fleet_name(&scenario.name, pid);
+        let identities = if needs_identity(scenario)? {
+            Some(write_identities(scenario, &work.join("keys"), &name)?)
+        } else {
+            None
+        };
+        let scheme = if options.tls { "tls" } else { "tcp" };
+        Ok(Self {
+            nodes: plan_nodes(scenario, work, scheme)?,
+            name,
+            scenario_path,
+            psk,
+            identities,
+            work: work.to_path_buf(),
+            options,
+            duration_s: scenario.duration_s,
+        })
+    }
+
+    /// With TLS, the folder the caller writes the certificates into: `ca.pem`, and `ID.pem`
+    /// and `ID.key` for every robot id.
+    pub fn pki_dir(&self) -> Option<PathBuf> {
+        self.options.tls.then(|| self.work.join("pki"))
+    }
+
+    /// The robots' ids in scenario order.
+    pub fn robot_ids(&self) -> Vec<String> {
+        let mut nodes: Vec<&PlannedNode> = self.nodes.iter().collect();
+        nodes.sort_by_key(|n| n.index);
+        nodes.into_iter().map(|n| n.id.clone()).collect()
+    }
+
+    /// How long the fleet may run before it is stopped: start-up, the scaled duration and
+    /// [`DEADLINE_MARGIN_S`].
+    pub fn deadline(&self) -> Duration {
+        Duration::from_secs_f64(
+            self.options.startup_s + self.duration_s / self.options.time_scale + DEADLINE_MARGIN_S,
+        )
+    }
+
+    /// The arguments of node `pos` (after the node binary's path), given the origin of
+    /// simulated time.
+    pub fn node_args(&self, pos: usize, origin_unix_ns: u64) -> Vec<OsString> {
+        let node = &self.nodes[pos];
+        let mut args: Vec<OsString> = Vec::new();
+        let mut push = |a: &dyn AsRef<std::ffi::OsStr>| args.push(a.as_ref().to_os_string());
+        if node.leader {
+            push(&"leader");
+        } else {
+            push(&"follower");
+            push(&"--id");
+            push(&node.id);
+        }
+        push(&self.scenario_path);
+        push(&"--listen");
+        push(&node.listen);
+        push(&"--fleet");
+        push(&self.name);
+        push(&"--time-scale");
+        push(&self.options.time_scale.to_string());
+        push(&"--origin-unix-ns");
+        push(&origin_unix_ns.to_string());
+        push(&"--record");
+        push(&node.record);
+        for ep in &node.connect {
+            push(&"--connect");
+            push(ep);
+        }
+        if let Some(p) = &self.psk {
+            push(&"--psk");
+            push(p);
+        }
+        if let Some(pki) = self.pki_dir() {
+            push(&"--tls-ca");
+            push(&pki.join("ca.pem"));
+            push(&"--tls-cert");
+            push(&pki.join(format!("{}.pem", node.id)));
+            push(&"--tls-key");
+            push(&pki.join(format!("{}.key", node.id)));
+            if self.options.acl {
+                push(&"--acl");
+            }
+        }
+        if let Some((roster, keys)) = &self.identities {
+            push(&"--roster");
+            push(roster);
+            push(&"--identity");
+            push(&identity_paths(keys, &node.id).0);
+        }
+        args
+    }
+
+    /// Starts every node from the node binary `exe`, t = 0 being `startup_s` from now. If one
+    /// cannot be started, those already running are stopped.
+    pub fn spawn(&self, exe: &Path) -> Result<Fleet, FleetError> {
+        let origin = unix_ns() + (self.options.startup_s * 1e9) as u64;
+        let mut fleet = Fleet {
+            children: Vec::new(),
+            records: Vec::new(),
+            failed: Vec::new(),
+            start: Instant::now(),
+            deadline: self.deadline(),
+        };
+        for (pos, node) in self.nodes.iter().enumerate() {
+            let mut cmd = Command::new(exe);
+            cmd.args(self.node_args(pos, origin))
+                .stdin(Stdio::null())
+                .stdout(Stdio::null());
+            match cmd.spawn() {
+                Ok(c) => fleet.children.push((node.id.clone(), c)),
+                Err(e) => {
+                    fleet.stop(STOP_GRACE);
+                    return Err(system("starting a node")(e));
+                }
+            }
+            fleet.records.push(node.record.clone());
+        }
+        Ok(fleet)
+    }
+}
+
+/// A fresh key pair per robot and the roster in `keys_dir` (inside the private work
+/// folder); returns the roster's path and `keys_dir`.
+fn write_identities(
+    scenario: &Scenario,
+    keys_dir: &Path,
+    fleet: &str,
+) -> Result<(PathBuf, PathBuf), FleetError> {
+    let roster_path = keys_dir.join("roster.toml");
+    let mut roster = Roster {
+        fleet: fleet.to_string(),
+        robots: Default::default(),
+    };
+    for r in &scenario.robots {
+        let kp = generate_identity(keys_dir, &r.id)?;
+        roster.robots.insert(r.id.clone(), kp.public());
+    }
+    write_roster(&roster_path, &roster)?;
+    Ok((roster_path, keys_dir.to_path_buf()))
+}
+
+/// The leader first, then the followers in scenario order; each listens on its own port and
+/// connects to the ports of the nodes after it.
+fn plan_nodes(
+    scenario: &Scenario,
+    work: &Path,
+    scheme: &str,
+) -> Result<Vec<PlannedNode>, FleetError> {
+    let leader = scenario.leader_index();
+    let mut order = vec![leader];
+    order.extend((0..scenario.robots.len()).filter(|&i| i != leader));
+    let ports = free_ports(order.len())?;
+    let ep = |p: u16| format!("{scheme}/127.0.0.1:{p}");
+    Ok(order
+        .iter()
+        .enumerate()
+        .map(|(pos, &i)| PlannedNode {
+            index: i,
+            id: scenario.robots[i].id.clone(),
+            leader: i == leader,
+            listen: ep(ports[pos]),
+            connect: ports[pos + 1..].iter().map(|&p| ep(p)).collect(),
+            record: work.join(format!("node-{i}.json")),
+        })
+        .collect())
+}
+
+/// Why [`Fleet::wait`] returned.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum WaitEnd {
+    /// Every node has exited.
+    Exited,
+    /// A node failed while others still run.
+    Failed,
+    /// The stop flag was set.
+    Stopped,
+    /// The deadline passed.
+    TimedOut,
+}
+
+/// The running nodes of a fleet.
+#[derive(Debug)]
+pub struct Fleet {
+    children: Vec<(String, Child)>,
+    records: Vec<PathBuf>,
+    failed: Vec<String>,
+    start: Instant,
+    deadline: Duration,
+}
+
+impl Fleet {
+    /// Waits until every node has exited, one has failed, `stop` is set or the deadline has
+    /// passed. Nodes still running then are the caller's to [`stop`](Self::stop).
+    pub fn wait(&mut self, stop: &AtomicBool) -> WaitEnd {
+        loop {
+            if self.poll() == 0 {
+                return WaitEnd::Exited;
+            }
+            if self.start.elapsed() > self.deadline {
+                return WaitEnd::TimedOut;
+            }
+            if stop.load(Ordering::SeqCst) {
+                return WaitEnd::Stopped;
+            }
+            if !self.failed.is_empty() {
+                return WaitEnd::Failed;
+            }
+            std::thread::sleep(POLL);
+        }
+    }
+
+    /// Looks at every node once, noting those that failed; returns how many still run.
+    fn poll(&mut self) -> usize {
+        let mut running = 0;
+        for (id, c) in self.children.iter_mut() {
+            match c.try_wait() {
+                Ok(Some(status)) if !status.success() => {
+                    if !self.failed.contains(id) {
+                        self.failed.push(id.clone());
+                    }
+                }
+                Ok(Some(_)) => {}
+                Ok(None) => running += 1,
+                Err(_) => self.failed.push(id.clone()),
+            }
+        }
+        running
+    }
+
+    /// Asks every running node to stop (SIGTERM to its pid), waits up to `grace` for them,
+    /// then kills the rest by their pid; those killed or exiting with failure count as failed.
+    pub fn stop(&mut self, grace: Duration) {
+        terminate(&mut self.children);
+        let stragglers = reap(&mut self.children, grace);
+        self.failed.extend(stragglers);
+    }
+
+    /// The ids of the nodes that failed (exited with failure, could not be waited for, or
+    /// had to be killed).
+    pub fn failed(&self) -> &[String] {
+        &self.failed
+    }
+
+    /// The deadline of [`wait`](Self::wait).
+    pub fn deadline(&self) -> Duration {
+        self.deadline
+    }
+
+    /// Wall-clock seconds since the first node was started.
+    pub fn elapsed_s(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+
+    /// The nodes' records, in start order (the leader first), and their merge into the
+    /// simulator's output.
+    pub fn results(&self, scenario: &Scenario) -> Result<FleetResults, FleetError> {
+        let mut records = Vec::new();
+        for r in &self.records {
+            let text =
+                std::fs::read(r).map_err(system(format!("reading node record {}", r.display())))?;
+            records.push(serde_json::from_slice::<NodeRecord>(&text)?);
+        }
+        let output = merge_records(scenario, &records)?;
+        Ok(FleetResults { records, output })
+    }
+}
+
+/// What a finished fleet recorded.
+#[derive(Debug)]
+pub struct FleetResults {
+    /// One record per node, the leader first.
+    pub records: Vec<NodeRecord>,
+    /// The records merged into the simulator's output.
+    pub output: RunOutput,
+}
+
+/// SIGTERM to every child still running (by its pid), so it stops its robot cleanly.
+fn terminate(children: &mut [(String, Child)]) {
+    for (_, c) in children.iter_mut() {
+        if let Ok(None) = c.try_wait() {
+            #[cfg(unix)]
+            if let Ok(pid) = i32::try_from(c.id()) {
+                let _ = nix::sys::signal::kill(
+                    nix::unistd::Pid::from_raw(pid),
+                    nix::sys::signal::Signal::SIGTERM,
+                );
+            }
+            #[cfg(not(unix))]
+            let _ = c.kill();
+        }
+    }
+}
+
+/// Waits up to `grace` for the children, then kills the rest (by their handle, that is their
+/// pid); returns the ids of those that had to be killed or exited with failure.
+fn reap(children: &mut [(String, Child)], grace: Duration) -> Vec<String> {
+    let until = Instant::now() + grace;
+    let mut bad = Vec::new();
+    for (id, c) in children.iter_mut() {
+        loop {
+            match c.try_wait() {
+                Ok(Some(s)) => {
+                    if !s.success() {
+                        bad.push(id.clone());
+                    }
+                    break;
+                }
+                Ok(None) if Instant::now() < until => std::thread::sleep(Duration::from_millis(20)),
+                _ => {
+                    let _ = c.kill();
+                    let _ = c.wait();
+                    bad.push(id.clone());
+                    break;
+                }
+            }
+        }
+    }
+    bad
+}
+
+/// The per-node summary of `nodes.json`: counters, stop reason and latency of every node,
+/// the latency over all of them and the missed deadlines.
+pub fn nodes_json(recs: &[NodeRecord]) -> serde_json::Value {
+    let us = |l: Option<(u64, u64, u64)>, k: usize| l.map(|l| [l.0, l.1, l.2][k] as f64 / 1e3);
+    let mut m = serde_json::Map::new();
+    for r in recs {
+        let lat = r.latency_summary();
+        m.insert(
+            r.id.clone(),
+            serde_json::json!({
+                "stats": r.stats,
+                "stop_reason": r.stop_reason,
+                "latency_p50_us": us(lat, 0),
+                "latency_p99_us": us(lat, 1),
+                "latency_max_us": us(lat, 2),
+            }),
+        );
+    }
+    let mut all = LatencyHistogram::default();
+    for r in recs {
+        all.merge(&r.latency.histogram);
+    }
+    let lat = all.summary();
+    serde_json::json!({
+        "by_node": m,
+        "latency_p50_us": us(lat, 0),
+        "latency_p99_us": us(lat, 1),
+        "latency_max_us": us(lat, 2),
+        "missed_deadlines": recs.iter().map(|r| r.stats.missed_deadlines).sum::<u64>(),
+    })
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)] // a test fails loudly on the first surprise
+mod tests {
+    use super::*;
+    use robosync_scenario::Cipher;
+
+    fn options(tls: bool) -> FleetOptions {
+        FleetOptions {
+            time_scale: 4.0,
+            startup_s: 1.0,
+            tls,
+            acl: tls,
+        }
+    }
+
+    fn strings(args: &[OsString]) -> Vec<String> {
+        args.iter()
+            .map(|a| a.to_string_lossy().into_owned())
+            .collect()
+    }
+
+    #[test]
+    fn the_fleet_name_is_a_key_expression_chunk() {
+        assert_eq!(fleet_name("paper", 42), "paper-42");
+        assert_eq!(fleet_name("a b/c*é", 7), "a_b_c__-7");
+    }
+
+    #[test]
+    fn the_leader_starts_first_and_each_node_connects_to_those_after_it() {
+        let s = Scenario::star_fleet(2, 8.0).unwrap();
+        let work = tempfile::tempdir().unwrap();
+        let plan = FleetPlan::prepare(&s, work.path(), options(false), 9).unwrap();
+        assert_eq!(plan.nodes.len(), 3);
+        assert!(plan.nodes[0].leader && plan.nodes[0].index == s.leader_index());
+        assert!(plan.nodes[1..].iter().all(|n| !n.leader));
+        for (pos, n) in plan.nodes.iter().enumerate() {
+            assert!(n.listen.starts_with("tcp/127.0.0.1:"), "{}", n.listen);
+            let after: Vec<String> = plan.nodes[pos + 1..]
+                .iter()
+                .map(|m| m.listen.clone())
+                .collect();
+            assert_eq!(n.connect, after);
+        }
+        let mut listens: Vec<&String> = plan.nodes.iter().map(|n| &n.listen).collect();
+        listens.dedup();
+        assert_eq!(listens.len(), 3, "one port per node");
+        assert_eq!(
+            Scenario::from_toml(&std::fs::read_to_string(&plan.scenario_path).unwrap()).unwrap(),
+            s
+        );
+        // 8 s at 4× after 1 s of start-up, plus the margin.
+        assert_eq!(plan.deadline(), Duration::from_secs_f64(1.0 + 2.0 + 30.0));
+        assert_eq!(plan.pki_dir(), None);
+        let ids: Vec<String> = s.robots.iter().map(|r| r.id.clone()).collect();
+        assert_eq!(plan.robot_ids(), ids);
+
+        let follower = &plan.nodes[1];
+        let args = strings(&plan.node_args(1, 123));
+        let mut want = vec![
+            "follower".to_string(),
+            "--id".into(),
+            follower.id.clone(),
+            plan.scenario_path.display().to_string(),
+            "--listen".into(),
+            follower.listen.clone(),
+            "--fleet".into(),
+            "star-2-9".into(),
+            "--time-scale".into(),
+            "4".into(),
+            "--origin-unix-ns".into(),
+            "123".into(),
+            "--record".into(),
+            follower.record.display().to_string(),
+            "--connect".into(),
+            plan.nodes[2].listen.clone(),
+        ];
+        if let Some(psk) = &plan.psk {
+            want.extend(["--psk".to_string(), psk.display().to_string()]);
+        }
+        assert_eq!(args, want);
+        assert_eq!(strings(&plan.node_args(0, 123))[0], "leader");
+    }
+
+    #[test]
+    fn the_authenticated_modes_get_their_keys_in_the_work_folder() {
+        let mut s = Scenario::star_fleet(1, 4.0).unwrap();
+        s.link.cipher = Cipher::Aead;
+        let work = tempfile::tempdir().unwrap();
+        let plan = FleetPlan::prepare(&s, work.path(), options(true), 1).unwrap();
+        let psk = plan.psk.clone().unwrap();
+        assert!(psk.is_file() && plan.identities.is_none());
+        let args = strings(&plan.node_args(1, 0));
+        let pki = work.path().join("pki");
+        let id = &plan.nodes[1].id;
+        for (flag, value) in [
+            ("--psk", psk),
+            ("--tls-ca", pki.join("ca.pem")),
+            ("--tls-cert", pki.join(format!("{id}.pem"))),
+            ("--tls-key", pki.join(format!("{id}.key"))),
+        ] {
+            let at = args.iter().position(|a| a == flag).unwrap();
+            assert_eq!(args[at + 1], value.display().to_string());
+        }
+        assert!(args.contains(&"--acl".to_string()));
+        assert!(plan.nodes[0].listen.starts_with("tls/127.0.0.1:"));
+
+        s.link.cipher = Cipher::Session;
+        let work = tempfile::tempdir().unwrap();
+        let plan = FleetPlan::prepare(&s, work.path(), options(false), 1).unwrap();
+        let (roster, keys) = plan.identities.clone().unwrap();
+        let text = std::fs::read_to_string(&roster).unwrap();
+        assert!(text.contains("fleet = \"star-1-1\""), "{text}");
+        let args = strings(&plan.node_args(0, 0));
+        let at = args.iter().position(|a| a == "--identity").unwrap();
+        let key = identity_paths(&keys, &plan.nodes[0].id).0;
+        assert_eq!(args[at + 1], key.display().to_string());
+        assert!(key.is_file());
+    }
+
+    #[cfg(unix)]
+    fn fleet_of(commands: &[(&str, &str)]) -> Fleet {
+        Fleet {
+            children: commands
+                .iter()
+                .map(|(id, script)| {
+                    let c = Command::new("sh").args(["-c", script]).spawn().unwrap();
+                    (id.to_string(), c)
+                })
+                .collect(),
+            records: Vec::new(),
+            failed: Vec::new(),
+            start: Instant::now(),
+            deadline: Duration::from_secs(60),
+        }
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn a_failed_node_ends_the_wait_and_stopping_ends_the_rest_by_pid() {
+        let mut fleet = fleet_of(&[("ok", "exit 0"), ("bad", "exit 3"), ("slow", "sleep 60")]);
+        let stop = AtomicBool::new(false);
+        assert_eq!(fleet.wait(&stop), WaitEnd::Failed);
+        assert_eq!(fleet.failed(), ["bad".to_string()]);
+        fleet.stop(STOP_GRACE);
+        // SIGTERM ends `sleep` long before the grace period; a signal is a failure.
+        assert_eq!(
+            fleet.failed(),
+            ["bad".to_string(), "bad".into(), "slow".into()]
+        );
+        assert!(fleet.elapsed_s() < STOP_GRACE.as_secs_f64() + 50.0);
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn the_wait_ends_when_every_node_has_exited_or_the_flag_is_set() {
+        let mut fleet = fleet_of(&[("a", "exit 0"), ("b", "exit 0")]);
+        let stop = AtomicBool::new(false);
+        assert_eq!(fleet.wait(&stop), WaitEnd::Exited);
+        assert!(fleet.failed().is_empty());
+
+        let mut fleet = fleet_of(&[("a", "sleep 60")]);
+        stop.store(true, Ordering::SeqCst);
+        assert_eq!(fleet.wait(&stop), WaitEnd::Stopped);
+        fleet.stop(STOP_GRACE);
+        assert_eq!(fleet.failed(), ["a".to_string()]);
+    }
+
+    #[test]
+    fn nodes_json_sums_missed_deadlines_and_has_no_latency_without_frames() {
+        let v = nodes_json(&[]);
+        assert_eq!(v["missed_deadlines"], 0);
+        assert!(v["latency_p50_us"].is_null());
+        assert!(v["by_node"].as_object().unwrap().is_empty());
+    }
+}
