@@ -9,7 +9,7 @@
 
 use crate::node::{percentiles, state_key, unix_ns};
 use crate::session::{HandshakeCounts, InitiatorLink, ResponderLink};
-use crate::transport::{Inbox, Transport, TransportError};
+use crate::transport::{Inbox, Publish, Transport, TransportError};
 use robosync_chaos::ChaosKey;
 use robosync_link::handshake::LinkIdentity;
 use robosync_link::identity::{IdentityError, StaticKeypair};
@@ -218,172 +218,254 @@ fn handshakes(
     })
 }
 
+impl BenchConfig {
+    /// Refuses a fleet size that does not match `transports` followers, a rate outside
+    /// (0, 100 000] Hz or a non-positive duration.
+    fn check(&self, transports: usize) -> Result<(), BenchError> {
+        if self.followers == 0 || transports != self.followers {
+            return Err(BenchError::Argument {
+                field: "followers",
+                value: self.followers.to_string(),
+                fix: "use at least 1",
+            });
+        }
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 100_000.0) {
+            return Err(BenchError::Argument {
+                field: "rate",
+                value: self.rate_hz.to_string(),
+                fix: "use a rate in (0, 100000] Hz",
+            });
+        }
+        if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
+            return Err(BenchError::Argument {
+                field: "duration",
+                value: self.duration_s.to_string(),
+                fix: "use a positive number of seconds",
+            });
+        }
+        Ok(())
+    }
+
+    /// Frames per link in the measured time (at least one).
+    fn frames(&self) -> u64 {
+        (self.duration_s * self.rate_hz).round().max(1.0) as u64
+    }
+}
+
+/// The fleet name of the benchmark's key expressions.
+const BENCH_FLEET: &str = "bench";
+
+/// The state every frame carries.
+const BENCH_STATE: LeaderState = LeaderState {
+    position: [0.5, -0.25],
+    velocity: [0.1, 0.2],
+    acceleration: None,
+};
+
+/// The leader's end of every link and the followers' ends with their inboxes.
+struct Links {
+    txs: Vec<Sender>,
+    pubs: Vec<Box<dyn Publish>>,
+    rxs: Vec<(Receiver, Inbox)>,
+}
+
+impl Links {
+    /// Link `i` from the leader (node 0) to follower `i` (node `i + 1`), on its own key.
+    fn open(
+        mode: Mode,
+        leader: &dyn Transport,
+        followers: &[&dyn Transport],
+    ) -> Result<Self, BenchError> {
+        let psk = PresharedKey::generate()?;
+        let mut links = Links {
+            txs: Vec::new(),
+            pubs: Vec::new(),
+            rxs: Vec::new(),
+        };
+        for (i, t) in followers.iter().enumerate() {
+            let lc = LinkConfig::new(NodeId(0), NodeId(i as u32 + 1));
+            let key = state_key(BENCH_FLEET, "leader", &format!("f{i}"));
+            links
+                .rxs
+                .push((Receiver::new(lc, &secret(mode, &psk))?, t.subscribe(&key)?));
+            links.txs.push(Sender::new(lc, &secret(mode, &psk))?);
+            links.pubs.push(leader.publisher(&key)?);
+        }
+        Ok(links)
+    }
+
+    /// Publishes until every follower has heard one frame, then drops what is still in
+    /// flight.
+    fn warm_up(&mut self) -> Result<(), BenchError> {
+        let start = Instant::now();
+        let mut heard = vec![false; self.rxs.len()];
+        while heard.iter().any(|h| !h) {
+            if start.elapsed() > Duration::from_secs(WARMUP_S) {
+                let i = heard.iter().position(|h| !h).unwrap_or(0);
+                return Err(BenchError::NoRoute(i, WARMUP_S));
+            }
+            for (i, (tx, p)) in self.txs.iter_mut().zip(&self.pubs).enumerate() {
+                if !heard[i] {
+                    p.put(&tx.seal(&BENCH_STATE, unix_ns()).map_err(|_| {
+                        BenchError::Argument {
+                            field: "state",
+                            value: "non-finite".into(),
+                            fix: "internal error",
+                        }
+                    })?)?;
+                }
+            }
+            std::thread::sleep(Duration::from_millis(20));
+            for (i, (rx, inbox)) in self.rxs.iter_mut().enumerate() {
+                while let Some(b) = inbox.try_recv() {
+                    if rx.open(&b).is_ok() {
+                        heard[i] = true;
+                    }
+                }
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+        for (rx, inbox) in self.rxs.iter_mut() {
+            while let Some(b) = inbox.try_recv() {
+                let _ = rx.open(&b);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What the publishing loop counted.
+struct Published {
+    sent: u64,
+    missed: u64,
+}
+
+/// Seals and publishes `frames` frames on every link, one round every `period_ns`; a
+/// round that starts more than one period late is a missed deadline.
+fn publish(
+    txs: &mut [Sender],
+    pubs: &[Box<dyn Publish>],
+    frames: u64,
+    period_ns: f64,
+) -> Result<Published, BenchError> {
+    let origin = unix_ns();
+    let mut counts = Published { sent: 0, missed: 0 };
+    for f in 0..frames {
+        let due = origin + (f as f64 * period_ns) as u64;
+        let now = unix_ns();
+        if now < due {
+            std::thread::sleep(Duration::from_nanos(due - now));
+        } else if (now - due) as f64 > period_ns {
+            counts.missed += 1;
+        }
+        for (tx, p) in txs.iter_mut().zip(pubs) {
+            if let Ok(bytes) = tx.seal(&BENCH_STATE, unix_ns()) {
+                p.put(&bytes)?;
+                counts.sent += 1;
+            }
+        }
+    }
+    Ok(counts)
+}
+
+/// What one follower measured: the latency of every accepted frame, ns, and the frames it
+/// refused.
+type Received = (Vec<u64>, u64);
+
+/// One follower: opens frames until it has `frames` or `tail` has passed.
+fn receive(mut rx: Receiver, inbox: Inbox, frames: u64, tail: Duration) -> Received {
+    let mut lat = Vec::new();
+    let mut refused = 0u64;
+    let until = Instant::now() + tail;
+    while (lat.len() as u64) < frames {
+        let left = until.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            break;
+        }
+        let Some(b) = inbox.recv_timeout(left.min(Duration::from_millis(100))) else {
+            continue;
+        };
+        match rx.open(&b) {
+            Ok(a) => lat.push(unix_ns().saturating_sub(a.header.timestamp_ns)),
+            Err(_) => refused += 1,
+        }
+    }
+    (lat, refused)
+}
+
+/// The figures of one run from what the leader published and the followers received.
+fn report(
+    config: &BenchConfig,
+    published: &Published,
+    received: Vec<Received>,
+    handshake: Option<HandshakeTimes>,
+) -> BenchReport {
+    let mut all = Vec::new();
+    let mut refused = 0;
+    for (lat, r) in received {
+        all.extend(lat);
+        refused += r;
+    }
+    let accepted = all.len() as u64;
+    let sent = published.sent;
+    let (p50, p99, max) = percentiles(&mut all).unwrap_or((0, 0, 0));
+    BenchReport {
+        followers: config.followers,
+        rate_hz: config.rate_hz,
+        duration_s: config.duration_s,
+        mode: config.mode,
+        frames_sent: sent,
+        frames_accepted: accepted,
+        frames_refused: refused,
+        delivery_ratio: if sent == 0 {
+            0.0
+        } else {
+            accepted as f64 / sent as f64
+        },
+        latency_p50_us: p50 as f64 / 1e3,
+        latency_p99_us: p99 as f64 / 1e3,
+        latency_max_us: max as f64 / 1e3,
+        missed_deadlines: published.missed,
+        handshake,
+    }
+}
+
 /// Runs the benchmark: `leader` publishes, `followers[i]` receives link `i`.
 pub fn bench_link(
     config: &BenchConfig,
     leader: &dyn Transport,
     followers: &[&dyn Transport],
 ) -> Result<BenchReport, BenchError> {
-    if config.followers == 0 || followers.len() != config.followers {
-        return Err(BenchError::Argument {
-            field: "followers",
-            value: config.followers.to_string(),
-            fix: "use at least 1",
-        });
-    }
-    if !(config.rate_hz.is_finite() && config.rate_hz > 0.0 && config.rate_hz <= 100_000.0) {
-        return Err(BenchError::Argument {
-            field: "rate",
-            value: config.rate_hz.to_string(),
-            fix: "use a rate in (0, 100000] Hz",
-        });
-    }
-    if !(config.duration_s.is_finite() && config.duration_s > 0.0) {
-        return Err(BenchError::Argument {
-            field: "duration",
-            value: config.duration_s.to_string(),
-            fix: "use a positive number of seconds",
-        });
-    }
-    let psk = PresharedKey::generate()?;
-    let fleet = "bench";
-    let name = |i: usize| format!("f{i}");
-    let mut txs = Vec::new();
-    let mut rxs: Vec<(Receiver, Inbox)> = Vec::new();
-    let mut pubs = Vec::new();
-    for (i, t) in followers.iter().enumerate() {
-        let lc = LinkConfig::new(NodeId(0), NodeId(i as u32 + 1));
-        let key = state_key(fleet, "leader", &name(i));
-        rxs.push((
-            Receiver::new(lc, &secret(config.mode, &psk))?,
-            t.subscribe(&key)?,
-        ));
-        txs.push(Sender::new(lc, &secret(config.mode, &psk))?);
-        pubs.push(leader.publisher(&key)?);
-    }
+    config.check(followers.len())?;
+    let mut links = Links::open(config.mode, leader, followers)?;
     let handshake = if config.mode.is_session() {
-        Some(handshakes(fleet, leader, followers, &mut txs, &mut rxs)?)
+        Some(handshakes(
+            BENCH_FLEET,
+            leader,
+            followers,
+            &mut links.txs,
+            &mut links.rxs,
+        )?)
     } else {
         None
     };
-    let state = LeaderState {
-        position: [0.5, -0.25],
-        velocity: [0.1, 0.2],
-        acceleration: None,
-    };
-    // Warm-up: publish until every follower has heard one frame.
-    let start = Instant::now();
-    let mut heard = vec![false; followers.len()];
-    while heard.iter().any(|h| !h) {
-        if start.elapsed() > Duration::from_secs(WARMUP_S) {
-            let i = heard.iter().position(|h| !h).unwrap_or(0);
-            return Err(BenchError::NoRoute(i, WARMUP_S));
-        }
-        for (i, (tx, p)) in txs.iter_mut().zip(&pubs).enumerate() {
-            if !heard[i] {
-                p.put(
-                    &tx.seal(&state, unix_ns())
-                        .map_err(|_| BenchError::Argument {
-                            field: "state",
-                            value: "non-finite".into(),
-                            fix: "internal error",
-                        })?,
-                )?;
-            }
-        }
-        std::thread::sleep(Duration::from_millis(20));
-        for (i, (rx, inbox)) in rxs.iter_mut().enumerate() {
-            while let Some(b) = inbox.try_recv() {
-                if rx.open(&b).is_ok() {
-                    heard[i] = true;
-                }
-            }
-        }
-    }
-    std::thread::sleep(Duration::from_millis(50));
-    for (rx, inbox) in rxs.iter_mut() {
-        while let Some(b) = inbox.try_recv() {
-            let _ = rx.open(&b);
-        }
-    }
-
-    let frames = (config.duration_s * config.rate_hz).round().max(1.0) as u64;
+    links.warm_up()?;
+    let frames = config.frames();
     let period_ns = 1e9 / config.rate_hz;
-    let report = std::thread::scope(|scope| -> Result<BenchReport, BenchError> {
+    let tail = Duration::from_secs_f64(config.duration_s + 2.0);
+    let Links { mut txs, pubs, rxs } = links;
+    std::thread::scope(|scope| {
         let handles: Vec<_> = rxs
             .into_iter()
-            .map(|(mut rx, inbox)| {
-                scope.spawn(move || {
-                    let mut lat = Vec::new();
-                    let mut refused = 0u64;
-                    let tail = Duration::from_secs_f64(config.duration_s + 2.0);
-                    let until = Instant::now() + tail;
-                    while (lat.len() as u64) < frames {
-                        let left = until.saturating_duration_since(Instant::now());
-                        if left.is_zero() {
-                            break;
-                        }
-                        let Some(b) = inbox.recv_timeout(left.min(Duration::from_millis(100)))
-                        else {
-                            continue;
-                        };
-                        match rx.open(&b) {
-                            Ok(a) => lat.push(unix_ns().saturating_sub(a.header.timestamp_ns)),
-                            Err(_) => refused += 1,
-                        }
-                    }
-                    (lat, refused)
-                })
-            })
+            .map(|(rx, inbox)| scope.spawn(move || receive(rx, inbox, frames, tail)))
             .collect();
-        let origin = unix_ns();
-        let mut sent = 0u64;
-        let mut missed = 0u64;
-        for f in 0..frames {
-            let due = origin + (f as f64 * period_ns) as u64;
-            let now = unix_ns();
-            if now < due {
-                std::thread::sleep(Duration::from_nanos(due - now));
-            } else if (now - due) as f64 > period_ns {
-                missed += 1;
-            }
-            for (tx, p) in txs.iter_mut().zip(&pubs) {
-                if let Ok(bytes) = tx.seal(&state, unix_ns()) {
-                    p.put(&bytes)?;
-                    sent += 1;
-                }
-            }
-        }
-        let mut all = Vec::new();
-        let mut refused = 0;
-        for h in handles {
-            let (lat, r) = h.join().unwrap_or_default();
-            all.extend(lat);
-            refused += r;
-        }
-        let accepted = all.len() as u64;
-        let (p50, p99, max) = percentiles(&mut all).unwrap_or((0, 0, 0));
-        Ok(BenchReport {
-            followers: config.followers,
-            rate_hz: config.rate_hz,
-            duration_s: config.duration_s,
-            mode: config.mode,
-            frames_sent: sent,
-            frames_accepted: accepted,
-            frames_refused: refused,
-            delivery_ratio: if sent == 0 {
-                0.0
-            } else {
-                accepted as f64 / sent as f64
-            },
-            latency_p50_us: p50 as f64 / 1e3,
-            latency_p99_us: p99 as f64 / 1e3,
-            latency_max_us: max as f64 / 1e3,
-            missed_deadlines: missed,
-            handshake,
-        })
-    })?;
-    Ok(report)
+        let published = publish(&mut txs, &pubs, frames, period_ns)?;
+        let received = handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_default())
+            .collect();
+        Ok(report(config, &published, received, handshake))
+    })
 }
 
 /// One cell of [`bench_fanout`]: a mode at a fleet size.
