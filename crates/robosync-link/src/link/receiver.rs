@@ -10,8 +10,8 @@ use super::{
 };
 use crate::crypto::{nonce, session_nonce, Cipher};
 use crate::frame::{
-    decode, read_values, state_from_values, Header, KeyEpoch, LeaderState, Mode, StreamId,
-    MAX_VALUES, PAYLOAD_LEN_PVA,
+    decode, read_values, state_from_values, FrameRef, Header, KeyEpoch, LeaderState, Mode,
+    StreamId, MAX_VALUES, PAYLOAD_LEN_PVA,
 };
 use crate::keys::PresharedKey;
 use crate::replay::ReplayWindow;
@@ -232,27 +232,32 @@ impl Receiver {
         payload.copy_from_slice(frame.payload);
 
         // 3–4. Find (or, after authentication, make) the frame's stream.
-        let mut candidate: Option<RecvStream> = None;
         let index = self.streams.iter().position(|s| s.id == h.stream);
-        let open_with =
-            |ciphers: &[(KeyEpoch, Cipher)], payload: &mut [u8]| -> Result<(), Refusal> {
-                let cipher = ciphers
-                    .iter()
-                    .find(|(e, _)| *e == h.epoch)
-                    .map(|(_, c)| c)
-                    .ok_or(Refusal::Authentication)?;
-                let tag = frame.tag.ok_or(Refusal::Authentication)?;
-                let n = if h.mode.is_session() {
-                    session_nonce(h.sequence)
-                } else {
-                    nonce(h.epoch, h.sequence)
-                };
-                cipher
-                    .open_in_place(&n, frame.header_bytes, payload, tag)
-                    .map_err(|_| Refusal::Authentication)
-            };
+        let mut candidate = self.find_stream(&frame, index, payload)?;
+        // 5–8.
+        let rules = self.rules();
+        let result = match (&mut candidate, index) {
+            (Some(c), _) => open_stream(c, &h, payload, rules),
+            (None, Some(i)) => self.open_known(i, &h, payload),
+            (None, None) => return Err(Refusal::UnknownSession { stream: h.stream }),
+        };
+        self.remember(candidate, index, &h, &result);
+        let state = result?;
+        Ok(Accepted { header: h, state })
+    }
+
+    /// Steps 3–4: the stream of `frame`, its payload authenticated (in place) in the
+    /// authenticated modes. `Some` is a new stream to try (another start of the sender, or
+    /// an unauthenticated newcomer), `None` the known stream at `index`.
+    fn find_stream(
+        &self,
+        frame: &FrameRef<'_>,
+        index: Option<usize>,
+        payload: &mut [u8],
+    ) -> Result<Option<RecvStream>, Refusal> {
+        let h = frame.header;
         match (self.mode.is_session(), &self.psk, index) {
-            (true, _, None) => return Err(Refusal::UnknownSession { stream: h.stream }),
+            (true, _, None) => Err(Refusal::UnknownSession { stream: h.stream }),
             (true, _, Some(i)) => {
                 if h.epoch != self.streams[i].epoch {
                     return Err(Refusal::WrongEpoch {
@@ -260,7 +265,8 @@ impl Receiver {
                         found: h.epoch,
                     });
                 }
-                open_with(&self.streams[i].ciphers, payload)?;
+                authenticate(&self.streams[i].ciphers, frame, payload)?;
+                Ok(None)
             }
             (false, Some(_), Some(i)) => {
                 let s = &self.streams[i];
@@ -270,62 +276,62 @@ impl Receiver {
                         found: h.epoch,
                     });
                 }
-                open_with(&s.ciphers, payload)?;
+                authenticate(&s.ciphers, frame, payload)?;
+                Ok(None)
             }
             (false, Some(psk), None) => {
                 // Another start of the sender: authentic under its own key, and newer than
                 // everything accepted, or an old recording.
                 let ciphers = self.aead_ciphers(psk, h.stream, h.epoch);
-                open_with(&ciphers, payload)?;
+                authenticate(&ciphers, frame, payload)?;
                 let newest = self.streams.iter().map(|s| s.newest_timestamp_ns).max();
                 if newest.is_some_and(|t| h.timestamp_ns <= t) {
                     return Err(Refusal::StaleStream { stream: h.stream });
                 }
-                candidate = Some(self.fresh_stream(h.stream, h.epoch, ciphers));
+                Ok(Some(self.fresh_stream(h.stream, h.epoch, ciphers)))
             }
-            (false, None, None) => {
-                candidate = Some(self.fresh_stream(h.stream, h.epoch, Vec::new()));
-            }
-            (false, None, Some(_)) => {}
+            (false, None, None) => Ok(Some(self.fresh_stream(h.stream, h.epoch, Vec::new()))),
+            (false, None, Some(_)) => Ok(None),
         }
-        let authenticated = self.mode.is_authenticated();
-        let budget = self.config.max_sequence_jump;
-        let mask = self.mask;
-        let cache_frames = self.config.replay_window;
-        let result = match (&mut candidate, index) {
-            (Some(c), _) => open_stream(
-                c,
-                &h,
-                payload,
-                authenticated,
-                budget,
-                mask.as_ref().map(|m| (m, cache_frames)),
-            ),
-            (None, Some(i)) => {
-                let s = &mut self.streams[i];
-                let r = open_stream(
-                    s,
-                    &h,
-                    payload,
-                    authenticated,
-                    budget,
-                    mask.as_ref().map(|m| (m, cache_frames)),
-                );
-                if r.is_err() && !authenticated {
-                    s.refusals_in_a_row += 1;
-                    if s.refusals_in_a_row >= REJOIN_AFTER_REFUSALS {
-                        // The stream is lost (a forgery moved it, or the sender restarted
-                        // at the same id): start it over.
-                        let (id, epoch) = (s.id, s.epoch);
-                        self.streams[i] = self.fresh_stream(id, epoch, Vec::new());
-                    }
-                }
-                r
+    }
+
+    /// What steps 5–8 need of this receiver's settings.
+    fn rules(&self) -> OpenRules {
+        OpenRules {
+            authenticated: self.mode.is_authenticated(),
+            budget: self.config.max_sequence_jump,
+            mask: self.mask.map(|m| (m, self.config.replay_window)),
+        }
+    }
+
+    /// Steps 5–8 on the known stream `i`; an unauthenticated stream that refuses
+    /// [`REJOIN_AFTER_REFUSALS`] frames in a row starts over.
+    fn open_known(&mut self, i: usize, h: &Header, payload: &[u8]) -> Result<LeaderState, Refusal> {
+        let rules = self.rules();
+        let s = &mut self.streams[i];
+        let r = open_stream(s, h, payload, rules);
+        if r.is_err() && !rules.authenticated {
+            s.refusals_in_a_row += 1;
+            if s.refusals_in_a_row >= REJOIN_AFTER_REFUSALS {
+                // The stream is lost (a forgery moved it, or the sender restarted
+                // at the same id): start it over.
+                let (id, epoch) = (s.id, s.epoch);
+                self.streams[i] = self.fresh_stream(id, epoch, Vec::new());
             }
-            (None, None) => return Err(Refusal::UnknownSession { stream: h.stream }),
-        };
-        // A new stream is kept once its first frame decoded or started its keystream
-        // catch-up (an aead one only after it authenticated and proved newer, above).
+        }
+        r
+    }
+
+    /// After steps 5–8: keeps a new stream once its first frame decoded or started its
+    /// keystream catch-up (an aead one only after it authenticated and proved newer), marks
+    /// a known stream used and follows its authenticated next epoch.
+    fn remember(
+        &mut self,
+        candidate: Option<RecvStream>,
+        index: Option<usize>,
+        h: &Header,
+        result: &Result<LeaderState, Refusal>,
+    ) {
         let keep = matches!(result, Ok(_) | Err(Refusal::Syncing { .. }));
         self.uses += 1;
         let uses = self.uses;
@@ -345,7 +351,7 @@ impl Receiver {
                 }
                 self.streams.push(c);
             }
-        } else if let (Some(i), Ok(_)) = (index, &result) {
+        } else if let (Some(i), Ok(_)) = (index, result) {
             let next = match &self.psk {
                 Some(psk) if h.epoch.0 > self.streams[i].epoch.0 => {
                     Some(self.aead_ciphers(psk, h.stream, h.epoch))
@@ -360,9 +366,42 @@ impl Receiver {
                 s.epoch = h.epoch;
             }
         }
-        let state = result?;
-        Ok(Accepted { header: h, state })
     }
+}
+
+/// Step 4 of an authenticated mode: the tag of `frame` under the cipher of its epoch, the
+/// payload decrypted in place.
+fn authenticate(
+    ciphers: &[(KeyEpoch, Cipher)],
+    frame: &FrameRef<'_>,
+    payload: &mut [u8],
+) -> Result<(), Refusal> {
+    let h = frame.header;
+    let cipher = ciphers
+        .iter()
+        .find(|(e, _)| *e == h.epoch)
+        .map(|(_, c)| c)
+        .ok_or(Refusal::Authentication)?;
+    let tag = frame.tag.ok_or(Refusal::Authentication)?;
+    let n = if h.mode.is_session() {
+        session_nonce(h.sequence)
+    } else {
+        nonce(h.epoch, h.sequence)
+    };
+    cipher
+        .open_in_place(&n, frame.header_bytes, payload, tag)
+        .map_err(|_| Refusal::Authentication)
+}
+
+/// A receiver's settings for steps 5–8.
+#[derive(Clone, Copy)]
+struct OpenRules {
+    /// Whether the frame was authenticated (steps 3–4).
+    authenticated: bool,
+    /// Keystream seek budget, frames per frame.
+    budget: u64,
+    /// Chaos modes: the mask and the keystream cache, frames.
+    mask: Option<(ChaosMask, usize)>,
 }
 
 /// Steps 5–8 on one stream: window, keystream, values; records the frame on success.
@@ -370,10 +409,13 @@ fn open_stream(
     s: &mut RecvStream,
     h: &Header,
     payload: &[u8],
-    authenticated: bool,
-    budget: u64,
-    mask: Option<(&ChaosMask, usize)>,
+    rules: OpenRules,
 ) -> Result<LeaderState, Refusal> {
+    let OpenRules {
+        authenticated,
+        budget,
+        mask,
+    } = rules;
     s.window.check(h.sequence)?;
     let mut values = [0.0; MAX_VALUES];
     let n = read_values(payload, &mut values)?;
