@@ -514,7 +514,6 @@ pub fn bench_fanout(
     min_time_s: f64,
     rounds: usize,
 ) -> Result<FanoutReport, BenchError> {
-    use robosync_link::handshake::{run_in_memory, Initiator, Responder, REJECT_AFTER_FRAMES};
     if !(rate_hz.is_finite() && rate_hz > 0.0) {
         return Err(BenchError::Argument {
             field: "rate",
@@ -532,92 +531,21 @@ pub fn bench_fanout(
     let mut all_modes = vec![Mode::Plain];
     all_modes.extend(modes.iter().copied().filter(|m| *m != Mode::Plain));
     let psk = PresharedKey::generate()?;
-    let tag = FleetTag::from_name("bench");
-    let state = LeaderState {
-        position: [0.5, -0.25],
-        velocity: [0.1, 0.2],
-        acceleration: None,
-    };
     let mut cells = Vec::new();
     for &n in followers {
-        struct Links {
-            mode: Mode,
-            txs: Vec<Sender>,
-            rxs: Vec<Receiver>,
-            handshake_us: Option<f64>,
-            samples: Vec<u64>,
-        }
         let mut set = Vec::new();
         for &mode in &all_modes {
-            let secret = secret(mode, &psk);
-            let leader_key = if mode.is_session() {
-                Some(StaticKeypair::generate()?)
-            } else {
-                None
-            };
-            let mut txs = Vec::with_capacity(n);
-            let mut rxs = Vec::with_capacity(n);
-            let mut hs = Vec::new();
-            for i in 0..n {
-                let lc = LinkConfig::new(NodeId(0), NodeId(i as u32 + 1));
-                let mut tx = Sender::new(lc, &secret)?;
-                let mut rx = Receiver::new(lc, &secret)?;
-                if let Some(lk) = &leader_key {
-                    let fk = StaticKeypair::generate()?;
-                    let id = |local: &StaticKeypair, remote: &StaticKeypair| LinkIdentity {
-                        fleet: tag,
-                        local: local.clone(),
-                        remote: remote.public(),
-                        psk: None,
-                    };
-                    let mut ini = Initiator::new(id(&fk, lk), lc.receiver, lc.sender);
-                    let mut resp = Responder::new(id(lk, &fk), lc.sender, lc.receiver);
-                    let t0 = Instant::now();
-                    let keys = run_in_memory(&mut ini, &mut resp, 0)
-                        .map_err(|e| BenchError::Handshake(e.to_string()))?;
-                    hs.push(t0.elapsed().as_nanos() as u64);
-                    tx.install_session(&keys, REJECT_AFTER_FRAMES);
-                    rx.install_session(&keys);
-                }
-                txs.push(tx);
-                rxs.push(rx);
-            }
-            let handshake_us = percentiles(&mut hs).map(|(p50, _, _)| p50 as f64 / 1e3);
-            set.push(Links {
-                mode,
-                txs,
-                rxs,
-                handshake_us,
-                samples: Vec::new(),
-            });
+            set.push(FanoutLinks::open(mode, n, &psk)?);
         }
         // The frames are real: each link's receiver opens its first frame.
         for links in &mut set {
-            for (tx, rx) in links.txs.iter_mut().zip(&mut links.rxs) {
-                let frame = tx
-                    .seal(&state, unix_ns())
-                    .map_err(|e| BenchError::Seal(e.to_string()))?;
-                rx.open(&frame)
-                    .map_err(|e| BenchError::Seal(format!("a sealed frame did not open: {e}")))?;
-            }
+            links.open_first_frames()?;
         }
         let mut out = Vec::with_capacity(robosync_link::frame::MAX_FRAME_LEN);
         let per_round = Duration::from_secs_f64(min_time_s.max(0.0) / rounds.max(1) as f64);
         for _ in 0..rounds.max(1) {
             for links in &mut set {
-                let t_round = Instant::now();
-                let mut k = 0;
-                while k < 10 || t_round.elapsed() < per_round {
-                    let ts = unix_ns();
-                    let t0 = Instant::now();
-                    for tx in &mut links.txs {
-                        tx.seal_into(&state, ts, &mut out)
-                            .map_err(|e| BenchError::Seal(e.to_string()))?;
-                        std::hint::black_box(&out);
-                    }
-                    links.samples.push(t0.elapsed().as_nanos() as u64);
-                    k += 1;
-                }
+                links.measure(per_round, &mut out)?;
             }
         }
         let median = |v: &mut Vec<u64>| percentiles(v).map_or(0.0, |(p50, _, _)| p50 as f64);
@@ -640,6 +568,97 @@ pub fn bench_fanout(
         }
     }
     Ok(FanoutReport { rate_hz, cells })
+}
+
+/// The leader's links to `n` followers in one mode, for [`bench_fanout`].
+struct FanoutLinks {
+    mode: Mode,
+    txs: Vec<Sender>,
+    rxs: Vec<Receiver>,
+    /// Session modes: the median in-memory handshake, µs.
+    handshake_us: Option<f64>,
+    /// Time to seal one state for every link, ns, one sample per period.
+    samples: Vec<u64>,
+}
+
+impl FanoutLinks {
+    /// `n` links in `mode`; in the session modes each after a real in-memory handshake
+    /// (fresh identities), timed.
+    fn open(mode: Mode, n: usize, psk: &PresharedKey) -> Result<Self, BenchError> {
+        use robosync_link::handshake::{run_in_memory, Initiator, Responder, REJECT_AFTER_FRAMES};
+        let tag = FleetTag::from_name(BENCH_FLEET);
+        let secret = secret(mode, psk);
+        let leader_key = if mode.is_session() {
+            Some(StaticKeypair::generate()?)
+        } else {
+            None
+        };
+        let mut txs = Vec::with_capacity(n);
+        let mut rxs = Vec::with_capacity(n);
+        let mut hs = Vec::new();
+        for i in 0..n {
+            let lc = LinkConfig::new(NodeId(0), NodeId(i as u32 + 1));
+            let mut tx = Sender::new(lc, &secret)?;
+            let mut rx = Receiver::new(lc, &secret)?;
+            if let Some(lk) = &leader_key {
+                let fk = StaticKeypair::generate()?;
+                let id = |local: &StaticKeypair, remote: &StaticKeypair| LinkIdentity {
+                    fleet: tag,
+                    local: local.clone(),
+                    remote: remote.public(),
+                    psk: None,
+                };
+                let mut ini = Initiator::new(id(&fk, lk), lc.receiver, lc.sender);
+                let mut resp = Responder::new(id(lk, &fk), lc.sender, lc.receiver);
+                let t0 = Instant::now();
+                let keys = run_in_memory(&mut ini, &mut resp, 0)
+                    .map_err(|e| BenchError::Handshake(e.to_string()))?;
+                hs.push(t0.elapsed().as_nanos() as u64);
+                tx.install_session(&keys, REJECT_AFTER_FRAMES);
+                rx.install_session(&keys);
+            }
+            txs.push(tx);
+            rxs.push(rx);
+        }
+        Ok(Self {
+            mode,
+            txs,
+            rxs,
+            handshake_us: percentiles(&mut hs).map(|(p50, _, _)| p50 as f64 / 1e3),
+            samples: Vec::new(),
+        })
+    }
+
+    /// Every link's receiver opens the link's first frame.
+    fn open_first_frames(&mut self) -> Result<(), BenchError> {
+        for (tx, rx) in self.txs.iter_mut().zip(&mut self.rxs) {
+            let frame = tx
+                .seal(&BENCH_STATE, unix_ns())
+                .map_err(|e| BenchError::Seal(e.to_string()))?;
+            rx.open(&frame)
+                .map_err(|e| BenchError::Seal(format!("a sealed frame did not open: {e}")))?;
+        }
+        Ok(())
+    }
+
+    /// One round: at least 10 periods and at least `per_round`, each period one state
+    /// sealed for every link into `out`.
+    fn measure(&mut self, per_round: Duration, out: &mut Vec<u8>) -> Result<(), BenchError> {
+        let t_round = Instant::now();
+        let mut k = 0;
+        while k < 10 || t_round.elapsed() < per_round {
+            let ts = unix_ns();
+            let t0 = Instant::now();
+            for tx in &mut self.txs {
+                tx.seal_into(&BENCH_STATE, ts, out)
+                    .map_err(|e| BenchError::Seal(e.to_string()))?;
+                std::hint::black_box(&*out);
+            }
+            self.samples.push(t0.elapsed().as_nanos() as u64);
+            k += 1;
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]
