@@ -13,6 +13,8 @@ bin=$(robosync_bin)
 venv="${CARGO_TARGET_DIR:-target}/python-package-venv"
 [ -x "$venv/bin/python" ] || timeout 600 python3 -m venv "$venv"
 timeout 600 "$venv/bin/pip" install --quiet --upgrade pip
+echo "== rustfmt of the extension (python/ is its own workspace)"
+cargo fmt --manifest-path python/Cargo.toml --all --check
 echo "== pip install ./python (maturin, release build of the extension)"
 timeout 1800 "$venv/bin/pip" install --quiet ./python pytest numpy
 echo "== the Rust frame peer (python/peer, sharing the extension's release build)"

@@ -65,15 +65,16 @@ def main():
 
     c = run.cipher_trace()
     if len(c["t_s"]):
-        fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-        axes[0].plot(c["t_s"], c["encrypted_x_m"], lw=0.5, label="on the wire x̃")
-        axes[0].set_ylabel("x̃ [m]")
-        axes[0].legend()
+        fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+        axes[0].plot(c["t_s"], c["encrypted_x_m"], lw=0.3)
+        axes[0].set_ylabel("on the wire x̃ [m]")
         axes[1].plot(c["t_s"], c["plain_x_m"], label="sent x")
-        axes[1].plot(c["t_s"], c["decrypted_x_m"], "--", label="decrypted")
-        axes[1].plot(c["t_s"], np.clip(c["wrong_key_x_m"], -2, 2), lw=0.5, label="wrong key (clipped)")
-        axes[1].set(xlabel="t [s]", ylabel="x [m]")
+        axes[1].plot(c["t_s"], c["decrypted_x_m"], "--", label="decrypted (right key)")
+        axes[1].set_ylabel("x [m]")
         axes[1].legend()
+        wrong = c["wrong_key_x_m"] - c["plain_x_m"]
+        axes[2].semilogy(c["t_s"], np.maximum(np.abs(wrong), 1e-16), lw=0.3)
+        axes[2].set(xlabel="t [s]", ylabel="|wrong key − sent| [m]")
         fig.suptitle("The chaotic mask")
         fig.savefig(a.out / "cipher.png", dpi=120, bbox_inches="tight")
 
