@@ -9,8 +9,10 @@ cd "$(dirname "$0")/.."
 start=$(date +%s)
 # shellcheck source=.ci/lib.sh
 source .ci/lib.sh python
-bin=$(robosync_bin)
-venv="${CARGO_TARGET_DIR:-target}/python-package-venv"
+bin=$(realpath "$(robosync_bin)")
+# python/ is its own workspace with its own lock file: its builds go to python/target.
+export CARGO_TARGET_DIR="$PWD/python/target"
+venv="python/target/venv"
 [ -x "$venv/bin/python" ] || timeout 600 python3 -m venv "$venv"
 timeout 600 "$venv/bin/pip" install --quiet --upgrade pip
 echo "== rustfmt of the extension (python/ is its own workspace)"
