@@ -71,5 +71,8 @@ def sweep(grid, *, seeds=1, scenario=None, preset="paper", set=None, threads=Non
     Each row: ``{"index", "seed", "params": {key: value}, "robots": {id: {"role",
     "error_rms_m", "error_max_after_settle_m", "error_final_m", "energy_rad2_per_s"}}}``
     (errors in m, the energy proxy sum of (omega_L^2 + omega_R^2) * step_s in rad^2/s).
+
+    ``threads`` workers run the points (default: one per core). The GIL is released meanwhile;
+    Ctrl-C (KeyboardInterrupt) stops every run in progress and starts no other.
     """
     return _sweep(grid, seeds=seeds, scenario=scenario, preset=preset, set=set, threads=threads)

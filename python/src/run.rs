@@ -7,13 +7,14 @@ use numpy::PyArray1;
 use pyo3::exceptions::{PyKeyError, PyOSError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString};
+use rayon::prelude::*;
 use robosync_records::{RobotSeries, RunOutput};
 use robosync_scenario::{resolve, Role, Scenario, ScenarioError, Source};
 use robosync_sim::engine::{run_with, RunOptions};
 use robosync_sim::run_folder::{summary, write_run_with, RecordOptions};
-use robosync_sim::sweep::{plan, run_sweep, SweepRange};
+use robosync_sim::sweep::{plan, row_of, SweepError, SweepPlan, SweepRange, SweepRow};
 use std::path::PathBuf;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 /// Where a scenario comes from, with the words the CLI uses for it in messages.
@@ -303,7 +304,47 @@ pub fn run(
     })
 }
 
-/// A parameter sweep with the engine's parallel sweep (`robosync sweep`).
+/// The points of a planned sweep in parallel, as `robosync_sim::sweep::run_sweep` runs them
+/// (rayon over the points on `threads` workers, each run through the engine, rows in grid
+/// order), but stoppable: every run looks at `stop` in the engine's progress callback and no
+/// point starts once it is set, so Ctrl-C ends a sweep within a few thousand steps.
+fn run_points(
+    plan: &SweepPlan,
+    threads: Option<usize>,
+    stop: &AtomicBool,
+) -> Result<Vec<SweepRow>, SweepError> {
+    let mut builder = rayon::ThreadPoolBuilder::new();
+    if let Some(n) = threads {
+        builder = builder.num_threads(n);
+    }
+    let pool = builder.build().map_err(|e| SweepError::Threads {
+        threads: threads.unwrap_or(0),
+        reason: e.to_string(),
+    })?;
+    let check = || {
+        if stop.load(Ordering::Relaxed) {
+            std::panic::resume_unwind(Box::new(Interrupted));
+        }
+    };
+    pool.install(|| {
+        plan.points
+            .par_iter()
+            .map(|p| {
+                check();
+                let out = run_with(&p.scenario, &RunOptions::default(), |_, _| check()).map_err(
+                    |source| SweepError::Run {
+                        index: p.index,
+                        params: plan.describe(&p.values, p.seed),
+                        source,
+                    },
+                )?;
+                Ok(row_of(p, &out))
+            })
+            .collect()
+    })
+}
+
+/// A parameter sweep: the engine's sweep plan (`robosync sweep`), its points run in parallel.
 #[pyfunction]
 #[pyo3(signature = (grid, *, seeds = 1, scenario = None, preset = "paper", set = None, threads = None))]
 pub fn sweep<'py>(
@@ -337,18 +378,12 @@ pub fn sweep<'py>(
         ranges.push(SweepRange { key, values });
     }
     let origin = src.origin.clone();
-    let sweep_err = move |e: robosync_sim::sweep::SweepError| {
-        PySweepError::new_err(format!("in {origin}: {e}"))
-    };
+    let sweep_err = move |e: SweepError| PySweepError::new_err(format!("in {origin}: {e}"));
     let p = py
         .detach(|| plan(&src.source, &src.sets, &ranges, seeds))
         .map_err(&sweep_err)?;
     let (p, rows) = run_interruptible(py, move |stop| {
-        let rows = run_sweep(&p, threads, |_, _| {
-            if stop.load(Ordering::Relaxed) {
-                std::panic::resume_unwind(Box::new(Interrupted));
-            }
-        });
+        let rows = run_points(&p, threads, stop);
         (p, rows)
     })?;
     let rows = rows.map_err(&sweep_err)?;

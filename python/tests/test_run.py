@@ -132,16 +132,21 @@ def test_bad_toml_and_missing_files():
         robosync.run(set={"duration_s": 1.0, "metrics.settle_s": 0.5}).series("nobody")
 
 
-def test_ctrl_c_stops_a_long_run():
-    # About ten minutes of work at full speed in a child process; SIGINT (Ctrl-C) must stop it
-    # with KeyboardInterrupt. Without the stop, the child runs into the timeout: the test fails.
-    child = textwrap.dedent("""
+CHILD_SETS = ('{"duration_s": 2e4, "fleet.followers": 2000, "link.cipher": "none", '
+              '"output.record_period_s": 1000.0}')
+
+
+def interrupt_child(call):
+    """Runs `call` (Python source using `sets`) in a child process, sends it SIGINT once it
+    is under way and returns what the child printed: "interrupted" when KeyboardInterrupt
+    came out of the call. Each call is about ten minutes of work at full speed: without the
+    stop, the child runs into the timeout and the test fails."""
+    child = textwrap.dedent(f"""
         import robosync, sys
-        sets = {"duration_s": 2e4, "fleet.followers": 2000, "link.cipher": "none",
-                "output.record_period_s": 1000.0}
+        sets = {CHILD_SETS}
         print("running", flush=True)
         try:
-            robosync.run(set=sets)
+            {call}
         except KeyboardInterrupt:
             print("interrupted", flush=True)
             sys.exit(0)
@@ -157,5 +162,14 @@ def test_ctrl_c_stops_a_long_run():
         if p.poll() is None:
             p.kill()
             p.wait()
-    assert out.strip() == "interrupted"
     assert p.returncode == 0
+    return out.strip()
+
+
+def test_ctrl_c_stops_a_long_run():
+    assert interrupt_child("robosync.run(set=sets)") == "interrupted"
+
+
+def test_ctrl_c_stops_a_long_sweep():
+    call = 'robosync.sweep({"gains.follower.lambda1": [1.0, 2.0]}, set=dict(sets, duration_s=3000.0))'
+    assert interrupt_child(call) == "interrupted"
