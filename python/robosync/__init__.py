@@ -15,6 +15,11 @@ Units follow the field names: ``_m`` metres, ``_s`` seconds, ``_mps`` m/s, ``_ra
 ``_radps`` rad/s, ``_ns`` nanoseconds.
 """
 
+from __future__ import annotations
+
+import os
+from typing import Any, Mapping, Optional, Sequence, Union
+
 from . import chaos, link
 from ._robosync import (
     ChaosKeyError,
@@ -27,6 +32,9 @@ from ._robosync import (
 )
 from ._robosync import run as _run
 from ._robosync import sweep as _sweep
+
+ScenarioLike = Union[None, str, "os.PathLike[str]", Mapping[str, Any]]
+SetLike = Union[None, Mapping[str, Any], Sequence[str]]
 
 __all__ = [
     "run",
@@ -43,7 +51,13 @@ __all__ = [
 ]
 
 
-def run(scenario=None, *, preset="paper", set=None, threads=None):
+def run(
+    scenario: ScenarioLike = None,
+    *,
+    preset: str = "paper",
+    set: SetLike = None,
+    threads: Optional[int] = None,
+) -> Run:
     """Run a scenario in the simulation engine and return a :class:`Run`.
 
     ``scenario`` is ``None`` (the built-in ``preset``), the path of a TOML scenario file
@@ -60,7 +74,15 @@ def run(scenario=None, *, preset="paper", set=None, threads=None):
     return _run(scenario, preset=preset, set=set, threads=threads)
 
 
-def sweep(grid, *, seeds=1, scenario=None, preset="paper", set=None, threads=None):
+def sweep(
+    grid: Mapping[str, Sequence[float]],
+    *,
+    seeds: int = 1,
+    scenario: ScenarioLike = None,
+    preset: str = "paper",
+    set: SetLike = None,
+    threads: Optional[int] = None,
+) -> list[dict[str, Any]]:
     """Run a parameter grid x seeds in parallel (``robosync sweep``) and return one dict per run.
 
     ``grid`` maps scenario keys (as for ``set``) to lists of values, e.g.

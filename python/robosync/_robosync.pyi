@@ -1,6 +1,7 @@
 """Type stubs of the native module robosync._robosync (see robosync/__init__.py for the docs)."""
 
 import os
+import pathlib
 from typing import Any, Mapping, Optional, Sequence, Union
 
 import numpy as np
@@ -49,7 +50,7 @@ class Run:
         ref_y_m (m)."""
     def cipher_trace(self) -> dict[str, npt.NDArray[np.float64]]:
         """t_s (s), plain_x_m, encrypted_x_m, decrypted_x_m, wrong_key_x_m (m)."""
-    def write(self, folder: Union[str, "os.PathLike[str]"], *, mcap: bool = False) -> "os.PathLike[str]":
+    def write(self, folder: Union[str, "os.PathLike[str]"], *, mcap: bool = False) -> pathlib.Path:
         """Writes the run folder (summary.json, timeseries.csv, figures) as `robosync run`."""
 
 def run(
@@ -77,7 +78,7 @@ def lyapunov(
     iterations, transient."""
 def sensitivity(
     key: KeyLike = None, *, threshold: float = 1e-3, max_iterations: int = 100_000
-) -> dict[str, Optional[int]]:
+) -> dict[str, Any]:
     """first_bit_difference, first_propagated_difference, horizon (iterations) of a 1-ulp
     change of x_a1(0); threshold is on |delta s| (dimensionless)."""
 

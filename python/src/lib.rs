@@ -18,31 +18,31 @@ pub mod link;
 pub mod run;
 
 create_exception!(
-    _robosync,
+    robosync,
     ScenarioError,
     PyValueError,
     "A scenario that cannot run: the message names the field, the value and the fix; `fields` lists (field, value, allowed)."
 );
 create_exception!(
-    _robosync,
+    robosync,
     SweepError,
     PyValueError,
     "A sweep that cannot be planned or run (the point's parameters and the field at fault)."
 );
 create_exception!(
-    _robosync,
+    robosync,
     ChaosKeyError,
     PyValueError,
     "A chaotic key that is refused (the field, the value and the fix)."
 );
 create_exception!(
-    _robosync,
+    robosync,
     LinkError,
     PyValueError,
     "A link that cannot be built, or a frame that cannot be sealed."
 );
 create_exception!(
-    _robosync,
+    robosync,
     FrameRefused,
     PyException,
     "A frame the receiver refused; `reason` is the countable reason (replay, authentication, ...)."
