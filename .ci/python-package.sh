@@ -18,7 +18,7 @@ timeout 600 "$venv/bin/pip" install --quiet --upgrade pip
 echo "== rustfmt of the extension (python/ is its own workspace)"
 cargo fmt --manifest-path python/Cargo.toml --all --check
 echo "== pip install ./python (maturin, release build of the extension)"
-timeout 1800 "$venv/bin/pip" install --quiet ./python pytest numpy mypy
+timeout 1800 "$venv/bin/pip" install --quiet ./python pytest numpy mypy "eclipse-zenoh==1.10.2"
 echo "== the Rust frame peer (python/peer, sharing the extension's release build)"
 timeout 900 cargo build --release --quiet --manifest-path python/Cargo.toml -p robosync-frame-peer
 built=$(date +%s)

@@ -34,6 +34,7 @@ def cli():
         assert p.returncode == 0, f"robosync {' '.join(map(str, args))}: {p.stderr}"
         return p.stdout
 
+    run.path = path
     return run
 
 
