@@ -11,8 +11,8 @@ use rayon::prelude::*;
 use robosync_records::{RobotSeries, RunOutput};
 use robosync_scenario::{resolve, Role, Scenario, ScenarioError, Source};
 use robosync_sim::engine::{run_with, RunOptions};
-use robosync_sim::run_folder::{summary, write_run_with, RecordOptions};
-use robosync_sim::sweep::{plan, row_of, SweepError, SweepPlan, SweepRange, SweepRow};
+use robosync_report::run_folder::{summary, write_run_with, RecordOptions};
+use robosync_report::sweep::{plan, row_of, SweepError, SweepPlan, SweepRange, SweepRow};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
@@ -304,7 +304,7 @@ pub fn run(
     })
 }
 
-/// The points of a planned sweep in parallel, as `robosync_sim::sweep::run_sweep` runs them
+/// The points of a planned sweep in parallel, as `robosync_report::sweep::run_sweep` runs them
 /// (rayon over the points on `threads` workers, each run through the engine, rows in grid
 /// order), but stoppable: every run looks at `stop` in the engine's progress callback and no
 /// point starts once it is set, so Ctrl-C ends a sweep within a few thousand steps.
