@@ -238,7 +238,25 @@ pub fn closed_loop_derivative(
     last_rd: Heading,
     drive: Option<&DiffDrive>,
 ) -> ([Vec2; 3], Command) {
+    closed_loop_derivative_filtered(gains, p, r, xi, reference, last_rd, drive, &mut |_, _, t| t)
+}
+
+/// [`closed_loop_derivative`] with `filter(p, r, twist)` between the controller and the wheel
+/// limit (a safety filter, [`crate::safety`]); the identity filter gives the same bits.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)] // the closed loop's inputs, as in closed_loop_derivative
+pub fn closed_loop_derivative_filtered(
+    gains: &Gains,
+    p: Vec2,
+    r: Vec2,
+    xi: Vec2,
+    reference: &Reference,
+    last_rd: Heading,
+    drive: Option<&DiffDrive>,
+    filter: &mut impl FnMut(Vec2, Vec2, Twist) -> Twist,
+) -> ([Vec2; 3], Command) {
     let mut c = control(gains, p, r, xi, reference, last_rd);
+    c.twist = filter(p, r, c.twist);
     if let Some(d) = drive {
         let (t, clipped) = d.limit_twist(c.twist);
         c.twist = t;
@@ -277,13 +295,29 @@ pub fn rk4_step(
     last_rd: Heading,
     drive: Option<&DiffDrive>,
 ) -> StepOutcome {
+    rk4_step_filtered(gains, s, dt_s, reference_at, last_rd, drive, |_, _, t| t)
+}
+
+/// [`rk4_step`] with `filter(p, r, twist)` applied to the command of every stage before the
+/// wheel limit ([`closed_loop_derivative_filtered`]): a safety filter whose inputs other than
+/// the robot's own pose are held over the step. The identity filter gives [`rk4_step`]'s bits.
+pub fn rk4_step_filtered(
+    gains: &Gains,
+    s: &TrackingState,
+    dt_s: f64,
+    reference_at: impl Fn(f64) -> Reference,
+    last_rd: Heading,
+    drive: Option<&DiffDrive>,
+    mut filter: impl FnMut(Vec2, Vec2, Twist) -> Twist,
+) -> StepOutcome {
     let (p, r, xi) = (s.position, s.heading.vector(), s.xi);
     let h = dt_s / 2.0;
     let r0 = reference_at(0.0);
-    let ([k1p, k1r, k1x], c1) = closed_loop_derivative(gains, p, r, xi, &r0, last_rd, drive);
+    let ([k1p, k1r, k1x], c1) =
+        closed_loop_derivative_filtered(gains, p, r, xi, &r0, last_rd, drive, &mut filter);
     let rd1 = c1.desired_heading;
     let r_mid = reference_at(h);
-    let ([k2p, k2r, k2x], c2) = closed_loop_derivative(
+    let ([k2p, k2r, k2x], c2) = closed_loop_derivative_filtered(
         gains,
         p + k1p * h,
         r + k1r * h,
@@ -291,8 +325,9 @@ pub fn rk4_step(
         &r_mid,
         rd1,
         drive,
+        &mut filter,
     );
-    let ([k3p, k3r, k3x], c3) = closed_loop_derivative(
+    let ([k3p, k3r, k3x], c3) = closed_loop_derivative_filtered(
         gains,
         p + k2p * h,
         r + k2r * h,
@@ -300,9 +335,10 @@ pub fn rk4_step(
         &r_mid,
         c2.desired_heading,
         drive,
+        &mut filter,
     );
     let r_end = reference_at(dt_s);
-    let ([k4p, k4r, k4x], c4) = closed_loop_derivative(
+    let ([k4p, k4r, k4x], c4) = closed_loop_derivative_filtered(
         gains,
         p + k3p * dt_s,
         r + k3r * dt_s,
@@ -310,6 +346,7 @@ pub fn rk4_step(
         &r_end,
         c3.desired_heading,
         drive,
+        &mut filter,
     );
     let w = dt_s / 6.0;
     let p_next = p + (k1p + (k2p + k3p) * 2.0 + k4p) * w;

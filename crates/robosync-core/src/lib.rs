@@ -14,6 +14,8 @@
 //! * [`graph`]: directed coupling graphs (adjacency, degrees, Laplacian, coupling matrix),
 //!   builders, reachability from the leader, spectra of symmetric Laplacians.
 //! * [`formation`]: neighbour-averaged references with formation offsets.
+//! * [`safety`]: the decentralised barrier-certificate filter (point ahead, pairwise and arena
+//!   barriers, speed limit) with an exact solver of its two-variable QP.
 //!
 //! The design choice throughout is *explicit data in, explicit data out*: every function
 //! takes the time, the state and the parameters it needs, so the same code runs in the
@@ -28,6 +30,7 @@ pub mod formation;
 pub mod geometry;
 pub mod graph;
 pub mod kinematics;
+pub mod safety;
 pub mod trajectory;
 
 pub use controller::{
