@@ -74,6 +74,7 @@ impl Scenario {
             realism: RealismConfig::default(),
             fleet: None,
             ros2: Ros2Config::default(),
+            safety: None,
             robots: vec![
                 robot("leader", Role::Leader),
                 robot("follower", Role::Follower),
@@ -96,6 +97,7 @@ impl Scenario {
             spacing_m: 0.5,
             theta_rad: 0.0,
             xi0_mps: [0.1, 0.1],
+            layout_offsets: false,
         });
         s.expand_fleet()?;
         Ok(s)
@@ -158,7 +160,11 @@ impl Scenario {
                 y_m: p.y,
                 theta_rad: g.theta_rad,
                 xi0_mps: g.xi0_mps,
-                offset_m: [0.0, 0.0],
+                offset_m: if g.layout_offsets {
+                    (p - origin).to_array()
+                } else {
+                    [0.0, 0.0]
+                },
                 gains: None,
                 wrong_key_relative: None,
             });

@@ -365,6 +365,110 @@ pub struct FleetGenerator {
     /// ξ(0) of every generated follower, m/s.
     #[serde(default = "default_xi0")]
     pub xi0_mps: [f64; 2],
+    /// The layout is the formation: each follower's offset is its start position relative to
+    /// the leader's (default). `false` gives every follower offset zero, so they all track
+    /// the leader's own point (they would collide without `[safety]`).
+    #[serde(default = "default_true")]
+    pub layout_offsets: bool,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+fn default_safety_radius_m() -> f64 {
+    0.3
+}
+
+fn default_safety_gain_per_s() -> f64 {
+    2.0
+}
+
+fn default_sensing_radius_m() -> f64 {
+    1.5
+}
+
+fn default_look_ahead_m() -> f64 {
+    0.05
+}
+
+fn default_tie_break_rad() -> f64 {
+    0.2
+}
+
+/// A rectangle the robots must stay in, m.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Boundary {
+    /// Lower-left corner `[x, y]`, m.
+    pub min_m: [f64; 2],
+    /// Upper-right corner `[x, y]`, m.
+    pub max_m: [f64; 2],
+}
+
+/// The safety filter (`[safety]`; absent, and so off, in the `paper` preset).
+///
+/// Between every robot's controller and its plant, a barrier-certificate filter
+/// (`robosync_core::safety`) keeps the points `look_ahead_m` in front of any two robots at
+/// least `radius_m` apart, each robot solving its own QP with the robots within
+/// `sensing_radius_m`, and keeps every robot inside `boundary` when one is given.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SafetyConfig {
+    /// Safety radius R between two robots' points ahead, m.
+    #[serde(default = "default_safety_radius_m")]
+    pub radius_m: f64,
+    /// Class-K gain γ of the barrier `ḣ ≥ −γ h`, 1/s (larger: robots brake later).
+    #[serde(default = "default_safety_gain_per_s")]
+    pub gain_per_s: f64,
+    /// Robots closer than this (points ahead) are the neighbours a robot's QP sees, m
+    /// (> radius_m).
+    #[serde(default = "default_sensing_radius_m")]
+    pub sensing_radius_m: f64,
+    /// Distance l of the steered point in front of the axle, m.
+    #[serde(default = "default_look_ahead_m")]
+    pub look_ahead_m: f64,
+    /// Largest speed of the point ahead, m/s (none when absent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_speed_mps: Option<f64>,
+    /// Clockwise turn of the nominal velocity of a robot that pushes into a neighbour
+    /// ("keep right", resolves symmetric deadlocks), rad; 0 turns it off.
+    #[serde(default = "default_tie_break_rad")]
+    pub tie_break_rad: f64,
+    /// The arena, when the robots must stay in one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub boundary: Option<Boundary>,
+}
+
+impl Default for SafetyConfig {
+    fn default() -> Self {
+        SafetyConfig {
+            radius_m: default_safety_radius_m(),
+            gain_per_s: default_safety_gain_per_s(),
+            sensing_radius_m: default_sensing_radius_m(),
+            look_ahead_m: default_look_ahead_m(),
+            max_speed_mps: None,
+            tie_break_rad: default_tie_break_rad(),
+            boundary: None,
+        }
+    }
+}
+
+impl SafetyConfig {
+    /// The filter's parameters.
+    pub fn params(&self) -> robosync_core::safety::SafetyParams {
+        robosync_core::safety::SafetyParams {
+            radius_m: self.radius_m,
+            gain_per_s: self.gain_per_s,
+            look_ahead_m: self.look_ahead_m,
+            max_speed_mps: self.max_speed_mps.unwrap_or(f64::INFINITY),
+            arena: self.boundary.map(|b| robosync_core::safety::Arena {
+                min: b.min_m.into(),
+                max: b.max_m.into(),
+            }),
+            tie_break_rad: self.tie_break_rad,
+        }
+    }
 }
 
 /// A formation that moves: every offset turns at `spin_radps` and scales by
@@ -565,6 +669,9 @@ pub struct Scenario {
     /// ROS 2 mode of the follower nodes (default: off).
     #[serde(default, skip_serializing_if = "Ros2Config::is_default")]
     pub ros2: Ros2Config,
+    /// The safety filter between controller and plant (default: none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub safety: Option<SafetyConfig>,
     /// The robots, leader included.
     pub robots: Vec<RobotConfig>,
 }

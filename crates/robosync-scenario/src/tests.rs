@@ -192,3 +192,83 @@ fn the_channel_table_reads_into_the_link_s_parameters_and_refuses_unknown_keys()
     let e = with(&["channel.seed=-1"]).unwrap_err().to_string();
     assert!(e.contains("channel") && e.contains("seed"), "{e}");
 }
+
+#[test]
+fn safety_is_off_in_the_paper_preset_and_a_set_turns_it_on_with_defaults() {
+    assert!(Scenario::paper().safety.is_none());
+    assert!(!Scenario::paper().to_toml().unwrap().contains("[safety]"));
+    let s = with(&["safety.radius_m=0.4"]).unwrap();
+    let c = s.safety.unwrap();
+    assert_eq!(c.radius_m, 0.4);
+    assert_eq!(
+        c,
+        SafetyConfig {
+            radius_m: 0.4,
+            ..SafetyConfig::default()
+        }
+    );
+    assert_eq!(Scenario::from_toml(&s.to_toml().unwrap()).unwrap(), s);
+}
+
+#[test]
+fn safety_values_are_checked_and_named() {
+    let f = invalid_fields(with(&["safety.radius_m=-1"]));
+    assert_eq!(f[0].field, "safety.radius_m");
+    let f = invalid_fields(with(&[
+        "safety.radius_m=0.5",
+        "safety.sensing_radius_m=0.4",
+    ]));
+    assert_eq!(f[0].field, "safety.sensing_radius_m");
+    assert!(f[0].allowed.contains("safety.radius_m"));
+    let f = invalid_fields(with(&["safety.tie_break_rad=2"]));
+    assert_eq!(f[0].field, "safety.tie_break_rad");
+    let f = invalid_fields(with(&["safety.max_speed_mps=0"]));
+    assert_eq!(f[0].field, "safety.max_speed_mps");
+    let f = invalid_fields(with(&["safety.radius_m=0.3", "realism.limits=true"]));
+    assert_eq!(f[0].field, "safety");
+    // The paper's robots start at the origin: a boundary that excludes them names each one.
+    let f = invalid_fields(with(&[
+        "safety.boundary.min_m=[1.0, 1.0]",
+        "safety.boundary.max_m=[5.0, 5.0]",
+    ]));
+    assert_eq!(f.len(), 2);
+    assert!(f[0].field.starts_with("robots[0]"), "{f:?}");
+    let f = invalid_fields(with(&[
+        "safety.boundary.min_m=[0.0, 0.0]",
+        "safety.boundary.max_m=[0.1, 5.0]",
+    ]));
+    assert_eq!(f[0].field, "safety.boundary");
+    with(&[
+        "safety.boundary.min_m=[-3.0, -3.0]",
+        "safety.boundary.max_m=[3.0, 3.0]",
+    ])
+    .unwrap();
+}
+
+#[test]
+fn a_generated_fleet_keeps_its_layout_as_the_formation_unless_told_otherwise() {
+    let mut s = Scenario::paper();
+    s.robots.truncate(1);
+    s.fleet = Some(FleetGenerator {
+        followers: 3,
+        layout: Layout::Line,
+        spacing_m: 0.5,
+        theta_rad: 0.0,
+        xi0_mps: [0.1, 0.1],
+        layout_offsets: true,
+    });
+    let mut flat = s.clone();
+    s.expand_fleet().unwrap();
+    assert_eq!(s.robots[2].offset_m, [-1.0, 0.0]);
+    assert_eq!(s.robots[3].offset_m, [-1.5, 0.0]);
+    flat.fleet.as_mut().unwrap().layout_offsets = false;
+    flat.expand_fleet().unwrap();
+    assert!(flat.robots.iter().all(|r| r.offset_m == [0.0, 0.0]));
+    // The default when a scenario file says nothing is the layout.
+    let text = Scenario::paper()
+        .to_toml()
+        .unwrap()
+        .replacen("[[robots]]", "[fleet]\nfollowers = 2\n\n[[robots]]", 1);
+    let parsed = Scenario::from_toml(&text).unwrap();
+    assert!(parsed.fleet.unwrap().layout_offsets);
+}

@@ -48,6 +48,7 @@ impl Scenario {
         let leaders = self.check_robots(&mut p, any_chaos);
         self.check_topology(&mut p);
         self.check_ros2(&mut p);
+        self.check_safety(&mut p);
         // Only a scenario whose fields are all valid is checked as a whole.
         if leaders.len() == 1 && p.is_empty() {
             self.check_reachable(&mut p, leaders[0]);
@@ -223,6 +224,100 @@ impl Scenario {
                 fmt_f(fm.growth_per_s),
                 "a rate with 1 + growth_per_s·duration_s > 0 (the formation must not shrink through zero)",
             );
+        }
+    }
+
+    /// `[safety]`: positive radius, gain and look-ahead, a sensing radius beyond the safety
+    /// radius, an arena that holds every robot's start, and no `[realism]` beside it.
+    fn check_safety(&self, p: &mut Problems) {
+        let Some(c) = &self.safety else { return };
+        for (f, v, what) in [
+            (
+                "safety.radius_m",
+                c.radius_m,
+                "a distance > 0 in metres, e.g. 0.3",
+            ),
+            (
+                "safety.gain_per_s",
+                c.gain_per_s,
+                "a gain > 0 in 1/s, e.g. 2.0",
+            ),
+            (
+                "safety.look_ahead_m",
+                c.look_ahead_m,
+                "a distance > 0 in metres, e.g. 0.05 (the filter steers a point ahead of the axle)",
+            ),
+        ] {
+            if !positive(v) {
+                p.push(f, fmt_f(v), what);
+            }
+        }
+        if !(c.sensing_radius_m.is_finite() && c.sensing_radius_m > c.radius_m) {
+            p.push(
+                "safety.sensing_radius_m",
+                fmt_f(c.sensing_radius_m),
+                &format!(
+                    "a finite distance > safety.radius_m = {} m (robots must see a neighbour before it is too close), e.g. {}",
+                    fmt_f(c.radius_m),
+                    fmt_f(5.0 * c.radius_m)
+                ),
+            );
+        }
+        if let Some(v) = c.max_speed_mps {
+            if !positive(v) {
+                p.push(
+                    "safety.max_speed_mps",
+                    fmt_f(v),
+                    "a speed > 0 in m/s, or remove it for no limit",
+                );
+            }
+        }
+        if !(c.tie_break_rad.is_finite()
+            && (0.0..std::f64::consts::FRAC_PI_2).contains(&c.tie_break_rad))
+        {
+            p.push(
+                "safety.tie_break_rad",
+                fmt_f(c.tie_break_rad),
+                "an angle in [0, π/2) rad, e.g. 0.2 (0 turns the tie-break off)",
+            );
+        }
+        if self.realism.is_on() {
+            p.push(
+                "safety",
+                "a [safety] table beside [realism]".into(),
+                "one of the two: the filter runs on the ideal plant only; remove [safety] or turn the [realism] effects off",
+            );
+        }
+        let Some(b) = c.boundary else { return };
+        let margin = c.radius_m / 2.0;
+        for axis in 0..2 {
+            let (lo, hi) = (b.min_m[axis], b.max_m[axis]);
+            if !(lo.is_finite() && hi.is_finite() && hi - lo > c.radius_m) {
+                p.push(
+                    "safety.boundary",
+                    format!("min_m = {:?}, max_m = {:?}", b.min_m, b.max_m),
+                    "finite corners with max_m − min_m > safety.radius_m on both axes",
+                );
+                return;
+            }
+        }
+        for (i, r) in self.robots.iter().enumerate() {
+            let ahead = Vec2::new(
+                r.x_m + c.look_ahead_m * r.theta_rad.cos(),
+                r.y_m + c.look_ahead_m * r.theta_rad.sin(),
+            );
+            let inside =
+                |v: f64, axis: usize| v >= b.min_m[axis] + margin && v <= b.max_m[axis] - margin;
+            if !(inside(ahead.x, 0) && inside(ahead.y, 1)) {
+                p.push(
+                    &format!("robots[{i}] ({})", r.id),
+                    format!("start ({}, {})", fmt_f(r.x_m), fmt_f(r.y_m)),
+                    &format!(
+                        "a start whose point ahead is inside safety.boundary by safety.radius_m/2 = {} m: move the robot or enlarge the boundary",
+                        fmt_f(margin)
+                    ),
+                );
+            }
         }
     }
 
