@@ -14,7 +14,10 @@
 //!   robot takes half of it: `−2 (p̃_i − p̃_j)·u_i ≤ γ h_ij / 2`.
 //! * **Arena.** An optional box `[min, max]`: each wall is a barrier on `p̃` at `R/2` from the
 //!   wall, `±u_x ≤ γ·(distance − R/2)`, taken whole by the robot.
-//! * **Speed.** `‖u‖ ≤ v_max` (none when infinite).
+//! * **Speed.** With a limit `v_max`, the nominal forward speed is saturated at `±v_max`
+//!   before the filter, its turn rate kept (scaling both, as a wheel limit does, leaves a
+//!   robot that faces away from its goal unable to turn back), and the QP bounds
+//!   `‖u‖ ≤ v_max + l |ω_nom|`, which the saturated nominal velocity satisfies.
 //! * **The problem.** `min ‖u − u_nom‖²` subject to those, where `u_nom` is the point-ahead
 //!   velocity of the controller's twist. [`solve_qp`] solves it exactly: it is a projection of
 //!   a point onto the intersection of half-planes and a disc in R², which the incremental
@@ -27,10 +30,12 @@
 //!
 //! **Tie-break.** Barrier certificates deadlock in symmetric crossings: two robots driving
 //! head-on shrink their speeds along the line between them and stop, facing each other. When
-//! the nominal command violates a pair constraint, the filter first turns `u_nom` clockwise by
-//! a fixed angle ([`SafetyParams::tie_break_rad`], "keep right"): the projection then keeps a
-//! sideways component and robots pass each other on their left; in an antipodal swap of many
-//! robots every one turns the same way and the crowd circulates instead of jamming. It is a
+//! the nominal command violates a pair constraint, the filter projects `u_nom` turned
+//! clockwise by a fixed angle ([`SafetyParams::tie_break_rad`], "keep right") instead: the
+//! projection then keeps a sideways component and robots pass each other on their left; in an
+//! antipodal swap of many robots every one turns the same way and the crowd circulates instead
+//! of jamming. Where keeping right presses the robot against an arena wall (a wall constraint
+//! active at the solution) it keeps left instead, and where both do, it does not turn. It is a
 //! pure function of the state, so runs repeat exactly.
 
 use crate::geometry::Vec2;
@@ -55,7 +60,7 @@ pub struct SafetyParams {
     pub gain_per_s: f64,
     /// Look-ahead l of the steered point in front of the axle, m (> 0).
     pub look_ahead_m: f64,
-    /// Largest speed of the point ahead, m/s (`f64::INFINITY` for none).
+    /// Largest forward speed, m/s (`f64::INFINITY` for none): the nominal ν saturates here.
     pub max_speed_mps: f64,
     /// Optional arena.
     pub arena: Option<Arena>,
@@ -259,6 +264,19 @@ pub fn filter(
 ) -> Filtered {
     let l = params.look_ahead_m;
     let me = point_ahead(p, r, l);
+    let vmax = params.max_speed_mps;
+    // The forward speed saturates; the turn rate is kept, so a saturated robot still turns
+    // towards its goal.
+    let nominal = if nominal.linear_mps.abs() > vmax {
+        Twist {
+            linear_mps: vmax.copysign(nominal.linear_mps),
+            ..nominal
+        }
+    } else {
+        nominal
+    };
+    // The disc bounds the filtered velocity by the scale of the saturated nominal one.
+    let disc = vmax + l * nominal.angular_radps.abs();
     let u_nom = ahead_velocity(r, nominal, l);
     let walls = params.walls();
     let constraint = |k: usize| -> HalfPlane {
@@ -275,9 +293,8 @@ pub fn filter(
         }
     };
     let count = neighbours.len() + walls;
-    let within_speed = u_nom.norm_sq() <= params.max_speed_mps * params.max_speed_mps;
     let mut pushes_into_neighbour = false;
-    let mut feasible = within_speed;
+    let mut feasible = true;
     for k in 0..count {
         if !constraint(k).admits(u_nom) {
             feasible = false;
@@ -291,16 +308,28 @@ pub fn filter(
             infeasible: false,
         };
     }
-    let target = if pushes_into_neighbour {
-        let (s, c) = (
-            libm::sin(-params.tie_break_rad),
-            libm::cos(-params.tie_break_rad),
-        );
-        Vec2::new(c * u_nom.x - s * u_nom.y, s * u_nom.x + c * u_nom.y)
+    let solve = |target: Vec2| solve_qp(target, disc, count, constraint);
+    let solution = if pushes_into_neighbour && params.tie_break_rad != 0.0 {
+        // Keep right; when that presses the robot against a wall, keep left; when that does
+        // too, no turn.
+        let at_wall = |u: &Vec2| {
+            (neighbours.len()..count).any(|k| {
+                let c = constraint(k);
+                c.normal.dot(*u) >= c.bound - slack(c.bound, c.normal, *u) - 1e-9
+            })
+        };
+        let right = solve(turned(u_nom, -params.tie_break_rad));
+        match right {
+            Some(u) if !at_wall(&u) => Some(u),
+            _ => match solve(turned(u_nom, params.tie_break_rad)) {
+                Some(u) if !at_wall(&u) => Some(u),
+                _ => solve(u_nom).or(right),
+            },
+        }
     } else {
-        u_nom
+        solve(u_nom)
     };
-    match solve_qp(target, params.max_speed_mps, count, constraint) {
+    match solution {
         Some(u) => Filtered {
             twist: twist_for(r, u, l),
             intervened: true,
@@ -312,6 +341,13 @@ pub fn filter(
             infeasible: true,
         },
     }
+}
+
+/// `v` turned counter-clockwise by `angle_rad`.
+#[inline]
+fn turned(v: Vec2, angle_rad: f64) -> Vec2 {
+    let (s, c) = (libm::sin(angle_rad), libm::cos(angle_rad));
+    Vec2::new(c * v.x - s * v.y, s * v.x + c * v.y)
 }
 
 #[cfg(test)]
@@ -526,6 +562,28 @@ mod tests {
     }
 
     #[test]
+    fn at_a_wall_the_tie_break_keeps_left_so_the_robot_can_still_turn_away() {
+        let p = SafetyParams {
+            arena: Some(Arena {
+                min: Vec2::new(-3.0, -3.0),
+                max: Vec2::new(3.0, 3.0),
+            }),
+            ..params()
+        };
+        // Against the top wall facing −x, a neighbour 0.5 m ahead along the wall.
+        let r = Vec2::new(-1.0, 0.0);
+        let me = Vec2::new(0.42, 2.85) - r * p.look_ahead_m;
+        let tw = Twist {
+            linear_mps: 0.95,
+            angular_radps: 0.45,
+        };
+        let f = filter(&p, me, r, tw, &[Vec2::new(-0.13, 2.85)]);
+        let u = ahead_velocity(r, f.twist, p.look_ahead_m);
+        assert!(u.y < -0.1, "{u:?}");
+        assert!(f.twist.angular_radps > 2.0, "{f:?}");
+    }
+
+    #[test]
     fn the_arena_walls_and_the_speed_limit_hold() {
         let p = SafetyParams {
             arena: Some(Arena {
@@ -548,6 +606,19 @@ mod tests {
         let u = ahead_velocity(r, f.twist, p.look_ahead_m);
         // p̃ = 0.65: the wall at 1 − R/2 = 0.75 allows u_x ≤ γ·0.1 = 0.2.
         assert!(u.x <= 0.2 + 1e-12 && u.x > 0.19, "{u:?}");
-        assert!(u.norm() <= 1.0 + 1e-12);
+        // Far from the wall, the forward speed saturates at 1 m/s and the turn is kept.
+        let g = filter(
+            &p,
+            Vec2::ZERO,
+            r,
+            Twist {
+                linear_mps: 3.0,
+                angular_radps: 2.0,
+            },
+            &[],
+        );
+        assert_eq!(g.twist.linear_mps, 1.0);
+        assert_eq!(g.twist.angular_radps, 2.0);
+        assert!(!g.intervened);
     }
 }

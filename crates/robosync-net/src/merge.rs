@@ -178,5 +178,6 @@ pub fn merge_records(scenario: &Scenario, records: &[NodeRecord]) -> Result<RunO
             robots: n as u64,
             ..MemoryUse::default()
         },
+        safety: None,
     })
 }

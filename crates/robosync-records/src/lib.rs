@@ -23,5 +23,5 @@ pub use metrics::{
     recorded_energy, wheel_energy, wheel_energy_scale, ErrorAccumulator, ErrorMetrics, Events,
     RobotMetrics,
 };
-pub use output::{CipherTrace, LinkStats, MemoryUse, RealismReport, RunOutput};
+pub use output::{CipherTrace, LinkStats, MemoryUse, RealismReport, RunOutput, SafetyReport};
 pub use series::{RobotSeries, Timeseries};

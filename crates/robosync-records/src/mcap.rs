@@ -632,5 +632,6 @@ fn rebuild_output(
         realism: Vec::new(),
         steps: 0,
         memory: Default::default(),
+        safety: None,
     }
 }

@@ -44,6 +44,51 @@ pub struct RunOutput {
     pub steps: u64,
     /// Memory the engine used.
     pub memory: MemoryUse,
+    /// Collisions and the safety filter's work (with `[safety]` only).
+    pub safety: Option<SafetyReport>,
+}
+
+/// How close the robots came and what the safety filter did, over a run with `[safety]`.
+///
+/// Distances are between robot centres, sampled at the start of every step and at the end;
+/// pairs are found among the robots whose points ahead are within the sensing radius (which
+/// exceeds the safety radius plus twice the look-ahead, so no pair closer than the radius is
+/// missed).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct SafetyReport {
+    /// Whether the filter acted (`false`: the robots were only measured).
+    pub filter: bool,
+    /// The safety radius, m.
+    pub radius_m: f64,
+    /// The smallest distance between two robots' centres (none: no two ever came within the
+    /// sensing radius), m.
+    pub min_pair_distance_m: Option<f64>,
+    /// When it happened, s.
+    pub min_pair_t_s: Option<f64>,
+    /// Time during which some pair was closer than the radius, s.
+    pub time_below_radius_s: f64,
+    /// Robot-steps in which the filter replaced the nominal command.
+    pub filter_interventions: u64,
+    /// Robot-steps in which the filter's QP had no solution and the robot stopped.
+    pub infeasible_steps: u64,
+}
+
+impl SafetyReport {
+    /// One line for a terminal: closest approach against the radius, and the counters.
+    pub fn describe(&self) -> String {
+        let closest = match (self.min_pair_distance_m, self.min_pair_t_s) {
+            (Some(d), Some(t)) => format!("closest pair {d:.3} m at t = {t:.2} s"),
+            _ => "no two robots within the sensing radius".to_string(),
+        };
+        format!(
+            "safety (filter {}): {closest} (radius {:.3} m), {:.3} s with a pair closer than the radius; {} filter interventions, {} infeasible robot-steps",
+            if self.filter { "on" } else { "off, measured only" },
+            self.radius_m,
+            self.time_below_radius_s,
+            self.filter_interventions,
+            self.infeasible_steps
+        )
+    }
 }
 
 /// The leader's x as plain, encrypted, decrypted and decrypted with a wrong key, per frame

@@ -97,7 +97,7 @@ impl Scenario {
             spacing_m: 0.5,
             theta_rad: 0.0,
             xi0_mps: [0.1, 0.1],
-            layout_offsets: false,
+            formation: FleetFormation::None,
         });
         s.expand_fleet()?;
         Ok(s)
@@ -139,9 +139,8 @@ impl Scenario {
         let columns = (n as f64).sqrt().ceil().max(1.0) as usize;
         let rows = n.div_ceil(columns);
         let radius = (g.spacing_m * n as f64 / std::f64::consts::TAU).max(g.spacing_m);
-        self.robots.reserve(n);
-        for k in 1..=n {
-            let p = match g.layout {
+        let starts: Vec<Vec2> = (1..=n)
+            .map(|k| match g.layout {
                 Layout::Line => origin - Vec2::new(g.spacing_m * k as f64, 0.0),
                 Layout::Ring => {
                     let a = std::f64::consts::TAU * k as f64 / n as f64;
@@ -152,19 +151,24 @@ impl Scenario {
                     let y = g.spacing_m * (row as f64 - (rows as f64 - 1.0) / 2.0);
                     origin - Vec2::new(g.spacing_m * (col + 1) as f64, y)
                 }
+            })
+            .collect();
+        let centre = starts.iter().fold(Vec2::ZERO, |a, &p| a + p) * (1.0 / n as f64);
+        self.robots.reserve(n);
+        for (k, p) in starts.into_iter().enumerate() {
+            let point = match g.formation {
+                FleetFormation::Layout => p,
+                FleetFormation::None => origin,
+                FleetFormation::Swap => centre * 2.0 - p,
             };
             self.robots.push(RobotConfig {
-                id: format!("f{k}"),
+                id: format!("f{}", k + 1),
                 role: Role::Follower,
                 x_m: p.x,
                 y_m: p.y,
                 theta_rad: g.theta_rad,
                 xi0_mps: g.xi0_mps,
-                offset_m: if g.layout_offsets {
-                    (p - origin).to_array()
-                } else {
-                    [0.0, 0.0]
-                },
+                offset_m: (point - origin).to_array(),
                 gains: None,
                 wrong_key_relative: None,
             });

@@ -365,11 +365,26 @@ pub struct FleetGenerator {
     /// ξ(0) of every generated follower, m/s.
     #[serde(default = "default_xi0")]
     pub xi0_mps: [f64; 2],
-    /// The layout is the formation: each follower's offset is its start position relative to
-    /// the leader's (default). `false` gives every follower offset zero, so they all track
-    /// the leader's own point (they would collide without `[safety]`).
-    #[serde(default = "default_true")]
-    pub layout_offsets: bool,
+    /// The followers' formation points: `layout` (default: each follower's offset is its
+    /// start relative to the leader's, so the fleet keeps its shape), `none` (offset zero:
+    /// every follower tracks the leader's own point, a collapsing formation) or `swap` (each
+    /// follower's point is its start mirrored through the centre of the followers' starts:
+    /// they exchange places through the centre).
+    #[serde(default)]
+    pub formation: FleetFormation,
+}
+
+/// Where generated followers' formation points are.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FleetFormation {
+    /// The layout itself.
+    #[default]
+    Layout,
+    /// Offset zero for every follower.
+    None,
+    /// The start mirrored through the followers' centre.
+    Swap,
 }
 
 fn default_true() -> bool {
@@ -415,6 +430,10 @@ pub struct Boundary {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SafetyConfig {
+    /// Filter the commands (default). `false` only measures how close the robots come, for
+    /// a run to compare against.
+    #[serde(default = "default_true")]
+    pub filter: bool,
     /// Safety radius R between two robots' points ahead, m.
     #[serde(default = "default_safety_radius_m")]
     pub radius_m: f64,
@@ -422,13 +441,14 @@ pub struct SafetyConfig {
     #[serde(default = "default_safety_gain_per_s")]
     pub gain_per_s: f64,
     /// Robots closer than this (points ahead) are the neighbours a robot's QP sees, m
-    /// (> radius_m).
+    /// (> radius_m + 2·look_ahead_m).
     #[serde(default = "default_sensing_radius_m")]
     pub sensing_radius_m: f64,
     /// Distance l of the steered point in front of the axle, m.
     #[serde(default = "default_look_ahead_m")]
     pub look_ahead_m: f64,
-    /// Largest speed of the point ahead, m/s (none when absent).
+    /// Largest forward speed, m/s (none when absent): the controller's ν saturates here
+    /// before the filter, its turn rate kept.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_speed_mps: Option<f64>,
     /// Clockwise turn of the nominal velocity of a robot that pushes into a neighbour
@@ -443,6 +463,7 @@ pub struct SafetyConfig {
 impl Default for SafetyConfig {
     fn default() -> Self {
         SafetyConfig {
+            filter: true,
             radius_m: default_safety_radius_m(),
             gain_per_s: default_safety_gain_per_s(),
             sensing_radius_m: default_sensing_radius_m(),

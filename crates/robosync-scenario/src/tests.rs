@@ -1,7 +1,7 @@
 //! Unit tests of parsing, overrides, validation and fleets.
 
 use crate::*;
-use robosync_core::ControlMode;
+use robosync_core::{ControlMode, Vec2};
 
 fn invalid_fields(r: Result<Scenario, ScenarioError>) -> Vec<FieldError> {
     match r {
@@ -255,20 +255,37 @@ fn a_generated_fleet_keeps_its_layout_as_the_formation_unless_told_otherwise() {
         spacing_m: 0.5,
         theta_rad: 0.0,
         xi0_mps: [0.1, 0.1],
-        layout_offsets: true,
+        formation: FleetFormation::Layout,
     });
     let mut flat = s.clone();
     s.expand_fleet().unwrap();
     assert_eq!(s.robots[2].offset_m, [-1.0, 0.0]);
     assert_eq!(s.robots[3].offset_m, [-1.5, 0.0]);
-    flat.fleet.as_mut().unwrap().layout_offsets = false;
+    flat.fleet.as_mut().unwrap().formation = FleetFormation::None;
     flat.expand_fleet().unwrap();
     assert!(flat.robots.iter().all(|r| r.offset_m == [0.0, 0.0]));
     // The default when a scenario file says nothing is the layout.
-    let text = Scenario::paper()
-        .to_toml()
-        .unwrap()
-        .replacen("[[robots]]", "[fleet]\nfollowers = 2\n\n[[robots]]", 1);
+    let text = Scenario::paper().to_toml().unwrap().replacen(
+        "[[robots]]",
+        "[fleet]\nfollowers = 2\n\n[[robots]]",
+        1,
+    );
     let parsed = Scenario::from_toml(&text).unwrap();
-    assert!(parsed.fleet.unwrap().layout_offsets);
+    assert_eq!(parsed.fleet.unwrap().formation, FleetFormation::Layout);
+    // A swap sends each follower to its start mirrored through the followers' centre.
+    let mut swap = s.clone();
+    swap.robots.truncate(1);
+    swap.fleet = Some(FleetGenerator {
+        followers: 4,
+        layout: Layout::Ring,
+        spacing_m: 0.5,
+        theta_rad: 0.0,
+        xi0_mps: [0.1, 0.1],
+        formation: FleetFormation::Swap,
+    });
+    swap.expand_fleet().unwrap();
+    for r in &swap.robots[1..] {
+        let target = Vec2::from(r.offset_m);
+        assert!((target + Vec2::new(r.x_m, r.y_m)).norm() < 1e-12, "{r:?}");
+    }
 }

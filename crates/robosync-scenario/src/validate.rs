@@ -252,13 +252,14 @@ impl Scenario {
                 p.push(f, fmt_f(v), what);
             }
         }
-        if !(c.sensing_radius_m.is_finite() && c.sensing_radius_m > c.radius_m) {
+        let reach = c.radius_m + 2.0 * c.look_ahead_m;
+        if !(c.sensing_radius_m.is_finite() && c.sensing_radius_m > reach) {
             p.push(
                 "safety.sensing_radius_m",
                 fmt_f(c.sensing_radius_m),
                 &format!(
-                    "a finite distance > safety.radius_m = {} m (robots must see a neighbour before it is too close), e.g. {}",
-                    fmt_f(c.radius_m),
+                    "a finite distance > safety.radius_m + 2·safety.look_ahead_m = {} m (robots must see a neighbour before it is too close), e.g. {}",
+                    fmt_f(reach),
                     fmt_f(5.0 * c.radius_m)
                 ),
             );

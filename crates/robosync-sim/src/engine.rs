@@ -27,12 +27,14 @@
 use crate::kernel::{self, Block, Pack, TrueReference, LANES};
 use crate::network::SimNetwork;
 use crate::realism::{RealismParams, RealismState};
+use crate::safety::{CollisionMeter, NeighbourGrid, SafetyStep};
 use rayon::prelude::*;
 use robosync_core::controller::{
     closed_loop_derivative, control, rk4_step, Reference, TrackingState,
 };
 use robosync_core::formation::{neighbor_reference, Offset};
 use robosync_core::kinematics::unicycle_velocity;
+use robosync_core::safety::{point_ahead, Filtered, SafetyParams};
 use robosync_core::trajectory::{Trajectory, TrajectoryKind};
 use robosync_core::{ControlMode, DiffDrive, Digraph, Gains, Heading, Vec2};
 use robosync_link::LeaderState;
@@ -78,6 +80,9 @@ struct Leader {
     events: Events,
     /// The `[realism]` model of the leader, when it is on.
     realism: Option<RealismState>,
+    /// Steps the safety filter changed the leader's command / found no safe command.
+    filtered_steps: u64,
+    infeasible_steps: u64,
 }
 
 /// How to run a scenario (not part of the scenario: it does not change the results).
@@ -211,6 +216,16 @@ struct Plan<'a> {
     blocked: bool,
     /// Whether the packs run on the pool (at least [`PARALLEL_MIN_ROBOTS`] followers).
     parallel: bool,
+    /// `[safety]`: the filter's parameters, whether it acts, the sensing radius.
+    safety: Option<SafetyPlan>,
+}
+
+/// The constants of `[safety]`.
+#[derive(Clone, Copy, Debug)]
+struct SafetyPlan {
+    params: SafetyParams,
+    active: bool,
+    sensing_m: f64,
 }
 
 impl<'a> Plan<'a> {
@@ -260,7 +275,17 @@ impl<'a> Plan<'a> {
                 .map(|r| Vec2::from(r.offset_m))
                 .collect(),
             motion,
-            blocked: ideal && !motion.is_moving() && star_like && realism.is_none(),
+            // The filter couples every robot to its neighbours at every step.
+            blocked: ideal
+                && !motion.is_moving()
+                && star_like
+                && realism.is_none()
+                && scenario.safety.is_none(),
+            safety: scenario.safety.map(|c| SafetyPlan {
+                params: c.params(),
+                active: c.filter,
+                sensing_m: c.sensing_radius_m,
+            }),
             parallel: followers.len() >= PARALLEL_MIN_ROBOTS,
             followers,
             slot_of,
@@ -419,11 +444,24 @@ impl Leader {
             err: ErrorAccumulator::default(),
             energy: 0.0,
             events: Events::default(),
+            filtered_steps: 0,
+            infeasible_steps: 0,
         }
     }
 
-    /// Step `k` at `ts`: the error at its start, then the plant through it.
-    fn step(&mut self, plan: &Plan<'_>, held: &[Broadcast], offsets: &[Offset], ts: f64, k: u64) {
+    /// Step `k` at `ts`: the error at its start, then the plant through it (through the
+    /// safety filter when there is one).
+    #[allow(clippy::too_many_arguments)] // the step's inputs, as the followers' PackStep has them
+    fn step(
+        &mut self,
+        plan: &Plan<'_>,
+        held: &[Broadcast],
+        offsets: &[Offset],
+        ts: f64,
+        k: u64,
+        safety: Option<&SafetyStep<'_>>,
+        scratch: &mut Vec<Vec2>,
+    ) {
         let (dt, leader_i) = (plan.dt, plan.leader_i);
         let e2 = (self.state.position - plan.traj.sample(ts).position).norm_sq();
         self.err.push_sq(e2, ts >= plan.settle);
@@ -437,14 +475,33 @@ impl Leader {
             self.last_rd = out.last_rd;
             return;
         }
-        let out = rk4_step(
-            &self.gains,
-            &self.state,
-            dt,
-            |tau| plan.held_reference(leader_i, held, offsets, ts + tau),
-            self.last_rd,
-            plan.drive.as_ref(),
-        );
+        let reference_at = |tau| plan.held_reference(leader_i, held, offsets, ts + tau);
+        let out = match safety {
+            Some(sf) => {
+                let (out, f) = sf.step(
+                    leader_i,
+                    &self.gains,
+                    &self.state,
+                    dt,
+                    reference_at,
+                    self.last_rd,
+                    plan.drive.as_ref(),
+                    scratch,
+                );
+                let (fs, inf) = filter_counts(f);
+                self.filtered_steps += u64::from(fs);
+                self.infeasible_steps += u64::from(inf);
+                out
+            }
+            None => rk4_step(
+                &self.gains,
+                &self.state,
+                dt,
+                reference_at,
+                self.last_rd,
+                plan.drive.as_ref(),
+            ),
+        };
         self.energy += wheel_energy(&plan.energy_drive, out.command.twist, dt);
         self.events.singular_steps += u64::from(out.singular);
         self.events.wheel_limited_steps += u64::from(out.wheel_limited);
@@ -453,8 +510,29 @@ impl Leader {
     }
 }
 
+/// The safety filter's view of a step (with `[safety]`): the grid over the points ahead.
+fn safety_view<'s>(
+    sp: Option<SafetyPlan>,
+    grid: &'s NeighbourGrid,
+    ahead: &'s [Vec2],
+) -> Option<SafetyStep<'s>> {
+    sp.map(|sp| SafetyStep {
+        params: sp.params,
+        active: sp.active,
+        sensing_m: sp.sensing_m,
+        grid,
+        ahead,
+    })
+}
+
+/// Whether the filter intervened and whether it found no safe command, at a step's first
+/// stage.
+fn filter_counts(f: Option<Filtered>) -> (bool, bool) {
+    f.map_or((false, false), |f| (f.intervened, f.infeasible))
+}
+
 /// What every follower pack reads in one block: the held frames, the offsets and true
-/// positions at the block's start.
+/// positions at the block's start, and the safety filter's view of the step.
 struct PackStep<'s, 'a> {
     plan: &'s Plan<'a>,
     held: &'s [Broadcast],
@@ -463,12 +541,19 @@ struct PackStep<'s, 'a> {
     t: f64,
     step: usize,
     block: Block<'s>,
+    safety: Option<SafetyStep<'s>>,
 }
 
 impl PackStep<'_, '_> {
     /// Sets each lane's references, then steps the pack: the kernel over the block, or each
     /// lane's realism model over one step.
-    fn advance(&self, p: &mut Pack, lanes: &LaneRobots, models: &mut [RealismState]) {
+    fn advance(
+        &self,
+        p: &mut Pack,
+        lanes: &LaneRobots,
+        models: &mut [RealismState],
+        scratch: &mut Vec<Vec2>,
+    ) {
         let plan = self.plan;
         for (l, i) in lanes.iter().enumerate() {
             let Some(i) = *i else { continue };
@@ -479,11 +564,46 @@ impl PackStep<'_, '_> {
             }
             if let Some(rs) = models.get_mut(l) {
                 self.step_realism(p, l, rs, &reference);
+            } else if let Some(sf) = &self.safety {
+                self.step_safe(p, l, i, sf, &reference, scratch);
             }
         }
-        if models.is_empty() {
+        if models.is_empty() && self.safety.is_none() {
             kernel::advance(p, &self.block);
         }
+    }
+
+    /// Lane `l` (robot `i`) through one scalar RK4 step with the safety filter (never
+    /// blocked).
+    fn step_safe(
+        &self,
+        p: &mut Pack,
+        l: usize,
+        i: usize,
+        sf: &SafetyStep<'_>,
+        reference: &Reference,
+        scratch: &mut Vec<Vec2>,
+    ) {
+        let (dt, t) = (self.plan.dt, self.t);
+        let e2 = (p.position(l) - Vec2::new(p.true_x[l], p.true_y[l])).norm_sq();
+        p.push_error(l, e2, t >= self.plan.settle);
+        let (out, f) = sf.step(
+            i,
+            &p.gains(l),
+            &p.state(l),
+            dt,
+            |_| *reference,
+            p.last_rd(l),
+            self.plan.drive.as_ref(),
+            scratch,
+        );
+        p.set_state(l, &out.state, out.last_rd);
+        p.energy[l] += wheel_energy(&self.plan.energy_drive, out.command.twist, dt);
+        p.singular_steps[l] += u32::from(out.singular);
+        p.limited_steps[l] += u32::from(out.wheel_limited);
+        let (fs, inf) = filter_counts(f);
+        p.filtered_steps[l] += u32::from(fs);
+        p.infeasible_steps[l] += u32::from(inf);
     }
 
     /// Lane `l` through the sampled-data model instead of the kernel (never blocked: one
@@ -527,6 +647,12 @@ struct Simulation<'a> {
     pos: Vec<Vec2>,
     /// The leader's positions over the current block.
     leader_path: Vec<Vec2>,
+    /// `[safety]`: every robot's point ahead at the step's start, the grid over them, the
+    /// collision meter and the leader's scratch list of neighbours.
+    ahead: Vec<Vec2>,
+    grid: NeighbourGrid,
+    meter: Option<CollisionMeter>,
+    scratch: Vec<Vec2>,
     /// The first step not yet integrated.
     step: usize,
 }
@@ -575,6 +701,12 @@ impl<'a> Simulation<'a> {
             outgoing: vec![outgoing; n],
             t_rec: Vec::with_capacity(records),
             leader_path: Vec::with_capacity(MAX_BLOCK_STEPS),
+            ahead: vec![Vec2::ZERO; if plan.safety.is_some() { n } else { 0 }],
+            grid: NeighbourGrid::new(plan.safety.map_or(1.0, |s| s.sensing_m)),
+            meter: plan
+                .safety
+                .map(|s| CollisionMeter::new(s.params.radius_m)),
+            scratch: Vec::new(),
             step: 0,
             plan,
             leader,
@@ -612,6 +744,7 @@ impl<'a> Simulation<'a> {
             self.record(t);
         }
         let len = self.plan.block_len(step);
+        self.look_around(t, true);
         // The leader first: its path over the block is what blocked followers' metrics use.
         self.step_leader(len);
         self.step_packs(pool, t, len);
@@ -700,15 +833,45 @@ impl<'a> Simulation<'a> {
         }
     }
 
+    /// With `[safety]`: every robot's point ahead and the grid over them at the current
+    /// step's start, and the closest pair measured (`counts`: the instant stands for a step).
+    fn look_around(&mut self, t: f64, counts: bool) {
+        let Some(sp) = self.plan.safety else { return };
+        let l = sp.params.look_ahead_m;
+        for i in 0..self.plan.n {
+            let r = match self.plan.slot_of[i] {
+                Some(s) => {
+                    let p = &self.packs[s.pack];
+                    Vec2::new(p.rx[s.lane], p.ry[s.lane])
+                }
+                None => self.leader.state.heading.vector(),
+            };
+            self.ahead[i] = point_ahead(self.pos[i], r, l);
+        }
+        self.grid.rebuild(&self.ahead);
+        let view = safety_view(self.plan.safety, &self.grid, &self.ahead);
+        if let (Some(m), Some(v)) = (self.meter.as_mut(), view) {
+            m.measure(&v, &self.pos, t, counts);
+        }
+    }
+
     /// The leader through `len` steps, its path kept.
     fn step_leader(&mut self, len: usize) {
         self.leader_path.clear();
+        let safety = safety_view(self.plan.safety, &self.grid, &self.ahead);
         for s in 0..len {
             let k = self.step + s;
             let ts = k as f64 * self.plan.dt;
             self.leader_path.push(self.leader.state.position);
-            self.leader
-                .step(&self.plan, &self.held, &self.offsets, ts, k as u64);
+            self.leader.step(
+                &self.plan,
+                &self.held,
+                &self.offsets,
+                ts,
+                k as u64,
+                safety.as_ref(),
+                &mut self.scratch,
+            );
         }
     }
 
@@ -738,10 +901,13 @@ impl<'a> Simulation<'a> {
                 drive: plan.drive.as_ref(),
                 energy_drive: &plan.energy_drive,
             },
+            safety: safety_view(plan.safety, &self.grid, &self.ahead),
         };
-        let advance = |((p, lanes), models): ((&mut Pack, &LaneRobots), &mut Vec<RealismState>)| {
-            work.advance(p, lanes, models)
-        };
+        let advance = |scratch: &mut Vec<Vec2>,
+                       ((p, lanes), models): (
+            (&mut Pack, &LaneRobots),
+            &mut Vec<RealismState>,
+        )| { work.advance(p, lanes, models, scratch) };
         if plan.parallel {
             pool.install(|| {
                 self.packs
@@ -749,14 +915,15 @@ impl<'a> Simulation<'a> {
                     .zip(plan.lane_robot.par_iter())
                     .zip(self.realism_lanes.par_iter_mut())
                     .with_min_len(PACKS_PER_TASK)
-                    .for_each(advance)
+                    .for_each_init(Vec::new, advance)
             });
         } else {
+            let scratch = &mut self.scratch;
             self.packs
                 .iter_mut()
                 .zip(plan.lane_robot.iter())
                 .zip(self.realism_lanes.iter_mut())
-                .for_each(advance);
+                .for_each(|x| advance(scratch, x));
         }
     }
 
@@ -780,6 +947,7 @@ impl<'a> Simulation<'a> {
             &mut self.offsets,
         );
         self.follower_positions();
+        self.look_around(t_end, false);
         let plan = &self.plan;
         let settled_end = t_end >= plan.settle;
         self.leader.err.push_sq(
@@ -815,6 +983,7 @@ impl<'a> Simulation<'a> {
         self.net.finish();
         let memory = self.memory();
         let realism = self.realism_reports();
+        let safety = self.safety_report();
         RunOutput {
             metrics,
             timeseries: Timeseries {
@@ -827,7 +996,20 @@ impl<'a> Simulation<'a> {
             realism,
             steps: self.plan.n_steps as u64,
             memory,
+            safety,
         }
+    }
+
+    /// The collision meter's report with the filter's counters (with `[safety]`).
+    fn safety_report(&self) -> Option<crate::safety::SafetyReport> {
+        let (sp, meter) = (self.plan.safety?, self.meter?);
+        let (mut filtered, mut infeasible) =
+            (self.leader.filtered_steps, self.leader.infeasible_steps);
+        for p in &self.packs {
+            filtered += p.filtered_steps.iter().map(|&k| u64::from(k)).sum::<u64>();
+            infeasible += p.infeasible_steps.iter().map(|&k| u64::from(k)).sum::<u64>();
+        }
+        Some(meter.report(sp.active, self.plan.dt, filtered, infeasible))
     }
 
     /// The integration state and the time series' heap, bytes.

@@ -79,6 +79,10 @@ pub struct Pack {
     pub singular_steps: [u32; LANES],
     /// Steps in which some RK4 stage was wheel-limited.
     pub limited_steps: [u32; LANES],
+    /// Steps in which the safety filter replaced the command (`[safety]` only).
+    pub filtered_steps: [u32; LANES],
+    /// Steps in which the safety filter found no safe command (`[safety]` only).
+    pub infeasible_steps: [u32; LANES],
 }
 
 impl Default for Pack {
@@ -111,6 +115,8 @@ impl Default for Pack {
             energy: ZERO,
             singular_steps: [0; LANES],
             limited_steps: [0; LANES],
+            filtered_steps: [0; LANES],
+            infeasible_steps: [0; LANES],
         }
     }
 }

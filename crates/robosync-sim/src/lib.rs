@@ -10,6 +10,8 @@
 //!   seeded channel model.
 //! * [`realism`]: real-robot effects (limits, odometry with slip and noise, pose noise,
 //!   actuator delay), seeded and off by default.
+//! * [`safety`]: the barrier-certificate filter in the engine: the neighbour grid, the
+//!   filtered step, the collision meter.
 //! * [`run_folder`]: `summary.json`, `timeseries.csv` and the figures of a run folder.
 //! * Tools that run the engine: [`sweep`] (parameter grids), [`preflight`] (`robosync
 //!   check`), [`graph_report`] (the coupling graph's structure and spectra).
@@ -22,6 +24,7 @@ pub mod network;
 pub mod preflight;
 pub mod realism;
 pub mod run_folder;
+pub mod safety;
 pub mod sweep;
 
 pub use engine::run;

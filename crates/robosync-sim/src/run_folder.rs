@@ -101,7 +101,7 @@ pub fn summary(scenario: &Scenario, out: &RunOutput, wall_time_s: f64) -> Value 
         }
         robots.insert(m.id.clone(), v);
     }
-    json!({
+    let mut v = json!({
         "robosync_version": env!("CARGO_PKG_VERSION"),
         "scenario": scenario,
         "robots": robots,
@@ -110,7 +110,12 @@ pub fn summary(scenario: &Scenario, out: &RunOutput, wall_time_s: f64) -> Value 
         "link": out.link,
         "wall_time_s": wall_time_s,
         "files": run_files(scenario),
-    })
+    });
+    // With `[safety]`: closest approach, time below the radius, the filter's counters.
+    if let (Some(sr), Value::Object(o)) = (&out.safety, &mut v) {
+        o.insert("safety".into(), json!(sr));
+    }
+    v
 }
 
 fn robot_json(m: &RobotMetrics) -> Value {
@@ -522,6 +527,9 @@ pub fn human_summary(scenario: &Scenario, out: &RunOutput, wall_time_s: f64) -> 
                 out.link.max_wrong_key_error
             ));
         }
+    }
+    if let Some(sr) = &out.safety {
+        s.push_str(&format!("  {}\n", sr.describe()));
     }
     for (m, r) in out.metrics.iter().zip(&out.realism) {
         s.push_str(&format!(
