@@ -32,6 +32,69 @@ pub struct BenchSimArgs {
     /// Print JSON: {"robots", "steps", "seconds", "robot_steps_per_s", "state_bytes_per_robot", "peak_rss_bytes", ...}.
     #[arg(long)]
     pub json: bool,
+    /// Also run the fleet with the `[safety]` filter (default parameters): the followers keep
+    /// their line as the formation, and the same fleet runs first without the filter, then with
+    /// it, in this one process; prints both throughputs and their ratio.
+    #[arg(long)]
+    pub safety: bool,
+}
+
+/// The bench fleet with its line kept as the formation, and the same with `[safety]` on.
+fn safety_pair(robots: usize, duration: f64) -> anyhow::Result<(Scenario, Scenario)> {
+    let mut plain = Scenario::star_fleet(robots, duration).context("building the bench fleet")?;
+    let leader = plain.leader_index();
+    let origin = [plain.robots[leader].x_m, plain.robots[leader].y_m];
+    for r in plain.robots.iter_mut() {
+        r.offset_m = [r.x_m - origin[0], r.y_m - origin[1]];
+    }
+    let mut safe = plain.clone();
+    safe.safety = Some(robosync_scenario::SafetyConfig::default());
+    Ok((plain, safe))
+}
+
+/// Runs `s` and returns its output and wall seconds.
+fn timed(
+    s: &Scenario,
+    threads: Option<usize>,
+) -> anyhow::Result<(robosync_records::RunOutput, f64)> {
+    let start = Instant::now();
+    let out = run_with(s, &RunOptions { threads }, |_, _| {})?;
+    Ok((out, start.elapsed().as_secs_f64()))
+}
+
+/// `robosync bench sim --safety`.
+fn bench_safety(a: &BenchSimArgs) -> anyhow::Result<ExitCode> {
+    let (plain, safe) = safety_pair(a.robots, a.duration)?;
+    let robots = plain.robots.len() as f64;
+    let (p_out, p_s) = timed(&plain, a.threads)?;
+    let (s_out, s_s) = timed(&safe, a.threads)?;
+    let (p_rate, s_rate) = (
+        robots * p_out.steps as f64 / p_s,
+        robots * s_out.steps as f64 / s_s,
+    );
+    let report = s_out.safety.unwrap_or_default();
+    let summary = serde_json::json!({
+        "robots": plain.robots.len(),
+        "steps": p_out.steps,
+        "robot_steps_per_s_without_filter": p_rate,
+        "robot_steps_per_s_with_filter": s_rate,
+        "ratio_with_over_without": s_rate / p_rate,
+        "seconds_without_filter": p_s,
+        "seconds_with_filter": s_s,
+        "safety": report,
+    });
+    if a.json {
+        outln!("{}", serde_json::to_string_pretty(&summary)?)?;
+    } else {
+        outln!(
+            "{} robots × {} steps: {p_rate:.3e} robot-steps/s without the filter, {s_rate:.3e} with it (ratio {:.3})",
+            plain.robots.len(),
+            p_out.steps,
+            s_rate / p_rate
+        )?;
+        outln!("{}", report.describe())?;
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 /// `robosync bench sim`.
@@ -40,6 +103,9 @@ pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
         return Err(crate::ui::usage(
             "--robots must be ≥ 1 and --duration a positive number of seconds",
         ));
+    }
+    if a.safety {
+        return bench_safety(&a);
     }
     let scenario =
         Scenario::star_fleet(a.robots, a.duration).context("building the bench fleet")?;

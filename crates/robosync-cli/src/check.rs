@@ -106,6 +106,22 @@ pub fn human(r: &Report) -> String {
             r.wheel_limited_steps
         ));
     }
+    for g in &r.shared_formation_points {
+        let more = if g.count > g.robots.len() {
+            format!(" and {} more", g.count - g.robots.len())
+        } else {
+            String::new()
+        };
+        s.push_str(&format!(
+            "FORMATION {}{more} share the formation point (offset [{}, {}] m): they would drive into each other without [safety]; give them distinct offset_m, or generate the fleet with fleet.formation = \"layout\"\n",
+            g.robots.join(", "),
+            g.offset_m[0],
+            g.offset_m[1]
+        ));
+    }
+    if let Some(sr) = &r.safety {
+        s.push_str(&format!("SAFETY    {}\n", sr.describe()));
+    }
     for p in &r.proximity {
         s.push_str(&format!(
             "DISTANCE  {} and {} come within {:.3} m at t = {:.2} s (safety radius {} m); closer than it during {}\n",

@@ -703,9 +703,7 @@ impl<'a> Simulation<'a> {
             leader_path: Vec::with_capacity(MAX_BLOCK_STEPS),
             ahead: vec![Vec2::ZERO; if plan.safety.is_some() { n } else { 0 }],
             grid: NeighbourGrid::new(plan.safety.map_or(1.0, |s| s.sensing_m)),
-            meter: plan
-                .safety
-                .map(|s| CollisionMeter::new(s.params.radius_m)),
+            meter: plan.safety.map(|s| CollisionMeter::new(s.params.radius_m)),
             scratch: Vec::new(),
             step: 0,
             plan,
@@ -903,11 +901,11 @@ impl<'a> Simulation<'a> {
             },
             safety: safety_view(plan.safety, &self.grid, &self.ahead),
         };
-        let advance = |scratch: &mut Vec<Vec2>,
-                       ((p, lanes), models): (
-            (&mut Pack, &LaneRobots),
-            &mut Vec<RealismState>,
-        )| { work.advance(p, lanes, models, scratch) };
+        let advance =
+            |scratch: &mut Vec<Vec2>,
+             ((p, lanes), models): ((&mut Pack, &LaneRobots), &mut Vec<RealismState>)| {
+                work.advance(p, lanes, models, scratch)
+            };
         if plan.parallel {
             pool.install(|| {
                 self.packs
@@ -1007,7 +1005,11 @@ impl<'a> Simulation<'a> {
             (self.leader.filtered_steps, self.leader.infeasible_steps);
         for p in &self.packs {
             filtered += p.filtered_steps.iter().map(|&k| u64::from(k)).sum::<u64>();
-            infeasible += p.infeasible_steps.iter().map(|&k| u64::from(k)).sum::<u64>();
+            infeasible += p
+                .infeasible_steps
+                .iter()
+                .map(|&k| u64::from(k))
+                .sum::<u64>();
         }
         Some(meter.report(sp.active, self.plan.dt, filtered, infeasible))
     }

@@ -207,6 +207,52 @@ pub struct Report {
     pub start_steps: Vec<StartStep>,
     /// Verified fixes for the proximity findings.
     pub suggestions: Vec<Suggestion>,
+    /// Robots that share a formation point (the same offset): they would drive into each
+    /// other without `[safety]` (warnings, not violations).
+    pub shared_formation_points: Vec<SharedPoint>,
+    /// With `[safety]`: closest approach, time below the radius and the filter's counters.
+    pub safety: Option<robosync_records::SafetyReport>,
+}
+
+/// Robots with the same formation offset.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SharedPoint {
+    /// The offset they share, m.
+    pub offset_m: [f64; 2],
+    /// How many robots share it.
+    pub count: usize,
+    /// The first few of them, in scenario order.
+    pub robots: Vec<String>,
+}
+
+/// Robots listed per shared point.
+const SHARED_LISTED: usize = 8;
+
+/// Groups of two or more robots whose formation offsets are equal, in order of first robot.
+fn shared_formation_points(s: &Scenario) -> Vec<SharedPoint> {
+    let mut order: Vec<usize> = (0..s.robots.len()).collect();
+    let bits = |i: &usize| s.robots[*i].offset_m.map(|v| (v + 0.0).to_bits());
+    order.sort_by_key(|i| (bits(i), *i));
+    let mut groups: Vec<(usize, SharedPoint)> = Vec::new();
+    for run in order.chunk_by(|a, b| bits(a) == bits(b)) {
+        if run.len() < 2 {
+            continue;
+        }
+        groups.push((
+            run[0],
+            SharedPoint {
+                offset_m: s.robots[run[0]].offset_m,
+                count: run.len(),
+                robots: run
+                    .iter()
+                    .take(SHARED_LISTED)
+                    .map(|&i| s.robots[i].id.clone())
+                    .collect(),
+            },
+        ));
+    }
+    groups.sort_by_key(|g| g.0);
+    groups.into_iter().map(|g| g.1).collect()
 }
 
 impl Report {
@@ -497,6 +543,8 @@ pub fn analyse(s: &Scenario, out: &RunOutput, opts: &CheckOptions) -> Report {
         slow_at_rest_start,
         start_steps: start_steps(s, out, &opts.limits),
         suggestions: Vec::new(),
+        shared_formation_points: shared_formation_points(s),
+        safety: out.safety,
     }
 }
 
