@@ -10,6 +10,8 @@
 //!   seeded channel model.
 //! * [`realism`]: real-robot effects (limits, odometry with slip and noise, pose noise,
 //!   actuator delay), seeded and off by default.
+//! * [`safety`]: the barrier-certificate filter in the engine: the neighbour grid, the
+//!   filtered step, the collision meter.
 //!
 //! What a person reads of a run (run folders, figures, sweeps, the pre-flight check, the
 //! graph report) is built above this crate, in `robosync-report`.
@@ -19,5 +21,6 @@ pub mod engine;
 pub mod kernel;
 pub mod network;
 pub mod realism;
+pub mod safety;
 
 pub use engine::run;
