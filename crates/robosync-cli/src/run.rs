@@ -28,14 +28,28 @@ impl ScenarioArgs {
     /// Loads, overrides and validates the scenario; a scenario the user must fix is a usage
     /// error that names the file or preset.
     pub fn load(&self) -> anyhow::Result<Scenario> {
-        let source = match &self.scenario {
-            Some(path) => Source::Toml {
+        self.read(resolve)
+    }
+
+    /// The source of these arguments: the file (read here) or the preset.
+    pub fn source(&self) -> anyhow::Result<Source> {
+        Ok(match &self.scenario {
+            Some(path) => Source::File {
+                path: path.clone(),
                 text: std::fs::read_to_string(path)
                     .with_context(|| format!("reading scenario file {}", path.display()))?,
             },
             None => Source::Preset(self.preset.clone()),
-        };
-        resolve(&source, &self.sets).map_err(|e| {
+        })
+    }
+
+    /// Reads the scenario with `how` ([`resolve`] or [`robosync_scenario::load`]).
+    fn read(
+        &self,
+        how: fn(&Source, &[String]) -> Result<Scenario, ScenarioError>,
+    ) -> anyhow::Result<Scenario> {
+        let source = self.source()?;
+        how(&source, &self.sets).map_err(|e| {
             let origin = match &self.scenario {
                 Some(p) => p.display().to_string(),
                 None => format!("preset {}", self.preset),
@@ -110,18 +124,35 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
 /// `robosync scenario ...`.
 #[derive(Subcommand, Debug)]
 pub enum ScenarioCommand {
-    /// Print the resolved scenario (preset or file, with --set applied) as TOML.
-    Show(ScenarioArgs),
+    /// Print a scenario as commented TOML (the preset by default: scenarios/paper.toml);
+    /// a file is shown merged over its base (`extends`, by default the paper).
+    Show(ShowArgs),
     /// Validate a scenario and report every problem; exit status 2 when there is one.
     Check(ScenarioArgs),
+}
+
+/// Arguments of `robosync scenario show`.
+#[derive(Args, Debug)]
+pub struct ShowArgs {
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// Print the full scenario that runs: the `[fleet]` expanded into `[[robots]]`, every
+    /// field validated.
+    #[arg(long)]
+    pub resolved: bool,
 }
 
 /// `robosync scenario`.
 pub fn scenario(c: ScenarioCommand) -> anyhow::Result<ExitCode> {
     match c {
         ScenarioCommand::Show(a) => {
-            let s = a.load()?;
-            crate::ui::emit(|w| write!(w, "{}", s.to_toml().map_err(std::io::Error::other)?))?;
+            let s = if a.resolved {
+                a.scenario.load()?
+            } else {
+                a.scenario.read(robosync_scenario::load)?
+            };
+            let text = s.to_commented_toml()?;
+            crate::ui::emit(|w| write!(w, "{text}"))?;
             Ok(ExitCode::SUCCESS)
         }
         ScenarioCommand::Check(a) => {

@@ -3,7 +3,6 @@
 use crate::run::ScenarioArgs;
 use anyhow::Context;
 use clap::Args;
-use robosync_scenario::Source;
 use robosync_sim::sweep::{
     by_parameter, figure_stem, figures, plan, run_sweep, write_csv, SweepError, SweepRange,
 };
@@ -63,13 +62,7 @@ pub fn sweep(a: SweepArgs) -> anyhow::Result<ExitCode> {
     if a.threads == Some(0) {
         return Err(usage("--threads 0: give at least one worker thread"));
     }
-    let source = match &a.scenario.scenario {
-        Some(path) => Source::Toml {
-            text: std::fs::read_to_string(path)
-                .with_context(|| format!("reading scenario file {}", path.display()))?,
-        },
-        None => Source::Preset(a.scenario.preset.clone()),
-    };
+    let source = a.scenario.source()?;
     let plan = match plan(&source, &a.scenario.sets, &ranges, a.seeds) {
         Ok(p) => p,
         Err(e @ (SweepError::Threads { .. } | SweepError::Run { .. })) => return Err(e.into()),

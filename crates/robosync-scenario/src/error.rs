@@ -7,6 +7,15 @@ pub(crate) fn fmt_f(v: f64) -> String {
     format!("{v}")
 }
 
+/// A value as the user writes it in TOML (`[0.1, 0.1]`, `"ghost"`, `[[2.0, 0.0], [0.0, 2.0]]`);
+/// numbers TOML cannot hold (NaN, ±∞) as `nan`, `inf`, `-inf`.
+pub(crate) fn fmt_toml<T: serde::Serialize + ?Sized>(v: &T) -> String {
+    match toml::Value::try_from(v) {
+        Ok(t) => t.to_string(),
+        Err(_) => "(not writable as TOML)".into(),
+    }
+}
+
 /// `Some(n)` when `x = n·step` for a whole n ≥ 1 (to 1e-9 relative).
 pub(crate) fn whole_multiple(x: f64, step: f64) -> Option<usize> {
     if !(x.is_finite() && step.is_finite() && step > 0.0 && x > 0.0) {
@@ -15,6 +24,48 @@ pub(crate) fn whole_multiple(x: f64, step: f64) -> Option<usize> {
     let q = x / step;
     let n = q.round();
     (n >= 1.0 && (q - n).abs() <= 1e-9 * n.max(1.0)).then_some(n as usize)
+}
+
+/// Serde's "unknown field `perod_s`, expected one of `period_s`, …" (or "unknown variant")
+/// with "; did you mean `period_s`?" appended when one expected name is close to the
+/// unknown one (an edit distance of at most a third of its length, and at least 2).
+pub(crate) fn with_suggestion(message: &str) -> String {
+    let Some(rest) = ["unknown field `", "unknown variant `"]
+        .iter()
+        .find_map(|p| message.find(p).map(|i| &message[i + p.len()..]))
+    else {
+        return message.to_string();
+    };
+    let Some((unknown, tail)) = rest.split_once('`') else {
+        return message.to_string();
+    };
+    let expected: Vec<&str> = tail.split('`').skip(1).step_by(2).collect();
+    let limit = (unknown.chars().count() / 3).max(2);
+    let best = expected
+        .iter()
+        .map(|e| (edit_distance(unknown, e), *e))
+        .filter(|(d, _)| *d <= limit)
+        .min();
+    match best {
+        Some((_, name)) => format!("{message}; did you mean `{name}`?"),
+        None => message.to_string(),
+    }
+}
+
+/// Levenshtein distance in characters.
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut diag = row[0];
+        row[0] = i + 1;
+        for (j, &cb) in b.iter().enumerate() {
+            let next = (diag + usize::from(ca != cb)).min(row[j] + 1).min(row[j + 1] + 1);
+            diag = row[j + 1];
+            row[j + 1] = next;
+        }
+    }
+    row[b.len()]
 }
 
 /// One invalid field.
@@ -32,7 +83,7 @@ impl fmt::Display for FieldError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
-            "`{}` = {}: allowed is {}",
+            "{} = {}: allowed is {}",
             self.field, self.value, self.allowed
         )
     }

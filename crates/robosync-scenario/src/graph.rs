@@ -53,7 +53,7 @@ impl Scenario {
                             .position(|r| &r.id == id)
                             .ok_or_else(|| FieldError {
                                 field: format!("topology.edges[{e}][{side}]"),
-                                value: format!("{id:?}"),
+                                value: crate::error::fmt_toml(id),
                                 allowed: format!(
                                     "the id of a robot in `robots`: {}",
                                     self.robots
@@ -68,8 +68,8 @@ impl Scenario {
                     if i == leader {
                         return Err(FieldError {
                             field: format!("topology.edges[{e}]"),
-                            value: format!("[{listener:?}, {sender:?}]"),
-                            allowed: "edges into the leader: the leader tracks the desired trajectory and listens to nobody; remove this edge".into(),
+                            value: crate::error::fmt_toml(&[listener, sender]),
+                            allowed: "no edge into the leader (it tracks the desired trajectory and listens to nobody): remove this edge".into(),
                         });
                     }
                     edges.push((i, j));
@@ -83,7 +83,7 @@ impl Scenario {
                     Some(i) if i != leader => pin[i] = true,
                     _ => return Err(FieldError {
                         field: format!("topology.pinned[{k}]"),
-                        value: format!("{id:?}"),
+                        value: crate::error::fmt_toml(id),
                         allowed:
                             "the id of a follower in `robots` (the leader is not pinned to itself)"
                                 .into(),
@@ -99,7 +99,7 @@ impl Scenario {
         }
         Digraph::from_edges(n, &edges).map_err(|e| FieldError {
             field: "topology.edges".into(),
-            value: format!("{:?}", self.topology.edges),
+            value: crate::error::fmt_toml(&self.topology.edges),
             allowed: format!("a simple directed graph: {e}"),
         })
     }

@@ -20,18 +20,23 @@
 //! link, ROS names) and serde/toml.
 #![deny(missing_docs)]
 
+pub mod base;
 pub mod error;
 mod graph;
 pub mod overrides;
 pub mod presets;
 pub mod schema;
+mod show;
 mod validate;
 
 pub use error::{FieldError, ScenarioError};
 pub use graph::graph_of;
-pub use overrides::{apply_set, parse_toml, resolve, Source};
+pub use overrides::{apply_set, load, parse_toml, resolve, Source};
 pub use presets::PRESETS;
 pub use schema::*;
+pub use show::PAPER_TOML;
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_rules;

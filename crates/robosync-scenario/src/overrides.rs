@@ -85,23 +85,40 @@ pub fn apply_set(tree: &mut toml::Value, arg: &str) -> Result<(), ScenarioError>
 pub enum Source {
     /// A built-in preset by name.
     Preset(String),
-    /// TOML text (with a label for messages, usually the path).
+    /// TOML text; an `extends = "file.toml"` in it is relative to the current folder.
     Toml {
+        /// The text.
+        text: String,
+    },
+    /// The text of a scenario file; an `extends = "file.toml"` in it is relative to the
+    /// file's folder.
+    File {
+        /// Where the text was read from.
+        path: std::path::PathBuf,
         /// The text.
         text: String,
     },
 }
 
-/// Builds a validated scenario from a source and `--set` overrides.
-pub fn resolve(source: &Source, sets: &[String]) -> Result<Scenario, ScenarioError> {
+/// Reads a source with `--set` overrides applied: a file is merged over its base
+/// (`extends`, by default the `paper` preset; see [`crate::base`]). A `[fleet]` is not
+/// expanded yet and nothing is validated: [`resolve`] does both.
+pub fn load(source: &Source, sets: &[String]) -> Result<Scenario, ScenarioError> {
     let mut tree = match source {
         Source::Preset(name) => Scenario::preset(name)?.to_value()?,
-        Source::Toml { text } => parse_toml(text)?,
+        Source::Toml { text } => crate::base::merged_tree(text, None)?,
+        Source::File { path, text } => crate::base::merged_tree(text, path.parent())?,
     };
     for s in sets {
         apply_set(&mut tree, s)?;
     }
-    let mut sc = Scenario::from_value(tree)?;
+    Scenario::from_value(tree)
+}
+
+/// Builds a validated scenario from a source and `--set` overrides: [`load`], the
+/// `[fleet]` expanded into `robots`, every field validated.
+pub fn resolve(source: &Source, sets: &[String]) -> Result<Scenario, ScenarioError> {
+    let mut sc = load(source, sets)?;
     sc.expand_fleet()?;
     sc.validate()?;
     Ok(sc)

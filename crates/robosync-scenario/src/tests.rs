@@ -67,10 +67,10 @@ fn zero_xi_is_refused() {
 #[test]
 fn gains_not_positive_definite_are_refused() {
     let f = invalid_fields(with(&["gains.leader.lambda2=[[1.0, 0.0], [0.0, -2.0]]"]));
-    assert_eq!(f[0].field, "gains.leader");
-    assert!(f[0].allowed.contains("lambda2") && f[0].allowed.contains("positive definite"));
+    assert_eq!(f[0].field, "gains.leader.lambda2");
+    assert!(f[0].allowed.contains("positive definite"));
     let f = invalid_fields(with(&["gains.follower.lambda1=-1"]));
-    assert_eq!(f[0].field, "gains.follower");
+    assert_eq!(f[0].field, "gains.follower.lambda1");
 }
 
 #[test]
@@ -94,7 +94,7 @@ fn unknown_robot_in_an_edge_is_named() {
 #[test]
 fn unreachable_follower_is_refused() {
     let f = invalid_fields(with(&["topology.kind=edges", "topology.edges=[]"]));
-    assert_eq!(f[0].field, "topology");
+    assert_eq!(f[0].field, "topology.kind");
     assert!(f[0].allowed.contains("not reachable: follower"));
 }
 
@@ -120,7 +120,7 @@ fn leader_count_and_ids_are_checked() {
     let f = invalid_fields(with(&["robots.1.role=leader"]));
     assert!(f
         .iter()
-        .any(|e| e.field == "robots" && e.value == "2 leaders"));
+        .any(|e| e.field == "robots[1].role" && e.allowed.contains("2 leaders")));
     let f = invalid_fields(with(&["robots.1.id=leader"]));
     assert!(f.iter().any(|e| e.field == "robots[1].id"));
 }
@@ -191,4 +191,97 @@ fn the_channel_table_reads_into_the_link_s_parameters_and_refuses_unknown_keys()
     );
     let e = with(&["channel.seed=-1"]).unwrap_err().to_string();
     assert!(e.contains("channel") && e.contains("seed"), "{e}");
+}
+
+#[test]
+fn the_paper_prints_as_the_shipped_file_byte_for_byte() {
+    assert_eq!(Scenario::paper().to_commented_toml().unwrap(), PAPER_TOML);
+}
+
+#[test]
+fn a_commented_scenario_reads_back_as_itself_and_notes_the_paper_s_values() {
+    let s = with(&["link.cipher=aead", "gains.leader.lambda1=4", "topology.kind=chain"]).unwrap();
+    let text = s.to_commented_toml().unwrap();
+    assert_eq!(Scenario::from_toml(&text).unwrap(), s);
+    assert!(text.contains("cipher = \"aead\"  # paper: \"chaos\""), "{text}");
+    assert!(text.contains("lambda2 = [[2.0, 0.0], [0.0, 2.0]]"), "{text}");
+}
+
+const TEN_LINES: &str = r#"
+name = "fleet10"
+duration_s = 20.0
+
+[link]
+cipher = "aead"
+
+[topology]
+kind = "chain"
+
+[fleet]
+followers = 10
+"#;
+
+#[test]
+fn the_ten_line_fleet_scenario_resolves_over_the_paper() {
+    let s = resolve(&Source::Toml { text: TEN_LINES.into() }, &[]).unwrap();
+    assert_eq!(s.name, "fleet10");
+    assert_eq!(s.description, "");
+    assert_eq!(s.robots.len(), 11);
+    assert_eq!(s.robots[0].id, "leader");
+    assert_eq!(s.robots[10].id, "f10");
+    assert_eq!(s.link.cipher, Cipher::Aead);
+    assert_eq!(s.link.period_s, Scenario::paper().link.period_s);
+    assert_eq!(s.topology.kind, TopologyKind::Chain);
+    assert_eq!(s.gains, Scenario::paper().gains);
+    // The resolved text lists every robot and reads back as the same scenario.
+    let full = s.to_commented_toml().unwrap();
+    assert_eq!(full.matches("[[robots]]").count(), 11);
+    assert_eq!(Scenario::from_toml(&full).unwrap(), s);
+}
+
+#[test]
+fn a_table_of_another_kind_starts_empty_and_unknown_fields_get_a_suggestion() {
+    let text = "name = \"c\"\n[trajectory]\nkind = \"circle\"\nradius_m = 1.0\nangular_speed_radps = 0.2\n";
+    let s = resolve(&Source::Toml { text: text.into() }, &[]).unwrap();
+    assert!(matches!(s.trajectory, robosync_core::trajectory::TrajectoryKind::Circle { .. }));
+    let e = resolve(&Source::Toml { text: "name = \"x\"\n[link]\nperod_s = 0.1\n".into() }, &[])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("link") && e.contains("did you mean `period_s`?"), "{e}");
+    let e = resolve(&Source::Toml { text: "name = \"x\"\n[topology]\nkind = \"chian\"\n".into() }, &[])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("did you mean `chain`?"), "{e}");
+    let e = resolve(&Source::Toml { text: "name = \"x\"\nextends = \"papr\"\n".into() }, &[])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("extends") && e.contains("neither a preset"), "{e}");
+}
+
+#[test]
+fn extends_names_a_file_relative_to_the_file_and_refuses_cycles() {
+    let dir = std::env::temp_dir().join(format!("robosync-extends-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("base.toml"), TEN_LINES).unwrap();
+    let child = "name = \"child\"\nextends = \"base.toml\"\n[topology]\nkind = \"ring\"\n";
+    let path = dir.join("child.toml");
+    let src = Source::File { path: path.clone(), text: child.into() };
+    let s = resolve(&src, &[]).unwrap();
+    assert_eq!(s.name, "child");
+    assert_eq!((s.robots.len(), s.link.cipher), (11, Cipher::Aead));
+    assert_eq!(s.topology.kind, TopologyKind::Ring);
+    std::fs::write(dir.join("a.toml"), "name = \"a\"\nextends = \"b.toml\"\n").unwrap();
+    std::fs::write(dir.join("b.toml"), "name = \"b\"\nextends = \"a.toml\"\n").unwrap();
+    let src = Source::File { path: dir.join("a.toml"), text: "name = \"a\"\nextends = \"b.toml\"\n".into() };
+    let e = resolve(&src, &[]).unwrap_err().to_string();
+    assert!(e.contains("extends itself"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_full_scenario_file_resolves_as_before() {
+    let text = include_str!("../../../scenarios/rosbot.toml");
+    let s = resolve(&Source::Toml { text: text.into() }, &[]).unwrap();
+    let plain = Scenario::from_toml(text).unwrap();
+    assert_eq!(s, plain);
 }

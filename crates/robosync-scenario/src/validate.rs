@@ -1,10 +1,11 @@
 //! Validation, one section of the scenario at a time: every problem is collected with the
 //! field's dotted path, the value found and what is allowed (the fix).
 
-use crate::error::{fmt_f, whole_multiple, FieldError, ScenarioError};
+use crate::error::{fmt_f, fmt_toml, whole_multiple, FieldError, ScenarioError};
 use crate::schema::{RealismConfig, Role, Scenario, TopologyKind};
 use robosync_core::trajectory::check_speed;
-use robosync_core::Vec2;
+use robosync_chaos::{KeyError, KeyFields};
+use robosync_core::{Gains, GainsError, Vec2};
 
 /// The problems found so far.
 #[derive(Default)]
@@ -72,7 +73,7 @@ impl Scenario {
         if self.name.trim().is_empty() || self.name.contains(['/', '\\']) {
             p.push(
                 "name",
-                format!("{:?}", self.name),
+                fmt_toml(&self.name),
                 "a non-empty name without slashes (it names the output folder)",
             );
         }
@@ -137,7 +138,7 @@ impl Scenario {
     fn check_link(&self, p: &mut Problems, any_chaos: bool) {
         if any_chaos {
             if let Err(e) = self.link.chaos_key().validate() {
-                p.push("link.key", format!("{:?}", self.link.key), &e.to_string());
+                p.add(key_problem("link.key", &self.link.key, &e));
             }
         }
         if !(self.link.timeout_s.is_finite() && self.link.timeout_s > self.link.period_s) {
@@ -166,7 +167,7 @@ impl Scenario {
             if !self.robots.iter().any(|x| x.id == r.robot) {
                 p.push(
                     &format!("link.restarts[{k}].robot"),
-                    format!("{:?}", r.robot),
+                    fmt_toml(&r.robot),
                     "the id of a robot in `robots`",
                 );
             }
@@ -183,7 +184,7 @@ impl Scenario {
                 if !self.robots.iter().any(|r| &r.id == id) {
                     p.push(
                         &format!("link.overrides[{k}].{side}"),
-                        format!("{id:?}"),
+                        fmt_toml(id),
                         "the id of a robot in `robots`",
                     );
                 }
@@ -268,7 +269,7 @@ impl Scenario {
             ("follower", &self.gains.follower),
         ] {
             if let Err(e) = g.validate() {
-                p.push(&format!("gains.{role}"), format!("{g:?}"), &e.to_string());
+                p.add(gains_problem(&format!("gains.{role}"), &e));
             }
         }
     }
@@ -290,12 +291,22 @@ impl Scenario {
         let leaders: Vec<usize> = (0..self.robots.len())
             .filter(|&i| self.robots[i].role == Role::Leader)
             .collect();
-        if leaders.len() != 1 {
-            p.push(
+        match leaders.as_slice() {
+            [] => p.push(
                 "robots",
-                format!("{} leaders", leaders.len()),
+                "no robot with role = \"leader\"".into(),
                 "exactly one robot with role = \"leader\"",
-            );
+            ),
+            [_] => {}
+            [first, more @ ..] => {
+                for j in more {
+                    p.push(
+                        &format!("robots[{j}].role"),
+                        fmt_toml("leader"),
+                        &format!("\"follower\": there is exactly one leader, and robots[{first}] is it ({} leaders)", leaders.len()),
+                    );
+                }
+            }
         }
         if self.robots.len() < 2 {
             p.push(
@@ -312,12 +323,12 @@ impl Scenario {
         for (i, r) in self.robots.iter().enumerate() {
             let at = |f: &str| format!("robots[{i}].{f}");
             if r.id.trim().is_empty() {
-                p.push(&at("id"), format!("{:?}", r.id), "a non-empty name");
+                p.push(&at("id"), fmt_toml(&r.id), "a non-empty name");
             }
             if let Some(&j) = first_with_id.get(r.id.as_str()).filter(|&&j| j != i) {
                 p.push(
                     &at("id"),
-                    format!("{:?}", r.id),
+                    fmt_toml(&r.id),
                     &format!("a unique id (robots[{j}] has it too)"),
                 );
             }
@@ -330,7 +341,7 @@ impl Scenario {
             if !xi.is_finite() || xi.norm() == 0.0 {
                 p.push(
                     &at("xi0_mps"),
-                    format!("{:?}", r.xi0_mps),
+                    fmt_toml(&r.xi0_mps),
                     "a finite vector with ‖ξ(0)‖ ≠ 0 (r_d = ξ/‖ξ‖ is undefined at zero), e.g. [0.1, 0.1]",
                 );
             }
@@ -339,7 +350,7 @@ impl Scenario {
             {
                 p.push(
                     &at("offset_m"),
-                    format!("{:?}", r.offset_m),
+                    fmt_toml(&r.offset_m),
                     if r.role == Role::Leader {
                         "[0.0, 0.0] for the leader: offsets are relative to the leader"
                     } else {
@@ -349,7 +360,7 @@ impl Scenario {
             }
             if let Some(g) = &r.gains {
                 if let Err(e) = g.validate() {
-                    p.push(&at("gains"), format!("{g:?}"), &e.to_string());
+                    p.add(gains_problem(&at("gains"), &e));
                 }
             }
             if let Some(w) = r.wrong_key_relative {
@@ -411,7 +422,7 @@ impl Scenario {
             if let Err(e) = robosync_ros::names::check_namespace(&r2.namespace_of(&r.id)) {
                 p.push(
                     "ros2.namespace",
-                    format!("{:?} (for robot {:?})", r2.namespace, r.id),
+                    format!("{} (for robot {})", fmt_toml(&r2.namespace), fmt_toml(&r.id)),
                     &format!("{e}; {{id}} stands for the robot id"),
                 );
                 break;
@@ -428,8 +439,8 @@ impl Scenario {
                 if !lost.is_empty() {
                     let ids: Vec<&str> = lost.iter().map(|&i| self.robots[i].id.as_str()).collect();
                     p.add(FieldError {
-                        field: "topology".into(),
-                        value: format!("{:?}", self.topology.kind),
+                        field: "topology.kind".into(),
+                        value: fmt_toml(&self.topology.kind),
                         allowed: format!(
                             "a graph in which every follower is reachable from the leader; not reachable: {} (add an edge from a reachable robot to each)",
                             ids.join(", ")
@@ -500,7 +511,7 @@ impl RealismConfig {
         for (f, x) in odometry_fields {
             if !self.odometry && x != 0.0 {
                 let value = if f == "slip_bias" {
-                    format!("{:?}", self.slip_bias)
+                    fmt_toml(&self.slip_bias)
                 } else {
                     fmt_f(x)
                 };
@@ -525,7 +536,7 @@ impl RealismConfig {
         {
             push(
                 "slip_bias",
-                format!("{:?}", self.slip_bias),
+                fmt_toml(&self.slip_bias),
                 "[left, right] relative slips in (−1, 1), e.g. [0.0, 0.01]",
             );
         }
@@ -566,5 +577,74 @@ impl RealismConfig {
             );
         }
         v
+    }
+}
+
+/// The problem of a chaos key at `at` (`link.key`), named by its leaf field.
+fn key_problem(at: &str, key: &KeyFields, e: &KeyError) -> FieldError {
+    let leaf = |f: &str| format!("{at}.{f}");
+    match e {
+        KeyError::NonFinite { field, value } => FieldError {
+            field: leaf(field),
+            value: fmt_f(*value),
+            allowed: "a finite number".into(),
+        },
+        KeyError::Invalid { field, value, fix } => FieldError {
+            field: leaf(field),
+            value: fmt_f(*value),
+            allowed: (*fix).into(),
+        },
+        KeyError::Diverges {
+            field,
+            fix,
+            component,
+            iteration,
+            ..
+        } => FieldError {
+            field: leaf(field),
+            value: match *field {
+                "b" => fmt_f(key.b),
+                "c" => fmt_f(key.c),
+                "eta" => fmt_f(key.eta),
+                "coupling" => fmt_toml(&key.coupling),
+                other => other.to_string(),
+            },
+            allowed: format!(
+                "a key whose orbit stays bounded (|{component}| passed 1e6 after {iteration} iterations): {fix}"
+            ),
+        },
+        other => FieldError {
+            field: at.into(),
+            value: "this key".into(),
+            allowed: other.to_string(),
+        },
+    }
+}
+
+/// The problem of gains at `at` (`gains.leader`, `robots[2].gains`), named by its leaf field.
+fn gains_problem(at: &str, e: &GainsError) -> FieldError {
+    let paper = Gains::PAPER;
+    match e {
+        GainsError::Lambda1NotPositive(v) => FieldError {
+            field: format!("{at}.lambda1"),
+            value: fmt_f(*v),
+            allowed: format!("a finite number > 0 (the paper uses {})", paper.lambda1),
+        },
+        GainsError::NotPositiveDefinite { name, matrix } => {
+            let example = if *name == "lambda2" { paper.lambda2 } else { paper.lambda3 };
+            FieldError {
+                field: format!("{at}.{name}"),
+                value: fmt_toml(matrix),
+                allowed: format!(
+                    "a finite, positive definite matrix (its symmetric part has positive eigenvalues; the paper uses {})",
+                    fmt_toml(&example.0)
+                ),
+            }
+        }
+        other => FieldError {
+            field: at.into(),
+            value: "these gains".into(),
+            allowed: other.to_string(),
+        },
     }
 }
