@@ -176,7 +176,13 @@ fn a_closed_pipe_ends_the_output_without_a_panic() {
     use std::io::{BufRead, BufReader};
     for args in [
         // ~15 lines per robot: far more than a pipe buffer holds.
-        &["scenario", "show", "--resolved", "--set", "fleet.followers=20000"][..],
+        &[
+            "scenario",
+            "show",
+            "--resolved",
+            "--set",
+            "fleet.followers=20000",
+        ][..],
         &["scenario", "check", "--set", "fleet.followers=10"][..],
     ] {
         let mut child = common::spawn_piped(common::bin().args(args));
@@ -194,7 +200,7 @@ fn a_closed_pipe_ends_the_output_without_a_panic() {
 
 /// The issue's ten-line scenario: everything not written comes from the paper.
 const TEN_LINES: &str = "name = \"fleet10\"
-duration_s = 2.0
+duration_s = 12.0
 
 [link]
 cipher = \"aead\"
@@ -210,16 +216,29 @@ followers = 10
 fn a_ten_line_fleet_scenario_runs_as_written_and_shows_resolved() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("fleet10.toml"), TEN_LINES).unwrap();
-    let out = robosync(&["run", "fleet10.toml", "--set", "metrics.settle_s=1", "--json"], dir.path());
+    let out = robosync(&["run", "fleet10.toml", "--json"], dir.path());
     let summary = ok_json(&out);
     assert_eq!(summary["robots"].as_object().unwrap().len(), 11);
     assert!(summary["robots"]["f10"].is_object(), "{summary}");
-    let out = robosync(&["scenario", "show", "--resolved", "fleet10.toml"], dir.path());
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = robosync(
+        &["scenario", "show", "--resolved", "fleet10.toml"],
+        dir.path(),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8(out.stdout).unwrap();
     assert_eq!(text.matches("[[robots]]").count(), 11, "{text}");
-    assert!(text.contains("cipher = \"aead\"  # paper: \"chaos\""), "{text}");
-    assert!(text.contains("lambda2 = [[2.0, 0.0], [0.0, 2.0]]"), "{text}");
+    assert!(
+        text.contains("cipher = \"aead\"  # paper: \"chaos\""),
+        "{text}"
+    );
+    assert!(
+        text.contains("lambda2 = [[2.0, 0.0], [0.0, 2.0]]"),
+        "{text}"
+    );
     // What it prints runs as the same scenario.
     std::fs::write(dir.path().join("full.toml"), &text).unwrap();
     let again = robosync(&["scenario", "show", "--resolved", "full.toml"], dir.path());
@@ -227,5 +246,8 @@ fn a_ten_line_fleet_scenario_runs_as_written_and_shows_resolved() {
     // Without --resolved the fleet stays a [fleet] table.
     let out = robosync(&["scenario", "show", "fleet10.toml"], dir.path());
     let text = String::from_utf8(out.stdout).unwrap();
-    assert!(text.contains("[fleet]") && text.matches("[[robots]]").count() == 1, "{text}");
+    assert!(
+        text.contains("[fleet]") && text.matches("[[robots]]").count() == 1,
+        "{text}"
+    );
 }

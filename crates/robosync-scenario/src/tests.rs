@@ -200,11 +200,22 @@ fn the_paper_prints_as_the_shipped_file_byte_for_byte() {
 
 #[test]
 fn a_commented_scenario_reads_back_as_itself_and_notes_the_paper_s_values() {
-    let s = with(&["link.cipher=aead", "gains.leader.lambda1=4", "topology.kind=chain"]).unwrap();
+    let s = with(&[
+        "link.cipher=aead",
+        "gains.leader.lambda1=4",
+        "topology.kind=chain",
+    ])
+    .unwrap();
     let text = s.to_commented_toml().unwrap();
     assert_eq!(Scenario::from_toml(&text).unwrap(), s);
-    assert!(text.contains("cipher = \"aead\"  # paper: \"chaos\""), "{text}");
-    assert!(text.contains("lambda2 = [[2.0, 0.0], [0.0, 2.0]]"), "{text}");
+    assert!(
+        text.contains("cipher = \"aead\"  # paper: \"chaos\""),
+        "{text}"
+    );
+    assert!(
+        text.contains("lambda2 = [[2.0, 0.0], [0.0, 2.0]]"),
+        "{text}"
+    );
 }
 
 const TEN_LINES: &str = r#"
@@ -223,7 +234,13 @@ followers = 10
 
 #[test]
 fn the_ten_line_fleet_scenario_resolves_over_the_paper() {
-    let s = resolve(&Source::Toml { text: TEN_LINES.into() }, &[]).unwrap();
+    let s = resolve(
+        &Source::Toml {
+            text: TEN_LINES.into(),
+        },
+        &[],
+    )
+    .unwrap();
     assert_eq!(s.name, "fleet10");
     assert_eq!(s.description, "");
     assert_eq!(s.robots.len(), 11);
@@ -243,19 +260,43 @@ fn the_ten_line_fleet_scenario_resolves_over_the_paper() {
 fn a_table_of_another_kind_starts_empty_and_unknown_fields_get_a_suggestion() {
     let text = "name = \"c\"\n[trajectory]\nkind = \"circle\"\nradius_m = 1.0\nangular_speed_radps = 0.2\n";
     let s = resolve(&Source::Toml { text: text.into() }, &[]).unwrap();
-    assert!(matches!(s.trajectory, robosync_core::trajectory::TrajectoryKind::Circle { .. }));
-    let e = resolve(&Source::Toml { text: "name = \"x\"\n[link]\nperod_s = 0.1\n".into() }, &[])
-        .unwrap_err()
-        .to_string();
-    assert!(e.contains("link") && e.contains("did you mean `period_s`?"), "{e}");
-    let e = resolve(&Source::Toml { text: "name = \"x\"\n[topology]\nkind = \"chian\"\n".into() }, &[])
-        .unwrap_err()
-        .to_string();
+    assert!(matches!(
+        s.trajectory,
+        robosync_core::trajectory::TrajectoryKind::Circle { .. }
+    ));
+    let e = resolve(
+        &Source::Toml {
+            text: "name = \"x\"\n[link]\nperod_s = 0.1\n".into(),
+        },
+        &[],
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("link") && e.contains("did you mean `period_s`?"),
+        "{e}"
+    );
+    let e = resolve(
+        &Source::Toml {
+            text: "name = \"x\"\n[topology]\nkind = \"chian\"\n".into(),
+        },
+        &[],
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("did you mean `chain`?"), "{e}");
-    let e = resolve(&Source::Toml { text: "name = \"x\"\nextends = \"papr\"\n".into() }, &[])
-        .unwrap_err()
-        .to_string();
-    assert!(e.contains("extends") && e.contains("neither a preset"), "{e}");
+    let e = resolve(
+        &Source::Toml {
+            text: "name = \"x\"\nextends = \"papr\"\n".into(),
+        },
+        &[],
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("extends") && e.contains("neither a preset"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -265,14 +306,20 @@ fn extends_names_a_file_relative_to_the_file_and_refuses_cycles() {
     std::fs::write(dir.join("base.toml"), TEN_LINES).unwrap();
     let child = "name = \"child\"\nextends = \"base.toml\"\n[topology]\nkind = \"ring\"\n";
     let path = dir.join("child.toml");
-    let src = Source::File { path: path.clone(), text: child.into() };
+    let src = Source::File {
+        path: path.clone(),
+        text: child.into(),
+    };
     let s = resolve(&src, &[]).unwrap();
     assert_eq!(s.name, "child");
     assert_eq!((s.robots.len(), s.link.cipher), (11, Cipher::Aead));
     assert_eq!(s.topology.kind, TopologyKind::Ring);
     std::fs::write(dir.join("a.toml"), "name = \"a\"\nextends = \"b.toml\"\n").unwrap();
     std::fs::write(dir.join("b.toml"), "name = \"b\"\nextends = \"a.toml\"\n").unwrap();
-    let src = Source::File { path: dir.join("a.toml"), text: "name = \"a\"\nextends = \"b.toml\"\n".into() };
+    let src = Source::File {
+        path: dir.join("a.toml"),
+        text: "name = \"a\"\nextends = \"b.toml\"\n".into(),
+    };
     let e = resolve(&src, &[]).unwrap_err().to_string();
     assert!(e.contains("extends itself"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();

@@ -106,7 +106,9 @@ fn the_issue_s_gain_message_reads_as_asked() {
     .unwrap_err()
     .to_string();
     assert!(
-        e.contains("gains.leader.lambda1 = -5: allowed is a finite number > 0 (the paper uses 2.5)"),
+        e.contains(
+            "gains.leader.lambda1 = -5: allowed is a finite number > 0 (the paper uses 2.5)"
+        ),
         "{e}"
     );
 }
@@ -120,7 +122,9 @@ fn the_walk_has_a_case_for_every_place_that_reports() {
         + validate.matches("p.add(").count()
         + validate.matches("                push(\n").count()
         + include_str!("graph.rs").matches("FieldError {").count()
-        + include_str!("presets.rs").matches("return Err(bad(").count();
+        + include_str!("presets.rs")
+            .matches("return Err(bad(")
+            .count();
     assert!(
         RULES.len() >= places,
         "{} cases for {places} places that report a problem",

@@ -3,8 +3,8 @@
 
 use crate::error::{fmt_f, fmt_toml, whole_multiple, FieldError, ScenarioError};
 use crate::schema::{RealismConfig, Role, Scenario, TopologyKind};
-use robosync_core::trajectory::check_speed;
 use robosync_chaos::{KeyError, KeyFields};
+use robosync_core::trajectory::check_speed;
 use robosync_core::{Gains, GainsError, Vec2};
 
 /// The problems found so far.
@@ -129,7 +129,10 @@ impl Scenario {
             p.push(
                 "metrics.settle_s",
                 fmt_f(self.metrics.settle_s),
-                "a time in [0, duration_s] seconds",
+                &format!(
+                    "a time in [0, duration_s = {}] seconds",
+                    fmt_f(self.duration_s)
+                ),
             );
         }
     }
@@ -422,7 +425,11 @@ impl Scenario {
             if let Err(e) = robosync_ros::names::check_namespace(&r2.namespace_of(&r.id)) {
                 p.push(
                     "ros2.namespace",
-                    format!("{} (for robot {})", fmt_toml(&r2.namespace), fmt_toml(&r.id)),
+                    format!(
+                        "{} (for robot {})",
+                        fmt_toml(&r2.namespace),
+                        fmt_toml(&r.id)
+                    ),
                     &format!("{e}; {{id}} stands for the robot id"),
                 );
                 break;
@@ -631,7 +638,11 @@ fn gains_problem(at: &str, e: &GainsError) -> FieldError {
             allowed: format!("a finite number > 0 (the paper uses {})", paper.lambda1),
         },
         GainsError::NotPositiveDefinite { name, matrix } => {
-            let example = if *name == "lambda2" { paper.lambda2 } else { paper.lambda3 };
+            let example = if *name == "lambda2" {
+                paper.lambda2
+            } else {
+                paper.lambda3
+            };
             FieldError {
                 field: format!("{at}.{name}"),
                 value: fmt_toml(matrix),
