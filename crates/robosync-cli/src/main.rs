@@ -10,6 +10,7 @@ mod bench_sim;
 mod certs;
 mod chaos;
 mod check;
+mod gallery;
 mod graph;
 mod keygen;
 mod nodes;
@@ -49,6 +50,9 @@ struct Cli {
 enum Command {
     /// Run a scenario in simulation and write summary.json, timeseries.csv and figures.
     Run(run::RunArgs),
+    /// Run every scenario of scenarios/, draw a small paths figure of each into docs/gallery/
+    /// and write the README's gallery table from them.
+    Gallery(gallery::GalleryArgs),
     /// Inspect scenarios: print a preset as TOML, or check a file.
     #[command(subcommand)]
     Scenario(run::ScenarioCommand),
@@ -108,6 +112,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Run(a) => run::run(a),
         Command::Scenario(c) => run::scenario(c),
+        Command::Gallery(a) => gallery::gallery(a),
         Command::Chaos(c) => chaos::chaos(c),
         Command::Keygen(a) => keygen::keygen(a),
         Command::Certs(a) => certs::certs(a),

@@ -68,7 +68,9 @@ fn png_is_not_blank_and_has_the_leader_colour() {
             .with_series(Series::line("leader", sine(300), palette::LEADER).with_width_px(4)),
     );
     let bytes = figure.render_png().unwrap();
-    let decoder = png::Decoder::new(&bytes[..]);
+    let mut decoder = png::Decoder::new(&bytes[..]);
+    // The PNG is indexed: expand its palette to RGB.
+    decoder.set_transformations(png::Transformations::EXPAND);
     let mut reader = decoder.read_info().unwrap();
     let mut buf = vec![0; reader.output_buffer_size()];
     reader.next_frame(&mut buf).unwrap();

@@ -96,6 +96,7 @@ impl Scenario {
             spacing_m: 0.5,
             theta_rad: 0.0,
             xi0_mps: [0.1, 0.1],
+            formation_offsets: false,
         });
         s.expand_fleet()?;
         Ok(s)
@@ -158,7 +159,11 @@ impl Scenario {
                 y_m: p.y,
                 theta_rad: g.theta_rad,
                 xi0_mps: g.xi0_mps,
-                offset_m: [0.0, 0.0],
+                offset_m: if g.formation_offsets {
+                    [p.x - origin.x, p.y - origin.y]
+                } else {
+                    [0.0, 0.0]
+                },
                 gains: None,
                 wrong_key_relative: None,
             });

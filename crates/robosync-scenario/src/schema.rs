@@ -365,6 +365,11 @@ pub struct FleetGenerator {
     /// ξ(0) of every generated follower, m/s.
     #[serde(default = "default_xi0")]
     pub xi0_mps: [f64; 2],
+    /// Keep the layout as the formation: each generated follower's offset δ is its start
+    /// position relative to the leader's (default: zero offsets, every follower tracks the
+    /// leader's path).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub formation_offsets: bool,
 }
 
 /// A formation that moves: every offset turns at `spin_radps` and scales by

@@ -1,0 +1,48 @@
+//! The gallery: every scenario in `scenarios/` runs (shortened to a few seconds, so the test
+//! stays fast), its followers synchronise, and its header says what it shows and which
+//! command runs it.
+
+use robosync_scenario::{resolve, Role, Source};
+use std::path::Path;
+
+#[test]
+fn every_scenario_in_the_gallery_runs_and_says_how() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 8, "{files:?}");
+    let sets = ["duration_s=6".to_string(), "metrics.settle_s=3".to_string()];
+    for path in files {
+        let name = path.file_name().unwrap().to_string_lossy().to_string();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let header: Vec<&str> = text.lines().take_while(|l| l.starts_with('#')).collect();
+        assert!(
+            header.len() >= 3,
+            "{name}: a comment header saying what it shows"
+        );
+        assert!(
+            header
+                .iter()
+                .any(|l| l.contains("Run it:") && l.contains("robosync ")),
+            "{name}: the header names the command that runs it"
+        );
+        let s = resolve(
+            &Source::File {
+                path: path.clone(),
+                text,
+            },
+            &sets,
+        )
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
+        let out = robosync_sim::run(&s, |_, _| {}).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(out.metrics.len(), s.robots.len(), "{name}");
+        for m in out.metrics.iter().filter(|m| m.role == Role::Follower) {
+            let e = m.errors.error_max_after_settle_m;
+            assert!(e.is_finite() && e < 1.0, "{name}: {} error {e}", m.id);
+        }
+    }
+}
