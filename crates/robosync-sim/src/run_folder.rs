@@ -284,7 +284,7 @@ fn color_of(scenario: &Scenario, i: usize) -> Rgb {
     if i == leader {
         palette::LEADER
     } else {
-        palette::follower(if i < leader { i } else { i - 1 })
+        palette::follower(if i < leader { i + 1 } else { i })
     }
 }
 
