@@ -10,6 +10,7 @@ mod bench_sim;
 mod certs;
 mod chaos;
 mod check;
+mod estimate;
 mod gallery;
 mod graph;
 mod keygen;

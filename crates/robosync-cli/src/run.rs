@@ -1,5 +1,6 @@
 //! `robosync run` and `robosync scenario`.
 
+use crate::estimate::{self, Estimate};
 use crate::progress::Progress;
 use anyhow::Context;
 use clap::{Args, Subcommand};
@@ -31,6 +32,14 @@ impl ScenarioArgs {
         self.read(resolve)
     }
 
+    /// The file or preset, for messages.
+    pub fn origin(&self) -> String {
+        match &self.scenario {
+            Some(p) => p.display().to_string(),
+            None => format!("preset {}", self.preset),
+        }
+    }
+
     /// The source of these arguments: the file (read here) or the preset.
     pub fn source(&self) -> anyhow::Result<Source> {
         Ok(match &self.scenario {
@@ -50,10 +59,7 @@ impl ScenarioArgs {
     ) -> anyhow::Result<Scenario> {
         let source = self.source()?;
         how(&source, &self.sets).map_err(|e| {
-            let origin = match &self.scenario {
-                Some(p) => p.display().to_string(),
-                None => format!("preset {}", self.preset),
-            };
+            let origin = self.origin();
             let tail = if matches!(e, ScenarioError::Invalid(_)) {
                 "\nnothing was run and nothing was written."
             } else {
@@ -93,8 +99,33 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(&scenario.name));
+    let estimate = Estimate::of(&scenario);
+    if let Some(why) =
+        estimate::available_memory().and_then(|free| estimate.refusal(&scenario, free))
+    {
+        return Err(crate::ui::usage(format!(
+            "in {}: {why}",
+            a.scenario.origin()
+        )));
+    }
+    let label = format!("simulating {}", scenario.name);
+    let progress = if estimate.is_big() {
+        let wall = estimate::wall_time_s(&scenario, &estimate)
+            .map(|s| format!("about {}", estimate::duration(s)))
+            .unwrap_or_else(|| "an unknown time".into());
+        eprintln!(
+            "{}: {} steps × {} robots = {} robot-steps, {wall} of wall time, {} of recorded series",
+            scenario.name,
+            estimate::count(estimate.steps),
+            estimate.robots,
+            estimate::count(estimate.robot_steps),
+            estimate::bytes(estimate.memory_bytes)
+        );
+        Progress::counting(label, "steps", std::time::Duration::ZERO)
+    } else {
+        Progress::new(label)
+    };
     let start = Instant::now();
-    let progress = Progress::new(format!("simulating {}", scenario.name));
     let output = robosync_sim::run(&scenario, |done, total| progress.update(done, total))?;
     let wall = start.elapsed().as_secs_f64();
     let dir = write_run_with(

@@ -29,6 +29,9 @@ impl Problems {
     }
 }
 
+/// Samples of the desired speed the validator checks at most.
+const MAX_SPEED_SAMPLES: f64 = 2e5;
+
 fn positive(x: f64) -> bool {
     x.is_finite() && x > 0.0
 }
@@ -460,12 +463,10 @@ impl Scenario {
 
     /// The leader's desired speed stays above `alpha_mps` over the run.
     fn check_trajectory_speed(&self, p: &mut Problems) {
-        if let Err(m) = check_speed(
-            &self.trajectory,
-            self.duration_s,
-            self.step_s,
-            self.alpha_mps,
-        ) {
+        // At most MAX_SPEED_SAMPLES samples, so that validating an absurdly long run is quick
+        // (runs up to 200 s at 1 ms are checked at every step).
+        let every = self.step_s.max(self.duration_s / MAX_SPEED_SAMPLES);
+        if let Err(m) = check_speed(&self.trajectory, self.duration_s, every, self.alpha_mps) {
             p.add(FieldError {
                 field: "trajectory".into(),
                 value: format!("‖ṗ_d‖ = {:.6} m/s at t = {:.3} s", m.speed_mps, m.t_s),
