@@ -169,7 +169,13 @@ mod tests {
         let e = Estimate::of(&s);
         assert_eq!((e.steps, e.robots, e.recorded), (2000.0, 2, 2));
         let out = robosync_sim::run(&s, |_, _| {}).unwrap();
-        assert_eq!(e.rows, out.timeseries.t_s.len() as f64);
+        // The rows the engine reserves: those it records, and one more at most.
+        let recorded = out.timeseries.t_s.len() as f64;
+        assert!(
+            e.rows - 1.0 <= recorded && recorded <= e.rows,
+            "{} vs {recorded}",
+            e.rows
+        );
         // The engine's own count of its series' bytes (the cipher trace is apart).
         let cipher = (e.steps / 20.0 + 1.0) * CIPHER_SERIES * 8.0;
         let series = e.memory_bytes - cipher - e.rows * 8.0;
@@ -188,7 +194,7 @@ mod tests {
             why.contains("output.record_period_s") && why.contains("duration_s"),
             "{why}"
         );
-        assert!(e.refusal(&s, 16e9).is_none() || Estimate::of(&s).memory_bytes > 16e9);
+        assert!(Estimate::of(&s).refusal(&s, 16e9).is_none());
     }
 
     #[test]

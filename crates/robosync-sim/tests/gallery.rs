@@ -1,6 +1,6 @@
 //! The gallery: every scenario in `scenarios/` runs (shortened to a few seconds, so the test
-//! stays fast), its followers synchronise, and its header says what it shows and which
-//! command runs it.
+//! stays fast), its followers synchronise, its figures keep their text inside the canvas,
+//! and its header says what it shows and which command runs it.
 
 use robosync_scenario::{resolve, Role, Source};
 use std::path::Path;
@@ -40,6 +40,12 @@ fn every_scenario_in_the_gallery_runs_and_says_how() {
         .unwrap_or_else(|e| panic!("{name}: {e}"));
         let out = robosync_sim::run(&s, |_, _| {}).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(out.metrics.len(), s.robots.len(), "{name}");
+        // Every figure of the run folder keeps its text inside its canvas.
+        for (fig, figure) in robosync_sim::run_folder::figures(&s, &out) {
+            let svg = figure.render_svg().unwrap();
+            let outside = robosync_plot::text_outside_canvas(&svg).unwrap();
+            assert!(outside.is_empty(), "{name} {fig}: {outside:#?}");
+        }
         for m in out.metrics.iter().filter(|m| m.role == Role::Follower) {
             let e = m.errors.error_max_after_settle_m;
             assert!(e.is_finite() && e < 1.0, "{name}: {} error {e}", m.id);
