@@ -42,11 +42,13 @@ struct Row {
     figure: String,
 }
 
-/// The command of a scenario's header: the text after `Run it:`.
+/// The command of a scenario's header: the text after `Run it:`, up to a comment after two
+/// spaces.
 fn run_command(text: &str) -> Option<String> {
     text.lines()
         .take_while(|l| l.starts_with('#'))
-        .find_map(|l| l.split_once("Run it:").map(|(_, c)| c.trim().to_string()))
+        .find_map(|l| l.split_once("Run it:"))
+        .and_then(|(_, c)| c.trim().split("  ").next().map(str::to_string))
 }
 
 /// `readme` with the text between the gallery markers replaced by `table`.
@@ -169,7 +171,9 @@ mod tests {
         assert!(out.contains("| [a.toml](scenarios/a.toml) | shows a \\| b | `robosync run scenarios/a.toml` | ![a.toml](docs/gallery/a.png) |"), "{out}");
         assert!(replace_table("no markers", "t").is_err());
         assert_eq!(
-            run_command("# x\n# Run it:   robosync run scenarios/a.toml\nname = 1\n# Run it: no"),
+            run_command(
+                "# x\n# Run it:   robosync run scenarios/a.toml   (or so)\nname = 1\n# Run it: no"
+            ),
             Some("robosync run scenarios/a.toml".into())
         );
     }

@@ -52,3 +52,33 @@ fn every_scenario_in_the_gallery_runs_and_says_how() {
         }
     }
 }
+
+/// The README's gallery table has a row and a committed figure for every scenario
+/// (`robosync gallery` writes both).
+#[test]
+fn the_readme_gallery_lists_every_scenario_with_its_figure() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+    let start = readme.find("<!-- gallery:").expect("gallery start marker");
+    let end = readme
+        .find("<!-- /gallery -->")
+        .expect("gallery end marker");
+    let table = &readme[start..end];
+    for e in std::fs::read_dir(root.join("scenarios")).unwrap() {
+        let path = e.unwrap().path();
+        if !path.extension().is_some_and(|x| x == "toml") {
+            continue;
+        }
+        let stem = path.file_stem().unwrap().to_string_lossy().to_string();
+        assert!(
+            table.contains(&format!("(scenarios/{stem}.toml)")),
+            "{stem}: no row in the README's gallery; run `robosync gallery`"
+        );
+        let png = root.join("docs/gallery").join(format!("{stem}.png"));
+        assert!(
+            png.is_file(),
+            "{}: missing; run `robosync gallery`",
+            png.display()
+        );
+    }
+}
