@@ -232,7 +232,8 @@ fn a_ten_line_fleet_scenario_runs_as_written_and_shows_resolved() {
     let text = String::from_utf8(out.stdout).unwrap();
     assert_eq!(text.matches("[[robots]]").count(), 11, "{text}");
     assert!(
-        text.contains("cipher = \"aead\"  # paper: \"chaos\""),
+        text.lines()
+            .any(|l| l.starts_with("cipher = \"aead\" ") && l.ends_with("# paper: \"chaos\"")),
         "{text}"
     );
     assert!(

@@ -59,12 +59,20 @@ fn overlay(doc: &mut Table, tree: &toml::Table, top: bool) {
             (Some(Item::Value(old)), v) => {
                 if value_of(old).as_ref() != Some(v) {
                     let paper = bare(old).to_string();
+                    // The comment starts in the column of the paper's comment, if it had one.
+                    let suffix = old.decor().suffix().and_then(|s| s.as_str()).unwrap_or("");
+                    let column = suffix
+                        .find('#')
+                        .map(|i| k.chars().count() + 3 + paper.chars().count() + i);
                     let prefix = old.decor().prefix().cloned();
                     *old = to_value(v);
                     if let Some(p) = prefix {
                         old.decor_mut().set_prefix(p);
                     }
-                    old.decor_mut().set_suffix(format!("  # paper: {paper}"));
+                    let used = k.chars().count() + 3 + bare(old).to_string().chars().count();
+                    let pad = column.map_or(2, |c| c.saturating_sub(used).max(2));
+                    old.decor_mut()
+                        .set_suffix(format!("{}# paper: {paper}", " ".repeat(pad)));
                 }
             }
             (_, toml::Value::Table(vt)) => {
@@ -88,11 +96,27 @@ fn overlay(doc: &mut Table, tree: &toml::Table, top: bool) {
     while aot.len() > list.len() {
         aot.remove(aot.len() - 1);
     }
+    // New robots list their fields in the order of the paper's first robot.
+    let order: Vec<String> = aot
+        .get(0)
+        .map(|t| t.iter().map(|(k, _)| k.to_string()).collect())
+        .unwrap_or_default();
     for (i, r) in list.iter().enumerate() {
         let Some(rt) = r.as_table() else { continue };
         match aot.get_mut(i) {
             Some(t) => overlay(t, rt, false),
-            None => aot.push(new_table(rt)),
+            None => {
+                let mut t = Table::new();
+                let known = order.iter().filter_map(|k| rt.get_key_value(k.as_str()));
+                let rest = rt.iter().filter(|(k, _)| !order.contains(k));
+                for (k, v) in known.chain(rest) {
+                    match v {
+                        toml::Value::Table(sub) => t.insert(k, Item::Table(new_table(sub))),
+                        v => t.insert(k, Item::Value(to_value(v))),
+                    };
+                }
+                aot.push(t);
+            }
         }
     }
     doc.insert("robots", Item::ArrayOfTables(aot));

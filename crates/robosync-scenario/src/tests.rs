@@ -209,7 +209,8 @@ fn a_commented_scenario_reads_back_as_itself_and_notes_the_paper_s_values() {
     let text = s.to_commented_toml().unwrap();
     assert_eq!(Scenario::from_toml(&text).unwrap(), s);
     assert!(
-        text.contains("cipher = \"aead\"  # paper: \"chaos\""),
+        text.lines()
+            .any(|l| l.starts_with("cipher = \"aead\" ") && l.ends_with("# paper: \"chaos\"")),
         "{text}"
     );
     assert!(
