@@ -66,7 +66,7 @@ fn the_readme_gallery_lists_every_scenario_with_its_figure() {
     let table = &readme[start..end];
     for e in std::fs::read_dir(root.join("scenarios")).unwrap() {
         let path = e.unwrap().path();
-        if !path.extension().is_some_and(|x| x == "toml") {
+        if path.extension().is_none_or(|x| x != "toml") {
             continue;
         }
         let stem = path.file_stem().unwrap().to_string_lossy().to_string();
