@@ -1,5 +1,6 @@
 //! `robosync run` and `robosync scenario`.
 
+use crate::estimate::{self, Estimate};
 use crate::progress::Progress;
 use anyhow::Context;
 use clap::{Args, Subcommand};
@@ -28,18 +29,37 @@ impl ScenarioArgs {
     /// Loads, overrides and validates the scenario; a scenario the user must fix is a usage
     /// error that names the file or preset.
     pub fn load(&self) -> anyhow::Result<Scenario> {
-        let source = match &self.scenario {
-            Some(path) => Source::Toml {
+        self.read(resolve)
+    }
+
+    /// The file or preset, for messages.
+    pub fn origin(&self) -> String {
+        match &self.scenario {
+            Some(p) => p.display().to_string(),
+            None => format!("preset {}", self.preset),
+        }
+    }
+
+    /// The source of these arguments: the file (read here) or the preset.
+    pub fn source(&self) -> anyhow::Result<Source> {
+        Ok(match &self.scenario {
+            Some(path) => Source::File {
+                path: path.clone(),
                 text: std::fs::read_to_string(path)
                     .with_context(|| format!("reading scenario file {}", path.display()))?,
             },
             None => Source::Preset(self.preset.clone()),
-        };
-        resolve(&source, &self.sets).map_err(|e| {
-            let origin = match &self.scenario {
-                Some(p) => p.display().to_string(),
-                None => format!("preset {}", self.preset),
-            };
+        })
+    }
+
+    /// Reads the scenario with `how` ([`resolve`] or [`robosync_scenario::load`]).
+    fn read(
+        &self,
+        how: fn(&Source, &[String]) -> Result<Scenario, ScenarioError>,
+    ) -> anyhow::Result<Scenario> {
+        let source = self.source()?;
+        how(&source, &self.sets).map_err(|e| {
+            let origin = self.origin();
             let tail = if matches!(e, ScenarioError::Invalid(_)) {
                 "\nnothing was run and nothing was written."
             } else {
@@ -79,8 +99,33 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(&scenario.name));
+    let estimate = Estimate::of(&scenario);
+    if let Some(why) =
+        estimate::available_memory().and_then(|free| estimate.refusal(&scenario, free))
+    {
+        return Err(crate::ui::usage(format!(
+            "in {}: {why}",
+            a.scenario.origin()
+        )));
+    }
+    let label = format!("simulating {}", scenario.name);
+    let progress = if estimate.is_big() {
+        let wall = estimate::wall_time_s(&scenario, &estimate)
+            .map(|s| format!("about {}", estimate::duration(s)))
+            .unwrap_or_else(|| "an unknown time".into());
+        eprintln!(
+            "{}: {} steps × {} robots = {} robot-steps, {wall} of wall time, {} of recorded series",
+            scenario.name,
+            estimate::count(estimate.steps),
+            estimate.robots,
+            estimate::count(estimate.robot_steps),
+            estimate::bytes(estimate.memory_bytes)
+        );
+        Progress::counting(label, "steps", std::time::Duration::ZERO)
+    } else {
+        Progress::new(label)
+    };
     let start = Instant::now();
-    let progress = Progress::new(format!("simulating {}", scenario.name));
     let output = robosync_sim::run(&scenario, |done, total| progress.update(done, total))?;
     let wall = start.elapsed().as_secs_f64();
     let dir = write_run_with(
@@ -110,18 +155,35 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
 /// `robosync scenario ...`.
 #[derive(Subcommand, Debug)]
 pub enum ScenarioCommand {
-    /// Print the resolved scenario (preset or file, with --set applied) as TOML.
-    Show(ScenarioArgs),
+    /// Print a scenario as commented TOML (the preset by default: scenarios/paper.toml);
+    /// a file is shown merged over its base (`extends`, by default the paper).
+    Show(ShowArgs),
     /// Validate a scenario and report every problem; exit status 2 when there is one.
     Check(ScenarioArgs),
+}
+
+/// Arguments of `robosync scenario show`.
+#[derive(Args, Debug)]
+pub struct ShowArgs {
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// Print the full scenario that runs: the `[fleet]` expanded into `[[robots]]`, every
+    /// field validated.
+    #[arg(long)]
+    pub resolved: bool,
 }
 
 /// `robosync scenario`.
 pub fn scenario(c: ScenarioCommand) -> anyhow::Result<ExitCode> {
     match c {
         ScenarioCommand::Show(a) => {
-            let s = a.load()?;
-            crate::ui::emit(|w| write!(w, "{}", s.to_toml().map_err(std::io::Error::other)?))?;
+            let s = if a.resolved {
+                a.scenario.load()?
+            } else {
+                a.scenario.read(robosync_scenario::load)?
+            };
+            let text = s.to_commented_toml()?;
+            crate::ui::emit(|w| write!(w, "{text}"))?;
             Ok(ExitCode::SUCCESS)
         }
         ScenarioCommand::Check(a) => {

@@ -8,7 +8,6 @@ use robosync_report::sweep::{
     ShardManifest, SweepDefinition, SweepError, SweepPlan, SweepRange, SweepRow, SweepSource,
     MANIFEST,
 };
-use robosync_scenario::Source;
 use serde_json::json;
 use std::io::BufWriter;
 use std::path::PathBuf;
@@ -132,13 +131,7 @@ fn run(a: SweepArgs) -> anyhow::Result<ExitCode> {
         .map(Shard::parse)
         .transpose()
         .map_err(usage)?;
-    let source = match &a.scenario.scenario {
-        Some(path) => Source::Toml {
-            text: std::fs::read_to_string(path)
-                .with_context(|| format!("reading scenario file {}", path.display()))?,
-        },
-        None => Source::Preset(a.scenario.preset.clone()),
-    };
+    let source = a.scenario.source()?;
     let definition = SweepDefinition {
         scenario: SweepSource::of(&source),
         sets: a.scenario.sets.clone(),

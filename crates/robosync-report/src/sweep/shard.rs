@@ -66,8 +66,16 @@ impl Shard {
 pub enum SweepSource {
     /// A built-in preset, by name.
     Preset(String),
-    /// The scenario file's text.
+    /// TOML text.
     Toml(String),
+    /// A scenario file: where it was read from (an `extends` in it is relative to its
+    /// folder) and its text.
+    File {
+        /// The file's path.
+        path: PathBuf,
+        /// Its text.
+        text: String,
+    },
 }
 
 impl SweepSource {
@@ -76,6 +84,10 @@ impl SweepSource {
         match source {
             Source::Preset(name) => Self::Preset(name.clone()),
             Source::Toml { text } => Self::Toml(text.clone()),
+            Source::File { path, text } => Self::File {
+                path: path.clone(),
+                text: text.clone(),
+            },
         }
     }
 
@@ -84,6 +96,10 @@ impl SweepSource {
         match self {
             Self::Preset(name) => Source::Preset(name.clone()),
             Self::Toml(text) => Source::Toml { text: text.clone() },
+            Self::File { path, text } => Source::File {
+                path: path.clone(),
+                text: text.clone(),
+            },
         }
     }
 }
