@@ -24,6 +24,7 @@ fn run_writes_the_run_folder_and_json_summary() {
         "paths.svg",
         "errors.png",
         "errors.svg",
+        "index.html",
     ] {
         let p = dir.path().join("paper-run").join(f);
         assert!(

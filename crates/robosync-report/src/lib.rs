@@ -4,6 +4,8 @@
 //!
 //! * [`run_folder`]: `summary.json`, `timeseries.csv` (through the `csv` crate) and the
 //!   figures of a run folder, for simulated runs and for fleets of real nodes alike.
+//! * [`run_page`]: the folder's `index.html`, a page that opens offline in any browser:
+//!   the summary table, the figures and a playback of the robots with a time slider.
 //! * [`sweep`]: parameter grids run in parallel, their CSV and figures.
 //! * [`preflight`]: `robosync check`, a short run checked against the model's assumptions,
 //!   and its human report.
@@ -16,4 +18,5 @@ pub mod chaos;
 pub mod graph_report;
 pub mod preflight;
 pub mod run_folder;
+pub mod run_page;
 pub mod sweep;

@@ -1,4 +1,5 @@
-//! The run folder: `summary.json`, `timeseries.csv` and the figures.
+//! The run folder: `summary.json`, `timeseries.csv`, the figures and the run page
+//! (`index.html`, [`crate::run_page`]).
 //!
 //! Everything is written into a temporary sibling folder that is renamed into place at the
 //! end, so an interrupted or failed write leaves either the previous complete run folder or
@@ -68,6 +69,7 @@ pub const RUN_FILES: &[&str] = &[
     "paths.svg",
     "errors.png",
     "errors.svg",
+    crate::run_page::RUN_PAGE,
 ];
 
 /// The files a run with `link.cipher = "chaos"` adds.
@@ -191,6 +193,8 @@ fn write_into(
         fig.save(&dir.join(name))
             .map_err(|source| RecordError::Plot { name, source })?;
     }
+    let path = dir.join(crate::run_page::RUN_PAGE);
+    fs::write(&path, crate::run_page::run_page(scenario, out)).map_err(io_err("writing", &path))?;
     Ok(())
 }
 
@@ -279,7 +283,7 @@ fn fleet_note(scenario: &Scenario) -> String {
     }
 }
 
-fn color_of(scenario: &Scenario, i: usize) -> Rgb {
+pub(crate) fn color_of(scenario: &Scenario, i: usize) -> Rgb {
     let leader = scenario.leader_index();
     if i == leader {
         palette::LEADER
