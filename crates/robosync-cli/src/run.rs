@@ -70,6 +70,17 @@ pub struct RunArgs {
     /// sent and as decoded, for Foxglove (see `robosync replay --help`).
     #[arg(long)]
     pub mcap: bool,
+    /// Stream the run to Foxglove while it plays at real time: a Foxglove WebSocket server
+    /// (foxglove.websocket.v1) on ADDR (default 127.0.0.1:8765, loopback) with the channels
+    /// of the MCAP recording. The simulation runs first, then its recorded instants are
+    /// published at the wall-clock time they fall on (see --time-scale). Give an address
+    /// as --live=HOST:PORT.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, require_equals = true,
+          default_missing_value = robosync_live::DEFAULT_ADDR)]
+    pub live: Option<String>,
+    /// With --live: simulated seconds per wall-clock second (2 plays twice as fast).
+    #[arg(long, default_value_t = 1.0, requires = "live")]
+    pub time_scale: f64,
 }
 
 /// `robosync run`.
@@ -79,6 +90,25 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(&scenario.name));
+    let live = match &a.live {
+        Some(addr) => {
+            if !(a.time_scale.is_finite() && a.time_scale > 0.0) {
+                return Err(crate::ui::usage(format!(
+                    "--time-scale {}: must be a positive number of simulated seconds per second",
+                    a.time_scale
+                )));
+            }
+            let addr = robosync_live::parse_addr(addr).map_err(crate::ui::usage)?;
+            let server = robosync_live::LiveServer::start(addr)?;
+            eprintln!(
+                "live: Foxglove WebSocket server on ws://{} (Foxglove: Open connection → \
+                 Foxglove WebSocket)",
+                server.local_addr()
+            );
+            Some(server)
+        }
+        None => None,
+    };
     let start = Instant::now();
     let progress = Progress::new(format!("simulating {}", scenario.name));
     let output = robosync_sim::run(&scenario, |done, total| progress.update(done, total))?;
@@ -103,6 +133,29 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
         }
         let files = files.join(", ");
         outln!("wrote {}/ ({files})", dir.display())?;
+    }
+    if let Some(server) = live {
+        let ids: Vec<String> = scenario.robots.iter().map(|r| r.id.clone()).collect();
+        eprintln!(
+            "live: playing {} instants at {}× real time ({:.1} s); Ctrl-C stops",
+            output.timeseries.t_s.len(),
+            a.time_scale,
+            scenario.duration_s / a.time_scale
+        );
+        let stats = robosync_live::play(
+            &server,
+            &ids,
+            &output,
+            a.time_scale,
+            crate::ui::stop_flag()?,
+        )?;
+        eprintln!(
+            "live: published {} instants ({} late) to {} connected client(s)",
+            stats.instants,
+            stats.late,
+            server.client_count()
+        );
+        server.stop();
     }
     Ok(ExitCode::SUCCESS)
 }

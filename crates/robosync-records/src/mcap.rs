@@ -158,8 +158,7 @@ pub fn log_time_ns(t_s: f64) -> u64 {
     }
 }
 
-fn stamp(t_s: f64) -> Value {
-    let ns = log_time_ns(t_s);
+fn stamp_of_ns(ns: u64) -> Value {
     json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
 }
 
@@ -175,6 +174,48 @@ fn num(v: f64) -> Value {
     } else {
         Value::Null
     }
+}
+
+/// A `foxglove.PoseInFrame` message: position (x, y, 0) and yaw `theta` in frame `world`,
+/// stamped `stamp_ns`.
+pub fn pose_message(stamp_ns: u64, x_m: f64, y_m: f64, theta_rad: f64) -> Value {
+    json!({"timestamp": stamp_of_ns(stamp_ns), "frame_id": WORLD_FRAME, "pose": {
+        "position": {"x": num(x_m), "y": num(y_m), "z": 0.0},
+        "orientation": yaw_quaternion(theta_rad)}})
+}
+
+/// A `foxglove.FrameTransform` message `world` → `child`, stamped `stamp_ns`.
+pub fn frame_transform_message(
+    stamp_ns: u64,
+    child: &str,
+    x_m: f64,
+    y_m: f64,
+    theta_rad: f64,
+) -> Value {
+    json!({"timestamp": stamp_of_ns(stamp_ns), "parent_frame_id": WORLD_FRAME,
+        "child_frame_id": child,
+        "translation": {"x": num(x_m), "y": num(y_m), "z": 0.0},
+        "rotation": yaw_quaternion(theta_rad)})
+}
+
+/// A `robosync.RobotState` message: row `k` of `s`, at simulated time `t_s`.
+pub fn state_message(t_s: f64, s: &RobotSeries, k: usize) -> Value {
+    let values =
+        std::iter::once(t_s).chain(s.columns().map(|c| c.get(k).copied().unwrap_or(f64::NAN)));
+    let obj: serde_json::Map<String, Value> = state_fields()
+        .zip(values)
+        .map(|(f, v)| (f.to_string(), num(v)))
+        .collect();
+    Value::Object(obj)
+}
+
+/// A `robosync.LinkFrame` message: frame `k` of the cipher trace.
+pub fn link_frame_message(c: &CipherTrace, k: usize) -> Value {
+    let get = |v: &[f64]| v.get(k).copied().unwrap_or(f64::NAN);
+    json!({"t_s": num(get(&c.t_s)), "plain_x_m": num(get(&c.plain_x_m)),
+        "encrypted_x_m": num(get(&c.encrypted_x_m)),
+        "decrypted_x_m": num(get(&c.decrypted_x_m)),
+        "wrong_key_x_m": num(get(&c.wrong_key_x_m))})
 }
 
 /// An open MCAP writer with robosync's channel conventions. Used by [`write_run_mcap`] and by
@@ -342,34 +383,21 @@ impl<W: Write + Seek> Recorder<W> {
         let tf = self.json_channel("/tf", "foxglove.FrameTransform", &frame_transform_schema())?;
         for (k, &t) in t_s.iter().enumerate().take(n) {
             let lt = log_time_ns(t);
-            let q = yaw_quaternion(s.theta_rad[k]);
             self.write_json(
                 pose,
                 lt,
-                &json!({"timestamp": stamp(t), "frame_id": WORLD_FRAME, "pose": {
-                    "position": {"x": num(s.x_m[k]), "y": num(s.y_m[k]), "z": 0.0},
-                    "orientation": q}}),
+                &pose_message(lt, s.x_m[k], s.y_m[k], s.theta_rad[k]),
             )?;
             self.write_json(
                 reference,
                 lt,
-                &json!({"timestamp": stamp(t), "frame_id": WORLD_FRAME, "pose": {
-                    "position": {"x": num(s.ref_x_m[k]), "y": num(s.ref_y_m[k]), "z": 0.0},
-                    "orientation": yaw_quaternion(0.0)}}),
+                &pose_message(lt, s.ref_x_m[k], s.ref_y_m[k], 0.0),
             )?;
-            let values = std::iter::once(t).chain(s.columns().map(|c| c[k]));
-            let obj: serde_json::Map<String, Value> = state_fields()
-                .zip(values)
-                .map(|(f, v)| (f.to_string(), num(v)))
-                .collect();
-            self.write_json(state, lt, &Value::Object(obj))?;
+            self.write_json(state, lt, &state_message(t, s, k))?;
             self.write_json(
                 tf,
                 lt,
-                &json!({"timestamp": stamp(t), "parent_frame_id": WORLD_FRAME,
-                    "child_frame_id": id,
-                    "translation": {"x": num(s.x_m[k]), "y": num(s.y_m[k]), "z": 0.0},
-                    "rotation": q}),
+                &frame_transform_message(lt, id, s.x_m[k], s.y_m[k], s.theta_rad[k]),
             )?;
         }
         Ok(())
@@ -383,15 +411,7 @@ impl<W: Write + Seek> Recorder<W> {
         }
         let ch = self.json_channel("/link/frames", "robosync.LinkFrame", &link_frame_schema())?;
         for k in 0..c.t_s.len() {
-            let get = |v: &[f64]| v.get(k).copied().unwrap_or(f64::NAN);
-            self.write_json(
-                ch,
-                log_time_ns(c.t_s[k]),
-                &json!({"t_s": num(c.t_s[k]), "plain_x_m": num(get(&c.plain_x_m)),
-                    "encrypted_x_m": num(get(&c.encrypted_x_m)),
-                    "decrypted_x_m": num(get(&c.decrypted_x_m)),
-                    "wrong_key_x_m": num(get(&c.wrong_key_x_m))}),
-            )?;
+            self.write_json(ch, log_time_ns(c.t_s[k]), &link_frame_message(c, k))?;
         }
         Ok(())
     }

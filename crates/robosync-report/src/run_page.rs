@@ -82,7 +82,12 @@ fn milli(v: &[f64], idx: &[usize]) -> Vec<i64> {
 fn drawn(scenario: &Scenario, out: &RunOutput) -> Vec<usize> {
     let leader = scenario.leader_index();
     let mut v: Vec<usize> = Vec::new();
-    if out.timeseries.robots.get(leader).is_some_and(|s| !s.is_empty()) {
+    if out
+        .timeseries
+        .robots
+        .get(leader)
+        .is_some_and(|s| !s.is_empty())
+    {
         v.push(leader);
     }
     for (i, s) in out.timeseries.robots.iter().enumerate() {
@@ -223,9 +228,7 @@ pub fn run_page(scenario: &Scenario, out: &RunOutput) -> String {
         .count();
     let frames = out.timeseries.t_s.len().min(MAX_FRAMES);
     let note = if drawn < recorded {
-        format!(
-            "Playback of {frames} instants; {drawn} of {recorded} recorded robots are drawn."
-        )
+        format!("Playback of {frames} instants; {drawn} of {recorded} recorded robots are drawn.")
     } else {
         format!("Playback of {frames} instants.")
     };

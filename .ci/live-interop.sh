@@ -1,0 +1,54 @@
+#!/usr/bin/env bash
+# Live streaming checked by a client nobody here wrote: the Python `websockets` package
+# speaking foxglove.websocket.v1 (tests/python/foxglove_live.py; the Foxglove SDK's server
+# negotiates it under its current name, foxglove.sdk.v1) connects to
+# `robosync run --live` on loopback, subscribes to the leader's pose and state channels and
+# decodes them; at least 50 poses must arrive and each must equal the run's timeseries.csv
+# row of its simulated time to 1e-9 m (the messages carry the recorded f64 values).
+# Every process this script starts is stopped by its pid; every step is bounded in time.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+# shellcheck source=.ci/lib.sh
+source .ci/lib.sh live
+
+echo "== live interop: Python websockets client on foxglove.websocket.v1"
+venv="${CARGO_TARGET_DIR:-target}/live-interop-venv"
+[ -x "$venv/bin/python" ] || timeout 600 python3 -m venv "$venv"
+timeout 600 "$venv/bin/pip" install --quiet "websockets>=12,<16"
+py="$venv/bin/python"
+
+bin=$(robosync_bin)
+port=$(free_port)
+
+# The paper run, played at 10× real time (5 s of playback).
+"$bin" run --out "$work/run" --live="127.0.0.1:$port" --time-scale 10 \
+    >"$work/run.txt" 2>"$work/run.log" &
+run=$!
+pids+=("$run")
+timeout 150 "$py" tests/python/foxglove_live.py "ws://127.0.0.1:$port" leader "$work/got.json" \
+    --seconds 120 || { echo "client FAILED"; cat "$work/run.log"; exit 1; }
+wait "$run" || { echo "robosync run --live FAILED"; cat "$work/run.log"; exit 1; }
+
+"$py" - "$work/got.json" "$work/run/timeseries.csv" <<'PY'
+import csv, json, sys
+got = json.load(open(sys.argv[1]))
+rows = {}
+with open(sys.argv[2]) as f:
+    for r in csv.DictReader(f):
+        rows[round(float(r["t_s"]), 9)] = (float(r["leader.x_m"]), float(r["leader.y_m"]))
+assert got["schemas"]["/robots/leader/pose"] == ["foxglove.PoseInFrame", "jsonschema", "json"], got["schemas"]
+assert got["schemas"]["/tf"][0] == "foxglove.FrameTransform", got["schemas"]
+pairs = got["pairs"]
+assert len(pairs) >= 50, f"only {len(pairs)} pose messages with their state"
+worst = 0.0
+for p in pairs:
+    x, y = rows[round(p["t_s"], 9)]
+    worst = max(worst, abs(p["x"] - x), abs(p["y"] - y), abs(p["state_x_m"] - x))
+    assert p["frame_id"] == "world", p
+ts = [p["t_s"] for p in pairs]
+assert ts == sorted(ts), "poses out of order"
+assert worst <= 1e-9, worst
+print(f"live interop: {len(pairs)} live poses of the leader (t = {ts[0]:.2f}…{ts[-1]:.2f} s) decoded by "
+      f"the Python websockets client (subprotocol {got['subprotocol']}); largest difference to timeseries.csv {worst:.1e} m (≤ 1e-9 m)")
+PY

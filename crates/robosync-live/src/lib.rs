@@ -1,0 +1,333 @@
+//! # robosync-live
+//!
+//! A run or a node, live in Foxglove: a WebSocket server speaking `foxglove.websocket.v1`
+//! (the Foxglove SDK's own server, crate `foxglove`) that advertises the channels and
+//! schemas of robosync's MCAP recordings ([`robosync_records::mcap`]) and streams their
+//! messages as they happen:
+//!
+//! | topic                    | schema (JSON schema, JSON messages)  |
+//! |--------------------------|--------------------------------------|
+//! | `/robots/<id>/pose`      | `foxglove.PoseInFrame`               |
+//! | `/robots/<id>/reference` | `foxglove.PoseInFrame`               |
+//! | `/robots/<id>/state`     | `robosync.RobotState`                |
+//! | `/tf`                    | `foxglove.FrameTransform`            |
+//! | `/link/frames`           | `robosync.LinkFrame` (`chaos` links) |
+//!
+//! The message bodies are the recording's, byte for byte, except for the stamps: a live
+//! message is stamped (and logged) at the wall-clock instant its simulated time `t_s`
+//! falls on, so Foxglove's live view follows it; `t_s` itself is in every
+//! `robosync.RobotState`.
+//!
+//! Publishing never waits for a client: every connected client has a bounded send queue of
+//! [`SEND_QUEUE`] messages, and when a slow client's queue is full its oldest message is
+//! dropped (the SDK's message backlog). A robot's control loop that publishes loses no
+//! deadline to a client.
+//!
+//! [`play`] streams a finished simulation at real time (or scaled), which is what
+//! `robosync run --live` does.
+#![deny(missing_docs)]
+
+use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
+use robosync_records::mcap::{
+    frame_transform_message, frame_transform_schema, link_frame_message, link_frame_schema,
+    pose_in_frame_schema, pose_message, robot_state_schema, state_message,
+};
+use robosync_records::{CipherTrace, RobotSeries, RunOutput};
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::net::{SocketAddr, ToSocketAddrs};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+/// Where `--live` listens when no address is given: loopback only.
+pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
+
+/// Messages queued per client at most; a slow client loses the oldest.
+pub const SEND_QUEUE: usize = 1024;
+
+/// Why the live server could not start or advertise a channel.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum LiveError {
+    /// The address is not `HOST:PORT`.
+    #[error("live address {addr:?}: {reason} (expected HOST:PORT, e.g. {DEFAULT_ADDR})")]
+    Address {
+        /// The address given.
+        addr: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The Foxglove SDK refused (for example, the port is taken).
+    #[error("Foxglove WebSocket server: {0}")]
+    Foxglove(#[from] foxglove::FoxgloveError),
+}
+
+/// Parses `HOST:PORT` (the first address it resolves to).
+pub fn parse_addr(addr: &str) -> Result<SocketAddr, LiveError> {
+    let bad = |reason: String| LiveError::Address {
+        addr: addr.to_string(),
+        reason,
+    };
+    addr.to_socket_addrs()
+        .map_err(|e| bad(e.to_string()))?
+        .next()
+        .ok_or_else(|| bad("it resolves to no address".into()))
+}
+
+/// Nanoseconds since the Unix epoch (0 before 1970).
+pub fn unix_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
+}
+
+/// A running Foxglove WebSocket server with robosync's channels.
+pub struct LiveServer {
+    ctx: Arc<Context>,
+    handle: Option<foxglove::WebSocketServerHandle>,
+    addr: SocketAddr,
+    tf: Arc<RawChannel>,
+    robots: Mutex<BTreeMap<String, Arc<LiveRobot>>>,
+    link: Mutex<Option<Arc<RawChannel>>>,
+}
+
+impl std::fmt::Debug for LiveServer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LiveServer")
+            .field("addr", &self.addr)
+            .finish_non_exhaustive()
+    }
+}
+
+fn json_channel(
+    ctx: &Arc<Context>,
+    topic: &str,
+    schema_name: &str,
+    schema: &Value,
+) -> Result<Arc<RawChannel>, LiveError> {
+    let data = serde_json::to_vec(schema).unwrap_or_default();
+    Ok(ChannelBuilder::new(topic)
+        .context(ctx)
+        .message_encoding("json")
+        .schema(Schema::new(schema_name, "jsonschema", data))
+        .build_raw()?)
+}
+
+fn log(ch: &RawChannel, stamp_ns: u64, v: &Value) {
+    if ch.has_sinks() {
+        ch.log_with_meta(
+            v.to_string().as_bytes(),
+            PartialMetadata {
+                log_time: Some(stamp_ns),
+            },
+        );
+    }
+}
+
+impl LiveServer {
+    /// Starts a server on `addr` (port 0: any free port; see [`LiveServer::local_addr`]).
+    /// It runs on threads of its own until [`LiveServer::stop`] or drop.
+    pub fn start(addr: SocketAddr) -> Result<Self, LiveError> {
+        let ctx = Context::new();
+        let tf = json_channel(
+            &ctx,
+            "/tf",
+            "foxglove.FrameTransform",
+            &frame_transform_schema(),
+        )?;
+        let handle = WebSocketServer::new()
+            .name(format!("robosync {}", env!("CARGO_PKG_VERSION")))
+            .bind(addr.ip().to_string(), addr.port())
+            .message_backlog_size(SEND_QUEUE)
+            .context(&ctx)
+            .start_blocking()?;
+        let addr = SocketAddr::new(addr.ip(), handle.port());
+        Ok(Self {
+            ctx,
+            handle: Some(handle),
+            addr,
+            tf,
+            robots: Mutex::new(BTreeMap::new()),
+            link: Mutex::new(None),
+        })
+    }
+
+    /// The address the server listens on.
+    pub fn local_addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// Clients connected now.
+    pub fn client_count(&self) -> usize {
+        self.handle.as_ref().map_or(0, |h| h.client_count())
+    }
+
+    /// The channels of robot `id` (advertised on first use).
+    pub fn robot(&self, id: &str) -> Result<Arc<LiveRobot>, LiveError> {
+        let mut robots = self.robots.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(r) = robots.get(id) {
+            return Ok(r.clone());
+        }
+        let pose_schema = pose_in_frame_schema();
+        let r = Arc::new(LiveRobot {
+            id: id.to_string(),
+            pose: json_channel(
+                &self.ctx,
+                &format!("/robots/{id}/pose"),
+                "foxglove.PoseInFrame",
+                &pose_schema,
+            )?,
+            reference: json_channel(
+                &self.ctx,
+                &format!("/robots/{id}/reference"),
+                "foxglove.PoseInFrame",
+                &pose_schema,
+            )?,
+            state: json_channel(
+                &self.ctx,
+                &format!("/robots/{id}/state"),
+                "robosync.RobotState",
+                &robot_state_schema(),
+            )?,
+            tf: self.tf.clone(),
+        });
+        robots.insert(id.to_string(), r.clone());
+        Ok(r)
+    }
+
+    /// Publishes frame `k` of a `chaos` link's trace on `/link/frames`.
+    pub fn link_frame(&self, stamp_ns: u64, c: &CipherTrace, k: usize) -> Result<(), LiveError> {
+        let mut link = self.link.lock().unwrap_or_else(|e| e.into_inner());
+        let ch = match &*link {
+            Some(ch) => ch.clone(),
+            None => {
+                let ch = json_channel(
+                    &self.ctx,
+                    "/link/frames",
+                    "robosync.LinkFrame",
+                    &link_frame_schema(),
+                )?;
+                *link = Some(ch.clone());
+                ch
+            }
+        };
+        drop(link);
+        log(&ch, stamp_ns, &link_frame_message(c, k));
+        Ok(())
+    }
+
+    /// Stops the server; connected clients are disconnected.
+    pub fn stop(mut self) {
+        if let Some(h) = self.handle.take() {
+            h.stop().detach_all();
+        }
+    }
+}
+
+impl Drop for LiveServer {
+    fn drop(&mut self) {
+        if let Some(h) = self.handle.take() {
+            h.stop().detach_all();
+        }
+    }
+}
+
+/// One robot's live channels.
+#[derive(Debug)]
+pub struct LiveRobot {
+    id: String,
+    pose: Arc<RawChannel>,
+    reference: Arc<RawChannel>,
+    state: Arc<RawChannel>,
+    tf: Arc<RawChannel>,
+}
+
+impl LiveRobot {
+    /// Publishes row `k` of `s` (simulated time `t_s`), stamped `stamp_ns`, on the robot's
+    /// pose, reference, state and `/tf` channels. Messages on a channel no client subscribes
+    /// to are not even encoded.
+    pub fn publish(&self, stamp_ns: u64, t_s: f64, s: &RobotSeries, k: usize) {
+        let at = |v: &[f64]| v.get(k).copied().unwrap_or(f64::NAN);
+        let (x, y, th) = (at(&s.x_m), at(&s.y_m), at(&s.theta_rad));
+        if self.pose.has_sinks() {
+            log(&self.pose, stamp_ns, &pose_message(stamp_ns, x, y, th));
+        }
+        if self.reference.has_sinks() {
+            let m = pose_message(stamp_ns, at(&s.ref_x_m), at(&s.ref_y_m), 0.0);
+            log(&self.reference, stamp_ns, &m);
+        }
+        if self.state.has_sinks() {
+            log(&self.state, stamp_ns, &state_message(t_s, s, k));
+        }
+        if self.tf.has_sinks() {
+            let m = frame_transform_message(stamp_ns, &self.id, x, y, th);
+            log(&self.tf, stamp_ns, &m);
+        }
+    }
+}
+
+/// What [`play`] streamed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PlayStats {
+    /// Recorded instants published.
+    pub instants: u64,
+    /// Instants published more than one record period after their wall-clock time (the
+    /// player then publishes the next without sleeping, so time never drifts).
+    pub late: u64,
+}
+
+/// Streams a finished run at `time_scale` simulated seconds per wall second: every recorded
+/// instant of every recorded robot (ids in scenario order, `ids[i]` for series `i`), and the
+/// link trace, each at the wall-clock time its simulated time falls on. Returns early when
+/// `stop` is set.
+pub fn play(
+    server: &LiveServer,
+    ids: &[String],
+    out: &RunOutput,
+    time_scale: f64,
+    stop: &AtomicBool,
+) -> Result<PlayStats, LiveError> {
+    let ts = &out.timeseries;
+    let robots: Vec<(Arc<LiveRobot>, &RobotSeries)> = ids
+        .iter()
+        .zip(&ts.robots)
+        .filter(|(_, s)| !s.is_empty())
+        .map(|(id, s)| Ok((server.robot(id)?, s)))
+        .collect::<Result<_, LiveError>>()?;
+    let scale = if time_scale.is_finite() && time_scale > 0.0 {
+        time_scale
+    } else {
+        1.0
+    };
+    let t0 = ts.t_s.first().copied().unwrap_or(0.0);
+    let period = ts.t_s.get(1).map_or(0.0, |t1| t1 - t0) / scale;
+    let (start, start_ns) = (Instant::now(), unix_ns());
+    let mut stats = PlayStats::default();
+    let mut next_frame = 0usize;
+    let c = &out.cipher_trace;
+    for (k, &t) in ts.t_s.iter().enumerate() {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        let due = Duration::from_secs_f64(((t - t0) / scale).max(0.0));
+        let now = start.elapsed();
+        if now < due {
+            std::thread::sleep(due - now);
+        } else if (now - due).as_secs_f64() > period {
+            stats.late += 1;
+        }
+        let stamp = start_ns + due.as_nanos() as u64;
+        for (r, s) in &robots {
+            r.publish(stamp, t, s, k);
+        }
+        while next_frame < c.t_s.len() && c.t_s[next_frame] <= t {
+            let due = Duration::from_secs_f64(((c.t_s[next_frame] - t0) / scale).max(0.0));
+            server.link_frame(start_ns + due.as_nanos() as u64, c, next_frame)?;
+            next_frame += 1;
+        }
+        stats.instants += 1;
+    }
+    Ok(stats)
+}

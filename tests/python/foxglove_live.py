@@ -1,0 +1,97 @@
+"""A foxglove.websocket.v1 client on the Python `websockets` package (nobody here wrote it).
+
+The Foxglove SDK's server names the protocol `foxglove.sdk.v1` (Foxglove's current name for
+foxglove.websocket.v1, the same messages) and accepts only that name, so the client offers
+both and checks that the server chose one of them.
+
+Connects to a robosync live server, subscribes to a robot's pose and state channels, decodes
+every message until the server closes (or --seconds pass), and writes what it got as JSON:
+per message pair (same log time) the pose's position and the state's t_s. Usage:
+
+    foxglove_live.py ws://127.0.0.1:PORT ROBOT_ID OUT.json [--seconds 120]
+"""
+
+import argparse
+import json
+import struct
+import sys
+import time
+
+from websockets.sync.client import connect
+from websockets.exceptions import ConnectionClosed
+
+SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
+MESSAGE_DATA = 0x01  # binary opcode: u8 op, u32 subscription id, u64 log time ns, payload
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("url")
+    p.add_argument("robot")
+    p.add_argument("out")
+    p.add_argument("--seconds", type=float, default=120.0)
+    a = p.parse_args()
+    want = {f"/robots/{a.robot}/pose": 1, f"/robots/{a.robot}/state": 2}
+    deadline = time.monotonic() + a.seconds
+    ws = None
+    while ws is None:
+        try:
+            ws = connect(a.url, subprotocols=SUBPROTOCOLS, open_timeout=5, max_size=None)
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
+    assert ws.subprotocol in SUBPROTOCOLS, ws.subprotocol
+    server_info = None
+    channels = {}
+    subscribed = {}
+    poses, states = {}, {}
+    schemas = {}
+    try:
+        while time.monotonic() < deadline:
+            try:
+                msg = ws.recv(timeout=max(0.1, deadline - time.monotonic()))
+            except TimeoutError:
+                break
+            if isinstance(msg, str):
+                m = json.loads(msg)
+                if m["op"] == "serverInfo":
+                    server_info = m
+                elif m["op"] == "advertise":
+                    subs = []
+                    for ch in m["channels"]:
+                        channels[ch["id"]] = ch
+                        schemas[ch["topic"]] = (ch["schemaName"], ch.get("schemaEncoding"), ch["encoding"])
+                        sid = want.get(ch["topic"])
+                        if sid is not None and sid not in subscribed:
+                            subscribed[sid] = ch["topic"]
+                            subs.append({"id": sid, "channelId": ch["id"]})
+                    if subs:
+                        ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                continue
+            if msg[0] != MESSAGE_DATA:
+                continue
+            sid, log_time = struct.unpack_from("<IQ", msg, 1)
+            body = json.loads(msg[13:])
+            if subscribed.get(sid, "").endswith("/pose"):
+                poses[log_time] = body
+            elif subscribed.get(sid, "").endswith("/state"):
+                states[log_time] = body
+    except ConnectionClosed:
+        pass  # the run ended and stopped its server
+    finally:
+        ws.close()
+    pairs = []
+    for lt in sorted(poses):
+        if lt in states:
+            pos = poses[lt]["pose"]["position"]
+            pairs.append({"log_time_ns": lt, "t_s": states[lt]["t_s"], "x": pos["x"], "y": pos["y"],
+                          "state_x_m": states[lt]["x_m"], "frame_id": poses[lt]["frame_id"]})
+    json.dump({"server": server_info and server_info.get("name"), "subprotocol": ws.subprotocol, "schemas": schemas,
+               "poses": len(poses), "states": len(states), "pairs": pairs}, open(a.out, "w"))
+    print(f"foxglove client: {len(poses)} pose and {len(states)} state messages from "
+          f"{server_info and server_info.get('name')}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
