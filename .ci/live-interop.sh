@@ -52,3 +52,38 @@ assert worst <= 1e-9, worst
 print(f"live interop: {len(pairs)} live poses of the leader (t = {ts[0]:.2f}…{ts[-1]:.2f} s) decoded by "
       f"the Python websockets client (subprotocol {got['subprotocol']}); largest difference to timeseries.csv {worst:.1e} m (≤ 1e-9 m)")
 PY
+
+# A follower node on a robot: `robosync follower --live` next to its leader over Zenoh on
+# loopback, 10 s of simulated time at 2× real time. The same client decodes the follower's
+# live poses, which must equal the rows of the node's own record (--record) to 1e-9 m.
+zport=$(free_port)
+lport=$(free_port)
+while [ "$lport" = "$zport" ] || [ "$lport" = "$port" ]; do lport=$(free_port); done
+ep="tcp/127.0.0.1:$zport"
+origin=$(( $(date +%s%N) + 3000000000 ))
+common=(--set 'link.cipher="none"' --fleet liveci --time-scale 2 --origin-unix-ns "$origin" --duration-s 10)
+"$bin" leader "${common[@]}" --listen "$ep" 2>"$work/leader.log" &
+pids+=($!)
+"$bin" follower --id follower "${common[@]}" --connect "$ep" --live="127.0.0.1:$lport" \
+    --record "$work/follower.json" 2>"$work/follower.log" &
+follower=$!
+pids+=("$follower")
+timeout 60 "$py" tests/python/foxglove_live.py "ws://127.0.0.1:$lport" follower "$work/node.json" \
+    --seconds 30 || { echo "client FAILED"; cat "$work/follower.log"; exit 1; }
+wait "$follower" || { echo "follower FAILED"; cat "$work/follower.log" "$work/leader.log"; exit 1; }
+"$py" - "$work/node.json" "$work/follower.json" <<'PY' || { cat "$work/follower.log"; exit 1; }
+import json, sys
+got = json.load(open(sys.argv[1]))
+rec = json.load(open(sys.argv[2]))
+s = rec["series"]
+rows = {round(t, 9): (x, y) for t, x, y in zip(s["t_s"], s["x_m"], s["y_m"])}
+pairs = got["pairs"]
+assert len(pairs) >= 50, f"only {len(pairs)} pose messages with their state"
+worst = 0.0
+for p in pairs:
+    x, y = rows[round(p["t_s"], 9)]
+    worst = max(worst, abs(p["x"] - x), abs(p["y"] - y))
+assert worst <= 1e-9, worst
+print(f"live interop: {len(pairs)} live poses of a follower node (t = {pairs[0]['t_s']:.2f}…{pairs[-1]['t_s']:.2f} s) "
+      f"decoded; largest difference to the node's record {worst:.1e} m (≤ 1e-9 m)")
+PY

@@ -78,6 +78,13 @@ pub struct NodeArgs {
     /// Write this node's record (signals, counters, per-frame latency) as JSON.
     #[arg(long, value_name = "FILE")]
     pub record: Option<PathBuf>,
+    /// Stream this node's pose, reference, state and /tf live to Foxglove: a Foxglove
+    /// WebSocket server on ADDR (default 127.0.0.1:8765, loopback; give one as
+    /// --live=HOST:PORT), with the channels of the MCAP recording. Clients that fall behind
+    /// lose old messages; the control loop never waits for them.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, require_equals = true,
+          default_missing_value = robosync_live::DEFAULT_ADDR)]
+    pub live: Option<String>,
     /// Write this node's MCAP recording (its signals, the frames it sent or decoded, and in
     /// ROS 2 mode its Twist commands and Odometry in CDR); see `robosync replay --help`.
     #[arg(long, value_name = "FILE")]
@@ -209,9 +216,40 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
             Err(e) => return Err(usage(e)),
         }
     }
-    let result = run_node(&scenario, &config, &transport, stop, |e| {
-        print_event(&name, e)
-    });
+    let live = match &a.live {
+        Some(addr) => {
+            let addr = robosync_live::parse_addr(addr).map_err(usage)?;
+            let server = robosync_live::LiveServer::start(addr)?;
+            eprintln!(
+                "{name}: live: Foxglove WebSocket server on ws://{}",
+                server.local_addr()
+            );
+            let robot = server.robot(&name)?;
+            Some((server, robot))
+        }
+        None => None,
+    };
+    let result = match &live {
+        None => run_node(&scenario, &config, &transport, stop, |e| {
+            print_event(&name, e)
+        }),
+        Some((_, robot)) => {
+            // Stamped at the wall-clock instant of the row's simulated time.
+            let (origin, scale) = (config.origin_unix_ns, config.time_scale);
+            let on_row = |t: f64, s: &robosync_records::RobotSeries, k: usize| {
+                let stamp = origin.saturating_add((t.max(0.0) / scale * 1e9) as u64);
+                robot.publish(stamp, t, s, k);
+            };
+            robosync_net::run_node_observed(
+                &scenario,
+                &config,
+                &transport,
+                stop,
+                |e| print_event(&name, e),
+                &on_row,
+            )
+        }
+    };
     let rec = match result {
         Ok(r) => r,
         Err(

@@ -53,8 +53,8 @@ pub use clock::{Clock, FakeClock, SystemClock};
 pub use history::{LatencyHistogram, LatencyRecord};
 pub use merge::{merge_records, MergeError};
 pub use node::{
-    hs_key, run_node, run_node_with, state_key, unix_ns, NodeConfig, NodeError, NodeEvent,
-    NodeRecord, NodeStats,
+    hs_key, run_node, run_node_observed, run_node_with, state_key, unix_ns, NodeConfig, NodeError,
+    NodeEvent, NodeRecord, NodeStats, RowObserver,
 };
 pub use session::{HandshakeCounts, SessionIdentity};
 pub use transport::{

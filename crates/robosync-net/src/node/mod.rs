@@ -570,6 +570,12 @@ pub fn run_node_with(
     stop: &AtomicBool,
     on_event: impl FnMut(&NodeEvent),
 ) -> Result<NodeRecord, NodeError> {
+    run_node_checked(scenario, config)?;
+    NodeLoop::new(scenario, config, transport, clock, stop, on_event, None)?.run()
+}
+
+/// What every run of a node checks first: the scenario, the time scale and the names.
+fn run_node_checked(scenario: &Scenario, config: &NodeConfig) -> Result<(), NodeError> {
     scenario.validate()?;
     if !(config.time_scale.is_finite() && config.time_scale > 0.0) {
         return Err(NodeError::TimeScale(config.time_scale));
@@ -588,5 +594,32 @@ pub fn run_node_with(
             });
         }
     }
-    NodeLoop::new(scenario, config, transport, clock, stop, on_event)?.run()
+    Ok(())
+}
+
+/// Something told of every row a node records, right after the row is kept: the row's
+/// simulated time, the node's series and the row's index in it (live streaming, see
+/// `robosync-live`). It runs inside the control step, so it must not block.
+pub type RowObserver<'a> = &'a (dyn Fn(f64, &RobotSeries, usize) + Sync);
+
+/// [`run_node`] with `on_row` told of every recorded row.
+pub fn run_node_observed(
+    scenario: &Scenario,
+    config: &NodeConfig,
+    transport: &dyn Transport,
+    stop: &AtomicBool,
+    on_event: impl FnMut(&NodeEvent),
+    on_row: RowObserver<'_>,
+) -> Result<NodeRecord, NodeError> {
+    run_node_checked(scenario, config)?;
+    NodeLoop::new(
+        scenario,
+        config,
+        transport,
+        &SystemClock::new(),
+        stop,
+        on_event,
+        Some(on_row),
+    )?
+    .run()
 }

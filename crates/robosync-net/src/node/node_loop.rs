@@ -4,8 +4,8 @@
 
 use super::{
     check_identity, graph_of, link_secret, state_key, LatencySample, NodeConfig, NodeError,
-    NodeEvent, NodeRecord, NodeSeries, ReceivedSample, SentTrace, ACCEPTED_MEMORY, FRAMES_PER_STEP,
-    MAX_SLEEP,
+    NodeEvent, NodeRecord, NodeSeries, ReceivedSample, RowObserver, SentTrace, ACCEPTED_MEMORY,
+    FRAMES_PER_STEP, MAX_SLEEP,
 };
 use crate::clock::Clock;
 use crate::history::{push_bounded, RECORD_ROWS, TRACE_LEN};
@@ -279,6 +279,8 @@ pub(crate) struct NodeLoop<'a, E> {
     outputs: Vec<OutLink>,
     inputs: Vec<InLink>,
     on_event: E,
+    /// Called with every recorded row (live streaming): time, series, row index.
+    on_row: Option<RowObserver<'a>>,
     /// The step to run next.
     k: u64,
     state: TrackingState,
@@ -307,6 +309,7 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
         clock: &'a dyn Clock,
         stop: &'a AtomicBool,
         on_event: E,
+        on_row: Option<RowObserver<'a>>,
     ) -> Result<Self, NodeError> {
         let plan = Plan::new(scenario, config)?;
         let (me, is_leader) = (plan.me, plan.is_leader);
@@ -350,6 +353,7 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
             outputs,
             inputs,
             on_event,
+            on_row,
             k,
             state: TrackingState {
                 position: Vec2::new(cfg.x_m, cfg.y_m),
@@ -722,6 +726,9 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
         let error = (state.position - reference.position).norm();
         s.robot.push(state, nu, omega, error, reference.position);
         s.stopped.push(!driving);
+        if let Some(on_row) = self.on_row {
+            on_row(t, &s.robot, s.t_s.len() - 1);
+        }
     }
 
     /// Integrates the plant over the step (or holds it still), then moves to the next.
