@@ -331,3 +331,41 @@ pub fn play(
     }
     Ok(stats)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_bad_address_names_the_value_and_the_form() {
+        let e = parse_addr("nonsense").unwrap_err().to_string();
+        assert!(e.contains("\"nonsense\"") && e.contains("HOST:PORT"), "{e}");
+        assert_eq!(
+            parse_addr("127.0.0.1:8765").unwrap(),
+            SocketAddr::from(([127, 0, 0, 1], 8765))
+        );
+    }
+
+    #[test]
+    fn a_server_on_port_zero_listens_on_loopback_and_advertises_each_robot_once() {
+        let server = LiveServer::start(parse_addr("127.0.0.1:0").unwrap()).unwrap();
+        let addr = server.local_addr();
+        assert!(addr.ip().is_loopback() && addr.port() != 0, "{addr}");
+        std::net::TcpStream::connect(addr).unwrap();
+        let a = server.robot("leader").unwrap();
+        let b = server.robot("leader").unwrap();
+        assert!(Arc::ptr_eq(&a, &b));
+        assert_eq!(
+            server
+                .ctx
+                .get_channel_by_topic("/robots/leader/pose")
+                .map(|c| c.message_encoding().to_string()),
+            Some("json".to_string())
+        );
+        // Publishing with no client encodes nothing and never blocks.
+        let mut s = RobotSeries::default();
+        s.x_m.push(1.0);
+        a.publish(0, 0.0, &s, 0);
+        server.stop();
+    }
+}
