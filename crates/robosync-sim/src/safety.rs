@@ -28,10 +28,14 @@ pub struct NeighbourGrid {
     entries: Vec<(u64, u32)>,
 }
 
-/// The cell of coordinate `v` (saturating: far or non-finite points share the edge cells).
+/// Largest cell coordinate: far or non-finite points share the edge cells, and a cell's
+/// neighbours (±1) never saturate onto the cell itself.
+const CELL_LIMIT: f64 = (i32::MAX / 2) as f64;
+
+/// The cell of coordinate `v`.
 #[inline]
 fn cell_of(v: f64, cell_m: f64) -> i32 {
-    (v / cell_m).floor() as i32
+    (v / cell_m).floor().clamp(-CELL_LIMIT, CELL_LIMIT) as i32
 }
 
 /// The key of cell `(cx, cy)`: row-major, ordered like `(cy, cx)`.
