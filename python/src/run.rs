@@ -59,7 +59,9 @@ fn source_of(s: &Bound<'_, PyAny>) -> PyResult<(Source, String)> {
         let text = std::fs::read_to_string(&path).map_err(|e| {
             PyOSError::new_err(format!("reading scenario file {}: {e}", path.display()))
         })?;
-        Ok((Source::Toml { text }, path.display().to_string()))
+        let label = path.display().to_string();
+        // A file's `extends = "…"` is relative to the file's folder.
+        Ok((Source::File { path, text }, label))
     };
     if let Ok(d) = s.cast::<PyDict>() {
         let tree = py_to_toml(d.as_any(), "")?;

@@ -70,6 +70,21 @@ const RULES: &[(&[&str], &str)] = &[
     (&["alpha_mps=0.5"], "trajectory"),
     (&["fleet.followers=0"], "fleet.followers"),
     (&["fleet.followers=2", "fleet.spacing_m=0"], "fleet.spacing_m"),
+    (&["safety.radius_m=0"], "safety.radius_m"),
+    (&["safety.gain_per_s=0"], "safety.gain_per_s"),
+    (&["safety.look_ahead_m=0"], "safety.look_ahead_m"),
+    (&["safety.sensing_radius_m=0.1"], "safety.sensing_radius_m"),
+    (&["safety.max_speed_mps=0"], "safety.max_speed_mps"),
+    (&["safety.tie_break_rad=2"], "safety.tie_break_rad"),
+    (&["safety.radius_m=0.3", "realism.limits=true"], "safety"),
+    (
+        &["safety.boundary.min_m=[0.0, 0.0]", "safety.boundary.max_m=[0.1, 5.0]"],
+        "safety.boundary",
+    ),
+    (
+        &["safety.boundary.min_m=[5.0, 5.0]", "safety.boundary.max_m=[8.0, 8.0]"],
+        "robots[0] (leader)",
+    ),
 ];
 
 /// Words of a Rust debug dump of the schema's types.

@@ -1,5 +1,8 @@
 //! Validation, one section of the scenario at a time: every problem is collected with the
 //! field's dotted path, the value found and what is allowed (the fix).
+//!
+//! About 700 production lines, one `check_*` method per section of the schema in the
+//! schema's order, so that every rule of a section sits in one place beside its siblings.
 
 use crate::error::{fmt_f, fmt_toml, whole_multiple, FieldError, ScenarioError};
 use crate::schema::{RealismConfig, Role, Scenario, TopologyKind};

@@ -1,5 +1,11 @@
 //! The closed-loop simulation of a leader–follower network.
 //!
+//! Why one file of about 950 production lines: it is one state machine, `Plan` (what stays
+//! fixed) and `Simulation` (what a step changes), and every step method reads and writes
+//! the same packs, held frames, network and recorders in the order a step runs them
+//! (broadcast, leader, packs, the safety filter's pass, record). Read top to bottom it is
+//! the timing model below; split across files, that order would have to be reassembled.
+//!
 //! Timing model: every robot's plant and controller are integrated together with classical
 //! RK4 at `step_s`. Every `link.period_s` each robot that somebody listens to broadcasts its
 //! position `p`, velocity `ν r` and (used in feed-forward mode) `ξ̇`, sampled at that instant;
