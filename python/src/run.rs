@@ -7,10 +7,11 @@ use numpy::PyArray1;
 use pyo3::exceptions::{PyKeyError, PyOSError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString};
-use rayon::prelude::*;
 use robosync_records::{RobotSeries, RunOutput};
 use robosync_report::run_folder::{summary, write_run_with, RecordOptions};
-use robosync_report::sweep::{plan, row_of, SweepError, SweepPlan, SweepRange, SweepRow};
+use robosync_report::sweep::{
+    plan, run_sweep_watched, SweepError, SweepPlan, SweepRange, SweepRow,
+};
 use robosync_scenario::{resolve, Role, Scenario, ScenarioError, Source};
 use robosync_sim::engine::{run_with, RunOptions};
 use std::path::PathBuf;
@@ -306,44 +307,24 @@ pub fn run(
     })
 }
 
-/// The points of a planned sweep in parallel, as `robosync_report::sweep::run_sweep` runs them
-/// (rayon over the points on `threads` workers, each run through the engine, rows in grid
-/// order), but stoppable: every run looks at `stop` in the engine's progress callback and no
-/// point starts once it is set, so Ctrl-C ends a sweep within a few thousand steps.
+/// The points of a planned sweep through the engine's own parallel sweep, stoppable: every
+/// run looks at `stop` before it starts and in the engine's progress callback, so Ctrl-C ends
+/// a sweep within a few thousand steps.
 fn run_points(
     plan: &SweepPlan,
     threads: Option<usize>,
     stop: &AtomicBool,
 ) -> Result<Vec<SweepRow>, SweepError> {
-    let mut builder = rayon::ThreadPoolBuilder::new();
-    if let Some(n) = threads {
-        builder = builder.num_threads(n);
-    }
-    let pool = builder.build().map_err(|e| SweepError::Threads {
-        threads: threads.unwrap_or(0),
-        reason: e.to_string(),
-    })?;
-    let check = || {
-        if stop.load(Ordering::Relaxed) {
-            std::panic::resume_unwind(Box::new(Interrupted));
-        }
-    };
-    pool.install(|| {
-        plan.points
-            .par_iter()
-            .map(|p| {
-                check();
-                let out = run_with(&p.scenario, &RunOptions::default(), |_, _| check()).map_err(
-                    |source| SweepError::Run {
-                        index: p.index,
-                        params: plan.describe(&p.values, p.seed),
-                        source,
-                    },
-                )?;
-                Ok(row_of(p, &out))
-            })
-            .collect()
-    })
+    run_sweep_watched(
+        plan,
+        threads,
+        |_, _| {},
+        || {
+            if stop.load(Ordering::Relaxed) {
+                std::panic::resume_unwind(Box::new(Interrupted));
+            }
+        },
+    )
 }
 
 /// A parameter sweep: the engine's sweep plan (`robosync sweep`), its points run in parallel.

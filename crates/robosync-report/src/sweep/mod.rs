@@ -375,7 +375,12 @@ pub fn row_of(point: &SweepPoint, out: &RunOutput) -> SweepRow {
 
 /// Runs one point.
 pub fn run_point(point: &SweepPoint) -> Result<SweepRow, ScenarioError> {
-    let out = run(&point.scenario, |_, _| {})?;
+    run_point_watched(point, &|| {})
+}
+
+/// Runs one point, calling `watch()` from the engine's progress (every few thousand steps).
+fn run_point_watched(point: &SweepPoint, watch: &impl Fn()) -> Result<SweepRow, ScenarioError> {
+    let out = run(&point.scenario, |_, _| watch())?;
     Ok(row_of(point, &out))
 }
 
@@ -386,6 +391,18 @@ pub fn run_sweep(
     plan: &SweepPlan,
     threads: Option<usize>,
     on_done: impl Fn(usize, usize) + Sync,
+) -> Result<Vec<SweepRow>, SweepError> {
+    run_sweep_watched(plan, threads, on_done, || {})
+}
+
+/// [`run_sweep`] with `watch()` called from the workers before each point and from every
+/// run's progress (every few thousand steps): where a caller that must stop a long sweep
+/// (Ctrl-C in a notebook) looks at its flag, and ends the sweep by unwinding.
+pub fn run_sweep_watched(
+    plan: &SweepPlan,
+    threads: Option<usize>,
+    on_done: impl Fn(usize, usize) + Sync,
+    watch: impl Fn() + Sync,
 ) -> Result<Vec<SweepRow>, SweepError> {
     let mut builder = rayon::ThreadPoolBuilder::new();
     if let Some(n) = threads {
@@ -401,7 +418,8 @@ pub fn run_sweep(
         plan.points
             .par_iter()
             .map(|p| {
-                let row = run_point(p).map_err(|source| SweepError::Run {
+                watch();
+                let row = run_point_watched(p, &watch).map_err(|source| SweepError::Run {
                     index: p.index,
                     params: plan.describe(&p.values, p.seed),
                     source,
