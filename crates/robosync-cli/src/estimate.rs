@@ -1,7 +1,8 @@
 //! The size of a run, estimated from its scenario before it runs: steps, robot-steps, the
-//! memory of the recorded time series, and (for big runs) the wall time, measured by running
-//! a few steps of the same scenario. A run whose series would not fit in the machine's free
-//! memory is refused with the fields that bound it.
+//! memory of the recorded time series and of the engine's state (counted by the engine from
+//! the scenario: robots, packs, links, realism, safety), and (for big runs) the wall time,
+//! measured by running a few steps of the same scenario. A run that would not fit in the
+//! machine's free memory is refused with the fields that bound it.
 
 use robosync_scenario::{Role, Scenario};
 use std::time::Instant;
@@ -34,6 +35,13 @@ pub struct Estimate {
     /// Robots with time series.
     pub recorded: usize,
     /// Bytes of the recorded series (and of the cipher trace).
+    pub series_bytes: f64,
+    /// Bytes of the engine's state at the end of the run.
+    pub state_bytes: f64,
+    /// The part of the state that does not grow with the duration (every link keeps one bit
+    /// per frame it accepted, the rest is per robot, pack and link).
+    pub fixed_state_bytes: f64,
+    /// Both.
     pub memory_bytes: f64,
 }
 
@@ -50,13 +58,26 @@ impl Estimate {
         } else {
             0.0
         };
+        let series_bytes = rows * (1.0 + SERIES_PER_ROBOT * recorded as f64) * 8.0 + cipher;
+        // A validated scenario has a graph; a scenario without one would be refused by the
+        // run itself, with its own message.
+        let state_of =
+            |s: &Scenario| robosync_sim::engine::planned_state_bytes(s).map_or(0.0, |b| b as f64);
+        let state_bytes = state_of(s);
+        // What the state would be one step in: the part no duration can shrink.
+        let mut first_step = s.clone();
+        first_step.duration_s = s.step_s;
+        let fixed_state_bytes = state_of(&first_step).min(state_bytes);
         Estimate {
             steps,
             robots: s.robots.len(),
             robot_steps: steps * s.robots.len() as f64,
             rows,
             recorded,
-            memory_bytes: rows * (1.0 + SERIES_PER_ROBOT * recorded as f64) * 8.0 + cipher,
+            series_bytes,
+            state_bytes,
+            fixed_state_bytes,
+            memory_bytes: series_bytes + state_bytes,
         }
     }
 
@@ -68,18 +89,32 @@ impl Estimate {
     /// Why the run cannot fit in `available` bytes, naming the fields that bound it.
     pub fn refusal(&self, s: &Scenario, available: f64) -> Option<String> {
         (self.memory_bytes > available).then(|| {
+            let fix = if self.fixed_state_bytes > available {
+                format!(
+                    "lower fleet.followers (or the robots listed): {} robots need {} of \
+                     state, {} a robot",
+                    self.robots,
+                    bytes(self.fixed_state_bytes),
+                    bytes(self.fixed_state_bytes / self.robots.max(1) as f64)
+                )
+            } else {
+                format!(
+                    "raise output.record_period_s (now {} s), lower output.recorded_followers \
+                     (now {}) or shorten duration_s (now {} s)",
+                    s.output.record_period_s, s.output.recorded_followers, s.duration_s
+                )
+            };
             format!(
-                "this run would record {} of time series ({} rows × {} robots), more than the {} \
-                 of memory this machine has free.\nraise output.record_period_s (now {} s), lower \
-                 output.recorded_followers (now {}) or shorten duration_s (now {} s).\n\
-                 nothing was run and nothing was written.",
+                "this run would hold {} ({} of time series: {} rows × {} robots; {} of engine \
+                 state for {} robots), more than the {} of memory this machine has free.\n\
+                 {fix}.\nnothing was run and nothing was written.",
                 bytes(self.memory_bytes),
+                bytes(self.series_bytes),
                 count(self.rows),
                 self.recorded,
+                bytes(self.state_bytes),
+                self.robots,
                 bytes(available),
-                s.output.record_period_s,
-                s.output.recorded_followers,
-                s.duration_s
             )
         })
     }
@@ -178,7 +213,12 @@ mod tests {
         );
         // The engine's own count of its series' bytes (the cipher trace is apart).
         let cipher = (e.steps / 20.0 + 1.0) * CIPHER_SERIES * 8.0;
-        let series = e.memory_bytes - cipher - e.rows * 8.0;
+        let series = e.series_bytes - cipher - e.rows * 8.0;
+        let state = out.memory.state_bytes as f64;
+        assert!(
+            (e.state_bytes - state).abs() <= 0.01 * state,
+            "{e:?} vs {state}"
+        );
         let measured = out.memory.series_bytes as f64;
         assert!(
             (series - measured).abs() <= 0.01 * measured,
@@ -195,6 +235,16 @@ mod tests {
             "{why}"
         );
         assert!(Estimate::of(&s).refusal(&s, 16e9).is_none());
+        // A fleet whose state alone is too big is told to shrink the fleet.
+        let fleet = with(&[
+            "duration_s=1",
+            "metrics.settle_s=0.5",
+            "fleet.followers=100000",
+        ]);
+        let e = Estimate::of(&fleet);
+        assert!(e.state_bytes > 100.0 * 100_000.0, "{e:?}");
+        let why = e.refusal(&fleet, e.series_bytes + 1e6).unwrap();
+        assert!(why.contains("lower fleet.followers"), "{why}");
     }
 
     #[test]

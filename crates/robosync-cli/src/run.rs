@@ -144,12 +144,15 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
             .map(|s| format!("about {}", estimate::duration(s)))
             .unwrap_or_else(|| "an unknown time".into());
         eprintln!(
-            "{}: {} steps × {} robots = {} robot-steps, {wall} of wall time, {} of recorded series",
+            "{}: {} steps × {} robots = {} robot-steps, {wall} of wall time, {} of memory \
+             ({} of recorded series, {} of engine state)",
             scenario.name,
             estimate::count(estimate.steps),
             estimate.robots,
             estimate::count(estimate.robot_steps),
-            estimate::bytes(estimate.memory_bytes)
+            estimate::bytes(estimate.memory_bytes),
+            estimate::bytes(estimate.series_bytes),
+            estimate::bytes(estimate.state_bytes)
         );
         Progress::counting(label, "steps", std::time::Duration::ZERO)
     } else {

@@ -57,6 +57,14 @@ fn fleet_writes_the_run_folder_of_run_for_the_paper_preset() {
     ] {
         assert!(run.join(f).is_file(), "missing {f}");
     }
+    for f in ["states.svg", "paths.svg", "errors.svg", "cipher.svg"] {
+        let svg = std::fs::read_to_string(run.join(f)).unwrap();
+        let outside = robosync_plot::text_outside_canvas(&svg).unwrap();
+        assert!(
+            outside.is_empty(),
+            "{f}: text outside the canvas: {outside:?}"
+        );
+    }
 }
 
 #[test]

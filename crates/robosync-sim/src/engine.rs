@@ -118,6 +118,77 @@ pub fn run(
     run_with(scenario, &RunOptions::default(), progress)
 }
 
+/// What the engine's fixed-size state is made of: per robot, per pack of followers, per
+/// incoming edge and per link (the network's own state is [`SimNetwork::state_bytes`]).
+struct StateCounts {
+    robots: usize,
+    packs: usize,
+    in_edges: usize,
+    links: usize,
+    /// Followers with a realism model.
+    realism: usize,
+    safety: bool,
+}
+
+impl StateCounts {
+    fn bytes(&self) -> usize {
+        use std::mem::size_of;
+        let per_robot = size_of::<Option<Slot>>()
+            + size_of::<Vec2>() // pos
+            + size_of::<Vec2>() // base offset
+            + size_of::<Offset>()
+            + size_of::<LeaderState>() // outgoing
+            + size_of::<usize>() // held_base
+            + size_of::<usize>() // followers
+            + size_of::<RobotSeries>()
+            + if self.safety { size_of::<Vec2>() } else { 0 }; // point ahead
+        self.robots * per_robot
+            + self.packs
+                * (size_of::<Pack>() + size_of::<LaneRobots>() + size_of::<Vec<RealismState>>())
+            + self.in_edges * size_of::<u32>()
+            + self.links * size_of::<Broadcast>()
+            + self.realism * size_of::<RealismState>()
+    }
+}
+
+/// The bytes of integration state a run of `scenario` will hold at its end, counted from the
+/// scenario without building the run (what `robosync run` checks against free memory before
+/// it starts; equal to the run's own `memory.state_bytes` up to the accepted-frame bits of
+/// links that lose frames). Frames in flight on a delaying channel and the coupling graph's
+/// adjacency lists are not counted.
+pub fn planned_state_bytes(scenario: &Scenario) -> Result<u64, ScenarioError> {
+    let graph = scenario
+        .graph()
+        .map_err(|e| ScenarioError::Invalid(vec![e]))?;
+    let n = scenario.robots.len();
+    let followers = n.saturating_sub(1);
+    let in_edges = (0..n).map(|i| graph.in_degree(i)).sum();
+    let (links, senders) = crate::network::planned_links(scenario, &graph);
+    let steps = (scenario.duration_s / scenario.step_s).round() as usize;
+    let frames = steps.div_ceil(scenario.steps_per_frame().max(1));
+    let counts = StateCounts {
+        robots: n,
+        packs: followers.div_ceil(LANES),
+        in_edges,
+        links,
+        realism: if scenario.realism.is_on() {
+            followers
+        } else {
+            0
+        },
+        safety: scenario.safety.is_some(),
+    };
+    let net = SimNetwork::planned_state_bytes(
+        n,
+        links,
+        in_edges,
+        senders,
+        frames,
+        scenario.link.replay_window,
+    );
+    Ok((counts.bytes() + net) as u64)
+}
+
 /// [`run`] with explicit [`RunOptions`].
 pub fn run_with(
     scenario: &Scenario,
@@ -1023,17 +1094,16 @@ impl<'a> Simulation<'a> {
     /// The integration state and the time series' heap, bytes.
     fn memory(&self) -> MemoryUse {
         let plan = &self.plan;
+        let counts = StateCounts {
+            robots: plan.n,
+            packs: self.packs.len(),
+            in_edges: plan.held_link.len(),
+            links: self.held.len(),
+            realism: self.realism_lanes.iter().map(Vec::len).sum(),
+            safety: !self.ahead.is_empty(),
+        };
         MemoryUse {
-            state_bytes: (self.packs.len() * std::mem::size_of::<Pack>()
-                + plan.lane_robot.len() * std::mem::size_of::<LaneRobots>()
-                + plan.slot_of.len() * std::mem::size_of::<Option<Slot>>()
-                + self.held.len() * std::mem::size_of::<Broadcast>()
-                + plan.held_base.len() * std::mem::size_of::<usize>()
-                + plan.held_link.len() * std::mem::size_of::<u32>()
-                + self.pos.len() * std::mem::size_of::<Vec2>()
-                + self.offsets.len() * std::mem::size_of::<Offset>() * 2
-                + self.outgoing.len() * std::mem::size_of::<LeaderState>())
-                as u64,
+            state_bytes: (counts.bytes() + self.net.state_bytes()) as u64,
             series_bytes: self
                 .series
                 .iter()

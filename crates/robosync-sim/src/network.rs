@@ -190,7 +190,74 @@ fn simulated_session(
     run_in_memory(&mut initiator, &mut responder, 0).map_err(|e| e.to_string())
 }
 
+/// True when the link into robot `i` in `cipher` may be one broadcast link shared with its
+/// sender's other listeners (an ideal channel, no wrong key, nothing per receiver to seal).
+fn shares_broadcast(scenario: &Scenario, ideal: bool, i: usize, cipher: Cipher) -> bool {
+    ideal
+        && scenario.robots[i].wrong_key_relative.is_none()
+        && matches!(cipher, Cipher::None | Cipher::Chaos)
+}
+
+/// The links [`SimNetwork::new`] builds for `graph` (a broadcast link counts once) and the
+/// robots that send on at least one, counted without building them.
+pub fn planned_links(scenario: &Scenario, graph: &Digraph) -> (usize, usize) {
+    let ideal = scenario.channel.model == robosync_link::ChannelParams::IDEAL;
+    let mut shared = std::collections::HashSet::new();
+    let mut senders = std::collections::HashSet::new();
+    let mut links = 0;
+    for i in 0..graph.len() {
+        for &j in graph.in_neighbors(i) {
+            let cipher = scenario.cipher_of(j, i);
+            if shares_broadcast(scenario, ideal, i, cipher) && !shared.insert((j, cipher)) {
+                continue;
+            }
+            senders.insert(j);
+            links += 1;
+        }
+    }
+    (links, senders.len())
+}
+
 impl SimNetwork {
+    /// Bytes the network holds: every link's fixed-size ends (sealing state, replay window,
+    /// secrets, channel model), their listeners and accepted bits, and the senders' histories
+    /// (in use, not capacity; frames in flight on a delaying channel are not counted).
+    pub fn state_bytes(&self) -> usize {
+        let links: usize = self
+            .edges
+            .iter()
+            .map(|e| {
+                std::mem::size_of::<Edge>()
+                    + e.destinations.len() * std::mem::size_of::<(usize, usize)>()
+                    + e.accepted.len() * 8
+            })
+            .sum();
+        let history: usize = self
+            .history
+            .iter()
+            .map(|h| {
+                std::mem::size_of::<History>() + h.values.len() * std::mem::size_of::<[f64; 6]>()
+            })
+            .sum();
+        links + history
+    }
+
+    /// Bytes a network of `links` links (`listeners` in all, `senders` of them sending) over
+    /// `robots` robots holds after `frames` frames on each link, as [`Self::state_bytes`] counts.
+    pub fn planned_state_bytes(
+        robots: usize,
+        links: usize,
+        listeners: usize,
+        senders: usize,
+        frames: usize,
+        replay_window: usize,
+    ) -> usize {
+        links * (std::mem::size_of::<Edge>() + frames.div_ceil(64) * 8)
+            + listeners * std::mem::size_of::<(usize, usize)>()
+            + robots * std::mem::size_of::<History>()
+            + senders * frames.min(replay_window + 64) * std::mem::size_of::<[f64; 6]>()
+    }
+
     /// Builds the links of every edge of `graph`.
     pub fn new(scenario: &Scenario, graph: &Digraph) -> Result<Self, NetworkError> {
         let cfg = &scenario.link;
@@ -212,8 +279,7 @@ impl SimNetwork {
             for (slot, &j) in graph.in_neighbors(i).iter().enumerate() {
                 let cipher = scenario.cipher_of(j, i);
                 let wrong = scenario.robots[i].wrong_key_relative;
-                let broadcast =
-                    ideal && wrong.is_none() && matches!(cipher, Cipher::None | Cipher::Chaos);
+                let broadcast = shares_broadcast(scenario, ideal, i, cipher);
                 if broadcast {
                     if let Some(&e) = shared.get(&(j, cipher)) {
                         edges[e].destinations.push((i, slot));
