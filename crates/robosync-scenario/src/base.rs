@@ -10,7 +10,9 @@
 //!   the kind;
 //! * `name` and `description` are never inherited: they describe the file;
 //! * a file with a `[fleet]` and no `[[robots]]` keeps only the base's leader, so
-//!   `[fleet] followers = 10` means ten followers, not ten more than the base has.
+//!   `[fleet] followers = 10` means ten followers, not ten more than the base has; the same
+//!   holds when `--set fleet.…` creates the fleet of a preset or of a file that lists no
+//!   robots itself (robots a file lists are kept, and the fleet follows them).
 
 use crate::error::ScenarioError;
 use crate::overrides::parse_toml;
@@ -55,12 +57,22 @@ fn merged_at(
     base.remove("name");
     base.remove("description");
     if own.contains_key("fleet") && !own.contains_key("robots") {
-        if let Some(toml::Value::Array(robots)) = base.get_mut("robots") {
-            robots.retain(|r| r.get("role").and_then(|v| v.as_str()) == Some("leader"));
-        }
+        keep_only_leader(&mut base);
     }
     merge_into(&mut base, own);
     Ok(toml::Value::Table(base))
+}
+
+/// Drops every robot of `tree` but its leader (a `[fleet]` that replaces inherited followers).
+pub(crate) fn keep_only_leader(tree: &mut toml::Table) {
+    if let Some(toml::Value::Array(robots)) = tree.get_mut("robots") {
+        robots.retain(|r| r.get("role").and_then(|v| v.as_str()) == Some("leader"));
+    }
+}
+
+/// True when `text` itself (not its base) writes `[[robots]]`.
+pub(crate) fn writes_robots(text: &str) -> bool {
+    matches!(parse_toml(text), Ok(toml::Value::Table(t)) if t.contains_key("robots"))
 }
 
 /// The tree of the base `name`: a preset, or a file (itself merged over its own base).

@@ -104,13 +104,27 @@ pub enum Source {
 /// (`extends`, by default the `paper` preset; see [`crate::base`]). A `[fleet]` is not
 /// expanded yet and nothing is validated: [`resolve`] does both.
 pub fn load(source: &Source, sets: &[String]) -> Result<Scenario, ScenarioError> {
-    let mut tree = match source {
-        Source::Preset(name) => Scenario::preset(name)?.to_value()?,
-        Source::Toml { text } => crate::base::merged_tree(text, None)?,
-        Source::File { path, text } => crate::base::merged_tree(text, path.parent())?,
+    let (mut tree, writes_robots) = match source {
+        Source::Preset(name) => (Scenario::preset(name)?.to_value()?, false),
+        Source::Toml { text } => (
+            crate::base::merged_tree(text, None)?,
+            crate::base::writes_robots(text),
+        ),
+        Source::File { path, text } => (
+            crate::base::merged_tree(text, path.parent())?,
+            crate::base::writes_robots(text),
+        ),
     };
+    let had_fleet = tree.get("fleet").is_some();
     for s in sets {
         apply_set(&mut tree, s)?;
+    }
+    // A fleet made by `--set` replaces the followers the source inherited (see crate::base).
+    let sets_robots = sets.iter().any(|s| s.starts_with("robots"));
+    if !had_fleet && tree.get("fleet").is_some() && !writes_robots && !sets_robots {
+        if let toml::Value::Table(t) = &mut tree {
+            crate::base::keep_only_leader(t);
+        }
     }
     Scenario::from_value(tree)
 }

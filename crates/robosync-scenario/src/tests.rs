@@ -355,6 +355,35 @@ fn the_ten_line_fleet_scenario_resolves_over_the_paper() {
 }
 
 #[test]
+fn a_fleet_made_by_set_replaces_inherited_followers_and_follows_listed_ones() {
+    let sets = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let ids = |s: &Scenario| s.robots.iter().map(|r| r.id.clone()).collect::<Vec<_>>();
+    // The preset's follower is inherited: ten followers means ten.
+    let s = resolve(
+        &Source::Preset("paper".into()),
+        &sets(&["fleet.followers=10"]),
+    )
+    .unwrap();
+    assert_eq!(s.robots.len(), 11);
+    assert_eq!(ids(&s)[..3], ["leader", "f1", "f2"]);
+    // A file that lists its robots keeps them; the fleet comes after them.
+    let listed = Scenario::paper().to_toml().unwrap();
+    let s = resolve(
+        &Source::Toml { text: listed },
+        &sets(&["fleet.followers=3"]),
+    )
+    .unwrap();
+    assert_eq!(ids(&s), ["leader", "follower", "f1", "f2", "f3"]);
+    // A --set on the robots themselves says they are meant: they stay.
+    let s = resolve(
+        &Source::Preset("paper".into()),
+        &sets(&["robots.1.x_m=-0.5", "fleet.followers=2"]),
+    )
+    .unwrap();
+    assert_eq!(ids(&s), ["leader", "follower", "f1", "f2"]);
+}
+
+#[test]
 fn a_table_of_another_kind_starts_empty_and_unknown_fields_get_a_suggestion() {
     let text = "name = \"c\"\n[trajectory]\nkind = \"circle\"\nradius_m = 1.0\nangular_speed_radps = 0.2\n";
     let s = resolve(&Source::Toml { text: text.into() }, &[]).unwrap();
