@@ -98,7 +98,7 @@ def test_thread_count_does_not_change_the_results():
     sets = {"duration_s": 2.0, "metrics.settle_s": 1.0, "fleet.followers": 600}
     one = robosync.run(set=sets, threads=1)
     two = robosync.run(set=sets, threads=2)
-    assert len(one.robot_ids) == 602  # the paper's two robots and 600 generated followers
+    assert len(one.robot_ids) == 601  # the paper's leader and 600 generated followers
     assert_same_bits(without_wall_time(one.summary), without_wall_time(two.summary))
 
 
