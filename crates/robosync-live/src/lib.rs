@@ -24,8 +24,11 @@
 //! deadline to a client.
 //!
 //! [`play`] streams a finished simulation at real time (or scaled), which is what
-//! `robosync run --live` does.
+//! `robosync run --live` does; [`feed`] carries a node's rows from its process to the one
+//! server of `robosync fleet --live`.
 #![deny(missing_docs)]
+
+pub mod feed;
 
 use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
 use robosync_records::mcap::{
@@ -36,7 +39,7 @@ use robosync_records::{CipherTrace, RobotSeries, RunOutput};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::net::{SocketAddr, ToSocketAddrs};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -91,6 +94,7 @@ pub struct LiveServer {
     tf: Arc<RawChannel>,
     robots: Mutex<BTreeMap<String, Arc<LiveRobot>>>,
     link: Mutex<Option<Arc<RawChannel>>>,
+    logged: Arc<AtomicU64>,
 }
 
 impl std::fmt::Debug for LiveServer {
@@ -115,8 +119,9 @@ fn json_channel(
         .build_raw()?)
 }
 
-fn log(ch: &RawChannel, stamp_ns: u64, v: &Value) {
+fn log(ch: &RawChannel, logged: &AtomicU64, stamp_ns: u64, v: &Value) {
     if ch.has_sinks() {
+        logged.fetch_add(1, Ordering::Relaxed);
         ch.log_with_meta(
             v.to_string().as_bytes(),
             PartialMetadata {
@@ -151,12 +156,20 @@ impl LiveServer {
             tf,
             robots: Mutex::new(BTreeMap::new()),
             link: Mutex::new(None),
+            logged: Arc::new(AtomicU64::new(0)),
         })
     }
 
     /// The address the server listens on.
     pub fn local_addr(&self) -> SocketAddr {
         self.addr
+    }
+
+    /// Messages handed to the clients' send queues so far: one per message on a channel
+    /// that at least one client subscribed to. With one client, those it did not receive
+    /// are the ones its full queue dropped.
+    pub fn messages_logged(&self) -> u64 {
+        self.logged.load(Ordering::Relaxed)
     }
 
     /// Clients connected now.
@@ -192,6 +205,7 @@ impl LiveServer {
                 &robot_state_schema(),
             )?,
             tf: self.tf.clone(),
+            logged: self.logged.clone(),
         });
         robots.insert(id.to_string(), r.clone());
         Ok(r)
@@ -214,7 +228,7 @@ impl LiveServer {
             }
         };
         drop(link);
-        log(&ch, stamp_ns, &link_frame_message(c, k));
+        log(&ch, &self.logged, stamp_ns, &link_frame_message(c, k));
         Ok(())
     }
 
@@ -242,6 +256,7 @@ pub struct LiveRobot {
     reference: Arc<RawChannel>,
     state: Arc<RawChannel>,
     tf: Arc<RawChannel>,
+    logged: Arc<AtomicU64>,
 }
 
 impl LiveRobot {
@@ -251,19 +266,20 @@ impl LiveRobot {
     pub fn publish(&self, stamp_ns: u64, t_s: f64, s: &RobotSeries, k: usize) {
         let at = |v: &[f64]| v.get(k).copied().unwrap_or(f64::NAN);
         let (x, y, th) = (at(&s.x_m), at(&s.y_m), at(&s.theta_rad));
+        let l = &*self.logged;
         if self.pose.has_sinks() {
-            log(&self.pose, stamp_ns, &pose_message(stamp_ns, x, y, th));
+            log(&self.pose, l, stamp_ns, &pose_message(stamp_ns, x, y, th));
         }
         if self.reference.has_sinks() {
             let m = pose_message(stamp_ns, at(&s.ref_x_m), at(&s.ref_y_m), 0.0);
-            log(&self.reference, stamp_ns, &m);
+            log(&self.reference, l, stamp_ns, &m);
         }
         if self.state.has_sinks() {
-            log(&self.state, stamp_ns, &state_message(t_s, s, k));
+            log(&self.state, l, stamp_ns, &state_message(t_s, s, k));
         }
         if self.tf.has_sinks() {
             let m = frame_transform_message(stamp_ns, &self.id, x, y, th);
-            log(&self.tf, stamp_ns, &m);
+            log(&self.tf, l, stamp_ns, &m);
         }
     }
 }
