@@ -4,7 +4,9 @@
 # negotiates it under its current name, foxglove.sdk.v1) connects to
 # `robosync run --live` on loopback, subscribes to the leader's pose and state channels and
 # decodes them; at least 50 poses must arrive and each must equal the run's timeseries.csv
-# row of its simulated time to 1e-9 m (the messages carry the recorded f64 values).
+# row of its simulated time to 1e-9 m (the messages carry the recorded f64 values). Then a
+# follower node's own server, and `robosync fleet --live`: one server for the whole fleet,
+# whose leader's and follower's poses must equal the fleet run's timeseries.csv to 1e-9 m.
 # Every process this script starts is stopped by its pid; every step is bounded in time.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -86,4 +88,36 @@ for p in pairs:
 assert worst <= 1e-9, worst
 print(f"live interop: {len(pairs)} live poses of a follower node (t = {pairs[0]['t_s']:.2f}…{pairs[-1]['t_s']:.2f} s) "
       f"decoded; largest difference to the node's record {worst:.1e} m (≤ 1e-9 m)")
+PY
+
+# The whole fleet through one server: `robosync fleet --live` (leader and follower as child
+# processes, each handing the rows it records to the fleet's server over a pipe), 6 s of
+# simulated time at 2× real time. One connection subscribes to both robots' poses and states;
+# each pose must equal the fleet run's timeseries.csv row of its simulated time to 1e-9 m.
+fport=$(free_port)
+"$bin" fleet --set duration_s=6 --set metrics.settle_s=2 --time-scale 2 --startup-s 2 \
+    --live="127.0.0.1:$fport" --out "$work/fleet" >"$work/fleet.txt" 2>"$work/fleet.log" &
+fleet=$!
+pids+=("$fleet")
+timeout 90 "$py" tests/python/foxglove_live.py "ws://127.0.0.1:$fport" leader,follower "$work/fleet.json" \
+    --seconds 60 || { echo "client FAILED"; cat "$work/fleet.log"; exit 1; }
+wait "$fleet" || { echo "robosync fleet --live FAILED"; cat "$work/fleet.log"; exit 1; }
+"$py" - "$work/fleet.json" "$work/fleet/timeseries.csv" <<'PY' || { cat "$work/fleet.log"; exit 1; }
+import csv, json, sys
+got = json.load(open(sys.argv[1]))
+with open(sys.argv[2]) as f:
+    rows = {round(float(r["t_s"]), 9): r for r in csv.DictReader(f)}
+worst, counts = 0.0, {}
+for robot, pairs in got["by_robot"].items():
+    assert len(pairs) >= 50, f"{robot}: only {len(pairs)} pose messages with their state"
+    for p in pairs:
+        r = rows[round(p["t_s"], 9)]
+        x, y = float(r[f"{robot}.x_m"]), float(r[f"{robot}.y_m"])
+        worst = max(worst, abs(p["x"] - x), abs(p["y"] - y), abs(p["state_x_m"] - x))
+        assert p["frame_id"] == "world", p
+    counts[robot] = len(pairs)
+assert got["schemas"]["/robots/follower/pose"][0] == "foxglove.PoseInFrame", got["schemas"]
+assert worst <= 1e-9, worst
+print(f"live interop: robosync fleet --live, one connection: {counts} live poses decoded; "
+      f"largest difference to the fleet's timeseries.csv {worst:.1e} m (≤ 1e-9 m)")
 PY

@@ -4,11 +4,13 @@ The Foxglove SDK's server names the protocol `foxglove.sdk.v1` (Foxglove's curre
 foxglove.websocket.v1, the same messages) and accepts only that name, so the client offers
 both and checks that the server chose one of them.
 
-Connects to a robosync live server, subscribes to a robot's pose and state channels, decodes
-every message until the server closes (or --seconds pass), and writes what it got as JSON:
-per message pair (same log time) the pose's position and the state's t_s. Usage:
+Connects to a robosync live server, subscribes to the pose and state channels of one or more
+robots (ids separated by commas: one connection to `robosync fleet --live` carries them all),
+decodes every message until the server closes (or --seconds pass), and writes what it got as
+JSON: per message pair (same log time) the pose's position and the state's t_s, under
+"pairs" for the first robot and under "by_robot" for each. Usage:
 
-    foxglove_live.py ws://127.0.0.1:PORT ROBOT_ID OUT.json [--seconds 120]
+    foxglove_live.py ws://127.0.0.1:PORT ROBOT_ID[,ROBOT_ID…] OUT.json [--seconds 120]
 """
 
 import argparse
@@ -31,7 +33,11 @@ def main():
     p.add_argument("out")
     p.add_argument("--seconds", type=float, default=120.0)
     a = p.parse_args()
-    want = {f"/robots/{a.robot}/pose": 1, f"/robots/{a.robot}/state": 2}
+    robots = a.robot.split(",")
+    want = {}
+    for i, r in enumerate(robots):
+        want[f"/robots/{r}/pose"] = 2 * i + 1
+        want[f"/robots/{r}/state"] = 2 * i + 2
     deadline = time.monotonic() + a.seconds
     ws = None
     while ws is None:
@@ -45,7 +51,8 @@ def main():
     server_info = None
     channels = {}
     subscribed = {}
-    poses, states = {}, {}
+    poses = {r: {} for r in robots}
+    states = {r: {} for r in robots}
     schemas = {}
     try:
         while time.monotonic() < deadline:
@@ -72,24 +79,34 @@ def main():
             if msg[0] != MESSAGE_DATA:
                 continue
             sid, log_time = struct.unpack_from("<IQ", msg, 1)
+            topic = subscribed.get(sid, "")
+            if not topic:
+                continue
             body = json.loads(msg[13:])
-            if subscribed.get(sid, "").endswith("/pose"):
-                poses[log_time] = body
-            elif subscribed.get(sid, "").endswith("/state"):
-                states[log_time] = body
+            robot = topic.split("/")[2]
+            if topic.endswith("/pose"):
+                poses[robot][log_time] = body
+            elif topic.endswith("/state"):
+                states[robot][log_time] = body
     except ConnectionClosed:
         pass  # the run ended and stopped its server
     finally:
         ws.close()
-    pairs = []
-    for lt in sorted(poses):
-        if lt in states:
-            pos = poses[lt]["pose"]["position"]
-            pairs.append({"log_time_ns": lt, "t_s": states[lt]["t_s"], "x": pos["x"], "y": pos["y"],
-                          "state_x_m": states[lt]["x_m"], "frame_id": poses[lt]["frame_id"]})
+    by_robot = {}
+    for r in robots:
+        pairs = []
+        for lt in sorted(poses[r]):
+            if lt in states[r]:
+                pos = poses[r][lt]["pose"]["position"]
+                pairs.append({"log_time_ns": lt, "t_s": states[r][lt]["t_s"], "x": pos["x"], "y": pos["y"],
+                              "state_x_m": states[r][lt]["x_m"], "frame_id": poses[r][lt]["frame_id"]})
+        by_robot[r] = pairs
+    n_poses = sum(len(p) for p in poses.values())
+    n_states = sum(len(s) for s in states.values())
     json.dump({"server": server_info and server_info.get("name"), "subprotocol": ws.subprotocol, "schemas": schemas,
-               "poses": len(poses), "states": len(states), "pairs": pairs}, open(a.out, "w"))
-    print(f"foxglove client: {len(poses)} pose and {len(states)} state messages from "
+               "poses": n_poses, "states": n_states, "pairs": by_robot[robots[0]], "by_robot": by_robot},
+              open(a.out, "w"))
+    print(f"foxglove client: {n_poses} pose and {n_states} state messages of {len(robots)} robot(s) from "
           f"{server_info and server_info.get('name')}", file=sys.stderr)
 
 

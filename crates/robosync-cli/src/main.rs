@@ -11,6 +11,7 @@ mod certs;
 mod chaos;
 mod check;
 mod estimate;
+mod fleet_live;
 mod gallery;
 mod graph;
 mod keygen;

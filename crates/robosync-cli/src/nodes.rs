@@ -83,6 +83,11 @@ pub struct NodeArgs {
     #[arg(long, value_name = "ADDR", num_args = 0..=1, require_equals = true,
           default_missing_value = robosync_live::DEFAULT_ADDR)]
     pub live: Option<String>,
+    /// Write every recorded row to standard output as the binary live feed that `robosync
+    /// fleet --live` reads from its nodes (robosync_live::feed); rows the reader does not
+    /// take in time are dropped, never waited for.
+    #[arg(long, hide = true)]
+    pub live_feed: bool,
     /// Write this node's MCAP recording (its signals, the frames it sent or decoded, and in
     /// ROS 2 mode its Twist commands and Odometry in CDR); see `robosync replay --help`.
     #[arg(long, value_name = "FILE")]
@@ -227,27 +232,47 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
         }
         None => None,
     };
-    let result = match &live {
-        None => run_node(&scenario, &config, &transport, stop, |e| {
-            print_event(&name, e)
-        }),
-        Some((_, robot)) => {
-            // Stamped at the wall-clock instant of the row's simulated time.
-            let (origin, scale) = (config.origin_unix_ns, config.time_scale);
-            let on_row = |t: f64, s: &robosync_records::RobotSeries, k: usize| {
-                let stamp = origin.saturating_add((t.max(0.0) / scale * 1e9) as u64);
-                robot.publish(stamp, t, s, k);
-            };
-            robosync_net::run_node_observed(
-                &scenario,
-                &config,
-                &transport,
-                stop,
-                |e| print_event(&name, e),
-                &on_row,
-            )
-        }
+    let feed = match a.live_feed {
+        true => Some(robosync_live::feed::FeedWriter::start(
+            std::io::BufWriter::with_capacity(1 << 16, std::io::stdout()),
+        )?),
+        false => None,
     };
+    let result = if live.is_none() && feed.is_none() {
+        run_node(&scenario, &config, &transport, stop, |e| {
+            print_event(&name, e)
+        })
+    } else {
+        // Stamped at the wall-clock instant of the row's simulated time.
+        let (origin, scale) = (config.origin_unix_ns, config.time_scale);
+        let (robot, feed) = (live.as_ref().map(|(_, r)| r), feed.as_ref());
+        let on_row = |t: f64, s: &robosync_records::RobotSeries, k: usize| {
+            let stamp = origin.saturating_add((t.max(0.0) / scale * 1e9) as u64);
+            if let Some(r) = robot {
+                r.publish(stamp, t, s, k);
+            }
+            if let Some(f) = feed {
+                f.push(stamp, t, s, k);
+            }
+        };
+        robosync_net::run_node_observed(
+            &scenario,
+            &config,
+            &transport,
+            stop,
+            |e| print_event(&name, e),
+            &on_row,
+        )
+    };
+    if let Some(f) = feed {
+        let st = f.finish();
+        if st.dropped > 0 {
+            eprintln!(
+                "{name}: live feed: {} rows written, {} dropped (the reader fell behind)",
+                st.written, st.dropped
+            );
+        }
+    }
     let rec = match result {
         Ok(r) => r,
         Err(
@@ -355,6 +380,13 @@ pub struct FleetArgs {
     /// With --tls: every node enforces the fleet's access control (`robosync acl`).
     #[arg(long, requires = "tls")]
     pub acl: bool,
+    /// Stream every robot live to Foxglove through one Foxglove WebSocket server on ADDR
+    /// (default 127.0.0.1:8765, loopback; give one as --live=HOST:PORT): the channels of the
+    /// fleet's MCAP recording for the leader and every follower. Each node hands its rows to
+    /// this process over a pipe; neither a node nor the server waits for a slow client.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, require_equals = true,
+          default_missing_value = robosync_live::DEFAULT_ADDR)]
+    pub live: Option<String>,
 }
 
 /// `robosync fleet`.
@@ -392,7 +424,23 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         crate::certs::write_pki(&pki, &plan.robot_ids(), &[], 1)?;
     }
     let exe = std::env::current_exe().context("finding the robosync executable")?;
-    let mut nodes = plan.spawn(&exe)?;
+    let mut live = match &a.live {
+        Some(addr) => Some(crate::fleet_live::FleetLive::start(
+            addr,
+            &plan.robot_ids(),
+        )?),
+        None => None,
+    };
+    let mut nodes = match &live {
+        Some(_) => plan.spawn_feeding(&exe)?,
+        None => plan.spawn(&exe)?,
+    };
+    if let Some(l) = &mut live {
+        if let Err(e) = l.serve(nodes.take_feeds()) {
+            nodes.stop(STOP_GRACE);
+            return Err(e.into());
+        }
+    }
     // Wait for every node; stop them all if one fails, on a signal, or at the deadline.
     let end = nodes.wait(stop);
     if end == WaitEnd::TimedOut {
@@ -413,6 +461,7 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         records: recs,
         output,
     } = nodes.results(&scenario)?;
+    let live = live.map(|l| l.finish(&recs));
     let dir = robosync_report::run_folder::write_run_with(
         &out_dir,
         &scenario,
@@ -429,6 +478,9 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         let mut s = robosync_report::run_folder::summary(&scenario, &output, wall);
         if let Some(o) = s.as_object_mut() {
             o.insert("nodes".into(), nodes);
+            if let Some(l) = &live {
+                o.insert("live".into(), serde_json::to_value(l)?);
+            }
         }
         outln!("{}", serde_json::to_string_pretty(&s)?)?;
     } else {
@@ -438,6 +490,9 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         )?;
         for r in &recs {
             outln!("  {}", node_line(r))?;
+        }
+        if let Some(l) = &live {
+            outln!("{}", l.line())?;
         }
         outln!(
             "wrote {}/ (the files of `robosync run`, and nodes.json)",

@@ -11,6 +11,9 @@
 //!    robot, named by [`FleetPlan::robot_ids`]) before spawning.
 //! 2. [`FleetPlan::spawn`] starts the nodes with a shared origin of simulated time
 //!    `startup_s` in the future, and returns the running [`Fleet`].
+//!    [`FleetPlan::spawn_feeding`] also asks each node for its live feed (`--live-feed`: the
+//!    rows it records, on its standard output; see `robosync_live::feed`), which
+//!    [`Fleet::take_feeds`] hands to the caller, who serves them (`robosync fleet --live`).
 //! 3. [`Fleet::wait`] returns when every node has exited, one has failed, the stop flag is
 //!    set or the deadline has passed; [`Fleet::stop`] then ends the rest (SIGTERM by pid,
 //!    a grace period, then a kill by pid).
@@ -30,7 +33,7 @@ use robosync_records::RunOutput;
 use robosync_scenario::{Scenario, ScenarioError};
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, ChildStdout, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -271,6 +274,17 @@ impl FleetPlan {
     /// Starts every node from the node binary `exe`, t = 0 being `startup_s` from now. If one
     /// cannot be started, those already running are stopped.
     pub fn spawn(&self, exe: &Path) -> Result<Fleet, FleetError> {
+        self.spawn_with(exe, false)
+    }
+
+    /// [`spawn`](Self::spawn), every node writing its live feed (`--live-feed`) to a pipe
+    /// of its standard output; take them with [`Fleet::take_feeds`] and read them
+    /// continuously (a node whose pipe is full drops rows rather than wait).
+    pub fn spawn_feeding(&self, exe: &Path) -> Result<Fleet, FleetError> {
+        self.spawn_with(exe, true)
+    }
+
+    fn spawn_with(&self, exe: &Path, feed: bool) -> Result<Fleet, FleetError> {
         let origin = unix_ns() + (self.options.startup_s * 1e9) as u64;
         let mut fleet = Fleet {
             children: Vec::new(),
@@ -281,9 +295,12 @@ impl FleetPlan {
         };
         for (pos, node) in self.nodes.iter().enumerate() {
             let mut cmd = Command::new(exe);
-            cmd.args(self.node_args(pos, origin))
-                .stdin(Stdio::null())
-                .stdout(Stdio::null());
+            cmd.args(self.node_args(pos, origin)).stdin(Stdio::null());
+            if feed {
+                cmd.arg("--live-feed").stdout(Stdio::piped());
+            } else {
+                cmd.stdout(Stdio::null());
+            }
             match cmd.spawn() {
                 Ok(c) => fleet.children.push((node.id.clone(), c)),
                 Err(e) => {
@@ -412,6 +429,16 @@ impl Fleet {
         terminate(&mut self.children);
         let stragglers = reap(&mut self.children, grace);
         self.failed.extend(stragglers);
+    }
+
+    /// The live feeds of a fleet started with [`FleetPlan::spawn_feeding`]: each node's id
+    /// and the read end of its pipe, in start order (the leader first); empty after the
+    /// first call or without feeds.
+    pub fn take_feeds(&mut self) -> Vec<(String, ChildStdout)> {
+        self.children
+            .iter_mut()
+            .filter_map(|(id, c)| c.stdout.take().map(|o| (id.clone(), o)))
+            .collect()
     }
 
     /// The ids of the nodes that failed (exited with failure, could not be waited for, or
