@@ -12,7 +12,8 @@
 # and those the client received (the difference is what the server dropped).
 #
 #   benchmarks/live_fleet.sh [FOLLOWERS=100] [DURATION_S=20]
-# Environment: STARTUP_S (default 30: the nodes' Zenoh sessions connect before t = 0),
+# Environment: ROUNDS (default 2: none, slow, none, slow — interleaved, so that a change of
+# the machine's load hits both cases alike), STARTUP_S (default 30: the nodes' Zenoh sessions connect before t = 0),
 # DELAY_MS (default 1), ROBOSYNC_BIN (default: the release build), OUT (a folder to keep the
 # runs in; default a temporary one). Prints a table, then the figures as one JSON line.
 set -euo pipefail
@@ -24,6 +25,7 @@ source .ci/lib.sh live-bench
 followers=${1:-100}
 duration=${2:-20}
 startup=${STARTUP_S:-30}
+rounds=${ROUNDS:-2}
 delay=${DELAY_MS:-1}
 out=${OUT:-$work}
 mkdir -p "$out"
@@ -57,16 +59,19 @@ run_case() {
     if [ "$client" = yes ]; then wait "$c"; fi
 }
 
-uptime >&2
-run_case none no
-run_case slow yes
-uptime >&2
+load_before=$(cut -d' ' -f1-3 /proc/loadavg)
+for r in $(seq "$rounds"); do
+    run_case "none$r" no
+    run_case "slow$r" yes
+done
+load_after=$(cut -d' ' -f1-3 /proc/loadavg)
 
-"$py" - "$out" "$followers" "$delay" <<'PY'
+"$py" - "$out" "$followers" "$delay" "$rounds" "$load_before" "$load_after" <<'PY'
 import json, os, sys
-out, followers, delay = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
-res = {"followers": followers, "rate_hz": 50, "client_delay_ms": delay, "cases": {}}
-for name in ("none", "slow"):
+out, followers, delay, rounds = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
+res = {"followers": followers, "rate_hz": 50, "client_delay_ms": delay, "cpus": os.cpu_count(),
+       "load_average_before": sys.argv[5], "load_average_after": sys.argv[6], "cases": {}}
+for name in [f"{c}{r}" for r in range(1, rounds + 1) for c in ("none", "slow")]:
     s = json.load(open(os.path.join(out, f"{name}.json")))
     nodes = s["nodes"]["by_node"]
     steps = sum(n["stats"]["steps"] for n in nodes.values())
@@ -84,11 +89,12 @@ for name in ("none", "slow"):
         case["client_channels"] = c["channels"]
         case["server_dropped"] = live["messages_logged"] - c["received"]
     res["cases"][name] = case
-print(f"{followers} followers + leader at 50 Hz; client reads one message per {delay} ms")
-print(f"{'case':>5} {'nodes':>5} {'steps':>8} {'missed':>7} {'late nodes':>10} {'max late ms':>11} "
+print(f"{followers} followers + leader at 50 Hz; client reads one message per {delay} ms; "
+      f"{os.cpu_count()} CPUs, load average {sys.argv[5]} before, {sys.argv[6]} after")
+print(f"{'case':>6} {'nodes':>5} {'steps':>8} {'missed':>7} {'late nodes':>10} {'max late ms':>11} "
       f"{'rows served/recorded':>21} {'msgs to client':>14} {'received':>9} {'dropped':>8}")
 for name, c in res["cases"].items():
-    print(f"{name:>5} {c['nodes']:>5} {c['steps']:>8} {c['missed_deadlines']:>7} {c['nodes_with_missed']:>10} "
+    print(f"{name:>6} {c['nodes']:>5} {c['steps']:>8} {c['missed_deadlines']:>7} {c['nodes_with_missed']:>10} "
           f"{c['max_lateness_ms']:>11.1f} {str(c['rows_served']) + '/' + str(c['rows_recorded']):>21} "
           f"{c['messages_to_client']:>14} {c.get('client_received', '-'):>9} {c.get('server_dropped', '-'):>8}")
 print(json.dumps(res))
