@@ -180,9 +180,12 @@ impl Heading {
     }
 
     /// Wraps a vector the caller has just normalised (`v / ‖v‖`), without normalising again.
+    /// A state that has overflowed (‖v‖ = ∞ before the division) gives zero or NaN here and
+    /// passes through: the engine reports non-finite states at the end of a run.
     #[inline]
     pub(crate) fn from_unit(v: Vec2) -> Self {
-        debug_assert!((v.norm() - 1.0).abs() < 1e-12);
+        let n = v.norm();
+        debug_assert!(n == 0.0 || !n.is_finite() || (n - 1.0).abs() < 1e-12);
         Heading(v)
     }
 

@@ -30,7 +30,7 @@
 //! `‖p_i(t) − p_ref,i(t)‖` with `p_ref,i` built from the *current true* states of the robots
 //! it listens to, not from its received copies.
 
-use crate::kernel::{self, Block, Pack, TrueReference, LANES};
+use crate::kernel::{self, Block, InstructionSet, Pack, TrueReference, LANES};
 use crate::network::SimNetwork;
 use crate::realism::{RealismParams, RealismState};
 use crate::safety::{CollisionMeter, NeighbourGrid, SafetyStep};
@@ -124,6 +124,16 @@ pub fn run_with(
     options: &RunOptions,
     progress: impl FnMut(u64, u64),
 ) -> Result<RunOutput, ScenarioError> {
+    run_reported(scenario, options, progress).map(|(out, _)| out)
+}
+
+/// [`run_with`], with the engine's report: which integration path every robot took and
+/// whether every state stayed finite.
+pub fn run_reported(
+    scenario: &Scenario,
+    options: &RunOptions,
+    progress: impl FnMut(u64, u64),
+) -> Result<(RunOutput, EngineReport), ScenarioError> {
     scenario.validate()?;
     let mut builder = rayon::ThreadPoolBuilder::new();
     if let Some(t) = options.threads {
@@ -136,7 +146,105 @@ pub fn run_with(
             allowed: format!("a thread count the system can start: {e}"),
         }])
     })?;
-    run_in_pool(scenario, &pool, progress)
+    run_reported_in(scenario, &pool, progress)
+}
+
+/// How a robot was integrated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Integrator {
+    /// [`rk4_step`] on the scalar path, one step at a time (the leader without `[realism]`
+    /// or `[safety]`: its reference moves within a step).
+    ScalarRk4,
+    /// [`rk4_step`] through the `[safety]` filter, on the scalar path, one step at a time.
+    ScalarSafety,
+    /// The `[realism]` sampled-data model ([`crate::realism`]), on the scalar path.
+    ScalarRealism,
+    /// The follower kernel ([`crate::kernel`]) over packs of [`LANES`] robots.
+    Vector {
+        /// The build of the kernel that ran.
+        instruction_set: InstructionSet,
+        /// Whole blocks of steps per pack (ideal channel, fixed formation, a star);
+        /// otherwise one step at a time.
+        blocked: bool,
+    },
+}
+
+impl Integrator {
+    /// A short name: `scalar`, `scalar+safety`, `scalar+realism` or `vector-<isa>`.
+    pub fn name(&self) -> String {
+        match self {
+            Integrator::ScalarRk4 => "scalar".into(),
+            Integrator::ScalarSafety => "scalar+safety".into(),
+            Integrator::ScalarRealism => "scalar+realism".into(),
+            Integrator::Vector {
+                instruction_set, ..
+            } => format!("vector-{}", instruction_set.name()),
+        }
+    }
+
+    /// Whether this is the vector kernel.
+    pub fn is_vector(&self) -> bool {
+        matches!(self, Integrator::Vector { .. })
+    }
+}
+
+/// Robots that went through one [`Integrator`].
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PathUse {
+    /// `leader` or `followers`.
+    pub role: &'static str,
+    /// Robots.
+    pub robots: usize,
+    /// How they were integrated.
+    pub integrator: Integrator,
+}
+
+/// Robots whose state or metrics were not finite at the end of a run.
+///
+/// Checked once over the final states and the accumulated metrics: a non-finite value in
+/// any step propagates into the state, the squared-error sum or the energy sum, so a state
+/// that went non-finite at any time is caught without a check inside the step loop.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NonFinite {
+    /// Robots affected.
+    pub robots: usize,
+    /// The first of them in scenario order: its id.
+    pub first_id: String,
+    /// What of that robot is not finite: some of `x`, `y`, `heading`, `xi`, `error`,
+    /// `energy`.
+    pub quantities: Vec<&'static str>,
+    /// The first recorded instant at which a recorded robot's row (pose, ξ, command or
+    /// error) was not finite, s (none: every recorded row is finite).
+    pub first_recorded_t_s: Option<f64>,
+}
+
+impl NonFinite {
+    /// One sentence for a person.
+    pub fn describe(&self) -> String {
+        let when = self.first_recorded_t_s.map_or_else(
+            || "after the last recorded instant or outside the recorded robots".to_string(),
+            |t| format!("first seen in the recorded series at t = {t} s"),
+        );
+        format!(
+            "{} robot(s) ended with non-finite values; the first, {}, has non-finite {} ({when})",
+            self.robots,
+            self.first_id,
+            self.quantities.join(", ")
+        )
+    }
+}
+
+/// What the engine did besides the output: the integration paths, and whether every state
+/// stayed finite.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EngineReport {
+    /// The leader's path, then the followers' (absent without followers).
+    pub paths: Vec<PathUse>,
+    /// Follower packs of [`LANES`] lanes (the last one may be partly padding).
+    pub packs: usize,
+    /// Robots with non-finite values at the end (none: every state and metric is finite).
+    pub non_finite: Option<NonFinite>,
 }
 
 /// Which scenario index each lane of a pack holds (None: padding).
@@ -149,12 +257,12 @@ struct Slot {
     lane: usize,
 }
 
-/// The run on `pool`: blocks of steps to the end, then the metrics.
-fn run_in_pool(
+/// The run on `pool`: blocks of steps to the end, then the metrics and the report.
+fn run_reported_in(
     scenario: &Scenario,
     pool: &rayon::ThreadPool,
     mut progress: impl FnMut(u64, u64),
-) -> Result<RunOutput, ScenarioError> {
+) -> Result<(RunOutput, EngineReport), ScenarioError> {
     let mut sim = Simulation::new(scenario)?;
     let n_steps = sim.plan.n_steps;
     let mut last_progress = 0usize;
@@ -167,7 +275,8 @@ fn run_in_pool(
     }
     let (metrics, events) = sim.final_metrics();
     progress(n_steps as u64, n_steps as u64);
-    Ok(sim.finish(metrics, events))
+    let report = sim.report(&metrics);
+    Ok((sim.finish(metrics, events), report))
 }
 
 /// A scenario field the run could not use.
@@ -980,6 +1089,125 @@ impl<'a> Simulation<'a> {
             });
         }
         (metrics, events)
+    }
+
+    /// The integration paths and the non-finite check over the final states and `metrics`.
+    fn report(&self, metrics: &[RobotMetrics]) -> EngineReport {
+        let plan = &self.plan;
+        let scalar = if plan.realism.is_some() {
+            Integrator::ScalarRealism
+        } else if plan.safety.is_some() {
+            Integrator::ScalarSafety
+        } else {
+            Integrator::ScalarRk4
+        };
+        let mut paths = vec![PathUse {
+            role: "leader",
+            robots: 1,
+            integrator: scalar,
+        }];
+        if !plan.followers.is_empty() {
+            paths.push(PathUse {
+                role: "followers",
+                robots: plan.followers.len(),
+                integrator: if scalar == Integrator::ScalarRk4 {
+                    Integrator::Vector {
+                        instruction_set: InstructionSet::detected(),
+                        blocked: plan.blocked,
+                    }
+                } else {
+                    scalar
+                },
+            });
+        }
+        EngineReport {
+            paths,
+            packs: self.packs.len(),
+            non_finite: self.non_finite(metrics),
+        }
+    }
+
+    /// The robots whose final state or metrics are not finite.
+    fn non_finite(&self, metrics: &[RobotMetrics]) -> Option<NonFinite> {
+        let plan = &self.plan;
+        let quantities = |i: usize| {
+            let (px, py, rx, ry, xx, xy) = match plan.slot_of[i] {
+                Some(s) => {
+                    let p = &self.packs[s.pack];
+                    let l = s.lane;
+                    (p.px[l], p.py[l], p.rx[l], p.ry[l], p.xix[l], p.xiy[l])
+                }
+                None => {
+                    let st = &self.leader.state;
+                    let r = st.heading.vector();
+                    (st.position.x, st.position.y, r.x, r.y, st.xi.x, st.xi.y)
+                }
+            };
+            let m = &metrics[i];
+            let e = &m.errors;
+            let errors = [
+                e.error_rms_m,
+                e.error_max_m,
+                e.error_final_m,
+                e.error_max_after_settle_m,
+            ];
+            let mut bad: Vec<&'static str> = Vec::new();
+            for (name, ok) in [
+                ("x", px.is_finite()),
+                ("y", py.is_finite()),
+                ("heading", rx.is_finite() && ry.is_finite()),
+                ("xi", xx.is_finite() && xy.is_finite()),
+                ("error", errors.iter().all(|v| v.is_finite())),
+                ("energy", m.energy_rad2_per_s.is_finite()),
+            ] {
+                if !ok {
+                    bad.push(name);
+                }
+            }
+            bad
+        };
+        let mut robots = 0usize;
+        let mut first: Option<(usize, Vec<&'static str>)> = None;
+        for i in 0..plan.n {
+            let bad = quantities(i);
+            if !bad.is_empty() {
+                robots += 1;
+                first.get_or_insert((i, bad));
+            }
+        }
+        let (i, bad) = first?;
+        Some(NonFinite {
+            robots,
+            first_id: plan.scenario.robots[i].id.clone(),
+            quantities: bad,
+            first_recorded_t_s: self.first_non_finite_row(),
+        })
+    }
+
+    /// The first recorded instant at which some recorded robot's row is not finite.
+    fn first_non_finite_row(&self) -> Option<f64> {
+        let finite_at = |r: &RobotSeries, k: usize| {
+            [
+                &r.x_m,
+                &r.y_m,
+                &r.theta_rad,
+                &r.nu_mps,
+                &r.omega_radps,
+                &r.xi_x_mps,
+                &r.xi_y_mps,
+                &r.error_m,
+            ]
+            .iter()
+            .all(|v| v.get(k).is_none_or(|x| x.is_finite()))
+        };
+        (0..self.t_rec.len())
+            .find(|&k| {
+                self.plan
+                    .recorded
+                    .iter()
+                    .any(|&i| !finite_at(&self.series[i], k))
+            })
+            .map(|k| self.t_rec[k])
     }
 
     /// The run's output, with `metrics` and `events` from [`Self::final_metrics`].

@@ -251,45 +251,94 @@ struct Wheels {
     max: f64,
 }
 
-/// Integrates `block.steps` RK4 steps of every lane of `p`, accumulating the metrics at the
-/// start of each step (as the engine does for the leader).
+/// The build of the kernel that [`advance`] runs on this CPU.
 ///
-/// On x86-64 the same code is also compiled for AVX2 and AVX-512 and the widest the CPU has
-/// is chosen at run time. The arithmetic is IEEE-754 lane by lane (no fused multiply-add:
-/// Rust never contracts `a·b + c`), so every variant gives bit-identical results.
-pub fn advance(p: &mut Pack, block: &Block<'_>) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU has just been checked to support AVX-512F.
-            #[allow(unsafe_code)]
-            unsafe {
-                return advance_avx512(p, block);
-            }
-        }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has just been checked to support AVX2.
-            #[allow(unsafe_code)]
-            unsafe {
-                return advance_avx2(p, block);
-            }
-        }
-    }
-    advance_portable(p, block)
+/// On x86-64 the kernel is compiled three times — for the baseline (SSE2, which every x86-64
+/// CPU has), for AVX2 and for AVX-512F — and the widest the CPU supports is chosen at run
+/// time (the detection is cached by the standard library). Elsewhere there is one build for
+/// the target's baseline: NEON on AArch64, plain code the compiler vectorises as it can on
+/// other targets.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum InstructionSet {
+    /// x86-64 with AVX-512F: one 512-bit register holds a pack's 8 lanes.
+    Avx512f,
+    /// x86-64 with AVX2: two 256-bit registers per pack.
+    Avx2,
+    /// x86-64 baseline: four 128-bit SSE2 registers per pack.
+    Sse2,
+    /// AArch64 baseline: four 128-bit NEON registers per pack.
+    Neon,
+    /// Any other target: the baseline build of that target.
+    Portable,
 }
 
-/// The instruction set [`advance`] uses on this CPU: `avx512f`, `avx2` or `baseline`.
-pub fn instruction_set() -> &'static str {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            return "avx512f";
+impl InstructionSet {
+    /// The build [`advance`] dispatches to on this CPU.
+    pub fn detected() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                return InstructionSet::Avx512f;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                return InstructionSet::Avx2;
+            }
+            InstructionSet::Sse2
         }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            return "avx2";
+        #[cfg(target_arch = "aarch64")]
+        {
+            InstructionSet::Neon
+        }
+        #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
+        {
+            InstructionSet::Portable
         }
     }
-    "baseline"
+
+    /// Its name: `avx512f`, `avx2`, `sse2`, `neon` or `portable`.
+    pub fn name(self) -> &'static str {
+        match self {
+            InstructionSet::Avx512f => "avx512f",
+            InstructionSet::Avx2 => "avx2",
+            InstructionSet::Sse2 => "sse2",
+            InstructionSet::Neon => "neon",
+            InstructionSet::Portable => "portable",
+        }
+    }
+}
+
+/// Integrates `block.steps` RK4 steps of every lane of `p`, accumulating the metrics at the
+/// start of each step (as the engine does for the leader), with the build
+/// [`InstructionSet::detected`] names.
+///
+/// The arithmetic is IEEE-754 lane by lane (no fused multiply-add: Rust never contracts
+/// `a·b + c`), so every build gives bit-identical results.
+pub fn advance(p: &mut Pack, block: &Block<'_>) {
+    match InstructionSet::detected() {
+        #[cfg(target_arch = "x86_64")]
+        InstructionSet::Avx512f => {
+            // SAFETY: the CPU has been checked to support AVX-512F.
+            #[allow(unsafe_code)]
+            unsafe {
+                advance_avx512(p, block);
+            }
+        }
+        #[cfg(target_arch = "x86_64")]
+        InstructionSet::Avx2 => {
+            // SAFETY: the CPU has been checked to support AVX2.
+            #[allow(unsafe_code)]
+            unsafe {
+                advance_avx2(p, block);
+            }
+        }
+        _ => advance_portable(p, block),
+    }
+}
+
+/// The name of the build [`advance`] uses on this CPU (see [`InstructionSet::name`]).
+pub fn instruction_set() -> &'static str {
+    InstructionSet::detected().name()
 }
 
 /// [`advance`] compiled for the baseline instruction set only.
