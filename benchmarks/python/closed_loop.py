@@ -15,8 +15,11 @@ to it through a star. Everything follows DESIGN.md section 1 and crates/robosync
   coupled hyperchaotic map with the paper key, one sample per frame) and every follower removes
   the mask, x^ = x~ - A s(k), and holds the result until the next frame.
 
-Prints JSON {"robots", "steps", "seconds", "robot_steps_per_s"}; "robots" counts the leader, as
-`robosync bench sim` does. --final also prints every robot's final pose (for the cross-check
+Followers start as `robosync bench sim`'s fleet does (--layout grid, the default): on a square grid
+0.5 m apart around the leader, each one's formation offset its slot, its start 0.1 m from it.
+
+Prints JSON {"robots", "steps", "seconds", "robot_steps_per_s", "worst_follower_final_error_m"};
+"robots" counts the leader, as `robosync bench sim` does. --final also prints every robot's final pose (for the cross-check
 against `robosync run` in docs/benchmarks-sim.md).
 """
 
@@ -39,6 +42,11 @@ XI0 = (0.1, 0.1)
 MAP_B, MAP_C, MAP_ETA = -0.5, 4.0, -0.5
 KEY0 = (1.0, 2.0 * math.pi, 1.1, 2.0 * math.pi * 1.1)
 MASK_AMPLITUDE = 2000.0
+
+# `robosync bench sim`'s grid fleet (crates/robosync-cli/src/bench_sim.rs).
+GRID_SPACING_M = 0.5
+START_DISPLACEMENT_M = 0.1
+GOLDEN_ANGLE_RAD = 2.399963229728653
 
 
 def chaos_step(s):
@@ -72,18 +80,55 @@ def derivative(px, py, rx, ry, xx, xy, refs):
     return (rx * nu, ry * nu, -ry * omega, rx * omega, dxx, dxy)
 
 
-def simulate(followers, duration_s, step_s, period_s, spacing_m, offsets, mask=True):
+def grid_slots(n):
+    """`robosync bench sim`'s grid (crates/robosync-cli/src/bench_sim.rs, grid_slots): n slots
+    around the leader at (0, 0), in units of the spacing, square ring after square ring, each
+    ring in row-major order."""
+    slots = []
+    ring = 1
+    while len(slots) < n:
+        for row in range(-ring, ring + 1):
+            cols = range(-ring, ring + 1) if abs(row) == ring else (-ring, ring)
+            for col in cols:
+                if len(slots) < n:
+                    slots.append((col, row))
+        ring += 1
+    return slots
+
+
+def initial_fleet(followers, layout, spacing_m, offsets):
+    """Start positions and formation offsets of the leader (row 0) and the followers.
+
+    grid: `robosync bench sim`'s fleet: follower k on grid slot k (spacing apart around the
+    leader), its offset that slot, its start START_DISPLACEMENT_M from it in the direction
+    k times the golden angle. line: follower k at (-k spacing, 0), its offset its start.
+    offsets = "zero" sets every offset to zero."""
+    n = followers + 1
+    if layout == "grid":
+        slots = np.array([(0, 0)] + grid_slots(followers), dtype=np.float64) * spacing_m
+        dx, dy = slots[:, 0].copy(), slots[:, 1].copy()
+        k = np.arange(n, dtype=np.float64) * GOLDEN_ANGLE_RAD
+        px = dx + START_DISPLACEMENT_M * np.cos(k)
+        py = dy + START_DISPLACEMENT_M * np.sin(k)
+        px[0], py[0] = 0.0, 0.0
+    else:
+        px = -spacing_m * np.arange(n, dtype=np.float64)
+        py = np.zeros(n)
+        dx, dy = px.copy(), np.zeros(n)
+    if offsets == "zero":
+        dx, dy = np.zeros(n), np.zeros(n)
+    return px, py, dx, dy
+
+
+def simulate(followers, duration_s, step_s, period_s, spacing_m, offsets, mask=True,
+             layout="grid"):
     n = followers + 1  # row 0 is the leader
     steps = int(round(duration_s / step_s))
     per_frame = int(round(period_s / step_s))
-    idx = np.arange(n, dtype=np.float64)
-    px = -spacing_m * idx
-    py = np.zeros(n)
+    # Formation offsets relative to the leader (the leader's is zero).
+    px, py, dx, dy = initial_fleet(followers, layout, spacing_m, offsets)
     rx, ry = np.ones(n), np.zeros(n)
     xx, xy = np.full(n, XI0[0]), np.full(n, XI0[1])
-    # Formation offsets relative to the leader (the leader's is zero).
-    dx = px.copy() if offsets == "line" else np.zeros(n)
-    dy = np.zeros(n)
     held = np.zeros((4, n))  # held (p, v) of the leader, one decrypted copy per robot
     zeros = np.zeros(n)
     key = KEY0
@@ -139,15 +184,28 @@ def simulate(followers, duration_s, step_s, period_s, spacing_m, offsets, mask=T
     return steps, (px, py, rx, ry, xx, xy), (dx, dy)
 
 
+def worst_follower_error(state, offsets):
+    """The largest distance of a follower from the leader's position plus its offset, m."""
+    px, py = np.asarray(state[0]), np.asarray(state[1])
+    dx, dy = np.asarray(offsets[0]), np.asarray(offsets[1])
+    ex = px[1:] - (px[0] - dx[0] + dx[1:])
+    ey = py[1:] - (py[0] - dy[0] + dy[1:])
+    return float(np.max(np.hypot(ex, ey)))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--robots", type=int, default=100, help="followers in the star (N)")
     ap.add_argument("--duration", type=float, default=1.0, help="simulated time, s")
     ap.add_argument("--step", type=float, default=0.001, help="RK4 step, s")
     ap.add_argument("--period", type=float, default=0.02, help="link period, s")
-    ap.add_argument("--spacing", type=float, default=0.5, help="followers start on a line, m")
-    ap.add_argument("--offsets", choices=["line", "zero"], default="line",
-                    help="formation offsets: the start line (default) or all zero")
+    ap.add_argument("--layout", choices=["grid", "line"], default="grid",
+                    help="grid: robosync bench sim's fleet (default); line: followers on a "
+                         "line behind the leader, their starts as offsets")
+    ap.add_argument("--spacing", type=float, default=GRID_SPACING_M,
+                    help="distance between followers' slots, m")
+    ap.add_argument("--offsets", choices=["layout", "zero"], default="layout",
+                    help="formation offsets: the layout's slots (default) or all zero")
     ap.add_argument("--no-mask", action="store_true", help="send plain values")
     ap.add_argument("--final", action="store_true", help="also print every robot's final state")
     a = ap.parse_args()
@@ -155,7 +213,8 @@ def main():
         sys.exit("error: --robots must be >= 1 and --duration > 0")
     start = time.perf_counter()
     steps, state, (dx, dy) = simulate(
-        a.robots, a.duration, a.step, a.period, a.spacing, a.offsets, mask=not a.no_mask)
+        a.robots, a.duration, a.step, a.period, a.spacing, a.offsets, mask=not a.no_mask,
+        layout=a.layout)
     seconds = time.perf_counter() - start
     robots = a.robots + 1
     out = {
@@ -163,6 +222,7 @@ def main():
         "steps": steps,
         "seconds": seconds,
         "robot_steps_per_s": robots * steps / seconds,
+        "worst_follower_final_error_m": worst_follower_error(state, (dx, dy)),
     }
     if a.final:
         px, py, rx, ry, xx, xy = state
