@@ -102,7 +102,8 @@ def initial_fleet(followers, layout, spacing_m, offsets):
     grid: `robosync bench sim`'s fleet: follower k on grid slot k (spacing apart around the
     leader), its offset that slot, its start START_DISPLACEMENT_M from it in the direction
     k times the golden angle. line: follower k at (-k spacing, 0), its offset its start.
-    offsets = "zero" sets every offset to zero."""
+    offsets = "zero" sets every offset to zero ("layout", or "line" as older callers say,
+    keeps them)."""
     n = followers + 1
     if layout == "grid":
         slots = np.array([(0, 0)] + grid_slots(followers), dtype=np.float64) * spacing_m
@@ -121,7 +122,7 @@ def initial_fleet(followers, layout, spacing_m, offsets):
 
 
 def simulate(followers, duration_s, step_s, period_s, spacing_m, offsets, mask=True,
-             layout="grid"):
+             layout="line"):
     n = followers + 1  # row 0 is the leader
     steps = int(round(duration_s / step_s))
     per_frame = int(round(period_s / step_s))

@@ -129,7 +129,7 @@ def make_run(steps, per_frame, step_s, mask):
 
 
 def simulate(followers, duration_s, step_s, period_s, spacing_m, offsets, mask=True,
-             layout="grid"):
+             layout="line"):
     """Compiles and runs the loop; returns (steps, final state, offsets, run s, compile s)."""
     n = followers + 1
     steps = int(round(duration_s / step_s))
