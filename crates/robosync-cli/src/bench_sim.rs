@@ -26,7 +26,7 @@ in the same session, e.g. --threads 1 against --threads 2.\n\nExamples:\n  \
 robosync bench sim --robots 100000 --duration 1 --threads 2 --json\n  \
 robosync bench sim --robots 1000000 --duration 1   # a million robots for 1 s of simulated time\n  \
 robosync bench sim --robots 10000 --set realism.odometry=true --set realism.slip_std=0.05\n  \
-robosync bench sim --scenario scenarios/chain10.toml --set duration_s=5"
+robosync bench sim --scenario scenarios/chain10.toml --duration 5 --set link.period_s=0.05"
 )]
 pub struct BenchSimArgs {
     /// Followers on the grid (the leader comes on top; default 10000). Not with --scenario.
@@ -50,7 +50,7 @@ pub struct BenchSimArgs {
     /// Also run the fleet with the `[safety]` filter (default parameters): the followers on a
     /// line 0.5 m apart keep it as the formation, and the same fleet runs first without the
     /// filter, then with it, in this one process; prints both throughputs and their ratio.
-    #[arg(long, conflicts_with = "scenario")]
+    #[arg(long, conflicts_with_all = ["scenario", "sets"])]
     pub safety: bool,
 }
 
@@ -388,12 +388,12 @@ pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
         robot_steps / seconds
     )?;
     for p in &report.paths {
-        outln!(
-            "path: {} {}: {}",
-            p.robots,
-            if p.robots == 1 { "robot" } else { "robots" },
-            describe_path(&p.integrator)
-        )?;
+        let who = match (p.role, p.robots) {
+            ("leader", _) => "the leader".to_string(),
+            (_, 1) => "1 follower".to_string(),
+            (_, n) => format!("{n} followers"),
+        };
+        outln!("path: {who}: {}", describe_path(&p.integrator))?;
     }
     outln!(
         "tracking: worst follower error {start_error:.4} m at t = 0 s, {worst:.4} m at t = {} s \

@@ -80,7 +80,11 @@ fn the_human_report_names_the_path_and_the_convergence() {
     common::assert_success(&out);
     let text = String::from_utf8(out.stdout).unwrap();
     assert!(text.contains("robot-steps/s"), "{text}");
-    assert!(text.contains("8 robots: vector kernel ("), "{text}");
+    assert!(text.contains("path: the leader: scalar RK4"), "{text}");
+    assert!(
+        text.contains("path: 8 followers: vector kernel ("),
+        "{text}"
+    );
     assert!(
         text.contains("worst follower error 0.1000 m at t = 0 s"),
         "{text}"
