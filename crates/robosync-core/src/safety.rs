@@ -136,6 +136,45 @@ pub fn pair_constraint(me: Vec2, other: Vec2, params: &SafetyParams) -> HalfPlan
     }
 }
 
+/// A neighbour as the filter sees it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Neighbour {
+    /// Its point ahead, m.
+    pub ahead: Vec2,
+    /// The velocity of its point ahead, m/s, when it does not yield (read only then).
+    pub velocity: Vec2,
+    /// It takes its half of the pair (a follower); when it does not (the leader), this robot
+    /// takes the whole pair and the neighbour's velocity into account.
+    pub yields: bool,
+}
+
+impl Neighbour {
+    /// A neighbour that takes its half of the pair.
+    #[inline]
+    pub fn yielding(ahead: Vec2) -> Self {
+        Neighbour {
+            ahead,
+            velocity: Vec2::ZERO,
+            yields: true,
+        }
+    }
+}
+
+/// Robot `i`'s constraint with `n`: its half ([`pair_constraint`]) when `n` yields, else the
+/// whole barrier with `n`'s velocity `v_j` known: `−2 (p̃_i − p̃_j)·u ≤ γ h − 2 (p̃_i − p̃_j)·v_j`.
+#[inline]
+pub fn neighbour_constraint(me: Vec2, n: &Neighbour, params: &SafetyParams) -> HalfPlane {
+    if n.yields {
+        return pair_constraint(me, n.ahead, params);
+    }
+    let d = me - n.ahead;
+    let h = d.norm_sq() - params.radius_m * params.radius_m;
+    HalfPlane {
+        normal: d * -2.0,
+        bound: params.gain_per_s * h - 2.0 * d.dot(n.velocity),
+    }
+}
+
 /// Wall `k` (0: x ≥ min, 1: x ≤ max, 2: y ≥ min, 3: y ≤ max) of the arena, at `R/2` inside.
 #[inline]
 pub fn wall_constraint(me: Vec2, arena: &Arena, k: usize, params: &SafetyParams) -> HalfPlane {
@@ -262,6 +301,36 @@ pub fn filter(
     nominal: Twist,
     neighbours: &[Vec2],
 ) -> Filtered {
+    let me = point_ahead(p, r, params.look_ahead_m);
+    filter_with(params, p, r, nominal, neighbours.len(), |k| {
+        pair_constraint(me, neighbours[k], params)
+    })
+}
+
+/// [`filter`] against neighbours that may not yield ([`Neighbour`]): the leader does not
+/// yield, so a follower takes the whole of its pair with the leader.
+pub fn filter_neighbours(
+    params: &SafetyParams,
+    p: Vec2,
+    r: Vec2,
+    nominal: Twist,
+    neighbours: &[Neighbour],
+) -> Filtered {
+    let me = point_ahead(p, r, params.look_ahead_m);
+    filter_with(params, p, r, nominal, neighbours.len(), |k| {
+        neighbour_constraint(me, &neighbours[k], params)
+    })
+}
+
+/// The filter over `pairs` pair constraints, `pair(k)` for `k < pairs`.
+fn filter_with(
+    params: &SafetyParams,
+    p: Vec2,
+    r: Vec2,
+    nominal: Twist,
+    pairs: usize,
+    pair: impl Fn(usize) -> HalfPlane,
+) -> Filtered {
     let l = params.look_ahead_m;
     let me = point_ahead(p, r, l);
     let vmax = params.max_speed_mps;
@@ -280,11 +349,11 @@ pub fn filter(
     let u_nom = ahead_velocity(r, nominal, l);
     let walls = params.walls();
     let constraint = |k: usize| -> HalfPlane {
-        if k < neighbours.len() {
-            pair_constraint(me, neighbours[k], params)
+        if k < pairs {
+            pair(k)
         } else {
             match &params.arena {
-                Some(a) => wall_constraint(me, a, k - neighbours.len(), params),
+                Some(a) => wall_constraint(me, a, k - pairs, params),
                 None => HalfPlane {
                     normal: Vec2::ZERO,
                     bound: 0.0,
@@ -292,13 +361,13 @@ pub fn filter(
             }
         }
     };
-    let count = neighbours.len() + walls;
+    let count = pairs + walls;
     let mut pushes_into_neighbour = false;
     let mut feasible = true;
     for k in 0..count {
         if !constraint(k).admits(u_nom) {
             feasible = false;
-            pushes_into_neighbour |= k < neighbours.len();
+            pushes_into_neighbour |= k < pairs;
         }
     }
     if feasible {
@@ -313,12 +382,24 @@ pub fn filter(
         // Keep right; when that presses the robot against a wall, keep left; when that does
         // too, no turn.
         let at_wall = |u: &Vec2| {
-            (neighbours.len()..count).any(|k| {
+            (pairs..count).any(|k| {
                 let c = constraint(k);
                 c.normal.dot(*u) >= c.bound - slack(c.bound, c.normal, *u) - 1e-9
             })
         };
-        let right = solve(turned(u_nom, -params.tie_break_rad));
+        let right = solve(turned(u_nom, -params.tie_break_rad)).map(|u| {
+            // Blocked (little progress along the nominal): the right-hand rule, a turn that
+            // grows to a quarter turn as the progress falls to zero.
+            let n2 = u_nom.norm_sq();
+            let rho = if n2 > 0.0 { u.dot(u_nom) / n2 } else { 1.0 };
+            let k = BLOCKED_PROGRESS;
+            if rho >= k {
+                return u;
+            }
+            let w = ((k - rho) / k).min(1.0);
+            let angle = params.tie_break_rad + (core::f64::consts::FRAC_PI_2 - params.tie_break_rad) * w;
+            solve(turned(u_nom, -angle)).unwrap_or(u)
+        });
         match right {
             Some(u) if !at_wall(&u) => Some(u),
             _ => match solve(turned(u_nom, params.tie_break_rad)) {
@@ -342,6 +423,10 @@ pub fn filter(
         },
     }
 }
+
+/// Below this progress along the nominal velocity (`u·u_nom / ‖u_nom‖²`) a robot counts as
+/// blocked and keeps further right.
+const BLOCKED_PROGRESS: f64 = 0.3;
 
 /// `v` turned counter-clockwise by `angle_rad`.
 #[inline]

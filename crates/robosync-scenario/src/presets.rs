@@ -161,13 +161,23 @@ impl Scenario {
                 FleetFormation::None => origin,
                 FleetFormation::Swap => centre * 2.0 - p,
             };
+            // A swap starts every follower facing its formation point, ξ(0) along its heading.
+            let (theta_rad, xi0_mps) = match g.formation {
+                FleetFormation::Swap => {
+                    let to = centre - p;
+                    let theta = to.y.atan2(to.x) + g.theta_rad;
+                    let speed = Vec2::from(g.xi0_mps).norm();
+                    (theta, [speed * theta.cos(), speed * theta.sin()])
+                }
+                _ => (g.theta_rad, g.xi0_mps),
+            };
             self.robots.push(RobotConfig {
                 id: format!("f{}", k + 1),
                 role: Role::Follower,
                 x_m: p.x,
                 y_m: p.y,
-                theta_rad: g.theta_rad,
-                xi0_mps: g.xi0_mps,
+                theta_rad,
+                xi0_mps,
                 offset_m: (point - origin).to_array(),
                 gains: None,
                 wrong_key_relative: None,

@@ -369,7 +369,8 @@ pub struct FleetGenerator {
     /// start relative to the leader's, so the fleet keeps its shape), `none` (offset zero:
     /// every follower tracks the leader's own point, a collapsing formation) or `swap` (each
     /// follower's point is its start mirrored through the centre of the followers' starts:
-    /// they exchange places through the centre).
+    /// they exchange places through the centre; every follower then starts facing the
+    /// centre, turned by `theta_rad`, with ξ(0) of the norm of `xi0_mps` along its heading).
     #[serde(default)]
     pub formation: FleetFormation,
 }

@@ -39,8 +39,8 @@ use robosync_core::controller::{
     closed_loop_derivative, control, rk4_step, Reference, TrackingState,
 };
 use robosync_core::formation::{neighbor_reference, Offset};
-use robosync_core::kinematics::unicycle_velocity;
-use robosync_core::safety::{point_ahead, Filtered, SafetyParams};
+use robosync_core::kinematics::{unicycle_velocity, Twist};
+use robosync_core::safety::{ahead_velocity, point_ahead, Filtered, Neighbour, SafetyParams};
 use robosync_core::trajectory::{Trajectory, TrajectoryKind};
 use robosync_core::{ControlMode, DiffDrive, Digraph, Gains, Heading, Vec2};
 use robosync_link::LeaderState;
@@ -89,6 +89,8 @@ struct Leader {
     /// Steps the safety filter changed the leader's command / found no safe command.
     filtered_steps: u64,
     infeasible_steps: u64,
+    /// The twist the plant received at the last step's first stage.
+    applied: Twist,
 }
 
 /// How to run a scenario (not part of the scenario: it does not change the results).
@@ -452,6 +454,7 @@ impl Leader {
             events: Events::default(),
             filtered_steps: 0,
             infeasible_steps: 0,
+            applied: Twist::default(),
         }
     }
 
@@ -466,7 +469,7 @@ impl Leader {
         ts: f64,
         k: u64,
         safety: Option<&SafetyStep<'_>>,
-        scratch: &mut Vec<Vec2>,
+        scratch: &mut Vec<Neighbour>,
     ) {
         let (dt, leader_i) = (plan.dt, plan.leader_i);
         let e2 = (self.state.position - plan.traj.sample(ts).position).norm_sq();
@@ -509,6 +512,7 @@ impl Leader {
             ),
         };
         self.energy += wheel_energy(&plan.energy_drive, out.command.twist, dt);
+        self.applied = out.command.twist;
         self.events.singular_steps += u64::from(out.singular);
         self.events.wheel_limited_steps += u64::from(out.wheel_limited);
         self.state = out.state;
@@ -521,6 +525,8 @@ fn safety_view<'s>(
     sp: Option<SafetyPlan>,
     grid: &'s NeighbourGrid,
     ahead: &'s [Vec2],
+    leader: usize,
+    leader_velocity: Vec2,
 ) -> Option<SafetyStep<'s>> {
     sp.map(|sp| SafetyStep {
         params: sp.params,
@@ -528,6 +534,8 @@ fn safety_view<'s>(
         sensing_m: sp.sensing_m,
         grid,
         ahead,
+        leader,
+        leader_velocity,
     })
 }
 
@@ -558,7 +566,7 @@ impl PackStep<'_, '_> {
         p: &mut Pack,
         lanes: &LaneRobots,
         models: &mut [RealismState],
-        scratch: &mut Vec<Vec2>,
+        scratch: &mut Vec<Neighbour>,
     ) {
         let plan = self.plan;
         for (l, i) in lanes.iter().enumerate() {
@@ -588,7 +596,7 @@ impl PackStep<'_, '_> {
         i: usize,
         sf: &SafetyStep<'_>,
         reference: &Reference,
-        scratch: &mut Vec<Vec2>,
+        scratch: &mut Vec<Neighbour>,
     ) {
         let (dt, t) = (self.plan.dt, self.t);
         let e2 = (p.position(l) - Vec2::new(p.true_x[l], p.true_y[l])).norm_sq();
@@ -658,7 +666,9 @@ struct Simulation<'a> {
     ahead: Vec<Vec2>,
     grid: NeighbourGrid,
     meter: Option<CollisionMeter>,
-    scratch: Vec<Vec2>,
+    scratch: Vec<Neighbour>,
+    /// The velocity of the leader's point ahead over the current step (`[safety]`).
+    leader_velocity: Vec2,
     /// The first step not yet integrated.
     step: usize,
 }
@@ -711,6 +721,7 @@ impl<'a> Simulation<'a> {
             grid: NeighbourGrid::new(plan.safety.map_or(1.0, |s| s.sensing_m)),
             meter: plan.safety.map(|s| CollisionMeter::new(s.params.radius_m)),
             scratch: Vec::new(),
+            leader_velocity: Vec2::ZERO,
             step: 0,
             plan,
             leader,
@@ -748,7 +759,7 @@ impl<'a> Simulation<'a> {
             self.record(t);
         }
         let len = self.plan.block_len(step);
-        self.look_around(t, true);
+        self.look_around(t, true, self.plan.parallel.then_some(pool));
         // The leader first: its path over the block is what blocked followers' metrics use.
         self.step_leader(len);
         self.step_packs(pool, t, len);
@@ -838,8 +849,9 @@ impl<'a> Simulation<'a> {
     }
 
     /// With `[safety]`: every robot's point ahead and the grid over them at the current
-    /// step's start, and the closest pair measured (`counts`: the instant stands for a step).
-    fn look_around(&mut self, t: f64, counts: bool) {
+    /// step's start, and the closest pair measured (`counts`: the instant stands for a step),
+    /// on `pool` when given.
+    fn look_around(&mut self, t: f64, counts: bool, pool: Option<&rayon::ThreadPool>) {
         let Some(sp) = self.plan.safety else { return };
         let l = sp.params.look_ahead_m;
         for i in 0..self.plan.n {
@@ -852,17 +864,38 @@ impl<'a> Simulation<'a> {
             };
             self.ahead[i] = point_ahead(self.pos[i], r, l);
         }
-        self.grid.rebuild(&self.ahead);
-        let view = safety_view(self.plan.safety, &self.grid, &self.ahead);
-        if let (Some(m), Some(v)) = (self.meter.as_mut(), view) {
-            m.measure(&v, &self.pos, t, counts);
+        let (grid, ahead, pos) = (&mut self.grid, &self.ahead, &self.pos);
+        let parallel = pool.is_some();
+        let mut work = || {
+            grid.rebuild(ahead, parallel);
+            let view = safety_view(
+                self.plan.safety,
+                grid,
+                ahead,
+                self.plan.leader_i,
+                Vec2::ZERO,
+            );
+            if let (Some(m), Some(v)) = (self.meter.as_mut(), view) {
+                m.measure(&v, pos, t, counts, parallel);
+            }
+        };
+        match pool {
+            Some(pool) => pool.install(work),
+            None => work(),
         }
     }
 
     /// The leader through `len` steps, its path kept.
     fn step_leader(&mut self, len: usize) {
         self.leader_path.clear();
-        let safety = safety_view(self.plan.safety, &self.grid, &self.ahead);
+        let safety = safety_view(
+            self.plan.safety,
+            &self.grid,
+            &self.ahead,
+            self.plan.leader_i,
+            Vec2::ZERO,
+        );
+        let heading = self.leader.state.heading.vector();
         for s in 0..len {
             let k = self.step + s;
             let ts = k as f64 * self.plan.dt;
@@ -876,6 +909,11 @@ impl<'a> Simulation<'a> {
                 safety.as_ref(),
                 &mut self.scratch,
             );
+        }
+        // With [safety] a block is one step: what the followers read of the leader's motion.
+        if let Some(sp) = self.plan.safety {
+            self.leader_velocity =
+                ahead_velocity(heading, self.leader.applied, sp.params.look_ahead_m);
         }
     }
 
@@ -905,10 +943,16 @@ impl<'a> Simulation<'a> {
                 drive: plan.drive.as_ref(),
                 energy_drive: &plan.energy_drive,
             },
-            safety: safety_view(plan.safety, &self.grid, &self.ahead),
+            safety: safety_view(
+                plan.safety,
+                &self.grid,
+                &self.ahead,
+                plan.leader_i,
+                self.leader_velocity,
+            ),
         };
         let advance =
-            |scratch: &mut Vec<Vec2>,
+            |scratch: &mut Vec<Neighbour>,
              ((p, lanes), models): ((&mut Pack, &LaneRobots), &mut Vec<RealismState>)| {
                 work.advance(p, lanes, models, scratch)
             };
@@ -951,7 +995,7 @@ impl<'a> Simulation<'a> {
             &mut self.offsets,
         );
         self.follower_positions();
-        self.look_around(t_end, false);
+        self.look_around(t_end, false, None);
         let plan = &self.plan;
         let settled_end = t_end >= plan.settle;
         self.leader.err.push_sq(

@@ -16,7 +16,8 @@
 //! first stage: an intervention, or an infeasible QP (the robot then stops).
 
 use robosync_core::controller::{rk4_step_filtered, Reference, StepOutcome, TrackingState};
-use robosync_core::safety::{filter, Filtered, SafetyParams};
+use rayon::prelude::*;
+use robosync_core::safety::{filter_neighbours, Filtered, Neighbour, SafetyParams};
 use robosync_core::{DiffDrive, Gains, Heading, Vec2};
 pub use robosync_records::SafetyReport;
 
@@ -53,18 +54,20 @@ impl NeighbourGrid {
         }
     }
 
-    /// Rebuilds the grid over `points` (the storage is reused).
-    pub fn rebuild(&mut self, points: &[Vec2]) {
-        self.entries.clear();
+    /// Rebuilds the grid over `points` (the storage is reused); on the current rayon pool
+    /// when `parallel`.
+    pub fn rebuild(&mut self, points: &[Vec2], parallel: bool) {
         let c = self.cell_m;
-        self.entries.extend(
-            points
-                .iter()
-                .enumerate()
-                .map(|(i, p)| (key(cell_of(p.x, c), cell_of(p.y, c)), i as u32)),
-        );
-        // The pairs are distinct, so the unstable sort has one result.
-        self.entries.sort_unstable();
+        let entry = |(i, p): (usize, &Vec2)| (key(cell_of(p.x, c), cell_of(p.y, c)), i as u32);
+        // The pairs are distinct, so any sort has one result: the same for any thread count.
+        if parallel {
+            points.par_iter().enumerate().map(entry).collect_into_vec(&mut self.entries);
+            self.entries.par_sort_unstable();
+        } else {
+            self.entries.clear();
+            self.entries.extend(points.iter().enumerate().map(entry));
+            self.entries.sort_unstable();
+        }
     }
 
     /// Calls `f(j, ‖points[j] − points[i]‖²)` for every robot `j ≠ i` whose point is within
@@ -79,22 +82,22 @@ impl NeighbourGrid {
         let me = points[i];
         let (cx, cy) = (cell_of(me.x, self.cell_m), cell_of(me.y, self.cell_m));
         let r2 = radius_m * radius_m;
+        // The three cells of a row have consecutive keys: one search per row.
         for dy in -1..=1 {
-            for dx in -1..=1 {
-                let k = key(cx.saturating_add(dx), cy.saturating_add(dy));
-                let start = self.entries.partition_point(|e| e.0 < k);
-                for &(ek, j) in &self.entries[start..] {
-                    if ek != k {
-                        break;
-                    }
-                    let j = j as usize;
-                    if j == i {
-                        continue;
-                    }
-                    let d2 = (points[j] - me).norm_sq();
-                    if d2 < r2 {
-                        f(j, d2);
-                    }
+            let y = cy.saturating_add(dy);
+            let (first, last) = (key(cx - 1, y), key(cx + 1, y));
+            let start = self.entries.partition_point(|e| e.0 < first);
+            for &(ek, j) in &self.entries[start..] {
+                if ek > last {
+                    break;
+                }
+                let j = j as usize;
+                if j == i {
+                    continue;
+                }
+                let d2 = (points[j] - me).norm_sq();
+                if d2 < r2 {
+                    f(j, d2);
                 }
             }
         }
@@ -113,15 +116,33 @@ pub struct SafetyStep<'a> {
     pub grid: &'a NeighbourGrid,
     /// Every robot's point ahead at the step's start.
     pub ahead: &'a [Vec2],
+    /// The leader's index: it does not yield, and its followers take the whole of each pair
+    /// with it.
+    pub leader: usize,
+    /// The velocity of the leader's point ahead over the step (its first-stage command), m/s.
+    pub leader_velocity: Vec2,
 }
 
 impl SafetyStep<'_> {
-    /// The points ahead of robot `i`'s neighbours, into `out`.
-    pub fn neighbours_of(&self, i: usize, out: &mut Vec<Vec2>) {
+    /// Robot `i`'s neighbours, into `out`: none for the leader (it keeps to its path and
+    /// leaves the pair to the follower), the others' points ahead for a follower.
+    pub fn neighbours_of(&self, i: usize, out: &mut Vec<Neighbour>) {
         out.clear();
-        let ahead = self.ahead;
-        self.grid
-            .for_each_within(ahead, i, self.sensing_m, |j, _| out.push(ahead[j]));
+        if i == self.leader {
+            return;
+        }
+        let (ahead, leader) = (self.ahead, self.leader);
+        self.grid.for_each_within(ahead, i, self.sensing_m, |j, _| {
+            out.push(if j == leader {
+                Neighbour {
+                    ahead: ahead[j],
+                    velocity: self.leader_velocity,
+                    yields: false,
+                }
+            } else {
+                Neighbour::yielding(ahead[j])
+            })
+        });
     }
 
     /// One RK4 step of robot `i` through the filter (or unfiltered when the filter is off),
@@ -136,7 +157,7 @@ impl SafetyStep<'_> {
         reference_at: impl Fn(f64) -> Reference,
         last_rd: Heading,
         drive: Option<&DiffDrive>,
-        scratch: &mut Vec<Vec2>,
+        scratch: &mut Vec<Neighbour>,
     ) -> (StepOutcome, Option<Filtered>) {
         if !self.active {
             let out = rk4_step_filtered(gains, s, dt_s, reference_at, last_rd, drive, |_, _, t| t);
@@ -146,7 +167,7 @@ impl SafetyStep<'_> {
         let mut first: Option<Filtered> = None;
         let params = &self.params;
         let out = rk4_step_filtered(gains, s, dt_s, reference_at, last_rd, drive, |p, r, t| {
-            let f = filter(params, p, r, t, scratch);
+            let f = filter_neighbours(params, p, r, t, scratch);
             first.get_or_insert(f);
             f.twist
         });
@@ -177,16 +198,34 @@ impl CollisionMeter {
     /// Measures every pair of robots at `t_s`: `centres` are the true positions, the grid is
     /// over the points ahead with a sensing radius that covers every pair closer than the
     /// safety radius. `counts` says whether this instant stands for a step of time.
-    pub fn measure(&mut self, step: &SafetyStep<'_>, centres: &[Vec2], t_s: f64, counts: bool) {
-        let mut closest = f64::INFINITY;
-        for i in 0..centres.len() {
+    /// On the current rayon pool when `parallel` (a minimum: the same for any thread count).
+    pub fn measure(
+        &mut self,
+        step: &SafetyStep<'_>,
+        centres: &[Vec2],
+        t_s: f64,
+        counts: bool,
+        parallel: bool,
+    ) {
+        let closest_of = |i: usize| {
+            let mut closest = f64::INFINITY;
             step.grid
                 .for_each_within(step.ahead, i, step.sensing_m, |j, _| {
                     if j > i {
                         closest = closest.min((centres[j] - centres[i]).norm_sq());
                     }
                 });
-        }
+            closest
+        };
+        let closest = if parallel {
+            (0..centres.len())
+                .into_par_iter()
+                .with_min_len(256)
+                .map(closest_of)
+                .reduce(|| f64::INFINITY, f64::min)
+        } else {
+            (0..centres.len()).map(closest_of).fold(f64::INFINITY, f64::min)
+        };
         if closest < self.min_sq {
             self.min_sq = closest;
             self.min_t_s = t_s;
@@ -232,7 +271,7 @@ mod tests {
         };
         let points: Vec<Vec2> = (0..500).map(|_| Vec2::new(next(), next())).collect();
         let mut grid = NeighbourGrid::new(1.5);
-        grid.rebuild(&points);
+        grid.rebuild(&points, false);
         let mut total = 0;
         for i in 0..points.len() {
             let mut found = Vec::new();
@@ -262,7 +301,7 @@ mod tests {
             Vec2::new(1e12 + 0.5, 0.0),
         ];
         let mut grid = NeighbourGrid::new(1.0);
-        grid.rebuild(&points);
+        grid.rebuild(&points, false);
         let mut n0 = Vec::new();
         grid.for_each_within(&points, 0, 1.0, |j, _| n0.push(j));
         assert_eq!(n0, [1]);

@@ -114,13 +114,34 @@ fn the_arena_holds_every_robot_inside_its_walls() {
     assert!(max_coord(&off) > limit, "{}", max_coord(&off));
 }
 
-#[test]
-fn a_fifty_robot_swap_keeps_every_pair_apart() {
-    let sets = ["fleet.followers=50", "duration_s=60", "metrics.settle_s=50"];
+/// A swap is complete when every follower is within this distance of its formation point.
+const ARRIVED_M: f64 = 0.05;
+
+/// Runs the swap of `followers` for `duration_s` with every follower recorded at 1 s, and
+/// checks it keeps every pair apart and completes: every follower within [`ARRIVED_M`] of
+/// its goal from some time on, which it returns.
+fn swap_completes(followers: usize, duration_s: f64) -> f64 {
+    let sets = [
+        format!("fleet.followers={followers}"),
+        format!("duration_s={duration_s}"),
+        "step_s=0.02".into(),
+        "output.record_period_s=1.0".into(),
+        format!("output.recorded_followers={followers}"),
+        format!("metrics.settle_s={}", duration_s - 10.0),
+    ];
+    let sets: Vec<&str> = sets.iter().map(String::as_str).collect();
     let on = go(&scenario("swap.toml", &sets));
     let r = report(&on);
     assert!(closest(&on) >= RADIUS_M - TOLERANCE_M, "{r:?}");
-    assert!(r.filter);
+    assert!(r.filter && r.filter_interventions > 0, "{r:?}");
+    assert!(worst_final(&on) < ARRIVED_M, "{}", worst_final(&on));
+    completion_s(&on, ARRIVED_M).expect("every follower arrives and stays")
+}
+
+#[test]
+fn a_fifty_robot_swap_completes_with_every_pair_apart() {
+    let t = swap_completes(50, 60.0);
+    assert!(t < 50.0, "{t}");
 }
 
 #[test]
@@ -167,6 +188,8 @@ fn filtered_runs_are_bit_identical_whatever_the_thread_count() {
             "duration_s=3",
             "metrics.settle_s=1",
             "fleet.spacing_m=0.35",
+            // Turned from the centre: every robot turns towards it, against its neighbours.
+            "fleet.theta_rad=1.2",
         ],
     );
     let runs: Vec<RunOutput> = [1, 2, 3]
@@ -186,6 +209,35 @@ fn filtered_runs_are_bit_identical_whatever_the_thread_count() {
             let bits = |v: &Vec<f64>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&a.x_m), bits(&b.x_m));
             assert_eq!(bits(&a.y_m), bits(&b.y_m));
+        }
+    }
+}
+
+#[test]
+fn the_leader_does_not_yield_its_followers_take_the_whole_pair() {
+    // Every follower of the collapsing line aims at the leader's own point: the leader keeps
+    // its path exactly as without the filter, and no follower comes closer than the radius
+    // minus the tolerance, to it or to another.
+    for file in ["collapsing-line.toml", "swap.toml"] {
+        let on = go(&scenario(file, &[]));
+        let off = go(&scenario(file, &["safety.filter=false"]));
+        let bits = |out: &RunOutput| {
+            let l = &out.timeseries.robots[0];
+            l.x_m
+                .iter()
+                .chain(&l.y_m)
+                .map(|v| v.to_bits())
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(bits(&on), bits(&off), "{file}");
+        assert_eq!(on.metrics[0], off.metrics[0], "{file}");
+        assert!(closest(&on) >= RADIUS_M - TOLERANCE_M, "{file}: {:?}", report(&on));
+        let leader = &on.timeseries.robots[0];
+        for f in &on.timeseries.robots[1..] {
+            for k in 0..leader.x_m.len() {
+                let d = (f.x_m[k] - leader.x_m[k]).hypot(f.y_m[k] - leader.y_m[k]);
+                assert!(d >= RADIUS_M - TOLERANCE_M, "{file}: {d} at row {k}");
+            }
         }
     }
 }
