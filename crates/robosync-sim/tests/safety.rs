@@ -1,6 +1,7 @@
 //! The safety filter in the engine: the shipped crossing swap and collapsing line collide
-//! without it and keep every pair apart with it, for 10 and for 1000 robots; the 10-robot
-//! swap completes; filtered runs are bit-identical across thread counts.
+//! without it and keep every pair apart with it, for 10 and for 1000 robots; swaps of 10, 50
+//! and 1000 complete; the leader keeps its path; filtered runs are bit-identical across
+//! thread counts.
 //!
 //! Tolerance: the filter keeps the *points ahead* (`look_ahead_m` = 0.05 m in front of the
 //! axles) at least `radius_m` apart; the meter reports the distance between robot *centres*,
@@ -120,7 +121,7 @@ const ARRIVED_M: f64 = 0.05;
 /// Runs the swap of `followers` for `duration_s` with every follower recorded at 1 s, and
 /// checks it keeps every pair apart and completes: every follower within [`ARRIVED_M`] of
 /// its goal from some time on, which it returns.
-fn swap_completes(followers: usize, duration_s: f64) -> f64 {
+fn swap_completes(followers: usize, duration_s: f64, extra: &[&str]) -> f64 {
     let sets = [
         format!("fleet.followers={followers}"),
         format!("duration_s={duration_s}"),
@@ -129,7 +130,8 @@ fn swap_completes(followers: usize, duration_s: f64) -> f64 {
         format!("output.recorded_followers={followers}"),
         format!("metrics.settle_s={}", duration_s - 10.0),
     ];
-    let sets: Vec<&str> = sets.iter().map(String::as_str).collect();
+    let mut sets: Vec<&str> = sets.iter().map(String::as_str).collect();
+    sets.extend_from_slice(extra);
     let on = go(&scenario("swap.toml", &sets));
     let r = report(&on);
     assert!(closest(&on) >= RADIUS_M - TOLERANCE_M, "{r:?}");
@@ -140,35 +142,45 @@ fn swap_completes(followers: usize, duration_s: f64) -> f64 {
 
 #[test]
 fn a_fifty_robot_swap_completes_with_every_pair_apart() {
-    let t = swap_completes(50, 60.0);
+    let t = swap_completes(50, 60.0, &[]);
     assert!(t < 50.0, "{t}");
 }
 
+/// The 1000-follower swap: 0.8 m apart on a ring of radius 127.3 m (robots parked at their
+/// goals leave a gap another can pass through), the link in plain mode (the cipher is not
+/// what this measures, and sealing 1000 links every 20 ms is most of the run's time).
+const SWAP_1000: [&str; 2] = ["fleet.spacing_m=0.8", "link.cipher=plain"];
+
+/// Long enough for the 1000-follower swap to complete, s.
+const DURATION_1000_S: f64 = 450.0;
+
 #[test]
-fn a_thousand_robot_swap_and_collapsing_grid_collide_without_the_filter_and_keep_apart_with_it() {
-    // 1000 followers 0.35 m apart on a ring of radius 55.7 m: they meet at the centre after
-    // about 60 s.
-    let swap = [
+fn a_thousand_robot_swap_collides_without_the_filter_and_completes_apart_with_it() {
+    // Without the filter they meet at the centre after about 160 s.
+    let mut off_sets = vec![
         "fleet.followers=1000",
-        "fleet.spacing_m=0.35",
-        "duration_s=80",
+        "duration_s=170",
         "step_s=0.02",
         "output.record_period_s=1.0",
-        "metrics.settle_s=70",
+        "metrics.settle_s=160",
+        "safety.filter=false",
     ];
-    let mut off_sets = swap.to_vec();
-    off_sets.push("safety.filter=false");
+    off_sets.extend_from_slice(&SWAP_1000);
     let off = go(&scenario("swap.toml", &off_sets));
     assert!(closest(&off) < RADIUS_M / 2.0, "{:?}", report(&off));
-    let on = go(&scenario("swap.toml", &swap));
-    assert!(closest(&on) >= RADIUS_M - TOLERANCE_M, "{:?}", report(&on));
+    let t = swap_completes(1000, DURATION_1000_S, &SWAP_1000);
+    assert!(t < DURATION_1000_S - 10.0, "{t}");
+}
 
+#[test]
+fn a_thousand_robot_collapsing_grid_collides_without_the_filter_and_keeps_apart_with_it() {
     // 1000 followers on a 32 × 32 grid, all tracking the leader's point.
     let grid = [
         "fleet.followers=1000",
         "fleet.layout=grid",
         "duration_s=20",
         "step_s=0.02",
+        "link.cipher=plain",
     ];
     let mut off_sets = grid.to_vec();
     off_sets.push("safety.filter=false");
