@@ -6,6 +6,8 @@
 //!   figures of a run folder, for simulated runs and for fleets of real nodes alike.
 //! * [`run_page`]: the folder's `index.html`, a page that opens offline in any browser:
 //!   the summary table, the figures and a playback of the robots with a time slider.
+//! * [`safety_figure`]: with `[safety]`, the closest distance against time with the radius,
+//!   and circles of half the radius around the closest pair in the paths figure.
 //! * [`sweep`]: parameter grids run in parallel, their CSV and figures.
 //! * [`preflight`]: `robosync check`, a short run checked against the model's assumptions,
 //!   and its human report.
@@ -19,4 +21,5 @@ pub mod graph_report;
 pub mod preflight;
 pub mod run_folder;
 pub mod run_page;
+pub mod safety_figure;
 pub mod sweep;

@@ -75,11 +75,17 @@ pub const RUN_FILES: &[&str] = &[
 /// The files a run with `link.cipher = "chaos"` adds.
 pub const CIPHER_FILES: &[&str] = &["cipher.png", "cipher.svg"];
 
+/// The files a run with `[safety]` adds.
+pub const SAFETY_FILES: &[&str] = &["safety.png", "safety.svg"];
+
 /// The files of this run's folder.
 pub fn run_files(scenario: &Scenario) -> Vec<&'static str> {
     let mut v = RUN_FILES.to_vec();
     if scenario.link.cipher == Cipher::Chaos {
         v.extend_from_slice(CIPHER_FILES);
+    }
+    if scenario.safety.is_some() {
+        v.extend_from_slice(SAFETY_FILES);
     }
     v
 }
@@ -377,6 +383,9 @@ pub fn figures(scenario: &Scenario, out: &RunOutput) -> Vec<(&'static str, Figur
         err_lin = err_lin.with_series(Series::line(what.clone(), zip(t, &s.error_m), c));
         err_log = err_log.with_series(Series::line(what, zip(t, &s.error_m), c));
     }
+    for c in crate::safety_figure::closest_pair_circles(scenario, out) {
+        paths = paths.with_series(c);
+    }
     let title = |what: &str| {
         format!(
             "{what} — scenario {}{}",
@@ -411,6 +420,9 @@ pub fn figures(scenario: &Scenario, out: &RunOutput) -> Vec<(&'static str, Figur
     ];
     if scenario.link.cipher == Cipher::Chaos {
         figs.push(("cipher", cipher_figure(scenario, out)));
+    }
+    if let Some(f) = crate::safety_figure::safety_figure(scenario, out, title("Closest approach")) {
+        figs.push(("safety", f));
     }
     figs
 }
