@@ -397,7 +397,8 @@ fn filter_with(
                 return u;
             }
             let w = ((k - rho) / k).min(1.0);
-            let angle = params.tie_break_rad + (core::f64::consts::FRAC_PI_2 - params.tie_break_rad) * w;
+            let angle =
+                params.tie_break_rad + (core::f64::consts::FRAC_PI_2 - params.tie_break_rad) * w;
             solve(turned(u_nom, -angle)).unwrap_or(u)
         });
         match right {

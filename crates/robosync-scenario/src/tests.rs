@@ -290,7 +290,10 @@ fn a_generated_fleet_keeps_its_layout_as_the_formation_unless_told_otherwise() {
         // Facing the centre, ξ(0) along the heading with the norm of xi0_mps.
         let facing = Vec2::new(r.theta_rad.cos(), r.theta_rad.sin());
         let start = Vec2::new(r.x_m, r.y_m);
-        assert!((facing + start * (1.0 / start.norm())).norm() < 1e-12, "{r:?}");
+        assert!(
+            (facing + start * (1.0 / start.norm())).norm() < 1e-12,
+            "{r:?}"
+        );
         assert!((Vec2::from(r.xi0_mps) - facing * 0.1f64.hypot(0.1)).norm() < 1e-12);
     }
 }

@@ -15,8 +15,8 @@
 //! ([`robosync_core::controller::rk4_step_filtered`]). What the filter did is counted from the
 //! first stage: an intervention, or an infeasible QP (the robot then stops).
 
-use robosync_core::controller::{rk4_step_filtered, Reference, StepOutcome, TrackingState};
 use rayon::prelude::*;
+use robosync_core::controller::{rk4_step_filtered, Reference, StepOutcome, TrackingState};
 use robosync_core::safety::{filter_neighbours, Filtered, Neighbour, SafetyParams};
 use robosync_core::{DiffDrive, Gains, Heading, Vec2};
 pub use robosync_records::SafetyReport;
@@ -61,7 +61,11 @@ impl NeighbourGrid {
         let entry = |(i, p): (usize, &Vec2)| (key(cell_of(p.x, c), cell_of(p.y, c)), i as u32);
         // The pairs are distinct, so any sort has one result: the same for any thread count.
         if parallel {
-            points.par_iter().enumerate().map(entry).collect_into_vec(&mut self.entries);
+            points
+                .par_iter()
+                .enumerate()
+                .map(entry)
+                .collect_into_vec(&mut self.entries);
             self.entries.par_sort_unstable();
         } else {
             self.entries.clear();
@@ -224,7 +228,9 @@ impl CollisionMeter {
                 .map(closest_of)
                 .reduce(|| f64::INFINITY, f64::min)
         } else {
-            (0..centres.len()).map(closest_of).fold(f64::INFINITY, f64::min)
+            (0..centres.len())
+                .map(closest_of)
+                .fold(f64::INFINITY, f64::min)
         };
         if closest < self.min_sq {
             self.min_sq = closest;

@@ -243,7 +243,11 @@ fn the_leader_does_not_yield_its_followers_take_the_whole_pair() {
         };
         assert_eq!(bits(&on), bits(&off), "{file}");
         assert_eq!(on.metrics[0], off.metrics[0], "{file}");
-        assert!(closest(&on) >= RADIUS_M - TOLERANCE_M, "{file}: {:?}", report(&on));
+        assert!(
+            closest(&on) >= RADIUS_M - TOLERANCE_M,
+            "{file}: {:?}",
+            report(&on)
+        );
         let leader = &on.timeseries.robots[0];
         for f in &on.timeseries.robots[1..] {
             for k in 0..leader.x_m.len() {
