@@ -34,9 +34,18 @@
 //! clockwise by a fixed angle ([`SafetyParams::tie_break_rad`], "keep right") instead: the
 //! projection then keeps a sideways component and robots pass each other on their left; in an
 //! antipodal swap of many robots every one turns the same way and the crowd circulates instead
-//! of jamming. Where keeping right presses the robot against an arena wall (a wall constraint
-//! active at the solution) it keeps left instead, and where both do, it does not turn. It is a
-//! pure function of the state, so runs repeat exactly.
+//! of jamming. When that still leaves the robot blocked — its progress along the nominal,
+//! `ρ = u·u_nom / ‖u_nom‖²`, below [`BLOCKED_PROGRESS`] — it keeps further right (the
+//! right-hand rule): the turn grows linearly from `tie_break_rad` at `ρ = 0.3` to a quarter
+//! turn at `ρ ≤ 0`, so a robot wedged behind others slides sideways round them. Where keeping
+//! right presses the robot against an arena wall (a wall constraint active at the solution) it
+//! keeps left instead, and where both do, it does not turn. It is a pure function of the
+//! state, so runs repeat exactly.
+//!
+//! **Who yields.** Followers take half of each pair among themselves. The leader does not
+//! yield (it keeps to its path, filtered only by the arena and its speed limit): a follower
+//! takes the whole of its pair with the leader, with the leader's velocity known
+//! ([`Neighbour`], [`filter_neighbours`]).
 
 use crate::geometry::Vec2;
 use crate::kinematics::Twist;
@@ -64,7 +73,8 @@ pub struct SafetyParams {
     pub max_speed_mps: f64,
     /// Optional arena.
     pub arena: Option<Arena>,
-    /// Clockwise turn of the nominal velocity when it pushes into a neighbour, rad.
+    /// Clockwise turn of the nominal velocity when it pushes into a neighbour, rad (up to a
+    /// quarter turn when blocked; 0 turns the tie-break off).
     pub tie_break_rad: f64,
 }
 
@@ -426,8 +436,8 @@ fn filter_with(
 }
 
 /// Below this progress along the nominal velocity (`u·u_nom / ‖u_nom‖²`) a robot counts as
-/// blocked and keeps further right.
-const BLOCKED_PROGRESS: f64 = 0.3;
+/// blocked and keeps further right, up to a quarter turn at no progress.
+pub const BLOCKED_PROGRESS: f64 = 0.3;
 
 /// `v` turned counter-clockwise by `angle_rad`.
 #[inline]
@@ -625,6 +635,64 @@ mod tests {
         );
         let v = ahead_velocity(Vec2::new(1.0, 0.0), g.twist, p.look_ahead_m);
         assert!(v.y.abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_blocked_robot_keeps_right_by_up_to_a_quarter_turn() {
+        let p = SafetyParams {
+            max_speed_mps: 0.8,
+            ..params()
+        };
+        let r = Vec2::new(1.0, 0.0);
+        let tw = Twist {
+            linear_mps: 0.8,
+            angular_radps: 0.0,
+        };
+        // A neighbour's point ahead right in front at the radius: no progress is possible.
+        let me = Vec2::ZERO - r * p.look_ahead_m;
+        let f = filter(&p, me, r, tw, &[Vec2::new(0.5, 0.0)]);
+        let u = ahead_velocity(r, f.twist, p.look_ahead_m);
+        assert!(f.intervened && !f.infeasible);
+        // A quarter turn: sideways to the right at the nominal speed, no closer.
+        assert!(u.x.abs() < 1e-9 && (u.y + 0.8).abs() < 1e-9, "{u:?}");
+        // With a little room ahead (progress above BLOCKED_PROGRESS) only tie_break_rad.
+        let g = filter(&p, me, r, tw, &[Vec2::new(0.9, 0.0)]);
+        let v = ahead_velocity(r, g.twist, p.look_ahead_m);
+        let n = ahead_velocity(r, tw, p.look_ahead_m);
+        assert!(v.dot(n) / n.norm_sq() >= BLOCKED_PROGRESS, "{v:?}");
+        assert!(v.y < 0.0 && v.y > -0.8 * 0.2f64.sin() - 1e-9, "{v:?}");
+    }
+
+    #[test]
+    fn against_a_leader_that_does_not_yield_a_follower_takes_the_whole_pair() {
+        let p = params();
+        let r = Vec2::new(1.0, 0.0);
+        let me = Vec2::ZERO - r * p.look_ahead_m;
+        let still = Twist::default();
+        // The leader's point ahead at the radius, driving at the follower at 0.5 m/s.
+        let leader = Neighbour {
+            ahead: Vec2::new(0.5, 0.0),
+            velocity: Vec2::new(-0.5, 0.0),
+            yields: false,
+        };
+        let c = neighbour_constraint(Vec2::ZERO, &leader, &p);
+        assert!((c.bound + 0.5).abs() < 1e-12 && (c.normal.x - 1.0).abs() < 1e-12);
+        let f = filter_neighbours(&p, me, r, still, &[leader]);
+        let u = ahead_velocity(r, f.twist, p.look_ahead_m);
+        // The follower backs away at the leader's speed.
+        assert!(u.x <= -0.5 + 1e-9, "{u:?}");
+        // A follower in its place would take its half and leave the standing robot be.
+        let g = filter_neighbours(&p, me, r, still, &[Neighbour::yielding(leader.ahead)]);
+        assert_eq!(g.twist, still);
+        assert!(!g.intervened);
+        // filter and filter_neighbours agree on yielding neighbours, bit for bit.
+        let tw = Twist {
+            linear_mps: 0.7,
+            angular_radps: 0.3,
+        };
+        let pts = [Vec2::new(0.6, 0.1), Vec2::new(0.2, -0.5)];
+        let ns = pts.map(Neighbour::yielding);
+        assert_eq!(filter(&p, me, r, tw, &pts), filter_neighbours(&p, me, r, tw, &ns));
     }
 
     #[test]

@@ -453,7 +453,8 @@ pub struct SafetyConfig {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_speed_mps: Option<f64>,
     /// Clockwise turn of the nominal velocity of a robot that pushes into a neighbour
-    /// ("keep right", resolves symmetric deadlocks), rad; 0 turns it off.
+    /// ("keep right", resolves symmetric deadlocks), rad, growing to a quarter turn when the
+    /// robot is blocked (the right-hand rule); 0 turns it off.
     #[serde(default = "default_tie_break_rad")]
     pub tie_break_rad: f64,
     /// The arena, when the robots must stay in one.
