@@ -692,7 +692,10 @@ mod tests {
         };
         let pts = [Vec2::new(0.6, 0.1), Vec2::new(0.2, -0.5)];
         let ns = pts.map(Neighbour::yielding);
-        assert_eq!(filter(&p, me, r, tw, &pts), filter_neighbours(&p, me, r, tw, &ns));
+        assert_eq!(
+            filter(&p, me, r, tw, &pts),
+            filter_neighbours(&p, me, r, tw, &ns)
+        );
     }
 
     #[test]
