@@ -34,9 +34,18 @@
 //! clockwise by a fixed angle ([`SafetyParams::tie_break_rad`], "keep right") instead: the
 //! projection then keeps a sideways component and robots pass each other on their left; in an
 //! antipodal swap of many robots every one turns the same way and the crowd circulates instead
-//! of jamming. Where keeping right presses the robot against an arena wall (a wall constraint
-//! active at the solution) it keeps left instead, and where both do, it does not turn. It is a
-//! pure function of the state, so runs repeat exactly.
+//! of jamming. When that still leaves the robot blocked — its progress along the nominal,
+//! `ρ = u·u_nom / ‖u_nom‖²`, below [`BLOCKED_PROGRESS`] — it keeps further right (the
+//! right-hand rule): the turn grows linearly from `tie_break_rad` at `ρ = 0.3` to a quarter
+//! turn at `ρ ≤ 0`, so a robot wedged behind others slides sideways round them. Where keeping
+//! right presses the robot against an arena wall (a wall constraint active at the solution) it
+//! keeps left instead, and where both do, it does not turn. It is a pure function of the
+//! state, so runs repeat exactly.
+//!
+//! **Who yields.** Followers take half of each pair among themselves. The leader does not
+//! yield (it keeps to its path, filtered only by the arena and its speed limit): a follower
+//! takes the whole of its pair with the leader, with the leader's velocity known
+//! ([`Neighbour`], [`filter_neighbours`]).
 
 use crate::geometry::Vec2;
 use crate::kinematics::Twist;
@@ -64,7 +73,8 @@ pub struct SafetyParams {
     pub max_speed_mps: f64,
     /// Optional arena.
     pub arena: Option<Arena>,
-    /// Clockwise turn of the nominal velocity when it pushes into a neighbour, rad.
+    /// Clockwise turn of the nominal velocity when it pushes into a neighbour, rad (up to a
+    /// quarter turn when blocked; 0 turns the tie-break off).
     pub tie_break_rad: f64,
 }
 
@@ -133,6 +143,45 @@ pub fn pair_constraint(me: Vec2, other: Vec2, params: &SafetyParams) -> HalfPlan
     HalfPlane {
         normal: d * -2.0,
         bound: params.gain_per_s * h * 0.5,
+    }
+}
+
+/// A neighbour as the filter sees it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Neighbour {
+    /// Its point ahead, m.
+    pub ahead: Vec2,
+    /// The velocity of its point ahead, m/s, when it does not yield (read only then).
+    pub velocity: Vec2,
+    /// It takes its half of the pair (a follower); when it does not (the leader), this robot
+    /// takes the whole pair and the neighbour's velocity into account.
+    pub yields: bool,
+}
+
+impl Neighbour {
+    /// A neighbour that takes its half of the pair.
+    #[inline]
+    pub fn yielding(ahead: Vec2) -> Self {
+        Neighbour {
+            ahead,
+            velocity: Vec2::ZERO,
+            yields: true,
+        }
+    }
+}
+
+/// Robot `i`'s constraint with `n`: its half ([`pair_constraint`]) when `n` yields, else the
+/// whole barrier with `n`'s velocity `v_j` known: `−2 (p̃_i − p̃_j)·u ≤ γ h − 2 (p̃_i − p̃_j)·v_j`.
+#[inline]
+pub fn neighbour_constraint(me: Vec2, n: &Neighbour, params: &SafetyParams) -> HalfPlane {
+    if n.yields {
+        return pair_constraint(me, n.ahead, params);
+    }
+    let d = me - n.ahead;
+    let h = d.norm_sq() - params.radius_m * params.radius_m;
+    HalfPlane {
+        normal: d * -2.0,
+        bound: params.gain_per_s * h - 2.0 * d.dot(n.velocity),
     }
 }
 
@@ -262,6 +311,36 @@ pub fn filter(
     nominal: Twist,
     neighbours: &[Vec2],
 ) -> Filtered {
+    let me = point_ahead(p, r, params.look_ahead_m);
+    filter_with(params, p, r, nominal, neighbours.len(), |k| {
+        pair_constraint(me, neighbours[k], params)
+    })
+}
+
+/// [`filter`] against neighbours that may not yield ([`Neighbour`]): the leader does not
+/// yield, so a follower takes the whole of its pair with the leader.
+pub fn filter_neighbours(
+    params: &SafetyParams,
+    p: Vec2,
+    r: Vec2,
+    nominal: Twist,
+    neighbours: &[Neighbour],
+) -> Filtered {
+    let me = point_ahead(p, r, params.look_ahead_m);
+    filter_with(params, p, r, nominal, neighbours.len(), |k| {
+        neighbour_constraint(me, &neighbours[k], params)
+    })
+}
+
+/// The filter over `pairs` pair constraints, `pair(k)` for `k < pairs`.
+fn filter_with(
+    params: &SafetyParams,
+    p: Vec2,
+    r: Vec2,
+    nominal: Twist,
+    pairs: usize,
+    pair: impl Fn(usize) -> HalfPlane,
+) -> Filtered {
     let l = params.look_ahead_m;
     let me = point_ahead(p, r, l);
     let vmax = params.max_speed_mps;
@@ -280,11 +359,11 @@ pub fn filter(
     let u_nom = ahead_velocity(r, nominal, l);
     let walls = params.walls();
     let constraint = |k: usize| -> HalfPlane {
-        if k < neighbours.len() {
-            pair_constraint(me, neighbours[k], params)
+        if k < pairs {
+            pair(k)
         } else {
             match &params.arena {
-                Some(a) => wall_constraint(me, a, k - neighbours.len(), params),
+                Some(a) => wall_constraint(me, a, k - pairs, params),
                 None => HalfPlane {
                     normal: Vec2::ZERO,
                     bound: 0.0,
@@ -292,13 +371,13 @@ pub fn filter(
             }
         }
     };
-    let count = neighbours.len() + walls;
+    let count = pairs + walls;
     let mut pushes_into_neighbour = false;
     let mut feasible = true;
     for k in 0..count {
         if !constraint(k).admits(u_nom) {
             feasible = false;
-            pushes_into_neighbour |= k < neighbours.len();
+            pushes_into_neighbour |= k < pairs;
         }
     }
     if feasible {
@@ -313,12 +392,25 @@ pub fn filter(
         // Keep right; when that presses the robot against a wall, keep left; when that does
         // too, no turn.
         let at_wall = |u: &Vec2| {
-            (neighbours.len()..count).any(|k| {
+            (pairs..count).any(|k| {
                 let c = constraint(k);
                 c.normal.dot(*u) >= c.bound - slack(c.bound, c.normal, *u) - 1e-9
             })
         };
-        let right = solve(turned(u_nom, -params.tie_break_rad));
+        let right = solve(turned(u_nom, -params.tie_break_rad)).map(|u| {
+            // Blocked (little progress along the nominal): the right-hand rule, a turn that
+            // grows to a quarter turn as the progress falls to zero.
+            let n2 = u_nom.norm_sq();
+            let rho = if n2 > 0.0 { u.dot(u_nom) / n2 } else { 1.0 };
+            let k = BLOCKED_PROGRESS;
+            if rho >= k {
+                return u;
+            }
+            let w = ((k - rho) / k).min(1.0);
+            let angle =
+                params.tie_break_rad + (core::f64::consts::FRAC_PI_2 - params.tie_break_rad) * w;
+            solve(turned(u_nom, -angle)).unwrap_or(u)
+        });
         match right {
             Some(u) if !at_wall(&u) => Some(u),
             _ => match solve(turned(u_nom, params.tie_break_rad)) {
@@ -342,6 +434,10 @@ pub fn filter(
         },
     }
 }
+
+/// Below this progress along the nominal velocity (`u·u_nom / ‖u_nom‖²`) a robot counts as
+/// blocked and keeps further right, up to a quarter turn at no progress.
+pub const BLOCKED_PROGRESS: f64 = 0.3;
 
 /// `v` turned counter-clockwise by `angle_rad`.
 #[inline]
@@ -539,6 +635,67 @@ mod tests {
         );
         let v = ahead_velocity(Vec2::new(1.0, 0.0), g.twist, p.look_ahead_m);
         assert!(v.y.abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_blocked_robot_keeps_right_by_up_to_a_quarter_turn() {
+        let p = SafetyParams {
+            max_speed_mps: 0.8,
+            ..params()
+        };
+        let r = Vec2::new(1.0, 0.0);
+        let tw = Twist {
+            linear_mps: 0.8,
+            angular_radps: 0.0,
+        };
+        // A neighbour's point ahead right in front at the radius: no progress is possible.
+        let me = Vec2::ZERO - r * p.look_ahead_m;
+        let f = filter(&p, me, r, tw, &[Vec2::new(0.5, 0.0)]);
+        let u = ahead_velocity(r, f.twist, p.look_ahead_m);
+        assert!(f.intervened && !f.infeasible);
+        // A quarter turn: sideways to the right at the nominal speed, no closer.
+        assert!(u.x.abs() < 1e-9 && (u.y + 0.8).abs() < 1e-9, "{u:?}");
+        // With a little room ahead (progress above BLOCKED_PROGRESS) only tie_break_rad.
+        let g = filter(&p, me, r, tw, &[Vec2::new(0.9, 0.0)]);
+        let v = ahead_velocity(r, g.twist, p.look_ahead_m);
+        let n = ahead_velocity(r, tw, p.look_ahead_m);
+        assert!(v.dot(n) / n.norm_sq() >= BLOCKED_PROGRESS, "{v:?}");
+        assert!(v.y < 0.0 && v.y > -0.8 * 0.2f64.sin() - 1e-9, "{v:?}");
+    }
+
+    #[test]
+    fn against_a_leader_that_does_not_yield_a_follower_takes_the_whole_pair() {
+        let p = params();
+        let r = Vec2::new(1.0, 0.0);
+        let me = Vec2::ZERO - r * p.look_ahead_m;
+        let still = Twist::default();
+        // The leader's point ahead at the radius, driving at the follower at 0.5 m/s.
+        let leader = Neighbour {
+            ahead: Vec2::new(0.5, 0.0),
+            velocity: Vec2::new(-0.5, 0.0),
+            yields: false,
+        };
+        let c = neighbour_constraint(Vec2::ZERO, &leader, &p);
+        assert!((c.bound + 0.5).abs() < 1e-12 && (c.normal.x - 1.0).abs() < 1e-12);
+        let f = filter_neighbours(&p, me, r, still, &[leader]);
+        let u = ahead_velocity(r, f.twist, p.look_ahead_m);
+        // The follower backs away at the leader's speed.
+        assert!(u.x <= -0.5 + 1e-9, "{u:?}");
+        // A follower in its place would take its half and leave the standing robot be.
+        let g = filter_neighbours(&p, me, r, still, &[Neighbour::yielding(leader.ahead)]);
+        assert_eq!(g.twist, still);
+        assert!(!g.intervened);
+        // filter and filter_neighbours agree on yielding neighbours, bit for bit.
+        let tw = Twist {
+            linear_mps: 0.7,
+            angular_radps: 0.3,
+        };
+        let pts = [Vec2::new(0.6, 0.1), Vec2::new(0.2, -0.5)];
+        let ns = pts.map(Neighbour::yielding);
+        assert_eq!(
+            filter(&p, me, r, tw, &pts),
+            filter_neighbours(&p, me, r, tw, &ns)
+        );
     }
 
     #[test]
