@@ -303,15 +303,31 @@ fn node_line(r: &NodeRecord) -> String {
         ),
         None => String::new(),
     };
+    let st = &r.stats;
+    // `[safety]`: the neighbour poses and the filter.
+    let safety = if st.pose_frames_sent + st.pose_frames_accepted > 0 {
+        format!(
+            "; poses {} sent, {} accepted, {} refused, {} stale drops, {} blind steps, {} filter interventions, {} infeasible steps",
+            st.pose_frames_sent,
+            st.pose_frames_accepted,
+            st.pose_frames_refused,
+            st.stale_neighbour_drops,
+            st.blind_steps,
+            st.filter_interventions,
+            st.infeasible_steps
+        )
+    } else {
+        String::new()
+    };
     format!(
-        "{}: {} steps, {} missed deadlines, {} frames sent, {} accepted, {} refused, {} timeouts{lat}",
+        "{}: {} steps, {} missed deadlines, {} frames sent, {} accepted, {} refused, {} timeouts{lat}{safety}",
         r.id,
-        r.stats.steps,
-        r.stats.missed_deadlines,
-        r.stats.frames_sent,
-        r.stats.frames_accepted,
-        r.stats.frames_refused.values().sum::<u64>(),
-        r.stats.timeouts
+        st.steps,
+        st.missed_deadlines,
+        st.frames_sent,
+        st.frames_accepted,
+        st.frames_refused.values().sum::<u64>(),
+        st.timeouts
     )
 }
 

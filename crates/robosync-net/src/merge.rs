@@ -5,7 +5,8 @@
 //! Errors are recomputed from the *recorded true states* as the simulator does: the leader's
 //! against `p_d(t)`, a follower's against the reference built from its in-neighbours'
 //! recorded positions. Metrics therefore use the recorded instants (every
-//! `output.record_period_s`) instead of every integration step.
+//! `output.record_period_s`) instead of every integration step; so is the closest approach
+//! of two robots with `[safety]` (centres, every pair, at every recorded instant).
 
 use crate::node::{NodeError, NodeRecord};
 use robosync_core::controller::Reference;
@@ -14,7 +15,8 @@ use robosync_core::trajectory::Trajectory;
 use robosync_core::Vec2;
 use robosync_records::metrics::ErrorAccumulator;
 use robosync_records::{
-    CipherTrace, Events, LinkStats, MemoryUse, RobotMetrics, RobotSeries, RunOutput, Timeseries,
+    CipherTrace, Events, LinkStats, MemoryUse, RobotMetrics, RobotSeries, RunOutput,
+    SafetyReport, Timeseries,
 };
 use robosync_scenario::Scenario;
 
@@ -166,6 +168,7 @@ pub fn merge_records(scenario: &Scenario, records: &[NodeRecord]) -> Result<RunO
         })
         .collect();
     let steps = by_robot.iter().map(|r| r.stats.steps).max().unwrap_or(0);
+    let safety = safety_report(scenario, &ts, &by_robot);
     Ok(RunOutput {
         metrics,
         timeseries: ts,
@@ -178,6 +181,42 @@ pub fn merge_records(scenario: &Scenario, records: &[NodeRecord]) -> Result<RunO
             robots: n as u64,
             ..MemoryUse::default()
         },
-        safety: None,
+        safety,
+    })
+}
+
+/// With `[safety]`: the closest pair of robot centres over the recorded instants, the time
+/// with some pair closer than the radius (recorded instants times the record period), and
+/// the nodes' filter counters.
+fn safety_report(
+    scenario: &Scenario,
+    ts: &Timeseries,
+    records: &[&NodeRecord],
+) -> Option<SafetyReport> {
+    let cfg = scenario.safety?;
+    let r2 = cfg.radius_m * cfg.radius_m;
+    let mut closest: Option<(f64, f64)> = None;
+    let mut below_rows = 0u64;
+    for (k, &t) in ts.t_s.iter().enumerate() {
+        let p = |i: usize| Vec2::new(ts.robots[i].x_m[k], ts.robots[i].y_m[k]);
+        let mut row_min = f64::INFINITY;
+        for i in 0..ts.robots.len() {
+            for j in i + 1..ts.robots.len() {
+                row_min = row_min.min((p(j) - p(i)).norm_sq());
+            }
+        }
+        if row_min < closest.map_or(f64::INFINITY, |c| c.0) {
+            closest = Some((row_min, t));
+        }
+        below_rows += u64::from(row_min < r2);
+    }
+    Some(SafetyReport {
+        filter: cfg.filter,
+        radius_m: cfg.radius_m,
+        min_pair_distance_m: closest.map(|c| c.0.sqrt()),
+        min_pair_t_s: closest.map(|c| c.1),
+        time_below_radius_s: below_rows as f64 * scenario.output.record_period_s,
+        filter_interventions: records.iter().map(|r| r.stats.filter_interventions).sum(),
+        infeasible_steps: records.iter().map(|r| r.stats.infeasible_steps).sum(),
     })
 }

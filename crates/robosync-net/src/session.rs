@@ -104,9 +104,22 @@ impl<E: HsEnd> HsLink<E> {
         nodes: (NodeId, NodeId),
         identity: LinkIdentity,
     ) -> Result<Self, TransportError> {
+        Self::open_on(transport, hs_key, fleet, ids, nodes, identity)
+    }
+
+    /// [`open`](Self::open) with the messages of `from` for `to` on `key(fleet, from, to)`
+    /// (the neighbour-pose links have handshakes of their own).
+    pub(crate) fn open_on(
+        transport: &dyn Transport,
+        key: fn(&str, &str, &str) -> String,
+        fleet: &str,
+        ids: (&str, &str),
+        nodes: (NodeId, NodeId),
+        identity: LinkIdentity,
+    ) -> Result<Self, TransportError> {
         let (me, peer) = ids;
-        let inbox = transport.subscribe_with(&hs_key(fleet, peer, me), limits())?;
-        let publisher = transport.publisher(&hs_key(fleet, me, peer))?;
+        let inbox = transport.subscribe_with(&key(fleet, peer, me), limits())?;
+        let publisher = transport.publisher(&key(fleet, me, peer))?;
         Ok(Self {
             end: E::new(identity, nodes),
             publisher,

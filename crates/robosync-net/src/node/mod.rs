@@ -36,7 +36,10 @@
 //! commands zero velocity and freezes its controller state; it resumes on the next accepted
 //! frame. Each change is reported through the event callback.
 
+mod neighbours;
 mod node_loop;
+
+pub use neighbours::{pose_domain, pose_hs_key, pose_key};
 
 use crate::clock::{Clock, SystemClock};
 use crate::history::LatencyRecord;
@@ -315,6 +318,30 @@ pub struct NodeStats {
     pub singular_steps: u64,
     /// Steps limited by the wheel speeds.
     pub wheel_limited_steps: u64,
+    /// `[safety]`: pose frames sealed and published (to every other robot).
+    #[serde(default)]
+    pub pose_frames_sent: u64,
+    /// `[safety]`: pose frames accepted.
+    #[serde(default)]
+    pub pose_frames_accepted: u64,
+    /// `[safety]`: pose frames refused (any reason).
+    #[serde(default)]
+    pub pose_frames_refused: u64,
+    /// `[safety]`: times a neighbour's pose became older than `link.timeout_s` and was
+    /// dropped from the filter.
+    #[serde(default)]
+    pub stale_neighbour_drops: u64,
+    /// `[safety]`: steps during which the robot stood still because a neighbour within the
+    /// sensing radius had gone stale.
+    #[serde(default)]
+    pub blind_steps: u64,
+    /// `[safety]`: steps in which the filter replaced the controller's command (first RK4
+    /// stage, while driving).
+    #[serde(default)]
+    pub filter_interventions: u64,
+    /// `[safety]`: steps in which the filter found no safe command (the robot stopped).
+    #[serde(default)]
+    pub infeasible_steps: u64,
 }
 
 /// One accepted frame's end-to-end latency.
@@ -425,11 +452,22 @@ pub fn link_secret(
             key = key.with_perturbed_xa1(w);
         }
     }
+    secret_of(scenario, scenario.cipher_of(from, to), key, psk, from, to)
+}
+
+/// The secrets of a link `from → to` in mode `cipher` with chaos key `key`.
+fn secret_of(
+    scenario: &Scenario,
+    cipher: Cipher,
+    key: robosync_chaos::ChaosKey,
+    psk: Option<&PresharedKey>,
+    from: usize,
+    to: usize,
+) -> Result<LinkSecret, NodeError> {
     let mask = ChaosMask {
         key,
         variant: scenario.link.masking,
     };
-    let cipher = scenario.cipher_of(from, to);
     let need_psk = |mode| {
         psk.cloned().ok_or_else(|| NodeError::MissingPsk {
             from: scenario.robots[from].id.clone(),
@@ -450,22 +488,24 @@ pub fn link_secret(
     })
 }
 
-/// True when some link of the scenario's graph needs a pre-shared secret.
+/// True when some link of the scenario's graph (or, with `[safety]`, the pose links in the
+/// fleet's mode) needs a pre-shared secret.
 pub fn needs_psk(scenario: &Scenario) -> Result<bool, NodeError> {
     let graph = graph_of(scenario)?;
-    let any = graph
-        .edges()
-        .any(|(i, j)| matches!(scenario.cipher_of(j, i), Cipher::Aead | Cipher::ChaosAead));
+    let psk = |c| matches!(c, Cipher::Aead | Cipher::ChaosAead);
+    let any = graph.edges().any(|(i, j)| psk(scenario.cipher_of(j, i)))
+        || (scenario.safety.is_some() && psk(scenario.link.cipher));
     Ok(any)
 }
 
-/// True when some link of the scenario's graph uses a session mode (its nodes need key pairs
-/// and a roster).
+/// True when some link of the scenario's graph (or, with `[safety]`, the pose links) uses a
+/// session mode (its nodes need key pairs and a roster).
 pub fn needs_identity(scenario: &Scenario) -> Result<bool, NodeError> {
     let graph = graph_of(scenario)?;
     let any = graph
         .edges()
-        .any(|(i, j)| scenario.cipher_of(j, i).is_session());
+        .any(|(i, j)| scenario.cipher_of(j, i).is_session())
+        || (scenario.safety.is_some() && scenario.link.cipher.is_session());
     Ok(any)
 }
 
@@ -498,12 +538,17 @@ fn check_identity<'a>(
     graph: &Digraph,
 ) -> Result<Option<&'a SessionIdentity>, NodeError> {
     let me = config.robot;
+    // With `[safety]` every other robot is a pose link's peer.
+    let pose_peer = (0..scenario.robots.len())
+        .find(|&j| j != me)
+        .filter(|_| scenario.safety.is_some() && scenario.link.cipher.is_session());
     let session_link = graph
         .in_neighbors(me)
         .iter()
         .map(|&j| (j, me))
         .chain(graph.out_neighbors(me).iter().map(|&i| (me, i)))
-        .find(|&(f, t)| scenario.cipher_of(f, t).is_session());
+        .find(|&(f, t)| scenario.cipher_of(f, t).is_session())
+        .or(pose_peer.map(|j| (me, j)));
     let Some((from, to)) = session_link else {
         return Ok(None);
     };
@@ -523,7 +568,10 @@ fn check_identity<'a>(
             fleet: config.fleet.clone(),
         });
     }
-    let in_graph: BTreeSet<usize> = graph.edges().flat_map(|(i, j)| [i, j]).collect();
+    let mut in_graph: BTreeSet<usize> = graph.edges().flat_map(|(i, j)| [i, j]).collect();
+    if pose_peer.is_some() {
+        in_graph.extend(0..scenario.robots.len());
+    }
     for &i in &in_graph {
         roster
             .key_of(&scenario.robots[i].id)

@@ -12,12 +12,16 @@ use crate::history::{push_bounded, RECORD_ROWS, TRACE_LEN};
 use crate::ros2::RosLink;
 use crate::session::{HandshakeCounts, InitiatorLink, ResponderLink, SessionIdentity};
 use crate::transport::{Inbox, Publish, Transport};
-use robosync_core::controller::{self, rk4_step, Command, Reference, TrackingState};
+use super::neighbours::Neighbours;
+use robosync_core::controller::{
+    self, rk4_step, rk4_step_filtered, Command, Reference, TrackingState,
+};
+use robosync_core::safety::point_ahead;
 use robosync_core::formation::{neighbor_reference, Offset};
 use robosync_core::graph::Digraph;
 use robosync_core::kinematics::unicycle_velocity;
 use robosync_core::trajectory::{Trajectory, TrajectoryKind};
-use robosync_core::{ControlMode, DiffDrive, Gains, Heading, Vec2};
+use robosync_core::{ControlMode, DiffDrive, Gains, Heading, Twist, Vec2};
 use robosync_link::handshake::LinkIdentity;
 use robosync_link::identity::PublicKey;
 use robosync_link::{
@@ -57,7 +61,7 @@ struct InLink {
 /// `held`: another stream (the receiver accepted it: a restarted sender or a new session),
 /// or a higher sequence number of the same stream. (Sequence numbers are compared only
 /// within one stream: each stream counts from 0.)
-fn replaces_held(stream: u64, sequence: u64, held: Option<(u64, u64)>) -> bool {
+pub(super) fn replaces_held(stream: u64, sequence: u64, held: Option<(u64, u64)>) -> bool {
     match held {
         None => true,
         Some((s, q)) => stream != s || sequence > q,
@@ -130,13 +134,13 @@ impl Plan {
 }
 
 /// What a node needs to open its links.
-struct LinkSetup<'s> {
-    scenario: &'s Scenario,
-    config: &'s NodeConfig,
-    transport: &'s dyn Transport,
-    ids: Vec<&'s str>,
+pub(super) struct LinkSetup<'s> {
+    pub(super) scenario: &'s Scenario,
+    pub(super) config: &'s NodeConfig,
+    pub(super) transport: &'s dyn Transport,
+    pub(super) ids: Vec<&'s str>,
     identity: Option<&'s SessionIdentity>,
-    me: usize,
+    pub(super) me: usize,
 }
 
 impl LinkSetup<'_> {
@@ -148,7 +152,11 @@ impl LinkSetup<'_> {
         lc
     }
 
-    fn link_err(&self, from: usize, to: usize) -> impl FnOnce(ConfigError) -> NodeError {
+    pub(super) fn link_err(
+        &self,
+        from: usize,
+        to: usize,
+    ) -> impl FnOnce(ConfigError) -> NodeError {
         let (f, t) = (self.ids[from].to_string(), self.ids[to].to_string());
         move |source| NodeError::Link {
             from: f,
@@ -158,15 +166,17 @@ impl LinkSetup<'_> {
     }
 
     fn link_identity(&self, peer: usize) -> Option<LinkIdentity> {
+        self.link_identity_in(&self.config.fleet, peer)
+    }
+
+    /// The handshake identity of the link with `peer`, fleet `fleet` in its prologue.
+    pub(super) fn link_identity_in(&self, fleet: &str, peer: usize) -> Option<LinkIdentity> {
         let config = self.config;
         self.identity.map(|id| {
-            // `check_identity` found every robot of the graph in the roster.
+            // `check_identity` found every robot of the graph (and with `[safety]` every
+            // robot) in the roster.
             let key = id.roster.robots.get(self.ids[peer]).copied();
-            id.link(
-                &config.fleet,
-                key.unwrap_or(PublicKey([0; 32])),
-                config.psk.as_ref(),
-            )
+            id.link(fleet, key.unwrap_or(PublicKey([0; 32])), config.psk.as_ref())
         })
     }
 
@@ -259,6 +269,8 @@ impl LinkSetup<'_> {
 struct Control {
     reference: Reference,
     command: Command,
+    /// The twist the robot applies: the command through the safety filter (if any).
+    applied: Twist,
     /// Whether the robot moved before this step.
     was_driving: bool,
 }
@@ -278,6 +290,8 @@ pub(crate) struct NodeLoop<'a, E> {
     ros: Option<RosLink>,
     outputs: Vec<OutLink>,
     inputs: Vec<InLink>,
+    /// `[safety]`: the neighbours' poses and the filter.
+    neighbours: Option<Neighbours>,
     on_event: E,
     /// Called with every recorded row (live streaming): time, series, row index.
     on_row: Option<RowObserver<'a>>,
@@ -330,6 +344,7 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
             outputs.push(links.output(i, is_leader && outputs.is_empty())?);
         }
         let ros = links.ros(is_leader)?;
+        let neighbours = Neighbours::open(&links)?;
         let (origin_mono_ns, k) = Self::place_origin(clock, config, &plan);
         let rows_expected = (plan.n_steps.saturating_sub(k) / plan.per_record + 1) as usize;
         let cfg = &scenario.robots[me];
@@ -352,6 +367,7 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
             ros,
             outputs,
             inputs,
+            neighbours,
             on_event,
             on_row,
             k,
@@ -464,6 +480,9 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
                 hs.step(&mut link.tx, now_hs, &mut self.handshakes)?;
             }
         }
+        if let Some(nb) = &mut self.neighbours {
+            nb.handshake(t, now_hs, timeout_s, &mut self.handshakes)?;
+        }
         Ok(())
     }
 
@@ -488,6 +507,9 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
                     }
                 }
             }
+        }
+        if let Some(nb) = &mut self.neighbours {
+            nb.receive(t, &mut self.rec.stats);
         }
     }
 
@@ -543,22 +565,43 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
         self.watch_frames(t);
         self.watch_odometry(t);
         let was_driving = self.driving;
-        self.driving = self.active && self.odom_ok;
+        let blind = self.watch_neighbours(t);
+        self.driving = self.active && self.odom_ok && !blind;
         let reference = self.reference_at(t, 0.0);
         let state = &self.state;
-        let command = controller::control(
-            &self.plan.gains,
-            state.position,
-            state.heading.vector(),
-            state.xi,
-            &reference,
-            self.last_rd,
-        );
+        let (p, r) = (state.position, state.heading.vector());
+        let command =
+            controller::control(&self.plan.gains, p, r, state.xi, &reference, self.last_rd);
+        let mut applied = command.twist;
+        if let Some(nb) = self.neighbours.as_ref().filter(|nb| nb.acting()) {
+            // The first RK4 stage's filter: counted as the simulator counts it.
+            let f = nb.filter(p, r, command.twist);
+            applied = f.twist;
+            if self.driving {
+                let stats = &mut self.rec.stats;
+                stats.filter_interventions += u64::from(f.intervened);
+                stats.infeasible_steps += u64::from(f.infeasible);
+            }
+        }
         Control {
             reference,
             command,
+            applied,
             was_driving,
         }
+    }
+
+    /// `[safety]`: the neighbours this step and whether the robot must stop for a stale one
+    /// within the sensing radius.
+    fn watch_neighbours(&mut self, t: f64) -> bool {
+        let Some(nb) = &mut self.neighbours else {
+            return false;
+        };
+        let s = &self.state;
+        let me = point_ahead(s.position, s.heading.vector(), nb.look_ahead_m());
+        let blind = nb.look(t, me, &mut self.rec.stats);
+        self.rec.stats.blind_steps += u64::from(blind);
+        blind
     }
 
     /// Follower timeout.
@@ -629,11 +672,21 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
     /// Every `link.period_s`: seals the state on each out-link and publishes it.
     fn send(&mut self, t: f64, c: &Control) -> Result<(), NodeError> {
         let per_frame = self.plan.per_frame;
-        if self.k % per_frame != 0 || self.outputs.is_empty() {
+        if self.k % per_frame != 0 {
             return Ok(());
         }
         let sequence = self.k / per_frame;
-        let out = self.sent_state(&c.command);
+        if let Some(nb) = &mut self.neighbours {
+            let s = &self.state;
+            let applied = self.driving.then_some(c.applied);
+            let now = self.clock.unix_ns();
+            let stats = &mut self.rec.stats;
+            nb.send(s.position, s.heading.vector(), applied, sequence, now, stats)?;
+        }
+        if self.outputs.is_empty() {
+            return Ok(());
+        }
+        let out = self.sent_state(c);
         for link in self.outputs.iter_mut() {
             // A session counts its frames from 0 (and the chaos keystream index with it).
             if !link.tx.mode().is_session() && link.tx.next_sequence().is_some_and(|s| s < sequence)
@@ -660,10 +713,10 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
     }
 
     /// The state a frame carries (zero velocity and ξ̇ while stopped).
-    fn sent_state(&self, command: &Command) -> LeaderState {
+    fn sent_state(&self, command: &Control) -> LeaderState {
         let (state, driving) = (&self.state, self.driving);
         let velocity = if driving {
-            unicycle_velocity(state.heading, command.twist)
+            unicycle_velocity(state.heading, command.applied)
         } else {
             Vec2::ZERO
         };
@@ -672,7 +725,7 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
             velocity: velocity.to_array(),
             acceleration: self.plan.ff.then(|| {
                 if driving {
-                    command.xi_dot.to_array()
+                    command.command.xi_dot.to_array()
                 } else {
                     [0.0; 2]
                 }
@@ -688,8 +741,8 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
         };
         if self.k % self.plan.per_command == 0 || c.was_driving != self.driving {
             let twist = match &self.plan.drive {
-                Some(d) => d.limit_twist(c.command.twist).0,
-                None => c.command.twist,
+                Some(d) => d.limit_twist(c.applied).0,
+                None => c.applied,
             };
             let (nu, om) = if self.driving {
                 (twist.linear_mps, twist.angular_radps)
@@ -735,14 +788,27 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
     fn step_robot(&mut self, t: f64) {
         if self.driving {
             let plan = &self.plan;
-            let out = rk4_step(
-                &plan.gains,
-                &self.state,
-                plan.dt,
-                |tau| self.reference_at(t, tau),
-                self.last_rd,
-                plan.drive.as_ref(),
-            );
+            let reference_at = |tau| self.reference_at(t, tau);
+            let out = match self.neighbours.as_ref().filter(|nb| nb.acting()) {
+                // Neighbours held over the step, the filter at every stage.
+                Some(nb) => rk4_step_filtered(
+                    &plan.gains,
+                    &self.state,
+                    plan.dt,
+                    reference_at,
+                    self.last_rd,
+                    plan.drive.as_ref(),
+                    |p, r, twist| nb.filter(p, r, twist).twist,
+                ),
+                None => rk4_step(
+                    &plan.gains,
+                    &self.state,
+                    plan.dt,
+                    reference_at,
+                    self.last_rd,
+                    plan.drive.as_ref(),
+                ),
+            };
             self.rec.stats.singular_steps += u64::from(out.singular);
             self.rec.stats.wheel_limited_steps += u64::from(out.wheel_limited);
             self.state = out.state;
@@ -772,7 +838,8 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
                     .iter()
                     .filter_map(|l| l.session.as_ref().map(ResponderLink::dropped)),
             );
-        for (too_large, overflowed) in hs_dropped {
+        let pose_dropped = self.neighbours.as_ref().map(Neighbours::dropped);
+        for (too_large, overflowed) in hs_dropped.chain(pose_dropped) {
             stats.samples_too_large += too_large;
             stats.samples_overflowed += overflowed;
         }
