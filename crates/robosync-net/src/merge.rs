@@ -15,8 +15,8 @@ use robosync_core::trajectory::Trajectory;
 use robosync_core::Vec2;
 use robosync_records::metrics::ErrorAccumulator;
 use robosync_records::{
-    CipherTrace, Events, LinkStats, MemoryUse, RobotMetrics, RobotSeries, RunOutput,
-    SafetyReport, Timeseries,
+    CipherTrace, Events, LinkStats, MemoryUse, RobotMetrics, RobotSeries, RunOutput, SafetyReport,
+    Timeseries,
 };
 use robosync_scenario::Scenario;
 

@@ -21,10 +21,12 @@
 //! * robot `R` may **put** (ingress) only on the keys it sends: `robosync/F/R/state/X` for
 //!   each robot `X` that listens to it in the coupling graph, `robosync/F/R/hs/X` for each
 //!   graph neighbour `X` (either direction: the handshake of a secure session), and in ROS 2
-//!   mode `<namespace of R>/cmd_vel` for the follower that drives that robot;
+//!   mode `<namespace of R>/cmd_vel` for the follower that drives that robot; with
+//!   `[safety]` `robosync/F/R/pose/X` for every other robot `X` (and in the session modes
+//!   `robosync/F/R/pose-hs/X`);
 //! * robot `R` may **declare a subscriber** (ingress), and be sent puts (egress), only on the
 //!   keys it receives (`robosync/F/S/state/R`, `robosync/F/S/hs/R`, its own
-//!   `odometry/filtered`);
+//!   `odometry/filtered`, with `[safety]` `robosync/F/S/pose/R` and `robosync/F/S/pose-hs/R`);
 //! * a node tells `R` about its own subscribers (egress `declare_subscriber`) only on keys
 //!   that `R` may put on.
 //!
@@ -38,7 +40,7 @@
 //! may do is what the scenario says it does; a changed graph needs a regenerated ACL, which
 //! the nodes do themselves when started with `--acl` (see the CLI).
 
-use crate::node::state_key;
+use crate::node::{pose_hs_key, pose_key, state_key};
 use crate::transport::TransportError;
 use crate::zenoh_transport::insert;
 use robosync_scenario::Scenario;
@@ -160,6 +162,17 @@ pub fn fleet_acl(scenario: &Scenario, fleet: &str) -> Result<Value, AclError> {
         for other in neighbours {
             g.sends.insert(handshake_key(fleet, id, ids[other]));
             g.receives.insert(handshake_key(fleet, ids[other], id));
+        }
+        // `[safety]`: every robot's pose goes to every other one (and their handshakes).
+        if scenario.safety.is_some() {
+            for (other, oid) in ids.iter().enumerate().filter(|&(o, _)| o != me) {
+                g.sends.insert(pose_key(fleet, id, oid));
+                g.receives.insert(pose_key(fleet, oid, id));
+                if scenario.link.cipher.is_session() {
+                    g.sends.insert(pose_hs_key(fleet, id, ids[other]));
+                    g.receives.insert(pose_hs_key(fleet, ids[other], id));
+                }
+            }
         }
         let mut bridge = None;
         if scenario.ros2.enabled && me != scenario.leader_index() {
@@ -378,6 +391,30 @@ mod tests {
         assert_eq!(
             keys(&acl, "follower2-is-sent"),
             keys(&acl, "follower2-subscribes")
+        );
+    }
+
+    #[test]
+    fn with_safety_every_robot_may_put_its_pose_for_every_other_one() {
+        let mut s = three();
+        s.safety = Some(Default::default());
+        s.link.cipher = robosync_scenario::Cipher::Session;
+        let acl = fleet_acl(&s, "f").unwrap();
+        assert_eq!(
+            keys(&acl, "follower2-puts"),
+            [
+                "robosync/f/follower2/hs/leader",
+                "robosync/f/follower2/pose-hs/follower",
+                "robosync/f/follower2/pose-hs/leader",
+                "robosync/f/follower2/pose/follower",
+                "robosync/f/follower2/pose/leader",
+            ]
+        );
+        let subs = keys(&acl, "follower2-subscribes");
+        assert!(subs.contains(&"robosync/f/follower/pose/follower2".to_string()));
+        assert!(
+            subs.iter().all(|k| !k.contains("/follower2/pose")),
+            "{subs:?}"
         );
     }
 

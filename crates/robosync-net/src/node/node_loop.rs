@@ -2,6 +2,7 @@
 //! between control steps, and one method per part of a step, in the order of a step (see the
 //! module docs of [`node`](super)).
 
+use super::neighbours::Neighbours;
 use super::{
     check_identity, graph_of, link_secret, state_key, LatencySample, NodeConfig, NodeError,
     NodeEvent, NodeRecord, NodeSeries, ReceivedSample, RowObserver, SentTrace, ACCEPTED_MEMORY,
@@ -12,14 +13,13 @@ use crate::history::{push_bounded, RECORD_ROWS, TRACE_LEN};
 use crate::ros2::RosLink;
 use crate::session::{HandshakeCounts, InitiatorLink, ResponderLink, SessionIdentity};
 use crate::transport::{Inbox, Publish, Transport};
-use super::neighbours::Neighbours;
 use robosync_core::controller::{
     self, rk4_step, rk4_step_filtered, Command, Reference, TrackingState,
 };
-use robosync_core::safety::point_ahead;
 use robosync_core::formation::{neighbor_reference, Offset};
 use robosync_core::graph::Digraph;
 use robosync_core::kinematics::unicycle_velocity;
+use robosync_core::safety::point_ahead;
 use robosync_core::trajectory::{Trajectory, TrajectoryKind};
 use robosync_core::{ControlMode, DiffDrive, Gains, Heading, Twist, Vec2};
 use robosync_link::handshake::LinkIdentity;
@@ -152,11 +152,7 @@ impl LinkSetup<'_> {
         lc
     }
 
-    pub(super) fn link_err(
-        &self,
-        from: usize,
-        to: usize,
-    ) -> impl FnOnce(ConfigError) -> NodeError {
+    pub(super) fn link_err(&self, from: usize, to: usize) -> impl FnOnce(ConfigError) -> NodeError {
         let (f, t) = (self.ids[from].to_string(), self.ids[to].to_string());
         move |source| NodeError::Link {
             from: f,
@@ -176,7 +172,11 @@ impl LinkSetup<'_> {
             // `check_identity` found every robot of the graph (and with `[safety]` every
             // robot) in the roster.
             let key = id.roster.robots.get(self.ids[peer]).copied();
-            id.link(fleet, key.unwrap_or(PublicKey([0; 32])), config.psk.as_ref())
+            id.link(
+                fleet,
+                key.unwrap_or(PublicKey([0; 32])),
+                config.psk.as_ref(),
+            )
         })
     }
 
@@ -681,7 +681,14 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
             let applied = self.driving.then_some(c.applied);
             let now = self.clock.unix_ns();
             let stats = &mut self.rec.stats;
-            nb.send(s.position, s.heading.vector(), applied, sequence, now, stats)?;
+            nb.send(
+                s.position,
+                s.heading.vector(),
+                applied,
+                sequence,
+                now,
+                stats,
+            )?;
         }
         if self.outputs.is_empty() {
             return Ok(());

@@ -1,0 +1,151 @@
+//! Neighbour poses between nodes on the in-memory bus, sped up: every node hears every other
+//! one in each link mode, a pose link never opens a state link's frames, and a robot whose
+//! near neighbour falls silent stops.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
+
+mod common;
+
+use robosync_link::{LeaderState, LinkConfig, LinkSecret, NodeId, PresharedKey, Receiver, Sender};
+use robosync_net::{pose_domain, run_node, unix_ns, MemoryBus, NodeConfig, NodeRecord};
+use robosync_scenario::{Cipher, SafetyConfig, Scenario};
+use std::sync::atomic::AtomicBool;
+
+const SCALE: f64 = 10.0;
+
+/// The paper's leader at the origin, its follower 0.5 m behind it and a second follower
+/// 0.6 m to its right, with `[safety]`.
+fn three_robots(cipher: Cipher) -> Scenario {
+    let mut s = Scenario::paper();
+    s.robots[1].x_m = -0.5;
+    let mut f2 = s.robots[1].clone();
+    f2.id = "follower2".into();
+    f2.x_m = 0.0;
+    f2.y_m = -0.6;
+    s.robots.push(f2);
+    s.link.cipher = cipher;
+    s.safety = Some(SafetyConfig::default());
+    s
+}
+
+fn config(robot: usize, origin: u64, duration_s: f64) -> NodeConfig {
+    NodeConfig {
+        robot,
+        fleet: "test".into(),
+        time_scale: SCALE,
+        origin_unix_ns: origin,
+        duration_s,
+        psk: Some(PresharedKey::from_bytes([9; 32])),
+        identity: None,
+    }
+}
+
+/// Runs the nodes of `robots` (the others never start) with `config_of`.
+fn run_some(
+    s: &Scenario,
+    robots: &[usize],
+    config_of: impl Fn(usize, u64) -> NodeConfig + Sync,
+) -> Vec<NodeRecord> {
+    let bus = MemoryBus::new();
+    let stop = AtomicBool::new(false);
+    let origin = unix_ns() + 200_000_000;
+    std::thread::scope(|scope| {
+        let hs: Vec<_> = robots
+            .iter()
+            .map(|&i| {
+                let (bus, stop, config_of) = (&bus, &stop, &config_of);
+                scope.spawn(move || run_node(s, &config_of(i, origin), bus, stop, |_| {}).unwrap())
+            })
+            .collect();
+        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    })
+}
+
+#[test]
+fn every_node_hears_every_other_one_in_each_mode() {
+    for cipher in [
+        Cipher::None,
+        Cipher::Chaos,
+        Cipher::Aead,
+        Cipher::ChaosAead,
+        Cipher::Session,
+        Cipher::ChaosSession,
+    ] {
+        let s = three_robots(cipher);
+        let (kps, roster) = common::keys(&s, "test");
+        let recs = run_some(&s, &[0, 1, 2], |i, origin| {
+            if cipher.is_session() {
+                common::session_config(i, "test", SCALE, origin, 3.0, &kps, &roster)
+            } else {
+                config(i, origin, 3.0)
+            }
+        });
+        for r in &recs {
+            let st = &r.stats;
+            // 3 s at 50 Hz to each of two robots; sessions come up within the first steps.
+            assert!(st.pose_frames_sent > 250, "{cipher:?} {}: {st:?}", r.id);
+            assert!(st.pose_frames_accepted > 250, "{cipher:?} {}: {st:?}", r.id);
+            assert_eq!(st.pose_frames_refused, 0, "{cipher:?} {}: {st:?}", r.id);
+            assert_eq!(st.blind_steps, 0, "{cipher:?} {}: {st:?}", r.id);
+        }
+    }
+}
+
+#[test]
+fn a_pose_frame_never_opens_on_the_state_link_of_the_same_pair() {
+    let psk = PresharedKey::from_bytes([9; 32]);
+    let state = LeaderState {
+        position: [1.0, 2.0],
+        velocity: [0.0, 0.0],
+        acceleration: None,
+    };
+    let link = |fleet: &str| LinkConfig::new(NodeId(0), NodeId(1)).in_fleet(fleet);
+    let secret = LinkSecret::Aead(psk);
+    let mut pose_tx = Sender::new(link(&pose_domain("test")), &secret).unwrap();
+    let mut state_rx = Receiver::new(link("test"), &secret).unwrap();
+    let mut pose_rx = Receiver::new(link(&pose_domain("test")), &secret).unwrap();
+    let frame = pose_tx.seal(&state, 1).unwrap();
+    assert!(state_rx.open(&frame).is_err());
+    assert_eq!(pose_rx.open(&frame).unwrap().state.position, [1.0, 2.0]);
+}
+
+#[test]
+fn a_robot_stops_when_a_neighbour_within_the_sensing_radius_falls_silent() {
+    // Only the leader runs: the followers' poses it holds are their initial ones (sent at
+    // t = 0), stale after link.timeout_s.
+    let mut s = three_robots(Cipher::Aead);
+    let timeout = s.link.timeout_s;
+    let duration = 3.0;
+    let rec = &run_some(&s, &[0], |i, o| config(i, o, duration))[0];
+    let st = &rec.stats;
+    // Both followers start within a metre of the leader (the sensing radius).
+    assert_eq!(st.stale_neighbour_drops, 2, "{st:?}");
+    let steps_after = ((duration - timeout) / s.step_s).round() as u64;
+    assert!(st.blind_steps + 2 >= steps_after, "{st:?}");
+    let xs = &rec.series.robot.x_m;
+    let t = &rec.series.t_s;
+    let at = |time: f64| t.iter().position(|&x| x >= time).unwrap();
+    assert!(
+        xs[at(timeout)] != xs[0],
+        "the leader drives before the poses go stale"
+    );
+    assert_eq!(
+        xs[at(timeout + 0.1)],
+        *xs.last().unwrap(),
+        "then it stands still"
+    );
+
+    // Far away (beyond the sensing radius), silent followers do not stop it.
+    for r in &mut s.robots[1..] {
+        r.x_m += 5.0;
+    }
+    let st = &run_some(&s, &[0], |i, o| config(i, o, duration))[0].stats;
+    assert_eq!(st.stale_neighbour_drops, 2, "{st:?}");
+    assert_eq!(st.blind_steps, 0, "{st:?}");
+
+    // With the filter off nothing stops.
+    let mut s = three_robots(Cipher::Aead);
+    s.safety.as_mut().unwrap().filter = false;
+    let st = &run_some(&s, &[0], |i, o| config(i, o, duration))[0].stats;
+    assert_eq!(st.blind_steps, 0, "{st:?}");
+    assert_eq!(st.filter_interventions, 0, "{st:?}");
+}
