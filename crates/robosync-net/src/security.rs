@@ -23,10 +23,11 @@
 //!   graph neighbour `X` (either direction: the handshake of a secure session), and in ROS 2
 //!   mode `<namespace of R>/cmd_vel` for the follower that drives that robot; with
 //!   `[safety]` `robosync/F/R/pose/X` for every other robot `X` (and in the session modes
-//!   `robosync/F/R/pose-hs/X`);
+//!   `robosync/F/R/pose-hs-i/X` and `robosync/F/R/pose-hs-r/X`);
 //! * robot `R` may **declare a subscriber** (ingress), and be sent puts (egress), only on the
 //!   keys it receives (`robosync/F/S/state/R`, `robosync/F/S/hs/R`, its own
-//!   `odometry/filtered`, with `[safety]` `robosync/F/S/pose/R` and `robosync/F/S/pose-hs/R`);
+//!   `odometry/filtered`, with `[safety]` `robosync/F/S/pose/R` and
+//!   `robosync/F/S/pose-hs-{i,r}/R`);
 //! * a node tells `R` about its own subscribers (egress `declare_subscriber`) only on keys
 //!   that `R` may put on.
 //!
@@ -169,8 +170,12 @@ pub fn fleet_acl(scenario: &Scenario, fleet: &str) -> Result<Value, AclError> {
                 g.sends.insert(pose_key(fleet, id, oid));
                 g.receives.insert(pose_key(fleet, oid, id));
                 if scenario.link.cipher.is_session() {
-                    g.sends.insert(pose_hs_key(fleet, id, ids[other]));
-                    g.receives.insert(pose_hs_key(fleet, ids[other], id));
+                    for initiator in [true, false] {
+                        g.sends
+                            .insert(pose_hs_key(fleet, id, ids[other], initiator));
+                        g.receives
+                            .insert(pose_hs_key(fleet, ids[other], id, initiator));
+                    }
                 }
             }
         }
@@ -404,8 +409,10 @@ mod tests {
             keys(&acl, "follower2-puts"),
             [
                 "robosync/f/follower2/hs/leader",
-                "robosync/f/follower2/pose-hs/follower",
-                "robosync/f/follower2/pose-hs/leader",
+                "robosync/f/follower2/pose-hs-i/follower",
+                "robosync/f/follower2/pose-hs-i/leader",
+                "robosync/f/follower2/pose-hs-r/follower",
+                "robosync/f/follower2/pose-hs-r/leader",
                 "robosync/f/follower2/pose/follower",
                 "robosync/f/follower2/pose/leader",
             ]

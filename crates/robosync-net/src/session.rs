@@ -104,22 +104,27 @@ impl<E: HsEnd> HsLink<E> {
         nodes: (NodeId, NodeId),
         identity: LinkIdentity,
     ) -> Result<Self, TransportError> {
-        Self::open_on(transport, hs_key, fleet, ids, nodes, identity)
+        let (me, peer) = ids;
+        Self::open_on(
+            transport,
+            &hs_key(fleet, peer, me),
+            &hs_key(fleet, me, peer),
+            nodes,
+            identity,
+        )
     }
 
-    /// [`open`](Self::open) with the messages of `from` for `to` on `key(fleet, from, to)`
-    /// (the neighbour-pose links have handshakes of their own).
+    /// [`open`](Self::open) with the peer's messages on `inbox_key` and this end's on
+    /// `publish_key` (the neighbour-pose links have handshakes of their own).
     pub(crate) fn open_on(
         transport: &dyn Transport,
-        key: fn(&str, &str, &str) -> String,
-        fleet: &str,
-        ids: (&str, &str),
+        inbox_key: &str,
+        publish_key: &str,
         nodes: (NodeId, NodeId),
         identity: LinkIdentity,
     ) -> Result<Self, TransportError> {
-        let (me, peer) = ids;
-        let inbox = transport.subscribe_with(&key(fleet, peer, me), limits())?;
-        let publisher = transport.publisher(&key(fleet, me, peer))?;
+        let inbox = transport.subscribe_with(inbox_key, limits())?;
+        let publisher = transport.publisher(publish_key)?;
         Ok(Self {
             end: E::new(identity, nodes),
             publisher,

@@ -85,7 +85,10 @@ fn every_node_hears_every_other_one_in_each_mode() {
             assert!(st.pose_frames_sent > 250, "{cipher:?} {}: {st:?}", r.id);
             assert!(st.pose_frames_accepted > 250, "{cipher:?} {}: {st:?}", r.id);
             assert_eq!(st.pose_frames_refused, 0, "{cipher:?} {}: {st:?}", r.id);
-            assert_eq!(st.blind_steps, 0, "{cipher:?} {}: {st:?}", r.id);
+            // Without a handshake to wait for, no pose ever goes stale.
+            if !cipher.is_session() {
+                assert_eq!(st.blind_steps, 0, "{cipher:?} {}: {st:?}", r.id);
+            }
         }
     }
 }

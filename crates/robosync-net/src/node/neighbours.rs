@@ -9,7 +9,8 @@
 //! under the key HKDF derives from the fleet's pre-shared secret for *that sender*, that
 //! receiver and the sender's random stream (keys per publisher and start); `session` and
 //! `chaos+session` under a Noise KK session of the pair, the receiver initiating, its
-//! messages on `robosync/<fleet>/<from>/pose-hs/<to>` ([`pose_hs_key`]), both ends checked
+//! messages on `robosync/<fleet>/<from>/pose-hs-i/<to>` and `…/pose-hs-r/…`
+//! ([`pose_hs_key`]: initiator's and responder's, one link each way per pair), both ends checked
 //! against the roster. Pose links are named fleet `<fleet>/pose` in every key derivation
 //! and handshake prologue ([`pose_domain`]), so a pose frame or handshake message never
 //! opens on a state link of the same pair, nor the other way round.
@@ -51,10 +52,13 @@ pub fn pose_key(fleet: &str, sender: &str, receiver: &str) -> String {
     format!("robosync/{fleet}/{sender}/pose/{receiver}")
 }
 
-/// The key expression of the pose links' handshake messages of `from` for `to` (session
-/// modes): `robosync/<fleet>/<from>/pose-hs/<to>`.
-pub fn pose_hs_key(fleet: &str, from: &str, to: &str) -> String {
-    format!("robosync/{fleet}/{from}/pose-hs/{to}")
+/// The key expression of the handshake messages of `from` for `to` on a pose link (session
+/// modes): `robosync/<fleet>/<from>/pose-hs-i/<to>` when `from` is the link's initiator (the
+/// receiver of the poses), `robosync/<fleet>/<from>/pose-hs-r/<to>` when it is the responder
+/// (their sender). Two robots have a pose link each way, so the role is in the key.
+pub fn pose_hs_key(fleet: &str, from: &str, to: &str, initiator: bool) -> String {
+    let role = if initiator { 'i' } else { 'r' };
+    format!("robosync/{fleet}/{from}/pose-hs-{role}/{to}")
 }
 
 /// The fleet name the pose links of fleet `fleet` use in their key derivations and handshake
@@ -130,9 +134,8 @@ impl LinkSetup<'_> {
             let out_hs = match identity.clone() {
                 Some(id) => Some(ResponderLink::open_on(
                     self.transport,
-                    pose_hs_key,
-                    fleet,
-                    ids,
+                    &pose_hs_key(fleet, ids.1, ids.0, true),
+                    &pose_hs_key(fleet, ids.0, ids.1, false),
                     nodes,
                     id,
                 )?),
@@ -150,9 +153,8 @@ impl LinkSetup<'_> {
             let in_hs = match identity {
                 Some(id) => Some(InitiatorLink::open_on(
                     self.transport,
-                    pose_hs_key,
-                    fleet,
-                    ids,
+                    &pose_hs_key(fleet, ids.1, ids.0, false),
+                    &pose_hs_key(fleet, ids.0, ids.1, true),
                     nodes,
                     id,
                 )?),
