@@ -105,8 +105,26 @@ impl<E: HsEnd> HsLink<E> {
         identity: LinkIdentity,
     ) -> Result<Self, TransportError> {
         let (me, peer) = ids;
-        let inbox = transport.subscribe_with(&hs_key(fleet, peer, me), limits())?;
-        let publisher = transport.publisher(&hs_key(fleet, me, peer))?;
+        Self::open_on(
+            transport,
+            &hs_key(fleet, peer, me),
+            &hs_key(fleet, me, peer),
+            nodes,
+            identity,
+        )
+    }
+
+    /// [`open`](Self::open) with the peer's messages on `inbox_key` and this end's on
+    /// `publish_key` (the neighbour-pose links have handshakes of their own).
+    pub(crate) fn open_on(
+        transport: &dyn Transport,
+        inbox_key: &str,
+        publish_key: &str,
+        nodes: (NodeId, NodeId),
+        identity: LinkIdentity,
+    ) -> Result<Self, TransportError> {
+        let inbox = transport.subscribe_with(inbox_key, limits())?;
+        let publisher = transport.publisher(publish_key)?;
         Ok(Self {
             end: E::new(identity, nodes),
             publisher,
