@@ -36,8 +36,9 @@ timeout 600 "$venv/bin/pip" install --quiet "websockets>=12,<16"
 py="$venv/bin/python"
 bin=$(robosync_bin)
 
-# The paper preset plus generated followers (it lists one), everything at 50 Hz.
-sets=(--set "fleet.followers=$((followers - 1))" --set step_s=0.02 --set output.record_period_s=0.02
+# The paper preset's leader and generated followers (a fleet made by --set replaces the
+# preset's follower), everything at 50 Hz.
+sets=(--set "fleet.followers=$followers" --set step_s=0.02 --set output.record_period_s=0.02
       --set link.period_s=0.02 --set "duration_s=$duration" --set metrics.settle_s=0
       --set "output.recorded_followers=$followers")
 

@@ -194,6 +194,21 @@ def worst_follower_error(state, offsets):
     return float(np.max(np.hypot(ex, ey)))
 
 
+def final_state(state, offsets):
+    """Every follower's final state and offset, as lists (the --final output)."""
+    px, py, rx, ry, xx, xy = (np.asarray(v) for v in state)
+    dx, dy = offsets
+    return {
+        "x_m": px.tolist(),
+        "y_m": py.tolist(),
+        "theta_rad": np.arctan2(ry, rx).tolist(),
+        "xi_x_mps": xx.tolist(),
+        "xi_y_mps": xy.tolist(),
+        "offset_x_m": np.asarray(dx).tolist(),
+        "offset_y_m": np.asarray(dy).tolist(),
+    }
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--robots", type=int, default=100, help="followers in the star (N)")
@@ -226,16 +241,7 @@ def main():
         "worst_follower_final_error_m": worst_follower_error(state, (dx, dy)),
     }
     if a.final:
-        px, py, rx, ry, xx, xy = state
-        out["final"] = {
-            "x_m": px.tolist(),
-            "y_m": py.tolist(),
-            "theta_rad": np.arctan2(ry, rx).tolist(),
-            "xi_x_mps": xx.tolist(),
-            "xi_y_mps": xy.tolist(),
-            "offset_x_m": dx.tolist(),
-            "offset_y_m": dy.tolist(),
-        }
+        out["final"] = final_state(state, (dx, dy))
     print(json.dumps(out))
 
 

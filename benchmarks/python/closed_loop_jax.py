@@ -178,16 +178,7 @@ def main():
         "device": str(jax.devices()[0]),
     }
     if a.final:
-        px, py, rx, ry, xx, xy = state
-        out["final"] = {
-            "x_m": px.tolist(),
-            "y_m": py.tolist(),
-            "theta_rad": np.arctan2(ry, rx).tolist(),
-            "xi_x_mps": xx.tolist(),
-            "xi_y_mps": xy.tolist(),
-            "offset_x_m": dx.tolist(),
-            "offset_y_m": dy.tolist(),
-        }
+        out["final"] = cl.final_state(state, (dx, dy))
     if not math.isfinite(out["worst_follower_final_error_m"]):
         print("error: the state became non-finite", file=sys.stderr)
         print(json.dumps(out))

@@ -1,6 +1,6 @@
 //! Neighbour poses between nodes on the in-memory bus, sped up: every node hears every other
-//! one in each link mode, a pose link never opens a state link's frames, and a robot whose
-//! near neighbour falls silent stops.
+//! one in each link mode, a pose link never opens a state link's frames, and a follower whose
+//! near neighbour falls silent stops (the leader, which yields to nobody, does not).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
 mod common;
@@ -112,16 +112,17 @@ fn a_pose_frame_never_opens_on_the_state_link_of_the_same_pair() {
 }
 
 #[test]
-fn a_robot_stops_when_a_neighbour_within_the_sensing_radius_falls_silent() {
-    // Only the leader runs: the followers' poses it holds are their initial ones (sent at
-    // t = 0), stale after link.timeout_s.
+fn a_follower_stops_when_a_neighbour_within_the_sensing_radius_falls_silent() {
+    // The leader and the first follower run; the second follower never starts: the pose the
+    // others hold of it is its initial one (sent at t = 0), stale after link.timeout_s.
     let mut s = three_robots(Cipher::Aead);
     let timeout = s.link.timeout_s;
     let duration = 3.0;
-    let rec = &run_some(&s, &[0], |i, o| config(i, o, duration))[0];
+    let recs = run_some(&s, &[0, 1], |i, o| config(i, o, duration));
+    let (leader, rec) = (&recs[0].stats, &recs[1]);
     let st = &rec.stats;
-    // Both followers start within a metre of the leader (the sensing radius).
-    assert_eq!(st.stale_neighbour_drops, 2, "{st:?}");
+    // The silent follower starts 0.78 m from the first one (within the 1 m sensing radius).
+    assert_eq!(st.stale_neighbour_drops, 1, "{st:?}");
     let steps_after = ((duration - timeout) / s.step_s).round() as u64;
     assert!(st.blind_steps + 2 >= steps_after, "{st:?}");
     let xs = &rec.series.robot.x_m;
@@ -129,26 +130,27 @@ fn a_robot_stops_when_a_neighbour_within_the_sensing_radius_falls_silent() {
     let at = |time: f64| t.iter().position(|&x| x >= time).unwrap();
     assert!(
         xs[at(timeout)] != xs[0],
-        "the leader drives before the poses go stale"
+        "the follower drives before the pose goes stale"
     );
     assert_eq!(
         xs[at(timeout + 0.1)],
         *xs.last().unwrap(),
         "then it stands still"
     );
+    // The leader yields to nobody: it drops the stale pose but never stops for it.
+    assert_eq!(leader.stale_neighbour_drops, 1, "{leader:?}");
+    assert_eq!(leader.blind_steps, 0, "{leader:?}");
 
-    // Far away (beyond the sensing radius), silent followers do not stop it.
-    for r in &mut s.robots[1..] {
-        r.x_m += 5.0;
-    }
-    let st = &run_some(&s, &[0], |i, o| config(i, o, duration))[0].stats;
-    assert_eq!(st.stale_neighbour_drops, 2, "{st:?}");
+    // Far away (beyond the sensing radius), a silent follower does not stop it.
+    s.robots[2].x_m += 5.0;
+    let st = &run_some(&s, &[0, 1], |i, o| config(i, o, duration))[1].stats;
+    assert_eq!(st.stale_neighbour_drops, 1, "{st:?}");
     assert_eq!(st.blind_steps, 0, "{st:?}");
 
     // With the filter off nothing stops.
     let mut s = three_robots(Cipher::Aead);
     s.safety.as_mut().unwrap().filter = false;
-    let st = &run_some(&s, &[0], |i, o| config(i, o, duration))[0].stats;
+    let st = &run_some(&s, &[0, 1], |i, o| config(i, o, duration))[1].stats;
     assert_eq!(st.blind_steps, 0, "{st:?}");
     assert_eq!(st.filter_interventions, 0, "{st:?}");
 }

@@ -55,11 +55,11 @@ fn the_paper_run_is_finite_and_its_follower_takes_the_blocked_vector_kernel() {
 
 #[test]
 fn a_chain_steps_the_vector_kernel_one_step_at_a_time() {
-    let r = report(&with(&["fleet.followers=9", "topology.kind=chain"]));
+    let r = report(&with(&["fleet.followers=10", "topology.kind=chain"]));
     assert_eq!(r.non_finite, None);
     assert_eq!(
         r.packs, 2,
-        "10 followers (the preset's and 9) in packs of 8"
+        "10 followers in packs of 8"
     );
     assert_eq!(
         r.paths[1].integrator,
@@ -81,7 +81,7 @@ fn realism_and_safety_take_the_scalar_paths() {
             ("followers", 1, Integrator::ScalarRealism),
         ]
     );
-    let r = report(&with(&["fleet.followers=3", "safety.radius_m=0.3"]));
+    let r = report(&with(&["fleet.followers=4", "safety.radius_m=0.3"]));
     assert_eq!(
         paths(&r),
         vec![
@@ -121,7 +121,7 @@ fn a_diverging_fleet_is_reported_whatever_the_path() {
         let mut sets = with(extra);
         sets.push(g);
         let nf = report(&sets).non_finite.expect("the followers diverge");
-        assert_eq!(nf.robots, 21, "{extra:?}: every follower, not the leader");
+        assert_eq!(nf.robots, 20, "{extra:?}: every follower, not the leader");
     }
 }
 

@@ -31,7 +31,10 @@
 //! `link.timeout_s` (simulated time since it was sent) is *stale*: it is dropped from the
 //! filter (counted once per drop in `stale_neighbour_drops`). The fresh poses within
 //! `safety.sensing_radius_m` of the robot's own point ahead go into the core filter
-//! ([`robosync_core::safety::filter`], at every RK4 stage, neighbours held over the step).
+//! ([`robosync_core::safety::filter_neighbours`], at every RK4 stage, neighbours held over
+//! the step), with the simulator's rule of who yields: followers take half of each pair among
+//! themselves and the whole of a pair with the leader (using the velocity its pose frame
+//! carries); the leader yields to nobody (its filter keeps the arena and speed limit only).
 //! A robot whose stale neighbour was last seen within the sensing radius cannot trust what it
 //! knows about it and stops (zero velocity, `blind_steps`) until a fresh pose arrives. With
 //! `safety.filter = false` the poses are still published and received (the same traffic), but
@@ -41,7 +44,9 @@ use super::node_loop::{replaces_held, LinkSetup};
 use super::{secret_of, NodeError, NodeStats, FRAMES_PER_STEP};
 use crate::session::{HandshakeCounts, InitiatorLink, ResponderLink};
 use crate::transport::{Inbox, Publish};
-use robosync_core::safety::{ahead_velocity, filter, point_ahead, Filtered, SafetyParams};
+use robosync_core::safety::{
+    ahead_velocity, filter_neighbours, point_ahead, Filtered, Neighbour, SafetyParams,
+};
 use robosync_core::{Twist, Vec2};
 use robosync_link::{LeaderState, LinkConfig, NodeId, Receiver, Sender};
 use robosync_scenario::Scenario;
@@ -83,6 +88,11 @@ struct PoseIn {
     last_accept_t: Option<f64>,
     /// The newest pose: its point ahead.
     ahead: Vec2,
+    /// The velocity of that point, as its sender measured it.
+    velocity: Vec2,
+    /// The link comes from the leader, which does not yield: a follower takes the whole of
+    /// the pair with it, using its velocity.
+    from_leader: bool,
     /// Simulated time at which it was sent, s.
     sent_t: f64,
     /// Sender stream and sequence number of the held pose.
@@ -103,8 +113,11 @@ pub(crate) struct Neighbours {
     time_scale: f64,
     outs: Vec<PoseOut>,
     ins: Vec<PoseIn>,
-    /// The fresh points ahead within the sensing radius, this step (capacity: every robot).
-    near: Vec<Vec2>,
+    /// This robot is the leader: it yields to nobody (its filter keeps only the arena and
+    /// the speed limit), as in the simulator.
+    leader: bool,
+    /// The fresh neighbours within the sensing radius, this step (capacity: every robot).
+    near: Vec<Neighbour>,
     frame_buf: Vec<u8>,
 }
 
@@ -172,6 +185,8 @@ impl LinkSetup<'_> {
                     robosync_core::Heading::from_angle(r.theta_rad).vector(),
                     look,
                 ),
+                velocity: Vec2::ZERO,
+                from_leader: j == scenario.leader_index(),
                 sent_t: 0.0,
                 held_from: None,
                 stale: false,
@@ -213,6 +228,7 @@ impl Neighbours {
             stale_s: setup.scenario.link.timeout_s,
             origin_unix_ns: setup.config.origin_unix_ns,
             time_scale: setup.config.time_scale,
+            leader: setup.me == setup.scenario.leader_index(),
             near: Vec::with_capacity(ins.len()),
             outs,
             ins,
@@ -280,6 +296,7 @@ impl Neighbours {
                 }
                 link.held_from = Some((stream, sequence));
                 link.ahead = Vec2::from(a.state.position);
+                link.velocity = Vec2::from(a.state.velocity);
                 link.sent_t =
                     (i128::from(a.header.timestamp_ns) - i128::from(origin)) as f64 * 1e-9 * scale;
                 link.stale = false;
@@ -293,7 +310,9 @@ impl Neighbours {
 
     /// At `t`, for a robot whose point ahead is `me`: drops the stale poses, keeps the fresh
     /// ones within the sensing radius for the filter; true when the robot must stop (a stale
-    /// neighbour last seen within the sensing radius, while the filter acts).
+    /// neighbour last seen within the sensing radius, while the filter acts). The leader
+    /// looks at nobody: it does not yield, so neither a neighbour nor a stale one changes its
+    /// command (the poses still age and are counted).
     pub(crate) fn look(&mut self, t: f64, me: Vec2, stats: &mut NodeStats) -> bool {
         self.near.clear();
         let r2 = self.sensing_m * self.sensing_m;
@@ -306,16 +325,24 @@ impl Neighbours {
                     stats.stale_neighbour_drops += 1;
                 }
                 blind |= within;
-            } else if within {
-                self.near.push(link.ahead);
+            } else if within && !self.leader {
+                self.near.push(if link.from_leader {
+                    Neighbour {
+                        ahead: link.ahead,
+                        velocity: link.velocity,
+                        yields: false,
+                    }
+                } else {
+                    Neighbour::yielding(link.ahead)
+                });
             }
         }
-        blind && self.acting
+        blind && self.acting && !self.leader
     }
 
     /// The filtered command of a robot at `p` facing `r` against this step's neighbours.
     pub(crate) fn filter(&self, p: Vec2, r: Vec2, nominal: Twist) -> Filtered {
-        filter(&self.params, p, r, nominal, &self.near)
+        filter_neighbours(&self.params, p, r, nominal, &self.near)
     }
 
     /// Seals the robot's point ahead and its velocity under `applied` (zero when it stands
