@@ -57,10 +57,7 @@ fn the_paper_run_is_finite_and_its_follower_takes_the_blocked_vector_kernel() {
 fn a_chain_steps_the_vector_kernel_one_step_at_a_time() {
     let r = report(&with(&["fleet.followers=10", "topology.kind=chain"]));
     assert_eq!(r.non_finite, None);
-    assert_eq!(
-        r.packs, 2,
-        "10 followers in packs of 8"
-    );
+    assert_eq!(r.packs, 2, "10 followers in packs of 8");
     assert_eq!(
         r.paths[1].integrator,
         Integrator::Vector {
