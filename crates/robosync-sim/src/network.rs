@@ -202,20 +202,25 @@ fn shares_broadcast(scenario: &Scenario, ideal: bool, i: usize, cipher: Cipher) 
 /// robots that send on at least one, counted without building them.
 pub fn planned_links(scenario: &Scenario, graph: &Digraph) -> (usize, usize) {
     let ideal = scenario.channel.model == robosync_link::ChannelParams::IDEAL;
-    let mut shared = std::collections::HashSet::new();
-    let mut senders = std::collections::HashSet::new();
+    // Per robot: bit 0 / bit 1 once it has a broadcast link in `none` / `chaos`, bit 2 once
+    // it sends at all (one byte a robot, not a hash set, for fleets of millions).
+    let mut seen = vec![0u8; graph.len()];
     let mut links = 0;
     for i in 0..graph.len() {
         for &j in graph.in_neighbors(i) {
             let cipher = scenario.cipher_of(j, i);
-            if shares_broadcast(scenario, ideal, i, cipher) && !shared.insert((j, cipher)) {
-                continue;
+            if shares_broadcast(scenario, ideal, i, cipher) {
+                let bit = if cipher == Cipher::None { 1 } else { 2 };
+                if seen[j] & bit != 0 {
+                    continue;
+                }
+                seen[j] |= bit;
             }
-            senders.insert(j);
+            seen[j] |= 4;
             links += 1;
         }
     }
-    (links, senders.len())
+    (links, seen.iter().filter(|&&b| b & 4 != 0).count())
 }
 
 impl SimNetwork {
