@@ -209,8 +209,9 @@ def final_state(state, offsets):
     }
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+def parse_args(description):
+    """The command line both baselines take (the NumPy one here, the JAX one beside it)."""
+    ap = argparse.ArgumentParser(description=description)
     ap.add_argument("--robots", type=int, default=100, help="followers in the star (N)")
     ap.add_argument("--duration", type=float, default=1.0, help="simulated time, s")
     ap.add_argument("--step", type=float, default=0.001, help="RK4 step, s")
@@ -227,6 +228,11 @@ def main():
     a = ap.parse_args()
     if a.robots < 1 or not a.duration > 0:
         sys.exit("error: --robots must be >= 1 and --duration > 0")
+    return a
+
+
+def main():
+    a = parse_args(__doc__.split("\n")[0])
     start = time.perf_counter()
     steps, state, (dx, dy) = simulate(
         a.robots, a.duration, a.step, a.period, a.spacing, a.offsets, mask=not a.no_mask,

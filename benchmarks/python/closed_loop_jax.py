@@ -18,7 +18,6 @@ state, as closed_loop.py does. Exits with status 3 and a message on stderr when 
 importable (pip install jax).
 """
 
-import argparse
 import json
 import math
 import os
@@ -147,22 +146,7 @@ def simulate(followers, duration_s, step_s, period_s, spacing_m, offsets, mask=T
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--robots", type=int, default=100, help="followers in the star (N)")
-    ap.add_argument("--duration", type=float, default=1.0, help="simulated time, s")
-    ap.add_argument("--step", type=float, default=0.001, help="RK4 step, s")
-    ap.add_argument("--period", type=float, default=0.02, help="link period, s")
-    ap.add_argument("--layout", choices=["grid", "line"], default="grid",
-                    help="as closed_loop.py: grid (robosync bench sim's fleet) or line")
-    ap.add_argument("--spacing", type=float, default=cl.GRID_SPACING_M,
-                    help="distance between followers' slots, m")
-    ap.add_argument("--offsets", choices=["layout", "zero"], default="layout",
-                    help="formation offsets: the layout's slots (default) or all zero")
-    ap.add_argument("--no-mask", action="store_true", help="send plain values")
-    ap.add_argument("--final", action="store_true", help="also print every robot's final state")
-    a = ap.parse_args()
-    if a.robots < 1 or not a.duration > 0:
-        sys.exit("error: --robots must be >= 1 and --duration > 0")
+    a = cl.parse_args(__doc__.split("\n")[0])
     steps, state, (dx, dy), seconds, compile_s = simulate(
         a.robots, a.duration, a.step, a.period, a.spacing, a.offsets, mask=not a.no_mask,
         layout=a.layout)
