@@ -1,7 +1,8 @@
 //! The node logic on the in-memory bus: a leader and two followers as threads, sped up.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
-use robosync_link::PresharedKey;
+mod common;
+
 use robosync_net::{
     merge_records, run_node, unix_ns, MemoryBus, NodeConfig, NodeEvent, NodeRecord,
 };
@@ -24,31 +25,13 @@ fn three_robots(cipher: Cipher) -> Scenario {
 }
 
 fn config(robot: usize, origin: u64, duration_s: f64) -> NodeConfig {
-    NodeConfig {
-        robot,
-        fleet: "test".into(),
-        time_scale: SCALE,
-        origin_unix_ns: origin,
-        duration_s,
-        psk: Some(PresharedKey::from_bytes([9; 32])),
-        identity: None,
-    }
+    common::psk_config(robot, SCALE, origin, duration_s)
 }
 
 fn run_all(s: &Scenario, duration_s: f64) -> Vec<NodeRecord> {
-    let bus = MemoryBus::new();
-    let stop = AtomicBool::new(false);
-    let origin = unix_ns() + 100_000_000;
-    std::thread::scope(|scope| {
-        let hs: Vec<_> = (0..s.robots.len())
-            .map(|i| {
-                let (bus, stop) = (&bus, &stop);
-                scope.spawn(move || {
-                    run_node(s, &config(i, origin, duration_s), bus, stop, |_| {}).unwrap()
-                })
-            })
-            .collect();
-        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    let all: Vec<usize> = (0..s.robots.len()).collect();
+    common::run_on_bus(s, &all, 100_000_000, |i, origin| {
+        config(i, origin, duration_s)
     })
 }
 

@@ -6,9 +6,8 @@
 mod common;
 
 use robosync_link::{LeaderState, LinkConfig, LinkSecret, NodeId, PresharedKey, Receiver, Sender};
-use robosync_net::{pose_domain, run_node, unix_ns, MemoryBus, NodeConfig, NodeRecord};
+use robosync_net::{pose_domain, NodeConfig, NodeRecord};
 use robosync_scenario::{Cipher, SafetyConfig, Scenario};
-use std::sync::atomic::AtomicBool;
 
 const SCALE: f64 = 10.0;
 
@@ -28,15 +27,7 @@ fn three_robots(cipher: Cipher) -> Scenario {
 }
 
 fn config(robot: usize, origin: u64, duration_s: f64) -> NodeConfig {
-    NodeConfig {
-        robot,
-        fleet: "test".into(),
-        time_scale: SCALE,
-        origin_unix_ns: origin,
-        duration_s,
-        psk: Some(PresharedKey::from_bytes([9; 32])),
-        identity: None,
-    }
+    common::psk_config(robot, SCALE, origin, duration_s)
 }
 
 /// Runs the nodes of `robots` (the others never start) with `config_of`.
@@ -45,19 +36,7 @@ fn run_some(
     robots: &[usize],
     config_of: impl Fn(usize, u64) -> NodeConfig + Sync,
 ) -> Vec<NodeRecord> {
-    let bus = MemoryBus::new();
-    let stop = AtomicBool::new(false);
-    let origin = unix_ns() + 200_000_000;
-    std::thread::scope(|scope| {
-        let hs: Vec<_> = robots
-            .iter()
-            .map(|&i| {
-                let (bus, stop, config_of) = (&bus, &stop, &config_of);
-                scope.spawn(move || run_node(s, &config_of(i, origin), bus, stop, |_| {}).unwrap())
-            })
-            .collect();
-        hs.into_iter().map(|h| h.join().unwrap()).collect()
-    })
+    common::run_on_bus(s, robots, 200_000_000, config_of)
 }
 
 #[test]
