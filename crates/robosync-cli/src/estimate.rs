@@ -61,13 +61,9 @@ impl Estimate {
         let series_bytes = rows * (1.0 + SERIES_PER_ROBOT * recorded as f64) * 8.0 + cipher;
         // A validated scenario has a graph; a scenario without one would be refused by the
         // run itself, with its own message.
-        let state_of =
-            |s: &Scenario| robosync_sim::engine::planned_state_bytes(s).map_or(0.0, |b| b as f64);
-        let state_bytes = state_of(s);
-        // What the state would be one step in: the part no duration can shrink.
-        let mut first_step = s.clone();
-        first_step.duration_s = s.step_s;
-        let fixed_state_bytes = state_of(&first_step).min(state_bytes);
+        let state = robosync_sim::engine::planned_state(s).ok();
+        let state_bytes = state.map_or(0.0, |p| p.at_end as f64);
+        let fixed_state_bytes = state.map_or(0.0, |p| p.first_step as f64);
         Estimate {
             steps,
             robots: s.robots.len(),

@@ -153,12 +153,22 @@ impl StateCounts {
     }
 }
 
-/// The bytes of integration state a run of `scenario` will hold at its end, counted from the
-/// scenario without building the run (what `robosync run` checks against free memory before
-/// it starts; equal to the run's own `memory.state_bytes` up to the accepted-frame bits of
-/// links that lose frames). Frames in flight on a delaying channel and the coupling graph's
-/// adjacency lists are not counted.
-pub fn planned_state_bytes(scenario: &Scenario) -> Result<u64, ScenarioError> {
+/// The bytes of integration state a run will hold ([`planned_state`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PlannedState {
+    /// At its end: equal to the run's own `memory.state_bytes` up to the accepted-frame bits
+    /// of links that lose frames.
+    pub at_end: u64,
+    /// After its first step: the part no shorter duration can shrink (every link keeps one
+    /// accepted bit per frame; the rest is per robot, pack and link).
+    pub first_step: u64,
+}
+
+/// The integration state a run of `scenario` will hold, counted from the scenario without
+/// building the run (what `robosync run` checks against free memory before it starts).
+/// Frames in flight on a delaying channel and the coupling graph's adjacency lists are not
+/// counted.
+pub fn planned_state(scenario: &Scenario) -> Result<PlannedState, ScenarioError> {
     let graph = scenario
         .graph()
         .map_err(|e| ScenarioError::Invalid(vec![e]))?;
@@ -167,7 +177,7 @@ pub fn planned_state_bytes(scenario: &Scenario) -> Result<u64, ScenarioError> {
     let in_edges = (0..n).map(|i| graph.in_degree(i)).sum();
     let (links, senders) = crate::network::planned_links(scenario, &graph);
     let steps = (scenario.duration_s / scenario.step_s).round() as usize;
-    let frames = steps.div_ceil(scenario.steps_per_frame().max(1));
+    let per_frame = scenario.steps_per_frame().max(1);
     let counts = StateCounts {
         robots: n,
         packs: followers.div_ceil(LANES),
@@ -180,15 +190,21 @@ pub fn planned_state_bytes(scenario: &Scenario) -> Result<u64, ScenarioError> {
         },
         safety: scenario.safety.is_some(),
     };
-    let net = SimNetwork::planned_state_bytes(
-        n,
-        links,
-        in_edges,
-        senders,
-        frames,
-        scenario.link.replay_window,
-    );
-    Ok((counts.bytes() + net) as u64)
+    let after = |steps: usize| {
+        let net = SimNetwork::planned_state_bytes(
+            n,
+            links,
+            in_edges,
+            senders,
+            steps.div_ceil(per_frame),
+            scenario.link.replay_window,
+        );
+        (counts.bytes() + net) as u64
+    };
+    Ok(PlannedState {
+        at_end: after(steps),
+        first_step: after(steps.min(1)),
+    })
 }
 
 /// [`run`] with explicit [`RunOptions`].

@@ -1,12 +1,12 @@
 //! The state a run will hold, counted from its scenario before it runs
-//! (`planned_state_bytes`, what `robosync run` checks against free memory), equals what the
+//! (`planned_state`, what `robosync run` checks against free memory), equals what the
 //! run itself reports at its end, for every kind of run that changes the count: broadcast and
 //! per-link channels, lossy links, every link mode, realism, the safety filter, chains.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
 use robosync_scenario::{resolve, Source};
-use robosync_sim::engine::planned_state_bytes;
+use robosync_sim::engine::planned_state;
 
 fn check(sets: &[&str]) {
     let sets: Vec<String> = std::iter::once("metrics.settle_s=0.5")
@@ -15,7 +15,7 @@ fn check(sets: &[&str]) {
         .collect();
     let s =
         resolve(&Source::Preset("paper".into()), &sets).unwrap_or_else(|e| panic!("{sets:?}: {e}"));
-    let planned = planned_state_bytes(&s).unwrap() as f64;
+    let planned = planned_state(&s).unwrap().at_end as f64;
     let out = robosync_sim::run(&s, |_, _| {}).unwrap();
     let measured = out.memory.state_bytes as f64;
     // Lossy links set accepted bits only up to the last frame they accepted.
