@@ -26,9 +26,16 @@ const MAX_DEPTH: usize = 8;
 /// The key that names the base.
 pub const EXTENDS: &str = "extends";
 
+/// A file's tree with its base merged in.
+pub(crate) struct Merged {
+    pub tree: toml::Value,
+    /// The file itself (not its base) writes `[[robots]]`.
+    pub writes_robots: bool,
+}
+
 /// The tree of `text` with its base merged in; `dir` is where relative `extends` paths
 /// start (the current folder when none).
-pub(crate) fn merged_tree(text: &str, dir: Option<&Path>) -> Result<toml::Value, ScenarioError> {
+pub(crate) fn merged_tree(text: &str, dir: Option<&Path>) -> Result<Merged, ScenarioError> {
     merged_at(text, dir, &mut Vec::new())
 }
 
@@ -36,7 +43,7 @@ fn merged_at(
     text: &str,
     dir: Option<&Path>,
     chain: &mut Vec<PathBuf>,
-) -> Result<toml::Value, ScenarioError> {
+) -> Result<Merged, ScenarioError> {
     let mut own = match parse_toml(text)? {
         toml::Value::Table(t) => t,
         _ => toml::Table::new(),
@@ -56,11 +63,15 @@ fn merged_at(
     let mut base = base_table(&base_name, dir, chain)?;
     base.remove("name");
     base.remove("description");
-    if own.contains_key("fleet") && !own.contains_key("robots") {
+    let writes_robots = own.contains_key("robots");
+    if own.contains_key("fleet") && !writes_robots {
         keep_only_leader(&mut base);
     }
     merge_into(&mut base, own);
-    Ok(toml::Value::Table(base))
+    Ok(Merged {
+        tree: toml::Value::Table(base),
+        writes_robots,
+    })
 }
 
 /// Drops every robot of `tree` but its leader (a `[fleet]` that replaces inherited followers).
@@ -68,11 +79,6 @@ pub(crate) fn keep_only_leader(tree: &mut toml::Table) {
     if let Some(toml::Value::Array(robots)) = tree.get_mut("robots") {
         robots.retain(|r| r.get("role").and_then(|v| v.as_str()) == Some("leader"));
     }
-}
-
-/// True when `text` itself (not its base) writes `[[robots]]`.
-pub(crate) fn writes_robots(text: &str) -> bool {
-    matches!(parse_toml(text), Ok(toml::Value::Table(t)) if t.contains_key("robots"))
 }
 
 /// The tree of the base `name`: a preset, or a file (itself merged over its own base).
@@ -120,7 +126,7 @@ fn base_table(
         message: format!("cannot read the base {}: {e}", path.display()),
     })?;
     chain.push(path.clone());
-    let tree = merged_at(&text, path.parent(), chain)?;
+    let tree = merged_at(&text, path.parent(), chain)?.tree;
     chain.pop();
     Ok(match tree {
         toml::Value::Table(mut t) => {

@@ -104,16 +104,16 @@ pub enum Source {
 /// (`extends`, by default the `paper` preset; see [`crate::base`]). A `[fleet]` is not
 /// expanded yet and nothing is validated: [`resolve`] does both.
 pub fn load(source: &Source, sets: &[String]) -> Result<Scenario, ScenarioError> {
-    let (mut tree, writes_robots) = match source {
-        Source::Preset(name) => (Scenario::preset(name)?.to_value()?, false),
-        Source::Toml { text } => (
-            crate::base::merged_tree(text, None)?,
-            crate::base::writes_robots(text),
-        ),
-        Source::File { path, text } => (
-            crate::base::merged_tree(text, path.parent())?,
-            crate::base::writes_robots(text),
-        ),
+    let crate::base::Merged {
+        mut tree,
+        writes_robots,
+    } = match source {
+        Source::Preset(name) => crate::base::Merged {
+            tree: Scenario::preset(name)?.to_value()?,
+            writes_robots: false,
+        },
+        Source::Toml { text } => crate::base::merged_tree(text, None)?,
+        Source::File { path, text } => crate::base::merged_tree(text, path.parent())?,
     };
     let had_fleet = tree.get("fleet").is_some();
     for s in sets {
