@@ -13,9 +13,7 @@ use crate::history::{push_bounded, RECORD_ROWS, TRACE_LEN};
 use crate::ros2::RosLink;
 use crate::session::{HandshakeCounts, InitiatorLink, ResponderLink, SessionIdentity};
 use crate::transport::{Inbox, Publish, Transport};
-use robosync_core::controller::{
-    self, rk4_step, rk4_step_filtered, Command, Reference, TrackingState,
-};
+use robosync_core::controller::{self, rk4_step_filtered, Command, Reference, TrackingState};
 use robosync_core::formation::{neighbor_reference, Offset};
 use robosync_core::graph::Digraph;
 use robosync_core::kinematics::unicycle_velocity;
@@ -796,26 +794,18 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
         if self.driving {
             let plan = &self.plan;
             let reference_at = |tau| self.reference_at(t, tau);
-            let out = match self.neighbours.as_ref().filter(|nb| nb.acting()) {
-                // Neighbours held over the step, the filter at every stage.
-                Some(nb) => rk4_step_filtered(
-                    &plan.gains,
-                    &self.state,
-                    plan.dt,
-                    reference_at,
-                    self.last_rd,
-                    plan.drive.as_ref(),
-                    |p, r, twist| nb.filter(p, r, twist).twist,
-                ),
-                None => rk4_step(
-                    &plan.gains,
-                    &self.state,
-                    plan.dt,
-                    reference_at,
-                    self.last_rd,
-                    plan.drive.as_ref(),
-                ),
-            };
+            // Neighbours held over the step, the filter at every stage; without an acting
+            // filter the identity, which is `rk4_step` bit for bit.
+            let acting = self.neighbours.as_ref().filter(|nb| nb.acting());
+            let out = rk4_step_filtered(
+                &plan.gains,
+                &self.state,
+                plan.dt,
+                reference_at,
+                self.last_rd,
+                plan.drive.as_ref(),
+                |p, r, twist| acting.map_or(twist, |nb| nb.filter(p, r, twist).twist),
+            );
             self.rec.stats.singular_steps += u64::from(out.singular);
             self.rec.stats.wheel_limited_steps += u64::from(out.wheel_limited);
             self.state = out.state;
