@@ -361,6 +361,10 @@ pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
         "steps": out.steps,
         "seconds": seconds,
         "robot_steps_per_s": robot_steps / seconds,
+        "setup_s": report.phases.setup_s,
+        "steps_s": report.phases.steps_s,
+        "finish_s": report.phases.finish_s,
+        "loop_robot_steps_per_s": robot_steps / report.phases.steps_s,
         "threads": threads,
         "paths": paths,
         "instruction_set": vector_isa,
@@ -395,6 +399,14 @@ pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
         };
         outln!("path: {who}: {}", describe_path(&p.integrator))?;
     }
+    let ph = report.phases;
+    outln!(
+        "time: setup {:.3} s, step loop {:.3} s ({:.3e} robot-steps/s), metrics and output {:.3} s",
+        ph.setup_s,
+        ph.steps_s,
+        robot_steps / ph.steps_s,
+        ph.finish_s
+    )?;
     outln!(
         "tracking: worst follower error {start_error:.4} m at t = 0 s, {worst:.4} m at t = {} s \
 (leader {leader_final:.2e} m from its path)",

@@ -467,3 +467,25 @@ fn a_full_scenario_file_resolves_as_before() {
     let plain = Scenario::from_toml(text).unwrap();
     assert_eq!(s, plain);
 }
+
+#[test]
+fn a_repeated_id_names_the_first_robot_that_has_it_and_validate_gives_the_graph() {
+    let mut s = Scenario::paper();
+    let mut extra = s.robots[1].clone();
+    extra.id = "third".into();
+    s.robots.push(extra.clone());
+    extra.id = s.robots[1].id.clone();
+    s.robots.push(extra);
+    let e = s.validate().unwrap_err().to_string();
+    assert!(
+        e.contains("robots[3].id") && e.contains("robots[1] has it too"),
+        "{e}"
+    );
+    assert!(!e.contains("robots[2].id"), "{e}");
+    s.robots.pop();
+    let g = s.validate_graph().unwrap();
+    let built = s.graph().unwrap();
+    for i in 0..s.robots.len() {
+        assert_eq!(g.in_neighbors(i), built.in_neighbors(i));
+    }
+}

@@ -8,7 +8,7 @@ use crate::error::{fmt_f, fmt_toml, whole_multiple, FieldError, ScenarioError};
 use crate::schema::{RealismConfig, Role, Scenario, TopologyKind};
 use robosync_chaos::{KeyError, KeyFields};
 use robosync_core::trajectory::check_speed;
-use robosync_core::{Gains, GainsError, Vec2};
+use robosync_core::{Digraph, Gains, GainsError, Vec2};
 
 /// The problems found so far.
 #[derive(Default)]
@@ -42,6 +42,12 @@ fn positive(x: f64) -> bool {
 impl Scenario {
     /// Checks every field; returns all problems found (empty: the scenario can run).
     pub fn validate(&self) -> Result<(), ScenarioError> {
+        self.validate_graph().map(|_| ())
+    }
+
+    /// [`Scenario::validate`], returning the coupling graph it built to check that every
+    /// follower is reachable (what [`Scenario::graph`] gives), so that a run builds it once.
+    pub fn validate_graph(&self) -> Result<Digraph, ScenarioError> {
         let mut p = Problems::default();
         self.check_run(&mut p);
         let any_chaos = self.any_chaos();
@@ -57,16 +63,17 @@ impl Scenario {
         self.check_ros2(&mut p);
         self.check_safety(&mut p);
         // Only a scenario whose fields are all valid is checked as a whole.
-        if leaders.len() == 1 && p.is_empty() {
-            self.check_reachable(&mut p, leaders[0]);
-        }
+        let graph = if leaders.len() == 1 && p.is_empty() {
+            self.check_reachable(&mut p, leaders[0])
+        } else {
+            None
+        };
         if trajectory_finite && p.is_empty() {
             self.check_trajectory_speed(&mut p);
         }
-        if p.is_empty() {
-            Ok(())
-        } else {
-            Err(ScenarioError::Invalid(p.0))
+        match graph {
+            Some(g) if p.is_empty() => Ok(g),
+            _ => Err(ScenarioError::Invalid(p.0)),
         }
     }
 
@@ -420,17 +427,16 @@ impl Scenario {
                 "a leader and at least one follower",
             );
         }
+        // One look-up per robot: the first robot with each id, in list order.
         let mut first_with_id: std::collections::HashMap<&str, usize> =
-            std::collections::HashMap::new();
-        for (i, r) in self.robots.iter().enumerate() {
-            first_with_id.entry(r.id.as_str()).or_insert(i);
-        }
+            std::collections::HashMap::with_capacity(self.robots.len());
         for (i, r) in self.robots.iter().enumerate() {
             let at = |f: &str| format!("robots[{i}].{f}");
             if r.id.trim().is_empty() {
                 p.push(&at("id"), fmt_toml(&r.id), "a non-empty name");
             }
-            if let Some(&j) = first_with_id.get(r.id.as_str()).filter(|&&j| j != i) {
+            let j = *first_with_id.entry(r.id.as_str()).or_insert(i);
+            if j != i {
                 p.push(
                     &at("id"),
                     fmt_toml(&r.id),
@@ -539,10 +545,14 @@ impl Scenario {
         }
     }
 
-    /// The coupling graph: well formed, every follower reachable from `leader`.
-    fn check_reachable(&self, p: &mut Problems, leader: usize) {
+    /// The coupling graph: well formed, every follower reachable from `leader`; the graph
+    /// when it could be built.
+    fn check_reachable(&self, p: &mut Problems, leader: usize) -> Option<Digraph> {
         match self.graph() {
-            Err(e) => p.add(e),
+            Err(e) => {
+                p.add(e);
+                None
+            }
             Ok(g) => {
                 let lost = g.unreachable_from(leader);
                 if !lost.is_empty() {
@@ -556,6 +566,7 @@ impl Scenario {
                         ),
                     });
                 }
+                Some(g)
             }
         }
     }

@@ -49,6 +49,7 @@ use robosync_records::{
     RobotSeries, RunOutput, Timeseries,
 };
 use robosync_scenario::{FormationMotion, Scenario, ScenarioError};
+use std::time::Instant;
 
 /// What a robot broadcasts in a frame.
 #[derive(Clone, Copy, Debug, Default)]
@@ -223,7 +224,8 @@ pub fn run_reported(
     options: &RunOptions,
     progress: impl FnMut(u64, u64),
 ) -> Result<(RunOutput, EngineReport), ScenarioError> {
-    scenario.validate()?;
+    let started = Instant::now();
+    let graph = scenario.validate_graph()?;
     let mut builder = rayon::ThreadPoolBuilder::new();
     if let Some(t) = options.threads {
         builder = builder.num_threads(t.max(1));
@@ -235,7 +237,7 @@ pub fn run_reported(
             allowed: format!("a thread count the system can start: {e}"),
         }])
     })?;
-    run_reported_in(scenario, &pool, progress)
+    run_reported_in(scenario, graph, &pool, started, progress)
 }
 
 /// How a robot was integrated.
@@ -334,6 +336,20 @@ pub struct EngineReport {
     pub packs: usize,
     /// Robots with non-finite values at the end (none: every state and metric is finite).
     pub non_finite: Option<NonFinite>,
+    /// Where the wall time went.
+    pub phases: Phases,
+}
+
+/// The wall time of a run's three phases, s (measured with the monotonic clock; they vary
+/// from run to run with the machine's load, and nothing in the results depends on them).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Phases {
+    /// Validating the scenario, building the graph, the network, the packs and the series.
+    pub setup_s: f64,
+    /// The step loop: every robot through every step, frames and recorded rows.
+    pub steps_s: f64,
+    /// The final error, every robot's metrics, the report and the output.
+    pub finish_s: f64,
 }
 
 /// Which scenario index each lane of a pack holds (None: padding).
@@ -349,10 +365,13 @@ struct Slot {
 /// The run on `pool`: blocks of steps to the end, then the metrics and the report.
 fn run_reported_in(
     scenario: &Scenario,
+    graph: Digraph,
     pool: &rayon::ThreadPool,
+    started: Instant,
     mut progress: impl FnMut(u64, u64),
 ) -> Result<(RunOutput, EngineReport), ScenarioError> {
-    let mut sim = Simulation::new(scenario)?;
+    let mut sim = Simulation::new(scenario, graph)?;
+    let loop_start = Instant::now();
     let n_steps = sim.plan.n_steps;
     let mut last_progress = 0usize;
     while sim.step < n_steps {
@@ -362,10 +381,17 @@ fn run_reported_in(
             progress(sim.step as u64, n_steps as u64);
         }
     }
+    let finish_start = Instant::now();
     let (metrics, events) = sim.final_metrics();
     progress(n_steps as u64, n_steps as u64);
-    let report = sim.report(&metrics);
-    Ok((sim.finish(metrics, events), report))
+    let mut report = sim.report(&metrics);
+    let out = sim.finish(metrics, events);
+    report.phases = Phases {
+        setup_s: (loop_start - started).as_secs_f64(),
+        steps_s: (finish_start - loop_start).as_secs_f64(),
+        finish_s: finish_start.elapsed().as_secs_f64(),
+    };
+    Ok((out, report))
 }
 
 /// A scenario field the run could not use.
@@ -870,11 +896,9 @@ struct Simulation<'a> {
 }
 
 impl<'a> Simulation<'a> {
-    /// Every robot at its initial state, the network set up, nothing yet sent.
-    fn new(scenario: &'a Scenario) -> Result<Self, ScenarioError> {
-        let graph = scenario
-            .graph()
-            .map_err(|e| ScenarioError::Invalid(vec![e]))?;
+    /// Every robot at its initial state on the validated scenario's coupling `graph`, the
+    /// network set up, nothing yet sent.
+    fn new(scenario: &'a Scenario, graph: Digraph) -> Result<Self, ScenarioError> {
         let net = SimNetwork::new(scenario, &graph)
             .map_err(|e| invalid("link", format!("{:?}", scenario.link.cipher), e.to_string()))?;
         let (plan, mut packs) = Plan::new(scenario, graph, &net);
@@ -1255,6 +1279,7 @@ impl<'a> Simulation<'a> {
             paths,
             packs: self.packs.len(),
             non_finite: self.non_finite(metrics),
+            phases: Phases::default(),
         }
     }
 
