@@ -370,7 +370,7 @@ fn run_reported_in(
     started: Instant,
     mut progress: impl FnMut(u64, u64),
 ) -> Result<(RunOutput, EngineReport), ScenarioError> {
-    let mut sim = Simulation::new(scenario, graph)?;
+    let mut sim = Simulation::new(scenario, graph, pool)?;
     let loop_start = Instant::now();
     let n_steps = sim.plan.n_steps;
     let mut last_progress = 0usize;
@@ -382,7 +382,7 @@ fn run_reported_in(
         }
     }
     let finish_start = Instant::now();
-    let (metrics, events) = sim.final_metrics();
+    let (metrics, events) = sim.final_metrics(pool);
     progress(n_steps as u64, n_steps as u64);
     let mut report = sim.report(&metrics);
     let out = sim.finish(metrics, events);
@@ -460,11 +460,18 @@ struct SafetyPlan {
 
 impl<'a> Plan<'a> {
     /// The plan of `scenario` and its followers' packs in their initial state.
-    fn new(scenario: &'a Scenario, graph: Digraph, net: &SimNetwork) -> (Self, Vec<Pack>) {
+    fn new(
+        scenario: &'a Scenario,
+        graph: Digraph,
+        net: &SimNetwork,
+        pool: &rayon::ThreadPool,
+    ) -> (Self, Vec<Pack>) {
         let n = scenario.robots.len();
         let leader_i = scenario.leader_index();
         let followers: Vec<usize> = (0..n).filter(|&i| i != leader_i).collect();
-        let (packs, slot_of, lane_robot) = pack_followers(scenario, &followers);
+        let parallel = followers.len() >= PARALLEL_MIN_ROBOTS;
+        let (packs, slot_of, lane_robot) =
+            pack_followers(scenario, &followers, parallel.then_some(pool));
         let held_base = held_base_of(&graph, n);
         let held_link = held_link_of(net, &held_base);
         let recorded: Vec<usize> = std::iter::once(leader_i)
@@ -516,7 +523,7 @@ impl<'a> Plan<'a> {
                 active: c.filter,
                 sensing_m: c.sensing_radius_m,
             }),
-            parallel: followers.len() >= PARALLEL_MIN_ROBOTS,
+            parallel,
             followers,
             slot_of,
             lane_robot,
@@ -605,34 +612,46 @@ impl<'a> Plan<'a> {
 }
 
 /// The followers in `followers` order packed LANES at a time, where each one lives, and
-/// which robot each lane holds.
+/// which robot each lane holds; the packs are filled on `pool` when given (each pack reads
+/// only its own robots, so the result is the same).
 fn pack_followers(
     scenario: &Scenario,
     followers: &[usize],
+    pool: Option<&rayon::ThreadPool>,
 ) -> (Vec<Pack>, Vec<Option<Slot>>, Vec<LaneRobots>) {
     let mut slot_of: Vec<Option<Slot>> = vec![None; scenario.robots.len()];
-    let mut packs: Vec<Pack> = vec![Pack::default(); followers.len().div_ceil(LANES)];
-    let mut lane_robot: Vec<LaneRobots> = vec![[None; LANES]; packs.len()];
+    let mut lane_robot: Vec<LaneRobots> = vec![[None; LANES]; followers.len().div_ceil(LANES)];
     for (k, &i) in followers.iter().enumerate() {
-        let r = &scenario.robots[i];
-        let xi = Vec2::from(r.xi0_mps);
         let slot = Slot {
             pack: k / LANES,
             lane: k % LANES,
         };
-        packs[slot.pack].set_robot(
-            slot.lane,
-            &TrackingState {
-                position: Vec2::new(r.x_m, r.y_m),
-                heading: Heading::from_angle(r.theta_rad),
-                xi,
-            },
-            Heading::from_vector(xi).unwrap_or_default(),
-            &scenario.gains_of(i),
-        );
         slot_of[i] = Some(slot);
         lane_robot[slot.pack][slot.lane] = Some(i);
     }
+    let fill = |lanes: &LaneRobots| {
+        let mut p = Pack::default();
+        for (l, i) in lanes.iter().enumerate() {
+            let Some(i) = *i else { continue };
+            let r = &scenario.robots[i];
+            let xi = Vec2::from(r.xi0_mps);
+            p.set_robot(
+                l,
+                &TrackingState {
+                    position: Vec2::new(r.x_m, r.y_m),
+                    heading: Heading::from_angle(r.theta_rad),
+                    xi,
+                },
+                Heading::from_vector(xi).unwrap_or_default(),
+                &scenario.gains_of(i),
+            );
+        }
+        p
+    };
+    let packs: Vec<Pack> = match pool {
+        Some(pool) => pool.install(|| lane_robot.par_iter().map(fill).collect()),
+        None => lane_robot.iter().map(fill).collect(),
+    };
     (packs, slot_of, lane_robot)
 }
 
@@ -898,17 +917,23 @@ struct Simulation<'a> {
 impl<'a> Simulation<'a> {
     /// Every robot at its initial state on the validated scenario's coupling `graph`, the
     /// network set up, nothing yet sent.
-    fn new(scenario: &'a Scenario, graph: Digraph) -> Result<Self, ScenarioError> {
+    fn new(
+        scenario: &'a Scenario,
+        graph: Digraph,
+        pool: &rayon::ThreadPool,
+    ) -> Result<Self, ScenarioError> {
         let net = SimNetwork::new(scenario, &graph)
             .map_err(|e| invalid("link", format!("{:?}", scenario.link.cipher), e.to_string()))?;
-        let (plan, mut packs) = Plan::new(scenario, graph, &net);
+        let (plan, mut packs) = Plan::new(scenario, graph, &net, pool);
         let n = plan.n;
         let mut offsets: Vec<Offset> = vec![Offset::default(); n];
         formation_offsets(&plan.base_offsets, &plan.motion, 0.0, &mut offsets);
         let mut realism_lanes: Vec<Vec<RealismState>> = vec![Vec::new(); packs.len()];
-        for (k, &i) in plan.followers.iter().enumerate() {
-            if let Some(rs) = plan.realism_state(i, &packs[k / LANES].state(k % LANES)) {
-                realism_lanes[k / LANES].push(rs);
+        if plan.realism.is_some() {
+            for (k, &i) in plan.followers.iter().enumerate() {
+                if let Some(rs) = plan.realism_state(i, &packs[k / LANES].state(k % LANES)) {
+                    realism_lanes[k / LANES].push(rs);
+                }
             }
         }
         let leader = Leader::new(&plan);
@@ -1206,7 +1231,7 @@ impl<'a> Simulation<'a> {
 
     /// The error at the final instant, then every robot's metrics in scenario order and the
     /// events summed over the robots.
-    fn final_metrics(&mut self) -> (Vec<RobotMetrics>, Events) {
+    fn final_metrics(&mut self, pool: &rayon::ThreadPool) -> (Vec<RobotMetrics>, Events) {
         let t_end = self.plan.n_steps as f64 * self.plan.dt;
         formation_offsets(
             &self.plan.base_offsets,
@@ -1223,15 +1248,25 @@ impl<'a> Simulation<'a> {
             settled_end,
         );
         let count = plan.n_steps as u64 + 1;
+        // Every follower's final squared error reads only the final positions: on the pool
+        // for large fleets.
+        let (pos, offsets) = (&self.pos, &self.offsets);
+        let final_sq = |i: usize| match plan.slot_of[i] {
+            Some(_) => (pos[i] - plan.true_reference(i, pos, offsets, t_end)).norm_sq(),
+            None => 0.0,
+        };
+        let e2_of: Vec<f64> = if plan.parallel {
+            pool.install(|| (0..plan.n).into_par_iter().map(final_sq).collect())
+        } else {
+            (0..plan.n).map(final_sq).collect()
+        };
         let mut events = self.leader.events;
         let mut metrics = Vec::with_capacity(plan.n);
         for (i, cfg) in plan.scenario.robots.iter().enumerate() {
             let (err, energy) = match plan.slot_of[i] {
                 None => (self.leader.err.finish(), self.leader.energy),
                 Some(s) => {
-                    let e2 = (self.pos[i]
-                        - plan.true_reference(i, &self.pos, &self.offsets, t_end))
-                    .norm_sq();
+                    let e2 = e2_of[i];
                     let p = &mut self.packs[s.pack];
                     lane_metrics(p, s.lane, e2, settled_end, count, &mut events)
                 }
