@@ -52,14 +52,14 @@ use robosync_scenario::{FormationMotion, Scenario, ScenarioError};
 
 /// What a robot broadcasts in a frame.
 #[derive(Clone, Copy, Debug, Default)]
-struct Broadcast {
+pub(crate) struct Broadcast {
     position: Vec2,
     velocity: Vec2,
     acceleration: Vec2,
 }
 
 impl Broadcast {
-    fn from_state(s: &LeaderState) -> Self {
+    pub(crate) fn from_state(s: &LeaderState) -> Self {
         Broadcast {
             position: Vec2::from(s.position),
             velocity: Vec2::from(s.velocity),
@@ -67,7 +67,7 @@ impl Broadcast {
         }
     }
 
-    fn as_reference(&self) -> Reference {
+    pub(crate) fn as_reference(&self) -> Reference {
         Reference {
             position: self.position,
             velocity: self.velocity,
@@ -611,7 +611,7 @@ fn pack_followers(
 }
 
 /// Where each robot's incoming edges start among the held entries (n + 1 bounds).
-fn held_base_of(graph: &Digraph, n: usize) -> Vec<usize> {
+pub(crate) fn held_base_of(graph: &Digraph, n: usize) -> Vec<usize> {
     let mut held_base = Vec::with_capacity(n + 1);
     held_base.push(0usize);
     for i in 0..n {
@@ -621,7 +621,7 @@ fn held_base_of(graph: &Digraph, n: usize) -> Vec<usize> {
 }
 
 /// Which link each incoming edge hears (a broadcast link serves all its listeners).
-fn held_link_of(net: &SimNetwork, held_base: &[usize]) -> Vec<u32> {
+pub(crate) fn held_link_of(net: &SimNetwork, held_base: &[usize]) -> Vec<u32> {
     let mut held_link: Vec<u32> = vec![0; held_base[held_base.len() - 1]];
     for e in 0..net.len() {
         for &(i, slot) in net.destinations(e) {
@@ -1417,7 +1417,7 @@ impl<'a> Simulation<'a> {
 
 /// Lane `l`'s final error `e2` pushed, its events added to `events`, and its error metrics
 /// and energy.
-fn lane_metrics(
+pub(crate) fn lane_metrics(
     p: &mut Pack,
     l: usize,
     e2: f64,
@@ -1452,7 +1452,7 @@ fn realism_at<'a>(
 
 /// δ_i(t) = (1 + g t) R(Ω t) δ_i(0) with its first two derivatives, for every robot
 /// (the rotation and scale are shared, so they are computed once).
-fn formation_offsets(base: &[Vec2], m: &FormationMotion, t: f64, out: &mut [Offset]) {
+pub(crate) fn formation_offsets(base: &[Vec2], m: &FormationMotion, t: f64, out: &mut [Offset]) {
     if !m.is_moving() {
         for (o, b) in out.iter_mut().zip(base) {
             *o = Offset {

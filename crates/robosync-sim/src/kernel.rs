@@ -18,7 +18,7 @@ use robosync_core::{DiffDrive, Gains, Heading, Vec2};
 /// Robots per pack: one AVX-512 register, two AVX2 registers, four SSE2 registers of f64.
 pub const LANES: usize = 8;
 
-type Lanes = [f64; LANES];
+pub(crate) type Lanes = [f64; LANES];
 
 const ZERO: Lanes = [0.0; LANES];
 
@@ -245,10 +245,10 @@ pub struct Block<'a> {
 
 /// The wheel model as broadcast constants.
 #[derive(Clone, Copy)]
-struct Wheels {
-    sep: f64,
-    radius: f64,
-    max: f64,
+pub(crate) struct Wheels {
+    pub(crate) sep: f64,
+    pub(crate) radius: f64,
+    pub(crate) max: f64,
 }
 
 /// The build of the kernel that [`advance`] runs on this CPU.
@@ -368,44 +368,44 @@ fn advance_any(p: &mut Pack, block: &Block<'_>) {
 
 /// One lane's integrated state and held desired heading.
 #[derive(Clone, Copy)]
-struct Lane {
-    px: f64,
-    py: f64,
-    rx: f64,
-    ry: f64,
-    xx: f64,
-    xy: f64,
+pub(crate) struct Lane {
+    pub(crate) px: f64,
+    pub(crate) py: f64,
+    pub(crate) rx: f64,
+    pub(crate) ry: f64,
+    pub(crate) xx: f64,
+    pub(crate) xy: f64,
 }
 
 /// One lane's derivative (as `closed_loop_derivative`) with its command.
 #[derive(Clone, Copy)]
-struct LaneDeriv {
-    d: Lane,
-    hx: f64,
-    hy: f64,
-    nu: f64,
-    omega: f64,
-    singular: bool,
-    limited: bool,
+pub(crate) struct LaneDeriv {
+    pub(crate) d: Lane,
+    pub(crate) hx: f64,
+    pub(crate) hy: f64,
+    pub(crate) nu: f64,
+    pub(crate) omega: f64,
+    pub(crate) singular: bool,
+    pub(crate) limited: bool,
 }
 
 /// One lane's gains and reference.
 #[derive(Clone, Copy)]
-struct LaneParams {
-    l1: f64,
-    l2: [f64; 4],
-    l3: [f64; 4],
-    rpx: f64,
-    rpy: f64,
-    rvx: f64,
-    rvy: f64,
-    rax: f64,
-    ray: f64,
+pub(crate) struct LaneParams {
+    pub(crate) l1: f64,
+    pub(crate) l2: [f64; 4],
+    pub(crate) l3: [f64; 4],
+    pub(crate) rpx: f64,
+    pub(crate) rpy: f64,
+    pub(crate) rvx: f64,
+    pub(crate) rvy: f64,
+    pub(crate) rax: f64,
+    pub(crate) ray: f64,
 }
 
 impl Lane {
     #[inline(always)]
-    fn plus(&self, k: &Lane, h: f64) -> Lane {
+    pub(crate) fn plus(&self, k: &Lane, h: f64) -> Lane {
         Lane {
             px: self.px + k.px * h,
             py: self.py + k.py * h,
@@ -418,7 +418,7 @@ impl Lane {
 }
 
 #[inline(always)]
-fn lane_derivative<const LIMIT: bool>(
+pub(crate) fn lane_derivative<const LIMIT: bool>(
     k: &LaneParams,
     s: &Lane,
     lrx: f64,

@@ -5,7 +5,10 @@
 //! broadcast every link period through the simulated network, holds it at the receivers,
 //! and measures tracking and synchronisation errors into the types of `robosync-records`.
 //!
-//! * [`engine`]: the closed-loop simulation; [`kernel`]: the follower packs' vectorised RK4.
+//! * [`engine`]: the closed-loop simulation; [`kernel`]: the follower packs' vectorised RK4;
+//!   [`staged`]: the same RK4 for lanes that track the desired trajectory (leaders).
+//! * [`batch`]: many scenarios (a sweep's points) stepped together as lanes of one run, each
+//!   with its own run's metrics, bit for bit.
 //! * [`network`]: the simulated network: every listening edge a real robosync link behind a
 //!   seeded channel model.
 //! * [`realism`]: real-robot effects (limits, odometry with slip and noise, pose noise,
@@ -17,10 +20,12 @@
 //! graph report) is built above this crate, in `robosync-report`.
 #![deny(missing_docs)]
 
+pub mod batch;
 pub mod engine;
 pub mod kernel;
 pub mod network;
 pub mod realism;
 pub mod safety;
+pub mod staged;
 
 pub use engine::run;
