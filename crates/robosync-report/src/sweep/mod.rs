@@ -7,6 +7,10 @@
 //!
 //! Runs are independent and deterministic (the seed is part of the scenario), so they are
 //! run in parallel with rayon and the rows come back in grid order whatever the thread count.
+//! Points that share the clock and the path (`step_s`, duration, trajectory, `settle_s`,
+//! robot model; no `[realism]`, `[safety]` or moving formation) run as lanes of one batched
+//! engine run ([`robosync_sim::batch`], split across the threads by packs), each with the
+//! metrics of its own run bit for bit; the others run alone ([`Batching`]).
 //!
 //! Each row carries, per robot, the error statistics of the run and the engine's energy proxy
 //! `E = Σ (ω_L² + ω_R²)·step_s` (rad²/s, [`RobotMetrics::energy_rad2_per_s`]: the wheel
@@ -30,9 +34,9 @@ pub use shard::{
 use crate::run_folder::CsvOut;
 use rayon::prelude::*;
 use robosync_plot::{palette, Figure, Panel, Rgb, Series, Style};
-use robosync_records::RunOutput;
+use robosync_records::{RobotMetrics, RunOutput};
 use robosync_scenario::{resolve, Role, Scenario, ScenarioError, Source};
-use robosync_sim::run;
+use robosync_sim::{batch, run};
 use serde::{Deserialize, Serialize};
 use std::io::{self, Write};
 use std::ops::Range;
@@ -353,8 +357,12 @@ pub struct SweepRow {
 
 /// The row of one finished run.
 pub fn row_of(point: &SweepPoint, out: &RunOutput) -> SweepRow {
-    let robots = out
-        .metrics
+    row_of_metrics(point, &out.metrics)
+}
+
+/// The row of a point from its robots' metrics (of its own run or of its lane in a batch).
+pub fn row_of_metrics(point: &SweepPoint, metrics: &[RobotMetrics]) -> SweepRow {
+    let robots = metrics
         .iter()
         .map(|m| RobotRow {
             id: m.id.clone(),
@@ -384,9 +392,9 @@ fn run_point_watched(point: &SweepPoint, watch: &impl Fn()) -> Result<SweepRow, 
     Ok(row_of(point, &out))
 }
 
-/// Runs every point of the plan on `threads` worker threads (`None`: one per core).
-/// `on_done(done, total)` is called from the workers after each run. Rows are returned in
-/// grid order.
+/// Runs every point of the plan on `threads` worker threads (`None`: one per core), in
+/// batches ([`Batching::Batched`]). `on_done(done, total)` is called from the workers after
+/// each run. Rows are returned in grid order.
 pub fn run_sweep(
     plan: &SweepPlan,
     threads: Option<usize>,
@@ -395,12 +403,63 @@ pub fn run_sweep(
     run_sweep_watched(plan, threads, on_done, || {})
 }
 
-/// [`run_sweep`] with `watch()` called from the workers before each point and from every
-/// run's progress (every few thousand steps): where a caller that must stop a long sweep
-/// (Ctrl-C in a notebook) looks at its flag, and ends the sweep by unwinding.
+/// How the points of a sweep go through the engine. Both give the same rows, bit for bit.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Batching {
+    /// Points that can share a batch ([`robosync_sim::batch`]) run as lanes of one engine
+    /// run, a large batch split across the threads by packs; the others run alone.
+    #[default]
+    Batched,
+    /// Every point runs alone through [`robosync_sim::run`], points in parallel.
+    Unbatched,
+}
+
+/// What a worker does: a slice of a batch, or one point alone (indices into the plan's
+/// points).
+enum Job {
+    Batch(Vec<usize>),
+    Alone(usize),
+}
+
+/// The jobs of `plan` for `threads` threads: every batch split by
+/// [`robosync_sim::batch::parts`], every other point alone.
+fn jobs(plan: &SweepPlan, threads: usize, batching: Batching) -> Vec<Job> {
+    if batching == Batching::Unbatched {
+        return (0..plan.points.len()).map(Job::Alone).collect();
+    }
+    let scenarios: Vec<&Scenario> = plan.points.iter().map(|p| &p.scenario).collect();
+    let mut out = Vec::new();
+    for g in batch::groups(&scenarios) {
+        match g {
+            batch::Group::Batch(ix) => {
+                let members: Vec<&Scenario> = ix.iter().map(|&k| scenarios[k]).collect();
+                for r in batch::parts(&members, threads) {
+                    out.push(Job::Batch(ix[r].to_vec()));
+                }
+            }
+            batch::Group::Alone { index, .. } => out.push(Job::Alone(index)),
+        }
+    }
+    out
+}
+
+/// [`run_sweep`] with `watch()` called from the workers before each point or batch and from
+/// every run's progress (every few thousand steps): where a caller that must stop a long
+/// sweep (Ctrl-C in a notebook) looks at its flag, and ends the sweep by unwinding.
 pub fn run_sweep_watched(
     plan: &SweepPlan,
     threads: Option<usize>,
+    on_done: impl Fn(usize, usize) + Sync,
+    watch: impl Fn() + Sync,
+) -> Result<Vec<SweepRow>, SweepError> {
+    run_sweep_with(plan, threads, Batching::Batched, on_done, watch)
+}
+
+/// [`run_sweep_watched`] with the [`Batching`] chosen.
+pub fn run_sweep_with(
+    plan: &SweepPlan,
+    threads: Option<usize>,
+    batching: Batching,
     on_done: impl Fn(usize, usize) + Sync,
     watch: impl Fn() + Sync,
 ) -> Result<Vec<SweepRow>, SweepError> {
@@ -414,21 +473,58 @@ pub fn run_sweep_watched(
     })?;
     let total = plan.points.len();
     let done = AtomicUsize::new(0);
-    pool.install(|| {
-        plan.points
-            .par_iter()
-            .map(|p| {
+    let jobs = jobs(plan, pool.current_num_threads(), batching);
+    let failed = |k: usize, source: ScenarioError| {
+        let p = &plan.points[k];
+        SweepError::Run {
+            index: p.index,
+            params: plan.describe(&p.values, p.seed),
+            source,
+        }
+    };
+    let rows: Vec<Vec<(usize, SweepRow)>> = pool.install(|| {
+        jobs.par_iter()
+            .map(|job| {
                 watch();
-                let row = run_point_watched(p, &watch).map_err(|source| SweepError::Run {
-                    index: p.index,
-                    params: plan.describe(&p.values, p.seed),
-                    source,
-                })?;
-                on_done(done.fetch_add(1, Ordering::Relaxed) + 1, total);
-                Ok(row)
+                let rows: Vec<(usize, SweepRow)> = match job {
+                    Job::Alone(k) => {
+                        let row = run_point_watched(&plan.points[*k], &watch)
+                            .map_err(|source| failed(*k, source))?;
+                        vec![(*k, row)]
+                    }
+                    Job::Batch(ix) => {
+                        let members: Vec<&Scenario> =
+                            ix.iter().map(|&k| &plan.points[k].scenario).collect();
+                        let outs =
+                            batch::run_batch_here(&members, &watch).map_err(|e| match e {
+                                batch::BatchError::Scenario { index, source } => {
+                                    failed(ix[index], source)
+                                }
+                                other => failed(
+                                    ix[0],
+                                    ScenarioError::Invalid(vec![robosync_scenario::FieldError {
+                                        field: "sweep".into(),
+                                        value: "a batch of points".into(),
+                                        allowed: other.to_string(),
+                                    }]),
+                                ),
+                            })?;
+                        ix.iter()
+                            .zip(outs)
+                            .map(|(&k, o)| (k, row_of_metrics(&plan.points[k], &o.metrics)))
+                            .collect()
+                    }
+                };
+                for _ in &rows {
+                    on_done(done.fetch_add(1, Ordering::Relaxed) + 1, total);
+                }
+                Ok(rows)
             })
-            .collect()
-    })
+            .collect::<Result<Vec<_>, SweepError>>()
+    })?;
+    let mut rows: Vec<(usize, SweepRow)> = rows.into_iter().flatten().collect();
+    rows.sort_by_key(|(k, _)| *k);
+    Ok(rows.into_iter().map(|(_, r)| r).collect())
 }
 
 /// The per-robot metric columns of the CSV, after `<id>.`.
