@@ -7,6 +7,7 @@
 mod ui;
 mod attack;
 mod bench_sim;
+mod bench_sweep;
 mod certs;
 mod chaos;
 mod check;

@@ -525,6 +525,8 @@ pub enum BenchCommand {
     Link(BenchLinkArgs),
     /// Simulation throughput in robot-steps per second on a star fleet.
     Sim(crate::bench_sim::BenchSimArgs),
+    /// A sweep's wall time batched against unbatched (default: the README's 125-run sweep).
+    Sweep(crate::bench_sweep::BenchSweepArgs),
     /// The leader's seal cost per control period for fleets of 1, 100 and 10 000 followers.
     Seal(BenchSealArgs),
 }
@@ -628,6 +630,7 @@ pub fn bench(c: BenchCommand) -> anyhow::Result<ExitCode> {
     let a = match c {
         BenchCommand::Link(a) => a,
         BenchCommand::Sim(s) => return crate::bench_sim::bench_sim(s),
+        BenchCommand::Sweep(s) => return crate::bench_sweep::bench_sweep(s),
         BenchCommand::Seal(s) => return bench_seal(s),
     };
     if a.followers == 0 || a.followers > 64 {

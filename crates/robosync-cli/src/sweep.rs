@@ -4,9 +4,9 @@ use crate::run::ScenarioArgs;
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use robosync_report::sweep::{
-    by_parameter, figure_stem, figures, merge_shards, run_sweep, write_csv, write_shard, Shard,
-    ShardManifest, SweepDefinition, SweepError, SweepPlan, SweepRange, SweepRow, SweepSource,
-    MANIFEST,
+    by_parameter, figure_stem, figures, merge_shards, run_sweep_with, write_csv, write_shard,
+    Batching, Shard, ShardManifest, SweepDefinition, SweepError, SweepPlan, SweepRange, SweepRow,
+    SweepSource, MANIFEST,
 };
 use serde_json::json;
 use std::io::BufWriter;
@@ -54,6 +54,10 @@ pub struct SweepArgs {
     /// $SLURM_ARRAY_TASK_ID/16; join the shards with `robosync sweep merge`.
     #[arg(long, value_name = "K/N")]
     pub shard: Option<String>,
+    /// Run every point as its own engine run instead of batching the points that can share
+    /// one (the rows are the same, bit for bit; `robosync bench sweep` times both).
+    #[arg(long)]
+    pub no_batch: bool,
 }
 
 /// `robosync sweep`: run a grid, or `merge` the shards of one.
@@ -154,9 +158,18 @@ fn run(a: SweepArgs) -> anyhow::Result<ExitCode> {
     let bar = crate::progress::Progress::counting("sweep", "runs", Duration::ZERO);
     bar.update(0, total as u64);
     let start = Instant::now();
-    let rows = run_sweep(&plan, a.threads, |done, _| {
-        bar.update(done as u64, total as u64)
-    })?;
+    let batching = if a.no_batch {
+        Batching::Unbatched
+    } else {
+        Batching::Batched
+    };
+    let rows = run_sweep_with(
+        &plan,
+        a.threads,
+        batching,
+        |done, _| bar.update(done as u64, total as u64),
+        || {},
+    )?;
     let wall = start.elapsed().as_secs_f64();
     let Some(shard) = shard else {
         let written = write_sweep(&out_dir, &plan, &rows)?;
@@ -197,12 +210,30 @@ fn write_sweep(
     write_csv(BufWriter::new(f), plan, rows)
         .with_context(|| format!("writing {}", csv.display()))?;
     let mut written = vec![csv.display().to_string()];
-    for (stem, fig) in figures(plan, rows) {
-        let saved = fig
-            .save(&out_dir.join(&stem))
-            .with_context(|| format!("drawing {stem}"))?;
-        written.push(saved.png.display().to_string());
-        written.push(saved.svg.display().to_string());
+    // One thread per figure: each is drawn and encoded on its own.
+    let figs = figures(plan, rows);
+    let saved: Vec<anyhow::Result<_>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = figs
+            .iter()
+            .map(|(stem, fig)| {
+                scope.spawn(move || {
+                    fig.save(&out_dir.join(stem))
+                        .with_context(|| format!("drawing {stem}"))
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(anyhow::anyhow!("drawing a figure panicked")))
+            })
+            .collect()
+    });
+    for s in saved {
+        let s = s?;
+        written.push(s.png.display().to_string());
+        written.push(s.svg.display().to_string());
     }
     Ok(written)
 }

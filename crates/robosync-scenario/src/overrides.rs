@@ -137,3 +137,17 @@ pub fn resolve(source: &Source, sets: &[String]) -> Result<Scenario, ScenarioErr
     sc.validate()?;
     Ok(sc)
 }
+
+/// [`resolve`], validated with [`Scenario::validate_like`] against `checked` (a scenario that
+/// passed validation, such as a sweep's base): the same scenario and the same verdict, without
+/// repeating the whole-run checks whose inputs are `checked`'s.
+pub fn resolve_like(
+    source: &Source,
+    sets: &[String],
+    checked: &Scenario,
+) -> Result<Scenario, ScenarioError> {
+    let mut sc = load(source, sets)?;
+    sc.expand_fleet()?;
+    sc.validate_like(checked)?;
+    Ok(sc)
+}

@@ -146,3 +146,29 @@ fn the_walk_has_a_case_for_every_place_that_reports() {
         RULES.len()
     );
 }
+
+#[test]
+fn validating_like_a_checked_scenario_gives_the_same_verdict() {
+    let source = Source::Preset("paper".into());
+    let base = resolve(&source, &[]).unwrap();
+    let mut cases: Vec<Vec<String>> = RULES
+        .iter()
+        .map(|(sets, _)| sets.iter().map(|s| s.to_string()).collect())
+        .collect();
+    // Valid ones, sharing the base's trajectory and key or not.
+    for s in [
+        "gains.follower.lambda1=3",
+        "link.period_s=0.05",
+        "duration_s=20",
+        "link.key.b=-0.4",
+        "link.key.b=1.5",
+        "trajectory.w1_radps=0.2",
+    ] {
+        cases.push(vec![s.to_string()]);
+    }
+    for sets in cases {
+        let plain = resolve(&source, &sets).map_err(|e| e.to_string());
+        let like = resolve_like(&source, &sets, &base).map_err(|e| e.to_string());
+        assert_eq!(plain, like, "{sets:?}");
+    }
+}

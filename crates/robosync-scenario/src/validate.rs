@@ -42,10 +42,33 @@ fn positive(x: f64) -> bool {
 impl Scenario {
     /// Checks every field; returns all problems found (empty: the scenario can run).
     pub fn validate(&self) -> Result<(), ScenarioError> {
+        self.validate_skipping(false, false)
+    }
+
+    /// [`Scenario::validate`] for a scenario known to share inputs with `checked`, a
+    /// scenario that passed [`Scenario::validate`] (a sweep's points and their base): the
+    /// two checks that simulate — the desired speed over the whole run, and the chaos key's
+    /// warm-up iterations — are skipped when their inputs are those of `checked` to the bit
+    /// (same trajectory, `duration_s`, `step_s` and `alpha_mps`; same `link.key`, which
+    /// `checked` used). The result is what [`Scenario::validate`] returns.
+    pub fn validate_like(&self, checked: &Scenario) -> Result<(), ScenarioError> {
+        let same =
+            |a: &dyn std::fmt::Debug, b: &dyn std::fmt::Debug| format!("{a:?}") == format!("{b:?}");
+        let speed_known = same(&self.trajectory, &checked.trajectory)
+            && self.duration_s.to_bits() == checked.duration_s.to_bits()
+            && self.step_s.to_bits() == checked.step_s.to_bits()
+            && self.alpha_mps.to_bits() == checked.alpha_mps.to_bits();
+        let key_known = checked.any_chaos() && same(&self.link.key, &checked.link.key);
+        self.validate_skipping(speed_known, key_known)
+    }
+
+    /// [`Scenario::validate`], without the speed check or the key's warm-up when they are
+    /// known to pass.
+    fn validate_skipping(&self, speed_known: bool, key_known: bool) -> Result<(), ScenarioError> {
         let mut p = Problems::default();
         self.check_run(&mut p);
         let any_chaos = self.any_chaos();
-        self.check_link(&mut p, any_chaos);
+        self.check_link(&mut p, any_chaos && !key_known);
         self.check_channel(&mut p);
         self.check_formation(&mut p);
         self.check_realism(&mut p);
@@ -60,7 +83,7 @@ impl Scenario {
         if leaders.len() == 1 && p.is_empty() {
             self.check_reachable(&mut p, leaders[0]);
         }
-        if trajectory_finite && p.is_empty() {
+        if trajectory_finite && p.is_empty() && !speed_known {
             self.check_trajectory_speed(&mut p);
         }
         if p.is_empty() {
@@ -145,8 +168,9 @@ impl Scenario {
     }
 
     /// `[link]`: the chaos key, timeout, replay window, rekey age, restarts, overrides, the wrong-key error.
-    fn check_link(&self, p: &mut Problems, any_chaos: bool) {
-        if any_chaos {
+    /// `check_key`: some link uses the chaos mask and the key is not known to be valid.
+    fn check_link(&self, p: &mut Problems, check_key: bool) {
+        if check_key {
             if let Err(e) = self.link.chaos_key().validate() {
                 p.add(key_problem("link.key", &self.link.key, &e));
             }

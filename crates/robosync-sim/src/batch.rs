@@ -442,8 +442,14 @@ impl<'a> BatchSim<'a> {
         let mut next_lane = 0usize;
         let mut points = Vec::with_capacity(scenarios.len());
         for (index, &s) in scenarios.iter().enumerate() {
-            s.validate()
-                .map_err(|source| BatchError::Scenario { index, source })?;
+            // The points of a batch share their trajectory and clock: the whole-run checks
+            // of validation are run once, for the first.
+            if index == 0 {
+                s.validate()
+            } else {
+                s.validate_like(first)
+            }
+            .map_err(|source| BatchError::Scenario { index, source })?;
             let graph = s.graph().map_err(|e| BatchError::Scenario {
                 index,
                 source: ScenarioError::Invalid(vec![e]),

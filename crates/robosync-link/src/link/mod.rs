@@ -260,7 +260,58 @@ fn validate(config: &LinkConfig, secret: &LinkSecret) -> Result<ReplayWindow, Co
         return Err(ConfigError::ZeroSequenceJump);
     }
     if let (Some(mask), _) = secret.parts() {
-        mask.key.validate()?;
+        validate_key(&mask.key)?;
     }
     Ok(window)
+}
+
+/// Keys that passed [`ChaosKey::validate`] on this thread, most recent first.
+const VALID_KEYS_KEPT: usize = 4;
+
+thread_local! {
+    static VALID_KEYS: std::cell::RefCell<Vec<String>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// [`ChaosKey::validate`] (10⁴ warm-up iterations of the map), remembered for the last few
+/// keys that passed on this thread: a simulation builds a sender and a receiver per link and
+/// a sweep a network per point, all with the same key. The verdict is a function of the key's
+/// bits (compared through their round-trip text), so remembering it changes nothing.
+fn validate_key(key: &ChaosKey) -> Result<(), KeyError> {
+    let bits = format!("{key:?}");
+    if VALID_KEYS.with(|v| v.borrow().contains(&bits)) {
+        return Ok(());
+    }
+    key.validate()?;
+    VALID_KEYS.with(|v| {
+        let mut v = v.borrow_mut();
+        v.insert(0, bits);
+        v.truncate(VALID_KEYS_KEPT);
+    });
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_remembered_key_verdict_is_the_verdict_of_the_key() {
+        let good = ChaosKey::paper();
+        let mut bad = good;
+        bad.params.b = 1.5; // the x_2 recursion expands: the warm-up diverges
+        let mut tiny = good;
+        tiny.initial.0[0] = -0.0;
+        for _ in 0..2 {
+            assert_eq!(validate_key(&good), good.validate());
+            assert_eq!(validate_key(&bad), bad.validate());
+            assert!(validate_key(&bad).is_err());
+            assert_eq!(validate_key(&tiny), tiny.validate());
+        }
+        // More keys than are kept: the oldest is checked again, with the same verdict.
+        for k in 0..(2 * VALID_KEYS_KEPT) {
+            let key = good.with_perturbed_xa1(1e-9 * (k + 1) as f64);
+            assert_eq!(validate_key(&key), key.validate());
+        }
+        assert_eq!(validate_key(&good), Ok(()));
+    }
 }

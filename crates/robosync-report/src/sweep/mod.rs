@@ -35,7 +35,7 @@ use crate::run_folder::CsvOut;
 use rayon::prelude::*;
 use robosync_plot::{palette, Figure, Panel, Rgb, Series, Style};
 use robosync_records::{RobotMetrics, RunOutput};
-use robosync_scenario::{resolve, Role, Scenario, ScenarioError, Source};
+use robosync_scenario::{resolve, resolve_like, Role, Scenario, ScenarioError, Source};
 use robosync_sim::{batch, run};
 use serde::{Deserialize, Serialize};
 use std::io::{self, Write};
@@ -304,11 +304,12 @@ pub fn plan_runs(
                     .map(|(r, v)| format!("{}={v}", r.key)),
             );
             all.push(format!("channel.seed={seed}"));
-            let scenario = resolve(source, &all).map_err(|source| SweepError::InvalidPoint {
-                index,
-                params: describe(ranges, &values, seed),
-                source,
-            })?;
+            let scenario =
+                resolve_like(source, &all, &base).map_err(|source| SweepError::InvalidPoint {
+                    index,
+                    params: describe(ranges, &values, seed),
+                    source,
+                })?;
             points.push(SweepPoint {
                 index,
                 values: values.clone(),
