@@ -38,7 +38,7 @@ pub struct BenchSweepArgs {
     /// Rounds of both ways.
     #[arg(long, default_value_t = 3)]
     pub rounds: usize,
-    /// Print JSON: {"runs", "unbatched_s", "batched_s", "best_unbatched_s", "best_batched_s", "ratio", "same_rows"}.
+    /// Print JSON: {"runs", "unbatched_s", "batched_s", "best_unbatched_s", "best_batched_s", "ratio", "unbatched_cpu_s", "batched_cpu_s", "same_rows"}.
     #[arg(long)]
     pub json: bool,
 }
@@ -84,16 +84,20 @@ pub fn bench_sweep(a: BenchSweepArgs) -> anyhow::Result<ExitCode> {
     };
     let plan = definition.plan(None).map_err(crate::ui::usage)?;
     let mut times = [Vec::new(), Vec::new()];
+    let mut cpu: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
     let mut rows = [None, None];
     for _ in 0..a.rounds {
         for (k, batching) in [Batching::Unbatched, Batching::Batched]
             .into_iter()
             .enumerate()
         {
-            let start = Instant::now();
+            let (start, cpu0) = (Instant::now(), cpu_s());
             let r = run_sweep_with(&plan, a.threads, batching, |_, _| {}, || {})
                 .context("running the sweep")?;
             times[k].push(start.elapsed().as_secs_f64());
+            if let (Some(c0), Some(c1)) = (cpu0, cpu_s()) {
+                cpu[k].push(c1 - c0);
+            }
             rows[k] = Some(r);
         }
     }
@@ -111,6 +115,8 @@ pub fn bench_sweep(a: BenchSweepArgs) -> anyhow::Result<ExitCode> {
             "best_unbatched_s": bu,
             "best_batched_s": bb,
             "ratio": ratio,
+            "unbatched_cpu_s": cpu[0],
+            "batched_cpu_s": cpu[1],
             "same_rows": same,
         });
         outln!("{}", serde_json::to_string_pretty(&v)?)?;
@@ -123,9 +129,18 @@ pub fn bench_sweep(a: BenchSweepArgs) -> anyhow::Result<ExitCode> {
             a.threads
                 .map_or_else(|| "one per core".to_string(), |t| t.to_string())
         )?;
-        for (name, t) in [("unbatched", &times[0]), ("batched", &times[1])] {
-            let each: Vec<String> = t.iter().map(|s| format!("{s:.3}")).collect();
-            outln!("  {name:>9}: {} s (rounds)", each.join(", "))?;
+        for (k, name) in ["unbatched", "batched"].iter().enumerate() {
+            let each: Vec<String> = times[k].iter().map(|s| format!("{s:.3}")).collect();
+            let used: Vec<String> = cpu[k].iter().map(|s| format!("{s:.2}")).collect();
+            outln!(
+                "  {name:>9}: {} s wall per round{}",
+                each.join(", "),
+                if used.is_empty() {
+                    String::new()
+                } else {
+                    format!(" (CPU time of the process: {} s)", used.join(", "))
+                }
+            )?;
         }
         outln!(
             "  fastest: unbatched {bu:.3} s, batched {bb:.3} s: batched is {ratio:.1}× faster; rows {}",
@@ -141,4 +156,15 @@ pub fn bench_sweep(a: BenchSweepArgs) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::FAILURE
     })
+}
+
+/// The CPU time this process has used, s (user + system, from `/proc/self/stat` in the
+/// kernel's fixed 100 ticks per second; `None` where there is no such file).
+fn cpu_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the command name in parentheses; utime and stime are the 14th and 15th.
+    let rest = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = |i: usize| f.get(i)?.parse::<f64>().ok();
+    Some((ticks(11)? + ticks(12)?) / 100.0)
 }

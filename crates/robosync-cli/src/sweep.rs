@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 /// Arguments of `robosync sweep`.
 #[derive(Args, Debug)]
-#[command(after_help = "Example (125 runs, about 15 s on two cores):\n  \
+#[command(after_help = "Example (125 runs, about 1 s on two cores, in batches):\n  \
 robosync sweep --set-range gains.follower.lambda1=1:5:5 --set-range link.period_s=0.01:0.05:5 \
 --seeds 5 --set channel.loss_probability=0.2\n\n\
 Seeds go to channel.seed (base seed + 0 … K−1), which seeds the channel model and the [realism] \

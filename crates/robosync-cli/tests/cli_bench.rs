@@ -212,3 +212,31 @@ fn the_grid_fleet_refuses_robot_overrides_and_robots_with_a_scenario() {
     assert_eq!(out.status.code(), Some(2));
     assert!(stderr(&out).contains("link.period_s"), "{}", stderr(&out));
 }
+
+#[test]
+fn bench_sweep_times_the_readme_sweep_both_ways_with_the_same_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = robosync(
+        &[
+            "bench",
+            "sweep",
+            "--set",
+            "duration_s=0.5",
+            "--set",
+            "metrics.settle_s=0.2",
+            "--rounds",
+            "1",
+            "--threads",
+            "2",
+            "--json",
+        ],
+        dir.path(),
+    );
+    let j = ok_json(&out);
+    assert_eq!(j["runs"], 125);
+    assert_eq!(j["same_rows"], true);
+    assert_eq!(j["unbatched_s"].as_array().unwrap().len(), 1);
+    assert!(j["ratio"].as_f64().unwrap() > 0.0);
+    let out = robosync(&["bench", "sweep", "--rounds", "0"], dir.path());
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+}

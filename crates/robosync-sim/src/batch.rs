@@ -347,6 +347,10 @@ struct Point<'a> {
     held_link: Vec<u32>,
     senders: Vec<usize>,
     per_frame: usize,
+    /// The step of the next frame.
+    next_frame: usize,
+    /// Whether some frame was in flight after the last look at the links.
+    in_flight: bool,
     ff: bool,
     offsets: Vec<Offset>,
     net: SimNetwork,
@@ -515,6 +519,8 @@ impl<'a> BatchSim<'a> {
                 held_link,
                 senders,
                 per_frame: s.steps_per_frame(),
+                next_frame: 0,
+                in_flight: false,
                 ff: s.follower.mode == ControlMode::Feedforward,
                 offsets,
                 held: vec![Broadcast::default(); net.len()],
@@ -567,16 +573,23 @@ impl<'a> BatchSim<'a> {
                 for &(i, sl) in &pt.followers {
                     pt.pos[i] = self.packs[sl.pack].position(sl.lane);
                 }
-                if k % pt.per_frame == 0 {
+                let sends = k == pt.next_frame;
+                if sends {
                     broadcast(pt, &self.packs, ls, &self.references[s].start, k, t)
                         .map_err(|e| invalid(index, "link.restarts", format!("t = {t} s"), e))?;
+                    pt.next_frame += pt.per_frame;
                 }
-                let (held, net) = (&mut pt.held, &mut pt.net);
                 let mut got = k == 0;
-                net.receive_links(t, |e, st| {
-                    held[e] = Broadcast::from_state(st);
-                    got = true;
-                });
+                // With nothing in flight nothing can arrive before the next send: the
+                // engine's look at the links would find nothing.
+                if sends || pt.in_flight {
+                    let (held, net) = (&mut pt.held, &mut pt.net);
+                    net.receive_links(t, |e, st| {
+                        held[e] = Broadcast::from_state(st);
+                        got = true;
+                    });
+                    pt.in_flight = net.in_flight();
+                }
                 for &(i, sl) in &pt.followers {
                     if got {
                         let r = pt.held_reference(i);

@@ -518,6 +518,12 @@ impl SimNetwork {
         }
     }
 
+    /// Whether some frame is still in flight on some link (none: nothing can arrive before
+    /// the next send).
+    pub fn in_flight(&self) -> bool {
+        self.edges.iter().any(|e| e.channel.in_flight() > 0)
+    }
+
     /// The `(receiver robot, slot in its in_neighbors)` pairs that link `edge` serves.
     pub fn destinations(&self, edge: usize) -> &[(usize, usize)] {
         &self.edges[edge].destinations
