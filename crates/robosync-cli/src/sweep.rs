@@ -16,7 +16,8 @@ use std::time::{Duration, Instant};
 
 /// Arguments of `robosync sweep`.
 #[derive(Args, Debug)]
-#[command(after_help = "Example (125 runs, about 1 s on two cores, in batches):\n  \
+#[command(
+    after_help = "Example (125 runs, about 1 s on two cores, in batches):\n  \
 robosync sweep --set-range gains.follower.lambda1=1:5:5 --set-range link.period_s=0.01:0.05:5 \
 --seeds 5 --set channel.loss_probability=0.2\n\n\
 Seeds go to channel.seed (base seed + 0 … K−1), which seeds the channel model and the [realism] \
@@ -30,7 +31,8 @@ applied commands of every integration step) and OUT/sweep_<key>.{png,svg} for ea
 Past one machine: --shard K/N runs the K-th of N slices of the grid (K = 0 … N−1) and writes its \
 rows and a manifest (OUT/sweep.csv, OUT/shard.json); `robosync sweep merge DIR…` joins the \
 shards' folders into the sweep.csv and figures of the whole grid. docs/sweep-check.md shows a \
-Slurm array job and a Kubernetes indexed Job.")]
+Slurm array job and a Kubernetes indexed Job."
+)]
 pub struct SweepArgs {
     #[command(flatten)]
     pub scenario: ScenarioArgs,
