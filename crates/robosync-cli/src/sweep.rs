@@ -4,9 +4,9 @@ use crate::run::ScenarioArgs;
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use robosync_report::sweep::{
-    by_parameter, figure_stem, figures, merge_shards, run_sweep, write_csv, write_shard, Shard,
-    ShardManifest, SweepDefinition, SweepError, SweepPlan, SweepRange, SweepRow, SweepSource,
-    MANIFEST,
+    by_parameter, figure_stem, figures, merge_shards, run_sweep_with, write_csv, write_shard,
+    Batching, Shard, ShardManifest, SweepDefinition, SweepError, SweepPlan, SweepRange, SweepRow,
+    SweepSource, MANIFEST,
 };
 use serde_json::json;
 use std::io::BufWriter;
@@ -16,7 +16,8 @@ use std::time::{Duration, Instant};
 
 /// Arguments of `robosync sweep`.
 #[derive(Args, Debug)]
-#[command(after_help = "Example (125 runs, about 15 s on two cores):\n  \
+#[command(
+    after_help = "Example (125 runs, about 1 s on two cores, in batches):\n  \
 robosync sweep --set-range gains.follower.lambda1=1:5:5 --set-range link.period_s=0.01:0.05:5 \
 --seeds 5 --set channel.loss_probability=0.2\n\n\
 Seeds go to channel.seed (base seed + 0 … K−1), which seeds the channel model and the [realism] \
@@ -30,7 +31,8 @@ applied commands of every integration step) and OUT/sweep_<key>.{png,svg} for ea
 Past one machine: --shard K/N runs the K-th of N slices of the grid (K = 0 … N−1) and writes its \
 rows and a manifest (OUT/sweep.csv, OUT/shard.json); `robosync sweep merge DIR…` joins the \
 shards' folders into the sweep.csv and figures of the whole grid. docs/sweep-check.md shows a \
-Slurm array job and a Kubernetes indexed Job.")]
+Slurm array job and a Kubernetes indexed Job."
+)]
 pub struct SweepArgs {
     #[command(flatten)]
     pub scenario: ScenarioArgs,
@@ -54,6 +56,10 @@ pub struct SweepArgs {
     /// $SLURM_ARRAY_TASK_ID/16; join the shards with `robosync sweep merge`.
     #[arg(long, value_name = "K/N")]
     pub shard: Option<String>,
+    /// Run every point as its own engine run instead of batching the points that can share
+    /// one (the rows are the same, bit for bit; `robosync bench sweep` times both).
+    #[arg(long)]
+    pub no_batch: bool,
 }
 
 /// `robosync sweep`: run a grid, or `merge` the shards of one.
@@ -154,9 +160,18 @@ fn run(a: SweepArgs) -> anyhow::Result<ExitCode> {
     let bar = crate::progress::Progress::counting("sweep", "runs", Duration::ZERO);
     bar.update(0, total as u64);
     let start = Instant::now();
-    let rows = run_sweep(&plan, a.threads, |done, _| {
-        bar.update(done as u64, total as u64)
-    })?;
+    let batching = if a.no_batch {
+        Batching::Unbatched
+    } else {
+        Batching::Batched
+    };
+    let rows = run_sweep_with(
+        &plan,
+        a.threads,
+        batching,
+        |done, _| bar.update(done as u64, total as u64),
+        || {},
+    )?;
     let wall = start.elapsed().as_secs_f64();
     let Some(shard) = shard else {
         let written = write_sweep(&out_dir, &plan, &rows)?;
@@ -197,12 +212,30 @@ fn write_sweep(
     write_csv(BufWriter::new(f), plan, rows)
         .with_context(|| format!("writing {}", csv.display()))?;
     let mut written = vec![csv.display().to_string()];
-    for (stem, fig) in figures(plan, rows) {
-        let saved = fig
-            .save(&out_dir.join(&stem))
-            .with_context(|| format!("drawing {stem}"))?;
-        written.push(saved.png.display().to_string());
-        written.push(saved.svg.display().to_string());
+    // One thread per figure: each is drawn and encoded on its own.
+    let figs = figures(plan, rows);
+    let saved: Vec<anyhow::Result<_>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = figs
+            .iter()
+            .map(|(stem, fig)| {
+                scope.spawn(move || {
+                    fig.save(&out_dir.join(stem))
+                        .with_context(|| format!("drawing {stem}"))
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(anyhow::anyhow!("drawing a figure panicked")))
+            })
+            .collect()
+    });
+    for s in saved {
+        let s = s?;
+        written.push(s.png.display().to_string());
+        written.push(s.svg.display().to_string());
     }
     Ok(written)
 }

@@ -48,10 +48,37 @@ impl Scenario {
     /// [`Scenario::validate`], returning the coupling graph it built to check that every
     /// follower is reachable (what [`Scenario::graph`] gives), so that a run builds it once.
     pub fn validate_graph(&self) -> Result<Digraph, ScenarioError> {
+        self.validate_skipping(false, false)
+    }
+
+    /// [`Scenario::validate`] for a scenario known to share inputs with `checked`, a
+    /// scenario that passed [`Scenario::validate`] (a sweep's points and their base): the
+    /// two checks that simulate — the desired speed over the whole run, and the chaos key's
+    /// warm-up iterations — are skipped when their inputs are those of `checked` to the bit
+    /// (same trajectory, `duration_s`, `step_s` and `alpha_mps`; same `link.key`, which
+    /// `checked` used). The result is what [`Scenario::validate`] returns.
+    pub fn validate_like(&self, checked: &Scenario) -> Result<(), ScenarioError> {
+        let same =
+            |a: &dyn std::fmt::Debug, b: &dyn std::fmt::Debug| format!("{a:?}") == format!("{b:?}");
+        let speed_known = same(&self.trajectory, &checked.trajectory)
+            && self.duration_s.to_bits() == checked.duration_s.to_bits()
+            && self.step_s.to_bits() == checked.step_s.to_bits()
+            && self.alpha_mps.to_bits() == checked.alpha_mps.to_bits();
+        let key_known = checked.any_chaos() && same(&self.link.key, &checked.link.key);
+        self.validate_skipping(speed_known, key_known).map(|_| ())
+    }
+
+    /// [`Scenario::validate_graph`], without the speed check or the key's warm-up when they
+    /// are known to pass.
+    fn validate_skipping(
+        &self,
+        speed_known: bool,
+        key_known: bool,
+    ) -> Result<Digraph, ScenarioError> {
         let mut p = Problems::default();
         self.check_run(&mut p);
         let any_chaos = self.any_chaos();
-        self.check_link(&mut p, any_chaos);
+        self.check_link(&mut p, any_chaos && !key_known);
         self.check_channel(&mut p);
         self.check_formation(&mut p);
         self.check_realism(&mut p);
@@ -68,7 +95,7 @@ impl Scenario {
         } else {
             None
         };
-        if trajectory_finite && p.is_empty() {
+        if trajectory_finite && p.is_empty() && !speed_known {
             self.check_trajectory_speed(&mut p);
         }
         match graph {
@@ -152,8 +179,9 @@ impl Scenario {
     }
 
     /// `[link]`: the chaos key, timeout, replay window, rekey age, restarts, overrides, the wrong-key error.
-    fn check_link(&self, p: &mut Problems, any_chaos: bool) {
-        if any_chaos {
+    /// `check_key`: some link uses the chaos mask and the key is not known to be valid.
+    fn check_link(&self, p: &mut Problems, check_key: bool) {
+        if check_key {
             if let Err(e) = self.link.chaos_key().validate() {
                 p.add(key_problem("link.key", &self.link.key, &e));
             }
