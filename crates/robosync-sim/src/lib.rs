@@ -19,8 +19,10 @@
 
 pub mod engine;
 pub mod kernel;
+pub mod lanemath;
 pub mod network;
 pub mod realism;
+pub mod realism_pack;
 pub mod safety;
 
 pub use engine::run;

@@ -37,7 +37,8 @@
 //!
 //! Every draw is a pure function of (`seed`, robot index, step, draw number)
 //! ([`uniform`], [`normal_pair`]): a counter-based generator (SplitMix64 finaliser chained
-//! over the key, Box–Muller for normals). Results therefore depend neither on the thread
+//! over the key, Box–Muller for normals; a draw whose standard deviation is zero is not
+//! made). Results therefore depend neither on the thread
 //! count nor on the order in which robots are stepped, and [`RealismState::measured`] can be
 //! called for a broadcast and return exactly what the controller reads in the same step.
 //!
@@ -46,23 +47,24 @@
 //! [`RealismStep::wheels`] are the wheel speeds of the applied twist; the engine sums
 //! `(ω_L² + ω_R²)·dt` of them into `RobotMetrics::energy_rad2_per_s`.
 
+use crate::lanemath;
 use robosync_core::controller::{control, Command, Reference, TrackingState};
 use robosync_core::{DiffDrive, Gains, Heading, Twist, Vec2, WheelSpeeds};
 use robosync_records::RealismReport;
 use robosync_scenario::{Limits, RealismConfig};
 
 /// The stream of the realism draws (the channel model uses its own generator).
-const STREAM: u64 = 0x7265_616c_6973_6d00; // "realism\0"
+pub(crate) const STREAM: u64 = 0x7265_616c_6973_6d00; // "realism\0"
 
 /// Draw numbers within one (seed, robot, step): pairs of normals.
-const PAIR_SLIP: u64 = 0;
-const PAIR_ENCODER: u64 = 1;
-const PAIR_POSITION: u64 = 2;
-const PAIR_HEADING: u64 = 3;
+pub(crate) const PAIR_SLIP: u64 = 0;
+pub(crate) const PAIR_ENCODER: u64 = 1;
+pub(crate) const PAIR_POSITION: u64 = 2;
+pub(crate) const PAIR_HEADING: u64 = 3;
 
 /// The SplitMix64 finaliser: a bijection of u64 with full avalanche.
-#[inline]
-fn mix(mut z: u64) -> u64 {
+#[inline(always)]
+pub(crate) fn mix(mut z: u64) -> u64 {
     z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
     z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
@@ -76,30 +78,41 @@ pub fn uniform(seed: u64, robot: u64, step: u64, draw: u64) -> f64 {
     ((h >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64)
 }
 
-/// Two independent standard normals (Box–Muller) from the uniforms `2·pair` and `2·pair + 1`.
+/// Two independent standard normals (Box–Muller) from the uniforms `2·pair` and `2·pair + 1`,
+/// with the straight-line [`lanemath::ln`] and [`lanemath::sin_cos`] (so that the packs'
+/// lane loops draw the same bits).
 #[inline]
 pub fn normal_pair(seed: u64, robot: u64, step: u64, pair: u64) -> (f64, f64) {
     let u1 = uniform(seed, robot, step, 2 * pair);
     let u2 = uniform(seed, robot, step, 2 * pair + 1);
-    let r = (-2.0 * u1.ln()).sqrt();
-    let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+    let r = (-2.0 * lanemath::ln(u1)).sqrt();
+    let (s, c) = lanemath::sin_cos(std::f64::consts::TAU * u2);
     (r * c, r * s)
+}
+
+/// `h` turned by `angle_rad`: as [`Heading::rotated`] (renormalised; `h` itself when that
+/// fails), with [`lanemath::sin_cos`].
+pub(crate) fn turn(h: Heading, angle_rad: f64) -> Heading {
+    let (s, c) = lanemath::sin_cos(angle_rad);
+    let r = h.vector();
+    Heading::from_vector(Vec2::new(c * r.x - s * r.y, s * r.x + c * r.y)).unwrap_or(h)
 }
 
 /// The pose after holding `twist` for `dt_s` from `(p, r)`: the exact unicycle flow,
 /// `θ' = θ + ω dt`, `p' = p + ν dt · sinc(ω dt / 2) · r(θ + ω dt / 2)` (a chord of the arc;
-/// the straight line when ω = 0, with a series for small angles).
+/// the straight line when ω = 0, with a series for small angles). The sines and cosines
+/// are [`lanemath::sin_cos`]'s.
 pub fn arc(position: Vec2, heading: Heading, twist: Twist, dt_s: f64) -> (Vec2, Heading) {
     let half = twist.angular_radps * dt_s / 2.0;
     let sinc = if half.abs() < 1e-4 {
         let h2 = half * half;
         1.0 - h2 / 6.0 * (1.0 - h2 / 20.0)
     } else {
-        half.sin() / half
+        lanemath::sin(half) / half
     };
-    let mid = heading.rotated(half);
+    let mid = turn(heading, half);
     let p = position + mid.vector() * (twist.linear_mps * dt_s * sinc);
-    (p, mid.rotated(half))
+    (p, turn(mid, half))
 }
 
 /// Scales `t` by one factor so that |ν| ≤ `max_linear` and |ω| ≤ `max_angular` (keeps ω/ν);
@@ -275,7 +288,7 @@ impl RealismState {
         }
         if p.config.heading_noise_std_rad > 0.0 {
             let (nh, _) = normal_pair(self.seed, self.robot, step, PAIR_HEADING);
-            heading = heading.rotated(nh * p.config.heading_noise_std_rad);
+            heading = turn(heading, nh * p.config.heading_noise_std_rad);
         }
         TrackingState {
             position,
@@ -345,16 +358,24 @@ impl RealismState {
 
         let (position, heading) = arc(state.position, state.heading, applied, dt_s);
         if p.config.odometry {
-            let (s_l, s_r) = normal_pair(self.seed, self.robot, step, PAIR_SLIP);
-            let (e_l, e_r) = normal_pair(self.seed, self.robot, step, PAIR_ENCODER);
-            let read = WheelSpeeds {
-                left_radps: wheels.left_radps
-                    * (1.0 + p.config.slip_bias[0] + p.config.slip_std * s_l)
-                    + p.config.encoder_noise_std_radps * e_l,
-                right_radps: wheels.right_radps
-                    * (1.0 + p.config.slip_bias[1] + p.config.slip_std * s_r)
-                    + p.config.encoder_noise_std_radps * e_r,
+            // A draw whose standard deviation is zero is not made (it would add ±0).
+            let c = &p.config;
+            let mut read = WheelSpeeds {
+                left_radps: wheels.left_radps * (1.0 + c.slip_bias[0]),
+                right_radps: wheels.right_radps * (1.0 + c.slip_bias[1]),
             };
+            if c.slip_std > 0.0 {
+                let (s_l, s_r) = normal_pair(self.seed, self.robot, step, PAIR_SLIP);
+                read = WheelSpeeds {
+                    left_radps: wheels.left_radps * (1.0 + c.slip_bias[0] + c.slip_std * s_l),
+                    right_radps: wheels.right_radps * (1.0 + c.slip_bias[1] + c.slip_std * s_r),
+                };
+            }
+            if c.encoder_noise_std_radps > 0.0 {
+                let (e_l, e_r) = normal_pair(self.seed, self.robot, step, PAIR_ENCODER);
+                read.left_radps += c.encoder_noise_std_radps * e_l;
+                read.right_radps += c.encoder_noise_std_radps * e_r;
+            }
             let (ep, eh) = self.estimate;
             self.estimate = arc(ep, eh, p.drive.twist_from_wheels(read), dt_s);
             let drift = (position - self.estimate.0).norm();

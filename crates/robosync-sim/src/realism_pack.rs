@@ -1,0 +1,775 @@
+//! The `[realism]` sampled-data model ([`crate::realism`]) for a whole pack of [`LANES`]
+//! followers at once.
+//!
+//! A [`RealismPack`] sits beside a follower [`Pack`] and holds, in structure-of-arrays form,
+//! what [`RealismState`](crate::realism::RealismState) holds for one robot: the odometry
+//! estimate, the actuator delay line (one ring for the pack: `delay_steps` is the same for
+//! every robot of a scenario), the last applied twist and the report counters. [`step`]
+//! advances all lanes one step with the arithmetic of `RealismState::step`, operation for
+//! operation, as the engine's per-lane path runs it (the pack's heading and held desired
+//! heading normalised as [`Pack::state`] and [`Pack::last_rd`] do, then measure, control,
+//! delay, limits, arc, odometry, metrics and energy), so a run gives the same bits either
+//! way (the engine's tests pin it).
+//!
+//! Every stage is a straight-line loop over the lanes: the singular case, the limits and the
+//! small-angle series of the arc are selects, not branches; the sines, cosines and logarithms
+//! are [`crate::lanemath`]'s (the scalar model uses the same ones); the counter-based draws
+//! hash (seed, robot, step, draw) as [`crate::realism::uniform`] does, with the per-robot
+//! part of the key hashed once. Options that are off for the scenario skip their loops
+//! (they are the same for every lane). Like [`kernel::advance`](crate::kernel::advance), the
+//! step is compiled for SSE2, AVX2 and AVX-512F and dispatched at run time.
+
+use crate::kernel::{InstructionSet, Pack, LANES};
+use crate::lanemath;
+use crate::realism::{
+    mix, RealismParams, PAIR_ENCODER, PAIR_HEADING, PAIR_POSITION, PAIR_SLIP, STREAM,
+};
+use robosync_core::controller::{TrackingState, XI_SINGULAR_MPS};
+use robosync_core::{DiffDrive, Twist, Vec2};
+use robosync_records::RealismReport;
+
+type Lanes = [f64; LANES];
+
+const ZERO: Lanes = [0.0; LANES];
+
+/// The realism state of the [`LANES`] followers of one [`Pack`].
+#[derive(Clone, Debug)]
+pub struct RealismPack {
+    /// Per lane, the robot's part of the draws' key: `mix(mix(seed ^ STREAM) ^ robot)`.
+    key: [u64; LANES],
+    /// The odometry estimate: position and heading vector.
+    est_px: Lanes,
+    est_py: Lanes,
+    est_rx: Lanes,
+    est_ry: Lanes,
+    /// Commands waiting to be applied (ν, ω), a ring of `delay_steps` entries; `next` is the
+    /// oldest.
+    delay_nu: Vec<Lanes>,
+    delay_omega: Vec<Lanes>,
+    next: usize,
+    /// The twist applied during the last step.
+    last_nu: Lanes,
+    last_omega: Lanes,
+    /// Odometry drift: the last and the largest, and sin of the last heading drift.
+    drift_final: Lanes,
+    drift_max: Lanes,
+    heading_sin_final: Lanes,
+    speed_limited: [u64; LANES],
+    rate_limited: [u64; LANES],
+    wheel_limited: [u64; LANES],
+}
+
+impl RealismPack {
+    /// The realism state of `pack`'s robots in their initial state, at rest; `robots` are
+    /// their scenario indices (`None`: a padding lane), `seed` keys their draws.
+    pub fn new(
+        params: &RealismParams,
+        pack: &Pack,
+        robots: &[Option<usize>; LANES],
+        seed: u64,
+    ) -> Self {
+        let mut r = RealismPack {
+            key: [0; LANES],
+            est_px: ZERO,
+            est_py: ZERO,
+            est_rx: ZERO,
+            est_ry: ZERO,
+            delay_nu: vec![ZERO; params.delay_steps],
+            delay_omega: vec![ZERO; params.delay_steps],
+            next: 0,
+            last_nu: ZERO,
+            last_omega: ZERO,
+            drift_final: ZERO,
+            drift_max: ZERO,
+            heading_sin_final: ZERO,
+            speed_limited: [0; LANES],
+            rate_limited: [0; LANES],
+            wheel_limited: [0; LANES],
+        };
+        let base = mix(seed ^ STREAM);
+        for l in 0..LANES {
+            r.key[l] = mix(base ^ robots[l].unwrap_or(0) as u64);
+            // RealismState::new of the pack's state: the estimate starts at the true pose.
+            let s = pack.state(l);
+            let h = s.heading.vector();
+            (r.est_px[l], r.est_py[l], r.est_rx[l], r.est_ry[l]) =
+                (s.position.x, s.position.y, h.x, h.y);
+        }
+        r
+    }
+
+    /// Drift and limit counters of lane `l` so far (as [`RealismState::report`]).
+    ///
+    /// [`RealismState::report`]: crate::realism::RealismState::report
+    pub fn report(&self, l: usize) -> RealismReport {
+        RealismReport {
+            odometry_drift_final_m: self.drift_final[l],
+            odometry_drift_max_m: self.drift_max[l],
+            odometry_heading_drift_final_rad: self.heading_sin_final[l].asin().abs(),
+            speed_limited_steps: self.speed_limited[l],
+            rate_limited_steps: self.rate_limited[l],
+            wheel_limited_steps: self.wheel_limited[l],
+        }
+    }
+
+    /// The command lane `l` applied during the last step (zero before the first).
+    pub fn last_applied(&self, l: usize) -> Twist {
+        Twist {
+            linear_mps: self.last_nu[l],
+            angular_radps: self.last_omega[l],
+        }
+    }
+
+    /// What lane `l`'s controller reads at step `step` when its true state is `true_state`:
+    /// (position, heading vector, ξ), the bits [`step`] measures (as
+    /// [`RealismState::measured`]).
+    ///
+    /// [`RealismState::measured`]: crate::realism::RealismState::measured
+    pub fn measured(
+        &self,
+        params: &RealismParams,
+        l: usize,
+        true_state: &TrackingState,
+        step: u64,
+    ) -> (Vec2, Vec2, Vec2) {
+        let c = &params.config;
+        let h = true_state.heading.vector();
+        let (mut px, mut py, mut rx, mut ry) = if c.odometry {
+            (
+                self.est_px[l],
+                self.est_py[l],
+                self.est_rx[l],
+                self.est_ry[l],
+            )
+        } else {
+            (true_state.position.x, true_state.position.y, h.x, h.y)
+        };
+        let step_key = mix(self.key[l] ^ step);
+        if c.pose_noise_std_m > 0.0 {
+            (px, py) = pose_noise(px, py, step_key, c.pose_noise_std_m);
+        }
+        if c.heading_noise_std_rad > 0.0 {
+            (rx, ry) = heading_noise(rx, ry, step_key, c.heading_noise_std_rad);
+        }
+        (Vec2::new(px, py), Vec2::new(rx, ry), true_state.xi)
+    }
+}
+
+/// What one step of a pack needs besides the packs themselves.
+#[derive(Clone, Copy, Debug)]
+pub struct RealismBlock<'a> {
+    /// The model's parameters (the same for every robot of a scenario).
+    pub params: &'a RealismParams,
+    /// Step, s.
+    pub dt: f64,
+    /// The step's number k (t = k·dt), the draws' key.
+    pub step: u64,
+    /// Whether t ≥ `metrics.settle_s`.
+    pub settled: bool,
+    /// The model whose wheel speeds the energy is measured on.
+    pub energy_drive: &'a DiffDrive,
+}
+
+/// The uniform number [`crate::realism::uniform`] draws for `draw` of the step whose key is
+/// `step_key = mix(robot key ^ step)`, the same bits.
+#[inline(always)]
+fn uniform_keyed(step_key: u64, draw: u64) -> f64 {
+    let v = mix(step_key ^ draw) >> 11;
+    // `v as f64` (exact: v < 2⁵³) from two halves below 2⁵², which vectorises.
+    let a = lanemath::small_u64_to_f64(v >> 1) * 2.0 + lanemath::small_u64_to_f64(v & 1);
+    (a + 0.5) * (1.0 / (1u64 << 53) as f64)
+}
+
+/// [`crate::realism::normal_pair`] of the step whose key is `step_key`.
+#[inline(always)]
+fn normal_pair_keyed(step_key: u64, pair: u64) -> (f64, f64) {
+    let u1 = uniform_keyed(step_key, 2 * pair);
+    let u2 = uniform_keyed(step_key, 2 * pair + 1);
+    let r = (-2.0 * lanemath::ln(u1)).sqrt();
+    let (s, c) = lanemath::sin_cos(std::f64::consts::TAU * u2);
+    (r * c, r * s)
+}
+
+/// `Heading::from_vector((x, y))`'s vector, `(fx, fy)` when that fails.
+#[inline(always)]
+fn normalised(x: f64, y: f64, fx: f64, fy: f64) -> (f64, f64) {
+    let n = (x * x + y * y).sqrt();
+    let ok = n.is_finite() && n > 0.0;
+    let inv = 1.0 / n;
+    (if ok { x * inv } else { fx }, if ok { y * inv } else { fy })
+}
+
+/// `realism::turn` of the heading vector `(x, y)` by the angle whose sine and cosine are
+/// `(s, c)`.
+#[inline(always)]
+fn turn(x: f64, y: f64, s: f64, c: f64) -> (f64, f64) {
+    normalised(c * x - s * y, s * x + c * y, x, y)
+}
+
+/// [`crate::realism::arc`] on plain numbers: the pose after holding (ν, ω) for `dt`.
+#[inline(always)]
+fn arc(px: f64, py: f64, rx: f64, ry: f64, nu: f64, omega: f64, dt: f64) -> [f64; 4] {
+    let half = omega * dt / 2.0;
+    let (s, c) = lanemath::sin_cos(half);
+    let h2 = half * half;
+    let series = 1.0 - h2 / 6.0 * (1.0 - h2 / 20.0);
+    let sinc = if half.abs() < 1e-4 { series } else { s / half };
+    let (mx, my) = turn(rx, ry, s, c);
+    let k = nu * dt * sinc;
+    let (hx, hy) = turn(mx, my, s, c);
+    [px + mx * k, py + my * k, hx, hy]
+}
+
+/// The pose noise added to a measured position.
+#[inline(always)]
+fn pose_noise(px: f64, py: f64, step_key: u64, std: f64) -> (f64, f64) {
+    let (nx, ny) = normal_pair_keyed(step_key, PAIR_POSITION);
+    (px + nx * std, py + ny * std)
+}
+
+/// The heading noise turning a measured heading vector.
+#[inline(always)]
+fn heading_noise(rx: f64, ry: f64, step_key: u64, std: f64) -> (f64, f64) {
+    let (nh, _) = normal_pair_keyed(step_key, PAIR_HEADING);
+    let (s, c) = lanemath::sin_cos(nh * std);
+    turn(rx, ry, s, c)
+}
+
+/// `DiffDrive::limit_twist`: the twist after the wheel-speed limit, and whether it clipped.
+#[inline(always)]
+fn limit_twist(d: &DiffDrive, nu: f64, omega: f64) -> (f64, f64, bool) {
+    let half_turn = omega * d.wheel_separation_m / 2.0;
+    let left = (nu - half_turn) / d.wheel_radius_m;
+    let right = (nu + half_turn) / d.wheel_radius_m;
+    let peak = left.abs().max(right.abs());
+    let max = d.max_wheel_speed_radps;
+    let clipped = !(peak <= max || !max.is_finite());
+    let k = max / peak;
+    let (left, right) = (left * k, right * k);
+    let lnu = d.wheel_radius_m * (right + left) / 2.0;
+    let lomega = d.wheel_radius_m * (right - left) / d.wheel_separation_m;
+    (
+        if clipped { lnu } else { nu },
+        if clipped { lomega } else { omega },
+        clipped,
+    )
+}
+
+/// One step of every lane of `p` and `r` (see the [module documentation](self)), with the
+/// build [`InstructionSet::detected`] names.
+pub fn step(p: &mut Pack, r: &mut RealismPack, b: &RealismBlock<'_>) {
+    step_with(InstructionSet::detected(), p, r, b)
+}
+
+/// [`step`] with the build for `isa` (the baseline build when this CPU lacks it).
+pub fn step_with(isa: InstructionSet, p: &mut Pack, r: &mut RealismPack, b: &RealismBlock<'_>) {
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        InstructionSet::Avx512f if std::arch::is_x86_feature_detected!("avx512f") => {
+            // SAFETY: the CPU has been checked to support AVX-512F.
+            #[allow(unsafe_code)]
+            unsafe {
+                step_avx512(p, r, b);
+            }
+        }
+        #[cfg(target_arch = "x86_64")]
+        InstructionSet::Avx2 if std::arch::is_x86_feature_detected!("avx2") => {
+            // SAFETY: the CPU has been checked to support AVX2.
+            #[allow(unsafe_code)]
+            unsafe {
+                step_avx2(p, r, b);
+            }
+        }
+        _ => step_any(p, r, b),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn step_avx2(p: &mut Pack, r: &mut RealismPack, b: &RealismBlock<'_>) {
+    step_any(p, r, b)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn step_avx512(p: &mut Pack, r: &mut RealismPack, b: &RealismBlock<'_>) {
+    step_any(p, r, b)
+}
+
+#[inline(always)]
+fn step_any(p: &mut Pack, r: &mut RealismPack, b: &RealismBlock<'_>) {
+    let prm = b.params;
+    let c = &prm.config;
+    let d = &prm.drive;
+    let dt = b.dt;
+    let settled = b.settled;
+
+    // Metrics at t from the true state; the heading and held desired heading as
+    // Pack::state / Pack::last_rd give them; the measured pose before noise.
+    let mut step_key = [0u64; LANES];
+    let (mut hx, mut hy, mut lrx, mut lry) = (ZERO, ZERO, ZERO, ZERO);
+    for l in 0..LANES {
+        let (dx, dy) = (p.px[l] - p.true_x[l], p.py[l] - p.true_y[l]);
+        let e2 = dx * dx + dy * dy;
+        p.sum_sq[l] += e2;
+        p.max_sq[l] = p.max_sq[l].max(e2);
+        p.max_settled_sq[l] = if settled {
+            p.max_settled_sq[l].max(e2)
+        } else {
+            p.max_settled_sq[l]
+        };
+        p.last_sq[l] = e2;
+        (hx[l], hy[l]) = normalised(p.rx[l], p.ry[l], 1.0, 0.0);
+        (lrx[l], lry[l]) = normalised(p.rdx[l], p.rdy[l], 1.0, 0.0);
+        step_key[l] = mix(r.key[l] ^ b.step);
+    }
+    let (mut mpx, mut mpy, mut mrx, mut mry) = if c.odometry {
+        (r.est_px, r.est_py, r.est_rx, r.est_ry)
+    } else {
+        (p.px, p.py, hx, hy)
+    };
+    if c.pose_noise_std_m > 0.0 {
+        for l in 0..LANES {
+            (mpx[l], mpy[l]) = pose_noise(mpx[l], mpy[l], step_key[l], c.pose_noise_std_m);
+        }
+    }
+    if c.heading_noise_std_rad > 0.0 {
+        for l in 0..LANES {
+            (mrx[l], mry[l]) = heading_noise(mrx[l], mry[l], step_key[l], c.heading_noise_std_rad);
+        }
+    }
+
+    // Control on the measured pose (robosync_core::controller::control), ξ by forward
+    // Euler, then the delay line.
+    let (mut nu, mut omega) = (ZERO, ZERO);
+    let mut singular = [false; LANES];
+    for l in 0..LANES {
+        let (xx, xy) = (p.xix[l], p.xiy[l]);
+        let (vx, vy) = (p.ref_vx[l] - xx, p.ref_vy[l] - xy);
+        let (ex, ey) = (mpx[l] - p.ref_px[l], mpy[l] - p.ref_py[l]);
+        let a2x = p.l2[0][l] * vx + p.l2[1][l] * vy;
+        let a2y = p.l2[2][l] * vx + p.l2[3][l] * vy;
+        let a3x = p.l3[0][l] * ex + p.l3[1][l] * ey;
+        let a3y = p.l3[2][l] * ex + p.l3[3][l] * ey;
+        let xdx = (p.ref_ax[l] + a2x) - a3x;
+        let xdy = (p.ref_ay[l] + a2y) - a3y;
+        let n = (xx * xx + xy * xy).sqrt();
+        let regular = n > XI_SINGULAR_MPS;
+        let inv = 1.0 / n;
+        let rdx = if regular { xx * inv } else { lrx[l] };
+        let rdy = if regular { xy * inv } else { lry[l] };
+        let omega_d = if regular {
+            (xx * xdy - xy * xdx) * (inv * inv)
+        } else {
+            0.0
+        };
+        nu[l] = n;
+        omega[l] = omega_d + p.l1[l] * (rdx * -mry[l] + rdy * mrx[l]);
+        singular[l] = !regular;
+        p.xix[l] = xx + xdx * dt;
+        p.xiy[l] = xy + xdy * dt;
+        p.rdx[l] = rdx;
+        p.rdy[l] = rdy;
+    }
+    if !r.delay_nu.is_empty() {
+        let (ring_nu, ring_omega) = (&mut r.delay_nu[r.next], &mut r.delay_omega[r.next]);
+        for l in 0..LANES {
+            (nu[l], ring_nu[l]) = (ring_nu[l], nu[l]);
+            (omega[l], ring_omega[l]) = (ring_omega[l], omega[l]);
+        }
+        r.next = (r.next + 1) % r.delay_nu.len();
+    }
+
+    // Limits: speeds, the wheel-speed limit, then the rates from the last applied twist.
+    let mut wheel = [false; LANES];
+    if let Some(lim) = &prm.limits {
+        let (max_dv, max_dw) = (
+            lim.max_linear_accel_mps2 * dt,
+            lim.max_angular_accel_radps2 * dt,
+        );
+        for l in 0..LANES {
+            let k = (lim.max_linear_mps / nu[l].abs())
+                .min(lim.max_angular_radps / omega[l].abs())
+                .min(1.0);
+            let speed = k < 1.0;
+            let (tn, tw) = if speed {
+                (nu[l] * k, omega[l] * k)
+            } else {
+                (nu[l], omega[l])
+            };
+            let (tn, tw, clipped) = limit_twist(d, tn, tw);
+            let (ln, lw) = (r.last_nu[l], r.last_omega[l]);
+            let (dv, dw) = (tn - ln, tw - lw);
+            let within = dv.abs() <= max_dv && dw.abs() <= max_dw;
+            let (en, ew) = (
+                ln + dv.clamp(-max_dv, max_dv),
+                lw + dw.clamp(-max_dw, max_dw),
+            );
+            let each_clipped = limit_twist(d, en, ew).2;
+            let k = (max_dv / dv.abs()).min(max_dw / dw.abs()).min(1.0);
+            let (sn, sw) = (ln + dv * k, lw + dw * k);
+            let (an, aw) = if each_clipped { (sn, sw) } else { (en, ew) };
+            nu[l] = if within { tn } else { an };
+            omega[l] = if within { tw } else { aw };
+            wheel[l] = clipped;
+            r.speed_limited[l] += u64::from(speed);
+            r.rate_limited[l] += u64::from(!within);
+        }
+    } else {
+        for l in 0..LANES {
+            let (tn, tw, clipped) = limit_twist(d, nu[l], omega[l]);
+            (nu[l], omega[l], wheel[l]) = (tn, tw, clipped);
+        }
+    }
+
+    // The plant along the arc of the applied twist; energy and counters.
+    let energy_scale = robosync_records::wheel_energy_scale(b.energy_drive, dt);
+    let energy_half_sep = b.energy_drive.wheel_separation_m / 2.0;
+    for l in 0..LANES {
+        let (an, aw) = (nu[l], omega[l]);
+        r.last_nu[l] = an;
+        r.last_omega[l] = aw;
+        let [px, py, rx, ry] = arc(p.px[l], p.py[l], hx[l], hy[l], an, aw, dt);
+        (p.px[l], p.py[l], p.rx[l], p.ry[l]) = (px, py, rx, ry);
+        let half_turn = aw * energy_half_sep;
+        p.energy[l] += (an * an + half_turn * half_turn) * energy_scale;
+        p.singular_steps[l] += u32::from(singular[l]);
+        p.limited_steps[l] += u32::from(wheel[l]);
+        r.wheel_limited[l] += u64::from(wheel[l]);
+    }
+
+    // Odometry: the encoders read the applied wheel speeds with slip and noise; the
+    // estimate integrates their twist along the same arc.
+    if c.odometry {
+        let (mut read_l, mut read_r) = (ZERO, ZERO);
+        let (b0, b1) = (1.0 + c.slip_bias[0], 1.0 + c.slip_bias[1]);
+        for l in 0..LANES {
+            let half_turn = omega[l] * d.wheel_separation_m / 2.0;
+            read_l[l] = (nu[l] - half_turn) / d.wheel_radius_m;
+            read_r[l] = (nu[l] + half_turn) / d.wheel_radius_m;
+        }
+        if c.slip_std > 0.0 {
+            for l in 0..LANES {
+                let (s_l, s_r) = normal_pair_keyed(step_key[l], PAIR_SLIP);
+                read_l[l] *= b0 + c.slip_std * s_l;
+                read_r[l] *= b1 + c.slip_std * s_r;
+            }
+        } else {
+            for l in 0..LANES {
+                read_l[l] *= b0;
+                read_r[l] *= b1;
+            }
+        }
+        if c.encoder_noise_std_radps > 0.0 {
+            for l in 0..LANES {
+                let (e_l, e_r) = normal_pair_keyed(step_key[l], PAIR_ENCODER);
+                read_l[l] += c.encoder_noise_std_radps * e_l;
+                read_r[l] += c.encoder_noise_std_radps * e_r;
+            }
+        }
+        for l in 0..LANES {
+            let en = d.wheel_radius_m * (read_r[l] + read_l[l]) / 2.0;
+            let ew = d.wheel_radius_m * (read_r[l] - read_l[l]) / d.wheel_separation_m;
+            let [ex, ey, erx, ery] = arc(
+                r.est_px[l],
+                r.est_py[l],
+                r.est_rx[l],
+                r.est_ry[l],
+                en,
+                ew,
+                dt,
+            );
+            (r.est_px[l], r.est_py[l], r.est_rx[l], r.est_ry[l]) = (ex, ey, erx, ery);
+            let (dx, dy) = (p.px[l] - ex, p.py[l] - ey);
+            let drift = (dx * dx + dy * dy).sqrt();
+            r.drift_final[l] = drift;
+            r.drift_max[l] = r.drift_max[l].max(drift);
+            r.heading_sin_final[l] = p.rx[l] * ery - p.ry[l] * erx;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::realism::{uniform, RealismState};
+    use robosync_core::controller::Reference;
+    use robosync_core::{Gains, Heading, Mat2};
+    use robosync_scenario::RealismConfig;
+
+    #[test]
+    fn keyed_draws_are_the_generators_bits() {
+        for (seed, robot, step) in [(0u64, 0u64, 0u64), (7, 3, 1_000_000), (u64::MAX, 99, 5)] {
+            let key = mix(mix(seed ^ STREAM) ^ robot);
+            let sk = mix(key ^ step);
+            for draw in 0..8 {
+                assert_eq!(
+                    uniform_keyed(sk, draw).to_bits(),
+                    uniform(seed, robot, step, draw).to_bits()
+                );
+            }
+            for pair in 0..4 {
+                let (a, b) = normal_pair_keyed(sk, pair);
+                let (x, y) = crate::realism::normal_pair(seed, robot, step, pair);
+                assert_eq!((a.to_bits(), b.to_bits()), (x.to_bits(), y.to_bits()));
+            }
+        }
+    }
+
+    /// The configurations the tests run: everything on, then each option alone.
+    pub(crate) fn configs() -> Vec<(&'static str, RealismConfig)> {
+        let off = RealismConfig::default();
+        vec![
+            (
+                "all",
+                RealismConfig {
+                    limits: true,
+                    odometry: true,
+                    slip_std: 0.05,
+                    slip_bias: [0.0, 0.005],
+                    encoder_noise_std_radps: 0.05,
+                    pose_noise_std_m: 0.01,
+                    heading_noise_std_rad: 0.02,
+                    actuator_delay_s: 0.003,
+                    ..off
+                },
+            ),
+            (
+                "limits",
+                RealismConfig {
+                    limits: true,
+                    max_linear_mps: Some(0.3),
+                    max_linear_accel_mps2: Some(0.5),
+                    ..off
+                },
+            ),
+            (
+                "odometry",
+                RealismConfig {
+                    odometry: true,
+                    ..off
+                },
+            ),
+            (
+                "slip",
+                RealismConfig {
+                    odometry: true,
+                    slip_std: 0.1,
+                    ..off
+                },
+            ),
+            (
+                "encoder",
+                RealismConfig {
+                    odometry: true,
+                    encoder_noise_std_radps: 0.2,
+                    ..off
+                },
+            ),
+            (
+                "pose",
+                RealismConfig {
+                    pose_noise_std_m: 0.02,
+                    ..off
+                },
+            ),
+            (
+                "heading",
+                RealismConfig {
+                    heading_noise_std_rad: 0.05,
+                    ..off
+                },
+            ),
+            (
+                "delay",
+                RealismConfig {
+                    actuator_delay_s: 0.005,
+                    ..off
+                },
+            ),
+        ]
+    }
+
+    /// A small deterministic generator of test values in [−1, 1).
+    struct Lcg(u64);
+    impl Lcg {
+        fn next(&mut self) -> f64 {
+            self.0 = self
+                .0
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        }
+    }
+
+    /// The engine's per-lane scalar step (engine.rs `PackStep::step_realism`).
+    fn scalar_lane(
+        p: &mut Pack,
+        l: usize,
+        rs: &mut RealismState,
+        dt: f64,
+        k: u64,
+        settled: bool,
+        ed: &DiffDrive,
+    ) {
+        let e2 = (p.position(l) - Vec2::new(p.true_x[l], p.true_y[l])).norm_sq();
+        p.push_error(l, e2, settled);
+        let out = rs.step(
+            &p.gains(l),
+            &p.reference(l),
+            &p.state(l),
+            p.last_rd(l),
+            dt,
+            k,
+        );
+        p.set_state(l, &out.state, out.last_rd);
+        p.energy[l] += robosync_records::wheel_energy(ed, out.applied, dt);
+        p.singular_steps[l] += u32::from(out.command.singular);
+        p.limited_steps[l] += u32::from(out.wheel_limited);
+    }
+
+    #[test]
+    fn a_realism_pack_steps_exactly_like_the_scalar_model_lane_by_lane() {
+        let drive = DiffDrive {
+            max_wheel_speed_radps: 20.0,
+            ..DiffDrive::ROSBOT_2_PRO
+        };
+        let dt = 0.001;
+        let isas = [
+            InstructionSet::detected(),
+            InstructionSet::Avx2,
+            InstructionSet::Sse2,
+        ];
+        for (name, config) in configs() {
+            let params = RealismParams::new(&config, drive, dt);
+            for seed in 1..6u64 {
+                let mut g = Lcg(seed);
+                let mut pack = Pack::default();
+                let robots: [Option<usize>; LANES] = std::array::from_fn(|l| Some(l + 1));
+                for l in 0..LANES {
+                    let xi = if l == 0 {
+                        Vec2::ZERO // singular from the start
+                    } else {
+                        Vec2::new(g.next(), g.next())
+                    };
+                    let s = TrackingState {
+                        position: Vec2::new(g.next(), g.next()),
+                        heading: Heading::from_angle(g.next() * 3.0),
+                        xi,
+                    };
+                    let gains = Gains {
+                        lambda1: 2.0 + g.next(),
+                        lambda2: Mat2([[3.0 + g.next(), 0.1 * g.next()], [0.0, 3.0]]),
+                        lambda3: Mat2([[4.0, 0.0], [0.2 * g.next(), 4.0 + g.next()]]),
+                    };
+                    pack.set_robot(l, &s, Heading::from_angle(g.next()), &gains);
+                }
+                let mut scalar = pack.clone();
+                let mut models: Vec<RealismState> = (0..LANES)
+                    .map(|l| RealismState::new(params, &pack.state(l), l + 1, seed))
+                    .collect();
+                let mut rpacks: Vec<(Pack, RealismPack)> = isas
+                    .iter()
+                    .map(|_| {
+                        (
+                            pack.clone(),
+                            RealismPack::new(&params, &pack, &robots, seed),
+                        )
+                    })
+                    .collect();
+                for k in 0..400u64 {
+                    // A fast reference that moves by frames (every 20 steps).
+                    let tf = (k / 20 * 20) as f64 * dt;
+                    for l in 0..LANES {
+                        let w = 1.0 + l as f64 * 0.3;
+                        let reference = Reference {
+                            position: Vec2::new((w * tf).cos(), (w * tf).sin()) * 1.5,
+                            velocity: Vec2::new(-(w * tf).sin(), (w * tf).cos()) * (1.5 * w),
+                            acceleration: Vec2::ZERO,
+                        };
+                        for q in
+                            std::iter::once(&mut scalar).chain(rpacks.iter_mut().map(|(p, _)| p))
+                        {
+                            q.set_reference(l, &reference);
+                            q.set_true(l, reference.position);
+                        }
+                    }
+                    let settled = k >= 100;
+                    for (l, rs) in models.iter_mut().enumerate() {
+                        scalar_lane(&mut scalar, l, rs, dt, k, settled, &drive);
+                    }
+                    for (isa, (p, r)) in isas.iter().zip(rpacks.iter_mut()) {
+                        let b = RealismBlock {
+                            params: &params,
+                            dt,
+                            step: k,
+                            settled,
+                            energy_drive: &drive,
+                        };
+                        step_with(*isa, p, r, &b);
+                    }
+                }
+                for (isa, (p, r)) in isas.iter().zip(&rpacks) {
+                    let ctx = format!("{name}, seed {seed}, {}", isa.name());
+                    let bits = |a: &Lanes| a.map(f64::to_bits);
+                    for (x, y) in [
+                        (&p.px, &scalar.px),
+                        (&p.py, &scalar.py),
+                        (&p.rx, &scalar.rx),
+                        (&p.ry, &scalar.ry),
+                        (&p.xix, &scalar.xix),
+                        (&p.xiy, &scalar.xiy),
+                        (&p.rdx, &scalar.rdx),
+                        (&p.rdy, &scalar.rdy),
+                        (&p.sum_sq, &scalar.sum_sq),
+                        (&p.max_sq, &scalar.max_sq),
+                        (&p.max_settled_sq, &scalar.max_settled_sq),
+                        (&p.last_sq, &scalar.last_sq),
+                        (&p.energy, &scalar.energy),
+                    ] {
+                        assert_eq!(bits(x), bits(y), "{ctx}");
+                    }
+                    assert_eq!(p.singular_steps, scalar.singular_steps, "{ctx}");
+                    assert_eq!(p.limited_steps, scalar.limited_steps, "{ctx}");
+                    for (l, rs) in models.iter().enumerate() {
+                        let (a, b) = (r.report(l), rs.report());
+                        assert_eq!(format!("{a:?}"), format!("{b:?}"), "{ctx}, lane {l}");
+                        assert_eq!(
+                            a.odometry_drift_max_m.to_bits(),
+                            b.odometry_drift_max_m.to_bits()
+                        );
+                        let (ta, tb) = (r.last_applied(l), rs.last_applied());
+                        assert_eq!(ta.linear_mps.to_bits(), tb.linear_mps.to_bits(), "{ctx}");
+                        assert_eq!(ta.angular_radps.to_bits(), tb.angular_radps.to_bits());
+                        let st = scalar.state(l);
+                        let m = rs.measured(&st, 400);
+                        let (mp, mr, mx) = r.measured(&params, l, &st, 400);
+                        assert_eq!(
+                            [mp.x, mp.y, mr.x, mr.y, mx.x].map(f64::to_bits),
+                            [
+                                m.position.x,
+                                m.position.y,
+                                m.heading.vector().x,
+                                m.heading.vector().y,
+                                m.xi.x
+                            ]
+                            .map(f64::to_bits),
+                            "{ctx}, lane {l}"
+                        );
+                    }
+                }
+                // The case exercises what it names.
+                let rep = models[3].report();
+                match name {
+                    "all" | "limits" => assert!(rep.rate_limited_steps > 0, "{name}"),
+                    "slip" | "encoder" => assert!(rep.odometry_drift_max_m > 1e-6, "{name}"),
+                    _ => {}
+                }
+                if name == "all" {
+                    assert!(scalar.limited_steps.iter().any(|&k| k > 0), "wheel limit");
+                }
+                assert!(scalar.singular_steps[0] > 0);
+            }
+        }
+    }
+}
