@@ -281,6 +281,10 @@ fn describe_path(i: &Integrator) -> String {
             }
         ),
         Integrator::ScalarRealism => "scalar path through the [realism] model".into(),
+        Integrator::VectorRealism { instruction_set } => format!(
+            "[realism] model over packs ({}), one step at a time",
+            instruction_set.name()
+        ),
         Integrator::ScalarSafety => "scalar RK4 through the [safety] filter".into(),
         _ => "scalar RK4".into(),
     }
@@ -331,7 +335,8 @@ pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
     let vector_isa = report.paths.iter().find_map(|p| match p.integrator {
         Integrator::Vector {
             instruction_set, ..
-        } => Some(instruction_set.name()),
+        }
+        | Integrator::VectorRealism { instruction_set } => Some(instruction_set.name()),
         _ => None,
     });
     let paths: Vec<serde_json::Value> = report
@@ -343,6 +348,9 @@ pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
                     instruction_set,
                     blocked,
                 } => (Some(instruction_set.name()), Some(blocked)),
+                Integrator::VectorRealism { instruction_set } => {
+                    (Some(instruction_set.name()), Some(false))
+                }
                 _ => (None, None),
             };
             serde_json::json!({

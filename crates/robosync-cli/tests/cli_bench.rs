@@ -133,9 +133,15 @@ fn any_scenario_runs_with_set_and_duration_and_reports_the_path_it_took() {
         dir.path(),
     ));
     assert_eq!(j["paths"][0]["integrator"], "scalar+realism");
-    assert_eq!(j["paths"][1]["integrator"], "scalar+realism");
+    let isa = robosync_sim::kernel::instruction_set();
+    assert_eq!(
+        j["paths"][1]["integrator"],
+        format!("vector-realism-{isa}").as_str()
+    );
+    assert_eq!(j["paths"][1]["vector"], true);
+    assert_eq!(j["paths"][1]["blocked"], false);
     assert_eq!(j["paths"][1]["robots"], 9);
-    assert_eq!(j["instruction_set"], serde_json::Value::Null);
+    assert_eq!(j["instruction_set"], isa);
 
     // The grid fleet takes --set too.
     let j = ok_json(&robosync(

@@ -21,9 +21,11 @@
 //! leader only) each pack integrates a whole block of steps at once, in cache; otherwise one
 //! step at a time. Nothing is allocated inside the step loop except the time series rows.
 //!
-//! With `[realism]` on, each robot instead steps, on the scalar path, through [`crate::realism`] (a sampled-data
+//! With `[realism]` on, each robot instead steps through [`crate::realism`] (a sampled-data
 //! controller on the pose it measures, actuator delay, limits, exact unicycle arc, drifting
-//! odometry) and broadcasts the pose it measures. Either way every robot's
+//! odometry) and broadcasts the pose it measures: the leader on the scalar path, the
+//! followers a pack at a time ([`crate::realism_pack`], the same bits as the scalar model
+//! lane by lane). Either way every robot's
 //! `energy_rad2_per_s` sums `(ω_L² + ω_R²)·step_s` of the command applied in each step.
 //!
 //! Metrics use true states: the leader's error is `‖p_ℓ(t) − p_d(t)‖`; a follower's is
@@ -33,13 +35,14 @@
 use crate::kernel::{self, Block, InstructionSet, Pack, TrueReference, LANES};
 use crate::network::SimNetwork;
 use crate::realism::{RealismParams, RealismState};
+use crate::realism_pack::{self, RealismBlock, RealismPack};
 use crate::safety::{CollisionMeter, NeighbourGrid, SafetyStep};
 use rayon::prelude::*;
 use robosync_core::controller::{
     closed_loop_derivative, control, rk4_step, Reference, TrackingState,
 };
 use robosync_core::formation::{neighbor_reference, Offset};
-use robosync_core::kinematics::{unicycle_velocity, Twist};
+use robosync_core::kinematics::Twist;
 use robosync_core::safety::{ahead_velocity, point_ahead, Filtered, Neighbour, SafetyParams};
 use robosync_core::trajectory::{Trajectory, TrajectoryKind};
 use robosync_core::{ControlMode, DiffDrive, Digraph, Gains, Heading, Vec2};
@@ -127,8 +130,11 @@ struct StateCounts {
     packs: usize,
     in_edges: usize,
     links: usize,
-    /// Followers with a realism model.
+    /// Followers with a scalar realism model.
     realism: usize,
+    /// Packs with a realism pack, and the delay line's length of each.
+    realism_packs: usize,
+    delay_steps: usize,
     safety: bool,
 }
 
@@ -146,10 +152,14 @@ impl StateCounts {
             + if self.safety { size_of::<Vec2>() } else { 0 }; // point ahead
         self.robots * per_robot
             + self.packs
-                * (size_of::<Pack>() + size_of::<LaneRobots>() + size_of::<Vec<RealismState>>())
+                * (size_of::<Pack>()
+                    + size_of::<LaneRobots>()
+                    + size_of::<Vec<RealismState>>()
+                    + size_of::<Option<RealismPack>>())
             + self.in_edges * size_of::<u32>()
             + self.links * size_of::<Broadcast>()
             + self.realism * size_of::<RealismState>()
+            + self.realism_packs * self.delay_steps * 2 * size_of::<[f64; LANES]>()
     }
 }
 
@@ -178,16 +188,15 @@ pub fn planned_state(scenario: &Scenario) -> Result<PlannedState, ScenarioError>
     let (links, senders) = crate::network::planned_links(scenario, &graph);
     let steps = (scenario.duration_s / scenario.step_s).round() as usize;
     let per_frame = scenario.steps_per_frame().max(1);
+    let packs = followers.div_ceil(LANES);
     let counts = StateCounts {
         robots: n,
-        packs: followers.div_ceil(LANES),
+        packs,
         in_edges,
         links,
-        realism: if scenario.realism.is_on() {
-            followers
-        } else {
-            0
-        },
+        realism: 0,
+        realism_packs: if scenario.realism.is_on() { packs } else { 0 },
+        delay_steps: scenario.realism.delay_steps(scenario.step_s),
         safety: scenario.safety.is_some(),
     };
     let after = |steps: usize| {
@@ -235,7 +244,16 @@ pub fn run_reported(
             allowed: format!("a thread count the system can start: {e}"),
         }])
     })?;
-    run_reported_in(scenario, &pool, progress)
+    run_reported_in(scenario, &pool, RealismPath::Packs, progress)
+}
+
+/// How the followers run the `[realism]` model: a pack at a time (what every run does), or
+/// lane by lane through [`RealismState`] (the reference the tests compare the packs with).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum RealismPath {
+    Packs,
+    #[cfg_attr(not(test), allow(dead_code))]
+    Lanes,
 }
 
 /// How a robot was integrated.
@@ -249,6 +267,12 @@ pub enum Integrator {
     ScalarSafety,
     /// The `[realism]` sampled-data model ([`crate::realism`]), on the scalar path.
     ScalarRealism,
+    /// The `[realism]` sampled-data model over packs of [`LANES`] followers
+    /// ([`crate::realism_pack`]), one step at a time.
+    VectorRealism {
+        /// The build of the pack step that ran.
+        instruction_set: InstructionSet,
+    },
     /// The follower kernel ([`crate::kernel`]) over packs of [`LANES`] robots.
     Vector {
         /// The build of the kernel that ran.
@@ -260,21 +284,28 @@ pub enum Integrator {
 }
 
 impl Integrator {
-    /// A short name: `scalar`, `scalar+safety`, `scalar+realism` or `vector-<isa>`.
+    /// A short name: `scalar`, `scalar+safety`, `scalar+realism`, `vector-realism-<isa>` or
+    /// `vector-<isa>`.
     pub fn name(&self) -> String {
         match self {
             Integrator::ScalarRk4 => "scalar".into(),
             Integrator::ScalarSafety => "scalar+safety".into(),
             Integrator::ScalarRealism => "scalar+realism".into(),
+            Integrator::VectorRealism { instruction_set } => {
+                format!("vector-realism-{}", instruction_set.name())
+            }
             Integrator::Vector {
                 instruction_set, ..
             } => format!("vector-{}", instruction_set.name()),
         }
     }
 
-    /// Whether this is the vector kernel.
+    /// Whether this is a pack path (the vector kernel or the realism packs).
     pub fn is_vector(&self) -> bool {
-        matches!(self, Integrator::Vector { .. })
+        matches!(
+            self,
+            Integrator::Vector { .. } | Integrator::VectorRealism { .. }
+        )
     }
 }
 
@@ -347,12 +378,13 @@ struct Slot {
 }
 
 /// The run on `pool`: blocks of steps to the end, then the metrics and the report.
-fn run_reported_in(
+pub(crate) fn run_reported_in(
     scenario: &Scenario,
     pool: &rayon::ThreadPool,
+    path: RealismPath,
     mut progress: impl FnMut(u64, u64),
 ) -> Result<(RunOutput, EngineReport), ScenarioError> {
-    let mut sim = Simulation::new(scenario)?;
+    let mut sim = Simulation::new(scenario, path)?;
     let n_steps = sim.plan.n_steps;
     let mut last_progress = 0usize;
     while sim.step < n_steps {
@@ -755,13 +787,14 @@ struct PackStep<'s, 'a> {
 }
 
 impl PackStep<'_, '_> {
-    /// Sets each lane's references, then steps the pack: the kernel over the block, or each
-    /// lane's realism model over one step.
+    /// Sets each lane's references, then steps the pack: the kernel over the block, the
+    /// realism pack over one step, or each lane's scalar realism model over one step.
     fn advance(
         &self,
         p: &mut Pack,
         lanes: &LaneRobots,
         models: &mut [RealismState],
+        realism: Option<&mut RealismPack>,
         scratch: &mut Vec<Neighbour>,
     ) {
         let plan = self.plan;
@@ -774,11 +807,20 @@ impl PackStep<'_, '_> {
             }
             if let Some(rs) = models.get_mut(l) {
                 self.step_realism(p, l, rs, &reference);
-            } else if let Some(sf) = &self.safety {
+            } else if let (None, Some(sf)) = (&realism, &self.safety) {
                 self.step_safe(p, l, i, sf, &reference, scratch);
             }
         }
-        if models.is_empty() && self.safety.is_none() {
+        if let (Some(rp), Some(params)) = (realism, plan.realism.as_ref()) {
+            let block = RealismBlock {
+                params,
+                dt: plan.dt,
+                step: self.step as u64,
+                settled: self.t >= plan.settle,
+                energy_drive: &plan.energy_drive,
+            };
+            realism_pack::step(p, rp, &block);
+        } else if models.is_empty() && self.safety.is_none() {
             kernel::advance(p, &self.block);
         }
     }
@@ -842,7 +884,10 @@ struct Simulation<'a> {
     plan: Plan<'a>,
     leader: Leader,
     packs: Vec<Pack>,
-    /// The realism models of the followers, per pack and lane (empty when it is off).
+    /// The followers' realism state per pack (`None` when it is off or runs lane by lane).
+    realism_packs: Vec<Option<RealismPack>>,
+    /// The realism models of the followers run lane by lane, per pack and lane (empty
+    /// unless [`RealismPath::Lanes`]).
     realism_lanes: Vec<Vec<RealismState>>,
     /// Formation offsets δ_i(t) with their derivatives.
     offsets: Vec<Offset>,
@@ -871,7 +916,7 @@ struct Simulation<'a> {
 
 impl<'a> Simulation<'a> {
     /// Every robot at its initial state, the network set up, nothing yet sent.
-    fn new(scenario: &'a Scenario) -> Result<Self, ScenarioError> {
+    fn new(scenario: &'a Scenario, path: RealismPath) -> Result<Self, ScenarioError> {
         let graph = scenario
             .graph()
             .map_err(|e| ScenarioError::Invalid(vec![e]))?;
@@ -882,9 +927,20 @@ impl<'a> Simulation<'a> {
         let mut offsets: Vec<Offset> = vec![Offset::default(); n];
         formation_offsets(&plan.base_offsets, &plan.motion, 0.0, &mut offsets);
         let mut realism_lanes: Vec<Vec<RealismState>> = vec![Vec::new(); packs.len()];
-        for (k, &i) in plan.followers.iter().enumerate() {
-            if let Some(rs) = plan.realism_state(i, &packs[k / LANES].state(k % LANES)) {
-                realism_lanes[k / LANES].push(rs);
+        let mut realism_packs: Vec<Option<RealismPack>> = vec![None; packs.len()];
+        match (plan.realism.as_ref(), path) {
+            (None, _) => {}
+            (Some(params), RealismPath::Packs) => {
+                for ((rp, p), lanes) in realism_packs.iter_mut().zip(&packs).zip(&plan.lane_robot) {
+                    *rp = Some(RealismPack::new(params, p, lanes, scenario.channel.seed));
+                }
+            }
+            (Some(_), RealismPath::Lanes) => {
+                for (k, &i) in plan.followers.iter().enumerate() {
+                    if let Some(rs) = plan.realism_state(i, &packs[k / LANES].state(k % LANES)) {
+                        realism_lanes[k / LANES].push(rs);
+                    }
+                }
             }
         }
         let leader = Leader::new(&plan);
@@ -922,6 +978,7 @@ impl<'a> Simulation<'a> {
             plan,
             leader,
             packs,
+            realism_packs,
             realism_lanes,
             offsets,
             net,
@@ -978,22 +1035,16 @@ impl<'a> Simulation<'a> {
         for &j in &plan.senders {
             let (true_st, last_rd, gains) = plan.state_of(j, &self.leader, &self.packs);
             // With realism a robot sends the pose it measures, not the true one.
-            let st = match realism_at(plan.slot_of[j], &self.leader, &self.realism_lanes) {
-                Some(rs) => rs.measured(&true_st, self.step as u64),
-                None => true_st,
-            };
-            let reference = plan.held_reference(j, &self.held, &self.offsets, t);
-            let c = control(
-                &gains,
-                st.position,
-                st.heading.vector(),
-                st.xi,
-                &reference,
-                last_rd,
+            let (position, r, xi) = self.realism_of(j).map_or(
+                (true_st.position, true_st.heading.vector(), true_st.xi),
+                |m| m.measured(&true_st, self.step as u64),
             );
-            let velocity = unicycle_velocity(st.heading, c.twist);
+            let reference = plan.held_reference(j, &self.held, &self.offsets, t);
+            let c = control(&gains, position, r, xi, &reference, last_rd);
+            // unicycle_velocity of the measured heading.
+            let velocity = r * c.twist.linear_mps;
             self.outgoing[j] = LeaderState {
-                position: st.position.to_array(),
+                position: position.to_array(),
                 velocity: velocity.to_array(),
                 acceleration: plan.ff.then(|| c.xi_dot.to_array()),
             };
@@ -1032,11 +1083,9 @@ impl<'a> Simulation<'a> {
     /// With realism, what a robot applied during the step is what its row records.
     fn record_applied(&mut self) {
         for &i in &self.plan.recorded {
-            let Some(rs) = realism_at(self.plan.slot_of[i], &self.leader, &self.realism_lanes)
-            else {
+            let Some(a) = self.realism_of(i).map(|m| m.last_applied()) else {
                 continue;
             };
-            let a = rs.last_applied();
             let row = &mut self.series[i];
             if let (Some(nu), Some(om)) = (row.nu_mps.last_mut(), row.omega_radps.last_mut()) {
                 (*nu, *om) = (a.linear_mps, a.angular_radps);
@@ -1147,17 +1196,20 @@ impl<'a> Simulation<'a> {
                 self.leader_velocity,
             ),
         };
-        let advance =
-            |scratch: &mut Vec<Neighbour>,
-             ((p, lanes), models): ((&mut Pack, &LaneRobots), &mut Vec<RealismState>)| {
-                work.advance(p, lanes, models, scratch)
-            };
+        type Item<'x> = (
+            ((&'x mut Pack, &'x LaneRobots), &'x mut Vec<RealismState>),
+            &'x mut Option<RealismPack>,
+        );
+        let advance = |scratch: &mut Vec<Neighbour>, (((p, lanes), models), rp): Item<'_>| {
+            work.advance(p, lanes, models, rp.as_mut(), scratch)
+        };
         if plan.parallel {
             pool.install(|| {
                 self.packs
                     .par_iter_mut()
                     .zip(plan.lane_robot.par_iter())
                     .zip(self.realism_lanes.par_iter_mut())
+                    .zip(self.realism_packs.par_iter_mut())
                     .with_min_len(PACKS_PER_TASK)
                     .for_each_init(Vec::new, advance)
             });
@@ -1167,6 +1219,7 @@ impl<'a> Simulation<'a> {
                 .iter_mut()
                 .zip(plan.lane_robot.iter())
                 .zip(self.realism_lanes.iter_mut())
+                .zip(self.realism_packs.iter_mut())
                 .for_each(|x| advance(scratch, x));
         }
     }
@@ -1245,6 +1298,10 @@ impl<'a> Simulation<'a> {
                     Integrator::Vector {
                         instruction_set: InstructionSet::detected(),
                         blocked: plan.blocked,
+                    }
+                } else if self.realism_packs.iter().any(Option::is_some) {
+                    Integrator::VectorRealism {
+                        instruction_set: InstructionSet::detected(),
                     }
                 } else {
                     scalar
@@ -1388,6 +1445,8 @@ impl<'a> Simulation<'a> {
             in_edges: plan.held_link.len(),
             links: self.held.len(),
             realism: self.realism_lanes.iter().map(Vec::len).sum(),
+            realism_packs: self.realism_packs.iter().flatten().count(),
+            delay_steps: plan.realism.map_or(0, |r| r.delay_steps),
             safety: !self.ahead.is_empty(),
         };
         MemoryUse {
@@ -1407,11 +1466,26 @@ impl<'a> Simulation<'a> {
             return Vec::new();
         }
         (0..self.plan.n)
-            .filter_map(|i| {
-                realism_at(self.plan.slot_of[i], &self.leader, &self.realism_lanes)
-                    .map(RealismState::report)
-            })
+            .filter_map(|i| self.realism_of(i).map(|m| m.report()))
             .collect()
+    }
+
+    /// The realism model of robot `i`, when it has one.
+    fn realism_of(&self, i: usize) -> Option<RealismOf<'_>> {
+        let params = self.plan.realism.as_ref()?;
+        let Some(s) = self.plan.slot_of[i] else {
+            return self.leader.realism.as_ref().map(RealismOf::Scalar);
+        };
+        match &self.realism_packs[s.pack] {
+            Some(pack) => Some(RealismOf::Lane {
+                pack,
+                lane: s.lane,
+                params,
+            }),
+            None => self.realism_lanes[s.pack]
+                .get(s.lane)
+                .map(RealismOf::Scalar),
+        }
     }
 }
 
@@ -1438,17 +1512,48 @@ fn lane_metrics(
     (acc.finish(), p.energy[l])
 }
 
-/// The realism model of the robot in `slot` (the leader's when `None`).
-fn realism_at<'a>(
-    slot: Option<Slot>,
-    leader: &'a Leader,
-    lanes: &'a [Vec<RealismState>],
-) -> Option<&'a RealismState> {
-    match slot {
-        Some(s) => lanes[s.pack].get(s.lane),
-        None => leader.realism.as_ref(),
+/// One robot's realism model: a scalar one, or a lane of a realism pack.
+enum RealismOf<'a> {
+    Scalar(&'a RealismState),
+    Lane {
+        pack: &'a RealismPack,
+        lane: usize,
+        params: &'a RealismParams,
+    },
+}
+
+impl RealismOf<'_> {
+    /// What the controller reads at `step` from `true_state`: (position, heading vector, ξ).
+    fn measured(&self, true_state: &TrackingState, step: u64) -> (Vec2, Vec2, Vec2) {
+        match self {
+            RealismOf::Scalar(rs) => {
+                let m = rs.measured(true_state, step);
+                (m.position, m.heading.vector(), m.xi)
+            }
+            RealismOf::Lane { pack, lane, params } => {
+                pack.measured(params, *lane, true_state, step)
+            }
+        }
+    }
+
+    fn last_applied(&self) -> Twist {
+        match self {
+            RealismOf::Scalar(rs) => rs.last_applied(),
+            RealismOf::Lane { pack, lane, .. } => pack.last_applied(*lane),
+        }
+    }
+
+    fn report(&self) -> RealismReport {
+        match self {
+            RealismOf::Scalar(rs) => rs.report(),
+            RealismOf::Lane { pack, lane, .. } => pack.report(*lane),
+        }
     }
 }
+
+#[cfg(test)]
+#[path = "engine_realism_tests.rs"]
+mod realism_tests;
 
 /// δ_i(t) = (1 + g t) R(Ω t) δ_i(0) with its first two derivatives, for every robot
 /// (the rotation and scale are shared, so they are computed once).

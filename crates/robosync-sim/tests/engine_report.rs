@@ -69,14 +69,24 @@ fn a_chain_steps_the_vector_kernel_one_step_at_a_time() {
 }
 
 #[test]
-fn realism_and_safety_take_the_scalar_paths() {
+fn realism_takes_the_realism_packs_and_safety_the_scalar_path() {
     let r = report(&with(&["realism.odometry=true"]));
     assert_eq!(
         paths(&r),
         vec![
             ("leader", 1, Integrator::ScalarRealism),
-            ("followers", 1, Integrator::ScalarRealism),
+            (
+                "followers",
+                1,
+                Integrator::VectorRealism {
+                    instruction_set: InstructionSet::detected()
+                }
+            ),
         ]
+    );
+    assert_eq!(
+        r.paths[1].integrator.name(),
+        format!("vector-realism-{}", InstructionSet::detected().name())
     );
     let r = report(&with(&["fleet.followers=4", "safety.radius_m=0.3"]));
     assert_eq!(
