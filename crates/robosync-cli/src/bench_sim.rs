@@ -18,7 +18,7 @@ offset its own grid slot and its start 0.1 m from that slot, in a star, paper ga
 mask applied and removed on every frame (every 20 ms). With --scenario FILE, any scenario. --set overrides \
 fields of either (for the grid fleet, everything but robots and fleet).\n\nPrints robot-steps per second \
 (robots × RK4 steps / wall seconds of the whole run), the integration path every robot took (the scalar RK4 \
-step, or the vector kernel and the instruction set it ran with), the worst follower error at the start and \
+step, the vector kernel or, with [realism], the realism packs, and the instruction set it ran with), the worst follower error at the start and \
 at the end (the fleet converging), the engine's integration state per robot and how much the resident \
 memory grew during the run. A run whose states become non-finite is not timed: the bench exits with \
 status 1 and names what became non-finite. Timings depend on the machine and its load: compare runs made \

@@ -798,6 +798,30 @@ impl PackStep<'_, '_> {
         scratch: &mut Vec<Neighbour>,
     ) {
         let plan = self.plan;
+        if let (Some(rp), Some(params)) = (realism, plan.realism.as_ref()) {
+            // On an ideal channel frames arrive only when they are sent: with fixed offsets
+            // the references set at the last send still hold (setting them again would
+            // write the same bits).
+            let held_fixed = self.step % plan.per_frame != 0
+                && plan.scenario.channel.model == robosync_link::ChannelParams::IDEAL
+                && !plan.motion.is_moving();
+            for (l, i) in lanes.iter().enumerate() {
+                let Some(i) = *i else { continue };
+                if !held_fixed {
+                    p.set_reference(l, &plan.held_reference(i, self.held, self.offsets, self.t));
+                }
+                p.set_true(l, plan.true_reference(i, self.pos, self.offsets, self.t));
+            }
+            let block = RealismBlock {
+                params,
+                dt: plan.dt,
+                step: self.step as u64,
+                settled: self.t >= plan.settle,
+                energy_drive: &plan.energy_drive,
+            };
+            realism_pack::step(p, rp, &block);
+            return;
+        }
         for (l, i) in lanes.iter().enumerate() {
             let Some(i) = *i else { continue };
             let reference = plan.held_reference(i, self.held, self.offsets, self.t);
@@ -807,20 +831,11 @@ impl PackStep<'_, '_> {
             }
             if let Some(rs) = models.get_mut(l) {
                 self.step_realism(p, l, rs, &reference);
-            } else if let (None, Some(sf)) = (&realism, &self.safety) {
+            } else if let Some(sf) = &self.safety {
                 self.step_safe(p, l, i, sf, &reference, scratch);
             }
         }
-        if let (Some(rp), Some(params)) = (realism, plan.realism.as_ref()) {
-            let block = RealismBlock {
-                params,
-                dt: plan.dt,
-                step: self.step as u64,
-                settled: self.t >= plan.settle,
-                energy_drive: &plan.energy_drive,
-            };
-            realism_pack::step(p, rp, &block);
-        } else if models.is_empty() && self.safety.is_none() {
+        if models.is_empty() && self.safety.is_none() {
             kernel::advance(p, &self.block);
         }
     }
