@@ -15,6 +15,9 @@
 //! 2·2⁻⁵²·10⁻³ absolutely (the reduction keeps 118 bits of π/2, not the infinite precision
 //! of libm's); [`ln`] within 1 ulp of `f64::ln` for every positive normal number.
 
+// fdlibm's constants as it publishes them (each reads as the f64 fdlibm uses).
+#![allow(clippy::excessive_precision)]
+
 /// 2/π.
 const TWO_OVER_PI: f64 = std::f64::consts::FRAC_2_PI;
 /// 1.5·2⁵²: adding it rounds a number below 2⁵¹ in magnitude to an integer.

@@ -87,8 +87,8 @@ impl RealismPack {
             wheel_limited: [0; LANES],
         };
         let base = mix(seed ^ STREAM);
-        for l in 0..LANES {
-            r.key[l] = mix(base ^ robots[l].unwrap_or(0) as u64);
+        for (l, robot) in robots.iter().enumerate() {
+            r.key[l] = mix(base ^ robot.unwrap_or(0) as u64);
             // RealismState::new of the pack's state: the estimate starts at the true pose.
             let s = pack.state(l);
             let h = s.heading.vector();
@@ -243,7 +243,9 @@ fn limit_twist(d: &DiffDrive, nu: f64, omega: f64) -> (f64, f64, bool) {
     let right = (nu + half_turn) / d.wheel_radius_m;
     let peak = left.abs().max(right.abs());
     let max = d.max_wheel_speed_radps;
-    let clipped = !(peak <= max || !max.is_finite());
+    // As limit_wheels: a NaN peak counts as clipped.
+    let inside = peak <= max || !max.is_finite();
+    let clipped = !inside;
     let k = max / peak;
     let (left, right) = (left * k, right * k);
     let lnu = d.wheel_radius_m * (right + left) / 2.0;
