@@ -425,8 +425,9 @@ struct Plan<'a> {
     energy_drive: DiffDrive,
     traj: TrajectoryKind,
     settle: f64,
-    /// With `[realism]` every robot is a sampled-data system (crate::realism) stepped on the
-    /// scalar path; otherwise followers go through the vector kernel.
+    /// With `[realism]` every robot is a sampled-data system (crate::realism): the leader on
+    /// the scalar path, the followers in realism packs; otherwise followers go through the
+    /// vector kernel.
     realism: Option<RealismParams>,
     /// Formation offsets δ_i(0); δ_i(t) is recomputed every step when the formation moves
     /// (`formation.spin_radps`, `formation.growth_per_s`).

@@ -10,6 +10,8 @@
 //!   seeded channel model.
 //! * [`realism`]: real-robot effects (limits, odometry with slip and noise, pose noise,
 //!   actuator delay), seeded and off by default.
+//! * [`realism_pack`]: the realism model for a pack of followers at once, the scalar
+//!   model's bits; [`lanemath`]: the straight-line sin, cos and ln both use.
 //! * [`safety`]: the barrier-certificate filter in the engine: the neighbour grid, the
 //!   filtered step, the collision meter.
 //!
