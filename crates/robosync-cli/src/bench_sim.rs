@@ -18,7 +18,7 @@ offset its own grid slot and its start 0.1 m from that slot, in a star, paper ga
 mask applied and removed on every frame (every 20 ms). With --scenario FILE, any scenario. --set overrides \
 fields of either (for the grid fleet, everything but robots and fleet).\n\nPrints robot-steps per second \
 (robots × RK4 steps / wall seconds of the whole run), the integration path every robot took (the scalar RK4 \
-step, or the vector kernel and the instruction set it ran with), the worst follower error at the start and \
+step, the vector kernel or, with [realism], the realism packs, and the instruction set it ran with), the worst follower error at the start and \
 at the end (the fleet converging), the engine's integration state per robot and how much the resident \
 memory grew during the run. A run whose states become non-finite is not timed: the bench exits with \
 status 1 and names what became non-finite. Timings depend on the machine and its load: compare runs made \
@@ -281,6 +281,10 @@ fn describe_path(i: &Integrator) -> String {
             }
         ),
         Integrator::ScalarRealism => "scalar path through the [realism] model".into(),
+        Integrator::VectorRealism { instruction_set } => format!(
+            "[realism] model over packs ({}), one step at a time",
+            instruction_set.name()
+        ),
         Integrator::ScalarSafety => "scalar RK4 through the [safety] filter".into(),
         _ => "scalar RK4".into(),
     }
@@ -331,7 +335,8 @@ pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
     let vector_isa = report.paths.iter().find_map(|p| match p.integrator {
         Integrator::Vector {
             instruction_set, ..
-        } => Some(instruction_set.name()),
+        }
+        | Integrator::VectorRealism { instruction_set } => Some(instruction_set.name()),
         _ => None,
     });
     let paths: Vec<serde_json::Value> = report
@@ -343,6 +348,9 @@ pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
                     instruction_set,
                     blocked,
                 } => (Some(instruction_set.name()), Some(blocked)),
+                Integrator::VectorRealism { instruction_set } => {
+                    (Some(instruction_set.name()), Some(false))
+                }
                 _ => (None, None),
             };
             serde_json::json!({
