@@ -139,6 +139,16 @@ impl RosLink {
     /// Takes the odometry messages that arrived (at most [`ODOMETRY_PER_STEP`]); returns the
     /// newest usable pose `(x_m, y_m, yaw_rad)`.
     pub fn poll_pose(&mut self, t_s: f64) -> Option<(f64, f64, f64)> {
+        self.poll_pose_tapped(t_s, &mut |_| {})
+    }
+
+    /// [`RosLink::poll_pose`], handing `tap` the CDR bytes of every message whose pose it
+    /// used.
+    pub fn poll_pose_tapped(
+        &mut self,
+        t_s: f64,
+        tap: &mut dyn FnMut(&[u8]),
+    ) -> Option<(f64, f64, f64)> {
         let mut newest = None;
         for _ in 0..ODOMETRY_PER_STEP {
             let Some(bytes) = self.odom.try_recv() else {
@@ -157,6 +167,7 @@ impl RosLink {
                             yaw_rad: p.2,
                         };
                         push_bounded(&mut self.trace.odometry, sample, TRACE_LEN);
+                        tap(&bytes);
                         newest = Some(p);
                     }
                     None => {
@@ -194,13 +205,26 @@ impl RosLink {
         nu_mps: f64,
         omega_radps: f64,
     ) -> Result<(), TransportError> {
+        self.command_tapped(t_s, nu_mps, omega_radps, &mut |_| {})
+    }
+
+    /// [`RosLink::command`], handing `tap` the CDR bytes once they are published.
+    pub fn command_tapped(
+        &mut self,
+        t_s: f64,
+        nu_mps: f64,
+        omega_radps: f64,
+        tap: &mut dyn FnMut(&[u8]),
+    ) -> Result<(), TransportError> {
         let (nu, om) = if nu_mps.is_finite() && omega_radps.is_finite() {
             (nu_mps, omega_radps)
         } else {
             (0.0, 0.0)
         };
-        self.cmd.put(&Twist::planar(nu, om).to_cdr())?;
+        let cdr = Twist::planar(nu, om).to_cdr();
+        self.cmd.put(&cdr)?;
         self.record_command(t_s, nu, om);
+        tap(&cdr);
         Ok(())
     }
 

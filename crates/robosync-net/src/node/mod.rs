@@ -38,8 +38,10 @@
 
 mod neighbours;
 mod node_loop;
+pub mod observe;
 
 pub use neighbours::{pose_domain, pose_hs_key, pose_key};
+pub use observe::{FrameEvent, FrameOutcome, NodeObserver};
 
 use crate::clock::{Clock, SystemClock};
 use crate::history::LatencyRecord;
@@ -645,29 +647,46 @@ fn run_node_checked(scenario: &Scenario, config: &NodeConfig) -> Result<(), Node
     Ok(())
 }
 
-/// Something told of every row a node records, right after the row is kept: the row's
-/// simulated time, the node's series and the row's index in it (live streaming, see
-/// `robosync-live`). It runs inside the control step, so it must not block.
-pub type RowObserver<'a> = &'a (dyn Fn(f64, &RobotSeries, usize) + Sync);
-
-/// [`run_node`] with `on_row` told of every recorded row.
+/// [`run_node`] with `observer` told of every recorded row, every frame sealed or opened,
+/// the link counters and (ROS 2 mode) the commands and odometry (see [`observe`]).
 pub fn run_node_observed(
     scenario: &Scenario,
     config: &NodeConfig,
     transport: &dyn Transport,
     stop: &AtomicBool,
     on_event: impl FnMut(&NodeEvent),
-    on_row: RowObserver<'_>,
+    observer: &dyn NodeObserver,
 ) -> Result<NodeRecord, NodeError> {
-    run_node_checked(scenario, config)?;
-    NodeLoop::new(
+    run_node_observed_with(
         scenario,
         config,
         transport,
         &SystemClock::new(),
         stop,
         on_event,
-        Some(on_row),
+        observer,
+    )
+}
+
+/// [`run_node_observed`] on `clock`.
+pub fn run_node_observed_with(
+    scenario: &Scenario,
+    config: &NodeConfig,
+    transport: &dyn Transport,
+    clock: &dyn Clock,
+    stop: &AtomicBool,
+    on_event: impl FnMut(&NodeEvent),
+    observer: &dyn NodeObserver,
+) -> Result<NodeRecord, NodeError> {
+    run_node_checked(scenario, config)?;
+    NodeLoop::new(
+        scenario,
+        config,
+        transport,
+        clock,
+        stop,
+        on_event,
+        Some(observer),
     )?
     .run()
 }

@@ -3,10 +3,11 @@
 //! module docs of [`node`](super)).
 
 use super::neighbours::Neighbours;
+use super::observe::{shows_values, FrameEvent, FrameOutcome, NodeObserver, COUNTERS_PERIOD_S};
 use super::{
     check_identity, graph_of, link_secret, state_key, LatencySample, NodeConfig, NodeError,
-    NodeEvent, NodeRecord, NodeSeries, ReceivedSample, RowObserver, SentTrace, ACCEPTED_MEMORY,
-    FRAMES_PER_STEP, MAX_SLEEP,
+    NodeEvent, NodeRecord, NodeSeries, ReceivedSample, SentTrace, ACCEPTED_MEMORY, FRAMES_PER_STEP,
+    MAX_SLEEP,
 };
 use crate::clock::Clock;
 use crate::history::{push_bounded, RECORD_ROWS, TRACE_LEN};
@@ -31,6 +32,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 struct OutLink {
+    to: usize,
+    cipher: Cipher,
     tx: Sender,
     /// Session modes: the handshakes with the receiver.
     session: Option<ResponderLink>,
@@ -41,6 +44,7 @@ struct OutLink {
 
 struct InLink {
     from: usize,
+    cipher: Cipher,
     rx: Receiver,
     /// Session modes: the handshakes with the sender.
     session: Option<InitiatorLink>,
@@ -84,6 +88,8 @@ struct Plan {
     per_record: u64,
     /// ROS 2 mode: steps per command.
     per_command: u64,
+    /// Steps between two link-counter reports to an observer.
+    per_counters: u64,
     n_steps: u64,
     timeout_s: f64,
     time_scale: f64,
@@ -120,6 +126,7 @@ impl Plan {
             per_frame: scenario.steps_per_frame() as u64,
             per_record: scenario.steps_per_record() as u64,
             per_command: ((scenario.ros2.command_period_s / scenario.step_s).round() as u64).max(1),
+            per_counters: ((COUNTERS_PERIOD_S * config.time_scale / dt).round() as u64).max(1),
             n_steps: (config.duration_s / dt).round().max(0.0) as u64,
             timeout_s: scenario.link.timeout_s,
             time_scale: config.time_scale,
@@ -199,6 +206,7 @@ impl LinkSetup<'_> {
         };
         Ok(InLink {
             from: j,
+            cipher: scenario.cipher_of(j, me),
             rx,
             session,
             last_accept_t: None,
@@ -243,6 +251,8 @@ impl LinkSetup<'_> {
             _ => None,
         };
         Ok(OutLink {
+            to: i,
+            cipher: scenario.cipher_of(me, i),
             tx,
             session,
             publisher,
@@ -291,8 +301,10 @@ pub(crate) struct NodeLoop<'a, E> {
     /// `[safety]`: the neighbours' poses and the filter.
     neighbours: Option<Neighbours>,
     on_event: E,
-    /// Called with every recorded row (live streaming): time, series, row index.
-    on_row: Option<RowObserver<'a>>,
+    /// Told of rows, frames, counters and ROS 2 messages (live streaming).
+    observer: Option<&'a dyn NodeObserver>,
+    /// Robot ids, in scenario order.
+    ids: Vec<String>,
     /// The step to run next.
     k: u64,
     state: TrackingState,
@@ -321,7 +333,7 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
         clock: &'a dyn Clock,
         stop: &'a AtomicBool,
         on_event: E,
-        on_row: Option<RowObserver<'a>>,
+        observer: Option<&'a dyn NodeObserver>,
     ) -> Result<Self, NodeError> {
         let plan = Plan::new(scenario, config)?;
         let (me, is_leader) = (plan.me, plan.is_leader);
@@ -367,7 +379,8 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
             inputs,
             neighbours,
             on_event,
-            on_row,
+            observer,
+            ids: scenario.robots.iter().map(|r| r.id.clone()).collect(),
             k,
             state: TrackingState {
                 position: Vec2::new(cfg.x_m, cfg.y_m),
@@ -420,6 +433,11 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
             self.command_robot(t, &c)?;
             self.record(t, &c);
             self.step_robot(t);
+            if let Some(o) = self.observer {
+                if self.k % self.plan.per_counters == 0 {
+                    o.counters(t, &self.rec.stats);
+                }
+            }
         }
         self.finish(reason)
     }
@@ -493,7 +511,11 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
                     break;
                 };
                 self.rec.stats.frames_received += 1;
-                match self.inputs[n].rx.open(&bytes) {
+                let opened = self.inputs[n].rx.open(&bytes);
+                if let Some(o) = self.observer {
+                    o.frame(&self.opened_event(n, t, &bytes, &opened));
+                }
+                match opened {
                     Ok(a) => self.accept(n, t, &a),
                     Err(r) => {
                         *self
@@ -508,6 +530,42 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
         }
         if let Some(nb) = &mut self.neighbours {
             nb.receive(t, &mut self.rec.stats);
+        }
+    }
+
+    /// What an observer is told of a frame opened on in-link `n`.
+    fn opened_event<'s>(
+        &'s self,
+        n: usize,
+        t: f64,
+        bytes: &[u8],
+        opened: &Result<Accepted, robosync_link::Refusal>,
+    ) -> FrameEvent<'s> {
+        let link = &self.inputs[n];
+        let me = &self.ids[self.plan.me];
+        let header = match opened {
+            Ok(a) => Some(a.header),
+            Err(_) => robosync_link::frame::decode(bytes).ok().map(|f| f.header),
+        };
+        let values = shows_values(link.cipher);
+        let (outcome, decrypted) = match opened {
+            Ok(a) => (FrameOutcome::Accepted, Some(a.state.position[0])),
+            Err(r) => (FrameOutcome::Refused(r.reason().as_str()), None),
+        };
+        FrameEvent {
+            t_s: t,
+            node: me,
+            from: &self.ids[link.from],
+            to: me,
+            cipher: link.cipher,
+            outcome,
+            stream: header.map(|h| h.stream.0),
+            sequence: header.map(|h| h.sequence),
+            length_bytes: bytes.len(),
+            plain_x_m: None,
+            wire_x_m: values.then(|| wire_x(bytes)).flatten(),
+            decrypted_x_m: decrypted.filter(|_| values),
+            wrong_key_x_m: None,
         }
     }
 
@@ -631,7 +689,11 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
         let Some(r) = &mut self.ros else {
             return;
         };
-        if let Some((x, y, yaw)) = r.poll_pose(t) {
+        let pose = match self.observer {
+            Some(o) => r.poll_pose_tapped(t, &mut |cdr| o.ros2_odometry(t, cdr)),
+            None => r.poll_pose(t),
+        };
+        if let Some((x, y, yaw)) = pose {
             self.state.position = Vec2::new(x, y);
             self.state.heading = Heading::from_angle(yaw);
         }
@@ -706,13 +768,37 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
             else {
                 continue;
             };
+            let mut wrong_key_x_m = None;
             if let Some(ev) = &mut link.eavesdropper {
                 let trace = sent_trace(ev, &self.frame_buf, sequence, t, out.position[0]);
+                wrong_key_x_m = Some(trace.wrong_key_x_m);
                 push_bounded(&mut self.rec.sent_trace, trace, TRACE_LEN);
             }
             // On an error the robot is stopped when `ros` is dropped.
             link.publisher.put(&self.frame_buf)?;
             self.rec.stats.frames_sent += 1;
+            if let Some(o) = self.observer {
+                let header = robosync_link::frame::decode(&self.frame_buf)
+                    .ok()
+                    .map(|f| f.header);
+                let values = shows_values(link.cipher);
+                let me = &self.ids[self.plan.me];
+                o.frame(&FrameEvent {
+                    t_s: t,
+                    node: me,
+                    from: me,
+                    to: &self.ids[link.to],
+                    cipher: link.cipher,
+                    outcome: FrameOutcome::Sealed,
+                    stream: header.map(|h| h.stream.0),
+                    sequence: header.map(|h| h.sequence),
+                    length_bytes: self.frame_buf.len(),
+                    plain_x_m: values.then_some(out.position[0]),
+                    wire_x_m: values.then(|| wire_x(&self.frame_buf)).flatten(),
+                    decrypted_x_m: None,
+                    wrong_key_x_m,
+                });
+            }
         }
         Ok(())
     }
@@ -754,7 +840,10 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
             } else {
                 (0.0, 0.0)
             };
-            r.command(t, nu, om)?;
+            match self.observer {
+                Some(o) => r.command_tapped(t, nu, om, &mut |cdr| o.ros2_command(t, cdr))?,
+                None => r.command(t, nu, om)?,
+            }
         }
         Ok(())
     }
@@ -784,8 +873,8 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
         let error = (state.position - reference.position).norm();
         s.robot.push(state, nu, omega, error, reference.position);
         s.stopped.push(!driving);
-        if let Some(on_row) = self.on_row {
-            on_row(t, &s.robot, s.t_s.len() - 1);
+        if let Some(o) = self.observer {
+            o.row(t, &s.robot, s.t_s.len() - 1);
         }
     }
 
@@ -847,19 +936,26 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
             r.stop_robot(t_s)?;
             self.rec.ros2 = Some(std::mem::take(&mut r.trace));
         }
+        if let Some(o) = self.observer {
+            o.counters(t_s, &self.rec.stats);
+        }
         (self.on_event)(&NodeEvent::Stopped { t_s, reason });
         self.rec.stop_reason = reason.into();
         Ok(self.rec)
     }
 }
 
-/// The cipher trace of one frame: its x as sealed, on the wire and as `ev` opens it.
-fn sent_trace(ev: &mut Receiver, frame: &[u8], sequence: u64, t: f64, plain_x: f64) -> SentTrace {
-    let wire_x = robosync_link::frame::decode(frame)
+/// The x a frame's payload starts with (in clear on `none`, masked on `chaos`).
+fn wire_x(frame: &[u8]) -> Option<f64> {
+    robosync_link::frame::decode(frame)
         .ok()
         .and_then(|f| f.payload.get(..8).and_then(|b| b.try_into().ok()))
         .map(f64::from_le_bytes)
-        .unwrap_or(f64::NAN);
+}
+
+/// The cipher trace of one frame: its x as sealed, on the wire and as `ev` opens it.
+fn sent_trace(ev: &mut Receiver, frame: &[u8], sequence: u64, t: f64, plain_x: f64) -> SentTrace {
+    let wire_x = wire_x(frame).unwrap_or(f64::NAN);
     let wrong = ev
         .open(frame)
         .map(|a| a.state.position[0])
