@@ -15,6 +15,7 @@ mod fleet_live;
 mod gallery;
 mod graph;
 mod keygen;
+mod live_node;
 mod nodes;
 mod progress;
 mod replay;

@@ -228,7 +228,9 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
                 server.local_addr()
             );
             let robot = server.robot(&name)?;
-            Some((server, robot))
+            let ros2 = scenario.ros2.enabled && id.is_some();
+            let topics = crate::live_node::advertise(&server, &name, ros2)?;
+            Some((server, robot, topics))
         }
         None => None,
     };
@@ -243,17 +245,13 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
             print_event(&name, e)
         })
     } else {
-        // Stamped at the wall-clock instant of the row's simulated time.
-        let (origin, scale) = (config.origin_unix_ns, config.time_scale);
-        let (robot, feed) = (live.as_ref().map(|(_, r)| r), feed.as_ref());
-        let on_row = |t: f64, s: &robosync_records::RobotSeries, k: usize| {
-            let stamp = origin.saturating_add((t.max(0.0) / scale * 1e9) as u64);
-            if let Some(r) = robot {
-                r.publish(stamp, t, s, k);
-            }
-            if let Some(f) = feed {
-                f.push(stamp, t, s, k);
-            }
+        // Stamped at the wall-clock instant of the simulated time.
+        let tap = crate::live_node::LiveTap {
+            origin_unix_ns: config.origin_unix_ns,
+            time_scale: config.time_scale,
+            own: live.as_ref().map(|(_, r, t)| (&**r, t)),
+            feed: feed.as_ref(),
+            topics: crate::live_node::robot_topics(&name),
         };
         robosync_net::run_node_observed(
             &scenario,
@@ -261,15 +259,16 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
             &transport,
             stop,
             |e| print_event(&name, e),
-            &on_row,
+            &tap,
         )
     };
     if let Some(f) = feed {
         let st = f.finish();
-        if st.dropped > 0 {
+        if st.dropped > 0 || st.messages_dropped > 0 {
             eprintln!(
-                "{name}: live feed: {} rows written, {} dropped (the reader fell behind)",
-                st.written, st.dropped
+                "{name}: live feed: {} rows written, {} dropped; {} messages written, {} dropped \
+                 (the reader fell behind)",
+                st.written, st.dropped, st.messages_written, st.messages_dropped
             );
         }
     }
@@ -444,6 +443,7 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         Some(addr) => Some(crate::fleet_live::FleetLive::start(
             addr,
             &plan.robot_ids(),
+            &scenario,
         )?),
         None => None,
     };

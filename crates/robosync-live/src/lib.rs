@@ -93,7 +93,7 @@ pub struct LiveServer {
     addr: SocketAddr,
     tf: Arc<RawChannel>,
     robots: Mutex<BTreeMap<String, Arc<LiveRobot>>>,
-    link: Mutex<Option<Arc<RawChannel>>>,
+    topics: Mutex<BTreeMap<String, Arc<LiveTopic>>>,
     logged: Arc<AtomicU64>,
 }
 
@@ -155,7 +155,7 @@ impl LiveServer {
             addr,
             tf,
             robots: Mutex::new(BTreeMap::new()),
-            link: Mutex::new(None),
+            topics: Mutex::new(BTreeMap::new()),
             logged: Arc::new(AtomicU64::new(0)),
         })
     }
@@ -213,23 +213,60 @@ impl LiveServer {
 
     /// Publishes frame `k` of a `chaos` link's trace on `/link/frames`.
     pub fn link_frame(&self, stamp_ns: u64, c: &CipherTrace, k: usize) -> Result<(), LiveError> {
-        let mut link = self.link.lock().unwrap_or_else(|e| e.into_inner());
-        let ch = match &*link {
-            Some(ch) => ch.clone(),
-            None => {
-                let ch = json_channel(
-                    &self.ctx,
-                    "/link/frames",
-                    "robosync.LinkFrame",
-                    &link_frame_schema(),
-                )?;
-                *link = Some(ch.clone());
-                ch
-            }
-        };
-        drop(link);
-        log(&ch, &self.logged, stamp_ns, &link_frame_message(c, k));
+        let ch = self.json_topic("/link/frames", "robosync.LinkFrame", &link_frame_schema())?;
+        if ch.has_sinks() {
+            ch.log_json(stamp_ns, &link_frame_message(c, k));
+        }
         Ok(())
+    }
+
+    /// The channel `topic` with JSON messages of JSON schema `schema` named `schema_name`,
+    /// advertised on first use (a later call returns the first channel, whatever its
+    /// schema).
+    pub fn json_topic(
+        &self,
+        topic: &str,
+        schema_name: &str,
+        schema: &Value,
+    ) -> Result<Arc<LiveTopic>, LiveError> {
+        let data = serde_json::to_vec(schema).unwrap_or_default();
+        self.topic(topic, "json", Schema::new(schema_name, "jsonschema", data))
+    }
+
+    /// The channel `topic` with ROS 2 messages in CDR of type `type_name` (schema encoding
+    /// `ros2msg`, `definition` its message definition, as in the MCAP recording), advertised
+    /// on first use.
+    pub fn ros2_topic(
+        &self,
+        topic: &str,
+        type_name: &str,
+        definition: &str,
+    ) -> Result<Arc<LiveTopic>, LiveError> {
+        let schema = Schema::new(type_name, "ros2msg", definition.as_bytes().to_vec());
+        self.topic(topic, "cdr", schema)
+    }
+
+    fn topic(
+        &self,
+        topic: &str,
+        encoding: &str,
+        schema: Schema,
+    ) -> Result<Arc<LiveTopic>, LiveError> {
+        let mut topics = self.topics.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(t) = topics.get(topic) {
+            return Ok(t.clone());
+        }
+        let ch = ChannelBuilder::new(topic)
+            .context(&self.ctx)
+            .message_encoding(encoding)
+            .schema(schema)
+            .build_raw()?;
+        let t = Arc::new(LiveTopic {
+            ch,
+            logged: self.logged.clone(),
+        });
+        topics.insert(topic.to_string(), t.clone());
+        Ok(t)
     }
 
     /// Stops the server; connected clients are disconnected.
@@ -244,6 +281,46 @@ impl Drop for LiveServer {
     fn drop(&mut self) {
         if let Some(h) = self.handle.take() {
             h.stop().detach_all();
+        }
+    }
+}
+
+/// One channel of a server, for messages that are already encoded (JSON or CDR, as the
+/// channel was advertised).
+#[derive(Debug)]
+pub struct LiveTopic {
+    ch: Arc<RawChannel>,
+    logged: Arc<AtomicU64>,
+}
+
+impl LiveTopic {
+    /// True when a client subscribes to it (otherwise there is no need to encode a message).
+    pub fn has_sinks(&self) -> bool {
+        self.ch.has_sinks()
+    }
+
+    /// The topic name.
+    pub fn topic(&self) -> &str {
+        self.ch.topic()
+    }
+
+    /// Publishes an encoded message stamped `stamp_ns` (nothing when no client subscribes).
+    pub fn log_bytes(&self, stamp_ns: u64, message: &[u8]) {
+        if self.ch.has_sinks() {
+            self.logged.fetch_add(1, Ordering::Relaxed);
+            self.ch.log_with_meta(
+                message,
+                PartialMetadata {
+                    log_time: Some(stamp_ns),
+                },
+            );
+        }
+    }
+
+    /// Publishes a JSON message (encoded only when a client subscribes).
+    pub fn log_json(&self, stamp_ns: u64, message: &Value) {
+        if self.ch.has_sinks() {
+            self.log_bytes(stamp_ns, message.to_string().as_bytes());
         }
     }
 }
