@@ -6,7 +6,9 @@
 # decodes them; at least 50 poses must arrive and each must equal the run's timeseries.csv
 # row of its simulated time to 1e-9 m (the messages carry the recorded f64 values). Then a
 # follower node's own server, and `robosync fleet --live`: one server for the whole fleet,
-# whose leader's and follower's poses must equal the fleet run's timeseries.csv to 1e-9 m.
+# whose leader's and follower's poses must equal the fleet run's timeseries.csv to 1e-9 m,
+# and whose /link/frames (every frame the nodes seal or open) must pair each frame the
+# follower accepted with the one the leader sealed, the x decoded equal to the x sealed.
 # Every process this script starts is stopped by its pid; every step is bounded in time.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -41,6 +43,9 @@ with open(sys.argv[2]) as f:
         rows[round(float(r["t_s"]), 9)] = (float(r["leader.x_m"]), float(r["leader.y_m"]))
 assert got["schemas"]["/robots/leader/pose"] == ["foxglove.PoseInFrame", "jsonschema", "json"], got["schemas"]
 assert got["schemas"]["/tf"][0] == "foxglove.FrameTransform", got["schemas"]
+# The paper run is a chaos run: its cipher trace plays on /link/frames.
+assert got["schemas"]["/link/frames"] == ["robosync.LinkFrame", "jsonschema", "json"], got["schemas"]
+assert len(got["frames"]) >= 50, f"only {len(got['frames'])} link frames"
 pairs = got["pairs"]
 assert len(pairs) >= 50, f"only {len(pairs)} pose messages with their state"
 worst = 0.0
@@ -120,4 +125,23 @@ assert got["schemas"]["/robots/follower/pose"][0] == "foxglove.PoseInFrame", got
 assert worst <= 1e-9, worst
 print(f"live interop: robosync fleet --live, one connection: {counts} live poses decoded; "
       f"largest difference to the fleet's timeseries.csv {worst:.1e} m (≤ 1e-9 m)")
+# Every frame the nodes seal or open: the follower decodes the x the leader sealed.
+assert got["schemas"]["/link/frames"] == ["robosync.NodeLinkFrame", "jsonschema", "json"], got["schemas"]
+frames = got["frames"]
+sealed = {f["sequence"]: f for f in frames if f["node"] == "leader" and f["outcome"] == "sealed"}
+accepted = [f for f in frames if f["node"] == "follower" and f["outcome"] == "accepted"]
+assert len(sealed) >= 50 and len(accepted) >= 50, (len(sealed), len(accepted))
+paired, fworst = 0, 0.0
+for f in accepted:
+    assert (f["from"], f["to"], f["cipher"]) == ("leader", "follower", "chaos"), f
+    s = sealed.get(f["sequence"])
+    if s is not None:
+        fworst = max(fworst, abs(f["decrypted_x_m"] - s["plain_x_m"]))
+        assert f["length_bytes"] == s["length_bytes"] and f["wire_x_m"] == s["wire_x_m"], (f, s)
+        paired += 1
+assert paired >= 50, paired
+assert fworst <= 1e-9, fworst
+print(f"live interop: /link/frames of the fleet: {len(sealed)} frames sealed by the leader, "
+      f"{len(accepted)} accepted by the follower, {paired} paired by sequence number; largest "
+      f"difference between the x decoded and the x sealed {fworst:.1e} m (≤ 1e-9 m)")
 PY

@@ -6,9 +6,11 @@ both and checks that the server chose one of them.
 
 Connects to a robosync live server, subscribes to the pose and state channels of one or more
 robots (ids separated by commas: one connection to `robosync fleet --live` carries them all),
-decodes every message until the server closes (or --seconds pass), and writes what it got as
-JSON: per message pair (same log time) the pose's position and the state's t_s, under
-"pairs" for the first robot and under "by_robot" for each. Usage:
+and to `/link/frames` (the recording's cipher trace for `robosync run --live`, every frame a
+node sealed or opened for nodes and `robosync fleet --live`), decodes every message until
+the server closes (or --seconds pass), and writes what it got as JSON: per message pair
+(same log time) the pose's position and the state's t_s, under "pairs" for the first robot
+and under "by_robot" for each, and the link-frame messages under "frames". Usage:
 
     foxglove_live.py ws://127.0.0.1:PORT ROBOT_ID[,ROBOT_ID…] OUT.json [--seconds 120]
 """
@@ -38,6 +40,7 @@ def main():
     for i, r in enumerate(robots):
         want[f"/robots/{r}/pose"] = 2 * i + 1
         want[f"/robots/{r}/state"] = 2 * i + 2
+    want["/link/frames"] = 2 * len(robots) + 1
     deadline = time.monotonic() + a.seconds
     ws = None
     while ws is None:
@@ -54,6 +57,7 @@ def main():
     poses = {r: {} for r in robots}
     states = {r: {} for r in robots}
     schemas = {}
+    frames = []
     try:
         while time.monotonic() < deadline:
             try:
@@ -83,6 +87,9 @@ def main():
             if not topic:
                 continue
             body = json.loads(msg[13:])
+            if topic == "/link/frames":
+                frames.append(body)
+                continue
             robot = topic.split("/")[2]
             if topic.endswith("/pose"):
                 poses[robot][log_time] = body
@@ -104,9 +111,11 @@ def main():
     n_poses = sum(len(p) for p in poses.values())
     n_states = sum(len(s) for s in states.values())
     json.dump({"server": server_info and server_info.get("name"), "subprotocol": ws.subprotocol, "schemas": schemas,
-               "poses": n_poses, "states": n_states, "pairs": by_robot[robots[0]], "by_robot": by_robot},
+               "poses": n_poses, "states": n_states, "pairs": by_robot[robots[0]], "by_robot": by_robot,
+               "frames": frames},
               open(a.out, "w"))
-    print(f"foxglove client: {n_poses} pose and {n_states} state messages of {len(robots)} robot(s) from "
+    print(f"foxglove client: {n_poses} pose, {n_states} state and {len(frames)} link-frame messages of "
+          f"{len(robots)} robot(s) from "
           f"{server_info and server_info.get('name')}", file=sys.stderr)
 
 

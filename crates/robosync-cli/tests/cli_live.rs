@@ -1,6 +1,8 @@
 //! `robosync fleet --live` end to end: one Foxglove WebSocket server on loopback carries
 //! the poses and states of every node of a three-robot fleet, and each live message equals
-//! the row of the fleet's `timeseries.csv` at its simulated time. Every wait is bounded; the
+//! the row of the fleet's `timeseries.csv` at its simulated time; it carries every node's
+//! link frames (`/link/frames`) and link counters (`/robots/<id>/link`) too, which agree with
+//! the run's own record (`timeseries.csv`, the nodes' counters). Every wait is bounded; the
 //! fleet is killed by its handle if it overstays.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
@@ -145,10 +147,17 @@ fn fleet_live_serves_every_robots_poses_from_one_server() {
             .arg("--json"),
     );
     let ids = ["leader", "follower", "follower2"];
-    let topics: Vec<String> = ids
+    let mut topics: Vec<String> = ids
         .iter()
-        .flat_map(|id| [format!("/robots/{id}/pose"), format!("/robots/{id}/state")])
+        .flat_map(|id| {
+            [
+                format!("/robots/{id}/pose"),
+                format!("/robots/{id}/state"),
+                format!("/robots/{id}/link"),
+            ]
+        })
         .collect();
+    topics.push("/link/frames".into());
     let start = Instant::now();
     let mut ws = connect(
         &format!("ws://127.0.0.1:{port}"),
@@ -211,4 +220,134 @@ fn fleet_live_serves_every_robots_poses_from_one_server() {
     );
     assert_eq!(live["rows_served"], live["rows_recorded"], "{live}");
     assert_eq!(live["url"], format!("ws://127.0.0.1:{port}"));
+    check_link_frames(&got, &rows, &summary);
+    check_link_counters(&got, &summary, &ids);
+}
+
+/// `/link/frames`: the leader's sealed frames carry the x of the leader's recorded row at
+/// their time, each follower decodes the x the leader sealed in the frame of the same
+/// sequence number, and no node shows more frames than it counted.
+fn check_link_frames(got: &[Got], rows: &BTreeMap<i64, BTreeMap<String, f64>>, summary: &Value) {
+    let frames: Vec<&Value> = got
+        .iter()
+        .filter(|g| g.topic == "/link/frames")
+        .map(|g| &g.body)
+        .collect();
+    let of = |node: &str, outcome: &str| -> Vec<&Value> {
+        frames
+            .iter()
+            .copied()
+            .filter(|f| f["node"] == node && f["outcome"] == outcome)
+            .collect()
+    };
+    let sealed = of("leader", "sealed");
+    assert!(sealed.len() >= 50, "{} sealed frames live", sealed.len());
+    let stats = |id: &str| &summary["nodes"]["by_node"][id]["stats"];
+    assert!(sealed.len() as u64 <= stats("leader")["frames_sent"].as_u64().unwrap());
+    // Sealed: chaos, the leader's x of its recorded row, sequences rising per link.
+    let mut by_link: BTreeMap<(String, u64), f64> = BTreeMap::new();
+    let mut last_seq: BTreeMap<String, u64> = BTreeMap::new();
+    let mut on_rows = 0;
+    for f in &sealed {
+        assert_eq!(
+            (&f["cipher"], &f["from"]),
+            (&json!("chaos"), &json!("leader"))
+        );
+        let to = f["to"].as_str().unwrap().to_string();
+        let seq = f["sequence"].as_u64().unwrap();
+        if let Some(prev) = last_seq.insert(to.clone(), seq) {
+            assert!(seq > prev, "{to}: sequence {seq} after {prev}");
+        }
+        let plain = f["plain_x_m"].as_f64().unwrap();
+        assert!(f["length_bytes"].as_u64().unwrap() > 32);
+        if let Some(row) = rows.get(&((f["t_s"].as_f64().unwrap() * 1e9).round() as i64)) {
+            assert!((plain - row["leader.x_m"]).abs() <= 1e-9, "{f} vs {row:?}");
+            on_rows += 1;
+        }
+        by_link.insert((to, seq), plain);
+    }
+    assert!(
+        on_rows >= 50,
+        "only {on_rows} sealed frames at recorded instants"
+    );
+    for id in ["follower", "follower2"] {
+        let accepted = of(id, "accepted");
+        let n = stats(id)["frames_accepted"].as_u64().unwrap();
+        assert!(
+            accepted.len() >= 50,
+            "{id}: {} accepted frames live",
+            accepted.len()
+        );
+        assert!(
+            accepted.len() as u64 <= n,
+            "{id}: {} live, {n} counted",
+            accepted.len()
+        );
+        let mut paired = 0;
+        for f in accepted {
+            assert_eq!((&f["from"], &f["to"]), (&json!("leader"), &json!(id)));
+            let key = (id.to_string(), f["sequence"].as_u64().unwrap());
+            if let Some(plain) = by_link.get(&key) {
+                let dec = f["decrypted_x_m"].as_f64().unwrap();
+                assert!(
+                    (dec - plain).abs() <= 1e-9,
+                    "{id}: {dec} decoded, {plain} sealed"
+                );
+                paired += 1;
+            }
+        }
+        assert!(
+            paired >= 50,
+            "{id}: only {paired} accepted frames with their sealed one"
+        );
+        eprintln!("{id}: {paired} accepted frames paired with the leader's sealed ones");
+        assert!(of(id, "refused").len() as u64 <= n.max(1));
+    }
+}
+
+/// `/robots/<id>/link`: each node's counters rise and never pass the run's final counts;
+/// a node's final report, when it arrived before the server stopped, equals them.
+fn check_link_counters(got: &[Got], summary: &Value, ids: &[&str]) {
+    for id in ids {
+        let reports: Vec<&Value> = got
+            .iter()
+            .filter(|g| g.topic == format!("/robots/{id}/link"))
+            .map(|g| &g.body)
+            .collect();
+        // 4 s at 2× real time: 2 s of wall time, a report every 0.1 s.
+        assert!(
+            reports.len() >= 10,
+            "{id}: {} counter reports",
+            reports.len()
+        );
+        let fin = &summary["nodes"]["by_node"][id]["stats"];
+        for key in ["steps", "frames_sent", "frames_received", "frames_accepted"] {
+            let v: Vec<u64> = reports.iter().map(|r| r[key].as_u64().unwrap()).collect();
+            assert!(v.windows(2).all(|w| w[0] <= w[1]), "{id}.{key}: {v:?}");
+            assert!(
+                *v.last().unwrap() <= fin[key].as_u64().unwrap(),
+                "{id}.{key}"
+            );
+        }
+        let traffic = if *id == "leader" {
+            "frames_sent"
+        } else {
+            "frames_accepted"
+        };
+        assert!(
+            reports.last().unwrap()[traffic].as_u64().unwrap() > 0,
+            "{id}"
+        );
+        let last = reports.last().unwrap();
+        let final_arrived = last["steps"] == fin["steps"];
+        if final_arrived {
+            for (k, v) in fin.as_object().unwrap() {
+                assert_eq!(&last[k], v, "{id}.{k}: final report vs the record");
+            }
+        }
+        eprintln!(
+            "{id}: {} counter reports, final one received and equal to nodes.json: {final_arrived}",
+            reports.len()
+        );
+    }
 }
