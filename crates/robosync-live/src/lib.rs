@@ -13,6 +13,13 @@
 //! | `/tf`                    | `foxglove.FrameTransform`            |
 //! | `/link/frames`           | `robosync.LinkFrame` (`chaos` links) |
 //!
+//! and a node's server (and `robosync fleet --live`'s) adds, through
+//! [`LiveServer::json_topic`] and [`LiveServer::ros2_topic`], the node's own traffic:
+//! `/link/frames` as `robosync.NodeLinkFrame` (every frame it seals or opens),
+//! `/robots/<id>/link` (`robosync.LinkCounters`) and, in ROS 2 mode, `/robots/<id>/cmd_vel`
+//! and `/robots/<id>/odom` (`geometry_msgs/msg/Twist`, `nav_msgs/msg/Odometry`: `ros2msg`
+//! schemas, CDR messages).
+//!
 //! The message bodies are the recording's, byte for byte, except for the stamps: a live
 //! message is stamped (and logged) at the wall-clock instant its simulated time `t_s`
 //! falls on, so Foxglove's live view follows it; `t_s` itself is in every
@@ -459,6 +466,34 @@ mod tests {
         let mut s = RobotSeries::default();
         s.x_m.push(1.0);
         a.publish(0, 0.0, &s, 0);
+        // A topic is advertised once, with the encoding of its first advertisement.
+        let schema = serde_json::json!({"type": "object"});
+        let t = server
+            .json_topic("/robots/leader/link", "x.Y", &schema)
+            .unwrap();
+        let u = server
+            .json_topic("/robots/leader/link", "x.Z", &schema)
+            .unwrap();
+        assert!(Arc::ptr_eq(&t, &u) && t.topic() == "/robots/leader/link");
+        let odom = server
+            .ros2_topic("/robots/leader/odom", "nav_msgs/msg/Odometry", "float64 x")
+            .unwrap();
+        let ch = server
+            .ctx
+            .get_channel_by_topic("/robots/leader/odom")
+            .unwrap();
+        assert_eq!(ch.message_encoding(), "cdr");
+        assert_eq!(
+            ch.schema().map(|s| (s.name.clone(), s.encoding.clone())),
+            Some(("nav_msgs/msg/Odometry".into(), "ros2msg".into()))
+        );
+        assert!(!odom.has_sinks());
+        odom.log_bytes(0, &[0, 1]);
+        assert_eq!(
+            server.messages_logged(),
+            0,
+            "nothing is logged without a subscriber"
+        );
         server.stop();
     }
 }

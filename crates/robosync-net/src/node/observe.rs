@@ -200,7 +200,7 @@ pub trait NodeObserver: Sync {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
+#[allow(clippy::unwrap_used)] // a test fails loudly on the first surprise
 mod tests {
     use super::*;
 
