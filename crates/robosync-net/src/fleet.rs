@@ -695,7 +695,13 @@ mod tests {
     #[cfg(unix)]
     #[test]
     fn a_failed_node_ends_the_wait_and_stopping_ends_the_rest_by_pid() {
-        let mut fleet = fleet_of(&[("ok", "exit 0"), ("bad", "exit 3"), ("slow", "sleep 60")]);
+        // `bad` fails two seconds in, so that `ok` has exited by then even on a loaded
+        // machine (stopping a node still running counts it as failed).
+        let mut fleet = fleet_of(&[
+            ("ok", "exit 0"),
+            ("bad", "sleep 2; exit 3"),
+            ("slow", "sleep 60"),
+        ]);
         let stop = AtomicBool::new(false);
         assert_eq!(fleet.wait(&stop), WaitEnd::Failed);
         assert_eq!(fleet.failed(), ["bad".to_string()]);
