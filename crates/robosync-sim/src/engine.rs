@@ -156,11 +156,12 @@ impl StateCounts {
                 * (size_of::<Pack>()
                     + size_of::<LaneRobots>()
                     + size_of::<Vec<RealismState>>()
-                    + size_of::<Option<RealismPack>>())
+                    + size_of::<Option<Box<RealismPack>>>())
             + self.in_edges * size_of::<u32>()
             + self.links * size_of::<Broadcast>()
             + self.realism * size_of::<RealismState>()
-            + self.realism_packs * self.delay_steps * 2 * size_of::<[f64; LANES]>()
+            + self.realism_packs
+                * (size_of::<RealismPack>() + self.delay_steps * 2 * size_of::<[f64; LANES]>())
     }
 }
 
@@ -953,7 +954,9 @@ struct Simulation<'a> {
     leader: Leader,
     packs: Vec<Pack>,
     /// The followers' realism state per pack (`None` when it is off or runs lane by lane).
-    realism_packs: Vec<Option<RealismPack>>,
+    /// The followers' realism packs, boxed: a run without `[realism]` holds a null pointer
+    /// per pack.
+    realism_packs: Vec<Option<Box<RealismPack>>>,
     /// The realism models of the followers run lane by lane, per pack and lane (empty
     /// unless [`RealismPath::Lanes`]).
     realism_lanes: Vec<Vec<RealismState>>,
@@ -998,12 +1001,17 @@ impl<'a> Simulation<'a> {
         let mut offsets: Vec<Offset> = vec![Offset::default(); n];
         formation_offsets(&plan.base_offsets, &plan.motion, 0.0, &mut offsets);
         let mut realism_lanes: Vec<Vec<RealismState>> = vec![Vec::new(); packs.len()];
-        let mut realism_packs: Vec<Option<RealismPack>> = vec![None; packs.len()];
+        let mut realism_packs: Vec<Option<Box<RealismPack>>> = vec![None; packs.len()];
         match (plan.realism.as_ref(), path) {
             (None, _) => {}
             (Some(params), RealismPath::Packs) => {
                 for ((rp, p), lanes) in realism_packs.iter_mut().zip(&packs).zip(&plan.lane_robot) {
-                    *rp = Some(RealismPack::new(params, p, lanes, scenario.channel.seed));
+                    *rp = Some(Box::new(RealismPack::new(
+                        params,
+                        p,
+                        lanes,
+                        scenario.channel.seed,
+                    )));
                 }
             }
             (Some(_), RealismPath::Lanes) => {
@@ -1269,10 +1277,10 @@ impl<'a> Simulation<'a> {
         };
         type Item<'x> = (
             ((&'x mut Pack, &'x LaneRobots), &'x mut Vec<RealismState>),
-            &'x mut Option<RealismPack>,
+            &'x mut Option<Box<RealismPack>>,
         );
         let advance = |scratch: &mut Vec<Neighbour>, (((p, lanes), models), rp): Item<'_>| {
-            work.advance(p, lanes, models, rp.as_mut(), scratch)
+            work.advance(p, lanes, models, rp.as_deref_mut(), scratch)
         };
         if plan.parallel {
             pool.install(|| {
