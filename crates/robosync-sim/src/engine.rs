@@ -506,6 +506,7 @@ impl<'a> Plan<'a> {
         graph: Digraph,
         net: &SimNetwork,
         pool: &rayon::ThreadPool,
+        path: RealismPath,
     ) -> (Self, Vec<Pack>) {
         let n = scenario.robots.len();
         let leader_i = scenario.leader_index();
@@ -553,11 +554,12 @@ impl<'a> Plan<'a> {
                 .map(|r| Vec2::from(r.offset_m))
                 .collect(),
             motion,
-            // The filter couples every robot to its neighbours at every step.
+            // The filter couples every robot to its neighbours at every step; realism packs
+            // step through a block themselves, the lane-by-lane reference path one step.
             blocked: ideal
                 && !motion.is_moving()
                 && star_like
-                && realism.is_none()
+                && (realism.is_none() || path == RealismPath::Packs)
                 && scenario.safety.is_none(),
             safety: scenario.safety.map(|c| SafetyPlan {
                 params: c.params(),
@@ -640,7 +642,8 @@ impl<'a> Plan<'a> {
     /// Steps in the block from `step`: up to the next frame, record or progress report when
     /// blocked, else one.
     fn block_len(&self, step: usize) -> usize {
-        if !self.blocked {
+        // With realism a recorded row shows the command applied during its own step.
+        if !self.blocked || (self.realism.is_some() && step % self.per_record == 0) {
             return 1;
         }
         let next = |every: usize| (step / every + 1) * every;
@@ -864,16 +867,41 @@ impl PackStep<'_, '_> {
                 if !held_fixed {
                     p.set_reference(l, &plan.held_reference(i, self.held, self.offsets, self.t));
                 }
-                p.set_true(l, plan.true_reference(i, self.pos, self.offsets, self.t));
+                if !plan.blocked {
+                    p.set_true(l, plan.true_reference(i, self.pos, self.offsets, self.t));
+                }
             }
-            let block = RealismBlock {
+            let mut block = RealismBlock {
                 params,
                 dt: plan.dt,
                 step: self.step as u64,
                 settled: self.t >= plan.settle,
                 energy_drive: &plan.energy_drive,
             };
-            realism_pack::step(p, rp, &block);
+            let TrueReference::LeaderPath {
+                path,
+                leader_offset,
+            } = self.block.truth
+            else {
+                realism_pack::step(p, rp, &block);
+                return;
+            };
+            // A block of steps: `true_{x,y}` hold the lanes' offsets; each step's reference
+            // point is the leader's position at its start plus the offset, with the kernel's
+            // arithmetic (TrueReference::LeaderPath), and the offsets are put back after.
+            let (off_x, off_y) = (p.true_x, p.true_y);
+            for (s, lp) in path.iter().enumerate().take(self.block.steps) {
+                let k = self.step + s;
+                let (bx, by) = (lp.x - leader_offset.x, lp.y - leader_offset.y);
+                for l in 0..LANES {
+                    p.true_x[l] = bx * 1.0 + off_x[l];
+                    p.true_y[l] = by * 1.0 + off_y[l];
+                }
+                block.step = k as u64;
+                block.settled = k as f64 * plan.dt >= plan.settle;
+                realism_pack::step(p, rp, &block);
+            }
+            (p.true_x, p.true_y) = (off_x, off_y);
             return;
         }
         for (l, i) in lanes.iter().enumerate() {
@@ -996,7 +1024,7 @@ impl<'a> Simulation<'a> {
     ) -> Result<Self, ScenarioError> {
         let net = SimNetwork::new(scenario, &graph)
             .map_err(|e| invalid("link", format!("{:?}", scenario.link.cipher), e.to_string()))?;
-        let (plan, mut packs) = Plan::new(scenario, graph, &net, pool);
+        let (plan, mut packs) = Plan::new(scenario, graph, &net, pool, path);
         let n = plan.n;
         let mut offsets: Vec<Offset> = vec![Offset::default(); n];
         formation_offsets(&plan.base_offsets, &plan.motion, 0.0, &mut offsets);

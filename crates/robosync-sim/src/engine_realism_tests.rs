@@ -123,19 +123,18 @@ fn realism_packs_give_the_scalar_models_bits_on_every_option() {
 
 #[test]
 fn realism_packs_give_the_same_bits_on_1_2_and_3_threads() {
-    // Enough followers for the packs to run on the pool.
-    let s = scenario(
-        super::PARALLEL_MIN_ROBOTS + 9,
-        &[
-            "duration_s=0.05",
-            "metrics.settle_s=0.02",
-            "topology.kind=chain",
-        ],
-        CASES[0].1,
-    );
-    let (scalar, _) = run(&s, 1, RealismPath::Lanes);
-    for threads in [1, 2, 3] {
-        let (packed, _) = run(&s, threads, RealismPath::Packs);
-        assert_same(&scalar, &packed, &format!("{threads} threads"));
+    // Enough followers for the packs to run on the pool; in the star on an ideal channel the
+    // packs integrate whole blocks of steps between frames and rows, in the chain one step.
+    for topology in ["topology.kind=chain", "topology.kind=star"] {
+        let s = scenario(
+            super::PARALLEL_MIN_ROBOTS + 9,
+            &["duration_s=0.05", "metrics.settle_s=0.02", topology],
+            CASES[0].1,
+        );
+        let (scalar, _) = run(&s, 1, RealismPath::Lanes);
+        for threads in [1, 2, 3] {
+            let (packed, _) = run(&s, threads, RealismPath::Packs);
+            assert_same(&scalar, &packed, &format!("{topology}, {threads} threads"));
+        }
     }
 }
