@@ -25,7 +25,9 @@
 //! controller on the pose it measures, actuator delay, limits, exact unicycle arc, drifting
 //! odometry) and broadcasts the pose it measures: the leader on the scalar path, the
 //! followers a pack at a time ([`crate::realism_pack`], the same bits as the scalar model
-//! lane by lane). Either way every robot's
+//! lane by lane; in blocks under the same conditions as the kernel, except that a recorded
+//! row's step is a block of its own, so that the row shows the command applied in it).
+//! Either way every robot's
 //! `energy_rad2_per_s` sums `(ω_L² + ω_R²)·step_s` of the command applied in each step.
 //!
 //! Metrics use true states: the leader's error is `‖p_ℓ(t) − p_d(t)‖`; a follower's is
@@ -278,7 +280,9 @@ pub enum Integrator {
     /// The `[realism]` sampled-data model ([`crate::realism`]), on the scalar path.
     ScalarRealism,
     /// The `[realism]` sampled-data model over packs of [`LANES`] followers
-    /// ([`crate::realism_pack`]), one step at a time.
+    /// ([`crate::realism_pack`]): whole blocks of steps between frames and rows when nothing
+    /// a follower uses changes inside them (as for [`Integrator::Vector`]), otherwise one step
+    /// at a time.
     VectorRealism {
         /// The build of the pack step that ran.
         instruction_set: InstructionSet,
