@@ -480,23 +480,145 @@ pub(crate) fn lane_derivative<const LIMIT: bool>(
     }
 }
 
+/// The constants of one RK4 step of a pack.
+#[derive(Clone, Copy)]
+pub(crate) struct StepConsts {
+    dt: f64,
+    h: f64,
+    w: f64,
+    wheels: Wheels,
+    energy_scale: f64,
+    half_sep: f64,
+}
+
+impl StepConsts {
+    /// Steps of `dt` with the wheel model `d` (its limit, when the kernel applies one), the
+    /// energy measured on `energy_drive`'s wheels.
+    pub(crate) fn new(dt: f64, d: &DiffDrive, energy_drive: &DiffDrive) -> Self {
+        StepConsts {
+            dt,
+            h: dt / 2.0,
+            w: dt / 6.0,
+            wheels: Wheels {
+                sep: d.wheel_separation_m,
+                radius: d.wheel_radius_m,
+                max: d.max_wheel_speed_radps,
+            },
+            energy_scale: robosync_records::wheel_energy_scale(energy_drive, dt),
+            half_sep: energy_drive.wheel_separation_m / 2.0,
+        }
+    }
+}
+
+/// Lanes whose heading left the unit circle in a step: for each, the new heading vector and
+/// the old one.
+pub(crate) struct FarLanes {
+    far: [bool; LANES],
+    r: [(f64, f64, f64, f64); LANES],
+}
+
+impl FarLanes {
+    pub(crate) fn new() -> Self {
+        FarLanes {
+            far: [false; LANES],
+            r: [(0.0, 0.0, 0.0, 0.0); LANES],
+        }
+    }
+
+    /// Normalises the far lanes' headings exactly (the old heading when the new one is not
+    /// a direction), as `Heading::from_near_unit` does off the unit circle.
+    #[inline(always)]
+    pub(crate) fn normalise(&self, p: &mut Pack) {
+        if self.far.iter().any(|&f| f) {
+            for l in 0..LANES {
+                if self.far[l] {
+                    let (x, y, ox, oy) = self.r[l];
+                    let r = Heading::from_vector(Vec2::new(x, y))
+                        .map(Heading::vector)
+                        .unwrap_or(Vec2::new(ox, oy));
+                    p.rx[l] = r.x;
+                    p.ry[l] = r.y;
+                }
+            }
+        }
+    }
+}
+
+/// Lane `l` through one RK4 step, exactly as [`robosync_core::controller::rk4_step`]: the
+/// squared error against `target` accumulated at the step's start (`settled`: t ≥ settle),
+/// then the four stages against `stages` — the gains with the reference at the step's
+/// start, middle and end (the same three for a follower, whose reference holds over the
+/// step) — and the command's energy. A heading that leaves the unit circle is left to
+/// [`FarLanes::normalise`].
+#[inline(always)]
+pub(crate) fn step_lane<const LIMIT: bool>(
+    p: &mut Pack,
+    l: usize,
+    target: (f64, f64),
+    settled: bool,
+    stages: [&LaneParams; 3],
+    c: &StepConsts,
+    far: &mut FarLanes,
+) {
+    let (dt, h, w, wheels) = (c.dt, c.h, c.w, c.wheels);
+    let (dx, dy) = (p.px[l] - target.0, p.py[l] - target.1);
+    let e2 = dx * dx + dy * dy;
+    p.sum_sq[l] += e2;
+    p.max_sq[l] = p.max_sq[l].max(e2);
+    p.max_settled_sq[l] = if settled {
+        p.max_settled_sq[l].max(e2)
+    } else {
+        p.max_settled_sq[l]
+    };
+    p.last_sq[l] = e2;
+
+    let [k_start, k_mid, k_end] = stages;
+    let s = Lane {
+        px: p.px[l],
+        py: p.py[l],
+        rx: p.rx[l],
+        ry: p.ry[l],
+        xx: p.xix[l],
+        xy: p.xiy[l],
+    };
+    let k1 = lane_derivative::<LIMIT>(k_start, &s, p.rdx[l], p.rdy[l], wheels);
+    let k2 = lane_derivative::<LIMIT>(k_mid, &s.plus(&k1.d, h), k1.hx, k1.hy, wheels);
+    let k3 = lane_derivative::<LIMIT>(k_mid, &s.plus(&k2.d, h), k2.hx, k2.hy, wheels);
+    let k4 = lane_derivative::<LIMIT>(k_end, &s.plus(&k3.d, dt), k3.hx, k3.hy, wheels);
+    let comb = |a: f64, b: f64, c: f64, d: f64| (a + (b + c) * 2.0 + d) * w;
+    let nrx = s.rx + comb(k1.d.rx, k2.d.rx, k3.d.rx, k4.d.rx);
+    let nry = s.ry + comb(k1.d.ry, k2.d.ry, k3.d.ry, k4.d.ry);
+    // Heading::from_near_unit: one Newton step when |r|² is within NEAR_UNIT of 1
+    // (always, in practice); other lanes are normalised exactly after the loop.
+    let n2 = nrx * nrx + nry * nry;
+    // NaN counts as far: the exact path then keeps the old heading.
+    let near = (n2 - 1.0).abs() < NEAR_UNIT;
+    far.far[l] = !near;
+    far.r[l] = (nrx, nry, s.rx, s.ry);
+    let newton = 1.5 - 0.5 * n2;
+    p.px[l] = s.px + comb(k1.d.px, k2.d.px, k3.d.px, k4.d.px);
+    p.py[l] = s.py + comb(k1.d.py, k2.d.py, k3.d.py, k4.d.py);
+    p.rx[l] = nrx * newton;
+    p.ry[l] = nry * newton;
+    p.xix[l] = s.xx + comb(k1.d.xx, k2.d.xx, k3.d.xx, k4.d.xx);
+    p.xiy[l] = s.xy + comb(k1.d.xy, k2.d.xy, k3.d.xy, k4.d.xy);
+    p.rdx[l] = k4.hx;
+    p.rdy[l] = k4.hy;
+    // Energy of the command applied at the start of the step (wheel_energy).
+    let half_turn = k1.omega * c.half_sep;
+    p.energy[l] += (k1.nu * k1.nu + half_turn * half_turn) * c.energy_scale;
+    let sing = k1.singular | k2.singular | k3.singular | k4.singular;
+    let lim = k1.limited | k2.limited | k3.limited | k4.limited;
+    p.singular_steps[l] += u32::from(sing);
+    p.limited_steps[l] += u32::from(lim);
+}
+
 #[inline(always)]
 fn advance_with<const LIMIT: bool>(p: &mut Pack, block: &Block<'_>, d: &DiffDrive) {
-    let dt = block.dt;
-    let h = dt / 2.0;
-    let w = dt / 6.0;
-    let wheels = Wheels {
-        sep: d.wheel_separation_m,
-        radius: d.wheel_radius_m,
-        max: d.max_wheel_speed_radps,
-    };
-    let ed = block.energy_drive;
-    let energy_scale = robosync_records::wheel_energy_scale(ed, dt);
-    let half_sep = ed.wheel_separation_m / 2.0;
-    let mut far = [false; LANES];
-    let mut far_r = [(0.0, 0.0, 0.0, 0.0); LANES];
+    let c = StepConsts::new(block.dt, d, block.energy_drive);
+    let mut far = FarLanes::new();
     for step in 0..block.steps {
-        let t = (block.first_step + step) as f64 * dt;
+        let t = (block.first_step + step) as f64 * block.dt;
         let settled = t >= block.settle_s;
         let (bx, by, per_lane) = match block.truth {
             TrueReference::PerLane => (0.0, 0.0, true),
@@ -510,22 +632,11 @@ fn advance_with<const LIMIT: bool>(p: &mut Pack, block: &Block<'_>, d: &DiffDriv
         };
         for l in 0..LANES {
             // Metrics at t, from the true state.
-            let (tx, ty) = if per_lane {
+            let target = if per_lane {
                 (p.true_x[l], p.true_y[l])
             } else {
                 (bx * 1.0 + p.true_x[l], by * 1.0 + p.true_y[l])
             };
-            let (dx, dy) = (p.px[l] - tx, p.py[l] - ty);
-            let e2 = dx * dx + dy * dy;
-            p.sum_sq[l] += e2;
-            p.max_sq[l] = p.max_sq[l].max(e2);
-            p.max_settled_sq[l] = if settled {
-                p.max_settled_sq[l].max(e2)
-            } else {
-                p.max_settled_sq[l]
-            };
-            p.last_sq[l] = e2;
-
             let k = LaneParams {
                 l1: p.l1[l],
                 l2: [p.l2[0][l], p.l2[1][l], p.l2[2][l], p.l2[3][l]],
@@ -537,57 +648,9 @@ fn advance_with<const LIMIT: bool>(p: &mut Pack, block: &Block<'_>, d: &DiffDriv
                 rax: p.ref_ax[l],
                 ray: p.ref_ay[l],
             };
-            let s = Lane {
-                px: p.px[l],
-                py: p.py[l],
-                rx: p.rx[l],
-                ry: p.ry[l],
-                xx: p.xix[l],
-                xy: p.xiy[l],
-            };
-            let k1 = lane_derivative::<LIMIT>(&k, &s, p.rdx[l], p.rdy[l], wheels);
-            let k2 = lane_derivative::<LIMIT>(&k, &s.plus(&k1.d, h), k1.hx, k1.hy, wheels);
-            let k3 = lane_derivative::<LIMIT>(&k, &s.plus(&k2.d, h), k2.hx, k2.hy, wheels);
-            let k4 = lane_derivative::<LIMIT>(&k, &s.plus(&k3.d, dt), k3.hx, k3.hy, wheels);
-            let comb = |a: f64, b: f64, c: f64, d: f64| (a + (b + c) * 2.0 + d) * w;
-            let nrx = s.rx + comb(k1.d.rx, k2.d.rx, k3.d.rx, k4.d.rx);
-            let nry = s.ry + comb(k1.d.ry, k2.d.ry, k3.d.ry, k4.d.ry);
-            // Heading::from_near_unit: one Newton step when |r|² is within NEAR_UNIT of 1
-            // (always, in practice); other lanes are normalised exactly after the loop.
-            let n2 = nrx * nrx + nry * nry;
-            // NaN counts as far: the exact path then keeps the old heading.
-            let near = (n2 - 1.0).abs() < NEAR_UNIT;
-            far[l] = !near;
-            far_r[l] = (nrx, nry, s.rx, s.ry);
-            let newton = 1.5 - 0.5 * n2;
-            p.px[l] = s.px + comb(k1.d.px, k2.d.px, k3.d.px, k4.d.px);
-            p.py[l] = s.py + comb(k1.d.py, k2.d.py, k3.d.py, k4.d.py);
-            p.rx[l] = nrx * newton;
-            p.ry[l] = nry * newton;
-            p.xix[l] = s.xx + comb(k1.d.xx, k2.d.xx, k3.d.xx, k4.d.xx);
-            p.xiy[l] = s.xy + comb(k1.d.xy, k2.d.xy, k3.d.xy, k4.d.xy);
-            p.rdx[l] = k4.hx;
-            p.rdy[l] = k4.hy;
-            // Energy of the command applied at the start of the step (wheel_energy).
-            let half_turn = k1.omega * half_sep;
-            p.energy[l] += (k1.nu * k1.nu + half_turn * half_turn) * energy_scale;
-            let sing = k1.singular | k2.singular | k3.singular | k4.singular;
-            let lim = k1.limited | k2.limited | k3.limited | k4.limited;
-            p.singular_steps[l] += u32::from(sing);
-            p.limited_steps[l] += u32::from(lim);
+            step_lane::<LIMIT>(p, l, target, settled, [&k, &k, &k], &c, &mut far);
         }
-        if far.iter().any(|&f| f) {
-            for l in 0..LANES {
-                if far[l] {
-                    let (x, y, ox, oy) = far_r[l];
-                    let r = Heading::from_vector(Vec2::new(x, y))
-                        .map(Heading::vector)
-                        .unwrap_or(Vec2::new(ox, oy));
-                    p.rx[l] = r.x;
-                    p.ry[l] = r.y;
-                }
-            }
-        }
+        far.normalise(p);
     }
 }
 

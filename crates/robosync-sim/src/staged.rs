@@ -10,12 +10,11 @@
 //! ([`PackState`]): what the followers' metrics and the leader's frames read.
 
 use crate::kernel::{
-    lane_derivative, InstructionSet, Lane, LaneParams, Lanes, Pack, Wheels, LANES,
+    step_lane, FarLanes, InstructionSet, LaneParams, Lanes, Pack, StepConsts, LANES,
 };
 use robosync_core::controller::Reference;
-use robosync_core::geometry::NEAR_UNIT;
 use robosync_core::trajectory::Trajectory;
-use robosync_core::{DiffDrive, Heading, Vec2};
+use robosync_core::{DiffDrive, Vec2};
 
 /// The reference at the stage times of one RK4 step from `t`: `t`, `t + dt/2`, `t + dt`.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -164,18 +163,8 @@ fn staged_with<const LIMIT: bool>(
     states: &mut [PackState],
 ) {
     let dt = block.dt;
-    let h = dt / 2.0;
-    let w = dt / 6.0;
-    let wheels = Wheels {
-        sep: d.wheel_separation_m,
-        radius: d.wheel_radius_m,
-        max: d.max_wheel_speed_radps,
-    };
-    let ed = block.energy_drive;
-    let energy_scale = robosync_records::wheel_energy_scale(ed, dt);
-    let half_sep = ed.wheel_separation_m / 2.0;
-    let mut far = [false; LANES];
-    let mut far_r = [(0.0, 0.0, 0.0, 0.0); LANES];
+    let c = StepConsts::new(dt, d, block.energy_drive);
+    let mut far = FarLanes::new();
     for (step, refs) in block.references.iter().enumerate() {
         let t = (block.first_step + step) as f64 * dt;
         let settled = t >= block.settle_s;
@@ -187,70 +176,22 @@ fn staged_with<const LIMIT: bool>(
             xix: p.xix,
             xiy: p.xiy,
         };
-        let (tx, ty) = (refs.start.position.x, refs.start.position.y);
+        let target = (refs.start.position.x, refs.start.position.y);
         for l in 0..LANES {
-            let (dx, dy) = (p.px[l] - tx, p.py[l] - ty);
-            let e2 = dx * dx + dy * dy;
-            p.sum_sq[l] += e2;
-            p.max_sq[l] = p.max_sq[l].max(e2);
-            p.max_settled_sq[l] = if settled {
-                p.max_settled_sq[l].max(e2)
-            } else {
-                p.max_settled_sq[l]
-            };
-            p.last_sq[l] = e2;
-
             let k_start = params(p, l, &refs.start);
             let k_mid = params(p, l, &refs.mid);
             let k_end = params(p, l, &refs.end);
-            let s = Lane {
-                px: p.px[l],
-                py: p.py[l],
-                rx: p.rx[l],
-                ry: p.ry[l],
-                xx: p.xix[l],
-                xy: p.xiy[l],
-            };
-            let k1 = lane_derivative::<LIMIT>(&k_start, &s, p.rdx[l], p.rdy[l], wheels);
-            let k2 = lane_derivative::<LIMIT>(&k_mid, &s.plus(&k1.d, h), k1.hx, k1.hy, wheels);
-            let k3 = lane_derivative::<LIMIT>(&k_mid, &s.plus(&k2.d, h), k2.hx, k2.hy, wheels);
-            let k4 = lane_derivative::<LIMIT>(&k_end, &s.plus(&k3.d, dt), k3.hx, k3.hy, wheels);
-            let comb = |a: f64, b: f64, c: f64, d: f64| (a + (b + c) * 2.0 + d) * w;
-            let nrx = s.rx + comb(k1.d.rx, k2.d.rx, k3.d.rx, k4.d.rx);
-            let nry = s.ry + comb(k1.d.ry, k2.d.ry, k3.d.ry, k4.d.ry);
-            // Heading::from_near_unit, as in the follower kernel.
-            let n2 = nrx * nrx + nry * nry;
-            let near = (n2 - 1.0).abs() < NEAR_UNIT;
-            far[l] = !near;
-            far_r[l] = (nrx, nry, s.rx, s.ry);
-            let newton = 1.5 - 0.5 * n2;
-            p.px[l] = s.px + comb(k1.d.px, k2.d.px, k3.d.px, k4.d.px);
-            p.py[l] = s.py + comb(k1.d.py, k2.d.py, k3.d.py, k4.d.py);
-            p.rx[l] = nrx * newton;
-            p.ry[l] = nry * newton;
-            p.xix[l] = s.xx + comb(k1.d.xx, k2.d.xx, k3.d.xx, k4.d.xx);
-            p.xiy[l] = s.xy + comb(k1.d.xy, k2.d.xy, k3.d.xy, k4.d.xy);
-            p.rdx[l] = k4.hx;
-            p.rdy[l] = k4.hy;
-            let half_turn = k1.omega * half_sep;
-            p.energy[l] += (k1.nu * k1.nu + half_turn * half_turn) * energy_scale;
-            let sing = k1.singular | k2.singular | k3.singular | k4.singular;
-            let lim = k1.limited | k2.limited | k3.limited | k4.limited;
-            p.singular_steps[l] += u32::from(sing);
-            p.limited_steps[l] += u32::from(lim);
+            step_lane::<LIMIT>(
+                p,
+                l,
+                target,
+                settled,
+                [&k_start, &k_mid, &k_end],
+                &c,
+                &mut far,
+            );
         }
-        if far.iter().any(|&f| f) {
-            for l in 0..LANES {
-                if far[l] {
-                    let (x, y, ox, oy) = far_r[l];
-                    let r = Heading::from_vector(Vec2::new(x, y))
-                        .map(Heading::vector)
-                        .unwrap_or(Vec2::new(ox, oy));
-                    p.rx[l] = r.x;
-                    p.ry[l] = r.y;
-                }
-            }
-        }
+        far.normalise(p);
     }
 }
 
@@ -259,7 +200,7 @@ mod tests {
     use super::*;
     use robosync_core::controller::{rk4_step, TrackingState};
     use robosync_core::trajectory::TrajectoryKind;
-    use robosync_core::{Gains, Mat2};
+    use robosync_core::{Gains, Heading, Mat2};
 
     /// A small deterministic generator of test values in [−1, 1).
     struct Lcg(u64);
