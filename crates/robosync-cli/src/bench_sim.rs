@@ -281,9 +281,17 @@ fn describe_path(i: &Integrator) -> String {
             }
         ),
         Integrator::ScalarRealism => "scalar path through the [realism] model".into(),
-        Integrator::VectorRealism { instruction_set } => format!(
-            "[realism] model over packs ({}), one step at a time",
-            instruction_set.name()
+        Integrator::VectorRealism {
+            instruction_set,
+            blocked,
+        } => format!(
+            "[realism] model over packs ({}), {}",
+            instruction_set.name(),
+            if *blocked {
+                "whole blocks between frames"
+            } else {
+                "one step at a time"
+            }
         ),
         Integrator::ScalarSafety => "scalar RK4 through the [safety] filter".into(),
         _ => "scalar RK4".into(),
@@ -336,7 +344,9 @@ pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
         Integrator::Vector {
             instruction_set, ..
         }
-        | Integrator::VectorRealism { instruction_set } => Some(instruction_set.name()),
+        | Integrator::VectorRealism {
+            instruction_set, ..
+        } => Some(instruction_set.name()),
         _ => None,
     });
     let paths: Vec<serde_json::Value> = report
@@ -348,9 +358,10 @@ pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
                     instruction_set,
                     blocked,
                 } => (Some(instruction_set.name()), Some(blocked)),
-                Integrator::VectorRealism { instruction_set } => {
-                    (Some(instruction_set.name()), Some(false))
-                }
+                Integrator::VectorRealism {
+                    instruction_set,
+                    blocked,
+                } => (Some(instruction_set.name()), Some(blocked)),
                 _ => (None, None),
             };
             serde_json::json!({

@@ -286,6 +286,8 @@ pub enum Integrator {
     VectorRealism {
         /// The build of the pack step that ran.
         instruction_set: InstructionSet,
+        /// Whole blocks of steps per pack; otherwise one step at a time.
+        blocked: bool,
     },
     /// The follower kernel ([`crate::kernel`]) over packs of [`LANES`] robots.
     Vector {
@@ -305,7 +307,9 @@ impl Integrator {
             Integrator::ScalarRk4 => "scalar".into(),
             Integrator::ScalarSafety => "scalar+safety".into(),
             Integrator::ScalarRealism => "scalar+realism".into(),
-            Integrator::VectorRealism { instruction_set } => {
+            Integrator::VectorRealism {
+                instruction_set, ..
+            } => {
                 format!("vector-realism-{}", instruction_set.name())
             }
             Integrator::Vector {
@@ -1423,6 +1427,7 @@ impl<'a> Simulation<'a> {
                 } else if self.realism_packs.iter().any(Option::is_some) {
                     Integrator::VectorRealism {
                         instruction_set: InstructionSet::detected(),
+                        blocked: plan.blocked,
                     }
                 } else {
                     scalar

@@ -100,10 +100,12 @@ fn realism_packs_give_the_scalar_models_bits_on_every_option() {
             let (scalar, path) = run(&s, 1, RealismPath::Lanes);
             assert_eq!(path, Integrator::ScalarRealism);
             let (packed, path) = run(&s, 1, RealismPath::Packs);
+            // In the star on an ideal channel the packs run whole blocks of steps.
             assert_eq!(
                 path,
                 Integrator::VectorRealism {
-                    instruction_set: InstructionSet::detected()
+                    instruction_set: InstructionSet::detected(),
+                    blocked: topology[0] == "topology.kind=star",
                 }
             );
             assert_same(&scalar, &packed, &format!("{name}, {topology:?}"));

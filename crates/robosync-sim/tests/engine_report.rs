@@ -79,7 +79,8 @@ fn realism_takes_the_realism_packs_and_safety_the_scalar_path() {
                 "followers",
                 1,
                 Integrator::VectorRealism {
-                    instruction_set: InstructionSet::detected()
+                    instruction_set: InstructionSet::detected(),
+                    blocked: true,
                 }
             ),
         ]
