@@ -31,7 +31,7 @@
 //! [`run_batch`] runs them on a pool.
 
 use crate::engine::{
-    formation_offsets, held_base_of, held_link_of, lane_metrics, Broadcast, RunOptions,
+    formation_offsets, frame_of, held_base_of, held_link_of, lane_metrics, Broadcast, RunOptions,
 };
 use crate::kernel::{self, Block, Pack, TrueReference, LANES};
 use crate::network::SimNetwork;
@@ -719,12 +719,7 @@ fn broadcast(
                 (position, r, c)
             }
         };
-        let velocity = r * c.twist.linear_mps;
-        pt.outgoing[j] = LeaderState {
-            position: position.to_array(),
-            velocity: velocity.to_array(),
-            acceleration: pt.ff.then(|| c.xi_dot.to_array()),
-        };
+        pt.outgoing[j] = frame_of(position, r, &c, pt.ff);
         pt.net
             .record_plain(j, k_frame, pt.outgoing[j].to_values().0);
     }

@@ -41,7 +41,7 @@ use crate::realism_pack::{self, RealismBlock, RealismPack};
 use crate::safety::{CollisionMeter, NeighbourGrid, SafetyStep};
 use rayon::prelude::*;
 use robosync_core::controller::{
-    closed_loop_derivative, control, rk4_step, Reference, TrackingState,
+    closed_loop_derivative, control, rk4_step, Command, Reference, TrackingState,
 };
 use robosync_core::formation::{neighbor_reference, Offset};
 use robosync_core::kinematics::Twist;
@@ -440,6 +440,16 @@ pub(crate) fn run_reported_in(
         finish_s: finish_start.elapsed().as_secs_f64(),
     };
     Ok((out, report))
+}
+
+/// The frame a sender seals: its (measured) position, its velocity ν r along its (measured)
+/// heading `r` (unicycle_velocity), and ξ̇ in feed-forward mode, from its command `c`.
+pub(crate) fn frame_of(position: Vec2, r: Vec2, c: &Command, ff: bool) -> LeaderState {
+    LeaderState {
+        position: position.to_array(),
+        velocity: (r * c.twist.linear_mps).to_array(),
+        acceleration: ff.then(|| c.xi_dot.to_array()),
+    }
 }
 
 /// A scenario field the run could not use.
@@ -1156,13 +1166,7 @@ impl<'a> Simulation<'a> {
             );
             let reference = plan.held_reference(j, &self.held, &self.offsets, t);
             let c = control(&gains, position, r, xi, &reference, last_rd);
-            // unicycle_velocity of the measured heading.
-            let velocity = r * c.twist.linear_mps;
-            self.outgoing[j] = LeaderState {
-                position: position.to_array(),
-                velocity: velocity.to_array(),
-                acceleration: plan.ff.then(|| c.xi_dot.to_array()),
-            };
+            self.outgoing[j] = frame_of(position, r, &c, plan.ff);
             self.net
                 .record_plain(j, k_frame, self.outgoing[j].to_values().0);
         }

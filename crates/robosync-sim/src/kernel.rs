@@ -562,15 +562,7 @@ pub(crate) fn step_lane<const LIMIT: bool>(
 ) {
     let (dt, h, w, wheels) = (c.dt, c.h, c.w, c.wheels);
     let (dx, dy) = (p.px[l] - target.0, p.py[l] - target.1);
-    let e2 = dx * dx + dy * dy;
-    p.sum_sq[l] += e2;
-    p.max_sq[l] = p.max_sq[l].max(e2);
-    p.max_settled_sq[l] = if settled {
-        p.max_settled_sq[l].max(e2)
-    } else {
-        p.max_settled_sq[l]
-    };
-    p.last_sq[l] = e2;
+    p.push_error(l, dx * dx + dy * dy, settled);
 
     let [k_start, k_mid, k_end] = stages;
     let s = Lane {
@@ -655,14 +647,40 @@ fn advance_with<const LIMIT: bool>(p: &mut Pack, block: &Block<'_>, d: &DiffDriv
 }
 
 impl Pack {
-    /// Adds one squared error sample to lane `l` (the final instant of a run).
+    /// Adds one squared error sample to lane `l` (`settled`: t ≥ `metrics.settle_s`): what
+    /// every step of every path and the final instant of a run accumulate. The settled
+    /// maximum is a select, not a branch, so lane loops that call it stay vector code.
+    #[inline(always)]
     pub fn push_error(&mut self, l: usize, e2: f64, settled: bool) {
         self.sum_sq[l] += e2;
         self.max_sq[l] = self.max_sq[l].max(e2);
-        if settled {
-            self.max_settled_sq[l] = self.max_settled_sq[l].max(e2);
-        }
+        self.max_settled_sq[l] = if settled {
+            self.max_settled_sq[l].max(e2)
+        } else {
+            self.max_settled_sq[l]
+        };
         self.last_sq[l] = e2;
+    }
+}
+
+/// A small deterministic generator of the crate's test values.
+#[cfg(test)]
+pub(crate) struct Lcg(pub(crate) u64);
+
+#[cfg(test)]
+impl Lcg {
+    /// The next value in [0, 1).
+    pub(crate) fn unit(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// The next value in [−1, 1).
+    pub(crate) fn next(&mut self) -> f64 {
+        self.unit() * 2.0 - 1.0
     }
 }
 
@@ -671,18 +689,6 @@ mod tests {
     use super::*;
     use robosync_core::controller::rk4_step;
     use robosync_core::Mat2;
-
-    /// A small deterministic generator of test values in [−1, 1).
-    struct Lcg(u64);
-    impl Lcg {
-        fn next(&mut self) -> f64 {
-            self.0 = self
-                .0
-                .wrapping_mul(6_364_136_223_846_793_005)
-                .wrapping_add(1_442_695_040_888_963_407);
-            ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-        }
-    }
 
     struct Case {
         states: Vec<TrackingState>,

@@ -134,17 +134,7 @@ mod tests {
         key(a).abs_diff(key(b))
     }
 
-    /// A small deterministic generator of numbers in [0, 1).
-    struct Lcg(u64);
-    impl Lcg {
-        fn next(&mut self) -> f64 {
-            self.0 = self
-                .0
-                .wrapping_mul(6_364_136_223_846_793_005)
-                .wrapping_add(1_442_695_040_888_963_407);
-            (self.0 >> 11) as f64 / (1u64 << 53) as f64
-        }
-    }
+    use crate::kernel::Lcg;
 
     #[test]
     fn sin_cos_is_within_2_ulp_of_std_up_to_1e5() {
@@ -172,7 +162,7 @@ mod tests {
         };
         // Dense on the ranges the model uses, then out to 1e5, then tiny angles.
         for _ in 0..400_000 {
-            let x = (g.next() * 2.0 - 1.0) * 8.0;
+            let x = g.next() * 8.0;
             check(x);
             check(x * 12_500.0);
             check(x * 1e-6);
@@ -202,11 +192,11 @@ mod tests {
         // Every binade, uniformly in the mantissa; then the uniforms of the generator.
         for e in -1022..=1023 {
             for _ in 0..200 {
-                check((1.0 + g.next()) * 2f64.powi(e));
+                check((1.0 + g.unit()) * 2f64.powi(e));
             }
         }
         for _ in 0..1_000_000 {
-            check(g.next().max(f64::MIN_POSITIVE));
+            check(g.unit().max(f64::MIN_POSITIVE));
         }
         for x in [
             f64::MIN_POSITIVE,

@@ -312,15 +312,7 @@ fn step_any(p: &mut Pack, r: &mut RealismPack, b: &RealismBlock<'_>) {
     let (mut hx, mut hy, mut lrx, mut lry) = (ZERO, ZERO, ZERO, ZERO);
     for l in 0..LANES {
         let (dx, dy) = (p.px[l] - p.true_x[l], p.py[l] - p.true_y[l]);
-        let e2 = dx * dx + dy * dy;
-        p.sum_sq[l] += e2;
-        p.max_sq[l] = p.max_sq[l].max(e2);
-        p.max_settled_sq[l] = if settled {
-            p.max_settled_sq[l].max(e2)
-        } else {
-            p.max_settled_sq[l]
-        };
-        p.last_sq[l] = e2;
+        p.push_error(l, dx * dx + dy * dy, settled);
         (hx[l], hy[l]) = normalised(p.rx[l], p.ry[l], 1.0, 0.0);
         (lrx[l], lry[l]) = normalised(p.rdx[l], p.rdy[l], 1.0, 0.0);
         step_key[l] = mix(r.key[l] ^ b.step);
@@ -592,17 +584,7 @@ mod tests {
         ]
     }
 
-    /// A small deterministic generator of test values in [−1, 1).
-    struct Lcg(u64);
-    impl Lcg {
-        fn next(&mut self) -> f64 {
-            self.0 = self
-                .0
-                .wrapping_mul(6_364_136_223_846_793_005)
-                .wrapping_add(1_442_695_040_888_963_407);
-            ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-        }
-    }
+    use crate::kernel::Lcg;
 
     /// The engine's per-lane scalar step (engine.rs `PackStep::step_realism`).
     fn scalar_lane(

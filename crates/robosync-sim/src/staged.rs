@@ -202,17 +202,7 @@ mod tests {
     use robosync_core::trajectory::TrajectoryKind;
     use robosync_core::{Gains, Heading, Mat2};
 
-    /// A small deterministic generator of test values in [−1, 1).
-    struct Lcg(u64);
-    impl Lcg {
-        fn next(&mut self) -> f64 {
-            self.0 = self
-                .0
-                .wrapping_mul(6_364_136_223_846_793_005)
-                .wrapping_add(1_442_695_040_888_963_407);
-            ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-        }
-    }
+    use crate::kernel::Lcg;
 
     fn lanes(seed: u64) -> Vec<(TrackingState, Heading, Gains)> {
         let mut g = Lcg(seed);
