@@ -12,7 +12,11 @@
 //! way (the engine's tests pin it).
 //!
 //! Every stage is a straight-line loop over the lanes: the singular case, the limits and the
-//! small-angle series of the arc are selects, not branches; the sines, cosines and logarithms
+//! small-angle series of the arc are selects, not branches. What only some robots need — the
+//! held desired heading of a singular ξ, the twist of clipped wheel speeds, the series of an
+//! arc that hardly turns — is computed for a pack only when one of its lanes needs it (one
+//! test per pack; the other lanes' bits are the same either way), and the wheel speeds the
+//! limit computed are the encoders' input when none clipped. The sines, cosines and logarithms
 //! are [`crate::lanemath`]'s (the scalar model uses the same ones); the counter-based draws
 //! hash (seed, robot, step, draw) as [`crate::realism::uniform`] does, with the per-robot
 //! part of the key hashed once. Options that are off for the scenario skip their loops
@@ -50,9 +54,11 @@ pub struct RealismPack {
     /// The twist applied during the last step.
     last_nu: Lanes,
     last_omega: Lanes,
-    /// Odometry drift: the last and the largest, and sin of the last heading drift.
-    drift_final: Lanes,
-    drift_max: Lanes,
+    /// Odometry drift: the squares of the last and the largest (the square root is taken
+    /// when they are reported: it is monotone, so √max = max √), and sin of the last
+    /// heading drift.
+    drift_final_sq: Lanes,
+    drift_max_sq: Lanes,
     heading_sin_final: Lanes,
     speed_limited: [u64; LANES],
     rate_limited: [u64; LANES],
@@ -79,8 +85,8 @@ impl RealismPack {
             next: 0,
             last_nu: ZERO,
             last_omega: ZERO,
-            drift_final: ZERO,
-            drift_max: ZERO,
+            drift_final_sq: ZERO,
+            drift_max_sq: ZERO,
             heading_sin_final: ZERO,
             speed_limited: [0; LANES],
             rate_limited: [0; LANES],
@@ -103,8 +109,8 @@ impl RealismPack {
     /// [`RealismState::report`]: crate::realism::RealismState::report
     pub fn report(&self, l: usize) -> RealismReport {
         RealismReport {
-            odometry_drift_final_m: self.drift_final[l],
-            odometry_drift_max_m: self.drift_max[l],
+            odometry_drift_final_m: self.drift_final_sq[l].sqrt(),
+            odometry_drift_max_m: self.drift_max_sq[l].sqrt(),
             odometry_heading_drift_final_rad: self.heading_sin_final[l].asin().abs(),
             speed_limited_steps: self.speed_limited[l],
             rate_limited_steps: self.rate_limited[l],
@@ -206,18 +212,38 @@ fn turn(x: f64, y: f64, s: f64, c: f64) -> (f64, f64) {
     normalised(c * x - s * y, s * x + c * y, x, y)
 }
 
-/// [`crate::realism::arc`] on plain numbers: the pose after holding (ν, ω) for `dt`.
+/// [`crate::realism::arc`] for every lane: the poses `(px, py, rx, ry)` after holding
+/// (ν, ω) for `dt`. The small-angle series (|ω dt / 2| < 10⁻⁴) is evaluated only when some
+/// lane needs it: the other lanes' sinc is `sin(ω dt / 2) / (ω dt / 2)` either way.
 #[inline(always)]
-fn arc(px: f64, py: f64, rx: f64, ry: f64, nu: f64, omega: f64, dt: f64) -> [f64; 4] {
-    let half = omega * dt / 2.0;
-    let (s, c) = lanemath::sin_cos(half);
-    let h2 = half * half;
-    let series = 1.0 - h2 / 6.0 * (1.0 - h2 / 20.0);
-    let sinc = if half.abs() < 1e-4 { series } else { s / half };
-    let (mx, my) = turn(rx, ry, s, c);
-    let k = nu * dt * sinc;
-    let (hx, hy) = turn(mx, my, s, c);
-    [px + mx * k, py + my * k, hx, hy]
+fn arcs(pose: [&Lanes; 4], nu: &Lanes, omega: &Lanes, dt: f64) -> [Lanes; 4] {
+    let (mut s, mut c, mut sinc) = (ZERO, ZERO, ZERO);
+    let mut small = [false; LANES];
+    let mut any_small = false;
+    for l in 0..LANES {
+        let half = omega[l] * dt / 2.0;
+        (s[l], c[l]) = lanemath::sin_cos(half);
+        sinc[l] = s[l] / half;
+        small[l] = half.abs() < 1e-4;
+        any_small |= small[l];
+    }
+    if any_small {
+        for l in 0..LANES {
+            let half = omega[l] * dt / 2.0;
+            let h2 = half * half;
+            let series = 1.0 - h2 / 6.0 * (1.0 - h2 / 20.0);
+            sinc[l] = if small[l] { series } else { sinc[l] };
+        }
+    }
+    let [px, py, rx, ry] = pose;
+    let mut out = [ZERO; 4];
+    for l in 0..LANES {
+        let (mx, my) = turn(rx[l], ry[l], s[l], c[l]);
+        let k = nu[l] * dt * sinc[l];
+        let (hx, hy) = turn(mx, my, s[l], c[l]);
+        (out[0][l], out[1][l], out[2][l], out[3][l]) = (px[l] + mx * k, py[l] + my * k, hx, hy);
+    }
+    out
 }
 
 /// The pose noise added to a measured position.
@@ -235,24 +261,39 @@ fn heading_noise(rx: f64, ry: f64, step_key: u64, std: f64) -> (f64, f64) {
     turn(rx, ry, s, c)
 }
 
-/// `DiffDrive::limit_twist`: the twist after the wheel-speed limit, and whether it clipped.
+/// `DiffDrive::wheels_from_twist` and whether `DiffDrive::limit_wheels` clips them (a NaN
+/// peak counts as clipped, as there).
 #[inline(always)]
-fn limit_twist(d: &DiffDrive, nu: f64, omega: f64) -> (f64, f64, bool) {
+fn wheels(d: &DiffDrive, nu: f64, omega: f64) -> (f64, f64, bool) {
     let half_turn = omega * d.wheel_separation_m / 2.0;
     let left = (nu - half_turn) / d.wheel_radius_m;
     let right = (nu + half_turn) / d.wheel_radius_m;
     let peak = left.abs().max(right.abs());
     let max = d.max_wheel_speed_radps;
-    // As limit_wheels: a NaN peak counts as clipped.
     let inside = peak <= max || !max.is_finite();
-    let clipped = !inside;
-    let k = max / peak;
+    (left, right, !inside)
+}
+
+/// The twist of clipped wheel speeds: `DiffDrive::twist_from_wheels` after
+/// `DiffDrive::limit_wheels` scaled them.
+#[inline(always)]
+fn clip_wheels(d: &DiffDrive, left: f64, right: f64) -> (f64, f64) {
+    let k = d.max_wheel_speed_radps / left.abs().max(right.abs());
     let (left, right) = (left * k, right * k);
-    let lnu = d.wheel_radius_m * (right + left) / 2.0;
-    let lomega = d.wheel_radius_m * (right - left) / d.wheel_separation_m;
     (
-        if clipped { lnu } else { nu },
-        if clipped { lomega } else { omega },
+        d.wheel_radius_m * (right + left) / 2.0,
+        d.wheel_radius_m * (right - left) / d.wheel_separation_m,
+    )
+}
+
+/// `DiffDrive::limit_twist`: the twist after the wheel-speed limit, and whether it clipped.
+#[inline(always)]
+fn limit_twist(d: &DiffDrive, nu: f64, omega: f64) -> (f64, f64, bool) {
+    let (left, right, clipped) = wheels(d, nu, omega);
+    let (cn, cw) = clip_wheels(d, left, right);
+    (
+        if clipped { cn } else { nu },
+        if clipped { cw } else { omega },
         clipped,
     )
 }
@@ -309,13 +350,28 @@ fn step_any(p: &mut Pack, r: &mut RealismPack, b: &RealismBlock<'_>) {
     // Metrics at t from the true state; the heading and held desired heading as
     // Pack::state / Pack::last_rd give them; the measured pose before noise.
     let mut step_key = [0u64; LANES];
-    let (mut hx, mut hy, mut lrx, mut lry) = (ZERO, ZERO, ZERO, ZERO);
+    let (mut hx, mut hy) = (ZERO, ZERO);
+    // ‖ξ‖, the commanded speed; the held desired heading is read only where it is singular.
+    let mut xi_norm = ZERO;
+    let mut singular = [false; LANES];
+    let mut any_singular = false;
     for l in 0..LANES {
         let (dx, dy) = (p.px[l] - p.true_x[l], p.py[l] - p.true_y[l]);
         p.push_error(l, dx * dx + dy * dy, settled);
         (hx[l], hy[l]) = normalised(p.rx[l], p.ry[l], 1.0, 0.0);
-        (lrx[l], lry[l]) = normalised(p.rdx[l], p.rdy[l], 1.0, 0.0);
         step_key[l] = mix(r.key[l] ^ b.step);
+        let (xx, xy) = (p.xix[l], p.xiy[l]);
+        xi_norm[l] = (xx * xx + xy * xy).sqrt();
+        // As the controller: a NaN norm is singular too.
+        let regular = xi_norm[l] > XI_SINGULAR_MPS;
+        singular[l] = !regular;
+        any_singular |= singular[l];
+    }
+    let (mut lrx, mut lry) = (ZERO, ZERO);
+    if any_singular {
+        for l in 0..LANES {
+            (lrx[l], lry[l]) = normalised(p.rdx[l], p.rdy[l], 1.0, 0.0);
+        }
     }
     let (mut mpx, mut mpy, mut mrx, mut mry) = if c.odometry {
         (r.est_px, r.est_py, r.est_rx, r.est_ry)
@@ -336,7 +392,6 @@ fn step_any(p: &mut Pack, r: &mut RealismPack, b: &RealismBlock<'_>) {
     // Control on the measured pose (robosync_core::controller::control), ξ by forward
     // Euler, then the delay line.
     let (mut nu, mut omega) = (ZERO, ZERO);
-    let mut singular = [false; LANES];
     for l in 0..LANES {
         let (xx, xy) = (p.xix[l], p.xiy[l]);
         let (vx, vy) = (p.ref_vx[l] - xx, p.ref_vy[l] - xy);
@@ -347,8 +402,8 @@ fn step_any(p: &mut Pack, r: &mut RealismPack, b: &RealismBlock<'_>) {
         let a3y = p.l3[2][l] * ex + p.l3[3][l] * ey;
         let xdx = (p.ref_ax[l] + a2x) - a3x;
         let xdy = (p.ref_ay[l] + a2y) - a3y;
-        let n = (xx * xx + xy * xy).sqrt();
-        let regular = n > XI_SINGULAR_MPS;
+        let n = xi_norm[l];
+        let regular = !singular[l];
         let inv = 1.0 / n;
         let rdx = if regular { xx * inv } else { lrx[l] };
         let rdy = if regular { xy * inv } else { lry[l] };
@@ -359,7 +414,6 @@ fn step_any(p: &mut Pack, r: &mut RealismPack, b: &RealismBlock<'_>) {
         };
         nu[l] = n;
         omega[l] = omega_d + p.l1[l] * (rdx * -mry[l] + rdy * mrx[l]);
-        singular[l] = !regular;
         p.xix[l] = xx + xdx * dt;
         p.xiy[l] = xy + xdy * dt;
         p.rdx[l] = rdx;
@@ -376,6 +430,8 @@ fn step_any(p: &mut Pack, r: &mut RealismPack, b: &RealismBlock<'_>) {
 
     // Limits: speeds, the wheel-speed limit, then the rates from the last applied twist.
     let mut wheel = [false; LANES];
+    // The wheel speeds of the applied twist, when the limits have computed them.
+    let applied_wheels: Option<(Lanes, Lanes)>;
     if let Some(lim) = &prm.limits {
         let (max_dv, max_dw) = (
             lim.max_linear_accel_mps2 * dt,
@@ -409,22 +465,36 @@ fn step_any(p: &mut Pack, r: &mut RealismPack, b: &RealismBlock<'_>) {
             r.speed_limited[l] += u64::from(speed);
             r.rate_limited[l] += u64::from(!within);
         }
+        applied_wheels = None;
     } else {
+        // The wheel-speed limit alone: the wheel speeds of the command are those of the
+        // applied twist unless some lane clipped.
+        let (mut left, mut right) = (ZERO, ZERO);
+        let mut any_clipped = false;
         for l in 0..LANES {
-            let (tn, tw, clipped) = limit_twist(d, nu[l], omega[l]);
-            (nu[l], omega[l], wheel[l]) = (tn, tw, clipped);
+            (left[l], right[l], wheel[l]) = wheels(d, nu[l], omega[l]);
+            any_clipped |= wheel[l];
+        }
+        if any_clipped {
+            for l in 0..LANES {
+                let (cn, cw) = clip_wheels(d, left[l], right[l]);
+                nu[l] = if wheel[l] { cn } else { nu[l] };
+                omega[l] = if wheel[l] { cw } else { omega[l] };
+            }
+            applied_wheels = None;
+        } else {
+            applied_wheels = Some((left, right));
         }
     }
 
     // The plant along the arc of the applied twist; energy and counters.
     let energy_scale = robosync_records::wheel_energy_scale(b.energy_drive, dt);
     let energy_half_sep = b.energy_drive.wheel_separation_m / 2.0;
+    [p.px, p.py, p.rx, p.ry] = arcs([&p.px, &p.py, &hx, &hy], &nu, &omega, dt);
     for l in 0..LANES {
         let (an, aw) = (nu[l], omega[l]);
         r.last_nu[l] = an;
         r.last_omega[l] = aw;
-        let [px, py, rx, ry] = arc(p.px[l], p.py[l], hx[l], hy[l], an, aw, dt);
-        (p.px[l], p.py[l], p.rx[l], p.ry[l]) = (px, py, rx, ry);
         let half_turn = aw * energy_half_sep;
         p.energy[l] += (an * an + half_turn * half_turn) * energy_scale;
         p.singular_steps[l] += u32::from(singular[l]);
@@ -435,13 +505,14 @@ fn step_any(p: &mut Pack, r: &mut RealismPack, b: &RealismBlock<'_>) {
     // Odometry: the encoders read the applied wheel speeds with slip and noise; the
     // estimate integrates their twist along the same arc.
     if c.odometry {
-        let (mut read_l, mut read_r) = (ZERO, ZERO);
+        let (mut read_l, mut read_r) = applied_wheels.unwrap_or_else(|| {
+            let (mut left, mut right) = (ZERO, ZERO);
+            for l in 0..LANES {
+                (left[l], right[l], _) = wheels(d, nu[l], omega[l]);
+            }
+            (left, right)
+        });
         let (b0, b1) = (1.0 + c.slip_bias[0], 1.0 + c.slip_bias[1]);
-        for l in 0..LANES {
-            let half_turn = omega[l] * d.wheel_separation_m / 2.0;
-            read_l[l] = (nu[l] - half_turn) / d.wheel_radius_m;
-            read_r[l] = (nu[l] + half_turn) / d.wheel_radius_m;
-        }
         if c.slip_std > 0.0 {
             for l in 0..LANES {
                 let (s_l, s_r) = normal_pair_keyed(step_key[l], PAIR_SLIP);
@@ -461,24 +532,19 @@ fn step_any(p: &mut Pack, r: &mut RealismPack, b: &RealismBlock<'_>) {
                 read_r[l] += c.encoder_noise_std_radps * e_r;
             }
         }
+        let (mut en, mut ew) = (ZERO, ZERO);
         for l in 0..LANES {
-            let en = d.wheel_radius_m * (read_r[l] + read_l[l]) / 2.0;
-            let ew = d.wheel_radius_m * (read_r[l] - read_l[l]) / d.wheel_separation_m;
-            let [ex, ey, erx, ery] = arc(
-                r.est_px[l],
-                r.est_py[l],
-                r.est_rx[l],
-                r.est_ry[l],
-                en,
-                ew,
-                dt,
-            );
-            (r.est_px[l], r.est_py[l], r.est_rx[l], r.est_ry[l]) = (ex, ey, erx, ery);
-            let (dx, dy) = (p.px[l] - ex, p.py[l] - ey);
-            let drift = (dx * dx + dy * dy).sqrt();
-            r.drift_final[l] = drift;
-            r.drift_max[l] = r.drift_max[l].max(drift);
-            r.heading_sin_final[l] = p.rx[l] * ery - p.ry[l] * erx;
+            en[l] = d.wheel_radius_m * (read_r[l] + read_l[l]) / 2.0;
+            ew[l] = d.wheel_radius_m * (read_r[l] - read_l[l]) / d.wheel_separation_m;
+        }
+        let est = arcs([&r.est_px, &r.est_py, &r.est_rx, &r.est_ry], &en, &ew, dt);
+        [r.est_px, r.est_py, r.est_rx, r.est_ry] = est;
+        for l in 0..LANES {
+            let (dx, dy) = (p.px[l] - r.est_px[l], p.py[l] - r.est_py[l]);
+            let drift_sq = dx * dx + dy * dy;
+            r.drift_final_sq[l] = drift_sq;
+            r.drift_max_sq[l] = r.drift_max_sq[l].max(drift_sq);
+            r.heading_sin_final[l] = p.rx[l] * r.est_ry[l] - p.ry[l] * r.est_rx[l];
         }
     }
 }
@@ -506,6 +572,47 @@ mod tests {
                 let (a, b) = normal_pair_keyed(sk, pair);
                 let (x, y) = crate::realism::normal_pair(seed, robot, step, pair);
                 assert_eq!((a.to_bits(), b.to_bits()), (x.to_bits(), y.to_bits()));
+            }
+        }
+    }
+
+    #[test]
+    fn arcs_are_the_scalar_arcs_bit_for_bit_on_both_sides_of_the_series() {
+        let dt = 0.001;
+        let mut g = Lcg(9);
+        // Per pack: turn rates around the series' edge |ω dt / 2| = 1e-4 (ω = 0.2 rad/s),
+        // exactly zero, and large; in some packs no lane needs the series.
+        for round in 0..200 {
+            let pick = |g: &mut Lcg, l: usize| match (round % 4, l % 4) {
+                (0, _) => 0.2 * (1.0 + g.next()),
+                (_, 0) => 0.2 + 1e-12 * g.next(),
+                (_, 1) => 0.0,
+                (_, 2) => 0.2 * g.next(),
+                _ => 20.0 * g.next(),
+            };
+            let omega: Lanes = std::array::from_fn(|l| pick(&mut g, l));
+            let nu: Lanes = std::array::from_fn(|_| g.next());
+            let poses: Vec<(Vec2, Heading)> = (0..LANES)
+                .map(|_| {
+                    let h = Heading::from_angle(g.next() * 3.0);
+                    (Vec2::new(g.next(), g.next()), h)
+                })
+                .collect();
+            let lanes = |f: &dyn Fn(&(Vec2, Heading)) -> f64| -> Lanes {
+                std::array::from_fn(|l| f(&poses[l]))
+            };
+            let (px, py) = (lanes(&|p| p.0.x), lanes(&|p| p.0.y));
+            let (rx, ry) = (lanes(&|p| p.1.vector().x), lanes(&|p| p.1.vector().y));
+            let out = arcs([&px, &py, &rx, &ry], &nu, &omega, dt);
+            for l in 0..LANES {
+                let twist = Twist {
+                    linear_mps: nu[l],
+                    angular_radps: omega[l],
+                };
+                let (p, h) = crate::realism::arc(poses[l].0, poses[l].1, twist, dt);
+                let want = [p.x, p.y, h.vector().x, h.vector().y].map(f64::to_bits);
+                let got = [out[0][l], out[1][l], out[2][l], out[3][l]].map(f64::to_bits);
+                assert_eq!(got, want, "round {round}, lane {l}, ω = {:e}", omega[l]);
             }
         }
     }
@@ -749,9 +856,13 @@ mod tests {
                     "slip" | "encoder" => assert!(rep.odometry_drift_max_m > 1e-6, "{name}"),
                     _ => {}
                 }
-                if name == "all" {
-                    assert!(scalar.limited_steps.iter().any(|&k| k > 0), "wheel limit");
+                // Every configuration but the slow "limits" one clips some lanes at the
+                // wheel-speed limit and not others (the packs' clipped and unclipped paths),
+                // and lane 0 starts singular.
+                if name != "limits" {
+                    assert!(scalar.limited_steps.iter().any(|&k| k > 0), "{name}");
                 }
+                assert!(scalar.limited_steps.iter().any(|&k| k < 400), "{name}");
                 assert!(scalar.singular_steps[0] > 0);
             }
         }
