@@ -59,7 +59,7 @@ fn aead_feedforward_and_one_thread_are_identical_too() {
 
 #[test]
 fn points_that_cannot_be_batched_run_alone_in_grid_order() {
-    // Sweeping the step splits the grid into one batch per step; realism points run alone.
+    // Sweeping the step splits the grid into one batch per step, with and without realism.
     let ranges = [SweepRange::parse("step_s=0.001:0.002:2").unwrap()];
     let sets: Vec<String> = [
         "duration_s=1",
@@ -77,6 +77,29 @@ fn points_that_cannot_be_batched_run_alone_in_grid_order() {
     let p = plan(&Source::Preset("paper".into()), &sets, &ranges, 2).unwrap();
     let (one, many) = both(&p, Some(2));
     assert_eq!(csv(&p, &one), csv(&p, &many));
+}
+
+#[test]
+fn a_realism_noise_sweep_over_seeds_is_byte_identical_batched_and_unbatched() {
+    // Odometry with slip and encoder noise and noisy poses: each seed draws its own noise.
+    let p = readme_sweep(&[
+        "duration_s=1",
+        "metrics.settle_s=0.5",
+        "realism.odometry=true",
+        "realism.slip_std=0.05",
+        "realism.encoder_noise_std_radps=0.05",
+        "realism.pose_noise_std_m=0.01",
+    ]);
+    let (one, many) = both(&p, Some(2));
+    assert_eq!(csv(&p, &one), csv(&p, &many));
+    let other_seed = one
+        .iter()
+        .find(|r| r.values == one[0].values && r.seed != one[0].seed)
+        .unwrap();
+    assert_ne!(
+        other_seed.robots, one[0].robots,
+        "the seeds drew the same noise"
+    );
 }
 
 #[test]

@@ -19,14 +19,23 @@
 //!   Blocks of [`CHUNK_STEPS`] steps of the leaders run first; the points then read the
 //!   leaders' start state of every step (for their frames and their metrics).
 //!
-//! Scenarios with `[realism]`, `[safety]` or a moving formation are not batched
-//! ([`batchable`] says why): their robots step on the engine's scalar paths and each such
-//! point runs alone through [`crate::engine::run`]. Nothing in a batch changes a point's
+//! With `[realism]` on (the same table for every point of the batch: [`Mismatch::Realism`])
+//! every robot is the sampled-data model of [`crate::realism`] instead: the followers step
+//! in [`crate::realism_pack`] packs as the engine's do, each lane keyed by its own point's
+//! seed and robot; the leaders are lanes of realism packs that read their headings as the
+//! engine's scalar leader keeps them ([`Headings::Unit`]), one step at a time, and leaders
+//! are shared only by points with the same seed. Frames carry the pose each sender
+//! measures, as in the engine.
+//!
+//! Scenarios with `[safety]` or a moving formation are not batched ([`batchable`] says
+//! why): the filter and the moving offsets step every robot on the engine's scalar paths and
+//! each such point runs alone through [`crate::engine::run`]. Nothing in a batch changes a point's
 //! arithmetic: every robot's error statistics and energy, the events and the link
 //! counters equal those of [`crate::engine::run`] on that point's scenario, which the tests
 //! check bit for bit over grids of gains, link periods, losses, seeds and ciphers.
 //!
-//! A batch returns the metrics, not the time series: a sweep does not record rows.
+//! A batch returns the metrics and realism reports, not the time series: a sweep does not
+//! record rows.
 //! [`parts`] splits a large batch into slices of whole packs, one per thread;
 //! [`run_batch`] runs them on a pool.
 
@@ -35,6 +44,8 @@ use crate::engine::{
 };
 use crate::kernel::{self, Block, Pack, TrueReference, LANES};
 use crate::network::SimNetwork;
+use crate::realism::RealismParams;
+use crate::realism_pack::{self, draw_key, Headings, RealismBlock, RealismPack};
 use crate::staged::{advance_staged, PackState, StageReferences, StagedBlock};
 use rayon::prelude::*;
 use robosync_core::controller::{control, Reference, TrackingState};
@@ -42,7 +53,9 @@ use robosync_core::formation::{neighbor_reference, Offset};
 use robosync_core::trajectory::Trajectory;
 use robosync_core::{ControlMode, Digraph, Gains, Heading, Vec2};
 use robosync_link::LeaderState;
-use robosync_records::{ErrorAccumulator, ErrorMetrics, Events, LinkStats, RobotMetrics};
+use robosync_records::{
+    ErrorAccumulator, ErrorMetrics, Events, LinkStats, RealismReport, RobotMetrics,
+};
 use robosync_scenario::{Scenario, ScenarioError};
 use std::ops::Range;
 
@@ -65,15 +78,15 @@ pub struct PointOutput {
     pub link: LinkStats,
     /// Integration steps.
     pub steps: u64,
+    /// With `[realism]`, each robot's drift and limit counters, in scenario order (empty
+    /// without).
+    pub realism: Vec<RealismReport>,
 }
 
 /// Why a scenario is not run in a batch (it runs alone, through [`crate::engine::run`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
 #[non_exhaustive]
 pub enum Unbatched {
-    /// `[realism]` is on: every robot is a sampled-data model on the scalar path.
-    #[error("[realism] is on (its robots step on the scalar path)")]
-    Realism,
     /// `[safety]` is on: the filter couples every robot to its neighbours at every step.
     #[error("[safety] is on (the filter steps every robot on the scalar path)")]
     Safety,
@@ -101,6 +114,9 @@ pub enum Mismatch {
     /// The robot model (wheel geometry or speed limit) differs.
     #[error("robot_model differs")]
     RobotModel,
+    /// The `[realism]` table differs (or is on for one and off for the other).
+    #[error("the [realism] table differs")]
+    Realism,
 }
 
 /// Why a set of scenarios cannot run as one batch, or one of them failed in it.
@@ -139,9 +155,6 @@ pub enum BatchError {
 
 /// Whether `s` can run in a batch at all.
 pub fn batchable(s: &Scenario) -> Result<(), Unbatched> {
-    if s.realism.is_on() {
-        return Err(Unbatched::Realism);
-    }
     if s.safety.is_some() {
         return Err(Unbatched::Safety);
     }
@@ -164,6 +177,8 @@ pub fn mismatch(a: &Scenario, b: &Scenario) -> Option<Mismatch> {
         Some(Mismatch::Settle)
     } else if a.robot_model != b.robot_model {
         Some(Mismatch::RobotModel)
+    } else if RealismParams::of(a) != RealismParams::of(b) {
+        Some(Mismatch::Realism)
     } else {
         None
     }
@@ -404,6 +419,11 @@ struct BatchSim<'a> {
     leader_states: Vec<Vec<PackState>>,
     packs: Vec<Pack>,
     references: Vec<StageReferences>,
+    /// With `[realism]`: its parameters, the leaders' realism packs (beside `leaders`) and
+    /// the followers' (beside `packs`).
+    realism: Option<RealismParams>,
+    leader_realism: Vec<RealismPack>,
+    follower_realism: Vec<RealismPack>,
 }
 
 /// The bits that make two leaders' runs the same: gains and start state.
@@ -421,6 +441,10 @@ fn leader_key(s: &Scenario) -> Vec<u64> {
     ];
     k.extend(g.lambda2.0.iter().flatten().map(|v| v.to_bits()));
     k.extend(g.lambda3.0.iter().flatten().map(|v| v.to_bits()));
+    if s.realism.is_on() {
+        // The model's draws are keyed by (seed, robot).
+        k.extend([s.channel.seed, i as u64]);
+    }
     k
 }
 
@@ -445,6 +469,8 @@ impl<'a> BatchSim<'a> {
         let mut packs: Vec<Pack> = Vec::new();
         let mut next_lane = 0usize;
         let mut points = Vec::with_capacity(scenarios.len());
+        // The realism draws' key of every leader and follower lane.
+        let (mut leader_keys, mut follower_keys) = (Vec::new(), Vec::new());
         for (index, &s) in scenarios.iter().enumerate() {
             // The points of a batch share their trajectory and clock: the whole-run checks
             // of validation are run once, for the first.
@@ -474,6 +500,7 @@ impl<'a> BatchSim<'a> {
                     let (st, rd) = start_state(s, leader_i);
                     leaders[k / LANES].set_robot(k % LANES, &st, rd, &s.gains_of(leader_i));
                     keys.push(key);
+                    leader_keys.push(draw_key(s.channel.seed, leader_i));
                     k
                 }
             };
@@ -490,6 +517,7 @@ impl<'a> BatchSim<'a> {
                 }
                 let (st, rd) = start_state(s, i);
                 packs[slot.pack].set_robot(slot.lane, &st, rd, &s.gains_of(i));
+                follower_keys.push(draw_key(s.channel.seed, i));
                 slot_of[i] = Some(slot);
                 followers.push((i, slot));
             }
@@ -530,9 +558,31 @@ impl<'a> BatchSim<'a> {
                 graph,
             });
         }
+        let realism = RealismParams::of(first);
+        let realism_packs = |packs: &[Pack], keys: &[u64], headings| -> Vec<RealismPack> {
+            let Some(params) = &realism else {
+                return Vec::new();
+            };
+            packs
+                .iter()
+                .enumerate()
+                .map(|(k, p)| {
+                    let lane_key = |l: usize| keys.get(k * LANES + l).copied().unwrap_or(0);
+                    RealismPack::keyed(params, p, std::array::from_fn(lane_key), headings)
+                })
+                .collect()
+        };
         Ok(BatchSim {
             first,
-            leader_states: vec![vec![PackState::default(); CHUNK_STEPS]; leaders.len()],
+            // The realism leaders step one step at a time beside the points.
+            leader_states: if realism.is_some() {
+                Vec::new()
+            } else {
+                vec![vec![PackState::default(); CHUNK_STEPS]; leaders.len()]
+            },
+            leader_realism: realism_packs(&leaders, &leader_keys, Headings::Unit),
+            follower_realism: realism_packs(&packs, &follower_keys, Headings::Renormalised),
+            realism,
             leaders,
             packs,
             points,
@@ -561,21 +611,37 @@ impl<'a> BatchSim<'a> {
             drive: drive.as_ref(),
             energy_drive: &energy_drive,
         };
-        for (p, states) in self.leaders.iter_mut().zip(&mut self.leader_states) {
-            advance_staged(p, &block, states);
+        if self.realism.is_none() {
+            for (p, states) in self.leaders.iter_mut().zip(&mut self.leader_states) {
+                advance_staged(p, &block, states);
+            }
         }
         for s in 0..len {
             let k = start + s;
             let t = k as f64 * dt;
             for (index, pt) in self.points.iter_mut().enumerate() {
-                let ls = &self.leader_states[pt.leader.pack][s];
-                pt.pos[pt.leader_i] = ls.position(pt.leader.lane);
+                let leader = match &self.realism {
+                    None => LeaderView::Staged(&self.leader_states[pt.leader.pack][s]),
+                    Some(params) => LeaderView::Realism {
+                        pack: &self.leaders[pt.leader.pack],
+                        model: &self.leader_realism[pt.leader.pack],
+                        params,
+                    },
+                };
+                pt.pos[pt.leader_i] = leader.position(pt.leader.lane);
                 for &(i, sl) in &pt.followers {
                     pt.pos[i] = self.packs[sl.pack].position(sl.lane);
                 }
                 let sends = k == pt.next_frame;
                 if sends {
-                    broadcast(pt, &self.packs, ls, &self.references[s].start, k, t)
+                    let followers = Followers {
+                        packs: &self.packs,
+                        realism: self
+                            .realism
+                            .as_ref()
+                            .map(|p| (p, &self.follower_realism[..])),
+                    };
+                    broadcast(pt, &followers, &leader, &self.references[s].start, k, t)
                         .map_err(|e| invalid(index, "link.restarts", format!("t = {t} s"), e))?;
                     pt.next_frame += pt.per_frame;
                 }
@@ -598,6 +664,29 @@ impl<'a> BatchSim<'a> {
                     let tr = pt.true_reference(i);
                     self.packs[sl.pack].set_true(sl.lane, tr);
                 }
+            }
+            if let Some(params) = &self.realism {
+                // The engine's order: the leader, then the followers (neither reads the
+                // other within a step).
+                let block = RealismBlock {
+                    params,
+                    dt,
+                    step: k as u64,
+                    settled: t >= s0.metrics.settle_s,
+                    energy_drive: &energy_drive,
+                };
+                let reference = &self.references[s].start;
+                for (p, rp) in self.leaders.iter_mut().zip(&mut self.leader_realism) {
+                    for l in 0..LANES {
+                        p.set_reference(l, reference);
+                        p.set_true(l, reference.position);
+                    }
+                    realism_pack::step(p, rp, &block);
+                }
+                for (p, rp) in self.packs.iter_mut().zip(&mut self.follower_realism) {
+                    realism_pack::step(p, rp, &block);
+                }
+                continue;
             }
             let block = Block {
                 steps: 1,
@@ -653,6 +742,15 @@ impl<'a> BatchSim<'a> {
             let (lerr, lenergy, levents) = leader_out[pt.leader.pack * LANES + pt.leader.lane];
             let mut events = levents;
             let mut metrics = Vec::with_capacity(pt.scenario.robots.len());
+            let realism = if self.realism.is_some() {
+                let report = |i: usize| match pt.slot_of[i] {
+                    None => self.leader_realism[pt.leader.pack].report(pt.leader.lane),
+                    Some(sl) => self.follower_realism[sl.pack].report(sl.lane),
+                };
+                (0..pt.scenario.robots.len()).map(report).collect()
+            } else {
+                Vec::new()
+            };
             for (i, cfg) in pt.scenario.robots.iter().enumerate() {
                 let (errors, energy) = match pt.slot_of[i] {
                     None => (lerr, lenergy),
@@ -675,20 +773,66 @@ impl<'a> BatchSim<'a> {
                 events,
                 link: std::mem::take(&mut pt.net.stats),
                 steps: n_steps as u64,
+                realism,
             });
         }
         outs
     }
 }
 
-/// Every sender of `pt` samples its state at step `k` (the leader from its staged start
-/// state `ls`, against the trajectory sample `start`) and seals it on its links, as the
-/// engine's broadcast does. The leader's held desired heading is not needed: what a frame
-/// carries (position, ν r, ξ̇) does not depend on it.
+/// The leader of a point at the start of a step, as a sender reads it.
+enum LeaderView<'x> {
+    /// Its staged start state (the ideal leader: no `[realism]`).
+    Staged(&'x PackState),
+    /// Its realism pack, stepped one step at a time.
+    Realism {
+        pack: &'x Pack,
+        model: &'x RealismPack,
+        params: &'x RealismParams,
+    },
+}
+
+impl LeaderView<'_> {
+    /// The true position of lane `l`.
+    fn position(&self, l: usize) -> Vec2 {
+        match self {
+            LeaderView::Staged(ls) => ls.position(l),
+            LeaderView::Realism { pack, .. } => pack.position(l),
+        }
+    }
+
+    /// What lane `l` sends from: position, heading vector and ξ — measured with
+    /// `[realism]`, as the engine's leader sends.
+    fn sensed(&self, l: usize, step: u64) -> (Vec2, Vec2, Vec2) {
+        match self {
+            LeaderView::Staged(ls) => (
+                ls.position(l),
+                Vec2::new(ls.rx[l], ls.ry[l]),
+                Vec2::new(ls.xix[l], ls.xiy[l]),
+            ),
+            LeaderView::Realism {
+                pack,
+                model,
+                params,
+            } => model.measured_in(params, pack, l, step),
+        }
+    }
+}
+
+/// The follower packs as a sender reads them (with their realism packs under `[realism]`).
+struct Followers<'x> {
+    packs: &'x [Pack],
+    realism: Option<(&'x RealismParams, &'x [RealismPack])>,
+}
+
+/// Every sender of `pt` samples its state at step `k` (the leader from `leader`, against
+/// the trajectory sample `start`) and seals it on its links, as the engine's broadcast does
+/// (with `[realism]` every sender sends the pose it measures). The leader's held desired
+/// heading is not needed: what a frame carries (position, ν r, ξ̇) does not depend on it.
 fn broadcast(
     pt: &mut Point<'_>,
-    packs: &[Pack],
-    ls: &PackState,
+    followers: &Followers<'_>,
+    leader: &LeaderView<'_>,
     start: &Reference,
     k: usize,
     t: f64,
@@ -697,22 +841,25 @@ fn broadcast(
     for &j in &pt.senders {
         let (position, r, c) = match pt.slot_of[j] {
             None => {
-                let l = pt.leader.lane;
-                let (position, r) = (ls.position(l), Vec2::new(ls.rx[l], ls.ry[l]));
-                let xi = Vec2::new(ls.xix[l], ls.xiy[l]);
+                let (position, r, xi) = leader.sensed(pt.leader.lane, k as u64);
                 let c = control(&pt.leader_gains, position, r, xi, start, Heading::default());
                 (position, r, c)
             }
             Some(sl) => {
-                let p = &packs[sl.pack];
+                let p = &followers.packs[sl.pack];
                 let st = p.state(sl.lane);
+                let (position, r, xi) = match followers.realism {
+                    None => (st.position, st.heading.vector(), st.xi),
+                    Some((params, models)) => {
+                        models[sl.pack].measured(params, sl.lane, &st, k as u64)
+                    }
+                };
                 let reference = pt.held_reference(j);
-                let (position, r) = (st.position, st.heading.vector());
                 let c = control(
                     &p.gains(sl.lane),
                     position,
                     r,
-                    st.xi,
+                    xi,
                     &reference,
                     p.last_rd(sl.lane),
                 );

@@ -36,11 +36,32 @@ type Lanes = [f64; LANES];
 
 const ZERO: Lanes = [0.0; LANES];
 
-/// The realism state of the [`LANES`] followers of one [`Pack`].
+/// How a pack's heading vectors are read at the start of a step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Headings {
+    /// Normalised again, as [`Pack::state`] and [`Pack::last_rd`] read them: what the engine's
+    /// followers do (their pack is shared with the ideal kernel, whose RK4 heading drifts off
+    /// unit length).
+    Renormalised,
+    /// Read as stored: every heading of the pack is a unit vector the model produced (or a
+    /// start `Heading`), as the engine's leader keeps its `TrackingState` — the batch's
+    /// leaders ([`crate::batch`]) step this way with the scalar leader's bits.
+    Unit,
+}
+
+/// The part of the draws' key that belongs to one robot of one run:
+/// `mix(mix(seed ^ STREAM) ^ robot)` (as [`crate::realism::uniform`] keys them).
+pub fn draw_key(seed: u64, robot: usize) -> u64 {
+    mix(mix(seed ^ STREAM) ^ robot as u64)
+}
+
+/// The realism state of the [`LANES`] robots of one [`Pack`].
 #[derive(Clone, Debug)]
 pub struct RealismPack {
-    /// Per lane, the robot's part of the draws' key: `mix(mix(seed ^ STREAM) ^ robot)`.
+    /// Per lane, the robot's part of the draws' key ([`draw_key`]).
     key: [u64; LANES],
+    /// How the pack's headings are read.
+    headings: Headings,
     /// The odometry estimate: position and heading vector.
     est_px: Lanes,
     est_py: Lanes,
@@ -74,8 +95,22 @@ impl RealismPack {
         robots: &[Option<usize>; LANES],
         seed: u64,
     ) -> Self {
+        let keys = robots.map(|robot| draw_key(seed, robot.unwrap_or(0)));
+        Self::keyed(params, pack, keys, Headings::Renormalised)
+    }
+
+    /// The realism state of `pack`'s robots in their initial state, at rest, each lane with
+    /// its own key ([`draw_key`] of its run's seed and its robot), the headings read as
+    /// `headings` says.
+    pub fn keyed(
+        params: &RealismParams,
+        pack: &Pack,
+        keys: [u64; LANES],
+        headings: Headings,
+    ) -> Self {
         let mut r = RealismPack {
-            key: [0; LANES],
+            key: keys,
+            headings,
             est_px: ZERO,
             est_py: ZERO,
             est_rx: ZERO,
@@ -92,16 +127,34 @@ impl RealismPack {
             rate_limited: [0; LANES],
             wheel_limited: [0; LANES],
         };
-        let base = mix(seed ^ STREAM);
-        for (l, robot) in robots.iter().enumerate() {
-            r.key[l] = mix(base ^ robot.unwrap_or(0) as u64);
+        for l in 0..LANES {
             // RealismState::new of the pack's state: the estimate starts at the true pose.
-            let s = pack.state(l);
-            let h = s.heading.vector();
-            (r.est_px[l], r.est_py[l], r.est_rx[l], r.est_ry[l]) =
-                (s.position.x, s.position.y, h.x, h.y);
+            let (hx, hy) = r.heading(pack, l);
+            (r.est_px[l], r.est_py[l], r.est_rx[l], r.est_ry[l]) = (pack.px[l], pack.py[l], hx, hy);
         }
         r
+    }
+
+    /// Lane `l`'s heading vector, read as [`Headings`] says.
+    fn heading(&self, p: &Pack, l: usize) -> (f64, f64) {
+        match self.headings {
+            Headings::Renormalised => normalised(p.rx[l], p.ry[l], 1.0, 0.0),
+            Headings::Unit => (p.rx[l], p.ry[l]),
+        }
+    }
+
+    /// What lane `l` of `p` reads at step `step` — [`measured`](Self::measured) of the
+    /// lane's true state as this pack reads it.
+    pub fn measured_in(
+        &self,
+        params: &RealismParams,
+        p: &Pack,
+        l: usize,
+        step: u64,
+    ) -> (Vec2, Vec2, Vec2) {
+        let h = self.heading(p, l);
+        let (position, heading) = self.measured_pose(params, l, (p.px[l], p.py[l]), h, step);
+        (position, heading, Vec2::new(p.xix[l], p.xiy[l]))
     }
 
     /// Drift and limit counters of lane `l` so far (as [`RealismState::report`]).
@@ -138,8 +191,21 @@ impl RealismPack {
         true_state: &TrackingState,
         step: u64,
     ) -> (Vec2, Vec2, Vec2) {
+        let (p, h) = (true_state.position, true_state.heading.vector());
+        let (position, heading) = self.measured_pose(params, l, (p.x, p.y), (h.x, h.y), step);
+        (position, heading, true_state.xi)
+    }
+
+    /// The measured pose of lane `l` whose true pose is `(position, heading)`.
+    fn measured_pose(
+        &self,
+        params: &RealismParams,
+        l: usize,
+        (x, y): (f64, f64),
+        (hx, hy): (f64, f64),
+        step: u64,
+    ) -> (Vec2, Vec2) {
         let c = &params.config;
-        let h = true_state.heading.vector();
         let (mut px, mut py, mut rx, mut ry) = if c.odometry {
             (
                 self.est_px[l],
@@ -148,7 +214,7 @@ impl RealismPack {
                 self.est_ry[l],
             )
         } else {
-            (true_state.position.x, true_state.position.y, h.x, h.y)
+            (x, y, hx, hy)
         };
         let step_key = mix(self.key[l] ^ step);
         if c.pose_noise_std_m > 0.0 {
@@ -157,7 +223,7 @@ impl RealismPack {
         if c.heading_noise_std_rad > 0.0 {
             (rx, ry) = heading_noise(rx, ry, step_key, c.heading_noise_std_rad);
         }
-        (Vec2::new(px, py), Vec2::new(rx, ry), true_state.xi)
+        (Vec2::new(px, py), Vec2::new(rx, ry))
     }
 }
 
@@ -358,7 +424,6 @@ fn step_any(p: &mut Pack, r: &mut RealismPack, b: &RealismBlock<'_>) {
     for l in 0..LANES {
         let (dx, dy) = (p.px[l] - p.true_x[l], p.py[l] - p.true_y[l]);
         p.push_error(l, dx * dx + dy * dy, settled);
-        (hx[l], hy[l]) = normalised(p.rx[l], p.ry[l], 1.0, 0.0);
         step_key[l] = mix(r.key[l] ^ b.step);
         let (xx, xy) = (p.xix[l], p.xiy[l]);
         xi_norm[l] = (xx * xx + xy * xy).sqrt();
@@ -368,10 +433,18 @@ fn step_any(p: &mut Pack, r: &mut RealismPack, b: &RealismBlock<'_>) {
         any_singular |= singular[l];
     }
     let (mut lrx, mut lry) = (ZERO, ZERO);
-    if any_singular {
-        for l in 0..LANES {
-            (lrx[l], lry[l]) = normalised(p.rdx[l], p.rdy[l], 1.0, 0.0);
+    match r.headings {
+        Headings::Renormalised => {
+            for l in 0..LANES {
+                (hx[l], hy[l]) = normalised(p.rx[l], p.ry[l], 1.0, 0.0);
+            }
+            if any_singular {
+                for l in 0..LANES {
+                    (lrx[l], lry[l]) = normalised(p.rdx[l], p.rdy[l], 1.0, 0.0);
+                }
+            }
         }
+        Headings::Unit => (hx, hy, lrx, lry) = (p.rx, p.ry, p.rdx, p.rdy),
     }
     let (mut mpx, mut mpy, mut mrx, mut mry) = if c.odometry {
         (r.est_px, r.est_py, r.est_rx, r.est_ry)
@@ -573,6 +646,103 @@ mod tests {
                 let (x, y) = crate::realism::normal_pair(seed, robot, step, pair);
                 assert_eq!((a.to_bits(), b.to_bits()), (x.to_bits(), y.to_bits()));
             }
+        }
+    }
+
+    #[test]
+    fn a_pack_of_unit_headings_steps_like_the_scalar_leader() {
+        // The engine's leader keeps its TrackingState and held heading as the model returns
+        // them (no renormalisation); a Headings::Unit pack gives its bits, lane by lane.
+        let drive = DiffDrive {
+            max_wheel_speed_radps: 20.0,
+            ..DiffDrive::ROSBOT_2_PRO
+        };
+        let dt = 0.001;
+        for (name, config) in configs() {
+            let params = RealismParams::new(&config, drive, dt);
+            let mut g = Lcg(17);
+            let mut pack = Pack::default();
+            let mut robots = Vec::new();
+            for l in 0..LANES {
+                let xi = if l == 0 {
+                    Vec2::ZERO
+                } else {
+                    Vec2::new(g.next(), g.next())
+                };
+                let s = TrackingState {
+                    position: Vec2::new(g.next(), g.next()),
+                    heading: Heading::from_angle(g.next() * 3.0),
+                    xi,
+                };
+                let gains = Gains {
+                    lambda1: 2.0 + g.next(),
+                    lambda2: Mat2([[3.0, 0.0], [0.0, 3.0]]),
+                    lambda3: Mat2([[4.0, 0.0], [0.0, 4.0]]),
+                };
+                let rd = Heading::from_vector(xi).unwrap_or_default();
+                pack.set_robot(l, &s, rd, &gains);
+                let seed = 40 + l as u64;
+                let model = RealismState::new(params, &s, 0, seed);
+                robots.push((s, rd, gains, model, seed));
+            }
+            let keys = std::array::from_fn(|l| draw_key(robots[l].4, 0));
+            let mut r = RealismPack::keyed(&params, &pack, keys, Headings::Unit);
+            for k in 0..600u64 {
+                let t = k as f64 * dt;
+                let reference = Reference {
+                    position: Vec2::new(t.cos(), (2.0 * t).sin()) * 1.5,
+                    velocity: Vec2::new(-t.sin(), 2.0 * (2.0 * t).cos()) * 1.5,
+                    acceleration: Vec2::new(-t.cos(), -4.0 * (2.0 * t).sin()) * 1.5,
+                };
+                for (l, (s, rd, gains, model, _)) in robots.iter_mut().enumerate() {
+                    let (pm, hm, _) = r.measured_in(&params, &pack, l, k);
+                    let m = model.measured(s, k);
+                    assert_eq!(
+                        [pm.x, pm.y, hm.x, hm.y].map(f64::to_bits),
+                        [
+                            m.position.x,
+                            m.position.y,
+                            m.heading.vector().x,
+                            m.heading.vector().y
+                        ]
+                        .map(f64::to_bits),
+                        "{name}, lane {l}, step {k}"
+                    );
+                    let out = model.step(gains, &reference, s, *rd, dt, k);
+                    (*s, *rd) = (out.state, out.last_rd);
+                    pack.set_reference(l, &reference);
+                    pack.set_true(l, reference.position);
+                }
+                let b = RealismBlock {
+                    params: &params,
+                    dt,
+                    step: k,
+                    settled: k >= 100,
+                    energy_drive: &drive,
+                };
+                step(&mut pack, &mut r, &b);
+                for (l, (s, rd, ..)) in robots.iter().enumerate() {
+                    let v = s.heading.vector();
+                    assert_eq!(
+                        [pack.px[l], pack.py[l], pack.rx[l], pack.ry[l]].map(f64::to_bits),
+                        [s.position.x, s.position.y, v.x, v.y].map(f64::to_bits),
+                        "{name}, lane {l}, step {k}"
+                    );
+                    assert_eq!(
+                        [pack.xix[l], pack.xiy[l], pack.rdx[l], pack.rdy[l]].map(f64::to_bits),
+                        [s.xi.x, s.xi.y, rd.vector().x, rd.vector().y].map(f64::to_bits),
+                        "{name}, lane {l}, step {k}"
+                    );
+                }
+            }
+            for (l, (.., model, _)) in robots.iter().enumerate() {
+                assert_eq!(
+                    format!("{:?}", r.report(l)),
+                    format!("{:?}", model.report()),
+                    "{name}"
+                );
+            }
+            assert!(pack.singular_steps[0] > 0, "{name}");
         }
     }
 

@@ -54,6 +54,12 @@ fn assert_like_single_runs(points: &[Scenario], outs: &[PointOutput]) {
         assert_eq!(single.events, b.events, "point {k}");
         assert_eq!(single.link, b.link, "point {k}");
         assert_eq!(single.steps, b.steps, "point {k}");
+        // The realism reports, to the bit (Debug prints every float exactly).
+        assert_eq!(
+            format!("{:?}", single.realism),
+            format!("{:?}", b.realism),
+            "point {k}"
+        );
     }
 }
 
@@ -155,6 +161,99 @@ fn fleets_with_followers_that_send_equal_their_single_runs() {
     }
 }
 
+/// Every `[realism]` option on (the ROSbot scenario's table plus pose and heading noise).
+const REALISM_ALL: [&str; 8] = [
+    "realism.limits=true",
+    "realism.actuator_delay_s=0.005",
+    "realism.odometry=true",
+    "realism.slip_std=0.05",
+    "realism.slip_bias=[0.0, 0.005]",
+    "realism.encoder_noise_std_radps=0.05",
+    "realism.pose_noise_std_m=0.01",
+    "realism.heading_noise_std_rad=0.02",
+];
+
+#[test]
+fn realism_points_over_seeds_gains_and_links_equal_their_single_runs() {
+    // The paper pair with every option on: noise seeds (leaders differ per seed), follower
+    // gains (points share a leader), link periods and losses; then one option at a time.
+    let mut points = Vec::new();
+    for seed in 0..3 {
+        for l1 in ["1", "3.5"] {
+            for (period, loss) in [("0.02", "0"), ("0.03", "0.2")] {
+                let mut sets = vec![
+                    "duration_s=1.5".to_string(),
+                    "metrics.settle_s=0.5".into(),
+                    format!("channel.seed={seed}"),
+                    format!("gains.follower.lambda1={l1}"),
+                    format!("link.period_s={period}"),
+                    format!("channel.loss_probability={loss}"),
+                ];
+                sets.extend(REALISM_ALL.iter().map(|s| s.to_string()));
+                points.push(scenario("paper", &sets));
+            }
+        }
+    }
+    let outs = run_batch(&points, &RunOptions { threads: Some(2) }).unwrap();
+    assert_like_single_runs(&points, &outs);
+    // The seeds drew different noise for the leader, and limits and odometry were exercised.
+    assert_ne!(outs[0].metrics[0], outs[4].metrics[0]);
+    assert_eq!(outs[0].metrics[0], outs[1].metrics[0]);
+    assert!(outs.iter().all(|o| o.realism.len() == 2));
+    assert!(outs.iter().any(|o| o.realism[1].rate_limited_steps > 0));
+    assert!(outs.iter().all(|o| o.realism[0].odometry_drift_max_m > 0.0));
+    for option in REALISM_ALL {
+        // The encoders' options need the odometry that reads them.
+        let odometry = ["slip", "encoder"].iter().any(|o| option.contains(o));
+        let pts: Vec<Scenario> = (0..2)
+            .map(|seed| {
+                let mut sets = vec![
+                    "duration_s=1".to_string(),
+                    "metrics.settle_s=0.5".into(),
+                    format!("channel.seed={seed}"),
+                    option.to_string(),
+                ];
+                if odometry {
+                    sets.push("realism.odometry=true".into());
+                }
+                scenario("paper", &sets)
+            })
+            .collect();
+        let outs = run_batch(&pts, &RunOptions { threads: Some(1) }).unwrap();
+        assert_like_single_runs(&pts, &outs);
+    }
+}
+
+#[test]
+fn realism_fleets_whose_followers_send_equal_their_single_runs() {
+    // chain10 (followers send the pose they measure) and the ROSbot scenario, with noise.
+    let mut points = Vec::new();
+    for (file, extra) in [
+        ("chain10.toml", &REALISM_ALL[..]),
+        ("rosbot.toml", &["realism.pose_noise_std_m=0.01"][..]),
+    ] {
+        for seed in 0..2 {
+            let mut sets = vec![
+                "duration_s=1".to_string(),
+                "metrics.settle_s=0.5".into(),
+                "channel.loss_probability=0.1".into(),
+                format!("channel.seed={seed}"),
+            ];
+            sets.extend(extra.iter().map(|s| s.to_string()));
+            points.push(scenario(file, &sets));
+        }
+    }
+    let refs: Vec<&Scenario> = points.iter().collect();
+    let gs = groups(&refs);
+    assert_eq!(gs.len(), 2, "{gs:?}");
+    for g in gs {
+        let Group::Batch(ix) = g else { panic!("{g:?}") };
+        let pts: Vec<Scenario> = ix.iter().map(|&i| points[i].clone()).collect();
+        let outs = run_batch(&pts, &RunOptions::default()).unwrap();
+        assert_like_single_runs(&pts, &outs);
+    }
+}
+
 #[test]
 fn scenarios_that_cannot_share_a_batch_are_named_with_the_reason() {
     let base = |extra: &[&str]| {
@@ -165,8 +264,9 @@ fn scenarios_that_cannot_share_a_batch_are_named_with_the_reason() {
     let a = base(&[]);
     let b = base(&["step_s=0.002"]);
     let c = base(&["duration_s=0.3"]);
-    let real = scenario(
-        "rosbot.toml",
+    let real = base(&["realism.odometry=true"]);
+    let safe = scenario(
+        "swap.toml",
         &["duration_s=0.2".to_string(), "metrics.settle_s=0.1".into()],
     );
     match can_share(&[&a, &a, &b]) {
@@ -179,21 +279,29 @@ fn scenarios_that_cannot_share_a_batch_are_named_with_the_reason() {
     assert!(e.to_string().contains("scenario 1") && e.to_string().contains("duration_s"));
     assert!(matches!(
         can_share(&[&a, &real]),
+        Err(BatchError::Mismatch {
+            index: 1,
+            mismatch: Mismatch::Realism
+        })
+    ));
+    assert!(matches!(
+        can_share(&[&a, &safe]),
         Err(BatchError::Unbatched {
             index: 1,
-            reason: Unbatched::Realism
+            reason: Unbatched::Safety
         })
     ));
     assert_eq!(
-        groups(&[&a, &b, &real, &a, &c, &b]),
+        groups(&[&a, &b, &real, &a, &safe, &c, &b, &real]),
         vec![
             Group::Batch(vec![0, 3]),
-            Group::Batch(vec![1, 5]),
+            Group::Batch(vec![1, 6]),
+            Group::Batch(vec![2, 7]),
             Group::Alone {
-                index: 2,
-                reason: Unbatched::Realism
+                index: 4,
+                reason: Unbatched::Safety
             },
-            Group::Batch(vec![4]),
+            Group::Batch(vec![5]),
         ]
     );
 }
