@@ -22,8 +22,10 @@ step, the vector kernel or, with [realism], the realism packs, and the instructi
 at the end (the fleet converging), the engine's integration state per robot and how much the resident \
 memory grew during the run. A run whose states become non-finite is not timed: the bench exits with \
 status 1 and names what became non-finite. Timings depend on the machine and its load: compare runs made \
-in the same session, e.g. --threads 1 against --threads 2.\n\nExamples:\n  \
+in the same session, e.g. --threads 1 against --threads 2, and on a shared machine time a few rounds \
+(--rounds 3 reports the fastest).\n\nExamples:\n  \
 robosync bench sim --robots 100000 --duration 1 --threads 2 --json\n  \
+robosync bench sim --robots 10000 --rounds 3   # the fastest of three runs in this process\n  \
 robosync bench sim --robots 1000000 --duration 1   # a million robots for 1 s of simulated time\n  \
 robosync bench sim --robots 10000 --set realism.odometry=true --set realism.slip_std=0.05\n  \
 robosync bench sim --scenario scenarios/chain10.toml --duration 5 --set link.period_s=0.05"
@@ -44,7 +46,12 @@ pub struct BenchSimArgs {
     /// Worker threads (default: one per core).
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Print JSON: {"robots", "steps", "seconds", "robot_steps_per_s", "paths", "state_bytes_per_robot", "peak_rss_delta_bytes", ...}.
+    /// Run the fleet this many times in this process and report the fastest round (every
+    /// round's wall time is printed; memory is measured on the first). A machine shared with
+    /// other work slows single rounds at random; the fastest is the least disturbed.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100))]
+    pub rounds: u32,
+    /// Print JSON: {"robots", "steps", "seconds", "rounds_s", "robot_steps_per_s", "paths", "state_bytes_per_robot", "peak_rss_delta_bytes", ...}.
     #[arg(long)]
     pub json: bool,
     /// Also run the fleet with the `[safety]` filter (default parameters): the followers on a
@@ -312,9 +319,10 @@ pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
     let robots = scenario.robots.len();
     let start_error = worst_start_error_m(&scenario)?;
     let rss_before = reset_peak_rss();
+    let options = RunOptions { threads: a.threads };
     let start = Instant::now();
-    let (out, report) = run_reported(&scenario, &RunOptions { threads: a.threads }, |_, _| {})?;
-    let seconds = start.elapsed().as_secs_f64();
+    let (mut out, mut report) = run_reported(&scenario, &options, |_, _| {})?;
+    let mut rounds_s = vec![start.elapsed().as_secs_f64()];
     let peak_rss = peak_rss_bytes();
     if let Some(nf) = &report.non_finite {
         anyhow::bail!(
@@ -324,6 +332,23 @@ pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
             scenario.step_s
         );
     }
+    for _ in 1..a.rounds {
+        let start = Instant::now();
+        let (o, r) = run_reported(&scenario, &options, |_, _| {})?;
+        let s = start.elapsed().as_secs_f64();
+        // A deterministic run: every round computes the same metrics.
+        anyhow::ensure!(
+            o.metrics == out.metrics,
+            "{}: round {} gave other metrics than round 1",
+            scenario.name,
+            rounds_s.len() + 1
+        );
+        if s < rounds_s.iter().copied().fold(f64::INFINITY, f64::min) {
+            (out, report) = (o, r);
+        }
+        rounds_s.push(s);
+    }
+    let seconds = rounds_s.iter().copied().fold(f64::INFINITY, f64::min);
     let robot_steps = robots as f64 * out.steps as f64;
     let threads = a.threads.unwrap_or_else(|| {
         std::thread::available_parallelism()
@@ -379,6 +404,7 @@ pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
         "robots": robots,
         "steps": out.steps,
         "seconds": seconds,
+        "rounds_s": rounds_s,
         "robot_steps_per_s": robot_steps / seconds,
         "setup_s": report.phases.setup_s,
         "steps_s": report.phases.steps_s,
@@ -404,8 +430,18 @@ pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
         outln!("{}", serde_json::to_string_pretty(&summary)?)?;
         return Ok(ExitCode::SUCCESS);
     }
+    let of_rounds = if rounds_s.len() > 1 {
+        let each: Vec<String> = rounds_s.iter().map(|s| format!("{s:.3}")).collect();
+        format!(
+            " (the fastest of {} rounds: {} s)",
+            rounds_s.len(),
+            each.join(", ")
+        )
+    } else {
+        String::new()
+    };
     outln!(
-        "{}: {robots} robots × {} steps in {seconds:.3} s on {threads} threads: {:.3e} robot-steps/s",
+        "{}: {robots} robots × {} steps in {seconds:.3} s{of_rounds} on {threads} threads: {:.3e} robot-steps/s",
         scenario.name,
         out.steps,
         robot_steps / seconds

@@ -71,6 +71,46 @@ fn the_grid_fleet_converges_and_reports_its_path_and_memory() {
 }
 
 #[test]
+fn rounds_run_the_fleet_again_and_report_the_fastest() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = ["bench", "sim", "--robots", "16", "--duration", "0.2"];
+    let mut json = args.to_vec();
+    json.extend(["--rounds", "3", "--json"]);
+    let j = ok_json(&robosync(&json, dir.path()));
+    let rounds: Vec<f64> = j["rounds_s"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert_eq!(rounds.len(), 3);
+    let fastest = rounds.iter().copied().fold(f64::INFINITY, f64::min);
+    assert_eq!(j["seconds"].as_f64().unwrap(), fastest);
+    let steps = j["robots"].as_f64().unwrap() * j["steps"].as_f64().unwrap();
+    let rate = j["robot_steps_per_s"].as_f64().unwrap();
+    assert!((rate - steps / fastest).abs() <= 1e-9 * rate, "{j}");
+    // One round by default; the human report lists every round.
+    assert_eq!(
+        ok_json(&robosync(&[&args[..], &["--json"]].concat(), dir.path()))["rounds_s"]
+            .as_array()
+            .unwrap()
+            .len(),
+        1
+    );
+    let human = robosync(&[&args[..], &["--rounds", "2"]].concat(), dir.path());
+    assert!(human.status.success());
+    let text = String::from_utf8(human.stdout).unwrap();
+    assert!(text.contains("the fastest of 2 rounds: "), "{text}");
+    let refused = robosync(&[&args[..], &["--rounds", "0"]].concat(), dir.path());
+    assert!(!refused.status.success());
+    assert!(
+        stderr(&refused).contains("--rounds"),
+        "{}",
+        stderr(&refused)
+    );
+}
+
+#[test]
 fn the_human_report_names_the_path_and_the_convergence() {
     let dir = tempfile::tempdir().unwrap();
     let out = robosync(
