@@ -426,7 +426,8 @@ struct BatchSim<'a> {
     follower_realism: Vec<RealismPack>,
 }
 
-/// The bits that make two leaders' runs the same: gains and start state.
+/// The bits that make two leaders' runs the same: gains and start state (with `[realism]`,
+/// also the seed and robot index that key the model's draws).
 fn leader_key(s: &Scenario) -> Vec<u64> {
     let i = s.leader_index();
     let r = &s.robots[i];

@@ -1,13 +1,15 @@
 //! The `[realism]` sampled-data model ([`crate::realism`]) for a whole pack of [`LANES`]
-//! followers at once.
+//! robots at once: the engine's followers, and a batch's followers and leaders
+//! ([`crate::batch`]).
 //!
-//! A [`RealismPack`] sits beside a follower [`Pack`] and holds, in structure-of-arrays form,
+//! A [`RealismPack`] sits beside a [`Pack`] and holds, in structure-of-arrays form,
 //! what [`RealismState`](crate::realism::RealismState) holds for one robot: the odometry
 //! estimate, the actuator delay line (one ring for the pack: `delay_steps` is the same for
 //! every robot of a scenario), the last applied twist and the report counters. [`step`]
 //! advances all lanes one step with the arithmetic of `RealismState::step`, operation for
 //! operation, as the engine's per-lane path runs it (the pack's heading and held desired
-//! heading normalised as [`Pack::state`] and [`Pack::last_rd`] do, then measure, control,
+//! heading normalised as [`Pack::state`] and [`Pack::last_rd`] do — or read as stored, as the
+//! engine's leader keeps them, for a pack of [`Headings::Unit`] — then measure, control,
 //! delay, limits, arc, odometry, metrics and energy), so a run gives the same bits either
 //! way (the engine's tests pin it).
 //!
@@ -413,8 +415,9 @@ fn step_any(p: &mut Pack, r: &mut RealismPack, b: &RealismBlock<'_>) {
     let dt = b.dt;
     let settled = b.settled;
 
-    // Metrics at t from the true state; the heading and held desired heading as
-    // Pack::state / Pack::last_rd give them; the measured pose before noise.
+    // Metrics at t from the true state; the heading and held desired heading as the pack's
+    // Headings say (Pack::state / Pack::last_rd, or as stored); the measured pose before
+    // noise.
     let mut step_key = [0u64; LANES];
     let (mut hx, mut hy) = (ZERO, ZERO);
     // ‖ξ‖, the commanded speed; the held desired heading is read only where it is singular.
