@@ -49,7 +49,8 @@ pub struct BenchSimArgs {
     /// Run the fleet this many times in this process and report the fastest round (every
     /// round's wall time is printed; memory is measured on the first). A machine shared with
     /// other work slows single rounds at random; the fastest is the least disturbed.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100))]
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100),
+          conflicts_with = "safety")]
     pub rounds: u32,
     /// Print JSON: {"robots", "steps", "seconds", "rounds_s", "robot_steps_per_s", "paths", "state_bytes_per_robot", "peak_rss_delta_bytes", ...}.
     #[arg(long)]

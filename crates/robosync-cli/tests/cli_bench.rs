@@ -101,13 +101,12 @@ fn rounds_run_the_fleet_again_and_report_the_fastest() {
     assert!(human.status.success());
     let text = String::from_utf8(human.stdout).unwrap();
     assert!(text.contains("the fastest of 2 rounds: "), "{text}");
-    let refused = robosync(&[&args[..], &["--rounds", "0"]].concat(), dir.path());
-    assert!(!refused.status.success());
-    assert!(
-        stderr(&refused).contains("--rounds"),
-        "{}",
-        stderr(&refused)
-    );
+    for bad in [&["--rounds", "0"][..], &["--rounds", "2", "--safety"][..]] {
+        let refused = robosync(&[&args[..], bad].concat(), dir.path());
+        assert!(!refused.status.success());
+        let e = stderr(&refused);
+        assert!(e.contains("--rounds"), "{e}");
+    }
 }
 
 #[test]
