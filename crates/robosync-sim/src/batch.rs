@@ -27,9 +27,13 @@
 //! are shared only by points with the same seed. Frames carry the pose each sender
 //! measures, as in the engine.
 //!
-//! Scenarios with `[safety]` or a moving formation are not batched ([`batchable`] says
-//! why): the filter and the moving offsets step every robot on the engine's scalar paths and
-//! each such point runs alone through [`crate::engine::run`]. Nothing in a batch changes a point's
+//! A point whose formation moves (`formation.spin_radps`, `formation.growth_per_s`) moves its
+//! own offsets at every step, as the engine does, and its followers' references are set at
+//! every step.
+//!
+//! Scenarios with `[safety]` are not batched ([`batchable`] says why): the filter couples
+//! every robot to its neighbours at every step on the engine's scalar path, and each such
+//! point runs alone through [`crate::engine::run`]. Nothing in a batch changes a point's
 //! arithmetic: every robot's error statistics and energy, the events and the link
 //! counters equal those of [`crate::engine::run`] on that point's scenario, which the tests
 //! check bit for bit over grids of gains, link periods, losses, seeds and ciphers.
@@ -90,9 +94,6 @@ pub enum Unbatched {
     /// `[safety]` is on: the filter couples every robot to its neighbours at every step.
     #[error("[safety] is on (the filter steps every robot on the scalar path)")]
     Safety,
-    /// The formation spins or grows: the offsets change every step.
-    #[error("the formation moves (formation.spin_radps or formation.growth_per_s is set)")]
-    MovingFormation,
 }
 
 /// What two scenarios of one batch must share and these do not.
@@ -157,9 +158,6 @@ pub enum BatchError {
 pub fn batchable(s: &Scenario) -> Result<(), Unbatched> {
     if s.safety.is_some() {
         return Err(Unbatched::Safety);
-    }
-    if s.formation.is_moving() {
-        return Err(Unbatched::MovingFormation);
     }
     Ok(())
 }
@@ -367,7 +365,11 @@ struct Point<'a> {
     /// Whether some frame was in flight after the last look at the links.
     in_flight: bool,
     ff: bool,
+    /// The formation offsets at the current step, moved from `base_offsets` when the
+    /// formation moves.
     offsets: Vec<Offset>,
+    base_offsets: Vec<Vec2>,
+    moving: bool,
     net: SimNetwork,
     held: Vec<Broadcast>,
     outgoing: Vec<LeaderState>,
@@ -552,6 +554,8 @@ impl<'a> BatchSim<'a> {
                 in_flight: false,
                 ff: s.follower.mode == ControlMode::Feedforward,
                 offsets,
+                moving: s.formation.is_moving(),
+                base_offsets,
                 held: vec![Broadcast::default(); net.len()],
                 outgoing: vec![outgoing; n],
                 pos,
@@ -621,6 +625,10 @@ impl<'a> BatchSim<'a> {
             let k = start + s;
             let t = k as f64 * dt;
             for (index, pt) in self.points.iter_mut().enumerate() {
+                if pt.moving && k > 0 {
+                    let motion = &pt.scenario.formation;
+                    formation_offsets(&pt.base_offsets, motion, t, &mut pt.offsets);
+                }
                 let leader = match &self.realism {
                     None => LeaderView::Staged(&self.leader_states[pt.leader.pack][s]),
                     Some(params) => LeaderView::Realism {
@@ -658,7 +666,8 @@ impl<'a> BatchSim<'a> {
                     pt.in_flight = net.in_flight();
                 }
                 for &(i, sl) in &pt.followers {
-                    if got {
+                    // Moving offsets move the held reference between frames too.
+                    if got || pt.moving {
                         let r = pt.held_reference(i);
                         self.packs[sl.pack].set_reference(sl.lane, &r);
                     }
@@ -735,6 +744,8 @@ impl<'a> BatchSim<'a> {
         }
         let mut outs = Vec::with_capacity(self.points.len());
         for mut pt in std::mem::take(&mut self.points) {
+            let motion = pt.scenario.formation;
+            formation_offsets(&pt.base_offsets, &motion, t_end, &mut pt.offsets);
             let lp = &self.leaders[pt.leader.pack];
             pt.pos[pt.leader_i] = lp.position(pt.leader.lane);
             for &(i, sl) in &pt.followers {

@@ -255,6 +255,44 @@ fn realism_fleets_whose_followers_send_equal_their_single_runs() {
 }
 
 #[test]
+fn moving_formations_share_a_batch_with_fixed_ones_and_equal_their_single_runs() {
+    // The spinning, growing ring over spin rates (0: a fixed ring in the same batch), loss
+    // and seeds, with and without [realism].
+    for realism in [false, true] {
+        let mut points = Vec::new();
+        for spin in ["0.2", "-0.5", "0"] {
+            for (loss, seed) in [("0", 0), ("0.2", 1)] {
+                let mut sets = vec![
+                    "duration_s=1.5".to_string(),
+                    "metrics.settle_s=0.5".into(),
+                    format!("formation.spin_radps={spin}"),
+                    format!("channel.loss_probability={loss}"),
+                    format!("channel.seed={seed}"),
+                ];
+                if spin == "0" {
+                    sets.push("formation.growth_per_s=0".into());
+                }
+                if realism {
+                    sets.extend(
+                        ["realism.odometry=true", "realism.slip_std=0.05"].map(String::from),
+                    );
+                }
+                points.push(scenario("spinning-formation.toml", &sets));
+            }
+        }
+        assert!(points[0].formation.is_moving() && !points[4].formation.is_moving());
+        let refs: Vec<&Scenario> = points.iter().collect();
+        assert_eq!(groups(&refs), vec![Group::Batch((0..6).collect())]);
+        let outs = run_batch(&points, &RunOptions { threads: Some(2) }).unwrap();
+        assert_like_single_runs(&points, &outs);
+        assert_ne!(
+            outs[0].metrics[1], outs[2].metrics[1],
+            "the spin rate changed nothing"
+        );
+    }
+}
+
+#[test]
 fn scenarios_that_cannot_share_a_batch_are_named_with_the_reason() {
     let base = |extra: &[&str]| {
         let mut sets = vec!["duration_s=0.2".to_string(), "metrics.settle_s=0.1".into()];

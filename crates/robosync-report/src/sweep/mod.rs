@@ -8,7 +8,7 @@
 //! Runs are independent and deterministic (the seed is part of the scenario), so they are
 //! run in parallel with rayon and the rows come back in grid order whatever the thread count.
 //! Points that share the clock and the path (`step_s`, duration, trajectory, `settle_s`,
-//! robot model, `[realism]` table; no `[safety]` or moving formation) run as lanes of one batched
+//! robot model, `[realism]` table; no `[safety]`) run as lanes of one batched
 //! engine run ([`robosync_sim::batch`], split across the threads by packs), each with the
 //! metrics of its own run bit for bit; the others run alone ([`Batching`]).
 //!
