@@ -57,9 +57,7 @@ use robosync_core::formation::{neighbor_reference, Offset};
 use robosync_core::trajectory::Trajectory;
 use robosync_core::{ControlMode, Digraph, Gains, Heading, Vec2};
 use robosync_link::LeaderState;
-use robosync_records::{
-    ErrorAccumulator, ErrorMetrics, Events, LinkStats, RealismReport, RobotMetrics,
-};
+use robosync_records::{ErrorMetrics, Events, LinkStats, RealismReport, RobotMetrics};
 use robosync_scenario::{Scenario, ScenarioError};
 use std::ops::Range;
 
@@ -727,19 +725,9 @@ impl<'a> BatchSim<'a> {
         for p in &mut self.leaders {
             for l in 0..LANES {
                 let e2 = (p.position(l) - end).norm_sq();
-                p.push_error(l, e2, settled_end);
-                let acc = ErrorAccumulator::from_parts(
-                    p.sum_sq[l],
-                    count,
-                    p.max_sq[l],
-                    p.max_settled_sq[l],
-                    p.last_sq[l],
-                );
-                let events = Events {
-                    singular_steps: u64::from(p.singular_steps[l]),
-                    wheel_limited_steps: u64::from(p.limited_steps[l]),
-                };
-                leader_out.push((acc.finish(), p.energy[l], events));
+                let mut events = Events::default();
+                let (errors, energy) = lane_metrics(p, l, e2, settled_end, count, &mut events);
+                leader_out.push((errors, energy, events));
             }
         }
         let mut outs = Vec::with_capacity(self.points.len());

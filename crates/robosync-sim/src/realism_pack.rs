@@ -652,6 +652,27 @@ mod tests {
         }
     }
 
+    /// A random start state and gains for lane `l` of a test pack; lane 0 starts with ξ = 0
+    /// (singular from the start).
+    fn random_lane(g: &mut Lcg, l: usize) -> (TrackingState, Gains) {
+        let xi = if l == 0 {
+            Vec2::ZERO
+        } else {
+            Vec2::new(g.next(), g.next())
+        };
+        let s = TrackingState {
+            position: Vec2::new(g.next(), g.next()),
+            heading: Heading::from_angle(g.next() * 3.0),
+            xi,
+        };
+        let gains = Gains {
+            lambda1: 2.0 + g.next(),
+            lambda2: Mat2([[3.0 + g.next(), 0.1 * g.next()], [0.0, 3.0]]),
+            lambda3: Mat2([[4.0, 0.0], [0.2 * g.next(), 4.0 + g.next()]]),
+        };
+        (s, gains)
+    }
+
     #[test]
     fn a_pack_of_unit_headings_steps_like_the_scalar_leader() {
         // The engine's leader keeps its TrackingState and held heading as the model returns
@@ -667,22 +688,8 @@ mod tests {
             let mut pack = Pack::default();
             let mut robots = Vec::new();
             for l in 0..LANES {
-                let xi = if l == 0 {
-                    Vec2::ZERO
-                } else {
-                    Vec2::new(g.next(), g.next())
-                };
-                let s = TrackingState {
-                    position: Vec2::new(g.next(), g.next()),
-                    heading: Heading::from_angle(g.next() * 3.0),
-                    xi,
-                };
-                let gains = Gains {
-                    lambda1: 2.0 + g.next(),
-                    lambda2: Mat2([[3.0, 0.0], [0.0, 3.0]]),
-                    lambda3: Mat2([[4.0, 0.0], [0.0, 4.0]]),
-                };
-                let rd = Heading::from_vector(xi).unwrap_or_default();
+                let (s, gains) = random_lane(&mut g, l);
+                let rd = Heading::from_vector(s.xi).unwrap_or_default();
                 pack.set_robot(l, &s, rd, &gains);
                 let seed = 40 + l as u64;
                 let model = RealismState::new(params, &s, 0, seed);
@@ -911,21 +918,7 @@ mod tests {
                 let mut pack = Pack::default();
                 let robots: [Option<usize>; LANES] = std::array::from_fn(|l| Some(l + 1));
                 for l in 0..LANES {
-                    let xi = if l == 0 {
-                        Vec2::ZERO // singular from the start
-                    } else {
-                        Vec2::new(g.next(), g.next())
-                    };
-                    let s = TrackingState {
-                        position: Vec2::new(g.next(), g.next()),
-                        heading: Heading::from_angle(g.next() * 3.0),
-                        xi,
-                    };
-                    let gains = Gains {
-                        lambda1: 2.0 + g.next(),
-                        lambda2: Mat2([[3.0 + g.next(), 0.1 * g.next()], [0.0, 3.0]]),
-                        lambda3: Mat2([[4.0, 0.0], [0.2 * g.next(), 4.0 + g.next()]]),
-                    };
+                    let (s, gains) = random_lane(&mut g, l);
                     pack.set_robot(l, &s, Heading::from_angle(g.next()), &gains);
                 }
                 let mut scalar = pack.clone();
