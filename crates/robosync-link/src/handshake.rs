@@ -44,7 +44,10 @@
 //!    leaves it sealing for a session nobody holds.
 //!
 //! Both ephemeral keys are fresh for every handshake, so every session key is new even if the
-//! leader's clock (or its whole state) repeats.
+//! leader's clock (or its whole state) repeats. A low-order key (see [`crate::identity`])
+//! fails the handshake: the peer's static key from the roster
+//! ([`HandshakeError::LowOrderKey`]) and the other end's ephemeral in message 1 or 2 (an
+//! opaque [`HandshakeError::Authentication`]); snow itself does not check them.
 //!
 //! # Timers and limits
 //!
@@ -53,7 +56,7 @@
 //! | retry after | 0.1 s, doubling to 2 s | a robot must be back within `link.timeout_s` (0.5 s) of a lost message; WireGuard's 5 s REKEY_TIMEOUT is for bulk traffic |
 //! | rekey after | 120 s or 2³⁰ frames | WireGuard REKEY_AFTER_TIME; the frame count is the pre-shared-key modes' usage limit |
 //! | reject after | 180 s or 2³¹ frames | WireGuard REJECT_AFTER_TIME; the sender stops sealing |
-//! | previous session kept | 10 s after a new one | frames in flight during a rekey |
+//! | previous session kept | until the first frame accepted under the new one, at most 10 s | frames sealed before the leader switched; never newer than the new session's ([`crate::link`], stream order) |
 //!
 //! All times are read from a monotonic clock the caller passes in (ns); none of them decides
 //! uniqueness.
@@ -97,7 +100,8 @@ pub const REJECT_AFTER_NS: u64 = 180_000_000_000;
 pub const REKEY_AFTER_FRAMES: u64 = 1 << 30;
 /// A session that sealed this many frames seals no more.
 pub const REJECT_AFTER_FRAMES: u64 = 1 << 31;
-/// How long the previous session stays acceptable after a new one, ns.
+/// How long the previous session stays acceptable after a new one at most, ns (the receiver
+/// ends it earlier, at the first frame accepted under the new one).
 pub const PREVIOUS_SESSION_GRACE_NS: u64 = 10_000_000_000;
 
 /// The kind of a handshake message.
@@ -242,6 +246,10 @@ pub enum HandshakeError {
     /// The operating system's random source failed.
     #[error("random source: {0}")]
     Random(String),
+    /// The peer's static key (from the roster) is a low-order point of Curve25519: a
+    /// handshake with it would give secrets an attacker knows.
+    #[error("the peer's public key {0} is a low-order point of Curve25519, not a robot's key; run `robosync keygen` for that robot and put its .pub in the roster")]
+    LowOrderKey(PublicKey),
 }
 
 fn random_u64() -> Result<u64, HandshakeError> {
@@ -295,12 +303,27 @@ pub fn prologue(fleet: &FleetTag, initiator: NodeId, responder: NodeId) -> Vec<u
     p
 }
 
+/// The other end's ephemeral key, the first 32 bytes of Noise message 1 or 2 (in clear in
+/// both patterns): a low-order one fails the handshake like a bad tag. snow does not check.
+fn check_remote_ephemeral(body: &[u8]) -> Result<(), HandshakeError> {
+    let e = body
+        .first_chunk::<32>()
+        .ok_or(HandshakeError::Authentication)?;
+    if PublicKey(*e).is_low_order() {
+        return Err(HandshakeError::Authentication);
+    }
+    Ok(())
+}
+
 fn build(
     id: &LinkIdentity,
     initiator: NodeId,
     responder: NodeId,
     as_initiator: bool,
 ) -> Result<snow::HandshakeState, HandshakeError> {
+    if id.remote.is_low_order() {
+        return Err(HandshakeError::LowOrderKey(id.remote));
+    }
     let name = if id.psk.is_some() {
         PATTERN_PSK
     } else {
@@ -483,6 +506,7 @@ impl Initiator {
                 }))
             }
             (Kind::Response, InitState::AwaitResponse(hs)) => {
+                check_remote_ephemeral(&msg.body)?;
                 let mut payload = [0u8; 64];
                 hs.read_message(&msg.body, &mut payload)
                     .map_err(|_| HandshakeError::Authentication)?;
@@ -585,6 +609,7 @@ impl Responder {
                 Ok(ResponderStep::Send(reply(Kind::Challenge, c.to_vec())))
             }
             Kind::Init => {
+                check_remote_ephemeral(&msg.body)?;
                 let mut hs = build(&self.id, self.peer, self.me, false)?;
                 let mut payload = [0u8; 64];
                 let n = hs

@@ -24,6 +24,21 @@
 //! by group or others, and — private keys — not readable by them either. A roster holds only
 //! public keys, so group or others may read it; they may not change it, since whoever edits
 //! the roster decides who the leader is.
+//!
+//! The file alone is not enough: whoever can write to a directory on its path can put
+//! another file in its place. So, as OpenSSH's StrictModes does, every directory from the
+//! file's up to `/` (symbolic links resolved) must be owned by the user or root and not
+//! writable by group or others — except a root-owned directory with the sticky bit (`/tmp`),
+//! where nobody can rename or remove another user's files. A refusal names the directory and
+//! the fix (`chmod go-w DIR`).
+//!
+//! # Low-order keys
+//!
+//! Curve25519 has a handful of points of small order (the all-zero key among them, each with
+//! a second, non-canonical encoding). X25519 with one of them gives a shared secret that does
+//! not depend on the other side's private key, so such a "public key" is nobody's identity:
+//! the roster, a public key file and the handshake's ephemerals refuse them
+//! ([`PublicKey::is_low_order`]).
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -52,6 +67,18 @@ impl PublicKey {
     /// Parses 64 hex digits.
     pub fn from_hex(s: &str) -> Option<Self> {
         unhex32(s).map(PublicKey)
+    }
+
+    /// True for a point of small order on Curve25519 or its twist, in any of its encodings
+    /// (the all-zero key, u = 1, u = p − 1, the two points of order 8, and the same plus 2²⁵⁵
+    /// or p): eight times it is the identity, so X25519 with it yields a secret an attacker
+    /// knows. libsodium's `has_small_order` lists the same keys.
+    pub fn is_low_order(&self) -> bool {
+        let eight = [true, false, false, false];
+        curve25519_dalek::MontgomeryPoint(self.0)
+            .mul_bits_be(eight.into_iter())
+            .to_bytes()
+            == [0u8; 32]
     }
 }
 
@@ -132,15 +159,20 @@ struct RosterFile {
 }
 
 impl Roster {
-    /// The public key of robot `id`.
+    /// The public key of robot `id` (never a low-order one).
     pub fn key_of(&self, id: &str) -> Result<PublicKey, IdentityError> {
-        self.robots
+        let key = self
+            .robots
             .get(id)
             .copied()
             .ok_or_else(|| IdentityError::NotInRoster {
                 id: id.into(),
                 known: self.robots.keys().cloned().collect::<Vec<_>>().join(", "),
-            })
+            })?;
+        if key.is_low_order() {
+            return Err(IdentityError::LowOrderKey { id: id.into(), key });
+        }
+        Ok(key)
     }
 
     /// The roster as TOML (the layout in the [module docs](self)).
@@ -175,6 +207,11 @@ impl Roster {
                     "`robots.{id}` = {hex:?} is not 64 hex digits; copy the key from {id}.pub (written by `robosync keygen --node {id}`)"
                 ))
             })?;
+            if key.is_low_order() {
+                return Err(bad(format!(
+                    "`robots.{id}` = {hex:?} is a low-order point of Curve25519, not a robot's key (with it every shared secret is known to an attacker); run `robosync keygen --node {id}` and copy {id}.pub here"
+                )));
+            }
             if let Some(other) = seen.insert(key, id.clone()) {
                 return Err(bad(format!(
                     "`robots.{id}` and `robots.{other}` have the same public key; every robot needs its own (`robosync keygen --node {id}`)"
@@ -275,6 +312,26 @@ pub enum IdentityError {
         /// The ids the roster has.
         known: String,
     },
+    /// A roster entry is a low-order point of Curve25519 (see the [module docs](self)).
+    #[error("the roster's key for robot {id:?} ({key}) is a low-order point of Curve25519, not a robot's key; run `robosync keygen --node {id}` and put its {id}.pub in the roster")]
+    LowOrderKey {
+        /// The robot id.
+        id: String,
+        /// The key found.
+        key: PublicKey,
+    },
+    /// A directory on the path of a key or roster file lets others swap the file.
+    #[error("{p}: the directory {d} {reason}, so someone else could put another file in its place; run `{fix}`", p = .path.display(), d = .dir.display())]
+    UnsafeDirectory {
+        /// The file.
+        path: PathBuf,
+        /// The directory.
+        dir: PathBuf,
+        /// What is wrong with it.
+        reason: String,
+        /// The command that fixes it.
+        fix: String,
+    },
     /// The private key does not belong to the roster's entry.
     #[error("the private key {p} is not robot {id:?}'s: its public key is {found}, the roster says {expected}; use {id}.key, or update the roster", p = .path.display())]
     KeyMismatch {
@@ -313,8 +370,60 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> IdentityError + '_ {
     }
 }
 
-/// Reads a file with the checks of the [module docs](self); `private` also refuses group and
-/// other read access.
+/// What is wrong with a directory on a key file's path, as `(reason, fix)`: owned by
+/// `owner` with permission bits `mode`, looked at by user `me` (see the [module docs](self)).
+pub fn directory_verdict(
+    dir: &Path,
+    owner: u32,
+    mode: u32,
+    me: u32,
+) -> Result<(), (String, String)> {
+    let d = dir.display();
+    if owner != me && owner != 0 {
+        return Err((
+            format!("is owned by uid {owner}, not by you (uid {me}) or root"),
+            format!("chown {me} {d}"),
+        ));
+    }
+    let sticky_root = owner == 0 && mode & 0o1000 != 0;
+    if mode & 0o022 != 0 && !sticky_root {
+        return Err((
+            format!(
+                "has mode {:04o}: group or others can write to it",
+                mode & 0o7777
+            ),
+            format!("chmod go-w {d}"),
+        ));
+    }
+    Ok(())
+}
+
+/// Checks every directory from `path`'s up to `/`, symbolic links resolved, with
+/// [`directory_verdict`].
+pub fn check_directories(path: &Path) -> Result<(), IdentityError> {
+    use std::os::unix::fs::MetadataExt;
+    let parent = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    let real = std::fs::canonicalize(parent).map_err(io_err(parent))?;
+    let me = rustix::process::geteuid().as_raw();
+    for dir in real.ancestors() {
+        let meta = std::fs::metadata(dir).map_err(io_err(dir))?;
+        directory_verdict(dir, meta.uid(), meta.mode(), me).map_err(|(reason, fix)| {
+            IdentityError::UnsafeDirectory {
+                path: path.to_owned(),
+                dir: dir.to_owned(),
+                reason,
+                fix,
+            }
+        })?;
+    }
+    Ok(())
+}
+
+/// Reads a file with the checks of the [module docs](self) (the file, then every directory
+/// above it); `private` also refuses group and other read access.
 pub fn read_checked(path: &Path, private: bool) -> Result<String, IdentityError> {
     use std::os::unix::fs::{MetadataExt, OpenOptionsExt};
     let flags = rustix::fs::OFlags::NOFOLLOW | rustix::fs::OFlags::NONBLOCK;
@@ -374,6 +483,7 @@ pub fn read_checked(path: &Path, private: bool) -> Result<String, IdentityError>
             len: meta.len(),
         });
     }
+    check_directories(path)?;
     let mut buf = Vec::with_capacity(meta.len() as usize);
     file.take(MAX_FILE_LEN + 1)
         .read_to_end(&mut buf)
@@ -422,7 +532,13 @@ pub fn identity_paths(dir: &Path, id: &str) -> (PathBuf, PathBuf) {
 /// Writes a new key pair for robot `id` into `dir` (created if missing): `ID.key` (0600) and
 /// `ID.pub` (0644). Refuses to overwrite either.
 pub fn generate_identity(dir: &Path, id: &str) -> Result<StaticKeypair, IdentityError> {
-    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+    use std::os::unix::fs::DirBuilderExt;
+    // 0755 whatever the umask allows more of: the directory check refuses a writable one.
+    std::fs::DirBuilder::new()
+        .recursive(true)
+        .mode(0o755)
+        .create(dir)
+        .map_err(io_err(dir))?;
     let (private_path, public_path) = identity_paths(dir, id);
     for p in [&private_path, &public_path] {
         if p.symlink_metadata().is_ok() {
@@ -478,11 +594,18 @@ pub fn load_identity(path: &Path) -> Result<StaticKeypair, IdentityError> {
 pub fn load_public_key(path: &Path) -> Result<PublicKey, IdentityError> {
     let text = read_checked(path, false)?;
     let h = parse_line(&text, PUBLIC_KEY_TAG, path)?;
-    PublicKey::from_hex(h).ok_or_else(|| IdentityError::BadKeyFile {
+    let bad = |reason: &str| IdentityError::BadKeyFile {
         path: path.to_owned(),
-        reason: "the key is not 64 hex digits".into(),
+        reason: reason.into(),
         tag: PUBLIC_KEY_TAG,
-    })
+    };
+    let key = PublicKey::from_hex(h).ok_or_else(|| bad("the key is not 64 hex digits"))?;
+    if key.is_low_order() {
+        return Err(bad(
+            "the key is a low-order point of Curve25519, nobody's public key; write a new one with `robosync keygen --node ID`",
+        ));
+    }
+    Ok(key)
 }
 
 /// Reads a roster (checked as in the [module docs](self)).

@@ -299,6 +299,19 @@ pub enum KeyFileError {
         /// What is wrong.
         reason: String,
     },
+    /// A directory on the key file's path lets others swap the file (see
+    /// [`crate::identity`]).
+    #[error("key file {p}: the directory {d} {reason}, so someone else could put another key in its place; run `{fix}`", p = .path.display(), d = .dir.display())]
+    UnsafeDirectory {
+        /// The path given.
+        path: PathBuf,
+        /// The directory.
+        dir: PathBuf,
+        /// What is wrong with it.
+        reason: String,
+        /// The command that fixes it.
+        fix: String,
+    },
     /// Reading or writing failed.
     #[error("key file {p}: {source}", p = .path.display())]
     Io {
@@ -422,7 +435,9 @@ pub fn write_key_file(path: &Path, key: &PresharedKey) -> Result<(), KeyFileErro
 }
 
 /// Reads a key file written by [`generate_key_file`]. On unix, refuses a file whose mode
-/// gives group or others any access, with a message that says `chmod 600 <path>`.
+/// gives group or others any access, with a message that says `chmod 600 <path>`, and a
+/// directory above it that others could write to
+/// ([`check_directories`](crate::identity::check_directories)).
 pub fn load_key_file(path: &Path) -> Result<PresharedKey, KeyFileError> {
     let file = std::fs::File::open(path).map_err(io_err(path))?;
     let meta = file.metadata().map_err(io_err(path))?;
@@ -448,6 +463,24 @@ pub fn load_key_file(path: &Path) -> Result<PresharedKey, KeyFileError> {
             len: meta.len(),
         });
     }
+    #[cfg(unix)]
+    crate::identity::check_directories(path).map_err(|e| match e {
+        crate::identity::IdentityError::UnsafeDirectory {
+            path,
+            dir,
+            reason,
+            fix,
+        } => KeyFileError::UnsafeDirectory {
+            path,
+            dir,
+            reason,
+            fix,
+        },
+        other => KeyFileError::Io {
+            path: path.to_owned(),
+            source: std::io::Error::other(other.to_string()),
+        },
+    })?;
     let mut buf = Vec::with_capacity(256);
     file.take(MAX_KEY_FILE_LEN + 1)
         .read_to_end(&mut buf)

@@ -87,7 +87,8 @@ pub use frame::{FrameError, Header, KeyEpoch, LeaderState, Mode, NodeId, StreamI
 pub use keys::{generate_key_file, load_key_file, FleetTag, KeyFileError, LinkKey, PresharedKey};
 pub use link::{
     Accepted, ChaosMask, ConfigError, LinkConfig, LinkSecret, Receiver, Refusal, RefusalReason,
-    SealError, Sender, SessionKeys, DEFAULT_FRAMES_PER_EPOCH, DEFAULT_MAX_SEQUENCE_JUMP,
-    REJOIN_AFTER_REFUSALS, SESSIONS_KEPT, UNAUTHENTICATED_STREAMS,
+    SealError, Sender, SessionKeys, StreamOrder, DEFAULT_FRAMES_PER_EPOCH,
+    DEFAULT_MAX_SEQUENCE_JUMP, FOLLOW_OLDER_STREAM_AFTER, REJOIN_AFTER_REFUSALS, SESSIONS_KEPT,
+    UNAUTHENTICATED_STREAMS,
 };
 pub use replay::{ReplayWindow, DEFAULT_REPLAY_WINDOW};

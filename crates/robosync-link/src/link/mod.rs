@@ -43,6 +43,26 @@
 //! again within that many frames after a forgery stops. In the authenticated modes only a key
 //! holder can move a receiver's state.
 //!
+//! # Stream order
+//!
+//! Every [`Accepted`] frame says its stream's [`StreamOrder`]: a counter of the receiver,
+//! taken when it installs a session, follows a new start, or starts a stream over. Whoever
+//! holds the newest state (a follower node) replaces it only with a frame of a higher order,
+//! or of the same order and a higher sequence number, and so follows the receiver:
+//!
+//! * a stream started over after a forged far-ahead frame is newer than the forgery, so the
+//!   real sender is followed again after at most [`REJOIN_AFTER_REFUSALS`] frames, and the
+//!   same forgery never costs more;
+//! * a frame of an older session or start never replaces state held from a newer one; the
+//!   previous session ends at the first frame accepted under the new one (until then its
+//!   frames, sealed before the sender switched, are still the newest);
+//! * pre-shared-key modes keep one start: a newer one replaces it, and the older one's
+//!   frames are refused ([`Refusal::StaleStream`]);
+//! * unauthenticated modes cannot tell a forged stream id from a real one: an older stream
+//!   that gets [`FOLLOW_OLDER_STREAM_AFTER`] frames accepted more than the newest becomes the
+//!   newest again, so a forged stream id costs at most that many frames, while the frames
+//!   of an old stream interleaved with a newer one that keeps speaking never win.
+//!
 //! # Chaos keystream seeks are bounded
 //!
 //! Unmasking frame `k` needs the map iterated `k` times from the key's initial state. A
@@ -81,7 +101,7 @@ mod receiver;
 mod refusal;
 mod sender;
 
-pub use receiver::{Accepted, Receiver};
+pub use receiver::{Accepted, Receiver, StreamOrder};
 pub use refusal::{Refusal, RefusalReason};
 pub use sender::{SealError, Sender};
 
@@ -95,6 +115,10 @@ pub const DEFAULT_MAX_SEQUENCE_JUMP: u64 = 1 << 16;
 pub const UNAUTHENTICATED_STREAMS: usize = 4;
 /// An unauthenticated stream that refuses this many frames in a row starts over.
 pub const REJOIN_AFTER_REFUSALS: u32 = 64;
+/// An unauthenticated stream older than the newest becomes the newest again once this many
+/// more of its frames than of the newest one's were accepted (the real sender speaking on
+/// after a forged frame opened a stream of its own).
+pub const FOLLOW_OLDER_STREAM_AFTER: u32 = 64;
 /// Sessions a receiver keeps: the current one and the one before it (during a rekey).
 pub const SESSIONS_KEPT: usize = 2;
 

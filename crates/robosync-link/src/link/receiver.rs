@@ -6,7 +6,7 @@ use robosync_chaos::Masker;
 
 use super::{
     validate, ChaosMask, ConfigError, LinkConfig, LinkSecret, Refusal, SessionKeys,
-    REJOIN_AFTER_REFUSALS, SESSIONS_KEPT, UNAUTHENTICATED_STREAMS,
+    FOLLOW_OLDER_STREAM_AFTER, REJOIN_AFTER_REFUSALS, SESSIONS_KEPT, UNAUTHENTICATED_STREAMS,
 };
 use crate::crypto::{nonce, session_nonce, Cipher};
 use crate::frame::{
@@ -16,6 +16,12 @@ use crate::frame::{
 use crate::keys::PresharedKey;
 use crate::replay::ReplayWindow;
 
+/// When a receiver took a stream on, counted per receiver: each session it installs, each new
+/// start it follows and each stream it starts over gets the next number, so a higher order
+/// is a newer stream. Sequence numbers compare only within one order.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct StreamOrder(pub u64);
+
 /// An accepted frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Accepted {
@@ -23,6 +29,11 @@ pub struct Accepted {
     pub header: Header,
     /// The leader state it carried.
     pub state: LeaderState,
+    /// The order of its stream at this receiver (see [`StreamOrder`]). A holder of the newest
+    /// state replaces it only with a frame of a higher order, or of the same order and a
+    /// higher sequence number: the newest stream's frames always win, and a stream the
+    /// receiver started over (after a forgery moved it) wins over what it held before.
+    pub order: StreamOrder,
 }
 
 /// Where a receiving stream's keystream stands.
@@ -44,6 +55,11 @@ struct RecvStream {
     window: ReplayWindow,
     keystream: Option<Keystream>,
     refusals_in_a_row: u32,
+    /// Unauthenticated modes, while a newer stream exists: frames accepted on this stream
+    /// minus frames accepted on the newest one (never below 0).
+    lead: u32,
+    /// When this receiver took the stream on (0 until it is kept, see [`StreamOrder`]).
+    order: StreamOrder,
     last_used: u64,
     newest_timestamp_ns: u64,
 }
@@ -58,6 +74,8 @@ pub struct Receiver {
     /// newest first, up to [`SESSIONS_KEPT`].
     streams: Vec<RecvStream>,
     uses: u64,
+    /// The order of the newest stream taken on (never goes back, whatever is dropped).
+    orders: u64,
 }
 
 impl core::fmt::Debug for Receiver {
@@ -86,6 +104,7 @@ impl Receiver {
             psk: psk.cloned(),
             streams: Vec::new(),
             uses: 0,
+            orders: 0,
         })
     }
 
@@ -136,14 +155,29 @@ impl Receiver {
                 .mask
                 .map(|m| Keystream::Joining(m.masker(self.config.replay_window))),
             refusals_in_a_row: 0,
+            lead: 0,
+            order: StreamOrder(0),
             last_used: 0,
             newest_timestamp_ns: 0,
         }
     }
 
-    /// Session modes: accept frames of `keys` from now on. The session installed before stays
-    /// acceptable (a rekey in flight) until the next one or [`drop_previous_session`]; older
-    /// ones are forgotten, so their frames are refused.
+    /// The next [`StreamOrder`] of this receiver.
+    fn next_order(&mut self) -> StreamOrder {
+        self.orders += 1;
+        StreamOrder(self.orders)
+    }
+
+    /// The order of the newest stream taken on so far (`StreamOrder(0)` before any).
+    pub fn newest_order(&self) -> StreamOrder {
+        StreamOrder(self.orders)
+    }
+
+    /// Session modes: accept frames of `keys` from now on, as the newest [`StreamOrder`]. The
+    /// session installed before stays acceptable (frames sealed before the sender switched)
+    /// until the first frame of the new one is accepted, the next install or
+    /// [`drop_previous_session`], whichever comes first; older ones are forgotten, so their
+    /// frames are refused.
     ///
     /// [`drop_previous_session`]: Self::drop_previous_session
     pub fn install_session(&mut self, keys: &SessionKeys) {
@@ -157,6 +191,7 @@ impl Receiver {
             vec![(KeyEpoch(0), Cipher::new(&keys.key))],
         );
         s.last_used = self.uses;
+        s.order = self.next_order();
         // Newest first; keep SESSIONS_KEPT.
         self.streams.insert(0, s);
         self.streams.truncate(SESSIONS_KEPT);
@@ -241,9 +276,13 @@ impl Receiver {
             (None, Some(i)) => self.open_known(i, &h, payload),
             (None, None) => return Err(Refusal::UnknownSession { stream: h.stream }),
         };
-        self.remember(candidate, index, &h, &result);
+        let order = self.remember(candidate, index, &h, &result);
         let state = result?;
-        Ok(Accepted { header: h, state })
+        Ok(Accepted {
+            header: h,
+            state,
+            order,
+        })
     }
 
     /// Steps 3–4: the stream of `frame`, its payload authenticated (in place) in the
@@ -305,7 +344,7 @@ impl Receiver {
     }
 
     /// Steps 5–8 on the known stream `i`; an unauthenticated stream that refuses
-    /// [`REJOIN_AFTER_REFUSALS`] frames in a row starts over.
+    /// [`REJOIN_AFTER_REFUSALS`] frames in a row starts over, as the newest [`StreamOrder`].
     fn open_known(&mut self, i: usize, h: &Header, payload: &[u8]) -> Result<LeaderState, Refusal> {
         let rules = self.rules();
         let s = &mut self.streams[i];
@@ -316,27 +355,35 @@ impl Receiver {
                 // The stream is lost (a forgery moved it, or the sender restarted
                 // at the same id): start it over.
                 let (id, epoch) = (s.id, s.epoch);
-                self.streams[i] = self.fresh_stream(id, epoch, Vec::new());
+                let mut fresh = self.fresh_stream(id, epoch, Vec::new());
+                fresh.order = self.next_order();
+                fresh.last_used = self.streams[i].last_used;
+                self.streams[i] = fresh;
             }
         }
         r
     }
 
     /// After steps 5–8: keeps a new stream once its first frame decoded or started its
-    /// keystream catch-up (an aead one only after it authenticated and proved newer), marks
-    /// a known stream used and follows its authenticated next epoch.
+    /// keystream catch-up (an aead one only after it authenticated and proved newer), as the
+    /// newest order; marks a known stream used and follows its authenticated next epoch; a
+    /// frame accepted under the newest session ends the one before it; an unauthenticated
+    /// older stream that leads the newest by [`FOLLOW_OLDER_STREAM_AFTER`] frames becomes
+    /// the newest. Returns the order of the frame's stream.
     fn remember(
         &mut self,
         candidate: Option<RecvStream>,
         index: Option<usize>,
         h: &Header,
         result: &Result<LeaderState, Refusal>,
-    ) {
+    ) -> StreamOrder {
         let keep = matches!(result, Ok(_) | Err(Refusal::Syncing { .. }));
         self.uses += 1;
         let uses = self.uses;
         if let Some(mut c) = candidate {
             if keep {
+                let order = self.next_order();
+                c.order = order;
                 c.last_used = uses;
                 c.newest_timestamp_ns = c.newest_timestamp_ns.max(h.timestamp_ns);
                 if self.psk.is_some() {
@@ -350,7 +397,9 @@ impl Receiver {
                     }
                 }
                 self.streams.push(c);
+                return order;
             }
+            StreamOrder(0)
         } else if let (Some(i), Ok(_)) = (index, result) {
             let next = match &self.psk {
                 Some(psk) if h.epoch.0 > self.streams[i].epoch.0 => {
@@ -365,7 +414,44 @@ impl Receiver {
                 s.ciphers = ciphers;
                 s.epoch = h.epoch;
             }
+            if self.mode.is_session() {
+                // Newest first: the sender sealed under this session, so the ones before it
+                // are over (their frames would only be older states).
+                self.streams.truncate(i + 1);
+                self.streams[i].order
+            } else if self.mode.is_authenticated() {
+                self.streams[i].order
+            } else {
+                self.follow_the_stream_that_speaks(i)
+            }
+        } else {
+            index.map_or(StreamOrder(0), |i| self.streams[i].order)
         }
+    }
+
+    /// Unauthenticated modes, after a frame accepted on stream `i`: the newest stream's frames
+    /// take a frame of lead from every older stream; an older stream's frame adds one to its
+    /// own, and at [`FOLLOW_OLDER_STREAM_AFTER`] it becomes the newest. So one forged frame
+    /// of a new stream id cuts the real sender off for that many frames, and interleaved
+    /// frames of an old stream never win over a newer one that keeps speaking.
+    fn follow_the_stream_that_speaks(&mut self, i: usize) -> StreamOrder {
+        let newest = self.streams.iter().map(|s| s.order).max();
+        if Some(self.streams[i].order) == newest {
+            for s in &mut self.streams {
+                s.lead = s.lead.saturating_sub(1);
+            }
+            self.streams[i].lead = 0;
+        } else {
+            self.streams[i].lead += 1;
+            if self.streams[i].lead >= FOLLOW_OLDER_STREAM_AFTER {
+                let order = self.next_order();
+                for s in &mut self.streams {
+                    s.lead = 0;
+                }
+                self.streams[i].order = order;
+            }
+        }
+        self.streams[i].order
     }
 }
 
