@@ -15,11 +15,17 @@
 //! RK4 like the simulator. The sequence number of the frame sent at step `k` is
 //! `k / steps_per_frame`, so a node restarted with the same origin never reuses one.
 //!
-//! Held state: a follower holds, per link, the newest frame it accepted — the highest
-//! sequence number of the sender's current stream (start or session). A frame that arrives
-//! late (a lower sequence number the replay window still accepts) is counted
-//! (`frames_late`) and never replaces it; a frame of another stream the receiver accepted
-//! (a restarted sender, a new session) always does.
+//! Held state: a follower holds, per link, the newest frame it accepted, by the stream order
+//! its receiver gives every accepted frame (`robosync_link::StreamOrder`: the receiver counts
+//! the sessions it installs, the starts it follows and the streams it starts over) and then
+//! by sequence number. A frame replaces the held one only if its stream is newer, or the same
+//! and its sequence number higher; anything else is counted (`frames_late`) and dropped. So a
+//! restarted sender or a new session is followed at once, a frame of an older session or
+//! start never brings back an older state (the receiver ends the previous session at the
+//! first frame of the new one), and a forged far-ahead frame in `plain` or `chaos` cuts a
+//! follower off for at most `robosync_link::REJOIN_AFTER_REFUSALS` frames: the receiver then
+//! starts the stream over as a newer one, and the node follows it. The pose links of
+//! `[safety]` hold their poses by the same rule.
 //!
 //! Memory does not grow with run time: the inboxes are bounded
 //! ([`crate::transport::InboxLimits`]) and the record keeps the newest rows and frames only

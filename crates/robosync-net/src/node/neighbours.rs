@@ -40,7 +40,7 @@
 //! `safety.filter = false` the poses are still published and received (the same traffic), but
 //! nothing is filtered and nobody stops.
 
-use super::node_loop::{replaces_held, LinkSetup};
+use super::node_loop::{replaces_held, HeldFrom, LinkSetup};
 use super::{secret_of, NodeError, NodeStats, FRAMES_PER_STEP};
 use crate::session::{HandshakeCounts, InitiatorLink, ResponderLink};
 use crate::transport::{Inbox, Publish};
@@ -95,8 +95,8 @@ struct PoseIn {
     from_leader: bool,
     /// Simulated time at which it was sent, s.
     sent_t: f64,
-    /// Sender stream and sequence number of the held pose.
-    held_from: Option<(u64, u64)>,
+    /// Stream order and sequence number of the held pose (the state links' rule).
+    held_from: Option<HeldFrom>,
     /// Older than the stale age (dropped from the filter).
     stale: bool,
 }
@@ -290,11 +290,11 @@ impl Neighbours {
                     }
                 };
                 stats.pose_frames_accepted += 1;
-                let (stream, sequence) = (a.header.stream.0, a.header.sequence);
-                if !replaces_held(stream, sequence, link.held_from) {
+                let from = HeldFrom::of(&a);
+                if !replaces_held(from, link.held_from) {
                     continue;
                 }
-                link.held_from = Some((stream, sequence));
+                link.held_from = Some(from);
                 link.ahead = Vec2::from(a.state.position);
                 link.velocity = Vec2::from(a.state.velocity);
                 link.sent_t =

@@ -24,7 +24,8 @@ use robosync_core::{ControlMode, DiffDrive, Gains, Heading, Twist, Vec2};
 use robosync_link::handshake::LinkIdentity;
 use robosync_link::identity::PublicKey;
 use robosync_link::{
-    Accepted, ChaosMask, ConfigError, LeaderState, LinkConfig, LinkSecret, NodeId, Receiver, Sender,
+    Accepted, ChaosMask, ConfigError, LeaderState, LinkConfig, LinkSecret, NodeId, Receiver,
+    Sender, StreamOrder,
 };
 use robosync_scenario::{Cipher, Scenario};
 use std::collections::BTreeSet;
@@ -52,22 +53,37 @@ struct InLink {
     last_accept_t: Option<f64>,
     inbox: Inbox,
     held: Reference,
-    /// Sender stream and sequence number of the held frame.
-    held_from: Option<(u64, u64)>,
+    /// Stream order and sequence number of the held frame.
+    held_from: Option<HeldFrom>,
     /// `(stream, sequence)` of the newest [`ACCEPTED_MEMORY`] accepted frames: a restarted
     /// sender reuses sequence numbers in a new stream.
     accepted: BTreeSet<(u64, u64)>,
 }
 
-/// True when a frame of sender stream `stream` with `sequence` replaces the held frame
-/// `held`: another stream (the receiver accepted it: a restarted sender or a new session),
-/// or a higher sequence number of the same stream. (Sequence numbers are compared only
-/// within one stream: each stream counts from 0.)
-pub(super) fn replaces_held(stream: u64, sequence: u64, held: Option<(u64, u64)>) -> bool {
-    match held {
-        None => true,
-        Some((s, q)) => stream != s || sequence > q,
+/// Where a held frame came from: its stream's order at the link's receiver and its sequence
+/// number (ordered by both, in that order).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub(super) struct HeldFrom {
+    order: StreamOrder,
+    sequence: u64,
+}
+
+impl HeldFrom {
+    /// Of an accepted frame.
+    pub(super) fn of(a: &Accepted) -> Self {
+        Self {
+            order: a.order,
+            sequence: a.header.sequence,
+        }
     }
+}
+
+/// True when the accepted frame `from` replaces the held frame `held`: a stream the receiver
+/// took on later (a restarted sender, a new session, a stream started over after a forgery),
+/// or a higher sequence number of the same stream. A frame of an older stream never does,
+/// whatever its sequence number (each stream counts from 0).
+pub(super) fn replaces_held(from: HeldFrom, held: Option<HeldFrom>) -> bool {
+    held.is_none_or(|h| from > h)
 }
 
 /// What a run fixes at its start.
@@ -598,11 +614,12 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
                 TRACE_LEN,
             );
         }
-        if !replaces_held(stream, sequence, link.held_from) {
+        let from = HeldFrom::of(a);
+        if !replaces_held(from, link.held_from) {
             rec.stats.frames_late += 1;
             return;
         }
-        link.held_from = Some((stream, sequence));
+        link.held_from = Some(from);
         link.held = Reference {
             position: Vec2::from(a.state.position),
             velocity: Vec2::from(a.state.velocity),
