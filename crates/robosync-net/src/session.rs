@@ -10,8 +10,10 @@
 //! * Follower ([`InitiatorLink`]): every control step it handles the messages that arrived,
 //!   then polls its initiator with the monotonic clock (a hello when no session is up, a
 //!   retry after 0.1 s doubling to 2 s, a rekey after 120 s). On `Established` it installs the
-//!   keys into its receiver and sends the confirmation; it forgets the previous session
-//!   [`PREVIOUS_SESSION_GRACE_NS`] later. When the link has been silent for `link.timeout_s`
+//!   keys into its receiver and sends the confirmation. The receiver ends the previous
+//!   session at the first frame accepted under the new one, and the follower forgets it
+//!   [`PREVIOUS_SESSION_GRACE_NS`] later at the latest; a frame of the previous session never
+//!   replaces state held from the new one (its stream order is lower). When the link has been silent for `link.timeout_s`
 //!   since its newest accepted frame (or since the session came up) it starts a new
 //!   handshake, once per silent period — the leader may have restarted and lost its session.
 //! * Leader ([`ResponderLink`]): it answers hellos with challenges and message 1 with
