@@ -11,7 +11,8 @@
 //!   file turns them on.
 //! * [`node`]: [`run_node`], the real-time loop of one robot (deadlines, timeouts, latency).
 //! * [`clock`]: the monotonic clock of its deadlines and the wall clock of its time stamps,
-//!   and a fake clock for tests.
+//!   a fake clock for tests, and a lockstep clock on which the nodes of one process take
+//!   turns (simulated time, so a multi-node test is the same on any machine).
 //! * [`history`]: what a node keeps of its past (latency histogram, bounded traces and
 //!   series), so its memory does not grow with run time.
 //! * [`node_recording`]: one node's MCAP recording (its signals, frames, ROS 2 messages).
@@ -52,7 +53,7 @@ pub mod transport;
 pub mod zenoh_transport;
 
 pub use bench::{bench_link, BenchConfig, BenchReport};
-pub use clock::{Clock, FakeClock, SystemClock};
+pub use clock::{Clock, FakeClock, Lockstep, LockstepClock, SystemClock};
 pub use fleet::{Fleet, FleetError, FleetOptions, FleetPlan, FleetResults, WaitEnd};
 pub use history::{LatencyHistogram, LatencyRecord};
 pub use merge::{merge_records, MergeError};

@@ -332,10 +332,25 @@ pub enum FakeRobotError {
 }
 
 impl FakeRobot {
-    /// Starts the robot on `transport` (which it keeps for as long as it runs).
+    /// Starts the robot on `transport` (which it keeps for as long as it runs), in real time.
     pub fn start(
         transport: Arc<dyn Transport>,
         config: FakeRobotConfig,
+    ) -> Result<Self, FakeRobotError> {
+        Self::start_on(
+            transport,
+            config,
+            Box::new(crate::clock::SystemClock::new()),
+        )
+    }
+
+    /// [`FakeRobot::start`] on `clock` (e.g. a [`crate::clock::LockstepClock`], so that the
+    /// robot steps in turn with the nodes of a lockstep run). Before its first odometry it
+    /// reads the clock, so on a lockstep clock it publishes only once every node is set up.
+    pub fn start_on(
+        transport: Arc<dyn Transport>,
+        config: FakeRobotConfig,
+        clock: Box<dyn crate::clock::Clock>,
     ) -> Result<Self, FakeRobotError> {
         for (what, value) in [
             ("odometry rate", config.odometry_rate_hz),
@@ -354,7 +369,7 @@ impl FakeRobot {
         let (s2, r2) = (stop.clone(), report.clone());
         let thread = std::thread::spawn(move || {
             let _keep = transport;
-            fake_robot_loop(&config, &inbox, odom.as_ref(), &s2, &r2);
+            fake_robot_loop(&config, &inbox, odom.as_ref(), &s2, &r2, clock.as_ref());
         });
         Ok(Self {
             stop,
@@ -393,15 +408,19 @@ fn fake_robot_loop(
     odom: &dyn Publish,
     stop: &AtomicBool,
     report: &Mutex<FakeRobotReport>,
+    clock: &dyn crate::clock::Clock,
 ) {
     let dt = 1.0 / c.odometry_rate_hz;
+    let _ = clock.monotonic();
     let wall = Duration::from_secs_f64(dt / c.time_scale);
     let (mut x, mut y, mut th) = c.start;
     let (mut nu, mut om) = (0.0, 0.0);
     let mut t = 0.0;
     let mut last_cmd_t: Option<f64> = None;
     let mut moving = false;
-    while !stop.load(Ordering::Relaxed) {
+    // The stop request is checked after the commands that arrived are taken, so a robot
+    // stopped after its node's last (zero) command has taken it.
+    loop {
         let mut rep = FakeRobotReport::default();
         if let Ok(r) = report.lock() {
             rep = r.clone();
@@ -463,6 +482,9 @@ fn fake_robot_loop(
         if let Ok(mut r) = report.lock() {
             *r = rep;
         }
-        std::thread::sleep(wall);
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        clock.sleep(wall);
     }
 }

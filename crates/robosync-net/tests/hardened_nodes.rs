@@ -1,18 +1,22 @@
 //! Hardened nodes on the in-memory bus: a flood on a follower's key, a wall clock stepped by
-//! NTP, late frames, and the zero command of a panicking ROS 2 follower.
+//! NTP, late frames, and the zero command of a panicking ROS 2 follower. Runs of several
+//! nodes are on one lockstep clock (simulated time: the same records on any machine).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
 use robosync_link::{LeaderState, LinkConfig, LinkSecret, NodeId, Sender};
 use robosync_net::clock::FakeAction;
 use robosync_net::{
-    merge_records, run_node, run_node_with, state_key, unix_ns, Clock, FakeClock, MemoryBus,
-    NodeConfig, NodeEvent, Transport,
+    merge_records, run_node, run_node_with, state_key, unix_ns, Clock, FakeClock, Lockstep,
+    MemoryBus, NodeConfig, NodeEvent, Transport,
 };
 use robosync_scenario::Cipher;
 use robosync_scenario::Scenario;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Duration;
+
+/// The wall reading at the start of a lockstep run, ns (2026-01-01T00:00:00Z).
+const T0_NS: u64 = 1_767_225_600_000_000_000;
 
 fn config(robot: usize, origin: u64, duration_s: f64, time_scale: f64) -> NodeConfig {
     NodeConfig {
@@ -39,32 +43,38 @@ fn a_flood_of_junk_and_one_huge_sample_leave_the_follower_s_loop_and_frames_inta
     let stop = AtomicBool::new(false);
     let scale = 10.0;
     let duration_s = 6.0;
-    let origin = unix_ns() + 100_000_000;
+    let origin = T0_NS + 100_000_000;
     let junk = bus
         .publisher(&state_key("hard", "leader", "follower"))
         .unwrap();
     const JUNK: u64 = 100_000;
+    let ls = Lockstep::new(T0_NS);
+    let (lc, fc, flooder) = (ls.participant(), ls.participant(), ls.participant());
     let (leader, follower, flood_wall) = std::thread::scope(|scope| {
-        let l = scope.spawn(|| {
-            run_node(
-                &s,
+        let (s, bus, stop) = (&s, &bus, &stop);
+        let l = scope.spawn(move || {
+            run_node_with(
+                s,
                 &config(0, origin, duration_s, scale),
-                &bus,
-                &stop,
+                bus,
+                &lc,
+                stop,
                 |_| {},
             )
         });
-        let f = scope.spawn(|| {
-            run_node(
-                &s,
+        let f = scope.spawn(move || {
+            run_node_with(
+                s,
                 &config(1, origin, duration_s, scale),
-                &bus,
-                &stop,
+                bus,
+                &fc,
+                stop,
                 |_| {},
             )
         });
-        // At t ≈ 1 s of simulated time: 10⁵ junk samples of 64 bytes and one of 64 MiB.
-        std::thread::sleep(Duration::from_millis(200));
+        // At t = 1 s of simulated time: 10⁵ junk samples of 64 bytes and one of 64 MiB, all
+        // within one step.
+        flooder.sleep(Duration::from_millis(200));
         let t0 = std::time::Instant::now();
         let mut sample = [0u8; 64];
         for i in 0..JUNK {
@@ -73,6 +83,7 @@ fn a_flood_of_junk_and_one_huge_sample_leave_the_follower_s_loop_and_frames_inta
         }
         junk.put(&vec![0xA5; 64 << 20]).unwrap();
         let flood_wall = t0.elapsed();
+        flooder.leave();
         (
             l.join().unwrap().unwrap(),
             f.join().unwrap().unwrap(),
@@ -278,7 +289,9 @@ fn a_ros2_follower_that_panics_still_stops_its_robot() {
             },
         )
         .unwrap();
-    let robot = FakeRobot::start(
+    let ls = Lockstep::new(T0_NS);
+    let (lc, fc, rc) = (ls.participant(), ls.participant(), ls.participant());
+    let robot = FakeRobot::start_on(
         Arc::new(bus.clone()),
         FakeRobotConfig {
             namespace: "/follower".into(),
@@ -287,20 +300,23 @@ fn a_ros2_follower_that_panics_still_stops_its_robot() {
             time_scale: 10.0,
             command_timeout_s: 0.5,
         },
+        Box::new(rc),
     )
     .unwrap();
-    let origin = unix_ns() + 100_000_000;
+    let origin = T0_NS + 100_000_000;
     let stop = AtomicBool::new(false);
     let follower = std::thread::scope(|scope| {
-        let f = scope.spawn(|| {
-            run_node(&s, &config(1, origin, 5.0, 10.0), &bus, &stop, |e| {
+        let (s, bus, stop) = (&s, &bus, &stop);
+        let f = scope.spawn(move || {
+            run_node_with(s, &config(1, origin, 5.0, 10.0), bus, &fc, stop, |e| {
                 // A bug that strikes while the robot drives: when the leader goes silent.
                 if let NodeEvent::TimedOut { .. } = e {
                     panic!("a bug in the node");
                 }
             })
         });
-        run_node(&s, &config(0, origin, 1.5, 10.0), &bus, &stop, |_| {}).unwrap();
+        run_node_with(s, &config(0, origin, 1.5, 10.0), bus, &lc, stop, |_| {}).unwrap();
+        lc.leave();
         f.join()
     });
     let _ = robot.stop();

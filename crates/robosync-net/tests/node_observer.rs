@@ -6,8 +6,8 @@
 mod common;
 use robosync_net::ros2::{FakeRobot, FakeRobotConfig};
 use robosync_net::{
-    run_node_observed, unix_ns, FrameEvent, MemoryBus, NodeConfig, NodeObserver, NodeRecord,
-    NodeStats,
+    run_node_observed_with, FrameEvent, LockstepClock, MemoryBus, NodeConfig, NodeObserver,
+    NodeRecord, NodeStats,
 };
 use robosync_ros::{Odometry, Twist};
 use robosync_scenario::{Cipher, Scenario};
@@ -82,21 +82,19 @@ fn config(robot: usize, origin: u64, duration_s: f64, s: &Scenario) -> NodeConfi
 fn run(s: &Scenario, duration_s: f64, robot: Option<FakeRobot>) -> Vec<(NodeRecord, Seen)> {
     let bus = MemoryBus::new();
     let stop = AtomicBool::new(false);
-    let origin = unix_ns() + 100_000_000;
-    let out = std::thread::scope(|scope| {
-        let hs: Vec<_> = (0..2)
-            .map(|i| {
-                let (bus, stop) = (&bus, &stop);
-                scope.spawn(move || {
-                    let seen = Seen::default();
-                    let c = config(i, origin, duration_s, s);
-                    let r = run_node_observed(s, &c, bus, stop, |_| {}, &seen).unwrap();
-                    (r, seen)
-                })
-            })
-            .collect();
-        hs.into_iter().map(|h| h.join().unwrap()).collect()
-    });
+    let origin = common::T0_NS + 100_000_000;
+    let (bus, stop) = (&bus, &stop);
+    let jobs: Vec<common::Job<'_, (NodeRecord, Seen)>> = (0..2)
+        .map(|i| {
+            Box::new(move |clock: &LockstepClock| {
+                let seen = Seen::default();
+                let c = config(i, origin, duration_s, s);
+                let r = run_node_observed_with(s, &c, bus, clock, stop, |_| {}, &seen).unwrap();
+                (r, seen)
+            }) as common::Job<'_, (NodeRecord, Seen)>
+        })
+        .collect();
+    let out = common::on_lockstep(&common::lockstep(), jobs);
     if let Some(r) = robot {
         r.stop();
     }
@@ -207,7 +205,9 @@ fn a_ros2_follower_shows_the_twist_it_sent_and_the_odometry_it_used() {
     s.validate().unwrap();
     // The robot is on the same bus as the nodes: `run` makes its own, so share one here.
     let bus = MemoryBus::new();
-    let robot = FakeRobot::start(
+    let ls = common::lockstep();
+    let (lc, fc, rc) = (ls.participant(), ls.participant(), ls.participant());
+    let robot = FakeRobot::start_on(
         Arc::new(bus.clone()),
         FakeRobotConfig {
             namespace: "/follower".into(),
@@ -216,24 +216,21 @@ fn a_ros2_follower_shows_the_twist_it_sent_and_the_odometry_it_used() {
             time_scale: SCALE,
             command_timeout_s: 0.5,
         },
+        Box::new(rc),
     )
     .unwrap();
     let stop = AtomicBool::new(false);
-    let origin = unix_ns() + 100_000_000;
+    let origin = common::T0_NS + 100_000_000;
     let seen = Seen::default();
     let (_, follower) = std::thread::scope(|scope| {
-        let l = scope.spawn(|| {
-            run_node_observed(
-                &s,
-                &config(0, origin, 4.0, &s),
-                &bus,
-                &stop,
-                |_| {},
-                &Seen::default(),
-            )
+        let (s, bus, stop, seen) = (&s, &bus, &stop, &seen);
+        let l = scope.spawn(move || {
+            let c = config(0, origin, 4.0, s);
+            run_node_observed_with(s, &c, bus, &lc, stop, |_| {}, &Seen::default())
         });
-        let f = scope.spawn(|| {
-            run_node_observed(&s, &config(1, origin, 4.0, &s), &bus, &stop, |_| {}, &seen)
+        let f = scope.spawn(move || {
+            let c = config(1, origin, 4.0, s);
+            run_node_observed_with(s, &c, bus, &fc, stop, |_| {}, seen)
         });
         (l.join().unwrap().unwrap(), f.join().unwrap().unwrap())
     });

@@ -1,15 +1,19 @@
-//! The node logic on the in-memory bus: a leader and two followers as threads, sped up.
+//! The node logic on the in-memory bus: a leader and two followers as threads on one
+//! lockstep clock (simulated time: the same records on any machine, as fast as it goes).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
 mod common;
 
+use common::{on_lockstep, Job, T0_NS};
 use robosync_net::{
-    merge_records, run_node, unix_ns, MemoryBus, NodeConfig, NodeEvent, NodeRecord,
+    merge_records, run_node, run_node_with, unix_ns, Clock, LockstepClock, MemoryBus, NodeConfig,
+    NodeEvent, NodeRecord,
 };
 use robosync_scenario::Cipher;
 use robosync_scenario::Scenario;
 use std::sync::atomic::AtomicBool;
 use std::sync::Mutex;
+use std::time::Duration;
 
 const SCALE: f64 = 10.0;
 
@@ -69,32 +73,61 @@ fn leader_and_two_followers_converge_in_every_mode_without_double_acceptance() {
 }
 
 #[test]
+fn a_lockstep_run_of_three_nodes_gives_the_same_records_every_time() {
+    for cipher in [Cipher::Chaos, Cipher::Aead] {
+        let s = three_robots(cipher);
+        let first = run_all(&s, 1.0);
+        let second = run_all(&s, 1.0);
+        common::assert_same_records(&first, &second);
+        // On the simulated clock no deadline is ever missed and every frame arrives within
+        // the step it was sent in or the next one.
+        for r in &first {
+            assert_eq!(r.stats.missed_deadlines, 0, "{}: {:?}", r.id, r.stats);
+            assert_eq!(r.stats.max_lateness_s, 0.0, "{}", r.id);
+        }
+        for r in &first[1..] {
+            // 1 s at 50 Hz from t = 0: frames 0..=49, all of them accepted.
+            assert_eq!(
+                r.stats.frames_accepted, 50,
+                "{cipher:?} {}: {:?}",
+                r.id, r.stats
+            );
+        }
+    }
+}
+
+#[test]
 fn followers_stop_within_the_timeout_when_the_leader_dies_and_resume_when_it_returns() {
     let s = three_robots(Cipher::Aead);
     let bus = MemoryBus::new();
     let never = AtomicBool::new(false);
-    let origin = unix_ns() + 100_000_000;
+    let origin = T0_NS + 100_000_000;
     let events: Mutex<Vec<(usize, NodeEvent)>> = Mutex::new(Vec::new());
-    let (first, second, followers) = std::thread::scope(|scope| {
-        let fs: Vec<_> = (1..3)
-            .map(|i| {
-                let (bus, never, events, s) = (&bus, &never, &events, &s);
-                scope.spawn(move || {
-                    run_node(s, &config(i, origin, 6.0), bus, never, |e| {
+    let (bus, never, events, s_ref) = (&bus, &never, &events, &s);
+    let mut jobs: Vec<Job<'_, Vec<NodeRecord>>> = (1..3)
+        .map(|i| {
+            Box::new(move |clock: &LockstepClock| {
+                vec![
+                    run_node_with(s_ref, &config(i, origin, 6.0), bus, clock, never, |e| {
                         events.lock().unwrap().push((i, e.clone()))
                     })
-                    .unwrap()
-                })
-            })
-            .collect();
+                    .unwrap(),
+                ]
+            }) as Job<'_, Vec<NodeRecord>>
+        })
+        .collect();
+    jobs.push(Box::new(move |clock: &LockstepClock| {
         // The first leader runs until t = 2 s and then dies.
-        let first = run_node(&s, &config(0, origin, 2.0), &bus, &never, |_| {}).unwrap();
+        let first = run_node_with(s_ref, &config(0, origin, 2.0), bus, clock, never, |_| {});
         // Away for 1.5 s of simulated time, then a new leader process with the same origin.
-        std::thread::sleep(std::time::Duration::from_secs_f64(1.5 / SCALE));
-        let second = run_node(&s, &config(0, origin, 6.0), &bus, &never, |_| {}).unwrap();
-        let followers: Vec<NodeRecord> = fs.into_iter().map(|h| h.join().unwrap()).collect();
-        (first, second, followers)
-    });
+        clock.sleep(Duration::from_secs_f64(1.5 / SCALE));
+        let second = run_node_with(s_ref, &config(0, origin, 6.0), bus, clock, never, |_| {});
+        vec![first.unwrap(), second.unwrap()]
+    }));
+    let mut out = on_lockstep(&common::lockstep(), jobs);
+    let leaders = out.pop().unwrap();
+    let (first, second) = (leaders[0].clone(), leaders[1].clone());
+    let followers: Vec<NodeRecord> = out.into_iter().flatten().collect();
     assert!(second.first_row > first.first_row + first.series.t_s.len() as u64);
     let timeout = s.link.timeout_s;
     for f in &followers {
@@ -203,17 +236,45 @@ fn a_leader_restarted_with_a_new_origin_never_reuses_a_nonce_and_the_follower_fo
         )
         .unwrap();
     let never = AtomicBool::new(false);
-    let origin = unix_ns() + 100_000_000;
-    let follower = std::thread::scope(|scope| {
-        let f = scope.spawn(|| run_node(&s, &config(1, origin, 30.0), &bus, &never, |_| {}));
-        // The first start runs 1 s of simulated time from the shared origin.
-        run_node(&s, &config(0, origin, 1.0), &bus, &never, |_| {}).unwrap();
-        // A new start in a later second with its own origin: its sequence numbers begin at 0.
-        let next_second = (unix_ns() / 1_000_000_000 + 1) * 1_000_000_000;
-        std::thread::sleep(std::time::Duration::from_nanos(next_second - unix_ns()));
-        run_node(&s, &config(0, unix_ns(), 1.0), &bus, &never, |_| {}).unwrap();
-        f.join().unwrap().unwrap()
-    });
+    let origin = T0_NS + 100_000_000;
+    let (bus_ref, never_ref, s_ref) = (&bus, &never, &s);
+    let jobs: Vec<Job<'_, Option<NodeRecord>>> = vec![
+        Box::new(move |clock: &LockstepClock| {
+            Some(
+                run_node_with(
+                    s_ref,
+                    &config(1, origin, 30.0),
+                    bus_ref,
+                    clock,
+                    never_ref,
+                    |_| {},
+                )
+                .unwrap(),
+            )
+        }),
+        Box::new(move |clock: &LockstepClock| {
+            // The first start runs 1 s of simulated time from the shared origin.
+            run_node_with(
+                s_ref,
+                &config(0, origin, 1.0),
+                bus_ref,
+                clock,
+                never_ref,
+                |_| {},
+            )
+            .unwrap();
+            // A new start in a later second with its own origin: its sequence numbers begin
+            // at 0.
+            let next_second = (clock.unix_ns() / 1_000_000_000 + 1) * 1_000_000_000;
+            clock.sleep(Duration::from_nanos(next_second - clock.unix_ns()));
+            let c = config(0, clock.unix_ns(), 1.0);
+            run_node_with(s_ref, &c, bus_ref, clock, never_ref, |_| {}).unwrap();
+            None
+        }),
+    ];
+    let follower = on_lockstep(&common::lockstep(), jobs)
+        .swap_remove(0)
+        .unwrap();
     let mut pairs = Vec::new();
     while let Some(b) = wire.try_recv() {
         let h = decode(&b).unwrap().header;

@@ -1,4 +1,5 @@
-//! Neighbour poses between nodes on the in-memory bus, sped up: every node hears every other
+//! Neighbour poses between nodes on the in-memory bus, on a lockstep clock (simulated time:
+//! the same records on any machine): every node hears every other
 //! one in each link mode, a pose link never opens a state link's frames, and a follower whose
 //! near neighbour falls silent stops (the leader, which yields to nobody, does not).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
@@ -64,10 +65,11 @@ fn every_node_hears_every_other_one_in_each_mode() {
             assert!(st.pose_frames_sent > 250, "{cipher:?} {}: {st:?}", r.id);
             assert!(st.pose_frames_accepted > 250, "{cipher:?} {}: {st:?}", r.id);
             assert_eq!(st.pose_frames_refused, 0, "{cipher:?} {}: {st:?}", r.id);
-            // Without a handshake to wait for, no pose ever goes stale.
-            if !cipher.is_session() {
-                assert_eq!(st.blind_steps, 0, "{cipher:?} {}: {st:?}", r.id);
-            }
+            // On the simulated clock no pose ever goes stale, handshakes included (they
+            // complete within the first steps, well inside link.timeout_s).
+            assert_eq!(st.blind_steps, 0, "{cipher:?} {}: {st:?}", r.id);
+            assert_eq!(st.stale_neighbour_drops, 0, "{cipher:?} {}: {st:?}", r.id);
+            assert_eq!(st.missed_deadlines, 0, "{cipher:?} {}: {st:?}", r.id);
         }
     }
 }
@@ -132,4 +134,27 @@ fn a_follower_stops_when_a_neighbour_within_the_sensing_radius_falls_silent() {
     let st = &run_some(&s, &[0, 1], |i, o| config(i, o, duration))[1].stats;
     assert_eq!(st.blind_steps, 0, "{st:?}");
     assert_eq!(st.filter_interventions, 0, "{st:?}");
+}
+
+#[test]
+fn three_safe_nodes_give_the_same_records_on_every_run_in_a_session_mode_and_a_preshared_one() {
+    for cipher in [Cipher::ChaosSession, Cipher::Aead] {
+        let s = three_robots(cipher);
+        let (kps, roster) = common::keys(&s, "test");
+        let run = || {
+            run_some(&s, &[0, 1, 2], |i, origin| {
+                if cipher.is_session() {
+                    common::session_config(i, "test", SCALE, origin, 1.5, &kps, &roster)
+                } else {
+                    config(i, origin, 1.5)
+                }
+            })
+        };
+        let first = run();
+        common::assert_same_records(&first, &run());
+        for r in &first {
+            eprintln!("{cipher:?} {}: {:?}", r.id, r.stats);
+            assert_eq!(r.stats.missed_deadlines, 0, "{}", r.id);
+        }
+    }
 }

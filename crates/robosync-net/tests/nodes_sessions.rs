@@ -1,17 +1,20 @@
 //! Nodes in the session modes on the in-memory bus: handshakes over the transport, zero
-//! commands until a session is up, a restarted leader, a replayed handshake.
+//! commands until a session is up, a restarted leader, a replayed handshake; every node a
+//! thread on one lockstep clock (simulated time: the same records on any machine).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
 mod common;
+use common::{on_lockstep, Job, T0_NS};
 use robosync_link::identity::{Roster, StaticKeypair};
 use robosync_link::PresharedKey;
 use robosync_net::{
-    hs_key, merge_records, run_node, unix_ns, InboxLimits, MemoryBus, NodeConfig, NodeRecord,
-    Transport,
+    hs_key, merge_records, run_node, run_node_with, unix_ns, Clock, InboxLimits, LockstepClock,
+    MemoryBus, NodeConfig, NodeRecord, Transport,
 };
 use robosync_scenario::Cipher;
 use robosync_scenario::Scenario;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
 
 const SCALE: f64 = 10.0;
 
@@ -44,17 +47,7 @@ fn config(
 }
 
 fn run_all(s: &Scenario, configs: &[NodeConfig], bus: &MemoryBus) -> Vec<NodeRecord> {
-    let stop = AtomicBool::new(false);
-    std::thread::scope(|scope| {
-        let hs: Vec<_> = configs
-            .iter()
-            .map(|c| {
-                let stop = &stop;
-                scope.spawn(move || run_node(s, c, bus, stop, |_| {}).unwrap())
-            })
-            .collect();
-        hs.into_iter().map(|h| h.join().unwrap()).collect()
-    })
+    common::run_configs(s, configs, bus)
 }
 
 /// Rows of a follower before its first accepted frame: all stopped, zero commands.
@@ -78,7 +71,7 @@ fn leader_and_two_followers_track_in_session_modes_after_their_handshakes() {
     ] {
         let s = scenario(cipher, 2);
         let (kps, roster) = keys(&s);
-        let origin = unix_ns() + 100_000_000;
+        let origin = T0_NS + 100_000_000;
         let configs: Vec<NodeConfig> = (0..3)
             .map(|i| NodeConfig {
                 psk: psk.clone(),
@@ -122,7 +115,7 @@ fn a_follower_whose_roster_names_another_leader_key_never_moves() {
     wrong
         .robots
         .insert("leader".into(), StaticKeypair::generate().unwrap().public());
-    let origin = unix_ns() + 100_000_000;
+    let origin = T0_NS + 100_000_000;
     let mut follower = config(1, origin, 2.0, &kps, &roster);
     follower.identity.as_mut().unwrap().roster = wrong;
     let recs = run_all(
@@ -146,38 +139,29 @@ fn a_restarted_leader_gets_a_new_session_and_no_frame_is_accepted_twice() {
     let (kps, roster) = keys(&s);
     let bus = MemoryBus::new();
     let never = AtomicBool::new(false);
-    let origin = unix_ns() + 100_000_000;
-    let (first, second, follower) = std::thread::scope(|scope| {
-        let f = scope.spawn(|| {
-            run_node(
-                &s,
-                &config(1, origin, 6.0, &kps, &roster),
-                &bus,
-                &never,
-                |_| {},
-            )
-            .unwrap()
-        });
-        let first = run_node(
-            &s,
-            &config(0, origin, 2.0, &kps, &roster),
-            &bus,
-            &never,
-            |_| {},
-        )
-        .unwrap();
-        std::thread::sleep(std::time::Duration::from_secs_f64(1.0 / SCALE));
-        // A new leader process: same key pair, new responder, no session.
-        let second = run_node(
-            &s,
-            &config(0, origin, 6.0, &kps, &roster),
-            &bus,
-            &never,
-            |_| {},
-        )
-        .unwrap();
-        (first, second, f.join().unwrap())
-    });
+    let origin = T0_NS + 100_000_000;
+    let (s_ref, bus_ref, never_ref, kps_ref, roster_ref) = (&s, &bus, &never, &kps, &roster);
+    let jobs: Vec<Job<'_, Vec<NodeRecord>>> = vec![
+        Box::new(move |clock: &LockstepClock| {
+            let c = config(1, origin, 6.0, kps_ref, roster_ref);
+            vec![run_node_with(s_ref, &c, bus_ref, clock, never_ref, |_| {}).unwrap()]
+        }),
+        Box::new(move |clock: &LockstepClock| {
+            let c = config(0, origin, 2.0, kps_ref, roster_ref);
+            let first = run_node_with(s_ref, &c, bus_ref, clock, never_ref, |_| {}).unwrap();
+            clock.sleep(Duration::from_secs_f64(1.0 / SCALE));
+            // A new leader process: same key pair, new responder, no session.
+            let c = config(0, origin, 6.0, kps_ref, roster_ref);
+            let second = run_node_with(s_ref, &c, bus_ref, clock, never_ref, |_| {}).unwrap();
+            vec![first, second]
+        }),
+    ];
+    let mut out = on_lockstep(&common::lockstep(), jobs);
+    let (second, first, follower) = (
+        out[1].pop().unwrap(),
+        out[1].pop().unwrap(),
+        out[0].pop().unwrap(),
+    );
     assert_eq!(first.stats.handshakes_completed, 1);
     assert_eq!(second.stats.handshakes_completed, 1, "{:?}", second.stats);
     assert_eq!(
@@ -221,7 +205,7 @@ fn a_replayed_recorded_handshake_gets_no_session_from_a_new_leader() {
     let tape = bus
         .subscribe_with(&hs_key("test", "follower", "leader"), all)
         .unwrap();
-    let origin = unix_ns() + 100_000_000;
+    let origin = T0_NS + 100_000_000;
     let recs = run_all(
         &s,
         &[
@@ -241,33 +225,33 @@ fn a_replayed_recorded_handshake_gets_no_session_from_a_new_leader() {
     let bus = MemoryBus::new();
     let done = AtomicBool::new(false);
     let never = AtomicBool::new(false);
-    let leader = std::thread::scope(|scope| {
-        let replayer = scope.spawn(|| {
-            let p = bus
+    let (s_ref, bus_ref, done_ref, never_ref) = (&s, &bus, &done, &never);
+    let (kps_ref, roster_ref, recorded_ref) = (&kps, &roster, &recorded);
+    let jobs: Vec<Job<'_, (Option<NodeRecord>, u64)>> = vec![
+        Box::new(move |clock: &LockstepClock| {
+            let c = config(0, clock.unix_ns(), 1.5, kps_ref, roster_ref);
+            let r = run_node_with(s_ref, &c, bus_ref, clock, never_ref, |_| {}).unwrap();
+            done_ref.store(true, Ordering::Relaxed);
+            (Some(r), 0)
+        }),
+        Box::new(move |clock: &LockstepClock| {
+            let p = bus_ref
                 .publisher(&hs_key("test", "follower", "leader"))
                 .unwrap();
             let mut sent = 0u64;
-            while !done.load(Ordering::Relaxed) {
-                for m in &recorded {
+            while !done_ref.load(Ordering::Relaxed) {
+                for m in recorded_ref {
                     p.put(m).unwrap();
                     sent += 1;
                 }
-                std::thread::sleep(std::time::Duration::from_millis(5));
+                clock.sleep(Duration::from_millis(5));
             }
-            sent
-        });
-        let r = run_node(
-            &s,
-            &config(0, unix_ns(), 1.5, &kps, &roster),
-            &bus,
-            &never,
-            |_| {},
-        )
-        .unwrap();
-        done.store(true, Ordering::Relaxed);
-        println!("replayed {} messages", replayer.join().unwrap());
-        r
-    });
+            (None, sent)
+        }),
+    ];
+    let mut out = on_lockstep(&common::lockstep(), jobs);
+    println!("replayed {} messages", out[1].1);
+    let leader = out[0].0.take().unwrap();
     assert_eq!(leader.stats.handshakes_completed, 0);
     assert!(leader.stats.handshakes_refused > 0, "{:?}", leader.stats);
     assert_eq!(leader.stats.frames_sent, 0);

@@ -1,14 +1,15 @@
 //! ROS 2 mode of a follower node, end to end: a leader node, a follower node in ROS 2 mode
 //! and a stand-in robot that takes Twist on `<ns>/cmd_vel` and publishes Odometry on
-//! `<ns>/odometry/filtered`, over the in-memory bus and over Zenoh on loopback, sped up.
+//! `<ns>/odometry/filtered`: over the in-memory bus on a lockstep clock (simulated time, the
+//! same records on any machine), and over Zenoh on loopback in real time.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
 mod common;
-use common::free_port;
+use common::{free_port, T0_NS};
 use robosync_net::ros2::{FakeRobot, FakeRobotConfig, FakeRobotReport, Ros2Trace};
 use robosync_net::{
-    run_node, unix_ns, MemoryBus, NodeConfig, NodeEvent, NodeRecord, Transport, ZenohOptions,
-    ZenohTransport,
+    run_node, run_node_with, unix_ns, Clock, LockstepClock, MemoryBus, NodeConfig, NodeEvent,
+    NodeRecord, Transport, ZenohOptions, ZenohTransport,
 };
 use robosync_scenario::Cipher;
 use robosync_scenario::Scenario;
@@ -38,18 +39,14 @@ fn config(robot: usize, origin: u64, duration_s: f64) -> NodeConfig {
     }
 }
 
-fn fake(transport: Arc<dyn Transport>) -> FakeRobot {
-    FakeRobot::start(
-        transport,
-        FakeRobotConfig {
-            namespace: "/follower".into(),
-            start: (0.0, 0.0, 0.0),
-            odometry_rate_hz: 50.0,
-            time_scale: SCALE,
-            command_timeout_s: 0.5,
-        },
-    )
-    .unwrap()
+fn robot_config() -> FakeRobotConfig {
+    FakeRobotConfig {
+        namespace: "/follower".into(),
+        start: (0.0, 0.0, 0.0),
+        odometry_rate_hz: 50.0,
+        time_scale: SCALE,
+        command_timeout_s: 0.5,
+    }
 }
 
 struct Outcome {
@@ -59,28 +56,65 @@ struct Outcome {
     events: Vec<NodeEvent>,
 }
 
+/// Where a run's time comes from.
+#[derive(Clone, Copy, PartialEq)]
+enum Time {
+    /// One lockstep clock for the leader, the follower and the robot (origin `lead_ns` after
+    /// its start).
+    Lockstep,
+    /// The machine's clock (origin `lead_ns` from now).
+    Real,
+}
+
+/// A leader and a ROS 2 follower node, and a stand-in robot on `robot_t` if given.
+#[allow(clippy::too_many_arguments)] // a test helper: each run names its own
 fn run(
     s: &Scenario,
     leader_t: &dyn Transport,
     follower_t: &dyn Transport,
-    robot: Option<FakeRobot>,
-    origin: u64,
+    robot_t: Option<Arc<dyn Transport>>,
+    time: Time,
+    lead_ns: u64,
     leader_s: f64,
     follower_s: f64,
 ) -> Outcome {
     let stop = AtomicBool::new(false);
     let events = Mutex::new(Vec::new());
-    let (leader, follower) = std::thread::scope(|scope| {
-        let l = scope.spawn(|| run_node(s, &config(0, origin, leader_s), leader_t, &stop, |_| {}));
-        let f = scope.spawn(|| {
-            run_node(s, &config(1, origin, follower_s), follower_t, &stop, |e| {
-                events.lock().unwrap().push(e.clone())
-            })
-        });
-        (l.join().unwrap().unwrap(), f.join().unwrap().unwrap())
+    let ls = common::lockstep();
+    let (origin, mut clocks) = match time {
+        Time::Lockstep => (
+            T0_NS + lead_ns,
+            (0..3).map(|_| Some(ls.participant())).collect(),
+        ),
+        Time::Real => (unix_ns() + lead_ns, vec![None, None, None]),
+    };
+    let robot_clock = clocks.pop().unwrap();
+    let robot = robot_t.map(|t| match robot_clock {
+        Some(c) => FakeRobot::start_on(t, robot_config(), Box::new(c)).unwrap(),
+        None => FakeRobot::start(t, robot_config()).unwrap(),
     });
-    // Let the robot take the last (zero) command.
-    std::thread::sleep(std::time::Duration::from_millis(50));
+    let node = |robot: usize, duration_s: f64, t: &dyn Transport, clock: Option<LockstepClock>| {
+        let c = config(robot, origin, duration_s);
+        let on_event = |e: &NodeEvent| {
+            if robot == 1 {
+                events.lock().unwrap().push(e.clone())
+            }
+        };
+        match clock {
+            Some(clock) => run_node_with(s, &c, t, &clock, &stop, on_event).unwrap(),
+            None => run_node(s, &c, t, &stop, on_event).unwrap(),
+        }
+    };
+    let (fc, lc) = (clocks.pop().unwrap(), clocks.pop().unwrap());
+    let (leader, follower) = std::thread::scope(|scope| {
+        let l = scope.spawn(|| node(0, leader_s, leader_t, lc));
+        let f = scope.spawn(|| node(1, follower_s, follower_t, fc));
+        (l.join().unwrap(), f.join().unwrap())
+    });
+    if time == Time::Real {
+        // Let the robot take the last (zero) command.
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
     let robot = robot.map(FakeRobot::stop).unwrap_or_default();
     Outcome {
         leader,
@@ -134,13 +168,13 @@ fn check_synchronised(o: &Outcome) {
 fn a_ros2_follower_drives_a_robot_through_cmd_vel_and_odometry_on_the_memory_bus() {
     let s = ros_scenario();
     let bus = MemoryBus::new();
-    let robot = fake(Arc::new(bus.clone()));
     let o = run(
         &s,
         &bus,
         &bus,
-        Some(robot),
-        unix_ns() + 100_000_000,
+        Some(Arc::new(bus.clone())),
+        Time::Lockstep,
+        100_000_000,
         6.0,
         6.0,
     );
@@ -151,14 +185,14 @@ fn a_ros2_follower_drives_a_robot_through_cmd_vel_and_odometry_on_the_memory_bus
 fn the_robot_is_stopped_when_the_leader_goes_silent() {
     let s = ros_scenario();
     let bus = MemoryBus::new();
-    let robot = fake(Arc::new(bus.clone()));
     // The leader stops at 2 s; the follower runs on to 4 s.
     let o = run(
         &s,
         &bus,
         &bus,
-        Some(robot),
-        unix_ns() + 100_000_000,
+        Some(Arc::new(bus.clone())),
+        Time::Lockstep,
+        100_000_000,
         2.0,
         4.0,
     );
@@ -189,7 +223,7 @@ fn without_odometry_the_follower_only_ever_commands_zero() {
     let s = ros_scenario();
     let bus = MemoryBus::new();
     let cmd = bus.subscribe("follower/cmd_vel").unwrap();
-    let o = run(&s, &bus, &bus, None, unix_ns() + 100_000_000, 2.0, 2.0);
+    let o = run(&s, &bus, &bus, None, Time::Lockstep, 100_000_000, 2.0, 2.0);
     let tr = trace(&o.follower);
     assert!(tr.odometry.is_empty());
     assert!(tr.commands.len() > 10);
@@ -213,13 +247,19 @@ fn bad_odometry_is_counted_and_ignored() {
     let bus = MemoryBus::new();
     let junk = bus.publisher("follower/odometry/filtered").unwrap();
     let stop = AtomicBool::new(false);
-    let origin = unix_ns() + 100_000_000;
+    let origin = T0_NS + 100_000_000;
+    let ls = common::lockstep();
+    let (fc, jc) = (ls.participant(), ls.participant());
     let rec = std::thread::scope(|scope| {
-        let f = scope.spawn(|| run_node(&s, &config(1, origin, 1.0), &bus, &stop, |_| {}));
-        std::thread::sleep(std::time::Duration::from_millis(150));
+        let f = scope.spawn(move || {
+            run_node_with(&s, &config(1, origin, 1.0), &bus, &fc, &stop, |_| {}).unwrap()
+        });
+        // At t = 0.5 s: a short sample and a Twist on the odometry key.
+        jc.sleep(std::time::Duration::from_millis(150));
         junk.put(b"\x00\x01\x00\x00short").unwrap();
         junk.put(&robosync_ros::Twist::default().to_cdr()).unwrap();
-        f.join().unwrap().unwrap()
+        jc.leave();
+        f.join().unwrap()
     });
     let tr = trace(&rec);
     assert_eq!(tr.odometry_refused, 2);
@@ -255,13 +295,13 @@ fn a_ros2_follower_drives_a_robot_over_zenoh_on_loopback() {
         ..Default::default()
     })
     .unwrap();
-    let robot = fake(robot_side);
     let o = run(
         &s,
         &leader,
         &follower,
-        Some(robot),
-        unix_ns() + 1_500_000_000,
+        Some(robot_side),
+        Time::Real,
+        1_500_000_000,
         6.0,
         6.0,
     );

@@ -9,7 +9,14 @@
 //! common reference two machines have).
 //!
 //! [`SystemClock`] is the real one; [`FakeClock`] is a test double whose sleeps advance it
-//! at once and whose wall reading a test steps on a schedule.
+//! at once and whose wall reading a test steps on a schedule; [`Lockstep`] is a simulated
+//! clock shared by several nodes of one process, which take turns and let time move only
+//! when all of them wait for it ([`lockstep`]), so a run of many nodes gives the same records
+//! on any machine.
+
+pub mod lockstep;
+
+pub use lockstep::{Lockstep, LockstepClock, STALL_LIMIT};
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};

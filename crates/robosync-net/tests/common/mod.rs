@@ -4,7 +4,9 @@
 
 use robosync_link::identity::{Roster, StaticKeypair};
 use robosync_link::PresharedKey;
-use robosync_net::{run_node, unix_ns, MemoryBus, NodeConfig, NodeRecord, SessionIdentity};
+use robosync_net::{
+    run_node_with, Lockstep, LockstepClock, MemoryBus, NodeConfig, NodeRecord, SessionIdentity,
+};
 use robosync_scenario::Scenario;
 use std::sync::atomic::AtomicBool;
 
@@ -79,9 +81,36 @@ pub fn psk_config(
     }
 }
 
-/// Runs the nodes of `robots` of `s` as threads on one in-memory bus (the others never start),
-/// their shared origin `lead_ns` from now, each with `config_of(robot, origin)`; their records
-/// in the order of `robots`.
+/// The wall reading at which every lockstep run of the tests starts, ns since the Unix
+/// epoch (2026-01-01T00:00:00Z).
+pub const T0_NS: u64 = 1_767_225_600_000_000_000;
+
+/// A lockstep run starting at [`T0_NS`].
+pub fn lockstep() -> Lockstep {
+    Lockstep::new(T0_NS)
+}
+
+/// A job of [`on_lockstep`]: what one participant does with its clock.
+pub type Job<'a, R> = Box<dyn FnOnce(&LockstepClock) -> R + Send + 'a>;
+
+/// Runs `jobs` as threads, each a participant of one lockstep run (numbered in the order of
+/// `jobs`) with its own clock; their results in that order.
+pub fn on_lockstep<'a, R: Send>(ls: &Lockstep, jobs: Vec<Job<'a, R>>) -> Vec<R> {
+    let clocks: Vec<LockstepClock> = jobs.iter().map(|_| ls.participant()).collect();
+    std::thread::scope(|scope| {
+        let hs: Vec<_> = jobs
+            .into_iter()
+            .zip(clocks)
+            .map(|(job, clock)| scope.spawn(move || job(&clock)))
+            .collect();
+        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    })
+}
+
+/// Runs the nodes of `robots` of `s` on one in-memory bus and one lockstep clock (the others
+/// never start), their shared origin `lead_ns` after the start, each with
+/// `config_of(robot, origin)`; their records in the order of `robots`. The same call gives
+/// the same records on any machine.
 pub fn run_on_bus(
     s: &Scenario,
     robots: &[usize],
@@ -90,15 +119,51 @@ pub fn run_on_bus(
 ) -> Vec<NodeRecord> {
     let bus = MemoryBus::new();
     let stop = AtomicBool::new(false);
-    let origin = unix_ns() + lead_ns;
-    std::thread::scope(|scope| {
-        let hs: Vec<_> = robots
-            .iter()
-            .map(|&i| {
-                let (bus, stop, config_of) = (&bus, &stop, &config_of);
-                scope.spawn(move || run_node(s, &config_of(i, origin), bus, stop, |_| {}).unwrap())
-            })
-            .collect();
-        hs.into_iter().map(|h| h.join().unwrap()).collect()
-    })
+    let origin = T0_NS + lead_ns;
+    let (bus, stop, config_of) = (&bus, &stop, &config_of);
+    let jobs = robots
+        .iter()
+        .map(|&i| {
+            Box::new(move |clock: &LockstepClock| {
+                run_node_with(s, &config_of(i, origin), bus, clock, stop, |_| {}).unwrap()
+            }) as Job<'_, NodeRecord>
+        })
+        .collect();
+    on_lockstep(&lockstep(), jobs)
+}
+
+/// Runs one node per configuration of `configs` on `bus` and one lockstep clock (numbered in
+/// the order of `configs`); their records in that order.
+pub fn run_configs(s: &Scenario, configs: &[NodeConfig], bus: &MemoryBus) -> Vec<NodeRecord> {
+    let stop = AtomicBool::new(false);
+    let stop = &stop;
+    let jobs = configs
+        .iter()
+        .map(|c| {
+            Box::new(move |clock: &LockstepClock| {
+                run_node_with(s, c, bus, clock, stop, |_| {}).unwrap()
+            }) as Job<'_, NodeRecord>
+        })
+        .collect();
+    on_lockstep(&lockstep(), jobs)
+}
+
+/// Series and counters of two runs' records, which a deterministic run repeats exactly
+/// (latency samples included: they are read on the simulated clock).
+pub fn assert_same_records(a: &[NodeRecord], b: &[NodeRecord]) {
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(b) {
+        assert_eq!(
+            x.stats, y.stats,
+            "{}: counters differ between two runs",
+            x.id
+        );
+        assert_eq!(
+            x.series, y.series,
+            "{}: series differ between two runs",
+            x.id
+        );
+        assert_eq!(x.latency, y.latency, "{}: latencies differ", x.id);
+        assert_eq!(x.received_x, y.received_x, "{}: received x differ", x.id);
+    }
 }
