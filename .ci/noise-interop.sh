@@ -2,8 +2,10 @@
 # Session-mode interop with a client nobody here wrote: the Python `noiseprotocol` package,
 # over the Python eclipse-zenoh client, acts as a follower. It completes the Noise KK
 # handshake with a robosync leader on loopback (hello, challenge, message 1 carrying the
-# challenge, message 2, confirmation) and decodes the leader's session frames. Every process
-# this script starts is stopped by its pid; every step is bounded in time.
+# challenge, message 2, confirmation; every message with the link MAC, whose key comes from
+# the static-static X25519 of the `cryptography` package) and decodes the leader's session
+# frames. Every process this script starts is stopped by its pid; every step is bounded in
+# time.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -12,7 +14,7 @@ source .ci/lib.sh noise
 
 echo "== noise interop: Python noiseprotocol + eclipse-zenoh as a session follower"
 timeout 600 python3 -m venv "$work/venv"
-timeout 600 "$work/venv/bin/pip" install --quiet "noiseprotocol==0.3.1" "eclipse-zenoh==1.10.2"
+timeout 600 "$work/venv/bin/pip" install --quiet "noiseprotocol==0.3.1" "eclipse-zenoh==1.10.2" "cryptography>=42"
 py="$work/venv/bin/python"
 
 bin=$(robosync_bin)

@@ -3,8 +3,11 @@
 handshake docs only, with the Python `noiseprotocol` package over the Python `eclipse-zenoh`
 client.
 
-It runs hello -> challenge -> Noise KK message 1 (payload = the challenge) -> message 2 ->
-confirmation (the first transport message, empty payload) with a robosync leader, then
+It runs hello -> challenge -> Noise KK message 1 (the challenge in clear, then the Noise
+message with the challenge as payload) -> message 2 -> confirmation (the first transport
+message, empty payload) with a robosync leader, every handshake message (version 2) ending
+in the 16-byte link MAC: HMAC-SHA256 under a key from HKDF-SHA256 over the static-static
+X25519 (the `cryptography` package), checked on every message from the leader; then it
 decodes the leader's session frames: ChaCha20-Poly1305 under the responder->initiator key,
 nonce = 4 zero bytes || sequence u64 LE (the noise library's own receiving cipher state,
 its nonce set to the frame's sequence), the 40-byte header as associated data.
@@ -21,11 +24,18 @@ import sys
 import time
 import tomllib
 
+import hmac
+
 import zenoh
+from cryptography.hazmat.primitives.asymmetric.x25519 import X25519PrivateKey, X25519PublicKey
 from noise.connection import Keypair, NoiseConnection
 
 HS = struct.Struct("<4sBBHIIQ")  # magic, version, kind, body len, from, to, attempt
 HELLO, CHALLENGE, INIT, RESPONSE, CONFIRM = 1, 2, 3, 4, 5
+HS_VERSION = 2
+MAC_LEN = 16
+MAC_SALT = b"robosync-hs-mac/v2"
+I2R, R2I = 1, 2  # direction byte of the MAC key: initiator -> responder, responder -> initiator
 FRAME = struct.Struct("<4sBBHIIQQQ")  # magic, version, mode, len, sender, epoch, stream, seq, ts
 SESSION_MODE = 4
 TAG_LEN = 16
@@ -48,15 +58,39 @@ def read_roster_key(path, robot):
         raise ValueError(f"{robot} is not in {path}") from None
 
 
-def hs_message(kind, frm, to, attempt, body=b""):
-    return HS.pack(b"RSHS", 1, kind, len(body), frm, to, attempt) + body
+def hkdf_sha256(salt, ikm, info):
+    prk = hmac.new(salt, ikm, hashlib.sha256).digest()
+    return hmac.new(prk, info + b"\x01", hashlib.sha256).digest()
 
 
-def parse_hs(b):
+def mac_key(private, peer_public, fleet_tag, initiator, responder, direction):
+    """The link MAC key of one direction: HKDF-SHA256 over the static-static X25519."""
+    ss = X25519PrivateKey.from_private_bytes(private).exchange(
+        X25519PublicKey.from_public_bytes(peer_public)
+    )
+    info = fleet_tag + struct.pack("<IIB", initiator, responder, direction)
+    return hkdf_sha256(MAC_SALT, ss, info)
+
+
+def mac(key, data):
+    return hmac.new(key, data, hashlib.sha256).digest()[:MAC_LEN]
+
+
+def hs_message(key, kind, frm, to, attempt, body=b""):
+    m = HS.pack(b"RSHS", HS_VERSION, kind, len(body), frm, to, attempt) + body
+    return m + mac(key, m)
+
+
+def parse_hs(key, b):
+    """The fields of a handshake message from the leader; None when malformed or forged."""
+    if len(b) < HS.size + MAC_LEN:
+        return None
     magic, version, kind, n, frm, to, attempt = HS.unpack_from(b)
-    if magic != b"RSHS" or version != 1 or len(b) != HS.size + n:
-        raise ValueError("malformed handshake message")
-    return kind, frm, to, attempt, bytes(b[HS.size :])
+    if magic != b"RSHS" or version != HS_VERSION or len(b) != HS.size + n + MAC_LEN:
+        return None
+    if not hmac.compare_digest(mac(key, b[:-MAC_LEN]), b[-MAC_LEN:]):
+        return None
+    return kind, frm, to, attempt, bytes(b[HS.size : HS.size + n])
 
 
 def main():
@@ -97,21 +131,31 @@ def main():
     fleet_tag = hashlib.sha256(b"robosync-fleet/v1" + a.fleet.encode()).digest()
     prologue = b"robosync-hs/v1" + fleet_tag + struct.pack("<II", a.me_index, a.leader_index)
     me, ld = a.me_index, a.leader_index
+    send_key = mac_key(private, leader_pub, fleet_tag, me, ld, I2R)
+    recv_key = mac_key(private, leader_pub, fleet_tag, me, ld, R2I)
+    forged = 0
 
-    # 1-2. hello until a challenge comes back (the leader may still be starting).
-    attempt = int.from_bytes(os.urandom(8), "little")
+    # 1-2. hello until a challenge comes back (the leader may still be starting); a new
+    # attempt id for every hello, as the leader answers each attempt once per 2 s.
     challenge = None
     while challenge is None:
         if time.monotonic() > deadline:
             print("no challenge from the leader", file=sys.stderr)
             return 1
-        pub.put(hs_message(HELLO, me, ld, attempt))
-        try:
-            kind, frm, to, att, body = parse_hs(hs_in.get(timeout=0.5))
-        except queue.Empty:
-            continue
-        if kind == CHALLENGE and att == attempt and (frm, to) == (ld, me):
-            challenge = body
+        attempt = int.from_bytes(os.urandom(8), "little")
+        pub.put(hs_message(send_key, HELLO, me, ld, attempt))
+        wait_until = time.monotonic() + 0.5
+        while challenge is None and time.monotonic() < wait_until:
+            try:
+                m = parse_hs(recv_key, hs_in.get(timeout=max(0.0, wait_until - time.monotonic())))
+            except queue.Empty:
+                break
+            if m is None:
+                forged += 1
+                continue
+            kind, frm, to, att, body = m
+            if kind == CHALLENGE and att == attempt and (frm, to) == (ld, me):
+                challenge = body
 
     # 3-4. Noise KK message 1 carrying the challenge, message 2 back.
     noise = NoiseConnection.from_name(b"Noise_KK_25519_ChaChaPoly_SHA256")
@@ -120,16 +164,21 @@ def main():
     noise.set_keypair_from_public_bytes(Keypair.REMOTE_STATIC, leader_pub)
     noise.set_prologue(prologue)
     noise.start_handshake()
-    pub.put(hs_message(INIT, me, ld, attempt, noise.write_message(challenge)))
+    init_body = challenge + noise.write_message(challenge)
+    pub.put(hs_message(send_key, INIT, me, ld, attempt, init_body))
     while True:
         left = deadline - time.monotonic()
         if left <= 0:
             print("no Noise message 2 from the leader", file=sys.stderr)
             return 1
         try:
-            kind, frm, to, att, body = parse_hs(hs_in.get(timeout=left))
+            m = parse_hs(recv_key, hs_in.get(timeout=left))
         except queue.Empty:
             continue
+        if m is None:
+            forged += 1
+            continue
+        kind, frm, to, att, body = m
         if kind == RESPONSE and att == attempt:
             noise.read_message(body)
             break
@@ -138,8 +187,8 @@ def main():
         return 1
     session_id = struct.unpack("<Q", noise.get_handshake_hash()[:8])[0]
     # 5. The confirmation: the first transport message, empty payload.
-    pub.put(hs_message(CONFIRM, me, ld, attempt, noise.encrypt(b"")))
-    print(f"handshake done, session id {session_id:016x}")
+    pub.put(hs_message(send_key, CONFIRM, me, ld, attempt, noise.encrypt(b"")))
+    print(f"handshake done, session id {session_id:016x} ({forged} messages failed their MAC)")
 
     # Frames: decrypt with the library's receiving cipher state, nonce = the sequence.
     cs = noise.noise_protocol.cipher_state_decrypt

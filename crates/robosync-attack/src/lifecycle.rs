@@ -492,13 +492,13 @@ fn replay_handshake(cfg: &LabConfig) -> Result<HandshakeReplay, LabError> {
     let unexpected = || LabError::Link("the recorded handshake did not run".into());
     // One real handshake, every initiator message recorded.
     let hello = init.poll(0).map_err(link_err)?.ok_or_else(unexpected)?;
-    let ResponderStep::Send(challenge) = resp.on_message(&hello).map_err(link_err)? else {
+    let ResponderStep::Send(challenge) = resp.on_message(&hello, 0).map_err(link_err)? else {
         return Err(unexpected());
     };
     let InitiatorStep::Send(msg1) = init.on_message(&challenge, 0).map_err(link_err)? else {
         return Err(unexpected());
     };
-    let ResponderStep::Send(msg2) = resp.on_message(&msg1).map_err(link_err)? else {
+    let ResponderStep::Send(msg2) = resp.on_message(&msg1, 0).map_err(link_err)? else {
         return Err(unexpected());
     };
     let InitiatorStep::Established { confirm, .. } = init.on_message(&msg2, 0).map_err(link_err)?
@@ -506,7 +506,7 @@ fn replay_handshake(cfg: &LabConfig) -> Result<HandshakeReplay, LabError> {
         return Err(unexpected());
     };
     if !matches!(
-        resp.on_message(&confirm).map_err(link_err)?,
+        resp.on_message(&confirm, 0).map_err(link_err)?,
         ResponderStep::Established(_)
     ) {
         return Err(unexpected());
@@ -530,7 +530,7 @@ fn replay_handshake(cfg: &LabConfig) -> Result<HandshakeReplay, LabError> {
         // hello, init, confirm in order; then init and confirm again.
         for m in recorded.iter().chain(&recorded[1..]) {
             out.replayed += 1;
-            match r.on_message(m) {
+            match r.on_message(m, 0) {
                 Ok(ResponderStep::Established(_)) => out.established += 1,
                 Err(HandshakeError::StaleChallenge) => out.stale += 1,
                 Ok(_) | Err(_) => {}

@@ -1,5 +1,6 @@
 //! The per-link handshake of the session modes: Noise KK (optionally KKpsk2), receiver
-//! initiates, a single-use challenge against replay, a key confirmation, and rekeying.
+//! initiates, a link MAC on every message, a stateless challenge against replay, a key
+//! confirmation, and rekeying.
 //!
 //! # Why Noise KK
 //!
@@ -13,35 +14,65 @@
 //! `Noise_KK_25519_ChaChaPoly_SHA256`, `Noise_KKpsk2_25519_ChaChaPoly_SHA256`, prologue
 //! `"robosync-hs/v1" || fleet tag (32 bytes) || initiator id u32 LE || responder id u32 LE`.
 //!
+//! # The link MAC: cheap to check, dear to forge
+//!
+//! Noise authenticates message 1 only after two X25519 — too late to keep a flood off the
+//! control thread. So every message also carries a 16-byte MAC under a key only the two
+//! robots of the link can compute, derived once when the link is set up ([`HandshakeMac`]):
+//!
+//! ```text
+//! ss   = X25519(own static private key, the peer's static public key from the roster)
+//! ikm  = ss || fleet pre-shared secret (32 bytes, only when one is configured)
+//! info = fleet tag (32) || initiator id u32 LE || responder id u32 LE || direction u8
+//!        (1: initiator → responder, 2: responder → initiator)
+//! key  = HKDF-SHA256(salt = "robosync-hs-mac/v2", ikm, info), 32 bytes
+//! MAC  = HMAC-SHA256(key, every byte of the message before the MAC), first 16 bytes
+//! ```
+//!
+//! A message whose MAC fails costs one HMAC and is dropped and counted, with no reply and no
+//! state change. Each end checks the MAC before it looks at anything else, and the nodes check
+//! it once more on arrival, so a forged message never takes a place in their bounded inboxes.
+//!
 //! # Messages (on `robosync/<fleet>/<from>/hs/<to>`)
 //!
 //! ```text
 //! offset size field
 //!      0    4 magic "RSHS"
-//!      4    1 version = 1
+//!      4    1 version = 2
 //!      5    1 kind: 1 hello | 2 challenge | 3 init | 4 response | 5 confirm
-//!      6    2 body length u16 LE
+//!      6    2 body length n u16 LE
 //!      8    4 from (node id) u32 LE
 //!     12    4 to (node id) u32 LE
 //!     16    8 attempt id u64 LE (random per attempt of the initiator; echoed)
-//!     24    n body:  hello —; challenge 16 random bytes; init Noise message 1 (payload = the
-//!                    challenge, 64 bytes); response Noise message 2 (empty payload, 48 bytes);
-//!                    confirm the initiator's first Noise transport message (empty payload,
-//!                    16 bytes: the tag under the initiator→responder key, counter 0)
+//!     24    n body:  hello —; challenge the 16-byte challenge; init the challenge (16 bytes,
+//!                    in clear) then Noise message 1 (payload = the challenge again, 64
+//!                    bytes); response Noise message 2 (empty payload, 48 bytes); confirm the
+//!                    initiator's first Noise transport message (empty payload, 16 bytes: the
+//!                    tag under the initiator→responder key, counter 0)
+//!   24+n   16 MAC (above) over bytes 0 .. 24+n
 //! ```
 //!
 //! 1. The follower (receiver of the state, *initiator*) sends `hello`.
-//! 2. The leader (sender, *responder*) answers a fresh random `challenge` (it keeps the last
-//!    [`MAX_CHALLENGES`] per follower, each usable once).
-//! 3. The follower sends Noise message 1 carrying the challenge, encrypted and authenticated
-//!    under `es` and `ss`. A recorded message 1 carries a used or unknown challenge and is
-//!    refused ([`HandshakeError::StaleChallenge`]): no clock decides freshness.
+//! 2. The leader (sender, *responder*) answers a `challenge` it does not store:
+//!    `HMAC-SHA256(secret, "robosync-hs-challenge" || attempt u64 LE || bucket u64 LE)`, first
+//!    16 bytes, where `secret` is 32 random bytes the responder draws once and `bucket` is
+//!    its monotonic clock divided by [`CHALLENGE_BUCKET_NS`] (2 s).
+//! 3. The follower sends Noise message 1 carrying the challenge, in clear (covered by the
+//!    MAC) and as the payload encrypted under `es` and `ss`. The leader recomputes the
+//!    challenge for the current and the previous bucket — so a challenge is good for 2 to 4 s
+//!    — and keeps the `(attempt, challenge)` pairs it accepted until their bucket expires: a
+//!    recorded message 1 carries an expired or used challenge and is refused
+//!    ([`HandshakeError::StaleChallenge`]) before any Diffie–Hellman. Only the monotonic clock
+//!    of the responder decides how long a challenge lives; nothing unique depends on a clock.
 //! 4. The leader answers Noise message 2 and derives the session: the split gives the
 //!    initiator→responder key (confirmation only) and the responder→initiator key (frames);
 //!    the session id is the first 8 bytes of the handshake hash, read little-endian.
 //! 5. The follower installs the session and sends `confirm`; the leader seals under the new
 //!    session only after it verified the confirmation, so a lost message 2 or a replay never
 //!    leaves it sealing for a session nobody holds.
+//!
+//! The initiator takes a challenge only when its MAC proves it is the leader's, so a forged
+//! challenge racing the real one is ignored.
 //!
 //! Both ephemeral keys are fresh for every handshake, so every session key is new even if the
 //! leader's clock (or its whole state) repeats. A low-order key (see [`crate::identity`])
@@ -57,6 +88,15 @@
 //! | rekey after | 120 s or 2³⁰ frames | WireGuard REKEY_AFTER_TIME; the frame count is the pre-shared-key modes' usage limit |
 //! | reject after | 180 s or 2³¹ frames | WireGuard REJECT_AFTER_TIME; the sender stops sealing |
 //! | previous session kept | until the first frame accepted under the new one, at most 10 s | frames sealed before the leader switched; never newer than the new session's ([`crate::link`], stream order) |
+//! | challenge bucket | 2 s; a challenge is good in its bucket and the next | longer than a retry (at most 2 s), short enough that a recording goes stale quickly |
+//! | hellos answered | [`MAX_HELLOS_PER_S`] (50) per second and link, each attempt id once per bucket | a follower retries at most 10 times a second; the rest of a replayed flood is dropped and counted |
+//! | used challenges held | at most [`MAX_USED_CHALLENGES`] per link | two buckets of answered hellos |
+//!
+//! What a flood costs the responder: a forged message one HMAC; a replayed genuine hello one
+//! more HMAC (its challenge) at most 50 times a second; a replayed message 1 two HMACs. Noise
+//! states are built (two X25519) only for a message 1 whose MAC and challenge verified and
+//! whose challenge is unused: at most one per answered hello, so at most 50 a second even from
+//! the peer itself.
 //!
 //! All times are read from a monotonic clock the caller passes in (ns); none of them decides
 //! uniqueness.
@@ -68,9 +108,9 @@ use snow::params::NoiseParams;
 use crate::crypto::{session_nonce, Cipher};
 use crate::frame::{NodeId, StreamId};
 use crate::identity::{PublicKey, StaticKeypair};
-use crate::keys::{FleetTag, LinkKey, PresharedKey};
+use crate::keys::{hkdf_sha256, hmac_sha256, FleetTag, LinkKey, PresharedKey};
 use crate::link::SessionKeys;
-use zeroize::Zeroize;
+use zeroize::{Zeroize, ZeroizeOnDrop};
 
 /// Noise protocol name without a pre-shared secret.
 pub const PATTERN: &str = "Noise_KK_25519_ChaChaPoly_SHA256";
@@ -78,16 +118,32 @@ pub const PATTERN: &str = "Noise_KK_25519_ChaChaPoly_SHA256";
 pub const PATTERN_PSK: &str = "Noise_KKpsk2_25519_ChaChaPoly_SHA256";
 /// Four bytes that open every handshake message.
 pub const MAGIC: [u8; 4] = *b"RSHS";
-/// Handshake message version.
-pub const VERSION: u8 = 1;
-/// Fixed part of a handshake message.
+/// Handshake message version (2: the link MAC, the challenge in clear in message 1).
+pub const VERSION: u8 = 2;
+/// Fixed part of a handshake message before the body.
 pub const HEADER_LEN: usize = 24;
-/// Largest body (message 1: 32 + 16 + 16 bytes).
-pub const MAX_BODY_LEN: usize = 64;
-/// Challenges a responder keeps per initiator.
-pub const MAX_CHALLENGES: usize = 4;
+/// Length of the link MAC that ends every message.
+pub const MAC_LEN: usize = 16;
+/// Largest body (message 1: the challenge, then 32 + 16 + 16 bytes of Noise).
+pub const MAX_BODY_LEN: usize = CHALLENGE_LEN + 64;
+/// Largest handshake message, bytes.
+pub const MAX_MESSAGE_LEN: usize = HEADER_LEN + MAX_BODY_LEN + MAC_LEN;
 /// Length of a challenge.
 pub const CHALLENGE_LEN: usize = 16;
+/// Length of a bucket of the responder's monotonic clock: a challenge is good in the bucket
+/// it was made in and the next, ns.
+pub const CHALLENGE_BUCKET_NS: u64 = 2_000_000_000;
+/// Hellos a responder answers per second and link at most.
+pub const MAX_HELLOS_PER_S: u32 = 50;
+/// Accepted `(attempt, challenge)` pairs a responder holds at most (two buckets of answered
+/// hellos); when full, message 1 is refused rather than a pair forgotten.
+pub const MAX_USED_CHALLENGES: usize = 2 * 2 * MAX_HELLOS_PER_S as usize;
+/// Attempt ids a responder remembers having answered in the current bucket at most.
+pub const MAX_ANSWERED: usize = 2 * MAX_HELLOS_PER_S as usize;
+/// Salt of the link MAC key derivation.
+pub const MAC_SALT: &[u8] = b"robosync-hs-mac/v2";
+/// Prefix of the stateless challenge's MAC input.
+pub const CHALLENGE_LABEL: &[u8] = b"robosync-hs-challenge";
 /// First retry delay, ns.
 pub const RETRY_INITIAL_NS: u64 = 100_000_000;
 /// Largest retry delay, ns.
@@ -146,7 +202,7 @@ impl Kind {
         match self {
             Kind::Hello => 0,
             Kind::Challenge => CHALLENGE_LEN,
-            Kind::Init => 32 + CHALLENGE_LEN + 16,
+            Kind::Init => CHALLENGE_LEN + 32 + CHALLENGE_LEN + 16,
             Kind::Response => 32 + 16,
             Kind::Confirm => 16,
         }
@@ -166,12 +222,26 @@ pub struct Message {
     pub attempt: u64,
     /// The body.
     pub body: Vec<u8>,
+    /// The link MAC over everything before it ([`HandshakeMac::sign`]).
+    pub mac: [u8; MAC_LEN],
 }
 
 impl Message {
-    /// The message's bytes.
-    pub fn encode(&self) -> Vec<u8> {
-        let mut b = Vec::with_capacity(HEADER_LEN + self.body.len());
+    /// A message with a zero MAC, to be signed with [`HandshakeMac::sign`].
+    pub fn unsigned(kind: Kind, from: NodeId, to: NodeId, attempt: u64, body: Vec<u8>) -> Self {
+        Self {
+            kind,
+            from,
+            to,
+            attempt,
+            body,
+            mac: [0; MAC_LEN],
+        }
+    }
+
+    /// The bytes the MAC covers: the header and the body.
+    fn signed_bytes(&self) -> Vec<u8> {
+        let mut b = Vec::with_capacity(HEADER_LEN + self.body.len() + MAC_LEN);
         b.extend_from_slice(&MAGIC);
         b.push(VERSION);
         b.push(self.kind.code());
@@ -183,7 +253,15 @@ impl Message {
         b
     }
 
+    /// The message's bytes.
+    pub fn encode(&self) -> Vec<u8> {
+        let mut b = self.signed_bytes();
+        b.extend_from_slice(&self.mac);
+        b
+    }
+
     /// Checks, then parses a message; never panics, never allocates more than the body.
+    /// The MAC is parsed, not verified (that is [`HandshakeMac::open`]).
     pub fn decode(bytes: &[u8]) -> Result<Self, HandshakeError> {
         let bad = |what: &'static str| HandshakeError::Malformed(what);
         let head = bytes
@@ -197,20 +275,141 @@ impl Message {
         }
         let kind = Kind::from_code(head[5]).ok_or(bad("unknown message kind"))?;
         let len = usize::from(u16::from_le_bytes([head[6], head[7]]));
-        if len != kind.body_len() || bytes.len() != HEADER_LEN + len {
+        if len != kind.body_len() || bytes.len() != HEADER_LEN + len + MAC_LEN {
             return Err(bad("wrong length for its kind"));
         }
         let u32_at =
             |i: usize| u32::from_le_bytes([head[i], head[i + 1], head[i + 2], head[i + 3]]);
         let mut a = [0u8; 8];
         a.copy_from_slice(&head[16..24]);
+        let mut mac = [0u8; MAC_LEN];
+        mac.copy_from_slice(&bytes[HEADER_LEN + len..]);
         Ok(Self {
             kind,
             from: NodeId(u32_at(8)),
             to: NodeId(u32_at(12)),
             attempt: u64::from_le_bytes(a),
-            body: bytes[HEADER_LEN..].to_vec(),
+            body: bytes[HEADER_LEN..HEADER_LEN + len].to_vec(),
+            mac,
         })
+    }
+}
+
+/// Equality of two byte strings in time that depends on their length only.
+fn ct_eq(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+/// Which way a handshake message travels (part of its MAC key).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Direction {
+    /// Follower → leader: hello, init, confirm.
+    InitiatorToResponder,
+    /// Leader → follower: challenge, response.
+    ResponderToInitiator,
+}
+
+impl Direction {
+    const fn code(self) -> u8 {
+        match self {
+            Direction::InitiatorToResponder => 1,
+            Direction::ResponderToInitiator => 2,
+        }
+    }
+}
+
+/// The link MAC keys of one link's handshakes (see the [module docs](self)): one key per
+/// direction, derived once from the two robots' static–static X25519, the fleet, both node
+/// ids and the optional fleet pre-shared secret. Wiped on drop.
+#[derive(Clone, Zeroize, ZeroizeOnDrop)]
+pub struct HandshakeMac {
+    send: [u8; 32],
+    receive: [u8; 32],
+}
+
+impl core::fmt::Debug for HandshakeMac {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str("HandshakeMac(<redacted>)")
+    }
+}
+
+/// The MAC key of `direction` of the link `initiator → responder` (module docs).
+pub fn mac_key(
+    id: &LinkIdentity,
+    initiator: NodeId,
+    responder: NodeId,
+    direction: Direction,
+) -> [u8; 32] {
+    let mut ikm = [0u8; 64];
+    let ss = curve25519_dalek::MontgomeryPoint(id.remote.0).mul_clamped(*id.local.private_bytes());
+    ikm[..32].copy_from_slice(ss.as_bytes());
+    let n = match &id.psk {
+        Some(psk) => {
+            ikm[32..].copy_from_slice(psk.as_bytes());
+            64
+        }
+        None => 32,
+    };
+    let mut info = [0u8; 32 + 4 + 4 + 1];
+    info[..32].copy_from_slice(&id.fleet.0);
+    info[32..36].copy_from_slice(&initiator.0.to_le_bytes());
+    info[36..40].copy_from_slice(&responder.0.to_le_bytes());
+    info[40] = direction.code();
+    let key = hkdf_sha256(MAC_SALT, &ikm[..n], &info);
+    ikm.zeroize();
+    key
+}
+
+impl HandshakeMac {
+    /// The keys of the end `me` of the link `initiator → responder`: it signs what it sends
+    /// and verifies what it receives.
+    pub fn new(
+        id: &LinkIdentity,
+        initiator: NodeId,
+        responder: NodeId,
+        as_initiator: bool,
+    ) -> Self {
+        let i2r = mac_key(id, initiator, responder, Direction::InitiatorToResponder);
+        let r2i = mac_key(id, initiator, responder, Direction::ResponderToInitiator);
+        if as_initiator {
+            Self {
+                send: i2r,
+                receive: r2i,
+            }
+        } else {
+            Self {
+                send: r2i,
+                receive: i2r,
+            }
+        }
+    }
+
+    fn tag(key: &[u8; 32], msg: &Message) -> [u8; MAC_LEN] {
+        let full = hmac_sha256(key, &[&msg.signed_bytes()]);
+        let mut t = [0u8; MAC_LEN];
+        t.copy_from_slice(&full[..MAC_LEN]);
+        t
+    }
+
+    /// `msg` with its MAC set under this end's sending key.
+    pub fn sign(&self, mut msg: Message) -> Message {
+        msg.mac = Self::tag(&self.send, &msg);
+        msg
+    }
+
+    /// Whether `msg`'s MAC verifies under the peer's key.
+    pub fn verify(&self, msg: &Message) -> bool {
+        ct_eq(&Self::tag(&self.receive, msg), &msg.mac)
+    }
+
+    /// Decodes `bytes` and verifies their MAC: the check a node runs on arrival, before the
+    /// message takes a place in its inbox. One HMAC; any failure is the same opaque error.
+    pub fn open(&self, bytes: &[u8]) -> Result<Message, HandshakeError> {
+        let m = Message::decode(bytes)?;
+        if !self.verify(&m) {
+            return Err(HandshakeError::Authentication);
+        }
+        Ok(m)
     }
 }
 
@@ -236,13 +435,18 @@ pub enum HandshakeError {
     /// A message this side does not expect now (a late retransmission, a replay).
     #[error("unexpected {0:?} message now")]
     Unexpected(Kind),
-    /// Message 1 carried no challenge this responder handed out and did not use yet (a
-    /// recorded handshake).
-    #[error("handshake refused: its challenge is not one this leader issued, or it was used already (a replayed handshake)")]
+    /// Message 1 carried no challenge this responder handed out for its attempt in the
+    /// current or the previous bucket, or one it used already (a recorded handshake).
+    #[error("handshake refused: its challenge is not one this leader issued, has expired, or was used already (a replayed handshake)")]
     StaleChallenge,
-    /// The Noise message or the confirmation did not verify. Deliberately says nothing more.
+    /// The link MAC, the Noise message or the confirmation did not verify. Deliberately says
+    /// nothing more.
     #[error("handshake authentication failed")]
     Authentication,
+    /// Authentic but over this link's budget: an attempt answered already in this bucket,
+    /// more than [`MAX_HELLOS_PER_S`] hellos in a second, or the used challenges full.
+    #[error("handshake message dropped: over the link's handshake budget")]
+    Throttled,
     /// The operating system's random source failed.
     #[error("random source: {0}")]
     Random(String),
@@ -389,6 +593,7 @@ enum InitState {
 /// The follower's (initiator's) side of one link's handshakes, with retries and rekeying.
 pub struct Initiator {
     id: LinkIdentity,
+    mac: HandshakeMac,
     me: NodeId,
     peer: NodeId,
     state: InitState,
@@ -400,6 +605,8 @@ pub struct Initiator {
     pub completed: u64,
     /// Messages sent (hellos, inits, confirms).
     pub sent: u64,
+    /// Messages dropped because their link MAC failed (forged challenges and responses).
+    pub forged: u64,
 }
 
 impl core::fmt::Debug for Initiator {
@@ -413,10 +620,13 @@ impl core::fmt::Debug for Initiator {
 }
 
 impl Initiator {
-    /// The initiator `me` of the handshakes with the sender `peer`.
+    /// The initiator `me` of the handshakes with the sender `peer` (one X25519: the link MAC
+    /// keys).
     pub fn new(id: LinkIdentity, me: NodeId, peer: NodeId) -> Self {
+        let mac = HandshakeMac::new(&id, me, peer, true);
         Self {
             id,
+            mac,
             me,
             peer,
             state: InitState::Idle,
@@ -426,22 +636,35 @@ impl Initiator {
             established_ns: None,
             completed: 0,
             sent: 0,
+            forged: 0,
         }
     }
 
+    /// The link MAC keys of this end (a node checks arriving messages with them).
+    pub fn mac(&self) -> &HandshakeMac {
+        &self.mac
+    }
+
+    fn signed(&self, kind: Kind, body: Vec<u8>) -> Message {
+        self.mac.sign(Message::unsigned(
+            kind,
+            self.me,
+            self.peer,
+            self.attempt,
+            body,
+        ))
+    }
+
     fn hello(&mut self, now_ns: u64) -> Result<Message, HandshakeError> {
+        if self.id.remote.is_low_order() {
+            return Err(HandshakeError::LowOrderKey(self.id.remote));
+        }
         self.attempt = random_u64()?;
         self.state = InitState::AwaitChallenge;
         self.next_try_ns = now_ns.saturating_add(self.backoff_ns);
         self.backoff_ns = (self.backoff_ns * 2).min(RETRY_MAX_NS);
         self.sent += 1;
-        Ok(Message {
-            kind: Kind::Hello,
-            from: self.me,
-            to: self.peer,
-            attempt: self.attempt,
-            body: Vec::new(),
-        })
+        Ok(self.signed(Kind::Hello, Vec::new()))
     }
 
     /// Called every control step with the monotonic time: a `hello` to send when a
@@ -478,12 +701,17 @@ impl Initiator {
         self.established_ns
     }
 
-    /// Handles a message from the responder.
+    /// Handles a message from the responder. Its link MAC is checked first: a forged one is
+    /// counted ([`Initiator::forged`]) and refused with no state change.
     pub fn on_message(
         &mut self,
         msg: &Message,
         now_ns: u64,
     ) -> Result<InitiatorStep, HandshakeError> {
+        if !self.mac.verify(msg) {
+            self.forged += 1;
+            return Err(HandshakeError::Authentication);
+        }
         check_peer(msg, self.peer, self.me)?;
         if msg.attempt != self.attempt {
             return Err(HandshakeError::Unexpected(msg.kind));
@@ -491,19 +719,16 @@ impl Initiator {
         match (msg.kind, &mut self.state) {
             (Kind::Challenge, InitState::AwaitChallenge) => {
                 let mut hs = build(&self.id, self.me, self.peer, true)?;
-                let mut out = [0u8; 128];
+                let mut out = [0u8; MAX_BODY_LEN];
+                out[..CHALLENGE_LEN].copy_from_slice(&msg.body);
                 let n = hs
-                    .write_message(&msg.body, &mut out)
+                    .write_message(&msg.body, &mut out[CHALLENGE_LEN..])
                     .map_err(|_| HandshakeError::Authentication)?;
                 self.state = InitState::AwaitResponse(Box::new(hs));
                 self.sent += 1;
-                Ok(InitiatorStep::Send(Message {
-                    kind: Kind::Init,
-                    from: self.me,
-                    to: self.peer,
-                    attempt: self.attempt,
-                    body: out[..n].to_vec(),
-                }))
+                Ok(InitiatorStep::Send(
+                    self.signed(Kind::Init, out[..CHALLENGE_LEN + n].to_vec()),
+                ))
             }
             (Kind::Response, InitState::AwaitResponse(hs)) => {
                 check_remote_ephemeral(&msg.body)?;
@@ -518,13 +743,7 @@ impl Initiator {
                 self.completed += 1;
                 self.sent += 1;
                 Ok(InitiatorStep::Established {
-                    confirm: Message {
-                        kind: Kind::Confirm,
-                        from: self.me,
-                        to: self.peer,
-                        attempt: self.attempt,
-                        body: tag.to_vec(),
-                    },
+                    confirm: self.signed(Kind::Confirm, tag.to_vec()),
                     keys,
                 })
             }
@@ -543,17 +762,43 @@ pub enum ResponderStep {
     Established(SessionKeys),
 }
 
+/// The random secret of a responder's challenges. Wiped on drop.
+#[derive(Zeroize, ZeroizeOnDrop)]
+struct ChallengeSecret([u8; 32]);
+
+/// What a responder has spent and refused (see [`Responder::counters`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ResponderCounters {
+    /// Handshakes completed.
+    pub completed: u64,
+    /// Messages refused (every reason below included).
+    pub refused: u64,
+    /// Messages whose link MAC failed: one HMAC each, nothing stored, no reply.
+    pub forged: u64,
+    /// Authentic messages over the budget (a repeated attempt, the hello rate, the used
+    /// challenges full).
+    pub throttled: u64,
+    /// Noise handshake states built (each costs two X25519 on message 1).
+    pub noise_states: u64,
+}
+
 /// The leader's (responder's) side of the handshakes with one follower.
 pub struct Responder {
     id: LinkIdentity,
+    mac: HandshakeMac,
+    remote_low_order: bool,
     me: NodeId,
     peer: NodeId,
-    challenges: VecDeque<(u64, [u8; CHALLENGE_LEN])>,
+    secret: Option<ChallengeSecret>,
+    /// `(second of the monotonic clock, hellos answered in it)`.
+    hello_window: (u64, u32),
+    /// `(bucket, attempts answered in it)`.
+    answered: (u64, Vec<u64>),
+    /// `(bucket of the challenge, attempt, challenge)` of every message 1 accepted whose
+    /// challenge has not expired.
+    used: VecDeque<(u64, u64, [u8; CHALLENGE_LEN])>,
     pending: Option<(u64, SessionKeys, Cipher)>,
-    /// Handshakes completed.
-    pub completed: u64,
-    /// Messages refused.
-    pub refused: u64,
+    counters: ResponderCounters,
 }
 
 impl core::fmt::Debug for Responder {
@@ -561,80 +806,184 @@ impl core::fmt::Debug for Responder {
         f.debug_struct("Responder")
             .field("me", &self.me)
             .field("peer", &self.peer)
-            .field("completed", &self.completed)
+            .field("counters", &self.counters)
             .finish_non_exhaustive()
     }
 }
 
 impl Responder {
-    /// The responder `me` of handshakes initiated by `peer`.
+    /// The responder `me` of handshakes initiated by `peer` (one X25519: the link MAC keys).
     pub fn new(id: LinkIdentity, me: NodeId, peer: NodeId) -> Self {
+        let mac = HandshakeMac::new(&id, peer, me, false);
         Self {
+            remote_low_order: id.remote.is_low_order(),
             id,
+            mac,
             me,
             peer,
-            challenges: VecDeque::with_capacity(MAX_CHALLENGES),
+            secret: None,
+            hello_window: (0, 0),
+            answered: (0, Vec::new()),
+            used: VecDeque::new(),
             pending: None,
-            completed: 0,
-            refused: 0,
+            counters: ResponderCounters::default(),
         }
     }
 
-    /// Handles a message from the initiator.
-    pub fn on_message(&mut self, msg: &Message) -> Result<ResponderStep, HandshakeError> {
-        let r = self.handle(msg);
-        if r.is_err() {
-            self.refused += 1;
+    /// The link MAC keys of this end (a node checks arriving messages with them).
+    pub fn mac(&self) -> &HandshakeMac {
+        &self.mac
+    }
+
+    /// What this responder has completed, refused and spent.
+    pub fn counters(&self) -> ResponderCounters {
+        self.counters
+    }
+
+    /// Entries it holds for initiator messages: attempts answered in this bucket, used
+    /// challenges, a pending session. Bounded by the budgets, never grown by a forgery.
+    pub fn held(&self) -> usize {
+        self.answered.1.len() + self.used.len() + usize::from(self.pending.is_some())
+    }
+
+    /// Handles a message from the initiator at monotonic time `now_ns`. Its link MAC is
+    /// checked before anything else: a forged one is counted and refused with no reply and
+    /// no state change.
+    pub fn on_message(
+        &mut self,
+        msg: &Message,
+        now_ns: u64,
+    ) -> Result<ResponderStep, HandshakeError> {
+        let r = self.handle(msg, now_ns);
+        match &r {
+            Ok(ResponderStep::Established(_)) => self.counters.completed += 1,
+            Ok(_) => {}
+            Err(e) => {
+                self.counters.refused += 1;
+                if *e == HandshakeError::Throttled {
+                    self.counters.throttled += 1;
+                }
+            }
         }
         r
     }
 
-    fn handle(&mut self, msg: &Message) -> Result<ResponderStep, HandshakeError> {
+    /// The challenge of `attempt` in `bucket`; `None` before the first hello drew the secret.
+    fn challenge(&self, attempt: u64, bucket: u64) -> Option<[u8; CHALLENGE_LEN]> {
+        let secret = self.secret.as_ref()?;
+        let mut full = hmac_sha256(
+            &secret.0,
+            &[
+                CHALLENGE_LABEL,
+                &attempt.to_le_bytes(),
+                &bucket.to_le_bytes(),
+            ],
+        );
+        let mut c = [0u8; CHALLENGE_LEN];
+        c.copy_from_slice(&full[..CHALLENGE_LEN]);
+        full.zeroize();
+        Some(c)
+    }
+
+    fn signed(&self, kind: Kind, attempt: u64, body: Vec<u8>) -> Message {
+        self.mac
+            .sign(Message::unsigned(kind, self.me, self.peer, attempt, body))
+    }
+
+    fn on_hello(&mut self, attempt: u64, now_ns: u64) -> Result<ResponderStep, HandshakeError> {
+        let bucket = now_ns / CHALLENGE_BUCKET_NS;
+        let second = now_ns / 1_000_000_000;
+        if self.answered.0 != bucket {
+            self.answered = (bucket, Vec::new());
+        }
+        if self.hello_window.0 != second {
+            self.hello_window = (second, 0);
+        }
+        if self.answered.1.contains(&attempt)
+            || self.answered.1.len() >= MAX_ANSWERED
+            || self.hello_window.1 >= MAX_HELLOS_PER_S
+        {
+            return Err(HandshakeError::Throttled);
+        }
+        if self.secret.is_none() {
+            let mut s = ChallengeSecret([0; 32]);
+            getrandom::fill(&mut s.0).map_err(|e| HandshakeError::Random(e.to_string()))?;
+            self.secret = Some(s);
+        }
+        let c = self
+            .challenge(attempt, bucket)
+            .ok_or(HandshakeError::StaleChallenge)?;
+        self.hello_window.1 += 1;
+        self.answered.1.push(attempt);
+        Ok(ResponderStep::Send(self.signed(
+            Kind::Challenge,
+            attempt,
+            c.to_vec(),
+        )))
+    }
+
+    fn on_init(&mut self, msg: &Message, now_ns: u64) -> Result<ResponderStep, HandshakeError> {
+        let bucket = now_ns / CHALLENGE_BUCKET_NS;
+        let (clear, noise) = msg.body.split_at(CHALLENGE_LEN);
+        // The challenge must be this responder's for the attempt, in this bucket or the last.
+        let made_in = [Some(bucket), bucket.checked_sub(1)]
+            .into_iter()
+            .flatten()
+            .find(|&b| {
+                self.challenge(msg.attempt, b)
+                    .is_some_and(|c| ct_eq(&c, clear))
+            })
+            .ok_or(HandshakeError::StaleChallenge)?;
+        self.used.retain(|(b, _, _)| b.saturating_add(1) >= bucket);
+        if self
+            .used
+            .iter()
+            .any(|(_, a, c)| *a == msg.attempt && c[..] == *clear)
+        {
+            return Err(HandshakeError::StaleChallenge);
+        }
+        if self.used.len() >= MAX_USED_CHALLENGES {
+            return Err(HandshakeError::Throttled);
+        }
+        check_remote_ephemeral(noise)?;
+        let mut challenge = [0u8; CHALLENGE_LEN];
+        challenge.copy_from_slice(clear);
+        // Used from here on, whatever Noise says: one Noise state per answered hello at most.
+        self.used.push_back((made_in, msg.attempt, challenge));
+        self.counters.noise_states += 1;
+        let mut hs = build(&self.id, self.peer, self.me, false)?;
+        let mut payload = [0u8; 64];
+        let n = hs
+            .read_message(noise, &mut payload)
+            .map_err(|_| HandshakeError::Authentication)?;
+        if !ct_eq(&payload[..n], &challenge) {
+            return Err(HandshakeError::Authentication);
+        }
+        let mut out = [0u8; 128];
+        let len = hs
+            .write_message(&[], &mut out)
+            .map_err(|_| HandshakeError::Authentication)?;
+        let (keys, confirm) = split(&mut hs);
+        self.pending = Some((msg.attempt, keys, confirm));
+        Ok(ResponderStep::Send(self.signed(
+            Kind::Response,
+            msg.attempt,
+            out[..len].to_vec(),
+        )))
+    }
+
+    fn handle(&mut self, msg: &Message, now_ns: u64) -> Result<ResponderStep, HandshakeError> {
+        if self.remote_low_order {
+            return Err(HandshakeError::LowOrderKey(self.id.remote));
+        }
+        if !self.mac.verify(msg) {
+            self.counters.forged += 1;
+            return Err(HandshakeError::Authentication);
+        }
         check_peer(msg, self.peer, self.me)?;
-        let reply = |kind, body| Message {
-            kind,
-            from: self.me,
-            to: self.peer,
-            attempt: msg.attempt,
-            body,
-        };
         match msg.kind {
-            Kind::Hello => {
-                let mut c = [0u8; CHALLENGE_LEN];
-                getrandom::fill(&mut c).map_err(|e| HandshakeError::Random(e.to_string()))?;
-                if self.challenges.len() == MAX_CHALLENGES {
-                    self.challenges.pop_front();
-                }
-                self.challenges.push_back((msg.attempt, c));
-                Ok(ResponderStep::Send(reply(Kind::Challenge, c.to_vec())))
-            }
-            Kind::Init => {
-                check_remote_ephemeral(&msg.body)?;
-                let mut hs = build(&self.id, self.peer, self.me, false)?;
-                let mut payload = [0u8; 64];
-                let n = hs
-                    .read_message(&msg.body, &mut payload)
-                    .map_err(|_| HandshakeError::Authentication)?;
-                // The challenge must be one handed out for this attempt, and is used once.
-                let pos = self
-                    .challenges
-                    .iter()
-                    .position(|(a, c)| {
-                        *a == msg.attempt && n == CHALLENGE_LEN && c[..] == payload[..n]
-                    })
-                    .ok_or(HandshakeError::StaleChallenge)?;
-                self.challenges.remove(pos);
-                let mut out = [0u8; 128];
-                let len = hs
-                    .write_message(&[], &mut out)
-                    .map_err(|_| HandshakeError::Authentication)?;
-                let (keys, confirm) = split(&mut hs);
-                self.pending = Some((msg.attempt, keys, confirm));
-                Ok(ResponderStep::Send(reply(
-                    Kind::Response,
-                    out[..len].to_vec(),
-                )))
-            }
+            Kind::Hello => self.on_hello(msg.attempt, now_ns),
+            Kind::Init => self.on_init(msg, now_ns),
             Kind::Confirm => {
                 let Some((attempt, _, cipher)) = &self.pending else {
                     return Err(HandshakeError::Unexpected(Kind::Confirm));
@@ -653,7 +1002,6 @@ impl Responder {
                 let Some((_, keys, _)) = self.pending.take() else {
                     return Err(HandshakeError::Unexpected(Kind::Confirm));
                 };
-                self.completed += 1;
                 Ok(ResponderStep::Established(keys))
             }
             k => Err(HandshakeError::Unexpected(k)),
@@ -661,9 +1009,9 @@ impl Responder {
     }
 }
 
-/// Runs one complete handshake in memory between `initiator` and `responder` (the
-/// simulator and the attack lab use it; real nodes exchange the same messages over the
-/// network). Returns the keys both ends installed.
+/// Runs one complete handshake in memory between `initiator` and `responder` at monotonic
+/// time `now_ns` (the simulator and the attack lab use it; real nodes exchange the same
+/// messages over the network). Returns the keys both ends installed.
 pub fn run_in_memory(
     initiator: &mut Initiator,
     responder: &mut Responder,
@@ -679,11 +1027,11 @@ pub fn run_in_memory(
         }
     };
     for _ in 0..4 {
-        match responder.on_message(&msg)? {
+        match responder.on_message(&msg, now_ns)? {
             ResponderStep::Send(reply) => match initiator.on_message(&reply, now_ns)? {
                 InitiatorStep::Send(m) => msg = m,
                 InitiatorStep::Established { confirm, keys } => {
-                    match responder.on_message(&confirm)? {
+                    match responder.on_message(&confirm, now_ns)? {
                         ResponderStep::Established(k) if k.id == keys.id => return Ok(keys),
                         _ => return Err(HandshakeError::Authentication),
                     }
@@ -693,4 +1041,129 @@ pub fn run_in_memory(
         }
     }
     Err(HandshakeError::Unexpected(Kind::Init))
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)] // a test fails loudly on the first surprise
+    use super::*;
+
+    fn hex(b: &[u8]) -> String {
+        b.iter().map(|x| format!("{x:02x}")).collect()
+    }
+
+    /// Two fixed robots of fleet "paper": the leader (id 0, private key bytes 1..=32) and
+    /// follower 1 (private key bytes 33..=64).
+    fn fixed(psk: Option<PresharedKey>) -> (LinkIdentity, LinkIdentity) {
+        let leader = StaticKeypair::from_private(core::array::from_fn(|i| i as u8 + 1));
+        let follower = StaticKeypair::from_private(core::array::from_fn(|i| i as u8 + 33));
+        let id = |local: &StaticKeypair, remote: &StaticKeypair| LinkIdentity {
+            fleet: FleetTag::from_name("paper"),
+            local: local.clone(),
+            remote: remote.public(),
+            psk: psk.clone(),
+        };
+        (id(&leader, &follower), id(&follower, &leader))
+    }
+
+    /// Known answers computed apart from this crate (Python's `cryptography` X25519,
+    /// `hashlib` and `hmac`), the same code tests/python/noise_interop.py runs.
+    #[test]
+    fn link_mac_keys_and_a_hello_match_known_answers() {
+        let (leader, follower) = fixed(None);
+        assert_eq!(
+            hex(&leader.local.public().0),
+            "07a37cbc142093c8b755dc1b10e86cb426374ad16aa853ed0bdfc0b2b86d1c7c"
+        );
+        let i2r = "31ef77cb567b524233dc09f94c8237c47af26cef6c2a72408bdf1ad1924f60e6";
+        assert_eq!(
+            hex(&mac_key(
+                &follower,
+                NodeId(1),
+                NodeId(0),
+                Direction::InitiatorToResponder
+            )),
+            i2r
+        );
+        assert_eq!(
+            hex(&mac_key(
+                &leader,
+                NodeId(1),
+                NodeId(0),
+                Direction::InitiatorToResponder
+            )),
+            i2r,
+            "both ends derive the same key"
+        );
+        let (leader_psk, _) = fixed(Some(PresharedKey::from_bytes([9; 32])));
+        assert_eq!(
+            hex(&mac_key(
+                &leader_psk,
+                NodeId(1),
+                NodeId(0),
+                Direction::ResponderToInitiator
+            )),
+            "9f87f507f2566b740ef62bbd8d39ec0946cff74426d62b6052efed3bc6921da8"
+        );
+        let mac = HandshakeMac::new(&follower, NodeId(1), NodeId(0), true);
+        let hello = mac.sign(Message::unsigned(
+            Kind::Hello,
+            NodeId(1),
+            NodeId(0),
+            0x0123_4567_89ab_cdef,
+            Vec::new(),
+        ));
+        assert_eq!(
+            hex(&hello.encode()),
+            "52534853020100000100000000000000efcdab8967452301b923a1e128a4277672b09e8835823daf"
+        );
+        let leader_mac = HandshakeMac::new(&leader, NodeId(1), NodeId(0), false);
+        assert_eq!(leader_mac.open(&hello.encode()).unwrap(), hello);
+    }
+
+    #[test]
+    fn the_challenge_matches_its_known_answer() {
+        let (leader, _) = fixed(None);
+        let mut r = Responder::new(leader, NodeId(0), NodeId(1));
+        assert_eq!(
+            r.challenge(1, 3),
+            None,
+            "no challenge before the secret is drawn"
+        );
+        r.secret = Some(ChallengeSecret([7; 32]));
+        assert_eq!(
+            hex(&r.challenge(0x0123_4567_89ab_cdef, 3).unwrap()),
+            "b546946844cd4a978738001f063f104f"
+        );
+    }
+
+    #[test]
+    fn every_changed_byte_fails_the_mac_and_every_wrong_length_is_malformed() {
+        let (leader, follower) = fixed(None);
+        let mac = HandshakeMac::new(&follower, NodeId(1), NodeId(0), true);
+        let check = HandshakeMac::new(&leader, NodeId(1), NodeId(0), false);
+        let bytes = mac
+            .sign(Message::unsigned(
+                Kind::Confirm,
+                NodeId(1),
+                NodeId(0),
+                5,
+                vec![3; 16],
+            ))
+            .encode();
+        assert!(check.open(&bytes).is_ok());
+        for i in 0..bytes.len() {
+            let mut b = bytes.clone();
+            b[i] ^= 0x01;
+            assert!(check.open(&b).is_err(), "byte {i} changed, still accepted");
+        }
+        for n in 0..bytes.len() {
+            assert!(matches!(
+                Message::decode(&bytes[..n]),
+                Err(HandshakeError::Malformed(_))
+            ));
+        }
+        // The sender's own key does not verify its messages (one key per direction).
+        assert!(mac.open(&bytes).is_err());
+    }
 }

@@ -192,7 +192,7 @@ fn sha256_keyed(prefix_block: &[u8; 64], parts: &[&[u8]]) -> [u8; 32] {
 
 /// HMAC-SHA256 (RFC 2104) of the concatenation of `parts` under `key` (at most 64 bytes,
 /// which covers every use here), all key-dependent buffers wiped.
-fn hmac_sha256(key: &[u8], parts: &[&[u8]]) -> [u8; 32] {
+pub(crate) fn hmac_sha256(key: &[u8], parts: &[&[u8]]) -> [u8; 32] {
     let mut k = [0u8; 64];
     if key.len() <= 64 {
         k[..key.len()].copy_from_slice(key);

@@ -30,8 +30,8 @@
 //! A failed authentication is one opaque [`Refusal::Authentication`]; every refusal has a
 //! countable [`RefusalReason`]. The crate reads no clock: time stamps and the monotonic
 //! times of the handshake's timers come from the caller, and the [`channel`] model is
-//! seeded. What must be unique (stream ids, challenges, ephemeral keys) comes from the
-//! operating system's random source, never from a clock.
+//! seeded. What must be unique (stream ids, attempt ids, the challenge secret, ephemeral
+//! keys) comes from the operating system's random source, never from a clock.
 //!
 //! A session, as two robots run it (here in memory; nodes exchange the same messages over
 //! Zenoh):

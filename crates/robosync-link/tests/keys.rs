@@ -154,7 +154,7 @@ fn a_low_order_ephemeral_fails_the_handshake() {
         let mut init = Initiator::new(identity(&follower, leader.public()), NodeId(1), NodeId(0));
         let mut resp = Responder::new(identity(&leader, follower.public()), NodeId(0), NodeId(1));
         let hello = init.poll(0).unwrap().unwrap();
-        let ResponderStep::Send(challenge) = resp.on_message(&hello).unwrap() else {
+        let ResponderStep::Send(challenge) = resp.on_message(&hello, 0).unwrap() else {
             panic!()
         };
         let InitiatorStep::Send(msg1) = init.on_message(&challenge, 0).unwrap() else {
@@ -164,10 +164,10 @@ fn a_low_order_ephemeral_fails_the_handshake() {
         let mut m = msg1.clone();
         m.body[..32].copy_from_slice(&bad.0);
         assert_eq!(
-            resp.on_message(&m).unwrap_err(),
+            resp.on_message(&m, 0).unwrap_err(),
             HandshakeError::Authentication
         );
-        let ResponderStep::Send(msg2) = resp.on_message(&msg1).unwrap() else {
+        let ResponderStep::Send(msg2) = resp.on_message(&msg1, 0).unwrap() else {
             panic!()
         };
         // Message 2 with the responder's ephemeral replaced: refused, and the real one

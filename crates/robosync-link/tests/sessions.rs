@@ -171,39 +171,54 @@ fn a_recorded_handshake_cannot_be_replayed() {
     let (mut resp, mut init) = fleet.ends(F1, &fleet.f1);
     // Run the handshake by hand, recording every initiator message.
     let hello = init.poll(0).unwrap().unwrap();
-    let ResponderStep::Send(challenge) = resp.on_message(&hello).unwrap() else {
+    let ResponderStep::Send(challenge) = resp.on_message(&hello, 0).unwrap() else {
         panic!()
     };
     let InitiatorStep::Send(msg1) = init.on_message(&challenge, 0).unwrap() else {
         panic!()
     };
-    let ResponderStep::Send(msg2) = resp.on_message(&msg1).unwrap() else {
+    let ResponderStep::Send(msg2) = resp.on_message(&msg1, 0).unwrap() else {
         panic!()
     };
     let InitiatorStep::Established { confirm, .. } = init.on_message(&msg2, 0).unwrap() else {
         panic!()
     };
     assert!(matches!(
-        resp.on_message(&confirm).unwrap(),
+        resp.on_message(&confirm, 0).unwrap(),
         ResponderStep::Established(_)
     ));
-    // Replayed to the same leader, and to a restarted leader (new responder).
-    for r in [
-        &mut resp,
-        &mut Responder::new(fleet.id(&fleet.leader, &fleet.f1), LEADER, F1),
+    // Replayed to the same leader: the hello's attempt was answered in this bucket already,
+    // and message 1 carries a used challenge.
+    assert_eq!(
+        resp.on_message(&hello, 0).unwrap_err(),
+        HandshakeError::Throttled
+    );
+    assert_eq!(
+        resp.on_message(&msg1, 0).unwrap_err(),
+        HandshakeError::StaleChallenge
+    );
+    assert!(resp.on_message(&confirm, 0).is_err());
+    // Replayed later to the same leader and to a restarted leader (new responder, new
+    // challenge secret).
+    for (r, now_ns) in [
+        (&mut resp, 2_000_000_000),
+        (
+            &mut Responder::new(fleet.id(&fleet.leader, &fleet.f1), LEADER, F1),
+            0,
+        ),
     ] {
         // A replayed hello only earns a fresh challenge (harmless) …
         assert!(matches!(
-            r.on_message(&hello).unwrap(),
+            r.on_message(&hello, now_ns).unwrap(),
             ResponderStep::Send(_)
         ));
-        // … message 1 carries a used challenge …
+        // … message 1 carries a used or foreign challenge …
         assert_eq!(
-            r.on_message(&msg1).unwrap_err(),
+            r.on_message(&msg1, now_ns).unwrap_err(),
             HandshakeError::StaleChallenge
         );
         // … and a confirmation without its handshake is nothing.
-        assert!(r.on_message(&confirm).is_err());
+        assert!(r.on_message(&confirm, now_ns).is_err());
     }
     // Bytes survive the wire format.
     for m in [&hello, &challenge, &msg1, &msg2, &confirm] {

@@ -64,7 +64,7 @@ pub use node::{
 };
 pub use session::{HandshakeCounts, SessionIdentity};
 pub use transport::{
-    key_matches, Inbox, InboxCounters, InboxFeed, InboxLimits, MemoryBus, Publish, Transport,
-    TransportError, Urgency, INBOX_CAPACITY, MAX_SAMPLE_LEN,
+    key_matches, Inbox, InboxCounters, InboxFeed, InboxLimits, MemoryBus, Publish, SampleCheck,
+    Transport, TransportError, Urgency, INBOX_CAPACITY, MAX_SAMPLE_LEN,
 };
 pub use zenoh_transport::{SessionPlan, ZenohOptions, ZenohTransport};

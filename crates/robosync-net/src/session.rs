@@ -22,20 +22,37 @@
 //!
 //! Until its session is up a follower accepts no frame, so it commands zero velocity (the
 //! node's timeout logic).
+//!
+//! # What a flood costs a node
+//!
+//! Every handshake inbox checks the link MAC of a message on arrival, on the transport's
+//! delivery thread ([`Inbox::check_on_arrival`]): a forged message costs one HMAC there, is
+//! counted in `handshakes_refused` and never takes one of the [`HS_INBOX_CAPACITY`] places,
+//! so it cannot push the peer's genuine message out. The control thread handles at most
+//! [`HS_PER_STEP`] messages per link and step, each checked once more (one HMAC) before
+//! anything else; only authentic ones go further, and those are budgeted by the responder
+//! (`robosync_link::handshake`: 50 hellos a second, each attempt once per 2 s bucket, at most
+//! one Noise state per answered hello). So per link and step the control thread spends at
+//! most [`HS_PER_STEP`] HMACs on a flood, and Diffie–Hellman only on its peer's messages.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 
 use crate::node::hs_key;
 use crate::transport::{Inbox, InboxLimits, Publish, Transport, TransportError};
 use robosync_link::handshake::{
-    HandshakeError, Initiator, InitiatorStep, LinkIdentity, Message, Responder, ResponderStep,
-    HEADER_LEN, MAX_BODY_LEN, PREVIOUS_SESSION_GRACE_NS, REJECT_AFTER_FRAMES, REJECT_AFTER_NS,
+    HandshakeError, HandshakeMac, Initiator, InitiatorStep, LinkIdentity, Message, Responder,
+    ResponderStep, MAX_MESSAGE_LEN, PREVIOUS_SESSION_GRACE_NS, REJECT_AFTER_FRAMES,
+    REJECT_AFTER_NS,
 };
 use robosync_link::identity::{PublicKey, Roster, StaticKeypair};
 use robosync_link::{FleetTag, NodeId, PresharedKey, Receiver, Sender};
 
 /// Largest handshake message a node takes from the network, bytes.
-pub const HS_MAX_SAMPLE_LEN: usize = HEADER_LEN + MAX_BODY_LEN;
+pub const HS_MAX_SAMPLE_LEN: usize = MAX_MESSAGE_LEN;
 
-/// Handshake messages a node holds per link (the newest; a flood drops the oldest).
+/// Handshake messages a node holds per link (the newest; only messages whose link MAC
+/// verified take a place, so a forged flood cannot push the peer's messages out).
 pub const HS_INBOX_CAPACITY: usize = 16;
 
 /// Handshake messages a node handles per link and control step at most.
@@ -72,7 +89,8 @@ impl SessionIdentity {
 pub struct HandshakeCounts {
     /// Handshakes completed (sessions installed).
     pub completed: u64,
-    /// Handshake messages refused (malformed, replayed, unauthenticated, unexpected).
+    /// Handshake messages refused (forged — their link MAC failed on arrival —, malformed,
+    /// replayed, unauthenticated, unexpected, over the link's budget).
     pub refused: u64,
 }
 
@@ -89,12 +107,18 @@ pub(crate) struct HsLink<E> {
     end: E,
     publisher: Box<dyn Publish>,
     inbox: Inbox,
+    /// Messages the inbox dropped on arrival because their link MAC failed.
+    forged: Arc<AtomicU64>,
+    /// Of those, the ones already counted in [`HandshakeCounts::refused`].
+    forged_counted: u64,
 }
 
 /// The handshake state of a link end, made from the link's identity and its two nodes.
 pub(crate) trait HsEnd {
     /// The state before any message.
     fn new(identity: LinkIdentity, nodes: (NodeId, NodeId)) -> Self;
+    /// The link MAC keys the inbox checks arriving messages with.
+    fn mac(&self) -> &HandshakeMac;
 }
 
 impl<E: HsEnd> HsLink<E> {
@@ -125,12 +149,24 @@ impl<E: HsEnd> HsLink<E> {
         nodes: (NodeId, NodeId),
         identity: LinkIdentity,
     ) -> Result<Self, TransportError> {
+        let end = E::new(identity, nodes);
         let inbox = transport.subscribe_with(inbox_key, limits())?;
+        let forged = Arc::new(AtomicU64::new(0));
+        let (mac, counter) = (end.mac().clone(), forged.clone());
+        inbox.check_on_arrival(Box::new(move |bytes: &[u8]| {
+            let authentic = mac.open(bytes).is_ok();
+            if !authentic {
+                counter.fetch_add(1, Ordering::Relaxed);
+            }
+            authentic
+        }));
         let publisher = transport.publisher(publish_key)?;
         Ok(Self {
-            end: E::new(identity, nodes),
+            end,
             publisher,
             inbox,
+            forged,
+            forged_counted: 0,
         })
     }
 }
@@ -159,6 +195,13 @@ impl<E> HsLink<E> {
         Ok(())
     }
 
+    /// Adds the messages dropped on arrival since the last call to `counts.refused`.
+    fn count_forged(&mut self, counts: &mut HandshakeCounts) {
+        let forged = self.forged.load(Ordering::Relaxed);
+        counts.refused += forged.saturating_sub(self.forged_counted);
+        self.forged_counted = forged;
+    }
+
     /// Samples dropped by the handshake inbox `(too large, overflowed)`.
     pub(crate) fn dropped(&self) -> (u64, u64) {
         let c = self.inbox.counters();
@@ -183,6 +226,10 @@ impl HsEnd for FollowerEnd {
             restarted_for_silence: false,
         }
     }
+
+    fn mac(&self) -> &HandshakeMac {
+        self.initiator.mac()
+    }
 }
 
 /// A follower's side of the handshakes of one in-link.
@@ -199,6 +246,7 @@ impl InitiatorLink {
         silent: bool,
         counts: &mut HandshakeCounts,
     ) -> Result<(), TransportError> {
+        self.count_forged(counts);
         self.handle_arrived(|message, end, publisher| {
             match message.and_then(|m| end.initiator.on_message(&m, now_ns)) {
                 Ok(InitiatorStep::Send(m)) => publisher.put(&m.encode())?,
@@ -257,6 +305,10 @@ impl HsEnd for LeaderEnd {
             established_ns: None,
         }
     }
+
+    fn mac(&self) -> &HandshakeMac {
+        self.responder.mac()
+    }
 }
 
 /// A leader's side of the handshakes of one out-link.
@@ -271,8 +323,9 @@ impl ResponderLink {
         now_ns: u64,
         counts: &mut HandshakeCounts,
     ) -> Result<(), TransportError> {
+        self.count_forged(counts);
         self.handle_arrived(|message, end, publisher| {
-            match message.and_then(|m| end.responder.on_message(&m)) {
+            match message.and_then(|m| end.responder.on_message(&m, now_ns)) {
                 Ok(ResponderStep::Send(m)) => publisher.put(&m.encode())?,
                 Ok(ResponderStep::Established(keys)) => {
                     tx.install_session(&keys, REJECT_AFTER_FRAMES);

@@ -4,7 +4,10 @@
 //! An inbox is bounded: a sample longer than its largest ([`MAX_SAMPLE_LEN`] by default) is
 //! dropped on arrival without being copied, and it holds the newest [`INBOX_CAPACITY`]
 //! samples, dropping the oldest; both drops are counted ([`InboxCounters`]). A flood on a key
-//! therefore costs a subscriber a fixed amount of memory however long it lasts.
+//! therefore costs a subscriber a fixed amount of memory however long it lasts. An inbox may
+//! also check every sample on arrival ([`Inbox::check_on_arrival`], e.g. the link MAC of a
+//! handshake message), so that a flood of samples that fail the check never pushes a good one
+//! out.
 //!
 //! Two implementations: [`crate::zenoh_transport::ZenohTransport`] (real networks) and
 //! [`MemoryBus`] (one process, for tests of the node logic). A transport moves bytes only;
@@ -12,7 +15,7 @@
 
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
-use std::sync::{Arc, Condvar, Mutex};
+use std::sync::{Arc, Condvar, Mutex, OnceLock};
 use std::time::Duration;
 
 /// Why a transport operation failed.
@@ -125,8 +128,13 @@ struct InboxState {
     closed: bool,
 }
 
+/// A check of a sample on arrival: false drops it before it takes a place in the inbox. It
+/// runs on the transport's delivery thread, so it must be cheap (one MAC, say).
+pub type SampleCheck = Box<dyn Fn(&[u8]) -> bool + Send + Sync>;
+
 struct InboxShared {
     limits: InboxLimits,
+    check: OnceLock<SampleCheck>,
     state: Mutex<InboxState>,
     ready: Condvar,
 }
@@ -156,8 +164,9 @@ impl std::fmt::Debug for InboxFeed {
 
 impl InboxFeed {
     /// Offers a sample of `len` bytes; `bytes` makes its copy and is called only when the
-    /// sample is kept (so an oversized one is never copied). Returns false once the inbox
-    /// has been dropped.
+    /// sample is not too large (so an oversized one is never copied). A sample that fails the
+    /// inbox's [check](Inbox::check_on_arrival) is dropped (counted in `arrived` only).
+    /// Returns false once the inbox has been dropped.
     pub fn offer(&self, len: usize, bytes: impl FnOnce() -> Vec<u8>) -> bool {
         let limits = self.shared.limits;
         {
@@ -172,6 +181,11 @@ impl InboxFeed {
             }
         }
         let copy = bytes();
+        if let Some(check) = self.shared.check.get() {
+            if !check(&copy) {
+                return true;
+            }
+        }
         let mut st = self.shared.lock();
         while st.queue.len() >= limits.capacity.max(1) {
             st.queue.pop_front();
@@ -267,6 +281,7 @@ impl Inbox {
     pub fn bounded(limits: InboxLimits) -> (InboxFeed, Self) {
         let shared = Arc::new(InboxShared {
             limits,
+            check: OnceLock::new(),
             state: Mutex::new(InboxState {
                 queue: VecDeque::with_capacity(limits.capacity.clamp(1, 4096)),
                 counters: InboxCounters::default(),
@@ -289,6 +304,12 @@ impl Inbox {
     pub fn with_guard(mut self, guard: Box<dyn Send>) -> Self {
         self._guard = guard;
         self
+    }
+
+    /// From now on, a sample that arrives is kept only when `check` accepts it; false when a
+    /// check was set already (the first one stays).
+    pub fn check_on_arrival(&self, check: SampleCheck) -> bool {
+        self.shared.check.set(check).is_ok()
     }
 
     /// Its limits.
@@ -514,6 +535,24 @@ mod tests {
         assert!(inbox.recv_timeout(Duration::from_millis(1)).is_none());
         drop(inbox);
         assert!(!feed.push(b"6"), "a dropped inbox refuses samples");
+    }
+
+    #[test]
+    fn an_inbox_keeps_only_what_its_check_accepts() {
+        let (feed, inbox) = Inbox::bounded(InboxLimits {
+            max_sample_len: 8,
+            capacity: 2,
+        });
+        assert!(inbox.check_on_arrival(Box::new(|b: &[u8]| b.first() == Some(&b'g'))));
+        assert!(!inbox.check_on_arrival(Box::new(|_: &[u8]| true)));
+        feed.push(b"good");
+        for _ in 0..1000 {
+            feed.push(b"bad");
+        }
+        assert_eq!(inbox.try_recv().unwrap(), b"good");
+        assert!(inbox.try_recv().is_none());
+        let c = inbox.counters();
+        assert_eq!((c.arrived, c.overflowed), (1001, 0));
     }
 
     #[test]
