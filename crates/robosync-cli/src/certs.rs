@@ -17,12 +17,17 @@ pub const LONG_ABOUT: &str = "Make a development certificate authority and one c
 for running nodes over mutual TLS.\n\n\
 Writes DIR/ca.pem and DIR/ca.key (the CA), and for each node ID DIR/ID.pem and DIR/ID.key: a \
 certificate whose common name is the node id (its subject in the access control of `robosync acl`) \
-and whose subject alternative names are localhost, 127.0.0.1 and ::1 plus every --san. Private keys \
-are written with mode 0600. Nothing is overwritten: if a file exists, nothing is written.\n\n\
+and whose subject alternative names are the node id itself plus every --san, so that a certificate \
+names its own node only. With --loopback every certificate also names localhost, 127.0.0.1 and ::1, \
+for nodes on one machine (tls/127.0.0.1:PORT); the name check then proves nothing between them and \
+the access control, matched by common name, tells the nodes apart. Private keys are written with \
+mode 0600. Nothing is overwritten: if a file exists, nothing is written.\n\n\
 Keep ca.key off the robots: a node needs ca.pem, its own ID.pem and its own ID.key only. For \
 production use your organisation's CA.\n\n\
-Example:\n  robosync certs --out pki --nodes leader,follower\n  \
-robosync leader --listen tls/127.0.0.1:7447 --tls-ca pki/ca.pem --tls-cert pki/leader.pem --tls-key pki/leader.key";
+Example (one machine):\n  robosync certs --out pki --nodes leader,follower --loopback\n  \
+robosync leader --listen tls/127.0.0.1:7447 --tls-ca pki/ca.pem --tls-cert pki/leader.pem --tls-key pki/leader.key\n\
+Example (robots on two machines):\n  robosync certs --out pki --nodes leader,follower \
+--node-san leader=192.0.2.10 --node-san follower=192.0.2.11";
 
 /// Arguments of `robosync certs`.
 #[derive(Args, Debug)]
@@ -37,9 +42,29 @@ pub struct CertsArgs {
     /// comma-separated), e.g. the robots' addresses.
     #[arg(long, value_name = "NAME,...", value_delimiter = ',')]
     pub san: Vec<String>,
+    /// Extra names for one node's certificate only, ID=NAME (repeatable), e.g. the address of
+    /// the robot the node runs on: --node-san follower-bridge=192.0.2.11.
+    #[arg(long, value_name = "ID=NAME")]
+    pub node_san: Vec<String>,
+    /// Also name localhost, 127.0.0.1 and ::1 in every node certificate (nodes on one
+    /// machine; the access control then tells them apart by common name).
+    #[arg(long)]
+    pub loopback: bool,
     /// Validity of the certificates, days.
     #[arg(long, default_value_t = 365)]
     pub days: u32,
+}
+
+/// The names `--loopback` adds to every node certificate.
+pub const LOOPBACK_NAMES: [&str; 3] = ["localhost", "127.0.0.1", "::1"];
+
+/// `sans` with the loopback names in front (for the nodes of one machine).
+pub fn with_loopback(sans: &[String]) -> Vec<String> {
+    LOOPBACK_NAMES
+        .iter()
+        .map(|n| n.to_string())
+        .chain(sans.iter().cloned())
+        .collect()
 }
 
 /// `robosync certs`.
@@ -54,7 +79,28 @@ pub fn certs(a: CertsArgs) -> anyhow::Result<ExitCode> {
             "--days is 0; give the validity in days (at least 1)",
         ));
     }
-    let ca = write_pki(&a.out, &a.nodes, &a.san, a.days)?;
+    let sans = if a.loopback {
+        with_loopback(&a.san)
+    } else {
+        a.san.clone()
+    };
+    let mut per_node: Vec<(String, String)> = Vec::new();
+    for pair in &a.node_san {
+        match pair.split_once('=') {
+            Some((id, name)) if a.nodes.iter().any(|n| n == id) && !name.is_empty() => {
+                per_node.push((id.to_string(), name.to_string()))
+            }
+            _ => {
+                return Err(crate::ui::usage(format!(
+                    "--node-san {pair:?}: give ID=NAME with ID one of --nodes ({}), e.g. \
+                     --node-san {}=192.0.2.11",
+                    a.nodes.join(", "),
+                    a.nodes[0]
+                )))
+            }
+        }
+    }
+    let ca = write_pki_named(&a.out, &a.nodes, &sans, &per_node, a.days)?;
     outln!(
         "wrote {} (CA) and its key {}",
         ca.display(),
@@ -77,12 +123,23 @@ fn valid_id(s: &str) -> bool {
 }
 
 /// Writes a CA (`dir/ca.pem`, `dir/ca.key`) and a certificate and key for every node
-/// (`dir/ID.pem`, `dir/ID.key`); keys get mode 0600. Refuses, before writing anything, if
+/// (`dir/ID.pem`, `dir/ID.key`), each naming its node id and `sans`; keys get mode 0600. Refuses, before writing anything, if
 /// any of those files exists. Returns the CA certificate's path.
 pub fn write_pki(
     dir: &Path,
     nodes: &[String],
     sans: &[String],
+    days: u32,
+) -> anyhow::Result<PathBuf> {
+    write_pki_named(dir, nodes, sans, &[], days)
+}
+
+/// [`write_pki`] with extra names for single nodes, `(id, name)`.
+pub fn write_pki_named(
+    dir: &Path,
+    nodes: &[String],
+    sans: &[String],
+    node_sans: &[(String, String)],
     days: u32,
 ) -> anyhow::Result<PathBuf> {
     let mut targets = vec![dir.join("ca.pem"), dir.join("ca.key")];
@@ -102,6 +159,10 @@ pub fn write_pki(
     }
     CertificateParams::new(sans.to_vec())
         .with_context(|| format!("--san {sans:?}: not DNS names or IP addresses"))?;
+    for (id, name) in node_sans {
+        CertificateParams::new(vec![name.clone()])
+            .with_context(|| format!("--node-san {id}={name}: not a DNS name or IP address"))?;
+    }
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let now = time::OffsetDateTime::now_utc();
     let not_before = now - time::Duration::hours(1);
@@ -123,8 +184,16 @@ pub fn write_pki(
     let issuer = Issuer::new(ca, ca_key);
 
     for n in nodes {
-        let mut names = vec!["localhost".to_string(), "127.0.0.1".into(), "::1".into()];
-        names.extend(sans.iter().cloned());
+        // The node's own name first: a certificate names its node only (plus what the user
+        // asked for).
+        let mut names = vec![n.clone()];
+        names.extend(sans.iter().filter(|s| *s != n).cloned());
+        names.extend(
+            node_sans
+                .iter()
+                .filter(|(id, _)| id == n)
+                .map(|(_, name)| name.clone()),
+        );
         let mut p = CertificateParams::new(names)?;
         p.distinguished_name.push(DnType::CommonName, n.as_str());
         p.is_ca = IsCa::ExplicitNoCa;
@@ -222,8 +291,9 @@ the robots X that listen to it in the scenario's coupling graph, robosync/FLEET/
 neighbours, and in ROS 2 mode a follower on its robot's cmd_vel; it may subscribe to, and is sent, only \
 what it receives. In ROS 2 mode each robot's bridge is a subject too (CN ID-bridge): it may put the \
 robot's odometry/filtered and subscribe to its cmd_vel.\n\n\
-Nodes started with --acl (and TLS) apply the same rules themselves; this command is for a zenohd \
-router or a zenoh-bridge-ros2dds configuration, and for review.\n\n\
+Nodes started with TLS apply the same rules themselves (unless --no-acl); `robosync ros2 fake-robot \
+--acl FILE` takes this output; otherwise this command is for a zenohd router or a \
+zenoh-bridge-ros2dds configuration, and for review.\n\n\
 Example:\n  robosync acl scenarios/paper.toml --fleet lab > acl.json5";
 
 /// Arguments of `robosync acl`.
@@ -279,6 +349,49 @@ mod tests {
         assert_eq!(std::fs::read(out.join("leader.key")).unwrap(), before);
         // A new node next to the old ones is refused too: the CA files exist.
         assert!(write_pki(&out, &["follower2".into()], &[], 30).is_err());
+    }
+
+    /// The DNS names and IP addresses a PEM certificate names (its subject alternative names).
+    fn names_of(pem: &str) -> Vec<String> {
+        use x509_parser::extensions::GeneralName;
+        let (_, pem) = x509_parser::pem::parse_x509_pem(pem.as_bytes()).unwrap();
+        let cert = pem.parse_x509().unwrap();
+        let san = cert.subject_alternative_name().unwrap().unwrap();
+        san.value
+            .general_names
+            .iter()
+            .map(|n| match n {
+                GeneralName::DNSName(d) => d.to_string(),
+                GeneralName::IPAddress(b) => match b.len() {
+                    4 => std::net::Ipv4Addr::from(<[u8; 4]>::try_from(*b).unwrap()).to_string(),
+                    _ => std::net::Ipv6Addr::from(<[u8; 16]>::try_from(*b).unwrap()).to_string(),
+                },
+                other => format!("{other:?}"),
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_node_certificate_names_its_node_only_unless_loopback_is_asked_for() {
+        let dir = tempfile::tempdir().unwrap();
+        let nodes = vec!["leader".to_string(), "follower".to_string()];
+        write_pki(&dir.path().join("a"), &nodes, &[], 30).unwrap();
+        let read = |d: &str, f: &str| std::fs::read_to_string(dir.path().join(d).join(f)).unwrap();
+        assert_eq!(names_of(&read("a", "leader.pem")), ["leader"]);
+        assert_eq!(names_of(&read("a", "follower.pem")), ["follower"]);
+        let sans = with_loopback(&["192.0.2.7".into()]);
+        write_pki(&dir.path().join("b"), &nodes, &sans, 30).unwrap();
+        assert_eq!(
+            names_of(&read("b", "follower.pem")),
+            ["follower", "localhost", "127.0.0.1", "::1", "192.0.2.7"]
+        );
+        let one = [("follower".to_string(), "192.0.2.11".to_string())];
+        write_pki_named(&dir.path().join("c"), &nodes, &[], &one, 30).unwrap();
+        assert_eq!(names_of(&read("c", "leader.pem")), ["leader"]);
+        assert_eq!(
+            names_of(&read("c", "follower.pem")),
+            ["follower", "192.0.2.11"]
+        );
     }
 
     #[test]

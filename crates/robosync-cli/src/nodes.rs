@@ -103,10 +103,15 @@ pub struct NodeArgs {
     // --- TLS and access control (certs.rs) ---
     #[command(flatten)]
     pub tls: crate::certs::TlsArgs,
-    /// With TLS: enforce the fleet's access control (as printed by `robosync acl`) on what
-    /// reaches this node; peers are identified by their certificates' common names.
-    #[arg(long, requires = "tls_ca")]
+    /// With TLS the node enforces the fleet's access control (as printed by `robosync acl`)
+    /// on what reaches it, peers identified by their certificates' common names; this flag
+    /// is that default, kept for scripts that name it.
+    #[arg(long, requires = "tls_ca", conflicts_with = "no_acl", hide = true)]
     pub acl: bool,
+    /// With TLS: do not enforce the fleet's access control (any certificate of the CA may
+    /// then put on any key, e.g. pose as the leader). Only for debugging a deployment.
+    #[arg(long, requires = "tls_ca")]
+    pub no_acl: bool,
 }
 
 /// Arguments of `robosync follower`.
@@ -189,12 +194,23 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
         identity,
     };
     // --- TLS and access control (certs.rs) ---
+    // Secure by default: with TLS the fleet's access control is enforced unless --no-acl.
     let mut security = a.tls.security();
-    if let (Some(sec), true) = (&mut security, a.acl) {
+    if let (Some(sec), false) = (&mut security, a.no_acl) {
         match robosync_net::security::fleet_acl(&scenario, &config.fleet) {
             Ok(acl) => sec.access_control = Some(acl),
             Err(e) => return Err(usage(e)),
         }
+    }
+    if security.is_some() {
+        eprintln!(
+            "{name}: mutual TLS, access control {}",
+            if a.no_acl {
+                "OFF (--no-acl): any certificate of the CA may put on any key"
+            } else {
+                "enforced (robosync acl)"
+            }
+        );
     }
     let transport = ZenohTransport::open(&ZenohOptions {
         listen,
@@ -389,12 +405,17 @@ pub struct FleetArgs {
     #[arg(long)]
     pub mcap: bool,
     /// Run every node over mutual TLS (tls/127.0.0.1) with a development CA and one
-    /// certificate per robot made for this run (`robosync certs`).
+    /// certificate per robot made for this run (`robosync certs --loopback`); every node
+    /// enforces the fleet's access control unless --no-acl.
     #[arg(long)]
     pub tls: bool,
-    /// With --tls: every node enforces the fleet's access control (`robosync acl`).
-    #[arg(long, requires = "tls")]
+    /// With --tls every node enforces the fleet's access control (`robosync acl`); this flag
+    /// is that default, kept for scripts that name it.
+    #[arg(long, requires = "tls", conflicts_with = "no_acl", hide = true)]
     pub acl: bool,
+    /// With --tls: the nodes do not enforce the fleet's access control (debugging only).
+    #[arg(long, requires = "tls")]
+    pub no_acl: bool,
     /// Stream every robot live to Foxglove through one Foxglove WebSocket server on ADDR
     /// (default 127.0.0.1:8765, loopback; give one as --live=HOST:PORT): the channels of the
     /// fleet's MCAP recording for the leader and every follower. Each node hands its rows to
@@ -432,11 +453,17 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         time_scale: a.time_scale,
         startup_s: a.startup_s,
         tls: a.tls,
-        acl: a.acl,
+        acl: a.tls && !a.no_acl,
     };
     let plan = FleetPlan::prepare(&scenario, tmp.path(), options, std::process::id())?;
     if let Some(pki) = plan.pki_dir() {
-        crate::certs::write_pki(&pki, &plan.robot_ids(), &[], 1)?;
+        // Every node on this machine: loopback names (the access control tells them apart).
+        crate::certs::write_pki(
+            &pki,
+            &plan.robot_ids(),
+            &crate::certs::with_loopback(&[]),
+            1,
+        )?;
     }
     let exe = std::env::current_exe().context("finding the robosync executable")?;
     let mut live = match &a.live {
@@ -659,7 +686,7 @@ pub fn bench(c: BenchCommand) -> anyhow::Result<ExitCode> {
     if a.tls {
         let mut ids = vec!["leader".to_string()];
         ids.extend((0..a.followers).map(|i| format!("follower{i}")));
-        crate::certs::write_pki(pki.path(), &ids, &[], 1)?;
+        crate::certs::write_pki(pki.path(), &ids, &crate::certs::with_loopback(&[]), 1)?;
     }
     let leader = ZenohTransport::open(&ZenohOptions {
         listen: vec![ep.clone()],

@@ -127,6 +127,35 @@ pub struct FakeRobotArgs {
     /// TLS: the robot side (bridge) with its certificate (CN ID-bridge under `robosync acl`).
     #[command(flatten)]
     pub tls: crate::certs::TlsArgs,
+    /// With TLS: the fleet's access control to enforce, the file `robosync acl SCENARIO
+    /// --fleet FLEET` prints (only the follower that drives this robot may then command it).
+    /// Required with TLS unless --no-acl.
+    #[arg(long, value_name = "FILE", requires = "tls_ca")]
+    pub acl: Option<PathBuf>,
+    /// With TLS: enforce no access control (any certificate of the CA may command the robot).
+    /// Only for debugging a deployment.
+    #[arg(long, requires = "tls_ca", conflicts_with = "acl")]
+    pub no_acl: bool,
+}
+
+/// The `access_control` section of an ACL file as `robosync acl` prints it.
+fn read_acl(path: &std::path::Path) -> anyhow::Result<serde_json::Value> {
+    let fix = "make it with `robosync acl SCENARIO --fleet FLEET > FILE`";
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| crate::ui::usage(format!("--acl {}: {e}; {fix}", path.display())))?;
+    let doc: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+        crate::ui::usage(format!(
+            "--acl {}: not the JSON `robosync acl` prints ({e}); {fix}",
+            path.display()
+        ))
+    })?;
+    match doc.get("access_control") {
+        Some(acl) if acl.is_object() => Ok(acl.clone()),
+        _ => Err(crate::ui::usage(format!(
+            "--acl {}: no `access_control` object; {fix}",
+            path.display()
+        ))),
+    }
 }
 
 /// `robosync ros2`.
@@ -235,11 +264,26 @@ fn fake_robot(a: FakeRobotArgs) -> anyhow::Result<ExitCode> {
             DEFAULT_ENDPOINT,
         ));
     }
+    // Secure by default: with TLS the fleet's access control is enforced unless --no-acl.
+    let mut security = a.tls.security();
+    if let Some(sec) = &mut security {
+        match (&a.acl, a.no_acl) {
+            (Some(file), _) => sec.access_control = Some(read_acl(file)?),
+            (None, true) => {}
+            (None, false) => {
+                return Err(crate::ui::usage(
+                    "with TLS the robot enforces the fleet's access control: pass --acl FILE \
+                     (from `robosync acl SCENARIO --fleet FLEET > FILE`), or --no-acl to run \
+                     without it (any certificate of the CA could then command the robot)",
+                ))
+            }
+        }
+    }
     let transport: Arc<dyn Transport> = Arc::new(ZenohTransport::open(&ZenohOptions {
         listen: a.listen.clone(),
         connect,
         config_file: None,
-        security: a.tls.security(),
+        security,
     })?);
     let robot = match FakeRobot::start(
         transport,

@@ -93,15 +93,16 @@ fn a_fleet_runs_over_mutual_tls_with_access_control() {
         bin().current_dir(dir.path()).args([
             "fleet",
             "--tls",
-            "--acl",
             "--set",
             "duration_s=4",
             "--set",
             "metrics.settle_s=2",
             "--time-scale",
             "10",
+            // The nodes' TLS handshakes take a debug build well over a second on a loaded
+            // machine; frames sent before a link is up are lost, so give them time.
             "--startup-s",
-            "2",
+            "5",
             "--out",
             "tls-run",
             "--json",
@@ -110,9 +111,23 @@ fn a_fleet_runs_over_mutual_tls_with_access_control() {
     );
     let summary = ok_json(&out);
     let accepted = summary["link"]["frames_accepted"].as_u64().unwrap();
-    println!("fleet --tls --acl: {accepted} frames accepted");
-    assert!(accepted > 150, "{}", summary["link"]);
-    assert_eq!(summary["link"]["frames_accepted_twice"], 0);
+    println!("fleet --tls (access control on by default): {accepted} frames accepted");
+    let link = &summary["link"];
+    let sent = link["frames_sent"].as_u64().unwrap();
+    // Every frame accounted for, none twice, and most of them accepted: what does not depend
+    // on how fast the machine brings the links up (a link up late loses its first frames).
+    assert_eq!(sent, 200, "{link}");
+    assert_eq!(
+        accepted + link["frames_lost"].as_u64().unwrap(),
+        sent,
+        "{link}"
+    );
+    assert!(accepted >= sent / 2, "{link}");
+    assert!(
+        link["frames_refused"].as_object().unwrap().is_empty(),
+        "{link}"
+    );
+    assert_eq!(link["frames_accepted_twice"], 0);
 }
 
 #[test]
@@ -138,4 +153,93 @@ fn bench_link_runs_over_mutual_tls() {
         r["frames_accepted"], r["frames_sent"], r["latency_p50_us"]
     );
     assert!(r["frames_accepted"].as_u64().unwrap() > 0, "{r}");
+}
+
+/// A development PKI for `nodes` in `dir/pki` (loopback names), its path.
+fn pki(dir: &std::path::Path, nodes: &str) -> std::path::PathBuf {
+    let pki = dir.join("pki");
+    let out = bin()
+        .args(["certs", "--loopback", "--nodes", nodes, "--out"])
+        .arg(&pki)
+        .output()
+        .unwrap();
+    assert_success(&out);
+    pki
+}
+
+#[test]
+fn a_node_over_tls_enforces_the_access_control_unless_told_not_to() {
+    let dir = tempfile::tempdir().unwrap();
+    let pki = pki(dir.path(), "leader");
+    let leader = |extra: &[&str]| {
+        let port = common::free_port();
+        let out = run_bounded(
+            bin()
+                .args(["leader", "--duration-s", "0.05"])
+                .args(["--listen", &format!("tls/127.0.0.1:{port}")])
+                .arg("--tls-ca")
+                .arg(pki.join("ca.pem"))
+                .arg("--tls-cert")
+                .arg(pki.join("leader.pem"))
+                .arg("--tls-key")
+                .arg(pki.join("leader.key"))
+                .args(extra),
+            Duration::from_secs(60),
+        );
+        assert_success(&out);
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let default = leader(&[]);
+    assert!(default.contains("access control enforced"), "{default}");
+    let off = leader(&["--no-acl"]);
+    assert!(off.contains("access control OFF (--no-acl)"), "{off}");
+}
+
+#[test]
+fn a_fake_robot_over_tls_needs_the_fleet_s_access_control_or_an_explicit_no() {
+    let dir = tempfile::tempdir().unwrap();
+    let pki = pki(dir.path(), "follower-bridge");
+    let robot = |extra: &[&std::ffi::OsStr]| {
+        let port = common::free_port();
+        run_bounded(
+            bin()
+                .args(["ros2", "fake-robot", "--namespace", "/follower"])
+                .args(["--duration-s", "0.2"])
+                .args(["--listen", &format!("tls/127.0.0.1:{port}")])
+                .arg("--tls-ca")
+                .arg(pki.join("ca.pem"))
+                .arg("--tls-cert")
+                .arg(pki.join("follower-bridge.pem"))
+                .arg("--tls-key")
+                .arg(pki.join("follower-bridge.key"))
+                .args(extra),
+            Duration::from_secs(60),
+        )
+    };
+    let refused = robot(&[]);
+    assert_eq!(refused.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        err.contains("--acl FILE") && err.contains("--no-acl"),
+        "{err}"
+    );
+    // The file `robosync acl` prints is what it takes.
+    let acl = dir.path().join("acl.json5");
+    let printed = bin()
+        .args(["acl", "--set", "ros2.enabled=true", "--fleet", "lab"])
+        .output()
+        .unwrap();
+    assert_success(&printed);
+    std::fs::write(&acl, &printed.stdout).unwrap();
+    assert_success(&robot(&["--acl".as_ref(), acl.as_os_str()]));
+    assert_success(&robot(&["--no-acl".as_ref()]));
+    let junk = dir.path().join("junk.json5");
+    std::fs::write(&junk, "{ rules: [] }").unwrap();
+    let bad = robot(&["--acl".as_ref(), junk.as_os_str()]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&bad.stderr).contains("robosync acl SCENARIO"),
+        "{}",
+        String::from_utf8_lossy(&bad.stderr)
+    );
 }

@@ -122,7 +122,8 @@ pub struct FleetOptions {
     pub startup_s: f64,
     /// Every node over mutual TLS (certificates in [`FleetPlan::pki_dir`]).
     pub tls: bool,
-    /// With TLS: every node enforces the fleet's access control.
+    /// With TLS: every node enforces the fleet's access control (false: the nodes get
+    /// `--no-acl`).
     pub acl: bool,
 }
 
@@ -258,8 +259,8 @@ impl FleetPlan {
             push(&pki.join(format!("{}.pem", node.id)));
             push(&"--tls-key");
             push(&pki.join(format!("{}.key", node.id)));
-            if self.options.acl {
-                push(&"--acl");
+            if !self.options.acl {
+                push(&"--no-acl");
             }
         }
         if let Some((roster, keys)) = &self.identities {
@@ -659,8 +660,16 @@ mod tests {
             let at = args.iter().position(|a| a == flag).unwrap();
             assert_eq!(args[at + 1], value.display().to_string());
         }
-        assert!(args.contains(&"--acl".to_string()));
+        // Access control is the nodes' default with TLS; only its absence is a flag.
+        assert!(!args.contains(&"--no-acl".to_string()));
         assert!(plan.nodes[0].listen.starts_with("tls/127.0.0.1:"));
+        let no_acl = FleetOptions {
+            acl: false,
+            ..options(true)
+        };
+        let work = tempfile::tempdir().unwrap();
+        let plan = FleetPlan::prepare(&s, work.path(), no_acl, 1).unwrap();
+        assert!(strings(&plan.node_args(1, 0)).contains(&"--no-acl".to_string()));
 
         s.link.cipher = Cipher::Session;
         let work = tempfile::tempdir().unwrap();
