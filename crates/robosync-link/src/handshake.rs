@@ -152,6 +152,9 @@ pub const RETRY_MAX_NS: u64 = 2_000_000_000;
 pub const REKEY_AFTER_NS: u64 = 120_000_000_000;
 /// A session this old is no longer used, ns.
 pub const REJECT_AFTER_NS: u64 = 180_000_000_000;
+/// How much longer than its rekey age a session may seal: [`REJECT_AFTER_NS`] −
+/// [`REKEY_AFTER_NS`] (WireGuard's 180 s − 120 s), the time a rekey has to complete.
+pub const REJECT_MARGIN_NS: u64 = REJECT_AFTER_NS - REKEY_AFTER_NS;
 /// A session that sealed this many frames is renewed.
 pub const REKEY_AFTER_FRAMES: u64 = 1 << 30;
 /// A session that sealed this many frames seals no more.
@@ -601,6 +604,8 @@ pub struct Initiator {
     next_try_ns: u64,
     backoff_ns: u64,
     established_ns: Option<u64>,
+    /// Age of a session at which a new handshake starts, ns.
+    rekey_after_ns: u64,
     /// Handshakes completed.
     pub completed: u64,
     /// Messages sent (hellos, inits, confirms).
@@ -634,10 +639,22 @@ impl Initiator {
             next_try_ns: 0,
             backoff_ns: RETRY_INITIAL_NS,
             established_ns: None,
+            rekey_after_ns: REKEY_AFTER_NS,
             completed: 0,
             sent: 0,
             forged: 0,
         }
+    }
+
+    /// Rekeys once a session is `ns` old (at least 1 ns) instead of [`REKEY_AFTER_NS`]
+    /// (`link.rekey_s`).
+    pub fn set_rekey_after_ns(&mut self, ns: u64) {
+        self.rekey_after_ns = ns.max(1);
+    }
+
+    /// Age of a session at which this initiator starts a new handshake, ns.
+    pub fn rekey_after_ns(&self) -> u64 {
+        self.rekey_after_ns
     }
 
     /// The link MAC keys of this end (a node checks arriving messages with them).
@@ -669,11 +686,13 @@ impl Initiator {
 
     /// Called every control step with the monotonic time: a `hello` to send when a
     /// handshake is due — none running and no session, a retry after the backoff, or a rekey
-    /// once the session is [`REKEY_AFTER_NS`] old.
+    /// once the session is [`REKEY_AFTER_NS`] old (or what [`Initiator::set_rekey_after_ns`]
+    /// set).
     pub fn poll(&mut self, now_ns: u64) -> Result<Option<Message>, HandshakeError> {
+        let rekey_after_ns = self.rekey_after_ns;
         let rekey_due = self
             .established_ns
-            .is_some_and(|t| now_ns.saturating_sub(t) >= REKEY_AFTER_NS);
+            .is_some_and(|t| now_ns.saturating_sub(t) >= rekey_after_ns);
         let due = match self.state {
             InitState::Idle => self.established_ns.is_none() || rekey_due,
             _ => now_ns >= self.next_try_ns,

@@ -43,7 +43,7 @@ use crate::transport::{Inbox, InboxLimits, Publish, Transport, TransportError};
 use robosync_link::handshake::{
     HandshakeError, HandshakeMac, Initiator, InitiatorStep, LinkIdentity, Message, Responder,
     ResponderStep, MAX_MESSAGE_LEN, PREVIOUS_SESSION_GRACE_NS, REJECT_AFTER_FRAMES,
-    REJECT_AFTER_NS,
+    REJECT_AFTER_NS, REJECT_MARGIN_NS,
 };
 use robosync_link::identity::{PublicKey, Roster, StaticKeypair};
 use robosync_link::{FleetTag, NodeId, PresharedKey, Receiver, Sender};
@@ -290,12 +290,19 @@ impl InitiatorLink {
     pub(crate) fn established_at_ns(&self) -> Option<u64> {
         self.end.initiator.established_at_ns()
     }
+
+    /// Rekeys once a session is `ns` old (`link.rekey_s` on the node's clock).
+    pub(crate) fn set_rekey_after_ns(&mut self, ns: u64) {
+        self.end.initiator.set_rekey_after_ns(ns);
+    }
 }
 
 /// The leader's handshake state of one out-link.
 pub(crate) struct LeaderEnd {
     responder: Responder,
     established_ns: Option<u64>,
+    /// Age of a session at which it seals no more, ns.
+    reject_after_ns: u64,
 }
 
 impl HsEnd for LeaderEnd {
@@ -303,6 +310,7 @@ impl HsEnd for LeaderEnd {
         Self {
             responder: Responder::new(identity, nodes.0, nodes.1),
             established_ns: None,
+            reject_after_ns: REJECT_AFTER_NS,
         }
     }
 
@@ -314,9 +322,24 @@ impl HsEnd for LeaderEnd {
 /// A leader's side of the handshakes of one out-link.
 pub(crate) type ResponderLink = HsLink<LeaderEnd>;
 
+/// The monotonic ns of `rekey_s` simulated seconds on a node running at `time_scale` (its
+/// handshake timers run on the monotonic clock, as its deadlines do).
+pub(crate) fn rekey_wall_ns(rekey_s: f64, time_scale: f64) -> u64 {
+    (rekey_s / time_scale * 1e9)
+        .round()
+        .clamp(0.0, u64::MAX as f64) as u64
+}
+
 impl ResponderLink {
+    /// A session seals no more once it is the follower's rekey age (`ns`) plus
+    /// [`REJECT_MARGIN_NS`] old (default: [`REJECT_AFTER_NS`]).
+    pub(crate) fn set_rekey_after_ns(&mut self, ns: u64) {
+        self.end.reject_after_ns = ns.saturating_add(REJECT_MARGIN_NS);
+    }
+
     /// One control step at monotonic time `now_ns`: answers arrived messages, installs a
-    /// confirmed session into `tx`, stops sealing under a session [`REJECT_AFTER_NS`] old.
+    /// confirmed session into `tx`, stops sealing under a session [`REJECT_AFTER_NS`] old (or
+    /// the age [`ResponderLink::set_rekey_after_ns`] set).
     pub(crate) fn step(
         &mut self,
         tx: &mut Sender,
@@ -337,10 +360,11 @@ impl ResponderLink {
             }
             Ok(())
         })?;
+        let reject_after_ns = self.end.reject_after_ns;
         if self
             .end
             .established_ns
-            .is_some_and(|t| now_ns.saturating_sub(t) >= REJECT_AFTER_NS)
+            .is_some_and(|t| now_ns.saturating_sub(t) >= reject_after_ns)
         {
             tx.drop_session();
             self.end.established_ns = None;

@@ -286,3 +286,34 @@ fn a_session_node_without_an_identity_or_with_a_roster_of_another_fleet_is_refus
     let e = run_node(&s, &c, &bus, &stop, |_| {}).unwrap_err();
     assert!(e.to_string().contains("follower.key"), "{e}");
 }
+
+#[test]
+fn a_node_rekeys_at_link_rekey_s_without_losing_a_frame() {
+    let mut s = scenario(Cipher::Session, 1);
+    let (kps, roster) = keys(&s);
+    let origin = T0_NS + 100_000_000;
+    let run = |s: &Scenario| {
+        let configs: Vec<NodeConfig> = (0..2)
+            .map(|i| config(i, origin, 4.2, &kps, &roster))
+            .collect();
+        run_all(s, &configs, &MemoryBus::new())
+    };
+    // The default (120 s): one session for the whole run.
+    let recs = run(&s);
+    assert_eq!(recs[1].stats.handshakes_completed, 1, "{:?}", recs[1].stats);
+    // Every simulated second: a session at the start and one rekey a second after each.
+    s.link.rekey_s = 1.0;
+    let recs = run(&s);
+    let (l, f) = (&recs[0].stats, &recs[1].stats);
+    println!(
+        "rekey_s = 1: {} handshakes, {} frames accepted",
+        f.handshakes_completed, f.frames_accepted
+    );
+    assert_eq!(f.handshakes_completed, 5, "{f:?}");
+    assert_eq!(l.handshakes_completed, 5, "{l:?}");
+    assert!(f.frames_refused.is_empty(), "{f:?}");
+    assert_eq!(f.frames_accepted_twice, 0);
+    assert_eq!(f.timeouts, 0, "{f:?}");
+    // 4.2 s at 50 Hz from the first session on: no frame lost to a rekey.
+    assert!(f.frames_accepted >= 205, "{f:?}");
+}

@@ -255,7 +255,7 @@ pub struct LinkConfig {
     #[serde(default = "paper_key_fields")]
     pub key: KeyFields,
     /// Session modes: every link runs a new handshake this often, s (default 120, the
-    /// handshake's rekey age).
+    /// handshake's rekey age); simulated time, in the simulator and on real nodes alike.
     #[serde(default = "default_rekey_s", skip_serializing_if = "is_default_rekey")]
     pub rekey_s: f64,
     /// Robots whose process restarts during the run, e.g.

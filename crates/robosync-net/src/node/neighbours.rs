@@ -145,13 +145,17 @@ impl LinkSetup<'_> {
             let tx = Sender::new(self.pose_config(me, j), &secret).map_err(self.link_err(me, j))?;
             let publisher = self.transport.publisher(&pose_key(fleet, ids.0, ids.1))?;
             let out_hs = match identity.clone() {
-                Some(id) => Some(ResponderLink::open_on(
-                    self.transport,
-                    &pose_hs_key(fleet, ids.1, ids.0, true),
-                    &pose_hs_key(fleet, ids.0, ids.1, false),
-                    nodes,
-                    id,
-                )?),
+                Some(id) => {
+                    let mut hs = ResponderLink::open_on(
+                        self.transport,
+                        &pose_hs_key(fleet, ids.1, ids.0, true),
+                        &pose_hs_key(fleet, ids.0, ids.1, false),
+                        nodes,
+                        id,
+                    )?;
+                    hs.set_rekey_after_ns(self.rekey_ns());
+                    Some(hs)
+                }
                 None => None,
             };
             outs.push(PoseOut {
@@ -164,13 +168,17 @@ impl LinkSetup<'_> {
                 Receiver::new(self.pose_config(j, me), &secret).map_err(self.link_err(j, me))?;
             let inbox = self.transport.subscribe(&pose_key(fleet, ids.1, ids.0))?;
             let in_hs = match identity {
-                Some(id) => Some(InitiatorLink::open_on(
-                    self.transport,
-                    &pose_hs_key(fleet, ids.1, ids.0, false),
-                    &pose_hs_key(fleet, ids.0, ids.1, true),
-                    nodes,
-                    id,
-                )?),
+                Some(id) => {
+                    let mut hs = InitiatorLink::open_on(
+                        self.transport,
+                        &pose_hs_key(fleet, ids.1, ids.0, false),
+                        &pose_hs_key(fleet, ids.0, ids.1, true),
+                        nodes,
+                        id,
+                    )?;
+                    hs.set_rekey_after_ns(self.rekey_ns());
+                    Some(hs)
+                }
                 None => None,
             };
             let r = &scenario.robots[j];

@@ -186,6 +186,11 @@ impl LinkSetup<'_> {
         self.link_identity_in(&self.config.fleet, peer)
     }
 
+    /// `link.rekey_s` on the node's monotonic clock, ns (handshake timers are monotonic).
+    pub(super) fn rekey_ns(&self) -> u64 {
+        crate::session::rekey_wall_ns(self.scenario.link.rekey_s, self.config.time_scale)
+    }
+
     /// The handshake identity of the link with `peer`, fleet `fleet` in its prologue.
     pub(super) fn link_identity_in(&self, fleet: &str, peer: usize) -> Option<LinkIdentity> {
         let config = self.config;
@@ -211,13 +216,17 @@ impl LinkSetup<'_> {
             .transport
             .subscribe(&state_key(&config.fleet, ids[j], ids[me]))?;
         let session = match self.link_identity(j) {
-            Some(id) if scenario.cipher_of(j, me).is_session() => Some(InitiatorLink::open(
-                self.transport,
-                &config.fleet,
-                (ids[me], ids[j]),
-                (node_id(me), node_id(j)),
-                id,
-            )?),
+            Some(id) if scenario.cipher_of(j, me).is_session() => {
+                let mut hs = InitiatorLink::open(
+                    self.transport,
+                    &config.fleet,
+                    (ids[me], ids[j]),
+                    (node_id(me), node_id(j)),
+                    id,
+                )?;
+                hs.set_rekey_after_ns(self.rekey_ns());
+                Some(hs)
+            }
             _ => None,
         };
         Ok(InLink {
@@ -257,13 +266,17 @@ impl LinkSetup<'_> {
             .transport
             .publisher(&state_key(&config.fleet, ids[me], ids[i]))?;
         let session = match self.link_identity(i) {
-            Some(id) if scenario.cipher_of(me, i).is_session() => Some(ResponderLink::open(
-                self.transport,
-                &config.fleet,
-                (ids[me], ids[i]),
-                (node_id(me), node_id(i)),
-                id,
-            )?),
+            Some(id) if scenario.cipher_of(me, i).is_session() => {
+                let mut hs = ResponderLink::open(
+                    self.transport,
+                    &config.fleet,
+                    (ids[me], ids[i]),
+                    (node_id(me), node_id(i)),
+                    id,
+                )?;
+                hs.set_rekey_after_ns(self.rekey_ns());
+                Some(hs)
+            }
             _ => None,
         };
         Ok(OutLink {
