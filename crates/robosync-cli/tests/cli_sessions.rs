@@ -81,9 +81,9 @@ fn fleet_runs_end_to_end_in_session_mode() {
                 "--set",
                 "metrics.settle_s=1",
                 "--time-scale",
-                "5",
+                "2",
                 "--startup-s",
-                "1",
+                "2",
                 "--json",
                 "--out",
             ])
@@ -93,9 +93,15 @@ fn fleet_runs_end_to_end_in_session_mode() {
     let s = ok_json(&out);
     let f = &s["nodes"]["by_node"]["follower"]["stats"];
     let l = &s["nodes"]["by_node"]["leader"]["stats"];
-    assert_eq!(f["handshakes_completed"], 1, "{f}");
-    assert_eq!(l["handshakes_completed"], 1, "{l}");
+    // Real processes on the machine's clock: a loaded machine may stall a node for longer than
+    // link.timeout_s (0.25 s of wall time here), and the follower then rightly shakes hands
+    // again; so the checks are what holds however fast the machine is.
+    assert!(f["handshakes_completed"].as_u64().unwrap() >= 1, "{f}");
+    assert!(l["handshakes_completed"].as_u64().unwrap() >= 1, "{l}");
+    assert_eq!(f["handshakes_refused"], 0, "{f}");
+    // 3 s at 50 Hz: 150 frames; a generous share of them whatever the machine does.
     assert!(f["frames_accepted"].as_u64().unwrap() > 50, "{f}");
+    assert!(f["frames_refused"].as_object().unwrap().is_empty(), "{f}");
     assert_eq!(f["frames_accepted_twice"], 0);
     println!(
         "fleet in session mode: follower accepted {} frames",
