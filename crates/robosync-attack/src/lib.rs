@@ -20,7 +20,10 @@
 //! * [`report::run_report`] runs them all and gives one [`attacks::Row`] per attack with a
 //!   [`attacks::Cell`] per mode: the outcome and its measured figure;
 //! * `netattack` (feature `network`, on by default): the same injection over a real network
-//!   (any `robosync_net::Transport`, Zenoh in `robosync attacker`).
+//!   (any `robosync_net::Transport`, Zenoh in `robosync attacker`);
+//! * `node_lab` (feature `network`): attacks run against the real node loop (leader and
+//!   follower nodes on a lockstep clock, the attacker on path between them), reporting what
+//!   the follower did: one far-ahead frame, a relay of the previous start's frames.
 //!
 //! Design choice: every attack runs against the real `robosync-link` `Sender`/`Receiver` of the
 //! mode (no model of them), and the closed loop uses `robosync-core`'s controller, so a verdict
@@ -34,6 +37,8 @@ pub mod lab;
 pub mod lifecycle;
 #[cfg(feature = "network")]
 pub mod netattack;
+#[cfg(feature = "network")]
+pub mod node_lab;
 pub mod recover;
 pub mod report;
 

@@ -119,6 +119,11 @@ pub fn run_report(cfg: LabConfig, sel: &Selection) -> Result<Report, LabError> {
     rows.push(other_fleet_row(&bench)?);
     rows.push(compromised_follower_row(&bench)?);
     rows.push(handshake_replay_row(&bench)?);
+    #[cfg(feature = "network")]
+    {
+        rows.push(crate::node_lab::far_ahead_node_row()?);
+        rows.push(crate::node_lab::relay_previous_stream_node_row()?);
+    }
     let cfg = &bench.cfg;
     Ok(Report {
         frames: bench.truth.len(),

@@ -213,9 +213,13 @@ pub fn attack(c: AttackCommand) -> anyhow::Result<ExitCode> {
                 other_fleet_row(&bench)?,
                 compromised_follower_row(&bench)?,
                 handshake_replay_row(&bench)?,
+                robosync_attack::node_lab::relay_previous_stream_node_row()?,
             ]
         }
-        AttackCommand::Dos(_) => vec![dos_row(&bench)?],
+        AttackCommand::Dos(_) => vec![
+            dos_row(&bench)?,
+            robosync_attack::node_lab::far_ahead_node_row()?,
+        ],
         AttackCommand::Report(_) => Vec::new(),
     };
     print_rows(&rows, json)
