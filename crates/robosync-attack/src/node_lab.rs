@@ -421,6 +421,140 @@ pub fn relay_previous_stream_node_row() -> Result<Row, LabError> {
     })
 }
 
+/// What a handshake flood forges.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Flood {
+    /// Hellos to the leader (each used to cost it a stored challenge).
+    Hello,
+    /// Noise message 1s to the leader (each used to cost it two X25519 on its control thread).
+    Init,
+    /// Challenges to the follower (it used to take the first one for its attempt).
+    Challenge,
+}
+
+/// Forged handshake messages an attacker publishes per millisecond of simulated time.
+pub const FLOOD_PER_MS: usize = 100;
+
+/// Row: a flood of forged handshake messages from any peer of the network, against the node.
+pub fn handshake_flood_node_row(flood: Flood) -> Result<Row, LabError> {
+    use robosync_link::handshake::{Kind, Message, CHALLENGE_LEN};
+    use robosync_link::NodeId;
+    let mut cells = Vec::new();
+    let (kind, body_len, to_leader, id, what) = match flood {
+        Flood::Hello => (
+            Kind::Hello,
+            0,
+            true,
+            "hello_flood_node",
+            "forged hellos to the leader",
+        ),
+        Flood::Init => (
+            Kind::Init,
+            robosync_link::handshake::MAX_BODY_LEN,
+            true,
+            "message1_flood_node",
+            "forged Noise message 1s to the leader",
+        ),
+        Flood::Challenge => (
+            Kind::Challenge,
+            CHALLENGE_LEN,
+            false,
+            "challenge_flood_node",
+            "forged challenges to the follower",
+        ),
+    };
+    for mode in MODES {
+        if !mode.is_session() {
+            cells.push(Cell::not_applicable(
+                mode,
+                "n/a: no handshake (a flood of frames: see the frame rows)".into(),
+            ));
+            continue;
+        }
+        let pair = Pair::new(mode)?;
+        let base = run(&pair, None, None)?;
+        let attacker: Attacker<'_> = Box::new(move |clock, lbus, fbus| {
+            let Ok(mut relay) = Relay::open(lbus, fbus) else {
+                return;
+            };
+            let (bus, key) = if to_leader {
+                (lbus, robosync_net::hs_key(FLEET, "follower", "leader"))
+            } else {
+                (fbus, robosync_net::hs_key(FLEET, "leader", "follower"))
+            };
+            let Ok(publisher) = bus.publisher(&key) else {
+                return;
+            };
+            let (from, to) = if to_leader { (1, 0) } else { (0, 1) };
+            let mut n: u64 = 0;
+            // From t = 0 (the origin) to the end of the run.
+            let end = Duration::from_nanos(LEAD_NS) + Duration::from_secs_f64(DURATION_S);
+            relay.step(fbus, lbus, |_| true);
+            while clock.monotonic() < Duration::from_nanos(LEAD_NS) {
+                relay.step(fbus, lbus, |_| true);
+                clock.sleep(Duration::from_millis(1));
+            }
+            while clock.monotonic() < end {
+                relay.step(fbus, lbus, |_| true);
+                for _ in 0..FLOOD_PER_MS {
+                    n += 1;
+                    let body = n
+                        .to_le_bytes()
+                        .iter()
+                        .copied()
+                        .cycle()
+                        .take(body_len)
+                        .collect();
+                    let m = Message::unsigned(kind, NodeId(from), NodeId(to), n, body);
+                    let _ = publisher.put(&m.encode());
+                }
+                clock.sleep(Duration::from_millis(1));
+            }
+        });
+        let hit = run(&pair, None, Some(attacker))?;
+        let first = |o: &Outcome| {
+            o.follower
+                .latency
+                .recent
+                .first()
+                .map_or(f64::NAN, |l| l.t_s)
+        };
+        let (used, base_used) = (hit.follower_used(), base.follower_used());
+        let delay_s = first(&hit) - first(&base);
+        let wins = !(used * 10 >= base_used * 9 && delay_s <= 0.1);
+        let hs = &hit.leaders[0].stats;
+        let fs = &hit.follower.stats;
+        let summary = format!(
+            "{} forged messages ({FLOOD_PER_MS} per ms): the follower node used {used} of the \
+             {base_used} frames it uses without them, its first frame {delay_s:+.3} s later; \
+             handshakes refused: leader {}, follower {}; sessions: {}",
+            FLOOD_PER_MS as f64 * DURATION_S * 1e3,
+            hs.handshakes_refused,
+            fs.handshakes_refused,
+            fs.handshakes_completed,
+        );
+        cells.push(
+            Cell::new(mode, wins, summary)
+                .fig("frames_used", used as f64)
+                .fig("baseline_frames_used", base_used as f64)
+                .fig("first_frame_delay_s", delay_s)
+                .fig("sessions", fs.handshakes_completed as f64),
+        );
+    }
+    Ok(Row {
+        id: id.into(),
+        attack: format!("{what}, against the node"),
+        how: format!(
+            "Any peer of the network publishes {FLOOD_PER_MS} {what} per millisecond for the \
+             whole {DURATION_S} s run (more than one Python process sends), with valid headers \
+             and no link MAC (it cannot compute one); leader and follower are real nodes on the \
+             lockstep clock. Succeeds when the follower uses fewer than 90 % of the frames it \
+             uses without the flood, or gets its first frame more than 0.1 s later."
+        ),
+        cells,
+    })
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used)] // a test fails loudly on the first surprise
 mod tests {
@@ -436,6 +570,24 @@ mod tests {
             if c.mode.is_authenticated() {
                 assert!(!c.attacker_succeeds, "{}: {}", c.mode.as_str(), c.summary);
                 assert_eq!(lost, 0.0);
+            }
+        }
+    }
+
+    #[test]
+    fn no_handshake_flood_keeps_a_session_follower_from_its_frames() {
+        for flood in [Flood::Hello, Flood::Init, Flood::Challenge] {
+            let row = handshake_flood_node_row(flood).unwrap();
+            for c in &row.cells {
+                eprintln!("{} {}: {}", row.id, c.mode.as_str(), c.summary);
+                assert_eq!(c.applicable, c.mode.is_session(), "{}", c.summary);
+                assert!(
+                    !c.attacker_succeeds,
+                    "{} {}: {}",
+                    row.id,
+                    c.mode.as_str(),
+                    c.summary
+                );
             }
         }
     }

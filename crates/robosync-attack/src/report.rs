@@ -123,6 +123,13 @@ pub fn run_report(cfg: LabConfig, sel: &Selection) -> Result<Report, LabError> {
     {
         rows.push(crate::node_lab::far_ahead_node_row()?);
         rows.push(crate::node_lab::relay_previous_stream_node_row()?);
+        for flood in [
+            crate::node_lab::Flood::Hello,
+            crate::node_lab::Flood::Init,
+            crate::node_lab::Flood::Challenge,
+        ] {
+            rows.push(crate::node_lab::handshake_flood_node_row(flood)?);
+        }
     }
     let cfg = &bench.cfg;
     Ok(Report {
