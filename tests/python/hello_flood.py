@@ -1,0 +1,44 @@
+"""A forged-hello flood from an unauthenticated Zenoh peer: as many hellos as one Python
+process can publish on robosync/<fleet>/<follower>/hs/<leader>, for a bounded time.
+
+Each hello has a valid header (magic, version 2, kind 1, the follower's and the leader's node
+ids, a fresh attempt id) and a MAC of zeros: the sender holds no key of the link, as an
+attacker would not. Prints the number sent and the rate.
+"""
+import argparse
+import struct
+import time
+
+import zenoh
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--connect", required=True, help="a Zenoh endpoint, e.g. tcp/127.0.0.1:7447")
+    ap.add_argument("--fleet", required=True)
+    ap.add_argument("--seconds", type=float, required=True, help="how long to flood (bounded)")
+    a = ap.parse_args()
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("connect/endpoints", f'["{a.connect}"]')
+    conf.insert_json5("listen/endpoints", "[]")
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("scouting/gossip/enabled", "false")
+    session = zenoh.open(conf)
+    pub = session.declare_publisher(f"robosync/{a.fleet}/follower/hs/leader")
+    # follower = node 1, leader = node 0 in the default scenario.
+    head = b"RSHS" + bytes([2, 1]) + struct.pack("<HII", 0, 1, 0)
+    mac = bytes(16)
+    sent, start = 0, time.monotonic()
+    end = start + min(a.seconds, 60.0)
+    while time.monotonic() < end:
+        for _ in range(1000):
+            sent += 1
+            pub.put(head + struct.pack("<Q", sent) + mac)
+    elapsed = time.monotonic() - start
+    print(f"sent {sent} forged hellos in {elapsed:.1f} s ({sent / elapsed:.0f}/s)")
+    session.close()
+
+
+if __name__ == "__main__":
+    main()
