@@ -56,6 +56,11 @@ pub fn check(a: CheckArgs) -> anyhow::Result<ExitCode> {
         }
     }
     let scenario = a.scenario.load()?;
+    if let Some(w) = scenario.settle_window_warning(scenario.duration_s) {
+        eprintln!("warning: {w}");
+    } else if let Some(w) = scenario.settle_window_warning(scenario.last_recorded_s()) {
+        eprintln!("warning (for robosync fleet and real nodes, whose records end earlier): {w}");
+    }
     let opts = CheckOptions {
         limits: Limits {
             max_linear_mps: a.max_linear_mps,

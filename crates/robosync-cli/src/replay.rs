@@ -132,12 +132,16 @@ pub fn replay(a: ReplayArgs) -> anyhow::Result<ExitCode> {
         )?;
         for (id, m) in robots {
             let g = |k: &str| m.get(k).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
+            let settled = match m.get("error_max_after_settle_m").and_then(|v| v.as_f64()) {
+                Some(e) => format!("{e:.3e}"),
+                None => robosync_records::metrics::NO_SETTLED_SAMPLES.to_string(),
+            };
             outln!(
-                "  {:<14} {:>12.3e} {:>12.3e} {:>16.3e}",
+                "  {:<14} {:>12.3e} {:>12.3e} {:>16}",
                 id,
                 g("error_rms_m"),
                 g("error_max_m"),
-                g("error_max_after_settle_m")
+                settled
             )?;
         }
     }

@@ -2,14 +2,13 @@
 
 use crate::estimate::{self, Estimate};
 use crate::progress::Progress;
-use anyhow::Context;
 use clap::{Args, Subcommand};
 use robosync_report::run_folder::{human_summary, summary, write_run_with, RecordOptions};
 use robosync_scenario::{resolve, Source, PRESETS};
 use robosync_scenario::{Scenario, ScenarioError};
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 /// Where a scenario comes from, shared by every command that takes one.
 #[derive(Args, Clone, Debug)]
@@ -45,8 +44,14 @@ impl ScenarioArgs {
         Ok(match &self.scenario {
             Some(path) => Source::File {
                 path: path.clone(),
-                text: std::fs::read_to_string(path)
-                    .with_context(|| format!("reading scenario file {}", path.display()))?,
+                // A missing or unreadable scenario is the user's to fix: exit status 2.
+                text: std::fs::read_to_string(path).map_err(|e| {
+                    crate::ui::usage(format!(
+                        "cannot read the scenario file {}: {}",
+                        path.display(),
+                        crate::ui::io_reason(&e)
+                    ))
+                })?,
             },
             None => Source::Preset(self.preset.clone()),
         })
@@ -73,9 +78,15 @@ impl ScenarioArgs {
 /// Arguments of `robosync run`.
 #[derive(Args, Debug)]
 #[command(
-    after_help = "Writes OUT/summary.json (the resolved scenario and per-robot metrics), \
-OUT/timeseries.csv and the figures OUT/{states,paths,errors}.{png,svg}. \
-A run whose scenario is invalid writes nothing and exits with status 2."
+    after_help = "Writes into OUT (moved into place whole when the run ends):\n  \
+summary.json     the resolved scenario and per-robot metrics\n  \
+timeseries.csv   every recorded instant of every recorded robot\n  \
+states, paths, errors (.png and .svg)   the figures of every run\n  \
+cipher (.png, .svg)   the mask and what an eavesdropper decodes (link.cipher = \"chaos\")\n  \
+safety (.png, .svg)   distances and the filter's interventions (with [safety])\n  \
+index.html       the run page: figures, metrics and a playback in one file\n  \
+run.mcap         with --mcap: the recording for Foxglove\n\
+A missing or invalid scenario writes nothing and exits with status 2."
 )]
 pub struct RunArgs {
     #[command(flatten)]
@@ -91,21 +102,31 @@ pub struct RunArgs {
     #[arg(long)]
     pub mcap: bool,
     /// Stream the run to Foxglove while it plays at real time: a Foxglove WebSocket server
-    /// (foxglove.websocket.v1) on ADDR (default 127.0.0.1:8765, loopback) with the channels
-    /// of the MCAP recording. The simulation runs first, then its recorded instants are
-    /// published at the wall-clock time they fall on (see --time-scale). Give an address
-    /// as --live=HOST:PORT.
+    /// on ADDR (default 127.0.0.1:8765, loopback) with the channels of the MCAP recording.
+    /// The server speaks the Foxglove WebSocket protocol under the subprotocol name
+    /// foxglove.sdk.v1 (Foxglove's current name; clients that offer only
+    /// foxglove.websocket.v1 are refused). The simulation runs first; the playback starts
+    /// when the first client has subscribed (or after --startup-s), and its recorded
+    /// instants are published at the wall-clock time they fall on (see --time-scale), so a
+    /// viewer sees the run from t = 0. Give an address as --live=HOST:PORT.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, require_equals = true,
           default_missing_value = robosync_live::DEFAULT_ADDR)]
     pub live: Option<String>,
     /// With --live: simulated seconds per wall-clock second (2 plays twice as fast).
     #[arg(long, default_value_t = 1.0, requires = "live")]
     pub time_scale: f64,
+    /// With --live: start playing after this many seconds even if no client has connected
+    /// (default: wait for the first client; Ctrl-C stops waiting).
+    #[arg(long, value_name = "S", requires = "live")]
+    pub startup_s: Option<f64>,
 }
 
 /// `robosync run`.
 pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
     let scenario = a.scenario.load()?;
+    if let Some(w) = scenario.settle_window_warning(scenario.duration_s) {
+        eprintln!("warning: {w}");
+    }
     let out_dir = a
         .out
         .clone()
@@ -117,6 +138,13 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
                     "--time-scale {}: must be a positive number of simulated seconds per second",
                     a.time_scale
                 )));
+            }
+            if let Some(s) = a.startup_s {
+                if !(s.is_finite() && s >= 0.0) {
+                    return Err(crate::ui::usage(format!(
+                        "--startup-s {s}: give a number of seconds ≥ 0"
+                    )));
+                }
             }
             let addr = robosync_live::parse_addr(addr).map_err(crate::ui::usage)?;
             let server = robosync_live::LiveServer::start(addr)?;
@@ -184,19 +212,38 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
     }
     if let Some(server) = live {
         let ids: Vec<String> = scenario.robots.iter().map(|r| r.id.clone()).collect();
+        server.advertise_run(&ids, &output)?;
+        let stop = crate::ui::stop_flag()?;
+        match a.startup_s {
+            Some(s) => eprintln!(
+                "live: waiting up to {s} s for a client on ws://{} before playing",
+                server.local_addr()
+            ),
+            None => eprintln!(
+                "live: waiting for a client on ws://{} before playing (--startup-s S plays \
+                 after S s without one; Ctrl-C stops)",
+                server.local_addr()
+            ),
+        }
+        let came = server.wait_for_client(a.startup_s.map(Duration::from_secs_f64), stop);
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            eprintln!("live: stopped before playing");
+            server.stop();
+            return Ok(ExitCode::SUCCESS);
+        }
+        if !came {
+            eprintln!(
+                "live: no client after {} s; playing anyway",
+                a.startup_s.unwrap_or(0.0)
+            );
+        }
         eprintln!(
             "live: playing {} instants at {}× real time ({:.1} s); Ctrl-C stops",
             output.timeseries.t_s.len(),
             a.time_scale,
             scenario.duration_s / a.time_scale
         );
-        let stats = robosync_live::play(
-            &server,
-            &ids,
-            &output,
-            a.time_scale,
-            crate::ui::stop_flag()?,
-        )?;
+        let stats = robosync_live::play(&server, &ids, &output, a.time_scale, stop)?;
         eprintln!(
             "live: published {} instants ({} late) to {} connected client(s)",
             stats.instants,

@@ -63,6 +63,19 @@ impl fmt::Display for UsageError {
 
 impl std::error::Error for UsageError {}
 
+/// Why a file could not be read, in a user's words (without Rust's "(os error 2)").
+pub fn io_reason(e: &std::io::Error) -> String {
+    match e.kind() {
+        std::io::ErrorKind::NotFound => "no such file (check the path; `robosync run --help` \
+                                          lists the presets)"
+            .to_string(),
+        std::io::ErrorKind::PermissionDenied => "permission denied".to_string(),
+        std::io::ErrorKind::IsADirectory => "it is a folder, not a file".to_string(),
+        std::io::ErrorKind::InvalidData => "it is not UTF-8 text".to_string(),
+        _ => e.to_string(),
+    }
+}
+
 /// A [`UsageError`] as an error to return.
 pub fn usage(msg: impl fmt::Display) -> anyhow::Error {
     anyhow::Error::new(UsageError(msg.to_string()))

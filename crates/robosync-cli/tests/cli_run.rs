@@ -92,6 +92,60 @@ fn invalid_scenario_exits_2_names_the_field_and_writes_nothing() {
 }
 
 #[test]
+fn a_missing_scenario_file_exits_2_and_says_what_to_check() {
+    let dir = tempfile::tempdir().unwrap();
+    for args in [
+        &["run", "nonexistent.toml"][..],
+        &["check", "nonexistent.toml"],
+        &[
+            "sweep",
+            "nonexistent.toml",
+            "--set-range",
+            "gains.follower.lambda1=1:2:2",
+        ],
+    ] {
+        let out = robosync(args, dir.path());
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("nonexistent.toml") && err.contains("no such file"),
+            "{args:?}: {err}"
+        );
+        assert!(!err.contains("os error"), "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn a_run_whose_settle_time_is_its_end_measures_the_final_instant() {
+    let dir = tempfile::tempdir().unwrap();
+    // The engine samples the final instant t = 2 s: the window t ≥ 2 s holds it, so the
+    // settled error is a number (the empty window is a fleet's, tested in cli_nodes).
+    let out = robosync(
+        &[
+            "run",
+            "--set",
+            "duration_s=2",
+            "--set",
+            "metrics.settle_s=2",
+            "--out",
+            "r",
+            "--json",
+        ],
+        dir.path(),
+    );
+    let summary = ok_json(&out);
+    let e = summary["robots"]["follower"]["error_max_after_settle_m"]
+        .as_f64()
+        .unwrap();
+    assert_eq!(
+        e,
+        summary["robots"]["follower"]["error_final_m"]
+            .as_f64()
+            .unwrap()
+    );
+}
+
+#[test]
 fn scenario_file_with_a_typo_is_refused_with_its_path() {
     let dir = tempfile::tempdir().unwrap();
     let text = std::fs::read_to_string(concat!(

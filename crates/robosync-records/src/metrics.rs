@@ -13,6 +13,7 @@ pub struct ErrorAccumulator {
     count: u64,
     max_sq: f64,
     max_after_settle_sq: f64,
+    settled: u64,
     last_sq: f64,
 }
 
@@ -31,24 +32,28 @@ impl ErrorAccumulator {
         self.max_sq = self.max_sq.max(e2_m2);
         if settled {
             self.max_after_settle_sq = self.max_after_settle_sq.max(e2_m2);
+            self.settled += 1;
         }
         self.last_sq = e2_m2;
     }
 
     /// An accumulator from its parts (the engine's packs keep them per lane):
-    /// Σe², the number of samples, max e², max e² after settling, the last e².
+    /// Σe², the number of samples, max e², max e² after settling (`None` when no sample was
+    /// taken at t ≥ settle), the last e².
     pub fn from_parts(
         sum_sq: f64,
         count: u64,
         max_sq: f64,
-        max_after_settle_sq: f64,
+        max_after_settle_sq: Option<f64>,
         last_sq: f64,
     ) -> Self {
         ErrorAccumulator {
             sum_sq,
             count,
             max_sq,
-            max_after_settle_sq,
+            max_after_settle_sq: max_after_settle_sq.unwrap_or(0.0),
+            // The count of settled samples is not kept by the packs; one stands for "some".
+            settled: u64::from(max_after_settle_sq.is_some()),
             last_sq,
         }
     }
@@ -63,7 +68,7 @@ impl ErrorAccumulator {
             },
             error_max_m: self.max_sq.sqrt(),
             error_final_m: self.last_sq.sqrt(),
-            error_max_after_settle_m: self.max_after_settle_sq.sqrt(),
+            error_max_after_settle_m: (self.settled > 0).then(|| self.max_after_settle_sq.sqrt()),
         }
     }
 }
@@ -77,9 +82,26 @@ pub struct ErrorMetrics {
     pub error_max_m: f64,
     /// Error at the end of the run, m.
     pub error_final_m: f64,
-    /// Largest error for t ≥ `metrics.settle_s`, m.
-    pub error_max_after_settle_m: f64,
+    /// Largest error for t ≥ `metrics.settle_s`, m; `None` (JSON `null`) when the run took no
+    /// sample at or after that time: an empty window says nothing about tracking, so it is
+    /// never reported as 0.
+    pub error_max_after_settle_m: Option<f64>,
 }
+
+impl ErrorMetrics {
+    /// `error_max_after_settle_m` for a table: the value in `{:.3e}`, or the reason it is
+    /// missing.
+    pub fn max_after_settle_text(&self) -> String {
+        match self.error_max_after_settle_m {
+            Some(e) => format!("{e:.3e}"),
+            None => NO_SETTLED_SAMPLES.to_string(),
+        }
+    }
+}
+
+/// What a table prints for `error_max_after_settle_m` when no sample was taken at or after
+/// `metrics.settle_s`.
+pub const NO_SETTLED_SAMPLES: &str = "no samples";
 
 /// Counters of exceptional events.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
@@ -155,9 +177,27 @@ mod tests {
         }
         let m = a.finish();
         assert_eq!(m.error_max_m, 4.0);
-        assert_eq!(m.error_max_after_settle_m, 2.0);
+        assert_eq!(m.error_max_after_settle_m, Some(2.0));
         assert_eq!(m.error_final_m, 2.0);
         assert!((m.error_rms_m - (30.0f64 / 4.0).sqrt()).abs() < 1e-15);
+    }
+
+    #[test]
+    fn an_empty_settle_window_has_no_maximum_not_zero() {
+        let mut a = ErrorAccumulator::default();
+        for e in [3.0, 4.0] {
+            a.push(e, false);
+        }
+        let m = a.finish();
+        assert_eq!(m.error_max_after_settle_m, None);
+        assert_eq!(m.max_after_settle_text(), NO_SETTLED_SAMPLES);
+        let json = serde_json::to_value(m).unwrap();
+        assert!(json["error_max_after_settle_m"].is_null(), "{json}");
+        // One settled sample of error 0 is a real 0.
+        a.push(0.0, true);
+        assert_eq!(a.finish().error_max_after_settle_m, Some(0.0));
+        let parts = ErrorAccumulator::from_parts(25.0, 2, 16.0, None, 16.0).finish();
+        assert_eq!(parts.error_max_after_settle_m, None);
     }
 
     #[test]

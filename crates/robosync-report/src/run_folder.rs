@@ -276,11 +276,11 @@ impl<W: Write> CsvOut<W> {
 }
 
 /// Followers drawn in the figures: a figure with thousands of curves shows nothing, so large
-/// fleets draw the leader and the first [`MAX_PLOTTED_FOLLOWERS`] followers (every recorded robot is in
-/// `timeseries.csv`, every robot in `summary.json`).
+/// fleets draw the leader and the first [`MAX_PLOTTED_FOLLOWERS`] followers (every recorded
+/// robot is in `timeseries.csv`, every robot in `summary.json`), and their titles say so.
 pub const MAX_PLOTTED_FOLLOWERS: usize = 8;
 
-fn plotted(scenario: &Scenario, i: usize) -> bool {
+pub(crate) fn plotted(scenario: &Scenario, i: usize) -> bool {
     let leader = scenario.leader_index();
     i == leader || (if i < leader { i + 1 } else { i }) <= MAX_PLOTTED_FOLLOWERS
 }
@@ -383,16 +383,14 @@ pub fn figures(scenario: &Scenario, out: &RunOutput) -> Vec<(&'static str, Figur
         err_lin = err_lin.with_series(Series::line(what.clone(), zip(t, &s.error_m), c));
         err_log = err_log.with_series(Series::line(what, zip(t, &s.error_m), c));
     }
-    for c in crate::safety_figure::closest_pair_circles(scenario, out) {
+    let (circles, caption) = crate::safety_figure::closest_pair_circles(scenario, out);
+    for c in circles {
         paths = paths.with_series(c);
     }
-    let title = |what: &str| {
-        format!(
-            "{what} — scenario {}{}",
-            scenario.name,
-            fleet_note(scenario)
-        )
-    };
+    if !caption.is_empty() {
+        paths.title = format!("Paths in the plane; {caption}");
+    }
+    let title = |what: &str| format!("{what}{}", fleet_note(scenario));
     let mut figs = vec![
         (
             "states",
@@ -471,19 +469,12 @@ pub fn cipher_figure(scenario: &Scenario, out: &RunOutput) -> Figure {
         )
         .with_width_px(1),
     );
-    let masking = match scenario.link.masking {
-        robosync_chaos::MaskVariant::PerSample => "per_sample",
-        robosync_chaos::MaskVariant::PerValue => "per_value",
-    };
-    Figure::new(format!(
-        "Leader's x under the chaotic mask ({masking}) — {}",
-        scenario.name
-    ))
-    .with_panel(plain)
-    .with_panel(enc)
-    .with_panel(wrong)
-    .with_columns(1)
-    .with_size_px(1600, 1800)
+    Figure::new("Leader's x under the chaotic mask")
+        .with_panel(plain)
+        .with_panel(enc)
+        .with_panel(wrong)
+        .with_columns(1)
+        .with_size_px(1600, 1800)
 }
 
 /// A short human summary of a run for the terminal.
@@ -512,13 +503,26 @@ pub fn human_summary(scenario: &Scenario, out: &RunOutput, wall_time_s: f64) -> 
             Role::Follower => "follower",
         };
         s.push_str(&format!(
-            "  {:<14} {:<9} {:>12.3e} {:>12.3e} {:>12.3e} {:>16.3e}\n",
+            "  {:<14} {:<9} {:>12.3e} {:>12.3e} {:>12.3e} {:>16}\n",
             m.id,
             role,
             m.errors.error_rms_m,
             m.errors.error_max_m,
             m.errors.error_final_m,
-            m.errors.error_max_after_settle_m
+            m.errors.max_after_settle_text()
+        ));
+    }
+    if out
+        .metrics
+        .iter()
+        .any(|m| m.errors.error_max_after_settle_m.is_none())
+    {
+        s.push_str(&format!(
+            "  max t≥settle: {} at t ≥ metrics.settle_s = {} s (duration_s = {} s); lower \
+             metrics.settle_s to measure the settled error\n",
+            robosync_records::metrics::NO_SETTLED_SAMPLES,
+            scenario.metrics.settle_s,
+            scenario.duration_s
         ));
     }
     {

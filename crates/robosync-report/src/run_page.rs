@@ -164,12 +164,12 @@ fn summary_table(scenario: &Scenario, out: &RunOutput) -> String {
         let _ = writeln!(
             s,
             "<tr><td>{swatch}{}</td><td class=\"text\">{role}</td><td>{:.3e}</td><td>{:.3e}</td>\
-             <td>{:.3e}</td><td>{:.3e}</td></tr>",
+             <td>{:.3e}</td><td>{}</td></tr>",
             escape_html(&m.id),
             m.errors.error_rms_m,
             m.errors.error_max_m,
             m.errors.error_final_m,
-            m.errors.error_max_after_settle_m
+            m.errors.max_after_settle_text()
         );
     }
     s.push_str("</table>\n");

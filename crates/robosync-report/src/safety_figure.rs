@@ -64,27 +64,40 @@ fn circle(x: f64, y: f64, radius: f64) -> Vec<(f64, f64)> {
 }
 
 /// The circles of half the radius around the closest recorded pair at the recorded instant of
-/// its closest approach, as series for the paths panel (none without `[safety]` or with
-/// fewer than two recorded robots).
-pub fn closest_pair_circles(scenario: &Scenario, out: &RunOutput) -> Vec<Series> {
+/// its closest approach, as series for the paths panel, and a caption naming the pair, their
+/// distance and the time (none, and an empty caption, without `[safety]` or with fewer than
+/// two recorded robots).
+pub fn closest_pair_circles(scenario: &Scenario, out: &RunOutput) -> (Vec<Series>, String) {
     let Some(sr) = &out.safety else {
-        return Vec::new();
+        return (Vec::new(), String::new());
     };
     let robots = recorded(out);
     let best = (0..out.timeseries.t_s.len())
         .filter_map(|k| closest_at(&robots, k).map(|c| (k, c)))
         .min_by(|a, b| a.1 .0.total_cmp(&b.1 .0));
     let Some((k, (d, i, j))) = best else {
-        return Vec::new();
+        return (Vec::new(), String::new());
     };
     let series = &out.timeseries.robots;
     let t = out.timeseries.t_s[k];
     let half = sr.radius_m / 2.0;
-    let name = format!(
-        "R/2 = {half:.2} m around {} and {} at t = {t:.1} s ({d:.3} m apart)",
+    let hidden: Vec<&str> = [i, j]
+        .into_iter()
+        .filter(|&r| !crate::run_folder::plotted(scenario, r))
+        .map(|r| scenario.robots[r].id.as_str())
+        .collect();
+    // The pair may hold robots the figure does not draw (only the first followers are).
+    let note = match hidden.as_slice() {
+        [] => String::new(),
+        [one] => format!("; {one} is not drawn"),
+        _ => format!("; {} are not drawn", hidden.join(" and ")),
+    };
+    let name = format!("R/2 = {half:.2} m");
+    let caption = format!(
+        "closest pair {} and {}: {d:.3} m apart at t = {t:.1} s{note}",
         scenario.robots[i].id, scenario.robots[j].id
     );
-    [i, j]
+    let circles = [i, j]
         .into_iter()
         .enumerate()
         .map(|(n, r)| {
@@ -96,7 +109,8 @@ pub fn closest_pair_circles(scenario: &Scenario, out: &RunOutput) -> Vec<Series>
             )
             .with_width_px(2)
         })
-        .collect()
+        .collect();
+    (circles, caption)
 }
 
 /// The `safety` figure: the closest distance between recorded robot centres against time,

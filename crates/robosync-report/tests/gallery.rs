@@ -53,7 +53,7 @@ fn every_scenario_in_the_gallery_runs_and_says_how() {
             continue;
         }
         for m in out.metrics.iter().filter(|m| m.role == Role::Follower) {
-            let e = m.errors.error_max_after_settle_m;
+            let e = m.errors.error_max_after_settle_m.unwrap();
             assert!(e.is_finite() && e < 1.0, "{name}: {} error {e}", m.id);
         }
     }

@@ -26,6 +26,42 @@ pub(crate) fn whole_multiple(x: f64, step: f64) -> Option<usize> {
     (n >= 1.0 && (q - n).abs() <= 1e-9 * n.max(1.0)).then_some(n as usize)
 }
 
+/// A deserialiser's message in a user's words: on one line, without the TOML parser's own
+/// "in `field`" note (the error names the field already), Rust's type names as what to
+/// write ("expected usize" → "expected a whole number ≥ 0"), and a suggestion for a
+/// misspelt name ([`with_suggestion`]).
+pub(crate) fn user_message(raw: &str) -> String {
+    let one_line = raw
+        .lines()
+        .map(str::trim)
+        .filter(|l| {
+            let path_note = l.starts_with("in `") && l.ends_with('`');
+            !(l.is_empty() || path_note)
+        })
+        .collect::<Vec<_>>()
+        .join(" ");
+    let mut m = one_line;
+    for (rust, words) in [
+        ("usize", "a whole number ≥ 0"),
+        ("u64", "a whole number ≥ 0"),
+        ("u32", "a whole number ≥ 0"),
+        ("u16", "a whole number ≥ 0"),
+        ("u8", "a whole number ≥ 0"),
+        ("i64", "a whole number"),
+        ("i32", "a whole number"),
+        ("f64", "a number"),
+        ("f32", "a number"),
+    ] {
+        for (from, to) in [
+            (format!("expected {rust}"), format!("expected {words}")),
+            (format!("`{rust}`"), words.to_string()),
+        ] {
+            m = m.replace(&from, &to);
+        }
+    }
+    with_suggestion(&m)
+}
+
 /// Serde's "unknown field `perod_s`, expected one of `period_s`, …" (or "unknown variant")
 /// with "; did you mean `period_s`?" appended when one expected name is close to the
 /// unknown one (an edit distance of at most a third of its length, and at least 2).

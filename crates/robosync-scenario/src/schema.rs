@@ -740,7 +740,7 @@ impl Scenario {
     pub fn from_value(value: toml::Value) -> Result<Self, ScenarioError> {
         serde_path_to_error::deserialize(value).map_err(|e| ScenarioError::Field {
             path: e.path().to_string(),
-            message: crate::error::with_suggestion(&e.inner().to_string()),
+            message: crate::error::user_message(&e.inner().to_string()),
         })
     }
 

@@ -489,3 +489,40 @@ fn a_repeated_id_names_the_first_robot_that_has_it_and_validate_gives_the_graph(
         assert_eq!(g.in_neighbors(i), built.in_neighbors(i));
     }
 }
+
+#[test]
+fn a_settle_time_at_the_end_of_the_run_is_warned_of_with_a_value_that_leaves_samples() {
+    let mut s = Scenario::paper();
+    assert_eq!(s.settle_window_warning(s.duration_s), None);
+    assert_eq!(s.settle_window_warning(s.last_recorded_s()), None);
+    s.duration_s = 10.0;
+    // A simulation samples t = 10 s; a fleet's records end one record period before.
+    assert_eq!(s.settle_window_warning(s.duration_s), None);
+    let w = s.settle_window_warning(s.last_recorded_s()).unwrap();
+    assert!(
+        w.contains("metrics.settle_s = 10 s") && w.contains("--set metrics.settle_s="),
+        "{w}"
+    );
+    s.metrics.settle_s = 11.0;
+    assert!(s.settle_window_warning(s.duration_s).is_some());
+}
+
+#[test]
+fn a_wrong_type_or_a_misspelt_field_is_one_line_in_the_users_words() {
+    let e = resolve(
+        &Source::Preset("paper".into()),
+        &["output.recorded_followers=-1".into()],
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("output.recorded_followers") && e.contains("expected a whole number ≥ 0"),
+        "{e}"
+    );
+    assert!(!e.contains("usize") && !e.contains('\n'), "{e:?}");
+    let e = resolve(&Source::Preset("paper".into()), &["duraton_s=3".into()])
+        .unwrap_err()
+        .to_string();
+    assert!(!e.contains('\n'), "{e:?}");
+    assert!(e.ends_with("`robots`; did you mean `duration_s`?"), "{e:?}");
+}

@@ -51,6 +51,34 @@ impl Scenario {
         self.validate_skipping(false, false)
     }
 
+    /// A warning when the window t ≥ `metrics.settle_s` holds no sample of a run whose last
+    /// sample is at `last_sample_s` (a simulation samples its final instant, `duration_s`; a
+    /// fleet's records end one `output.record_period_s` before it): its
+    /// `error_max_after_settle_m` is then null. The text names the field and a value that
+    /// leaves samples.
+    pub fn settle_window_warning(&self, last_sample_s: f64) -> Option<String> {
+        let settle_s = self.metrics.settle_s;
+        (settle_s > last_sample_s).then(|| {
+            format!(
+                "metrics.settle_s = {} s leaves no sample at t ≥ {} s (the last is at {} s of \
+                 duration_s = {} s), so error_max_after_settle_m will be null; set \
+                 metrics.settle_s below {} s (e.g. --set metrics.settle_s={})",
+                fmt_f(settle_s),
+                fmt_f(settle_s),
+                fmt_f(last_sample_s),
+                fmt_f(self.duration_s),
+                fmt_f(last_sample_s),
+                fmt_f((last_sample_s / 2.0).floor().max(0.0))
+            )
+        })
+    }
+
+    /// The last instant a fleet of real nodes records: one `output.record_period_s` before
+    /// `duration_s` (what [`Scenario::settle_window_warning`] takes for a fleet).
+    pub fn last_recorded_s(&self) -> f64 {
+        self.duration_s - self.output.record_period_s
+    }
+
     /// [`Scenario::validate`] for a scenario known to share inputs with `checked`, a
     /// scenario that passed [`Scenario::validate`] (a sweep's points and their base): the
     /// two checks that simulate — the desired speed over the whole run, and the chaos key's

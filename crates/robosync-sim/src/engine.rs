@@ -1468,7 +1468,7 @@ impl<'a> Simulation<'a> {
                 e.error_rms_m,
                 e.error_max_m,
                 e.error_final_m,
-                e.error_max_after_settle_m,
+                e.error_max_after_settle_m.unwrap_or(0.0),
             ];
             let mut bad: Vec<&'static str> = Vec::new();
             for (name, ok) in [
@@ -1637,7 +1637,8 @@ pub(crate) fn lane_metrics(
         p.sum_sq[l],
         count,
         p.max_sq[l],
-        p.max_settled_sq[l],
+        // The run's last instant is its latest sample: the window is empty unless it settled.
+        settled.then_some(p.max_settled_sq[l]),
         p.last_sq[l],
     );
     (acc.finish(), p.energy[l])

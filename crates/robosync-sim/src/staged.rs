@@ -297,7 +297,7 @@ mod tests {
                 p.sum_sq[l],
                 steps as u64,
                 p.max_sq[l],
-                p.max_settled_sq[l],
+                Some(p.max_settled_sq[l]), // settle_s lies inside the block
                 p.last_sq[l],
             )
             .finish();

@@ -31,7 +31,7 @@ fn bits(m: &RobotMetrics) -> [u64; 5] {
         e.error_rms_m.to_bits(),
         e.error_max_m.to_bits(),
         e.error_final_m.to_bits(),
-        e.error_max_after_settle_m.to_bits(),
+        e.error_max_after_settle_m.unwrap().to_bits(),
         m.energy_rad2_per_s.to_bits(),
     ]
 }

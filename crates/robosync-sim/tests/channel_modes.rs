@@ -31,7 +31,9 @@ fn every_mode_gives_the_metrics_of_the_unmasked_run() {
                 "{mode}"
             );
             assert!(
-                (a.errors.error_max_after_settle_m - b.errors.error_max_after_settle_m).abs()
+                (a.errors.error_max_after_settle_m.unwrap()
+                    - b.errors.error_max_after_settle_m.unwrap())
+                .abs()
                     < 1e-9,
                 "{mode}"
             );
@@ -76,7 +78,10 @@ fn a_hostile_channel_never_gets_a_frame_accepted_twice_or_decrypted_wrongly() {
         );
         assert!(l.max_decryption_error < 1e-9, "{mode}: {l:?}");
         let f = follower(&out);
-        assert!(f.error_max_after_settle_m < 0.03, "{mode}: follower {f:?}");
+        assert!(
+            f.error_max_after_settle_m.unwrap() < 0.03,
+            "{mode}: follower {f:?}"
+        );
         assert!(
             f.error_final_m < 0.02,
             "{mode}: follower {f:?} vs ideal {plain_follower:?}"

@@ -18,7 +18,10 @@ fn assert_same_metrics(a: &RunOutput, b: &RunOutput, tol: f64) {
             (ex.error_rms_m, ey.error_rms_m),
             (ex.error_max_m, ey.error_max_m),
             (ex.error_final_m, ey.error_final_m),
-            (ex.error_max_after_settle_m, ey.error_max_after_settle_m),
+            (
+                ex.error_max_after_settle_m.unwrap(),
+                ey.error_max_after_settle_m.unwrap(),
+            ),
         ] {
             assert!((p - q).abs() <= tol, "{}: {p} vs {q}", x.id);
         }
@@ -83,7 +86,11 @@ fn a_follower_with_a_wrong_key_controls_with_garbage() {
     assert!(out.link.max_wrong_key_error > 100.0, "{:?}", out.link);
     assert_eq!(out.link.max_decryption_error, 0.0, "no right-key receiver");
     let f = out.metrics.iter().find(|m| m.id == "follower").unwrap();
-    assert!(f.errors.error_max_after_settle_m > 1.0, "{:?}", f.errors);
+    assert!(
+        f.errors.error_max_after_settle_m.unwrap() > 1.0,
+        "{:?}",
+        f.errors
+    );
     let l = out.metrics.iter().find(|m| m.id == "leader").unwrap();
-    assert!(l.errors.error_max_after_settle_m < 1e-3);
+    assert!(l.errors.error_max_after_settle_m.unwrap() < 1e-3);
 }

@@ -158,7 +158,7 @@ fn a_rotating_and_growing_formation_of_ten_converges() {
     let out = run(&s, |_, _| {}).unwrap();
     for m in out.metrics.iter().skip(1) {
         assert!(
-            m.errors.error_max_after_settle_m < 0.02,
+            m.errors.error_max_after_settle_m.unwrap() < 0.02,
             "{} {:?}",
             m.id,
             m.errors

@@ -19,7 +19,7 @@ fn errors(out: &RunOutput, id: &str) -> robosync_records::metrics::ErrorMetrics 
 fn leader_tracks_the_lemniscate_below_1e_4_after_settling() {
     let out = run(&Scenario::paper(), |_, _| {}).unwrap();
     let e = errors(&out, "leader");
-    assert!(e.error_max_after_settle_m < 1e-4, "{e:?}");
+    assert!(e.error_max_after_settle_m.unwrap() < 1e-4, "{e:?}");
     assert!(e.error_final_m < 1e-9, "{e:?}");
     assert_eq!(out.events.singular_steps, 0);
     assert_eq!(out.steps, 50_000);
@@ -32,8 +32,8 @@ fn follower_in_paper_mode_keeps_the_small_steady_lag_of_law_28() {
     let out = run(&Scenario::paper(), |_, _| {}).unwrap();
     let e = errors(&out, "follower");
     // Law (28) has no acceleration term: a lag of centimetres remains (DESIGN E7).
-    assert!(e.error_max_after_settle_m < 0.03, "{e:?}");
-    assert!(e.error_max_after_settle_m > 0.005, "{e:?}");
+    assert!(e.error_max_after_settle_m.unwrap() < 0.03, "{e:?}");
+    assert!(e.error_max_after_settle_m.unwrap() > 0.005, "{e:?}");
 }
 
 #[test]
@@ -42,7 +42,7 @@ fn feedforward_removes_the_lag_down_to_the_sample_and_hold_delay() {
     let paper = run(&Scenario::paper(), |_, _| {}).unwrap();
     let (f, p) = (errors(&ff, "follower"), errors(&paper, "follower"));
     assert!(
-        f.error_max_after_settle_m < p.error_max_after_settle_m / 4.0,
+        f.error_max_after_settle_m.unwrap() < p.error_max_after_settle_m.unwrap() / 4.0,
         "{f:?} vs {p:?}"
     );
     // With a frame every step the remaining error is the half-step hold delay only.
@@ -51,7 +51,7 @@ fn feedforward_removes_the_lag_down_to_the_sample_and_hold_delay() {
         |_, _| {},
     )
     .unwrap();
-    assert!(errors(&fast, "follower").error_max_after_settle_m < 2e-4);
+    assert!(errors(&fast, "follower").error_max_after_settle_m.unwrap() < 2e-4);
 }
 
 #[test]

@@ -158,10 +158,13 @@ fn realism_off_leaves_the_paper_run_unchanged() {
     // The paper's numbers (the leader converges, the follower keeps the lag of law (28)).
     let (l, f) = (&paper.metrics[0].errors, &paper.metrics[1].errors);
     assert!(
-        l.error_final_m < 1e-9 && l.error_max_after_settle_m < 1e-4,
+        l.error_final_m < 1e-9 && l.error_max_after_settle_m.unwrap() < 1e-4,
         "{l:?}"
     );
-    assert!((0.005..0.03).contains(&f.error_max_after_settle_m), "{f:?}");
+    assert!(
+        (0.005..0.03).contains(&f.error_max_after_settle_m.unwrap()),
+        "{f:?}"
+    );
     // The per-step energy proxy agrees with the rectangle rule over every-step records.
     let every = go(&paper_with(&["output.record_period_s=0.001"]));
     for (m, series) in every.metrics.iter().zip(&every.timeseries.robots) {
@@ -186,7 +189,7 @@ fn the_sampled_data_model_without_noise_agrees_with_rk4() {
         let (x, y) = (a.energy_rad2_per_s, b.energy_rad2_per_s);
         assert!((x - y).abs() < 0.001 * x, "{}: energy {x} vs {y}", a.id);
     }
-    assert!(sd.metrics[0].errors.error_max_after_settle_m < 1e-4);
+    assert!(sd.metrics[0].errors.error_max_after_settle_m.unwrap() < 1e-4);
 }
 
 #[test]
@@ -242,7 +245,7 @@ fn an_actuator_delay_costs_tracking_accuracy() {
         go(&paper_with(&sets))
     };
     let (none, short, long) = (with("0.001"), with("0.02"), with("0.1"));
-    let late = |o: &RunOutput| o.metrics[0].errors.error_max_after_settle_m;
+    let late = |o: &RunOutput| o.metrics[0].errors.error_max_after_settle_m.unwrap();
     assert!(late(&none) < late(&short) && late(&short) < late(&long));
 }
 

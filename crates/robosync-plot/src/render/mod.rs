@@ -34,6 +34,9 @@ const Y_TICKS: usize = 8;
 /// Largest share of the plot height given up above the data to make room for a legend that
 /// would otherwise cover curves; shorter panels let the (translucent) legend overlap instead.
 const MAX_HEADROOM_FRACTION: f64 = 0.35;
+/// Largest share of a panel's width a legend beside the axes may take; a wider legend stays
+/// inside, over the data.
+const MAX_OUTSIDE_LEGEND_FRACTION: f64 = 0.3;
 /// Markers drawn on a [`Style::LineWithMarkers`] series.
 const MARKERS_PER_SERIES: usize = 16;
 

@@ -115,16 +115,16 @@ pub(super) fn plan_panel<'p, DB: DrawingBackend>(
 }
 
 pub(super) fn draw_plan<DB: DrawingBackend>(
-    plan: Plan<'_, DB>,
+    mut plan: Plan<'_, DB>,
     y_label_area: u32,
     theme: &Theme,
 ) -> Result<(), PlotError> {
-    let (x, mut y) = plan.ranges(y_label_area);
+    let (mut x, mut y) = plan.ranges(y_label_area);
     let (pw, ph) = plan.plot_dims(y_label_area);
     let log_y = plan.panel.log_y;
     let legend = legend_metrics(&plan.prepared, theme, pw).map(|(metrics, names)| {
         let samples = pixel_samples(&plan.prepared, x, y, log_y, (pw, ph));
-        let (mut placement, covered) = place(&metrics, (pw as i32, ph as i32), &samples, None);
+        let (mut placement, mut covered) = place(&metrics, (pw as i32, ph as i32), &samples, None);
         // Nowhere free: make room above the data for a legend laid out as wide as fits.
         let free_range = plan.panel.y_range.is_none() && !plan.panel.equal_aspect;
         if covered > 0 && free_range && ph > 0 {
@@ -134,11 +134,41 @@ pub(super) fn draw_plan<DB: DrawingBackend>(
             if fraction <= MAX_HEADROOM_FRACTION {
                 y = add_headroom(y, fraction, log_y);
                 let samples = pixel_samples(&plan.prepared, x, y, log_y, (pw, ph));
-                placement = place(&metrics, (pw as i32, ph as i32), &samples, Some(cols)).0;
+                (placement, covered) =
+                    place(&metrics, (pw as i32, ph as i32), &samples, Some(cols));
             }
         }
-        (placement, metrics, names)
+        (placement, metrics, names, covered)
     });
+    // Still over the data (an equal-aspect plot cannot make headroom): the legend moves to
+    // a strip right of the axes, when that strip leaves the plot most of the width.
+    let mut outside = None;
+    if let Some((_, metrics, _, covered)) = &legend {
+        let (aw, ah) = plan.area.dim_in_pixel();
+        let (w, h, col_w) = metrics.size(1);
+        let strip = (w + 2 * metrics.inset) as u32;
+        let fits = h + 2 * metrics.inset + 2 * plan.margin as i32 <= ah as i32;
+        if *covered > 0 && fits && f64::from(strip) <= MAX_OUTSIDE_LEGEND_FRACTION * f64::from(aw) {
+            let (left, right) = plan.area.split_horizontally(aw - strip);
+            plan.area = left;
+            (x, y) = plan.ranges(y_label_area);
+            let placement = Placement {
+                x: metrics.inset,
+                y: plan.margin as i32 + metrics.inset,
+                w,
+                h,
+                cols: 1,
+                col_w,
+            };
+            outside = Some((right, placement));
+        }
+    }
+    let (outside_legend, legend) = match (outside, legend) {
+        (Some((strip, placement)), Some((_, metrics, names, _))) => {
+            (Some((strip, placement, metrics, names)), None)
+        }
+        (_, legend) => (None, legend.map(|(p, m, n, _)| (p, m, n))),
+    };
     let layout = Layout {
         margin: plan.margin,
         x_label_area: plan.x_label_area,
@@ -158,14 +188,18 @@ pub(super) fn draw_plan<DB: DrawingBackend>(
     if plan.panel.log_y {
         draw_chart(&plan.area, &ctx, (y.0..y.1).log_scale(), &|v: &f64| {
             format_log(*v)
-        })
+        })?;
     } else {
         let step = tick_step(y, layout.y_ticks);
         let magnitude = y.0.abs().max(y.1.abs());
         draw_chart(&plan.area, &ctx, y.0..y.1, &move |v: &f64| {
             format_linear(*v, step, magnitude)
-        })
+        })?;
     }
+    if let Some((strip, placement, metrics, names)) = outside_legend {
+        draw_legend(&strip, &placement, &metrics, &plan.prepared, &names, theme)?;
+    }
+    Ok(())
 }
 
 /// Tick labels at both ends of a y range (the widest ones in practice).
@@ -266,7 +300,8 @@ where
     }
 
     if let Some((placement, metrics, names)) = &ctx.legend {
-        draw_legend(&chart, placement, metrics, ctx.prepared, names, theme)?;
+        let area = chart.plotting_area().strip_coord_spec();
+        draw_legend(&area, placement, metrics, ctx.prepared, names, theme)?;
     }
     Ok(())
 }

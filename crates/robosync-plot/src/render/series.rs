@@ -160,8 +160,10 @@ pub(super) fn add_headroom(y: (f64, f64), fraction: f64, log_y: bool) -> (f64, f
     }
 }
 
-pub(super) fn draw_legend<DB, Y>(
-    chart: &Chart<'_, DB, Y>,
+/// Draws the legend box `placement` (pixels of `area`: the plot area, or the strip beside
+/// it).
+pub(super) fn draw_legend<DB>(
+    area: &DrawingArea<DB, Shift>,
     placement: &Placement,
     metrics: &Metrics,
     prepared: &[Prepared<'_>],
@@ -170,9 +172,7 @@ pub(super) fn draw_legend<DB, Y>(
 ) -> Result<(), PlotError>
 where
     DB: DrawingBackend,
-    Y: Ranged<ValueType = f64>,
 {
-    let area = chart.plotting_area().strip_coord_spec();
     let p = placement;
     let rect = [(p.x, p.y), (p.x + p.w, p.y + p.h)];
     area.draw(&Rectangle::new(rect, WHITE.mix(0.85).filled()))

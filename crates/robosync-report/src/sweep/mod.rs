@@ -335,8 +335,9 @@ pub struct RobotRow {
     pub role: Role,
     /// RMS tracking (leader) or synchronisation (follower) error over the run, m.
     pub error_rms_m: f64,
-    /// Largest error for t ≥ `metrics.settle_s`, m.
-    pub error_max_after_settle_m: f64,
+    /// Largest error for t ≥ `metrics.settle_s`, m; `None` (an empty CSV cell) when the run
+    /// took no sample in that window.
+    pub error_max_after_settle_m: Option<f64>,
     /// Error at the end of the run, m.
     pub error_final_m: f64,
     /// Σ(ω_L² + ω_R²)·step_s over the run's integration steps, rad²/s.
@@ -559,12 +560,15 @@ pub fn write_csv(w: impl Write, plan: &SweepPlan, rows: &[SweepRow]) -> io::Resu
         }
         for r in &row.robots {
             for v in [
-                r.error_rms_m,
+                Some(r.error_rms_m),
                 r.error_max_after_settle_m,
-                r.error_final_m,
-                r.energy_rad2_per_s,
+                Some(r.error_final_m),
+                Some(r.energy_rad2_per_s),
             ] {
-                csv.field(v)?;
+                match v {
+                    Some(v) => csv.field(v)?,
+                    None => csv.field("")?, // no sample at t ≥ settle_s
+                }
             }
         }
         csv.end_row()?;
@@ -592,8 +596,15 @@ impl Spread {
             min = min.min(v);
             max = max.max(v);
         }
+        if n == 0 {
+            return Spread {
+                mean: f64::NAN,
+                min: f64::NAN,
+                max: f64::NAN,
+            };
+        }
         Spread {
-            mean: if n == 0 { f64::NAN } else { sum / n as f64 },
+            mean: sum / n as f64,
             min,
             max,
         }
@@ -607,7 +618,8 @@ pub struct RobotSpread {
     pub id: String,
     /// RMS error, m.
     pub error_rms_m: Spread,
-    /// Largest error after settling, m.
+    /// Largest error after settling, m, over the runs that took samples after settling (all
+    /// fields NaN, JSON `null`, when none did).
     pub error_max_after_settle_m: Spread,
     /// Energy proxy, rad²/s.
     pub energy_rad2_per_s: Spread,
@@ -646,7 +658,11 @@ pub fn by_parameter(plan: &SweepPlan, rows: &[SweepRow], k: usize) -> Vec<Parame
                     RobotSpread {
                         id: cfg.id.clone(),
                         error_rms_m: pick(|r| r.error_rms_m),
-                        error_max_after_settle_m: pick(|r| r.error_max_after_settle_m),
+                        error_max_after_settle_m: Spread::of(
+                            group
+                                .iter()
+                                .filter_map(|r| r.robots[i].error_max_after_settle_m),
+                        ),
                         energy_rad2_per_s: pick(|r| r.energy_rad2_per_s),
                     }
                 })

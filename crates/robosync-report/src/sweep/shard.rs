@@ -282,7 +282,13 @@ fn parse_row(plan: &SweepPlan, record: &csv::StringRecord) -> Result<SweepRow, S
                 id: cfg.id.clone(),
                 role: cfg.role,
                 error_rms_m: num(at)?,
-                error_max_after_settle_m: num(at + 1)?,
+                // An empty cell: the run took no sample at t ≥ settle_s.
+                error_max_after_settle_m: if record.get(at + 1).is_some_and(|f| f.trim().is_empty())
+                {
+                    None
+                } else {
+                    Some(num(at + 1)?)
+                },
                 error_final_m: num(at + 2)?,
                 energy_rad2_per_s: num(at + 3)?,
             })
@@ -369,6 +375,49 @@ mod tests {
                 assert!(hi - lo <= 1, "{lens:?}");
             }
         }
+    }
+
+    #[test]
+    fn a_run_without_settled_samples_is_an_empty_cell_that_reads_back_as_none() {
+        let ranges = [crate::sweep::SweepRange::parse("gains.follower.lambda1=1:2:2").unwrap()];
+        let plan = crate::sweep::plan(&Source::Preset("paper".into()), &[], &ranges, 1).unwrap();
+        let robot = |id: &str, role, settled| crate::sweep::RobotRow {
+            id: id.into(),
+            role,
+            error_rms_m: 0.5,
+            error_max_after_settle_m: settled,
+            error_final_m: 0.25,
+            energy_rad2_per_s: 2.0,
+        };
+        let rows: Vec<SweepRow> = plan
+            .points
+            .iter()
+            .zip([None, Some(0.125)])
+            .map(|(p, settled)| SweepRow {
+                index: p.index,
+                values: p.values.clone(),
+                seed: p.seed,
+                robots: vec![
+                    robot("leader", robosync_scenario::Role::Leader, settled),
+                    robot("follower", robosync_scenario::Role::Follower, settled),
+                ],
+            })
+            .collect();
+        let mut csv_bytes = Vec::new();
+        crate::sweep::write_csv(&mut csv_bytes, &plan, &rows).unwrap();
+        let text = String::from_utf8(csv_bytes.clone()).unwrap();
+        let first = text.lines().nth(1).unwrap();
+        assert!(first.contains(",0.5,,0.25,"), "{first}");
+        let mut reader = csv::ReaderBuilder::new().from_reader(csv_bytes.as_slice());
+        let back: Vec<SweepRow> = reader
+            .records()
+            .map(|r| parse_row(&plan, &r.unwrap()).unwrap())
+            .collect();
+        assert_eq!(back, rows);
+        // The reduction over runs skips a missing value instead of counting it as 0.
+        let stats = crate::sweep::by_parameter(&plan, &rows, 0);
+        assert!(stats[0].robots[1].error_max_after_settle_m.mean.is_nan());
+        assert_eq!(stats[1].robots[1].error_max_after_settle_m.mean, 0.125);
     }
 
     #[test]
