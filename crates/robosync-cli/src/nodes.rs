@@ -309,7 +309,10 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
     if let Some(path) = &a.mcap {
         robosync_net::node_recording::write_node_mcap(path, &scenario, &rec)?;
     }
-    eprintln!("{}", node_line(&rec));
+    eprintln!(
+        "{}",
+        node_line(&rec, id.is_some(), scenario.link.cipher.is_session())
+    );
     Ok(ExitCode::SUCCESS)
 }
 
@@ -320,6 +323,23 @@ fn print_event(name: &str, e: &NodeEvent) {
         NodeEvent::TimedOut { t_s, silent_s } => eprintln!(
             "{name}: t = {t_s:.3} s: no frame accepted for {silent_s:.3} s, commanding zero velocity"
         ),
+        NodeEvent::Waiting {
+            t_s,
+            waited_s,
+            reports,
+            handshake,
+        } => {
+            let what = if *handshake {
+                "a session handshake with the leader (none completed yet)"
+            } else {
+                "the leader's first frame"
+            };
+            eprintln!(
+                "{name}: t = {t_s:.3} s: waiting for {what}, {waited_s:.0} s so far (report \
+                 {reports}); standing still. Is the leader running, and does one of them \
+                 --connect to the other's --listen endpoint?"
+            )
+        }
         NodeEvent::Odometry { t_s, receiving: true } => {
             eprintln!("{name}: t = {t_s:.3} s: odometry arrives, driving the robot")
         }
@@ -333,7 +353,9 @@ fn print_event(name: &str, e: &NodeEvent) {
     }
 }
 
-fn node_line(r: &NodeRecord) -> String {
+/// A node's closing line; `follower` and `session` (a session mode) say what a silent run
+/// lacked.
+fn node_line(r: &NodeRecord, follower: bool, session: bool) -> String {
     let lat = match r.latency_summary() {
         Some((p50, p99, max)) => format!(
             ", latency p50 {:.0} µs p99 {:.0} µs max {:.0} µs",
@@ -359,8 +381,18 @@ fn node_line(r: &NodeRecord) -> String {
     } else {
         String::new()
     };
+    // A follower that never heard its leader says so instead of "0 timeouts".
+    let never = match (follower && st.frames_accepted == 0 && st.steps > 0, session) {
+        (false, _) => String::new(),
+        (true, false) => "; no frame accepted in the whole run, so it stood still".to_string(),
+        (true, true) => format!(
+            "; no frame accepted in the whole run, so it stood still ({} session handshakes \
+             completed)",
+            st.handshakes_completed
+        ),
+    };
     format!(
-        "{}: {} steps, {} missed deadlines, {} frames sent, {} accepted, {} refused, {} timeouts{lat}{safety}",
+        "{}: {} steps, {} missed deadlines, {} frames sent, {} accepted, {} refused, {} timeouts{lat}{safety}{never}",
         r.id,
         st.steps,
         st.missed_deadlines,
@@ -423,12 +455,27 @@ pub struct FleetArgs {
     #[arg(long, value_name = "ADDR", num_args = 0..=1, require_equals = true,
           default_missing_value = robosync_live::DEFAULT_ADDR)]
     pub live: Option<String>,
+    /// aead modes: use this pre-shared key file (`robosync keygen --psk --out FILE`) instead
+    /// of a throwaway one made for the run.
+    #[arg(long, value_name = "FILE")]
+    pub psk: Option<PathBuf>,
+    /// Session modes: use this roster (`robosync keygen --fleet NAME --nodes … --out DIR`
+    /// writes DIR/roster.toml) and the robots' private keys in --identity-dir instead of
+    /// throwaway ones; the fleet takes the roster's fleet name.
+    #[arg(long, value_name = "FILE", requires = "identity_dir")]
+    pub roster: Option<PathBuf>,
+    /// Session modes, with --roster: the folder of the robots' key pairs (ID.key, 0600).
+    #[arg(long, value_name = "DIR", requires = "roster")]
+    pub identity_dir: Option<PathBuf>,
 }
 
 /// `robosync fleet`.
 pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
     let stop = crate::ui::stop_flag()?;
     let scenario = load_scenario(&a.scenario, &a.scenario_file)?;
+    if let Some(w) = scenario.settle_window_warning(scenario.last_recorded_s()) {
+        eprintln!("fleet: warning: {w}");
+    }
     if !(a.time_scale.is_finite() && a.time_scale > 0.0) {
         return Err(usage(format!(
             "--time-scale is {}; use a positive number (1 = real time)",
@@ -455,7 +502,21 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         tls: a.tls,
         acl: a.tls && !a.no_acl,
     };
-    let plan = FleetPlan::prepare(&scenario, tmp.path(), options, std::process::id())?;
+    let keys = robosync_net::fleet::FleetKeys {
+        psk: a.psk.clone(),
+        identities: a.roster.clone().zip(a.identity_dir.clone()),
+    };
+    let plan = FleetPlan::prepare_with(&scenario, tmp.path(), options, std::process::id(), &keys)
+        .map_err(|e| match e {
+        // The user's own files: their mistake to fix, exit status 2.
+        robosync_net::fleet::FleetError::Identity(_)
+        | robosync_net::fleet::FleetError::KeyFile(_)
+            if keys != robosync_net::fleet::FleetKeys::default() =>
+        {
+            usage(e)
+        }
+        e => e.into(),
+    })?;
     if let Some(pki) = plan.pki_dir() {
         // Every node on this machine: loopback names (the access control tells them apart).
         crate::certs::write_pki(
@@ -532,7 +593,11 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
             robosync_report::run_folder::human_summary(&scenario, &output, wall)
         )?;
         for r in &recs {
-            outln!("  {}", node_line(r))?;
+            let follower = scenario.robots[r.index].role == Role::Follower;
+            outln!(
+                "  {}",
+                node_line(r, follower, scenario.link.cipher.is_session())
+            )?;
         }
         if let Some(l) = &live {
             outln!("{}", l.line())?;

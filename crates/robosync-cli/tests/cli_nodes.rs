@@ -289,3 +289,85 @@ fn a_follower_started_with_only_connect_opens_no_listener_and_no_udp_socket() {
         "{text}"
     );
 }
+
+#[test]
+fn a_fleet_with_no_sample_after_settling_reports_null_and_its_stderr_is_whole_named_lines() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = run_bounded(
+        bin().current_dir(dir.path()).args([
+            "fleet",
+            "--set",
+            "duration_s=2",
+            "--set",
+            "metrics.settle_s=2",
+            "--time-scale",
+            "4",
+            "--startup-s",
+            "1",
+            "--out",
+            "fleet-run",
+            "--json",
+        ]),
+        Duration::from_secs(90),
+    );
+    let summary = ok_json(&out);
+    for id in ["leader", "follower"] {
+        let r = &summary["robots"][id];
+        // The records end at t = 1.99 s: the window t ≥ 2 s is empty, which is not 0.
+        assert!(r["error_max_after_settle_m"].is_null(), "{id}: {r}");
+        assert!(r["error_rms_m"].as_f64().unwrap() > 0.0, "{id}: {r}");
+    }
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("fleet: warning: metrics.settle_s = 2 s leaves no sample"),
+        "{stderr}"
+    );
+    // Both nodes talked, and every line is one whole line of one process.
+    for id in ["leader", "follower"] {
+        assert!(
+            stderr.contains(&format!("{id}: started at t = ")),
+            "{stderr}"
+        );
+    }
+    for line in stderr.lines() {
+        assert!(
+            ["leader: ", "follower: ", "fleet: "]
+                .iter()
+                .any(|p| line.starts_with(p)),
+            "a line that is not one node's: {line:?}\n{stderr}"
+        );
+    }
+}
+
+#[test]
+fn a_follower_without_its_leader_says_that_it_waits_and_ends_saying_it_stood_still() {
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_port();
+    // 8 s simulated at 2× real time: 4 s of wall clock, one report at 3 s.
+    let out = run_bounded(
+        bin().current_dir(dir.path()).args([
+            "follower",
+            "--id",
+            "follower",
+            "--set",
+            "duration_s=8",
+            "--set",
+            "metrics.settle_s=4",
+            "--time-scale",
+            "2",
+            "--listen",
+            &format!("tcp/127.0.0.1:{port}"),
+        ]),
+        Duration::from_secs(60),
+    );
+    assert_success(&out);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("waiting for the leader's first frame, 3 s so far (report 1)"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("no frame accepted in the whole run, so it stood still"),
+        "{stderr}"
+    );
+}

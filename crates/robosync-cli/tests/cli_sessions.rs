@@ -108,3 +108,50 @@ fn fleet_runs_end_to_end_in_session_mode() {
         f["frames_accepted"]
     );
 }
+
+#[test]
+fn a_fleet_runs_on_the_users_own_roster_and_keys_and_takes_the_rosters_fleet_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let keys = dir.path().join("keys");
+    assert_success(&run_bounded(
+        bin()
+            .args(["keygen", "--fleet", "mine", "--nodes", "leader,follower"])
+            .arg("--out")
+            .arg(&keys),
+        Duration::from_secs(30),
+    ));
+    let fleet = |roster: &std::path::Path| {
+        run_bounded(
+            bin()
+                .args(["fleet", "--set", "link.cipher=\"session\""])
+                .args(["--set", "duration_s=2", "--set", "metrics.settle_s=1"])
+                .args(["--time-scale", "2", "--startup-s", "2", "--json"])
+                .arg("--roster")
+                .arg(roster)
+                .arg("--identity-dir")
+                .arg(&keys)
+                .arg("--out")
+                .arg(dir.path().join("run")),
+            Duration::from_secs(120),
+        )
+    };
+    let out = fleet(&keys.join("roster.toml"));
+    let s = ok_json(&out);
+    let f = &s["nodes"]["by_node"]["follower"]["stats"];
+    assert!(f["handshakes_completed"].as_u64().unwrap() >= 1, "{f}");
+    assert!(f["frames_accepted"].as_u64().unwrap() > 20, "{f}");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("follower: fleet mine,"), "{stderr}");
+    // A roster without one of the scenario's robots is refused before any node starts.
+    let partial = dir.path().join("partial.toml");
+    let text = std::fs::read_to_string(keys.join("roster.toml")).unwrap();
+    let kept: Vec<&str> = text
+        .lines()
+        .filter(|l| !l.trim_start().starts_with("\"follower\""))
+        .collect();
+    std::fs::write(&partial, kept.join("\n") + "\n").unwrap();
+    let out = fleet(&partial);
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("follower"), "{stderr}");
+}

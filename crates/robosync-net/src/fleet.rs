@@ -26,15 +26,18 @@ use crate::merge::{merge_records, MergeError};
 use crate::node::{needs_identity, needs_psk, unix_ns, NodeError, NodeRecord};
 use crate::LatencyHistogram;
 use robosync_link::identity::{
-    generate_identity, identity_paths, write_roster, IdentityError, Roster,
+    generate_identity, identity_paths, load_identity_for, load_roster, write_roster, IdentityError,
+    Roster,
 };
 use robosync_link::{generate_key_file, KeyFileError};
 use robosync_records::RunOutput;
 use robosync_scenario::{Scenario, ScenarioError};
 use std::ffi::OsString;
+use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
-use std::process::{Child, ChildStdout, Command, Stdio};
+use std::process::{Child, ChildStderr, ChildStdout, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 /// How long stopped nodes get to exit before they are killed.
@@ -127,6 +130,18 @@ pub struct FleetOptions {
     pub acl: bool,
 }
 
+/// Keys the user brings to a fleet instead of the throwaway ones [`FleetPlan::prepare`]
+/// writes: a pre-shared key file (aead modes) and a roster with the folder of the robots'
+/// key pairs, `ID.key` per robot (session modes; the fleet then takes the roster's fleet
+/// name). A field that the scenario's mode does not use is ignored.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct FleetKeys {
+    /// The pre-shared key file (`robosync keygen --psk`).
+    pub psk: Option<PathBuf>,
+    /// The roster file and the identity folder (`robosync keygen --node ID --out DIR`).
+    pub identities: Option<(PathBuf, PathBuf)>,
+}
+
 /// One node of a planned fleet.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PlannedNode {
@@ -171,20 +186,45 @@ impl FleetPlan {
         options: FleetOptions,
         pid: u32,
     ) -> Result<Self, FleetError> {
+        Self::prepare_with(scenario, work, options, pid, &FleetKeys::default())
+    }
+
+    /// [`prepare`](Self::prepare), with the user's own keys where `keys` has them (checked
+    /// here, before any node starts: every robot of the scenario in the roster, its private
+    /// key in the folder and matching the roster).
+    pub fn prepare_with(
+        scenario: &Scenario,
+        work: &Path,
+        options: FleetOptions,
+        pid: u32,
+        keys: &FleetKeys,
+    ) -> Result<Self, FleetError> {
         let scenario_path = work.join("scenario.toml");
         std::fs::write(&scenario_path, scenario.to_toml()?)?;
-        let psk = if needs_psk(scenario)? {
-            let path = work.join("fleet.key");
-            generate_key_file(&path)?;
-            Some(path)
-        } else {
-            None
+        let psk = match (needs_psk(scenario)?, &keys.psk) {
+            (false, _) => None,
+            (true, Some(own)) => {
+                robosync_link::load_key_file(own)?;
+                Some(own.clone())
+            }
+            (true, None) => {
+                let path = work.join("fleet.key");
+                generate_key_file(&path)?;
+                Some(path)
+            }
         };
-        let name = fleet_name(&scenario.name, pid);
-        let identities = if needs_identity(scenario)? {
-            Some(write_identities(scenario, &work.join("keys"), &name)?)
-        } else {
-            None
+        let mut name = fleet_name(&scenario.name, pid);
+        let identities = match (needs_identity(scenario)?, &keys.identities) {
+            (false, _) => None,
+            (true, Some((roster_path, dir))) => {
+                let roster = load_roster(roster_path)?;
+                for r in &scenario.robots {
+                    load_identity_for(&identity_paths(dir, &r.id).0, &roster, &r.id)?;
+                }
+                name = roster.fleet;
+                Some((roster_path.clone(), dir.clone()))
+            }
+            (true, None) => Some(write_identities(scenario, &work.join("keys"), &name)?),
         };
         let scheme = if options.tls { "tls" } else { "tcp" };
         Ok(Self {
@@ -289,6 +329,7 @@ impl FleetPlan {
         let origin = unix_ns() + (self.options.startup_s * 1e9) as u64;
         let mut fleet = Fleet {
             children: Vec::new(),
+            relays: Vec::new(),
             records: Vec::new(),
             failed: Vec::new(),
             start: Instant::now(),
@@ -296,14 +337,21 @@ impl FleetPlan {
         };
         for (pos, node) in self.nodes.iter().enumerate() {
             let mut cmd = Command::new(exe);
-            cmd.args(self.node_args(pos, origin)).stdin(Stdio::null());
+            cmd.args(self.node_args(pos, origin))
+                .stdin(Stdio::null())
+                .stderr(Stdio::piped());
             if feed {
                 cmd.arg("--live-feed").stdout(Stdio::piped());
             } else {
                 cmd.stdout(Stdio::null());
             }
             match cmd.spawn() {
-                Ok(c) => fleet.children.push((node.id.clone(), c)),
+                Ok(mut c) => {
+                    if let Some(err) = c.stderr.take() {
+                        fleet.relays.push(relay_lines(node.id.clone(), err));
+                    }
+                    fleet.children.push((node.id.clone(), c));
+                }
                 Err(e) => {
                     fleet.stop(STOP_GRACE);
                     return Err(system("starting a node")(e));
@@ -312,6 +360,46 @@ impl FleetPlan {
             fleet.records.push(node.record.clone());
         }
         Ok(fleet)
+    }
+}
+
+/// The longest line a node's standard error passes through whole, bytes; a longer one is
+/// cut into pieces of this size, each prefixed.
+pub const RELAY_LINE_MAX: usize = 16 * 1024;
+
+/// Copies a node's standard error to the fleet's, one whole line per write, each line
+/// starting with `id: ` (added when the node did not start it so): lines of nodes that
+/// write at the same time never mix.
+fn relay_lines(id: String, from: ChildStderr) -> JoinHandle<()> {
+    std::thread::spawn(move || {
+        let mut reader = BufReader::new(from);
+        let mut buf = Vec::new();
+        loop {
+            buf.clear();
+            match (&mut reader)
+                .take(RELAY_LINE_MAX as u64)
+                .read_until(b'\n', &mut buf)
+            {
+                Ok(0) | Err(_) => return,
+                Ok(_) => {}
+            }
+            let text = String::from_utf8_lossy(&buf);
+            let text = text.trim_end_matches(['\n', '\r']);
+            let line = prefixed_line(&id, text);
+            let _ = std::io::stderr().lock().write_all(line.as_bytes());
+        }
+    })
+}
+
+/// `text` as a line of node `id`'s output: `id: text\n`, unless it already starts with `id:`.
+fn prefixed_line(id: &str, text: &str) -> String {
+    let own = text
+        .strip_prefix(id)
+        .is_some_and(|rest| rest.starts_with(':'));
+    if own {
+        format!("{text}\n")
+    } else {
+        format!("{id}: {text}\n")
     }
 }
 
@@ -379,6 +467,8 @@ pub enum WaitEnd {
 #[derive(Debug)]
 pub struct Fleet {
     children: Vec<(String, Child)>,
+    /// The threads that copy the nodes' standard error, line by line ([`relay_lines`]).
+    relays: Vec<JoinHandle<()>>,
     records: Vec<PathBuf>,
     failed: Vec<String>,
     start: Instant,
@@ -391,6 +481,7 @@ impl Fleet {
     pub fn wait(&mut self, stop: &AtomicBool) -> WaitEnd {
         loop {
             if self.poll() == 0 {
+                self.join_relays();
                 return WaitEnd::Exited;
             }
             if self.start.elapsed() > self.deadline {
@@ -430,6 +521,15 @@ impl Fleet {
         terminate(&mut self.children);
         let stragglers = reap(&mut self.children, grace);
         self.failed.extend(stragglers);
+        self.join_relays();
+    }
+
+    /// Waits for the copies of the exited nodes' standard error to end (each ends when its
+    /// node's pipe closes), so that every line a node wrote is out before the caller prints.
+    fn join_relays(&mut self) {
+        for r in self.relays.drain(..) {
+            let _ = r.join();
+        }
     }
 
     /// The live feeds of a fleet started with [`FleetPlan::spawn_feeding`]: each node's id
@@ -572,6 +672,20 @@ mod tests {
         }
     }
 
+    #[test]
+    fn a_node_line_starts_with_the_node_name_once() {
+        assert_eq!(
+            prefixed_line("leader", "leader: started"),
+            "leader: started\n"
+        );
+        assert_eq!(
+            prefixed_line("leader", "thread 'main' panicked"),
+            "leader: thread 'main' panicked\n"
+        );
+        // Another node's name, or the name as a word's start, is not the prefix.
+        assert_eq!(prefixed_line("f1", "f10: started"), "f1: f10: started\n");
+    }
+
     fn strings(args: &[OsString]) -> Vec<String> {
         args.iter()
             .map(|a| a.to_string_lossy().into_owned())
@@ -694,6 +808,7 @@ mod tests {
                     (id.to_string(), c)
                 })
                 .collect(),
+            relays: Vec::new(),
             records: Vec::new(),
             failed: Vec::new(),
             start: Instant::now(),

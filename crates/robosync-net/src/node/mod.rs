@@ -44,6 +44,7 @@
 
 mod neighbours;
 mod node_loop;
+pub use node_loop::WAIT_REPORT_S;
 pub mod observe;
 
 pub use neighbours::{pose_domain, pose_hs_key, pose_key};
@@ -227,6 +228,19 @@ pub enum NodeEvent {
         t_s: f64,
         /// Time since the last accepted frame (or since the start), s.
         silent_s: f64,
+    },
+    /// A follower has accepted no frame since its start; sent every
+    /// [`WAIT_REPORT_S`] of wall-clock time until one arrives.
+    Waiting {
+        /// Simulated time, s.
+        t_s: f64,
+        /// Wall-clock time since the start, s.
+        waited_s: f64,
+        /// How many times the follower has reported waiting (1 for the first).
+        reports: u64,
+        /// Session modes with no handshake completed yet: the follower waits for the
+        /// leader's handshake, not only for frames.
+        handshake: bool,
     },
     /// ROS 2 mode: the robot's odometry started (`receiving`) or stopped arriving.
     Odometry {

@@ -347,9 +347,14 @@ pub(crate) struct NodeLoop<'a, E> {
     /// ROS 2 mode: fresh odometry (always true otherwise).
     odom_ok: bool,
     handshakes: HandshakeCounts,
+    /// A follower that has accepted no frame yet: how many times it has said it waits.
+    wait_reports: u64,
     frame_buf: Vec<u8>,
     rec: NodeRecord,
 }
+
+/// Wall-clock seconds between a waiting follower's reports ([`NodeEvent::Waiting`]).
+pub const WAIT_REPORT_S: f64 = 3.0;
 
 impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
     /// Sets a node up: its links (subscribed first, so that nothing sent after its start is
@@ -421,6 +426,7 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
             active: is_leader,
             driving: is_leader,
             handshakes: HandshakeCounts::default(),
+            wait_reports: 0,
             frame_buf: Vec::with_capacity(robosync_link::frame::MAX_FRAME_LEN),
             rec,
             plan,
@@ -703,8 +709,24 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
                     (self.on_event)(&NodeEvent::Receiving { t_s: t });
                 }
             }
-            other => {
-                let silent_s = t - other.unwrap_or(self.start_t);
+            None => {
+                // No frame yet: say so every WAIT_REPORT_S of wall-clock time, naming what
+                // is missing (a session needs its handshake first).
+                let waited_wall_s = (t - self.start_t) / self.plan.time_scale;
+                if waited_wall_s >= (self.wait_reports + 1) as f64 * WAIT_REPORT_S {
+                    self.wait_reports += 1;
+                    let handshake = self.inputs.iter().any(|l| l.session.is_some())
+                        && self.handshakes.completed == 0;
+                    (self.on_event)(&NodeEvent::Waiting {
+                        t_s: t,
+                        waited_s: waited_wall_s,
+                        reports: self.wait_reports,
+                        handshake,
+                    });
+                }
+            }
+            Some(ta) => {
+                let silent_s = t - ta;
                 if self.active && silent_s > timeout_s {
                     self.active = false;
                     self.rec.stats.timeouts += 1;
