@@ -30,6 +30,8 @@ port=$(free_port)
     >"$work/run.txt" 2>"$work/run.log" &
 run=$!
 pids+=("$run")
+# The client connects 3 s after the start: the run waits for it and plays from t = 0.
+sleep 3
 timeout 150 "$py" tests/python/foxglove_live.py "ws://127.0.0.1:$port" leader "$work/got.json" \
     --seconds 120 || { echo "client FAILED"; cat "$work/run.log"; exit 1; }
 wait "$run" || { echo "robosync run --live FAILED"; cat "$work/run.log"; exit 1; }
@@ -56,6 +58,10 @@ for p in pairs:
 ts = [p["t_s"] for p in pairs]
 assert ts == sorted(ts), "poses out of order"
 assert worst <= 1e-9, worst
+# Connected 3 s after the start, the client still gets the run from its first instant, and
+# the server ends it with a close frame.
+assert ts[0] == 0.0, f"the first pose is at t = {ts[0]} s, not 0"
+assert got["closed_by_server_frame"], "the server dropped the connection without a close frame"
 print(f"live interop: {len(pairs)} live poses of the leader (t = {ts[0]:.2f}…{ts[-1]:.2f} s) decoded by "
       f"the Python websockets client (subprotocol {got['subprotocol']}); largest difference to timeseries.csv {worst:.1e} m (≤ 1e-9 m)")
 PY

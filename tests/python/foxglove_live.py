@@ -110,7 +110,10 @@ def main():
         by_robot[r] = pairs
     n_poses = sum(len(p) for p in poses.values())
     n_states = sum(len(s) for s in states.values())
+    # Whether the server ended with a WebSocket close frame (not a dropped connection).
+    close_rcvd = getattr(getattr(ws, "protocol", None), "close_rcvd", None)
     json.dump({"server": server_info and server_info.get("name"), "subprotocol": ws.subprotocol, "schemas": schemas,
+               "closed_by_server_frame": close_rcvd is not None,
                "poses": n_poses, "states": n_states, "pairs": by_robot[robots[0]], "by_robot": by_robot,
                "frames": frames},
               open(a.out, "w"))

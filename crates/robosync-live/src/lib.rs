@@ -1,7 +1,9 @@
 //! # robosync-live
 //!
-//! A run or a node, live in Foxglove: a WebSocket server speaking `foxglove.websocket.v1`
-//! (the Foxglove SDK's own server, crate `foxglove`) that advertises the channels and
+//! A run or a node, live in Foxglove: a WebSocket server speaking the Foxglove WebSocket
+//! protocol under the subprotocol name `foxglove.sdk.v1` (the Foxglove SDK's own server,
+//! crate `foxglove`; the SDK refuses clients that offer only the older name
+//! `foxglove.websocket.v1` with HTTP 400) that advertises the channels and
 //! schemas of robosync's MCAP recordings ([`robosync_records::mcap`]) and streams their
 //! messages as they happen:
 //!
@@ -102,7 +104,28 @@ pub struct LiveServer {
     robots: Mutex<BTreeMap<String, Arc<LiveRobot>>>,
     topics: Mutex<BTreeMap<String, Arc<LiveTopic>>>,
     logged: Arc<AtomicU64>,
+    subscriptions: Arc<AtomicU64>,
 }
+
+/// Counts the subscriptions clients make (what [`LiveServer::wait_for_client`] waits for).
+struct Subscriptions(Arc<AtomicU64>);
+
+impl foxglove::websocket::ServerListener for Subscriptions {
+    fn on_subscribe(
+        &self,
+        _client: foxglove::websocket::Client,
+        _channel: foxglove::websocket::ChannelView,
+    ) {
+        self.0.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// How long [`LiveServer::wait_for_client`] lets a client go on subscribing after its first
+/// subscription (a viewer subscribes to the channels of its panels one after another).
+pub const SUBSCRIBE_GRACE: Duration = Duration::from_millis(300);
+
+/// How long [`LiveServer::stop`] waits for the server to send every client its close frame.
+pub const CLOSE_TIMEOUT: Duration = Duration::from_secs(2);
 
 impl std::fmt::Debug for LiveServer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -149,8 +172,10 @@ impl LiveServer {
             "foxglove.FrameTransform",
             &frame_transform_schema(),
         )?;
+        let subscriptions = Arc::new(AtomicU64::new(0));
         let handle = WebSocketServer::new()
             .name(format!("robosync {}", env!("CARGO_PKG_VERSION")))
+            .listener(Arc::new(Subscriptions(subscriptions.clone())))
             .bind(addr.ip().to_string(), addr.port())
             .message_backlog_size(SEND_QUEUE)
             .context(&ctx)
@@ -164,7 +189,45 @@ impl LiveServer {
             robots: Mutex::new(BTreeMap::new()),
             topics: Mutex::new(BTreeMap::new()),
             logged: Arc::new(AtomicU64::new(0)),
+            subscriptions,
         })
+    }
+
+    /// Subscriptions clients have made so far (to any channel; a client that unsubscribes
+    /// and subscribes again counts twice).
+    pub fn subscriptions(&self) -> u64 {
+        self.subscriptions.load(Ordering::Relaxed)
+    }
+
+    /// Waits until a client has connected and subscribed to a channel (then
+    /// [`SUBSCRIBE_GRACE`] more, for its other subscriptions), for at most `timeout`
+    /// (`None`: no limit), polling `stop` every 50 ms. Returns whether a client came; call it
+    /// after the channels to watch are advertised (a client can only subscribe to those).
+    pub fn wait_for_client(&self, timeout: Option<Duration>, stop: &AtomicBool) -> bool {
+        let start = Instant::now();
+        while self.subscriptions() == 0 {
+            if stop.load(Ordering::Relaxed) || timeout.is_some_and(|t| start.elapsed() >= t) {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        std::thread::sleep(SUBSCRIBE_GRACE);
+        true
+    }
+
+    /// Advertises the channels [`play`] publishes a run on (each recorded robot's, and
+    /// `/link/frames` when the run has a link trace), so that a client can subscribe to
+    /// them before the playback starts.
+    pub fn advertise_run(&self, ids: &[String], out: &RunOutput) -> Result<(), LiveError> {
+        for (id, s) in ids.iter().zip(&out.timeseries.robots) {
+            if !s.is_empty() {
+                self.robot(id)?;
+            }
+        }
+        if !out.cipher_trace.t_s.is_empty() {
+            self.json_topic("/link/frames", "robosync.LinkFrame", &link_frame_schema())?;
+        }
+        Ok(())
     }
 
     /// The address the server listens on.
@@ -276,10 +339,19 @@ impl LiveServer {
         Ok(t)
     }
 
-    /// Stops the server; connected clients are disconnected.
+    /// Stops the server: every connected client gets a WebSocket close frame, sent before
+    /// this returns (waiting at most [`CLOSE_TIMEOUT`]).
     pub fn stop(mut self) {
         if let Some(h) = self.handle.take() {
-            h.stop().detach_all();
+            let shutdown = h.stop();
+            let (done_tx, done_rx) = std::sync::mpsc::channel();
+            // The SDK's wait has no timeout of its own; a client that never reads must not
+            // hold the process.
+            std::thread::spawn(move || {
+                shutdown.wait_blocking();
+                let _ = done_tx.send(());
+            });
+            let _ = done_rx.recv_timeout(CLOSE_TIMEOUT);
         }
     }
 }
@@ -435,6 +507,21 @@ pub fn play(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn waiting_for_a_client_ends_at_the_timeout_or_the_stop_flag() {
+        let server = LiveServer::start(parse_addr("127.0.0.1:0").unwrap()).unwrap();
+        let start = Instant::now();
+        let stop = AtomicBool::new(false);
+        assert!(!server.wait_for_client(Some(Duration::from_millis(200)), &stop));
+        assert!(start.elapsed() >= Duration::from_millis(200));
+        // A bare TCP connection subscribes to nothing: it is not a client to play for.
+        let _tcp = std::net::TcpStream::connect(server.local_addr()).unwrap();
+        stop.store(true, Ordering::Relaxed);
+        assert!(!server.wait_for_client(None, &stop));
+        assert_eq!(server.subscriptions(), 0);
+        server.stop();
+    }
 
     #[test]
     fn a_bad_address_names_the_value_and_the_form() {
