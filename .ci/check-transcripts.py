@@ -4,7 +4,8 @@
 1. Transcripts. Every ```console block in README.md and docs/**/*.md is a transcript: a line
    `$ COMMAND` (continued on the next line after a trailing backslash) is run, and the lines
    after it, up to the next `$ ` line or the end of the block, are the output it must print
-   (stdout and stderr together, as a terminal shows them). In the expected output
+   (stdout and stderr together, as a terminal shows them); a here-document (`<<'EOF'` …
+   `EOF`) belongs to its command. In the expected output
    - `[..]` matches any text within one line (a timing, a path, a version),
    - a line `...` matches any number of lines, none included,
    - a first line `? N` says the command exits with status N (otherwise it must exit 0).
@@ -84,6 +85,13 @@ def parse_transcript(start, lines):
             i += 1
             cmd += "\n" + lines[i]
         i += 1
+        here = re.search(r"<<-?\s*'?([A-Za-z_]+)'?", cmd)
+        if here:  # a here-document: its lines up to the terminator are part of the command
+            while i < len(lines):
+                cmd += "\n" + lines[i]
+                i += 1
+                if lines[i - 1].strip() == here.group(1):
+                    break
         out = []
         while i < len(lines) and not lines[i].startswith("$ "):
             out.append(lines[i])
@@ -208,6 +216,11 @@ def command_lines(info, start, lines):
             i += 1
             line = line.rstrip()[:-1] + " " + lines[i]
         i += 1
+        here = re.search(r"<<-?\s*'?([A-Za-z_]+)'?", line)
+        if here:  # skip a here-document's lines
+            while i < len(lines) and lines[i].strip() != here.group(1):
+                i += 1
+            i += 1
         s = line.strip()
         if info == "console":
             if not s.startswith("$ "):
@@ -237,7 +250,7 @@ def check_command(binary, words, cache):
         if h is None or w not in subcommands(h):
             break
         path.append(w)
-    if not path:
+    if not path and words and not words[0].startswith("-"):
         return f"no robosync subcommand in `robosync {' '.join(words)}`"
     h = help_text(binary, path, cache)
     if h is None:
