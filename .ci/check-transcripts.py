@@ -13,6 +13,10 @@
    in a fresh scratch folder holding `scenarios/`, `examples/` and `crates/` of this checkout
    (read-only use), with the `robosync` under test first on PATH.
 
+3. Links. Every relative link of README.md, ARCHITECTURE.md, python/README.md and
+   docs/**/*.md must name a file of this checkout and, with a `#fragment`, a heading of it
+   (GitHub's anchors).
+
 2. Command lines. Every `robosync …` line of a ```sh, ```bash or ```console block must name a
    real subcommand, and every `--flag` it uses must be one that subcommand's --help lists, so
    that a command shown without its output (it needs hardware, other machines or minutes of
@@ -147,7 +151,8 @@ def run_block(steps, binary, bindir):
     script = []
     for _, cmd, _ in steps:
         script.append(cmd)
-        script.append(f'printf "\\n{MARK}%d\\n" $?')
+        # the marker keeps the command's status for the next one's `$?`
+        script.append(f'__rc=$?; printf "\\n{MARK}%d\\n" $__rc; (exit $__rc)')
     env = dict(os.environ)
     env.update(
         PATH=f"{bindir}{os.pathsep}{env.get('PATH', '')}",
@@ -266,6 +271,52 @@ def check_command(binary, words, cache):
     return None
 
 
+def slug(heading):
+    """GitHub's anchor of a heading."""
+    h = re.sub(r"[`*_]|\[|\]\([^)]*\)", "", heading.strip().lower())
+    h = "".join(c for c in h if c.isalnum() or c in " -_")
+    return h.replace(" ", "-")
+
+
+def anchors(path, cache={}):
+    if path not in cache:
+        found, fence = set(), False
+        for line in path.read_text(encoding="utf-8").splitlines():
+            if re.match(r"^\s*(```|~~~)", line):
+                fence = not fence
+            elif not fence and re.match(r"^#{1,6} ", line):
+                base, n = slug(line.lstrip("#")), 0
+                while (base if n == 0 else f"{base}-{n}") in found:
+                    n += 1
+                found.add(base if n == 0 else f"{base}-{n}")
+        cache[path] = found
+    return cache[path]
+
+
+def check_links(files):
+    errors = []
+    for f in files:
+        text, fence = [], False
+        for line in f.read_text(encoding="utf-8").splitlines():
+            if re.match(r"^\s*(```|~~~)", line):
+                fence = not fence
+                text.append("")
+            else:
+                text.append("" if fence else re.sub(r"`[^`]*`", "", line))
+        for n, line in enumerate(text, 1):
+            for target in re.findall(r"\]\(([^)\s]+)\)", line):
+                if re.match(r"^[a-z]+:", target):
+                    continue
+                file_part, _, frag = target.partition("#")
+                dest = (f.parent / file_part).resolve() if file_part else f
+                rel = f.relative_to(ROOT).as_posix() if f.is_relative_to(ROOT) else str(f)
+                if not dest.exists():
+                    errors.append(f"{rel}:{n}: link to a missing file: {target}")
+                elif frag and dest.suffix == ".md" and frag not in anchors(dest):
+                    errors.append(f"{rel}:{n}: link to a missing heading: {target}")
+    return errors
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--bin", default=str(ROOT / "target" / "release" / "robosync"))
@@ -329,6 +380,10 @@ def main():
                         failures.append(f"{rel}:{n}: $ {cmd}\n  " + "\n  ".join(problems))
     finally:
         shutil.rmtree(bindir, ignore_errors=True)
+    link_files = [ROOT / "README.md", ROOT / "ARCHITECTURE.md", ROOT / "python" / "README.md"]
+    link_files += sorted((ROOT / "docs").rglob("*.md"))
+    link_errors = check_links(link_files if not a.files else doc_files(a.files))
+    failures += link_errors
     for key in NOT_RUN:
         if key not in not_run_seen:
             failures.append(f"NOT_RUN lists a block that no longer exists: {key}")
@@ -336,7 +391,8 @@ def main():
         print(f"FAIL {msg}\n")
     print(
         f"transcripts: {commands_run} commands in {blocks_run} blocks run and compared; "
-        f"{lines_checked} robosync command lines checked against --help; {len(failures)} differences"
+        f"{lines_checked} robosync command lines checked against --help; links of "
+        f"{len(link_files)} files checked; {len(failures)} differences"
     )
     sys.exit(1 if failures else 0)
 
