@@ -374,7 +374,13 @@ def main():
                     if rc != want_rc:
                         problems.append(f"exit status {rc}, expected {want_rc}")
                     if not lines_match(exp, actual):
-                        diff = difflib.unified_diff(exp, actual, "expected", "actual", lineterm="")
+                        # show a placeholder line that matches its actual line as that line
+                        shown = [
+                            actual[k] if k < len(actual) and "[..]" in e and line_matches(e, actual[k])
+                            else e
+                            for k, e in enumerate(exp)
+                        ]
+                        diff = difflib.unified_diff(shown, actual, "expected", "actual", lineterm="")
                         problems.append("output differs:\n" + "\n".join(diff))
                     if problems:
                         failures.append(f"{rel}:{n}: $ {cmd}\n  " + "\n  ".join(problems))
