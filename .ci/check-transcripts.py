@@ -13,14 +13,16 @@
    in a fresh scratch folder holding `scenarios/`, `examples/` and `crates/` of this checkout
    (read-only use), with the `robosync` under test first on PATH.
 
-3. Links. Every relative link of README.md, ARCHITECTURE.md, python/README.md and
-   docs/**/*.md must name a file of this checkout and, with a `#fragment`, a heading of it
-   (GitHub's anchors).
-
 2. Command lines. Every `robosync …` line of a ```sh, ```bash or ```console block must name a
    real subcommand, and every `--flag` it uses must be one that subcommand's --help lists, so
    that a command shown without its output (it needs hardware, other machines or minutes of
    real time) still matches the program.
+
+3. Links. Every relative link of README.md, ARCHITECTURE.md, python/README.md and
+   docs/**/*.md must name a file of this checkout and, with a `#fragment`, a heading of it
+   (GitHub's anchors).
+
+4. The README, the front page, stays at most 250 lines long.
 
 Usage: check-transcripts.py [--bin PATH] [--print] [FILE.md ...]
   --bin PATH  the robosync binary (default target/release/robosync)
@@ -49,6 +51,7 @@ NOT_RUN = {
 }
 
 TIMEOUT_S = 180
+README_MAX_LINES = 250
 MARK = "\x1eROBOSYNC-TRANSCRIPT-RC="
 
 
@@ -386,6 +389,10 @@ def main():
                         failures.append(f"{rel}:{n}: $ {cmd}\n  " + "\n  ".join(problems))
     finally:
         shutil.rmtree(bindir, ignore_errors=True)
+    readme_lines = len((ROOT / "README.md").read_text(encoding="utf-8").splitlines())
+    if readme_lines > README_MAX_LINES:
+        failures.append(f"README.md has {readme_lines} lines, more than {README_MAX_LINES}: "
+                        "it is the front page; move the details into docs/")
     link_files = [ROOT / "README.md", ROOT / "ARCHITECTURE.md", ROOT / "python" / "README.md"]
     link_files += sorted((ROOT / "docs").rglob("*.md"))
     link_errors = check_links(link_files if not a.files else doc_files(a.files))
