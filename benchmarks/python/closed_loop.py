@@ -2,7 +2,7 @@
 """A vectorised NumPy RK4 of robosync's closed loop: the baseline a user would otherwise write.
 
 One leader tracks the paper lemniscate (x = a sin(w1 t), y = a sin(w2 t)); N followers listen
-to it through a star. Everything follows DESIGN.md section 1 and crates/robosync-sim's engine:
+to it through a star. Everything follows docs/design.md §1 and crates/robosync-sim's engine:
 
 * controller (19c) with the errata: xi' = a_ref + L2 (v_ref - xi) - L3 (p - p_ref),
   r_d = xi/|xi|, w_d = (xi1 xi2' - xi2 xi1')/|xi|^2, nu = |xi|, w = w_d + l1 r_d^T S r;
@@ -31,14 +31,14 @@ import time
 
 import numpy as np
 
-# Paper experiment (DESIGN section 1).
+# Paper experiment (docs/design.md §1).
 AMPLITUDE_M = 0.8
 W1_RADPS = 2.0 * math.pi / 50.0
 W2_RADPS = 2.0 * math.pi / 25.0
 LAMBDA1, LAMBDA2, LAMBDA3 = 2.5, 2.0, 3.0
 XI0 = (0.1, 0.1)
 
-# Paper chaos key (DESIGN section 2): x_a(0) = (1, 2 pi), x_b(0) = (1.1, 2.2 pi).
+# Paper chaos key (docs/design.md §2): x_a(0) = (1, 2 pi), x_b(0) = (1.1, 2.2 pi).
 MAP_B, MAP_C, MAP_ETA = -0.5, 4.0, -0.5
 KEY0 = (1.0, 2.0 * math.pi, 1.1, 2.0 * math.pi * 1.1)
 MASK_AMPLITUDE = 2000.0

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The closed loop of closed_loop.py jit-compiled with JAX (XLA, float64): a second baseline.
 
-The same computation as closed_loop.py (DESIGN.md section 1, the paper gains, paper-mode
+The same computation as closed_loop.py (docs/design.md §1, the paper gains, paper-mode
 followers in a star, classical RK4 at --step for every robot together, the leader's (p, v)
 sampled every --period, masked with the chaotic map's x_a1 and unmasked by every follower,
 held until the next frame), the same fleet (closed_loop.initial_fleet: by default

@@ -7,7 +7,7 @@ synchronises to it through a star, the leader's state masked by the hyperchaotic
     pip install ./python matplotlib
     python3 examples/python/paper_figures.py --out out/paper-py
 
-Writes paths.png (the seed's Fig. 3: x-y paths), states.png (Fig. 4-5: x, y, theta against
+Writes paths.png (the paper's Fig. 3: x-y paths), states.png (Fig. 4-5: x, y, theta against
 time), errors.png (Fig. 6: tracking and synchronisation errors, log scale) and cipher.png
 (Fig. 7: the leader's x as sent, on the wire, decrypted, and decrypted with a wrong key).
 """

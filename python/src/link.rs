@@ -67,7 +67,7 @@ fn link_of(
         "per_value" => MaskVariant::PerValue,
         other => {
             return Err(PyValueError::new_err(format!(
-                "masking = {other:?}: use \"per_sample\" (the seed's) or \"per_value\""
+                "masking = {other:?}: use \"per_sample\" (the paper's) or \"per_value\""
             )))
         }
     };

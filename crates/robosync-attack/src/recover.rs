@@ -5,7 +5,7 @@
 //! recovers the double `m = A·s(k)` (the one `m` with `x + m == c` for every value) and the one
 //! or two doubles `s` with `A·s == m`: the keystream sample itself, bit for bit.
 //!
-//! With the paper's C the map is (DESIGN §2)
+//! With the paper's C the map is (docs/design.md §2)
 //!
 //! ```text
 //! x_a1(k+1) = sin(x_a2(k))                     ← the keystream s(k+1)

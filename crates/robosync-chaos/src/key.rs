@@ -2,7 +2,7 @@
 
 use crate::map::{step, ChaosState, MapParams};
 
-/// Which state component is the keystream. Default `Xa1` (the seed masks with `x_a1`).
+/// Which state component is the keystream. Default `Xa1` (the paper masks with `x_a1`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[cfg_attr(feature = "serde", serde(rename_all = "lowercase"))]
@@ -57,7 +57,7 @@ pub const DIVERGENCE_BOUND: f64 = 1e6;
 /// The shared secret of the paper's scheme.
 ///
 /// Paper key: `x_a(0) = (1, 2π)`, `x_b(0) = (1.1, 2π·1.1)`, `b = -0.5`, `c = 4`, `η = -0.5`,
-/// C = [[0, 0], [1, 0]], masked component `x_a1`, amplitude `A = 2000` (the seed lists `A = 2000`
+/// C = [[0, 0], [1, 0]], masked component `x_a1`, amplitude `A = 2000` (the paper lists `A = 2000`
 /// without saying where it enters; the project reads it as the mask amplitude `x̃ = x + A·s(k)`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -128,7 +128,7 @@ impl ChaosKey {
     /// The paper's key (seed §5): `x_a(0) = (1, 2π)`, `x_b(0) = (1.1, 2π·1.1)`, `b = -0.5`,
     /// `c = 4`, `η = -0.5`, C = [[0, 0], [1, 0]], `s = x_a1`, `A = 2000`.
     ///
-    /// `x_b2(0)` is computed as `TAU * 1.1` (bits `0x401ba5614317cb35`), literally the seed's `2π·1.1`.
+    /// `x_b2(0)` is computed as `TAU * 1.1` (bits `0x401ba5614317cb35`), literally the paper's `2π·1.1`.
     pub fn paper() -> Self {
         let two_pi = core::f64::consts::TAU;
         Self {

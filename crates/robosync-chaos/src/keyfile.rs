@@ -111,7 +111,8 @@ pub fn key_to_toml(key: &ChaosKey) -> String {
     let [[c00, c01], [c10, c11]] = p.coupling;
     // Written by hand (not through serde) to keep a fixed, commented, diff-friendly layout.
     format!(
-        "# robosync-chaos key (DESIGN §2). Keep it secret: anyone holding it can unmask the stream.\n\
+        "# robosync-chaos key: the secret initial state and parameters of the chaotic map that masks\n\
+         # the leader's state on the link. Keep it secret: anyone holding it can unmask the stream.\n\
          b = {}\n\
          c = {}\n\
          eta = {}\n\

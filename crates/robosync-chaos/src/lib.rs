@@ -2,18 +2,18 @@
 //!
 //! # Concept
 //!
-//! Two coupled 2-D maps (the seed's (31)–(34), DESIGN §2) form one 4-D system
+//! Two coupled 2-D maps (the paper's (31)–(34), docs/design.md §2) form one 4-D system
 //!
 //! ```text
 //! x_a(k+1) = [sin(x_a2(k)), b·x_a2(k)] + C·u₁(k),   u₁ = c·(η·x_a(k) + x_b(k))
 //! x_b(k+1) = [sin(x_b2(k)), b·x_b2(k)] + C·u₂(k),   u₂ = c·(η·x_b(k) + x_a(k))
 //! ```
 //!
-//! with `C = [[0, 0], [1, 0]]` (the seed leaves C open; this is the single-entry choice that keeps
+//! with `C = [[0, 0], [1, 0]]` (the paper leaves C open; this is the single-entry choice that keeps
 //! the printed parameters bounded). Transmitter and receiver run identical copies from the same
 //! secret [`ChaosKey`]; the keystream `s(k)` is one state component (`x_a1` by default) after `k`
 //! iterations, and a frame with sequence number `k` is sent as `x̃ = x + A·s(k)` and recovered as
-//! `x̂ = x̃ − A·s(k)`. The seed lists `A = 2000` without saying where it enters; this crate reads it
+//! `x̂ = x̃ − A·s(k)`. The paper lists `A = 2000` without saying where it enters; this crate reads it
 //! as the mask amplitude ([`ChaosKey::amplitude`]).
 //!
 //! # Design choices

@@ -1,4 +1,4 @@
-//! The coupled map of DESIGN §2 (the seed's (31)–(34)), its Jacobian, and the state types.
+//! The coupled map of docs/design.md §2 (the paper's (31)–(34)), its Jacobian, and the state types.
 //!
 //! Every floating-point expression here is written in one fixed evaluation order, with explicit
 //! parentheses, and uses `libm::sin` as the only transcendental function: the keystream must be
@@ -6,7 +6,7 @@
 //! reassociation, no hoisting of `c * eta`): each rewrite changes the rounding and the golden
 //! vectors.
 
-/// Parameters of the coupled map (DESIGN §2).
+/// Parameters of the coupled map (docs/design.md §2).
 ///
 /// Paper: `b = -0.5`, `c = 4`, `eta = -0.5`, `coupling = [[0, 0], [1, 0]]`.
 ///
@@ -19,7 +19,7 @@
 pub struct MapParams {
     /// Linear gain of the second state of each 2-D map; `|b| < 1` is needed for boundedness.
     pub b: f64,
-    /// Coupling strength (the seed requires `c ≠ 0`).
+    /// Coupling strength (the paper requires `c ≠ 0`).
     pub c: f64,
     /// Bifurcation parameter of the coupling (in-phase/anti-phase).
     pub eta: f64,
@@ -78,7 +78,7 @@ impl ChaosState {
     }
 }
 
-/// One iteration of the map (DESIGN §2), evaluated in the fixed order documented in
+/// One iteration of the map (docs/design.md §2), evaluated in the fixed order documented in
 /// `docs/chaos.md`:
 ///
 /// ```text

@@ -11,7 +11,7 @@ pub const DEFAULT_CACHE_FRAMES: usize = 64;
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
 pub enum MaskVariant {
-    /// The seed's scheme: every value of frame `k` uses `s(k)`.
+    /// The paper's scheme: every value of frame `k` uses `s(k)`.
     #[default]
     PerSample,
     /// A fresh iterate per value: value `j` of frame `k` uses `s(k·values_per_frame + j)`.

@@ -1,4 +1,4 @@
-//! The almost-global trajectory-tracking controller with dynamic extension ξ (DESIGN §1).
+//! The almost-global trajectory-tracking controller with dynamic extension ξ (docs/design.md §1).
 //!
 //! ```text
 //! ξ̇  = −Λ₂ ξ − Λ₃ (p − p_ref) + a_ref + Λ₂ v_ref      (19c), ‖ξ(0)‖ ≠ 0
@@ -8,7 +8,7 @@
 //! ```
 //!
 //! The leader's reference is the desired trajectory with its acceleration. A follower's is
-//! built from what it receives: in [`ControlMode::Paper`] the seed's law (28), which has no
+//! built from what it receives: in [`ControlMode::Paper`] the paper's law (28), which has no
 //! acceleration term, and in [`ControlMode::FeedForward`] the sender's ξ̇ as `a_ref` (E7).
 //!
 //! Near `‖ξ‖ = 0` the desired heading is undefined; the controller then holds the last `r_d`,
@@ -69,7 +69,7 @@ pub struct Gains {
 }
 
 impl Gains {
-    /// The seed's gains: λ₁ = 2.5, Λ₂ = 2I, Λ₃ = 3I.
+    /// The paper's gains: λ₁ = 2.5, Λ₂ = 2I, Λ₃ = 3I.
     pub const PAPER: Gains = Gains {
         lambda1: 2.5,
         lambda2: Mat2::scalar(2.0),
@@ -127,7 +127,7 @@ impl std::error::Error for GainsError {}
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
 pub enum ControlMode {
-    /// The seed's law (28): position and velocity only, no acceleration.
+    /// The paper's law (28): position and velocity only, no acceleration.
     #[default]
     Paper,
     /// (28) plus the sender's ξ̇ as acceleration feed-forward.

@@ -1,5 +1,5 @@
 //! Formation references: what follower `i` tracks, from the states it holds of the robots it
-//! listens to (DESIGN §1):
+//! listens to (docs/design.md §1):
 //!
 //! ```text
 //! p_ref,i = (Σ_j γ_ij (p_j − δ_j) + g_i p_ℓ) / (d_i + g_i) + δ_i

@@ -133,7 +133,7 @@ impl Div<f64> for Vec2 {
 pub const NEAR_UNIT: f64 = 1e-8;
 
 /// A heading: a point of S¹ = {r ∈ R² : rᵀr = 1}, the direction of the robot's body x axis in
-/// the world frame (`r = R x_B`, DESIGN §1).
+/// the world frame (`r = R x_B`, docs/design.md §1).
 ///
 /// The only ways to build one normalise their input, so a `Heading` is unit length up to one
 /// rounding whatever arithmetic produced its components.

@@ -1,4 +1,4 @@
-//! Directed coupling graphs (the seed's §2.2, DESIGN §1).
+//! Directed coupling graphs (the paper's §2.2, docs/design.md §1).
 //!
 //! Node `i` *listens to* node `j` when `γ_ij = 1`: the edge `(i, j)` carries `j`'s state to `i`.
 //! The in-degree `d_i = Σ_j γ_ij` counts whom `i` listens to; the Laplacian is
@@ -224,7 +224,7 @@ impl Digraph {
         }
     }
 
-    /// In-degree `d_i⁻` (the seed's (8) for directed graphs).
+    /// In-degree `d_i⁻` (the paper's (8) for directed graphs).
     pub fn in_degree(&self, i: usize) -> usize {
         self.in_offsets[i + 1] - self.in_offsets[i]
     }
@@ -260,7 +260,7 @@ impl Digraph {
         m
     }
 
-    /// Dense coupling matrix `A = −L` (the seed's (10)).
+    /// Dense coupling matrix `A = −L` (the paper's (10)).
     pub fn coupling_matrix(&self) -> Vec<f64> {
         self.laplacian().into_iter().map(|v| -v).collect()
     }

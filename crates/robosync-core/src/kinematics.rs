@@ -26,7 +26,7 @@ pub struct WheelSpeeds {
     pub right_radps: f64,
 }
 
-/// A differential-drive base (DESIGN erratum E1: `ν = r(ω_R+ω_L)/2`, `ω = r(ω_R−ω_L)/ℓ`).
+/// A differential-drive base (docs/design.md, erratum E1: `ν = r(ω_R+ω_L)/2`, `ω = r(ω_R−ω_L)/ℓ`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct DiffDrive {
@@ -39,7 +39,7 @@ pub struct DiffDrive {
 }
 
 impl DiffDrive {
-    /// ROSbot 2.0 PRO: wheel radius 42.5 mm, separation 192 mm (the seed's Table 1), no limit.
+    /// ROSbot 2.0 PRO: wheel radius 42.5 mm, separation 192 mm (the paper's Table 1), no limit.
     pub const ROSBOT_2_PRO: DiffDrive = DiffDrive {
         wheel_radius_m: 0.0425,
         wheel_separation_m: 0.192,

@@ -6,11 +6,11 @@
 //! * [`geometry`]: 2-vectors, the rotation `S`, and [`geometry::Heading`], a point of S¹ stored
 //!   as a unit vector that is renormalised whenever it is built, so it stays unit length.
 //! * [`kinematics`]: the unicycle `ṗ = ν r`, `ṙ = ω S r` and the differential-drive wheel
-//!   conversion (DESIGN erratum E1) with wheel-speed limits.
+//!   conversion (docs/design.md, erratum E1) with wheel-speed limits.
 //! * [`trajectory`]: smooth reference paths with analytic velocity and acceleration, and the
 //!   check of the controller's assumption `‖ṗ_d(t)‖ > α`.
 //! * [`controller`]: the almost-global tracking controller with its dynamic extension ξ,
-//!   exactly as DESIGN §1 with errata E2–E7.
+//!   exactly as docs/design.md §1 with errata E2–E7.
 //! * [`graph`]: directed coupling graphs (adjacency, degrees, Laplacian, coupling matrix),
 //!   builders, reachability from the leader, spectra of symmetric Laplacians.
 //! * [`formation`]: neighbour-averaged references with formation offsets.

@@ -1,6 +1,6 @@
 //! Desired trajectories `p_d(t)` with analytic velocity and acceleration.
 //!
-//! The controller needs `p_d`, `ṗ_d` and `p̈_d` and assumes `‖ṗ_d(t)‖ > α > 0` (the seed's
+//! The controller needs `p_d`, `ṗ_d` and `p̈_d` and assumes `‖ṗ_d(t)‖ > α > 0` (the paper's
 //! §3.1); [`check_speed`] verifies that assumption over a run before anything moves.
 
 use crate::geometry::Vec2;
@@ -30,7 +30,7 @@ pub trait Trajectory {
     serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)
 )]
 pub enum TrajectoryKind {
-    /// The seed's lemniscate (11)–(12): `x = c_x + a sin(w₁ t)`, `y = c_y + a sin(w₂ t)`.
+    /// The paper's lemniscate (11)–(12): `x = c_x + a sin(w₁ t)`, `y = c_y + a sin(w₂ t)`.
     Lemniscate {
         /// Amplitude a, m.
         amplitude_m: f64,

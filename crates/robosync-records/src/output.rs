@@ -92,7 +92,7 @@ impl SafetyReport {
 }
 
 /// The leader's x as plain, encrypted, decrypted and decrypted with a wrong key, per frame
-/// (the seed's Fig. 7), for links in `chaos` mode.
+/// (the paper's Fig. 7), for links in `chaos` mode.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct CipherTrace {
     /// Frame times, s.

@@ -1,5 +1,5 @@
 //! Graph diagnostics: who hears the leader, through how many relays, and how fast the
-//! followers can synchronise (DESIGN §1).
+//! followers can synchronise (docs/design.md §1).
 //!
 //! With `γ_ij = 1` when follower `i` listens to robot `j` and `g_i = γ_{i,ℓ}` the pinning gains,
 //! the linearised synchronisation errors of the followers evolve with the leader-pinned matrix

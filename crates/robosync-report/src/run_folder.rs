@@ -327,7 +327,7 @@ fn zip(t: &[f64], v: &[f64]) -> Vec<(f64, f64)> {
     t.iter().copied().zip(v.iter().copied()).collect()
 }
 
-/// The three figures of a run: `states` (the seed's Fig. 4), `paths` (Fig. 5), `errors` (Fig. 6).
+/// The three figures of a run: `states` (the paper's Fig. 4), `paths` (Fig. 5), `errors` (Fig. 6).
 pub fn figures(scenario: &Scenario, out: &RunOutput) -> Vec<(&'static str, Figure)> {
     let ts = &out.timeseries;
     let leader = scenario.leader_index();
@@ -427,7 +427,7 @@ pub fn figures(scenario: &Scenario, out: &RunOutput) -> Vec<(&'static str, Figur
     figs
 }
 
-/// The seed's Fig. 7: the leader's x as measured, as sent (masked), as decrypted by the
+/// The paper's Fig. 7: the leader's x as measured, as sent (masked), as decrypted by the
 /// follower, and as decrypted with a key whose x_a1(0) is off by `link.wrong_key_relative`.
 pub fn cipher_figure(scenario: &Scenario, out: &RunOutput) -> Figure {
     let c = &out.cipher_trace;

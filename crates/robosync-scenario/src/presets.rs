@@ -10,7 +10,7 @@ use robosync_core::{ControlMode, Gains, Vec2};
 pub const PRESETS: &[&str] = &["paper"];
 
 impl Scenario {
-    /// The seed's experiment (DESIGN §1): lemniscate a = 0.8 m, w₁ = 2π/50, w₂ = 2π/25,
+    /// The paper's experiment (docs/design.md §1): lemniscate a = 0.8 m, w₁ = 2π/50, w₂ = 2π/25,
     /// 50 s, both robots at the origin heading +x with ξ(0) = (0.1, 0.1), Λ₂ = 2I, Λ₃ = 3I,
     /// λ₁ = 2.5, ROSbot 2.0 PRO wheels, RK4 at 1 ms, frames every 20 ms.
     pub fn paper() -> Self {

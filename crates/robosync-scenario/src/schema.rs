@@ -84,7 +84,7 @@ pub struct GainSet {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FollowerConfig {
-    /// `paper` (the seed's (28)) or `feedforward` (adds the sender's ξ̇, erratum E7).
+    /// `paper` (the paper's (28)) or `feedforward` (adds the sender's ξ̇, erratum E7).
     pub mode: ControlMode,
 }
 
@@ -134,7 +134,7 @@ pub enum Cipher {
     #[default]
     #[serde(alias = "plain")]
     None,
-    /// The paper's additive hyperchaotic mask (DESIGN §2): `x̃ = x + A·s(k)`, k = sequence number.
+    /// The paper's additive hyperchaotic mask (docs/design.md §2): `x̃ = x + A·s(k)`, k = sequence number.
     Chaos,
     /// ChaCha20-Poly1305 with per-link keys, header authenticated, replay window.
     Aead,
@@ -237,7 +237,7 @@ pub struct LinkConfig {
     /// Links with another mode than `cipher`.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub overrides: Vec<LinkOverride>,
-    /// `per_sample` (the seed's: one chaotic sample masks every value of a frame) or
+    /// `per_sample` (the paper's: one chaotic sample masks every value of a frame) or
     /// `per_value` (a fresh iterate for each value).
     #[serde(default)]
     pub masking: MaskVariant,

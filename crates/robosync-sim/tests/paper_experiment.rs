@@ -31,7 +31,7 @@ fn leader_tracks_the_lemniscate_below_1e_4_after_settling() {
 fn follower_in_paper_mode_keeps_the_small_steady_lag_of_law_28() {
     let out = run(&Scenario::paper(), |_, _| {}).unwrap();
     let e = errors(&out, "follower");
-    // Law (28) has no acceleration term: a lag of centimetres remains (DESIGN E7).
+    // Law (28) has no acceleration term: a lag of centimetres remains (docs/design.md, E7).
     assert!(e.error_max_after_settle_m < 0.03, "{e:?}");
     assert!(e.error_max_after_settle_m > 0.005, "{e:?}");
 }

@@ -217,7 +217,7 @@ pub fn kpa_row(bench: &Bench) -> (Row, KpaOutcome) {
     )
 }
 
-/// Row: the same with b, c, η unknown: the attacker searches short decimals (DESIGN §2's
+/// Row: the same with b, c, η unknown: the attacker searches short decimals (docs/design.md §2's
 /// bounded region) for parameters under which an exact state exists.
 pub fn kpa_unknown_row(bench: &Bench, frames_hint: usize) -> Row {
     let grid = decimal_parameter_grid();

@@ -377,7 +377,7 @@ pub struct ReceivedSample {
     pub x_m: f64,
 }
 
-/// The leader's x as sent on a `chaos` link, per frame (the seed's Fig. 7).
+/// The leader's x as sent on a `chaos` link, per frame (the paper's Fig. 7).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SentTrace {
     /// Sequence number.
