@@ -243,3 +243,114 @@ fn a_fake_robot_over_tls_needs_the_fleet_s_access_control_or_an_explicit_no() {
         String::from_utf8_lossy(&bad.stderr)
     );
 }
+
+/// A leader, a follower in ROS 2 mode and a stand-in robot over mutual TLS with the fleet's
+/// access control, the robot presenting `robot_cert` (a name of the PKI); returns the
+/// follower's stderr and the robot's report.
+fn ros2_fleet_with_robot_cert(
+    dir: &std::path::Path,
+    robot_cert: &str,
+) -> (String, serde_json::Value) {
+    let pki = dir.join("pki");
+    if !pki.exists() {
+        pki_nodes(dir, "leader,follower,follower-bridge");
+    }
+    let sets = [
+        "--set",
+        "link.cipher=\"none\"",
+        "--set",
+        "ros2.enabled=true",
+        "--set",
+        "ros2.namespace=\"\"",
+    ];
+    let acl = dir.join("acl.json5");
+    let printed = bin()
+        .args(["acl", "--fleet", "lab"])
+        .args(sets)
+        .output()
+        .unwrap();
+    assert_success(&printed);
+    std::fs::write(&acl, &printed.stdout).unwrap();
+    let tls = |cmd: &mut std::process::Command, name: &str| {
+        cmd.arg("--tls-ca")
+            .arg(pki.join("ca.pem"))
+            .arg("--tls-cert")
+            .arg(pki.join(format!("{name}.pem")))
+            .arg("--tls-key")
+            .arg(pki.join(format!("{name}.key")));
+    };
+    let [node_port, robot_port]: [u16; 2] = common::free_ports();
+    let (ep, robot_ep) = (
+        format!("tls/127.0.0.1:{node_port}"),
+        format!("tls/127.0.0.1:{robot_port}"),
+    );
+    let origin = common::unix_ns() + 3_000_000_000;
+    let node = |cmd: &mut std::process::Command| {
+        cmd.args(sets)
+            .args(["--fleet", "lab", "--time-scale", "5", "--duration-s", "10"])
+            .args(["--origin-unix-ns", &origin.to_string()]);
+    };
+    let mut leader = bin();
+    leader.args(["leader", "--listen", &ep]);
+    node(&mut leader);
+    tls(&mut leader, "leader");
+    let leader = common::spawn_piped(&mut leader);
+    let mut robot = bin();
+    robot
+        .args(["ros2", "fake-robot", "--listen", &robot_ep])
+        .args(["--time-scale", "5", "--duration-s", "6", "--acl"])
+        .arg(&acl);
+    tls(&mut robot, robot_cert);
+    let robot = common::spawn_piped(&mut robot);
+    let mut follower = bin();
+    follower.args([
+        "follower",
+        "--id",
+        "follower",
+        "--connect",
+        &ep,
+        "--connect",
+        &robot_ep,
+    ]);
+    node(&mut follower);
+    tls(&mut follower, "follower");
+    let follower = run_bounded(&mut follower, Duration::from_secs(60));
+    assert_success(&follower);
+    assert_success(&common::wait_bounded(leader, Duration::from_secs(30)));
+    let robot = common::wait_bounded(robot, Duration::from_secs(30));
+    assert_success(&robot);
+    (
+        String::from_utf8_lossy(&follower.stderr).into_owned(),
+        serde_json::from_slice(&robot.stdout).unwrap(),
+    )
+}
+
+fn pki_nodes(dir: &std::path::Path, nodes: &str) {
+    let out = bin()
+        .args(["certs", "--loopback", "--nodes", nodes, "--out"])
+        .arg(dir.join("pki"))
+        .output()
+        .unwrap();
+    assert_success(&out);
+}
+
+#[test]
+fn another_nodes_certificate_cannot_pose_as_the_robot_bridge() {
+    let dir = tempfile::tempdir().unwrap();
+    // The bridge's own certificate: odometry arrives and the follower drives the robot.
+    let (stderr, robot) = ros2_fleet_with_robot_cert(dir.path(), "follower-bridge");
+    assert!(
+        stderr.contains("odometry arrives, driving the robot"),
+        "{stderr}"
+    );
+    assert!(robot["commands"].as_u64().unwrap() > 10, "{robot}");
+    // The leader's certificate (of the same CA, naming 127.0.0.1 too) on the robot's
+    // endpoint: the follower's access control takes no odometry from it and sends it no
+    // command, so the follower never drives and the impostor hears nothing.
+    let (stderr, robot) = ros2_fleet_with_robot_cert(dir.path(), "leader");
+    assert!(
+        !stderr.contains("odometry arrives, driving the robot"),
+        "{stderr}"
+    );
+    assert_eq!(robot["commands"], 0, "{robot}");
+}
