@@ -14,7 +14,7 @@ use std::time::Instant;
     about = "Time a sweep batched (points as lanes of one engine run) against unbatched (one run per point)",
     long_about = "Time a sweep both ways in this one process: unbatched (every point its own engine run, \
 points in parallel) and batched (points that share step, duration, trajectory, settle time and robot model \
-as lanes of one engine run, split across the threads by packs). Without --set-range it is the README's sweep: \
+as lanes of one engine run, split across the threads by packs). Without --set-range it is the sweep of docs/sweep-check.md: \
 --set-range gains.follower.lambda1=1:5:5 --set-range link.period_s=0.01:0.05:5 --seeds 5 --set \
 channel.loss_probability=0.2 (125 two-robot paper runs of 50 s at 1 ms). The two ways alternate over \
 --rounds rounds so that a change of load hits both alike; prints every round's wall times, the fastest of \
@@ -26,10 +26,10 @@ robosync bench sweep --set-range gains.follower.lambda1=1:5:9 --seeds 3 --set du
 pub struct BenchSweepArgs {
     #[command(flatten)]
     pub scenario: ScenarioArgs,
-    /// A swept parameter, KEY=FROM:TO:N (default: the README's two ranges).
+    /// A swept parameter, KEY=FROM:TO:N (default: the two ranges of docs/sweep-check.md).
     #[arg(long = "set-range", value_name = "KEY=FROM:TO:N")]
     pub ranges: Vec<String>,
-    /// Seeds per grid point (default 5 with the README's ranges, else 1).
+    /// Seeds per grid point (default 5 with those ranges, else 1).
     #[arg(long)]
     pub seeds: Option<usize>,
     /// Worker threads (default: one per core).
@@ -43,7 +43,7 @@ pub struct BenchSweepArgs {
     pub json: bool,
 }
 
-/// The README's sweep.
+/// The sweep of docs/sweep-check.md.
 const README_RANGES: [&str; 2] = ["gains.follower.lambda1=1:5:5", "link.period_s=0.01:0.05:5"];
 
 /// `robosync bench sweep`.

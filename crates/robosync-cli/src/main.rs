@@ -87,8 +87,9 @@ enum Command {
     /// Run the leader and every follower as separate processes on loopback and write the run
     /// folder of `robosync run` from their records.
     Fleet(nodes::FleetArgs),
-    /// Benchmarks: `bench sim` (simulation robot-steps per second) and `bench link` (latency and
-    /// delivery over Zenoh on loopback).
+    /// Benchmarks: `bench sim` (simulation robot-steps per second), `bench sweep` (a sweep
+    /// batched against unbatched), `bench seal` (the leader's seal cost per period) and `bench
+    /// link` (latency and delivery over Zenoh on loopback).
     #[command(subcommand)]
     Bench(nodes::BenchCommand),
     /// Run a grid of parameter values × seeds in parallel; write a CSV of every run's metrics

@@ -159,7 +159,7 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
     };
     let name = scenario.robots[robot].id.clone();
     let psk = match &a.psk {
-        Some(p) => Some(load_key_file(p).map_err(|e| anyhow::anyhow!("{e}"))?),
+        Some(p) => Some(load_key_file(p).map_err(usage)?), // the user's file to fix: exit 2
         None => None,
     };
     let identity = match (&a.roster, &a.identity) {
@@ -455,7 +455,7 @@ pub struct FleetArgs {
     #[arg(long, value_name = "ADDR", num_args = 0..=1, require_equals = true,
           default_missing_value = robosync_live::DEFAULT_ADDR)]
     pub live: Option<String>,
-    /// aead modes: use this pre-shared key file (`robosync keygen --psk --out FILE`) instead
+    /// aead modes: use this pre-shared key file (`robosync keygen --out FILE`) instead
     /// of a throwaway one made for the run.
     #[arg(long, value_name = "FILE")]
     pub psk: Option<PathBuf>,
@@ -617,7 +617,7 @@ pub enum BenchCommand {
     Link(BenchLinkArgs),
     /// Simulation throughput in robot-steps per second on a star fleet.
     Sim(crate::bench_sim::BenchSimArgs),
-    /// A sweep's wall time batched against unbatched (default: the README's 125-run sweep).
+    /// A sweep's wall time batched against unbatched (default: the 125-run sweep of docs/sweep-check.md).
     Sweep(crate::bench_sweep::BenchSweepArgs),
     /// The leader's seal cost per control period for fleets of 1, 100 and 10 000 followers.
     Seal(BenchSealArgs),

@@ -1,4 +1,4 @@
-//! Every figure the README's commands write keeps its text inside the canvas: the coupling
+//! Every figure the documented commands write keeps its text inside the canvas: the coupling
 //! graph (paper, a 40-robot fleet, a ring), a sweep, a bifurcation diagram, the figures a
 //! replay draws from a recording. (The run figures of every gallery scenario are checked by the
 //! report crate's gallery test, a real-node fleet's by cli_nodes.) Each SVG is measured with

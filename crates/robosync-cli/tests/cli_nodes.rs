@@ -371,3 +371,28 @@ fn a_follower_without_its_leader_says_that_it_waits_and_ends_saying_it_stood_sti
         "{stderr}"
     );
 }
+
+#[test]
+fn a_key_file_others_can_read_is_the_users_to_fix_exit_2() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let key = dir.path().join("fleet.key");
+    keygen_psk(&key);
+    std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o644)).unwrap();
+    let out = run_bounded(
+        bin()
+            .args([
+                "leader",
+                "--set",
+                "link.cipher=\"aead\"",
+                "--duration-s",
+                "0.05",
+            ])
+            .arg("--psk")
+            .arg(&key),
+        Duration::from_secs(30),
+    );
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("chmod 600"), "{err}");
+}

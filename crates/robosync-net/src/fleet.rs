@@ -136,7 +136,7 @@ pub struct FleetOptions {
 /// name). A field that the scenario's mode does not use is ignored.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct FleetKeys {
-    /// The pre-shared key file (`robosync keygen --psk`).
+    /// The pre-shared key file (`robosync keygen --out FILE`).
     pub psk: Option<PathBuf>,
     /// The roster file and the identity folder (`robosync keygen --node ID --out DIR`).
     pub identities: Option<(PathBuf, PathBuf)>,

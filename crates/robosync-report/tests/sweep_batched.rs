@@ -8,7 +8,7 @@ use robosync_report::sweep::{
 use robosync_scenario::Source;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-/// The README's sweep (5 λ₁ × 5 link periods × 5 seeds, 20 % loss), 2 s per run.
+/// The sweep of docs/sweep-check.md (5 λ₁ × 5 link periods × 5 seeds, 20 % loss), 2 s per run.
 fn readme_sweep(extra: &[&str]) -> SweepPlan {
     let mut sets: Vec<String> = [
         "channel.loss_probability=0.2",
