@@ -340,8 +340,13 @@ impl LiveServer {
     }
 
     /// Stops the server: every connected client gets a WebSocket close frame, sent before
-    /// this returns (waiting at most [`CLOSE_TIMEOUT`]).
+    /// this returns (waiting at most [`CLOSE_TIMEOUT`]); dropping the server does the same.
     pub fn stop(mut self) {
+        self.shut_down();
+    }
+
+    /// [`LiveServer::stop`] behind `&mut` (drop does the same).
+    fn shut_down(&mut self) {
         if let Some(h) = self.handle.take() {
             let shutdown = h.stop();
             let (done_tx, done_rx) = std::sync::mpsc::channel();
@@ -358,9 +363,7 @@ impl LiveServer {
 
 impl Drop for LiveServer {
     fn drop(&mut self) {
-        if let Some(h) = self.handle.take() {
-            h.stop().detach_all();
-        }
+        self.shut_down();
     }
 }
 
