@@ -92,7 +92,9 @@ def sweep(
 
     Each row: ``{"index", "seed", "params": {key: value}, "robots": {id: {"role",
     "error_rms_m", "error_max_after_settle_m", "error_final_m", "energy_rad2_per_s"}}}``
-    (errors in m, the energy proxy sum of (omega_L^2 + omega_R^2) * step_s in rad^2/s).
+    (errors in m, the energy proxy sum of (omega_L^2 + omega_R^2) * step_s in rad^2/s;
+    ``error_max_after_settle_m`` is None when the run took no sample at t >= metrics.settle_s,
+    never 0).
 
     ``threads`` workers run the points (default: one per core). The GIL is released meanwhile;
     Ctrl-C (KeyboardInterrupt) stops every run in progress and starts no other.
