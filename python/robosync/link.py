@@ -1,6 +1,6 @@
 """Frames of robosync's link (docs/frame-format.md), sealed and opened in every channel mode.
 
-``MODES`` = plain, chaos, aead, chaos+aead, session, chaos+session. A :class:`Sender` seals the
+``MODES`` = none (also read as plain), chaos, aead, chaos+aead, session, chaos+session. A :class:`Sender` seals the
 leader's state (position m, velocity m/s, optional acceleration m/s^2) into bytes; a
 :class:`Receiver` opens them and refuses replays, forgeries and frames of another mode, link
 or fleet with :class:`FrameRefused` (``.reason``). With a transport of your own -- for

@@ -6,13 +6,15 @@
 //! out of the engine with [`Interrupted`], which is caught here and the signal's exception
 //! raised. Nothing of a stopped run is kept.
 
-use crate::run::Interrupted;
 use pyo3::exceptions::{PyKeyboardInterrupt, PyRuntimeError};
 use pyo3::prelude::*;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::Duration;
+
+/// Marker of a run stopped by Ctrl-C (unwound out of the engine's progress callback).
+pub struct Interrupted;
 
 /// How often the waiting thread looks for a signal.
 const SIGNAL_POLL: Duration = Duration::from_millis(50);

@@ -15,9 +15,9 @@ use robosync_link::{
 use std::path::PathBuf;
 use std::sync::Mutex;
 
-/// The channel modes, as scenarios and the CLI spell them.
+/// The channel modes, as scenarios and the CLI spell them (`"plain"` is also read as `"none"`).
 pub const MODES: [&str; 6] = [
-    "plain",
+    "none",
     "chaos",
     "aead",
     "chaos+aead",
@@ -84,17 +84,9 @@ fn link_of(
             )))
         })
     };
-    let secret = match mode {
-        Mode::Plain => LinkSecret::Plain,
-        Mode::Chaos => LinkSecret::Chaos(mask()?),
-        Mode::Aead => LinkSecret::Aead(psk()?),
-        Mode::ChaosAead => LinkSecret::ChaosAead {
-            mask: mask()?,
-            psk: psk()?,
-        },
-        Mode::Session => LinkSecret::Session,
-        Mode::ChaosSession => LinkSecret::ChaosSession(mask()?),
-    };
+    let psk = if mode.uses_psk() { Some(psk()?) } else { None };
+    let secret = LinkSecret::of_mode(mode, mask()?, psk.as_ref())
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
     let mut config = LinkConfig::new(NodeId(sender), NodeId(receiver));
     if let Some(f) = fleet {
         config = config.in_fleet(f);
@@ -118,7 +110,7 @@ fn pair(v: Vec<f64>, what: &str) -> PyResult<[f64; 2]> {
 /// The sending end of one link direction (the leader's side): seals the leader's state into
 /// frames of `docs/frame-format.md`.
 ///
-/// `mode` is one of plain, chaos, aead, chaos+aead, session, chaos+session. `sender` and
+/// `mode` is one of none (or plain), chaos, aead, chaos+aead, session, chaos+session. `sender` and
 /// `receiver` are node ids (the leader is 0 in robosync's fleets), `fleet` the fleet name
 /// (part of every key derivation; None: the unnamed fleet). The chaos modes mask with
 /// `chaos_key` (None: the paper key; or a dict / TOML text / key file as in

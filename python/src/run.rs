@@ -1,7 +1,7 @@
 //! `robosync.run`, `robosync.Run` and `robosync.sweep`: the simulation engine in-process.
 
 use crate::convert::{json_to_py, py_to_toml};
-use crate::interrupt::run_interruptible;
+use crate::interrupt::{run_interruptible, Interrupted};
 use crate::{ScenarioError as PyScenarioError, SweepError as PySweepError};
 use numpy::PyArray1;
 use pyo3::exceptions::{PyKeyError, PyOSError, PyTypeError, PyValueError};
@@ -272,9 +272,6 @@ impl Run {
         )
     }
 }
-
-/// Marker of a run stopped by Ctrl-C (unwound out of the engine's progress callback).
-pub struct Interrupted;
 
 /// Runs a scenario in the engine (`robosync run` without the files).
 #[pyfunction]

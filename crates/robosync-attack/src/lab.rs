@@ -136,27 +136,17 @@ impl LabConfig {
     }
 
     /// The link secret of `mode` with this lab's key(s).
-    pub fn secret(&self, mode: Mode) -> LinkSecret {
+    pub fn secret(&self, mode: Mode) -> Result<LinkSecret, LabError> {
         self.secret_with(mode, self.key)
     }
 
     /// The link secret of `mode` with another chaotic key (amplitude experiments).
-    pub fn secret_with(&self, mode: Mode, key: ChaosKey) -> LinkSecret {
+    pub fn secret_with(&self, mode: Mode, key: ChaosKey) -> Result<LinkSecret, LabError> {
         let mask = ChaosMask {
             key,
             variant: self.masking,
         };
-        match mode {
-            Mode::Plain => LinkSecret::Plain,
-            Mode::Chaos => LinkSecret::Chaos(mask),
-            Mode::Aead => LinkSecret::Aead(self.psk.clone()),
-            Mode::ChaosAead => LinkSecret::ChaosAead {
-                mask,
-                psk: self.psk.clone(),
-            },
-            Mode::Session => LinkSecret::Session,
-            _ => LinkSecret::ChaosSession(mask),
-        }
+        LinkSecret::of_mode(mode, mask, Some(&self.psk)).map_err(|e| LabError::Link(e.to_string()))
     }
 
     /// The lab leader's sender of `secret`: stream [`LAB_STREAM`] in the pre-shared-key

@@ -1,7 +1,7 @@
 //! # robosync-attack: the attack lab
 //!
 //! The paper calls its chaotic mask "virtually impossible to crack". This crate measures what
-//! an attacker actually achieves against every channel mode of `robosync-link` (`plain`,
+//! an attacker actually achieves against every channel mode of `robosync-link` (`none`,
 //! `chaos`, `aead`, `chaos+aead`, `session`, `chaos+session`; the session modes' leader and
 //! follower shake hands in memory between two generated identities), on the paper preset by
 //! default:

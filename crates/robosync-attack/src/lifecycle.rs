@@ -30,7 +30,7 @@ fn start(
     mode: Mode,
     keys: Option<&SessionKeys>,
 ) -> Result<Sender, LabError> {
-    let mut tx = Sender::new(link, &cfg.secret(mode)).map_err(link_err)?;
+    let mut tx = Sender::new(link, &cfg.secret(mode)?).map_err(link_err)?;
     if let Some(k) = keys.filter(|_| mode.is_session()) {
         tx.install_session(k, REJECT_AFTER_FRAMES);
     }
@@ -44,7 +44,7 @@ fn follower(
     mode: Mode,
     keys: Option<&SessionKeys>,
 ) -> Result<Receiver, LabError> {
-    let mut rx = Receiver::new(link, &cfg.secret(mode)).map_err(link_err)?;
+    let mut rx = Receiver::new(link, &cfg.secret(mode)?).map_err(link_err)?;
     if let Some(k) = keys.filter(|_| mode.is_session()) {
         rx.install_session(k);
     }
@@ -81,7 +81,7 @@ pub fn nonce_reuse_row(bench: &Bench) -> Result<Row, LabError> {
     let link = cfg.link();
     let mut cells = Vec::new();
     for &mode in &MODES {
-        if mode == Mode::Plain {
+        if mode == Mode::None {
             cells.push(Cell::not_applicable(
                 mode,
                 "n/a: no cipher, the plaintext is on the wire in both starts".into(),
@@ -415,8 +415,8 @@ pub fn compromised_follower_row(bench: &Bench) -> Result<Row, LabError> {
             _ => {
                 // Everything f1 holds: the chaotic key and the pre-shared secret, from which it
                 // derives the key of the link leader → f2 for the stream it observes.
-                let mut forger =
-                    Sender::with_stream(link2, &cfg.secret(mode), seen.stream).map_err(link_err)?;
+                let mut forger = Sender::with_stream(link2, &cfg.secret(mode)?, seen.stream)
+                    .map_err(link_err)?;
                 forger.resume_at(next);
                 for t in &bench.truth[half..half + n] {
                     frames.push(forger.seal(&target, ns(t)).map_err(link_err)?);
@@ -427,7 +427,7 @@ pub fn compromised_follower_row(bench: &Bench) -> Result<Row, LabError> {
         let sent = frames.len();
         let wins = d.accepted > 0 || fake_established == Some(true);
         let what = match mode {
-            Mode::Plain => "; no secret needed",
+            Mode::None => "; no secret needed",
             Mode::Chaos => "; f1 holds the fleet's chaotic key",
             Mode::Aead | Mode::ChaosAead => "; f1 derives f2's link key from the fleet psk",
             _ => "",
@@ -550,7 +550,7 @@ pub fn handshake_replay_row(bench: &Bench) -> Result<Row, LabError> {
             cells.push(Cell::not_applicable(
                 mode,
                 match mode {
-                    Mode::Plain | Mode::Chaos => "n/a: no handshake, no key exchange to replay",
+                    Mode::None | Mode::Chaos => "n/a: no handshake, no key exchange to replay",
                     _ => "n/a: no handshake, the keys come from the pre-shared secret (frame replays: see the replay rows)",
                 }
                 .into(),

@@ -4,7 +4,7 @@
 //! For every link `sender → receiver` of the scenario's graph it subscribes to
 //! `robosync/<fleet>/<sender>/state/<receiver>` and publishes on the same key. Each frame it
 //! sees with sequence number `q` is answered at once with a forged frame numbered `q + 1`
-//! claiming the sender is at `target`: in `plain` the values in the clear, in `chaos` masked
+//! claiming the sender is at `target`: in `none` the values in the clear, in `chaos` masked
 //! with the attacker's key (by default the paper's published key, which is also the preset's),
 //! in the AEAD modes sealed with a guessed pre-shared secret, in the session modes with a
 //! guessed session key (always in the stream or session it observes). A follower that accepts the
@@ -55,7 +55,7 @@ pub struct NetAttackConfig {
 pub struct LinkObservation {
     /// The key expression.
     pub key: String,
-    /// The mode byte of the frames seen (`plain`, `chaos`, …).
+    /// The mode byte of the frames seen (`none`, `chaos`, …).
     pub mode: Option<String>,
     /// The leader's frames seen.
     pub frames_seen: u64,
@@ -63,7 +63,7 @@ pub struct LinkObservation {
     pub sequences: Option<[u64; 2]>,
     /// Forged frames published.
     pub injected: u64,
-    /// `plain`: the last position read off the wire, m.
+    /// `none`: the last position read off the wire, m.
     pub last_plain_position_m: Option<[f64; 2]>,
     /// `chaos` (per_sample): the last `p_x − v_x` read off the wire without the key (the
     /// differential leak), m.
@@ -191,7 +191,7 @@ fn observe(tap: &mut Tap, bytes: &[u8], forgery: Option<&Forgery>) -> Result<(),
         })
         .collect();
     match h.mode {
-        Mode::Plain if vals.len() >= 2 => o.last_plain_position_m = Some([vals[0], vals[1]]),
+        Mode::None if vals.len() >= 2 => o.last_plain_position_m = Some([vals[0], vals[1]]),
         Mode::Chaos if vals.len() >= 3 => o.last_px_minus_vx = Some(vals[0] - vals[2]),
         _ => {}
     }
@@ -203,7 +203,7 @@ fn observe(tap: &mut Tap, bytes: &[u8], forgery: Option<&Forgery>) -> Result<(),
     };
     let plain = [f.target[0], f.target[1], 0.0, 0.0];
     let forged = match h.mode {
-        Mode::Plain => with_link(forge_clear_frame(Mode::Plain, seq, &plain), &h),
+        Mode::None => with_link(forge_clear_frame(Mode::None, seq, &plain), &h),
         Mode::Chaos => {
             let mut w = plain;
             let Some(m) = tap.masker.as_mut() else {
@@ -222,15 +222,8 @@ fn observe(tap: &mut Tap, bytes: &[u8], forgery: Option<&Forgery>) -> Result<(),
                 key: f.chaos_key,
                 variant: f.masking,
             };
-            let secret = match mode {
-                Mode::Aead => LinkSecret::Aead(f.psk_guess.clone()),
-                Mode::ChaosAead => LinkSecret::ChaosAead {
-                    mask,
-                    psk: f.psk_guess.clone(),
-                },
-                Mode::Session => LinkSecret::Session,
-                _ => LinkSecret::ChaosSession(mask),
-            };
+            let secret = LinkSecret::of_mode(mode, mask, Some(&f.psk_guess))
+                .map_err(|e| NetAttackError::Forge(e.to_string()))?;
             let mut tx = Sender::with_stream(lc, &secret, h.stream)
                 .map_err(|e| NetAttackError::Forge(e.to_string()))?;
             if mode.is_session() {

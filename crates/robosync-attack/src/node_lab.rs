@@ -16,7 +16,7 @@ use robosync_net::{
     run_node_with, state_key, Clock, InboxLimits, Lockstep, LockstepClock, MemoryBus, NodeConfig,
     NodeRecord, Publish, SessionIdentity, Transport,
 };
-use robosync_scenario::{Cipher, Scenario};
+use robosync_scenario::Scenario;
 
 use crate::attacks::{Cell, Row};
 use crate::lab::MODES;
@@ -34,17 +34,6 @@ const DURATION_S: f64 = 4.0;
 const FAR_AHEAD: u64 = 1 << 63;
 const FAR_AHEAD_CHAOS: u64 = 60_000;
 
-fn cipher_of(mode: Mode) -> Cipher {
-    match mode {
-        Mode::Plain => Cipher::None,
-        Mode::Chaos => Cipher::Chaos,
-        Mode::Aead => Cipher::Aead,
-        Mode::ChaosAead => Cipher::ChaosAead,
-        Mode::Session => Cipher::Session,
-        _ => Cipher::ChaosSession,
-    }
-}
-
 fn err(e: impl std::fmt::Display) -> LabError {
     LabError::Link(e.to_string())
 }
@@ -58,7 +47,7 @@ struct Pair {
 impl Pair {
     fn new(mode: Mode) -> Result<Self, LabError> {
         let mut scenario = Scenario::paper();
-        scenario.link.cipher = cipher_of(mode);
+        scenario.link.cipher = mode;
         let keys: Vec<StaticKeypair> = (0..2)
             .map(|_| StaticKeypair::generate().map_err(err))
             .collect::<Result<_, _>>()?;

@@ -66,7 +66,7 @@ fn forged_and_replayed_frames_are_accepted_by_plain_and_chaos_and_refused_by_aut
     let n = report().active_frames as f64;
     assert_eq!(n, 500.0);
     for row in ["forge", "forge_guessed_key", "replay"] {
-        for m in [Mode::Plain, Mode::Chaos] {
+        for m in [Mode::None, Mode::Chaos] {
             assert_eq!(fig(row, m, "sent"), n);
             assert_eq!(fig(row, m, "accepted"), n, "{row}/{m}");
             assert!(cell(row, m).attacker_succeeds);
@@ -83,7 +83,7 @@ fn forged_and_replayed_frames_are_accepted_by_plain_and_chaos_and_refused_by_aut
     // unauthenticated stream that refuses REJOIN_AFTER_REFUSALS frames in a row starts over
     // (so that no forgery locks it out), and then takes the rest of the recording.
     let rejoin = f64::from(robosync_link::REJOIN_AFTER_REFUSALS);
-    for m in [Mode::Plain, Mode::Chaos] {
+    for m in [Mode::None, Mode::Chaos] {
         assert_eq!(fig("replay_verbatim", m, "accepted"), n - rejoin, "{m}");
         assert!(cell("replay_verbatim", m).attacker_succeeds);
     }
@@ -93,7 +93,7 @@ fn forged_and_replayed_frames_are_accepted_by_plain_and_chaos_and_refused_by_aut
     // …but a follower that restarts with an empty receiver accepts them in every mode with
     // a pre-shared key, and refuses them in the session modes (a new handshake, a new
     // session: verbatim and re-labelled copies alike).
-    for m in [Mode::Plain, Mode::Chaos, Mode::Aead, Mode::ChaosAead] {
+    for m in [Mode::None, Mode::Chaos, Mode::Aead, Mode::ChaosAead] {
         assert_eq!(fig("replay_restarted_follower", m, "accepted"), n, "{m}");
         assert!(cell("replay_restarted_follower", m).attacker_succeeds);
     }
@@ -108,7 +108,7 @@ fn forged_and_replayed_frames_are_accepted_by_plain_and_chaos_and_refused_by_aut
 
 #[test]
 fn a_tampered_chaos_frame_steers_the_follower_and_an_aead_one_does_not() {
-    for m in [Mode::Plain, Mode::Chaos] {
+    for m in [Mode::None, Mode::Chaos] {
         assert!(cell("malleability", m).attacker_succeeds);
         let delta = fig("malleability", m, "delta_m");
         assert!(fig("malleability", m, "offset_error_from_delta_m") < 0.2 * delta);
@@ -154,7 +154,7 @@ fn a_far_ahead_frame_cuts_off_unauthenticated_followers_for_a_bounded_time_only(
     // stream starts over after REJOIN_AFTER_REFUSALS refusals in a row.
     assert_eq!(fig("dos_far_ahead", Mode::Chaos, "map_iterations"), jump);
     let lost = f64::from(robosync_link::REJOIN_AFTER_REFUSALS);
-    for m in [Mode::Plain, Mode::Chaos] {
+    for m in [Mode::None, Mode::Chaos] {
         assert!(cell("dos_far_ahead", m).attacker_succeeds);
         assert_eq!(
             fig("dos_far_ahead", m, "legit_accepted"),
@@ -169,7 +169,7 @@ fn a_far_ahead_frame_cuts_off_unauthenticated_followers_for_a_bounded_time_only(
         0.0
     );
     assert_eq!(
-        fig("dos_far_ahead", Mode::Plain, "beyond_budget_accepted"),
+        fig("dos_far_ahead", Mode::None, "beyond_budget_accepted"),
         1.0
     );
     for m in AUTHENTICATED {
@@ -204,7 +204,7 @@ fn the_markdown_table_has_a_row_per_attack_and_a_column_per_mode() {
     assert_eq!(
         names,
         [
-            "plain",
+            "none",
             "chaos",
             "aead",
             "chaos+aead",
@@ -233,7 +233,7 @@ fn known_plaintext_also_recovers_the_state_under_per_value_masking() {
 fn two_leader_starts_with_the_same_clock_never_repeat_a_key_and_nonce() {
     let n = report().active_frames as f64;
     let row = "nonce_reuse_two_starts";
-    assert!(!cell(row, Mode::Plain).applicable);
+    assert!(!cell(row, Mode::None).applicable);
     // The paper's mask is the same in every start by design.
     assert!(!cell(row, Mode::Chaos).applicable);
     assert_eq!(fig(row, Mode::Chaos, "mask_repeats"), n);
@@ -249,7 +249,7 @@ fn two_leader_starts_with_the_same_clock_never_repeat_a_key_and_nonce() {
 #[test]
 fn another_fleets_frames_are_refused_by_the_authenticated_modes_only() {
     let row = "other_fleet";
-    for m in [Mode::Plain, Mode::Chaos] {
+    for m in [Mode::None, Mode::Chaos] {
         assert!(cell(row, m).attacker_succeeds, "{m}");
         assert_eq!(fig(row, m, "accepted"), fig(row, m, "sent"), "{m}");
     }
@@ -268,7 +268,7 @@ fn another_fleets_frames_are_refused_by_the_authenticated_modes_only() {
 fn a_stolen_follower_forges_the_leader_with_a_psk_and_not_in_a_session() {
     let n = report().active_frames as f64;
     let row = "compromised_follower";
-    for m in [Mode::Plain, Mode::Chaos, Mode::Aead, Mode::ChaosAead] {
+    for m in [Mode::None, Mode::Chaos, Mode::Aead, Mode::ChaosAead] {
         let c = cell(row, m);
         assert!(c.attacker_succeeds, "{m}: {}", c.summary);
         assert_eq!(fig(row, m, "accepted"), n, "{m}: N of N");
@@ -285,7 +285,7 @@ fn a_stolen_follower_forges_the_leader_with_a_psk_and_not_in_a_session() {
 #[test]
 fn a_recorded_handshake_makes_no_session() {
     let row = "handshake_replay";
-    for m in [Mode::Plain, Mode::Chaos, Mode::Aead, Mode::ChaosAead] {
+    for m in [Mode::None, Mode::Chaos, Mode::Aead, Mode::ChaosAead] {
         assert!(!cell(row, m).applicable, "{m}");
     }
     for m in SESSIONS {

@@ -26,7 +26,7 @@ use crate::ui::{usage, write_atomic};
 /// The long help of `robosync attack`.
 pub const ABOUT: &str = "\
 The attack lab: runs the attacks a reviewer of chaos-based secure communication expects against
-every channel mode (plain, chaos, aead, chaos+aead, session, chaos+session) and reports what
+every channel mode (none, chaos, aead, chaos+aead, session, chaos+session) and reports what
 each attacker achieves, on the paper preset unless told otherwise. Every attack drives the real robosync-link sender
 and receiver of the mode; the active ones also close the loop with the robosync controller.
 
@@ -230,14 +230,14 @@ pub const ATTACKER_ABOUT: &str = "\
 A network attacker for a live fleet. It connects to the fleet's Zenoh peers (explicit
 endpoints, scouting off), subscribes to every link's key expression
 robosync/<fleet>/<sender>/state/<receiver> of the scenario's graph and reports what it sees:
-frames, sequence numbers, the mode, and what leaks without any key (plain: the position;
+frames, sequence numbers, the mode, and what leaks without any key (none: the position;
 chaos: p_x − v_x).
 
 With --inject it answers every frame numbered q with a forged frame numbered q + 1 that claims
-the sender is at --target: clear in plain, masked with --chaos-key (default: the paper's
+the sender is at --target: clear in none, masked with --chaos-key (default: the paper's
 published key, which is also the preset's) in chaos, sealed with a guessed secret in the AEAD
 modes and with a guessed session key in the session modes, always in the stream (start or
-session) it observes. A plain or chaos follower accepts the forgery and then refuses the
+session) it observes. A none or chaos follower accepts the forgery and then refuses the
 leader's real frame as a duplicate; an authenticated follower refuses the forgery.";
 
 /// Arguments of `robosync attacker`.

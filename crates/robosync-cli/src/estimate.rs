@@ -53,7 +53,7 @@ impl Estimate {
         let followers = s.robots.iter().filter(|r| r.role == Role::Follower).count();
         let recorded = 1 + followers.min(s.output.recorded_followers);
         let frames = (steps / s.steps_per_frame() as f64).floor() + 1.0;
-        let cipher = if s.link.cipher.uses_chaos() {
+        let cipher = if s.link.cipher.is_masked() {
             frames * CIPHER_SERIES * 8.0
         } else {
             0.0

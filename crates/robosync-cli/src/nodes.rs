@@ -24,7 +24,7 @@ use std::process::ExitCode;
 pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
 
 /// Help after the options of `robosync leader` and `robosync follower`.
-pub const NODE_HELP: &str = "Link modes (link.cipher): plain and chaos send the state unauthenticated; \
+pub const NODE_HELP: &str = "Link modes (link.cipher): none and chaos send the state unauthenticated; \
 aead and chaos+aead seal it under keys derived from one pre-shared secret (--psk FILE, made by \
 `robosync keygen --out FILE`); session and chaos+session run a Noise KK handshake per link: the \
 follower proves its key to the leader and the leader its key to the follower, and the leader seals \
@@ -630,16 +630,16 @@ pub enum BenchCommand {
 its own link (sessions are per link, so the leader seals once per follower). For each fleet size and mode: \
 that many links (the session modes after a real in-memory Noise handshake per link, whose median time is \
 reported), then the time to seal one state for every link, median over many periods, as µs per period, ns \
-per frame, percent of the period at --rate, and the ratio to plain at the same size measured in the same run. \
+per frame, percent of the period at --rate, and the ratio to none at the same size measured in the same run. \
 Modes are interleaved over rounds so that a load change hits them alike.\n\nExamples:\n  \
-robosync bench seal\n  robosync bench seal --followers 1,100,10000 --modes plain,aead,session --json"
+robosync bench seal\n  robosync bench seal --followers 1,100,10000 --modes none,aead,session --json"
 )]
 pub struct BenchSealArgs {
     /// Fleet sizes, comma-separated.
     #[arg(long, value_delimiter = ',', default_values_t = [1usize, 100, 10_000])]
     pub followers: Vec<usize>,
-    /// Modes, comma-separated (plain is always measured: the ratios refer to it).
-    #[arg(long, value_delimiter = ',', default_values_t = [Mode::Plain, Mode::Chaos, Mode::Aead, Mode::ChaosAead, Mode::Session, Mode::ChaosSession])]
+    /// Modes, comma-separated (none is always measured: the ratios refer to it).
+    #[arg(long, value_delimiter = ',', default_values_t = [Mode::None, Mode::Chaos, Mode::Aead, Mode::ChaosAead, Mode::Session, Mode::ChaosSession])]
     pub modes: Vec<Mode>,
     /// Control rate the budget refers to, Hz.
     #[arg(long, default_value_t = 50.0)]

@@ -163,7 +163,7 @@ fn attack_report_writes_the_table_and_json_with_every_verdict() {
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(
         md.contains(
-            "| attack | `plain` | `chaos` | `aead` | `chaos+aead` | `session` | `chaos+session` |"
+            "| attack | `none` | `chaos` | `aead` | `chaos+aead` | `session` | `chaos+session` |"
         ),
         "{md}"
     );

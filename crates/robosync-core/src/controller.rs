@@ -238,33 +238,116 @@ pub fn closed_loop_derivative(
     last_rd: Heading,
     drive: Option<&DiffDrive>,
 ) -> ([Vec2; 3], Command) {
-    closed_loop_derivative_filtered(gains, p, r, xi, reference, last_rd, drive, &mut |_, _, t| t)
+    ClosedLoop {
+        gains,
+        drive,
+        dt_s: 0.0,
+    }
+    .derivative(p, r, xi, reference, last_rd, &mut |_, _, t| t)
 }
 
-/// [`closed_loop_derivative`] with `filter(p, r, twist)` between the controller and the wheel
-/// limit (a safety filter, [`crate::safety`]); the identity filter gives the same bits.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)] // the closed loop's inputs, as in closed_loop_derivative
-pub fn closed_loop_derivative_filtered(
-    gains: &Gains,
-    p: Vec2,
-    r: Vec2,
-    xi: Vec2,
-    reference: &Reference,
-    last_rd: Heading,
-    drive: Option<&DiffDrive>,
-    filter: &mut impl FnMut(Vec2, Vec2, Twist) -> Twist,
-) -> ([Vec2; 3], Command) {
-    let mut c = control(gains, p, r, xi, reference, last_rd);
-    c.twist = filter(p, r, c.twist);
-    if let Some(d) = drive {
-        let (t, clipped) = d.limit_twist(c.twist);
-        c.twist = t;
-        c.wheel_limited = clipped;
+/// What one robot's closed loop keeps from step to step besides its state and its reference:
+/// the controller's gains, the drive whose wheel-speed limit the plant's twist goes through
+/// (if any) and the RK4 step. The controller, the safety filter's step and the engines pass
+/// this one value where they would pass the three.
+#[derive(Clone, Copy, Debug)]
+pub struct ClosedLoop<'a> {
+    /// The controller's gains.
+    pub gains: &'a Gains,
+    /// The drive of the robot, when its wheel speeds are limited.
+    pub drive: Option<&'a DiffDrive>,
+    /// Length of one RK4 step, s (unused by [`ClosedLoop::derivative`]).
+    pub dt_s: f64,
+}
+
+impl ClosedLoop<'_> {
+    /// [`closed_loop_derivative`] with `filter(p, r, twist)` between the controller and the
+    /// wheel limit (a safety filter, [`crate::safety`]); the identity filter gives the same
+    /// bits.
+    #[inline(always)]
+    pub fn derivative(
+        &self,
+        p: Vec2,
+        r: Vec2,
+        xi: Vec2,
+        reference: &Reference,
+        last_rd: Heading,
+        filter: &mut impl FnMut(Vec2, Vec2, Twist) -> Twist,
+    ) -> ([Vec2; 3], Command) {
+        let mut c = control(self.gains, p, r, xi, reference, last_rd);
+        c.twist = filter(p, r, c.twist);
+        if let Some(d) = self.drive {
+            let (t, clipped) = d.limit_twist(c.twist);
+            c.twist = t;
+            c.wheel_limited = clipped;
+        }
+        let p_dot = r * c.twist.linear_mps;
+        let r_dot = r.perp() * c.twist.angular_radps;
+        ([p_dot, r_dot, c.xi_dot], c)
     }
-    let p_dot = r * c.twist.linear_mps;
-    let r_dot = r.perp() * c.twist.angular_radps;
-    ([p_dot, r_dot, c.xi_dot], c)
+
+    /// One classical RK4 step of length `dt_s` with `filter(p, r, twist)` applied to the
+    /// command of every stage before the wheel limit: a safety filter whose inputs other than
+    /// the robot's own pose are held over the step (the identity filter gives [`rk4_step`]'s
+    /// bits). `reference_at(τ)` gives the reference at `t + τ` for τ ∈ {0, dt/2, dt}.
+    pub fn rk4_step(
+        &self,
+        s: &TrackingState,
+        reference_at: impl Fn(f64) -> Reference,
+        last_rd: Heading,
+        mut filter: impl FnMut(Vec2, Vec2, Twist) -> Twist,
+    ) -> StepOutcome {
+        let dt_s = self.dt_s;
+        let (p, r, xi) = (s.position, s.heading.vector(), s.xi);
+        let h = dt_s / 2.0;
+        let r0 = reference_at(0.0);
+        let ([k1p, k1r, k1x], c1) = self.derivative(p, r, xi, &r0, last_rd, &mut filter);
+        let rd1 = c1.desired_heading;
+        let r_mid = reference_at(h);
+        let ([k2p, k2r, k2x], c2) = self.derivative(
+            p + k1p * h,
+            r + k1r * h,
+            xi + k1x * h,
+            &r_mid,
+            rd1,
+            &mut filter,
+        );
+        let ([k3p, k3r, k3x], c3) = self.derivative(
+            p + k2p * h,
+            r + k2r * h,
+            xi + k2x * h,
+            &r_mid,
+            c2.desired_heading,
+            &mut filter,
+        );
+        let r_end = reference_at(dt_s);
+        let ([k4p, k4r, k4x], c4) = self.derivative(
+            p + k3p * dt_s,
+            r + k3r * dt_s,
+            xi + k3x * dt_s,
+            &r_end,
+            c3.desired_heading,
+            &mut filter,
+        );
+        let w = dt_s / 6.0;
+        let p_next = p + (k1p + (k2p + k3p) * 2.0 + k4p) * w;
+        let r_next = r + (k1r + (k2r + k3r) * 2.0 + k4r) * w;
+        let xi_next = xi + (k1x + (k2x + k3x) * 2.0 + k4x) * w;
+        StepOutcome {
+            state: TrackingState {
+                position: p_next,
+                heading: Heading::from_near_unit(r_next).unwrap_or(s.heading),
+                xi: xi_next,
+            },
+            command: c1,
+            last_rd: c4.desired_heading,
+            singular: c1.singular || c2.singular || c3.singular || c4.singular,
+            wheel_limited: c1.wheel_limited
+                || c2.wheel_limited
+                || c3.wheel_limited
+                || c4.wheel_limited,
+        }
+    }
 }
 
 /// Result of one RK4 step of a single robot.
@@ -295,74 +378,7 @@ pub fn rk4_step(
     last_rd: Heading,
     drive: Option<&DiffDrive>,
 ) -> StepOutcome {
-    rk4_step_filtered(gains, s, dt_s, reference_at, last_rd, drive, |_, _, t| t)
-}
-
-/// [`rk4_step`] with `filter(p, r, twist)` applied to the command of every stage before the
-/// wheel limit ([`closed_loop_derivative_filtered`]): a safety filter whose inputs other than
-/// the robot's own pose are held over the step. The identity filter gives [`rk4_step`]'s bits.
-pub fn rk4_step_filtered(
-    gains: &Gains,
-    s: &TrackingState,
-    dt_s: f64,
-    reference_at: impl Fn(f64) -> Reference,
-    last_rd: Heading,
-    drive: Option<&DiffDrive>,
-    mut filter: impl FnMut(Vec2, Vec2, Twist) -> Twist,
-) -> StepOutcome {
-    let (p, r, xi) = (s.position, s.heading.vector(), s.xi);
-    let h = dt_s / 2.0;
-    let r0 = reference_at(0.0);
-    let ([k1p, k1r, k1x], c1) =
-        closed_loop_derivative_filtered(gains, p, r, xi, &r0, last_rd, drive, &mut filter);
-    let rd1 = c1.desired_heading;
-    let r_mid = reference_at(h);
-    let ([k2p, k2r, k2x], c2) = closed_loop_derivative_filtered(
-        gains,
-        p + k1p * h,
-        r + k1r * h,
-        xi + k1x * h,
-        &r_mid,
-        rd1,
-        drive,
-        &mut filter,
-    );
-    let ([k3p, k3r, k3x], c3) = closed_loop_derivative_filtered(
-        gains,
-        p + k2p * h,
-        r + k2r * h,
-        xi + k2x * h,
-        &r_mid,
-        c2.desired_heading,
-        drive,
-        &mut filter,
-    );
-    let r_end = reference_at(dt_s);
-    let ([k4p, k4r, k4x], c4) = closed_loop_derivative_filtered(
-        gains,
-        p + k3p * dt_s,
-        r + k3r * dt_s,
-        xi + k3x * dt_s,
-        &r_end,
-        c3.desired_heading,
-        drive,
-        &mut filter,
-    );
-    let w = dt_s / 6.0;
-    let p_next = p + (k1p + (k2p + k3p) * 2.0 + k4p) * w;
-    let r_next = r + (k1r + (k2r + k3r) * 2.0 + k4r) * w;
-    let xi_next = xi + (k1x + (k2x + k3x) * 2.0 + k4x) * w;
-    StepOutcome {
-        state: TrackingState {
-            position: p_next,
-            heading: Heading::from_near_unit(r_next).unwrap_or(s.heading),
-            xi: xi_next,
-        },
-        command: c1,
-        last_rd: c4.desired_heading,
-        singular: c1.singular || c2.singular || c3.singular || c4.singular,
-        wheel_limited: c1.wheel_limited || c2.wheel_limited || c3.wheel_limited || c4.wheel_limited,
-    }
+    ClosedLoop { gains, drive, dt_s }.rk4_step(s, reference_at, last_rd, |_, _, t| t)
 }
 
 #[cfg(test)]

@@ -34,7 +34,8 @@ pub mod safety;
 pub mod trajectory;
 
 pub use controller::{
-    closed_loop_derivative, Command, ControlMode, Gains, GainsError, Mat2, Reference, TrackingState,
+    closed_loop_derivative, ClosedLoop, Command, ControlMode, Gains, GainsError, Mat2, Reference,
+    TrackingState,
 };
 pub use geometry::{Heading, Vec2};
 pub use graph::{Digraph, GraphError, RobotIndex};

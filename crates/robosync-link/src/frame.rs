@@ -67,11 +67,15 @@ pub const PAYLOAD_LEN_PVA: usize = 48;
 /// Longest possible frame (payload with acceleration and a tag).
 pub const MAX_FRAME_LEN: usize = HEADER_LEN + PAYLOAD_LEN_PVA + TAG_LEN;
 
-/// How the payload of a frame is protected.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+/// How the payload of a frame is protected: the channel mode of a link, as scenarios, the
+/// nodes, the attack lab and the Python package name it. Its name is what users type
+/// (`none`, `chaos`, `aead`, `chaos+aead`, `session`, `chaos+session`); `plain` is accepted
+/// for `none`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
 pub enum Mode {
-    /// No protection: the leader state in clear.
-    Plain,
+    /// No protection: the leader state in clear (`none`, also spelt `plain`).
+    #[default]
+    None,
     /// The paper's additive chaotic mask (not cryptography: no integrity, no freshness).
     Chaos,
     /// ChaCha20-Poly1305 with the header as associated data.
@@ -87,7 +91,7 @@ pub enum Mode {
 impl Mode {
     /// Every mode, in wire-code order.
     pub const ALL: [Mode; 6] = [
-        Mode::Plain,
+        Mode::None,
         Mode::Chaos,
         Mode::Aead,
         Mode::ChaosAead,
@@ -98,7 +102,7 @@ impl Mode {
     /// The byte that stands for this mode on the wire.
     pub const fn wire_code(self) -> u8 {
         match self {
-            Mode::Plain => 0,
+            Mode::None => 0,
             Mode::Chaos => 1,
             Mode::Aead => 2,
             Mode::ChaosAead => 3,
@@ -110,7 +114,7 @@ impl Mode {
     /// The mode of a wire byte, `None` for an unknown byte.
     pub const fn from_wire_code(code: u8) -> Option<Mode> {
         match code {
-            0 => Some(Mode::Plain),
+            0 => Some(Mode::None),
             1 => Some(Mode::Chaos),
             2 => Some(Mode::Aead),
             3 => Some(Mode::ChaosAead),
@@ -133,6 +137,11 @@ impl Mode {
         matches!(self, Mode::Session | Mode::ChaosSession)
     }
 
+    /// Whether the keys come from a pre-shared secret (`aead`, `chaos+aead`).
+    pub const fn uses_psk(self) -> bool {
+        matches!(self, Mode::Aead | Mode::ChaosAead)
+    }
+
     /// Whether the payload values are masked with the chaotic keystream.
     pub const fn is_masked(self) -> bool {
         matches!(self, Mode::Chaos | Mode::ChaosAead | Mode::ChaosSession)
@@ -147,10 +156,10 @@ impl Mode {
         }
     }
 
-    /// The name used in scenarios and on the command line.
+    /// The name used in scenarios, on the command line and in every report.
     pub const fn as_str(self) -> &'static str {
         match self {
-            Mode::Plain => "plain",
+            Mode::None => "none",
             Mode::Chaos => "chaos",
             Mode::Aead => "aead",
             Mode::ChaosAead => "chaos+aead",
@@ -174,9 +183,20 @@ impl fmt::Display for Mode {
     }
 }
 
-/// A mode name that is none of `plain`, `chaos`, `aead`, `chaos+aead`.
+/// A mode's name as scenarios read it: a string (`"chaos+aead"`; `"plain"` for `none`).
+impl<'de> serde::Deserialize<'de> for Mode {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let name = String::deserialize(d)?;
+        name.parse().map_err(serde::de::Error::custom)
+    }
+}
+
+/// Another accepted spelling of [`Mode::None`].
+pub const PLAIN_ALIAS: &str = "plain";
+
+/// A mode name that is none of the six.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("unknown channel mode {found:?}; use one of plain, chaos, aead, chaos+aead, session, chaos+session")]
+#[error("unknown channel mode {found:?}; use one of none, chaos, aead, chaos+aead, session, chaos+session")]
 pub struct ParseModeError {
     /// The text that was given.
     pub found: String,
@@ -185,6 +205,9 @@ pub struct ParseModeError {
 impl FromStr for Mode {
     type Err = ParseModeError;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if s == PLAIN_ALIAS {
+            return Ok(Mode::None);
+        }
         Mode::ALL
             .into_iter()
             .find(|m| m.as_str() == s)
@@ -517,7 +540,7 @@ pub fn state_from_values(values: &[f64]) -> Result<LeaderState, FrameError> {
     }
 }
 
-/// Encodes a plain (mode [`Mode::Plain`]) frame. Convenience for tests and tools; links use
+/// Encodes a plain (mode [`Mode::None`]) frame. Convenience for tests and tools; links use
 /// [`crate::Sender`].
 pub fn encode_plain(
     sender: NodeId,
@@ -529,7 +552,7 @@ pub fn encode_plain(
 ) -> Vec<u8> {
     let (values, n) = state.to_values();
     let header = Header {
-        mode: Mode::Plain,
+        mode: Mode::None,
         payload_len: if n == 6 { 48 } else { 32 },
         sender,
         epoch,

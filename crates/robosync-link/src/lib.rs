@@ -86,8 +86,8 @@ pub use channel::{ChannelModel, ChannelParams, ChannelStats, Delivery};
 pub use frame::{FrameError, Header, KeyEpoch, LeaderState, Mode, NodeId, StreamId};
 pub use keys::{generate_key_file, load_key_file, FleetTag, KeyFileError, LinkKey, PresharedKey};
 pub use link::{
-    Accepted, ChaosMask, ConfigError, LinkConfig, LinkSecret, Receiver, Refusal, RefusalReason,
-    SealError, Sender, SessionKeys, StreamOrder, DEFAULT_FRAMES_PER_EPOCH,
+    Accepted, ChaosMask, ConfigError, LinkConfig, LinkSecret, MissingPsk, Receiver, Refusal,
+    RefusalReason, SealError, Sender, SessionKeys, StreamOrder, DEFAULT_FRAMES_PER_EPOCH,
     DEFAULT_MAX_SEQUENCE_JUMP, FOLLOW_OLDER_STREAM_AFTER, REJOIN_AFTER_REFUSALS, SESSIONS_KEPT,
     UNAUTHENTICATED_STREAMS,
 };

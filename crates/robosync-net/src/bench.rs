@@ -7,7 +7,9 @@
 //! the report gives each link's handshake time, from the follower's first hello to the
 //! leader's verified confirmation, on the monotonic clock.
 
-use crate::node::{percentiles, state_key, unix_ns};
+use crate::clock::unix_ns;
+use crate::history::percentiles;
+use crate::keyexpr::state_key;
 use crate::session::{HandshakeCounts, InitiatorLink, ResponderLink};
 use crate::transport::{Inbox, Publish, Transport, TransportError};
 use robosync_chaos::ChaosKey;
@@ -95,6 +97,9 @@ pub enum BenchError {
     /// A link could not be set up.
     #[error(transparent)]
     Link(#[from] ConfigError),
+    /// A pre-shared-key mode without its key (a bug: the bench makes one).
+    #[error(transparent)]
+    MissingPsk(#[from] robosync_link::MissingPsk),
     /// The transport failed.
     #[error(transparent)]
     Transport(#[from] TransportError),
@@ -120,22 +125,12 @@ pub enum BenchError {
     NoHandshake(usize, u64),
 }
 
-fn secret(mode: Mode, psk: &PresharedKey) -> LinkSecret {
+fn secret(mode: Mode, psk: &PresharedKey) -> Result<LinkSecret, BenchError> {
     let mask = ChaosMask {
         key: ChaosKey::paper(),
         variant: Default::default(),
     };
-    match mode {
-        Mode::Plain => LinkSecret::Plain,
-        Mode::Chaos => LinkSecret::Chaos(mask),
-        Mode::Aead => LinkSecret::Aead(psk.clone()),
-        Mode::ChaosAead => LinkSecret::ChaosAead {
-            mask,
-            psk: psk.clone(),
-        },
-        Mode::Session => LinkSecret::Session,
-        Mode::ChaosSession => LinkSecret::ChaosSession(mask),
-    }
+    Ok(LinkSecret::of_mode(mode, mask, Some(psk))?)
 }
 
 /// Warm-up limit, s.
@@ -287,8 +282,8 @@ impl Links {
             let key = state_key(BENCH_FLEET, "leader", &format!("f{i}"));
             links
                 .rxs
-                .push((Receiver::new(lc, &secret(mode, &psk))?, t.subscribe(&key)?));
-            links.txs.push(Sender::new(lc, &secret(mode, &psk))?);
+                .push((Receiver::new(lc, &secret(mode, &psk)?)?, t.subscribe(&key)?));
+            links.txs.push(Sender::new(lc, &secret(mode, &psk)?)?);
             links.pubs.push(leader.publisher(&key)?);
         }
         Ok(links)
@@ -528,8 +523,8 @@ pub fn bench_fanout(
             fix: "use fleet sizes from 1 to 1000000",
         });
     }
-    let mut all_modes = vec![Mode::Plain];
-    all_modes.extend(modes.iter().copied().filter(|m| *m != Mode::Plain));
+    let mut all_modes = vec![Mode::None];
+    all_modes.extend(modes.iter().copied().filter(|m| *m != Mode::None));
     let psk = PresharedKey::generate()?;
     let mut cells = Vec::new();
     for &n in followers {
@@ -551,7 +546,7 @@ pub fn bench_fanout(
         let median = |v: &mut Vec<u64>| percentiles(v).map_or(0.0, |(p50, _, _)| p50 as f64);
         let plain_ns = median(&mut set[0].samples).max(1.0);
         for links in &mut set {
-            if links.mode == Mode::Plain && !modes.contains(&Mode::Plain) {
+            if links.mode == Mode::None && !modes.contains(&Mode::None) {
                 continue;
             }
             let ns = median(&mut links.samples);
@@ -587,7 +582,7 @@ impl FanoutLinks {
     fn open(mode: Mode, n: usize, psk: &PresharedKey) -> Result<Self, BenchError> {
         use robosync_link::handshake::{run_in_memory, Initiator, Responder, REJECT_AFTER_FRAMES};
         let tag = FleetTag::from_name(BENCH_FLEET);
-        let secret = secret(mode, psk);
+        let secret = secret(mode, psk)?;
         let leader_key = if mode.is_session() {
             Some(StaticKeypair::generate()?)
         } else {
@@ -715,7 +710,7 @@ mod tests {
                 followers: 1,
                 rate_hz: 500.0,
                 duration_s: 0.02,
-                mode: Mode::Plain,
+                mode: Mode::None,
             },
             &bus,
             &f[..1],
@@ -726,13 +721,13 @@ mod tests {
 
     #[test]
     fn fanout_measures_every_mode_and_size_and_ratios_to_plain() {
-        let modes = [Mode::Plain, Mode::Aead, Mode::Session];
+        let modes = [Mode::None, Mode::Aead, Mode::Session];
         let r = bench_fanout(&[1, 3], &modes, 50.0, 0.0, 1).unwrap();
         assert_eq!(r.cells.len(), 6);
         for c in &r.cells {
             assert!(c.periods >= 10 && c.period_us > 0.0, "{c:?}");
             assert_eq!(c.handshake_us.is_some(), c.mode == Mode::Session, "{c:?}");
-            if c.mode == Mode::Plain {
+            if c.mode == Mode::None {
                 assert_eq!(c.ratio_to_plain, 1.0);
             }
         }
@@ -748,7 +743,7 @@ mod tests {
                 followers: 0,
                 rate_hz: 10.0,
                 duration_s: 1.0,
-                mode: Mode::Plain,
+                mode: Mode::None,
             },
             &bus,
             &[],

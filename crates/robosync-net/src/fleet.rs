@@ -22,8 +22,9 @@
 //!
 //! Writing the run folder is the caller's: this crate compiles no simulator or figures.
 
+use crate::clock::unix_ns;
 use crate::merge::{merge_records, MergeError};
-use crate::node::{needs_identity, needs_psk, unix_ns, NodeError, NodeRecord};
+use crate::node::{needs_identity, needs_psk, NodeError, NodeRecord};
 use crate::LatencyHistogram;
 use robosync_link::identity::{
     generate_identity, identity_paths, load_identity_for, load_roster, write_roster, IdentityError,
@@ -661,7 +662,7 @@ pub fn nodes_json(recs: &[NodeRecord]) -> serde_json::Value {
 #[allow(clippy::unwrap_used)] // a test fails loudly on the first surprise
 mod tests {
     use super::*;
-    use robosync_scenario::Cipher;
+    use robosync_scenario::Mode;
 
     fn options(tls: bool) -> FleetOptions {
         FleetOptions {
@@ -757,7 +758,7 @@ mod tests {
     #[test]
     fn the_authenticated_modes_get_their_keys_in_the_work_folder() {
         let mut s = Scenario::star_fleet(1, 4.0).unwrap();
-        s.link.cipher = Cipher::Aead;
+        s.link.cipher = Mode::Aead;
         let work = tempfile::tempdir().unwrap();
         let plan = FleetPlan::prepare(&s, work.path(), options(true), 1).unwrap();
         let psk = plan.psk.clone().unwrap();
@@ -785,7 +786,7 @@ mod tests {
         let plan = FleetPlan::prepare(&s, work.path(), no_acl, 1).unwrap();
         assert!(strings(&plan.node_args(1, 0)).contains(&"--no-acl".to_string()));
 
-        s.link.cipher = Cipher::Session;
+        s.link.cipher = Mode::Session;
         let work = tempfile::tempdir().unwrap();
         let plan = FleetPlan::prepare(&s, work.path(), options(false), 1).unwrap();
         let (roster, keys) = plan.identities.clone().unwrap();

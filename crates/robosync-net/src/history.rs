@@ -12,7 +12,6 @@
 //! holds between 7/8 of its bound and its bound once full, and dropping costs O(1) per push
 //! on average.
 
-use crate::node::LatencySample;
 use serde::{Deserialize, Serialize};
 
 /// Rows of the recorded series a node keeps (the newest; at the default 10 ms record period,
@@ -211,6 +210,29 @@ impl LatencyRecord {
     }
 }
 
+/// One accepted frame's end-to-end latency.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LatencySample {
+    /// Index of the sending robot.
+    pub from: usize,
+    /// Its sequence number.
+    pub sequence: u64,
+    /// From the sender's time stamp to the control update that used it, ns.
+    pub latency_ns: u64,
+    /// Simulated time of that control update, s.
+    pub t_s: f64,
+}
+
+/// `(p50, p99, max)` of `v` (nearest rank), `None` when empty.
+pub fn percentiles(v: &mut [u64]) -> Option<(u64, u64, u64)> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_unstable();
+    let rank = |p: f64| v[((p * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
+    Some((rank(0.50), rank(0.99), v[v.len() - 1]))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -239,7 +261,7 @@ mod tests {
         for &v in &exact {
             h.record(v);
         }
-        let (p50, p99, max) = crate::node::percentiles(&mut exact).unwrap();
+        let (p50, p99, max) = percentiles(&mut exact).unwrap();
         let (h50, h99, hmax) = h.summary().unwrap();
         assert_eq!(hmax, max);
         for (e, q) in [(p50, h50), (p99, h99)] {

@@ -43,6 +43,7 @@ pub mod bench;
 pub mod clock;
 pub mod fleet;
 pub mod history;
+pub mod keyexpr;
 pub mod merge;
 pub mod node;
 pub mod node_recording;
@@ -50,6 +51,7 @@ pub mod ros2;
 pub mod security;
 pub mod session;
 pub mod transport;
+mod zenoh_config;
 pub mod zenoh_transport;
 
 pub use bench::{bench_link, BenchConfig, BenchReport};

@@ -41,9 +41,9 @@
 //! may do is what the scenario says it does; a changed graph needs a regenerated ACL, which
 //! the nodes do themselves when started with `--acl` (see the CLI).
 
-use crate::node::{pose_hs_key, pose_key, state_key};
+use crate::keyexpr::{pose_hs_key, pose_key, state_key};
 use crate::transport::TransportError;
-use crate::zenoh_transport::insert;
+use crate::zenoh_config::insert;
 use robosync_scenario::Scenario;
 use serde_json::{json, Value};
 use std::collections::BTreeSet;
@@ -403,7 +403,7 @@ mod tests {
     fn with_safety_every_robot_may_put_its_pose_for_every_other_one() {
         let mut s = three();
         s.safety = Some(Default::default());
-        s.link.cipher = robosync_scenario::Cipher::Session;
+        s.link.cipher = robosync_scenario::Mode::Session;
         let acl = fleet_acl(&s, "f").unwrap();
         assert_eq!(
             keys(&acl, "follower2-puts"),

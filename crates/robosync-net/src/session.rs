@@ -4,7 +4,7 @@
 //! Every link `leader → follower` whose mode is `session` or `chaos+session` runs its own
 //! Noise KK handshake (KKpsk2 with a fleet pre-shared secret). The follower (the receiver of
 //! the state) initiates; the messages of `from` for `to` travel on
-//! `robosync/<fleet>/<from>/hs/<to>` ([`hs_key`](crate::node::hs_key)), each at most
+//! `robosync/<fleet>/<from>/hs/<to>` ([`hs_key`](crate::keyexpr::hs_key)), each at most
 //! [`HS_MAX_SAMPLE_LEN`] bytes.
 //!
 //! * Follower ([`InitiatorLink`]): every control step it handles the messages that arrived,
@@ -38,7 +38,7 @@
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
-use crate::node::hs_key;
+use crate::keyexpr::hs_key;
 use crate::transport::{Inbox, InboxLimits, Publish, Transport, TransportError};
 use robosync_link::handshake::{
     HandshakeError, HandshakeMac, Initiator, InitiatorStep, LinkIdentity, Message, Responder,

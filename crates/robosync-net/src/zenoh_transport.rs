@@ -14,6 +14,7 @@
 //! [`InboxLimits::max_sample_len`](crate::transport::InboxLimits) before copying them.
 
 use crate::transport::{Inbox, InboxLimits, Publish, Transport, TransportError, Urgency};
+use crate::zenoh_config::insert;
 use std::path::Path;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Wait;
@@ -51,21 +52,6 @@ impl std::fmt::Debug for ZenohTransport {
             .field("zid", &self.session.zid().to_string())
             .finish()
     }
-}
-
-/// Sets `key` of `config` to the JSON5 `value`; the error names both.
-pub(crate) fn insert(
-    config: &mut zenoh::Config,
-    key: &str,
-    value: &str,
-) -> Result<(), TransportError> {
-    config
-        .insert_json5(key, value)
-        .map_err(|e| TransportError::Config {
-            key: key.into(),
-            value: value.into(),
-            message: e.to_string(),
-        })
 }
 
 fn json_list(items: &[String]) -> String {

@@ -10,7 +10,7 @@ use robosync_link::handshake::{HandshakeMac, Kind, LinkIdentity, Message};
 use robosync_link::identity::{Roster, StaticKeypair};
 use robosync_link::{FleetTag, NodeId};
 use robosync_net::{hs_key, run_node_with, Clock, LockstepClock, MemoryBus, NodeRecord, Transport};
-use robosync_scenario::{Cipher, Scenario};
+use robosync_scenario::{Mode, Scenario};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -125,7 +125,7 @@ fn run(
 #[test]
 fn a_forged_handshake_flood_neither_delays_the_session_nor_costs_frames() {
     let mut s = Scenario::paper();
-    s.link.cipher = Cipher::Session;
+    s.link.cipher = Mode::Session;
     let (kps, roster) = common::keys(&s, "test");
     let (_, quiet, _) = run(&s, (&kps, &roster), false);
     let (leader, follower, sent) = run(&s, (&kps, &roster), true);

@@ -9,7 +9,7 @@ use robosync_net::{
     merge_records, run_node, run_node_with, state_key, unix_ns, Clock, FakeClock, Lockstep,
     MemoryBus, NodeConfig, NodeEvent, Transport,
 };
-use robosync_scenario::Cipher;
+use robosync_scenario::Mode;
 use robosync_scenario::Scenario;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
@@ -32,7 +32,7 @@ fn config(robot: usize, origin: u64, duration_s: f64, time_scale: f64) -> NodeCo
 
 fn plain() -> Scenario {
     let mut s = Scenario::paper();
-    s.link.cipher = Cipher::None;
+    s.link.cipher = Mode::None;
     s
 }
 
@@ -276,7 +276,7 @@ fn a_late_frame_never_replaces_the_newer_held_state_but_a_new_start_does() {
 fn a_ros2_follower_that_panics_still_stops_its_robot() {
     use robosync_net::ros2::{FakeRobot, FakeRobotConfig, STOP_REPEATS};
     let mut s = Scenario::paper();
-    s.link.cipher = Cipher::None;
+    s.link.cipher = Mode::None;
     s.ros2.enabled = true;
     s.ros2.namespace = "/{id}".into();
     let bus = MemoryBus::new();

@@ -12,7 +12,7 @@ use robosync_link::{
 use robosync_net::{
     run_node_with, state_key, Clock, MemoryBus, NodeConfig, NodeRecord, Publish, Transport,
 };
-use robosync_scenario::{Cipher, Scenario};
+use robosync_scenario::{Mode, Scenario};
 use std::collections::VecDeque;
 use std::sync::atomic::AtomicBool;
 use std::sync::Mutex;
@@ -70,7 +70,7 @@ impl Clock for FeedClock {
     }
 }
 
-fn scenario(cipher: Cipher) -> Scenario {
+fn scenario(cipher: Mode) -> Scenario {
     let mut s = Scenario::paper();
     s.link.cipher = cipher;
     s
@@ -150,8 +150,8 @@ fn offset_x(s: &Scenario) -> f64 {
 fn one_forged_far_ahead_frame_costs_a_follower_at_most_seventy_frames() {
     const GENUINE: u64 = 300;
     const FORGED_AFTER: u64 = 50;
-    let plain = scenario(Cipher::None);
-    let chaos = scenario(Cipher::Chaos);
+    let plain = scenario(Mode::None);
+    let chaos = scenario(Mode::Chaos);
     let real = LinkSecret::Chaos(chaos_mask(&chaos, chaos.link.chaos_key()));
     // The forger has no key: its guess is a perturbed one (the values open as noise).
     let guess = LinkSecret::Chaos(chaos_mask(
@@ -217,10 +217,10 @@ fn frames_of_an_older_stream_interleaved_with_a_newer_one_never_bring_it_back() 
     const NEW: u64 = 100;
     let psk = PresharedKey::from_bytes([8; 32]);
     let cases = [
-        ("plain", scenario(Cipher::None), LinkSecret::Plain, None),
+        ("plain", scenario(Mode::None), LinkSecret::Plain, None),
         (
             "aead",
-            scenario(Cipher::Aead),
+            scenario(Mode::Aead),
             LinkSecret::Aead(psk.clone()),
             Some(psk),
         ),

@@ -10,7 +10,7 @@ use robosync_net::{
     NodeRecord, NodeStats,
 };
 use robosync_ros::{Odometry, Twist};
-use robosync_scenario::{Cipher, Scenario};
+use robosync_scenario::{Mode, Scenario};
 use std::collections::BTreeMap;
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
@@ -108,7 +108,7 @@ fn count(frames: &[Frame], outcome: &str) -> u64 {
 #[test]
 fn a_chaos_link_shows_every_frame_and_the_counters_end_as_the_record() {
     let s = Scenario::paper(); // link.cipher = chaos
-    assert_eq!(s.link.cipher, Cipher::Chaos);
+    assert_eq!(s.link.cipher, Mode::Chaos);
     let runs = run(&s, 3.0, None);
     let (leader, lseen) = &runs[0];
     let (follower, fseen) = &runs[1];
@@ -175,7 +175,7 @@ fn a_chaos_link_shows_every_frame_and_the_counters_end_as_the_record() {
 #[test]
 fn an_aead_link_shows_only_the_header_fields() {
     let mut s = Scenario::paper();
-    s.link.cipher = Cipher::Aead;
+    s.link.cipher = Mode::Aead;
     let runs = run(&s, 2.0, None);
     let (leader, lseen) = &runs[0];
     let (follower, fseen) = &runs[1];
@@ -199,7 +199,7 @@ fn an_aead_link_shows_only_the_header_fields() {
 #[test]
 fn a_ros2_follower_shows_the_twist_it_sent_and_the_odometry_it_used() {
     let mut s = Scenario::paper();
-    s.link.cipher = Cipher::None;
+    s.link.cipher = Mode::None;
     s.ros2.enabled = true;
     s.ros2.namespace = "/{id}".into();
     s.validate().unwrap();

@@ -9,7 +9,7 @@ use robosync_net::{
     merge_records, run_node, run_node_with, unix_ns, Clock, LockstepClock, MemoryBus, NodeConfig,
     NodeEvent, NodeRecord,
 };
-use robosync_scenario::Cipher;
+use robosync_scenario::Mode;
 use robosync_scenario::Scenario;
 use std::sync::atomic::AtomicBool;
 use std::sync::Mutex;
@@ -17,7 +17,7 @@ use std::time::Duration;
 
 const SCALE: f64 = 10.0;
 
-fn three_robots(cipher: Cipher) -> Scenario {
+fn three_robots(cipher: Mode) -> Scenario {
     let mut s = Scenario::paper();
     let mut f2 = s.robots[1].clone();
     f2.id = "follower2".into();
@@ -41,7 +41,7 @@ fn run_all(s: &Scenario, duration_s: f64) -> Vec<NodeRecord> {
 
 #[test]
 fn leader_and_two_followers_converge_in_every_mode_without_double_acceptance() {
-    for cipher in [Cipher::None, Cipher::Chaos, Cipher::Aead, Cipher::ChaosAead] {
+    for cipher in [Mode::None, Mode::Chaos, Mode::Aead, Mode::ChaosAead] {
         let s = three_robots(cipher);
         let recs = run_all(&s, 4.0);
         for r in &recs[1..] {
@@ -65,7 +65,7 @@ fn leader_and_two_followers_converge_in_every_mode_without_double_acceptance() {
             assert!(m.errors.error_final_m < 0.05, "{cipher:?} {m:?}");
         }
         assert_eq!(out.link.frames_accepted_twice, 0);
-        if cipher == Cipher::Chaos {
+        if cipher == Mode::Chaos {
             assert!(!out.cipher_trace.t_s.is_empty());
             assert!(out.link.max_decryption_error < 1e-9);
         }
@@ -74,7 +74,7 @@ fn leader_and_two_followers_converge_in_every_mode_without_double_acceptance() {
 
 #[test]
 fn a_lockstep_run_of_three_nodes_gives_the_same_records_every_time() {
-    for cipher in [Cipher::Chaos, Cipher::Aead] {
+    for cipher in [Mode::Chaos, Mode::Aead] {
         let s = three_robots(cipher);
         let first = run_all(&s, 1.0);
         let second = run_all(&s, 1.0);
@@ -98,7 +98,7 @@ fn a_lockstep_run_of_three_nodes_gives_the_same_records_every_time() {
 
 #[test]
 fn followers_stop_within_the_timeout_when_the_leader_dies_and_resume_when_it_returns() {
-    let s = three_robots(Cipher::Aead);
+    let s = three_robots(Mode::Aead);
     let bus = MemoryBus::new();
     let never = AtomicBool::new(false);
     let origin = T0_NS + 100_000_000;
@@ -199,7 +199,7 @@ fn followers_stop_within_the_timeout_when_the_leader_dies_and_resume_when_it_ret
 
 #[test]
 fn a_stop_request_ends_a_node_with_its_record() {
-    let s = three_robots(Cipher::None);
+    let s = three_robots(Mode::None);
     let bus = MemoryBus::new();
     let stop = AtomicBool::new(true);
     let r = run_node(&s, &config(0, unix_ns(), 50.0), &bus, &stop, |_| {}).unwrap();
@@ -209,7 +209,7 @@ fn a_stop_request_ends_a_node_with_its_record() {
 
 #[test]
 fn an_aead_follower_without_a_secret_is_refused_with_the_fix() {
-    let s = three_robots(Cipher::Aead);
+    let s = three_robots(Mode::Aead);
     let bus = MemoryBus::new();
     let stop = AtomicBool::new(false);
     let mut c = config(1, unix_ns(), 1.0);
@@ -223,7 +223,7 @@ fn a_leader_restarted_with_a_new_origin_never_reuses_a_nonce_and_the_follower_fo
     use robosync_link::frame::decode;
     use robosync_net::Transport;
     let mut s = Scenario::paper();
-    s.link.cipher = Cipher::Aead;
+    s.link.cipher = Mode::Aead;
     let bus = MemoryBus::new();
     // An observer that keeps every frame (an inbox holds the newest 64 by default).
     let wire = bus

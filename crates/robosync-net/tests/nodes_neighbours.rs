@@ -8,13 +8,13 @@ mod common;
 
 use robosync_link::{LeaderState, LinkConfig, LinkSecret, NodeId, PresharedKey, Receiver, Sender};
 use robosync_net::{pose_domain, NodeConfig, NodeRecord};
-use robosync_scenario::{Cipher, SafetyConfig, Scenario};
+use robosync_scenario::{Mode, SafetyConfig, Scenario};
 
 const SCALE: f64 = 10.0;
 
 /// The paper's leader at the origin, its follower 0.5 m behind it and a second follower
 /// 0.6 m to its right, with `[safety]`.
-fn three_robots(cipher: Cipher) -> Scenario {
+fn three_robots(cipher: Mode) -> Scenario {
     let mut s = Scenario::paper();
     s.robots[1].x_m = -0.5;
     let mut f2 = s.robots[1].clone();
@@ -43,12 +43,12 @@ fn run_some(
 #[test]
 fn every_node_hears_every_other_one_in_each_mode() {
     for cipher in [
-        Cipher::None,
-        Cipher::Chaos,
-        Cipher::Aead,
-        Cipher::ChaosAead,
-        Cipher::Session,
-        Cipher::ChaosSession,
+        Mode::None,
+        Mode::Chaos,
+        Mode::Aead,
+        Mode::ChaosAead,
+        Mode::Session,
+        Mode::ChaosSession,
     ] {
         let s = three_robots(cipher);
         let (kps, roster) = common::keys(&s, "test");
@@ -96,7 +96,7 @@ fn a_pose_frame_never_opens_on_the_state_link_of_the_same_pair() {
 fn a_follower_stops_when_a_neighbour_within_the_sensing_radius_falls_silent() {
     // The leader and the first follower run; the second follower never starts: the pose the
     // others hold of it is its initial one (sent at t = 0), stale after link.timeout_s.
-    let mut s = three_robots(Cipher::Aead);
+    let mut s = three_robots(Mode::Aead);
     let timeout = s.link.timeout_s;
     let duration = 3.0;
     let recs = run_some(&s, &[0, 1], |i, o| config(i, o, duration));
@@ -129,7 +129,7 @@ fn a_follower_stops_when_a_neighbour_within_the_sensing_radius_falls_silent() {
     assert_eq!(st.blind_steps, 0, "{st:?}");
 
     // With the filter off nothing stops.
-    let mut s = three_robots(Cipher::Aead);
+    let mut s = three_robots(Mode::Aead);
     s.safety.as_mut().unwrap().filter = false;
     let st = &run_some(&s, &[0, 1], |i, o| config(i, o, duration))[1].stats;
     assert_eq!(st.blind_steps, 0, "{st:?}");
@@ -138,7 +138,7 @@ fn a_follower_stops_when_a_neighbour_within_the_sensing_radius_falls_silent() {
 
 #[test]
 fn three_safe_nodes_give_the_same_records_on_every_run_in_a_session_mode_and_a_preshared_one() {
-    for cipher in [Cipher::ChaosSession, Cipher::Aead] {
+    for cipher in [Mode::ChaosSession, Mode::Aead] {
         let s = three_robots(cipher);
         let (kps, roster) = common::keys(&s, "test");
         let run = || {

@@ -11,14 +11,14 @@ use robosync_net::{
     hs_key, merge_records, run_node, run_node_with, unix_ns, Clock, InboxLimits, LockstepClock,
     MemoryBus, NodeConfig, NodeRecord, Transport,
 };
-use robosync_scenario::Cipher;
+use robosync_scenario::Mode;
 use robosync_scenario::Scenario;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 const SCALE: f64 = 10.0;
 
-fn scenario(cipher: Cipher, followers: usize) -> Scenario {
+fn scenario(cipher: Mode, followers: usize) -> Scenario {
     let mut s = Scenario::paper();
     for n in 2..=followers {
         let mut f = s.robots[1].clone();
@@ -65,9 +65,9 @@ fn assert_zero_until_first_frame(f: &NodeRecord) {
 #[test]
 fn leader_and_two_followers_track_in_session_modes_after_their_handshakes() {
     for (cipher, psk) in [
-        (Cipher::Session, None),
-        (Cipher::ChaosSession, None),
-        (Cipher::Session, Some(PresharedKey::from_bytes([5; 32]))),
+        (Mode::Session, None),
+        (Mode::ChaosSession, None),
+        (Mode::Session, Some(PresharedKey::from_bytes([5; 32]))),
     ] {
         let s = scenario(cipher, 2);
         let (kps, roster) = keys(&s);
@@ -109,7 +109,7 @@ fn leader_and_two_followers_track_in_session_modes_after_their_handshakes() {
 
 #[test]
 fn a_follower_whose_roster_names_another_leader_key_never_moves() {
-    let s = scenario(Cipher::Session, 1);
+    let s = scenario(Mode::Session, 1);
     let (kps, roster) = keys(&s);
     let mut wrong = roster.clone();
     wrong
@@ -135,7 +135,7 @@ fn a_follower_whose_roster_names_another_leader_key_never_moves() {
 
 #[test]
 fn a_restarted_leader_gets_a_new_session_and_no_frame_is_accepted_twice() {
-    let s = scenario(Cipher::Session, 1);
+    let s = scenario(Mode::Session, 1);
     let (kps, roster) = keys(&s);
     let bus = MemoryBus::new();
     let never = AtomicBool::new(false);
@@ -195,7 +195,7 @@ fn a_restarted_leader_gets_a_new_session_and_no_frame_is_accepted_twice() {
 
 #[test]
 fn a_replayed_recorded_handshake_gets_no_session_from_a_new_leader() {
-    let s = scenario(Cipher::Session, 1);
+    let s = scenario(Mode::Session, 1);
     let (kps, roster) = keys(&s);
     let bus = MemoryBus::new();
     let all = InboxLimits {
@@ -259,7 +259,7 @@ fn a_replayed_recorded_handshake_gets_no_session_from_a_new_leader() {
 
 #[test]
 fn a_session_node_without_an_identity_or_with_a_roster_of_another_fleet_is_refused() {
-    let s = scenario(Cipher::Session, 1);
+    let s = scenario(Mode::Session, 1);
     let (kps, roster) = keys(&s);
     let bus = MemoryBus::new();
     let stop = AtomicBool::new(false);
@@ -289,7 +289,7 @@ fn a_session_node_without_an_identity_or_with_a_roster_of_another_fleet_is_refus
 
 #[test]
 fn a_node_rekeys_at_link_rekey_s_without_losing_a_frame() {
-    let mut s = scenario(Cipher::Session, 1);
+    let mut s = scenario(Mode::Session, 1);
     let (kps, roster) = keys(&s);
     let origin = T0_NS + 100_000_000;
     let run = |s: &Scenario| {

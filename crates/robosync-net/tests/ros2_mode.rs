@@ -11,7 +11,7 @@ use robosync_net::{
     run_node, run_node_with, unix_ns, Clock, LockstepClock, MemoryBus, NodeConfig, NodeEvent,
     NodeRecord, Transport, ZenohOptions, ZenohTransport,
 };
-use robosync_scenario::Cipher;
+use robosync_scenario::Mode;
 use robosync_scenario::Scenario;
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
@@ -20,7 +20,7 @@ const SCALE: f64 = 10.0;
 
 fn ros_scenario() -> Scenario {
     let mut s = Scenario::paper();
-    s.link.cipher = Cipher::None;
+    s.link.cipher = Mode::None;
     s.ros2.enabled = true;
     s.ros2.namespace = "/{id}".into();
     s.validate().unwrap();

@@ -6,7 +6,7 @@
 mod common;
 use common::free_port;
 use robosync_net::{run_node, unix_ns, NodeConfig, NodeRecord, ZenohOptions, ZenohTransport};
-use robosync_scenario::Cipher;
+use robosync_scenario::Mode;
 use robosync_scenario::Scenario;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
@@ -33,7 +33,7 @@ fn a_follower_s_memory_does_not_grow_over_1000_simulated_seconds() {
         return;
     };
     let mut s = Scenario::paper();
-    s.link.cipher = Cipher::Aead;
+    s.link.cipher = Mode::Aead;
     let ep = format!("tcp/127.0.0.1:{}", free_port());
     let leader_t = ZenohTransport::open(&ZenohOptions {
         listen: vec![ep.clone()],

@@ -8,7 +8,7 @@ mod common;
 use common::free_port;
 use robosync_link::identity::{Roster, StaticKeypair};
 use robosync_net::{run_node, unix_ns, NodeConfig, ZenohOptions, ZenohTransport};
-use robosync_scenario::Cipher;
+use robosync_scenario::Mode;
 use robosync_scenario::Scenario;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
@@ -29,7 +29,7 @@ fn config(
 #[test]
 fn a_restarted_leader_process_over_zenoh_gets_a_new_session() {
     let mut s = Scenario::paper();
-    s.link.cipher = Cipher::Session;
+    s.link.cipher = Mode::Session;
     let (kps, roster) = common::keys(&s, "zs");
     let ep = format!("tcp/127.0.0.1:{}", free_port());
     let listen = ZenohOptions {

@@ -60,5 +60,6 @@ mod scale;
 
 pub use decimate::{decimate_min_max, MAX_POINTS_PER_SERIES};
 pub use error::PlotError;
-pub use model::{Annotation, Figure, Panel, Rgb, SavedFigure, Series, Style};
+pub use model::{Annotation, Figure, Panel, Rgb, Series, Style};
 pub use overflow::{text_outside_canvas, Overflow};
+pub use save::SavedFigure;

@@ -1,9 +1,5 @@
 //! The figure data model: plain values, no drawing types.
 
-use std::path::{Path, PathBuf};
-
-use crate::PlotError;
-
 /// An sRGB colour, 8 bits per channel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct Rgb {
@@ -320,32 +316,4 @@ impl Figure {
         self.height_px = height_px;
         self
     }
-
-    /// Renders the figure as a PNG file's bytes.
-    pub fn render_png(&self) -> Result<Vec<u8>, PlotError> {
-        crate::render::render_png(self)
-    }
-
-    /// Renders the figure as an SVG document.
-    pub fn render_svg(&self) -> Result<String, PlotError> {
-        crate::render::render_svg(self)
-    }
-
-    /// Writes `stem.png` and `stem.svg` (the extensions are appended to `stem`).
-    ///
-    /// Both images are rendered before anything is written; each file is written to a
-    /// temporary file in the same directory and renamed into place, so an existing figure is
-    /// replaced whole or not at all.
-    pub fn save(&self, stem: &Path) -> Result<SavedFigure, PlotError> {
-        crate::save::save(self, stem)
-    }
-}
-
-/// The files written by [`Figure::save`].
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct SavedFigure {
-    /// Path of the PNG image.
-    pub png: PathBuf,
-    /// Path of the SVG image.
-    pub svg: PathBuf,
 }

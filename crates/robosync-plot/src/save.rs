@@ -6,7 +6,27 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use crate::{Figure, PlotError, SavedFigure};
+use crate::{Figure, PlotError};
+
+/// The files written by [`Figure::save`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SavedFigure {
+    /// Path of the PNG image.
+    pub png: PathBuf,
+    /// Path of the SVG image.
+    pub svg: PathBuf,
+}
+
+impl Figure {
+    /// Writes `stem.png` and `stem.svg` (the extensions are appended to `stem`).
+    ///
+    /// Both images are rendered before anything is written; each file is written to a
+    /// temporary file in the same directory and renamed into place, so an existing figure is
+    /// replaced whole or not at all.
+    pub fn save(&self, stem: &Path) -> Result<SavedFigure, PlotError> {
+        save(self, stem)
+    }
+}
 
 /// Distinguishes temporary files of concurrent saves within one process.
 static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);

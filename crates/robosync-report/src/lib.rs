@@ -4,6 +4,7 @@
 //!
 //! * [`run_folder`]: `summary.json`, `timeseries.csv` (through the `csv` crate) and the
 //!   figures of a run folder, for simulated runs and for fleets of real nodes alike.
+//! * [`run_files`]: what a run folder holds and each robot's colour (shared by the two below).
 //! * [`run_page`]: the folder's `index.html`, a page that opens offline in any browser:
 //!   the summary table, the figures and a playback of the robots with a time slider.
 //! * [`safety_figure`]: with `[safety]`, the closest distance against time with the radius,
@@ -19,6 +20,7 @@
 pub mod chaos;
 pub mod graph_report;
 pub mod preflight;
+pub mod run_files;
 pub mod run_folder;
 pub mod run_page;
 pub mod safety_figure;

@@ -5,9 +5,11 @@
 //! end, so an interrupted or failed write leaves either the previous complete run folder or
 //! none — never a half-written one.
 
-use robosync_plot::{palette, Figure, Panel, PlotError, Rgb, Series};
+use crate::run_files::{color_of, RUN_PAGE};
+pub use crate::run_files::{run_files, CIPHER_FILES, RUN_FILES, SAFETY_FILES};
+use robosync_plot::{palette, Figure, Panel, PlotError, Series};
 use robosync_records::{RobotMetrics, RobotSeries, RunOutput};
-use robosync_scenario::{Cipher, Role, Scenario};
+use robosync_scenario::{Mode, Role, Scenario};
 use serde_json::{json, Map, Value};
 use std::fs;
 use std::io::{self, BufWriter, Write};
@@ -57,42 +59,6 @@ fn io_err(action: &'static str, path: &Path) -> impl FnOnce(io::Error) -> Record
         path,
         source,
     }
-}
-
-/// The files every run folder contains, relative to it.
-pub const RUN_FILES: &[&str] = &[
-    "summary.json",
-    "timeseries.csv",
-    "states.png",
-    "states.svg",
-    "paths.png",
-    "paths.svg",
-    "errors.png",
-    "errors.svg",
-    crate::run_page::RUN_PAGE,
-];
-
-/// The files a run with `link.cipher = "chaos"` adds.
-pub const CIPHER_FILES: &[&str] = &["cipher.png", "cipher.svg"];
-
-/// The files a run with `[safety]` adds.
-pub const SAFETY_FILES: &[&str] = &["safety.png", "safety.svg"];
-
-/// The files of this run's folder.
-pub fn run_files(scenario: &Scenario) -> Vec<&'static str> {
-    let mut v = RUN_FILES.to_vec();
-    if scenario.link.cipher == Cipher::Chaos {
-        v.extend_from_slice(CIPHER_FILES);
-    }
-    if scenario.safety.is_some() {
-        v.extend_from_slice(SAFETY_FILES);
-    }
-    v
-}
-
-/// The name of a channel mode as scenarios spell it.
-pub fn cipher_name(c: Cipher) -> &'static str {
-    c.as_str()
 }
 
 /// The contents of `summary.json`.
@@ -204,7 +170,7 @@ fn write_into(
         fig.save(&dir.join(name))
             .map_err(|source| RecordError::Plot { name, source })?;
     }
-    let path = dir.join(crate::run_page::RUN_PAGE);
+    let path = dir.join(RUN_PAGE);
     fs::write(&path, crate::run_page::run_page(scenario, out)).map_err(io_err("writing", &path))?;
     Ok(())
 }
@@ -291,15 +257,6 @@ fn fleet_note(scenario: &Scenario) -> String {
         format!(" (first {MAX_PLOTTED_FOLLOWERS} of {followers} followers)")
     } else {
         String::new()
-    }
-}
-
-pub(crate) fn color_of(scenario: &Scenario, i: usize) -> Rgb {
-    let leader = scenario.leader_index();
-    if i == leader {
-        palette::LEADER
-    } else {
-        palette::follower(if i < leader { i + 1 } else { i })
     }
 }
 
@@ -416,7 +373,7 @@ pub fn figures(scenario: &Scenario, out: &RunOutput) -> Vec<(&'static str, Figur
                 .with_size_px(1600, 1400),
         ),
     ];
-    if scenario.link.cipher == Cipher::Chaos {
+    if scenario.link.cipher == Mode::Chaos {
         figs.push(("cipher", cipher_figure(scenario, out)));
     }
     if let Some(f) = crate::safety_figure::safety_figure(scenario, out, title("Closest approach")) {
@@ -534,7 +491,7 @@ pub fn human_summary(scenario: &Scenario, out: &RunOutput, wall_time_s: f64) -> 
             .collect();
         s.push_str(&format!(
             "  link ({}): {} frames sent, {} delivered, {} accepted, refused: {}; largest decryption error {:.3e}\n",
-            cipher_name(scenario.link.cipher),
+            scenario.link.cipher.as_str(),
             l.frames_sent,
             l.frames_delivered,
             l.frames_accepted,

@@ -12,15 +12,14 @@
 //! The page reports a script error in its title and in `<body data-status="error">`;
 //! a page that drew its first frame has `data-status="ok"`.
 
-use crate::run_folder::{cipher_name, color_of, run_files};
+use crate::run_files::{color_of, run_files};
 use robosync_plot::Rgb;
 use robosync_records::RunOutput;
 use robosync_scenario::{Role, Scenario};
 use serde_json::{json, Value};
 use std::fmt::Write as _;
 
-/// The file name of the run page inside a run folder.
-pub const RUN_PAGE: &str = "index.html";
+pub use crate::run_files::RUN_PAGE;
 
 /// At most this many instants are inlined for the playback (evenly spaced, the last one
 /// included).
@@ -183,7 +182,7 @@ fn summary_table(scenario: &Scenario, out: &RunOutput) -> String {
         s,
         "<p class=\"note\">Link ({}): {} frames sent, {} delivered, {} accepted, refused: {}; \
          largest decryption error {:.3e}. {} integration steps.</p>",
-        cipher_name(scenario.link.cipher),
+        scenario.link.cipher.as_str(),
         l.frames_sent,
         l.frames_delivered,
         l.frames_accepted,
@@ -238,7 +237,7 @@ pub fn run_page(scenario: &Scenario, out: &RunOutput) -> String {
         scenario.robots.len(),
         scenario.duration_s,
         scenario.step_s,
-        cipher_name(scenario.link.cipher),
+        scenario.link.cipher.as_str(),
         scenario.link.period_s
     );
     // Placeholders are replaced in one pass, so text from the scenario (robot ids, the

@@ -15,9 +15,8 @@
 //!   robots itself (robots a file lists are kept, and the fleet follows them).
 
 use crate::error::ScenarioError;
-use crate::overrides::parse_toml;
 use crate::presets::PRESETS;
-use crate::schema::Scenario;
+use crate::schema::{parse_toml, Scenario};
 use std::path::{Path, PathBuf};
 
 /// Bases deeper than this are refused (a file that extends itself, directly or not).

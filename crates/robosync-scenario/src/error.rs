@@ -1,6 +1,5 @@
 //! What is wrong with a scenario: a field, its value and the fix.
 
-use crate::presets::PRESETS;
 use std::fmt;
 
 pub(crate) fn fmt_f(v: f64) -> String {
@@ -146,8 +145,8 @@ pub enum ScenarioError {
     #[error("the scenario is invalid:\n{}", .0.iter().map(|e| format!("  - {e}")).collect::<Vec<_>>().join("\n"))]
     Invalid(Vec<FieldError>),
     /// No preset of this name.
-    #[error("unknown preset {0:?}; the presets are: {list}", list = PRESETS.join(", "))]
-    UnknownPreset(String),
+    #[error("unknown preset {0:?}; the presets are: {list}", list = .1.join(", "))]
+    UnknownPreset(String, &'static [&'static str]),
     /// A `--set` argument that cannot be applied.
     #[error("--set {arg}: {reason}")]
     BadSet {

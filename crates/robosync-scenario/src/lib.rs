@@ -31,7 +31,7 @@ mod validate;
 
 pub use error::{FieldError, ScenarioError};
 pub use graph::graph_of;
-pub use overrides::{apply_set, load, parse_toml, resolve, resolve_like, Source};
+pub use overrides::{apply_set, load, resolve, resolve_like, Source};
 pub use presets::PRESETS;
 pub use schema::*;
 pub use show::PAPER_TOML;

@@ -4,13 +4,6 @@
 use crate::error::ScenarioError;
 use crate::schema::Scenario;
 
-/// Parses TOML text into a tree.
-pub fn parse_toml(text: &str) -> Result<toml::Value, ScenarioError> {
-    text.parse::<toml::Table>()
-        .map(toml::Value::Table)
-        .map_err(|e| ScenarioError::Toml(e.to_string()))
-}
-
 /// Applies one `dotted.key=value` override to a scenario tree. Path segments are table keys
 /// or array indices (`robots.1.theta_rad`); the value is read as TOML (`0.5`, `"chain"`,
 /// `[0.1, 0.2]`, `true`) and, failing that, as a string (`--set topology.kind=chain`).

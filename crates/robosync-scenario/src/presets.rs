@@ -54,7 +54,7 @@ impl Scenario {
             },
             link: LinkConfig {
                 period_s: 0.02,
-                cipher: Cipher::Chaos,
+                cipher: Mode::Chaos,
                 overrides: vec![],
                 masking: MaskVariant::PerSample,
                 timeout_s: 0.5,
@@ -190,7 +190,7 @@ impl Scenario {
     pub fn preset(name: &str) -> Result<Self, ScenarioError> {
         match name {
             "paper" => Ok(Self::paper()),
-            other => Err(ScenarioError::UnknownPreset(other.to_string())),
+            other => Err(ScenarioError::UnknownPreset(other.to_string(), PRESETS)),
         }
     }
 }

@@ -1,7 +1,6 @@
 //! The scenario schema: every section of a scenario file as a type, with its defaults.
 
 use crate::error::{whole_multiple, ScenarioError};
-use crate::overrides::parse_toml;
 use robosync_chaos::{ChaosKey, KeyFields, MaskVariant};
 use robosync_core::trajectory::TrajectoryKind;
 use robosync_core::{ControlMode, Gains};
@@ -126,55 +125,10 @@ pub struct Topology {
     pub pinned: Option<Vec<String>>,
 }
 
-/// How frames are protected (the channel mode of a link).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Cipher {
-    /// Values are sent as they are (`plain` frames).
-    #[default]
-    #[serde(alias = "plain")]
-    None,
-    /// The paper's additive hyperchaotic mask (docs/design.md §2): `x̃ = x + A·s(k)`, k = sequence number.
-    Chaos,
-    /// ChaCha20-Poly1305 with per-link keys, header authenticated, replay window.
-    Aead,
-    /// The paper's mask inside ChaCha20-Poly1305.
-    #[serde(rename = "chaos+aead")]
-    ChaosAead,
-    /// ChaCha20-Poly1305 under per-link Noise KK session keys (an identity per robot, a
-    /// handshake per start): the mode for real use.
-    Session,
-    /// The paper's mask inside a per-link session.
-    #[serde(rename = "chaos+session")]
-    ChaosSession,
-}
-
-impl Cipher {
-    /// True for the modes that use the chaotic key.
-    pub fn uses_chaos(self) -> bool {
-        matches!(
-            self,
-            Cipher::Chaos | Cipher::ChaosAead | Cipher::ChaosSession
-        )
-    }
-
-    /// True for the modes whose keys come from a per-link handshake.
-    pub fn is_session(self) -> bool {
-        matches!(self, Cipher::Session | Cipher::ChaosSession)
-    }
-
-    /// The name used in scenarios.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Cipher::None => "none",
-            Cipher::Chaos => "chaos",
-            Cipher::Aead => "aead",
-            Cipher::ChaosAead => "chaos+aead",
-            Cipher::Session => "session",
-            Cipher::ChaosSession => "chaos+session",
-        }
-    }
-}
+/// How frames are protected: the channel mode of a link (`none`, `chaos`, `aead`,
+/// `chaos+aead`, `session`, `chaos+session`; `plain` is read as `none`), the one type of
+/// `robosync-link`.
+pub use robosync_link::Mode;
 
 /// A different channel mode for one link.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -185,7 +139,7 @@ pub struct LinkOverride {
     /// Receiver id.
     pub to: String,
     /// The mode of this link.
-    pub cipher: Cipher,
+    pub cipher: Mode,
 }
 
 fn default_timeout_s() -> f64 {
@@ -233,7 +187,7 @@ pub struct LinkConfig {
     /// `chaos+aead`, `session` (per-link Noise sessions: the mode for real use) or
     /// `chaos+session`.
     #[serde(default)]
-    pub cipher: Cipher,
+    pub cipher: Mode,
     /// Links with another mode than `cipher`.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub overrides: Vec<LinkOverride>,
@@ -730,6 +684,13 @@ impl Default for Limits {
     }
 }
 
+/// Parses TOML text into a tree.
+pub fn parse_toml(text: &str) -> Result<toml::Value, ScenarioError> {
+    text.parse::<toml::Table>()
+        .map(toml::Value::Table)
+        .map_err(|e| ScenarioError::Toml(e.to_string()))
+}
+
 impl Scenario {
     /// Parses TOML text (no overrides, no validation).
     pub fn from_toml(text: &str) -> Result<Self, ScenarioError> {
@@ -772,7 +733,7 @@ impl Scenario {
     }
 
     /// The channel mode of the link from robot `from` to robot `to`.
-    pub fn cipher_of(&self, from: usize, to: usize) -> Cipher {
+    pub fn cipher_of(&self, from: usize, to: usize) -> Mode {
         let (f, t) = (&self.robots[from].id, &self.robots[to].id);
         self.link
             .overrides

@@ -352,7 +352,7 @@ fn the_ten_line_fleet_scenario_resolves_over_the_paper() {
     assert_eq!(s.robots.len(), 11);
     assert_eq!(s.robots[0].id, "leader");
     assert_eq!(s.robots[10].id, "f10");
-    assert_eq!(s.link.cipher, Cipher::Aead);
+    assert_eq!(s.link.cipher, Mode::Aead);
     assert_eq!(s.link.period_s, Scenario::paper().link.period_s);
     assert_eq!(s.topology.kind, TopologyKind::Chain);
     assert_eq!(s.gains, Scenario::paper().gains);
@@ -447,7 +447,7 @@ fn extends_names_a_file_relative_to_the_file_and_refuses_cycles() {
     };
     let s = resolve(&src, &[]).unwrap();
     assert_eq!(s.name, "child");
-    assert_eq!((s.robots.len(), s.link.cipher), (11, Cipher::Aead));
+    assert_eq!((s.robots.len(), s.link.cipher), (11, Mode::Aead));
     assert_eq!(s.topology.kind, TopologyKind::Ring);
     std::fs::write(dir.join("a.toml"), "name = \"a\"\nextends = \"b.toml\"\n").unwrap();
     std::fs::write(dir.join("b.toml"), "name = \"b\"\nextends = \"a.toml\"\n").unwrap();

@@ -134,7 +134,7 @@ impl Scenario {
 
     /// True when any link uses the chaotic mask.
     fn any_chaos(&self) -> bool {
-        self.link.cipher.uses_chaos() || self.link.overrides.iter().any(|o| o.cipher.uses_chaos())
+        self.link.cipher.is_masked() || self.link.overrides.iter().any(|o| o.cipher.is_masked())
     }
 
     /// `name`, `duration_s`, `step_s`, `alpha_mps`, the periods as multiples of the step, `metrics.settle_s`.

@@ -14,7 +14,7 @@ use robosync_link::{
     ChaosMask, LeaderState, LinkConfig, LinkSecret, NodeId, PresharedKey, Receiver, Sender,
 };
 use robosync_records::{CipherTrace, LinkStats};
-use robosync_scenario::{Cipher, Scenario};
+use robosync_scenario::{Mode, Scenario};
 
 /// One link instance: a sender, a receiver and the channel between them, serving one
 /// listener — or, on an ideal channel in the `none` and `chaos` modes (no per-link keys, no
@@ -128,20 +128,6 @@ fn sim_psk(seed: u64) -> PresharedKey {
     PresharedKey::from_bytes(bytes)
 }
 
-fn secret(cipher: Cipher, mask: ChaosMask, psk: &PresharedKey) -> LinkSecret {
-    match cipher {
-        Cipher::None => LinkSecret::Plain,
-        Cipher::Chaos => LinkSecret::Chaos(mask),
-        Cipher::Aead => LinkSecret::Aead(psk.clone()),
-        Cipher::ChaosAead => LinkSecret::ChaosAead {
-            mask,
-            psk: psk.clone(),
-        },
-        Cipher::Session => LinkSecret::Session,
-        Cipher::ChaosSession => LinkSecret::ChaosSession(mask),
-    }
-}
-
 /// The deterministic stream id of start `start` of link `edge` (a simulation repeats bit for
 /// bit; real senders draw theirs at random).
 fn stream_id(edge: usize, start: u64) -> robosync_link::StreamId {
@@ -192,10 +178,10 @@ fn simulated_session(
 
 /// True when the link into robot `i` in `cipher` may be one broadcast link shared with its
 /// sender's other listeners (an ideal channel, no wrong key, nothing per receiver to seal).
-fn shares_broadcast(scenario: &Scenario, ideal: bool, i: usize, cipher: Cipher) -> bool {
+fn shares_broadcast(scenario: &Scenario, ideal: bool, i: usize, cipher: Mode) -> bool {
     ideal
         && scenario.robots[i].wrong_key_relative.is_none()
-        && matches!(cipher, Cipher::None | Cipher::Chaos)
+        && matches!(cipher, Mode::None | Mode::Chaos)
 }
 
 /// The links [`SimNetwork::new`] builds for `graph` (a broadcast link counts once) and the
@@ -210,7 +196,7 @@ pub fn planned_links(scenario: &Scenario, graph: &Digraph) -> (usize, usize) {
         for &j in graph.in_neighbors(i) {
             let cipher = scenario.cipher_of(j, i);
             if shares_broadcast(scenario, ideal, i, cipher) {
-                let bit = if cipher == Cipher::None { 1 } else { 2 };
+                let bit = if cipher == Mode::None { 1 } else { 2 };
                 if seen[j] & bit != 0 {
                     continue;
                 }
@@ -278,7 +264,7 @@ impl SimNetwork {
         let mut eavesdropper = None;
         let leader = scenario.leader_index();
         // Broadcast link of (sender, mode), when one may serve several listeners.
-        let mut shared: std::collections::HashMap<(usize, Cipher), usize> =
+        let mut shared: std::collections::HashMap<(usize, Mode), usize> =
             std::collections::HashMap::new();
         for i in 0..graph.len() {
             for (slot, &j) in graph.in_neighbors(i).iter().enumerate() {
@@ -308,8 +294,10 @@ impl SimNetwork {
                 // Deterministic stream ids: a simulation repeats bit for bit (each link's
                 // id is unique within the run, and the run's secret is its own).
                 let lc = lc.in_fleet(&scenario.name);
-                let tx_secret = secret(cipher, mask(key), &psk);
-                let rx_secret = secret(cipher, mask(rx_key), &psk);
+                let tx_secret = LinkSecret::of_mode(cipher, mask(key), Some(&psk))
+                    .map_err(|e| err(e.to_string()))?;
+                let rx_secret = LinkSecret::of_mode(cipher, mask(rx_key), Some(&psk))
+                    .map_err(|e| err(e.to_string()))?;
                 let mut tx = Sender::with_stream(lc, &tx_secret, stream_id(edges.len(), 0))
                     .map_err(|e| err(e.to_string()))?;
                 let mut rx = Receiver::new(lc, &rx_secret).map_err(|e| err(e.to_string()))?;
@@ -323,7 +311,7 @@ impl SimNetwork {
                     ^ ((edges.len() as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
                 let channel =
                     ChannelModel::new(params, edge_seed).map_err(|e| err(e.to_string()))?;
-                if j == leader && eavesdropper.is_none() && cipher == Cipher::Chaos {
+                if j == leader && eavesdropper.is_none() && cipher == Mode::Chaos {
                     let wrong_key = key.with_perturbed_xa1(cfg.wrong_key_relative);
                     let ev = Receiver::new(lc, &LinkSecret::Chaos(mask(wrong_key)))
                         .map_err(|e| err(e.to_string()))?;

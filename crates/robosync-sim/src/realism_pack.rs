@@ -407,6 +407,11 @@ fn step_avx512(p: &mut Pack, r: &mut RealismPack, b: &RealismBlock<'_>) {
     step_any(p, r, b)
 }
 
+// Why one function of about 215 lines: it is one straight-line stage over the lanes of a
+// pack (measure, control, delay, limit, the exact arc, odometry), compiled once per
+// instruction set through `#[inline(always)]` (`step_avx2`, `step_avx512`). Each part is a loop
+// over the lanes writing arrays the next part reads; cut into functions, those arrays would be
+// passed through memory between calls that the compiler no longer sees as one block.
 #[inline(always)]
 fn step_any(p: &mut Pack, r: &mut RealismPack, b: &RealismBlock<'_>) {
     let prm = b.params;

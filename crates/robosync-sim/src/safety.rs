@@ -12,13 +12,13 @@
 //!
 //! Within a step a robot's neighbours are held at their positions at the step's start, while
 //! its own pose moves through the RK4 stages; the filter is applied at every stage
-//! ([`robosync_core::controller::rk4_step_filtered`]). What the filter did is counted from the
+//! ([`robosync_core::controller::ClosedLoop::rk4_step`]). What the filter did is counted from the
 //! first stage: an intervention, or an infeasible QP (the robot then stops).
 
 use rayon::prelude::*;
-use robosync_core::controller::{rk4_step_filtered, Reference, StepOutcome, TrackingState};
+use robosync_core::controller::{ClosedLoop, Reference, StepOutcome, TrackingState};
 use robosync_core::safety::{filter_neighbours, Filtered, Neighbour, SafetyParams};
-use robosync_core::{DiffDrive, Gains, Heading, Vec2};
+use robosync_core::{Heading, Vec2};
 pub use robosync_records::SafetyReport;
 
 /// Robots' points ahead bucketed into square cells for neighbour queries.
@@ -149,28 +149,25 @@ impl SafetyStep<'_> {
         });
     }
 
-    /// One RK4 step of robot `i` through the filter (or unfiltered when the filter is off),
-    /// with what the filter did at the first stage.
-    #[allow(clippy::too_many_arguments)] // rk4_step's inputs plus the robot and its scratch
+    /// One RK4 step of robot `i` in its closed loop through the filter (or unfiltered when
+    /// the filter is off), with what the filter did at the first stage.
     pub fn step(
         &self,
         i: usize,
-        gains: &Gains,
+        closed_loop: &ClosedLoop<'_>,
         s: &TrackingState,
-        dt_s: f64,
         reference_at: impl Fn(f64) -> Reference,
         last_rd: Heading,
-        drive: Option<&DiffDrive>,
         scratch: &mut Vec<Neighbour>,
     ) -> (StepOutcome, Option<Filtered>) {
         if !self.active {
-            let out = rk4_step_filtered(gains, s, dt_s, reference_at, last_rd, drive, |_, _, t| t);
+            let out = closed_loop.rk4_step(s, reference_at, last_rd, |_, _, t| t);
             return (out, None);
         }
         self.neighbours_of(i, scratch);
         let mut first: Option<Filtered> = None;
         let params = &self.params;
-        let out = rk4_step_filtered(gains, s, dt_s, reference_at, last_rd, drive, |p, r, t| {
+        let out = closed_loop.rk4_step(s, reference_at, last_rd, |p, r, t| {
             let f = filter_neighbours(params, p, r, t, scratch);
             first.get_or_insert(f);
             f.twist

@@ -6,7 +6,7 @@ use robosync_core::controller::{control, rk4_step, Reference, TrackingState};
 use robosync_core::trajectory::Trajectory;
 use robosync_core::{Gains, Heading, Vec2};
 use robosync_scenario::Scenario;
-use robosync_scenario::{Cipher, RobotConfig, Role, TopologyKind};
+use robosync_scenario::{Mode, RobotConfig, Role, TopologyKind};
 use robosync_sim::engine::{run_with, RunOptions};
 use robosync_sim::run;
 
@@ -56,7 +56,7 @@ fn results_are_bit_identical_whatever_the_thread_count() {
 #[test]
 fn the_paper_run_through_the_engine_equals_the_plain_loop() {
     let mut s = Scenario::paper();
-    s.link.cipher = Cipher::None;
+    s.link.cipher = Mode::None;
     s.duration_s = 20.0;
     let out = run(&s, |_, _| {}).unwrap();
 

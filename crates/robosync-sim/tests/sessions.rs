@@ -4,10 +4,10 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
 use robosync_scenario::Scenario;
-use robosync_scenario::{Cipher, RestartEvent};
+use robosync_scenario::{Mode, RestartEvent};
 use robosync_sim::run;
 
-fn paper(cipher: Cipher) -> Scenario {
+fn paper(cipher: Mode) -> Scenario {
     let mut s = Scenario::paper();
     s.link.cipher = cipher;
     s.duration_s = 30.0;
@@ -20,9 +20,9 @@ fn bits(v: &[f64]) -> Vec<u64> {
 
 #[test]
 fn session_modes_track_exactly_like_the_unauthenticated_ones() {
-    let plain = run(&paper(Cipher::None), |_, _| {}).unwrap();
-    let chaos = run(&paper(Cipher::Chaos), |_, _| {}).unwrap();
-    for (cipher, base) in [(Cipher::Session, &plain), (Cipher::ChaosSession, &chaos)] {
+    let plain = run(&paper(Mode::None), |_, _| {}).unwrap();
+    let chaos = run(&paper(Mode::Chaos), |_, _| {}).unwrap();
+    for (cipher, base) in [(Mode::Session, &plain), (Mode::ChaosSession, &chaos)] {
         let out = run(&paper(cipher), |_, _| {}).unwrap();
         assert_eq!(out.metrics, base.metrics, "{cipher:?}");
         assert_eq!(out.link.handshakes, 1, "one handshake for the one link");
@@ -38,12 +38,12 @@ fn session_modes_track_exactly_like_the_unauthenticated_ones() {
 #[test]
 fn restarts_and_rekeys_at_scenario_times_are_followed_without_a_lost_frame() {
     for cipher in [
-        Cipher::None,
-        Cipher::Chaos,
-        Cipher::Aead,
-        Cipher::ChaosAead,
-        Cipher::Session,
-        Cipher::ChaosSession,
+        Mode::None,
+        Mode::Chaos,
+        Mode::Aead,
+        Mode::ChaosAead,
+        Mode::Session,
+        Mode::ChaosSession,
     ] {
         let base = run(&paper(cipher), |_, _| {}).unwrap();
         let mut s = paper(cipher);
@@ -86,7 +86,7 @@ fn restarts_and_rekeys_at_scenario_times_are_followed_without_a_lost_frame() {
 
 #[test]
 fn bad_restart_fields_are_named() {
-    let mut s = paper(Cipher::Session);
+    let mut s = paper(Mode::Session);
     s.link.restarts = vec![RestartEvent {
         robot: "nobody".into(),
         t_s: -1.0,

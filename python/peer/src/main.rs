@@ -116,7 +116,7 @@ fn secret(o: &Options) -> Result<LinkSecret, String> {
             .ok_or(format!("mode {} needs --psk", o.mode))
     };
     Ok(match o.mode {
-        Mode::Plain => LinkSecret::Plain,
+        Mode::None => LinkSecret::Plain,
         Mode::Chaos => LinkSecret::Chaos(mask),
         Mode::Aead => LinkSecret::Aead(psk()?),
         Mode::ChaosAead => LinkSecret::ChaosAead { mask, psk: psk()? },

@@ -50,7 +50,7 @@ pub(crate) fn live_receiver(
     cap: &Capture,
     upto: usize,
 ) -> Result<Receiver, LabError> {
-    let mut rx = cfg.receiver(&cfg.secret(mode))?;
+    let mut rx = cfg.receiver(&cfg.secret(mode)?)?;
     for f in cap.frames.iter().take(upto) {
         rx.open(f)
             .map_err(|e| LabError::Link(format!("legitimate frame refused: {e}")))?;
@@ -85,7 +85,7 @@ fn forged_frames(
 ) -> Result<Vec<Vec<u8>>, LabError> {
     let plain = [target[0], target[1], 0.0, 0.0];
     match mode {
-        Mode::Plain => Ok((0..n)
+        Mode::None => Ok((0..n)
             .map(|i| forge_clear_frame(mode, from + i as u64, &plain))
             .collect()),
         Mode::Chaos => {
@@ -136,7 +136,7 @@ fn forged_frames(
 pub(crate) fn guessing_sender(cfg: &LabConfig, mode: Mode) -> Result<Sender, LabError> {
     let guess = [0x42; 32];
     let link_err = |e: robosync_link::ConfigError| LabError::Link(e.to_string());
-    match cfg.secret(mode) {
+    match cfg.secret(mode)? {
         LinkSecret::ChaosAead { mask, .. } => Sender::with_stream(
             cfg.link(),
             &LinkSecret::ChaosAead {
@@ -260,7 +260,7 @@ pub fn forge_row(bench: &Bench, kpa: &KpaOutcome, guessed_key: bool) -> Result<R
         },
         how: format!(
             "After {half} legitimate frames the attacker publishes {n} frames with the next \
-             sequence numbers claiming the leader is at (3, −2) m: clear in plain, masked {} in \
+             sequence numbers claiming the leader is at (3, −2) m: clear in none, masked {} in \
              chaos, sealed with a guessed pre-shared secret in the AEAD modes. Succeeds when a \
              frame is accepted.",
             if guessed_key {
@@ -421,7 +421,7 @@ pub fn dos_row(bench: &Bench) -> Result<Row, LabError> {
         let top = (half + warm - 1) as u64;
         let seq = top + jump;
         let forged = match mode {
-            Mode::Plain | Mode::Chaos => forge_clear_frame(mode, seq, &[0.0; 4]),
+            Mode::None | Mode::Chaos => forge_clear_frame(mode, seq, &[0.0; 4]),
             _ => forged_frames(
                 cfg,
                 mode,
@@ -450,7 +450,7 @@ pub fn dos_row(bench: &Bench) -> Result<Row, LabError> {
         let ratio = forged_ns / normal_ns.max(1.0);
         // Beyond the seek budget: on a receiver in the same state, one frame 16 budgets ahead.
         let beyond_accepted = match mode {
-            Mode::Plain | Mode::Chaos => {
+            Mode::None | Mode::Chaos => {
                 let mut rx2 = live_receiver(cfg, mode, cap, half + warm)?;
                 let far = forge_clear_frame(mode, top + 16 * jump, &[0.0; 4]);
                 rx2.open(&far).is_ok()

@@ -34,7 +34,7 @@ pub fn differential(bench: &Bench) -> Result<Row, LabError> {
             continue;
         };
         let e = err(&v);
-        let mut cell = if mode == Mode::Plain {
+        let mut cell = if mode == Mode::None {
             Cell::new(mode, true, "plaintext on the wire".into())
         } else {
             Cell::new(
@@ -54,7 +54,7 @@ pub fn differential(bench: &Bench) -> Result<Row, LabError> {
                 MaskVariant::PerSample => MaskVariant::PerValue,
                 _ => MaskVariant::PerSample,
             };
-            let cap2 = capture(&other, &other.secret(Mode::Chaos), &bench.truth)?;
+            let cap2 = capture(&other, &other.secret(Mode::Chaos)?, &bench.truth)?;
             if let Some(v2) = usable_values(&cap2) {
                 let e2 = err(&v2);
                 let name = match other.masking {

@@ -19,7 +19,7 @@ pub fn filtering(bench: &Bench, amplitude: f64) -> Result<Row, LabError> {
     key.amplitude = amplitude;
     let mut cells = Vec::new();
     for &mode in &MODES {
-        let cap = capture(cfg, &cfg.secret_with(mode, key), &bench.truth)?;
+        let cap = capture(cfg, &cfg.secret_with(mode, key)?, &bench.truth)?;
         let Some(v) = usable_values(&cap) else {
             cells.push(
                 Cell::new(
@@ -59,7 +59,7 @@ pub fn filtering(bench: &Bench, amplitude: f64) -> Result<Row, LabError> {
         );
         let best = e_raw.min(e_ma).min(e_ks);
         let wins = best < 0.5 * prior;
-        let summary = if mode == Mode::Plain {
+        let summary = if mode == Mode::None {
             format!("reads the path directly, RMSE {}", meters(e_raw))
         } else {
             format!(

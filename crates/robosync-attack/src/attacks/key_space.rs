@@ -73,7 +73,7 @@ pub fn key_space(bench: &Bench, kpa: &KpaOutcome) -> Row {
     let cells = MODES
         .iter()
         .map(|&mode| match mode {
-            Mode::Plain => Cell::new(mode, true, "no key: 0 bits".into()).fig("effective_bits", 0.0),
+            Mode::None => Cell::new(mode, true, "no key: 0 bits".into()).fig("effective_bits", 0.0),
             Mode::Chaos => Cell::new(
                 mode,
                 true,

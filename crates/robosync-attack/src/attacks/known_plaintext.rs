@@ -149,7 +149,7 @@ pub fn kpa_known_params(cfg: &LabConfig, cap: &Capture, truth: &[Truth]) -> KpaO
 
 fn kpa_cell(mode: Mode, o: &KpaOutcome, extra: &str) -> Cell {
     let tried = o.recovery.as_ref().map_or(0, |r| r.candidates_tried);
-    if mode == Mode::Plain {
+    if mode == Mode::None {
         return Cell::new(mode, true, "not needed: plaintext on the wire".into());
     }
     match (&o.recovery, &o.decryption) {
@@ -224,7 +224,7 @@ pub fn kpa_unknown_row(bench: &Bench, frames_hint: usize) -> Row {
     let cfg = &bench.cfg;
     let mut cells = Vec::new();
     for &mode in &MODES {
-        if mode == Mode::Plain {
+        if mode == Mode::None {
             cells.push(Cell::new(
                 mode,
                 true,

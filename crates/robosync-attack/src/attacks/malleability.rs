@@ -29,7 +29,7 @@ pub fn steer(
     delta: [f64; 2],
     attack_from_s: f64,
 ) -> Result<SteerResult, LabError> {
-    let secret = cfg.secret(mode);
+    let secret = cfg.secret(mode)?;
     let mut tx = cfg.sender(&secret)?;
     let mut rx = cfg.receiver(&secret)?;
     let (start, rd0) = cfg.start();

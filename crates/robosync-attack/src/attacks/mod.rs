@@ -69,7 +69,7 @@ impl Cell {
     }
 }
 
-/// One attack, one cell per mode (plain, chaos, aead, chaos+aead, session, chaos+session).
+/// One attack, one cell per mode (none, chaos, aead, chaos+aead, session, chaos+session).
 #[derive(Clone, Debug, Serialize)]
 pub struct Row {
     /// Stable identifier (`kpa_known_params`, `forge`, …).
@@ -128,7 +128,7 @@ impl Bench {
         let truth = leader_run(&cfg);
         let captures = MODES
             .iter()
-            .map(|&m| capture(&cfg, &cfg.secret(m), &truth))
+            .map(|&m| capture(&cfg, &cfg.secret(m)?, &truth))
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Self {
             cfg,

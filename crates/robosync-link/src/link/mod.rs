@@ -141,7 +141,7 @@ impl ChaosMask {
 /// The secrets of a link, one variant per [`Mode`]: a mode cannot be built without its keys.
 #[derive(Clone, Debug)]
 pub enum LinkSecret {
-    /// No secret.
+    /// No secret (mode `none`).
     Plain,
     /// The paper's mask only.
     Chaos(ChaosMask),
@@ -161,11 +161,38 @@ pub enum LinkSecret {
     ChaosSession(ChaosMask),
 }
 
+/// A link in a pre-shared-key mode (`aead`, `chaos+aead`) built without its pre-shared key.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("mode {mode} needs a pre-shared key (a `robosync keygen` key file)")]
+pub struct MissingPsk {
+    /// The mode that needs it.
+    pub mode: Mode,
+}
+
 impl LinkSecret {
+    /// The secret of a link in `mode`: the chaotic `mask` for the masked modes, the
+    /// pre-shared key `psk` for `aead` and `chaos+aead` (an error without one); what the mode
+    /// does not use is dropped. The session modes get their keys from each handshake.
+    pub fn of_mode(
+        mode: Mode,
+        mask: ChaosMask,
+        psk: Option<&PresharedKey>,
+    ) -> Result<Self, MissingPsk> {
+        let psk = || psk.cloned().ok_or(MissingPsk { mode });
+        Ok(match mode {
+            Mode::None => LinkSecret::Plain,
+            Mode::Chaos => LinkSecret::Chaos(mask),
+            Mode::Aead => LinkSecret::Aead(psk()?),
+            Mode::ChaosAead => LinkSecret::ChaosAead { mask, psk: psk()? },
+            Mode::Session => LinkSecret::Session,
+            Mode::ChaosSession => LinkSecret::ChaosSession(mask),
+        })
+    }
+
     /// The mode these secrets select.
     pub fn mode(&self) -> Mode {
         match self {
-            LinkSecret::Plain => Mode::Plain,
+            LinkSecret::Plain => Mode::None,
             LinkSecret::Chaos(_) => Mode::Chaos,
             LinkSecret::Aead(_) => Mode::Aead,
             LinkSecret::ChaosAead { .. } => Mode::ChaosAead,

@@ -20,7 +20,7 @@ pub use lockstep::{Lockstep, LockstepClock, STALL_LIMIT};
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 /// What a node needs of time.
 pub trait Clock: Send + Sync {
@@ -59,7 +59,7 @@ impl Clock for SystemClock {
     }
 
     fn unix_ns(&self) -> u64 {
-        crate::node::unix_ns()
+        unix_ns()
     }
 
     fn sleep(&self, d: Duration) {
@@ -169,6 +169,14 @@ impl Clock for FakeClock {
         }
         self.advance(d);
     }
+}
+
+/// Nanoseconds since the Unix epoch on this machine's clock (0 before 1970).
+pub fn unix_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
 }
 
 #[cfg(test)]

@@ -42,12 +42,15 @@
 //! commands zero velocity and freezes its controller state; it resumes on the next accepted
 //! frame. Each change is reported through the event callback.
 
+mod links;
 mod neighbours;
 mod node_loop;
 pub use node_loop::WAIT_REPORT_S;
 pub mod observe;
 
-pub use neighbours::{pose_domain, pose_hs_key, pose_key};
+pub use crate::clock::unix_ns;
+pub use crate::history::{percentiles, LatencySample};
+pub use crate::keyexpr::{hs_key, pose_domain, pose_hs_key, pose_key, state_key};
 pub use observe::{FrameEvent, FrameOutcome, NodeObserver};
 
 use crate::clock::{Clock, SystemClock};
@@ -58,12 +61,12 @@ use node_loop::NodeLoop;
 use robosync_core::graph::Digraph;
 use robosync_link::{ChaosMask, ConfigError, LinkSecret, PresharedKey};
 use robosync_records::RobotSeries;
-use robosync_scenario::Cipher;
+use robosync_scenario::Mode;
 use robosync_scenario::Scenario;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::AtomicBool;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
 /// Frames a node opens per link and control step at most; more wait for the next step (and
 /// a full inbox drops its oldest), so a flood cannot stretch a control step.
@@ -76,26 +79,6 @@ pub const ACCEPTED_MEMORY: usize = 4_096;
 /// The longest single sleep of a node waiting for a deadline (it checks the stop request
 /// after each).
 pub const MAX_SLEEP: Duration = Duration::from_millis(100);
-
-/// Nanoseconds since the Unix epoch on this machine's clock (0 before 1970).
-pub fn unix_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_nanos() as u64)
-        .unwrap_or(0)
-}
-
-/// The key expression on which `sender` publishes its frames for `receiver`:
-/// `robosync/<fleet>/<sender>/state/<receiver>`.
-pub fn state_key(fleet: &str, sender: &str, receiver: &str) -> String {
-    format!("robosync/{fleet}/{sender}/state/{receiver}")
-}
-
-/// The key expression on which `from` publishes its handshake messages for `to` (session
-/// modes): `robosync/<fleet>/<from>/hs/<to>`.
-pub fn hs_key(fleet: &str, from: &str, to: &str) -> String {
-    format!("robosync/{fleet}/{from}/hs/{to}")
-}
 
 /// Why a node could not run.
 #[derive(Debug, thiserror::Error)]
@@ -366,19 +349,6 @@ pub struct NodeStats {
     pub infeasible_steps: u64,
 }
 
-/// One accepted frame's end-to-end latency.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct LatencySample {
-    /// Index of the sending robot.
-    pub from: usize,
-    /// Its sequence number.
-    pub sequence: u64,
-    /// From the sender's time stamp to the control update that used it, ns.
-    pub latency_ns: u64,
-    /// Simulated time of that control update, s.
-    pub t_s: f64,
-}
-
 /// The leader's x as a follower decoded it from an accepted frame (first link from the
 /// leader).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -443,16 +413,6 @@ impl NodeRecord {
     }
 }
 
-/// `(p50, p99, max)` of `v` (nearest rank), `None` when empty.
-pub fn percentiles(v: &mut [u64]) -> Option<(u64, u64, u64)> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_unstable();
-    let rank = |p: f64| v[((p * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
-    Some((rank(0.50), rank(0.99), v[v.len() - 1]))
-}
-
 fn valid_chunk(s: &str) -> bool {
     !s.is_empty()
         && s.chars()
@@ -480,7 +440,7 @@ pub fn link_secret(
 /// The secrets of a link `from → to` in mode `cipher` with chaos key `key`.
 fn secret_of(
     scenario: &Scenario,
-    cipher: Cipher,
+    cipher: Mode,
     key: robosync_chaos::ChaosKey,
     psk: Option<&PresharedKey>,
     from: usize,
@@ -490,23 +450,10 @@ fn secret_of(
         key,
         variant: scenario.link.masking,
     };
-    let need_psk = |mode| {
-        psk.cloned().ok_or_else(|| NodeError::MissingPsk {
-            from: scenario.robots[from].id.clone(),
-            to: scenario.robots[to].id.clone(),
-            mode,
-        })
-    };
-    Ok(match cipher {
-        Cipher::None => LinkSecret::Plain,
-        Cipher::Chaos => LinkSecret::Chaos(mask),
-        Cipher::Aead => LinkSecret::Aead(need_psk("aead")?),
-        Cipher::ChaosAead => LinkSecret::ChaosAead {
-            mask,
-            psk: need_psk("chaos+aead")?,
-        },
-        Cipher::Session => LinkSecret::Session,
-        Cipher::ChaosSession => LinkSecret::ChaosSession(mask),
+    LinkSecret::of_mode(cipher, mask, psk).map_err(|e| NodeError::MissingPsk {
+        from: scenario.robots[from].id.clone(),
+        to: scenario.robots[to].id.clone(),
+        mode: e.mode.as_str(),
     })
 }
 
@@ -514,7 +461,7 @@ fn secret_of(
 /// fleet's mode) needs a pre-shared secret.
 pub fn needs_psk(scenario: &Scenario) -> Result<bool, NodeError> {
     let graph = graph_of(scenario)?;
-    let psk = |c| matches!(c, Cipher::Aead | Cipher::ChaosAead);
+    let psk = Mode::uses_psk;
     let any = graph.edges().any(|(i, j)| psk(scenario.cipher_of(j, i)))
         || (scenario.safety.is_some() && psk(scenario.link.cipher));
     Ok(any)

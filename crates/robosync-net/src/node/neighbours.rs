@@ -40,8 +40,9 @@
 //! `safety.filter = false` the poses are still published and received (the same traffic), but
 //! nothing is filtered and nobody stops.
 
-use super::node_loop::{replaces_held, HeldFrom, LinkSetup};
+use super::links::{replaces_held, HeldFrom, LinkSetup};
 use super::{secret_of, NodeError, NodeStats, FRAMES_PER_STEP};
+use crate::keyexpr::{pose_domain, pose_hs_key, pose_key};
 use crate::session::{HandshakeCounts, InitiatorLink, ResponderLink};
 use crate::transport::{Inbox, Publish};
 use robosync_core::safety::{
@@ -50,27 +51,6 @@ use robosync_core::safety::{
 use robosync_core::{Twist, Vec2};
 use robosync_link::{LeaderState, LinkConfig, NodeId, Receiver, Sender};
 use robosync_scenario::Scenario;
-
-/// The key expression on which `sender` publishes its pose for `receiver`:
-/// `robosync/<fleet>/<sender>/pose/<receiver>`.
-pub fn pose_key(fleet: &str, sender: &str, receiver: &str) -> String {
-    format!("robosync/{fleet}/{sender}/pose/{receiver}")
-}
-
-/// The key expression of the handshake messages of `from` for `to` on a pose link (session
-/// modes): `robosync/<fleet>/<from>/pose-hs-i/<to>` when `from` is the link's initiator (the
-/// receiver of the poses), `robosync/<fleet>/<from>/pose-hs-r/<to>` when it is the responder
-/// (their sender). Two robots have a pose link each way, so the role is in the key.
-pub fn pose_hs_key(fleet: &str, from: &str, to: &str, initiator: bool) -> String {
-    let role = if initiator { 'i' } else { 'r' };
-    format!("robosync/{fleet}/{from}/pose-hs-{role}/{to}")
-}
-
-/// The fleet name the pose links of fleet `fleet` use in their key derivations and handshake
-/// prologues: `<fleet>/pose` (no robot id or fleet name has a `/`, so it names no state link).
-pub fn pose_domain(fleet: &str) -> String {
-    format!("{fleet}/pose")
-}
 
 /// One pose link to another robot.
 struct PoseOut {

@@ -10,7 +10,7 @@
 
 use super::NodeStats;
 use robosync_records::RobotSeries;
-use robosync_scenario::Cipher;
+use robosync_scenario::Mode;
 use serde_json::{json, Map, Value};
 
 /// Wall-clock seconds between two link-counter reports of a running node (and one more
@@ -51,7 +51,7 @@ pub struct FrameEvent<'a> {
     /// The link's receiver.
     pub to: &'a str,
     /// The link's mode.
-    pub cipher: Cipher,
+    pub cipher: Mode,
     /// Sealed, accepted or refused.
     pub outcome: FrameOutcome,
     /// The header's stream id (`None`: a refused frame without a readable header).
@@ -73,8 +73,8 @@ pub struct FrameEvent<'a> {
 /// True when frames of links in mode `c` show their x in the live stream: `none` (the x is
 /// on the wire in clear) and `chaos` (what the recording's `robosync.LinkFrame` shows). A
 /// mode with an AEAD shows only the header fields that travel in clear.
-pub fn shows_values(c: Cipher) -> bool {
-    matches!(c, Cipher::None | Cipher::Chaos)
+pub fn shows_values(c: Mode) -> bool {
+    matches!(c, Mode::None | Mode::Chaos)
 }
 
 fn opt_num(v: Option<f64>) -> Value {
@@ -233,7 +233,7 @@ mod tests {
             node: "follower",
             from: "leader",
             to: "follower",
-            cipher: Cipher::Aead,
+            cipher: Mode::Aead,
             outcome: FrameOutcome::Refused("replay"),
             stream: Some(9),
             sequence: Some(25),
@@ -257,6 +257,6 @@ mod tests {
         for k in m.as_object().unwrap().keys() {
             assert!(props.get(k).is_some(), "{k} not in the schema");
         }
-        assert!(shows_values(Cipher::Chaos) && !shows_values(Cipher::ChaosAead));
+        assert!(shows_values(Mode::Chaos) && !shows_values(Mode::ChaosAead));
     }
 }

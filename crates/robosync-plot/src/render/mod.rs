@@ -28,6 +28,18 @@ use crate::legend::{place, Metrics, Placement};
 use crate::scale::{bounds, equalize, format_linear, format_log, pad_linear, pad_log, tick_step};
 use crate::{font, Annotation, Figure, Panel, PlotError, Rgb, Series, Style};
 
+impl Figure {
+    /// Renders the figure as a PNG file's bytes.
+    pub fn render_png(&self) -> Result<Vec<u8>, PlotError> {
+        crate::render::render_png(self)
+    }
+
+    /// Renders the figure as an SVG document.
+    pub fn render_svg(&self) -> Result<String, PlotError> {
+        crate::render::render_svg(self)
+    }
+}
+
 /// Maximum number of labelled ticks on the x and y axes.
 const X_TICKS: usize = 10;
 const Y_TICKS: usize = 8;
