@@ -1,6 +1,7 @@
 //! What a run folder holds and how its robots look, shared by the folder writer
 //! ([`run_folder`](crate::run_folder)) and the run page ([`run_page`](crate::run_page)):
-//! the file names, and each robot's colour in every figure and on the page.
+//! the file names, which robots the figures draw, and each robot's colour in every figure and
+//! on the page.
 
 use robosync_plot::{palette, Rgb};
 use robosync_scenario::{Mode, Scenario};
@@ -48,4 +49,14 @@ pub(crate) fn color_of(scenario: &Scenario, i: usize) -> Rgb {
     } else {
         palette::follower(if i < leader { i + 1 } else { i })
     }
+}
+
+/// Followers drawn in the figures: a figure with thousands of curves shows nothing, so large
+/// fleets draw the leader and the first [`MAX_PLOTTED_FOLLOWERS`] followers (every recorded
+/// robot is in `timeseries.csv`, every robot in `summary.json`), and their titles say so.
+pub const MAX_PLOTTED_FOLLOWERS: usize = 8;
+
+pub(crate) fn plotted(scenario: &Scenario, i: usize) -> bool {
+    let leader = scenario.leader_index();
+    i == leader || (if i < leader { i + 1 } else { i }) <= MAX_PLOTTED_FOLLOWERS
 }

@@ -5,8 +5,10 @@
 //! end, so an interrupted or failed write leaves either the previous complete run folder or
 //! none — never a half-written one.
 
-use crate::run_files::{color_of, RUN_PAGE};
-pub use crate::run_files::{run_files, CIPHER_FILES, RUN_FILES, SAFETY_FILES};
+use crate::run_files::{color_of, plotted, RUN_PAGE};
+pub use crate::run_files::{
+    run_files, CIPHER_FILES, MAX_PLOTTED_FOLLOWERS, RUN_FILES, SAFETY_FILES,
+};
 use robosync_plot::{palette, Figure, Panel, PlotError, Series};
 use robosync_records::{RobotMetrics, RobotSeries, RunOutput};
 use robosync_scenario::{Mode, Role, Scenario};
@@ -239,16 +241,6 @@ impl<W: Write> CsvOut<W> {
     pub fn finish(mut self) -> io::Result<()> {
         self.w.flush()
     }
-}
-
-/// Followers drawn in the figures: a figure with thousands of curves shows nothing, so large
-/// fleets draw the leader and the first [`MAX_PLOTTED_FOLLOWERS`] followers (every recorded
-/// robot is in `timeseries.csv`, every robot in `summary.json`), and their titles say so.
-pub const MAX_PLOTTED_FOLLOWERS: usize = 8;
-
-pub(crate) fn plotted(scenario: &Scenario, i: usize) -> bool {
-    let leader = scenario.leader_index();
-    i == leader || (if i < leader { i + 1 } else { i }) <= MAX_PLOTTED_FOLLOWERS
 }
 
 fn fleet_note(scenario: &Scenario) -> String {

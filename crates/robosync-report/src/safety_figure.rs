@@ -83,7 +83,7 @@ pub fn closest_pair_circles(scenario: &Scenario, out: &RunOutput) -> (Vec<Series
     let half = sr.radius_m / 2.0;
     let hidden: Vec<&str> = [i, j]
         .into_iter()
-        .filter(|&r| !crate::run_folder::plotted(scenario, r))
+        .filter(|&r| !crate::run_files::plotted(scenario, r))
         .map(|r| scenario.robots[r].id.as_str())
         .collect();
     // The pair may hold robots the figure does not draw (only the first followers are).
