@@ -12,20 +12,20 @@ use robosync_net::node::observe::{
     link_counters_message, link_counters_schema, node_link_frame_schema,
 };
 use robosync_net::{FrameEvent, NodeObserver, NodeStats};
-use robosync_records::RobotSeries;
+use robosync_records::{topics, RobotSeries};
 use robosync_ros::msg::{definitions, type_names};
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
 /// The topic of every node's link frames.
-pub const FRAMES_TOPIC: &str = "/link/frames";
+pub const FRAMES_TOPIC: &str = topics::LINK_FRAMES;
 
 /// The topics of robot `id`'s link counters, Twist commands and Odometry.
 pub fn robot_topics(id: &str) -> [String; 3] {
     [
-        format!("/robots/{id}/link"),
-        format!("/robots/{id}/cmd_vel"),
-        format!("/robots/{id}/odom"),
+        topics::robot_link(id),
+        topics::robot_cmd_vel(id),
+        topics::robot_odom(id),
     ]
 }
 

@@ -493,6 +493,7 @@ impl Drop for FeedWriter {
 #[allow(clippy::unwrap_used)] // a test fails loudly on the first surprise
 mod tests {
     use super::*;
+    use robosync_records::topics;
     use std::sync::Mutex;
 
     fn series(rows: usize) -> RobotSeries {
@@ -655,5 +656,91 @@ mod tests {
         })
         .unwrap();
         assert_eq!((rows, msgs), (st.written, st.messages_written));
+    }
+
+    /// A pipe whose reader has gone: every write fails.
+    struct Closed;
+    impl Write for Closed {
+        fn write(&mut self, _: &[u8]) -> io::Result<usize> {
+            Err(io::ErrorKind::BrokenPipe.into())
+        }
+        fn flush(&mut self) -> io::Result<()> {
+            Err(io::ErrorKind::BrokenPipe.into())
+        }
+    }
+
+    #[test]
+    fn a_closed_pipe_costs_the_pusher_nothing_and_every_loss_is_counted() {
+        let w = FeedWriter::start(Closed).unwrap();
+        let s = series(1);
+        let (rows, messages) = (3 * FEED_QUEUE as u64, 2 * MESSAGE_QUEUE as u64);
+        for k in 0..rows {
+            w.push(k, 0.0, &s, 0);
+        }
+        for k in 0..messages {
+            w.push_message(k, topics::LINK_FRAMES, b"{}");
+        }
+        // Too long for a record: dropped at once, counted with the others.
+        w.push_message(0, topics::LINK_FRAMES, &vec![0; MAX_PAYLOAD_LEN + 1]);
+        let st = w.finish();
+        assert_eq!((st.written, st.dropped), (0, rows), "{st:?}");
+        assert_eq!(
+            (st.messages_written, st.messages_dropped),
+            (0, messages + 1),
+            "{st:?}"
+        );
+    }
+
+    #[test]
+    fn a_pipe_that_keeps_up_gets_every_row_and_message_once_in_order() {
+        let out = Arc::new(Mutex::new(Vec::new()));
+        struct Shared(Arc<Mutex<Vec<u8>>>);
+        impl Write for Shared {
+            fn write(&mut self, b: &[u8]) -> io::Result<usize> {
+                self.0.lock().unwrap().extend_from_slice(b);
+                Ok(b.len())
+            }
+            fn flush(&mut self) -> io::Result<()> {
+                Ok(())
+            }
+        }
+        let w = FeedWriter::start(Shared(out.clone())).unwrap();
+        let s = series(4);
+        // Fewer than either queue holds: nothing may be dropped, whatever the thread's pace.
+        let (rows, messages) = (FEED_QUEUE as u64 / 2, MESSAGE_QUEUE as u64 / 2);
+        for k in 0..rows.max(messages) {
+            if k < rows {
+                w.push(k, k as f64 * 0.01, &s, (k % 4) as usize);
+            }
+            if k < messages {
+                w.push_message(
+                    k,
+                    &topics::robot_link("f1"),
+                    format!("{{\"k\":{k}}}").as_bytes(),
+                );
+            }
+        }
+        let st = w.finish();
+        assert_eq!(
+            st,
+            FeedStats {
+                written: rows,
+                dropped: 0,
+                messages_written: messages,
+                messages_dropped: 0
+            }
+        );
+        let bytes = out.lock().unwrap().clone();
+        let (mut row_stamps, mut message_stamps) = (Vec::new(), Vec::new());
+        read_records(&bytes[..], |r| match r {
+            Record::Row(r) => row_stamps.push(r.stamp_ns),
+            Record::Message(m) => {
+                assert_eq!(m.topic, topics::robot_link("f1"));
+                message_stamps.push(m.stamp_ns)
+            }
+        })
+        .unwrap();
+        assert_eq!(row_stamps, (0..rows).collect::<Vec<_>>());
+        assert_eq!(message_stamps, (0..messages).collect::<Vec<_>>());
     }
 }

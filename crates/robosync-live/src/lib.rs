@@ -44,7 +44,7 @@ use robosync_records::mcap::{
     frame_transform_message, frame_transform_schema, link_frame_message, link_frame_schema,
     pose_in_frame_schema, pose_message, robot_state_schema, state_message,
 };
-use robosync_records::{CipherTrace, RobotSeries, RunOutput};
+use robosync_records::{topics, CipherTrace, RobotSeries, RunOutput};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::net::{SocketAddr, ToSocketAddrs};
@@ -168,7 +168,7 @@ impl LiveServer {
         let ctx = Context::new();
         let tf = json_channel(
             &ctx,
-            "/tf",
+            topics::TF,
             "foxglove.FrameTransform",
             &frame_transform_schema(),
         )?;
@@ -258,19 +258,19 @@ impl LiveServer {
             id: id.to_string(),
             pose: json_channel(
                 &self.ctx,
-                &format!("/robots/{id}/pose"),
+                &topics::robot_pose(id),
                 "foxglove.PoseInFrame",
                 &pose_schema,
             )?,
             reference: json_channel(
                 &self.ctx,
-                &format!("/robots/{id}/reference"),
+                &topics::robot_reference(id),
                 "foxglove.PoseInFrame",
                 &pose_schema,
             )?,
             state: json_channel(
                 &self.ctx,
-                &format!("/robots/{id}/state"),
+                &topics::robot_state(id),
                 "robosync.RobotState",
                 &robot_state_schema(),
             )?,
@@ -283,7 +283,11 @@ impl LiveServer {
 
     /// Publishes frame `k` of a `chaos` link's trace on `/link/frames`.
     pub fn link_frame(&self, stamp_ns: u64, c: &CipherTrace, k: usize) -> Result<(), LiveError> {
-        let ch = self.json_topic("/link/frames", "robosync.LinkFrame", &link_frame_schema())?;
+        let ch = self.json_topic(
+            topics::LINK_FRAMES,
+            "robosync.LinkFrame",
+            &link_frame_schema(),
+        )?;
         if ch.has_sinks() {
             ch.log_json(stamp_ns, &link_frame_message(c, k));
         }

@@ -15,6 +15,7 @@
 
 use crate::node::NodeRecord;
 use robosync_records::mcap::{log_time_ns, write_atomically, RecordingError};
+use robosync_records::topics;
 use robosync_ros::msg::{definitions, type_names};
 use robosync_ros::{Header, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time, Twist};
 use robosync_scenario::Scenario;
@@ -53,7 +54,7 @@ pub fn write_node_mcap(
         r.robot_series(&rec.id, &rec.series.t_s, &rec.series.robot)?;
         if !rec.sent_trace.is_empty() {
             let ch = r.json_channel(
-                "/link/sent",
+                topics::LINK_SENT,
                 "robosync.SentFrame",
                 &numbers_schema(
                     "robosync.SentFrame",
@@ -72,7 +73,7 @@ pub fn write_node_mcap(
         }
         if !rec.received_x.is_empty() {
             let ch = r.json_channel(
-                "/link/received",
+                topics::LINK_RECEIVED,
                 "robosync.ReceivedFrame",
                 &numbers_schema("robosync.ReceivedFrame", &["sequence", "t_s", "x_m"]),
             )?;

@@ -18,6 +18,7 @@ pub mod mcap;
 pub mod metrics;
 pub mod output;
 pub mod series;
+pub mod topics;
 
 pub use metrics::{
     recorded_energy, wheel_energy, wheel_energy_scale, ErrorAccumulator, ErrorMetrics, Events,

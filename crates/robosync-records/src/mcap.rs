@@ -23,6 +23,7 @@
 
 use crate::output::{CipherTrace, RunOutput};
 use crate::series::{RobotSeries, Timeseries};
+use crate::topics;
 use robosync_scenario::{Scenario, Source};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
@@ -366,21 +367,25 @@ impl<W: Write + Seek> Recorder<W> {
             return Ok(());
         }
         let pose = self.json_channel(
-            &format!("/robots/{id}/pose"),
+            &topics::robot_pose(id),
             "foxglove.PoseInFrame",
             &pose_in_frame_schema(),
         )?;
         let reference = self.json_channel(
-            &format!("/robots/{id}/reference"),
+            &topics::robot_reference(id),
             "foxglove.PoseInFrame",
             &pose_in_frame_schema(),
         )?;
         let state = self.json_channel(
-            &format!("/robots/{id}/state"),
+            &topics::robot_state(id),
             "robosync.RobotState",
             &robot_state_schema(),
         )?;
-        let tf = self.json_channel("/tf", "foxglove.FrameTransform", &frame_transform_schema())?;
+        let tf = self.json_channel(
+            topics::TF,
+            "foxglove.FrameTransform",
+            &frame_transform_schema(),
+        )?;
         for (k, &t) in t_s.iter().enumerate().take(n) {
             let lt = log_time_ns(t);
             self.write_json(
@@ -409,7 +414,11 @@ impl<W: Write + Seek> Recorder<W> {
         if c.t_s.is_empty() {
             return Ok(());
         }
-        let ch = self.json_channel("/link/frames", "robosync.LinkFrame", &link_frame_schema())?;
+        let ch = self.json_channel(
+            topics::LINK_FRAMES,
+            "robosync.LinkFrame",
+            &link_frame_schema(),
+        )?;
         for k in 0..c.t_s.len() {
             self.write_json(ch, log_time_ns(c.t_s[k]), &link_frame_message(c, k))?;
         }
@@ -561,10 +570,7 @@ pub fn read_recording(bytes: &[u8]) -> Result<Recording, RecordingError> {
         c.last_s = c.last_s.max(t);
         if c.encoding == "json" {
             if c.schema == "robosync.RobotState" {
-                if let Some(id) = topic
-                    .strip_prefix("/robots/")
-                    .and_then(|r| r.strip_suffix("/state"))
-                {
+                if let Some(id) = topics::state_robot(topic) {
                     states
                         .entry(id.to_string())
                         .or_default()
