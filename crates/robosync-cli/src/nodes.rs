@@ -566,17 +566,16 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         output,
     } = nodes.results(&scenario)?;
     let live = live.map(|l| l.finish(&recs));
-    let dir = robosync_report::run_folder::write_run_with(
+    let nodes = nodes_json(&recs);
+    let nodes_text = serde_json::to_string_pretty(&nodes)? + "\n";
+    // nodes.json goes into the run folder before it is moved into place: all or nothing.
+    let dir = robosync_report::run_folder::write_run_with_files(
         &out_dir,
         &scenario,
         &output,
         wall,
         robosync_report::run_folder::RecordOptions { mcap: a.mcap },
-    )?;
-    let nodes = nodes_json(&recs);
-    std::fs::write(
-        dir.join("nodes.json"),
-        serde_json::to_string_pretty(&nodes)? + "\n",
+        &[("nodes.json", nodes_text.as_bytes())],
     )?;
     if a.json {
         let mut s = robosync_report::run_folder::summary(&scenario, &output, wall);

@@ -120,6 +120,19 @@ pub fn write_run_with(
     wall_time_s: f64,
     options: RecordOptions,
 ) -> Result<PathBuf, RecordError> {
+    write_run_with_files(dir, scenario, out, wall_time_s, options, &[])
+}
+
+/// [`write_run_with`], with `extra` files (name, bytes) written into the folder before it is
+/// moved into place, so that they appear with the run or not at all (a fleet's nodes.json).
+pub fn write_run_with_files(
+    dir: &Path,
+    scenario: &Scenario,
+    out: &RunOutput,
+    wall_time_s: f64,
+    options: RecordOptions,
+    extra: &[(&str, &[u8])],
+) -> Result<PathBuf, RecordError> {
     let parent = dir
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -134,7 +147,12 @@ pub fn write_run_with(
         fs::remove_dir_all(&tmp).map_err(io_err("removing", &tmp))?;
     }
     fs::create_dir(&tmp).map_err(io_err("creating", &tmp))?;
-    let result = write_into(&tmp, scenario, out, wall_time_s, options);
+    let result = write_into(&tmp, scenario, out, wall_time_s, options).and_then(|()| {
+        extra.iter().try_for_each(|(name, bytes)| {
+            let path = tmp.join(name);
+            fs::write(&path, bytes).map_err(io_err("writing", &path))
+        })
+    });
     if let Err(e) = result {
         let _ = fs::remove_dir_all(&tmp);
         return Err(e);

@@ -2,7 +2,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
 use robosync_records::mcap::{read_recording, write_run_mcap, RUN_MCAP};
-use robosync_report::run_folder::{summary, write_run_with, RecordOptions};
+use robosync_report::run_folder::{summary, write_run_with, write_run_with_files, RecordOptions};
 use robosync_scenario::{resolve, Source};
 
 fn short(sets: &[&str]) -> robosync_scenario::Scenario {
@@ -91,6 +91,27 @@ fn the_run_folder_holds_run_mcap_when_asked() {
     assert!(run.join(RUN_MCAP).is_file());
     write_run_with(&run, &sc, &out, 0.0, RecordOptions::default()).unwrap();
     assert!(!run.join(RUN_MCAP).exists());
+}
+
+#[test]
+fn extra_files_move_into_place_with_the_run_or_not_at_all() {
+    let sc = short(&[]);
+    let out = robosync_sim::run(&sc, |_, _| {}).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let extra: [(&str, &[u8]); 1] = [("nodes.json", b"{}\n")];
+    write_run_with_files(&run, &sc, &out, 0.0, RecordOptions::default(), &extra).unwrap();
+    assert_eq!(std::fs::read(run.join("nodes.json")).unwrap(), b"{}\n");
+    // An extra file that cannot be written leaves the earlier run as it was, and no
+    // half-written folder beside it.
+    let bad: [(&str, &[u8]); 1] = [("missing/nodes.json", b"{}")];
+    assert!(write_run_with_files(&run, &sc, &out, 0.0, RecordOptions::default(), &bad).is_err());
+    assert!(run.join("nodes.json").is_file());
+    let names: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(names, vec![std::ffi::OsString::from("run")]);
 }
 
 #[test]
