@@ -6,17 +6,20 @@
 #[macro_use]
 mod ui;
 mod attack;
+mod bench;
 mod bench_sim;
 mod bench_sweep;
 mod certs;
 mod chaos;
 mod check;
 mod estimate;
+mod fleet;
 mod fleet_live;
 mod gallery;
 mod graph;
 mod keygen;
 mod live_node;
+mod node_report;
 mod nodes;
 mod progress;
 mod replay;
@@ -86,12 +89,12 @@ enum Command {
     Follower(nodes::FollowerArgs),
     /// Run the leader and every follower as separate processes on loopback and write the run
     /// folder of `robosync run` from their records.
-    Fleet(nodes::FleetArgs),
+    Fleet(fleet::FleetArgs),
     /// Benchmarks: `bench sim` (simulation robot-steps per second), `bench sweep` (a sweep
     /// batched against unbatched), `bench seal` (the leader's seal cost per period) and `bench
     /// link` (latency and delivery over Zenoh on loopback).
     #[command(subcommand)]
-    Bench(nodes::BenchCommand),
+    Bench(bench::BenchCommand),
     /// Run a grid of parameter values × seeds in parallel; write a CSV of every run's metrics
     /// and plots of sync error and energy against each swept parameter.
     Sweep(sweep::SweepCommand),
@@ -125,8 +128,8 @@ fn main() -> ExitCode {
         Command::Graph(a) => graph::graph(a),
         Command::Leader(a) => nodes::leader(a),
         Command::Follower(a) => nodes::follower(a),
-        Command::Fleet(a) => nodes::fleet(a),
-        Command::Bench(c) => nodes::bench(c),
+        Command::Fleet(a) => fleet::fleet(a),
+        Command::Bench(c) => bench::bench(c),
         Command::Sweep(a) => sweep::sweep(a),
         Command::Check(a) => check::check(a),
         Command::Attack(c) => attack::attack(c),

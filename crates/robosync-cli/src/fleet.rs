@@ -1,0 +1,216 @@
+//! `robosync fleet`: a whole fleet of real nodes on this machine, one child process per
+//! robot, and the run folder of `robosync run` from their records.
+
+use crate::node_report::node_line;
+use crate::nodes::load_scenario;
+use crate::run::ScenarioArgs;
+use crate::ui::usage;
+use anyhow::Context;
+use clap::Args;
+use robosync_net::fleet::{nodes_json, STOP_GRACE};
+use robosync_net::{FleetOptions, FleetPlan, FleetResults, WaitEnd};
+use robosync_scenario::Role;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Arguments of `robosync fleet`.
+#[derive(Args, Debug)]
+#[command(
+    after_help = "Starts the leader and every follower as child processes of this program, each \
+listening on its own loopback port (tcp/127.0.0.1, ephemeral), gathers their records and writes \
+the same run folder as `robosync run` (summary.json, timeseries.csv, figures) plus nodes.json \
+(per-node counters and latency). Exits non-zero if a node failed."
+)]
+pub struct FleetArgs {
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// Scenario file (TOML), the same as the positional argument.
+    #[arg(long = "scenario", value_name = "FILE")]
+    pub scenario_file: Option<PathBuf>,
+    /// Output folder (default: out/<scenario name>-fleet).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print summary.json on stdout instead of the human summary.
+    #[arg(long)]
+    pub json: bool,
+    /// Simulated seconds per wall-clock second.
+    #[arg(long, default_value_t = 1.0)]
+    pub time_scale: f64,
+    /// Wall-clock time the nodes get to open their sessions and connect before t = 0, s.
+    #[arg(long, default_value_t = 2.0)]
+    pub startup_s: f64,
+    /// Also write OUT/run.mcap (the recording of `robosync run --mcap`).
+    #[arg(long)]
+    pub mcap: bool,
+    /// Run every node over mutual TLS (tls/127.0.0.1) with a development CA and one
+    /// certificate per robot made for this run (`robosync certs --loopback`); every node
+    /// enforces the fleet's access control unless --no-acl.
+    #[arg(long)]
+    pub tls: bool,
+    /// With --tls every node enforces the fleet's access control (`robosync acl`); this flag
+    /// is that default, kept for scripts that name it.
+    #[arg(long, requires = "tls", conflicts_with = "no_acl", hide = true)]
+    pub acl: bool,
+    /// With --tls: the nodes do not enforce the fleet's access control (debugging only).
+    #[arg(long, requires = "tls")]
+    pub no_acl: bool,
+    /// Stream every robot live to Foxglove through one Foxglove WebSocket server on ADDR
+    /// (default 127.0.0.1:8765, loopback; give one as --live=HOST:PORT): the channels of the
+    /// fleet's MCAP recording for the leader and every follower. Each node hands its rows to
+    /// this process over a pipe; neither a node nor the server waits for a slow client.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, require_equals = true,
+          default_missing_value = robosync_live::DEFAULT_ADDR)]
+    pub live: Option<String>,
+    /// aead modes: use this pre-shared key file (`robosync keygen --out FILE`) instead
+    /// of a throwaway one made for the run.
+    #[arg(long, value_name = "FILE")]
+    pub psk: Option<PathBuf>,
+    /// Session modes: use this roster (`robosync keygen --fleet NAME --nodes … --out DIR`
+    /// writes DIR/roster.toml) and the robots' private keys in --identity-dir instead of
+    /// throwaway ones; the fleet takes the roster's fleet name.
+    #[arg(long, value_name = "FILE", requires = "identity_dir")]
+    pub roster: Option<PathBuf>,
+    /// Session modes, with --roster: the folder of the robots' key pairs (ID.key, 0600).
+    #[arg(long, value_name = "DIR", requires = "roster")]
+    pub identity_dir: Option<PathBuf>,
+}
+
+/// `robosync fleet`.
+pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
+    let stop = crate::ui::stop_flag()?;
+    let scenario = load_scenario(&a.scenario, &a.scenario_file)?;
+    if let Some(w) = scenario.settle_window_warning(scenario.last_recorded_s()) {
+        eprintln!("fleet: warning: {w}");
+    }
+    if !(a.time_scale.is_finite() && a.time_scale > 0.0) {
+        return Err(usage(format!(
+            "--time-scale is {}; use a positive number (1 = real time)",
+            a.time_scale
+        )));
+    }
+    if !(a.startup_s.is_finite() && a.startup_s >= 0.0) {
+        return Err(usage(format!(
+            "--startup-s is {}; use a non-negative number of seconds",
+            a.startup_s
+        )));
+    }
+    let out_dir = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out").join(format!("{}-fleet", scenario.name)));
+    // The shared files, keys among them, in a private temporary folder (0700, removed with it).
+    let tmp = tempfile::Builder::new()
+        .prefix("robosync-fleet-")
+        .tempdir()?;
+    let options = FleetOptions {
+        time_scale: a.time_scale,
+        startup_s: a.startup_s,
+        tls: a.tls,
+        acl: a.tls && !a.no_acl,
+    };
+    let keys = robosync_net::fleet::FleetKeys {
+        psk: a.psk.clone(),
+        identities: a.roster.clone().zip(a.identity_dir.clone()),
+    };
+    let plan = FleetPlan::prepare_with(&scenario, tmp.path(), options, std::process::id(), &keys)
+        .map_err(|e| match e {
+        // The user's own files: their mistake to fix, exit status 2.
+        robosync_net::fleet::FleetError::Identity(_)
+        | robosync_net::fleet::FleetError::KeyFile(_)
+            if keys != robosync_net::fleet::FleetKeys::default() =>
+        {
+            usage(e)
+        }
+        e => e.into(),
+    })?;
+    if let Some(pki) = plan.pki_dir() {
+        // Every node on this machine: loopback names (the access control tells them apart).
+        crate::certs::write_pki(
+            &pki,
+            &plan.robot_ids(),
+            &crate::certs::with_loopback(&[]),
+            1,
+        )?;
+    }
+    let exe = std::env::current_exe().context("finding the robosync executable")?;
+    let mut live = match &a.live {
+        Some(addr) => Some(crate::fleet_live::FleetLive::start(
+            addr,
+            &plan.robot_ids(),
+            &scenario,
+        )?),
+        None => None,
+    };
+    let mut nodes = match &live {
+        Some(_) => plan.spawn_feeding(&exe)?,
+        None => plan.spawn(&exe)?,
+    };
+    if let Some(l) = &mut live {
+        if let Err(e) = l.serve(nodes.take_feeds()) {
+            nodes.stop(STOP_GRACE);
+            return Err(e.into());
+        }
+    }
+    // Wait for every node; stop them all if one fails, on a signal, or at the deadline.
+    let end = nodes.wait(stop);
+    if end == WaitEnd::TimedOut {
+        eprintln!(
+            "fleet: the nodes did not finish within {:.0} s; stopping them",
+            nodes.deadline().as_secs_f64()
+        );
+    }
+    if end != WaitEnd::Exited {
+        nodes.stop(STOP_GRACE);
+    }
+    let wall = nodes.elapsed_s();
+    if !nodes.failed().is_empty() {
+        eprintln!("fleet: node(s) failed: {}", nodes.failed().join(", "));
+        return Ok(ExitCode::FAILURE);
+    }
+    let FleetResults {
+        records: recs,
+        output,
+    } = nodes.results(&scenario)?;
+    let live = live.map(|l| l.finish(&recs));
+    let nodes = nodes_json(&recs);
+    let nodes_text = serde_json::to_string_pretty(&nodes)? + "\n";
+    // nodes.json goes into the run folder before it is moved into place: all or nothing.
+    let dir = robosync_report::run_folder::write_run_with_files(
+        &out_dir,
+        &scenario,
+        &output,
+        wall,
+        robosync_report::run_folder::RecordOptions { mcap: a.mcap },
+        &[("nodes.json", nodes_text.as_bytes())],
+    )?;
+    if a.json {
+        let mut s = robosync_report::run_folder::summary(&scenario, &output, wall);
+        if let Some(o) = s.as_object_mut() {
+            o.insert("nodes".into(), nodes);
+            if let Some(l) = &live {
+                o.insert("live".into(), serde_json::to_value(l)?);
+            }
+        }
+        outln!("{}", serde_json::to_string_pretty(&s)?)?;
+    } else {
+        out!(
+            "{}",
+            robosync_report::run_folder::human_summary(&scenario, &output, wall)
+        )?;
+        for r in &recs {
+            let follower = scenario.robots[r.index].role == Role::Follower;
+            outln!(
+                "  {}",
+                node_line(r, follower, scenario.link.cipher.is_session())
+            )?;
+        }
+        if let Some(l) = &live {
+            outln!("{}", l.line())?;
+        }
+        outln!(
+            "wrote {}/ (the files of `robosync run`, and nodes.json)",
+            dir.display()
+        )?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
