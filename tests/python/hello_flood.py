@@ -12,7 +12,7 @@ import os
 import struct
 import time
 
-import zenoh
+from zenoh_peer import open_peer
 
 
 def main() -> None:
@@ -23,13 +23,7 @@ def main() -> None:
     ap.add_argument("--kind", choices=["hello", "init"], default="hello",
                     help="hello (kind 1) or init (kind 3: a challenge and Noise message 1)")
     a = ap.parse_args()
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("connect/endpoints", f'["{a.connect}"]')
-    conf.insert_json5("listen/endpoints", "[]")
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("scouting/gossip/enabled", "false")
-    session = zenoh.open(conf)
+    session = open_peer(a.connect)
     pub = session.declare_publisher(f"robosync/{a.fleet}/follower/hs/leader")
     # follower = node 1, leader = node 0 in the default scenario.
     code, body = (1, b"") if a.kind == "hello" else (3, os.urandom(80))

@@ -26,7 +26,7 @@ import tomllib
 
 import hmac
 
-import zenoh
+from zenoh_peer import open_peer
 from cryptography.hazmat.primitives.asymmetric.x25519 import X25519PrivateKey, X25519PublicKey
 from noise.connection import Keypair, NoiseConnection
 
@@ -111,13 +111,7 @@ def main():
     private = read_key(a.key, "robosync-x25519-private-v1")
     leader_pub = read_roster_key(a.roster, a.leader)
 
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("connect/endpoints", f'["{a.connect}"]')
-    conf.insert_json5("listen/endpoints", "[]")
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("scouting/gossip/enabled", "false")
-    session = zenoh.open(conf)
+    session = open_peer(a.connect)
     hs_in, frames = queue.Queue(), queue.Queue()
     sub_hs = session.declare_subscriber(
         f"robosync/{a.fleet}/{a.leader}/hs/{a.me}", lambda s: hs_in.put(bytes(s.payload.to_bytes()))
