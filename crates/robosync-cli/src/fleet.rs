@@ -123,15 +123,6 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         }
         e => e.into(),
     })?;
-    if let Some(pki) = plan.pki_dir() {
-        // Every node on this machine: loopback names (the access control tells them apart).
-        crate::certs::write_pki(
-            &pki,
-            &plan.robot_ids(),
-            &crate::certs::with_loopback(&[]),
-            1,
-        )?;
-    }
     let exe = std::env::current_exe().context("finding the robosync executable")?;
     let mut live = match &a.live {
         Some(addr) => Some(crate::fleet_live::FleetLive::start(

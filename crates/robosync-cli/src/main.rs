@@ -7,8 +7,6 @@
 mod ui;
 mod attack;
 mod bench;
-mod bench_sim;
-mod bench_sweep;
 mod certs;
 mod chaos;
 mod check;

@@ -4,20 +4,11 @@ use crate::node_report::{node_line, print_event};
 use crate::run::ScenarioArgs;
 use crate::ui::usage;
 use clap::Args;
-use robosync_link::identity::{load_identity_for, load_roster};
-use robosync_link::load_key_file;
-use robosync_net::node::robot_index;
-use robosync_net::{
-    run_node, unix_ns, NodeConfig, NodeError, SessionIdentity, ZenohOptions, ZenohTransport,
-};
-use robosync_scenario::Role;
+use robosync_net::setup::{NodeRequest, NodeSetup};
+use robosync_net::{run_node, unix_ns, NodeError, NodeRecord, ZenohTransport};
 use robosync_scenario::Scenario;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-
-/// Default endpoint of a leader started without `--listen` and `--connect` (followers
-/// started without either connect to it).
-pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
 
 /// Help after the options of `robosync leader` and `robosync follower`.
 pub const NODE_HELP: &str = "Link modes (link.cipher): none and chaos send the state unauthenticated; \
@@ -138,82 +129,44 @@ pub fn follower(a: FollowerArgs) -> anyhow::Result<ExitCode> {
     node(a.node, Some(a.id))
 }
 
+impl NodeArgs {
+    /// The flags as the request `robosync_net::setup::resolve` takes.
+    fn request(&self, follower: Option<String>) -> NodeRequest {
+        NodeRequest {
+            follower,
+            fleet: self.fleet.clone(),
+            time_scale: self.time_scale,
+            origin_unix_ns: self.origin_unix_ns,
+            duration_s: self.duration_s,
+            psk: self.psk.clone(),
+            identity: self.roster.clone().zip(self.identity.clone()),
+            listen: self.listen.clone(),
+            connect: self.connect.clone(),
+            zenoh_config: self.zenoh_config.clone(),
+            tls: self.tls.files(),
+            no_acl: self.no_acl,
+        }
+    }
+}
+
+/// Parse → set up → run → print: one node from its flags to its closing line.
 fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
     let stop = crate::ui::stop_flag()?;
     let scenario = load_scenario(&a.scenario, &a.scenario_file)?;
-    let robot = match &id {
-        None => scenario.leader_index(),
-        Some(id) => match robot_index(&scenario, id) {
-            Ok(i) if scenario.robots[i].role == Role::Follower => i,
-            Ok(_) => {
-                return Err(usage(format!(
-                    "robot {id:?} is the leader; start it with `robosync leader`"
-                )))
-            }
-            Err(e) => return Err(usage(e)),
-        },
-    };
-    let name = scenario.robots[robot].id.clone();
-    let psk = match &a.psk {
-        Some(p) => Some(load_key_file(p).map_err(usage)?), // the user's file to fix: exit 2
-        None => None,
-    };
-    let identity = match (&a.roster, &a.identity) {
-        (Some(r), Some(k)) => {
-            let loaded = load_roster(r).and_then(|roster| {
-                load_identity_for(k, &roster, &name)
-                    .map(|keypair| SessionIdentity { keypair, roster })
-            });
-            match loaded {
-                Ok(i) => Some(i),
-                Err(e) => return Err(usage(e)),
-            }
-        }
-        _ => None,
-    };
-    let (mut listen, mut connect) = (a.listen.clone(), a.connect.clone());
-    if listen.is_empty() && connect.is_empty() && a.zenoh_config.is_none() {
-        let default = crate::certs::endpoint_for(a.tls.files().is_some(), DEFAULT_ENDPOINT);
-        if id.is_none() {
-            listen.push(default);
-        } else {
-            connect.push(default);
-        }
+    // Every setup error names the user's flag or file to fix: exit status 2.
+    let setup =
+        robosync_net::setup::resolve(&scenario, &a.request(id), unix_ns()).map_err(usage)?;
+    let name = setup.name.clone();
+    match setup.access_control() {
+        Some(true) => eprintln!("{name}: mutual TLS, access control enforced (robosync acl)"),
+        Some(false) => eprintln!(
+            "{name}: mutual TLS, access control OFF (--no-acl): any certificate of the CA may put \
+             on any key"
+        ),
+        None => {}
     }
-    let config = NodeConfig {
-        robot,
-        fleet: a.fleet.clone().unwrap_or_else(|| scenario.name.clone()),
-        time_scale: a.time_scale,
-        origin_unix_ns: a.origin_unix_ns.unwrap_or_else(unix_ns),
-        duration_s: a.duration_s.unwrap_or(scenario.duration_s),
-        psk,
-        identity,
-    };
-    // --- TLS and access control (certs.rs) ---
-    // Secure by default: with TLS the fleet's access control is enforced unless --no-acl.
-    let mut security = a.tls.security();
-    if let (Some(sec), false) = (&mut security, a.no_acl) {
-        match robosync_net::security::fleet_acl(&scenario, &config.fleet) {
-            Ok(acl) => sec.access_control = Some(acl),
-            Err(e) => return Err(usage(e)),
-        }
-    }
-    if security.is_some() {
-        eprintln!(
-            "{name}: mutual TLS, access control {}",
-            if a.no_acl {
-                "OFF (--no-acl): any certificate of the CA may put on any key"
-            } else {
-                "enforced (robosync acl)"
-            }
-        );
-    }
-    let transport = ZenohTransport::open(&ZenohOptions {
-        listen,
-        connect,
-        config_file: a.zenoh_config.clone(),
-        security,
-    })?;
+    let transport = ZenohTransport::open(&setup.zenoh)?;
+    let config = &setup.config;
     // What the session really opened, from its effective configuration.
     eprintln!(
         "{name}: fleet {}, {}, origin {} ns, time scale {}",
@@ -222,69 +175,13 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
         config.origin_unix_ns,
         config.time_scale
     );
-    if scenario.ros2.enabled && id.is_some() {
-        match robosync_net::ros2::robot_keys(&scenario.ros2.namespace_of(&name)) {
-            Ok((cmd, odom)) => eprintln!(
-                "{name}: ROS 2 mode: geometry_msgs/msg/Twist on {cmd} every {} s, pose from nav_msgs/msg/Odometry on {odom}",
-                scenario.ros2.command_period_s
-            ),
-            Err(e) => return Err(usage(e)),
-        }
+    if let Some((cmd, odom)) = &setup.ros2_keys {
+        eprintln!(
+            "{name}: ROS 2 mode: geometry_msgs/msg/Twist on {cmd} every {} s, pose from nav_msgs/msg/Odometry on {odom}",
+            scenario.ros2.command_period_s
+        );
     }
-    let live = match &a.live {
-        Some(addr) => {
-            let addr = robosync_live::parse_addr(addr).map_err(usage)?;
-            let server = robosync_live::LiveServer::start(addr)?;
-            eprintln!(
-                "{name}: live: Foxglove WebSocket server on ws://{}",
-                server.local_addr()
-            );
-            let robot = server.robot(&name)?;
-            let ros2 = scenario.ros2.enabled && id.is_some();
-            let topics = crate::live_node::advertise(&server, &name, ros2)?;
-            Some((server, robot, topics))
-        }
-        None => None,
-    };
-    let feed = match a.live_feed {
-        true => Some(robosync_live::feed::FeedWriter::start(
-            std::io::BufWriter::with_capacity(1 << 16, std::io::stdout()),
-        )?),
-        false => None,
-    };
-    let result = if live.is_none() && feed.is_none() {
-        run_node(&scenario, &config, &transport, stop, |e| {
-            print_event(&name, e)
-        })
-    } else {
-        // Stamped at the wall-clock instant of the simulated time.
-        let tap = crate::live_node::LiveTap {
-            origin_unix_ns: config.origin_unix_ns,
-            time_scale: config.time_scale,
-            own: live.as_ref().map(|(_, r, t)| (&**r, t)),
-            feed: feed.as_ref(),
-            topics: crate::live_node::robot_topics(&name),
-        };
-        robosync_net::run_node_observed(
-            &scenario,
-            &config,
-            &transport,
-            stop,
-            |e| print_event(&name, e),
-            &tap,
-        )
-    };
-    if let Some(f) = feed {
-        let st = f.finish();
-        if st.dropped > 0 || st.messages_dropped > 0 {
-            eprintln!(
-                "{name}: live feed: {} rows written, {} dropped; {} messages written, {} dropped \
-                 (the reader fell behind)",
-                st.written, st.dropped, st.messages_written, st.messages_dropped
-            );
-        }
-    }
-    let rec = match result {
+    let rec = match run_with_views(&a, &scenario, &setup, &transport, stop)? {
         Ok(r) => r,
         Err(
             e @ (NodeError::MissingPsk { .. }
@@ -307,9 +204,73 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
     }
     eprintln!(
         "{}",
-        node_line(&rec, id.is_some(), scenario.link.cipher.is_session())
+        node_line(&rec, setup.follower, scenario.link.cipher.is_session())
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// Runs the node's loop, with its own Foxglove server (`--live`) and its live feed to `robosync
+/// fleet --live` (`--live-feed`) when asked for. The outer error is a view that could not start.
+fn run_with_views(
+    a: &NodeArgs,
+    scenario: &Scenario,
+    setup: &NodeSetup,
+    transport: &ZenohTransport,
+    stop: &std::sync::atomic::AtomicBool,
+) -> anyhow::Result<Result<NodeRecord, NodeError>> {
+    let (name, config) = (&setup.name, &setup.config);
+    let live = match &a.live {
+        Some(addr) => {
+            let addr = robosync_live::parse_addr(addr).map_err(usage)?;
+            let server = robosync_live::LiveServer::start(addr)?;
+            eprintln!(
+                "{name}: live: Foxglove WebSocket server on ws://{}",
+                server.local_addr()
+            );
+            let robot = server.robot(name)?;
+            let ros2 = setup.ros2_keys.is_some();
+            let topics = crate::live_node::advertise(&server, name, ros2)?;
+            Some((server, robot, topics))
+        }
+        None => None,
+    };
+    let feed = match a.live_feed {
+        true => Some(robosync_live::feed::FeedWriter::start(
+            std::io::BufWriter::with_capacity(1 << 16, std::io::stdout()),
+        )?),
+        false => None,
+    };
+    let result = if live.is_none() && feed.is_none() {
+        run_node(scenario, config, transport, stop, |e| print_event(name, e))
+    } else {
+        // Stamped at the wall-clock instant of the simulated time.
+        let tap = crate::live_node::LiveTap {
+            origin_unix_ns: config.origin_unix_ns,
+            time_scale: config.time_scale,
+            own: live.as_ref().map(|(_, r, t)| (&**r, t)),
+            feed: feed.as_ref(),
+            topics: crate::live_node::robot_topics(name),
+        };
+        robosync_net::run_node_observed(
+            scenario,
+            config,
+            transport,
+            stop,
+            |e| print_event(name, e),
+            &tap,
+        )
+    };
+    if let Some(f) = feed {
+        let st = f.finish();
+        if st.dropped > 0 || st.messages_dropped > 0 {
+            eprintln!(
+                "{name}: live feed: {} rows written, {} dropped; {} messages written, {} dropped \
+                 (the reader fell behind)",
+                st.written, st.dropped, st.messages_written, st.messages_dropped
+            );
+        }
+    }
+    Ok(result)
 }
 
 fn write_json_atomic(path: &Path, value: &impl serde::Serialize) -> anyhow::Result<()> {

@@ -1,10 +1,10 @@
 //! `robosync ros2 encode|decode|fake-robot`: the ROS 2 messages of a follower node in CDR,
 //! for checks against other ROS tools and for trials without a robot.
 
-use crate::nodes::DEFAULT_ENDPOINT;
 use anyhow::Context;
 use clap::{Args, Subcommand, ValueEnum};
 use robosync_net::ros2::{FakeRobot, FakeRobotConfig};
+use robosync_net::setup::{endpoint_for, DEFAULT_ENDPOINT};
 use robosync_net::{Transport, ZenohOptions, ZenohTransport};
 use robosync_ros::{
     Header, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time, Twist, Vector3,
@@ -259,10 +259,7 @@ fn fake_robot(a: FakeRobotArgs) -> anyhow::Result<ExitCode> {
     }
     let mut connect = a.connect.clone();
     if connect.is_empty() && a.listen.is_empty() {
-        connect.push(crate::certs::endpoint_for(
-            a.tls.files().is_some(),
-            DEFAULT_ENDPOINT,
-        ));
+        connect.push(endpoint_for(a.tls.files().is_some(), DEFAULT_ENDPOINT));
     }
     // Secure by default: with TLS the fleet's access control is enforced unless --no-acl.
     let mut security = a.tls.security();

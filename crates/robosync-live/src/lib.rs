@@ -225,7 +225,11 @@ impl LiveServer {
             }
         }
         if !out.cipher_trace.t_s.is_empty() {
-            self.json_topic("/link/frames", "robosync.LinkFrame", &link_frame_schema())?;
+            self.json_topic(
+                topics::LINK_FRAMES,
+                "robosync.LinkFrame",
+                &link_frame_schema(),
+            )?;
         }
         Ok(())
     }

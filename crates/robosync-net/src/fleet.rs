@@ -6,9 +6,10 @@
 //!
 //! 1. [`FleetPlan::prepare`] writes what the nodes share into a private work folder the
 //!    caller owns (the scenario as TOML, a fresh pre-shared key in the aead modes, a key pair
-//!    per robot and the roster in the session modes) and picks free ports. With TLS the
-//!    caller writes the certificates into [`FleetPlan::pki_dir`] (the CA and one per
-//!    robot, named by [`FleetPlan::robot_ids`]) before spawning.
+//!    per robot and the roster in the session modes) and picks free ports. With TLS it also
+//!    makes a development CA and one certificate per robot in [`FleetPlan::pki_dir`]
+//!    (`crate::pki`, loopback names: the access control tells the nodes apart), valid for a
+//!    day.
 //! 2. [`FleetPlan::spawn`] starts the nodes with a shared origin of simulated time
 //!    `startup_s` in the future, and returns the running [`Fleet`].
 //!    [`FleetPlan::spawn_feeding`] also asks each node for its live feed (`--live-feed`: the
@@ -77,6 +78,9 @@ pub enum FleetError {
     /// A robot's key pair or the roster could not be written.
     #[error(transparent)]
     Identity(#[from] IdentityError),
+    /// The development certificates could not be made.
+    #[error(transparent)]
+    Pki(#[from] crate::pki::PkiError),
     /// A node's record is not a record.
     #[error(transparent)]
     Record(#[from] serde_json::Error),
@@ -228,8 +232,13 @@ impl FleetPlan {
             (true, None) => Some(write_identities(scenario, &work.join("keys"), &name)?),
         };
         let scheme = if options.tls { "tls" } else { "tcp" };
+        let nodes = plan_nodes(scenario, work, scheme)?;
+        if options.tls {
+            let ids: Vec<String> = scenario.robots.iter().map(|r| r.id.clone()).collect();
+            crate::pki::write_pki(&work.join("pki"), &ids, &crate::pki::with_loopback(&[]), 1)?;
+        }
         Ok(Self {
-            nodes: plan_nodes(scenario, work, scheme)?,
+            nodes,
             name,
             scenario_path,
             psk,
@@ -240,8 +249,8 @@ impl FleetPlan {
         })
     }
 
-    /// With TLS, the folder the caller writes the certificates into: `ca.pem`, and `ID.pem`
-    /// and `ID.key` for every robot id.
+    /// With TLS, the folder of the fleet's certificates: `ca.pem` (and `ca.key`), and
+    /// `ID.pem` and `ID.key` for every robot id.
     pub fn pki_dir(&self) -> Option<PathBuf> {
         self.options.tls.then(|| self.work.join("pki"))
     }
@@ -294,12 +303,13 @@ impl FleetPlan {
             push(p);
         }
         if let Some(pki) = self.pki_dir() {
+            let files = crate::pki::node_files(&pki, &node.id);
             push(&"--tls-ca");
-            push(&pki.join("ca.pem"));
+            push(&files.ca);
             push(&"--tls-cert");
-            push(&pki.join(format!("{}.pem", node.id)));
+            push(&files.cert);
             push(&"--tls-key");
-            push(&pki.join(format!("{}.key", node.id)));
+            push(&files.key);
             if !self.options.acl {
                 push(&"--no-acl");
             }

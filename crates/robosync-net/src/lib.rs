@@ -18,6 +18,9 @@
 //! * [`node_recording`]: one node's MCAP recording (its signals, frames, ROS 2 messages).
 //! * [`ros2`]: ROS 2 mode of a follower (Twist on `cmd_vel`, pose from Odometry on
 //!   `odometry/filtered`, CDR on the keys of zenoh-bridge-ros2dds) and a stand-in robot.
+//! * [`setup`]: a node's setup from its user's request (robot, keys, identity, default
+//!   endpoints, TLS and access control), and [`pki`]: a development CA and node
+//!   certificates for mutual TLS.
 //! * [`security`]: TLS / mutual TLS for a session and Zenoh access control generated from a
 //!   fleet (each robot may put only on its own keys, identified by its certificate's name).
 //! * [`session`]: the session modes' handshakes between nodes (follower initiates, on
@@ -47,9 +50,11 @@ pub mod keyexpr;
 pub mod merge;
 pub mod node;
 pub mod node_recording;
+pub mod pki;
 pub mod ros2;
 pub mod security;
 pub mod session;
+pub mod setup;
 pub mod transport;
 mod zenoh_config;
 pub mod zenoh_transport;

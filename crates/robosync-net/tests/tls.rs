@@ -6,6 +6,7 @@
 
 mod common;
 use common::free_port;
+use robosync_net::pki::{node_files, with_loopback, write_pki};
 use robosync_net::security::{fleet_acl, Security, TlsFiles};
 use robosync_net::{
     run_node, state_key, unix_ns, Inbox, NodeConfig, Transport, ZenohOptions, ZenohTransport,
@@ -15,40 +16,12 @@ use std::path::Path;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
-/// A CA and one certificate per name (CN = name, SANs localhost and 127.0.0.1), as
-/// `robosync certs` makes them.
+/// A CA and one certificate per name (CN = name, loopback names), made by `robosync_net::pki`
+/// as `robosync certs --loopback` makes them.
 fn pki(dir: &Path, names: &[&str]) -> Vec<TlsFiles> {
-    use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, Issuer, KeyPair};
-    std::fs::create_dir_all(dir).unwrap();
-    let ca_key = KeyPair::generate().unwrap();
-    let mut ca_params = CertificateParams::new(Vec::<String>::new()).unwrap();
-    ca_params
-        .distinguished_name
-        .push(DnType::CommonName, "test CA");
-    ca_params.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
-    let ca_cert = ca_params.self_signed(&ca_key).unwrap();
-    let ca = dir.join("ca.pem");
-    std::fs::write(&ca, ca_cert.pem()).unwrap();
-    let issuer = Issuer::new(ca_params, ca_key);
-    names
-        .iter()
-        .map(|name| {
-            let key = KeyPair::generate().unwrap();
-            let mut p =
-                CertificateParams::new(vec!["localhost".to_string(), "127.0.0.1".to_string()])
-                    .unwrap();
-            p.distinguished_name.push(DnType::CommonName, *name);
-            let cert = p.signed_by(&key, &issuer).unwrap();
-            let files = TlsFiles {
-                ca: ca.clone(),
-                cert: dir.join(format!("{name}.pem")),
-                key: dir.join(format!("{name}.key")),
-            };
-            std::fs::write(&files.cert, cert.pem()).unwrap();
-            std::fs::write(&files.key, key.serialize_pem()).unwrap();
-            files
-        })
-        .collect()
+    let ids: Vec<String> = names.iter().map(|n| n.to_string()).collect();
+    write_pki(dir, &ids, &with_loopback(&[]), 1).unwrap();
+    names.iter().map(|n| node_files(dir, n)).collect()
 }
 
 fn tls(files: &TlsFiles) -> Option<Security> {

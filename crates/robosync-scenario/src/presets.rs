@@ -1,4 +1,6 @@
-//! The presets built into the binary and fleets generated from a `[fleet]` section.
+//! The presets built into the binary and the fleets generated from them: the followers of a
+//! `[fleet]` section ([`Scenario::expand_fleet`]), the line of [`Scenario::star_fleet`] and the
+//! square rings of [`Scenario::grid_fleet`] (the fleets of `robosync bench sim`).
 
 use crate::error::{fmt_f, FieldError, ScenarioError};
 use crate::schema::*;
@@ -191,6 +193,141 @@ impl Scenario {
         match name {
             "paper" => Ok(Self::paper()),
             other => Err(ScenarioError::UnknownPreset(other.to_string(), PRESETS)),
+        }
+    }
+}
+
+/// Distance between neighbouring slots of [`Scenario::grid_fleet`], m.
+pub const GRID_SPACING_M: f64 = 0.5;
+
+/// How far each follower of [`Scenario::grid_fleet`] starts from its slot, m.
+pub const START_DISPLACEMENT_M: f64 = 0.1;
+
+/// The golden angle, rad: follower k starts displaced from its slot in direction k × this,
+/// so neighbours start displaced in well-spread directions.
+const GOLDEN_ANGLE_RAD: f64 = 2.399_963_229_728_653;
+
+/// The grid slots of `n` followers around the leader at (0, 0), in units of the spacing:
+/// square rings of growing size (Chebyshev distance 1, 2, …), each ring in row-major order,
+/// so any `n` fills a square around the leader with at most its outer ring partly empty.
+pub fn grid_slots(n: usize) -> Vec<[i64; 2]> {
+    let mut slots = Vec::with_capacity(n);
+    let mut ring = 1i64;
+    while slots.len() < n {
+        for row in -ring..=ring {
+            let cols: Vec<i64> = if row.abs() == ring {
+                (-ring..=ring).collect()
+            } else {
+                vec![-ring, ring]
+            };
+            for col in cols {
+                if slots.len() < n {
+                    slots.push([col, row]);
+                }
+            }
+        }
+        ring += 1;
+    }
+    slots
+}
+
+impl Scenario {
+    /// The fleet of `robosync bench sim`: [`Scenario::grid_base`] with
+    /// [`Scenario::place_grid_followers`], validated.
+    pub fn grid_fleet(followers: usize, duration_s: f64) -> Result<Self, ScenarioError> {
+        let mut s = Self::grid_base(followers, duration_s);
+        s.place_grid_followers(followers);
+        s.validate()?;
+        Ok(s)
+    }
+
+    /// The grid fleet before its followers are placed: the paper preset named for the fleet,
+    /// with `duration_s` (the metrics' settling time clipped to it, one recorded row at the
+    /// start and one at the end). `robosync bench sim` applies its `--set` overrides to this.
+    pub fn grid_base(followers: usize, duration_s: f64) -> Self {
+        let mut base = Scenario::paper();
+        base.name = format!("bench-grid-{followers}");
+        base.description = format!(
+            "robosync bench sim: {followers} followers on a {GRID_SPACING_M} m grid around the \
+leader, each tracking its own slot"
+        );
+        base.duration_s = duration_s;
+        base.metrics.settle_s = base.metrics.settle_s.min(duration_s);
+        base.output.record_period_s = duration_s;
+        base
+    }
+
+    /// Replaces the robots by the leader and `followers` followers on [`grid_slots`]
+    /// [`GRID_SPACING_M`] apart around the leader's start, each follower's formation offset
+    /// its slot and its start [`START_DISPLACEMENT_M`] from it, with the leader's heading and
+    /// ξ(0); clears `fleet`.
+    pub fn place_grid_followers(&mut self, followers: usize) {
+        let leader = self.robots[self.leader_index()].clone();
+        let mut robots = Vec::with_capacity(followers + 1);
+        robots.push(leader.clone());
+        for (k, [col, row]) in grid_slots(followers).into_iter().enumerate() {
+            let slot = [GRID_SPACING_M * col as f64, GRID_SPACING_M * row as f64];
+            let angle = (k + 1) as f64 * GOLDEN_ANGLE_RAD;
+            robots.push(RobotConfig {
+                id: format!("f{}", k + 1),
+                role: Role::Follower,
+                x_m: leader.x_m + slot[0] + START_DISPLACEMENT_M * angle.cos(),
+                y_m: leader.y_m + slot[1] + START_DISPLACEMENT_M * angle.sin(),
+                offset_m: [leader.offset_m[0] + slot[0], leader.offset_m[1] + slot[1]],
+                gains: None,
+                wrong_key_relative: None,
+                ..leader.clone()
+            });
+        }
+        self.robots = robots;
+        self.fleet = None;
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grid_slots_fill_square_rings_around_the_leader() {
+        let s = grid_slots(24);
+        let mut unique = s.clone();
+        unique.sort_unstable();
+        unique.dedup();
+        assert_eq!(unique.len(), 24, "every slot once");
+        // 24 = the 5 × 5 square without its centre, the inner ring first.
+        assert!(s
+            .iter()
+            .all(|&[c, r]| c.abs() <= 2 && r.abs() <= 2 && [c, r] != [0, 0]));
+        assert!(s[..8].iter().all(|&[c, r]| c.abs().max(r.abs()) == 1));
+        assert_eq!(grid_slots(3), vec![[-1, -1], [0, -1], [1, -1]]);
+        assert_eq!(grid_slots(1_000_000).len(), 1_000_000);
+    }
+
+    #[test]
+    fn every_grid_follower_tracks_its_own_slot_from_near_it() {
+        let s = Scenario::grid_fleet(30, 1.0).unwrap();
+        assert_eq!(s.robots.len(), 31);
+        let leader = &s.robots[s.leader_index()];
+        assert_eq!(leader.offset_m, [0.0, 0.0]);
+        let mut slots: Vec<[i64; 2]> = Vec::new();
+        for r in s.robots.iter().filter(|r| r.id != leader.id) {
+            let target = [leader.x_m + r.offset_m[0], leader.y_m + r.offset_m[1]];
+            let d = (r.x_m - target[0]).hypot(r.y_m - target[1]);
+            assert!((d - START_DISPLACEMENT_M).abs() < 1e-12, "{}: {d}", r.id);
+            let slot = r.offset_m.map(|o| (o / GRID_SPACING_M).round() as i64);
+            assert_eq!(slot.map(|k| k as f64 * GRID_SPACING_M), r.offset_m);
+            slots.push(slot);
+        }
+        slots.sort_unstable();
+        slots.dedup();
+        assert_eq!(slots.len(), 30, "no two followers share a slot");
+        // Starts 0.1 m off slots 0.5 m apart: no two robots closer than 0.3 m.
+        for (i, a) in s.robots.iter().enumerate() {
+            for b in &s.robots[i + 1..] {
+                assert!((a.x_m - b.x_m).hypot(a.y_m - b.y_m) >= 0.3 - 1e-12);
+            }
         }
     }
 }

@@ -1,9 +1,10 @@
 //! `robosync bench sim`: simulation throughput in robot-steps per second.
 
+use super::sim_report::Measured;
 use anyhow::Context;
 use clap::Args;
 use robosync_scenario::Scenario;
-use robosync_sim::engine::{run_reported, run_with, Integrator, RunOptions};
+use robosync_sim::engine::{run_reported, run_with, RunOptions};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -65,46 +66,9 @@ pub struct BenchSimArgs {
 /// Followers of the grid fleet when --robots is not given.
 const DEFAULT_FOLLOWERS: usize = 10_000;
 
-/// Distance between neighbouring slots of the grid fleet, m.
-pub const GRID_SPACING_M: f64 = 0.5;
-
-/// How far each follower of the grid fleet starts from its slot, m.
-pub const START_DISPLACEMENT_M: f64 = 0.1;
-
-/// The golden angle, rad: follower k starts displaced from its slot in direction k × this,
-/// so neighbours start displaced in well-spread directions.
-const GOLDEN_ANGLE_RAD: f64 = 2.399_963_229_728_653;
-
-/// The grid slots of `n` followers around the leader at (0, 0), in units of the spacing:
-/// square rings of growing size (Chebyshev distance 1, 2, …), each ring in row-major order,
-/// so any `n` fills a square around the leader with at most its outer ring partly empty.
-pub fn grid_slots(n: usize) -> Vec<[i64; 2]> {
-    let mut slots = Vec::with_capacity(n);
-    let mut ring = 1i64;
-    while slots.len() < n {
-        for row in -ring..=ring {
-            let cols: Vec<i64> = if row.abs() == ring {
-                (-ring..=ring).collect()
-            } else {
-                vec![-ring, ring]
-            };
-            for col in cols {
-                if slots.len() < n {
-                    slots.push([col, row]);
-                }
-            }
-        }
-        ring += 1;
-    }
-    slots
-}
-
-/// The default bench fleet: the paper preset with `duration_s` (the metrics' settling time
-/// clipped to it, one recorded row at the start and one at the end), then `sets`, then
-/// `followers` followers on [`grid_slots`] [`GRID_SPACING_M`] apart around the leader's start,
-/// each follower's formation offset its slot and its start [`START_DISPLACEMENT_M`] from it,
-/// with the leader's heading and ξ(0).
-pub fn grid_fleet(followers: usize, duration_s: f64, sets: &[String]) -> anyhow::Result<Scenario> {
+/// The default bench fleet (`Scenario::grid_fleet`), `--set` overrides refused where they
+/// name what the generator builds itself.
+fn grid_fleet(followers: usize, duration_s: f64, sets: &[String]) -> anyhow::Result<Scenario> {
     if let Some(s) = sets.iter().find(|s| {
         let key = s.split('=').next().unwrap_or("").trim();
         key.split('.')
@@ -116,42 +80,17 @@ pub fn grid_fleet(followers: usize, duration_s: f64, sets: &[String]) -> anyhow:
 --scenario FILE for robots of your own"
         )));
     }
-    let mut base = Scenario::paper();
-    base.name = format!("bench-grid-{followers}");
-    base.description = format!(
-        "robosync bench sim: {followers} followers on a {GRID_SPACING_M} m grid around the leader, \
-each tracking its own slot"
-    );
-    base.duration_s = duration_s;
-    base.metrics.settle_s = base.metrics.settle_s.min(duration_s);
-    base.output.record_period_s = duration_s;
     let bad = |e: robosync_scenario::ScenarioError| {
         crate::ui::usage(format!("in the bench fleet: {e}\nnothing was run."))
     };
-    let mut tree = base.to_value().map_err(bad)?;
+    let mut tree = Scenario::grid_base(followers, duration_s)
+        .to_value()
+        .map_err(bad)?;
     for s in sets {
         robosync_scenario::apply_set(&mut tree, s).map_err(bad)?;
     }
     let mut s = Scenario::from_value(tree).map_err(bad)?;
-    let leader = s.robots[s.leader_index()].clone();
-    let mut robots = Vec::with_capacity(followers + 1);
-    robots.push(leader.clone());
-    for (k, [col, row]) in grid_slots(followers).into_iter().enumerate() {
-        let slot = [GRID_SPACING_M * col as f64, GRID_SPACING_M * row as f64];
-        let angle = (k + 1) as f64 * GOLDEN_ANGLE_RAD;
-        robots.push(robosync_scenario::RobotConfig {
-            id: format!("f{}", k + 1),
-            role: robosync_scenario::Role::Follower,
-            x_m: leader.x_m + slot[0] + START_DISPLACEMENT_M * angle.cos(),
-            y_m: leader.y_m + slot[1] + START_DISPLACEMENT_M * angle.sin(),
-            offset_m: [leader.offset_m[0] + slot[0], leader.offset_m[1] + slot[1]],
-            gains: None,
-            wrong_key_relative: None,
-            ..leader.clone()
-        });
-    }
-    s.robots = robots;
-    s.fleet = None;
+    s.place_grid_followers(followers);
     s.validate().map_err(bad)?;
     Ok(s)
 }
@@ -273,40 +212,7 @@ fn bench_safety(a: &BenchSimArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// A path's description for a person, e.g. "vector kernel (avx2), whole blocks".
-fn describe_path(i: &Integrator) -> String {
-    match i {
-        Integrator::Vector {
-            instruction_set,
-            blocked,
-        } => format!(
-            "vector kernel ({}), {}",
-            instruction_set.name(),
-            if *blocked {
-                "whole blocks between frames"
-            } else {
-                "one step at a time"
-            }
-        ),
-        Integrator::ScalarRealism => "scalar path through the [realism] model".into(),
-        Integrator::VectorRealism {
-            instruction_set,
-            blocked,
-        } => format!(
-            "[realism] model over packs ({}), {}",
-            instruction_set.name(),
-            if *blocked {
-                "whole blocks between frames"
-            } else {
-                "one step at a time"
-            }
-        ),
-        Integrator::ScalarSafety => "scalar RK4 through the [safety] filter".into(),
-        _ => "scalar RK4".into(),
-    }
-}
-
-/// `robosync bench sim`.
+/// `robosync bench sim`: parse → measure → print.
 pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
     if a.robots == Some(0) || a.duration.is_some_and(|d| !(d.is_finite() && d > 0.0)) {
         return Err(crate::ui::usage(
@@ -316,11 +222,24 @@ pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
     if a.safety {
         return bench_safety(&a);
     }
-    let scenario = bench_scenario(&a)?;
-    let robots = scenario.robots.len();
-    let start_error = worst_start_error_m(&scenario)?;
+    let m = measure(bench_scenario(&a)?, a.threads, a.rounds)?;
+    if a.json {
+        outln!(
+            "{}",
+            serde_json::to_string_pretty(&super::sim_report::json(&m)?)?
+        )?;
+    } else {
+        super::sim_report::print(&m)?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Runs `scenario` `rounds` times and keeps the fastest round (every round must give the
+/// same metrics); memory is measured on the first.
+fn measure(scenario: Scenario, threads: Option<usize>, rounds: u32) -> anyhow::Result<Measured> {
+    let start_error_m = worst_start_error_m(&scenario)?;
     let rss_before = reset_peak_rss();
-    let options = RunOptions { threads: a.threads };
+    let options = RunOptions { threads };
     let start = Instant::now();
     let (mut out, mut report) = run_reported(&scenario, &options, |_, _| {})?;
     let mut rounds_s = vec![start.elapsed().as_secs_f64()];
@@ -333,7 +252,7 @@ pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
             scenario.step_s
         );
     }
-    for _ in 1..a.rounds {
+    for _ in 1..rounds {
         let start = Instant::now();
         let (o, r) = run_reported(&scenario, &options, |_, _| {})?;
         let s = start.elapsed().as_secs_f64();
@@ -349,139 +268,21 @@ pub fn bench_sim(a: BenchSimArgs) -> anyhow::Result<ExitCode> {
         }
         rounds_s.push(s);
     }
-    let seconds = rounds_s.iter().copied().fold(f64::INFINITY, f64::min);
-    let robot_steps = robots as f64 * out.steps as f64;
-    let threads = a.threads.unwrap_or_else(|| {
+    let threads = threads.unwrap_or_else(|| {
         std::thread::available_parallelism()
             .map(|n| n.get())
             .unwrap_or(1)
     });
-    let leader = scenario.leader_index();
-    let worst = out
-        .metrics
-        .iter()
-        .enumerate()
-        .filter(|(i, _)| *i != leader)
-        .map(|(_, m)| m.errors.error_final_m)
-        .fold(0.0, f64::max);
-    let leader_final = out.metrics[leader].errors.error_final_m;
-    let rss_delta = rss_before.zip(peak_rss).map(|(b, p)| p.saturating_sub(b));
-    let vector_isa = report.paths.iter().find_map(|p| match p.integrator {
-        Integrator::Vector {
-            instruction_set, ..
-        }
-        | Integrator::VectorRealism {
-            instruction_set, ..
-        } => Some(instruction_set.name()),
-        _ => None,
-    });
-    let paths: Vec<serde_json::Value> = report
-        .paths
-        .iter()
-        .map(|p| {
-            let (isa, blocked) = match p.integrator {
-                Integrator::Vector {
-                    instruction_set,
-                    blocked,
-                } => (Some(instruction_set.name()), Some(blocked)),
-                Integrator::VectorRealism {
-                    instruction_set,
-                    blocked,
-                } => (Some(instruction_set.name()), Some(blocked)),
-                _ => (None, None),
-            };
-            serde_json::json!({
-                "role": p.role,
-                "robots": p.robots,
-                "integrator": p.integrator.name(),
-                "vector": p.integrator.is_vector(),
-                "instruction_set": isa,
-                "blocked": blocked,
-            })
-        })
-        .collect();
-    let summary = serde_json::json!({
-        "scenario": scenario.name,
-        "robots": robots,
-        "steps": out.steps,
-        "seconds": seconds,
-        "rounds_s": rounds_s,
-        "robot_steps_per_s": robot_steps / seconds,
-        "setup_s": report.phases.setup_s,
-        "steps_s": report.phases.steps_s,
-        "finish_s": report.phases.finish_s,
-        "loop_robot_steps_per_s": robot_steps / report.phases.steps_s,
-        "threads": threads,
-        "paths": paths,
-        "instruction_set": vector_isa,
-        "packs": report.packs,
-        "frames_sent": out.link.frames_sent,
-        "cipher": serde_json::to_value(scenario.link.cipher)?,
-        "worst_follower_start_error_m": start_error,
-        "worst_follower_final_error_m": worst,
-        "leader_final_error_m": leader_final,
-        "simulated_s": scenario.duration_s,
-        "state_bytes_per_robot": out.memory.state_bytes_per_robot(),
-        "series_bytes": out.memory.series_bytes,
-        "peak_rss_bytes": peak_rss,
-        "peak_rss_delta_bytes": rss_delta,
-        "peak_rss_delta_bytes_per_robot": rss_delta.map(|d| d as f64 / robots as f64),
-    });
-    if a.json {
-        outln!("{}", serde_json::to_string_pretty(&summary)?)?;
-        return Ok(ExitCode::SUCCESS);
-    }
-    let of_rounds = if rounds_s.len() > 1 {
-        let each: Vec<String> = rounds_s.iter().map(|s| format!("{s:.3}")).collect();
-        format!(
-            " (the fastest of {} rounds: {} s)",
-            rounds_s.len(),
-            each.join(", ")
-        )
-    } else {
-        String::new()
-    };
-    outln!(
-        "{}: {robots} robots × {} steps in {seconds:.3} s{of_rounds} on {threads} threads: {:.3e} robot-steps/s",
-        scenario.name,
-        out.steps,
-        robot_steps / seconds
-    )?;
-    for p in &report.paths {
-        let who = match (p.role, p.robots) {
-            ("leader", _) => "the leader".to_string(),
-            (_, 1) => "1 follower".to_string(),
-            (_, n) => format!("{n} followers"),
-        };
-        outln!("path: {who}: {}", describe_path(&p.integrator))?;
-    }
-    let ph = report.phases;
-    outln!(
-        "time: setup {:.3} s, step loop {:.3} s ({:.3e} robot-steps/s), metrics and output {:.3} s",
-        ph.setup_s,
-        ph.steps_s,
-        robot_steps / ph.steps_s,
-        ph.finish_s
-    )?;
-    outln!(
-        "tracking: worst follower error {start_error:.4} m at t = 0 s, {worst:.4} m at t = {} s \
-(leader {leader_final:.2e} m from its path)",
-        scenario.duration_s
-    )?;
-    outln!(
-        "memory: {:.0} bytes of integration state per robot (the engine's packs, frames and \
-offsets / robots); {}",
-        out.memory.state_bytes_per_robot(),
-        rss_delta
-            .map(|b| format!(
-                "the resident set grew by {:.1} MiB during the run ({:.0} bytes per robot, \
-measured: peak minus the resident set before, metrics and series included)",
-                b as f64 / 1048576.0,
-                b as f64 / robots as f64
-            ))
-            .unwrap_or_else(|| "resident set not measured (no /proc on this system)".into())
-    )?;
-    Ok(ExitCode::SUCCESS)
+    Ok(Measured {
+        scenario,
+        out,
+        report,
+        rounds_s,
+        threads,
+        start_error_m,
+        peak_rss,
+        rss_delta: rss_before.zip(peak_rss).map(|(b, p)| p.saturating_sub(b)),
+    })
 }
 
 /// Resets the process's peak resident set to the current one (Linux `clear_refs`) and
@@ -508,57 +309,24 @@ fn proc_status_bytes(field: &str) -> Option<u64> {
 #[allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 mod tests {
     use super::*;
+    use robosync_scenario::presets::START_DISPLACEMENT_M;
 
     #[test]
-    fn grid_slots_fill_square_rings_around_the_leader() {
-        let s = grid_slots(24);
-        let mut unique = s.clone();
-        unique.sort_unstable();
-        unique.dedup();
-        assert_eq!(unique.len(), 24, "every slot once");
-        // 24 = the 5 × 5 square without its centre, the inner ring first.
-        assert!(s
-            .iter()
-            .all(|&[c, r]| c.abs() <= 2 && r.abs() <= 2 && [c, r] != [0, 0]));
-        assert!(s[..8].iter().all(|&[c, r]| c.abs().max(r.abs()) == 1));
-        assert_eq!(grid_slots(3), vec![[-1, -1], [0, -1], [1, -1]]);
-        assert_eq!(grid_slots(1_000_000).len(), 1_000_000);
-    }
-
-    #[test]
-    fn every_grid_follower_tracks_its_own_slot_from_near_it() {
+    fn the_grid_fleet_starts_every_follower_its_displacement_from_its_reference() {
         let s = grid_fleet(30, 1.0, &[]).unwrap();
-        assert_eq!(s.robots.len(), 31);
-        let leader = &s.robots[s.leader_index()];
-        assert_eq!(leader.offset_m, [0.0, 0.0]);
-        let mut slots: Vec<[i64; 2]> = Vec::new();
-        for r in s.robots.iter().filter(|r| r.id != leader.id) {
-            let target = [leader.x_m + r.offset_m[0], leader.y_m + r.offset_m[1]];
-            let d = (r.x_m - target[0]).hypot(r.y_m - target[1]);
-            assert!((d - START_DISPLACEMENT_M).abs() < 1e-12, "{}: {d}", r.id);
-            let slot = r.offset_m.map(|o| (o / GRID_SPACING_M).round() as i64);
-            assert_eq!(slot.map(|k| k as f64 * GRID_SPACING_M), r.offset_m);
-            slots.push(slot);
-        }
-        slots.sort_unstable();
-        slots.dedup();
-        assert_eq!(slots.len(), 30, "no two followers share a slot");
-        // Starts 0.1 m off slots 0.5 m apart: no two robots closer than 0.3 m.
-        for (i, a) in s.robots.iter().enumerate() {
-            for b in &s.robots[i + 1..] {
-                assert!((a.x_m - b.x_m).hypot(a.y_m - b.y_m) >= 0.3 - 1e-12);
-            }
-        }
         assert!((worst_start_error_m(&s).unwrap() - START_DISPLACEMENT_M).abs() < 1e-12);
     }
 
     #[test]
     fn set_overrides_reach_the_grid_fleet_but_not_its_robots() {
-        let s = grid_fleet(5, 2.0, &["link.period_s=0.05".into()]).unwrap();
-        assert_eq!(s.link.period_s, 0.05);
-        assert_eq!(s.duration_s, 2.0);
         for bad in ["fleet.followers=3", "robots.0.x_m=1"] {
             assert!(grid_fleet(5, 1.0, &[bad.into()]).is_err(), "{bad}");
         }
+        let s = grid_fleet(5, 2.0, &["link.period_s=0.05".into()]).unwrap();
+        assert_eq!(
+            (s.link.period_s, s.duration_s, s.robots.len()),
+            (0.05, 2.0, 6)
+        );
+        assert!(grid_fleet(5, 1.0, &["link.period_s=-1".into()]).is_err());
     }
 }
