@@ -125,11 +125,16 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
     })?;
     let exe = std::env::current_exe().context("finding the robosync executable")?;
     let mut live = match &a.live {
-        Some(addr) => Some(crate::fleet_live::FleetLive::start(
-            addr,
-            &plan.robot_ids(),
-            &scenario,
-        )?),
+        Some(addr) => {
+            let addr = robosync_live::parse_addr(addr).map_err(usage)?;
+            let live = robosync_net::live::FleetLive::start(addr, &plan.robot_ids(), &scenario)?;
+            eprintln!(
+                "fleet: live: Foxglove WebSocket server on ws://{} ({} robots)",
+                live.local_addr(),
+                plan.robot_ids().len()
+            );
+            Some(live)
+        }
         None => None,
     };
     let mut nodes = match &live {
@@ -163,6 +168,9 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         output,
     } = nodes.results(&scenario)?;
     let live = live.map(|l| l.finish(&recs));
+    for p in live.iter().flat_map(|l| &l.problems) {
+        eprintln!("fleet: live: {p}");
+    }
     let nodes = nodes_json(&recs);
     let nodes_text = serde_json::to_string_pretty(&nodes)? + "\n";
     // nodes.json goes into the run folder before it is moved into place: all or nothing.

@@ -229,7 +229,7 @@ fn run_with_views(
             );
             let robot = server.robot(name)?;
             let ros2 = setup.ros2_keys.is_some();
-            let topics = crate::live_node::advertise(&server, name, ros2)?;
+            let topics = robosync_net::live::advertise(&server, name, ros2)?;
             Some((server, robot, topics))
         }
         None => None,
@@ -244,12 +244,12 @@ fn run_with_views(
         run_node(scenario, config, transport, stop, |e| print_event(name, e))
     } else {
         // Stamped at the wall-clock instant of the simulated time.
-        let tap = crate::live_node::LiveTap {
+        let tap = robosync_net::live::LiveTap {
             origin_unix_ns: config.origin_unix_ns,
             time_scale: config.time_scale,
             own: live.as_ref().map(|(_, r, t)| (&**r, t)),
             feed: feed.as_ref(),
-            topics: crate::live_node::robot_topics(name),
+            topics: robosync_net::live::robot_topics(name),
         };
         robosync_net::run_node_observed(
             scenario,

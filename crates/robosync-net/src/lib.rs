@@ -29,6 +29,7 @@
 //!   fleet` writes the same run folder as `robosync run`.
 //! * [`fleet`]: a whole fleet on one machine, every node a child process (`robosync
 //!   fleet`): plan, spawn, wait, stop, gather.
+//! * `live` (feature `live`): a node's live channels to Foxglove and a fleet's one server.
 //! * [`bench`]: the link latency benchmark behind `robosync bench link`.
 //!
 //! Key expressions: the frames of the link `sender → receiver` of fleet `F` travel on
@@ -47,6 +48,8 @@ pub mod clock;
 pub mod fleet;
 pub mod history;
 pub mod keyexpr;
+#[cfg(feature = "live")]
+pub mod live;
 pub mod merge;
 pub mod node;
 pub mod node_recording;
