@@ -302,6 +302,7 @@ pub fn attacker(a: AttackerArgs) -> anyhow::Result<ExitCode> {
         connect: a.connect.clone(),
         config_file: None,
         security: a.tls.security(),
+        ..Default::default()
     })?;
     let fleet = a.fleet.clone().unwrap_or_else(|| scenario.name.clone());
     let config = NetAttackConfig {

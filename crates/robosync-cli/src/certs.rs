@@ -165,13 +165,21 @@ pub struct AclArgs {
     /// Fleet name, the second chunk of the key expressions (default: the scenario name).
     #[arg(long)]
     pub fleet: Option<String>,
+    /// The rules of a fleet that meets at a router (`robosync router`, nodes in client mode):
+    /// the same subjects, and the router (CN `router`) may put and be sent the fleet's keys.
+    #[arg(long)]
+    pub router: bool,
 }
 
 /// `robosync acl`: prints `{ access_control: { ... } }`.
 pub fn acl(a: AclArgs) -> anyhow::Result<ExitCode> {
     let scenario = a.scenario.load()?;
     let fleet = a.fleet.unwrap_or_else(|| scenario.name.clone());
-    match fleet_acl(&scenario, &fleet) {
+    let acl = match a.router {
+        true => robosync_net::security::fleet_acl_via_router(&scenario, &fleet),
+        false => fleet_acl(&scenario, &fleet),
+    };
+    match acl {
         Ok(acl) => {
             let doc = serde_json::json!({ "access_control": acl });
             outln!("{}", serde_json::to_string_pretty(&doc)?)?;

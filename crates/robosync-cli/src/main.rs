@@ -20,6 +20,7 @@ mod nodes;
 mod progress;
 mod replay;
 mod ros2;
+mod router;
 mod run;
 mod sweep;
 
@@ -83,6 +84,10 @@ enum Command {
     /// Run one follower as a real-time node over Zenoh.
     #[command(after_help = nodes::NODE_HELP)]
     Follower(nodes::FollowerArgs),
+    /// Run a Zenoh router for a fleet whose nodes connect to it in client mode, enforcing the
+    /// fleet's access control at the router.
+    #[command(long_about = router::LONG_ABOUT)]
+    Router(router::RouterArgs),
     /// Run the leader and every follower as separate processes on loopback and write the run
     /// folder of `robosync run` from their records.
     Fleet(fleet::FleetArgs),
@@ -125,6 +130,7 @@ fn main() -> ExitCode {
         Command::Leader(a) => nodes::leader(a),
         Command::Follower(a) => nodes::follower(a),
         Command::Fleet(a) => fleet::fleet(a),
+        Command::Router(a) => router::router(a),
         Command::Bench(c) => bench::bench(c),
         Command::Sweep(a) => sweep::sweep(a),
         Command::Check(a) => check::check(a),

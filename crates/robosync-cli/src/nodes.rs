@@ -5,7 +5,7 @@ use crate::run::ScenarioArgs;
 use crate::ui::usage;
 use clap::Args;
 use robosync_net::setup::{NodeRequest, NodeSetup};
-use robosync_net::{run_node, unix_ns, NodeError, NodeRecord, ZenohTransport};
+use robosync_net::{run_node, unix_ns, NodeError, NodeRecord, ZenohMode, ZenohTransport};
 use robosync_scenario::Scenario;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -39,6 +39,10 @@ pub struct NodeArgs {
     /// Zenoh endpoint to connect to (repeatable); retried until the peer is there.
     #[arg(long, value_name = "ENDPOINT")]
     pub connect: Vec<String>,
+    /// peer (default): connect to and accept other nodes; client: send and receive everything
+    /// through the router given with --connect (`robosync router`), accepting no connection.
+    #[arg(long, value_name = "MODE", default_value = "peer", value_parser = node_mode)]
+    pub mode: ZenohMode,
     /// A Zenoh JSON5 configuration file, applied first (scouting stays off unless it turns it on).
     #[arg(long, value_name = "FILE")]
     pub zenoh_config: Option<PathBuf>,
@@ -101,6 +105,16 @@ pub struct NodeArgs {
     pub no_acl: bool,
 }
 
+/// `--mode`: a node is a peer or a client (the router is `robosync router`).
+fn node_mode(s: &str) -> Result<ZenohMode, String> {
+    match s.parse()? {
+        ZenohMode::Router => {
+            Err("a node is a peer or a client; run the router with `robosync router`".into())
+        }
+        m => Ok(m),
+    }
+}
+
 /// Arguments of `robosync follower`.
 #[derive(Args, Debug)]
 pub struct FollowerArgs {
@@ -140,6 +154,7 @@ impl NodeArgs {
             duration_s: self.duration_s,
             psk: self.psk.clone(),
             identity: self.roster.clone().zip(self.identity.clone()),
+            mode: self.mode,
             listen: self.listen.clone(),
             connect: self.connect.clone(),
             zenoh_config: self.zenoh_config.clone(),

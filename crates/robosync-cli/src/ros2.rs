@@ -281,6 +281,7 @@ fn fake_robot(a: FakeRobotArgs) -> anyhow::Result<ExitCode> {
         connect,
         config_file: None,
         security,
+        ..Default::default()
     })?);
     let robot = match FakeRobot::start(
         transport,

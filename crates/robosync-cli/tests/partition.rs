@@ -11,141 +11,14 @@
 
 mod common;
 
-use common::{
-    keygen_psk, read_json, sleep_until_unix_ns, spawn_piped, three_robot_scenario, unix_ns, BIN,
-};
-use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use common::netns::{ip, Lab};
+use common::{keygen_psk, read_json, sleep_until_unix_ns, three_robot_scenario, unix_ns};
+use std::time::Duration;
 
 /// Seconds of silence after which a follower stops (`link.timeout_s` of the paper preset).
 const TIMEOUT_S: f64 = 0.5;
 /// Slack for scheduling on a loaded machine and the 10 ms recording period.
 const SLACK_S: f64 = 0.15;
-
-fn ip(args: &[&str]) -> Result<(), String> {
-    let out = Command::new("ip")
-        .args(args)
-        .stdin(Stdio::null())
-        .output()
-        .map_err(|e| format!("running ip {}: {e}", args.join(" ")))?;
-    if out.status.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "ip {}: {}",
-            args.join(" "),
-            String::from_utf8_lossy(&out.stderr).trim()
-        ))
-    }
-}
-
-/// The namespaces and the node processes of one run: on drop, the nodes are killed (by
-/// their handles) and the namespaces deleted.
-struct Lab {
-    namespaces: Vec<String>,
-    nodes: Vec<(String, Child)>,
-}
-
-impl Drop for Lab {
-    fn drop(&mut self) {
-        for (_, c) in &mut self.nodes {
-            if let Ok(None) = c.try_wait() {
-                let _ = c.kill();
-            }
-            let _ = c.wait();
-        }
-        for ns in &self.namespaces {
-            let _ = ip(&["netns", "del", ns]);
-        }
-    }
-}
-
-impl Lab {
-    /// Leader namespace `L` with `vf1` 10.99.1.1/24 and `vf2` 10.99.2.1/24; follower
-    /// namespaces with `eth0` 10.99.1.2/24 and 10.99.2.2/24.
-    fn new() -> Result<Lab, String> {
-        let pid = std::process::id();
-        let names = ["l", "f1", "f2"].map(|n| format!("robosync-{pid}-{n}"));
-        let mut lab = Lab {
-            namespaces: Vec::new(),
-            nodes: Vec::new(),
-        };
-        for ns in &names {
-            ip(&["netns", "add", ns])?;
-            lab.namespaces.push(ns.clone());
-            ip(&["-n", ns, "link", "set", "lo", "up"])?;
-        }
-        let [l, f1, f2] = &names;
-        for (k, f) in [(1, f1), (2, f2)] {
-            let v = format!("vf{k}");
-            ip(&[
-                "link", "add", &v, "netns", l, "type", "veth", "peer", "name", "eth0", "netns", f,
-            ])?;
-            ip(&[
-                "-n",
-                l,
-                "addr",
-                "add",
-                &format!("10.99.{k}.1/24"),
-                "dev",
-                &v,
-            ])?;
-            ip(&[
-                "-n",
-                f,
-                "addr",
-                "add",
-                &format!("10.99.{k}.2/24"),
-                "dev",
-                "eth0",
-            ])?;
-            ip(&["-n", l, "link", "set", &v, "up"])?;
-            ip(&["-n", f, "link", "set", "eth0", "up"])?;
-        }
-        Ok(lab)
-    }
-
-    fn spawn(&mut self, name: &str, ns_index: usize, args: &[String]) {
-        let child = spawn_piped(
-            Command::new("ip")
-                .args(["netns", "exec", &self.namespaces[ns_index]])
-                .arg(BIN)
-                .args(args),
-        );
-        self.nodes.push((name.to_string(), child));
-    }
-
-    /// Waits at most `limit` for every node; returns each one's output.
-    fn wait_all(&mut self, limit: Duration) -> Vec<(String, Output)> {
-        let until = Instant::now() + limit;
-        while Instant::now() < until {
-            if self
-                .nodes
-                .iter_mut()
-                .all(|(_, c)| c.try_wait().unwrap().is_some())
-            {
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        std::mem::take(&mut self.nodes)
-            .into_iter()
-            .map(|(n, mut c)| {
-                let late = c.try_wait().unwrap().is_none();
-                if late {
-                    let _ = c.kill();
-                }
-                let out = c.wait_with_output().unwrap();
-                assert!(
-                    !late,
-                    "{n} did not finish within {limit:?}: {}",
-                    String::from_utf8_lossy(&out.stderr)
-                );
-                (n, out)
-            })
-            .collect()
-    }
-}
 
 /// Zenoh settings for quick recovery: a lost peer is noticed after 1 s without traffic
 /// (keep-alives every 250 ms), a connection attempt gives up after 1 s, and a connector
@@ -173,7 +46,8 @@ fn series(rec: &serde_json::Value) -> Series {
 
 #[test]
 fn a_follower_cut_off_for_two_seconds_stops_in_time_and_resumes_while_the_other_is_unaffected() {
-    let mut lab = match Lab::new() {
+    // Leader namespace with v1 10.99.1.1 and v2 10.99.2.1; followers with eth0 10.99.k.2.
+    let mut lab = match Lab::star(99, &["l", "f1", "f2"]) {
         Ok(lab) => lab,
         Err(why) => {
             println!("skipped: network namespaces are not available here ({why})");

@@ -77,4 +77,4 @@ pub use transport::{
     key_matches, Inbox, InboxCounters, InboxFeed, InboxLimits, MemoryBus, Publish, SampleCheck,
     Transport, TransportError, Urgency, INBOX_CAPACITY, MAX_SAMPLE_LEN,
 };
-pub use zenoh_transport::{SessionPlan, ZenohOptions, ZenohTransport};
+pub use zenoh_transport::{SessionPlan, ZenohMode, ZenohOptions, ZenohTransport};

@@ -124,10 +124,26 @@ struct Grants {
     receives: BTreeSet<String>,
 }
 
+/// The access-control subject (and certificate common name) of the fleet's Zenoh router.
+pub const ROUTER_SUBJECT: &str = "router";
+
 /// The Zenoh `access_control` section for the nodes of `scenario` in fleet `fleet` (see the
 /// module docs): default deny, one subject per robot matched by its certificate's CN, and in
 /// ROS 2 mode one per robot bridge.
 pub fn fleet_acl(scenario: &Scenario, fleet: &str) -> Result<Value, AclError> {
+    acl_of(scenario, fleet, false)
+}
+
+/// [`fleet_acl`] for a fleet whose nodes meet at a router (`robosync router`, nodes in
+/// client mode): the same subjects, and the router ([`ROUTER_SUBJECT`], CN `router`), which
+/// carries every robot's traffic, may put and be sent every key of the fleet and nothing
+/// else. The router applies the same section, so there too each robot may put only on its
+/// own keys and is sent only what it receives.
+pub fn fleet_acl_via_router(scenario: &Scenario, fleet: &str) -> Result<Value, AclError> {
+    acl_of(scenario, fleet, true)
+}
+
+fn acl_of(scenario: &Scenario, fleet: &str, router: bool) -> Result<Value, AclError> {
     if !valid_chunk(fleet) {
         return Err(AclError::BadName {
             what: "fleet name",
@@ -143,6 +159,12 @@ pub fn fleet_acl(scenario: &Scenario, fleet: &str) -> Result<Value, AclError> {
                 value: (*id).into(),
             });
         }
+    }
+    if router && ids.contains(&ROUTER_SUBJECT) {
+        return Err(AclError::BadName {
+            what: "robot id (the router's certificate name)",
+            value: ROUTER_SUBJECT.into(),
+        });
     }
     let mut subjects: Vec<(String, Grants)> = Vec::new();
     let mut drivers: std::collections::BTreeMap<String, String> = Default::default();
@@ -200,6 +222,15 @@ pub fn fleet_acl(scenario: &Scenario, fleet: &str) -> Result<Value, AclError> {
         if let Some(b) = bridge {
             subjects.push((bridge_subject(id), b));
         }
+    }
+    if router {
+        // What any subject sends, the router puts on to its receivers, and the other way round.
+        let mut g = Grants::default();
+        for (_, s) in &subjects {
+            g.sends.extend(s.receives.iter().cloned());
+            g.receives.extend(s.sends.iter().cloned());
+        }
+        subjects.push((ROUTER_SUBJECT.to_string(), g));
     }
     let mut rules = Vec::new();
     let mut subject_list = Vec::new();
@@ -378,6 +409,40 @@ mod tests {
         assert_eq!(r["messages"], json!(["put"]));
         assert_eq!(r["flows"], json!(["ingress"]));
         assert_eq!(r["permission"], "allow");
+    }
+
+    #[test]
+    fn through_a_router_the_robots_rules_stay_and_the_router_carries_only_the_fleets_keys() {
+        let plain = fleet_acl(&three(), "f").unwrap();
+        let routed = fleet_acl_via_router(&three(), "f").unwrap();
+        for id in ["leader-puts", "follower-puts", "follower2-subscribes"] {
+            assert_eq!(keys(&plain, id), keys(&routed, id), "{id}");
+        }
+        // The router puts what any robot receives and is sent what any robot puts.
+        let all: std::collections::BTreeSet<String> = ["leader", "follower", "follower2"]
+            .iter()
+            .flat_map(|r| keys(&plain, &format!("{r}-puts")))
+            .collect();
+        let router_puts: std::collections::BTreeSet<String> =
+            keys(&routed, "router-puts").into_iter().collect();
+        assert_eq!(router_puts, all);
+        let router_sent: std::collections::BTreeSet<String> =
+            keys(&routed, "router-is-sent").into_iter().collect();
+        assert_eq!(router_sent, all);
+        assert!(router_puts.iter().all(|k| k.starts_with("robosync/f/")));
+        let subjects = routed["subjects"].as_array().unwrap();
+        assert!(subjects
+            .iter()
+            .any(|s| s["cert_common_names"] == json!(["router"])));
+        assert!(plain["subjects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|s| s["id"] != "router"));
+        // A robot cannot be named like the router.
+        let mut s = three();
+        s.robots[1].id = "router".into();
+        assert!(fleet_acl_via_router(&s, "f").is_err());
     }
 
     #[test]

@@ -8,13 +8,14 @@
 //!
 //! Defaults: a node started without `--listen`, `--connect` or a Zenoh configuration file
 //! listens on (leader) or connects to (follower) [`DEFAULT_ENDPOINT`], `tls/…` when TLS is
-//! on. Secure by default: with TLS the fleet's access control ([`fleet_acl`]) is enforced
-//! unless the request turns it off.
+//! on; a node in client mode connects to its router there, whatever its role. Secure by
+//! default: with TLS the fleet's access control ([`fleet_acl`], or [`fleet_acl_via_router`]
+//! in client mode, which also admits the router) is enforced unless the request turns it off.
 
 use crate::node::{robot_index, NodeConfig, NodeError};
-use crate::security::{fleet_acl, AclError, Security, TlsFiles};
+use crate::security::{fleet_acl, fleet_acl_via_router, AclError, Security, TlsFiles};
 use crate::session::SessionIdentity;
-use crate::zenoh_transport::ZenohOptions;
+use crate::zenoh_transport::{ZenohMode, ZenohOptions};
 use robosync_link::identity::{load_identity_for, load_roster, IdentityError};
 use robosync_link::{load_key_file, KeyFileError};
 use robosync_scenario::{Role, Scenario};
@@ -50,6 +51,8 @@ pub struct NodeRequest {
     pub psk: Option<PathBuf>,
     /// Session modes: the roster file and this robot's key file.
     pub identity: Option<(PathBuf, PathBuf)>,
+    /// Peer (default) or client of a router.
+    pub mode: ZenohMode,
     /// Endpoints to listen on.
     pub listen: Vec<String>,
     /// Endpoints to connect to.
@@ -107,6 +110,9 @@ pub enum SetupError {
     /// The fleet's access control cannot be made (a name unfit for a key expression).
     #[error(transparent)]
     Acl(#[from] AclError),
+    /// A client or a router asked of a node that cannot be one.
+    #[error("{0}")]
+    Mode(String),
     /// The robot's ROS 2 namespace cannot be a key expression.
     #[error("ros2 namespace of {robot}: {source}")]
     Ros2 {
@@ -150,19 +156,36 @@ pub fn resolve(
         .clone()
         .unwrap_or_else(|| scenario.name.clone());
     let (mut listen, mut connect) = (request.listen.clone(), request.connect.clone());
+    match request.mode {
+        ZenohMode::Peer => {}
+        ZenohMode::Client if listen.is_empty() => {}
+        ZenohMode::Client => {
+            return Err(SetupError::Mode(
+                "--listen with --mode client: a client accepts no connections; connect it to \
+                 its router with --connect (or run it as a peer)"
+                    .into(),
+            ))
+        }
+        ZenohMode::Router => {
+            return Err(SetupError::Mode(
+                "a node is a peer or a client; run the router itself with `robosync router`".into(),
+            ))
+        }
+    }
     if listen.is_empty() && connect.is_empty() && request.zenoh_config.is_none() {
         let default = endpoint_for(request.tls.is_some(), DEFAULT_ENDPOINT);
-        match request.follower {
-            None => listen.push(default),
-            Some(_) => connect.push(default),
+        match (request.mode, &request.follower) {
+            (ZenohMode::Peer, None) => listen.push(default),
+            _ => connect.push(default),
         }
     }
     let security = match &request.tls {
         Some(tls) => Some(Security {
             tls: Some(tls.clone()),
-            access_control: match request.no_acl {
-                true => None,
-                false => Some(fleet_acl(scenario, &fleet)?),
+            access_control: match (request.no_acl, request.mode) {
+                (true, _) => None,
+                (false, ZenohMode::Client) => Some(fleet_acl_via_router(scenario, &fleet)?),
+                (false, _) => Some(fleet_acl(scenario, &fleet)?),
             },
         }),
         None => None,
@@ -190,6 +213,7 @@ pub fn resolve(
             identity,
         },
         zenoh: ZenohOptions {
+            mode: request.mode,
             listen,
             connect,
             config_file: request.zenoh_config.clone(),
@@ -198,4 +222,59 @@ pub fn resolve(
         ros2_keys,
         name,
     })
+}
+
+/// What a user asks of a fleet's router (the flags of `robosync router`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RouterRequest {
+    /// Fleet name (default: the scenario's name).
+    pub fleet: Option<String>,
+    /// Endpoints to listen on (default: [`DEFAULT_ENDPOINT`], `tls/…` with TLS).
+    pub listen: Vec<String>,
+    /// Routers or peers to connect to.
+    pub connect: Vec<String>,
+    /// A Zenoh JSON5 configuration file, applied first.
+    pub zenoh_config: Option<PathBuf>,
+    /// Mutual TLS with these files (the certificate's common name should be
+    /// [`crate::security::ROUTER_SUBJECT`], as the nodes' access control expects).
+    pub tls: Option<TlsFiles>,
+    /// With TLS: leave the fleet's access control off at the router.
+    pub no_acl: bool,
+}
+
+/// The router's session: router mode, its endpoints, and with TLS the fleet's access control
+/// ([`fleet_acl_via_router`]) enforced at the router unless turned off. Returns the fleet
+/// name with the options.
+pub fn resolve_router(
+    scenario: &Scenario,
+    request: &RouterRequest,
+) -> Result<(String, ZenohOptions), SetupError> {
+    let fleet = request
+        .fleet
+        .clone()
+        .unwrap_or_else(|| scenario.name.clone());
+    let mut listen = request.listen.clone();
+    if listen.is_empty() && request.zenoh_config.is_none() {
+        listen.push(endpoint_for(request.tls.is_some(), DEFAULT_ENDPOINT));
+    }
+    let security = match &request.tls {
+        Some(tls) => Some(Security {
+            tls: Some(tls.clone()),
+            access_control: match request.no_acl {
+                true => None,
+                false => Some(fleet_acl_via_router(scenario, &fleet)?),
+            },
+        }),
+        None => None,
+    };
+    Ok((
+        fleet,
+        ZenohOptions {
+            mode: ZenohMode::Router,
+            listen,
+            connect: request.connect.clone(),
+            config_file: request.zenoh_config.clone(),
+            security,
+        },
+    ))
 }

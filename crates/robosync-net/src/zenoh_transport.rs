@@ -1,4 +1,5 @@
-//! The Zenoh transport: one peer-mode session with explicit endpoints.
+//! The Zenoh transport: one session with explicit endpoints, a peer by default, a client of
+//! a router, or a router ([`ZenohMode`]).
 //!
 //! Defaults are chosen so that a node opens only what it was told to: peer mode, no listener
 //! unless endpoints are given (Zenoh peers otherwise listen on `tcp/[::]:0`, every
@@ -23,12 +24,65 @@ use zenoh::Wait;
 /// fragmented message is reassembled beyond it (`transport/link/rx/max_message_size`).
 pub const MAX_MESSAGE_SIZE: usize = 65_536;
 
+/// How long a client waits for its router when it opens its session, ms (Zenoh's own
+/// default tries once): a node started before its router retries for this long.
+pub const CLIENT_CONNECT_TIMEOUT_MS: u64 = 30_000;
+
 /// The most unicast sessions a node keeps open (`transport/unicast/max_sessions`).
 pub const MAX_SESSIONS: usize = 256;
+
+/// The role of a Zenoh session.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ZenohMode {
+    /// A peer: it connects to its endpoints and accepts connections on its own (the nodes of
+    /// one site, `robosync fleet`).
+    #[default]
+    Peer,
+    /// A client of a router: everything it sends and receives goes through the router it
+    /// connects to (fleets across sites, hosts that must not accept connections).
+    Client,
+    /// A router: it forwards between the clients and peers connected to it
+    /// (`robosync router`).
+    Router,
+}
+
+impl ZenohMode {
+    /// The name Zenoh's configuration uses (`mode`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ZenohMode::Peer => "peer",
+            ZenohMode::Client => "client",
+            ZenohMode::Router => "router",
+        }
+    }
+}
+
+impl std::fmt::Display for ZenohMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for ZenohMode {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "peer" => Ok(ZenohMode::Peer),
+            "client" => Ok(ZenohMode::Client),
+            "router" => Ok(ZenohMode::Router),
+            other => Err(format!(
+                "{other:?} is not a Zenoh mode; use peer, client or router"
+            )),
+        }
+    }
+}
 
 /// Where a Zenoh session listens and what it connects to.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct ZenohOptions {
+    /// The session's role (peer unless asked otherwise).
+    pub mode: ZenohMode,
     /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447`.
     pub listen: Vec<String>,
     /// Endpoints to connect to (retried until the peer is there).
@@ -72,7 +126,7 @@ pub fn zenoh_config(options: &ZenohOptions) -> Result<zenoh::Config, TransportEr
             insert(&mut config, key, "false")?;
         }
     }
-    insert(&mut config, "mode", "\"peer\"")?;
+    insert(&mut config, "mode", &format!("{:?}", options.mode.name()))?;
     if !options.listen.is_empty() {
         insert(&mut config, "listen/endpoints", &json_list(&options.listen))?;
     } else if config.get_json("listen/endpoints").ok() == default_listen() {
@@ -97,6 +151,17 @@ pub fn zenoh_config(options: &ZenohOptions) -> Result<zenoh::Config, TransportEr
             &json_list(&options.connect),
         )?;
     }
+    if options.mode == ZenohMode::Client
+        && config.get_json("connect/timeout_ms").ok() == default_of("connect/timeout_ms")
+    {
+        // Zenoh's client tries its router once; a node may start before its router: it
+        // waits up to CLIENT_CONNECT_TIMEOUT_MS for it (retrying), then fails with the reason.
+        insert(
+            &mut config,
+            "connect/timeout_ms",
+            &CLIENT_CONNECT_TIMEOUT_MS.to_string(),
+        )?;
+    }
     // --- TLS and access control (crate::security) ---
     if let Some(security) = &options.security {
         crate::security::apply(&mut config, security, &options.listen, &options.connect)?;
@@ -117,12 +182,18 @@ fn load_config_file(path: &Path) -> Result<zenoh::Config, TransportError> {
 }
 
 fn default_listen() -> Option<String> {
-    zenoh::Config::default().get_json("listen/endpoints").ok()
+    default_of("listen/endpoints")
+}
+
+fn default_of(key: &str) -> Option<String> {
+    zenoh::Config::default().get_json(key).ok()
 }
 
 /// What a session opens and how it finds peers, read from its effective configuration.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct SessionPlan {
+    /// The session's role.
+    pub mode: ZenohMode,
     /// Endpoints it listens on (none: it accepts no connection).
     pub listen: Vec<String>,
     /// Endpoints it connects to.
@@ -143,6 +214,9 @@ impl std::fmt::Display for SessionPlan {
                 v.join(", ")
             }
         };
+        if self.mode != ZenohMode::Peer {
+            write!(f, "{} mode, ", self.mode)?;
+        }
         write!(
             f,
             "listen [{}], connect [{}], multicast scouting {}, gossip scouting {}",
@@ -154,12 +228,12 @@ impl std::fmt::Display for SessionPlan {
     }
 }
 
-/// The endpoints of a `listen/endpoints` or `connect/endpoints` value as a peer sees them
-/// (a list, or an object by mode).
-fn peer_endpoints(json: &str) -> Vec<String> {
+/// The endpoints of a `listen/endpoints` or `connect/endpoints` value as a session of `mode`
+/// sees them (a list, or an object by mode).
+fn mode_endpoints(json: &str, mode: ZenohMode) -> Vec<String> {
     let v: serde_json::Value = serde_json::from_str(json).unwrap_or_default();
     let list = match &v {
-        serde_json::Value::Object(m) => m.get("peer").cloned().unwrap_or_default(),
+        serde_json::Value::Object(m) => m.get(mode.name()).cloned().unwrap_or_default(),
         other => other.clone(),
     };
     list.as_array()
@@ -179,9 +253,15 @@ pub fn session_plan(config: &zenoh::Config) -> SessionPlan {
     let get = |key: &str| config.get_json(key).unwrap_or_default();
     // Scouting counts as on unless it is explicitly off (Zenoh's default is on).
     let enabled = |key: &str| get(key) != "false";
+    let mode = match get("mode").trim_matches('"') {
+        "client" => ZenohMode::Client,
+        "router" => ZenohMode::Router,
+        _ => ZenohMode::Peer,
+    };
     SessionPlan {
-        listen: peer_endpoints(&get("listen/endpoints")),
-        connect: peer_endpoints(&get("connect/endpoints")),
+        mode,
+        listen: mode_endpoints(&get("listen/endpoints"), mode),
+        connect: mode_endpoints(&get("connect/endpoints"), mode),
         multicast_scouting: enabled("scouting/multicast/enabled"),
         gossip_scouting: enabled("scouting/gossip/enabled"),
     }
@@ -312,6 +392,35 @@ mod tests {
     }
 
     #[test]
+    fn a_client_waits_for_its_router_and_says_its_mode() {
+        let options = ZenohOptions {
+            mode: ZenohMode::Client,
+            connect: vec!["tcp/127.0.0.1:7447".into()],
+            ..Default::default()
+        };
+        let c = zenoh_config(&options).unwrap();
+        assert_eq!(c.get_json("mode").unwrap(), "\"client\"");
+        assert_eq!(
+            c.get_json("connect/timeout_ms").unwrap(),
+            CLIENT_CONNECT_TIMEOUT_MS.to_string()
+        );
+        let plan = session_plan(&c);
+        assert_eq!(plan.mode, ZenohMode::Client);
+        assert_eq!(plan.connect, ["tcp/127.0.0.1:7447"]);
+        assert!(plan.to_string().starts_with("client mode, "), "{plan}");
+        let router = zenoh_config(&ZenohOptions {
+            mode: ZenohMode::Router,
+            listen: vec!["tcp/127.0.0.1:7447".into()],
+            ..Default::default()
+        })
+        .unwrap();
+        assert_eq!(session_plan(&router).listen, ["tcp/127.0.0.1:7447"]);
+        assert_eq!(session_plan(&router).mode, ZenohMode::Router);
+        assert_eq!("router".parse::<ZenohMode>(), Ok(ZenohMode::Router));
+        assert!("hub".parse::<ZenohMode>().is_err());
+    }
+
+    #[test]
     fn a_bad_endpoint_is_refused_with_its_value() {
         let e = zenoh_config(&ZenohOptions {
             listen: vec!["nonsense".into()],
@@ -338,6 +447,7 @@ mod tests {
         assert_eq!(
             plan,
             SessionPlan {
+                mode: ZenohMode::Peer,
                 listen: vec![],
                 connect: vec!["tcp/127.0.0.1:7999".into()],
                 multicast_scouting: false,

@@ -136,3 +136,66 @@ fn a_ros2_follower_gets_its_robots_keys() {
         "the leader drives no robot"
     );
 }
+
+#[test]
+fn in_client_mode_every_node_connects_to_its_router_and_admits_it() {
+    use robosync_net::setup::{resolve_router, RouterRequest};
+    use robosync_net::ZenohMode;
+    let dir = tempfile::tempdir().unwrap();
+    let ids = [
+        "leader".to_string(),
+        "follower".to_string(),
+        "router".to_string(),
+    ];
+    write_pki(dir.path(), &ids, &with_loopback(&[]), 1).unwrap();
+    let s = Scenario::paper();
+    let mut r = request(None);
+    r.mode = ZenohMode::Client;
+    let leader = resolve(&s, &r, 0).unwrap();
+    assert_eq!(leader.zenoh.mode, ZenohMode::Client);
+    assert_eq!(
+        leader.zenoh.connect,
+        [DEFAULT_ENDPOINT],
+        "a client leader connects too"
+    );
+    assert!(leader.zenoh.listen.is_empty());
+    r.tls = Some(node_files(dir.path(), "leader"));
+    let acl = resolve(&s, &r, 0)
+        .unwrap()
+        .zenoh
+        .security
+        .unwrap()
+        .access_control
+        .unwrap();
+    let subjects = acl["subjects"].to_string();
+    assert!(
+        subjects.contains("\"router\""),
+        "the router is admitted: {subjects}"
+    );
+    r.listen = vec!["tls/127.0.0.1:7000".into()];
+    assert!(matches!(
+        resolve(&s, &r, 0).unwrap_err(),
+        SetupError::Mode(_)
+    ));
+    let mut r = request(None);
+    r.mode = ZenohMode::Router;
+    assert!(matches!(
+        resolve(&s, &r, 0).unwrap_err(),
+        SetupError::Mode(_)
+    ));
+    // The router: router mode on the default endpoint (tls with TLS), the fleet's rules.
+    let (fleet, o) = resolve_router(&s, &RouterRequest::default()).unwrap();
+    assert_eq!((fleet.as_str(), o.mode), ("paper", ZenohMode::Router));
+    assert_eq!(o.listen, [DEFAULT_ENDPOINT]);
+    let (_, o) = resolve_router(
+        &s,
+        &RouterRequest {
+            tls: Some(node_files(dir.path(), "router")),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(o.listen, ["tls/127.0.0.1:7447"]);
+    let acl = o.security.unwrap().access_control.unwrap();
+    assert_eq!(acl["default_permission"], "deny");
+}
