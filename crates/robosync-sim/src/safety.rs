@@ -22,12 +22,43 @@ use robosync_core::{Heading, Vec2};
 pub use robosync_records::SafetyReport;
 
 /// Robots' points ahead bucketed into square cells for neighbour queries.
+///
+/// Two layouts with one order: when the cells of the points' bounding box are few (at most
+/// [`DENSE_CELLS_PER_ROBOT`] per robot) every cell of the box has its range of robots in one
+/// array (a counting sort, linear in the robots and cells); otherwise `(cell key, robot)`
+/// pairs sorted. Either way a cell's robots come in index order and cells row by row, so a
+/// query visits the same robots in the same order. A rebuild whose robots all stayed in
+/// their cells keeps the grid as it is.
 #[derive(Clone, Debug, Default)]
 pub struct NeighbourGrid {
     cell_m: f64,
-    /// `(cell key, robot index)`, sorted.
+    /// Each robot's cell as of the last rebuild, and the new cells being compared with it.
+    cells: Vec<(i32, i32)>,
+    next: Vec<(i32, i32)>,
+    /// Dense: the box's first cell, its width and height in cells.
+    dense: Option<DenseBox>,
+    /// Dense: robots of cell `c` (row-major in the box) are `order[starts[c]..starts[c + 1]]`.
+    starts: Vec<u32>,
+    order: Vec<u32>,
+    /// Sparse: `(cell key, robot index)`, sorted.
     entries: Vec<(u64, u32)>,
 }
+
+/// The bounding box of a dense grid, in cells.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct DenseBox {
+    x0: i64,
+    y0: i64,
+    width: i64,
+    height: i64,
+}
+
+/// A grid is dense when its bounding box has at most this many cells per robot (plus
+/// [`DENSE_CELLS_MIN`]): its index then costs at most a few words per robot.
+pub const DENSE_CELLS_PER_ROBOT: usize = 4;
+
+/// Cells a dense grid may have whatever the number of robots.
+const DENSE_CELLS_MIN: usize = 1024;
 
 /// Largest cell coordinate: far or non-finite points share the edge cells, and a cell's
 /// neighbours (±1) never saturate onto the cell itself.
@@ -50,18 +81,86 @@ impl NeighbourGrid {
     pub fn new(cell_m: f64) -> Self {
         NeighbourGrid {
             cell_m,
-            entries: Vec::new(),
+            ..NeighbourGrid::default()
         }
     }
 
-    /// Rebuilds the grid over `points` (the storage is reused); on the current rayon pool
-    /// when `parallel`.
+    /// Rebuilds the grid over `points` (the storage is reused); the cells computed on the
+    /// current rayon pool when `parallel`. When no robot changed its cell, nothing changes.
     pub fn rebuild(&mut self, points: &[Vec2], parallel: bool) {
         let c = self.cell_m;
-        let entry = |(i, p): (usize, &Vec2)| (key(cell_of(p.x, c), cell_of(p.y, c)), i as u32);
+        let cell = |p: &Vec2| (cell_of(p.x, c), cell_of(p.y, c));
+        if parallel {
+            points.par_iter().map(cell).collect_into_vec(&mut self.next);
+        } else {
+            self.next.clear();
+            self.next.extend(points.iter().map(cell));
+        }
+        let built = self.dense.is_some() || !self.entries.is_empty();
+        if built && self.next == self.cells {
+            return;
+        }
+        std::mem::swap(&mut self.cells, &mut self.next);
+        self.dense = self.dense_box();
+        match self.dense {
+            Some(b) => self.build_dense(b),
+            None => self.build_sparse(parallel),
+        }
+    }
+
+    /// The bounding box of the cells when it is small enough for the dense layout.
+    fn dense_box(&self) -> Option<DenseBox> {
+        let (mut x0, mut y0, mut x1, mut y1) = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
+        for &(x, y) in &self.cells {
+            (x0, x1) = (x0.min(x as i64), x1.max(x as i64));
+            (y0, y1) = (y0.min(y as i64), y1.max(y as i64));
+        }
+        if self.cells.is_empty() {
+            return None;
+        }
+        let (width, height) = (x1 - x0 + 1, y1 - y0 + 1);
+        let limit = (DENSE_CELLS_PER_ROBOT * self.cells.len() + DENSE_CELLS_MIN) as i64;
+        (width <= limit && height <= limit && width * height <= limit).then_some(DenseBox {
+            x0,
+            y0,
+            width,
+            height,
+        })
+    }
+
+    /// The counting sort of the robots into the cells of `b`, each cell's robots by index.
+    fn build_dense(&mut self, b: DenseBox) {
+        self.entries.clear();
+        let count = (b.width * b.height) as usize;
+        let index =
+            |&(x, y): &(i32, i32)| ((y as i64 - b.y0) * b.width + (x as i64 - b.x0)) as usize;
+        self.starts.clear();
+        self.starts.resize(count + 1, 0);
+        for c in &self.cells {
+            self.starts[index(c) + 1] += 1;
+        }
+        for k in 0..count {
+            self.starts[k + 1] += self.starts[k];
+        }
+        self.order.resize(self.cells.len(), 0);
+        for (i, c) in self.cells.iter().enumerate() {
+            let slot = &mut self.starts[index(c)];
+            self.order[*slot as usize] = i as u32;
+            *slot += 1;
+        }
+        // Each cell's cursor now stands at the next cell's start.
+        self.starts.copy_within(0..count, 1);
+        self.starts[0] = 0;
+    }
+
+    /// The sorted `(cell key, robot)` pairs.
+    fn build_sparse(&mut self, parallel: bool) {
+        self.starts.clear();
+        self.order.clear();
+        let entry = |(i, &(x, y)): (usize, &(i32, i32))| (key(x, y), i as u32);
         // The pairs are distinct, so any sort has one result: the same for any thread count.
         if parallel {
-            points
+            self.cells
                 .par_iter()
                 .enumerate()
                 .map(entry)
@@ -69,13 +168,30 @@ impl NeighbourGrid {
             self.entries.par_sort_unstable();
         } else {
             self.entries.clear();
-            self.entries.extend(points.iter().enumerate().map(entry));
+            self.entries
+                .extend(self.cells.iter().enumerate().map(entry));
             self.entries.sort_unstable();
         }
     }
 
+    /// Whether the last rebuild chose the dense layout.
+    pub fn is_dense(&self) -> bool {
+        self.dense.is_some()
+    }
+
+    /// Rebuilds over `points` in the sparse layout whatever their box (the tests compare
+    /// the layouts).
+    #[cfg(test)]
+    fn rebuild_sparse(&mut self, points: &[Vec2]) {
+        self.rebuild(points, false);
+        self.dense = None;
+        self.build_sparse(false);
+    }
+
     /// Calls `f(j, ‖points[j] − points[i]‖²)` for every robot `j ≠ i` whose point is within
-    /// `radius_m` (≤ the cell width) of robot `i`'s, in the grid's fixed order.
+    /// `radius_m` (≤ the cell width) of robot `i`'s, in the grid's fixed order: cells row by
+    /// row, robots by index in a cell. `points` are those of the last rebuild.
+    #[inline]
     pub fn for_each_within(
         &self,
         points: &[Vec2],
@@ -84,8 +200,33 @@ impl NeighbourGrid {
         mut f: impl FnMut(usize, f64),
     ) {
         let me = points[i];
-        let (cx, cy) = (cell_of(me.x, self.cell_m), cell_of(me.y, self.cell_m));
+        let (cx, cy) = self.cells[i];
         let r2 = radius_m * radius_m;
+        let mut visit = |j: u32| {
+            let j = j as usize;
+            if j != i {
+                let d2 = (points[j] - me).norm_sq();
+                if d2 < r2 {
+                    f(j, d2);
+                }
+            }
+        };
+        if let Some(b) = self.dense {
+            // The three cells of a row are consecutive: one range per row.
+            let (cx, cy) = (cx as i64 - b.x0, cy as i64 - b.y0);
+            let (x0, x1) = ((cx - 1).max(0), (cx + 1).min(b.width - 1));
+            for y in (cy - 1).max(0)..=(cy + 1).min(b.height - 1) {
+                let row = y * b.width;
+                let (a, z) = (
+                    self.starts[(row + x0) as usize] as usize,
+                    self.starts[(row + x1 + 1) as usize] as usize,
+                );
+                for &j in &self.order[a..z] {
+                    visit(j);
+                }
+            }
+            return;
+        }
         // The three cells of a row have consecutive keys: one search per row.
         for dy in -1..=1 {
             let y = cy.saturating_add(dy);
@@ -95,14 +236,7 @@ impl NeighbourGrid {
                 if ek > last {
                     break;
                 }
-                let j = j as usize;
-                if j == i {
-                    continue;
-                }
-                let d2 = (points[j] - me).norm_sq();
-                if d2 < r2 {
-                    f(j, d2);
-                }
+                visit(j);
             }
         }
     }
@@ -293,6 +427,52 @@ mod tests {
             assert_eq!(found, again);
         }
         assert!(total > 1000, "{total}");
+    }
+
+    #[test]
+    fn the_dense_and_the_sparse_layout_visit_the_same_robots_in_the_same_order() {
+        let mut g = 777u64;
+        let mut next = || {
+            g = g
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            ((g >> 11) as f64 / (1u64 << 53) as f64) * 12.0 - 6.0
+        };
+        for n in [1usize, 2, 40, 700] {
+            let mut points: Vec<Vec2> = (0..n).map(|_| Vec2::new(next(), next() * 0.3)).collect();
+            // Robots on cell edges and sharing a point.
+            points[0] = Vec2::new(1.0, -2.0);
+            if n > 2 {
+                points[1] = Vec2::new(1.0, -2.0);
+                points[2] = Vec2::new(2.0, -1.0);
+            }
+            let (mut dense, mut sparse) = (NeighbourGrid::new(1.0), NeighbourGrid::new(1.0));
+            dense.rebuild(&points, false);
+            sparse.rebuild_sparse(&points);
+            assert!(dense.is_dense() && !sparse.is_dense());
+            for i in 0..n {
+                let (mut a, mut b) = (Vec::new(), Vec::new());
+                dense.for_each_within(&points, i, 1.0, |j, d| a.push((j, d.to_bits())));
+                sparse.for_each_within(&points, i, 1.0, |j, d| b.push((j, d.to_bits())));
+                assert_eq!(a, b, "n {n}, robot {i}");
+            }
+            // Moved within their cells: the grid stays; moved across: it follows.
+            let moved: Vec<Vec2> = points.iter().map(|p| *p + Vec2::new(0.0, 1e-9)).collect();
+            dense.rebuild(&moved, true);
+            let crossed: Vec<Vec2> = points.iter().map(|p| *p + Vec2::new(0.37, 0.0)).collect();
+            dense.rebuild(&crossed, true);
+            sparse.rebuild_sparse(&crossed);
+            for i in 0..n {
+                let (mut a, mut b) = (Vec::new(), Vec::new());
+                dense.for_each_within(&crossed, i, 1.0, |j, _| a.push(j));
+                sparse.for_each_within(&crossed, i, 1.0, |j, _| b.push(j));
+                assert_eq!(a, b, "n {n}, robot {i} after the move");
+            }
+        }
+        // A far robot makes the box too large: the sparse layout.
+        let mut grid = NeighbourGrid::new(1.0);
+        grid.rebuild(&[Vec2::ZERO, Vec2::new(1e9, 1e9)], false);
+        assert!(!grid.is_dense());
     }
 
     #[test]
