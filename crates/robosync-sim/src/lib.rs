@@ -16,7 +16,8 @@
 //! * [`realism_pack`]: the realism model for a pack of followers at once, the scalar
 //!   model's bits; [`lanemath`]: the straight-line sin, cos and ln both use.
 //! * [`safety`]: the barrier-certificate filter in the engine: the neighbour grid, the
-//!   filtered step, the collision meter.
+//!   filtered step, the collision meter; [`safety_pack`]: the filtered step of a pack of
+//!   followers, the scalar step's bits.
 //!
 //! What a person reads of a run (run folders, figures, sweeps, the pre-flight check, the
 //! graph report) is built above this crate, in `robosync-report`.
@@ -30,6 +31,7 @@ pub mod network;
 pub mod realism;
 pub mod realism_pack;
 pub mod safety;
+pub mod safety_pack;
 pub mod staged;
 
 pub use engine::run;

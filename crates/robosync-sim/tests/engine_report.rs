@@ -94,8 +94,18 @@ fn realism_takes_the_realism_packs_and_safety_the_scalar_path() {
         paths(&r),
         vec![
             ("leader", 1, Integrator::ScalarSafety),
-            ("followers", 4, Integrator::ScalarSafety),
+            (
+                "followers",
+                4,
+                Integrator::VectorSafety {
+                    instruction_set: InstructionSet::detected()
+                }
+            ),
         ]
+    );
+    assert_eq!(
+        r.paths[1].integrator.name(),
+        format!("vector-safety-{}", InstructionSet::detected().name())
     );
     assert_eq!(r.non_finite, None);
 }

@@ -29,6 +29,11 @@
 //! followers a pack at a time ([`crate::realism_pack`], the same bits as the scalar model
 //! lane by lane; in blocks under the same conditions as the kernel, except that a recorded
 //! row's step is a block of its own, so that the row shows the command applied in it).
+//!
+//! With `[safety]` on, the followers step one step at a time through the filtered pack step
+//! ([`crate::safety_pack`]: the barrier certificate's test over the lanes at once, the QP of
+//! a lane whose command it changes on the scalar path; the bits of the scalar filtered step
+//! [`SafetyStep::step`] lane by lane, which the tests check on whole runs).
 //! Either way every robot's
 //! `energy_rad2_per_s` sums `(ω_L² + ω_R²)·step_s` of the command applied in each step.
 //!
@@ -41,6 +46,7 @@ use crate::network::SimNetwork;
 use crate::realism::{RealismParams, RealismState};
 use crate::realism_pack::{self, RealismBlock, RealismPack};
 use crate::safety::{CollisionMeter, NeighbourGrid, SafetyStep};
+use crate::safety_pack::{self, PackNeighbours, SafeStep};
 use rayon::prelude::*;
 use robosync_core::controller::{
     closed_loop_derivative, control, ClosedLoop, Command, Reference, TrackingState,
@@ -161,15 +167,16 @@ pub fn run_reported(
         graph,
         &pool,
         started,
-        RealismPath::Packs,
+        FollowerPath::Packs,
         progress,
     )
 }
 
-/// How the followers run the `[realism]` model: a pack at a time (what every run does), or
-/// lane by lane through [`RealismState`] (the reference the tests compare the packs with).
+/// How the followers run the `[realism]` model and the `[safety]` filter: a pack at a time
+/// (what every run does), or lane by lane through [`RealismState`] and the scalar filtered
+/// step [`SafetyStep::step`] (the references the tests compare the packs with).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) enum RealismPath {
+pub(crate) enum FollowerPath {
     Packs,
     #[cfg_attr(not(test), allow(dead_code))]
     Lanes,
@@ -196,3 +203,5 @@ fn invalid(field: &str, value: String, allowed: String) -> ScenarioError {
 
 #[cfg(test)]
 mod realism_tests;
+#[cfg(test)]
+mod safety_tests;

@@ -120,6 +120,33 @@ impl PackStep<'_, '_> {
         }
     }
 
+    /// The pack through one step with the safety filter, all lanes at once
+    /// ([`safety_pack::step`], the bits of [`PackStep::step_safe`] lane by lane; never
+    /// blocked), `nb` the storage of the lanes' neighbours.
+    pub(super) fn advance_safe(
+        &self,
+        p: &mut Pack,
+        lanes: &LaneRobots,
+        sf: &SafetyStep<'_>,
+        nb: &mut PackNeighbours,
+    ) {
+        let plan = self.plan;
+        for (l, i) in lanes.iter().enumerate() {
+            let Some(i) = *i else { continue };
+            p.set_reference(l, &plan.held_reference(i, self.held, self.offsets, self.t));
+            p.set_true(l, plan.true_reference(i, self.pos, self.offsets, self.t));
+        }
+        nb.gather(sf, lanes);
+        let step = SafeStep {
+            params: sf.active.then_some(&sf.params),
+            dt: plan.dt,
+            settled: self.t >= plan.settle,
+            drive: plan.drive.as_ref(),
+            energy_drive: &plan.energy_drive,
+        };
+        safety_pack::step(p, nb, &step);
+    }
+
     /// Lane `l` (robot `i`) through one scalar RK4 step with the safety filter (never
     /// blocked).
     pub(super) fn step_safe(

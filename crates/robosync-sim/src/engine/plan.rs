@@ -154,6 +154,8 @@ pub(super) struct Plan<'a> {
     pub(super) parallel: bool,
     /// `[safety]`: the filter's parameters, whether it acts, the sensing radius.
     pub(super) safety: Option<SafetyPlan>,
+    /// How the followers run `[realism]` and `[safety]`.
+    pub(super) path: FollowerPath,
 }
 
 /// The constants of `[safety]`.
@@ -171,7 +173,7 @@ impl<'a> Plan<'a> {
         graph: Digraph,
         net: &SimNetwork,
         pool: &rayon::ThreadPool,
-        path: RealismPath,
+        path: FollowerPath,
     ) -> (Self, Vec<Pack>) {
         let n = scenario.robots.len();
         let leader_i = scenario.leader_index();
@@ -224,7 +226,7 @@ impl<'a> Plan<'a> {
             blocked: ideal
                 && !motion.is_moving()
                 && star_like
-                && (realism.is_none() || path == RealismPath::Packs)
+                && (realism.is_none() || path == FollowerPath::Packs)
                 && scenario.safety.is_none(),
             safety: scenario.safety.map(|c| SafetyPlan {
                 params: c.params(),
@@ -232,6 +234,7 @@ impl<'a> Plan<'a> {
                 sensing_m: c.sensing_radius_m,
             }),
             parallel,
+            path,
             followers,
             slot_of,
             lane_robot,

@@ -1,7 +1,7 @@
 //! The followers' realism packs against the scalar model lane by lane, on whole runs.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
-use super::{run_reported_in, Integrator, RealismPath};
+use super::{run_reported_in, FollowerPath, Integrator};
 use crate::kernel::InstructionSet;
 use robosync_records::RunOutput;
 use robosync_scenario::{resolve, Scenario, Source};
@@ -52,7 +52,7 @@ fn scenario(followers: usize, extra: &[&str], case: &[&str]) -> Scenario {
     resolve(&Source::Preset("paper".into()), &sets).unwrap()
 }
 
-fn run(s: &Scenario, threads: usize, path: RealismPath) -> (RunOutput, Integrator) {
+fn run(s: &Scenario, threads: usize, path: FollowerPath) -> (RunOutput, Integrator) {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -97,9 +97,9 @@ fn realism_packs_give_the_scalar_models_bits_on_every_option() {
     ] {
         for (name, case) in CASES {
             let s = scenario(19, topology, case);
-            let (scalar, path) = run(&s, 1, RealismPath::Lanes);
+            let (scalar, path) = run(&s, 1, FollowerPath::Lanes);
             assert_eq!(path, Integrator::ScalarRealism);
-            let (packed, path) = run(&s, 1, RealismPath::Packs);
+            let (packed, path) = run(&s, 1, FollowerPath::Packs);
             // In the star on an ideal channel the packs run whole blocks of steps.
             assert_eq!(
                 path,
@@ -133,9 +133,9 @@ fn realism_packs_give_the_same_bits_on_1_2_and_3_threads() {
             &["duration_s=0.05", "metrics.settle_s=0.02", topology],
             CASES[0].1,
         );
-        let (scalar, _) = run(&s, 1, RealismPath::Lanes);
+        let (scalar, _) = run(&s, 1, FollowerPath::Lanes);
         for threads in [1, 2, 3] {
-            let (packed, _) = run(&s, threads, RealismPath::Packs);
+            let (packed, _) = run(&s, threads, FollowerPath::Packs);
             assert_same(&scalar, &packed, &format!("{topology}, {threads} threads"));
         }
     }

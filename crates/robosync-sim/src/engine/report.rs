@@ -12,6 +12,13 @@ pub enum Integrator {
     ScalarRk4,
     /// [`rk4_step`] through the `[safety]` filter, on the scalar path, one step at a time.
     ScalarSafety,
+    /// [`rk4_step`] through the `[safety]` filter over packs of [`LANES`] followers
+    /// ([`crate::safety_pack`]: the filter's test of the nominal command over the lanes at
+    /// once, the QP of a lane that needs it on the scalar path), one step at a time.
+    VectorSafety {
+        /// The build of the pack step that ran.
+        instruction_set: InstructionSet,
+    },
     /// The `[realism]` sampled-data model ([`crate::realism`]), on the scalar path.
     ScalarRealism,
     /// The `[realism]` sampled-data model over packs of [`LANES`] followers
@@ -42,6 +49,9 @@ impl Integrator {
             Integrator::ScalarRk4 => "scalar".into(),
             Integrator::ScalarSafety => "scalar+safety".into(),
             Integrator::ScalarRealism => "scalar+realism".into(),
+            Integrator::VectorSafety { instruction_set } => {
+                format!("vector-safety-{}", instruction_set.name())
+            }
             Integrator::VectorRealism {
                 instruction_set, ..
             } => {
@@ -213,6 +223,10 @@ impl Simulation<'_> {
                     Integrator::Vector {
                         instruction_set: InstructionSet::detected(),
                         blocked: plan.blocked,
+                    }
+                } else if scalar == Integrator::ScalarSafety && plan.path == FollowerPath::Packs {
+                    Integrator::VectorSafety {
+                        instruction_set: InstructionSet::detected(),
                     }
                 } else if self.realism_packs.iter().any(Option::is_some) {
                     Integrator::VectorRealism {

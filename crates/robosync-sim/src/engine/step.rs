@@ -9,7 +9,7 @@ pub(crate) fn run_reported_in(
     graph: Digraph,
     pool: &rayon::ThreadPool,
     started: Instant,
-    path: RealismPath,
+    path: FollowerPath,
     mut progress: impl FnMut(u64, u64),
 ) -> Result<(RunOutput, EngineReport), ScenarioError> {
     let mut sim = Simulation::new(scenario, graph, pool, path)?;
@@ -46,7 +46,7 @@ pub(super) struct Simulation<'a> {
     /// per pack.
     pub(super) realism_packs: Vec<Option<Box<RealismPack>>>,
     /// The realism models of the followers run lane by lane, per pack and lane (empty
-    /// unless [`RealismPath::Lanes`]).
+    /// unless [`FollowerPath::Lanes`]).
     pub(super) realism_lanes: Vec<Vec<RealismState>>,
     /// Formation offsets δ_i(t) with their derivatives.
     pub(super) offsets: Vec<Offset>,
@@ -67,6 +67,9 @@ pub(super) struct Simulation<'a> {
     pub(super) grid: NeighbourGrid,
     pub(super) meter: Option<CollisionMeter>,
     pub(super) scratch: Vec<Neighbour>,
+    /// `[safety]` on packs: the neighbours of a pack's lanes, one storage per task of
+    /// [`PACKS_PER_TASK`] packs.
+    pub(super) pack_neighbours: Vec<PackNeighbours>,
     /// The velocity of the leader's point ahead over the current step (`[safety]`).
     pub(super) leader_velocity: Vec2,
     /// The first step not yet integrated.
@@ -80,7 +83,7 @@ impl<'a> Simulation<'a> {
         scenario: &'a Scenario,
         graph: Digraph,
         pool: &rayon::ThreadPool,
-        path: RealismPath,
+        path: FollowerPath,
     ) -> Result<Self, ScenarioError> {
         let net = SimNetwork::new(scenario, &graph)
             .map_err(|e| invalid("link", format!("{:?}", scenario.link.cipher), e.to_string()))?;
@@ -92,7 +95,7 @@ impl<'a> Simulation<'a> {
         let mut realism_packs: Vec<Option<Box<RealismPack>>> = vec![None; packs.len()];
         match (plan.realism.as_ref(), path) {
             (None, _) => {}
-            (Some(params), RealismPath::Packs) => {
+            (Some(params), FollowerPath::Packs) => {
                 for ((rp, p), lanes) in realism_packs.iter_mut().zip(&packs).zip(&plan.lane_robot) {
                     *rp = Some(Box::new(RealismPack::new(
                         params,
@@ -102,7 +105,7 @@ impl<'a> Simulation<'a> {
                     )));
                 }
             }
-            (Some(_), RealismPath::Lanes) => {
+            (Some(_), FollowerPath::Lanes) => {
                 for (k, &i) in plan.followers.iter().enumerate() {
                     if let Some(rs) = plan.realism_state(i, &packs[k / LANES].state(k % LANES)) {
                         realism_lanes[k / LANES].push(rs);
@@ -140,6 +143,7 @@ impl<'a> Simulation<'a> {
             grid: NeighbourGrid::new(plan.safety.map_or(1.0, |s| s.sensing_m)),
             meter: plan.safety.map(|s| CollisionMeter::new(s.params.radius_m)),
             scratch: Vec::new(),
+            pack_neighbours: Vec::new(),
             leader_velocity: Vec2::ZERO,
             step: 0,
             plan,
@@ -357,6 +361,33 @@ impl<'a> Simulation<'a> {
                 self.leader_velocity,
             ),
         };
+        if let (Some(sf), FollowerPath::Packs) = (&work.safety, plan.path) {
+            let tasks = self.packs.len().div_ceil(PACKS_PER_TASK);
+            self.pack_neighbours
+                .resize_with(tasks, PackNeighbours::default);
+            let advance = |((ps, ls), nb): ((&mut [Pack], &[LaneRobots]), &mut PackNeighbours)| {
+                for (p, lanes) in ps.iter_mut().zip(ls) {
+                    work.advance_safe(p, lanes, sf, nb);
+                }
+            };
+            let (packs, scratch) = (&mut self.packs, &mut self.pack_neighbours);
+            if plan.parallel {
+                pool.install(|| {
+                    packs
+                        .par_chunks_mut(PACKS_PER_TASK)
+                        .zip(plan.lane_robot.par_chunks(PACKS_PER_TASK))
+                        .zip(scratch.par_iter_mut())
+                        .for_each(advance)
+                });
+            } else {
+                packs
+                    .chunks_mut(PACKS_PER_TASK)
+                    .zip(plan.lane_robot.chunks(PACKS_PER_TASK))
+                    .zip(scratch.iter_mut())
+                    .for_each(advance);
+            }
+            return;
+        }
         type Item<'x> = (
             ((&'x mut Pack, &'x LaneRobots), &'x mut Vec<RealismState>),
             &'x mut Option<Box<RealismPack>>,

@@ -389,6 +389,48 @@ pub(crate) struct LaneDeriv {
     pub(crate) limited: bool,
 }
 
+impl LaneDeriv {
+    pub(crate) const ZERO: LaneDeriv = LaneDeriv {
+        d: Lane::ZERO,
+        hx: 0.0,
+        hy: 0.0,
+        nu: 0.0,
+        omega: 0.0,
+        singular: false,
+        limited: false,
+    };
+}
+
+impl LaneParams {
+    pub(crate) const ZERO: LaneParams = LaneParams {
+        l1: 0.0,
+        l2: [0.0; 4],
+        l3: [0.0; 4],
+        rpx: 0.0,
+        rpy: 0.0,
+        rvx: 0.0,
+        rvy: 0.0,
+        rax: 0.0,
+        ray: 0.0,
+    };
+
+    /// Lane `l`'s gains and reference in `p`.
+    #[inline(always)]
+    pub(crate) fn of(p: &Pack, l: usize) -> LaneParams {
+        LaneParams {
+            l1: p.l1[l],
+            l2: [p.l2[0][l], p.l2[1][l], p.l2[2][l], p.l2[3][l]],
+            l3: [p.l3[0][l], p.l3[1][l], p.l3[2][l], p.l3[3][l]],
+            rpx: p.ref_px[l],
+            rpy: p.ref_py[l],
+            rvx: p.ref_vx[l],
+            rvy: p.ref_vy[l],
+            rax: p.ref_ax[l],
+            ray: p.ref_ay[l],
+        }
+    }
+}
+
 /// One lane's gains and reference.
 #[derive(Clone, Copy)]
 pub(crate) struct LaneParams {
@@ -404,6 +446,15 @@ pub(crate) struct LaneParams {
 }
 
 impl Lane {
+    pub(crate) const ZERO: Lane = Lane {
+        px: 0.0,
+        py: 0.0,
+        rx: 0.0,
+        ry: 0.0,
+        xx: 0.0,
+        xy: 0.0,
+    };
+
     #[inline(always)]
     pub(crate) fn plus(&self, k: &Lane, h: f64) -> Lane {
         Lane {
@@ -417,6 +468,19 @@ impl Lane {
     }
 }
 
+/// One lane's controller output (as `control`): ξ̇, the desired heading, the twist.
+#[derive(Clone, Copy)]
+pub(crate) struct LaneControl {
+    pub(crate) xdx: f64,
+    pub(crate) xdy: f64,
+    pub(crate) hx: f64,
+    pub(crate) hy: f64,
+    pub(crate) nu: f64,
+    pub(crate) omega: f64,
+    pub(crate) singular: bool,
+}
+
+/// One lane's derivative: [`lane_control`], then [`lane_plant`] on its twist.
 #[inline(always)]
 pub(crate) fn lane_derivative<const LIMIT: bool>(
     k: &LaneParams,
@@ -425,6 +489,13 @@ pub(crate) fn lane_derivative<const LIMIT: bool>(
     lry: f64,
     wheels: Wheels,
 ) -> LaneDeriv {
+    let c = lane_control(k, s, lrx, lry);
+    lane_plant::<LIMIT>(s, &c, c.nu, c.omega, wheels)
+}
+
+/// The controller of one lane at state `s` with the held desired heading `(lrx, lry)`.
+#[inline(always)]
+pub(crate) fn lane_control(k: &LaneParams, s: &Lane, lrx: f64, lry: f64) -> LaneControl {
     // ξ̇ = a_ref + Λ₂(v_ref − ξ) − Λ₃(p − p_ref)   (control, in the same order)
     let (vx, vy) = (k.rvx - s.xx, k.rvy - s.xy);
     let (ex, ey) = (s.px - k.rpx, s.py - k.rpy);
@@ -443,6 +514,27 @@ pub(crate) fn lane_derivative<const LIMIT: bool>(
     let hy = if regular { s.xy * inv } else { lry };
     let omega_d = if regular { cross * (inv * inv) } else { 0.0 };
     let omega = omega_d + k.l1 * (hx * -s.ry + hy * s.rx);
+    LaneControl {
+        xdx,
+        xdy,
+        hx,
+        hy,
+        nu,
+        omega,
+        singular: !regular,
+    }
+}
+
+/// The plant of one lane at state `s` under the twist `(nu, omega)` (the controller's `c`,
+/// or what a filter made of it): the wheel limit when `LIMIT`, then the derivative.
+#[inline(always)]
+pub(crate) fn lane_plant<const LIMIT: bool>(
+    s: &Lane,
+    c: &LaneControl,
+    nu: f64,
+    omega: f64,
+    wheels: Wheels,
+) -> LaneDeriv {
     let (nu, omega, limited) = if LIMIT {
         // DiffDrive::limit_twist as selects.
         let half_turn = omega * wheels.sep / 2.0;
@@ -468,14 +560,14 @@ pub(crate) fn lane_derivative<const LIMIT: bool>(
             py: s.ry * nu,
             rx: -s.ry * omega,
             ry: s.rx * omega,
-            xx: xdx,
-            xy: xdy,
+            xx: c.xdx,
+            xy: c.xdy,
         },
-        hx,
-        hy,
+        hx: c.hx,
+        hy: c.hy,
         nu,
         omega,
-        singular: !regular,
+        singular: c.singular,
         limited,
     }
 }
@@ -483,10 +575,10 @@ pub(crate) fn lane_derivative<const LIMIT: bool>(
 /// The constants of one RK4 step of a pack.
 #[derive(Clone, Copy)]
 pub(crate) struct StepConsts {
-    dt: f64,
-    h: f64,
-    w: f64,
-    wheels: Wheels,
+    pub(crate) dt: f64,
+    pub(crate) h: f64,
+    pub(crate) w: f64,
+    pub(crate) wheels: Wheels,
     energy_scale: f64,
     half_sep: f64,
 }
@@ -560,7 +652,7 @@ pub(crate) fn step_lane<const LIMIT: bool>(
     c: &StepConsts,
     far: &mut FarLanes,
 ) {
-    let (dt, h, w, wheels) = (c.dt, c.h, c.w, c.wheels);
+    let (dt, h, wheels) = (c.dt, c.h, c.wheels);
     let (dx, dy) = (p.px[l] - target.0, p.py[l] - target.1);
     p.push_error(l, dx * dx + dy * dy, settled);
 
@@ -577,6 +669,22 @@ pub(crate) fn step_lane<const LIMIT: bool>(
     let k2 = lane_derivative::<LIMIT>(k_mid, &s.plus(&k1.d, h), k1.hx, k1.hy, wheels);
     let k3 = lane_derivative::<LIMIT>(k_mid, &s.plus(&k2.d, h), k2.hx, k2.hy, wheels);
     let k4 = lane_derivative::<LIMIT>(k_end, &s.plus(&k3.d, dt), k3.hx, k3.hy, wheels);
+    finish_lane(p, l, &s, [&k1, &k2, &k3, &k4], c, far);
+}
+
+/// The end of lane `l`'s RK4 step from `s` with the stages' derivatives `k`: the new state
+/// (the heading to [`FarLanes::normalise`] when it left the unit circle), the held desired
+/// heading, the energy of the first stage's command and the step's counters.
+#[inline(always)]
+pub(crate) fn finish_lane(
+    p: &mut Pack,
+    l: usize,
+    s: &Lane,
+    [k1, k2, k3, k4]: [&LaneDeriv; 4],
+    c: &StepConsts,
+    far: &mut FarLanes,
+) {
+    let w = c.w;
     let comb = |a: f64, b: f64, c: f64, d: f64| (a + (b + c) * 2.0 + d) * w;
     let nrx = s.rx + comb(k1.d.rx, k2.d.rx, k3.d.rx, k4.d.rx);
     let nry = s.ry + comb(k1.d.ry, k2.d.ry, k3.d.ry, k4.d.ry);
@@ -629,17 +737,7 @@ fn advance_with<const LIMIT: bool>(p: &mut Pack, block: &Block<'_>, d: &DiffDriv
             } else {
                 (bx * 1.0 + p.true_x[l], by * 1.0 + p.true_y[l])
             };
-            let k = LaneParams {
-                l1: p.l1[l],
-                l2: [p.l2[0][l], p.l2[1][l], p.l2[2][l], p.l2[3][l]],
-                l3: [p.l3[0][l], p.l3[1][l], p.l3[2][l], p.l3[3][l]],
-                rpx: p.ref_px[l],
-                rpy: p.ref_py[l],
-                rvx: p.ref_vx[l],
-                rvy: p.ref_vy[l],
-                rax: p.ref_ax[l],
-                ray: p.ref_ay[l],
-            };
+            let k = LaneParams::of(p, l);
             step_lane::<LIMIT>(p, l, target, settled, [&k, &k, &k], &c, &mut far);
         }
         far.normalise(p);
@@ -685,182 +783,4 @@ impl Lcg {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use robosync_core::controller::rk4_step;
-    use robosync_core::Mat2;
-
-    struct Case {
-        states: Vec<TrackingState>,
-        rds: Vec<Heading>,
-        gains: Vec<Gains>,
-        refs: Vec<Reference>,
-    }
-
-    fn case(seed: u64) -> Case {
-        let mut g = Lcg(seed);
-        let mut c = Case {
-            states: vec![],
-            rds: vec![],
-            gains: vec![],
-            refs: vec![],
-        };
-        for l in 0..LANES {
-            // Lane 0 starts exactly singular (ξ = 0), lane 1 nearly so.
-            let xi = match l {
-                0 => Vec2::ZERO,
-                1 => Vec2::new(1e-12, -1e-12),
-                _ => Vec2::new(g.next() * 2.0, g.next() * 2.0),
-            };
-            c.states.push(TrackingState {
-                position: Vec2::new(g.next() * 3.0, g.next() * 3.0),
-                heading: Heading::from_angle(g.next() * 3.1),
-                xi,
-            });
-            c.rds.push(Heading::from_angle(g.next() * 3.0));
-            c.gains.push(Gains {
-                lambda1: 1.0 + g.next().abs() * 3.0,
-                lambda2: Mat2([[2.0 + g.next(), 0.3 * g.next()], [0.1 * g.next(), 2.0]]),
-                lambda3: Mat2([[3.0, 0.2 * g.next()], [0.0, 3.0 + g.next()]]),
-            });
-            c.refs.push(Reference {
-                position: Vec2::new(g.next(), g.next()),
-                velocity: Vec2::new(g.next() * 0.3, g.next() * 0.3),
-                acceleration: Vec2::new(g.next() * 0.1, g.next() * 0.1),
-            });
-        }
-        c
-    }
-
-    fn pack_of(c: &Case) -> Pack {
-        let mut p = Pack::default();
-        for l in 0..LANES {
-            p.set_robot(l, &c.states[l], c.rds[l], &c.gains[l]);
-            p.set_reference(l, &c.refs[l]);
-            p.set_true(l, c.refs[l].position);
-        }
-        p
-    }
-
-    fn block<'a>(steps: usize, drive: Option<&'a DiffDrive>, ed: &'a DiffDrive) -> Block<'a> {
-        Block {
-            steps,
-            first_step: 0,
-            dt: 0.001,
-            settle_s: 0.002,
-            truth: TrueReference::PerLane,
-            drive,
-            energy_drive: ed,
-        }
-    }
-
-    #[test]
-    fn a_pack_steps_exactly_like_rk4_step_lane_by_lane() {
-        let limited = DiffDrive {
-            max_wheel_speed_radps: 20.0,
-            ..DiffDrive::ROSBOT_2_PRO
-        };
-        for seed in 1..40u64 {
-            for drive in [None, Some(&limited)] {
-                let c = case(seed);
-                let mut p = pack_of(&c);
-                let steps = 25;
-                advance(&mut p, &block(steps, drive, &DiffDrive::ROSBOT_2_PRO));
-                for l in 0..LANES {
-                    let (mut s, mut rd) = (c.states[l], c.rds[l]);
-                    let mut energy = 0.0;
-                    let mut limited_steps = 0;
-                    for _ in 0..steps {
-                        let out = rk4_step(&c.gains[l], &s, 0.001, |_| c.refs[l], rd, drive);
-                        energy += robosync_records::wheel_energy(
-                            &DiffDrive::ROSBOT_2_PRO,
-                            out.command.twist,
-                            0.001,
-                        );
-                        limited_steps += u32::from(out.wheel_limited);
-                        s = out.state;
-                        rd = out.last_rd;
-                    }
-                    let q = p.state(l);
-                    let ctx = format!("seed {seed}, lane {l}, limited {}", drive.is_some());
-                    assert_eq!(q.position.x.to_bits(), s.position.x.to_bits(), "{ctx}");
-                    assert_eq!(q.position.y.to_bits(), s.position.y.to_bits(), "{ctx}");
-                    assert_eq!(p.rx[l].to_bits(), s.heading.vector().x.to_bits(), "{ctx}");
-                    assert_eq!(p.ry[l].to_bits(), s.heading.vector().y.to_bits(), "{ctx}");
-                    assert_eq!(q.xi.x.to_bits(), s.xi.x.to_bits(), "{ctx}");
-                    assert_eq!(q.xi.y.to_bits(), s.xi.y.to_bits(), "{ctx}");
-                    assert_eq!(p.rdx[l].to_bits(), rd.vector().x.to_bits(), "{ctx}");
-                    assert_eq!(p.energy[l].to_bits(), energy.to_bits(), "{ctx}");
-                    assert_eq!(p.limited_steps[l], limited_steps, "{ctx}");
-                }
-                // The singular lane was flagged on its first step.
-                assert!(p.singular_steps[0] >= 1);
-                if drive.is_some() {
-                    assert!(p.limited_steps.iter().any(|&k| k > 0), "seed {seed}");
-                }
-            }
-        }
-    }
-
-    #[test]
-    fn long_steps_that_leave_the_unit_circle_are_normalised_exactly_like_rk4_step() {
-        // dt = 0.4 s with these gains turns the heading by radians per step: |r|² after the
-        // RK4 combination is far from 1 and the exact normalisation takes over.
-        let c = case(3);
-        let mut p = pack_of(&c);
-        let mut bl = block(5, None, &DiffDrive::ROSBOT_2_PRO);
-        bl.dt = 0.4;
-        advance(&mut p, &bl);
-        let mut far_seen = false;
-        for l in 0..LANES {
-            let (mut s, mut rd) = (c.states[l], c.rds[l]);
-            for _ in 0..5 {
-                let out = rk4_step(&c.gains[l], &s, 0.4, |_| c.refs[l], rd, None);
-                s = out.state;
-                rd = out.last_rd;
-            }
-            assert_eq!(
-                p.rx[l].to_bits(),
-                s.heading.vector().x.to_bits(),
-                "lane {l}"
-            );
-            assert_eq!(p.py[l].to_bits(), s.position.y.to_bits(), "lane {l}");
-            far_seen |= p.rx[l].abs() > 0.0;
-        }
-        assert!(far_seen);
-    }
-
-    #[test]
-    fn every_instruction_set_gives_the_same_bits() {
-        for seed in 100..120u64 {
-            let c = case(seed);
-            let (mut a, mut b) = (pack_of(&c), pack_of(&c));
-            let bl = block(30, None, &DiffDrive::ROSBOT_2_PRO);
-            advance(&mut a, &bl);
-            advance_portable(&mut b, &bl);
-            for (x, y) in [
-                (a.px, b.px),
-                (a.py, b.py),
-                (a.rx, b.rx),
-                (a.xix, b.xix),
-                (a.sum_sq, b.sum_sq),
-                (a.max_settled_sq, b.max_settled_sq),
-                (a.energy, b.energy),
-            ] {
-                assert_eq!(x.map(f64::to_bits), y.map(f64::to_bits), "seed {seed}");
-            }
-        }
-    }
-
-    #[test]
-    fn metrics_accumulate_squared_errors_from_the_start_of_each_step() {
-        let c = case(7);
-        let mut p = pack_of(&c);
-        advance(&mut p, &block(3, None, &DiffDrive::ROSBOT_2_PRO));
-        // Step 0 measures the initial state against its reference point.
-        let e0 = (c.states[3].position - c.refs[3].position).norm_sq();
-        assert!(p.sum_sq[3] > e0 && p.max_sq[3] >= e0);
-        // settle_s = 2 ms: steps at t = 2 ms only count after settling.
-        assert!(p.max_settled_sq[3] <= p.max_sq[3] && p.max_settled_sq[3] > 0.0);
-    }
-}
+mod tests;
