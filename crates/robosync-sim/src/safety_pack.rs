@@ -23,7 +23,7 @@ use crate::kernel::{
 };
 use crate::safety::SafetyStep;
 use robosync_core::kinematics::Twist;
-use robosync_core::safety::{filter_neighbours, Filtered, Neighbour, SafetyParams};
+use robosync_core::safety::{filter_neighbours, Neighbour, SafetyParams};
 use robosync_core::{DiffDrive, Vec2};
 
 /// The neighbours of a pack's lanes over one step, slot by slot, and the scratch list the
@@ -35,12 +35,15 @@ pub struct PackNeighbours {
     /// Lanes with a robot (the filter leaves the others be).
     used: [bool; LANES],
     /// Slot `k`: the `k`-th neighbour's point ahead, its velocity (read when it does not
-    /// yield) and whether it yields, per lane.
+    /// yield), whether it yields and whether the lane has a `k`-th neighbour, per lane; the
+    /// last two as masks (all ones or zero), so that the loops over the lanes select bits
+    /// instead of branching and stay vector code.
     ax: Vec<Lanes>,
     ay: Vec<Lanes>,
     vx: Vec<Lanes>,
     vy: Vec<Lanes>,
-    yields: Vec<[bool; LANES]>,
+    yields: Vec<Masks>,
+    live: Vec<Masks>,
     /// One lane's neighbours as [`Neighbour`]s (for the scalar filter).
     list: Vec<Neighbour>,
 }
@@ -49,6 +52,9 @@ impl PackNeighbours {
     /// The neighbours of every lane's robot (`lanes[l]`, none for an empty lane) at the
     /// step's start, in the order [`SafetyStep::neighbours_of`] gives them.
     pub fn gather(&mut self, sf: &SafetyStep<'_>, lanes: &[Option<usize>; LANES]) {
+        for k in 0..self.slots() {
+            self.live[k] = [0; LANES];
+        }
         self.count = [0; LANES];
         self.used = lanes.map(|i| i.is_some());
         for (l, i) in lanes.iter().enumerate() {
@@ -57,37 +63,40 @@ impl PackNeighbours {
                 continue;
             }
             let (ahead, leader) = (sf.ahead, sf.leader);
-            let count = &mut self.count[l];
-            let slots = (
-                &mut self.ax,
-                &mut self.ay,
-                &mut self.vx,
-                &mut self.vy,
-                &mut self.yields,
-            );
             sf.grid.for_each_within(ahead, i, sf.sensing_m, |j, _| {
-                let k = *count;
-                if k == slots.0.len() {
-                    slots.0.push([0.0; LANES]);
-                    slots.1.push([0.0; LANES]);
-                    slots.2.push([0.0; LANES]);
-                    slots.3.push([0.0; LANES]);
-                    slots.4.push([true; LANES]);
-                }
-                let yields = j != leader;
-                let v = if yields {
-                    Vec2::ZERO
+                let n = if j == leader {
+                    Neighbour {
+                        ahead: ahead[j],
+                        velocity: sf.leader_velocity,
+                        yields: false,
+                    }
                 } else {
-                    sf.leader_velocity
+                    Neighbour::yielding(ahead[j])
                 };
-                slots.0[k][l] = ahead[j].x;
-                slots.1[k][l] = ahead[j].y;
-                slots.2[k][l] = v.x;
-                slots.3[k][l] = v.y;
-                slots.4[k][l] = yields;
-                *count += 1;
+                self.push(l, &n);
             });
         }
+    }
+
+    /// Appends `n` to lane `l`'s neighbours.
+    #[inline]
+    fn push(&mut self, l: usize, n: &Neighbour) {
+        let k = self.count[l];
+        if k == self.ax.len() {
+            self.ax.push([0.0; LANES]);
+            self.ay.push([0.0; LANES]);
+            self.vx.push([0.0; LANES]);
+            self.vy.push([0.0; LANES]);
+            self.yields.push([ALL; LANES]);
+            self.live.push([0; LANES]);
+        }
+        self.ax[k][l] = n.ahead.x;
+        self.ay[k][l] = n.ahead.y;
+        self.vx[k][l] = n.velocity.x;
+        self.vy[k][l] = n.velocity.y;
+        self.yields[k][l] = mask(n.yields);
+        self.live[k][l] = ALL;
+        self.count[l] += 1;
     }
 
     /// The neighbours of lane `l`, as a list.
@@ -97,7 +106,7 @@ impl PackNeighbours {
             self.list.push(Neighbour {
                 ahead: Vec2::new(self.ax[k][l], self.ay[k][l]),
                 velocity: Vec2::new(self.vx[k][l], self.vy[k][l]),
-                yields: self.yields[k][l],
+                yields: self.yields[k][l] != 0,
             });
         }
         &self.list
@@ -109,6 +118,24 @@ impl PackNeighbours {
     }
 }
 
+/// One mask per lane: all ones (true) or zero.
+type Masks = [u64; LANES];
+
+/// The mask of true.
+const ALL: u64 = u64::MAX;
+
+/// The mask of `b`.
+#[inline(always)]
+fn mask(b: bool) -> u64 {
+    (b as u64).wrapping_neg()
+}
+
+/// `a` where `m` is set, else `b` (bit for bit, no branch).
+#[inline(always)]
+fn pick(m: u64, a: f64, b: f64) -> f64 {
+    f64::from_bits((a.to_bits() & m) | (b.to_bits() & !m))
+}
+
 /// `HalfPlane::admits` for lanes: `n·u ≤ b + 1e-12 (1 + |b| + ‖n‖ ‖u‖)`, with `‖u‖` given.
 #[inline(always)]
 fn admits(nx: f64, ny: f64, b: f64, ux: f64, uy: f64, u_norm: f64) -> bool {
@@ -116,33 +143,113 @@ fn admits(nx: f64, ny: f64, b: f64, ux: f64, uy: f64, u_norm: f64) -> bool {
     nx * ux + ny * uy <= b + 1e-12 * (1.0 + b.abs() + n_norm * u_norm)
 }
 
-/// Filters the stage's nominal twists `(nu, omega)` of the lanes at poses `s` (the filter's
-/// inputs of [`SafetyStep::step`]): the twists to apply, and what the filter did per lane.
+/// The lanes' state at one RK4 stage, structure of arrays (what the loops over the lanes
+/// read and write, so that they compile to vector instructions).
+#[derive(Clone, Copy)]
+struct Stage {
+    px: Lanes,
+    py: Lanes,
+    rx: Lanes,
+    ry: Lanes,
+    xx: Lanes,
+    xy: Lanes,
+}
+
+impl Stage {
+    const ZERO: Stage = Stage {
+        px: [0.0; LANES],
+        py: [0.0; LANES],
+        rx: [0.0; LANES],
+        ry: [0.0; LANES],
+        xx: [0.0; LANES],
+        xy: [0.0; LANES],
+    };
+
+    #[inline(always)]
+    fn lane(&self, l: usize) -> Lane {
+        Lane {
+            px: self.px[l],
+            py: self.py[l],
+            rx: self.rx[l],
+            ry: self.ry[l],
+            xx: self.xx[l],
+            xy: self.xy[l],
+        }
+    }
+
+    #[inline(always)]
+    fn set(&mut self, l: usize, s: &Lane) {
+        self.px[l] = s.px;
+        self.py[l] = s.py;
+        self.rx[l] = s.rx;
+        self.ry[l] = s.ry;
+        self.xx[l] = s.xx;
+        self.xy[l] = s.xy;
+    }
+
+    /// `self + k·h`, lane by lane ([`Lane::plus`]).
+    #[inline(always)]
+    fn plus(&self, k: &Stage, h: f64) -> Stage {
+        let mut out = Stage::ZERO;
+        for l in 0..LANES {
+            out.set(l, &self.lane(l).plus(&k.lane(l), h));
+        }
+        out
+    }
+}
+
+/// The lanes' derivatives at one stage, with their commands.
+#[derive(Clone, Copy)]
+struct Derivs {
+    d: Stage,
+    hx: Lanes,
+    hy: Lanes,
+    nu: Lanes,
+    omega: Lanes,
+    singular: [bool; LANES],
+    limited: [bool; LANES],
+}
+
+impl Derivs {
+    #[inline(always)]
+    fn lane(&self, l: usize) -> LaneDeriv {
+        LaneDeriv {
+            d: self.d.lane(l),
+            hx: self.hx[l],
+            hy: self.hy[l],
+            nu: self.nu[l],
+            omega: self.omega[l],
+            singular: self.singular[l],
+            limited: self.limited[l],
+        }
+    }
+}
+
+/// What the filter did to the lanes' commands at a stage: replaced them, found none safe.
+type Verdicts = ([bool; LANES], [bool; LANES]);
+
+/// Filters the stage's nominal twists `(nu, omega)` of the lanes at the poses of `s` (the
+/// filter's inputs of [`SafetyStep::step`]) in place, and says what it did per lane.
 #[inline(always)]
 fn filter_lanes(
     params: &SafetyParams,
     nb: &mut PackNeighbours,
-    s: &[Lane; LANES],
+    s: &Stage,
     nu: &mut Lanes,
     omega: &mut Lanes,
-) -> [Filtered; LANES] {
+) -> Verdicts {
     let la = params.look_ahead_m;
     let vmax = params.max_speed_mps;
     let r2 = params.radius_m * params.radius_m;
     let g = params.gain_per_s;
-    let (mut mex, mut mey, mut ux, mut uy, mut un) = (
-        [0.0; LANES],
-        [0.0; LANES],
-        [0.0; LANES],
-        [0.0; LANES],
-        [0.0; LANES],
-    );
-    let mut sat = [0.0; LANES];
+    let (mut mex, mut mey) = ([0.0; LANES], [0.0; LANES]);
+    let (mut ux, mut uy, mut un, mut sat) =
+        ([0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
     for l in 0..LANES {
-        let (rx, ry) = (s[l].rx, s[l].ry);
+        let (rx, ry) = (s.rx[l], s.ry[l]);
         // point_ahead, the saturated nominal and its ahead_velocity.
-        mex[l] = s[l].px + rx * la;
-        mey[l] = s[l].py + ry * la;
+        mex[l] = s.px[l] + rx * la;
+        mey[l] = s.py[l] + ry * la;
         sat[l] = if nu[l].abs() > vmax {
             vmax.copysign(nu[l])
         } else {
@@ -153,9 +260,11 @@ fn filter_lanes(
         uy[l] = ry * sat[l] + rx * turn;
         un[l] = (ux[l] * ux[l] + uy[l] * uy[l]).sqrt();
     }
-    let mut ok = [true; LANES];
+    // Set where a lane's nominal command breaks a constraint (`!admits`, NaN included).
+    let mut broken: Masks = [0; LANES];
     for k in 0..nb.slots() {
-        let (ax, ay, vx, vy, yields) = (&nb.ax[k], &nb.ay[k], &nb.vx[k], &nb.vy[k], &nb.yields[k]);
+        let (ax, ay, vx, vy) = (&nb.ax[k], &nb.ay[k], &nb.vx[k], &nb.vy[k]);
+        let (yields, live) = (&nb.yields[k], &nb.live[k]);
         for l in 0..LANES {
             // neighbour_constraint: its half when it yields, else the whole pair.
             let (dx, dy) = (mex[l] - ax[l], mey[l] - ay[l]);
@@ -163,9 +272,8 @@ fn filter_lanes(
             let (nx, ny) = (dx * -2.0, dy * -2.0);
             let half = g * h * 0.5;
             let whole = g * h - 2.0 * (dx * vx[l] + dy * vy[l]);
-            let b = if yields[l] { half } else { whole };
-            let fine = admits(nx, ny, b, ux[l], uy[l], un[l]);
-            ok[l] &= fine | (k >= nb.count[l]);
+            let b = pick(yields[l], half, whole);
+            broken[l] |= live[l] & !mask(admits(nx, ny, b, ux[l], uy[l], un[l]));
         }
     }
     if let Some(a) = &params.arena {
@@ -179,33 +287,31 @@ fn filter_lanes(
                 (0.0, 1.0, g * (a.max.y - mey[l] - m)),
             ];
             for (nx, ny, b) in walls {
-                ok[l] &= admits(nx, ny, b, ux[l], uy[l], un[l]);
+                broken[l] |= !mask(admits(nx, ny, b, ux[l], uy[l], un[l]));
             }
         }
     }
-    let mut what = [Filtered {
-        twist: Twist::default(),
-        intervened: false,
-        infeasible: false,
-    }; LANES];
+    let ok = broken.map(|b| b == 0);
+    let mut what = ([false; LANES], [false; LANES]);
+    for l in 0..LANES {
+        nu[l] = if ok[l] { sat[l] } else { nu[l] };
+    }
+    if ok.iter().zip(&nb.used).all(|(&ok, &used)| ok || !used) {
+        return what;
+    }
     for l in 0..LANES {
         if ok[l] || !nb.used[l] {
-            nu[l] = sat[l];
-            what[l].twist = Twist {
-                linear_mps: sat[l],
-                angular_radps: omega[l],
-            };
             continue;
         }
         let nominal = Twist {
             linear_mps: nu[l],
             angular_radps: omega[l],
         };
-        let (p, r) = (Vec2::new(s[l].px, s[l].py), Vec2::new(s[l].rx, s[l].ry));
+        let (p, r) = (Vec2::new(s.px[l], s.py[l]), Vec2::new(s.rx[l], s.ry[l]));
         let f = filter_neighbours(params, p, r, nominal, nb.lane(l));
         nu[l] = f.twist.linear_mps;
         omega[l] = f.twist.angular_radps;
-        what[l] = f;
+        (what.0[l], what.1[l]) = (f.intervened, f.infeasible);
     }
     what
 }
@@ -290,46 +396,54 @@ fn step_any(p: &mut Pack, nb: &mut PackNeighbours, st: &SafeStep<'_>) {
     }
 }
 
-/// Every lane's stage: the controller at `s` (held desired headings `rd`), the filter, the
-/// plant.
+/// Every lane's stage at `s` (held desired headings `rd`): the controller with the gains
+/// and reference of `p`, the filter, the plant.
 #[inline(always)]
 fn stage<const LIMIT: bool>(
-    k: &[LaneParams; LANES],
-    s: &[Lane; LANES],
-    rd: [(f64, f64); LANES],
+    p: &Pack,
+    s: &Stage,
+    (rdx, rdy): (&Lanes, &Lanes),
     params: Option<&SafetyParams>,
     nb: &mut PackNeighbours,
     c: &StepConsts,
-) -> ([LaneDeriv; LANES], [Filtered; LANES]) {
-    let mut ctl = [LaneControl {
-        xdx: 0.0,
-        xdy: 0.0,
-        hx: 0.0,
-        hy: 0.0,
-        nu: 0.0,
-        omega: 0.0,
-        singular: false,
-    }; LANES];
-    let (mut nu, mut omega) = ([0.0; LANES], [0.0; LANES]);
+) -> (Derivs, Verdicts) {
+    let (mut xdx, mut xdy, mut hx, mut hy) =
+        ([0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
+    let (mut nu, mut omega, mut singular) = ([0.0; LANES], [0.0; LANES], [false; LANES]);
     for l in 0..LANES {
-        ctl[l] = lane_control(&k[l], &s[l], rd[l].0, rd[l].1);
-        (nu[l], omega[l]) = (ctl[l].nu, ctl[l].omega);
+        let k = LaneParams::of(p, l);
+        let ctl = lane_control(&k, &s.lane(l), rdx[l], rdy[l]);
+        (xdx[l], xdy[l], hx[l], hy[l]) = (ctl.xdx, ctl.xdy, ctl.hx, ctl.hy);
+        (nu[l], omega[l], singular[l]) = (ctl.nu, ctl.omega, ctl.singular);
     }
     let what = match params {
         Some(params) => filter_lanes(params, nb, s, &mut nu, &mut omega),
-        None => {
-            [Filtered {
-                twist: Twist::default(),
-                intervened: false,
-                infeasible: false,
-            }; LANES]
-        }
+        None => ([false; LANES], [false; LANES]),
     };
-    let mut d = [LaneDeriv::ZERO; LANES];
+    let mut out = Derivs {
+        d: Stage::ZERO,
+        hx,
+        hy,
+        nu,
+        omega,
+        singular,
+        limited: [false; LANES],
+    };
     for l in 0..LANES {
-        d[l] = lane_plant::<LIMIT>(&s[l], &ctl[l], nu[l], omega[l], c.wheels);
+        let ctl = LaneControl {
+            xdx: xdx[l],
+            xdy: xdy[l],
+            hx: hx[l],
+            hy: hy[l],
+            nu: nu[l],
+            omega: omega[l],
+            singular: singular[l],
+        };
+        let d = lane_plant::<LIMIT>(&s.lane(l), &ctl, nu[l], omega[l], c.wheels);
+        out.d.set(l, &d.d);
+        (out.nu[l], out.omega[l], out.limited[l]) = (d.nu, d.omega, d.limited);
     }
-    (d, what)
+    (out, what)
 }
 
 #[inline(always)]
@@ -341,45 +455,25 @@ fn step_with<const LIMIT: bool>(
 ) {
     let c = StepConsts::new(st.dt, d, st.energy_drive);
     let (dt, h) = (c.dt, c.h);
-    let mut k = [LaneParams::ZERO; LANES];
-    let mut s = [Lane::ZERO; LANES];
-    let mut rd = [(0.0, 0.0); LANES];
+    let mut s = Stage::ZERO;
+    let (mut rdx, mut rdy) = ([0.0; LANES], [0.0; LANES]);
     for l in 0..LANES {
         let (dx, dy) = (p.px[l] - p.true_x[l], p.py[l] - p.true_y[l]);
         p.push_error(l, dx * dx + dy * dy, st.settled);
-        k[l] = LaneParams::of(p, l);
-        let (rx, ry) = unit(p.rx[l], p.ry[l]);
-        s[l] = Lane {
-            px: p.px[l],
-            py: p.py[l],
-            rx,
-            ry,
-            xx: p.xix[l],
-            xy: p.xiy[l],
-        };
-        rd[l] = unit(p.rdx[l], p.rdy[l]);
+        (s.rx[l], s.ry[l]) = unit(p.rx[l], p.ry[l]);
+        (rdx[l], rdy[l]) = unit(p.rdx[l], p.rdy[l]);
     }
-    let (k1, first) = stage::<LIMIT>(&k, &s, rd, st.params, nb, &c);
-    let at = |k: &[LaneDeriv; LANES], h: f64| -> ([Lane; LANES], [(f64, f64); LANES]) {
-        let mut next = [Lane::ZERO; LANES];
-        let mut held = [(0.0, 0.0); LANES];
-        for l in 0..LANES {
-            next[l] = s[l].plus(&k[l].d, h);
-            held[l] = (k[l].hx, k[l].hy);
-        }
-        (next, held)
-    };
-    let (s2, rd2) = at(&k1, h);
-    let (k2, _) = stage::<LIMIT>(&k, &s2, rd2, st.params, nb, &c);
-    let (s3, rd3) = at(&k2, h);
-    let (k3, _) = stage::<LIMIT>(&k, &s3, rd3, st.params, nb, &c);
-    let (s4, rd4) = at(&k3, dt);
-    let (k4, _) = stage::<LIMIT>(&k, &s4, rd4, st.params, nb, &c);
+    (s.px, s.py, s.xx, s.xy) = (p.px, p.py, p.xix, p.xiy);
+    let (k1, first) = stage::<LIMIT>(p, &s, (&rdx, &rdy), st.params, nb, &c);
+    let (k2, _) = stage::<LIMIT>(p, &s.plus(&k1.d, h), (&k1.hx, &k1.hy), st.params, nb, &c);
+    let (k3, _) = stage::<LIMIT>(p, &s.plus(&k2.d, h), (&k2.hx, &k2.hy), st.params, nb, &c);
+    let (k4, _) = stage::<LIMIT>(p, &s.plus(&k3.d, dt), (&k3.hx, &k3.hy), st.params, nb, &c);
     let mut far = FarLanes::new();
     for l in 0..LANES {
-        finish_lane(p, l, &s[l], [&k1[l], &k2[l], &k3[l], &k4[l]], &c, &mut far);
-        p.filtered_steps[l] += u32::from(first[l].intervened);
-        p.infeasible_steps[l] += u32::from(first[l].infeasible);
+        let k = [k1.lane(l), k2.lane(l), k3.lane(l), k4.lane(l)];
+        finish_lane(p, l, &s.lane(l), [&k[0], &k[1], &k[2], &k[3]], &c, &mut far);
+        p.filtered_steps[l] += u32::from(first.0[l]);
+        p.infeasible_steps[l] += u32::from(first.1[l]);
     }
     far.normalise(p);
 }
@@ -390,7 +484,8 @@ mod tests {
     use crate::kernel::Lcg;
     use robosync_core::controller::{ClosedLoop, Reference, TrackingState};
     use robosync_core::safety::{
-        ahead_velocity, neighbour_constraint, point_ahead, wall_constraint, Arena, HalfPlane,
+        ahead_velocity, neighbour_constraint, point_ahead, wall_constraint, Arena, Filtered,
+        HalfPlane,
     };
     use robosync_core::{Gains, Heading, Mat2};
 
@@ -398,20 +493,9 @@ mod tests {
         /// Sets lane `l`'s neighbours directly.
         fn set(&mut self, l: usize, ns: &[Neighbour]) {
             self.used[l] = true;
-            self.count[l] = ns.len();
-            for (k, n) in ns.iter().enumerate() {
-                if k == self.ax.len() {
-                    self.ax.push([0.0; LANES]);
-                    self.ay.push([0.0; LANES]);
-                    self.vx.push([0.0; LANES]);
-                    self.vy.push([0.0; LANES]);
-                    self.yields.push([true; LANES]);
-                }
-                self.ax[k][l] = n.ahead.x;
-                self.ay[k][l] = n.ahead.y;
-                self.vx[k][l] = n.velocity.x;
-                self.vy[k][l] = n.velocity.y;
-                self.yields[k][l] = n.yields;
+            self.count[l] = 0;
+            for n in ns {
+                self.push(l, n);
             }
         }
     }
@@ -665,17 +749,20 @@ mod tests {
             }
         }
         let mut nb = PackNeighbours::default();
-        let mut s = [Lane::ZERO; LANES];
-        for (l, lane) in s.iter_mut().enumerate() {
+        let mut s = Stage::ZERO;
+        for l in 0..LANES {
             nb.set(l, &ns);
-            *lane = Lane {
-                px: pos.x,
-                py: pos.y,
-                rx: r.x,
-                ry: r.y,
-                xx: 0.0,
-                xy: 0.0,
-            };
+            s.set(
+                l,
+                &Lane {
+                    px: pos.x,
+                    py: pos.y,
+                    rx: r.x,
+                    ry: r.y,
+                    xx: 0.0,
+                    xy: 0.0,
+                },
+            );
         }
         for k in 0..400u64 {
             let u = f64::from_bits(lo.to_bits() - 200 + k);
@@ -686,8 +773,20 @@ mod tests {
             let scalar = filter_neighbours(&params, pos, r, tw, &ns);
             let (mut nu, mut om) = ([u; LANES], [0.0; LANES]);
             let what = filter_lanes(&params, &mut nb, &s, &mut nu, &mut om);
-            assert_eq!(what[3], scalar, "u = {u}");
-            assert_eq!(nu[5].to_bits(), scalar.twist.linear_mps.to_bits());
+            assert_eq!(
+                (what.0[3], what.1[3]),
+                (scalar.intervened, scalar.infeasible)
+            );
+            assert_eq!(
+                nu[5].to_bits(),
+                scalar.twist.linear_mps.to_bits(),
+                "u = {u}"
+            );
+            assert_eq!(
+                om[5].to_bits(),
+                scalar.twist.angular_radps.to_bits(),
+                "u = {u}"
+            );
             if scalar.intervened {
                 stopped += 1;
             } else {

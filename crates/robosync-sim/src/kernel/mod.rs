@@ -389,31 +389,7 @@ pub(crate) struct LaneDeriv {
     pub(crate) limited: bool,
 }
 
-impl LaneDeriv {
-    pub(crate) const ZERO: LaneDeriv = LaneDeriv {
-        d: Lane::ZERO,
-        hx: 0.0,
-        hy: 0.0,
-        nu: 0.0,
-        omega: 0.0,
-        singular: false,
-        limited: false,
-    };
-}
-
 impl LaneParams {
-    pub(crate) const ZERO: LaneParams = LaneParams {
-        l1: 0.0,
-        l2: [0.0; 4],
-        l3: [0.0; 4],
-        rpx: 0.0,
-        rpy: 0.0,
-        rvx: 0.0,
-        rvy: 0.0,
-        rax: 0.0,
-        ray: 0.0,
-    };
-
     /// Lane `l`'s gains and reference in `p`.
     #[inline(always)]
     pub(crate) fn of(p: &Pack, l: usize) -> LaneParams {
@@ -446,15 +422,6 @@ pub(crate) struct LaneParams {
 }
 
 impl Lane {
-    pub(crate) const ZERO: Lane = Lane {
-        px: 0.0,
-        py: 0.0,
-        rx: 0.0,
-        ry: 0.0,
-        xx: 0.0,
-        xy: 0.0,
-    };
-
     #[inline(always)]
     pub(crate) fn plus(&self, k: &Lane, h: f64) -> Lane {
         Lane {
