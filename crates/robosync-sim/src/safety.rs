@@ -363,6 +363,13 @@ impl CollisionMeter {
                 .map(closest_of)
                 .fold(f64::INFINITY, f64::min)
         };
+        self.record(closest, t_s, counts);
+    }
+
+    /// Records the squared distance of the closest pair at `t_s` (measured elsewhere: the
+    /// filtered packs take it from the neighbours they gather, the same pairs
+    /// [`CollisionMeter::measure`] visits).
+    pub fn record(&mut self, closest: f64, t_s: f64, counts: bool) {
         if closest < self.min_sq {
             self.min_sq = closest;
             self.min_t_s = t_s;

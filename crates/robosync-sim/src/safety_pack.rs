@@ -28,7 +28,7 @@ use robosync_core::{DiffDrive, Vec2};
 
 /// The neighbours of a pack's lanes over one step, slot by slot, and the scratch list the
 /// scalar filter reads. Reused from step to step (it grows to the largest neighbourhood).
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct PackNeighbours {
     /// Neighbours of each lane.
     count: [usize; LANES],
@@ -46,12 +46,45 @@ pub struct PackNeighbours {
     live: Vec<Masks>,
     /// One lane's neighbours as [`Neighbour`]s (for the scalar filter).
     list: Vec<Neighbour>,
+    /// The squared distance between the centres of the closest pair gathered since the last
+    /// [`PackNeighbours::take_closest`] (what [`crate::safety::CollisionMeter`] measures).
+    closest_sq: f64,
+}
+
+impl Default for PackNeighbours {
+    fn default() -> Self {
+        PackNeighbours {
+            count: [0; LANES],
+            used: [false; LANES],
+            ax: Vec::new(),
+            ay: Vec::new(),
+            vx: Vec::new(),
+            vy: Vec::new(),
+            yields: Vec::new(),
+            live: Vec::new(),
+            list: Vec::new(),
+            closest_sq: f64::INFINITY,
+        }
+    }
 }
 
 impl PackNeighbours {
+    /// The closest pair's squared distance gathered since the last call, and a fresh start.
+    pub fn take_closest(&mut self) -> f64 {
+        std::mem::replace(&mut self.closest_sq, f64::INFINITY)
+    }
+
     /// The neighbours of every lane's robot (`lanes[l]`, none for an empty lane) at the
-    /// step's start, in the order [`SafetyStep::neighbours_of`] gives them.
-    pub fn gather(&mut self, sf: &SafetyStep<'_>, lanes: &[Option<usize>; LANES]) {
+    /// step's start, in the order [`SafetyStep::neighbours_of`] gives them; with the closest
+    /// pair of robot centres `centres` among them (each pair of robots `i < j` where `i` is
+    /// a lane's robot, or `j` is and `i` is the leader, whose own neighbours are not
+    /// gathered: between them every pair [`crate::safety::CollisionMeter::measure`] visits).
+    pub fn gather(
+        &mut self,
+        sf: &SafetyStep<'_>,
+        lanes: &[Option<usize>; LANES],
+        centres: &[Vec2],
+    ) {
         for k in 0..self.slots() {
             self.live[k] = [0; LANES];
         }
@@ -63,7 +96,11 @@ impl PackNeighbours {
                 continue;
             }
             let (ahead, leader) = (sf.ahead, sf.leader);
+            let mut closest = self.closest_sq;
             sf.grid.for_each_within(ahead, i, sf.sensing_m, |j, _| {
+                if j > i || j == leader {
+                    closest = closest.min((centres[j] - centres[i]).norm_sq());
+                }
                 let n = if j == leader {
                     Neighbour {
                         ahead: ahead[j],
@@ -75,6 +112,7 @@ impl PackNeighbours {
                 };
                 self.push(l, &n);
             });
+            self.closest_sq = closest;
         }
     }
 

@@ -136,7 +136,7 @@ impl PackStep<'_, '_> {
             p.set_reference(l, &plan.held_reference(i, self.held, self.offsets, self.t));
             p.set_true(l, plan.true_reference(i, self.pos, self.offsets, self.t));
         }
-        nb.gather(sf, lanes);
+        nb.gather(sf, lanes, self.pos);
         let step = SafeStep {
             params: sf.active.then_some(&sf.params),
             dt: plan.dt,

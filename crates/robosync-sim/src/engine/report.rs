@@ -159,7 +159,7 @@ impl Simulation<'_> {
             &mut self.offsets,
         );
         self.follower_positions();
-        self.look_around(t_end, false, None);
+        self.look_around(t_end, false, None, true);
         let plan = &self.plan;
         let settled_end = t_end >= plan.settle;
         self.leader.err.push_sq(

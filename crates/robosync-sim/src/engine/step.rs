@@ -183,10 +183,22 @@ impl<'a> Simulation<'a> {
             self.record(t);
         }
         let len = self.plan.block_len(step);
-        self.look_around(t, true, self.plan.parallel.then_some(pool));
+        // Filtered packs measure the closest pair from the neighbours they gather.
+        let packs_measure = self.plan.safety.is_some()
+            && self.plan.path == FollowerPath::Packs
+            && !self.packs.is_empty();
+        self.look_around(t, true, self.plan.parallel.then_some(pool), !packs_measure);
         // The leader first: its path over the block is what blocked followers' metrics use.
         self.step_leader(len);
         self.step_packs(pool, t, len);
+        if let (Some(m), true) = (self.meter.as_mut(), packs_measure) {
+            let closest = self
+                .pack_neighbours
+                .iter_mut()
+                .map(PackNeighbours::take_closest)
+                .fold(f64::INFINITY, f64::min);
+            m.record(closest, t, true);
+        }
         if self.plan.realism.is_some() && recording {
             self.record_applied();
         }
@@ -259,9 +271,15 @@ impl<'a> Simulation<'a> {
     }
 
     /// With `[safety]`: every robot's point ahead and the grid over them at the current
-    /// step's start, and the closest pair measured (`counts`: the instant stands for a step),
-    /// on `pool` when given.
-    pub(super) fn look_around(&mut self, t: f64, counts: bool, pool: Option<&rayon::ThreadPool>) {
+    /// step's start, and, when `measure`, the closest pair measured (`counts`: the instant
+    /// stands for a step), on `pool` when given.
+    pub(super) fn look_around(
+        &mut self,
+        t: f64,
+        counts: bool,
+        pool: Option<&rayon::ThreadPool>,
+        measure: bool,
+    ) {
         let Some(sp) = self.plan.safety else { return };
         let l = sp.params.look_ahead_m;
         for i in 0..self.plan.n {
@@ -285,7 +303,7 @@ impl<'a> Simulation<'a> {
                 self.plan.leader_i,
                 Vec2::ZERO,
             );
-            if let (Some(m), Some(v)) = (self.meter.as_mut(), view) {
+            if let (Some(m), Some(v), true) = (self.meter.as_mut(), view, measure) {
                 m.measure(&v, pos, t, counts, parallel);
             }
         };
