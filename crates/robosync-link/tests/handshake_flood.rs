@@ -70,6 +70,7 @@ impl Forger {
             Kind::Init => 80,
             Kind::Response => 48,
             Kind::Confirm => 16,
+            Kind::Announce => 0,
         };
         let body: Vec<u8> = (0..len).map(|_| self.rng.random()).collect();
         let msg = Message::unsigned(kind, from, to, attempt, body);

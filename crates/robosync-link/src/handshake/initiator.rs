@@ -16,6 +16,8 @@ pub enum InitiatorStep {
         /// The session's keys.
         keys: SessionKeys,
     },
+    /// An authentic message that changes nothing (an announcement not followed).
+    Ignored,
 }
 
 pub(super) enum InitState {
@@ -43,6 +45,15 @@ pub struct Initiator {
     pub sent: u64,
     /// Messages dropped because their link MAC failed (forged challenges and responses).
     pub forged: u64,
+    /// Authentic announcements followed (a hello sent at once).
+    pub announcements_followed: u64,
+    /// Authentic announcements ignored (a session was up, the start was followed already, or
+    /// one was followed less than [`ANNOUNCE_MIN_GAP_NS`] ago).
+    pub announcements_ignored: u64,
+    /// Start ids of the newest announcements followed.
+    pub(super) followed_starts: VecDeque<u64>,
+    /// Monotonic time the newest announcement was followed.
+    pub(super) followed_at_ns: Option<u64>,
 }
 
 impl core::fmt::Debug for Initiator {
@@ -74,6 +85,10 @@ impl Initiator {
             completed: 0,
             sent: 0,
             forged: 0,
+            announcements_followed: 0,
+            announcements_ignored: 0,
+            followed_starts: VecDeque::with_capacity(ANNOUNCE_MEMORY),
+            followed_at_ns: None,
         }
     }
 
@@ -134,6 +149,26 @@ impl Initiator {
         Ok(None)
     }
 
+    /// An authentic announcement of the responder's start `start` (module docs): a hello at
+    /// once, or [`InitiatorStep::Ignored`] with nothing changed but a counter.
+    fn on_announce(&mut self, start: u64, now_ns: u64) -> Result<InitiatorStep, HandshakeError> {
+        let recent = self
+            .followed_at_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) < ANNOUNCE_MIN_GAP_NS);
+        if self.established() || recent || self.followed_starts.contains(&start) {
+            self.announcements_ignored += 1;
+            return Ok(InitiatorStep::Ignored);
+        }
+        if self.followed_starts.len() >= ANNOUNCE_MEMORY {
+            self.followed_starts.pop_front();
+        }
+        self.followed_starts.push_back(start);
+        self.followed_at_ns = Some(now_ns);
+        self.announcements_followed += 1;
+        self.backoff_ns = RETRY_INITIAL_NS;
+        self.hello(now_ns).map(InitiatorStep::Send)
+    }
+
     /// The sender restarted or went silent: start a new handshake at the next poll.
     pub fn restart(&mut self) {
         self.state = InitState::Idle;
@@ -163,6 +198,9 @@ impl Initiator {
             return Err(HandshakeError::Authentication);
         }
         check_peer(msg, self.peer, self.me)?;
+        if msg.kind == Kind::Announce {
+            return self.on_announce(msg.attempt, now_ns);
+        }
         if msg.attempt != self.attempt {
             return Err(HandshakeError::Unexpected(msg.kind));
         }

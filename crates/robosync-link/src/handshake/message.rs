@@ -16,6 +16,9 @@ pub enum Kind {
     Response,
     /// Initiator → responder: the key confirmation.
     Confirm,
+    /// Responder → initiator: a (re)started sender says it is up and has no session; the
+    /// attempt field carries its random start id.
+    Announce,
 }
 
 impl Kind {
@@ -26,6 +29,7 @@ impl Kind {
             Kind::Init => 3,
             Kind::Response => 4,
             Kind::Confirm => 5,
+            Kind::Announce => 6,
         }
     }
 
@@ -36,6 +40,7 @@ impl Kind {
             3 => Some(Kind::Init),
             4 => Some(Kind::Response),
             5 => Some(Kind::Confirm),
+            6 => Some(Kind::Announce),
             _ => None,
         }
     }
@@ -48,6 +53,7 @@ impl Kind {
             Kind::Init => CHALLENGE_LEN + 32 + CHALLENGE_LEN + 16,
             Kind::Response => 32 + 16,
             Kind::Confirm => 16,
+            Kind::Announce => 0,
         }
     }
 }
@@ -148,7 +154,7 @@ pub(super) fn ct_eq(a: &[u8], b: &[u8]) -> bool {
 pub enum Direction {
     /// Follower → leader: hello, init, confirm.
     InitiatorToResponder,
-    /// Leader → follower: challenge, response.
+    /// Leader → follower: challenge, response, announce.
     ResponderToInitiator,
 }
 

@@ -39,12 +39,13 @@
 //! offset size field
 //!      0    4 magic "RSHS"
 //!      4    1 version = 2
-//!      5    1 kind: 1 hello | 2 challenge | 3 init | 4 response | 5 confirm
+//!      5    1 kind: 1 hello | 2 challenge | 3 init | 4 response | 5 confirm | 6 announce
 //!      6    2 body length n u16 LE
 //!      8    4 from (node id) u32 LE
 //!     12    4 to (node id) u32 LE
-//!     16    8 attempt id u64 LE (random per attempt of the initiator; echoed)
-//!     24    n body:  hello —; challenge the 16-byte challenge; init the challenge (16 bytes,
+//!     16    8 attempt id u64 LE (random per attempt of the initiator; echoed; in an
+//!                    announce the responder's random start id)
+//!     24    n body:  hello —; announce —; challenge the 16-byte challenge; init the challenge (16 bytes,
 //!                    in clear) then Noise message 1 (payload = the challenge again, 64
 //!                    bytes); response Noise message 2 (empty payload, 48 bytes); confirm the
 //!                    initiator's first Noise transport message (empty payload, 16 bytes: the
@@ -74,6 +75,32 @@
 //! The initiator takes a challenge only when its MAC proves it is the leader's, so a forged
 //! challenge racing the real one is ignored.
 //!
+//! # The announcement: a restarted leader is followed at once
+//!
+//! A restarted responder holds no session and seals nothing; its followers notice only when
+//! `link.timeout_s` has passed, and by then their retries may have backed off to 2 s. So a
+//! responder that has completed no handshake on a link yet sends an `announce` on it (kind 6,
+//! no body, the attempt field its random *start id*, drawn once per responder), every
+//! [`ANNOUNCE_PERIOD_NS`] for the first [`ANNOUNCE_FOR_NS`] after its first poll
+//! ([`Responder::announce`]), signed with the responder→initiator link MAC like a
+//! challenge. An initiator ([`Initiator::on_message`]) checks the MAC first, and *follows*
+//! an authentic announcement — drops the attempt it has running, resets its backoff and
+//! sends a hello at once — only when all of these hold:
+//!
+//! * it has no session up (never had one, or it restarted for silence): an announcement,
+//!   replayed or genuine, never touches a working session;
+//! * the start id is none of the last [`ANNOUNCE_MEMORY`] it followed: a start announces
+//!   itself up to 50 times, and it is followed once;
+//! * it followed none in the last [`ANNOUNCE_MIN_GAP_NS`] (its own first retry delay).
+//!
+//! Otherwise the announcement is counted ([`Initiator::announcements_ignored`]) and
+//! changes nothing. What a replayed or forged announcement costs: a forged one one HMAC; a
+//! replayed one one HMAC while the follower tracks or already followed that start, and, while
+//! it waits for a leader anyway, at most one early hello per 0.1 s (the rate of its own first
+//! retries) for a start id it has not followed lately. A hello commits the follower to
+//! nothing: the leader's stateless challenge still proves it is alive before any
+//! Diffie–Hellman.
+//!
 //! Both ephemeral keys are fresh for every handshake, so every session key is new even if the
 //! leader's clock (or its whole state) repeats. A low-order key (see [`crate::identity`])
 //! fails the handshake: the peer's static key from the roster
@@ -91,6 +118,8 @@
 //! | challenge bucket | 2 s; a challenge is good in its bucket and the next | longer than a retry (at most 2 s), short enough that a recording goes stale quickly |
 //! | hellos answered | [`MAX_HELLOS_PER_S`] (50) per second and link, each attempt id once per bucket | a follower retries at most 10 times a second; the rest of a replayed flood is dropped and counted |
 //! | used challenges held | at most [`MAX_USED_CHALLENGES`] per link | two buckets of answered hellos |
+//! | announce | every 0.1 s for the first 5 s of a responder, on a link with no handshake completed | a restarted leader is found within one period of the network carrying it again; 50 messages of 40 bytes per link and start |
+//! | announcements followed | one per 0.1 s, each start id once (the last 8 remembered), only without a session | a replay never costs a working link anything |
 //!
 //! What a flood costs the responder: a forged message one HMAC; a replayed genuine hello one
 //! more HMAC (its challenge) at most 50 times a second; a replayed message 1 two HMACs. Noise
@@ -162,6 +191,16 @@ pub const REJECT_AFTER_FRAMES: u64 = 1 << 31;
 /// How long the previous session stays acceptable after a new one at most, ns (the receiver
 /// ends it earlier, at the first frame accepted under the new one).
 pub const PREVIOUS_SESSION_GRACE_NS: u64 = 10_000_000_000;
+/// A (re)started responder announces itself on a link without a session this often, ns.
+pub const ANNOUNCE_PERIOD_NS: u64 = 100_000_000;
+/// … for this long after its start at most, ns (50 announcements of 40 bytes per link).
+pub const ANNOUNCE_FOR_NS: u64 = 5_000_000_000;
+/// Start ids of announcements an initiator remembers having followed (the newest): an
+/// announcement of one of them is ignored after its MAC check.
+pub const ANNOUNCE_MEMORY: usize = 8;
+/// An initiator follows at most one announcement per this time, ns (its first retry delay,
+/// so announcements never make it send hellos faster than it does on its own).
+pub const ANNOUNCE_MIN_GAP_NS: u64 = RETRY_INITIAL_NS;
 
 mod initiator;
 mod message;
@@ -355,6 +394,7 @@ pub fn run_in_memory(
                         _ => return Err(HandshakeError::Authentication),
                     }
                 }
+                InitiatorStep::Ignored => return Err(HandshakeError::Unexpected(reply.kind)),
             },
             ResponderStep::Established(_) => return Err(HandshakeError::Unexpected(Kind::Confirm)),
         }

@@ -50,6 +50,8 @@ pub struct Responder {
     pub(super) used: VecDeque<(u64, u64, [u8; CHALLENGE_LEN])>,
     pub(super) pending: Option<(u64, SessionKeys, Cipher)>,
     pub(super) counters: ResponderCounters,
+    /// `(start id, monotonic time of the first poll, of the newest announcement)`.
+    pub(super) announcing: Option<(u64, u64, u64)>,
 }
 
 impl core::fmt::Debug for Responder {
@@ -78,6 +80,7 @@ impl Responder {
             used: VecDeque::new(),
             pending: None,
             counters: ResponderCounters::default(),
+            announcing: None,
         }
     }
 
@@ -89,6 +92,29 @@ impl Responder {
     /// What this responder has completed, refused and spent.
     pub fn counters(&self) -> ResponderCounters {
         self.counters
+    }
+
+    /// Called every control step with the monotonic time: an announcement to send when one is
+    /// due — no handshake completed on this link yet, within [`ANNOUNCE_FOR_NS`] of the first
+    /// call, [`ANNOUNCE_PERIOD_NS`] after the previous one (the first at once). Its attempt
+    /// field is this responder's random start id, drawn at the first call.
+    pub fn announce(&mut self, now_ns: u64) -> Result<Option<Message>, HandshakeError> {
+        if self.remote_low_order || self.counters.completed > 0 || self.pending.is_some() {
+            return Ok(None);
+        }
+        let (start, first_ns, last_ns) = match self.announcing {
+            Some((start, first_ns, last_ns)) => {
+                if now_ns.saturating_sub(first_ns) > ANNOUNCE_FOR_NS
+                    || now_ns.saturating_sub(last_ns) < ANNOUNCE_PERIOD_NS
+                {
+                    return Ok(None);
+                }
+                (start, first_ns, now_ns)
+            }
+            None => (random_u64()?, now_ns, now_ns),
+        };
+        self.announcing = Some((start, first_ns, last_ns));
+        Ok(Some(self.signed(Kind::Announce, start, Vec::new())))
     }
 
     /// Entries it holds for initiator messages: attempts answered in this bucket, used
