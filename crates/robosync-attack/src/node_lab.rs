@@ -247,6 +247,25 @@ impl Relay {
         }
     }
 
+    /// [`step`](Self::step), returning how many of the follower's messages it forwarded.
+    fn step_counting(
+        &mut self,
+        fbus: &MemoryBus,
+        lbus: &MemoryBus,
+        keep: impl FnMut(&[u8]) -> bool,
+    ) -> u64 {
+        let mut n = 0;
+        while let Some(b) = self.from_follower.try_recv() {
+            if robosync_link::frame::decode(&b).is_err() {
+                n += 1;
+            }
+            let key = Self::key_of("follower", "leader", &b);
+            Self::put(&mut self.to_leader, lbus, key, &b);
+        }
+        self.step(fbus, lbus, keep);
+        n
+    }
+
     fn send_to_follower(&mut self, fbus: &MemoryBus, frame: &[u8]) {
         let key = state_key(FLEET, "leader", "follower");
         Self::put(&mut self.to_follower, fbus, key, frame);
@@ -544,10 +563,177 @@ pub fn handshake_flood_node_row(flood: Flood) -> Result<Row, LabError> {
     })
 }
 
+/// Announcements an attacker replays (or forges) to the follower per millisecond.
+pub const ANNOUNCE_REPLAYS_PER_MS: usize = 10;
+
+/// The genuine announcements of a leader's start, recorded by a relay on path, and the
+/// handshake messages the follower sent in that run.
+fn recorded_announcements(pair: &Pair) -> Result<(Vec<Vec<u8>>, u64), LabError> {
+    use std::sync::{Arc, Mutex};
+    let kept: Arc<Mutex<(Vec<Vec<u8>>, u64)>> = Arc::default();
+    let sink = kept.clone();
+    let recorder: Attacker<'_> = Box::new(move |clock, lbus, fbus| {
+        let Ok(mut relay) = Relay::open(lbus, fbus) else {
+            return;
+        };
+        let end = Duration::from_nanos(LEAD_NS) + Duration::from_secs_f64(DURATION_S + 0.1);
+        while clock.monotonic() < end {
+            let mut recorded = Vec::new();
+            let sent = relay.step_counting(fbus, lbus, |b| {
+                if is_announcement(b) {
+                    recorded.push(b.to_vec());
+                }
+                true
+            });
+            if let Ok(mut k) = sink.lock() {
+                k.0.extend(recorded);
+                k.1 += sent;
+            }
+            clock.sleep(Duration::from_millis(1));
+        }
+    });
+    run(pair, None, Some(recorder))?;
+    let k = kept
+        .lock()
+        .map_err(|_| LabError::Link("the recorder panicked".into()))?;
+    Ok(k.clone())
+}
+
+fn is_announcement(bytes: &[u8]) -> bool {
+    robosync_link::handshake::Message::decode(bytes)
+        .is_ok_and(|m| m.kind == robosync_link::handshake::Kind::Announce)
+}
+
+/// Row: a restarted leader's announcement replayed (from an earlier start and from this one)
+/// and forged, to a follower that tracks, against the node.
+pub fn announcement_replay_node_row() -> Result<Row, LabError> {
+    use robosync_link::handshake::{Kind, Message};
+    use robosync_link::NodeId;
+    use std::sync::atomic::{AtomicU64, Ordering};
+    let from_s = 1.0;
+    let mut cells = Vec::new();
+    for mode in MODES {
+        if !mode.is_session() {
+            cells.push(Cell::not_applicable(
+                mode,
+                "n/a: no handshake, no announcement".into(),
+            ));
+            continue;
+        }
+        let pair = Pair::new(mode)?;
+        // Two starts of the same leader (same keys): the earlier one's announcements and the
+        // handshake messages a follower sends when nobody attacks.
+        let (earlier, _) = recorded_announcements(&pair)?;
+        let (current, base_sent) = recorded_announcements(&pair)?;
+        if earlier.is_empty() || current.is_empty() {
+            return Err(LabError::Link("the leader announced nothing".into()));
+        }
+        let base = run(&pair, None, None)?;
+        let follower_sent = AtomicU64::new(0);
+        let sent_ref = &follower_sent;
+        let (earlier_ref, current_ref) = (&earlier, &current);
+        let attacker: Attacker<'_> = Box::new(move |clock, lbus, fbus| {
+            let Ok(mut relay) = Relay::open(lbus, fbus) else {
+                return;
+            };
+            let Ok(publisher) = fbus.publisher(&robosync_net::hs_key(FLEET, "leader", "follower"))
+            else {
+                return;
+            };
+            let end = Duration::from_nanos(LEAD_NS) + Duration::from_secs_f64(DURATION_S + 0.1);
+            let start = Duration::from_nanos(LEAD_NS) + Duration::from_secs_f64(from_s);
+            let mut n: u64 = 0;
+            while clock.monotonic() < end {
+                let sent = relay.step_counting(fbus, lbus, |_| true);
+                sent_ref.fetch_add(sent, Ordering::Relaxed);
+                if clock.monotonic() >= start {
+                    for _ in 0..ANNOUNCE_REPLAYS_PER_MS {
+                        n += 1;
+                        let bytes = match n % 3 {
+                            0 => earlier_ref[n as usize % earlier_ref.len()].clone(),
+                            1 => current_ref[n as usize % current_ref.len()].clone(),
+                            // Forged: a new start id, no valid MAC.
+                            _ => Message::unsigned(
+                                Kind::Announce,
+                                NodeId(0),
+                                NodeId(1),
+                                n,
+                                Vec::new(),
+                            )
+                            .encode(),
+                        };
+                        let _ = publisher.put(&bytes);
+                    }
+                }
+                clock.sleep(Duration::from_millis(1));
+            }
+        });
+        let hit = run(&pair, None, Some(attacker))?;
+        let (used, base_used) = (hit.follower_used(), base.follower_used());
+        let (fs, bs) = (&hit.follower.stats, &base.follower.stats);
+        let sent = follower_sent.load(Ordering::Relaxed);
+        let replays =
+            fs.announcements_ignored + fs.handshakes_refused.saturating_sub(bs.handshakes_refused);
+        let wins = used * 10 < base_used * 9
+            || fs.handshakes_completed != bs.handshakes_completed
+            || fs.announcements_followed != bs.announcements_followed
+            || sent != base_sent
+            || fs.timeouts != bs.timeouts;
+        let summary = format!(
+            "{replays} announcements from t = {from_s} s (a third replayed from an \
+             earlier start, a third from this start, a third forged): the follower node used \
+             {used} of the {base_used} frames it uses without them, completed {} handshake(s) \
+             ({} without), followed {} announcement(s) ({} without), sent {sent} handshake \
+             messages ({base_sent} without), ignored the {} authentic ones after their MAC check \
+             (at most one of them in its inbox at a time) and refused {} forged ones",
+            fs.handshakes_completed,
+            bs.handshakes_completed,
+            fs.announcements_followed,
+            bs.announcements_followed,
+            fs.announcements_ignored,
+            fs.handshakes_refused,
+        );
+        cells.push(
+            Cell::new(mode, wins, summary)
+                .fig("frames_used", used as f64)
+                .fig("baseline_frames_used", base_used as f64)
+                .fig("handshake_messages_sent", sent as f64)
+                .fig("baseline_handshake_messages_sent", base_sent as f64)
+                .fig("announcements_ignored", fs.announcements_ignored as f64),
+        );
+    }
+    Ok(Row {
+        id: "announcement_replay_node".into(),
+        attack: "a restarted leader's announcement replayed or forged, against the node".into(),
+        how: format!(
+            "An on-path relay records the leader's announcements of two starts; in a third run, \
+             while the follower tracks (from t = {from_s} s), it sends the follower \
+             {ANNOUNCE_REPLAYS_PER_MS} per millisecond: replays of the earlier start's, of this \
+             start's and forgeries with fresh start ids. Leader and follower are real nodes on \
+             the lockstep clock. Succeeds when the follower uses fewer than 90 % of its frames, \
+             or completes, follows or sends anything of a handshake that it does not without \
+             the replays."
+        ),
+        cells,
+    })
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used)] // a test fails loudly on the first surprise
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_replayed_or_forged_announcement_costs_a_tracking_follower_nothing() {
+        let row = announcement_replay_node_row().unwrap();
+        for c in &row.cells {
+            eprintln!("{} {}: {}", row.id, c.mode.as_str(), c.summary);
+            if c.applicable {
+                assert!(!c.attacker_succeeds, "{}: {}", c.mode.as_str(), c.summary);
+                assert!(c.figures["announcements_ignored"] > 0.0, "{}", c.summary);
+            }
+        }
+    }
 
     #[test]
     fn a_far_ahead_frame_costs_an_unauthenticated_follower_at_most_70_frames_and_a_session_none() {

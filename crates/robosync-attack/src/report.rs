@@ -130,6 +130,7 @@ pub fn run_report(cfg: LabConfig, sel: &Selection) -> Result<Report, LabError> {
         ] {
             rows.push(crate::node_lab::handshake_flood_node_row(flood)?);
         }
+        rows.push(crate::node_lab::announcement_replay_node_row()?);
     }
     let cfg = &bench.cfg;
     Ok(Report {

@@ -20,6 +20,12 @@
 //!   message 2, and seals under a session only once the follower's confirmation verified. A
 //!   session older than [`REJECT_AFTER_NS`] seals no more.
 //!
+//! * A (re)started leader *announces* itself on every out-link with no session (every 0.1 s
+//!   for its first 5 s; `robosync_link::handshake`, the announcement): a follower waiting for
+//!   it sends its hello at once instead of at the end of its backoff, so it tracks again
+//!   within a handshake's round trips of the leader's start. Replayed and forged
+//!   announcements cost a follower one HMAC each and change nothing while it has a session.
+//!
 //! Until its session is up a follower accepts no frame, so it commands zero velocity (the
 //! node's timeout logic).
 //!
@@ -28,20 +34,22 @@
 //! Every handshake inbox checks the link MAC of a message on arrival, on the transport's
 //! delivery thread ([`Inbox::check_on_arrival`]): a forged message costs one HMAC there, is
 //! counted in `handshakes_refused` and never takes one of the [`HS_INBOX_CAPACITY`] places,
-//! so it cannot push the peer's genuine message out. The control thread handles at most
+//! so it cannot push the peer's genuine message out. Announcements are authentic when
+//! replayed, so at most one waits in an inbox at a time: the others are dropped on arrival
+//! (one HMAC each, counted in `announcements_ignored`). The control thread handles at most
 //! [`HS_PER_STEP`] messages per link and step, each checked once more (one HMAC) before
 //! anything else; only authentic ones go further, and those are budgeted by the responder
 //! (`robosync_link::handshake`: 50 hellos a second, each attempt once per 2 s bucket, at most
 //! one Noise state per answered hello). So per link and step the control thread spends at
 //! most [`HS_PER_STEP`] HMACs on a flood, and Diffie–Hellman only on its peer's messages.
 
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 
 use crate::keyexpr::hs_key;
 use crate::transport::{Inbox, InboxLimits, Publish, Transport, TransportError};
 use robosync_link::handshake::{
-    HandshakeError, HandshakeMac, Initiator, InitiatorStep, LinkIdentity, Message, Responder,
+    HandshakeError, HandshakeMac, Initiator, InitiatorStep, Kind, LinkIdentity, Message, Responder,
     ResponderStep, MAX_MESSAGE_LEN, PREVIOUS_SESSION_GRACE_NS, REJECT_AFTER_FRAMES,
     REJECT_AFTER_NS, REJECT_MARGIN_NS,
 };
@@ -92,6 +100,11 @@ pub struct HandshakeCounts {
     /// Handshake messages refused (forged — their link MAC failed on arrival —, malformed,
     /// replayed, unauthenticated, unexpected, over the link's budget).
     pub refused: u64,
+    /// A follower's authentic announcements of a (re)started leader followed at once.
+    pub announcements_followed: u64,
+    /// A follower's authentic announcements ignored (a session up or under way, the start
+    /// followed already, a hello just sent): each cost one HMAC and changed nothing.
+    pub announcements_ignored: u64,
 }
 
 fn limits() -> InboxLimits {
@@ -111,6 +124,13 @@ pub(crate) struct HsLink<E> {
     forged: Arc<AtomicU64>,
     /// Of those, the ones already counted in [`HandshakeCounts::refused`].
     forged_counted: u64,
+    /// An announcement waits in the inbox: the next ones are dropped on arrival, so
+    /// announcements (replayed ones are authentic) never take more than one place.
+    announce_waiting: Arc<AtomicBool>,
+    /// Authentic announcements dropped on arrival because one was waiting.
+    announce_dropped: Arc<AtomicU64>,
+    /// Of those, the ones already counted in [`HandshakeCounts::announcements_ignored`].
+    announce_dropped_counted: u64,
 }
 
 /// The handshake state of a link end, made from the link's identity and its two nodes.
@@ -153,12 +173,22 @@ impl<E: HsEnd> HsLink<E> {
         let inbox = transport.subscribe_with(inbox_key, limits())?;
         let forged = Arc::new(AtomicU64::new(0));
         let (mac, counter) = (end.mac().clone(), forged.clone());
-        inbox.check_on_arrival(Box::new(move |bytes: &[u8]| {
-            let authentic = mac.open(bytes).is_ok();
-            if !authentic {
-                counter.fetch_add(1, Ordering::Relaxed);
+        let announce_waiting = Arc::new(AtomicBool::new(false));
+        let announce_dropped = Arc::new(AtomicU64::new(0));
+        let (waiting, dropped) = (announce_waiting.clone(), announce_dropped.clone());
+        inbox.check_on_arrival(Box::new(move |bytes: &[u8]| match mac.open(bytes) {
+            Ok(m) if m.kind == Kind::Announce => {
+                let admitted = !waiting.swap(true, Ordering::AcqRel);
+                if !admitted {
+                    dropped.fetch_add(1, Ordering::Relaxed);
+                }
+                admitted
             }
-            authentic
+            Ok(_) => true,
+            Err(_) => {
+                counter.fetch_add(1, Ordering::Relaxed);
+                false
+            }
         }));
         let publisher = transport.publisher(publish_key)?;
         Ok(Self {
@@ -167,6 +197,9 @@ impl<E: HsEnd> HsLink<E> {
             inbox,
             forged,
             forged_counted: 0,
+            announce_waiting,
+            announce_dropped,
+            announce_dropped_counted: 0,
         })
     }
 }
@@ -186,11 +219,11 @@ impl<E> HsLink<E> {
             let Some(bytes) = self.inbox.try_recv() else {
                 break;
             };
-            handle(
-                Message::decode(&bytes),
-                &mut self.end,
-                self.publisher.as_ref(),
-            )?;
+            let message = Message::decode(&bytes);
+            if message.as_ref().is_ok_and(|m| m.kind == Kind::Announce) {
+                self.announce_waiting.store(false, Ordering::Release);
+            }
+            handle(message, &mut self.end, self.publisher.as_ref())?;
         }
         Ok(())
     }
@@ -200,6 +233,9 @@ impl<E> HsLink<E> {
         let forged = self.forged.load(Ordering::Relaxed);
         counts.refused += forged.saturating_sub(self.forged_counted);
         self.forged_counted = forged;
+        let dropped = self.announce_dropped.load(Ordering::Relaxed);
+        counts.announcements_ignored += dropped.saturating_sub(self.announce_dropped_counted);
+        self.announce_dropped_counted = dropped;
     }
 
     /// Samples dropped by the handshake inbox `(too large, overflowed)`.
@@ -248,8 +284,13 @@ impl InitiatorLink {
     ) -> Result<(), TransportError> {
         self.count_forged(counts);
         self.handle_arrived(|message, end, publisher| {
+            let announce = message.as_ref().is_ok_and(|m| m.kind == Kind::Announce);
             match message.and_then(|m| end.initiator.on_message(&m, now_ns)) {
-                Ok(InitiatorStep::Send(m)) => publisher.put(&m.encode())?,
+                Ok(InitiatorStep::Send(m)) => {
+                    counts.announcements_followed += u64::from(announce);
+                    publisher.put(&m.encode())?;
+                }
+                Ok(InitiatorStep::Ignored) => counts.announcements_ignored += 1,
                 Ok(InitiatorStep::Established { confirm, keys }) => {
                     rx.install_session(&keys);
                     publisher.put(&confirm.encode())?;
@@ -360,6 +401,10 @@ impl ResponderLink {
             }
             Ok(())
         })?;
+        // A (re)started leader announces itself until the follower's handshake completes.
+        if let Ok(Some(a)) = self.end.responder.announce(now_ns) {
+            self.publisher.put(&a.encode())?;
+        }
         let reject_after_ns = self.end.reject_after_ns;
         if self
             .end

@@ -47,13 +47,13 @@ pub struct Initiator {
     pub forged: u64,
     /// Authentic announcements followed (a hello sent at once).
     pub announcements_followed: u64,
-    /// Authentic announcements ignored (a session was up, the start was followed already, or
-    /// one was followed less than [`ANNOUNCE_MIN_GAP_NS`] ago).
+    /// Authentic announcements ignored (a session was up or under way, the start was
+    /// followed already, or a hello went out less than [`ANNOUNCE_MIN_GAP_NS`] ago).
     pub announcements_ignored: u64,
     /// Start ids of the newest announcements followed.
     pub(super) followed_starts: VecDeque<u64>,
-    /// Monotonic time the newest announcement was followed.
-    pub(super) followed_at_ns: Option<u64>,
+    /// Monotonic time the newest hello was sent.
+    pub(super) hello_at_ns: Option<u64>,
 }
 
 impl core::fmt::Debug for Initiator {
@@ -88,7 +88,7 @@ impl Initiator {
             announcements_followed: 0,
             announcements_ignored: 0,
             followed_starts: VecDeque::with_capacity(ANNOUNCE_MEMORY),
-            followed_at_ns: None,
+            hello_at_ns: None,
         }
     }
 
@@ -125,6 +125,7 @@ impl Initiator {
         self.attempt = random_u64()?;
         self.state = InitState::AwaitChallenge;
         self.next_try_ns = now_ns.saturating_add(self.backoff_ns);
+        self.hello_at_ns = Some(now_ns);
         self.backoff_ns = (self.backoff_ns * 2).min(RETRY_MAX_NS);
         self.sent += 1;
         Ok(self.signed(Kind::Hello, Vec::new()))
@@ -152,10 +153,13 @@ impl Initiator {
     /// An authentic announcement of the responder's start `start` (module docs): a hello at
     /// once, or [`InitiatorStep::Ignored`] with nothing changed but a counter.
     fn on_announce(&mut self, start: u64, now_ns: u64) -> Result<InitiatorStep, HandshakeError> {
+        // A hello of its own went out just now, or a leader answered and the handshake is
+        // under way: nothing to hurry.
         let recent = self
-            .followed_at_ns
+            .hello_at_ns
             .is_some_and(|t| now_ns.saturating_sub(t) < ANNOUNCE_MIN_GAP_NS);
-        if self.established() || recent || self.followed_starts.contains(&start) {
+        let answered = matches!(self.state, InitState::AwaitResponse(_));
+        if self.established() || recent || answered || self.followed_starts.contains(&start) {
             self.announcements_ignored += 1;
             return Ok(InitiatorStep::Ignored);
         }
@@ -163,7 +167,6 @@ impl Initiator {
             self.followed_starts.pop_front();
         }
         self.followed_starts.push_back(start);
-        self.followed_at_ns = Some(now_ns);
         self.announcements_followed += 1;
         self.backoff_ns = RETRY_INITIAL_NS;
         self.hello(now_ns).map(InitiatorStep::Send)

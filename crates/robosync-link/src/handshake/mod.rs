@@ -91,7 +91,8 @@
 //!   replayed or genuine, never touches a working session;
 //! * the start id is none of the last [`ANNOUNCE_MEMORY`] it followed: a start announces
 //!   itself up to 50 times, and it is followed once;
-//! * it followed none in the last [`ANNOUNCE_MIN_GAP_NS`] (its own first retry delay).
+//! * it sent no hello in the last [`ANNOUNCE_MIN_GAP_NS`] (its own first retry delay), and
+//!   no leader has answered its current attempt (no handshake under way).
 //!
 //! Otherwise the announcement is counted ([`Initiator::announcements_ignored`]) and
 //! changes nothing. What a replayed or forged announcement costs: a forged one one HMAC; a
@@ -198,8 +199,8 @@ pub const ANNOUNCE_FOR_NS: u64 = 5_000_000_000;
 /// Start ids of announcements an initiator remembers having followed (the newest): an
 /// announcement of one of them is ignored after its MAC check.
 pub const ANNOUNCE_MEMORY: usize = 8;
-/// An initiator follows at most one announcement per this time, ns (its first retry delay,
-/// so announcements never make it send hellos faster than it does on its own).
+/// An initiator follows an announcement only when its last hello is this old, ns (its first
+/// retry delay, so announcements never make it send hellos faster than it does on its own).
 pub const ANNOUNCE_MIN_GAP_NS: u64 = RETRY_INITIAL_NS;
 
 mod initiator;

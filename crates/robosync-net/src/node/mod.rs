@@ -315,6 +315,14 @@ pub struct NodeStats {
     /// unexpected).
     #[serde(default)]
     pub handshakes_refused: u64,
+    /// Session modes: a follower's announcements of a (re)started leader followed (a hello
+    /// sent at once).
+    #[serde(default)]
+    pub announcements_followed: u64,
+    /// Session modes: authentic announcements a follower ignored (one HMAC each, nothing
+    /// changed).
+    #[serde(default)]
+    pub announcements_ignored: u64,
     /// Times a follower stopped for lack of frames.
     pub timeouts: u64,
     /// Steps during which it commanded zero velocity.

@@ -337,6 +337,8 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
         }
         stats.handshakes_completed = self.handshakes.completed;
         stats.handshakes_refused = self.handshakes.refused;
+        stats.announcements_followed = self.handshakes.announcements_followed;
+        stats.announcements_ignored = self.handshakes.announcements_ignored;
         let t_s = self.k as f64 * self.plan.dt;
         if let Some(r) = &mut self.ros {
             r.stop_robot(t_s)?;
