@@ -14,6 +14,7 @@
 //!   every output file goes through.
 #![deny(missing_docs)]
 
+pub mod flight;
 pub mod mcap;
 pub mod metrics;
 pub mod output;
