@@ -4,6 +4,8 @@ use crate::node_report::{node_line, print_event};
 use crate::run::ScenarioArgs;
 use crate::ui::usage;
 use clap::Args;
+use robosync_net::node::observe::Both;
+use robosync_net::node_recording::FlightLog;
 use robosync_net::setup::{NodeRequest, NodeSetup};
 use robosync_net::{run_node, unix_ns, NodeError, NodeRecord, ZenohTransport};
 use robosync_scenario::Scenario;
@@ -75,8 +77,10 @@ pub struct NodeArgs {
     /// take in time are dropped, never waited for.
     #[arg(long, hide = true)]
     pub live_feed: bool,
-    /// Write this node's MCAP recording (its signals, the frames it sent or decoded, and in
-    /// ROS 2 mode its Twist commands and Odometry in CDR); see `robosync replay --help`.
+    /// Write this node's MCAP recording as it runs, at least every 0.5 s (its signals, every
+    /// frame it sealed or opened, its counters, and in ROS 2 mode its Twist commands and
+    /// Odometry in CDR): a killed node leaves it up to its last chunk (`robosync replay
+    /// --recover FILE` makes it whole); see `robosync replay --help`.
     #[arg(long, value_name = "FILE")]
     pub mcap: Option<PathBuf>,
     /// Wall-clock instant of t = 0, ns since the Unix epoch (default: now). Nodes of one run
@@ -181,7 +185,12 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
             scenario.ros2.command_period_s
         );
     }
-    let rec = match run_with_views(&a, &scenario, &setup, &transport, stop)? {
+    // The flight recorder: on disk from the first step, so a killed node leaves its recording.
+    let flight = match &a.mcap {
+        Some(path) => Some(FlightLog::create(path, &scenario, setup.config.robot)?),
+        None => None,
+    };
+    let rec = match run_with_views(&a, &scenario, &setup, &transport, stop, flight.as_ref())? {
         Ok(r) => r,
         Err(
             e @ (NodeError::MissingPsk { .. }
@@ -199,8 +208,8 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
     if let Some(path) = &a.record {
         write_json_atomic(path, &rec)?;
     }
-    if let Some(path) = &a.mcap {
-        robosync_net::node_recording::write_node_mcap(path, &scenario, &rec)?;
+    if let Some(log) = flight {
+        log.finish(&rec, &scenario)?;
     }
     eprintln!(
         "{}",
@@ -217,6 +226,7 @@ fn run_with_views(
     setup: &NodeSetup,
     transport: &ZenohTransport,
     stop: &std::sync::atomic::AtomicBool,
+    flight: Option<&FlightLog>,
 ) -> anyhow::Result<Result<NodeRecord, NodeError>> {
     let (name, config) = (&setup.name, &setup.config);
     let live = match &a.live {
@@ -241,7 +251,17 @@ fn run_with_views(
         false => None,
     };
     let result = if live.is_none() && feed.is_none() {
-        run_node(scenario, config, transport, stop, |e| print_event(name, e))
+        match flight {
+            None => run_node(scenario, config, transport, stop, |e| print_event(name, e)),
+            Some(log) => robosync_net::run_node_observed(
+                scenario,
+                config,
+                transport,
+                stop,
+                |e| print_event(name, e),
+                log,
+            ),
+        }
     } else {
         // Stamped at the wall-clock instant of the simulated time.
         let tap = crate::live_node::LiveTap {
@@ -251,13 +271,21 @@ fn run_with_views(
             feed: feed.as_ref(),
             topics: crate::live_node::robot_topics(name),
         };
+        let both;
+        let observer: &dyn robosync_net::NodeObserver = match flight {
+            Some(log) => {
+                both = Both(&tap, log);
+                &both
+            }
+            None => &tap,
+        };
         robosync_net::run_node_observed(
             scenario,
             config,
             transport,
             stop,
             |e| print_event(name, e),
-            &tap,
+            observer,
         )
     };
     if let Some(f) = feed {

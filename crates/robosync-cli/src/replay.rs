@@ -2,6 +2,7 @@
 
 use anyhow::Context;
 use clap::Args;
+use robosync_records::flight::recover_file;
 use robosync_records::mcap::read_recording;
 use serde_json::json;
 use std::path::PathBuf;
@@ -20,7 +21,8 @@ in Foxglove, open the file there (File → Open local file): /tf and /robots/<id
 the 3D panel, and any field of /robots/<id>/state (error_m, nu_mps, omega_radps …) plots in a \
 Plot panel.",
     after_help = "Examples:\n  robosync run --mcap && robosync replay out/paper/run.mcap\n  \
-robosync replay out/paper/run.mcap --figures out/replayed --json"
+robosync replay out/paper/run.mcap --figures out/replayed --json\n  \
+robosync replay leader.mcap --recover leader-whole.mcap"
 )]
 pub struct ReplayArgs {
     /// The recording (.mcap).
@@ -28,19 +30,54 @@ pub struct ReplayArgs {
     /// Draw the run's figures again into this folder (PNG and SVG).
     #[arg(long, value_name = "DIR")]
     pub figures: Option<PathBuf>,
+    /// Make a recording whole first: read every complete chunk of FILE — a node's flight
+    /// recording left by a killed process, or any MCAP file cut off — and write it to OUT
+    /// with its summary and index (OUT may be FILE itself); then summarise OUT.
+    #[arg(long, value_name = "OUT")]
+    pub recover: Option<PathBuf>,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
 }
 
 /// `robosync replay`.
-pub fn replay(a: ReplayArgs) -> anyhow::Result<ExitCode> {
+pub fn replay(mut a: ReplayArgs) -> anyhow::Result<ExitCode> {
+    let mut recovered = None;
+    if let Some(out) = a.recover.take() {
+        let r = recover_file(&a.file, &out).map_err(|e| {
+            crate::ui::usage(format!("{} cannot be recovered: {e}", a.file.display()))
+        })?;
+        if !a.json {
+            eprintln!(
+                "{}: {}; {} messages on {} channels{} → {}",
+                a.file.display(),
+                if r.complete {
+                    "complete".to_string()
+                } else {
+                    format!(
+                        "cut off (a killed writer), {} bytes after its last complete chunk dropped",
+                        r.dropped_bytes
+                    )
+                },
+                r.messages,
+                r.channels,
+                r.last_s
+                    .map(|t| format!(", the last at t = {t:.3} s"))
+                    .unwrap_or_default(),
+                out.display()
+            );
+        }
+        a.file = out;
+        recovered = Some(r);
+    }
     let bytes = std::fs::read(&a.file).with_context(|| format!("reading {}", a.file.display()))?;
     let rec = match read_recording(&bytes) {
         Ok(r) => r,
         Err(e) => {
             return Err(crate::ui::usage(format!(
-                "{} is not a readable MCAP recording: {e}",
+                "{} is not a readable MCAP recording: {e}; if a process was killed while \
+                 writing it, `robosync replay {} --recover OUT` keeps every complete chunk",
+                a.file.display(),
                 a.file.display()
             )));
         }
@@ -83,6 +120,7 @@ pub fn replay(a: ReplayArgs) -> anyhow::Result<ExitCode> {
             "messages": rec.channels.iter().map(|c| c.messages).sum::<u64>(),
             "robots": metrics,
             "figures": drawn,
+            "recovered": recovered,
         });
         outln!("{}", serde_json::to_string_pretty(&v)?)?;
         return Ok(ExitCode::SUCCESS);

@@ -199,6 +199,33 @@ pub trait NodeObserver: Sync {
     fn ros2_odometry(&self, _t_s: f64, _cdr: &[u8]) {}
 }
 
+/// Two observers told of everything, the first first (a live tap and a flight recorder).
+#[derive(Clone, Copy)]
+pub struct Both<'a>(pub &'a dyn NodeObserver, pub &'a dyn NodeObserver);
+
+impl NodeObserver for Both<'_> {
+    fn row(&self, t_s: f64, series: &RobotSeries, k: usize) {
+        self.0.row(t_s, series, k);
+        self.1.row(t_s, series, k);
+    }
+    fn frame(&self, frame: &FrameEvent<'_>) {
+        self.0.frame(frame);
+        self.1.frame(frame);
+    }
+    fn counters(&self, t_s: f64, stats: &NodeStats) {
+        self.0.counters(t_s, stats);
+        self.1.counters(t_s, stats);
+    }
+    fn ros2_command(&self, t_s: f64, cdr: &[u8]) {
+        self.0.ros2_command(t_s, cdr);
+        self.1.ros2_command(t_s, cdr);
+    }
+    fn ros2_odometry(&self, t_s: f64, cdr: &[u8]) {
+        self.0.ros2_odometry(t_s, cdr);
+        self.1.ros2_odometry(t_s, cdr);
+    }
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used)] // a test fails loudly on the first surprise
 mod tests {
