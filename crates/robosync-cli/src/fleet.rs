@@ -154,14 +154,34 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         nodes.stop(STOP_GRACE);
     }
     let wall = nodes.elapsed_s();
-    if !nodes.failed().is_empty() {
-        eprintln!("fleet: node(s) failed: {}", nodes.failed().join(", "));
-        return Ok(ExitCode::FAILURE);
+    let failed = nodes.failed().to_vec();
+    if !failed.is_empty() {
+        eprintln!("fleet: node(s) failed: {}", failed.join(", "));
     }
+    // What every node left: its record, or for a node that died its flight recording.
+    let results = match nodes.results(&scenario) {
+        Ok(r) => r,
+        Err(e) if !failed.is_empty() => {
+            eprintln!("fleet: no run folder: {e}");
+            return Ok(ExitCode::FAILURE);
+        }
+        Err(e) => return Err(e.into()),
+    };
     let FleetResults {
         records: recs,
         output,
-    } = nodes.results(&scenario)?;
+        died,
+    } = results;
+    for d in &died {
+        eprintln!(
+            "fleet: {} died{}: it left no record; its rows and counters come from its flight \
+             recording, and the run folder covers the instants every node recorded",
+            d.id,
+            d.last_row_s
+                .map(|t| format!(" at about t = {t:.2} s (its last recorded row)"))
+                .unwrap_or_default()
+        );
+    }
     let live = live.map(|l| l.finish(&recs));
     let nodes = nodes_json(&recs);
     let nodes_text = serde_json::to_string_pretty(&nodes)? + "\n";
@@ -203,5 +223,9 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
             dir.display()
         )?;
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(if failed.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
 }

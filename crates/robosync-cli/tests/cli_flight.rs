@@ -239,3 +239,95 @@ fn a_leader_killed_and_restarted_2_s_later_is_tracked_again_and_leaves_its_recor
         );
     }
 }
+
+/// The pids of the children of process `pid` (their parent in /proc/PID/stat; Linux).
+fn children_of(pid: u32) -> Vec<u32> {
+    let Ok(procs) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    procs
+        .flatten()
+        .filter_map(|e| e.file_name().to_str()?.parse::<u32>().ok())
+        .filter(|p| {
+            std::fs::read_to_string(format!("/proc/{p}/stat")).is_ok_and(|s| {
+                // pid (comm) state ppid …: the fields after the last ')'.
+                s.rsplit_once(')')
+                    .and_then(|(_, rest)| rest.split_whitespace().nth(1)?.parse::<u32>().ok())
+                    == Some(pid)
+            })
+        })
+        .collect()
+}
+
+#[test]
+fn fleet_gathers_what_a_killed_node_left_says_when_it_died_and_writes_the_run_folder() {
+    if !Path::new("/proc/self/stat").exists() {
+        println!("skipped: needs /proc to find the fleet's node processes");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let mut cmd = bin();
+    cmd.current_dir(dir.path()).args([
+        "fleet",
+        "--set",
+        "duration_s=8",
+        "--set",
+        "metrics.settle_s=1",
+        "--time-scale",
+        "1",
+        "--startup-s",
+        "1",
+        "--out",
+        "run",
+        "--json",
+    ]);
+    let fleet = spawn_piped(&mut cmd);
+    // The follower node: the fleet's child whose command line says so.
+    let follower = (0..200)
+        .find_map(|_| {
+            std::thread::sleep(Duration::from_millis(50));
+            children_of(fleet.id()).into_iter().find(|p| {
+                std::fs::read(format!("/proc/{p}/cmdline"))
+                    .is_ok_and(|c| c.split(|b| *b == 0).any(|a| a == b"follower"))
+            })
+        })
+        .expect("the fleet started no follower");
+    let _ = &fleet;
+    // About 3 s into the run (1 s of start-up), SIGKILL by its pid.
+    std::thread::sleep(Duration::from_secs(4));
+    let killed = Command::new("kill")
+        .args(["-KILL", &follower.to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let out = wait_bounded(fleet, Duration::from_secs(60));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    println!(
+        "{}",
+        stderr
+            .lines()
+            .filter(|l| l.starts_with("fleet:"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("follower died at about t = "), "{stderr}");
+    let nodes = read_json(&dir.path().join("run/nodes.json"));
+    let f = &nodes["by_node"]["follower"];
+    assert_eq!(f["stop_reason"], "died", "{f}");
+    let last = f["last_row_s"].as_f64().unwrap();
+    assert!(
+        (1.0..4.5).contains(&last),
+        "the follower's last row at {last} s"
+    );
+    assert!(f["stats"]["frames_accepted"].as_u64().unwrap() > 10, "{f}");
+    let l = &nodes["by_node"]["leader"];
+    assert_eq!(l["stop_reason"], "signal", "{l}");
+    let summary = read_json(&dir.path().join("run/summary.json"));
+    assert!(
+        summary["robots"]["follower"]["error_rms_m"]
+            .as_f64()
+            .is_some(),
+        "{summary}"
+    );
+}

@@ -26,6 +26,7 @@
 use crate::clock::unix_ns;
 use crate::merge::{merge_records, MergeError};
 use crate::node::{needs_identity, needs_psk, NodeError, NodeRecord};
+use crate::node_recording::record_from_flight;
 use crate::LatencyHistogram;
 use robosync_link::identity::{
     generate_identity, identity_paths, load_identity_for, load_roster, write_roster, IdentityError,
@@ -162,6 +163,8 @@ pub struct PlannedNode {
     pub connect: Vec<String>,
     /// Where it writes its record.
     pub record: PathBuf,
+    /// Where it streams its flight recording (what is left of a node that died).
+    pub mcap: PathBuf,
 }
 
 /// Everything the nodes of a fleet need, written and chosen, before any is started.
@@ -294,6 +297,8 @@ impl FleetPlan {
         push(&origin_unix_ns.to_string());
         push(&"--record");
         push(&node.record);
+        push(&"--mcap");
+        push(&node.mcap);
         for ep in &node.connect {
             push(&"--connect");
             push(ep);
@@ -368,7 +373,7 @@ impl FleetPlan {
                     return Err(system("starting a node")(e));
                 }
             }
-            fleet.records.push(node.record.clone());
+            fleet.records.push((node.record.clone(), node.mcap.clone()));
         }
         Ok(fleet)
     }
@@ -456,6 +461,7 @@ fn plan_nodes(
             listen: ep(ports[pos]),
             connect: ports[pos + 1..].iter().map(|&p| ep(p)).collect(),
             record: work.join(format!("node-{i}.json")),
+            mcap: work.join(format!("node-{i}.mcap")),
         })
         .collect())
 }
@@ -480,7 +486,8 @@ pub struct Fleet {
     children: Vec<(String, Child)>,
     /// The threads that copy the nodes' standard error, line by line ([`relay_lines`]).
     relays: Vec<JoinHandle<()>>,
-    records: Vec<PathBuf>,
+    /// Each node's record and flight recording.
+    records: Vec<(PathBuf, PathBuf)>,
     failed: Vec<String>,
     start: Instant,
     deadline: Duration,
@@ -531,7 +538,11 @@ impl Fleet {
     pub fn stop(&mut self, grace: Duration) {
         terminate(&mut self.children);
         let stragglers = reap(&mut self.children, grace);
-        self.failed.extend(stragglers);
+        for id in stragglers {
+            if !self.failed.contains(&id) {
+                self.failed.push(id);
+            }
+        }
         self.join_relays();
     }
 
@@ -571,15 +582,44 @@ impl Fleet {
 
     /// The nodes' records, in start order (the leader first), and their merge into the
     /// simulator's output.
+    ///
+    /// A node that died (killed, and so wrote no record) is rebuilt from its flight recording
+    /// ([`record_from_flight`]: rows and counters up to its last chunk) and named in
+    /// [`FleetResults::died`]; the merge then covers the instants every node recorded.
     pub fn results(&self, scenario: &Scenario) -> Result<FleetResults, FleetError> {
         let mut records = Vec::new();
-        for r in &self.records {
-            let text =
-                std::fs::read(r).map_err(system(format!("reading node record {}", r.display())))?;
-            records.push(serde_json::from_slice::<NodeRecord>(&text)?);
+        let mut died = Vec::new();
+        for (r, mcap) in &self.records {
+            let rec = match std::fs::read(r) {
+                Ok(text) => serde_json::from_slice::<NodeRecord>(&text)?,
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                    let rec =
+                        record_from_flight(scenario, mcap).map_err(|e| FleetError::System {
+                            what: format!(
+                            "node record {} is missing and its flight recording {} does not help",
+                            r.display(),
+                            mcap.display()
+                        ),
+                            source: std::io::Error::other(e.to_string()),
+                        })?;
+                    died.push(DiedNode {
+                        id: rec.id.clone(),
+                        last_row_s: rec.series.t_s.last().copied(),
+                    });
+                    rec
+                }
+                Err(e) => {
+                    return Err(system(format!("reading node record {}", r.display()))(e));
+                }
+            };
+            records.push(rec);
         }
         let output = merge_records(scenario, &records)?;
-        Ok(FleetResults { records, output })
+        Ok(FleetResults {
+            records,
+            output,
+            died,
+        })
     }
 }
 
@@ -590,6 +630,18 @@ pub struct FleetResults {
     pub records: Vec<NodeRecord>,
     /// The records merged into the simulator's output.
     pub output: RunOutput,
+    /// The nodes that died (no record): rebuilt from their flight recordings.
+    pub died: Vec<DiedNode>,
+}
+
+/// A node of a fleet that left no record, only its flight recording.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct DiedNode {
+    /// The robot id.
+    pub id: String,
+    /// Simulated time of its last recorded row, s (about when it died: its recording is
+    /// flushed every 0.5 s of wall time).
+    pub last_row_s: Option<f64>,
 }
 
 /// SIGTERM to every child still running (by its pid), so it stops its robot cleanly.
@@ -648,6 +700,7 @@ pub fn nodes_json(recs: &[NodeRecord]) -> serde_json::Value {
             serde_json::json!({
                 "stats": r.stats,
                 "stop_reason": r.stop_reason,
+                "last_row_s": r.series.t_s.last(),
                 "latency_p50_us": us(lat, 0),
                 "latency_p99_us": us(lat, 1),
                 "latency_max_us": us(lat, 2),
@@ -755,6 +808,8 @@ mod tests {
             "123".into(),
             "--record".into(),
             follower.record.display().to_string(),
+            "--mcap".into(),
+            follower.mcap.display().to_string(),
             "--connect".into(),
             plan.nodes[2].listen.clone(),
         ];
@@ -841,11 +896,9 @@ mod tests {
         assert_eq!(fleet.wait(&stop), WaitEnd::Failed);
         assert_eq!(fleet.failed(), ["bad".to_string()]);
         fleet.stop(STOP_GRACE);
-        // SIGTERM ends `sleep` long before the grace period; a signal is a failure.
-        assert_eq!(
-            fleet.failed(),
-            ["bad".to_string(), "bad".into(), "slow".into()]
-        );
+        // SIGTERM ends `sleep` long before the grace period; a signal is a failure. Each
+        // node is named once.
+        assert_eq!(fleet.failed(), ["bad".to_string(), "slow".into()]);
         assert!(fleet.elapsed_s() < STOP_GRACE.as_secs_f64() + 50.0);
     }
 

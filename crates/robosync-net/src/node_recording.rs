@@ -379,3 +379,76 @@ impl NodeObserver for FlightLog {
         });
     }
 }
+
+/// A node's record rebuilt from its flight recording at `path` (a node that died: killed, out
+/// of memory, powered off, and so wrote no `--record`): its rows from `/robots/<id>/state`
+/// (`stopped` where a follower commanded zero), its counters from the last
+/// `/robots/<id>/link` message, stop reason `died`. Latency and the per-frame traces are not
+/// in the recording and stay empty.
+pub fn record_from_flight(scenario: &Scenario, path: &Path) -> Result<NodeRecord, RecordingError> {
+    let bytes = std::fs::read(path).map_err(|source| RecordingError::Io {
+        action: "reading",
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut rec = NodeRecord {
+        stop_reason: "died".into(),
+        ..Default::default()
+    };
+    let mut index: Option<usize> = None;
+    robosync_records::flight::for_each_message(&bytes, |topic, _, data| {
+        if let Some(id) = topics::state_robot(topic) {
+            let i = match index {
+                Some(i) => i,
+                None => {
+                    let i = scenario
+                        .robots
+                        .iter()
+                        .position(|r| r.id == id)
+                        .ok_or_else(|| {
+                            RecordingError::NotARecording(format!(
+                                "robot {id:?} is not in the scenario"
+                            ))
+                        })?;
+                    rec.id = id.to_string();
+                    rec.index = i;
+                    index = Some(i);
+                    i
+                }
+            };
+            let v: serde_json::Value = serde_json::from_slice(data)?;
+            let get = |name: &str| {
+                v.get(name)
+                    .and_then(serde_json::Value::as_f64)
+                    .unwrap_or(f64::NAN)
+            };
+            let t = get("t_s");
+            if rec.series.t_s.is_empty() {
+                rec.first_row = (t / scenario.output.record_period_s).round().max(0.0) as u64;
+            }
+            rec.series.t_s.push(t);
+            for (name, col) in RobotSeries::COLUMNS
+                .iter()
+                .zip(rec.series.robot.columns_mut())
+            {
+                col.push(get(name));
+            }
+            let zero = get("nu_mps") == 0.0 && get("omega_radps") == 0.0;
+            rec.series
+                .stopped
+                .push(zero && i != scenario.leader_index());
+        } else if topic.ends_with("/link") && topic.starts_with("/robots/") {
+            if let Ok(stats) = serde_json::from_slice::<NodeStats>(data) {
+                rec.stats = stats;
+            }
+        }
+        Ok(())
+    })?;
+    if index.is_none() {
+        return Err(RecordingError::NotARecording(format!(
+            "{} holds no recorded row of a robot",
+            path.display()
+        )));
+    }
+    Ok(rec)
+}

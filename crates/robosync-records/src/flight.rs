@@ -426,6 +426,28 @@ pub fn recover(bytes: &[u8], output: &Path) -> Result<Recovered, RecordingError>
     })
 }
 
+/// Hands every message of the complete records of `bytes` (an MCAP file, finished or cut off
+/// anywhere) to `f` with its topic and log time, in file order; how many there were.
+pub fn for_each_message(
+    bytes: &[u8],
+    mut f: impl FnMut(&str, u64, &[u8]) -> Result<(), RecordingError>,
+) -> Result<u64, RecordingError> {
+    use ::mcap::read::Options;
+    if !bytes.starts_with(MAGIC) {
+        return Err(RecordingError::NotARecording(
+            "not an MCAP file: it does not start with the MCAP magic bytes".into(),
+        ));
+    }
+    let prefix = &bytes[..whole_records_end(bytes)];
+    let mut n = 0;
+    for m in ::mcap::MessageStream::new_with_options(prefix, Options::IgnoreEndMagic.into())? {
+        let Ok(m) = m else { break };
+        f(&m.channel.topic, m.log_time, &m.data)?;
+        n += 1;
+    }
+    Ok(n)
+}
+
 /// The length of the magic and every whole record after it (a record is whole when its
 /// opcode, its length and all of its content are there).
 fn whole_records_end(bytes: &[u8]) -> usize {
