@@ -16,6 +16,8 @@ pub enum InitiatorStep {
         /// The session's keys.
         keys: SessionKeys,
     },
+    /// An authentic message that changes nothing (an announcement not followed).
+    Ignored,
 }
 
 pub(super) enum InitState {
@@ -43,6 +45,15 @@ pub struct Initiator {
     pub sent: u64,
     /// Messages dropped because their link MAC failed (forged challenges and responses).
     pub forged: u64,
+    /// Authentic announcements followed (a hello sent at once).
+    pub announcements_followed: u64,
+    /// Authentic announcements ignored (a session was up or under way, the start was
+    /// followed already, or a hello went out less than [`ANNOUNCE_MIN_GAP_NS`] ago).
+    pub announcements_ignored: u64,
+    /// Start ids of the newest announcements followed.
+    pub(super) followed_starts: VecDeque<u64>,
+    /// Monotonic time the newest hello was sent.
+    pub(super) hello_at_ns: Option<u64>,
 }
 
 impl core::fmt::Debug for Initiator {
@@ -74,6 +85,10 @@ impl Initiator {
             completed: 0,
             sent: 0,
             forged: 0,
+            announcements_followed: 0,
+            announcements_ignored: 0,
+            followed_starts: VecDeque::with_capacity(ANNOUNCE_MEMORY),
+            hello_at_ns: None,
         }
     }
 
@@ -110,6 +125,7 @@ impl Initiator {
         self.attempt = random_u64()?;
         self.state = InitState::AwaitChallenge;
         self.next_try_ns = now_ns.saturating_add(self.backoff_ns);
+        self.hello_at_ns = Some(now_ns);
         self.backoff_ns = (self.backoff_ns * 2).min(RETRY_MAX_NS);
         self.sent += 1;
         Ok(self.signed(Kind::Hello, Vec::new()))
@@ -132,6 +148,28 @@ impl Initiator {
             return self.hello(now_ns).map(Some);
         }
         Ok(None)
+    }
+
+    /// An authentic announcement of the responder's start `start` (module docs): a hello at
+    /// once, or [`InitiatorStep::Ignored`] with nothing changed but a counter.
+    fn on_announce(&mut self, start: u64, now_ns: u64) -> Result<InitiatorStep, HandshakeError> {
+        // A hello of its own went out just now, or a leader answered and the handshake is
+        // under way: nothing to hurry.
+        let recent = self
+            .hello_at_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) < ANNOUNCE_MIN_GAP_NS);
+        let answered = matches!(self.state, InitState::AwaitResponse(_));
+        if self.established() || recent || answered || self.followed_starts.contains(&start) {
+            self.announcements_ignored += 1;
+            return Ok(InitiatorStep::Ignored);
+        }
+        if self.followed_starts.len() >= ANNOUNCE_MEMORY {
+            self.followed_starts.pop_front();
+        }
+        self.followed_starts.push_back(start);
+        self.announcements_followed += 1;
+        self.backoff_ns = RETRY_INITIAL_NS;
+        self.hello(now_ns).map(InitiatorStep::Send)
     }
 
     /// The sender restarted or went silent: start a new handshake at the next poll.
@@ -163,6 +201,9 @@ impl Initiator {
             return Err(HandshakeError::Authentication);
         }
         check_peer(msg, self.peer, self.me)?;
+        if msg.kind == Kind::Announce {
+            return self.on_announce(msg.attempt, now_ns);
+        }
         if msg.attempt != self.attempt {
             return Err(HandshakeError::Unexpected(msg.kind));
         }
