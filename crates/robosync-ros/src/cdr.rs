@@ -63,6 +63,16 @@ pub enum CdrError {
         /// What is wrong.
         problem: &'static str,
     },
+    /// A field holds a value its type does not allow (a `nanosec` of 10⁹ or more).
+    #[error("{type_name}: field {field} at offset {offset} is out of range")]
+    OutOfRange {
+        /// The message type.
+        type_name: &'static str,
+        /// The field.
+        field: &'static str,
+        /// Its offset in the payload.
+        offset: usize,
+    },
     /// Bytes are left after the last field (beyond the at most 3 bytes of padding DDS adds).
     #[error("{type_name}: {extra} bytes after the last field; is this really a {type_name}?")]
     Trailing {
@@ -176,6 +186,11 @@ impl<'a> Reader<'a> {
         out.copy_from_slice(chunk);
         self.pos = start + N;
         Ok(out)
+    }
+
+    /// The payload offset of the next byte to read.
+    pub fn offset(&self) -> usize {
+        self.pos
     }
 
     /// A `uint32`.

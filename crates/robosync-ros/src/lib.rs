@@ -9,7 +9,7 @@
 //! * [`cdr`]: a small CDR reader and writer (XCDR1, the encoding of ROS 2 messages): the
 //!   4-byte encapsulation header, then the fields, each aligned to its own size counted from
 //!   the byte after that header.
-//! * [`msg`]: the message types ([`Twist`], [`Odometry`] and what they are made of) as plain
+//! * [`msg`]: the message types ([`Twist`], [`Odometry`], [`Clock`] and what they are made of) as plain
 //!   data, with [`Twist::to_cdr`] / [`Twist::from_cdr`] and the same for [`Odometry`].
 //! * [`names`]: ROS names to the bridge's key expressions (`/bot1/cmd_vel` → `bot1/cmd_vel`).
 //!
@@ -34,7 +34,7 @@ pub mod names;
 
 pub use cdr::CdrError;
 pub use msg::{
-    Header, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time, Twist,
+    Clock, Header, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time, Twist,
     TwistWithCovariance, Vector3,
 };
 pub use names::{topic_key, NameError};

@@ -12,6 +12,16 @@
 //!                                  float64[36] covariance
 //!                                geometry_msgs/TwistWithCovariance twist
 //!                                  Twist twist, float64[36] covariance
+//! rosgraph_msgs/msg/Clock        builtin_interfaces/Time clock           (int32 sec, uint32 nanosec)
+//! ```
+//!
+//! A `Clock` in CDR is 12 bytes:
+//!
+//! ```text
+//! byte 0    1    2    3    4 .. 8          8 .. 12
+//!      ┌────┬────┬────┬────┬───────────────┬──────────────────┐
+//!      │ 00 │ 01 │ 00 │ 00 │ sec (i32 LE)  │ nanosec (u32 LE) │
+//!      └────┴────┴────┴────┴───────────────┴──────────────────┘
 //! ```
 
 use crate::cdr::{CdrError, Reader, Writer};
@@ -189,8 +199,61 @@ pub struct Odometry {
     pub twist: TwistWithCovariance,
 }
 
+/// `rosgraph_msgs/msg/Clock`: the simulated time a simulator publishes on `/clock` for the
+/// nodes that run with `use_sim_time`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Clock {
+    /// The time.
+    pub clock: Time,
+}
+
+impl Time {
+    /// The largest time there is (`sec = i32::MAX`, `nanosec = 999 999 999`).
+    pub const MAX: Time = Time {
+        sec: i32::MAX,
+        nanosec: 999_999_999,
+    };
+
+    /// Nanoseconds since the epoch (a negative time counts as 0).
+    pub fn as_ns(&self) -> u64 {
+        u64::try_from(self.sec).unwrap_or(0) * 1_000_000_000 + u64::from(self.nanosec)
+    }
+}
+
+impl Clock {
+    /// The CDR bytes (little-endian, with the encapsulation header): 12 bytes.
+    pub fn to_cdr(&self) -> Vec<u8> {
+        let mut w = Writer::new();
+        w.i32(self.clock.sec);
+        w.u32(self.clock.nanosec);
+        w.finish()
+    }
+
+    /// Decodes CDR bytes (either byte order). A `nanosec` of 10⁹ or more is refused: it is
+    /// not a time.
+    pub fn from_cdr(bytes: &[u8]) -> Result<Self, CdrError> {
+        let mut r = Reader::new(bytes, type_names::CLOCK)?;
+        let sec = r.i32("clock.sec")?;
+        let at = r.offset();
+        let nanosec = r.u32("clock.nanosec")?;
+        if nanosec >= 1_000_000_000 {
+            return Err(CdrError::OutOfRange {
+                type_name: type_names::CLOCK,
+                field: "clock.nanosec",
+                offset: at,
+            });
+        }
+        r.finish()?;
+        Ok(Clock {
+            clock: Time { sec, nanosec },
+        })
+    }
+}
+
 /// ROS type names, as DDS and the bridge spell them.
 pub mod type_names {
+    /// `rosgraph_msgs/msg/Clock`.
+    pub const CLOCK: &str = "rosgraph_msgs/msg/Clock";
     /// `geometry_msgs/msg/Twist`.
     pub const TWIST: &str = "geometry_msgs/msg/Twist";
     /// `nav_msgs/msg/Odometry`.
@@ -374,6 +437,11 @@ pub mod definitions {
         )
     }
 
+    /// `rosgraph_msgs/msg/Clock` with its dependency.
+    pub fn clock() -> String {
+        format!("builtin_interfaces/Time clock\n{SEP}MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n")
+    }
+
     /// `nav_msgs/msg/Odometry` with its dependencies.
     pub fn odometry() -> String {
         [
@@ -489,6 +557,45 @@ mod tests {
             w: 0.0,
         };
         assert_eq!(zero.yaw_rad(), None);
+    }
+
+    #[test]
+    fn clock_bytes_are_the_header_sec_and_nanosec() {
+        let c = Clock {
+            clock: Time::from_ns(12_345_000_000),
+        };
+        let b = c.to_cdr();
+        // The same 12 bytes as robosync.physics.cdr.encode_clock (python/tests/test_physics.py).
+        let mut want = vec![0, 1, 0, 0, 12, 0, 0, 0];
+        want.extend_from_slice(&345_000_000u32.to_le_bytes());
+        assert_eq!(b, want);
+        assert_eq!(Clock::from_cdr(&b).unwrap(), c);
+        assert_eq!(c.clock.as_ns(), 12_345_000_000);
+        let max = Clock { clock: Time::MAX }.to_cdr();
+        assert_eq!(Clock::from_cdr(&max).unwrap().clock, Time::MAX);
+        let mut be = vec![0, 0, 0, 0];
+        be.extend_from_slice(&7i32.to_be_bytes());
+        be.extend_from_slice(&5u32.to_be_bytes());
+        assert_eq!(Clock::from_cdr(&be).unwrap().clock.as_ns(), 7_000_000_005);
+    }
+
+    #[test]
+    fn malformed_clocks_are_refused() {
+        let b = Clock::default().to_cdr();
+        match Clock::from_cdr(&b[..10]) {
+            Err(CdrError::Truncated { field, .. }) => assert_eq!(field, "clock.nanosec"),
+            other => panic!("{other:?}"),
+        }
+        let mut bad = b.clone();
+        bad[8..12].copy_from_slice(&1_000_000_000u32.to_le_bytes());
+        let e = Clock::from_cdr(&bad).unwrap_err();
+        assert!(e.to_string().contains("clock.nanosec"), "{e}");
+        let mut long = b;
+        long.extend_from_slice(&[0; 4]);
+        assert!(matches!(
+            Clock::from_cdr(&long),
+            Err(CdrError::Trailing { extra: 4, .. })
+        ));
     }
 
     #[test]

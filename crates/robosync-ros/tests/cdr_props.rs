@@ -3,7 +3,7 @@
 
 use proptest::prelude::*;
 use robosync_ros::{
-    Header, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time, Twist,
+    Clock, Header, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time, Twist,
     TwistWithCovariance, Vector3,
 };
 
@@ -92,6 +92,15 @@ proptest! {
     fn any_bytes_decode_to_a_message_or_an_error(b in proptest::collection::vec(any::<u8>(), 0..900)) {
         let _ = Twist::from_cdr(&b);
         let _ = Odometry::from_cdr(&b);
+        let _ = Clock::from_cdr(&b);
+    }
+
+    #[test]
+    fn clock_round_trips(sec in any::<i32>(), nanosec in 0u32..1_000_000_000) {
+        let c = Clock { clock: Time { sec, nanosec } };
+        let b = c.to_cdr();
+        prop_assert_eq!(b.len(), 12);
+        prop_assert_eq!(Clock::from_cdr(&b).unwrap(), c);
     }
 
     #[test]
