@@ -36,3 +36,16 @@ pub fn pose_hs_key(fleet: &str, from: &str, to: &str, initiator: bool) -> String
 pub fn pose_domain(fleet: &str) -> String {
     format!("{fleet}/pose")
 }
+
+/// The key expression on which node `id` asks the physics process of a lockstep run for its
+/// next turn (a `rosgraph_msgs/msg/Clock`: the time it sleeps until):
+/// `robosync/<fleet>/<id>/clock/physics` (docs/physics.md).
+pub fn sim_request_key(fleet: &str, id: &str) -> String {
+    format!("robosync/{fleet}/{id}/clock/physics")
+}
+
+/// The key expression on which the physics process grants node `id` its turn (a
+/// `rosgraph_msgs/msg/Clock`: the time now): `robosync/<fleet>/physics/clock/<id>`.
+pub fn sim_grant_key(fleet: &str, id: &str) -> String {
+    format!("robosync/{fleet}/physics/clock/{id}")
+}

@@ -12,11 +12,14 @@
 //! at once and whose wall reading a test steps on a schedule; [`Lockstep`] is a simulated
 //! clock shared by several nodes of one process, which take turns and let time move only
 //! when all of them wait for it ([`lockstep`]), so a run of many nodes gives the same records
-//! on any machine.
+//! on any machine. [`SimTimeClock`] is simulated time owned by a physics process elsewhere
+//! (`--use-sim-time`, [`sim_time`]): the node steps when the physics grants it a turn.
 
 pub mod lockstep;
+pub mod sim_time;
 
 pub use lockstep::{Lockstep, LockstepClock, STALL_LIMIT};
+pub use sim_time::{SimTimeClock, SimTimeLimits};
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
