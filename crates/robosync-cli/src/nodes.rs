@@ -4,8 +4,9 @@ use crate::node_report::{node_line, print_event};
 use crate::run::ScenarioArgs;
 use crate::ui::usage;
 use clap::Args;
+use robosync_net::clock::{Clock, SimTimeClock, SimTimeLimits, SystemClock};
 use robosync_net::setup::{NodeRequest, NodeSetup};
-use robosync_net::{run_node, unix_ns, NodeError, NodeRecord, ZenohTransport};
+use robosync_net::{run_node_with, unix_ns, NodeError, NodeRecord, ZenohTransport};
 use robosync_scenario::Scenario;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -87,6 +88,12 @@ pub struct NodeArgs {
     /// Stop at this simulated time, s (default: the scenario's duration_s).
     #[arg(long, value_name = "S")]
     pub duration_s: Option<f64>,
+    /// Step on simulated time owned by a physics process (`robosync-physics --lockstep ID,…`,
+    /// docs/physics.md): each step waits for its turn, so the run repeats and goes as fast as
+    /// the machine allows. Needs --time-scale 1; waits at most 120 s for the first turn and
+    /// 30 s for every later one, then fails.
+    #[arg(long)]
+    pub use_sim_time: bool,
     // --- TLS and access control (certs.rs) ---
     #[command(flatten)]
     pub tls: crate::certs::TlsArgs,
@@ -165,8 +172,33 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
         ),
         None => {}
     }
+    if a.use_sim_time && setup.config.time_scale != 1.0 {
+        return Err(usage(format!(
+            "--time-scale {} with --use-sim-time: simulated time comes from the physics \
+             process; drop --time-scale (or give 1)",
+            setup.config.time_scale
+        )));
+    }
     let transport = ZenohTransport::open(&setup.zenoh)?;
     let config = &setup.config;
+    let sim_clock = match a.use_sim_time {
+        true => Some(SimTimeClock::open(
+            &transport,
+            &config.fleet,
+            &name,
+            config.origin_unix_ns,
+            SimTimeLimits::default(),
+        )?),
+        false => None,
+    };
+    let system_clock = SystemClock::new();
+    let clock: &dyn Clock = match &sim_clock {
+        Some(c) => {
+            eprintln!("{name}: simulated time: a turn at a time from the physics process");
+            c
+        }
+        None => &system_clock,
+    };
     // What the session really opened, from its effective configuration.
     eprintln!(
         "{name}: fleet {}, {}, origin {} ns, time scale {}",
@@ -181,7 +213,7 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
             scenario.ros2.command_period_s
         );
     }
-    let rec = match run_with_views(&a, &scenario, &setup, &transport, stop)? {
+    let rec = match run_with_views(&a, &scenario, &setup, &transport, clock, stop)? {
         Ok(r) => r,
         Err(
             e @ (NodeError::MissingPsk { .. }
@@ -195,6 +227,8 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
         ) => return Err(usage(e)),
         Err(e) => return Err(e.into()),
     };
+    // Leaves the lockstep (its last request) while the session is still open.
+    drop(sim_clock);
     let _ = transport.close();
     if let Some(path) = &a.record {
         write_json_atomic(path, &rec)?;
@@ -216,6 +250,7 @@ fn run_with_views(
     scenario: &Scenario,
     setup: &NodeSetup,
     transport: &ZenohTransport,
+    clock: &dyn Clock,
     stop: &std::sync::atomic::AtomicBool,
 ) -> anyhow::Result<Result<NodeRecord, NodeError>> {
     let (name, config) = (&setup.name, &setup.config);
@@ -241,7 +276,9 @@ fn run_with_views(
         false => None,
     };
     let result = if live.is_none() && feed.is_none() {
-        run_node(scenario, config, transport, stop, |e| print_event(name, e))
+        run_node_with(scenario, config, transport, clock, stop, |e| {
+            print_event(name, e)
+        })
     } else {
         // Stamped at the wall-clock instant of the simulated time.
         let tap = crate::live_node::LiveTap {
@@ -251,10 +288,11 @@ fn run_with_views(
             feed: feed.as_ref(),
             topics: crate::live_node::robot_topics(name),
         };
-        robosync_net::run_node_observed(
+        robosync_net::run_node_observed_with(
             scenario,
             config,
             transport,
+            clock,
             stop,
             |e| print_event(name, e),
             &tap,

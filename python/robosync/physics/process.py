@@ -121,15 +121,25 @@ class Physics:
             return session.declare_publisher(key, priority=prio, congestion_control=block)
 
         self.odom_pub, self.truth_pub = {}, {}
+        # One subscriber for every command and every request: Zenoh delivers a peer's
+        # messages to one subscriber in the order they were put, which two subscribers'
+        # callbacks would not keep (a step's Twist must count before the request ending it).
+        self.routes = {}
         for r in args.robot:
             name, ns = r["name"], r["ns"]
             self.odom_pub[name] = pub(topic_key(ns, ODOMETRY))
             self.truth_pub[name] = pub(topic_key(ns, GROUND_TRUTH))
-            self.subs.append(session.declare_subscriber(topic_key(ns, CMD_VEL), self._on_twist(name)))
+            self.routes[topic_key(ns, CMD_VEL)] = self._on_twist(name)
         self.clock_pub = pub(CLOCK)
         self.turn_pub = {n: pub(turn_key(args.fleet, n)) for n in args.lockstep}
         for n in args.lockstep:
-            self.subs.append(session.declare_subscriber(ready_key(args.fleet, n), self._on_ready(n)))
+            self.routes[ready_key(args.fleet, n)] = self._on_ready(n)
+        self.subs.append(session.declare_subscriber("**", self._dispatch))
+
+    def _dispatch(self, sample):
+        route = self.routes.get(str(sample.key_expr))
+        if route is not None:
+            route(sample)
 
     def _on_twist(self, name):
         def cb(sample):
@@ -163,6 +173,8 @@ class Physics:
         with self.cv:
             cmds, self.pending = self.pending, []
         for name, v, w in cmds:
+            if self.args.trace:
+                print(f"trace: t={self.world.t_ns} twist {name} {v!r} {w!r}", file=sys.stderr)
             self.world.command(name, v, w)
 
     def publish(self, t_ns: int) -> None:
@@ -230,6 +242,10 @@ def run(args) -> dict:
                               n for n, w in ph.wake.items() if w is None)
                           + f" within {args.start_timeout_s} s of the start (are they running with "
                             "--use-sim-time and connected to this process?)")
+            # Zenoh declares subscriptions to the other peers asynchronously: a frame put at
+            # t = 0 before the route to its subscriber is known would be lost in one run and
+            # not in the next. Time starts once the declarations have settled.
+            time.sleep(args.settle_s)
         while True:
             ph.apply_commands()
             if t_ns >= next_odom:
@@ -318,6 +334,9 @@ def main(argv=None) -> int:
     p.add_argument("--odometry-rate-hz", type=float, default=DEFAULT_ODOMETRY_RATE_HZ, help="odometry messages per simulated second")
     p.add_argument("--record-period-s", type=float, default=0.01, help="period of the --truth-csv rows")
     p.add_argument("--truth-csv", default=None, help="write ground truth and odometry rows here")
+    p.add_argument("--trace", action="store_true", help="print every Twist applied, with its time (stderr)")
+    p.add_argument("--settle-s", type=float, default=1.0,
+                   help="lockstep: real time between the last node's first request and t = 0")
     p.add_argument("--stall-s", type=float, default=30.0, help="real time a lockstep node may take for a turn")
     p.add_argument("--start-timeout-s", type=float, default=120.0, help="real time for every lockstep node's first request")
     args = p.parse_args(argv)

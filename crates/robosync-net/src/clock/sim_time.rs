@@ -17,8 +17,8 @@
 //! ```
 //!
 //! The first reading of the clock asks for a turn at 0. A node that leaves asks for the
-//! largest time there is ([`robosync_ros::Time::MAX`]). Requests go on a publisher that
-//! must not drop and has the priority of the node's `cmd_vel` commands, so the physics sees a
+//! largest time there is ([`robosync_ros::Time::MAX`]). Requests go on a publisher with the
+//! priority and congestion control of the node's `cmd_vel` commands, so the physics sees a
 //! step's command before the request that ends the step.
 //!
 //! Every wait is bounded: while it waits the node repeats its request every [`RESEND`] (a
@@ -96,7 +96,7 @@ impl SimTimeClock {
             &sim_grant_key(fleet, id),
             InboxLimits::with_max_sample_len(64),
         )?;
-        let requests = transport.publisher_with(&sim_request_key(fleet, id), Urgency::Critical)?;
+        let requests = transport.publisher_with(&sim_request_key(fleet, id), Urgency::Control)?;
         Ok(Self {
             grants: Mutex::new(grants),
             requests: Mutex::new(requests),
