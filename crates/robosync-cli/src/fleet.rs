@@ -94,6 +94,13 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
             a.startup_s
         )));
     }
+    if scenario.plant.is_physics() && scenario.plant.lockstep && a.time_scale != 1.0 {
+        return Err(usage(format!(
+            "--time-scale {} with plant.lockstep = true: the physics owns time; drop \
+             --time-scale, or --set plant.lockstep=false for a real-time physics run",
+            a.time_scale
+        )));
+    }
     let out_dir = a
         .out
         .clone()
@@ -132,6 +139,8 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         )?),
         None => None,
     };
+    // The physics first: the nodes connect to it (and it stops by its pid when dropped).
+    let physics = crate::fleet_physics::Physics::start(&plan, &scenario)?;
     let mut nodes = match &live {
         Some(_) => plan.spawn_feeding(&exe)?,
         None => plan.spawn(&exe)?,
@@ -159,9 +168,35 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::FAILURE);
     }
     let FleetResults {
-        records: recs,
-        output,
+        records: mut recs,
+        mut output,
     } = nodes.results(&scenario)?;
+    // A physics run: its report, and the ground truth as the robots' poses (the odometry the
+    // nodes drove on goes beside it, in truth.csv and the summary's "plant").
+    let mut plant_files: Vec<(&str, Vec<u8>)> = Vec::new();
+    let plant = match physics {
+        Some(ph) => {
+            let truth = ph.ground_truth(&mut recs)?;
+            let report = ph.finish()?;
+            output = robosync_net::merge_records(&scenario, &recs)?;
+            let truth_csv = std::fs::read(
+                plan.physics
+                    .as_ref()
+                    .map(|p| &p.truth_csv)
+                    .context("physics plan")?,
+            )?;
+            plant_files.push(("truth.csv", truth_csv));
+            plant_files.push(("physics.json", serde_json::to_vec_pretty(&report)?));
+            Some(serde_json::json!({
+                "kind": "mujoco",
+                "lockstep": scenario.plant.lockstep,
+                "friction": scenario.plant.friction,
+                "odometry_drift": truth.odometry_drift(),
+                "physics": report,
+            }))
+        }
+        None => None,
+    };
     let live = live.map(|l| l.finish(&recs));
     let nodes = nodes_json(&recs);
     let nodes_text = serde_json::to_string_pretty(&nodes)? + "\n";
@@ -172,12 +207,18 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         &output,
         wall,
         robosync_report::run_folder::RecordOptions { mcap: a.mcap },
-        &[("nodes.json", nodes_text.as_bytes())],
+        &[("nodes.json", nodes_text.as_bytes())]
+            .into_iter()
+            .chain(plant_files.iter().map(|(n, b)| (*n, b.as_slice())))
+            .collect::<Vec<_>>(),
     )?;
     if a.json {
         let mut s = robosync_report::run_folder::summary(&scenario, &output, wall);
         if let Some(o) = s.as_object_mut() {
             o.insert("nodes".into(), nodes);
+            if let Some(p) = &plant {
+                o.insert("plant".into(), p.clone());
+            }
             if let Some(l) = &live {
                 o.insert("live".into(), serde_json::to_value(l)?);
             }
@@ -198,10 +239,30 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         if let Some(l) = &live {
             outln!("{}", l.line())?;
         }
+        if let Some(p) = &plant {
+            outln!("  plant: MuJoCo ROSbots, poses from the physics ground truth; wheel odometry vs truth: {}", drift_line(p))?;
+        }
         outln!(
             "wrote {}/ (the files of `robosync run`, and nodes.json)",
             dir.display()
         )?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `leader 0.12 m (max 0.30 m), follower …` from the summary's `plant.odometry_drift`.
+fn drift_line(plant: &serde_json::Value) -> String {
+    let Some(d) = plant["odometry_drift"].as_object() else {
+        return String::new();
+    };
+    d.iter()
+        .map(|(id, v)| {
+            format!(
+                "{id} {:.3} m at the end (max {:.3} m)",
+                v["final_m"].as_f64().unwrap_or(f64::NAN),
+                v["max_m"].as_f64().unwrap_or(f64::NAN)
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
 }

@@ -13,6 +13,7 @@ mod check;
 mod estimate;
 mod fleet;
 mod fleet_live;
+mod fleet_physics;
 mod gallery;
 mod graph;
 mod keygen;

@@ -124,6 +124,12 @@ pub struct RunArgs {
 /// `robosync run`.
 pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
     let scenario = a.scenario.load()?;
+    if scenario.plant.is_physics() {
+        return Err(crate::ui::usage(
+            "plant.kind = \"mujoco\": `robosync run` is the kinematic engine; run the physics \
+             with `robosync fleet`, or add --set plant.kind=\"kinematic\"",
+        ));
+    }
     if let Some(w) = scenario.settle_window_warning(scenario.duration_s) {
         eprintln!("warning: {w}");
     }

@@ -47,6 +47,9 @@ pub const STOP_GRACE: Duration = Duration::from_secs(10);
 /// Wall-clock time a fleet gets beyond its start-up and its scaled duration before it is
 /// stopped.
 pub const DEADLINE_MARGIN_S: f64 = 30.0;
+/// Wall-clock seconds a lockstep physics fleet may take per simulated second before the fleet
+/// is stopped.
+pub const LOCKSTEP_WALL_PER_SIM: f64 = 20.0;
 /// How often [`Fleet::wait`] looks at the nodes.
 const POLL: Duration = Duration::from_millis(50);
 
@@ -177,6 +180,8 @@ pub struct FleetPlan {
     pub identities: Option<(PathBuf, PathBuf)>,
     /// The nodes, the leader first.
     pub nodes: Vec<PlannedNode>,
+    /// The physics process of a `[plant] kind = "mujoco"` scenario (every node connects to it).
+    pub physics: Option<crate::physics::PhysicsPlan>,
     work: PathBuf,
     options: FleetOptions,
     duration_s: f64,
@@ -233,12 +238,21 @@ impl FleetPlan {
         };
         let scheme = if options.tls { "tls" } else { "tcp" };
         let nodes = plan_nodes(scenario, work, scheme)?;
+        let physics = match scenario.plant.is_physics() {
+            true => Some(crate::physics::PhysicsPlan {
+                endpoint: format!("tcp/127.0.0.1:{}", free_ports(1)?[0]),
+                truth_csv: work.join("truth.csv"),
+                lockstep: scenario.plant.lockstep,
+            }),
+            false => None,
+        };
         if options.tls {
             let ids: Vec<String> = scenario.robots.iter().map(|r| r.id.clone()).collect();
             crate::pki::write_pki(&work.join("pki"), &ids, &crate::pki::with_loopback(&[]), 1)?;
         }
         Ok(Self {
             nodes,
+            physics,
             name,
             scenario_path,
             psk,
@@ -265,9 +279,14 @@ impl FleetPlan {
     /// How long the fleet may run before it is stopped: start-up, the scaled duration and
     /// [`DEADLINE_MARGIN_S`].
     pub fn deadline(&self) -> Duration {
-        Duration::from_secs_f64(
-            self.options.startup_s + self.duration_s / self.options.time_scale + DEADLINE_MARGIN_S,
-        )
+        // A lockstep run has no wall-clock pace (as fast as the machine allows, which may be
+        // slower than real time); each of its turns is bounded by the nodes' and the
+        // physics' own stall limits, so the whole run gets a generous bound.
+        let pace = match &self.physics {
+            Some(p) if p.lockstep => LOCKSTEP_WALL_PER_SIM,
+            _ => 1.0 / self.options.time_scale,
+        };
+        Duration::from_secs_f64(self.options.startup_s + self.duration_s * pace + DEADLINE_MARGIN_S)
     }
 
     /// The arguments of node `pos` (after the node binary's path), given the origin of
@@ -297,6 +316,13 @@ impl FleetPlan {
         for ep in &node.connect {
             push(&"--connect");
             push(ep);
+        }
+        if let Some(p) = &self.physics {
+            push(&"--connect");
+            push(&p.endpoint);
+            if p.lockstep {
+                push(&"--use-sim-time");
+            }
         }
         if let Some(p) = &self.psk {
             push(&"--psk");

@@ -50,6 +50,7 @@ pub mod keyexpr;
 pub mod merge;
 pub mod node;
 pub mod node_recording;
+pub mod physics;
 pub mod pki;
 pub mod ros2;
 pub mod security;

@@ -167,8 +167,11 @@ pub fn resolve(
         }),
         None => None,
     };
-    let ros2_keys = match (scenario.ros2.enabled, &request.follower) {
-        (true, Some(_)) => Some(
+    // A follower in ROS 2 mode, and every robot of a physics plant.
+    let on_ros =
+        (scenario.ros2.enabled && request.follower.is_some()) || scenario.plant.is_physics();
+    let ros2_keys = match on_ros {
+        true => Some(
             crate::ros2::robot_keys(&scenario.ros2.namespace_of(&name)).map_err(|source| {
                 SetupError::Ros2 {
                     robot: name.clone(),

@@ -76,6 +76,7 @@ impl Scenario {
             realism: RealismConfig::default(),
             fleet: None,
             ros2: Ros2Config::default(),
+            plant: Default::default(),
             safety: None,
             robots: vec![
                 robot("leader", Role::Leader),

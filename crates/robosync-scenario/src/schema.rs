@@ -600,6 +600,69 @@ impl Ros2Config {
     }
 }
 
+/// What the robots' bodies are (`[plant]`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlantKind {
+    /// The kinematic unicycle of the engine and the nodes (with `[realism]` on top).
+    #[default]
+    Kinematic,
+    /// Husarion ROSbots as MuJoCo bodies in a physics process (`robosync-physics`, docs/physics.md)
+    /// that every node drives over the ROS 2 interface; run by `robosync fleet`.
+    Mujoco,
+}
+
+fn default_friction() -> f64 {
+    1.0
+}
+
+/// The robots' bodies (`[plant]`, default: the kinematic unicycle).
+///
+/// With `kind = "mujoco"`, `robosync fleet` starts `robosync-physics` beside the nodes: every
+/// robot, the leader too, is a ROSbot body that its node drives through `cmd_vel` and reads
+/// through `odometry/filtered` (the `[ros2]` namespaces, `/{id}` by default), and the run
+/// folder's poses are the physics ground truth. `robosync run` runs the kinematic engine only.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantConfig {
+    /// `"kinematic"` or `"mujoco"`.
+    #[serde(default)]
+    pub kind: PlantKind,
+    /// MJCF file of one robot (names starting `rosbot`, as the shipped `rosbot.xml`); empty:
+    /// the model shipped with the physics package.
+    #[serde(default)]
+    pub model: String,
+    /// Sliding friction coefficient of wheels and floor.
+    #[serde(default = "default_friction")]
+    pub friction: f64,
+    /// The physics process owns time and the nodes take turns with it (`--use-sim-time`);
+    /// false: everything in real time.
+    #[serde(default = "default_true")]
+    pub lockstep: bool,
+}
+
+impl Default for PlantConfig {
+    fn default() -> Self {
+        Self {
+            kind: PlantKind::Kinematic,
+            model: String::new(),
+            friction: default_friction(),
+            lockstep: true,
+        }
+    }
+}
+
+impl PlantConfig {
+    fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// Whether the robots are physics bodies.
+    pub fn is_physics(&self) -> bool {
+        self.kind == PlantKind::Mujoco
+    }
+}
+
 /// Every parameter of an experiment.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -646,6 +709,9 @@ pub struct Scenario {
     /// ROS 2 mode of the follower nodes (default: off).
     #[serde(default, skip_serializing_if = "Ros2Config::is_default")]
     pub ros2: Ros2Config,
+    /// The robots' bodies (default: kinematic).
+    #[serde(default, skip_serializing_if = "PlantConfig::is_default")]
+    pub plant: PlantConfig,
     /// The safety filter between controller and plant (default: none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub safety: Option<SafetyConfig>,

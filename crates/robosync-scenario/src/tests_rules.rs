@@ -62,6 +62,8 @@ const RULES: &[(&[&str], &str)] = &[
     (&["topology.edges=[[\"follower\", \"leader\"]]"], "topology.edges"),
     (&["ros2.command_period_s=1"], "ros2.command_period_s"),
     (&["ros2.namespace=\"bad name\""], "ros2.namespace"),
+    (&["plant.friction=0"], "plant.friction"),
+    (&["plant.kind=\"mujoco\""], "ros2.namespace"),
     (&["topology.kind=edges", "topology.edges=[[\"follower\", \"ghost\"]]"], "topology.edges[0][1]"),
     (&["topology.kind=edges", "topology.edges=[[\"leader\", \"follower\"]]"], "topology.edges[0]"),
     (&["topology.kind=edges", "topology.edges=[[\"follower\", \"follower\"]]"], "topology.edges"),

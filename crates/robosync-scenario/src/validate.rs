@@ -116,6 +116,7 @@ impl Scenario {
         let leaders = self.check_robots(&mut p, any_chaos);
         self.check_topology(&mut p);
         self.check_ros2(&mut p);
+        self.check_plant(&mut p);
         self.check_safety(&mut p);
         // Only a scenario whose fields are all valid is checked as a whole.
         let graph = if leaders.len() == 1 && p.is_empty() {
@@ -592,6 +593,48 @@ impl Scenario {
                     format!(
                         "{} (for robot {})",
                         fmt_toml(&r2.namespace),
+                        fmt_toml(&r.id)
+                    ),
+                    &format!("{e}; {{id}} stands for the robot id"),
+                );
+                break;
+            }
+        }
+    }
+
+    /// `[plant]`: the friction, and with physics bodies a namespace per robot and a ROS 2
+    /// command period.
+    fn check_plant(&self, p: &mut Problems) {
+        let pl = &self.plant;
+        if !(pl.friction.is_finite() && pl.friction > 0.0 && pl.friction <= 10.0) {
+            p.push(
+                "plant.friction",
+                fmt_f(pl.friction),
+                "a positive sliding friction coefficient (rubber on a floor ≈ 0.5–1.0), e.g. 1.0",
+            );
+        }
+        if !pl.is_physics() {
+            return;
+        }
+        let namespaces: std::collections::BTreeSet<String> = self
+            .robots
+            .iter()
+            .map(|r| self.ros2.namespace_of(&r.id))
+            .collect();
+        if namespaces.len() < self.robots.len() {
+            p.push(
+                "ros2.namespace",
+                fmt_toml(&self.ros2.namespace),
+                "with plant.kind = \"mujoco\" every robot is a body with its own topics: use a namespace with {id}, e.g. \"/{id}\"",
+            );
+        }
+        for r in &self.robots {
+            if let Err(e) = robosync_ros::names::check_namespace(&self.ros2.namespace_of(&r.id)) {
+                p.push(
+                    "ros2.namespace",
+                    format!(
+                        "{} (for robot {})",
+                        fmt_toml(&self.ros2.namespace),
                         fmt_toml(&r.id)
                     ),
                     &format!("{e}; {{id}} stands for the robot id"),

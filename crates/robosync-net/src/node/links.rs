@@ -209,7 +209,8 @@ impl LinkSetup<'_> {
     /// ROS 2 mode (a follower): the robot is reached through cmd_vel / odometry/filtered.
     pub(super) fn ros(&self, is_leader: bool) -> Result<Option<RosLink>, NodeError> {
         let scenario = self.scenario;
-        if scenario.ros2.enabled && !is_leader {
+        // Physics bodies (`[plant] kind = "mujoco"`) are all behind ROS 2, the leader's too.
+        if (scenario.ros2.enabled && !is_leader) || scenario.plant.is_physics() {
             let id = &scenario.robots[self.me].id;
             let (cmd_key, odom_key) = crate::ros2::robot_keys(&scenario.ros2.namespace_of(id))?;
             Ok(Some(RosLink::open(self.transport, &cmd_key, &odom_key)?))

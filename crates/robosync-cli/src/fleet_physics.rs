@@ -1,0 +1,111 @@
+//! `robosync fleet` with `[plant] kind = "mujoco"`: the physics process beside the nodes
+//! (robosync_net::physics plans it), stopped by its pid, and its ground truth in the run.
+
+use crate::ui::usage;
+use robosync_net::physics::{PhysicsPlan, Truth, INSTALL, PHYSICS_ARGS_ENV, PHYSICS_ENV};
+use robosync_net::{FleetPlan, NodeRecord};
+use robosync_scenario::Scenario;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Real time the physics process gets to end after the last node, before it is killed.
+const PHYSICS_END: Duration = Duration::from_secs(60);
+
+/// The running physics process.
+pub struct Physics {
+    child: Option<Child>,
+    plan: PhysicsPlan,
+    report_path: std::path::PathBuf,
+}
+
+impl Physics {
+    /// Starts the physics process of `plan`, if it has one (before the nodes: they connect
+    /// to it).
+    pub fn start(plan: &FleetPlan, scenario: &Scenario) -> anyhow::Result<Option<Physics>> {
+        let Some(p) = &plan.physics else {
+            return Ok(None);
+        };
+        let program = std::env::var_os(PHYSICS_ENV).unwrap_or_else(|| "robosync-physics".into());
+        let lead: Vec<String> = std::env::var(PHYSICS_ARGS_ENV)
+            .map(|s| s.split_whitespace().map(String::from).collect())
+            .unwrap_or_default();
+        let report_path = p.truth_csv.with_file_name("physics.json");
+        let out = std::fs::File::create(&report_path)?;
+        let child = Command::new(&program)
+            .args(&lead)
+            .args(p.args(scenario, &plan.name))
+            .stdout(Stdio::from(out))
+            .stderr(Stdio::inherit())
+            .spawn()
+            .map_err(|e| {
+                usage(format!(
+                    "plant.kind = \"mujoco\" needs the physics process {} ({e}): {INSTALL} puts \
+                     robosync-physics on PATH (or name it with {PHYSICS_ENV}); \
+                     --set plant.kind=\"kinematic\" runs without it",
+                    program.to_string_lossy()
+                ))
+            })?;
+        eprintln!(
+            "fleet: physics: robosync-physics (pid {}) on {}{}",
+            child.id(),
+            p.endpoint,
+            if p.lockstep {
+                ", lockstep: the nodes step on its time"
+            } else {
+                ", real time"
+            }
+        );
+        Ok(Some(Physics {
+            child: Some(child),
+            plan: p.clone(),
+            report_path,
+        }))
+    }
+
+    /// Waits for the process to end (it ends when every node has left), at most
+    /// [`PHYSICS_END`]; then kills it by its pid. Its report (JSON), or an error.
+    pub fn finish(mut self) -> anyhow::Result<serde_json::Value> {
+        let Some(mut child) = self.child.take() else {
+            anyhow::bail!("the physics process was already stopped");
+        };
+        let since = Instant::now();
+        let status = loop {
+            if let Some(s) = child.try_wait()? {
+                break Some(s);
+            }
+            if since.elapsed() > PHYSICS_END {
+                let _ = child.kill();
+                let _ = child.wait();
+                break None;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        };
+        match status {
+            Some(s) if s.success() => {}
+            Some(s) => anyhow::bail!("robosync-physics failed ({s}); its messages are above"),
+            None => anyhow::bail!(
+                "robosync-physics did not end within {PHYSICS_END:?} after the nodes; stopped it"
+            ),
+        }
+        let text = std::fs::read_to_string(&self.report_path)?;
+        Ok(serde_json::from_str(&text)?)
+    }
+
+    /// The ground truth in place of the poses the nodes recorded; with it, the run's errors
+    /// are the bodies' real ones. Returns the truth (for the odometry beside it).
+    pub fn ground_truth(&self, records: &mut [NodeRecord]) -> anyhow::Result<Truth> {
+        let truth = Truth::read(&self.plan.truth_csv)?;
+        truth.apply(records)?;
+        Ok(truth)
+    }
+}
+
+impl Drop for Physics {
+    /// A fleet that ends early (a node failed, a signal) stops the physics by its pid.
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
