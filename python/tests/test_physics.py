@@ -110,6 +110,16 @@ def test_spinning_in_place_the_wheels_scrub_and_odometry_drifts():
     assert odom_yaw > 1.10 * true_yaw, (odom_yaw, true_yaw)
 
 
+def test_with_the_imu_odometry_keeps_its_heading_while_the_wheels_scrub():
+    w = World([RobotSpec("r")], odometry="imu")
+    for k in range(10000):
+        if k % 50 == 0:
+            w.command("r", 0.0, 1.5)
+        w.step()
+    g, o = w.ground_truth("r"), w.odometry("r")
+    assert abs(math.remainder(o.yaw_rad - g.yaw_rad, 2 * math.pi)) < 0.01
+
+
 def test_the_wheel_speed_limit_scales_both_sides():
     _, _, _, _, w = drive((0.9, 3.0), seconds=2.0)
     assert w.robots["r"].drive.saturated_steps > 0

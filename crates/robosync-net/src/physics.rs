@@ -106,6 +106,11 @@ impl PhysicsPlan {
             push(&"--model");
             push(&p.model);
         }
+        push(&"--odometry");
+        push(&match p.odometry {
+            robosync_scenario::PlantOdometry::Imu => "imu",
+            robosync_scenario::PlantOdometry::Wheels => "wheels",
+        });
         push(&"--friction");
         push(&format!("{:?}", p.friction));
         push(&"--duration-s");

@@ -600,6 +600,18 @@ impl Ros2Config {
     }
 }
 
+/// What a physics robot's `odometry/filtered` turns with (`plant.odometry`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlantOdometry {
+    /// The wheels' turn rate: drifts whenever the skid-steer wheels scrub.
+    #[default]
+    Wheels,
+    /// The IMU's (the body's true yaw rate), as the ROSbot's EKF fuses it into
+    /// `odometry/filtered`; the position still comes from the wheels.
+    Imu,
+}
+
 /// What the robots' bodies are (`[plant]`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -639,6 +651,9 @@ pub struct PlantConfig {
     /// false: everything in real time.
     #[serde(default = "default_true")]
     pub lockstep: bool,
+    /// `"wheels"` or `"imu"`: where the odometry's turn rate comes from.
+    #[serde(default)]
+    pub odometry: PlantOdometry,
 }
 
 impl Default for PlantConfig {
@@ -648,6 +663,7 @@ impl Default for PlantConfig {
             model: String::new(),
             friction: default_friction(),
             lockstep: true,
+            odometry: PlantOdometry::Wheels,
         }
     }
 }

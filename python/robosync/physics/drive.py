@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Tuple
+from typing import Optional, Tuple
 
 
 @dataclass(frozen=True)
@@ -116,11 +116,16 @@ class WheelOdometry:
         self.linear_mps = 0.0
         self.angular_radps = 0.0
 
-    def update(self, left_radps: float, right_radps: float, dt_s: float) -> None:
-        """Integrates one step with the left and right pairs' mean measured speeds."""
+    def update(self, left_radps: float, right_radps: float, dt_s: float,
+               gyro_radps: Optional[float] = None) -> None:
+        """Integrates one step with the left and right pairs' mean measured speeds; with
+        ``gyro_radps`` the turn rate is the IMU's instead of the wheels' (as the robot's
+        ``odometry/filtered`` fuses it)."""
         p = self.params
         v = (left_radps + right_radps) * p.wheel_radius_m / 2.0
         w = (right_radps - left_radps) * p.wheel_radius_m / p.effective_track_m
+        if gyro_radps is not None:
+            w = gyro_radps
         mid = self.yaw_rad + w * dt_s / 2.0
         self.x_m += v * dt_s * math.cos(mid)
         self.y_m += v * dt_s * math.sin(mid)

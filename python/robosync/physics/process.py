@@ -216,7 +216,7 @@ def run(args) -> dict:
     from .world import World
 
     specs = [RobotSpec(r["name"], r["x"], r["y"], r["yaw"]) for r in args.robot]
-    world = World(specs, model=args.model, friction=args.friction)
+    world = World(specs, model=args.model, friction=args.friction, odometry=args.odometry)
     step_ns = round(world.dt_s * 1e9)
     odom_ns = max(step_ns, round(1e9 / args.odometry_rate_hz / step_ns) * step_ns)
     record_ns = max(step_ns, round(args.record_period_s * 1e9 / step_ns) * step_ns)
@@ -295,7 +295,7 @@ def run(args) -> dict:
             for r in rows:
                 f.write(f"{r[0]:.6f},{r[1]},{r[2]!r},{r[3]!r},{r[4]!r},{r[5]!r},{r[6]!r},{r[7]!r}\n")
         tmp.replace(path)
-    report = {"plant": "mujoco", "mujoco": require_mujoco_version(), "sim_time_s": t_ns / 1e9,
+    report = {"plant": "mujoco", "mujoco": require_mujoco_version(), "odometry": args.odometry, "sim_time_s": t_ns / 1e9,
               "wall_time_s": round(wall, 3), "steps": world.steps, "turns": ph.turns,
               "lockstep": list(args.lockstep), "refused_twists": ph.refused, "robots": {}}
     for n in names:
@@ -327,6 +327,8 @@ def main(argv=None) -> int:
                    help="name=ID[,ns=/NS][,x=M][,y=M][,yaw=RAD] (repeat for more robots)")
     p.add_argument("--model", type=pathlib.Path, default=None, help="MJCF file (default: the shipped rosbot.xml)")
     p.add_argument("--friction", type=float, default=None, help="sliding friction of floor and wheels (default: the model's, 1.0)")
+    p.add_argument("--odometry", choices=("wheels", "imu"), default="wheels",
+                   help="turn rate of odometry/filtered: the wheels' (drifts when they scrub) or the IMU's")
     p.add_argument("--fleet", default="robosync", help="fleet name of the lockstep keys")
     p.add_argument("--lockstep", type=lambda s: [x for x in s.split(",") if x], default=[],
                    help="ID,ID,...: the nodes that take turns with the physics (their order breaks ties)")

@@ -32,7 +32,9 @@ class Robot:
     def __init__(self, mj, model, spec: RobotSpec, params: DriveParams):
         self.spec = spec
         self.body = mj.mj_name2id(model, mj.mjtObj.mjOBJ_BODY, spec.name)
-        self.qpos = model.jnt_qposadr[mj.mj_name2id(model, mj.mjtObj.mjOBJ_JOINT, f"{spec.name}_root")]
+        root = mj.mj_name2id(model, mj.mjtObj.mjOBJ_JOINT, f"{spec.name}_root")
+        self.qpos = model.jnt_qposadr[root]
+        self.root_dof = model.jnt_dofadr[root]
         self.dof = [model.jnt_dofadr[mj.mj_name2id(model, mj.mjtObj.mjOBJ_JOINT, f"{spec.name}_{w}_wheel_joint")]
                     for w in WHEELS]
         self.act = [mj.mj_name2id(model, mj.mjtObj.mjOBJ_ACTUATOR, f"{spec.name}_{w}_motor") for w in WHEELS]
@@ -47,7 +49,13 @@ class World:
     """Every robot of a run in one MuJoCo model."""
 
     def __init__(self, robots: Sequence[RobotSpec], model: Optional[pathlib.Path] = None,
-                 friction: Optional[float] = None, params: DriveParams = ROSBOT_DRIVE):
+                 friction: Optional[float] = None, params: DriveParams = ROSBOT_DRIVE,
+                 odometry: str = "wheels"):
+        if odometry not in ("wheels", "imu"):
+            raise ValueError(f"odometry {odometry!r}: use \"wheels\" or \"imu\"")
+        #: "wheels": the turn rate from the wheels (drifts when they scrub); "imu": from the
+        #: body's true yaw rate, as a gyro fused into odometry/filtered gives it.
+        self.odometry_source = odometry
         mj = require_mujoco()
         self._mj = mj
         self.model = mj.MjModel.from_xml_string(world_xml(robots, model, friction))
@@ -87,7 +95,8 @@ class World:
         self.steps += 1
         for r in self.robots.values():
             fl, fr, rl, rr = (float(d.qvel[i]) for i in r.dof)
-            r.odometry.update((fl + rl) / 2.0, (fr + rr) / 2.0, self.dt_s)
+            gyro = float(d.qvel[r.root_dof + 5]) if self.odometry_source == "imu" else None
+            r.odometry.update((fl + rl) / 2.0, (fr + rr) / 2.0, self.dt_s, gyro)
 
     def step_to(self, t_ns: int) -> None:
         """Steps until simulated time reaches ``t_ns`` (to the nearest step)."""
