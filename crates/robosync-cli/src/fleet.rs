@@ -75,25 +75,14 @@ pub struct FleetArgs {
     pub identity_dir: Option<PathBuf>,
 }
 
-/// `robosync fleet`.
+/// `robosync fleet`: parse → plan → run the nodes → gather → write and print.
 pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
     let stop = crate::ui::stop_flag()?;
     let scenario = load_scenario(&a.scenario, &a.scenario_file)?;
     if let Some(w) = scenario.settle_window_warning(scenario.last_recorded_s()) {
         eprintln!("fleet: warning: {w}");
     }
-    if !(a.time_scale.is_finite() && a.time_scale > 0.0) {
-        return Err(usage(format!(
-            "--time-scale is {}; use a positive number (1 = real time)",
-            a.time_scale
-        )));
-    }
-    if !(a.startup_s.is_finite() && a.startup_s >= 0.0) {
-        return Err(usage(format!(
-            "--startup-s is {}; use a non-negative number of seconds",
-            a.startup_s
-        )));
-    }
+    check_flags(&a, &scenario)?;
     let out_dir = a
         .out
         .clone()
@@ -102,27 +91,7 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
     let tmp = tempfile::Builder::new()
         .prefix("robosync-fleet-")
         .tempdir()?;
-    let options = FleetOptions {
-        time_scale: a.time_scale,
-        startup_s: a.startup_s,
-        tls: a.tls,
-        acl: a.tls && !a.no_acl,
-    };
-    let keys = robosync_net::fleet::FleetKeys {
-        psk: a.psk.clone(),
-        identities: a.roster.clone().zip(a.identity_dir.clone()),
-    };
-    let plan = FleetPlan::prepare_with(&scenario, tmp.path(), options, std::process::id(), &keys)
-        .map_err(|e| match e {
-        // The user's own files: their mistake to fix, exit status 2.
-        robosync_net::fleet::FleetError::Identity(_)
-        | robosync_net::fleet::FleetError::KeyFile(_)
-            if keys != robosync_net::fleet::FleetKeys::default() =>
-        {
-            usage(e)
-        }
-        e => e.into(),
-    })?;
+    let plan = prepare(&a, &scenario, tmp.path())?;
     let exe = std::env::current_exe().context("finding the robosync executable")?;
     let mut live = match &a.live {
         Some(addr) => {
@@ -137,6 +106,8 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         }
         None => None,
     };
+    // The physics first: the nodes connect to it (and it stops by its pid when dropped).
+    let physics = crate::fleet_physics::Physics::start(&plan, &scenario)?;
     let mut nodes = match &live {
         Some(_) => plan.spawn_feeding(&exe)?,
         None => plan.spawn(&exe)?,
@@ -173,8 +144,8 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         Err(e) => return Err(e.into()),
     };
     let FleetResults {
-        records: recs,
-        output,
+        records: mut recs,
+        mut output,
         died,
     } = results;
     for d in &died {
@@ -187,6 +158,32 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
                 .unwrap_or_default()
         );
     }
+    // A physics run: its report, and the ground truth as the robots' poses (the odometry the
+    // nodes drove on goes beside it, in truth.csv and the summary's "plant").
+    let mut plant_files: Vec<(&str, Vec<u8>)> = Vec::new();
+    let plant = match physics {
+        Some(ph) => {
+            let truth = ph.ground_truth(&mut recs)?;
+            let report = ph.finish()?;
+            output = robosync_net::merge_records(&scenario, &recs)?;
+            let truth_csv = std::fs::read(
+                plan.physics
+                    .as_ref()
+                    .map(|p| &p.truth_csv)
+                    .context("physics plan")?,
+            )?;
+            plant_files.push(("truth.csv", truth_csv));
+            plant_files.push(("physics.json", serde_json::to_vec_pretty(&report)?));
+            Some(serde_json::json!({
+                "kind": "mujoco",
+                "lockstep": scenario.plant.lockstep,
+                "friction": scenario.plant.friction,
+                "odometry_drift": truth.odometry_drift(),
+                "physics": report,
+            }))
+        }
+        None => None,
+    };
     let live = live.map(|l| l.finish(&recs));
     for p in live.iter().flat_map(|l| &l.problems) {
         eprintln!("fleet: live: {p}");
@@ -200,40 +197,154 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         &output,
         wall,
         robosync_report::run_folder::RecordOptions { mcap: a.mcap },
-        &[("nodes.json", nodes_text.as_bytes())],
+        &[("nodes.json", nodes_text.as_bytes())]
+            .into_iter()
+            .chain(plant_files.iter().map(|(n, b)| (*n, b.as_slice())))
+            .collect::<Vec<_>>(),
     )?;
-    if a.json {
-        let mut s = robosync_report::run_folder::summary(&scenario, &output, wall);
-        if let Some(o) = s.as_object_mut() {
-            o.insert("nodes".into(), nodes);
-            if let Some(l) = &live {
-                o.insert("live".into(), serde_json::to_value(l)?);
-            }
-        }
-        outln!("{}", serde_json::to_string_pretty(&s)?)?;
-    } else {
-        out!(
-            "{}",
-            robosync_report::run_folder::human_summary(&scenario, &output, wall)
-        )?;
-        for r in &recs {
-            let follower = scenario.robots[r.index].role == Role::Follower;
-            outln!(
-                "  {}",
-                node_line(r, follower, scenario.link.cipher.is_session())
-            )?;
-        }
-        if let Some(l) = &live {
-            outln!("{}", l.line())?;
-        }
-        outln!(
-            "wrote {}/ (the files of `robosync run`, and nodes.json)",
-            dir.display()
-        )?;
-    }
+    let run = Gathered {
+        output: &output,
+        wall,
+        recs: &recs,
+        nodes,
+        plant: plant.as_ref(),
+        live: live.as_ref(),
+    };
+    print_run(&a, &scenario, &run, &dir)?;
     Ok(if failed.is_empty() {
         ExitCode::SUCCESS
     } else {
         ExitCode::FAILURE
     })
+}
+
+/// The flags' values the fleet cannot run with, as errors that name the fix (exit status 2).
+fn check_flags(a: &FleetArgs, scenario: &robosync_scenario::Scenario) -> anyhow::Result<()> {
+    if !(a.time_scale.is_finite() && a.time_scale > 0.0) {
+        return Err(usage(format!(
+            "--time-scale is {}; use a positive number (1 = real time)",
+            a.time_scale
+        )));
+    }
+    if !(a.startup_s.is_finite() && a.startup_s >= 0.0) {
+        return Err(usage(format!(
+            "--startup-s is {}; use a non-negative number of seconds",
+            a.startup_s
+        )));
+    }
+    if scenario.plant.is_physics() && scenario.plant.lockstep && a.time_scale != 1.0 {
+        return Err(usage(format!(
+            "--time-scale {} with plant.lockstep = true: the physics owns time; drop \
+             --time-scale, or --set plant.lockstep=false for a real-time physics run",
+            a.time_scale
+        )));
+    }
+    Ok(())
+}
+
+/// The fleet's plan in `work` (ports, keys, certificates); the user's own key files that do
+/// not load are theirs to fix (exit status 2).
+fn prepare(
+    a: &FleetArgs,
+    scenario: &robosync_scenario::Scenario,
+    work: &std::path::Path,
+) -> anyhow::Result<FleetPlan> {
+    let options = FleetOptions {
+        time_scale: a.time_scale,
+        startup_s: a.startup_s,
+        tls: a.tls,
+        acl: a.tls && !a.no_acl,
+    };
+    let keys = robosync_net::fleet::FleetKeys {
+        psk: a.psk.clone(),
+        identities: a.roster.clone().zip(a.identity_dir.clone()),
+    };
+    FleetPlan::prepare_with(scenario, work, options, std::process::id(), &keys).map_err(|e| match e
+    {
+        robosync_net::fleet::FleetError::Identity(_)
+        | robosync_net::fleet::FleetError::KeyFile(_)
+            if keys != robosync_net::fleet::FleetKeys::default() =>
+        {
+            usage(e)
+        }
+        e => e.into(),
+    })
+}
+
+/// What a finished fleet gathered, for [`print_run`].
+struct Gathered<'a> {
+    output: &'a robosync_records::RunOutput,
+    wall: f64,
+    recs: &'a [robosync_net::NodeRecord],
+    nodes: serde_json::Value,
+    plant: Option<&'a serde_json::Value>,
+    live: Option<&'a robosync_net::live::FleetLiveReport>,
+}
+
+/// summary.json with the nodes (and the plant and the live server) on stdout with `--json`,
+/// else the human summary, a line per node and where the folder is.
+fn print_run(
+    a: &FleetArgs,
+    scenario: &robosync_scenario::Scenario,
+    run: &Gathered<'_>,
+    dir: &std::path::Path,
+) -> anyhow::Result<()> {
+    let (output, wall) = (run.output, run.wall);
+    if a.json {
+        let mut s = robosync_report::run_folder::summary(scenario, output, wall);
+        if let Some(o) = s.as_object_mut() {
+            o.insert("nodes".into(), run.nodes.clone());
+            if let Some(p) = run.plant {
+                o.insert("plant".into(), p.clone());
+            }
+            if let Some(l) = run.live {
+                o.insert("live".into(), serde_json::to_value(l)?);
+            }
+        }
+        outln!("{}", serde_json::to_string_pretty(&s)?)?;
+        return Ok(());
+    }
+    out!(
+        "{}",
+        robosync_report::run_folder::human_summary(scenario, output, wall)
+    )?;
+    for r in run.recs {
+        let follower = scenario.robots[r.index].role == Role::Follower;
+        outln!(
+            "  {}",
+            node_line(r, follower, scenario.link.cipher.is_session())
+        )?;
+    }
+    if let Some(l) = run.live {
+        outln!("{}", l.line())?;
+    }
+    if let Some(p) = run.plant {
+        outln!(
+            "  plant: MuJoCo ROSbots, poses from the physics ground truth; wheel odometry vs \
+             truth: {}",
+            drift_line(p)
+        )?;
+    }
+    outln!(
+        "wrote {}/ (the files of `robosync run`, and nodes.json)",
+        dir.display()
+    )?;
+    Ok(())
+}
+
+/// `leader 0.12 m (max 0.30 m), follower …` from the summary's `plant.odometry_drift`.
+fn drift_line(plant: &serde_json::Value) -> String {
+    let Some(d) = plant["odometry_drift"].as_object() else {
+        return String::new();
+    };
+    d.iter()
+        .map(|(id, v)| {
+            format!(
+                "{id} {:.3} m at the end (max {:.3} m)",
+                v["final_m"].as_f64().unwrap_or(f64::NAN),
+                v["max_m"].as_f64().unwrap_or(f64::NAN)
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
 }

@@ -53,6 +53,7 @@ pub mod live;
 pub mod merge;
 pub mod node;
 pub mod node_recording;
+pub mod physics;
 pub mod pki;
 pub mod ros2;
 pub mod security;
