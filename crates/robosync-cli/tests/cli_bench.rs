@@ -285,3 +285,34 @@ fn bench_sweep_times_the_readme_sweep_both_ways_with_the_same_rows() {
     let out = robosync(&["bench", "sweep", "--rounds", "0"], dir.path());
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
 }
+
+#[test]
+fn bench_roofline_reports_every_rung_and_the_ratio() {
+    let dir = tempfile::tempdir().unwrap();
+    let v = ok_json(&robosync(
+        &[
+            "bench",
+            "roofline",
+            "--robots",
+            "40",
+            "--duration",
+            "0.05",
+            "--rounds",
+            "1",
+            "--json",
+        ],
+        dir.path(),
+    ));
+    assert_eq!(v["robots"], 41);
+    assert_eq!(v["steps"], 50);
+    let rungs = v["rungs"].as_array().unwrap();
+    let names: Vec<&str> = rungs.iter().map(|r| r["name"].as_str().unwrap()).collect();
+    assert_eq!(names.first(), Some(&"minimal"));
+    assert_eq!(names.last(), Some(&"engine"));
+    assert_eq!(names.len(), 8);
+    assert!(rungs
+        .iter()
+        .all(|r| r["robot_steps_per_s"].as_f64().unwrap() > 0.0));
+    assert!(v["ratio"].as_f64().unwrap() > 0.0);
+    assert_eq!(rungs[0]["of_minimal"].as_f64(), Some(1.0));
+}

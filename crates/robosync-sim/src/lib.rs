@@ -15,6 +15,7 @@
 //!   actuator delay), seeded and off by default.
 //! * [`realism_pack`]: the realism model for a pack of followers at once, the scalar
 //!   model's bits; [`lanemath`]: the straight-line sin, cos and ln both use.
+//! * [`roofline`]: the engine's step loop next to a minimal kernel of the same controller.
 //! * [`safety`]: the barrier-certificate filter in the engine: the neighbour grid, the
 //!   filtered step, the collision meter; [`safety_pack`]: the filtered step of a pack of
 //!   followers, the scalar step's bits.
@@ -30,6 +31,7 @@ pub mod lanemath;
 pub mod network;
 pub mod realism;
 pub mod realism_pack;
+pub mod roofline;
 pub mod safety;
 pub mod safety_pack;
 pub mod staged;

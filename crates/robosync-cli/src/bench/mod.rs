@@ -1,11 +1,13 @@
 //! `robosync bench`: the benchmarks, one file each — `bench sim` (sim.rs: simulation
 //! throughput), `bench sweep` (sweep.rs: a sweep batched against unbatched), `bench seal`
-//! (seal.rs: the leader's seal cost per period) and `bench link` (link.rs: latency over Zenoh).
+//! (seal.rs: the leader's seal cost per period), `bench link` (link.rs: latency over Zenoh) and
+//! `bench roofline` (roofline.rs: the step loop against a minimal kernel).
 
 use clap::Subcommand;
 use std::process::ExitCode;
 
 mod link;
+mod roofline;
 mod seal;
 mod sim;
 mod sim_report;
@@ -22,6 +24,8 @@ pub enum BenchCommand {
     Sweep(sweep::BenchSweepArgs),
     /// The leader's seal cost per control period for fleets of 1, 100 and 10 000 followers.
     Seal(seal::BenchSealArgs),
+    /// The engine's step loop against a minimal kernel of the same controller, one thread.
+    Roofline(roofline::BenchRooflineArgs),
 }
 
 /// `robosync bench`.
@@ -31,5 +35,6 @@ pub fn bench(c: BenchCommand) -> anyhow::Result<ExitCode> {
         BenchCommand::Sim(a) => sim::bench_sim(a),
         BenchCommand::Sweep(a) => sweep::bench_sweep(a),
         BenchCommand::Seal(a) => seal::bench_seal(a),
+        BenchCommand::Roofline(a) => roofline::bench_roofline(a),
     }
 }

@@ -210,6 +210,10 @@ fn describe_path(i: &Integrator) -> String {
             }
         ),
         Integrator::ScalarSafety => "scalar RK4 through the [safety] filter".into(),
+        Integrator::VectorSafety { instruction_set } => format!(
+            "[safety] filter over packs ({}), one step at a time",
+            instruction_set.name()
+        ),
         _ => "scalar RK4".into(),
     }
 }
