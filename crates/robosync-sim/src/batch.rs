@@ -32,8 +32,8 @@
 //! every step.
 //!
 //! Scenarios with `[safety]` are not batched ([`batchable`] says why): the filter couples
-//! every robot to its neighbours at every step on the engine's scalar path, and each such
-//! point runs alone through [`crate::engine::run`]. Nothing in a batch changes a point's
+//! every robot to its neighbours at every step (through its own point's neighbour grid), and
+//! each such point runs alone through [`crate::engine::run`]. Nothing in a batch changes a point's
 //! arithmetic: every robot's error statistics and energy, the events and the link
 //! counters equal those of [`crate::engine::run`] on that point's scenario, which the tests
 //! check bit for bit over grids of gains, link periods, losses, seeds and ciphers.
@@ -90,7 +90,7 @@ pub struct PointOutput {
 #[non_exhaustive]
 pub enum Unbatched {
     /// `[safety]` is on: the filter couples every robot to its neighbours at every step.
-    #[error("[safety] is on (the filter steps every robot on the scalar path)")]
+    #[error("[safety] is on (the filter couples every robot to its neighbours at every step)")]
     Safety,
 }
 
