@@ -81,8 +81,13 @@ pub struct NodeArgs {
     /// frame it sealed or opened, its counters, and in ROS 2 mode its Twist commands and
     /// Odometry in CDR): a killed node leaves it up to its last chunk (`robosync replay
     /// --recover FILE` makes it whole); see `robosync replay --help`.
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, value_name = "FILE", conflicts_with = "flight")]
     pub mcap: Option<PathBuf>,
+    /// Stream this node's flight recording to FILE like --mcap, but leave it a stream at the
+    /// end (no index rebuilt): what `robosync fleet` gives its nodes, to gather what a node
+    /// that died left.
+    #[arg(long, value_name = "FILE", hide = true)]
+    pub flight: Option<PathBuf>,
     /// Wall-clock instant of t = 0, ns since the Unix epoch (default: now). Nodes of one run
     /// share it; a restarted leader given the same origin joins the trajectory where it is and
     /// never reuses a sequence number.
@@ -186,7 +191,7 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
         );
     }
     // The flight recorder: on disk from the first step, so a killed node leaves its recording.
-    let flight = match &a.mcap {
+    let flight = match a.mcap.as_ref().or(a.flight.as_ref()) {
         Some(path) => Some(FlightLog::create(path, &scenario, setup.config.robot)?),
         None => None,
     };
@@ -209,7 +214,7 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
         write_json_atomic(path, &rec)?;
     }
     if let Some(log) = flight {
-        log.finish(&rec, &scenario)?;
+        log.finish(&rec, &scenario, a.mcap.is_some())?;
     }
     eprintln!(
         "{}",

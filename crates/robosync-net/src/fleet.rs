@@ -297,7 +297,7 @@ impl FleetPlan {
         push(&origin_unix_ns.to_string());
         push(&"--record");
         push(&node.record);
-        push(&"--mcap");
+        push(&"--flight");
         push(&node.mcap);
         for ep in &node.connect {
             push(&"--connect");
@@ -808,7 +808,7 @@ mod tests {
             "123".into(),
             "--record".into(),
             follower.record.display().to_string(),
-            "--mcap".into(),
+            "--flight".into(),
             follower.mcap.display().to_string(),
             "--connect".into(),
             plan.nodes[2].listen.clone(),

@@ -292,13 +292,15 @@ impl FlightLog {
 
     /// Ends the recording of a node that ran to its end (or stopped on a signal): the final
     /// `robosync` metadata (`{"node", "stats", "stop_reason"}`, as [`write_node_mcap`]
-    /// writes), the footer, then the file rebuilt in place with its summary and index. The
-    /// first error the recording met while the node ran, if any.
+    /// writes), the footer, then, with `index`, the file rebuilt in place with its summary
+    /// and index (which reads the whole file once). The first error the recording met while
+    /// the node ran, if any.
     pub fn finish(
         self,
         record: &NodeRecord,
         scenario: &Scenario,
-    ) -> Result<Recovered, RecordingError> {
+        index: bool,
+    ) -> Result<Option<Recovered>, RecordingError> {
         let st = self
             .state
             .into_inner()
@@ -320,7 +322,10 @@ impl FlightLog {
             source,
         })?;
         drop(f);
-        recover_file(&self.path, &self.path)
+        if !index {
+            return Ok(None);
+        }
+        recover_file(&self.path, &self.path).map(Some)
     }
 }
 

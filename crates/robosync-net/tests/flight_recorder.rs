@@ -36,7 +36,7 @@ fn run(d: &std::path::Path, duration_s: f64, finish: bool) -> Vec<NodeRecord> {
                 let log = FlightLog::create(&path, s, i).unwrap();
                 let rec = run_node_observed_with(s, &c, bus, clock, never, |_| {}, &log).unwrap();
                 if finish {
-                    log.finish(&rec, s).unwrap();
+                    log.finish(&rec, s, true).unwrap();
                 }
                 rec
             }) as Job<'_, NodeRecord>
