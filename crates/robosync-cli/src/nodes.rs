@@ -89,7 +89,7 @@ pub struct NodeArgs {
     #[arg(long, value_name = "S")]
     pub duration_s: Option<f64>,
     /// Step on simulated time owned by a physics process (`robosync-physics --lockstep ID,…`,
-    /// docs/physics.md): each step waits for its turn, so the run repeats and goes as fast as
+    /// docs/physics.md): each step waits for its turn, so the physics repeats and the run goes as fast as
     /// the machine allows. Needs --time-scale 1; waits at most 120 s for the first turn and
     /// 30 s for every later one, then fails.
     #[arg(long)]

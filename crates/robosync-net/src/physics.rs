@@ -67,8 +67,8 @@ pub struct PhysicsPlan {
 }
 
 impl PhysicsPlan {
-    /// The arguments of `robosync-physics` for `scenario` with the robots' ids (scenario order;
-    /// the leader first in the lockstep order, as the in-process lockstep numbers them).
+    /// The arguments of `robosync-physics` for `scenario`: every robot (scenario order), and
+    /// in lockstep the followers' turns before the leader's.
     pub fn args(&self, scenario: &Scenario, fleet: &str) -> Vec<OsString> {
         let mut a: Vec<OsString> = Vec::new();
         let mut push = |s: &dyn AsRef<std::ffi::OsStr>| a.push(s.as_ref().to_os_string());
@@ -88,16 +88,19 @@ impl PhysicsPlan {
             ));
         }
         if self.lockstep {
+            // The followers take their turn at a time before the leader does: a frame the
+            // leader seals in its turn is used from the next time on, after several turns
+            // in which it reaches its followers (the frames go node to node, not through the
+            // physics, so in its own time's turn a follower might or might not have it).
             let leader = scenario.leader_index();
-            let mut order = vec![scenario.robots[leader].id.clone()];
-            order.extend(
-                scenario
-                    .robots
-                    .iter()
-                    .enumerate()
-                    .filter(|(i, _)| *i != leader)
-                    .map(|(_, r)| r.id.clone()),
-            );
+            let mut order: Vec<String> = scenario
+                .robots
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| *i != leader)
+                .map(|(_, r)| r.id.clone())
+                .collect();
+            order.push(scenario.robots[leader].id.clone());
             push(&"--lockstep");
             push(&order.join(","));
         }
@@ -258,7 +261,7 @@ mod tests {
     }
 
     #[test]
-    fn the_physics_gets_every_robot_and_the_leader_first_in_the_lockstep() {
+    fn the_physics_gets_every_robot_and_the_leader_last_in_the_lockstep() {
         let mut s = robosync_scenario::resolve(
             &robosync_scenario::Source::Preset("paper".into()),
             &["ros2.namespace=\"/{id}\"".to_string()],
@@ -276,7 +279,7 @@ mod tests {
             .map(|a| a.into_string().unwrap())
             .collect();
         let at = |flag: &str| args[args.iter().position(|a| a == flag).unwrap() + 1].clone();
-        assert_eq!(at("--lockstep"), "leader,follower");
+        assert_eq!(at("--lockstep"), "follower,leader");
         assert_eq!(at("--fleet"), "lab");
         assert!(args.contains(&"name=leader,ns=/leader,x=0.0,y=0.0,yaw=0.0".to_string()));
     }

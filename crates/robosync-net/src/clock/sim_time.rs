@@ -1,6 +1,7 @@
 //! Simulated time from a physics process in another process (`--use-sim-time`): the node's
-//! clock moves only when the physics grants it a turn, so a run of physics and nodes repeats
-//! and runs as fast as the machine allows.
+//! clock moves only when the physics grants it a turn, so the physics and the commands repeat
+//! and a run goes as fast as the machine allows (frames between nodes travel their own links:
+//! docs/physics.md, *Lockstep*).
 //!
 //! The protocol (docs/physics.md, *Lockstep*), over any [`Transport`]; every message is a
 //! `rosgraph_msgs/msg/Clock` in CDR ([`robosync_ros::Clock`]):

@@ -7,7 +7,7 @@ use super::{link_secret, NodeConfig, NodeError};
 use crate::keyexpr::state_key;
 use crate::ros2::RosLink;
 use crate::session::{InitiatorLink, ResponderLink, SessionIdentity};
-use crate::transport::{Inbox, Publish, Transport};
+use crate::transport::{Inbox, Publish, Transport, Urgency};
 use robosync_core::controller::Reference;
 use robosync_link::handshake::LinkIdentity;
 use robosync_link::identity::PublicKey;
@@ -179,9 +179,16 @@ impl LinkSetup<'_> {
         } else {
             None
         };
+        // In a lockstep physics run a frame goes at the priority of the requests that end a
+        // turn: a lower priority may be held in the transport's queue while time moves on,
+        // and reach its follower some turns late in one run and not in the next.
+        let urgency = match scenario.plant.is_physics() && scenario.plant.lockstep {
+            true => Urgency::Control,
+            false => Urgency::Data,
+        };
         let publisher = self
             .transport
-            .publisher(&state_key(&config.fleet, ids[me], ids[i]))?;
+            .publisher_with(&state_key(&config.fleet, ids[me], ids[i]), urgency)?;
         let session = match self.link_identity(i) {
             Some(id) if scenario.cipher_of(me, i).is_session() => {
                 let mut hs = ResponderLink::open(
