@@ -132,11 +132,16 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
     })?;
     let exe = std::env::current_exe().context("finding the robosync executable")?;
     let mut live = match &a.live {
-        Some(addr) => Some(crate::fleet_live::FleetLive::start(
-            addr,
-            &plan.robot_ids(),
-            &scenario,
-        )?),
+        Some(addr) => {
+            let addr = robosync_live::parse_addr(addr).map_err(usage)?;
+            let live = robosync_net::live::FleetLive::start(addr, &plan.robot_ids(), &scenario)?;
+            eprintln!(
+                "fleet: live: Foxglove WebSocket server on ws://{} ({} robots)",
+                live.local_addr(),
+                plan.robot_ids().len()
+            );
+            Some(live)
+        }
         None => None,
     };
     // The physics first: the nodes connect to it (and it stops by its pid when dropped).
@@ -163,14 +168,34 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         nodes.stop(STOP_GRACE);
     }
     let wall = nodes.elapsed_s();
-    if !nodes.failed().is_empty() {
-        eprintln!("fleet: node(s) failed: {}", nodes.failed().join(", "));
-        return Ok(ExitCode::FAILURE);
+    let failed = nodes.failed().to_vec();
+    if !failed.is_empty() {
+        eprintln!("fleet: node(s) failed: {}", failed.join(", "));
     }
+    // What every node left: its record, or for a node that died its flight recording.
+    let results = match nodes.results(&scenario) {
+        Ok(r) => r,
+        Err(e) if !failed.is_empty() => {
+            eprintln!("fleet: no run folder: {e}");
+            return Ok(ExitCode::FAILURE);
+        }
+        Err(e) => return Err(e.into()),
+    };
     let FleetResults {
         records: mut recs,
         mut output,
-    } = nodes.results(&scenario)?;
+        died,
+    } = results;
+    for d in &died {
+        eprintln!(
+            "fleet: {} died{}: it left no record; its rows and counters come from its flight \
+             recording, and the run folder covers the instants every node recorded",
+            d.id,
+            d.last_row_s
+                .map(|t| format!(" at about t = {t:.2} s (its last recorded row)"))
+                .unwrap_or_default()
+        );
+    }
     // A physics run: its report, and the ground truth as the robots' poses (the odometry the
     // nodes drove on goes beside it, in truth.csv and the summary's "plant").
     let mut plant_files: Vec<(&str, Vec<u8>)> = Vec::new();
@@ -198,6 +223,9 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         None => None,
     };
     let live = live.map(|l| l.finish(&recs));
+    for p in live.iter().flat_map(|l| &l.problems) {
+        eprintln!("fleet: live: {p}");
+    }
     let nodes = nodes_json(&recs);
     let nodes_text = serde_json::to_string_pretty(&nodes)? + "\n";
     // nodes.json goes into the run folder before it is moved into place: all or nothing.
@@ -247,7 +275,11 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
             dir.display()
         )?;
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(if failed.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
 }
 
 /// `leader 0.12 m (max 0.30 m), follower …` from the summary's `plant.odometry_drift`.

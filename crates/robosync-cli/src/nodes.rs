@@ -5,8 +5,10 @@ use crate::run::ScenarioArgs;
 use crate::ui::usage;
 use clap::Args;
 use robosync_net::clock::{Clock, SimTimeClock, SimTimeLimits, SystemClock};
+use robosync_net::node::observe::Both;
+use robosync_net::node_recording::FlightLog;
 use robosync_net::setup::{NodeRequest, NodeSetup};
-use robosync_net::{run_node_with, unix_ns, NodeError, NodeRecord, ZenohTransport};
+use robosync_net::{run_node_with, unix_ns, NodeError, NodeRecord, ZenohMode, ZenohTransport};
 use robosync_scenario::Scenario;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -40,6 +42,10 @@ pub struct NodeArgs {
     /// Zenoh endpoint to connect to (repeatable); retried until the peer is there.
     #[arg(long, value_name = "ENDPOINT")]
     pub connect: Vec<String>,
+    /// peer (default): connect to and accept other nodes; client: send and receive everything
+    /// through the router given with --connect (`robosync router`), accepting no connection.
+    #[arg(long, value_name = "MODE", default_value = "peer", value_parser = node_mode)]
+    pub mode: ZenohMode,
     /// A Zenoh JSON5 configuration file, applied first (scouting stays off unless it turns it on).
     #[arg(long, value_name = "FILE")]
     pub zenoh_config: Option<PathBuf>,
@@ -76,8 +82,10 @@ pub struct NodeArgs {
     /// take in time are dropped, never waited for.
     #[arg(long, hide = true)]
     pub live_feed: bool,
-    /// Write this node's MCAP recording (its signals, the frames it sent or decoded, and in
-    /// ROS 2 mode its Twist commands and Odometry in CDR); see `robosync replay --help`.
+    /// Write this node's MCAP recording as it runs, at least every 0.5 s (its signals, every
+    /// frame it sealed or opened, its counters, and in ROS 2 mode its Twist commands and
+    /// Odometry in CDR): a killed node leaves it up to its last chunk (`robosync replay
+    /// --recover FILE` makes it whole); see `robosync replay --help`.
     #[arg(long, value_name = "FILE")]
     pub mcap: Option<PathBuf>,
     /// Wall-clock instant of t = 0, ns since the Unix epoch (default: now). Nodes of one run
@@ -106,6 +114,16 @@ pub struct NodeArgs {
     /// then put on any key, e.g. pose as the leader). Only for debugging a deployment.
     #[arg(long, requires = "tls_ca")]
     pub no_acl: bool,
+}
+
+/// `--mode`: a node is a peer or a client (the router is `robosync router`).
+fn node_mode(s: &str) -> Result<ZenohMode, String> {
+    match s.parse()? {
+        ZenohMode::Router => {
+            Err("a node is a peer or a client; run the router with `robosync router`".into())
+        }
+        m => Ok(m),
+    }
 }
 
 /// Arguments of `robosync follower`.
@@ -147,6 +165,7 @@ impl NodeArgs {
             duration_s: self.duration_s,
             psk: self.psk.clone(),
             identity: self.roster.clone().zip(self.identity.clone()),
+            mode: self.mode,
             listen: self.listen.clone(),
             connect: self.connect.clone(),
             zenoh_config: self.zenoh_config.clone(),
@@ -213,7 +232,20 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
             scenario.ros2.command_period_s
         );
     }
-    let rec = match run_with_views(&a, &scenario, &setup, &transport, clock, stop)? {
+    // The flight recorder: on disk from the first step, so a killed node leaves its recording.
+    let flight = match &a.mcap {
+        Some(path) => Some(FlightLog::create(path, &scenario, setup.config.robot)?),
+        None => None,
+    };
+    let rec = match run_with_views(
+        &a,
+        &scenario,
+        &setup,
+        &transport,
+        clock,
+        stop,
+        flight.as_ref(),
+    )? {
         Ok(r) => r,
         Err(
             e @ (NodeError::MissingPsk { .. }
@@ -233,8 +265,8 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
     if let Some(path) = &a.record {
         write_json_atomic(path, &rec)?;
     }
-    if let Some(path) = &a.mcap {
-        robosync_net::node_recording::write_node_mcap(path, &scenario, &rec)?;
+    if let Some(log) = flight {
+        log.finish(&rec, &scenario)?;
     }
     eprintln!(
         "{}",
@@ -252,6 +284,7 @@ fn run_with_views(
     transport: &ZenohTransport,
     clock: &dyn Clock,
     stop: &std::sync::atomic::AtomicBool,
+    flight: Option<&FlightLog>,
 ) -> anyhow::Result<Result<NodeRecord, NodeError>> {
     let (name, config) = (&setup.name, &setup.config);
     let live = match &a.live {
@@ -264,7 +297,7 @@ fn run_with_views(
             );
             let robot = server.robot(name)?;
             let ros2 = setup.ros2_keys.is_some();
-            let topics = crate::live_node::advertise(&server, name, ros2)?;
+            let topics = robosync_net::live::advertise(&server, name, ros2)?;
             Some((server, robot, topics))
         }
         None => None,
@@ -276,17 +309,36 @@ fn run_with_views(
         false => None,
     };
     let result = if live.is_none() && feed.is_none() {
-        run_node_with(scenario, config, transport, clock, stop, |e| {
-            print_event(name, e)
-        })
+        match flight {
+            None => run_node_with(scenario, config, transport, clock, stop, |e| {
+                print_event(name, e)
+            }),
+            Some(log) => robosync_net::run_node_observed_with(
+                scenario,
+                config,
+                transport,
+                clock,
+                stop,
+                |e| print_event(name, e),
+                log,
+            ),
+        }
     } else {
         // Stamped at the wall-clock instant of the simulated time.
-        let tap = crate::live_node::LiveTap {
+        let tap = robosync_net::live::LiveTap {
             origin_unix_ns: config.origin_unix_ns,
             time_scale: config.time_scale,
             own: live.as_ref().map(|(_, r, t)| (&**r, t)),
             feed: feed.as_ref(),
-            topics: crate::live_node::robot_topics(name),
+            topics: robosync_net::live::robot_topics(name),
+        };
+        let both;
+        let observer: &dyn robosync_net::NodeObserver = match flight {
+            Some(log) => {
+                both = Both(&tap, log);
+                &both
+            }
+            None => &tap,
         };
         robosync_net::run_node_observed_with(
             scenario,
@@ -295,7 +347,7 @@ fn run_with_views(
             clock,
             stop,
             |e| print_event(name, e),
-            &tap,
+            observer,
         )
     };
     if let Some(f) = feed {

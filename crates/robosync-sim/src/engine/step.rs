@@ -9,7 +9,7 @@ pub(crate) fn run_reported_in(
     graph: Digraph,
     pool: &rayon::ThreadPool,
     started: Instant,
-    path: RealismPath,
+    path: FollowerPath,
     mut progress: impl FnMut(u64, u64),
 ) -> Result<(RunOutput, EngineReport), ScenarioError> {
     let mut sim = Simulation::new(scenario, graph, pool, path)?;
@@ -46,7 +46,7 @@ pub(super) struct Simulation<'a> {
     /// per pack.
     pub(super) realism_packs: Vec<Option<Box<RealismPack>>>,
     /// The realism models of the followers run lane by lane, per pack and lane (empty
-    /// unless [`RealismPath::Lanes`]).
+    /// unless [`FollowerPath::Lanes`]).
     pub(super) realism_lanes: Vec<Vec<RealismState>>,
     /// Formation offsets δ_i(t) with their derivatives.
     pub(super) offsets: Vec<Offset>,
@@ -67,6 +67,9 @@ pub(super) struct Simulation<'a> {
     pub(super) grid: NeighbourGrid,
     pub(super) meter: Option<CollisionMeter>,
     pub(super) scratch: Vec<Neighbour>,
+    /// `[safety]` on packs: the neighbours of a pack's lanes, one storage per task of
+    /// [`PACKS_PER_TASK`] packs.
+    pub(super) pack_neighbours: Vec<PackNeighbours>,
     /// The velocity of the leader's point ahead over the current step (`[safety]`).
     pub(super) leader_velocity: Vec2,
     /// The first step not yet integrated.
@@ -80,7 +83,7 @@ impl<'a> Simulation<'a> {
         scenario: &'a Scenario,
         graph: Digraph,
         pool: &rayon::ThreadPool,
-        path: RealismPath,
+        path: FollowerPath,
     ) -> Result<Self, ScenarioError> {
         let net = SimNetwork::new(scenario, &graph)
             .map_err(|e| invalid("link", format!("{:?}", scenario.link.cipher), e.to_string()))?;
@@ -92,7 +95,7 @@ impl<'a> Simulation<'a> {
         let mut realism_packs: Vec<Option<Box<RealismPack>>> = vec![None; packs.len()];
         match (plan.realism.as_ref(), path) {
             (None, _) => {}
-            (Some(params), RealismPath::Packs) => {
+            (Some(params), FollowerPath::Packs) => {
                 for ((rp, p), lanes) in realism_packs.iter_mut().zip(&packs).zip(&plan.lane_robot) {
                     *rp = Some(Box::new(RealismPack::new(
                         params,
@@ -102,7 +105,7 @@ impl<'a> Simulation<'a> {
                     )));
                 }
             }
-            (Some(_), RealismPath::Lanes) => {
+            (Some(_), FollowerPath::Lanes) => {
                 for (k, &i) in plan.followers.iter().enumerate() {
                     if let Some(rs) = plan.realism_state(i, &packs[k / LANES].state(k % LANES)) {
                         realism_lanes[k / LANES].push(rs);
@@ -140,6 +143,7 @@ impl<'a> Simulation<'a> {
             grid: NeighbourGrid::new(plan.safety.map_or(1.0, |s| s.sensing_m)),
             meter: plan.safety.map(|s| CollisionMeter::new(s.params.radius_m)),
             scratch: Vec::new(),
+            pack_neighbours: Vec::new(),
             leader_velocity: Vec2::ZERO,
             step: 0,
             plan,
@@ -179,10 +183,22 @@ impl<'a> Simulation<'a> {
             self.record(t);
         }
         let len = self.plan.block_len(step);
-        self.look_around(t, true, self.plan.parallel.then_some(pool));
+        // Filtered packs measure the closest pair from the neighbours they gather.
+        let packs_measure = self.plan.safety.is_some()
+            && self.plan.path == FollowerPath::Packs
+            && !self.packs.is_empty();
+        self.look_around(t, true, self.plan.parallel.then_some(pool), !packs_measure);
         // The leader first: its path over the block is what blocked followers' metrics use.
         self.step_leader(len);
         self.step_packs(pool, t, len);
+        if let (Some(m), true) = (self.meter.as_mut(), packs_measure) {
+            let closest = self
+                .pack_neighbours
+                .iter_mut()
+                .map(PackNeighbours::take_closest)
+                .fold(f64::INFINITY, f64::min);
+            m.record(closest, t, true);
+        }
         if self.plan.realism.is_some() && recording {
             self.record_applied();
         }
@@ -255,9 +271,15 @@ impl<'a> Simulation<'a> {
     }
 
     /// With `[safety]`: every robot's point ahead and the grid over them at the current
-    /// step's start, and the closest pair measured (`counts`: the instant stands for a step),
-    /// on `pool` when given.
-    pub(super) fn look_around(&mut self, t: f64, counts: bool, pool: Option<&rayon::ThreadPool>) {
+    /// step's start, and, when `measure`, the closest pair measured (`counts`: the instant
+    /// stands for a step), on `pool` when given.
+    pub(super) fn look_around(
+        &mut self,
+        t: f64,
+        counts: bool,
+        pool: Option<&rayon::ThreadPool>,
+        measure: bool,
+    ) {
         let Some(sp) = self.plan.safety else { return };
         let l = sp.params.look_ahead_m;
         for i in 0..self.plan.n {
@@ -281,7 +303,7 @@ impl<'a> Simulation<'a> {
                 self.plan.leader_i,
                 Vec2::ZERO,
             );
-            if let (Some(m), Some(v)) = (self.meter.as_mut(), view) {
+            if let (Some(m), Some(v), true) = (self.meter.as_mut(), view, measure) {
                 m.measure(&v, pos, t, counts, parallel);
             }
         };
@@ -357,6 +379,33 @@ impl<'a> Simulation<'a> {
                 self.leader_velocity,
             ),
         };
+        if let (Some(sf), FollowerPath::Packs) = (&work.safety, plan.path) {
+            let tasks = self.packs.len().div_ceil(PACKS_PER_TASK);
+            self.pack_neighbours
+                .resize_with(tasks, PackNeighbours::default);
+            let advance = |((ps, ls), nb): ((&mut [Pack], &[LaneRobots]), &mut PackNeighbours)| {
+                for (p, lanes) in ps.iter_mut().zip(ls) {
+                    work.advance_safe(p, lanes, sf, nb);
+                }
+            };
+            let (packs, scratch) = (&mut self.packs, &mut self.pack_neighbours);
+            if plan.parallel {
+                pool.install(|| {
+                    packs
+                        .par_chunks_mut(PACKS_PER_TASK)
+                        .zip(plan.lane_robot.par_chunks(PACKS_PER_TASK))
+                        .zip(scratch.par_iter_mut())
+                        .for_each(advance)
+                });
+            } else {
+                packs
+                    .chunks_mut(PACKS_PER_TASK)
+                    .zip(plan.lane_robot.chunks(PACKS_PER_TASK))
+                    .zip(scratch.iter_mut())
+                    .for_each(advance);
+            }
+            return;
+        }
         type Item<'x> = (
             ((&'x mut Pack, &'x LaneRobots), &'x mut Vec<RealismState>),
             &'x mut Option<Box<RealismPack>>,
