@@ -16,8 +16,8 @@
 
 mod common;
 use common::{
-    assert_success, bin, free_ports, read_json, sleep_until_unix_ns, spawn_piped, unix_ns,
-    wait_bounded,
+    assert_success, bin, free_ports, read_json, record_series, sleep_until_unix_ns, spawn_piped,
+    unix_ns, wait_bounded,
 };
 use std::path::Path;
 use std::process::Command;
@@ -131,18 +131,7 @@ fn a_leader_killed_and_restarted_2_s_later_is_tracked_again_and_leaves_its_recor
             .filter(|&t| t < 5.0)
             .fold(0.0, f64::max);
         let back = lat.iter().map(t_of).find(|&t| t > 5.0).unwrap();
-        let t: Vec<f64> = rec["series"]["t_s"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_f64().unwrap())
-            .collect();
-        let stopped: Vec<bool> = rec["series"]["stopped"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_bool().unwrap())
-            .collect();
+        let (t, stopped) = record_series(&rec);
         let nu = rec["series"]["nu_mps"].as_array().unwrap();
         let zero_at = t
             .iter()

@@ -6,8 +6,8 @@
 mod common;
 
 use common::{
-    assert_success, bin, free_port, free_ports, keygen_psk, ok_json, read_json, run_bounded,
-    sleep_until_unix_ns, spawn_piped, three_robot_scenario, unix_ns, wait_bounded,
+    assert_success, bin, free_port, free_ports, keygen_psk, ok_json, read_json, record_series,
+    run_bounded, sleep_until_unix_ns, spawn_piped, three_robot_scenario, unix_ns, wait_bounded,
 };
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -131,18 +131,7 @@ fn followers_stop_when_the_leader_is_killed_and_resume_when_it_restarts() {
             .filter(|l| t_of(l) < 4.5)
             .map(t_of)
             .fold(0.0, f64::max);
-        let t: Vec<f64> = rec["series"]["t_s"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_f64().unwrap())
-            .collect();
-        let stopped: Vec<bool> = rec["series"]["stopped"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_bool().unwrap())
-            .collect();
+        let (t, stopped) = record_series(&rec);
         let first_stop = t
             .iter()
             .zip(&stopped)

@@ -11,38 +11,16 @@
 
 mod common;
 
-use common::netns::{ip, Lab};
-use common::{keygen_psk, read_json, sleep_until_unix_ns, three_robot_scenario, unix_ns};
+use common::netns::{ip, Lab, RECOVERY_JSON5};
+use common::{
+    keygen_psk, read_json, record_series, sleep_until_unix_ns, three_robot_scenario, unix_ns,
+};
 use std::time::Duration;
 
 /// Seconds of silence after which a follower stops (`link.timeout_s` of the paper preset).
 const TIMEOUT_S: f64 = 0.5;
 /// Slack for scheduling on a loaded machine and the 10 ms recording period.
 const SLACK_S: f64 = 0.15;
-
-/// Zenoh settings for quick recovery: a lost peer is noticed after 1 s without traffic
-/// (keep-alives every 250 ms), a connection attempt gives up after 1 s, and a connector
-/// retries every 100–200 ms.
-const RECOVERY_JSON5: &str = r#"{
-  transport: {
-    link: { tx: { lease: 1000, keep_alive: 4 } },
-    unicast: { open_timeout: 1000, accept_timeout: 1000 },
-  },
-  connect: { retry: { period_init_ms: 100, period_max_ms: 200, period_increase_factor: 2.0 } },
-}"#;
-
-struct Series {
-    t: Vec<f64>,
-    stopped: Vec<bool>,
-}
-
-fn series(rec: &serde_json::Value) -> Series {
-    let f = |k: &str| rec["series"][k].as_array().unwrap().clone();
-    Series {
-        t: f("t_s").iter().map(|v| v.as_f64().unwrap()).collect(),
-        stopped: f("stopped").iter().map(|v| v.as_bool().unwrap()).collect(),
-    }
-}
 
 #[test]
 fn a_follower_cut_off_for_two_seconds_stops_in_time_and_resumes_while_the_other_is_unaffected() {
@@ -138,19 +116,19 @@ fn a_follower_cut_off_for_two_seconds_stops_in_time_and_resumes_while_the_other_
     let rec = read("follower");
     let stats = &rec["stats"];
     assert_eq!(stats["frames_accepted_twice"], 0, "{stats}");
-    let sr = series(&rec);
-    let first_stop =
-        sr.t.iter()
-            .zip(&sr.stopped)
-            .find(|(t, s)| **s && **t > t_cut)
-            .map(|(t, _)| *t)
-            .unwrap_or_else(|| panic!("follower never stopped: {}", stderr_of("follower")));
-    let resumed =
-        sr.t.iter()
-            .zip(&sr.stopped)
-            .find(|(t, s)| !**s && **t > first_stop)
-            .map(|(t, _)| *t)
-            .unwrap_or_else(|| panic!("follower never resumed: {}", stderr_of("follower")));
+    let (sr_t, sr_stopped) = record_series(&rec);
+    let first_stop = sr_t
+        .iter()
+        .zip(&sr_stopped)
+        .find(|(t, s)| **s && **t > t_cut)
+        .map(|(t, _)| *t)
+        .unwrap_or_else(|| panic!("follower never stopped: {}", stderr_of("follower")));
+    let resumed = sr_t
+        .iter()
+        .zip(&sr_stopped)
+        .find(|(t, s)| !**s && **t > first_stop)
+        .map(|(t, _)| *t)
+        .unwrap_or_else(|| panic!("follower never resumed: {}", stderr_of("follower")));
     let time_to_stop = first_stop - t_cut;
     let time_to_resume = resumed - t_restore;
     println!(
@@ -181,12 +159,12 @@ fn a_follower_cut_off_for_two_seconds_stops_in_time_and_resumes_while_the_other_
         "{stats2}: {}",
         stderr_of("follower2")
     );
-    let s2 = series(&rec2);
-    let stopped_during =
-        s2.t.iter()
-            .zip(&s2.stopped)
-            .filter(|(t, s)| **s && **t > 1.0)
-            .count();
+    let (s2_t, s2_stopped) = record_series(&rec2);
+    let stopped_during = s2_t
+        .iter()
+        .zip(&s2_stopped)
+        .filter(|(t, s)| **s && **t > 1.0)
+        .count();
     assert_eq!(
         stopped_during,
         0,

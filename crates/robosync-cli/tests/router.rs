@@ -14,9 +14,10 @@
 
 mod common;
 
-use common::netns::Lab;
+use common::netns::{Lab, RECOVERY_JSON5};
 use common::{
-    assert_success, bin, keygen_psk, read_json, sleep_until_unix_ns, three_robot_scenario, unix_ns,
+    assert_success, bin, keygen_psk, read_json, record_series, sleep_until_unix_ns,
+    three_robot_scenario, unix_ns,
 };
 use std::time::Duration;
 
@@ -24,16 +25,6 @@ use std::time::Duration;
 const TIMEOUT_S: f64 = 0.5;
 /// Slack for scheduling on a loaded machine and the 10 ms recording period.
 const SLACK_S: f64 = 0.25;
-
-/// Quick recovery: a lost router is noticed after 1 s without traffic, a client retries its
-/// router every 100–200 ms.
-const RECOVERY_JSON5: &str = r#"{
-  transport: {
-    link: { tx: { lease: 1000, keep_alive: 4 } },
-    unicast: { open_timeout: 1000, accept_timeout: 1000 },
-  },
-  connect: { retry: { period_init_ms: 100, period_max_ms: 200, period_increase_factor: 2.0 } },
-}"#;
 
 #[test]
 fn nodes_on_two_hosts_meet_through_a_router_that_keeps_strangers_out_and_survives_a_restart() {
@@ -207,18 +198,7 @@ fn nodes_on_two_hosts_meet_through_a_router_that_keeps_strangers_out_and_survive
             stats["frames_received"], stats["frames_accepted"],
             "{id}: {stats}"
         );
-        let t: Vec<f64> = rec["series"]["t_s"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_f64().unwrap())
-            .collect();
-        let stopped: Vec<bool> = rec["series"]["stopped"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_bool().unwrap())
-            .collect();
+        let (t, stopped) = record_series(&rec);
         let tracking_before = t
             .iter()
             .zip(&stopped)

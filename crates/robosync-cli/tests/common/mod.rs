@@ -143,3 +143,15 @@ pub fn three_robot_scenario(dir: &Path) -> PathBuf {
     std::fs::write(&path, toml).unwrap();
     path
 }
+
+/// The time stamps (`series.t_s`) and stop flags (`series.stopped`) of a node's record.
+pub fn record_series(rec: &serde_json::Value) -> (Vec<f64>, Vec<bool>) {
+    let column = |k: &str| rec["series"][k].as_array().unwrap().clone();
+    (
+        column("t_s").iter().map(|v| v.as_f64().unwrap()).collect(),
+        column("stopped")
+            .iter()
+            .map(|v| v.as_bool().unwrap())
+            .collect(),
+    )
+}

@@ -8,6 +8,17 @@ use super::{spawn_piped, BIN};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
+/// Zenoh settings for quick recovery (`--zenoh-config`): a lost peer or router is noticed
+/// after 1 s without traffic (keep-alives every 250 ms), a connection attempt gives up after
+/// 1 s, and a connector retries every 100–200 ms.
+pub const RECOVERY_JSON5: &str = r#"{
+  transport: {
+    link: { tx: { lease: 1000, keep_alive: 4 } },
+    unicast: { open_timeout: 1000, accept_timeout: 1000 },
+  },
+  connect: { retry: { period_init_ms: 100, period_max_ms: 200, period_increase_factor: 2.0 } },
+}"#;
+
 /// Runs `ip args`; the error names the command and what it printed.
 pub fn ip(args: &[&str]) -> Result<(), String> {
     let out = Command::new("ip")
