@@ -4,7 +4,7 @@
 # ground truth), then a short lockstep physics fleet twice — `robosync fleet` starting
 # robosync-physics beside a leader and a follower, every robot a MuJoCo body driven over ROS 2
 # — checks that the summary names the MuJoCo plant and the physics stepped every robot, and
-# prints how far the two runs agree. Every step is bounded in time.
+# that the two runs are identical. Every step is bounded in time.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -50,25 +50,28 @@ echo "$msg (exit status $rc)"
 [ "$rc" -eq 2 ] && grep -q "pip install './python\[physics\]'" <<<"$msg" \
     || { echo "expected exit status 2 and the install command"; exit 1; }
 
-echo "== a lockstep physics fleet, twice (how far the runs agree)"
+echo "== a lockstep physics fleet, twice (the runs must be identical)"
 export ROBOSYNC_PHYSICS="$py" ROBOSYNC_PHYSICS_ARGS="-m robosync.physics"
 for run in 1 2; do
     timeout 300 "$bin" fleet scenarios/rosbot-physics.toml --set duration_s=4 \
         --set metrics.settle_s=2 --out "$work/run$run" --json >"$work/run$run.json" \
         2>"$work/run$run.log" || { echo "fleet run $run FAILED"; cat "$work/run$run.log"; exit 1; }
 done
-# The physics and its commands repeat exactly; the leader's frames travel node to node, and
-# one that reaches a follower after its turn parts the runs (docs/physics.md, Lockstep):
-# how long the two runs agree exactly is printed, not asserted.
-python3 - "$work/run1/truth.csv" "$work/run2/truth.csv" <<'PY'
+# Lockstep repeats exactly: the physics, the commands and, since a turn starts only once
+# the frames of the turns before it have arrived, every frame each node opens
+# (docs/physics.md, Lockstep). The two runs' ground truth and time series must be equal.
+python3 - "$work/run1" "$work/run2" <<'PY'
 import csv, sys
-a, b = (list(csv.reader(open(p)))[1:] for p in sys.argv[1:3])
+a, b = (list(csv.reader(open(f"{d}/truth.csv")))[1:] for d in sys.argv[1:3])
 assert len(a) == len(b) and len(a) > 0, (len(a), len(b))
-diff = [max(abs(float(p) - float(q)) for p, q in zip(x[2:5], y[2:5])) for x, y in zip(a, b)]
+diff = [max(abs(float(p) - float(q)) for p, q in zip(x[2:], y[2:])) for x, y in zip(a, b)]
 parted = next((float(x[0]) for x, d in zip(a, diff) if d > 0), None)
-print(f"two lockstep runs: {sum(d == 0 for d in diff)} of {len(diff)} ground-truth rows identical, "
-      f"{'identical throughout' if parted is None else f'first difference at t = {parted:.2f} s'}, "
-      f"largest difference {max(diff) * 1000:.2f} mm")
+if parted is not None:
+    sys.exit(f"two lockstep runs parted at t = {parted:.3f} s (largest difference "
+             f"{max(diff) * 1000:.3f} mm): lockstep runs must repeat exactly")
+ts = [open(f"{d}/timeseries.csv").read() for d in sys.argv[1:3]]
+assert ts[0] == ts[1], "the two runs' timeseries.csv differ"
+print(f"two lockstep runs: all {len(a)} ground-truth rows and the time series identical")
 PY
 python3 - "$work/run1.json" <<'PY'
 import json, sys

@@ -157,3 +157,7 @@ def test_the_cdr_is_the_bytes_of_robosync_ros(cli, tmp_path):
     odom = cdr.encode_odometry(12_345_000_000, "odom", "base_link", 1.5, -0.25, 0.7, 0.3, -0.2)
     assert odom == (tmp_path / "o.cdr").read_bytes()
     assert cdr.encode_clock(12_345_000_000) == bytes([0, 1, 0, 0, 12, 0, 0, 0]) + (345_000_000).to_bytes(4, "little")
+    # A lockstep grant: a Clock, then every other node's last request (the bytes of
+    # robosync_net::clock::sim_time's GRANT_BYTES).
+    assert cdr.encode_grant(1_500_000_000, [("leader", 2_000_000_000)]).hex() == (
+        "00010000010000000065cd1d01000000070000006c656164657200000200000000000000")

@@ -210,6 +210,12 @@ fn node(a: NodeArgs, id: Option<String>) -> anyhow::Result<ExitCode> {
             &transport,
             &config.fleet,
             &name,
+            // The robots that may send it frames: a turn waits until their frames are in.
+            &scenario
+                .robots
+                .iter()
+                .map(|r| r.id.as_str())
+                .collect::<Vec<_>>(),
             config.origin_unix_ns,
             SimTimeLimits::default(),
         )?),

@@ -79,6 +79,24 @@ def encode_clock(t_ns: int) -> bytes:
     return w.finish()
 
 
+def encode_grant(t_ns: int, peers: Sequence[Tuple[str, int]]) -> bytes:
+    """A lockstep grant (``robosync/msg/LockstepGrant``, robosync_net::clock::sim_time::Grant):
+    a Clock's ``builtin_interfaces/Time clock`` (the turn's time), then a sequence of
+    ``(string node, builtin_interfaces/Time requested)``: the request the process holds from
+    every other node of the lockstep."""
+    w = _Writer()
+    sec, nanosec = _time(t_ns)
+    w.i32(sec)
+    w.u32(nanosec)
+    w.u32(len(peers))
+    for node, requested_ns in peers:
+        w.string(node)
+        sec, nanosec = _time(requested_ns)
+        w.i32(sec)
+        w.u32(nanosec)
+    return w.finish()
+
+
 def encode_odometry(t_ns: int, frame_id: str, child_frame_id: str,
                     x_m: float, y_m: float, yaw_rad: float,
                     linear_x_mps: float, angular_z_radps: float,

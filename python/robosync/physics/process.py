@@ -33,7 +33,7 @@ import time
 from typing import Dict, List, Optional
 
 from . import MissingEngine, require_zenoh
-from .cdr import CdrError, decode_twist, encode_clock, encode_odometry
+from .cdr import CdrError, decode_twist, encode_clock, encode_grant, encode_odometry
 
 CMD_VEL = "cmd_vel"
 ODOMETRY = "odometry/filtered"
@@ -261,7 +261,11 @@ def run(args) -> dict:
                         due = ph.wake[n] is not None and ph.wake[n] <= t_ns
                     if not due:
                         continue
-                    grant = encode_clock(t_ns)
+                    # The grant names every other node's last request: the node's turn
+                    # starts once it has heard them, i.e. once their frames have arrived.
+                    with ph.cv:
+                        peers = [(m, w) for m, w in ph.wake.items() if m != n and w is not None]
+                    grant = encode_grant(t_ns, peers)
                     ph.turns += 1
                     ph.turn_pub[n].put(grant)
                     ph.wait_until(lambda: ph.wake[n] > t_ns, args.stall_s,
