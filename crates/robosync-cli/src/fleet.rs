@@ -162,7 +162,7 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
     // nodes drove on goes beside it, in truth.csv and the summary's "plant").
     let mut plant_files: Vec<(&str, Vec<u8>)> = Vec::new();
     let plant = match physics {
-        Some(ph) => {
+        Some(mut ph) => {
             let truth = ph.ground_truth(&mut recs)?;
             let report = ph.finish()?;
             output = robosync_net::merge_records(&scenario, &recs)?;
@@ -174,6 +174,9 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
             )?;
             plant_files.push(("truth.csv", truth_csv));
             plant_files.push(("physics.json", serde_json::to_vec_pretty(&report)?));
+            if a.mcap {
+                plant_files.push(("physics.mcap", crate::fleet_physics::scene_mcap(&truth)?));
+            }
             Some(serde_json::json!({
                 "kind": "mujoco",
                 "lockstep": scenario.plant.lockstep,

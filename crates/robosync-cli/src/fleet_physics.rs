@@ -63,10 +63,11 @@ impl Physics {
     }
 
     /// Waits for the process to end (it ends when every node has left), at most
-    /// [`PHYSICS_END`]; then kills it by its pid. Its report (JSON), or an error.
-    pub fn finish(mut self) -> anyhow::Result<serde_json::Value> {
+    /// [`PHYSICS_END`]; then kills it by its pid. It writes its ground truth and report
+    /// only when it ends, after the last node has left.
+    fn wait_end(&mut self) -> anyhow::Result<()> {
         let Some(mut child) = self.child.take() else {
-            anyhow::bail!("the physics process was already stopped");
+            return Ok(());
         };
         let since = Instant::now();
         let status = loop {
@@ -81,23 +82,54 @@ impl Physics {
             std::thread::sleep(Duration::from_millis(50));
         };
         match status {
-            Some(s) if s.success() => {}
+            Some(s) if s.success() => Ok(()),
             Some(s) => anyhow::bail!("robosync-physics failed ({s}); its messages are above"),
             None => anyhow::bail!(
                 "robosync-physics did not end within {PHYSICS_END:?} after the nodes; stopped it"
             ),
         }
+    }
+
+    /// The process's report (JSON), once it has ended, or an error.
+    pub fn finish(mut self) -> anyhow::Result<serde_json::Value> {
+        self.wait_end()?;
         let text = std::fs::read_to_string(&self.report_path)?;
         Ok(serde_json::from_str(&text)?)
     }
 
     /// The ground truth in place of the poses the nodes recorded; with it, the run's errors
-    /// are the bodies' real ones. Returns the truth (for the odometry beside it).
-    pub fn ground_truth(&self, records: &mut [NodeRecord]) -> anyhow::Result<Truth> {
+    /// are the bodies' real ones. Waits for the process to end first (it writes the file
+    /// then). Returns the truth (for the odometry beside it).
+    pub fn ground_truth(&mut self, records: &mut [NodeRecord]) -> anyhow::Result<Truth> {
+        self.wait_end()?;
         let truth = Truth::read(&self.plan.truth_csv)?;
         truth.apply(records)?;
         Ok(truth)
     }
+}
+
+/// `physics.mcap` of the run folder (with `--mcap`): the bodies and wheels of every robot as
+/// the physics had them, one `foxglove.SceneUpdate` per row of the ground truth
+/// (robosync_records::scene), for Foxglove's 3D panel beside `run.mcap`.
+pub fn scene_mcap(truth: &Truth) -> anyhow::Result<Vec<u8>> {
+    use robosync_records::scene::{write_scene_mcap, BodyPose, BodyShape};
+    let mut frames: Vec<(u64, Vec<BodyPose>)> = Vec::new();
+    let rows = truth.robots.values().map(Vec::len).min().unwrap_or(0);
+    for k in 0..rows {
+        let mut bodies = Vec::new();
+        let mut t_ns = 0;
+        for (id, r) in &truth.robots {
+            let row = &r[k];
+            t_ns = (row.t_s * 1e9).round() as u64;
+            bodies.push(BodyPose {
+                id: id.clone(),
+                pose: row.pose,
+                wheels_rad: row.wheels_rad.unwrap_or([0.0; 4]),
+            });
+        }
+        frames.push((t_ns, bodies));
+    }
+    Ok(write_scene_mcap(&BodyShape::ROSBOT, &frames)?)
 }
 
 impl Drop for Physics {

@@ -136,6 +136,9 @@ pub struct TruthRow {
     pub pose: [f64; 3],
     /// Wheel odometry (x m, y m, yaw rad).
     pub odometry: [f64; 3],
+    /// The wheels' hinge angles (front left, front right, rear left, rear right), rad;
+    /// `None` in a file without them.
+    pub wheels_rad: Option<[f64; 4]>,
 }
 
 /// The physics ground truth of every robot, by robot id, in time order.
@@ -171,8 +174,11 @@ impl Truth {
                 problem,
             };
             let f: Vec<&str> = line.split(',').collect();
-            if f.len() != 8 {
-                return Err(bad(format!("{} fields, 8 expected", f.len())));
+            if f.len() != 8 && f.len() != 12 {
+                return Err(bad(format!(
+                    "{} fields, 8 expected (12 with the wheel angles)",
+                    f.len()
+                )));
             }
             let num = |k: usize| {
                 f[k].parse::<f64>()
@@ -182,6 +188,10 @@ impl Truth {
                 t_s: num(0)?,
                 pose: [num(2)?, num(3)?, num(4)?],
                 odometry: [num(5)?, num(6)?, num(7)?],
+                wheels_rad: match f.len() {
+                    12 => Some([num(8)?, num(9)?, num(10)?, num(11)?]),
+                    _ => None,
+                },
             };
             robots.entry(f[1].to_string()).or_default().push(row);
         }
@@ -258,6 +268,12 @@ mod tests {
         std::fs::write(&p, "header\n0.0,leader,1\n").unwrap();
         let e = Truth::read(&p).unwrap_err().to_string();
         assert!(e.contains("line 2") && e.contains("8 expected"), "{e}");
+        std::fs::write(&p, "header\n0.0,leader,1,2,3,4,5,6,0.5,-0.5,0.25,-0.25\n").unwrap();
+        let t = Truth::read(&p).unwrap();
+        assert_eq!(
+            t.robots["leader"][0].wheels_rad,
+            Some([0.5, -0.5, 0.25, -0.25])
+        );
     }
 
     #[test]

@@ -18,6 +18,7 @@ pub mod flight;
 pub mod mcap;
 pub mod metrics;
 pub mod output;
+pub mod scene;
 pub mod series;
 pub mod topics;
 

@@ -14,6 +14,7 @@
 //! | `/link/frames`           | the leader's x through each `chaos` frame                 |
 //! | `/link/sent`             | a node's sent frames (its recording)                      |
 //! | `/link/received`         | the leader's x as a node decoded it (its recording)       |
+//! | `/physics/scene`         | the physics robots' bodies and wheels (`physics.mcap`)    |
 
 /// Every robot's transform from `world`.
 pub const TF: &str = "/tf";
@@ -23,6 +24,9 @@ pub const LINK_FRAMES: &str = "/link/frames";
 pub const LINK_SENT: &str = "/link/sent";
 /// The leader's x as a node decoded it from the frames it accepted.
 pub const LINK_RECEIVED: &str = "/link/received";
+
+/// The physics robots' chassis and wheels as a `foxglove.SceneUpdate` ([`crate::scene`]).
+pub const PHYSICS_SCENE: &str = "/physics/scene";
 
 const ROBOTS: &str = "/robots/";
 

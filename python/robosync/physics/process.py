@@ -12,7 +12,9 @@ Lockstep (``--lockstep ID,ID,...``): the process owns time; the named nodes run 
 ``--use-sim-time`` and take turns with it. A node asks for a turn at a simulated time with a
 ``rosgraph_msgs/msg/Clock`` on ``robosync/<fleet>/<id>/clock/physics`` (the time it sleeps
 until; the largest time there is, ``sec = 2^31 − 1, nanosec = 999999999``, when it leaves);
-the process grants it with a Clock on ``robosync/<fleet>/physics/clock/<id>``. Turns at one
+the process grants it on ``robosync/<fleet>/physics/clock/<id>`` with a Clock followed by the
+request it holds from every other node (``cdr.encode_grant``: the node's turn starts once it
+has heard those requests, which follow their frames on the same links). Turns at one
 time go one node at a time, in the order of ``--lockstep``; the process advances to the
 earliest time anyone asks for (or its next odometry) only when every node has asked for a
 time later than now. Every wait is bounded: a node that does not answer for ``--stall-s`` of
@@ -207,7 +209,7 @@ class Physics:
 def _record(rows, world, names, t_ns):
     for n in names:
         g, o = world.ground_truth(n), world.odometry(n)
-        rows.append((t_ns / 1e9, n, g.x_m, g.y_m, g.yaw_rad, o.x_m, o.y_m, o.yaw_rad))
+        rows.append((t_ns / 1e9, n, g.x_m, g.y_m, g.yaw_rad, o.x_m, o.y_m, o.yaw_rad) + world.wheel_angles(n))
 
 
 def run(args) -> dict:
@@ -295,9 +297,10 @@ def run(args) -> dict:
         path = pathlib.Path(args.truth_csv)
         tmp = path.with_suffix(path.suffix + ".tmp")
         with tmp.open("w") as f:
-            f.write("t_s,robot,x_m,y_m,yaw_rad,odom_x_m,odom_y_m,odom_yaw_rad\n")
+            f.write("t_s,robot,x_m,y_m,yaw_rad,odom_x_m,odom_y_m,odom_yaw_rad,"
+                    "wheel_fl_rad,wheel_fr_rad,wheel_rl_rad,wheel_rr_rad\n")
             for r in rows:
-                f.write(f"{r[0]:.6f},{r[1]},{r[2]!r},{r[3]!r},{r[4]!r},{r[5]!r},{r[6]!r},{r[7]!r}\n")
+                f.write(f"{r[0]:.6f},{r[1]}," + ",".join(repr(v) for v in r[2:]) + "\n")
         tmp.replace(path)
     report = {"plant": "mujoco", "mujoco": require_mujoco_version(), "odometry": args.odometry, "sim_time_s": t_ns / 1e9,
               "wall_time_s": round(wall, 3), "steps": world.steps, "turns": ph.turns,

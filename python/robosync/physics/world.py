@@ -35,8 +35,10 @@ class Robot:
         root = mj.mj_name2id(model, mj.mjtObj.mjOBJ_JOINT, f"{spec.name}_root")
         self.qpos = model.jnt_qposadr[root]
         self.root_dof = model.jnt_dofadr[root]
-        self.dof = [model.jnt_dofadr[mj.mj_name2id(model, mj.mjtObj.mjOBJ_JOINT, f"{spec.name}_{w}_wheel_joint")]
-                    for w in WHEELS]
+        wheels = [mj.mj_name2id(model, mj.mjtObj.mjOBJ_JOINT, f"{spec.name}_{w}_wheel_joint") for w in WHEELS]
+        self.dof = [model.jnt_dofadr[j] for j in wheels]
+        #: qpos addresses of the wheel hinges (fl, fr, rl, rr).
+        self.wheel_qpos = [model.jnt_qposadr[j] for j in wheels]
         self.act = [mj.mj_name2id(model, mj.mjtObj.mjOBJ_ACTUATOR, f"{spec.name}_{w}_motor") for w in WHEELS]
         self.drive = DriveController(params)
         self.odometry = WheelOdometry(spec.x_m, spec.y_m, spec.yaw_rad, params)
@@ -123,6 +125,11 @@ class World:
         yaw = self.ground_truth(name).yaw_rad
         vx, vy, wz = float(v[dof]), float(v[dof + 1]), float(v[dof + 5])
         return vx * math.cos(yaw) + vy * math.sin(yaw), wz
+
+    def wheel_angles(self, name: str):
+        """The wheels' hinge angles (fl, fr, rl, rr), rad: how far each has turned."""
+        q = self.data.qpos
+        return tuple(float(q[i]) for i in self.robots[name].wheel_qpos)
 
     def odometry(self, name: str) -> Pose:
         """The robot's wheel odometry."""
