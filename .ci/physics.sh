@@ -18,14 +18,14 @@ bin=$(realpath "$(robosync_bin)")
 # PYTHONPATH, with the extension built in place (maturin develop) unless it is there.
 if [ -x python/target/venv/bin/python ]; then
     venv="$PWD/python/target/venv"
-    timeout 600 "$venv/bin/pip" install --quiet "mujoco>=3.2" "eclipse-zenoh==1.10.2" pytest
+    timeout 600 "$venv/bin/pip" install --quiet "mujoco>=3.2" "eclipse-zenoh==1.10.2" "mcap>=1.2,<2" pytest
     py="$venv/bin/python"
     "$venv/bin/robosync-physics" --help >/dev/null   # the entry point of the package
 else
     venv="${CARGO_TARGET_DIR:-target}/physics-venv"
     case "$venv" in /*) ;; *) venv="$PWD/$venv" ;; esac
     [ -x "$venv/bin/python" ] || timeout 600 python3 -m venv "$venv"
-    timeout 600 "$venv/bin/pip" install --quiet "mujoco>=3.2" "eclipse-zenoh==1.10.2" numpy pytest
+    timeout 600 "$venv/bin/pip" install --quiet "mujoco>=3.2" "eclipse-zenoh==1.10.2" "mcap>=1.2,<2" numpy pytest
     py="$venv/bin/python"   # not realpath: that would leave the venv
     if ! ls python/robosync/_robosync*.so >/dev/null 2>&1; then
         timeout 600 "$venv/bin/pip" install --quiet "maturin>=1.9,<2"
@@ -53,8 +53,9 @@ echo "$msg (exit status $rc)"
 echo "== a lockstep physics fleet, twice (the runs must be identical)"
 export ROBOSYNC_PHYSICS="$py" ROBOSYNC_PHYSICS_ARGS="-m robosync.physics"
 for run in 1 2; do
+    mcap=(); [ "$run" = 2 ] && mcap=(--mcap)   # the second also records physics.mcap
     timeout 300 "$bin" fleet scenarios/rosbot-physics.toml --set duration_s=4 \
-        --set metrics.settle_s=2 --out "$work/run$run" --json >"$work/run$run.json" \
+        --set metrics.settle_s=2 --out "$work/run$run" --json "${mcap[@]}" >"$work/run$run.json" \
         2>"$work/run$run.log" || { echo "fleet run $run FAILED"; cat "$work/run$run.log"; exit 1; }
 done
 # Lockstep repeats exactly: the physics, the commands and, since a turn starts only once
@@ -87,5 +88,48 @@ f = s["robots"]["follower"]["error_max_after_settle_m"]
 print(f"physics fleet: 4 s simulated in {ph['wall_time_s']:.1f} s of physics wall time, "
       f"{ph['turns']} turns; follower error after settling {f:.3f} m; "
       f"leader odometry drift {p['odometry_drift']['leader']['final_m']:.3f} m")
+PY
+echo "== a real-time physics fleet (plant.lockstep = false): the nodes on their own clocks"
+timeout 120 "$bin" fleet scenarios/rosbot-physics.toml --set plant.lockstep=false \
+    --set duration_s=3 --set metrics.settle_s=1 --out "$work/rt" --json >"$work/rt.json" \
+    2>"$work/rt.log" || { echo "real-time fleet FAILED"; cat "$work/rt.log"; exit 1; }
+python3 - "$work/rt.json" <<'PY'
+import json, sys
+s = json.load(open(sys.argv[1]))
+p = s["plant"]
+ph = p["physics"]
+assert p["kind"] == "mujoco" and not p["lockstep"] and ph["lockstep"] == [] and ph["turns"] == 0, p
+for r in ("leader", "follower"):
+    assert ph["robots"][r]["commands"] > 0, (r, ph["robots"][r])
+print(f"real-time physics fleet: {ph['sim_time_s']:.2f} s simulated in {ph['wall_time_s']:.1f} s; "
+      f"commands {ph['robots']['leader']['commands']} (leader), "
+      f"{ph['robots']['follower']['commands']} (follower)")
+PY
+
+echo "== physics.mcap: the bodies and wheels as foxglove.SceneUpdate, read by the Python mcap package"
+"$py" - "$work/run2" <<'PY'
+import csv, json, math, sys
+from mcap.reader import make_reader
+d = sys.argv[1]
+truth = {(round(float(r["t_s"]), 6), r["robot"]): r for r in csv.DictReader(open(f"{d}/truth.csv"))}
+n, spun = 0, set()
+with open(f"{d}/physics.mcap", "rb") as f:
+    for schema, channel, msg in make_reader(f).iter_messages(topics=["/physics/scene"]):
+        assert schema.name == "foxglove.SceneUpdate" and channel.message_encoding == "json"
+        m = json.loads(msg.data)
+        assert [e["id"] for e in m["entities"]] == ["follower", "leader"], m["entities"]
+        for e in m["entities"]:
+            assert len(e["cubes"]) == 1 and len(e["cylinders"]) == 4, e
+            row = truth[(round(msg.log_time / 1e9, 6), e["id"])]
+            c = e["cubes"][0]["pose"]["position"]
+            assert math.isclose(c["x"], float(row["x_m"]), abs_tol=1e-9), (c, row)
+            assert math.isclose(c["y"], float(row["y_m"]), abs_tol=1e-9), (c, row)
+            spun.add((e["id"], json.dumps(e["cylinders"][0]["pose"]["orientation"])))
+        n += 1
+rows = len(truth) // 2
+assert n == rows, (n, rows)
+assert len(spun) > 2 * 10, "the wheels do not turn"
+print(f"physics.mcap: {n} scene updates, each 2 robots with a chassis cube and 4 wheel "
+      "cylinders at the ground truth")
 PY
 echo "physics: install $((installed - start)) s, tests and fleets $(( $(date +%s) - installed )) s"
