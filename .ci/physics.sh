@@ -4,7 +4,7 @@
 # ground truth), then a short lockstep physics fleet twice — `robosync fleet` starting
 # robosync-physics beside a leader and a follower, every robot a MuJoCo body driven over ROS 2
 # — checks that the summary names the MuJoCo plant and the physics stepped every robot, and
-# prints how far the two runs agree. Every step is bounded in time.
+# that the two runs are identical. Every step is bounded in time.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -18,14 +18,14 @@ bin=$(realpath "$(robosync_bin)")
 # PYTHONPATH, with the extension built in place (maturin develop) unless it is there.
 if [ -x python/target/venv/bin/python ]; then
     venv="$PWD/python/target/venv"
-    timeout 600 "$venv/bin/pip" install --quiet "mujoco>=3.2" "eclipse-zenoh==1.10.2" pytest
+    timeout 600 "$venv/bin/pip" install --quiet "mujoco>=3.2" "eclipse-zenoh==1.10.2" "mcap>=1.2,<2" pytest
     py="$venv/bin/python"
     "$venv/bin/robosync-physics" --help >/dev/null   # the entry point of the package
 else
     venv="${CARGO_TARGET_DIR:-target}/physics-venv"
     case "$venv" in /*) ;; *) venv="$PWD/$venv" ;; esac
     [ -x "$venv/bin/python" ] || timeout 600 python3 -m venv "$venv"
-    timeout 600 "$venv/bin/pip" install --quiet "mujoco>=3.2" "eclipse-zenoh==1.10.2" numpy pytest
+    timeout 600 "$venv/bin/pip" install --quiet "mujoco>=3.2" "eclipse-zenoh==1.10.2" "mcap>=1.2,<2" numpy pytest
     py="$venv/bin/python"   # not realpath: that would leave the venv
     if ! ls python/robosync/_robosync*.so >/dev/null 2>&1; then
         timeout 600 "$venv/bin/pip" install --quiet "maturin>=1.9,<2"
@@ -50,25 +50,29 @@ echo "$msg (exit status $rc)"
 [ "$rc" -eq 2 ] && grep -q "pip install './python\[physics\]'" <<<"$msg" \
     || { echo "expected exit status 2 and the install command"; exit 1; }
 
-echo "== a lockstep physics fleet, twice (how far the runs agree)"
+echo "== a lockstep physics fleet, twice (the runs must be identical)"
 export ROBOSYNC_PHYSICS="$py" ROBOSYNC_PHYSICS_ARGS="-m robosync.physics"
 for run in 1 2; do
+    mcap=(); [ "$run" = 2 ] && mcap=(--mcap)   # the second also records physics.mcap
     timeout 300 "$bin" fleet scenarios/rosbot-physics.toml --set duration_s=4 \
-        --set metrics.settle_s=2 --out "$work/run$run" --json >"$work/run$run.json" \
+        --set metrics.settle_s=2 --out "$work/run$run" --json "${mcap[@]}" >"$work/run$run.json" \
         2>"$work/run$run.log" || { echo "fleet run $run FAILED"; cat "$work/run$run.log"; exit 1; }
 done
-# The physics and its commands repeat exactly; the leader's frames travel node to node, and
-# one that reaches a follower after its turn parts the runs (docs/physics.md, Lockstep):
-# how long the two runs agree exactly is printed, not asserted.
-python3 - "$work/run1/truth.csv" "$work/run2/truth.csv" <<'PY'
+# Lockstep repeats exactly: the physics, the commands and, since a turn starts only once
+# the frames of the turns before it have arrived, every frame each node opens
+# (docs/physics.md, Lockstep). The two runs' ground truth and time series must be equal.
+python3 - "$work/run1" "$work/run2" <<'PY'
 import csv, sys
-a, b = (list(csv.reader(open(p)))[1:] for p in sys.argv[1:3])
+a, b = (list(csv.reader(open(f"{d}/truth.csv")))[1:] for d in sys.argv[1:3])
 assert len(a) == len(b) and len(a) > 0, (len(a), len(b))
-diff = [max(abs(float(p) - float(q)) for p, q in zip(x[2:5], y[2:5])) for x, y in zip(a, b)]
+diff = [max(abs(float(p) - float(q)) for p, q in zip(x[2:], y[2:])) for x, y in zip(a, b)]
 parted = next((float(x[0]) for x, d in zip(a, diff) if d > 0), None)
-print(f"two lockstep runs: {sum(d == 0 for d in diff)} of {len(diff)} ground-truth rows identical, "
-      f"{'identical throughout' if parted is None else f'first difference at t = {parted:.2f} s'}, "
-      f"largest difference {max(diff) * 1000:.2f} mm")
+if parted is not None:
+    sys.exit(f"two lockstep runs parted at t = {parted:.3f} s (largest difference "
+             f"{max(diff) * 1000:.3f} mm): lockstep runs must repeat exactly")
+ts = [open(f"{d}/timeseries.csv").read() for d in sys.argv[1:3]]
+assert ts[0] == ts[1], "the two runs' timeseries.csv differ"
+print(f"two lockstep runs: all {len(a)} ground-truth rows and the time series identical")
 PY
 python3 - "$work/run1.json" <<'PY'
 import json, sys
@@ -84,5 +88,48 @@ f = s["robots"]["follower"]["error_max_after_settle_m"]
 print(f"physics fleet: 4 s simulated in {ph['wall_time_s']:.1f} s of physics wall time, "
       f"{ph['turns']} turns; follower error after settling {f:.3f} m; "
       f"leader odometry drift {p['odometry_drift']['leader']['final_m']:.3f} m")
+PY
+echo "== a real-time physics fleet (plant.lockstep = false): the nodes on their own clocks"
+timeout 120 "$bin" fleet scenarios/rosbot-physics.toml --set plant.lockstep=false \
+    --set duration_s=3 --set metrics.settle_s=1 --out "$work/rt" --json >"$work/rt.json" \
+    2>"$work/rt.log" || { echo "real-time fleet FAILED"; cat "$work/rt.log"; exit 1; }
+python3 - "$work/rt.json" <<'PY'
+import json, sys
+s = json.load(open(sys.argv[1]))
+p = s["plant"]
+ph = p["physics"]
+assert p["kind"] == "mujoco" and not p["lockstep"] and ph["lockstep"] == [] and ph["turns"] == 0, p
+for r in ("leader", "follower"):
+    assert ph["robots"][r]["commands"] > 0, (r, ph["robots"][r])
+print(f"real-time physics fleet: {ph['sim_time_s']:.2f} s simulated in {ph['wall_time_s']:.1f} s; "
+      f"commands {ph['robots']['leader']['commands']} (leader), "
+      f"{ph['robots']['follower']['commands']} (follower)")
+PY
+
+echo "== physics.mcap: the bodies and wheels as foxglove.SceneUpdate, read by the Python mcap package"
+"$py" - "$work/run2" <<'PY'
+import csv, json, math, sys
+from mcap.reader import make_reader
+d = sys.argv[1]
+truth = {(round(float(r["t_s"]), 6), r["robot"]): r for r in csv.DictReader(open(f"{d}/truth.csv"))}
+n, spun = 0, set()
+with open(f"{d}/physics.mcap", "rb") as f:
+    for schema, channel, msg in make_reader(f).iter_messages(topics=["/physics/scene"]):
+        assert schema.name == "foxglove.SceneUpdate" and channel.message_encoding == "json"
+        m = json.loads(msg.data)
+        assert [e["id"] for e in m["entities"]] == ["follower", "leader"], m["entities"]
+        for e in m["entities"]:
+            assert len(e["cubes"]) == 1 and len(e["cylinders"]) == 4, e
+            row = truth[(round(msg.log_time / 1e9, 6), e["id"])]
+            c = e["cubes"][0]["pose"]["position"]
+            assert math.isclose(c["x"], float(row["x_m"]), abs_tol=1e-9), (c, row)
+            assert math.isclose(c["y"], float(row["y_m"]), abs_tol=1e-9), (c, row)
+            spun.add((e["id"], json.dumps(e["cylinders"][0]["pose"]["orientation"])))
+        n += 1
+rows = len(truth) // 2
+assert n == rows, (n, rows)
+assert len(spun) > 2 * 10, "the wheels do not turn"
+print(f"physics.mcap: {n} scene updates, each 2 robots with a chassis cube and 4 wheel "
+      "cylinders at the ground truth")
 PY
 echo "physics: install $((installed - start)) s, tests and fleets $(( $(date +%s) - installed )) s"
