@@ -8,8 +8,8 @@ use common::{on_lockstep, Job, T0_NS};
 use robosync_link::identity::{Roster, StaticKeypair};
 use robosync_link::PresharedKey;
 use robosync_net::{
-    hs_key, merge_records, run_node, run_node_with, unix_ns, Clock, InboxLimits, LockstepClock,
-    MemoryBus, NodeConfig, NodeRecord, Transport,
+    hs_key, merge_records, run_node, run_node_with, run_nodes_in_turn, unix_ns, Clock, InboxLimits,
+    LockstepClock, MemoryBus, NodeConfig, NodeRecord, Transport,
 };
 use robosync_scenario::Mode;
 use robosync_scenario::Scenario;
@@ -316,4 +316,32 @@ fn a_node_rekeys_at_link_rekey_s_without_losing_a_frame() {
     assert_eq!(f.timeouts, 0, "{f:?}");
     // 4.2 s at 50 Hz from the first session on: no frame lost to a rekey.
     assert!(f.frames_accepted >= 205, "{f:?}");
+}
+
+#[test]
+fn nodes_run_in_turn_on_one_thread_give_the_records_of_the_lockstep_clock() {
+    for cipher in [Mode::Session, Mode::ChaosSession] {
+        let mut s = scenario(cipher, 2);
+        s.link.rekey_s = 1.0;
+        let (kps, roster) = keys(&s);
+        let origin = T0_NS + 100_000_000;
+        let configs: Vec<NodeConfig> = (0..3)
+            .map(|i| config(i, origin, 3.5, &kps, &roster))
+            .collect();
+        let lockstep = run_all(&s, &configs, &MemoryBus::new());
+        let mut instants = 0u64;
+        let in_turn = run_nodes_in_turn(&s, &configs, &MemoryBus::new(), T0_NS, &[], |_| {
+            instants += 1
+        })
+        .unwrap();
+        assert_eq!(
+            in_turn[1].stats.handshakes_completed, 4,
+            "{:?}",
+            in_turn[1].stats
+        );
+        assert!(in_turn[1].stats.frames_accepted > 100);
+        common::assert_same_records(&lockstep, &in_turn);
+        // Time moved once per step (every node steps at the same instants).
+        assert_eq!(instants, in_turn[0].stats.steps, "{cipher:?}");
+    }
 }

@@ -42,6 +42,7 @@
 //! commands zero velocity and freezes its controller state; it resumes on the next accepted
 //! frame. Each change is reported through the event callback.
 
+mod in_turn;
 mod links;
 mod neighbours;
 mod node_loop;
@@ -51,6 +52,7 @@ pub mod observe;
 pub use crate::clock::unix_ns;
 pub use crate::history::{percentiles, LatencySample};
 pub use crate::keyexpr::{hs_key, pose_domain, pose_hs_key, pose_key, state_key};
+pub use in_turn::run_nodes_in_turn;
 pub use observe::{FrameEvent, FrameOutcome, NodeObserver};
 
 use crate::clock::{Clock, SystemClock};

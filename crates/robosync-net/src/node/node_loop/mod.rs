@@ -255,28 +255,45 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
 
     /// Runs the steps until `duration_s` or a stop request; returns the record.
     pub(crate) fn run(mut self) -> Result<NodeRecord, NodeError> {
-        (self.on_event)(&NodeEvent::Started { t_s: self.start_t });
+        self.started();
         let mut reason = "completed";
         while self.k < self.plan.n_steps {
-            let t = self.k as f64 * self.plan.dt;
             let Some(now) = self.wait() else {
                 reason = "signal";
                 break;
             };
-            self.handshake(t, now)?;
-            self.receive(t);
-            let c = self.control(t);
-            self.send(t, &c)?;
-            self.command_robot(t, &c)?;
-            self.record(t, &c);
-            self.step_robot(t);
-            if let Some(o) = self.observer {
-                if self.k % self.plan.per_counters == 0 {
-                    o.counters(t, &self.rec.stats);
-                }
-            }
+            self.step(now)?;
         }
         self.finish(reason)
+    }
+
+    /// Reports the start (before the first step).
+    pub(crate) fn started(&mut self) {
+        (self.on_event)(&NodeEvent::Started { t_s: self.start_t });
+    }
+
+    /// The deadline of the next step on the monotonic clock, ns; `None` once the last step
+    /// has run.
+    pub(crate) fn next_deadline(&self) -> Option<i128> {
+        (self.k < self.plan.n_steps).then(|| self.deadline(self.k))
+    }
+
+    /// Runs the next step at the monotonic reading `now` (ns), its deadline come.
+    pub(crate) fn step(&mut self, now: i128) -> Result<(), NodeError> {
+        let t = self.k as f64 * self.plan.dt;
+        self.handshake(t, now)?;
+        self.receive(t);
+        let c = self.control(t);
+        self.send(t, &c)?;
+        self.command_robot(t, &c)?;
+        self.record(t, &c);
+        self.step_robot(t);
+        if let Some(o) = self.observer {
+            if self.k % self.plan.per_counters == 0 {
+                o.counters(t, &self.rec.stats);
+            }
+        }
+        Ok(())
     }
 
     /// Deadline of step `k` on the monotonic clock, ns.
@@ -314,7 +331,7 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
 
     /// Counts what the inboxes dropped and the handshakes, stops the robot (ROS 2 mode) and
     /// reports the stop.
-    fn finish(mut self, reason: &'static str) -> Result<NodeRecord, NodeError> {
+    pub(crate) fn finish(mut self, reason: &'static str) -> Result<NodeRecord, NodeError> {
         let stats = &mut self.rec.stats;
         for link in &self.inputs {
             let c = link.inbox.counters();
