@@ -73,6 +73,11 @@ pub struct FleetArgs {
     /// Session modes, with --roster: the folder of the robots' key pairs (ID.key, 0600).
     #[arg(long, value_name = "DIR", requires = "roster")]
     pub identity_dir: Option<PathBuf>,
+    /// Drive the fleet through a fault schedule (TOML: `[[fault]]` at_s, node, action =
+    /// kill | restart | stop | cont | starve) and check its invariants; writes faults.json
+    /// and faults.md into the run folder and exits 1 if one does not hold (docs/fleets.md).
+    #[arg(long, value_name = "FILE.toml")]
+    pub faults: Option<PathBuf>,
 }
 
 /// `robosync fleet`: parse → plan → run the nodes → gather → write and print.
@@ -83,6 +88,10 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         eprintln!("fleet: warning: {w}");
     }
     check_flags(&a, &scenario)?;
+    let schedule = match &a.faults {
+        Some(p) => Some(crate::fleet_faults::load(p, &scenario, a.live.is_some())?),
+        None => None,
+    };
     let out_dir = a
         .out
         .clone()
@@ -118,8 +127,15 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
             return Err(e.into());
         }
     }
-    // Wait for every node; stop them all if one fails, on a signal, or at the deadline.
-    let end = nodes.wait(stop);
+    // Wait for every node (through the faults); stop them all if one fails, on a signal, or
+    // at the deadline.
+    let (end, fault_log) = match &schedule {
+        Some(s) => {
+            let (end, log) = crate::fleet_faults::wait(&mut nodes, &plan, &exe, s, stop)?;
+            (end, Some(log))
+        }
+        None => (nodes.wait(stop), None),
+    };
     if end == WaitEnd::TimedOut {
         eprintln!(
             "fleet: the nodes did not finish within {:.0} s; stopping them",
@@ -135,13 +151,24 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         eprintln!("fleet: node(s) failed: {}", failed.join(", "));
     }
     // What every node left: its record, or for a node that died its flight recording.
-    let results = match nodes.results(&scenario) {
+    let mut fault_report = None;
+    let gathered = match (&schedule, &fault_log) {
+        (Some(s), Some(log)) => {
+            let clock = (nodes.origin_unix_ns(), a.time_scale);
+            crate::fleet_faults::gather(&nodes, &scenario, s, log, clock).map(|(r, rep)| {
+                fault_report = Some(rep);
+                r
+            })
+        }
+        _ => nodes.results(&scenario).map_err(anyhow::Error::from),
+    };
+    let results = match gathered {
         Ok(r) => r,
         Err(e) if !failed.is_empty() => {
             eprintln!("fleet: no run folder: {e}");
             return Ok(ExitCode::FAILURE);
         }
-        Err(e) => return Err(e.into()),
+        Err(e) => return Err(e),
     };
     let FleetResults {
         records: mut recs,
@@ -160,7 +187,10 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
     }
     // A physics run: its report, and the ground truth as the robots' poses (the odometry the
     // nodes drove on goes beside it, in truth.csv and the summary's "plant").
-    let mut plant_files: Vec<(&str, Vec<u8>)> = Vec::new();
+    let mut plant_files: Vec<(&str, Vec<u8>)> = match &fault_report {
+        Some(r) => crate::fleet_faults::files(r)?,
+        None => Vec::new(),
+    };
     let plant = match physics {
         Some(ph) => {
             let truth = ph.ground_truth(&mut recs)?;
@@ -211,7 +241,13 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         live: live.as_ref(),
     };
     print_run(&a, &scenario, &run, &dir)?;
-    Ok(if failed.is_empty() {
+    if let Some(r) = &fault_report {
+        if !a.json {
+            out!("{}", crate::fleet_faults::text(r))?;
+        }
+    }
+    let held = fault_report.as_ref().is_none_or(|r| r.passed());
+    Ok(if failed.is_empty() && held {
         ExitCode::SUCCESS
     } else {
         ExitCode::FAILURE

@@ -12,6 +12,7 @@ mod chaos;
 mod check;
 mod estimate;
 mod fleet;
+mod fleet_faults;
 mod fleet_physics;
 mod gallery;
 mod graph;

@@ -272,6 +272,11 @@ impl FleetPlan {
         self.options.tls.then(|| self.work.join("pki"))
     }
 
+    /// Simulated seconds per wall-clock second of the fleet's nodes.
+    pub fn time_scale(&self) -> f64 {
+        self.options.time_scale
+    }
+
     /// The robots' ids in scenario order.
     pub fn robot_ids(&self) -> Vec<String> {
         let mut nodes: Vec<&PlannedNode> = self.nodes.iter().collect();
@@ -376,32 +381,42 @@ impl FleetPlan {
             failed: Vec::new(),
             start: Instant::now(),
             deadline: self.deadline(),
+            origin_unix_ns: origin,
         };
         for (pos, node) in self.nodes.iter().enumerate() {
-            let mut cmd = Command::new(exe);
-            cmd.args(self.node_args(pos, origin))
-                .stdin(Stdio::null())
-                .stderr(Stdio::piped());
-            if feed {
-                cmd.arg("--live-feed").stdout(Stdio::piped());
-            } else {
-                cmd.stdout(Stdio::null());
+            if let Err(e) = fleet.start_node(exe, node, self.node_args(pos, origin), feed) {
+                fleet.stop(STOP_GRACE);
+                return Err(e);
             }
-            match cmd.spawn() {
-                Ok(mut c) => {
-                    if let Some(err) = c.stderr.take() {
-                        fleet.relays.push(relay_lines(node.id.clone(), err));
-                    }
-                    fleet.children.push((node.id.clone(), c));
-                }
-                Err(e) => {
-                    fleet.stop(STOP_GRACE);
-                    return Err(system("starting a node")(e));
-                }
-            }
-            fleet.records.push((node.record.clone(), node.mcap.clone()));
         }
         Ok(fleet)
+    }
+}
+
+impl Fleet {
+    /// Starts one process of `node` with `args`, its standard error relayed line by line.
+    pub(crate) fn start_node(
+        &mut self,
+        exe: &Path,
+        node: &PlannedNode,
+        args: Vec<OsString>,
+        feed: bool,
+    ) -> Result<u32, FleetError> {
+        let mut cmd = Command::new(exe);
+        cmd.args(args).stdin(Stdio::null()).stderr(Stdio::piped());
+        if feed {
+            cmd.arg("--live-feed").stdout(Stdio::piped());
+        } else {
+            cmd.stdout(Stdio::null());
+        }
+        let mut c = cmd.spawn().map_err(system("starting a node"))?;
+        if let Some(err) = c.stderr.take() {
+            self.relays.push(relay_lines(node.id.clone(), err));
+        }
+        let pid = c.id();
+        self.children.push((node.id.clone(), c));
+        self.records.push((node.record.clone(), node.mcap.clone()));
+        Ok(pid)
     }
 }
 
@@ -509,14 +524,17 @@ pub enum WaitEnd {
 /// The running nodes of a fleet.
 #[derive(Debug)]
 pub struct Fleet {
-    children: Vec<(String, Child)>,
+    /// The running processes (a fault run takes out those it killed).
+    pub(crate) children: Vec<(String, Child)>,
     /// The threads that copy the nodes' standard error, line by line ([`relay_lines`]).
     relays: Vec<JoinHandle<()>>,
-    /// Each node's record and flight recording.
-    records: Vec<(PathBuf, PathBuf)>,
-    failed: Vec<String>,
+    /// Each process's record and flight recording, in start order (restarts last).
+    pub(crate) records: Vec<(PathBuf, PathBuf)>,
+    pub(crate) failed: Vec<String>,
     start: Instant,
     deadline: Duration,
+    /// The origin of simulated time, Unix ns.
+    pub(crate) origin_unix_ns: u64,
 }
 
 impl Fleet {
@@ -542,7 +560,7 @@ impl Fleet {
     }
 
     /// Looks at every node once, noting those that failed; returns how many still run.
-    fn poll(&mut self) -> usize {
+    pub(crate) fn poll(&mut self) -> usize {
         let mut running = 0;
         for (id, c) in self.children.iter_mut() {
             match c.try_wait() {
@@ -574,7 +592,7 @@ impl Fleet {
 
     /// Waits for the copies of the exited nodes' standard error to end (each ends when its
     /// node's pipe closes), so that every line a node wrote is out before the caller prints.
-    fn join_relays(&mut self) {
+    pub(crate) fn join_relays(&mut self) {
         for r in self.relays.drain(..) {
             let _ = r.join();
         }
@@ -601,6 +619,11 @@ impl Fleet {
         self.deadline
     }
 
+    /// The origin of the nodes' simulated time, Unix ns.
+    pub fn origin_unix_ns(&self) -> u64 {
+        self.origin_unix_ns
+    }
+
     /// Wall-clock seconds since the first node was started.
     pub fn elapsed_s(&self) -> f64 {
         self.start.elapsed().as_secs_f64()
@@ -616,28 +639,13 @@ impl Fleet {
         let mut records = Vec::new();
         let mut died = Vec::new();
         for (r, mcap) in &self.records {
-            let rec = match std::fs::read(r) {
-                Ok(text) => serde_json::from_slice::<NodeRecord>(&text)?,
-                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                    let rec =
-                        record_from_flight(scenario, mcap).map_err(|e| FleetError::System {
-                            what: format!(
-                            "node record {} is missing and its flight recording {} does not help",
-                            r.display(),
-                            mcap.display()
-                        ),
-                            source: std::io::Error::other(e.to_string()),
-                        })?;
-                    died.push(DiedNode {
-                        id: rec.id.clone(),
-                        last_row_s: rec.series.t_s.last().copied(),
-                    });
-                    rec
-                }
-                Err(e) => {
-                    return Err(system(format!("reading node record {}", r.display()))(e));
-                }
-            };
+            let (rec, from_flight) = read_node_record(scenario, r, mcap)?;
+            if from_flight {
+                died.push(DiedNode {
+                    id: rec.id.clone(),
+                    last_row_s: rec.series.t_s.last().copied(),
+                });
+            }
             records.push(rec);
         }
         let output = merge_records(scenario, &records)?;
@@ -646,6 +654,32 @@ impl Fleet {
             output,
             died,
         })
+    }
+}
+
+/// A process's record at `record`, or, when it left none (it died), the record rebuilt from
+/// its flight recording `mcap` ([`record_from_flight`]); true when it is the latter.
+pub(crate) fn read_node_record(
+    scenario: &Scenario,
+    record: &Path,
+    mcap: &Path,
+) -> Result<(NodeRecord, bool), FleetError> {
+    match std::fs::read(record) {
+        Ok(text) => Ok((serde_json::from_slice::<NodeRecord>(&text)?, false)),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            let rec = record_from_flight(scenario, mcap).map_err(|e| FleetError::System {
+                what: format!(
+                    "node record {} is missing and its flight recording {} does not help",
+                    record.display(),
+                    mcap.display()
+                ),
+                source: std::io::Error::other(e.to_string()),
+            })?;
+            Ok((rec, true))
+        }
+        Err(e) => Err(system(format!("reading node record {}", record.display()))(
+            e,
+        )),
     }
 }
 
@@ -905,6 +939,7 @@ mod tests {
             failed: Vec::new(),
             start: Instant::now(),
             deadline: Duration::from_secs(60),
+            origin_unix_ns: 0,
         }
     }
 

@@ -221,6 +221,13 @@ pub struct LatencySample {
     pub latency_ns: u64,
     /// Simulated time of that control update, s.
     pub t_s: f64,
+    /// The sender's time stamp (Unix ns, the sender's wall clock): with `sequence`, which
+    /// frame it was (a restarted sender counts from 0 again, at a later time).
+    #[serde(default)]
+    pub sent_unix_ns: u64,
+    /// Whether the node held it as the sender's state (false: older than the held one).
+    #[serde(default)]
+    pub held: bool,
 }
 
 /// `(p50, p99, max)` of `v` (nearest rank), `None` when empty.

@@ -45,6 +45,7 @@
 
 pub mod bench;
 pub mod clock;
+pub mod faults;
 pub mod fleet;
 pub mod history;
 pub mod keyexpr;

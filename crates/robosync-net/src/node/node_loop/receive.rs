@@ -110,11 +110,15 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
         if link.accepted.len() > ACCEPTED_MEMORY {
             link.accepted.pop_first();
         }
+        let from = HeldFrom::of(a);
+        let held = replaces_held(from, link.held_from);
         rec.latency.push(LatencySample {
             from: link.from,
             sequence,
             latency_ns: used_at.saturating_sub(a.header.timestamp_ns),
             t_s: t,
+            sent_unix_ns: a.header.timestamp_ns,
+            held,
         });
         if Some(n) == self.first_from_leader {
             push_bounded(
@@ -127,8 +131,7 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
                 TRACE_LEN,
             );
         }
-        let from = HeldFrom::of(a);
-        if !replaces_held(from, link.held_from) {
+        if !held {
             rec.stats.frames_late += 1;
             return;
         }
