@@ -46,7 +46,7 @@ pub fn gather(
     log: &FaultLog,
     clock: (u64, f64),
 ) -> anyhow::Result<(FleetResults, FaultReport)> {
-    let (all, records, output) = faults::gather(nodes, scenario)?;
+    let (all, records, output) = faults::gather(nodes, scenario, log)?;
     let report = FaultReport::new(scenario, schedule, log, &all, &output, clock);
     // A robot died when its newest process left only its flight recording.
     let died = records

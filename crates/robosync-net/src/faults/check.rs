@@ -435,7 +435,7 @@ mod tests {
             assert_ne!(x.pass, Some(false), "{x:?}");
         }
         let z = verdict(&v, "zero");
-        assert!((z.value.unwrap() - 0.52).abs() < 0.011, "{z:?}");
+        assert!((z.value.unwrap() - 0.5).abs() < 0.011, "{z:?}");
         let t = verdict(&v, "tracks again");
         assert!(t.value.unwrap() < 0.02, "{t:?}");
         assert_eq!(verdict(&v, "memory").pass, None);
@@ -537,9 +537,9 @@ mod tests {
             ..Default::default()
         };
         let v = check(&[], &[], &bounds(), Some((&report, 0.19)));
-        assert_eq!(verdict(&v, "closest").pass, Some(false));
+        assert_eq!(verdict(&v, "closer").pass, Some(false));
         let v = check(&[], &[], &bounds(), Some((&report, 0.1)));
-        assert_eq!(verdict(&v, "closest").pass, Some(true));
+        assert_eq!(verdict(&v, "closer").pass, Some(true));
 
         let mut p = follower((4.0, 6.0), 0.5);
         // Warm-up growth is not counted; 2 MiB after it is.

@@ -278,6 +278,7 @@ pub fn vm_rss_kib(pid: u32) -> Option<u64> {
 pub fn gather(
     fleet: &Fleet,
     scenario: &Scenario,
+    log: &FaultLog,
 ) -> Result<
     (
         Vec<(NodeRecord, bool)>,
@@ -286,11 +287,24 @@ pub fn gather(
     ),
     FleetError,
 > {
-    let all: Vec<(NodeRecord, bool)> = fleet
-        .records
-        .iter()
-        .map(|(r, m)| read_node_record(scenario, r, m))
-        .collect::<Result<_, _>>()?;
+    let mut all: Vec<(NodeRecord, bool)> = Vec::new();
+    for (k, (r, m)) in fleet.records.iter().enumerate() {
+        let killed = log.processes.get(k).filter(|p| p.killed);
+        match (read_node_record(scenario, r, m), killed) {
+            (Ok(rec), _) => all.push(rec),
+            // Killed before its first chunk: no rows; the robot's next process has them.
+            (Err(_), Some(p)) => all.push((
+                NodeRecord {
+                    id: p.id.clone(),
+                    index: plan_index(scenario, &p.id),
+                    stop_reason: "died".into(),
+                    ..Default::default()
+                },
+                true,
+            )),
+            (Err(e), None) => return Err(e),
+        }
+    }
     let mut robots: Vec<NodeRecord> = Vec::new();
     for (rec, _) in &all {
         match robots.iter_mut().find(|r| r.index == rec.index) {
@@ -300,6 +314,15 @@ pub fn gather(
     }
     let output = merge_records(scenario, &robots)?;
     Ok((all, robots, output))
+}
+
+/// The index of robot `id` in the scenario (0 when it is none).
+fn plan_index(scenario: &Scenario, id: &str) -> usize {
+    scenario
+        .robots
+        .iter()
+        .position(|r| r.id == id)
+        .unwrap_or_default()
 }
 
 /// `then`'s rows after `into`'s (cut where `then` starts; a gap filled with `into`'s last
