@@ -151,12 +151,18 @@ fn zero_in_time(processes: &[Process], b: &Bounds) -> Verdict {
         worst_stop = worst_stop.max(stop_max);
         moving_stale += stale;
         details.push(format!(
-            "{}: stopped at most {:.3} s after its last held frame; {} rows moved on a state older than {:.2} s{}",
+            "{}: {}; {} rows moved on a state older than {:.2} s{}",
             p.record.id,
-            stop_max,
+            if stop_max > 0.0 {
+                format!("stopped at most {stop_max:.3} s after its last held frame")
+            } else {
+                "never stopped once tracking".into()
+            },
             stale,
             limit,
-            first_stale.map(|t| format!(" (the first at t = {t:.2} s)")).unwrap_or_default()
+            first_stale
+                .map(|t| format!(" (the first at t = {t:.2} s)"))
+                .unwrap_or_default()
         ));
     }
     Verdict {
@@ -178,10 +184,16 @@ fn tracking_again(processes: &[Process], recoveries: &[Recovery], b: &Bounds) ->
     let mut details = Vec::new();
     for r in recoveries {
         let mut times = Vec::new();
+        let mut killed = Vec::new();
         for id in &r.followers {
-            // The process of that robot that runs after the recovery (the newest one).
-            let p = processes.iter().rev().find(|p| {
-                p.record.id == *id && p.record.series.t_s.last().is_some_and(|&t| t >= r.at_s)
+            // The process of that robot that runs at the recovery, else the first after it.
+            let of_robot = || processes.iter().filter(|p| p.record.id == *id);
+            let spans = |p: &&Process| {
+                let t = &p.record.series.t_s;
+                t.first().is_some_and(|&a| a <= r.at_s) && t.last().is_some_and(|&b| b >= r.at_s)
+            };
+            let p = of_robot().find(spans).or_else(|| {
+                of_robot().find(|p| p.record.series.t_s.first().is_some_and(|&a| a >= r.at_s))
             });
             let back = p.and_then(|p| {
                 let s = &p.record.series;
@@ -194,19 +206,26 @@ fn tracking_again(processes: &[Process], recoveries: &[Recovery], b: &Bounds) ->
                     worst = worst.max(d);
                     times.push((id.as_str(), d));
                 }
+                // Killed by a later fault before it moved again: nothing to measure.
+                None if p.is_some_and(|p| p.from_flight) => killed.push(id.as_str()),
                 None => missing += 1,
             }
         }
         let slowest = times.iter().copied().max_by(|a, b| a.1.total_cmp(&b.1));
         details.push(format!(
-            "{} at t = {:.2} s: {} of {} followers moving again{}",
+            "{} at t = {:.2} s: {} of {} followers moving again{}{}",
             r.label,
             r.at_s,
             times.len(),
             r.followers.len(),
             slowest
                 .map(|(id, d)| format!(", the last ({id}) after {d:.3} s"))
-                .unwrap_or_default()
+                .unwrap_or_default(),
+            if killed.is_empty() {
+                String::new()
+            } else {
+                format!("; killed before it moved again: {}", killed.join(", "))
+            }
         ));
     }
     Verdict {
@@ -314,9 +333,12 @@ fn memory_flat(processes: &[Process], b: &Bounds) -> Verdict {
     let mut worst: Option<(i64, String)> = None;
     let mut details = Vec::new();
     for p in processes {
+        // From the warm-up after the process's first sample, or after t = 0 if it was
+        // sampled during the start-up.
         let Some(&(t0, _)) = p.memory.first() else {
             continue;
         };
+        let t0 = t0.max(0.0);
         let after: Vec<&(f64, u64)> = p
             .memory
             .iter()

@@ -377,3 +377,46 @@ pub fn splice(into: &mut NodeRecord, then: &NodeRecord) {
         ..then.clone()
     };
 }
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)] // a test fails loudly on the first surprise
+mod tests {
+    use super::*;
+
+    fn rows(first_row: u64, n: usize, stopped: bool) -> NodeRecord {
+        let mut r = NodeRecord {
+            id: "f1".into(),
+            index: 1,
+            first_row,
+            ..Default::default()
+        };
+        for k in 0..n {
+            r.series.t_s.push((first_row + k as u64) as f64 * 0.01);
+            r.series.stopped.push(stopped);
+            for c in r.series.robot.columns_mut() {
+                c.push(1.0);
+            }
+        }
+        r
+    }
+
+    #[test]
+    fn a_restarted_process_s_rows_follow_the_killed_one_s_with_the_gap_held_and_stopped() {
+        let mut into = rows(0, 100, false);
+        let mut then = rows(150, 50, false);
+        then.stats.steps = 7;
+        splice(&mut into, &then);
+        assert_eq!(into.first_row, 0);
+        assert_eq!(into.series.t_s.len(), 200);
+        assert!((into.series.t_s[120] - 1.2).abs() < 1e-9);
+        assert!(into.series.stopped[100..150].iter().all(|s| *s));
+        assert!(!into.series.stopped[150]);
+        assert_eq!(into.series.robot.nu_mps[120], 0.0);
+        assert_eq!(into.series.robot.x_m[120], 1.0);
+        assert_eq!(into.stats.steps, 7);
+        // A process that left no rows: the next one's rows alone.
+        let mut empty = rows(0, 0, false);
+        splice(&mut empty, &then);
+        assert_eq!((empty.first_row, empty.series.t_s.len()), (150, 50));
+    }
+}
