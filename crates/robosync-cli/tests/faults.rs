@@ -2,10 +2,12 @@
 //!
 //! 1. `robosync fleet scenarios/faults.toml --faults scenarios/faults-schedule.toml`: ten
 //!    nodes (the leader and nine followers, session links; no `[safety]`, the scenario file
-//!    says why) in real time; the leader SIGKILLed at t = 4 s and restarted at 6 s, follower f3 killed at 9 s and
-//!    restarted at 11 s, f5 frozen (SIGSTOP) from 13 s to 15 s, f7 starved to a fifth of
-//!    the CPU (SIGSTOP/SIGCONT every 50 ms) from 17 s to 20 s; 24 s of simulated time after
-//!    3 s of start-up (about 35 s of wall time in the debug build).
+//!    says why) in real time; the leader SIGKILLed at t = 4 s and restarted at 6 s, follower
+//!    f3 killed at 9 s and restarted at 11 s, f5 frozen (SIGSTOP) from 13 s to 15 s, f7
+//!    starved to a fifth of the CPU (SIGSTOP/SIGCONT every 50 ms) from 17 s to 20 s; 24 s of
+//!    simulated time after 3 s of start-up (51–91 s of wall time measured in the debug build
+//!    on a 2-core machine at load 10–12: late nodes finish their steps late; about 35 s when
+//!    the nodes keep time).
 //! 2. A link cut in network namespaces (leader and two followers, `ip link set eth0 down`
 //!    for 2 s), its records checked by the same library; it needs root and `ip netns` and
 //!    elsewhere says why and returns (about 15 s).
@@ -14,9 +16,9 @@
 //! zero within `link.timeout_s` + 0.3 s of its last held frame and never moves on a state
 //! older than that; every follower moves again after every recovery; no frame is accepted
 //! twice; no state is held after a newer one (with `[safety]` in the scenario, no two robots
-//! closer than the simulator's bound: the library's unit tests show that check). The times to track again and the memory growth depend on
-//! the machine's load: printed (with their pass/fail against 1 s and 8 MiB in faults.json),
-//! not asserted.
+//! closer than the simulator's bound: the library's unit tests show that check). The times
+//! to track again and the memory growth depend on the machine's load: printed (with their
+//! pass/fail against 1 s and 8 MiB in faults.json), not asserted.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
 mod common;
@@ -27,7 +29,6 @@ use common::{
 };
 use robosync_net::faults::{check, Bounds, Process, Recovery};
 use robosync_net::NodeRecord;
-use std::path::Path;
 use std::time::{Duration, Instant};
 
 const SCENARIO: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scenarios/faults.toml");
@@ -91,8 +92,9 @@ fn ten_nodes_keep_their_invariants_through_kills_restarts_a_freeze_and_starvatio
     for e in executed {
         assert!(e["pid"].as_u64().unwrap() > 0, "{e}");
         let late = e["t_s"].as_f64().unwrap() - e["at_s"].as_f64().unwrap();
+        // The harness's own bound: a fault within 1 s of its time, even on a loaded machine.
         assert!(
-            (0.0..0.5).contains(&late),
+            (0.0..1.0).contains(&late),
             "fault carried out {late} s late: {e}"
         );
     }
@@ -266,6 +268,5 @@ fn a_link_cut_in_network_namespaces_keeps_the_invariants() {
             .any(|(t, s)| *s && *t > t_cut && *t < t_restore),
         "the follower never stopped during the cut"
     );
-    let _ = Path::new(SCENARIO);
     drop(lab);
 }

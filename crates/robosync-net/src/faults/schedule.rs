@@ -245,7 +245,7 @@ impl NodeState {
     }
 
     /// The state after fault `f`, or why `f` cannot happen now (with the fix).
-    fn after(self, f: &Fault, duration_s: f64) -> Result<NodeState, String> {
+    fn after(self, f: &Fault) -> Result<NodeState, String> {
         let now = match self {
             NodeState::Starved { until_s } if f.at_s >= until_s => NodeState::Running,
             s => s,
@@ -276,7 +276,6 @@ impl NodeState {
                         "cpu_share is {share}; use a share in (0, 1), e.g. 0.2"
                     ));
                 }
-                let _ = duration_s;
                 Ok(NodeState::Starved {
                     until_s: f.at_s + for_s,
                 })
