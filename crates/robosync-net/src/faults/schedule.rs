@@ -207,9 +207,7 @@ impl FaultSchedule {
                     ),
                 ));
             }
-            state[n] = state[n]
-                .after(f, scenario.duration_s)
-                .map_err(|why| bad(i, "action", why))?;
+            state[n] = state[n].after(f).map_err(|why| bad(i, "action", why))?;
             if let Some(end) = state[n].starved_until() {
                 if end > scenario.duration_s {
                     return Err(bad(
