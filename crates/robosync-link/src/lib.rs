@@ -81,6 +81,7 @@ pub mod identity;
 pub mod keys;
 pub mod link;
 pub mod replay;
+pub mod xeddsa;
 
 pub use channel::{ChannelModel, ChannelParams, ChannelStats, Delivery};
 pub use frame::{FrameError, Header, KeyEpoch, LeaderState, Mode, NodeId, StreamId};
