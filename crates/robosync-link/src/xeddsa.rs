@@ -9,14 +9,15 @@
 //! sign bit 1), `r = SHA-512(0xFE ‖ 0xFF·31 ‖ a ‖ M ‖ Z) mod q` with 64 fresh random bytes
 //! `Z`, `R = r·B`, `h = SHA-512(R ‖ A ‖ M) mod q`, `s = r + h·a mod q`, signature `R ‖ s`.
 //!
-//! Design choices: signing uses curve25519-dalek's constant-time scalar and point arithmetic
-//! (the crate the X25519 keys already come from); **verification is ring's Ed25519 verifier**
-//! on `A`, so what a receiver accepts is decided by an audited implementation (it refuses a
-//! non-canonical `s`, checks `R = s·B − h·A` on the encodings), and a test checks the
-//! signatures against the equation with curve25519-dalek too. No roster entry changes: the
-//! key a robot runs its Noise handshakes with is the key its signatures verify under.
+//! Design choices: everything is curve25519-dalek's arithmetic (the audited crate the X25519
+//! keys already come from: constant-time scalars and points for signing, its variable-time
+//! double-base multiplication for verifying a public signature); verification is RFC 8032's
+//! cofactorless Ed25519 check on `A` (a non-canonical `s` refused, `R = s·B − h·A` compared
+//! on the encodings). No roster entry changes: the key a robot runs its Noise handshakes with
+//! is the key its signatures verify under (as Signal does with XEdDSA).
 
 use crate::identity::{PublicKey, StaticKeypair};
+use curve25519_dalek::edwards::CompressedEdwardsY;
 use curve25519_dalek::{EdwardsPoint, MontgomeryPoint, Scalar};
 use sha2::{Digest, Sha512};
 use zeroize::Zeroize;
@@ -142,12 +143,29 @@ impl VerifyingKey {
         self.0
     }
 
-    /// True when `signature` is a valid signature of `message` under this key (ring's
-    /// Ed25519 verifier).
+    /// True when `signature` is a valid Ed25519 signature of `message` under this key:
+    /// `s` canonical (below q) and `R = s·B − h·A` on the encodings, `h = SHA-512(R ‖ A ‖ M)`
+    /// (RFC 8032's cofactorless check).
     pub fn verify(&self, message: &[u8], signature: &[u8]) -> bool {
-        ring::signature::UnparsedPublicKey::new(&ring::signature::ED25519, &self.0)
-            .verify(message, signature)
-            .is_ok()
+        let Some((r, s)) = signature
+            .split_first_chunk::<32>()
+            .and_then(|(r, rest)| Some((r, <[u8; 32]>::try_from(rest).ok()?)))
+        else {
+            return false;
+        };
+        let Some(s) = Option::<Scalar>::from(Scalar::from_canonical_bytes(s)) else {
+            return false;
+        };
+        let Some(a) = CompressedEdwardsY(self.0).decompress() else {
+            return false;
+        };
+        let mut h = Sha512::new();
+        h.update(r);
+        h.update(self.0);
+        h.update(message);
+        let h = wide(h);
+        let check = EdwardsPoint::vartime_double_scalar_mul_basepoint(&h, &(-a), &s);
+        check.compress().to_bytes() == *r
     }
 }
 
@@ -155,7 +173,6 @@ impl VerifyingKey {
 mod tests {
     #![allow(clippy::unwrap_used)] // a test fails loudly on the first surprise
     use super::*;
-    use curve25519_dalek::edwards::CompressedEdwardsY;
 
     #[test]
     fn a_signature_verifies_under_the_roster_key_and_nothing_else() {
