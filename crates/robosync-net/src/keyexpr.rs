@@ -2,7 +2,9 @@
 //! node, the transport security rules and the benches name the same keys. Imports nothing of
 //! this crate.
 //!
-//! Every key starts `robosync/<fleet>/<sender>/`; no robot id or fleet name holds a `/`.
+//! Every key starts `robosync/<fleet>/<sender>/`, except the poses of `[safety]`, which start
+//! `robosync/<fleet>/cell/` (the sender is their last chunk); no robot id or fleet name holds
+//! a `/`.
 
 /// The key expression on which `sender` publishes its frames for `receiver`:
 /// `robosync/<fleet>/<sender>/state/<receiver>`.
@@ -16,23 +18,16 @@ pub fn hs_key(fleet: &str, from: &str, to: &str) -> String {
     format!("robosync/{fleet}/{from}/hs/{to}")
 }
 
-/// The key expression on which `sender` publishes its pose for `receiver`:
-/// `robosync/<fleet>/<sender>/pose/<receiver>`.
-pub fn pose_key(fleet: &str, sender: &str, receiver: &str) -> String {
-    format!("robosync/{fleet}/{sender}/pose/{receiver}")
+/// The key expression on which `robot` publishes its pose while its point ahead is in cell
+/// `(i, j)` of the fleet's pose grid (`[safety]`, docs/net.md):
+/// `robosync/<fleet>/cell/<i>/<j>/pose/<robot>`. `robot = "*"` gives the subscription to
+/// every pose of the cell, `i = j = "*"` every cell's.
+pub fn cell_pose_key(fleet: &str, i: &str, j: &str, robot: &str) -> String {
+    format!("robosync/{fleet}/cell/{i}/{j}/pose/{robot}")
 }
 
-/// The key expression of the handshake messages of `from` for `to` on a pose link (session
-/// modes): `robosync/<fleet>/<from>/pose-hs-i/<to>` when `from` is the link's initiator (the
-/// receiver of the poses), `robosync/<fleet>/<from>/pose-hs-r/<to>` when it is the responder
-/// (their sender). Two robots have a pose link each way, so the role is in the key.
-pub fn pose_hs_key(fleet: &str, from: &str, to: &str, initiator: bool) -> String {
-    let role = if initiator { 'i' } else { 'r' };
-    format!("robosync/{fleet}/{from}/pose-hs-{role}/{to}")
-}
-
-/// The fleet name the pose links of fleet `fleet` use in their key derivations and handshake
-/// prologues: `<fleet>/pose` (no robot id or fleet name has a `/`, so it names no state link).
+/// The fleet name the pose frames of fleet `fleet` use in their key derivations and
+/// signatures: `<fleet>/pose` (no robot id or fleet name has a `/`, so it names no state link).
 pub fn pose_domain(fleet: &str) -> String {
     format!("{fleet}/pose")
 }

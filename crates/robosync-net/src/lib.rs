@@ -69,9 +69,9 @@ pub use fleet::{Fleet, FleetError, FleetOptions, FleetPlan, FleetResults, WaitEn
 pub use history::{LatencyHistogram, LatencyRecord};
 pub use merge::{merge_records, MergeError};
 pub use node::{
-    hs_key, pose_domain, pose_hs_key, pose_key, run_node, run_node_observed,
-    run_node_observed_with, run_node_with, state_key, unix_ns, FrameEvent, FrameOutcome,
-    NodeConfig, NodeError, NodeEvent, NodeObserver, NodeRecord, NodeStats,
+    cell_pose_key, hs_key, pose_domain, run_node, run_node_observed, run_node_observed_with,
+    run_node_with, state_key, unix_ns, FrameEvent, FrameOutcome, NodeConfig, NodeError, NodeEvent,
+    NodeObserver, NodeRecord, NodeStats,
 };
 pub use session::{HandshakeCounts, SessionIdentity};
 pub use transport::{

@@ -22,14 +22,18 @@
 //!   each robot `X` that listens to it in the coupling graph, `robosync/F/R/hs/X` for each
 //!   graph neighbour `X` (either direction: the handshake of a secure session), and in ROS 2
 //!   mode `<namespace of R>/cmd_vel` for the follower that drives that robot; with
-//!   `[safety]` `robosync/F/R/pose/X` for every other robot `X` (and in the session modes
-//!   `robosync/F/R/pose-hs-i/X` and `robosync/F/R/pose-hs-r/X`);
+//!   `[safety]` its own pose under any cell, `robosync/F/cell/*/*/pose/R`;
 //! * robot `R` may **declare a subscriber** (ingress), and be sent puts (egress), only on the
 //!   keys it receives (`robosync/F/S/state/R`, `robosync/F/S/hs/R`, its own
-//!   `odometry/filtered`, with `[safety]` `robosync/F/S/pose/R` and
-//!   `robosync/F/S/pose-hs-{i,r}/R`);
+//!   `odometry/filtered`, with `[safety]` every robot's pose under any cell,
+//!   `robosync/F/cell/*/*/pose/*`);
 //! * a node tells `R` about its own subscribers (egress `declare_subscriber`) only on keys
-//!   that `R` may put on.
+//!   that `R` may put on, and with `[safety]` on the cells' subscriptions
+//!   `robosync/F/cell/*/*/pose/*` (without them `R` would not know where its pose is wanted).
+//!
+//! A stranger's certificate is not a subject, so it puts nothing; a robot of the fleet may put
+//! a pose only on keys that end in its own id, and a receiver refuses a pose whose sender is
+//! not a robot of the scenario or (session modes) whose signature is not that robot's.
 //!
 //! In ROS 2 mode each robot's bridge (zenoh-bridge-ros2dds, or `robosync ros2 robot`) is a
 //! subject too, CN `<robot id>-bridge` ([`bridge_subject`]): it may put the robot's
@@ -41,7 +45,7 @@
 //! may do is what the scenario says it does; a changed graph needs a regenerated ACL, which
 //! the nodes do themselves when started with `--acl` (see the CLI).
 
-use crate::keyexpr::{pose_hs_key, pose_key, state_key};
+use crate::keyexpr::{cell_pose_key, state_key};
 use crate::transport::TransportError;
 use crate::zenoh_config::insert;
 use robosync_scenario::Scenario;
@@ -122,6 +126,9 @@ fn valid_chunk(s: &str) -> bool {
 struct Grants {
     sends: BTreeSet<String>,
     receives: BTreeSet<String>,
+    /// Subscriptions a node may tell the subject of besides those on keys it sends (the
+    /// pose cells: a subscription names every robot's poses of a cell).
+    told: BTreeSet<String>,
 }
 
 /// The access-control subject (and certificate common name) of the fleet's Zenoh router.
@@ -186,20 +193,12 @@ fn acl_of(scenario: &Scenario, fleet: &str, router: bool) -> Result<Value, AclEr
             g.sends.insert(handshake_key(fleet, id, ids[other]));
             g.receives.insert(handshake_key(fleet, ids[other], id));
         }
-        // `[safety]`: every robot's pose goes to every other one (and their handshakes).
+        // `[safety]`: a robot puts its own pose under any cell, and subscribes to (and is
+        // told of the subscriptions to) every robot's poses under any cell.
         if scenario.safety.is_some() {
-            for (other, oid) in ids.iter().enumerate().filter(|&(o, _)| o != me) {
-                g.sends.insert(pose_key(fleet, id, oid));
-                g.receives.insert(pose_key(fleet, oid, id));
-                if scenario.link.cipher.is_session() {
-                    for initiator in [true, false] {
-                        g.sends
-                            .insert(pose_hs_key(fleet, id, ids[other], initiator));
-                        g.receives
-                            .insert(pose_hs_key(fleet, ids[other], id, initiator));
-                    }
-                }
-            }
+            g.sends.insert(cell_pose_key(fleet, "*", "*", id));
+            g.receives.insert(cell_pose_key(fleet, "*", "*", "*"));
+            g.told.insert(cell_pose_key(fleet, "*", "*", "*"));
         }
         let mut bridge = None;
         if scenario.ros2.enabled && me != scenario.leader_index() {
@@ -216,6 +215,7 @@ fn acl_of(scenario: &Scenario, fleet: &str, router: bool) -> Result<Value, AclEr
             bridge = Some(Grants {
                 sends: BTreeSet::from([odom]),
                 receives: BTreeSet::from([cmd]),
+                told: BTreeSet::new(),
             });
         }
         subjects.push(((*id).to_string(), g));
@@ -229,6 +229,8 @@ fn acl_of(scenario: &Scenario, fleet: &str, router: bool) -> Result<Value, AclEr
         for (_, s) in &subjects {
             g.sends.extend(s.receives.iter().cloned());
             g.receives.extend(s.sends.iter().cloned());
+            g.receives.extend(s.told.iter().cloned());
+            g.told.extend(s.receives.iter().cloned());
         }
         subjects.push((ROUTER_SUBJECT.to_string(), g));
     }
@@ -254,7 +256,8 @@ fn acl_of(scenario: &Scenario, fleet: &str, router: bool) -> Result<Value, AclEr
         rule("puts", "put", "ingress", &g.sends);
         rule("subscribes", "declare_subscriber", "ingress", &g.receives);
         rule("is-sent", "put", "egress", &g.receives);
-        rule("is-told", "declare_subscriber", "egress", &g.sends);
+        let told: BTreeSet<String> = g.sends.union(&g.told).cloned().collect();
+        rule("is-told", "declare_subscriber", "egress", &told);
         subject_list.push(json!({ "id": name, "cert_common_names": [name] }));
         if !names.is_empty() {
             policies.push(json!({ "id": name, "rules": names, "subjects": [name] }));
@@ -465,7 +468,7 @@ mod tests {
     }
 
     #[test]
-    fn with_safety_every_robot_may_put_its_pose_for_every_other_one() {
+    fn with_safety_every_robot_may_put_only_its_own_pose_under_any_cell() {
         let mut s = three();
         s.safety = Some(Default::default());
         s.link.cipher = robosync_scenario::Mode::Session;
@@ -473,21 +476,26 @@ mod tests {
         assert_eq!(
             keys(&acl, "follower2-puts"),
             [
+                "robosync/f/cell/*/*/pose/follower2",
                 "robosync/f/follower2/hs/leader",
-                "robosync/f/follower2/pose-hs-i/follower",
-                "robosync/f/follower2/pose-hs-i/leader",
-                "robosync/f/follower2/pose-hs-r/follower",
-                "robosync/f/follower2/pose-hs-r/leader",
-                "robosync/f/follower2/pose/follower",
-                "robosync/f/follower2/pose/leader",
             ]
         );
-        let subs = keys(&acl, "follower2-subscribes");
-        assert!(subs.contains(&"robosync/f/follower/pose/follower2".to_string()));
-        assert!(
-            subs.iter().all(|k| !k.contains("/follower2/pose")),
-            "{subs:?}"
-        );
+        let any = "robosync/f/cell/*/*/pose/*".to_string();
+        for rule in ["subscribes", "is-sent", "is-told"] {
+            assert!(
+                keys(&acl, &format!("follower2-{rule}")).contains(&any),
+                "{rule}"
+            );
+        }
+        assert!(!keys(&acl, "follower2-puts").contains(&any));
+        let routed = fleet_acl_via_router(&s, "f").unwrap();
+        for rule in ["puts", "subscribes", "is-sent", "is-told"] {
+            let k = keys(&routed, &format!("router-{rule}"));
+            assert!(
+                k.iter().any(|k| k.starts_with("robosync/f/cell/")),
+                "{rule}: {k:?}"
+            );
+        }
     }
 
     #[test]

@@ -161,7 +161,7 @@ impl<E: HsEnd> HsLink<E> {
     }
 
     /// [`open`](Self::open) with the peer's messages on `inbox_key` and this end's on
-    /// `publish_key` (the neighbour-pose links have handshakes of their own).
+    /// `publish_key`.
     pub(crate) fn open_on(
         transport: &dyn Transport,
         inbox_key: &str,

@@ -24,8 +24,8 @@
 //! start never brings back an older state (the receiver ends the previous session at the
 //! first frame of the new one), and a forged far-ahead frame in `plain` or `chaos` cuts a
 //! follower off for at most `robosync_link::REJOIN_AFTER_REFUSALS` frames: the receiver then
-//! starts the stream over as a newer one, and the node follows it. The pose links of
-//! `[safety]` hold their poses by the same rule.
+//! starts the stream over as a newer one, and the node follows it. The poses of `[safety]`
+//! are held by their senders' time stamps instead (`node/neighbours.rs`).
 //!
 //! Memory does not grow with run time: the inboxes are bounded
 //! ([`crate::transport::InboxLimits`]) and the record keeps the newest rows and frames only
@@ -42,6 +42,7 @@
 //! commands zero velocity and freezes its controller state; it resumes on the next accepted
 //! frame. Each change is reported through the event callback.
 
+mod cells;
 mod links;
 mod neighbours;
 mod node_loop;
@@ -50,7 +51,7 @@ pub mod observe;
 
 pub use crate::clock::unix_ns;
 pub use crate::history::{percentiles, LatencySample};
-pub use crate::keyexpr::{hs_key, pose_domain, pose_hs_key, pose_key, state_key};
+pub use crate::keyexpr::{cell_pose_key, hs_key, pose_domain, state_key};
 pub use observe::{FrameEvent, FrameOutcome, NodeObserver};
 
 use crate::clock::{Clock, SystemClock};
@@ -122,6 +123,15 @@ pub enum NodeError {
         to: String,
         /// The mode.
         mode: &'static str,
+    },
+    /// `[safety]`: a point ahead can move further than the pose grid's margin (one sensing
+    /// radius) before a silent neighbour's pose goes stale.
+    #[error("safety.sensing_radius_m = {sensing_m} m: a point ahead can travel {travel_m:.3} m within link.timeout_s + link.period_s, and the pose grid needs less than one sensing radius; raise safety.sensing_radius_m above {travel_m:.3} or lower link.timeout_s")]
+    PoseGrid {
+        /// The distance, m.
+        travel_m: f64,
+        /// `safety.sensing_radius_m`.
+        sensing_m: f64,
     },
     /// The roster is another fleet's.
     #[error("the roster is fleet {roster:?}'s but this node runs in fleet {fleet:?}; pass --fleet {roster} or the roster of fleet {fleet:?}")]
@@ -465,7 +475,7 @@ fn secret_of(
     })
 }
 
-/// True when some link of the scenario's graph (or, with `[safety]`, the pose links in the
+/// True when some link of the scenario's graph (or, with `[safety]`, the poses in the
 /// fleet's mode) needs a pre-shared secret.
 pub fn needs_psk(scenario: &Scenario) -> Result<bool, NodeError> {
     let graph = graph_of(scenario)?;
@@ -475,7 +485,7 @@ pub fn needs_psk(scenario: &Scenario) -> Result<bool, NodeError> {
     Ok(any)
 }
 
-/// True when some link of the scenario's graph (or, with `[safety]`, the pose links) uses a
+/// True when some link of the scenario's graph (or, with `[safety]`, the poses) uses a
 /// session mode (its nodes need key pairs and a roster).
 pub fn needs_identity(scenario: &Scenario) -> Result<bool, NodeError> {
     let graph = graph_of(scenario)?;
@@ -515,7 +525,7 @@ fn check_identity<'a>(
     graph: &Digraph,
 ) -> Result<Option<&'a SessionIdentity>, NodeError> {
     let me = config.robot;
-    // With `[safety]` every other robot is a pose link's peer.
+    // With `[safety]` every other robot's poses are verified under its roster key.
     let pose_peer = (0..scenario.robots.len())
         .find(|&j| j != me)
         .filter(|_| scenario.safety.is_some() && scenario.link.cipher.is_session());

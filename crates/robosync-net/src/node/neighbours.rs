@@ -1,31 +1,39 @@
 //! Neighbour poses between real nodes, and the safety filter in the node loop (with
 //! `[safety]`).
 //!
-//! **Links.** Every robot publishes its pose to every other robot of the scenario, one link
-//! per ordered pair, in the fleet's link mode (`link.cipher`; per-link overrides name graph
-//! links, and a pose link is not one): `robosync/<fleet>/<sender>/pose/<receiver>`
-//! ([`pose_key`]). Each is a [`Sender`]/[`Receiver`] pair like a state link, so it is sealed
-//! exactly as the leader's state is: `plain` and `chaos` as they are; `aead` and `chaos+aead`
-//! under the key HKDF derives from the fleet's pre-shared secret for *that sender*, that
-//! receiver and the sender's random stream (keys per publisher and start); `session` and
-//! `chaos+session` under a Noise KK session of the pair, the receiver initiating, its
-//! messages on `robosync/<fleet>/<from>/pose-hs-i/<to>` and `…/pose-hs-r/…`
-//! ([`pose_hs_key`]: initiator's and responder's, one link each way per pair), both ends checked
-//! against the roster. Pose links are named fleet `<fleet>/pose` in every key derivation
-//! and handshake prologue ([`pose_domain`]), so a pose frame or handshake message never
-//! opens on a state link of the same pair, nor the other way round.
+//! **Where poses go.** Every robot publishes its pose once per link period on the key of the
+//! pose-grid cell its point ahead is in, `robosync/<fleet>/cell/<i>/<j>/pose/<robot>`
+//! (cells one sensing radius wide, [`super::cells`]), and subscribes to the 5 × 5 cells around
+//! its own: the frames a robot sends per period do not grow with the fleet (one), and it
+//! hears every robot within two sensing radii. It re-subscribes as its point ahead moves into
+//! another cell (at most [`BLOCK_CELLS`] subscriptions at any time).
 //!
-//! **Frames.** A pose frame is an ordinary 32-byte state frame (docs/frame-format.md,
-//! unchanged): the position is the sender's *point ahead* `p + l r` (the point the filter
-//! keeps apart, `l` = `safety.look_ahead_m`), the velocity that point's velocity under the
-//! command the sender applies (zero while it stands still). It is sent at the link rate
-//! (every `link.period_s`), with the state frames.
+//! **Frames.** A pose frame is a state frame (docs/frame-format.md) from the robot to
+//! [`BROADCAST`] in the pose domain `<fleet>/pose` ([`pose_domain`], so a pose frame never
+//! opens on a state link): the position is the sender's *point ahead* `p + l r` (the point
+//! the filter keeps apart, `l` = `safety.look_ahead_m`), the velocity that point's velocity
+//! under the command the sender applies (zero while it stands still). How it is
+//! authenticated follows the fleet's mode (`link.cipher`; per-link overrides name graph
+//! links, and poses are not one):
+//! * `none`, `chaos`: as they are (nothing is authenticated);
+//! * `aead`, `chaos+aead`: sealed once under the key HKDF derives from the fleet's
+//!   pre-shared secret for the sender, [`BROADCAST`] and the sender's random stream (every
+//!   holder of the secret can forge any robot's pose, as it can any state frame);
+//! * `session`, `chaos+session`: the frame (`none`, or `chaos`-masked) followed by the
+//!   sender's XEdDSA signature ([`robosync_link::xeddsa`]) of `<fleet>/pose ‖ 0 ‖ frame`,
+//!   verified under the sender's roster key: only the robot itself can make its pose.
+//!
+//! **Checks, cheapest first**, each refusal counted in `pose_frames_refused`: the frame
+//! decodes; its sender is another robot of the scenario (a stranger's junk costs a header
+//! parse); its authenticated time stamp is fresh (sent at most `link.timeout_s` ago by the
+//! run's shared origin, and not in the future by more) and later than the newest pose held
+//! from that sender (a replay, or a recording of an earlier start, costs a comparison); then
+//! the signature (one verify), then the link's receiver (AEAD tag, replay window).
 //!
 //! **Table.** One slot per other robot of the scenario, allocated at the start (memory does
-//! not grow with run time): the newest pose accepted from it (highest sequence number of its
-//! current stream, as for state frames) and the simulated time at which it was *sent*, from
-//! the frame's authenticated time stamp and the run's shared origin. Every slot starts with
-//! the robot's initial pose from the scenario, sent at t = 0.
+//! not grow with run time): the newest pose accepted from it and the simulated time at which
+//! it was *sent*. Every slot starts with the robot's initial pose from the scenario, sent at
+//! t = 0.
 //!
 //! **Each step**, before the controller's command reaches the plant: a pose older than
 //! `link.timeout_s` (simulated time since it was sent) is *stale*: it is dropped from the
@@ -40,32 +48,27 @@
 //! `safety.filter = false` the poses are still published and received (the same traffic), but
 //! nothing is filtered and nobody stops.
 
-use super::links::{replaces_held, HeldFrom, LinkSetup};
+use super::cells::{check_reach, Block, Cell, BLOCK_CELLS};
+use super::links::LinkSetup;
 use super::{secret_of, NodeError, NodeStats, FRAMES_PER_STEP};
-use crate::keyexpr::{pose_domain, pose_hs_key, pose_key};
-use crate::session::{HandshakeCounts, InitiatorLink, ResponderLink};
-use crate::transport::{Inbox, Publish};
+use crate::keyexpr::pose_domain;
+use crate::transport::{Inbox, Publish, Transport};
 use robosync_core::safety::{
     ahead_velocity, filter_neighbours, point_ahead, Filtered, Neighbour, SafetyParams,
 };
 use robosync_core::{Twist, Vec2};
+use robosync_link::xeddsa::{SigningKey, VerifyingKey, SIGNATURE_LEN};
 use robosync_link::{LeaderState, LinkConfig, NodeId, Receiver, Sender};
-use robosync_scenario::Scenario;
+use robosync_scenario::Mode;
 
-/// One pose link to another robot.
-struct PoseOut {
-    tx: Sender,
-    session: Option<ResponderLink>,
-    publisher: Box<dyn Publish>,
-}
+/// The receiver id of every pose frame: all robots near the sender.
+pub const BROADCAST: NodeId = NodeId(u32::MAX);
 
-/// One pose link from another robot and what it last said.
+/// What a robot last heard from another one.
 struct PoseIn {
     rx: Receiver,
-    session: Option<InitiatorLink>,
-    inbox: Inbox,
-    /// Simulated time of the newest accepted frame (session silence).
-    last_accept_t: Option<f64>,
+    /// Session modes: the sender's roster key as an Ed25519 key.
+    verify: Option<VerifyingKey>,
     /// The newest pose: its point ahead.
     ahead: Vec2,
     /// The velocity of that point, as its sender measured it.
@@ -75,14 +78,23 @@ struct PoseIn {
     from_leader: bool,
     /// Simulated time at which it was sent, s.
     sent_t: f64,
-    /// Stream order and sequence number of the held pose (the state links' rule).
-    held_from: Option<HeldFrom>,
+    /// Its time stamp (0 for the scenario's initial pose): a pose replaces it only when later.
+    held_ns: u64,
     /// Older than the stale age (dropped from the filter).
     stale: bool,
 }
 
+/// The subscriptions of the cells around the robot.
+struct Subscriptions {
+    block: Block,
+    cells: Vec<(Cell, Inbox)>,
+    /// What the inboxes dropped (those already closed included), `(too large, overflowed)`.
+    closed_dropped: (u64, u64),
+}
+
 /// What a node with `[safety]` knows of the other robots, and its filter.
-pub(crate) struct Neighbours {
+pub(crate) struct Neighbours<'t> {
+    transport: &'t dyn Transport,
     params: SafetyParams,
     /// The filter acts (`safety.filter`).
     acting: bool,
@@ -91,124 +103,147 @@ pub(crate) struct Neighbours {
     /// Shared origin of simulated time and the time scale (the senders' time stamps).
     origin_unix_ns: u64,
     time_scale: f64,
-    outs: Vec<PoseOut>,
-    ins: Vec<PoseIn>,
+    fleet: String,
+    id: String,
+    tx: Sender,
+    /// Session modes: this robot's signing key.
+    sign: Option<SigningKey>,
+    domain: Vec<u8>,
+    /// The cell published to and its publisher.
+    publishing: Option<(Cell, Box<dyn Publish>)>,
+    subs: Subscriptions,
+    /// One slot per robot of the scenario (`None`: this robot).
+    ins: Vec<Option<PoseIn>>,
     /// This robot is the leader: it yields to nobody (its filter keeps only the arena and
     /// the speed limit), as in the simulator.
     leader: bool,
     /// The fresh neighbours within the sensing radius, this step (capacity: every robot).
     near: Vec<Neighbour>,
     frame_buf: Vec<u8>,
+    msg_buf: Vec<u8>,
+}
+
+/// How the pose frames of a fleet in `cipher` are sealed: the frame's mode and whether a
+/// signature follows (module docs).
+fn pose_mode(cipher: Mode) -> (Mode, bool) {
+    match cipher {
+        Mode::Session => (Mode::None, true),
+        Mode::ChaosSession => (Mode::Chaos, true),
+        m => (m, false),
+    }
 }
 
 impl LinkSetup<'_> {
-    fn pose_config(&self, from: usize, to: usize) -> LinkConfig {
-        let mut lc = LinkConfig::new(NodeId(from as u32), NodeId(to as u32))
+    fn pose_config(&self, from: usize) -> LinkConfig {
+        let mut lc = LinkConfig::new(NodeId(from as u32), BROADCAST)
             .in_fleet(&pose_domain(&self.config.fleet));
         lc.replay_window = self.scenario.link.replay_window;
         lc
     }
 
-    /// The pose links from and to every other robot.
-    fn pose_links(&self) -> Result<(Vec<PoseOut>, Vec<PoseIn>), NodeError> {
-        let (scenario, config, me) = (self.scenario, self.config, self.me);
-        let fleet = &config.fleet;
-        let domain = pose_domain(fleet);
-        let session = scenario.link.cipher.is_session();
-        let (mut outs, mut ins) = (Vec::new(), Vec::new());
-        for j in (0..scenario.robots.len()).filter(|&j| j != me) {
-            let nodes = (NodeId(me as u32), NodeId(j as u32));
-            let ids = (self.ids[me], self.ids[j]);
-            let identity = self.link_identity_in(&domain, j).filter(|_| session);
-            // The fleet's mode on both ends (no wrong-key experiment on poses).
-            let secret = pose_secret(scenario, config.psk.as_ref(), me, j)?;
-            let tx = Sender::new(self.pose_config(me, j), &secret).map_err(self.link_err(me, j))?;
-            let publisher = self.transport.publisher(&pose_key(fleet, ids.0, ids.1))?;
-            let out_hs = match identity.clone() {
-                Some(id) => {
-                    let mut hs = ResponderLink::open_on(
-                        self.transport,
-                        &pose_hs_key(fleet, ids.1, ids.0, true),
-                        &pose_hs_key(fleet, ids.0, ids.1, false),
-                        nodes,
-                        id,
-                    )?;
-                    hs.set_rekey_after_ns(self.rekey_ns());
-                    Some(hs)
-                }
-                None => None,
-            };
-            outs.push(PoseOut {
-                tx,
-                session: out_hs,
-                publisher,
-            });
-            let secret = pose_secret(scenario, config.psk.as_ref(), j, me)?;
-            let rx =
-                Receiver::new(self.pose_config(j, me), &secret).map_err(self.link_err(j, me))?;
-            let inbox = self.transport.subscribe(&pose_key(fleet, ids.1, ids.0))?;
-            let in_hs = match identity {
-                Some(id) => {
-                    let mut hs = InitiatorLink::open_on(
-                        self.transport,
-                        &pose_hs_key(fleet, ids.1, ids.0, false),
-                        &pose_hs_key(fleet, ids.0, ids.1, true),
-                        nodes,
-                        id,
-                    )?;
-                    hs.set_rekey_after_ns(self.rekey_ns());
-                    Some(hs)
-                }
-                None => None,
-            };
-            let r = &scenario.robots[j];
-            let look = scenario.safety.map_or(0.0, |s| s.look_ahead_m);
-            ins.push(PoseIn {
-                rx,
-                session: in_hs,
-                inbox,
-                last_accept_t: None,
-                ahead: point_ahead(
-                    Vec2::new(r.x_m, r.y_m),
-                    robosync_core::Heading::from_angle(r.theta_rad).vector(),
-                    look,
-                ),
-                velocity: Vec2::ZERO,
-                from_leader: j == scenario.leader_index(),
-                sent_t: 0.0,
-                held_from: None,
-                stale: false,
-            });
-        }
-        Ok((outs, ins))
+    /// The secret of the pose frames of robot `from` (the scenario's chaos key on both ends).
+    fn pose_secret(&self, from: usize) -> Result<robosync_link::LinkSecret, NodeError> {
+        let scenario = self.scenario;
+        let to = if from == self.me {
+            (self.me + 1) % scenario.robots.len()
+        } else {
+            self.me
+        };
+        secret_of(
+            scenario,
+            pose_mode(scenario.link.cipher).0,
+            scenario.link.chaos_key(),
+            self.config.psk.as_ref(),
+            from,
+            to,
+        )
+    }
+
+    /// The slot of robot `j`'s poses.
+    fn pose_in(&self, j: usize, signed: bool) -> Result<PoseIn, NodeError> {
+        let scenario = self.scenario;
+        let secret = self.pose_secret(j)?;
+        let rx = Receiver::new(self.pose_config(j), &secret).map_err(self.link_err(j, self.me))?;
+        let verify = match (signed, self.identity) {
+            (true, Some(id)) => {
+                let key = id.roster.robots.get(self.ids[j]).and_then(VerifyingKey::of);
+                Some(key.ok_or_else(|| NodeError::BadName {
+                    what: "roster key (of order 8, or not on the curve) of robot",
+                    value: self.ids[j].to_string(),
+                })?)
+            }
+            _ => None,
+        };
+        let r = &scenario.robots[j];
+        let look = scenario.safety.map_or(0.0, |s| s.look_ahead_m);
+        Ok(PoseIn {
+            rx,
+            verify,
+            ahead: point_ahead(
+                Vec2::new(r.x_m, r.y_m),
+                robosync_core::Heading::from_angle(r.theta_rad).vector(),
+                look,
+            ),
+            velocity: Vec2::ZERO,
+            from_leader: j == scenario.leader_index(),
+            sent_t: 0.0,
+            held_ns: 0,
+            stale: false,
+        })
     }
 }
 
-/// The secret of the pose link `from → to`: the fleet's mode (`link.cipher`), the
-/// scenario's chaos key on both ends.
-fn pose_secret(
-    scenario: &Scenario,
-    psk: Option<&robosync_link::PresharedKey>,
-    from: usize,
-    to: usize,
-) -> Result<robosync_link::LinkSecret, NodeError> {
-    secret_of(
-        scenario,
-        scenario.link.cipher,
-        scenario.link.chaos_key(),
-        psk,
-        from,
-        to,
-    )
-}
-
-impl Neighbours {
-    /// The pose links of a node and its table, when the scenario has `[safety]`.
-    pub(crate) fn open(setup: &LinkSetup<'_>) -> Result<Option<Self>, NodeError> {
+impl<'t> Neighbours<'t> {
+    /// The pose frames of a node, its table and its first subscriptions, when the scenario
+    /// has `[safety]`.
+    pub(crate) fn open(
+        setup: &LinkSetup<'_>,
+        transport: &'t dyn Transport,
+    ) -> Result<Option<Self>, NodeError> {
         let Some(cfg) = setup.scenario.safety else {
             return Ok(None);
         };
-        let (outs, ins) = setup.pose_links()?;
+        check_reach(setup.scenario)?;
+        let (me, n) = (setup.me, setup.scenario.robots.len());
+        let signed = pose_mode(setup.scenario.link.cipher).1;
+        let sign = match (signed, setup.identity) {
+            (false, _) => None,
+            (true, Some(id)) => Some(SigningKey::of(&id.keypair)),
+            (true, None) => {
+                return Err(NodeError::MissingIdentity {
+                    from: setup.ids[me].to_string(),
+                    to: "every robot (poses)".into(),
+                    mode: setup.scenario.link.cipher.as_str(),
+                })
+            }
+        };
+        let tx = Sender::new(setup.pose_config(me), &setup.pose_secret(me)?)
+            .map_err(setup.link_err(me, me))?;
+        let mut ins = Vec::with_capacity(n);
+        for j in 0..n {
+            ins.push(match j == me {
+                true => None,
+                false => Some(setup.pose_in(j, signed)?),
+            });
+        }
+        let r = &setup.scenario.robots[me];
+        let start = point_ahead(
+            Vec2::new(r.x_m, r.y_m),
+            robosync_core::Heading::from_angle(r.theta_rad).vector(),
+            cfg.look_ahead_m,
+        );
+        let fleet = setup.config.fleet.clone();
+        let mut subs = Subscriptions {
+            block: Block {
+                centre: Cell::of(start, cfg.sensing_radius_m),
+            },
+            cells: Vec::with_capacity(BLOCK_CELLS),
+            closed_dropped: (0, 0),
+        };
+        for c in subs.block.cells() {
+            subs.cells
+                .push((c, transport.subscribe(&c.poses_key(&fleet))?));
+        }
         Ok(Some(Self {
             params: cfg.params(),
             acting: cfg.filter,
@@ -216,11 +251,19 @@ impl Neighbours {
             stale_s: setup.scenario.link.timeout_s,
             origin_unix_ns: setup.config.origin_unix_ns,
             time_scale: setup.config.time_scale,
-            leader: setup.me == setup.scenario.leader_index(),
-            near: Vec::with_capacity(ins.len()),
-            outs,
+            domain: pose_domain(&fleet).into_bytes(),
+            fleet,
+            id: setup.ids[me].to_string(),
+            tx,
+            sign,
+            publishing: None,
+            subs,
+            leader: me == setup.scenario.leader_index(),
+            near: Vec::with_capacity(n),
             ins,
-            frame_buf: Vec::with_capacity(robosync_link::frame::MAX_FRAME_LEN),
+            frame_buf: Vec::with_capacity(robosync_link::frame::MAX_FRAME_LEN + SIGNATURE_LEN),
+            msg_buf: Vec::new(),
+            transport,
         }))
     }
 
@@ -234,66 +277,65 @@ impl Neighbours {
         self.params.look_ahead_m
     }
 
-    /// Session modes: the pose links' handshakes (as the state links', see `NodeLoop`).
-    pub(crate) fn handshake(
-        &mut self,
-        t: f64,
-        now_hs: u64,
-        timeout_s: f64,
-        counts: &mut HandshakeCounts,
-    ) -> Result<(), NodeError> {
-        let time_scale = self.time_scale;
-        for link in self.ins.iter_mut() {
-            if let Some(hs) = &mut link.session {
-                let session_s = hs
-                    .established_at_ns()
-                    .map(|e| now_hs.saturating_sub(e) as f64 * 1e-9 * time_scale);
-                let silent = session_s.is_some_and(|s| s > timeout_s)
-                    && link.last_accept_t.is_none_or(|ta| t - ta > timeout_s);
-                hs.step(&mut link.rx, now_hs, silent, counts)?;
-            }
-        }
-        for link in self.outs.iter_mut() {
-            if let Some(hs) = &mut link.session {
-                hs.step(&mut link.tx, now_hs, counts)?;
-            }
-        }
-        Ok(())
-    }
-
-    /// Opens the pose frames that arrived (at most [`FRAMES_PER_STEP`] per link) and holds
-    /// the newest of each sender.
+    /// Opens the pose frames that arrived (at most [`FRAMES_PER_STEP`] per subscribed cell
+    /// and robot of the scenario) and holds the newest of each sender.
     pub(crate) fn receive(&mut self, t: f64, stats: &mut NodeStats) {
-        let (origin, scale) = (self.origin_unix_ns, self.time_scale);
-        for link in self.ins.iter_mut() {
-            for _ in 0..FRAMES_PER_STEP {
-                let Some(bytes) = link.inbox.try_recv() else {
+        let budget = FRAMES_PER_STEP * self.ins.len().max(1);
+        for c in 0..self.subs.cells.len() {
+            for _ in 0..budget {
+                let Some(bytes) = self.subs.cells[c].1.try_recv() else {
                     break;
                 };
-                let a = match link.rx.open(&bytes) {
-                    Ok(a) => a,
-                    Err(_) => {
-                        stats.pose_frames_refused += 1;
-                        continue;
-                    }
-                };
-                stats.pose_frames_accepted += 1;
-                let from = HeldFrom::of(&a);
-                if !replaces_held(from, link.held_from) {
-                    continue;
-                }
-                link.held_from = Some(from);
-                link.ahead = Vec2::from(a.state.position);
-                link.velocity = Vec2::from(a.state.velocity);
-                link.sent_t =
-                    (i128::from(a.header.timestamp_ns) - i128::from(origin)) as f64 * 1e-9 * scale;
-                link.stale = false;
-                link.last_accept_t = Some(t);
-                if let Some(hs) = &mut link.session {
-                    hs.frame_accepted();
+                match self.take(t, &bytes) {
+                    true => stats.pose_frames_accepted += 1,
+                    false => stats.pose_frames_refused += 1,
                 }
             }
         }
+    }
+
+    /// Checks one sample, cheapest check first (module docs), and holds its pose; false when
+    /// it is refused.
+    fn take(&mut self, t: f64, bytes: &[u8]) -> bool {
+        let signed = self.sign.is_some();
+        let (frame, signature) = match signed {
+            true if bytes.len() > SIGNATURE_LEN => bytes.split_at(bytes.len() - SIGNATURE_LEN),
+            true => return false,
+            false => (bytes, &[][..]),
+        };
+        let Ok(decoded) = robosync_link::frame::decode(frame) else {
+            return false;
+        };
+        let h = decoded.header;
+        let from = h.sender.0 as usize;
+        let Some(Some(slot)) = self.ins.get_mut(from) else {
+            return false;
+        };
+        let sent_t = (i128::from(h.timestamp_ns) - i128::from(self.origin_unix_ns)) as f64
+            * 1e-9
+            * self.time_scale;
+        let fresh = sent_t >= t - self.stale_s && sent_t <= t + self.stale_s;
+        if !fresh || h.timestamp_ns <= slot.held_ns {
+            return false;
+        }
+        if let Some(key) = &slot.verify {
+            self.msg_buf.clear();
+            self.msg_buf.extend_from_slice(&self.domain);
+            self.msg_buf.push(0);
+            self.msg_buf.extend_from_slice(frame);
+            if !key.verify(&self.msg_buf, signature) {
+                return false;
+            }
+        }
+        let Ok(a) = slot.rx.open(frame) else {
+            return false;
+        };
+        slot.held_ns = h.timestamp_ns;
+        slot.ahead = Vec2::from(a.state.position);
+        slot.velocity = Vec2::from(a.state.velocity);
+        slot.sent_t = sent_t;
+        slot.stale = false;
+        true
     }
 
     /// At `t`, for a robot whose point ahead is `me`: drops the stale poses, keeps the fresh
@@ -305,7 +347,7 @@ impl Neighbours {
         self.near.clear();
         let r2 = self.sensing_m * self.sensing_m;
         let mut blind = false;
-        for link in self.ins.iter_mut() {
+        for link in self.ins.iter_mut().flatten() {
             let within = (link.ahead - me).norm_sq() < r2;
             if t - link.sent_t > self.stale_s {
                 if !link.stale {
@@ -333,8 +375,43 @@ impl Neighbours {
         filter_neighbours(&self.params, p, r, nominal, &self.near)
     }
 
+    /// Moves the publisher and the subscriptions to the cells of the point ahead `ahead`.
+    fn follow(&mut self, ahead: Vec2) -> Result<(), NodeError> {
+        let cell = Cell::of(ahead, self.sensing_m);
+        if self.publishing.as_ref().is_none_or(|(c, _)| *c != cell) {
+            let publisher = self
+                .transport
+                .publisher(&cell.pose_key(&self.fleet, &self.id))?;
+            self.publishing = Some((cell, publisher));
+        }
+        let subs = &mut self.subs;
+        if subs.block.centre == cell {
+            return Ok(());
+        }
+        subs.block = Block { centre: cell };
+        let block = subs.block;
+        let mut kept = Vec::with_capacity(BLOCK_CELLS);
+        for (c, inbox) in subs.cells.drain(..) {
+            if block.contains(c) {
+                kept.push((c, inbox));
+            } else {
+                let d = inbox.counters();
+                subs.closed_dropped.0 += d.too_large;
+                subs.closed_dropped.1 += d.overflowed;
+            }
+        }
+        for c in block.cells() {
+            if !kept.iter().any(|(k, _)| *k == c) {
+                kept.push((c, self.transport.subscribe(&c.poses_key(&self.fleet))?));
+            }
+        }
+        subs.cells = kept;
+        Ok(())
+    }
+
     /// Seals the robot's point ahead and its velocity under `applied` (zero when it stands
-    /// still) on every pose link and publishes it; `sequence` as the state frames'.
+    /// still), signs it in the session modes, and publishes it once on its cell's key;
+    /// `sequence` as the state frames'.
     pub(crate) fn send(
         &mut self,
         p: Vec2,
@@ -345,52 +422,53 @@ impl Neighbours {
         stats: &mut NodeStats,
     ) -> Result<(), NodeError> {
         let l = self.params.look_ahead_m;
+        let ahead = point_ahead(p, r, l);
+        if !ahead.x.is_finite() || !ahead.y.is_finite() {
+            return Ok(());
+        }
+        self.follow(ahead)?;
         let velocity = applied.map_or(Vec2::ZERO, |tw| ahead_velocity(r, tw, l));
         let state = LeaderState {
-            position: point_ahead(p, r, l).to_array(),
+            position: ahead.to_array(),
             velocity: velocity.to_array(),
             acceleration: None,
         };
-        for link in self.outs.iter_mut() {
-            if !link.tx.mode().is_session() && link.tx.next_sequence().is_some_and(|s| s < sequence)
-            {
-                link.tx.resume_at(sequence);
-            }
-            self.frame_buf.clear();
-            // Not sealed: non-finite, or no session yet.
-            if link
-                .tx
-                .seal_into(&state, unix_ns, &mut self.frame_buf)
-                .is_err()
-            {
-                continue;
-            }
-            link.publisher.put(&self.frame_buf)?;
+        if self.tx.next_sequence().is_some_and(|s| s < sequence) {
+            self.tx.resume_at(sequence);
+        }
+        self.frame_buf.clear();
+        // Not sealed: non-finite.
+        if self
+            .tx
+            .seal_into(&state, unix_ns, &mut self.frame_buf)
+            .is_err()
+        {
+            return Ok(());
+        }
+        if let Some(key) = &self.sign {
+            self.msg_buf.clear();
+            self.msg_buf.extend_from_slice(&self.domain);
+            self.msg_buf.push(0);
+            self.msg_buf.extend_from_slice(&self.frame_buf);
+            let Ok(sig) = key.sign(&self.msg_buf) else {
+                return Ok(());
+            };
+            self.frame_buf.extend_from_slice(&sig);
+        }
+        if let Some((_, publisher)) = &self.publishing {
+            publisher.put(&self.frame_buf)?;
             stats.pose_frames_sent += 1;
         }
         Ok(())
     }
 
-    /// What the pose inboxes and handshake inboxes dropped, `(too large, overflowed)`.
+    /// What the pose inboxes dropped, `(too large, overflowed)`.
     pub(crate) fn dropped(&self) -> (u64, u64) {
-        let mut d = (0, 0);
-        for link in &self.ins {
-            let c = link.inbox.counters();
+        let mut d = self.subs.closed_dropped;
+        for (_, inbox) in &self.subs.cells {
+            let c = inbox.counters();
             d.0 += c.too_large;
             d.1 += c.overflowed;
-        }
-        let hs = self
-            .ins
-            .iter()
-            .filter_map(|l| l.session.as_ref().map(InitiatorLink::dropped))
-            .chain(
-                self.outs
-                    .iter()
-                    .filter_map(|l| l.session.as_ref().map(ResponderLink::dropped)),
-            );
-        for (a, b) in hs {
-            d.0 += a;
-            d.1 += b;
         }
         d
     }

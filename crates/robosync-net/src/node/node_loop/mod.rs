@@ -130,7 +130,7 @@ pub(crate) struct NodeLoop<'a, E> {
     outputs: Vec<OutLink>,
     inputs: Vec<InLink>,
     /// `[safety]`: the neighbours' poses and the filter.
-    neighbours: Option<Neighbours>,
+    neighbours: Option<Neighbours<'a>>,
     on_event: E,
     /// Told of rows, frames, counters and ROS 2 messages (live streaming).
     observer: Option<&'a dyn NodeObserver>,
@@ -165,7 +165,7 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
     pub(crate) fn new(
         scenario: &Scenario,
         config: &NodeConfig,
-        transport: &dyn Transport,
+        transport: &'a dyn Transport,
         clock: &'a dyn Clock,
         stop: &'a AtomicBool,
         on_event: E,
@@ -190,7 +190,7 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
             outputs.push(links.output(i, is_leader && outputs.is_empty())?);
         }
         let ros = links.ros(is_leader)?;
-        let neighbours = Neighbours::open(&links)?;
+        let neighbours = Neighbours::open(&links, transport)?;
         let (origin_mono_ns, k) = Self::place_origin(clock, config, &plan);
         let rows_expected = (plan.n_steps.saturating_sub(k) / plan.per_record + 1) as usize;
         let cfg = &scenario.robots[me];

@@ -25,9 +25,6 @@ impl<'a, E: FnMut(&NodeEvent)> NodeLoop<'a, E> {
                 hs.step(&mut link.tx, now_hs, &mut self.handshakes)?;
             }
         }
-        if let Some(nb) = &mut self.neighbours {
-            nb.handshake(t, now_hs, timeout_s, &mut self.handshakes)?;
-        }
         Ok(())
     }
 
