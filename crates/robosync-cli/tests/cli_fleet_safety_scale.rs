@@ -8,8 +8,8 @@
 //!
 //! Time: the 30-follower fleet is 31 debug processes on a shared 2-core machine, so it runs
 //! its 8 simulated seconds at half speed (`--time-scale 0.5`: 16 s of wall-clock time after a
-//! 10 s start-up); both runs together are bounded by 2 × 150 s and took about [see
-//! docs/safety.md] on this machine.
+//! 10 s start-up); each run is bounded by 150 s of wall-clock time (the fleet's own deadline
+//! is start-up + duration / time scale + 30 s = 56 s).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
 mod common;

@@ -1,6 +1,6 @@
 //! Neighbour poses between nodes on the in-memory bus, on a lockstep clock (simulated time:
 //! the same records on any machine): every node hears every other
-//! one in each link mode, a pose link never opens a state link's frames, and a follower whose
+//! one in each link mode, sending each pose once, a pose link never opens a state link's frames, and a follower whose
 //! near neighbour falls silent stops (the leader, which yields to nobody, does not).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
@@ -61,12 +61,15 @@ fn every_node_hears_every_other_one_in_each_mode() {
         });
         for r in &recs {
             let st = &r.stats;
-            // 3 s at 50 Hz to each of two robots; sessions come up within the first steps.
-            assert!(st.pose_frames_sent > 250, "{cipher:?} {}: {st:?}", r.id);
+            // 3 s at 50 Hz, once (on its cell's key), heard by each of the two others.
+            assert!(
+                (140..=151).contains(&st.pose_frames_sent),
+                "{cipher:?} {}: {st:?}",
+                r.id
+            );
             assert!(st.pose_frames_accepted > 250, "{cipher:?} {}: {st:?}", r.id);
             assert_eq!(st.pose_frames_refused, 0, "{cipher:?} {}: {st:?}", r.id);
-            // On the simulated clock no pose ever goes stale, handshakes included (they
-            // complete within the first steps, well inside link.timeout_s).
+            // On the simulated clock no pose ever goes stale.
             assert_eq!(st.blind_steps, 0, "{cipher:?} {}: {st:?}", r.id);
             assert_eq!(st.stale_neighbour_drops, 0, "{cipher:?} {}: {st:?}", r.id);
             assert_eq!(st.missed_deadlines, 0, "{cipher:?} {}: {st:?}", r.id);

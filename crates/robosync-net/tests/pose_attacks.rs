@@ -150,9 +150,16 @@ fn pose(
     frame
 }
 
-/// The attack against the passive run: the followers refuse what reached them and do
-/// exactly what they did without it.
-fn assert_refused(name: &str, base: &[NodeRecord], attacked: &[NodeRecord], published: u64) {
+/// The attack against the passive run: the nodes refuse what reached them and do exactly what
+/// they did without it; the robot whose id the attack uses, `impersonated`, takes poses under
+/// its own id for its own (it hears its own cell) and ignores them uncounted.
+fn assert_refused(
+    name: &str,
+    base: &[NodeRecord],
+    attacked: &[NodeRecord],
+    published: u64,
+    impersonated: Option<&str>,
+) {
     assert!(published > 0, "{name}: the attacker published nothing");
     for (b, a) in base.iter().zip(attacked) {
         eprintln!(
@@ -164,12 +171,16 @@ fn assert_refused(name: &str, base: &[NodeRecord], attacked: &[NodeRecord], publ
             b.stats.pose_frames_accepted
         );
         assert_eq!(b.stats.pose_frames_refused, 0, "{name} {}", b.id);
-        assert!(
-            a.stats.pose_frames_refused >= published,
-            "{name} {}: {:?}",
-            a.id,
-            a.stats
-        );
+        if impersonated == Some(a.id.as_str()) {
+            assert_eq!(a.stats.pose_frames_refused, 0, "{name} {}", a.id);
+        } else {
+            assert!(
+                a.stats.pose_frames_refused >= published,
+                "{name} {}: {:?}",
+                a.id,
+                a.stats
+            );
+        }
         assert_eq!(
             a.stats.pose_frames_accepted, b.stats.pose_frames_accepted,
             "{name} {}",
@@ -219,7 +230,13 @@ fn a_forged_pose_is_refused_by_every_node_and_changes_nothing() {
                 }
             }),
         );
-        assert_refused(&format!("forged {cipher:?}"), &base, &attacked, published);
+        assert_refused(
+            &format!("forged {cipher:?}"),
+            &base,
+            &attacked,
+            published,
+            Some("follower2"),
+        );
     }
 }
 
@@ -252,7 +269,7 @@ fn a_replayed_pose_is_refused_by_every_node_and_changes_nothing() {
                 .collect()
         }),
     );
-    assert_refused("replayed", &base, &attacked, published);
+    assert_refused("replayed", &base, &attacked, published, Some("follower2"));
 }
 
 #[test]
@@ -281,5 +298,5 @@ fn a_pose_from_a_robot_not_in_the_roster_is_refused_by_every_node() {
             }
         }),
     );
-    assert_refused("not in the roster", &base, &attacked, published);
+    assert_refused("not in the roster", &base, &attacked, published, None);
 }

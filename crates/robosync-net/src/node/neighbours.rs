@@ -123,6 +123,16 @@ pub(crate) struct Neighbours<'t> {
     msg_buf: Vec<u8>,
 }
 
+/// What became of one sample of a cell.
+enum Taken {
+    /// Its pose is held.
+    Accepted,
+    /// A check refused it.
+    Refused,
+    /// This robot's own pose (it hears its own cell).
+    Own,
+}
+
 /// How the pose frames of a fleet in `cipher` are sealed: the frame's mode and whether a
 /// signature follows (module docs).
 fn pose_mode(cipher: Mode) -> (Mode, bool) {
@@ -287,36 +297,38 @@ impl<'t> Neighbours<'t> {
                     break;
                 };
                 match self.take(t, &bytes) {
-                    true => stats.pose_frames_accepted += 1,
-                    false => stats.pose_frames_refused += 1,
+                    Taken::Accepted => stats.pose_frames_accepted += 1,
+                    Taken::Refused => stats.pose_frames_refused += 1,
+                    Taken::Own => {}
                 }
             }
         }
     }
 
-    /// Checks one sample, cheapest check first (module docs), and holds its pose; false when
-    /// it is refused.
-    fn take(&mut self, t: f64, bytes: &[u8]) -> bool {
+    /// Checks one sample, cheapest check first (module docs), and holds its pose.
+    fn take(&mut self, t: f64, bytes: &[u8]) -> Taken {
         let signed = self.sign.is_some();
         let (frame, signature) = match signed {
             true if bytes.len() > SIGNATURE_LEN => bytes.split_at(bytes.len() - SIGNATURE_LEN),
-            true => return false,
+            true => return Taken::Refused,
             false => (bytes, &[][..]),
         };
         let Ok(decoded) = robosync_link::frame::decode(frame) else {
-            return false;
+            return Taken::Refused;
         };
         let h = decoded.header;
         let from = h.sender.0 as usize;
-        let Some(Some(slot)) = self.ins.get_mut(from) else {
-            return false;
+        let slot = match self.ins.get_mut(from) {
+            Some(Some(slot)) => slot,
+            Some(None) => return Taken::Own,
+            None => return Taken::Refused,
         };
         let sent_t = (i128::from(h.timestamp_ns) - i128::from(self.origin_unix_ns)) as f64
             * 1e-9
             * self.time_scale;
         let fresh = sent_t >= t - self.stale_s && sent_t <= t + self.stale_s;
         if !fresh || h.timestamp_ns <= slot.held_ns {
-            return false;
+            return Taken::Refused;
         }
         if let Some(key) = &slot.verify {
             self.msg_buf.clear();
@@ -324,18 +336,18 @@ impl<'t> Neighbours<'t> {
             self.msg_buf.push(0);
             self.msg_buf.extend_from_slice(frame);
             if !key.verify(&self.msg_buf, signature) {
-                return false;
+                return Taken::Refused;
             }
         }
         let Ok(a) = slot.rx.open(frame) else {
-            return false;
+            return Taken::Refused;
         };
         slot.held_ns = h.timestamp_ns;
         slot.ahead = Vec2::from(a.state.position);
         slot.velocity = Vec2::from(a.state.velocity);
         slot.sent_t = sent_t;
         slot.stale = false;
-        true
+        Taken::Accepted
     }
 
     /// At `t`, for a robot whose point ahead is `me`: drops the stale poses, keeps the fresh
