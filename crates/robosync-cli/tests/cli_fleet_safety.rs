@@ -63,9 +63,10 @@ fn real_nodes_keep_the_swap_apart_with_the_filter_and_collide_without_it() {
     assert_eq!(by_node.len(), 7);
     for (id, n) in by_node {
         let st = &n["stats"];
-        // Every node heard every other one, and refused nothing.
+        // Every node sent its pose once per period (on its cell's key), heard every other
+        // one (all within its 5 × 5 cells), and refused nothing.
         let sent = st["pose_frames_sent"].as_u64().unwrap();
-        assert!(sent >= 6 * 300, "{id}: {st}");
+        assert!((300..=401).contains(&sent), "{id}: {st}");
         assert!(
             st["pose_frames_accepted"].as_u64().unwrap() >= 6 * 300,
             "{id}: {st}"
