@@ -18,14 +18,14 @@ bin=$(realpath "$(robosync_bin)")
 # PYTHONPATH, with the extension built in place (maturin develop) unless it is there.
 if [ -x python/target/venv/bin/python ]; then
     venv="$PWD/python/target/venv"
-    timeout 600 "$venv/bin/pip" install --quiet "mujoco>=3.2" "eclipse-zenoh==1.10.2" "mcap>=1.2,<2" pytest
+    timeout 600 "$venv/bin/pip" install --quiet "mujoco>=3.2" "eclipse-zenoh==1.10.2" "mcap>=1.2,<2" "websockets>=12,<16" pytest
     py="$venv/bin/python"
     "$venv/bin/robosync-physics" --help >/dev/null   # the entry point of the package
 else
     venv="${CARGO_TARGET_DIR:-target}/physics-venv"
     case "$venv" in /*) ;; *) venv="$PWD/$venv" ;; esac
     [ -x "$venv/bin/python" ] || timeout 600 python3 -m venv "$venv"
-    timeout 600 "$venv/bin/pip" install --quiet "mujoco>=3.2" "eclipse-zenoh==1.10.2" "mcap>=1.2,<2" numpy pytest
+    timeout 600 "$venv/bin/pip" install --quiet "mujoco>=3.2" "eclipse-zenoh==1.10.2" "mcap>=1.2,<2" "websockets>=12,<16" numpy pytest
     py="$venv/bin/python"   # not realpath: that would leave the venv
     if ! ls python/robosync/_robosync*.so >/dev/null 2>&1; then
         timeout 600 "$venv/bin/pip" install --quiet "maturin>=1.9,<2"
@@ -131,5 +131,49 @@ assert n == rows, (n, rows)
 assert len(spun) > 2 * 10, "the wheels do not turn"
 print(f"physics.mcap: {n} scene updates, each 2 robots with a chassis cube and 4 wheel "
       "cylinders at the ground truth")
+PY
+echo "== fleet --live with the physics: the bodies and wheels as foxglove.SceneUpdate on /physics/scene"
+# A 1 s lockstep fleet with --live; the Foxglove client (tests/python/foxglove_live.py) connects
+# before time starts (the physics waits for the nodes and 1 s more). Every scene it gets must
+# hold both robots, each a chassis cube and four wheels at the truth.csv row of its instant
+# (log time − the first one's = simulated time since t = 0), and every row must arrive.
+lport=$(free_port)
+timeout 120 "$bin" fleet scenarios/rosbot-physics.toml --set duration_s=1 --set metrics.settle_s=0.5 \
+    --live="127.0.0.1:$lport" --out "$work/live" --json >"$work/live.json" 2>"$work/live.log" &
+fleet=$!
+pids+=("$fleet")
+timeout 90 "$py" tests/python/foxglove_live.py "ws://127.0.0.1:$lport" leader,follower "$work/got.json" \
+    --seconds 80 || { echo "client FAILED"; cat "$work/live.log"; exit 1; }
+wait "$fleet" || { echo "robosync fleet --live with physics FAILED"; cat "$work/live.log"; exit 1; }
+"$py" - "$work/got.json" "$work/live/truth.csv" "$work/live.json" <<'PY'
+import csv, json, math, sys
+got = json.load(open(sys.argv[1]))
+assert got["schemas"]["/physics/scene"] == ["foxglove.SceneUpdate", "jsonschema", "json"], got["schemas"]
+rows = {}
+for r in csv.DictReader(open(sys.argv[2])):
+    rows.setdefault(r["robot"], []).append(r)
+scenes = got["scenes"]
+assert len(scenes) >= 50, f"only {len(scenes)} scene updates"
+# The client connected before time started: it has every instant from t = 0.
+t0 = float(rows["leader"][0]["t_s"])
+by_t = {robot: {round(float(r["t_s"]), 6): r for r in rs} for robot, rs in rows.items()}
+worst, spun = 0.0, set()
+for s in scenes:
+    t = round(t0 + (s["log_time_ns"] - scenes[0]["log_time_ns"]) / 1e9, 6)
+    ents = s["update"]["entities"]
+    assert sorted(e["id"] for e in ents) == ["follower", "leader"], ents
+    for e in ents:
+        assert len(e["cubes"]) == 1 and len(e["cylinders"]) == 4 and e["frame_id"] == "world", e
+        r = by_t[e["id"]][t]
+        c = e["cubes"][0]["pose"]["position"]
+        worst = max(worst, abs(c["x"] - float(r["x_m"])), abs(c["y"] - float(r["y_m"])))
+        spun.add((e["id"], json.dumps(e["cylinders"][0]["pose"]["orientation"])))
+assert worst <= 1e-9, worst
+assert len(spun) > 2 * 10, "the wheels do not turn"
+live = json.load(open(sys.argv[3]))["live"]
+assert live["scenes_served"] == len(rows["leader"]) == len(scenes) and not live.get("problems"), live
+print(f"fleet --live with the physics: all {len(scenes)} scene updates received "
+      f"(t = {t0:.2f} s on), each both robots' chassis and 4 wheels; largest difference to "
+      f"truth.csv {worst:.1e} m (≤ 1e-9 m)")
 PY
 echo "physics: install $((installed - start)) s, tests and fleets $(( $(date +%s) - installed )) s"

@@ -7,10 +7,12 @@ both and checks that the server chose one of them.
 Connects to a robosync live server, subscribes to the pose and state channels of one or more
 robots (ids separated by commas: one connection to `robosync fleet --live` carries them all),
 and to `/link/frames` (the recording's cipher trace for `robosync run --live`, every frame a
-node sealed or opened for nodes and `robosync fleet --live`), decodes every message until
+node sealed or opened for nodes and `robosync fleet --live`) and to `/physics/scene` (the
+bodies and wheels of a physics fleet), decodes every message until
 the server closes (or --seconds pass), and writes what it got as JSON: per message pair
 (same log time) the pose's position and the state's t_s, under "pairs" for the first robot
-and under "by_robot" for each, and the link-frame messages under "frames". Usage:
+and under "by_robot" for each, the link-frame messages under "frames" and the scene updates
+under "scenes" (with their log time). Usage:
 
     foxglove_live.py ws://127.0.0.1:PORT ROBOT_ID[,ROBOT_ID…] OUT.json [--seconds 120]
 """
@@ -41,6 +43,7 @@ def main():
         want[f"/robots/{r}/pose"] = 2 * i + 1
         want[f"/robots/{r}/state"] = 2 * i + 2
     want["/link/frames"] = 2 * len(robots) + 1
+    want["/physics/scene"] = 2 * len(robots) + 2
     deadline = time.monotonic() + a.seconds
     ws = None
     while ws is None:
@@ -58,6 +61,7 @@ def main():
     states = {r: {} for r in robots}
     schemas = {}
     frames = []
+    scenes = []
     try:
         while time.monotonic() < deadline:
             try:
@@ -90,6 +94,9 @@ def main():
             if topic == "/link/frames":
                 frames.append(body)
                 continue
+            if topic == "/physics/scene":
+                scenes.append({"log_time_ns": log_time, "update": body})
+                continue
             robot = topic.split("/")[2]
             if topic.endswith("/pose"):
                 poses[robot][log_time] = body
@@ -115,9 +122,10 @@ def main():
     json.dump({"server": server_info and server_info.get("name"), "subprotocol": ws.subprotocol, "schemas": schemas,
                "closed_by_server_frame": close_rcvd is not None,
                "poses": n_poses, "states": n_states, "pairs": by_robot[robots[0]], "by_robot": by_robot,
-               "frames": frames},
+               "frames": frames, "scenes": scenes},
               open(a.out, "w"))
-    print(f"foxglove client: {n_poses} pose, {n_states} state and {len(frames)} link-frame messages of "
+    print(f"foxglove client: {n_poses} pose, {n_states} state, {len(frames)} link-frame and "
+          f"{len(scenes)} scene messages of "
           f"{len(robots)} robot(s) from "
           f"{server_info and server_info.get('name')}", file=sys.stderr)
 

@@ -107,13 +107,18 @@ pub fn fleet(a: FleetArgs) -> anyhow::Result<ExitCode> {
         None => None,
     };
     // The physics first: the nodes connect to it (and it stops by its pid when dropped).
-    let physics = crate::fleet_physics::Physics::start(&plan, &scenario)?;
+    let mut physics = crate::fleet_physics::Physics::start(&plan, &scenario, live.is_some())?;
     let mut nodes = match &live {
         Some(_) => plan.spawn_feeding(&exe)?,
         None => plan.spawn(&exe)?,
     };
     if let Some(l) = &mut live {
-        if let Err(e) = l.serve(nodes.take_feeds()) {
+        let rows = physics.as_mut().and_then(|p| p.take_rows());
+        let served = l.serve(nodes.take_feeds()).and_then(|()| match rows {
+            Some(r) => l.serve_physics(r, nodes.origin_unix_ns()),
+            None => Ok(()),
+        });
+        if let Err(e) = served {
             nodes.stop(STOP_GRACE);
             return Err(e.into());
         }

@@ -20,8 +20,14 @@ pub struct Physics {
 
 impl Physics {
     /// Starts the physics process of `plan`, if it has one (before the nodes: they connect
-    /// to it).
-    pub fn start(plan: &FleetPlan, scenario: &Scenario) -> anyhow::Result<Option<Physics>> {
+    /// to it). With `rows` it writes its ground-truth rows on a pipe of its standard output
+    /// as it records them (for the live scene: [`Physics::take_rows`]) and its report to a
+    /// file.
+    pub fn start(
+        plan: &FleetPlan,
+        scenario: &Scenario,
+        rows: bool,
+    ) -> anyhow::Result<Option<Physics>> {
         let Some(p) = &plan.physics else {
             return Ok(None);
         };
@@ -30,21 +36,27 @@ impl Physics {
             .map(|s| s.split_whitespace().map(String::from).collect())
             .unwrap_or_default();
         let report_path = p.truth_csv.with_file_name("physics.json");
-        let out = std::fs::File::create(&report_path)?;
-        let child = Command::new(&program)
-            .args(&lead)
+        let mut cmd = Command::new(&program);
+        cmd.args(&lead)
             .args(p.args(scenario, &plan.name))
-            .stdout(Stdio::from(out))
-            .stderr(Stdio::inherit())
-            .spawn()
-            .map_err(|e| {
-                usage(format!(
-                    "plant.kind = \"mujoco\" needs the physics process {} ({e}): {INSTALL} puts \
+            .stdin(Stdio::null())
+            .stderr(Stdio::inherit());
+        if rows {
+            cmd.arg("--rows-stdout")
+                .arg("--report")
+                .arg(&report_path)
+                .stdout(Stdio::piped());
+        } else {
+            cmd.stdout(Stdio::from(std::fs::File::create(&report_path)?));
+        }
+        let child = cmd.spawn().map_err(|e| {
+            usage(format!(
+                "plant.kind = \"mujoco\" needs the physics process {} ({e}): {INSTALL} puts \
                      robosync-physics on PATH (or name it with {PHYSICS_ENV}); \
                      --set plant.kind=\"kinematic\" runs without it",
-                    program.to_string_lossy()
-                ))
-            })?;
+                program.to_string_lossy()
+            ))
+        })?;
         eprintln!(
             "fleet: physics: robosync-physics (pid {}) on {}{}",
             child.id(),
@@ -60,6 +72,11 @@ impl Physics {
             plan: p.clone(),
             report_path,
         }))
+    }
+
+    /// The pipe of its ground-truth rows, once (started with `rows`).
+    pub fn take_rows(&mut self) -> Option<std::process::ChildStdout> {
+        self.child.as_mut().and_then(|c| c.stdout.take())
     }
 
     /// Waits for the process to end (it ends when every node has left), at most

@@ -376,6 +376,7 @@ impl FleetPlan {
             failed: Vec::new(),
             start: Instant::now(),
             deadline: self.deadline(),
+            origin_unix_ns: origin,
         };
         for (pos, node) in self.nodes.iter().enumerate() {
             let mut cmd = Command::new(exe);
@@ -517,6 +518,7 @@ pub struct Fleet {
     failed: Vec<String>,
     start: Instant,
     deadline: Duration,
+    origin_unix_ns: u64,
 }
 
 impl Fleet {
@@ -599,6 +601,12 @@ impl Fleet {
     /// The deadline of [`wait`](Self::wait).
     pub fn deadline(&self) -> Duration {
         self.deadline
+    }
+
+    /// The nodes' origin of simulated time (`--origin-unix-ns`): `t = 0` on the wall clock,
+    /// ns, the stamp base of their live rows.
+    pub fn origin_unix_ns(&self) -> u64 {
+        self.origin_unix_ns
     }
 
     /// Wall-clock seconds since the first node was started.
@@ -905,6 +913,7 @@ mod tests {
             failed: Vec::new(),
             start: Instant::now(),
             deadline: Duration::from_secs(60),
+            origin_unix_ns: 0,
         }
     }
 

@@ -13,17 +13,23 @@
 //! `robosync fleet --live`: each node is a child process started with `--live-feed` that
 //! writes its rows and messages to its standard output (`robosync_live::feed`, bounded queues
 //! it never waits on); one thread per child reads its pipe and publishes on that robot's
-//! channels, so one connection shows every robot and every link.
+//! channels, so one connection shows every robot and every link. With a physics plant the
+//! server also carries the bodies and wheels as `foxglove.SceneUpdate` on `/physics/scene`
+//! ([`FleetLive::serve_physics`]: the ground-truth rows the physics process writes on its
+//! standard output, drawn as `physics.mcap` draws them).
 
 use crate::node::observe::{link_counters_message, link_counters_schema, node_link_frame_schema};
+use crate::physics::parse_truth_line;
 use crate::{FrameEvent, NodeObserver, NodeRecord, NodeStats};
 use robosync_live::feed::FeedWriter;
 use robosync_live::feed::{serve, FeedError, ServeStats};
 use robosync_live::{LiveError, LiveRobot, LiveServer, LiveTopic};
+use robosync_records::scene::{scene_update_message, scene_update_schema, BodyPose, BodyShape};
 use robosync_records::{topics, RobotSeries};
 use robosync_ros::msg::{definitions, type_names};
 use robosync_scenario::Scenario;
 use std::collections::BTreeMap;
+use std::io::BufRead;
 use std::net::SocketAddr;
 use std::process::ChildStdout;
 use std::sync::Arc;
@@ -144,6 +150,8 @@ pub struct FleetLive {
     server: LiveServer,
     robots: BTreeMap<String, (Arc<LiveRobot>, Arc<Topics>)>,
     readers: Vec<(String, JoinHandle<Result<ServeStats, FeedError>>)>,
+    scene: Option<Arc<LiveTopic>>,
+    physics: Option<JoinHandle<Result<u64, String>>>,
 }
 
 type Topics = BTreeMap<String, Arc<LiveTopic>>;
@@ -161,6 +169,9 @@ pub struct FleetLiveReport {
     /// Other messages (link frames and counters, ROS 2 Twist and Odometry) that reached the
     /// server through the feeds.
     pub messages_served: u64,
+    /// Instants of the physics ground truth drawn on `/physics/scene` (a physics plant only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub scenes_served: Option<u64>,
     /// Messages handed to the clients' send queues (see
     /// `robosync_live::LiveServer::messages_logged`).
     pub messages_logged: u64,
@@ -171,14 +182,24 @@ pub struct FleetLiveReport {
 
 impl FleetLive {
     /// Starts the server on `addr` and advertises the channels of every robot of `ids`
-    /// (robots of `scenario`), so a client can subscribe before the nodes start.
+    /// (robots of `scenario`), so a client can subscribe before the nodes start; with a
+    /// physics plant `/physics/scene` too.
     pub fn start(addr: SocketAddr, ids: &[String], scenario: &Scenario) -> Result<Self, LiveError> {
         let server = LiveServer::start(addr)?;
+        let scene = match scenario.plant.is_physics() {
+            true => Some(server.json_topic(
+                topics::PHYSICS_SCENE,
+                "foxglove.SceneUpdate",
+                &scene_update_schema(),
+            )?),
+            false => None,
+        };
         let leader = &scenario.robots[scenario.leader_index()].id;
         let robots = ids
             .iter()
             .map(|id| {
-                let ros2 = scenario.ros2.enabled && id != leader;
+                // A physics plant drives every robot, the leader's too, over ROS 2.
+                let ros2 = (scenario.ros2.enabled && id != leader) || scenario.plant.is_physics();
                 let topics = advertise(&server, id, ros2)?;
                 Ok((id.clone(), (server.robot(id)?, Arc::new(topics))))
             })
@@ -187,6 +208,8 @@ impl FleetLive {
             server,
             robots,
             readers: Vec::new(),
+            scene,
+            physics: None,
         })
     }
 
@@ -210,6 +233,24 @@ impl FleetLive {
         Ok(())
     }
 
+    /// Reads the physics process's ground-truth rows (`robosync-physics --rows-stdout`, the
+    /// lines of `truth.csv`) on a thread of its own until it closes them, and sends every
+    /// instant's bodies and wheels as one `foxglove.SceneUpdate` on `/physics/scene`, stamped
+    /// `origin_unix_ns` + its simulated time like the nodes' rows. Nothing without a physics
+    /// plant.
+    pub fn serve_physics(&mut self, out: ChildStdout, origin_unix_ns: u64) -> std::io::Result<()> {
+        let Some(scene) = self.scene.clone() else {
+            return Ok(());
+        };
+        let robots = self.robots.len();
+        let reader = std::thread::Builder::new()
+            .name("live-physics".into())
+            .stack_size(256 * 1024)
+            .spawn(move || serve_scene(out, &scene, robots, origin_unix_ns))?;
+        self.physics = Some(reader);
+        Ok(())
+    }
+
     /// Waits for the feeds to end (the nodes have exited), stops the server and reports.
     pub fn finish(self, records: &[NodeRecord]) -> FleetLiveReport {
         let (mut rows_served, mut messages_served) = (0, 0);
@@ -230,6 +271,17 @@ impl FleetLive {
                 Err(_) => problems.push(format!("{id}: the feed reader panicked")),
             }
         }
+        let scenes_served = self.physics.map(|r| match r.join() {
+            Ok(Ok(n)) => n,
+            Ok(Err(e)) => {
+                problems.push(format!("physics: {e}"));
+                0
+            }
+            Err(_) => {
+                problems.push("physics: the scene reader panicked".into());
+                0
+            }
+        });
         let report = FleetLiveReport {
             url: format!("ws://{}", self.server.local_addr()),
             rows_recorded: records
@@ -238,6 +290,7 @@ impl FleetLive {
                 .sum(),
             rows_served,
             messages_served,
+            scenes_served,
             messages_logged: self.server.messages_logged(),
             problems,
         };
@@ -246,17 +299,102 @@ impl FleetLive {
     }
 }
 
+/// [`FleetLive::serve_physics`]'s thread: reads `out` to its end (a malformed line is
+/// reported at the end, never left unread: the physics process must not block on a full
+/// pipe) and returns the scenes sent.
+fn serve_scene(
+    out: impl std::io::Read,
+    scene: &LiveTopic,
+    robots: usize,
+    origin_unix_ns: u64,
+) -> Result<u64, String> {
+    let mut bodies: Vec<BodyPose> = Vec::with_capacity(robots);
+    let (mut t_s, mut sent, mut problem) = (0.0, 0, None);
+    let mut send = |t_s: f64, bodies: &mut Vec<BodyPose>| {
+        if bodies.is_empty() {
+            return;
+        }
+        bodies.sort_by(|a, b| a.id.cmp(&b.id));
+        let stamp = origin_unix_ns.saturating_add((t_s.max(0.0) * 1e9).round() as u64);
+        if scene.has_sinks() {
+            let m = scene_update_message(stamp, &BodyShape::ROSBOT, bodies);
+            scene.log_bytes(stamp, m.to_string().as_bytes());
+        }
+        sent += 1;
+        bodies.clear();
+    };
+    for (i, line) in std::io::BufReader::new(out).lines().enumerate() {
+        let line = line.map_err(|e| format!("reading its rows: {e}"))?;
+        match parse_truth_line(&line) {
+            Ok((id, row)) => {
+                // The rows of an instant come together: a new instant sends the last one.
+                if row.t_s != t_s {
+                    send(t_s, &mut bodies);
+                    t_s = row.t_s;
+                }
+                bodies.push(BodyPose {
+                    id,
+                    pose: row.pose,
+                    wheels_rad: row.wheels_rad.unwrap_or([0.0; 4]),
+                });
+                if bodies.len() == robots {
+                    send(t_s, &mut bodies);
+                }
+            }
+            Err(e) => {
+                problem.get_or_insert(format!("line {}: {e}", i + 1));
+            }
+        }
+    }
+    send(t_s, &mut bodies);
+    match problem {
+        Some(p) => Err(p),
+        None => Ok(sent),
+    }
+}
+
 impl FleetLiveReport {
     /// One line for the human summary.
     pub fn line(&self) -> String {
         format!(
-            "live: {}: {} of {} recorded rows served ({} dropped by full feed queues), {} link and ROS 2 messages served, {} messages to clients",
+            "live: {}: {} of {} recorded rows served ({} dropped by full feed queues), {} link and ROS 2 messages served, {}{} messages to clients",
             self.url,
             self.rows_served,
             self.rows_recorded,
             self.rows_recorded.saturating_sub(self.rows_served),
             self.messages_served,
+            self.scenes_served
+                .map(|n| format!("{n} physics scenes, "))
+                .unwrap_or_default(),
             self.messages_logged
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_physics_rows_become_one_scene_per_instant_and_a_bad_line_is_reported() {
+        let server = LiveServer::start("127.0.0.1:0".parse().unwrap()).unwrap();
+        let scene = server
+            .json_topic(
+                topics::PHYSICS_SCENE,
+                "foxglove.SceneUpdate",
+                &scene_update_schema(),
+            )
+            .unwrap();
+        let rows = "0.000000,leader,0.0,0.0,0.0,0.0,0.0,0.0,0.0,0.0,0.0,0.0\n\
+                    0.000000,follower,-1.0,0.0,0.0,-1.0,0.0,0.0,0.0,0.0,0.0,0.0\n\
+                    0.010000,leader,0.01,0.0,0.0,0.01,0.0,0.0,0.2,0.2,0.2,0.2\n\
+                    0.010000,follower,-0.99,0.0,0.0,-0.99,0.0,0.0,0.2,0.2,0.2,0.2\n\
+                    0.020000,leader,0.02,0.0,0.0,0.02,0.0,0.0,0.4,0.4,0.4,0.4\n";
+        // Three instants, the last one cut short by the end of the rows.
+        assert_eq!(serve_scene(rows.as_bytes(), &scene, 2, 0), Ok(3));
+        let bad = format!("{rows}0.03,leader,x\n");
+        let e = serve_scene(bad.as_bytes(), &scene, 2, 0).unwrap_err();
+        assert!(e.starts_with("line 6: 3 fields"), "{e}");
+        server.stop();
     }
 }

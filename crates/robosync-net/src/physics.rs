@@ -141,6 +141,32 @@ pub struct TruthRow {
     pub wheels_rad: Option<[f64; 4]>,
 }
 
+/// One line of `robosync-physics --truth-csv` (or of its `--rows-stdout`): the robot's id
+/// and its row, or what is wrong with the line.
+pub fn parse_truth_line(line: &str) -> Result<(String, TruthRow), String> {
+    let f: Vec<&str> = line.split(',').collect();
+    if f.len() != 8 && f.len() != 12 {
+        return Err(format!(
+            "{} fields, 8 expected (12 with the wheel angles)",
+            f.len()
+        ));
+    }
+    let num = |k: usize| {
+        f[k].parse::<f64>()
+            .map_err(|e| format!("field {}: {e}", k + 1))
+    };
+    let row = TruthRow {
+        t_s: num(0)?,
+        pose: [num(2)?, num(3)?, num(4)?],
+        odometry: [num(5)?, num(6)?, num(7)?],
+        wheels_rad: match f.len() {
+            12 => Some([num(8)?, num(9)?, num(10)?, num(11)?]),
+            _ => None,
+        },
+    };
+    Ok((f[1].to_string(), row))
+}
+
 /// The physics ground truth of every robot, by robot id, in time order.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Truth {
@@ -168,32 +194,12 @@ impl Truth {
         })?;
         let mut robots: BTreeMap<String, Vec<TruthRow>> = BTreeMap::new();
         for (i, line) in text.lines().enumerate().skip(1) {
-            let bad = |problem: String| PhysicsError::Malformed {
+            let (id, row) = parse_truth_line(line).map_err(|problem| PhysicsError::Malformed {
                 path: path.into(),
                 line: i + 1,
                 problem,
-            };
-            let f: Vec<&str> = line.split(',').collect();
-            if f.len() != 8 && f.len() != 12 {
-                return Err(bad(format!(
-                    "{} fields, 8 expected (12 with the wheel angles)",
-                    f.len()
-                )));
-            }
-            let num = |k: usize| {
-                f[k].parse::<f64>()
-                    .map_err(|e| bad(format!("field {}: {e}", k + 1)))
-            };
-            let row = TruthRow {
-                t_s: num(0)?,
-                pose: [num(2)?, num(3)?, num(4)?],
-                odometry: [num(5)?, num(6)?, num(7)?],
-                wheels_rad: match f.len() {
-                    12 => Some([num(8)?, num(9)?, num(10)?, num(11)?]),
-                    _ => None,
-                },
-            };
-            robots.entry(f[1].to_string()).or_default().push(row);
+            })?;
+            robots.entry(id).or_default().push(row);
         }
         Ok(Self { robots })
     }

@@ -206,10 +206,20 @@ class Physics:
                         self.cv.acquire()
 
 
-def _record(rows, world, names, t_ns):
+def _truth_line(r) -> str:
+    """A row of ``--truth-csv`` (and of ``--rows-stdout``)."""
+    return f"{r[0]:.6f},{r[1]}," + ",".join(repr(v) for v in r[2:]) + "\n"
+
+
+def _record(rows, world, names, t_ns, stream=None):
     for n in names:
         g, o = world.ground_truth(n), world.odometry(n)
         rows.append((t_ns / 1e9, n, g.x_m, g.y_m, g.yaw_rad, o.x_m, o.y_m, o.yaw_rad) + world.wheel_angles(n))
+        if stream is not None:
+            stream.write(_truth_line(rows[-1]))
+    if stream is not None:
+        # Every robot of the instant at once: a live reader draws them as one scene.
+        stream.flush()
 
 
 def run(args) -> dict:
@@ -254,7 +264,7 @@ def run(args) -> dict:
                 ph.publish(t_ns)
                 next_odom += odom_ns
             if t_ns >= next_rec:
-                _record(rows, world, names, t_ns)
+                _record(rows, world, names, t_ns, sys.stdout if args.rows_stdout else None)
                 next_rec += record_ns
             ph.clock_pub.put(encode_clock(t_ns))
             if args.lockstep:
@@ -300,7 +310,7 @@ def run(args) -> dict:
             f.write("t_s,robot,x_m,y_m,yaw_rad,odom_x_m,odom_y_m,odom_yaw_rad,"
                     "wheel_fl_rad,wheel_fr_rad,wheel_rl_rad,wheel_rr_rad\n")
             for r in rows:
-                f.write(f"{r[0]:.6f},{r[1]}," + ",".join(repr(v) for v in r[2:]) + "\n")
+                f.write(_truth_line(r))
         tmp.replace(path)
     report = {"plant": "mujoco", "mujoco": require_mujoco_version(), "odometry": args.odometry, "sim_time_s": t_ns / 1e9,
               "wall_time_s": round(wall, 3), "steps": world.steps, "turns": ph.turns,
@@ -343,6 +353,9 @@ def main(argv=None) -> int:
     p.add_argument("--odometry-rate-hz", type=float, default=DEFAULT_ODOMETRY_RATE_HZ, help="odometry messages per simulated second")
     p.add_argument("--record-period-s", type=float, default=0.01, help="period of the --truth-csv rows")
     p.add_argument("--truth-csv", default=None, help="write ground truth and odometry rows here")
+    p.add_argument("--rows-stdout", action="store_true",
+                   help="write each --truth-csv row on stdout as it is recorded (the report goes to --report then)")
+    p.add_argument("--report", default=None, help="write the report (JSON) here instead of on stdout")
     p.add_argument("--trace", action="store_true", help="print every Twist applied, with its time (stderr)")
     p.add_argument("--settle-s", type=float, default=1.0,
                    help="lockstep: real time between the last node's first request and t = 0")
@@ -353,6 +366,8 @@ def main(argv=None) -> int:
         p.error("give --listen or --connect (an explicit endpoint, e.g. --listen tcp/127.0.0.1:7450)")
     if not (args.odometry_rate_hz > 0 and args.duration_s > 0 and args.record_period_s > 0):
         p.error("--odometry-rate-hz, --duration-s and --record-period-s must be positive")
+    if args.rows_stdout and not args.report:
+        p.error("--rows-stdout needs --report (the report would go on stdout among the rows)")
     try:
         report = run(args)
     except MissingEngine as e:
@@ -361,8 +376,13 @@ def main(argv=None) -> int:
     except Stalled as e:
         print(f"robosync-physics: {e}", file=sys.stderr)
         return 3
-    json.dump(report, sys.stdout)
-    print()
+    if args.report:
+        with open(args.report, "w") as f:
+            json.dump(report, f)
+            f.write("\n")
+    else:
+        json.dump(report, sys.stdout)
+        print()
     return 0
 
 
