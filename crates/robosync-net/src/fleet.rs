@@ -619,7 +619,8 @@ impl Fleet {
         self.deadline
     }
 
-    /// The origin of the nodes' simulated time, Unix ns.
+    /// The nodes' origin of simulated time (`--origin-unix-ns`): `t = 0` on the wall clock,
+    /// ns, the stamp base of their live rows.
     pub fn origin_unix_ns(&self) -> u64 {
         self.origin_unix_ns
     }
