@@ -72,7 +72,16 @@ fn frames_per_period(followers: usize) -> (Vec<f64>, f64) {
     eprintln!(
         "{followers} followers: pose frames sent per node and period {per_period:?}, accepted per node {received:?}, refused in all {refused}"
     );
-    assert_eq!(refused, 0);
+    // A pose whose time stamp is more than `link.timeout_s` from the receiver's own clock is
+    // refused as not fresh, and 31 debug processes on two cores fall behind their schedule now
+    // and then (3 refused of about 300 000 accepted in a run at load 6). Forged, replayed and
+    // unknown-sender poses are refused by the node loop in robosync-net's pose_attacks tests;
+    // here nobody forges, so refusals must stay rare (at most one per thousand).
+    let accepted: u64 = received.iter().sum();
+    assert!(
+        refused * 1000 <= accepted,
+        "{refused} pose frames refused of {accepted} accepted"
+    );
     (per_period, safety["min_pair_distance_m"].as_f64().unwrap())
 }
 

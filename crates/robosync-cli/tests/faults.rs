@@ -1,6 +1,6 @@
 //! The fault schedule, on real processes.
 //!
-//! 1. `robosync fleet scenarios/faults.toml --faults scenarios/faults-schedule.toml`: ten
+//! 1. `robosync fleet scenarios/faults.toml --faults scenarios/faults/schedule.toml`: ten
 //!    nodes (the leader and nine followers, session links; no `[safety]`, the scenario file
 //!    says why) in real time; the leader SIGKILLed at t = 4 s and restarted at 6 s, follower
 //!    f3 killed at 9 s and restarted at 11 s, f5 frozen (SIGSTOP) from 13 s to 15 s, f7
@@ -34,7 +34,7 @@ use std::time::{Duration, Instant};
 const SCENARIO: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scenarios/faults.toml");
 const SCHEDULE: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../../scenarios/faults-schedule.toml"
+    "/../../scenarios/faults/schedule.toml"
 );
 
 fn verdict<'a>(report: &'a serde_json::Value, what: &str) -> &'a serde_json::Value {
@@ -154,6 +154,8 @@ fn a_link_cut_in_network_namespaces_keeps_the_invariants() {
             "link.cipher=\"aead\"".into(),
             "--set".into(),
             format!("duration_s={duration_s}"),
+            "--set".into(),
+            "metrics.settle_s=4".into(),
             "--fleet".into(),
             "cut".into(),
             "--origin-unix-ns".into(),

@@ -271,22 +271,19 @@ pub fn vm_rss_kib(pid: u32) -> Option<u64> {
         .ok()
 }
 
+/// What [`gather`] returns: every process's record with whether it came from its flight
+/// recording, one record per robot for the run folder, and the run folder's output.
+pub type Gathered = (
+    Vec<(NodeRecord, bool)>,
+    Vec<NodeRecord>,
+    robosync_records::RunOutput,
+);
+
 /// Every process's record (`(record, from its flight recording)`, in start order) and one
 /// record per robot for the run folder: the rows of a robot's processes one after the
 /// other, the rows no process of it recorded (between a kill and the restart's first row)
 /// holding its last row, stopped; counters and traces of its newest process.
-pub fn gather(
-    fleet: &Fleet,
-    scenario: &Scenario,
-    log: &FaultLog,
-) -> Result<
-    (
-        Vec<(NodeRecord, bool)>,
-        Vec<NodeRecord>,
-        robosync_records::RunOutput,
-    ),
-    FleetError,
-> {
+pub fn gather(fleet: &Fleet, scenario: &Scenario, log: &FaultLog) -> Result<Gathered, FleetError> {
     let mut all: Vec<(NodeRecord, bool)> = Vec::new();
     for (k, (r, m)) in fleet.records.iter().enumerate() {
         let killed = log.processes.get(k).filter(|p| p.killed);
