@@ -40,8 +40,10 @@ pub struct NeighbourGrid {
     /// Dense: robots of cell `c` (row-major in the box) are `order[starts[c]..starts[c + 1]]`.
     starts: Vec<u32>,
     order: Vec<u32>,
-    /// Sparse: `(cell key, robot index)`, sorted.
+    /// Sparse: `(cell key, robot index)`, sorted, then split into the keys and the robots
+    /// (a row of cells is then one range of `order`).
     entries: Vec<(u64, u32)>,
+    keys: Vec<u64>,
 }
 
 /// The bounding box of a dense grid, in cells.
@@ -96,7 +98,7 @@ impl NeighbourGrid {
             self.next.clear();
             self.next.extend(points.iter().map(cell));
         }
-        let built = self.dense.is_some() || !self.entries.is_empty();
+        let built = self.dense.is_some() || !self.keys.is_empty();
         if built && self.next == self.cells {
             return;
         }
@@ -131,6 +133,7 @@ impl NeighbourGrid {
     /// The counting sort of the robots into the cells of `b`, each cell's robots by index.
     fn build_dense(&mut self, b: DenseBox) {
         self.entries.clear();
+        self.keys.clear();
         let count = (b.width * b.height) as usize;
         let index =
             |&(x, y): &(i32, i32)| ((y as i64 - b.y0) * b.width + (x as i64 - b.x0)) as usize;
@@ -153,10 +156,9 @@ impl NeighbourGrid {
         self.starts[0] = 0;
     }
 
-    /// The sorted `(cell key, robot)` pairs.
+    /// The sorted `(cell key, robot)` pairs, as keys and robots.
     fn build_sparse(&mut self, parallel: bool) {
         self.starts.clear();
-        self.order.clear();
         let entry = |(i, &(x, y)): (usize, &(i32, i32))| (key(x, y), i as u32);
         // The pairs are distinct, so any sort has one result: the same for any thread count.
         if parallel {
@@ -172,6 +174,10 @@ impl NeighbourGrid {
                 .extend(self.cells.iter().enumerate().map(entry));
             self.entries.sort_unstable();
         }
+        self.keys.clear();
+        self.keys.extend(self.entries.iter().map(|e| e.0));
+        self.order.clear();
+        self.order.extend(self.entries.iter().map(|e| e.1));
     }
 
     /// Whether the last rebuild chose the dense layout.
@@ -200,45 +206,50 @@ impl NeighbourGrid {
         mut f: impl FnMut(usize, f64),
     ) {
         let me = points[i];
-        let (cx, cy) = self.cells[i];
         let r2 = radius_m * radius_m;
-        let mut visit = |j: u32| {
-            let j = j as usize;
-            if j != i {
-                let d2 = (points[j] - me).norm_sq();
-                if d2 < r2 {
-                    f(j, d2);
+        for row in self.near(i) {
+            for &j in row {
+                let j = j as usize;
+                if j != i {
+                    let d2 = (points[j] - me).norm_sq();
+                    if d2 < r2 {
+                        f(j, d2);
+                    }
                 }
             }
-        };
+        }
+    }
+
+    /// The robots of the 3 × 3 cells around robot `i`'s (robot `i` included), row by row of
+    /// cells, each row's robots in the order of [`NeighbourGrid::for_each_within`] (which
+    /// keeps those within a radius); an empty slice for a row outside the grid.
+    #[inline(always)]
+    pub fn near(&self, i: usize) -> [&[u32]; 3] {
+        let (cx, cy) = self.cells[i];
+        let mut rows: [&[u32]; 3] = [&[]; 3];
         if let Some(b) = self.dense {
             // The three cells of a row are consecutive: one range per row.
             let (cx, cy) = (cx as i64 - b.x0, cy as i64 - b.y0);
             let (x0, x1) = ((cx - 1).max(0), (cx + 1).min(b.width - 1));
-            for y in (cy - 1).max(0)..=(cy + 1).min(b.height - 1) {
-                let row = y * b.width;
-                let (a, z) = (
-                    self.starts[(row + x0) as usize] as usize,
-                    self.starts[(row + x1 + 1) as usize] as usize,
-                );
-                for &j in &self.order[a..z] {
-                    visit(j);
+            for (row, y) in rows.iter_mut().zip(cy - 1..=cy + 1) {
+                if (0..b.height).contains(&y) {
+                    let first = y * b.width;
+                    let a = self.starts[(first + x0) as usize] as usize;
+                    let z = self.starts[(first + x1 + 1) as usize] as usize;
+                    *row = &self.order[a..z];
                 }
             }
-            return;
+            return rows;
         }
-        // The three cells of a row have consecutive keys: one search per row.
-        for dy in -1..=1 {
+        // The three cells of a row have consecutive keys: one range per row.
+        for (row, dy) in rows.iter_mut().zip(-1..=1) {
             let y = cy.saturating_add(dy);
             let (first, last) = (key(cx - 1, y), key(cx + 1, y));
-            let start = self.entries.partition_point(|e| e.0 < first);
-            for &(ek, j) in &self.entries[start..] {
-                if ek > last {
-                    break;
-                }
-                visit(j);
-            }
+            let a = self.keys.partition_point(|&k| k < first);
+            let z = a + self.keys[a..].partition_point(|&k| k <= last);
+            *row = &self.order[a..z];
         }
+        rows
     }
 }
 

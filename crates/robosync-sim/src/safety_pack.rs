@@ -28,22 +28,32 @@ use robosync_core::{DiffDrive, Vec2};
 
 /// The neighbours of a pack's lanes over one step, slot by slot, and the scratch list the
 /// scalar filter reads. Reused from step to step (it grows to the largest neighbourhood).
+///
+/// Neighbours that yield (every follower) take half of each pair and only their point ahead
+/// matters: slot `k` holds the `k`-th such neighbour's point of every lane. The few that do
+/// not (the leader) have slots of their own with their velocity, and the place in the lane's
+/// list where each came, so that [`PackNeighbours::lane`] gives the scalar filter the list in
+/// the order of [`SafetyStep::neighbours_of`].
 #[derive(Clone, Debug)]
 pub struct PackNeighbours {
-    /// Neighbours of each lane.
+    /// Neighbours that yield, per lane.
     count: [usize; LANES],
     /// Lanes with a robot (the filter leaves the others be).
     used: [bool; LANES],
-    /// Slot `k`: the `k`-th neighbour's point ahead, its velocity (read when it does not
-    /// yield), whether it yields and whether the lane has a `k`-th neighbour, per lane; the
-    /// last two as masks (all ones or zero), so that the loops over the lanes select bits
-    /// instead of branching and stay vector code.
+    /// Slot `k`: the point ahead of each lane's `k`-th neighbour that yields (read where
+    /// `k < count[l]`); one slot more than the largest count, which a gather writes past.
     ax: Vec<Lanes>,
     ay: Vec<Lanes>,
-    vx: Vec<Lanes>,
-    vy: Vec<Lanes>,
-    yields: Vec<Masks>,
-    live: Vec<Masks>,
+    /// Neighbours that do not yield, per lane, and their slots: point ahead, velocity, and
+    /// how many yielding neighbours came before each in the lane's list.
+    whole: [usize; LANES],
+    wx: Vec<Lanes>,
+    wy: Vec<Lanes>,
+    wvx: Vec<Lanes>,
+    wvy: Vec<Lanes>,
+    w_at: Vec<[usize; LANES]>,
+    /// What the first stage of the step found of the yielding neighbours, for the others.
+    margins: Margins,
     /// One lane's neighbours as [`Neighbour`]s (for the scalar filter).
     list: Vec<Neighbour>,
     /// The squared distance between the centres of the closest pair gathered since the last
@@ -56,12 +66,15 @@ impl Default for PackNeighbours {
         PackNeighbours {
             count: [0; LANES],
             used: [false; LANES],
-            ax: Vec::new(),
-            ay: Vec::new(),
-            vx: Vec::new(),
-            vy: Vec::new(),
-            yields: Vec::new(),
-            live: Vec::new(),
+            ax: vec![[0.0; LANES]],
+            ay: vec![[0.0; LANES]],
+            whole: [0; LANES],
+            wx: Vec::new(),
+            wy: Vec::new(),
+            wvx: Vec::new(),
+            wvy: Vec::new(),
+            w_at: Vec::new(),
+            margins: Margins::default(),
             list: Vec::new(),
             closest_sq: f64::INFINITY,
         }
@@ -79,88 +92,165 @@ impl PackNeighbours {
     /// pair of robot centres `centres` among them (each pair of robots `i < j` where `i` is
     /// a lane's robot, or `j` is and `i` is the leader, whose own neighbours are not
     /// gathered: between them every pair [`crate::safety::CollisionMeter::measure`] visits).
+    ///
+    /// Every robot of the cells around is written to the next slot, and the count moves on
+    /// only for those within the sensing radius: no branch on the distance.
     pub fn gather(
         &mut self,
         sf: &SafetyStep<'_>,
         lanes: &[Option<usize>; LANES],
         centres: &[Vec2],
     ) {
-        for k in 0..self.slots() {
-            self.live[k] = [0; LANES];
-        }
         self.count = [0; LANES];
+        self.whole = [0; LANES];
         self.used = lanes.map(|i| i.is_some());
+        let (ahead, leader) = (sf.ahead, sf.leader);
+        let r2 = sf.sensing_m * sf.sensing_m;
         for (l, i) in lanes.iter().enumerate() {
             let Some(i) = *i else { continue };
-            if i == sf.leader {
+            if i == leader {
                 continue;
             }
-            let (ahead, leader) = (sf.ahead, sf.leader);
+            let (me, centre) = (ahead[i], centres[i]);
             let mut closest = self.closest_sq;
-            sf.grid.for_each_within(ahead, i, sf.sensing_m, |j, _| {
-                if j > i || j == leader {
-                    closest = closest.min((centres[j] - centres[i]).norm_sq());
+            let mut k = 0;
+            let (ax, ay) = (&mut self.ax, &mut self.ay);
+            let mut leader_at = None;
+            for &j in sf.grid.near(i).iter().copied().flatten() {
+                let j = j as usize;
+                let a = ahead[j];
+                let within = (j != i) & ((a - me).norm_sq() < r2);
+                let is_leader = j == leader;
+                if k + 1 == ax.len() {
+                    ax.push([0.0; LANES]);
+                    ay.push([0.0; LANES]);
                 }
-                let n = if j == leader {
-                    Neighbour {
-                        ahead: ahead[j],
-                        velocity: sf.leader_velocity,
-                        yields: false,
-                    }
-                } else {
-                    Neighbour::yielding(ahead[j])
-                };
-                self.push(l, &n);
-            });
+                ax[k][l] = a.x;
+                ay[k][l] = a.y;
+                k += usize::from(within & !is_leader);
+                if within & is_leader {
+                    leader_at = Some(k);
+                }
+                // The centres' distance where the pair counts, else infinity (d² + ∞): the
+                // distance is computed for every robot, so no branch is taken at random.
+                let counted = within & ((j > i) | is_leader);
+                let d2 = (centres[j] - centre).norm_sq();
+                let d2 = d2 + if counted { 0.0 } else { f64::INFINITY };
+                // `f64::min` without its NaN fix-up on the loop's path (a NaN is not less).
+                closest = if d2 < closest { d2 } else { closest };
+            }
+            self.count[l] = k;
             self.closest_sq = closest;
+            if let Some(at) = leader_at {
+                self.push_whole(l, ahead[leader], sf.leader_velocity, at);
+            }
         }
     }
 
-    /// Appends `n` to lane `l`'s neighbours.
-    #[inline]
-    fn push(&mut self, l: usize, n: &Neighbour) {
-        let k = self.count[l];
-        if k == self.ax.len() {
-            self.ax.push([0.0; LANES]);
-            self.ay.push([0.0; LANES]);
-            self.vx.push([0.0; LANES]);
-            self.vy.push([0.0; LANES]);
-            self.yields.push([ALL; LANES]);
-            self.live.push([0; LANES]);
+    /// Appends a neighbour that does not yield to lane `l`, after its `at` first yielding
+    /// neighbours.
+    fn push_whole(&mut self, l: usize, ahead: Vec2, velocity: Vec2, at: usize) {
+        let w = self.whole[l];
+        if w == self.wx.len() {
+            self.wx.push([0.0; LANES]);
+            self.wy.push([0.0; LANES]);
+            self.wvx.push([0.0; LANES]);
+            self.wvy.push([0.0; LANES]);
+            self.w_at.push([0; LANES]);
         }
-        self.ax[k][l] = n.ahead.x;
-        self.ay[k][l] = n.ahead.y;
-        self.vx[k][l] = n.velocity.x;
-        self.vy[k][l] = n.velocity.y;
-        self.yields[k][l] = mask(n.yields);
-        self.live[k][l] = ALL;
-        self.count[l] += 1;
+        self.wx[w][l] = ahead.x;
+        self.wy[w][l] = ahead.y;
+        self.wvx[w][l] = velocity.x;
+        self.wvy[w][l] = velocity.y;
+        self.w_at[w][l] = at;
+        self.whole[l] += 1;
     }
 
-    /// The neighbours of lane `l`, as a list.
+    /// The neighbours of lane `l`, as a list in the order they were gathered.
     fn lane(&mut self, l: usize) -> &[Neighbour] {
         self.list.clear();
-        for k in 0..self.count[l] {
-            self.list.push(Neighbour {
-                ahead: Vec2::new(self.ax[k][l], self.ay[k][l]),
-                velocity: Vec2::new(self.vx[k][l], self.vy[k][l]),
-                yields: self.yields[k][l] != 0,
-            });
+        let mut w = 0;
+        for k in 0..=self.count[l] {
+            while w < self.whole[l] && self.w_at[w][l] == k {
+                self.list.push(Neighbour {
+                    ahead: Vec2::new(self.wx[w][l], self.wy[w][l]),
+                    velocity: Vec2::new(self.wvx[w][l], self.wvy[w][l]),
+                    yields: false,
+                });
+                w += 1;
+            }
+            if k < self.count[l] {
+                self.list
+                    .push(Neighbour::yielding(Vec2::new(self.ax[k][l], self.ay[k][l])));
+            }
         }
         &self.list
     }
 
-    /// The most neighbours of any lane.
-    fn slots(&self) -> usize {
-        self.count.into_iter().max().unwrap_or(0)
+    /// The most yielding neighbours of any lane, and the most that do not yield.
+    fn slots(&self) -> (usize, usize) {
+        let most = |c: [usize; LANES]| c.into_iter().max().unwrap_or(0);
+        (most(self.count), most(self.whole))
+    }
+}
+
+/// The first stage's slack in the yielding neighbours' constraints, per lane, and where the
+/// lane was: the later stages of the step move a lane's point ahead and its velocity by a
+/// little, and while that little cannot use up the slack, every constraint still holds and
+/// the lane skips them ([`Margins::holds`]).
+///
+/// For a neighbour at `a`, a constraint holds where `F(m, u) = b − n·u = γ (|d|² − R²)/2 +
+/// 2 d·u ≥ 0`, `d = m − a`. From the first stage `(m₁, u₁)`, with `δ = |m − m₁|`,
+/// `Δ = |u − u₁|` and `D ≥ |m₁ − a|`: `F(m, u) ≥ F(m₁, u₁) − 2 (D + δ) Δ − δ (γ (D + δ/2) +
+/// 2 |u₁|)`. The lengths are taken as `|x| + |y|` (no smaller than the length), `D` as the
+/// farthest yielding neighbour's distance, and what is left must exceed an allowance for
+/// rounding a thousand times larger than [`admits`]'s own (`1e-9` of the terms): then
+/// `admits` passes every one of them, bit for bit what the scalar filter finds.
+#[derive(Clone, Copy, Debug)]
+struct Margins {
+    /// `min F(m₁, u₁)` over the lane's yielding neighbours (∞ without one; NaN when one was
+    /// NaN).
+    slack: Lanes,
+    /// The farthest yielding neighbour's squared distance from `m₁`.
+    reach_sq: Lanes,
+    m1x: Lanes,
+    m1y: Lanes,
+    u1x: Lanes,
+    u1y: Lanes,
+}
+
+impl Default for Margins {
+    fn default() -> Self {
+        Margins {
+            slack: [f64::INFINITY; LANES],
+            reach_sq: [0.0; LANES],
+            m1x: [0.0; LANES],
+            m1y: [0.0; LANES],
+            u1x: [0.0; LANES],
+            u1y: [0.0; LANES],
+        }
+    }
+}
+
+impl Margins {
+    /// Whether lane `l` at point ahead `(mx, my)` with velocity `(ux, uy)` keeps every
+    /// yielding neighbour's constraint (false when unsure).
+    #[inline(always)]
+    fn holds(&self, l: usize, g: f64, (mx, my): (f64, f64), (ux, uy): (f64, f64)) -> bool {
+        let len = |x: f64, y: f64| x.abs() + y.abs();
+        let du = len(ux - self.u1x[l], uy - self.u1y[l]);
+        let dm = len(mx - self.m1x[l], my - self.m1y[l]);
+        let u1 = len(self.u1x[l], self.u1y[l]);
+        let d = self.reach_sq[l].sqrt() * (1.0 + 1e-9);
+        let used = 2.0 * (d + dm) * du + dm * (g * (d + dm * 0.5) + 2.0 * u1);
+        let allowance = 1e-9 * (1.0 + g * d * d + 2.0 * d * (u1 + du));
+        // NaN anywhere: not sure.
+        self.slack[l] - used >= allowance
     }
 }
 
 /// One mask per lane: all ones (true) or zero.
 type Masks = [u64; LANES];
-
-/// The mask of true.
-const ALL: u64 = u64::MAX;
 
 /// The mask of `b`.
 #[inline(always)]
@@ -168,17 +258,21 @@ fn mask(b: bool) -> u64 {
     (b as u64).wrapping_neg()
 }
 
-/// `a` where `m` is set, else `b` (bit for bit, no branch).
+/// `HalfPlane::admits` for lanes: `n·u ≤ b + 1e-12 (1 + |b| + ‖n‖ ‖u‖)`.
 #[inline(always)]
-fn pick(m: u64, a: f64, b: f64) -> f64 {
-    f64::from_bits((a.to_bits() & m) | (b.to_bits() & !m))
+fn admits(nx: f64, ny: f64, b: f64, ux: f64, uy: f64) -> bool {
+    let n_norm = (nx * nx + ny * ny).sqrt();
+    let u_norm = (ux * ux + uy * uy).sqrt();
+    nx * ux + ny * uy <= b + 1e-12 * (1.0 + b.abs() + n_norm * u_norm)
 }
 
-/// `HalfPlane::admits` for lanes: `n·u ≤ b + 1e-12 (1 + |b| + ‖n‖ ‖u‖)`, with `‖u‖` given.
+/// A test that passes only where [`admits`] does, without its square roots: the allowance
+/// without its `‖n‖ ‖u‖` term. Rounding is monotone, so a bound whose sum lacks a term
+/// `≥ 0` rounds to no more than the whole bound (and a NaN anywhere fails both). Where it
+/// fails, [`admits`] decides.
 #[inline(always)]
-fn admits(nx: f64, ny: f64, b: f64, ux: f64, uy: f64, u_norm: f64) -> bool {
-    let n_norm = (nx * nx + ny * ny).sqrt();
-    nx * ux + ny * uy <= b + 1e-12 * (1.0 + b.abs() + n_norm * u_norm)
+fn surely_admits(nx: f64, ny: f64, b: f64, ux: f64, uy: f64) -> bool {
+    nx * ux + ny * uy <= b + 1e-12 * (1.0 + b.abs())
 }
 
 /// The lanes' state at one RK4 stage, structure of arrays (what the loops over the lanes
@@ -268,8 +362,11 @@ type Verdicts = ([bool; LANES], [bool; LANES]);
 
 /// Filters the stage's nominal twists `(nu, omega)` of the lanes at the poses of `s` (the
 /// filter's inputs of [`SafetyStep::step`]) in place, and says what it did per lane.
+///
+/// At the step's first stage (`FIRST`) every yielding neighbour is checked and the lanes'
+/// [`Margins`] kept; at the others, only lanes whose margins do not settle it.
 #[inline(always)]
-fn filter_lanes(
+fn filter_lanes<const FIRST: bool>(
     params: &SafetyParams,
     nb: &mut PackNeighbours,
     s: &Stage,
@@ -281,8 +378,7 @@ fn filter_lanes(
     let r2 = params.radius_m * params.radius_m;
     let g = params.gain_per_s;
     let (mut mex, mut mey) = ([0.0; LANES], [0.0; LANES]);
-    let (mut ux, mut uy, mut un, mut sat) =
-        ([0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
+    let (mut ux, mut uy, mut sat) = ([0.0; LANES], [0.0; LANES], [0.0; LANES]);
     for l in 0..LANES {
         let (rx, ry) = (s.rx[l], s.ry[l]);
         // point_ahead, the saturated nominal and its ahead_velocity.
@@ -296,36 +392,96 @@ fn filter_lanes(
         let turn = la * omega[l];
         ux[l] = rx * sat[l] + -ry * turn;
         uy[l] = ry * sat[l] + rx * turn;
-        un[l] = (ux[l] * ux[l] + uy[l] * uy[l]).sqrt();
     }
-    // Set where a lane's nominal command breaks a constraint (`!admits`, NaN included).
+    // Set where a lane's nominal command breaks a constraint (`!admits`, NaN included):
+    // first the test without square roots over the lanes, then, for a slot where some lane
+    // failed it, `admits` itself.
     let mut broken: Masks = [0; LANES];
-    for k in 0..nb.slots() {
-        let (ax, ay, vx, vy) = (&nb.ax[k], &nb.ay[k], &nb.vx[k], &nb.vy[k]);
-        let (yields, live) = (&nb.yields[k], &nb.live[k]);
+    let (yielding, whole) = nb.slots();
+    // The lanes whose yielding neighbours are checked one by one at this stage.
+    let mut check: Masks = nb.used.map(mask);
+    if FIRST {
+        let m = &mut nb.margins;
+        (m.m1x, m.m1y, m.u1x, m.u1y) = (mex, mey, ux, uy);
+        m.slack = [f64::INFINITY; LANES];
+        m.reach_sq = [0.0; LANES];
+    } else {
         for l in 0..LANES {
-            // neighbour_constraint: its half when it yields, else the whole pair.
+            let holds = nb.margins.holds(l, g, (mex[l], mey[l]), (ux[l], uy[l]));
+            check[l] &= !mask(holds);
+        }
+    }
+    let any_check = check.iter().any(|&c| c != 0);
+    for k in 0..if any_check { yielding } else { 0 } {
+        let (ax, ay) = (&nb.ax[k], &nb.ay[k]);
+        // neighbour_constraint of a neighbour that yields: its half of the pair.
+        let constraint = |l: usize| {
             let (dx, dy) = (mex[l] - ax[l], mey[l] - ay[l]);
-            let h = (dx * dx + dy * dy) - r2;
-            let (nx, ny) = (dx * -2.0, dy * -2.0);
-            let half = g * h * 0.5;
-            let whole = g * h - 2.0 * (dx * vx[l] + dy * vy[l]);
-            let b = pick(yields[l], half, whole);
-            broken[l] |= live[l] & !mask(admits(nx, ny, b, ux[l], uy[l], un[l]));
+            let d2 = dx * dx + dy * dy;
+            (dx * -2.0, dy * -2.0, g * (d2 - r2) * 0.5, d2)
+        };
+        let live = |l: usize| mask(k < nb.count[l]) & check[l];
+        let mut unsure = 0;
+        for l in 0..LANES {
+            let (nx, ny, b, d2) = constraint(l);
+            unsure |= live(l) & !mask(surely_admits(nx, ny, b, ux[l], uy[l]));
+            if FIRST {
+                let m = &mut nb.margins;
+                let here = k < nb.count[l];
+                let f = b - (nx * ux[l] + ny * uy[l]);
+                let f = if here { f } else { f64::INFINITY };
+                // A NaN slack stays NaN (it is neither less nor more than anything).
+                let keep = f >= m.slack[l] || m.slack[l].is_nan();
+                m.slack[l] = if keep { m.slack[l] } else { f };
+                let d2 = if here { d2 } else { 0.0 };
+                m.reach_sq[l] = if d2 > m.reach_sq[l] {
+                    d2
+                } else {
+                    m.reach_sq[l]
+                };
+            }
+        }
+        if unsure != 0 {
+            for l in 0..LANES {
+                let (nx, ny, b, _) = constraint(l);
+                broken[l] |= live(l) & !mask(admits(nx, ny, b, ux[l], uy[l]));
+            }
+        }
+    }
+    for w in 0..whole {
+        let (ax, ay, vx, vy) = (&nb.wx[w], &nb.wy[w], &nb.wvx[w], &nb.wvy[w]);
+        for l in 0..LANES {
+            if w < nb.whole[l] {
+                // neighbour_constraint of one that does not yield: the whole pair.
+                let (dx, dy) = (mex[l] - ax[l], mey[l] - ay[l]);
+                let h = (dx * dx + dy * dy) - r2;
+                let b = g * h - 2.0 * (dx * vx[l] + dy * vy[l]);
+                broken[l] |= !mask(admits(dx * -2.0, dy * -2.0, b, ux[l], uy[l]));
+            }
         }
     }
     if let Some(a) = &params.arena {
         let m = params.radius_m * 0.5;
-        for l in 0..LANES {
-            // wall_constraint 0 to 3.
-            let walls = [
+        // wall_constraint 0 to 3.
+        let walls = |l: usize| {
+            [
                 (-1.0, 0.0, g * (mex[l] - a.min.x - m)),
                 (1.0, 0.0, g * (a.max.x - mex[l] - m)),
                 (0.0, -1.0, g * (mey[l] - a.min.y - m)),
                 (0.0, 1.0, g * (a.max.y - mey[l] - m)),
-            ];
-            for (nx, ny, b) in walls {
-                broken[l] |= !mask(admits(nx, ny, b, ux[l], uy[l], un[l]));
+            ]
+        };
+        let mut unsure = 0;
+        for l in 0..LANES {
+            for (nx, ny, b) in walls(l) {
+                unsure |= !mask(surely_admits(nx, ny, b, ux[l], uy[l]));
+            }
+        }
+        if unsure != 0 {
+            for l in 0..LANES {
+                for (nx, ny, b) in walls(l) {
+                    broken[l] |= !mask(admits(nx, ny, b, ux[l], uy[l]));
+                }
             }
         }
     }
@@ -437,7 +593,7 @@ fn step_any(p: &mut Pack, nb: &mut PackNeighbours, st: &SafeStep<'_>) {
 /// Every lane's stage at `s` (held desired headings `rd`): the controller with the gains
 /// and reference of `p`, the filter, the plant.
 #[inline(always)]
-fn stage<const LIMIT: bool>(
+fn stage<const LIMIT: bool, const FIRST: bool>(
     p: &Pack,
     s: &Stage,
     (rdx, rdy): (&Lanes, &Lanes),
@@ -455,7 +611,7 @@ fn stage<const LIMIT: bool>(
         (nu[l], omega[l], singular[l]) = (ctl.nu, ctl.omega, ctl.singular);
     }
     let what = match params {
-        Some(params) => filter_lanes(params, nb, s, &mut nu, &mut omega),
+        Some(params) => filter_lanes::<FIRST>(params, nb, s, &mut nu, &mut omega),
         None => ([false; LANES], [false; LANES]),
     };
     let mut out = Derivs {
@@ -502,10 +658,10 @@ fn step_with<const LIMIT: bool>(
         (rdx[l], rdy[l]) = unit(p.rdx[l], p.rdy[l]);
     }
     (s.px, s.py, s.xx, s.xy) = (p.px, p.py, p.xix, p.xiy);
-    let (k1, first) = stage::<LIMIT>(p, &s, (&rdx, &rdy), st.params, nb, &c);
-    let (k2, _) = stage::<LIMIT>(p, &s.plus(&k1.d, h), (&k1.hx, &k1.hy), st.params, nb, &c);
-    let (k3, _) = stage::<LIMIT>(p, &s.plus(&k2.d, h), (&k2.hx, &k2.hy), st.params, nb, &c);
-    let (k4, _) = stage::<LIMIT>(p, &s.plus(&k3.d, dt), (&k3.hx, &k3.hy), st.params, nb, &c);
+    let (k1, first) = stage::<LIMIT, true>(p, &s, (&rdx, &rdy), st.params, nb, &c);
+    let (k2, _) = stage::<LIMIT, false>(p, &s.plus(&k1.d, h), (&k1.hx, &k1.hy), st.params, nb, &c);
+    let (k3, _) = stage::<LIMIT, false>(p, &s.plus(&k2.d, h), (&k2.hx, &k2.hy), st.params, nb, &c);
+    let (k4, _) = stage::<LIMIT, false>(p, &s.plus(&k3.d, dt), (&k3.hx, &k3.hy), st.params, nb, &c);
     let mut far = FarLanes::new();
     for l in 0..LANES {
         let k = [k1.lane(l), k2.lane(l), k3.lane(l), k4.lane(l)];
@@ -517,320 +673,5 @@ fn step_with<const LIMIT: bool>(
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::kernel::Lcg;
-    use robosync_core::controller::{ClosedLoop, Reference, TrackingState};
-    use robosync_core::safety::{
-        ahead_velocity, neighbour_constraint, point_ahead, wall_constraint, Arena, Filtered,
-        HalfPlane,
-    };
-    use robosync_core::{Gains, Heading, Mat2};
-
-    impl PackNeighbours {
-        /// Sets lane `l`'s neighbours directly.
-        fn set(&mut self, l: usize, ns: &[Neighbour]) {
-            self.used[l] = true;
-            self.count[l] = 0;
-            for n in ns {
-                self.push(l, n);
-            }
-        }
-    }
-
-    /// How the first stage's command of a lane came out.
-    #[derive(Default, Debug)]
-    struct Tally {
-        passed: usize,
-        one_active: usize,
-        two_active: usize,
-        infeasible: usize,
-    }
-
-    struct Lane8 {
-        state: TrackingState,
-        rd: Heading,
-        gains: Gains,
-        reference: Reference,
-        neighbours: Vec<Neighbour>,
-    }
-
-    /// A random robot with a random neighbourhood around its point ahead: neighbours from
-    /// well outside the radius to inside it, now and then the leader (which does not yield),
-    /// now and then two neighbours placed to bind at once, ahead on either side.
-    fn random_lane(g: &mut Lcg, params: &SafetyParams) -> Lane8 {
-        let heading = Heading::from_angle(g.next() * 3.1);
-        let state = TrackingState {
-            position: Vec2::new(g.next() * 2.0, g.next() * 2.0),
-            heading,
-            xi: Vec2::new(g.next() * 1.2, g.next() * 1.2),
-        };
-        let me = point_ahead(state.position, heading.vector(), params.look_ahead_m);
-        let mut neighbours = Vec::new();
-        let r = heading.vector();
-        if g.next() > 0.5 {
-            // A wedge ahead: two neighbours at ±0.6 rad from the heading.
-            let d = params.radius_m * (1.02 + 0.3 * g.unit());
-            for side in [-1.0, 1.0] {
-                let a = 0.6 * side + 0.1 * g.next();
-                let dir = Vec2::new(r.x * a.cos() - r.y * a.sin(), r.x * a.sin() + r.y * a.cos());
-                neighbours.push(Neighbour::yielding(me + dir * d));
-            }
-        }
-        for _ in 0..(g.unit() * 6.0) as usize {
-            let a = g.next() * std::f64::consts::PI;
-            let d = params.radius_m * (0.9 + 2.5 * g.unit());
-            let at = me + Vec2::new(a.cos(), a.sin()) * d;
-            neighbours.push(if g.next() > 0.8 {
-                Neighbour {
-                    ahead: at,
-                    velocity: Vec2::new(g.next() * 0.5, g.next() * 0.5),
-                    yields: false,
-                }
-            } else {
-                Neighbour::yielding(at)
-            });
-        }
-        Lane8 {
-            state,
-            rd: Heading::from_angle(g.next() * 3.0),
-            gains: Gains {
-                lambda1: 1.0 + g.unit() * 4.0,
-                lambda2: Mat2([[2.0 + g.next(), 0.2 * g.next()], [0.0, 2.0]]),
-                lambda3: Mat2([[1.0 + g.unit(), 0.0], [0.1 * g.next(), 1.0 + g.unit()]]),
-            },
-            reference: Reference {
-                position: me + Vec2::new(g.next() * 2.0, g.next() * 2.0),
-                velocity: Vec2::new(g.next() * 0.6, g.next() * 0.6),
-                acceleration: Vec2::new(g.next() * 0.1, g.next() * 0.1),
-            },
-            neighbours,
-        }
-    }
-
-    /// The constraints binding at the filtered first-stage command `f` of `lane`.
-    fn active(params: &SafetyParams, lane: &Lane8, f: &Filtered) -> usize {
-        let r = lane.state.heading.vector();
-        let me = point_ahead(lane.state.position, r, params.look_ahead_m);
-        let u = ahead_velocity(r, f.twist, params.look_ahead_m);
-        let mut cs: Vec<HalfPlane> = lane
-            .neighbours
-            .iter()
-            .map(|n| neighbour_constraint(me, n, params))
-            .collect();
-        if let Some(a) = &params.arena {
-            cs.extend((0..4).map(|k| wall_constraint(me, a, k, params)));
-        }
-        cs.iter()
-            .filter(|c| (c.normal.dot(u) - c.bound).abs() <= 1e-9 * (1.0 + c.bound.abs()))
-            .count()
-    }
-
-    #[test]
-    fn a_filtered_pack_steps_exactly_like_the_scalar_filtered_step_lane_by_lane() {
-        let limited = DiffDrive {
-            max_wheel_speed_radps: 12.0,
-            ..DiffDrive::ROSBOT_2_PRO
-        };
-        let mut tally = Tally::default();
-        let mut g = Lcg(2026);
-        for case in 0..600 {
-            let params = SafetyParams {
-                radius_m: 0.3,
-                gain_per_s: 0.5 + 3.0 * g.unit(),
-                look_ahead_m: 0.05,
-                max_speed_mps: if case % 3 == 0 {
-                    f64::INFINITY
-                } else {
-                    0.3 + g.unit()
-                },
-                arena: (case % 4 == 1).then_some(Arena {
-                    min: Vec2::new(-2.3, -2.3),
-                    max: Vec2::new(2.3, 2.3),
-                }),
-                tie_break_rad: if case % 5 == 0 { 0.0 } else { 0.2 },
-            };
-            let drive = (case % 2 == 0).then_some(&limited);
-            let dt = [0.01, 0.001, 0.05][case % 3];
-            let active_filter = case % 7 != 6;
-            let lanes: Vec<Lane8> = (0..LANES).map(|_| random_lane(&mut g, &params)).collect();
-            let mut p = Pack::default();
-            let mut nb = PackNeighbours::default();
-            for (l, lane) in lanes.iter().enumerate() {
-                p.set_robot(l, &lane.state, lane.rd, &lane.gains);
-                p.set_reference(l, &lane.reference);
-                p.set_true(l, lane.reference.position);
-                nb.set(l, &lane.neighbours);
-            }
-            let st = SafeStep {
-                params: active_filter.then_some(&params),
-                dt,
-                settled: case % 2 == 1,
-                drive,
-                energy_drive: &DiffDrive::ROSBOT_2_PRO,
-            };
-            let (mut q, start) = (p.clone(), p.clone());
-            step(&mut p, &mut nb, &st);
-            step_portable(&mut q, &mut nb, &st);
-            for (l, lane) in lanes.iter().enumerate() {
-                let closed_loop = ClosedLoop {
-                    gains: &lane.gains,
-                    drive,
-                    dt_s: dt,
-                };
-                let mut first: Option<Filtered> = None;
-                // What the engine's scalar filtered step reads of the lane.
-                let out = closed_loop.rk4_step(
-                    &start.state(l),
-                    |_| lane.reference,
-                    start.last_rd(l),
-                    |pos, r, t| {
-                        if !active_filter {
-                            return t;
-                        }
-                        let f = filter_neighbours(&params, pos, r, t, &lane.neighbours);
-                        first.get_or_insert(f);
-                        f.twist
-                    },
-                );
-                let ctx = format!("case {case}, lane {l}");
-                let s = out.state;
-                let bits = |v: f64| v.to_bits();
-                for pk in [&p, &q] {
-                    assert_eq!(bits(pk.px[l]), bits(s.position.x), "{ctx}");
-                    assert_eq!(bits(pk.py[l]), bits(s.position.y), "{ctx}");
-                    assert_eq!(bits(pk.rx[l]), bits(s.heading.vector().x), "{ctx}");
-                    assert_eq!(bits(pk.ry[l]), bits(s.heading.vector().y), "{ctx}");
-                    assert_eq!(bits(pk.xix[l]), bits(s.xi.x), "{ctx}");
-                    assert_eq!(bits(pk.xiy[l]), bits(s.xi.y), "{ctx}");
-                    assert_eq!(bits(pk.rdx[l]), bits(out.last_rd.vector().x), "{ctx}");
-                    assert_eq!(bits(pk.rdy[l]), bits(out.last_rd.vector().y), "{ctx}");
-                    let energy = robosync_records::wheel_energy(
-                        &DiffDrive::ROSBOT_2_PRO,
-                        out.command.twist,
-                        dt,
-                    );
-                    assert_eq!(bits(pk.energy[l]), bits(energy), "{ctx}");
-                    let e = lane.state.position - lane.reference.position;
-                    assert_eq!(bits(pk.sum_sq[l]), bits(e.norm_sq()), "{ctx}");
-                    assert_eq!(pk.singular_steps[l], u32::from(out.singular), "{ctx}");
-                    assert_eq!(pk.limited_steps[l], u32::from(out.wheel_limited), "{ctx}");
-                    let (fs, inf) = first.map_or((false, false), |f| (f.intervened, f.infeasible));
-                    assert_eq!(pk.filtered_steps[l], u32::from(fs), "{ctx}");
-                    assert_eq!(pk.infeasible_steps[l], u32::from(inf), "{ctx}");
-                }
-                match first {
-                    Some(f) if f.infeasible => tally.infeasible += 1,
-                    Some(f) if f.intervened => match active(&params, lane, &f) {
-                        1 => tally.one_active += 1,
-                        2 => tally.two_active += 1,
-                        _ => {}
-                    },
-                    Some(_) => tally.passed += 1,
-                    None => {}
-                }
-            }
-        }
-        // Every kind of first stage occurred, many times.
-        let Tally {
-            passed,
-            one_active,
-            two_active,
-            infeasible,
-        } = tally;
-        assert!(
-            passed > 200 && one_active > 200 && two_active > 200 && infeasible > 30,
-            "{tally:?}"
-        );
-    }
-
-    #[test]
-    fn commands_at_the_edge_of_a_constraint_pass_or_not_as_the_scalar_filter_says() {
-        // A robot at rest driving straight at a neighbour whose distance puts the nominal
-        // command within a few ulps of the barrier's bound, on both sides of it.
-        let params = SafetyParams {
-            radius_m: 0.3,
-            gain_per_s: 2.0,
-            look_ahead_m: 0.05,
-            max_speed_mps: f64::INFINITY,
-            arena: None,
-            tie_break_rad: 0.2,
-        };
-        let r = Vec2::new(1.0, 0.0);
-        let me = Vec2::ZERO;
-        let pos = me - r * params.look_ahead_m;
-        let (mut passed, mut stopped) = (0, 0);
-        // A neighbour at distance d ahead: −2 d·u ≤ γ (d² − R²) / 2 (plus the rounding
-        // allowance) holds up to about u = γ (d² − R²) / (4 d). Find the last speed that
-        // passes by bisection on the scalar filter, then try every speed within 200 ulps of it.
-        let d: f64 = 0.45;
-        let ns = [Neighbour::yielding(me + r * d)];
-        let passes = |u: f64| {
-            let tw = Twist {
-                linear_mps: u,
-                angular_radps: 0.0,
-            };
-            !filter_neighbours(&params, pos, r, tw, &ns).intervened
-        };
-        let u0 = params.gain_per_s * (d * d - 0.09) / (4.0 * d);
-        let (mut lo, mut hi) = (u0 * 0.999, u0 * 1.001);
-        assert!(passes(lo) && !passes(hi));
-        while f64::from_bits(lo.to_bits() + 1) < hi {
-            let mid = 0.5 * (lo + hi);
-            if mid <= lo || mid >= hi {
-                break;
-            }
-            if passes(mid) {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-        }
-        let mut nb = PackNeighbours::default();
-        let mut s = Stage::ZERO;
-        for l in 0..LANES {
-            nb.set(l, &ns);
-            s.set(
-                l,
-                &Lane {
-                    px: pos.x,
-                    py: pos.y,
-                    rx: r.x,
-                    ry: r.y,
-                    xx: 0.0,
-                    xy: 0.0,
-                },
-            );
-        }
-        for k in 0..400u64 {
-            let u = f64::from_bits(lo.to_bits() - 200 + k);
-            let tw = Twist {
-                linear_mps: u,
-                angular_radps: 0.0,
-            };
-            let scalar = filter_neighbours(&params, pos, r, tw, &ns);
-            let (mut nu, mut om) = ([u; LANES], [0.0; LANES]);
-            let what = filter_lanes(&params, &mut nb, &s, &mut nu, &mut om);
-            assert_eq!(
-                (what.0[3], what.1[3]),
-                (scalar.intervened, scalar.infeasible)
-            );
-            assert_eq!(
-                nu[5].to_bits(),
-                scalar.twist.linear_mps.to_bits(),
-                "u = {u}"
-            );
-            assert_eq!(
-                om[5].to_bits(),
-                scalar.twist.angular_radps.to_bits(),
-                "u = {u}"
-            );
-            if scalar.intervened {
-                stopped += 1;
-            } else {
-                passed += 1;
-            }
-        }
-        assert!(passed == 201 && stopped == 199, "{passed} {stopped}");
-    }
-}
+#[path = "safety_pack_tests.rs"]
+mod tests;

@@ -50,8 +50,9 @@ pub struct BenchSimArgs {
     /// Run the fleet this many times in this process and report the fastest round (every
     /// round's wall time is printed; memory is measured on the first). A machine shared with
     /// other work slows single rounds at random; the fastest is the least disturbed.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100),
-          conflicts_with = "safety")]
+    /// With --safety: each round runs the fleet without, then with the filter, and each
+    /// throughput is its fastest round's.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100))]
     pub rounds: u32,
     /// Print JSON: {"robots", "steps", "seconds", "rounds_s", "robot_steps_per_s", "paths", "state_bytes_per_robot", "peak_rss_delta_bytes", ...}.
     #[arg(long)]
@@ -181,8 +182,17 @@ fn bench_safety(a: &BenchSimArgs) -> anyhow::Result<ExitCode> {
         a.duration.unwrap_or(1.0),
     )?;
     let robots = plain.robots.len() as f64;
-    let (p_out, p_s) = timed(&plain, a.threads)?;
-    let (s_out, s_s) = timed(&safe, a.threads)?;
+    let (mut p_out, mut p_s) = timed(&plain, a.threads)?;
+    let (mut s_out, mut s_s) = timed(&safe, a.threads)?;
+    for _ in 1..a.rounds {
+        let (p, s) = (timed(&plain, a.threads)?, timed(&safe, a.threads)?);
+        if p.1 < p_s {
+            (p_out, p_s) = p;
+        }
+        if s.1 < s_s {
+            (s_out, s_s) = s;
+        }
+    }
     let (p_rate, s_rate) = (
         robots * p_out.steps as f64 / p_s,
         robots * s_out.steps as f64 / s_s,

@@ -121,6 +121,9 @@ const PARALLEL_MIN_ROBOTS: usize = 512;
 /// Packs per parallel task.
 const PACKS_PER_TASK: usize = 32;
 
+/// Robots per task of the per-robot passes of a step on the pool (points ahead, positions).
+const ROBOTS_PER_TASK: usize = 4096;
+
 /// Longest block of steps between two looks at the network, the recorder and the progress.
 const MAX_BLOCK_STEPS: usize = 1024;
 

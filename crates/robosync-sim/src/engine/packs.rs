@@ -54,12 +54,7 @@ impl PackStep<'_, '_> {
     ) {
         let plan = self.plan;
         if let (Some(rp), Some(params)) = (realism, plan.realism.as_ref()) {
-            // On an ideal channel frames arrive only when they are sent: with fixed offsets
-            // the references set at the last send still hold (setting them again would
-            // write the same bits).
-            let held_fixed = self.step % plan.per_frame != 0
-                && plan.scenario.channel.model == robosync_link::ChannelParams::IDEAL
-                && !plan.motion.is_moving();
+            let held_fixed = self.held_fixed();
             for (l, i) in lanes.iter().enumerate() {
                 let Some(i) = *i else { continue };
                 if !held_fixed {
@@ -120,6 +115,16 @@ impl PackStep<'_, '_> {
         }
     }
 
+    /// On an ideal channel frames arrive only when they are sent: with fixed offsets the
+    /// references set at the last send still hold at this step (setting them again would
+    /// write the same bits).
+    fn held_fixed(&self) -> bool {
+        let plan = self.plan;
+        self.step % plan.per_frame != 0
+            && plan.scenario.channel.model == robosync_link::ChannelParams::IDEAL
+            && !plan.motion.is_moving()
+    }
+
     /// The pack through one step with the safety filter, all lanes at once
     /// ([`safety_pack::step`], the bits of [`PackStep::step_safe`] lane by lane; never
     /// blocked), `nb` the storage of the lanes' neighbours.
@@ -131,10 +136,18 @@ impl PackStep<'_, '_> {
         nb: &mut PackNeighbours,
     ) {
         let plan = self.plan;
+        let held_fixed = self.held_fixed();
+        let star = plan.star.then(|| plan.star_base(self.pos, self.offsets));
         for (l, i) in lanes.iter().enumerate() {
             let Some(i) = *i else { continue };
-            p.set_reference(l, &plan.held_reference(i, self.held, self.offsets, self.t));
-            p.set_true(l, plan.true_reference(i, self.pos, self.offsets, self.t));
+            if !held_fixed {
+                p.set_reference(l, &plan.held_reference(i, self.held, self.offsets, self.t));
+            }
+            let truth = match star {
+                Some(a) => a * 1.0 + self.offsets[i].position,
+                None => plan.true_reference(i, self.pos, self.offsets, self.t),
+            };
+            p.set_true(l, truth);
         }
         nb.gather(sf, lanes, self.pos);
         let step = SafeStep {

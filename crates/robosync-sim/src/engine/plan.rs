@@ -150,6 +150,9 @@ pub(super) struct Plan<'a> {
     /// every follower listens to the leader alone (so its metric needs only the leader's
     /// path).
     pub(super) blocked: bool,
+    /// Every follower listens to the leader alone: its metric's reference point is the
+    /// leader's position plus the offsets ([`Plan::star_base`]).
+    pub(super) star: bool,
     /// Whether the packs run on the pool (at least [`PARALLEL_MIN_ROBOTS`] followers).
     pub(super) parallel: bool,
     /// `[safety]`: the filter's parameters, whether it acts, the sensing radius.
@@ -228,6 +231,7 @@ impl<'a> Plan<'a> {
                 && star_like
                 && (realism.is_none() || path == FollowerPath::Packs)
                 && scenario.safety.is_none(),
+            star: star_like,
             safety: scenario.safety.map(|c| SafetyPlan {
                 params: c.params(),
                 active: c.filter,
@@ -295,6 +299,14 @@ impl<'a> Plan<'a> {
         )
         .map(|r| r.position)
         .unwrap_or(pos[i])
+    }
+
+    /// [`Plan::true_reference`] of every follower of a star, as `(a, own)` ↦ `a·1 + own`:
+    /// `a` the leader's position minus its offset (returned), `own` a follower's offset
+    /// position: the arithmetic of [`neighbor_reference`] with one neighbour, bit for bit.
+    pub(super) fn star_base(&self, pos: &[Vec2], off: &[Offset]) -> Vec2 {
+        let l = self.leader_i;
+        Vec2::ZERO + (pos[l] - off[l].position)
     }
 
     /// Robot i's state, last desired heading and gains.

@@ -158,7 +158,7 @@ impl Simulation<'_> {
             t_end,
             &mut self.offsets,
         );
-        self.follower_positions();
+        self.follower_positions(None);
         self.look_around(t_end, false, None, true);
         let plan = &self.plan;
         let settled_end = t_end >= plan.settle;

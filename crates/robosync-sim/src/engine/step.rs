@@ -205,7 +205,7 @@ impl<'a> Simulation<'a> {
         self.step += len;
         self.pos[self.plan.leader_i] = self.leader.state.position;
         if !self.plan.blocked {
-            self.follower_positions();
+            self.follower_positions(self.plan.parallel.then_some(pool));
         }
         Ok(())
     }
@@ -282,15 +282,27 @@ impl<'a> Simulation<'a> {
     ) {
         let Some(sp) = self.plan.safety else { return };
         let l = sp.params.look_ahead_m;
-        for i in 0..self.plan.n {
-            let r = match self.plan.slot_of[i] {
+        let (packs, slot_of, pos) = (&self.packs, &self.plan.slot_of, &self.pos);
+        let leader_r = self.leader.state.heading.vector();
+        let point = |(i, a): (usize, &mut Vec2)| {
+            let r = match slot_of[i] {
                 Some(s) => {
-                    let p = &self.packs[s.pack];
+                    let p = &packs[s.pack];
                     Vec2::new(p.rx[s.lane], p.ry[s.lane])
                 }
-                None => self.leader.state.heading.vector(),
+                None => leader_r,
             };
-            self.ahead[i] = point_ahead(self.pos[i], r, l);
+            *a = point_ahead(pos[i], r, l);
+        };
+        match pool {
+            Some(pool) => pool.install(|| {
+                self.ahead
+                    .par_iter_mut()
+                    .enumerate()
+                    .with_min_len(ROBOTS_PER_TASK)
+                    .for_each(point)
+            }),
+            None => self.ahead.iter_mut().enumerate().for_each(point),
         }
         let (grid, ahead, pos) = (&mut self.grid, &self.ahead, &self.pos);
         let parallel = pool.is_some();
@@ -434,12 +446,24 @@ impl<'a> Simulation<'a> {
         }
     }
 
-    /// Every follower's true position from its pack.
-    pub(super) fn follower_positions(&mut self) {
-        for &i in &self.plan.followers {
-            if let Some(s) = self.plan.slot_of[i] {
-                self.pos[i] = self.packs[s.pack].position(s.lane);
+    /// Every follower's true position from its pack (every robot in a pack is a
+    /// follower), on `pool` when given.
+    pub(super) fn follower_positions(&mut self, pool: Option<&rayon::ThreadPool>) {
+        let (packs, slot_of) = (&self.packs, &self.plan.slot_of);
+        let take = |(i, p): (usize, &mut Vec2)| {
+            if let Some(s) = slot_of[i] {
+                *p = packs[s.pack].position(s.lane);
             }
+        };
+        match pool {
+            Some(pool) => pool.install(|| {
+                self.pos
+                    .par_iter_mut()
+                    .enumerate()
+                    .with_min_len(ROBOTS_PER_TASK)
+                    .for_each(take)
+            }),
+            None => self.pos.iter_mut().enumerate().for_each(take),
         }
     }
 }
