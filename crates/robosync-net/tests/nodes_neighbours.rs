@@ -8,24 +8,9 @@ mod common;
 
 use robosync_link::{LeaderState, LinkConfig, LinkSecret, NodeId, PresharedKey, Receiver, Sender};
 use robosync_net::{pose_domain, NodeConfig, NodeRecord};
-use robosync_scenario::{Mode, SafetyConfig, Scenario};
+use robosync_scenario::{Mode, Scenario};
 
 const SCALE: f64 = 10.0;
-
-/// The paper's leader at the origin, its follower 0.5 m behind it and a second follower
-/// 0.6 m to its right, with `[safety]`.
-fn three_robots(cipher: Mode) -> Scenario {
-    let mut s = Scenario::paper();
-    s.robots[1].x_m = -0.5;
-    let mut f2 = s.robots[1].clone();
-    f2.id = "follower2".into();
-    f2.x_m = 0.0;
-    f2.y_m = -0.6;
-    s.robots.push(f2);
-    s.link.cipher = cipher;
-    s.safety = Some(SafetyConfig::default());
-    s
-}
 
 fn config(robot: usize, origin: u64, duration_s: f64) -> NodeConfig {
     common::psk_config(robot, SCALE, origin, duration_s)
@@ -50,14 +35,10 @@ fn every_node_hears_every_other_one_in_each_mode() {
         Mode::Session,
         Mode::ChaosSession,
     ] {
-        let s = three_robots(cipher);
+        let s = common::safe_three_robots(cipher);
         let (kps, roster) = common::keys(&s, "test");
         let recs = run_some(&s, &[0, 1, 2], |i, origin| {
-            if cipher.is_session() {
-                common::session_config(i, "test", SCALE, origin, 3.0, &kps, &roster)
-            } else {
-                config(i, origin, 3.0)
-            }
+            common::mode_config(cipher, i, SCALE, origin, 3.0, &kps, &roster)
         });
         for r in &recs {
             let st = &r.stats;
@@ -99,7 +80,7 @@ fn a_pose_frame_never_opens_on_the_state_link_of_the_same_pair() {
 fn a_follower_stops_when_a_neighbour_within_the_sensing_radius_falls_silent() {
     // The leader and the first follower run; the second follower never starts: the pose the
     // others hold of it is its initial one (sent at t = 0), stale after link.timeout_s.
-    let mut s = three_robots(Mode::Aead);
+    let mut s = common::safe_three_robots(Mode::Aead);
     let timeout = s.link.timeout_s;
     let duration = 3.0;
     let recs = run_some(&s, &[0, 1], |i, o| config(i, o, duration));
@@ -132,7 +113,7 @@ fn a_follower_stops_when_a_neighbour_within_the_sensing_radius_falls_silent() {
     assert_eq!(st.blind_steps, 0, "{st:?}");
 
     // With the filter off nothing stops.
-    let mut s = three_robots(Mode::Aead);
+    let mut s = common::safe_three_robots(Mode::Aead);
     s.safety.as_mut().unwrap().filter = false;
     let st = &run_some(&s, &[0, 1], |i, o| config(i, o, duration))[1].stats;
     assert_eq!(st.blind_steps, 0, "{st:?}");
@@ -142,15 +123,11 @@ fn a_follower_stops_when_a_neighbour_within_the_sensing_radius_falls_silent() {
 #[test]
 fn three_safe_nodes_give_the_same_records_on_every_run_in_a_session_mode_and_a_preshared_one() {
     for cipher in [Mode::ChaosSession, Mode::Aead] {
-        let s = three_robots(cipher);
+        let s = common::safe_three_robots(cipher);
         let (kps, roster) = common::keys(&s, "test");
         let run = || {
             run_some(&s, &[0, 1, 2], |i, origin| {
-                if cipher.is_session() {
-                    common::session_config(i, "test", SCALE, origin, 1.5, &kps, &roster)
-                } else {
-                    config(i, origin, 1.5)
-                }
+                common::mode_config(cipher, i, SCALE, origin, 1.5, &kps, &roster)
             })
         };
         let first = run();

@@ -23,7 +23,7 @@ use robosync_net::{
     cell_pose_key, pose_domain, run_node_with, Clock, InboxLimits, LockstepClock, MemoryBus,
     NodeConfig, NodeRecord, Publish, Transport,
 };
-use robosync_scenario::{Mode, SafetyConfig, Scenario};
+use robosync_scenario::{Mode, Scenario};
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
@@ -31,20 +31,6 @@ const SCALE: f64 = 10.0;
 const DURATION_S: f64 = 3.0;
 const LEAD_NS: u64 = 200_000_000;
 const BROADCAST: NodeId = NodeId(u32::MAX);
-
-/// The leader at the origin, a follower 0.5 m behind it and a second one 0.6 m to its right.
-fn three_robots(cipher: Mode) -> Scenario {
-    let mut s = Scenario::paper();
-    s.robots[1].x_m = -0.5;
-    let mut f2 = s.robots[1].clone();
-    f2.id = "follower2".into();
-    f2.x_m = 0.0;
-    f2.y_m = -0.6;
-    s.robots.push(f2);
-    s.link.cipher = cipher;
-    s.safety = Some(SafetyConfig::default());
-    s
-}
 
 /// What the attacker does at simulated time `t` (every 20 ms): the frames it publishes.
 type Attack<'a> = Box<dyn FnMut(f64, u64, &[Vec<u8>]) -> Vec<Vec<u8>> + Send + 'a>;
@@ -116,10 +102,7 @@ fn configs(s: &Scenario, cipher: Mode) -> Vec<NodeConfig> {
     let origin = common::T0_NS + LEAD_NS;
     let (kps, roster) = common::keys(s, "test");
     (0..3)
-        .map(|i| match cipher.is_session() {
-            true => common::session_config(i, "test", SCALE, origin, DURATION_S, &kps, &roster),
-            false => common::psk_config(i, SCALE, origin, DURATION_S),
-        })
+        .map(|i| common::mode_config(cipher, i, SCALE, origin, DURATION_S, &kps, &roster))
         .collect()
 }
 
@@ -201,55 +184,53 @@ fn during(t: f64) -> bool {
     (1.0..2.0).contains(&t)
 }
 
+/// The attack `attacker` makes of the scenario, against the three nodes in mode `cipher`,
+/// next to the same run with a passive attacker: see [`assert_refused`].
+fn attack_against_baseline<'a>(
+    cipher: Mode,
+    name: &str,
+    impersonated: Option<&str>,
+    attacker: impl FnOnce(&Scenario) -> Attack<'a>,
+) {
+    let s = common::safe_three_robots(cipher);
+    let c = configs(&s, cipher);
+    let (base, _) = run(&s, &c, Box::new(|_, _, _| Vec::new()));
+    let (attacked, published) = run(&s, &c, attacker(&s));
+    assert_refused(name, &base, &attacked, published, impersonated);
+}
+
 #[test]
 fn a_forged_pose_is_refused_by_every_node_and_changes_nothing() {
     for cipher in [Mode::Session, Mode::ChaosSession, Mode::Aead] {
-        let s = three_robots(cipher);
-        let c = configs(&s, cipher);
-        let (base, _) = run(&s, &c, Box::new(|_, _, _| Vec::new()));
         let stranger = StaticKeypair::generate().unwrap();
         let wrong_sign = SigningKey::of(&stranger);
-        let mask = robosync_link::ChaosMask {
-            key: s.link.chaos_key(),
-            variant: s.link.masking,
-        };
-        let (secret, sign) = match cipher {
-            Mode::Session => (LinkSecret::Plain, Some(&wrong_sign)),
-            Mode::ChaosSession => (LinkSecret::Chaos(mask), Some(&wrong_sign)),
-            _ => (LinkSecret::Aead(PresharedKey::from_bytes([7; 32])), None),
-        };
-        let mut seq = 10_000;
-        let (attacked, published) = run(
-            &s,
-            &c,
+        let name = format!("forged {cipher:?}");
+        attack_against_baseline(cipher, &name, Some("follower2"), |s| {
+            let mask = robosync_link::ChaosMask {
+                key: s.link.chaos_key(),
+                variant: s.link.masking,
+            };
+            let (secret, sign) = match cipher {
+                Mode::Session => (LinkSecret::Plain, Some(&wrong_sign)),
+                Mode::ChaosSession => (LinkSecret::Chaos(mask), Some(&wrong_sign)),
+                _ => (LinkSecret::Aead(PresharedKey::from_bytes([7; 32])), None),
+            };
+            let mut seq = 10_000;
             Box::new(move |t, now, _| {
                 seq += 1;
                 match during(t) {
                     true => vec![pose(2, &secret, sign, seq, now, [-0.45, 0.0])],
                     false => Vec::new(),
                 }
-            }),
-        );
-        assert_refused(
-            &format!("forged {cipher:?}"),
-            &base,
-            &attacked,
-            published,
-            Some("follower2"),
-        );
+            })
+        });
     }
 }
 
 #[test]
 fn a_replayed_pose_is_refused_by_every_node_and_changes_nothing() {
-    let cipher = Mode::Session;
-    let s = three_robots(cipher);
-    let c = configs(&s, cipher);
-    let (base, _) = run(&s, &c, Box::new(|_, _, _| Vec::new()));
-    let mut recorded: Vec<(f64, Vec<u8>)> = Vec::new();
-    let (attacked, published) = run(
-        &s,
-        &c,
+    attack_against_baseline(Mode::Session, "replayed", Some("follower2"), |_| {
+        let mut recorded: Vec<(f64, Vec<u8>)> = Vec::new();
         Box::new(move |t, _, heard| {
             for b in heard {
                 let from_f2 = robosync_link::frame::decode(&b[..b.len().saturating_sub(64)])
@@ -267,22 +248,15 @@ fn a_replayed_pose_is_refused_by_every_node_and_changes_nothing() {
                 })
                 .map(|(_, b)| b.clone())
                 .collect()
-        }),
-    );
-    assert_refused("replayed", &base, &attacked, published, Some("follower2"));
+        })
+    });
 }
 
 #[test]
 fn a_pose_from_a_robot_not_in_the_roster_is_refused_by_every_node() {
-    let cipher = Mode::Session;
-    let s = three_robots(cipher);
-    let c = configs(&s, cipher);
-    let (base, _) = run(&s, &c, Box::new(|_, _, _| Vec::new()));
     let stranger = SigningKey::of(&StaticKeypair::generate().unwrap());
-    let mut seq = 0;
-    let (attacked, published) = run(
-        &s,
-        &c,
+    attack_against_baseline(Mode::Session, "not in the roster", None, |_| {
+        let mut seq = 0;
         Box::new(move |t, now, _| {
             seq += 1;
             match during(t) {
@@ -296,7 +270,6 @@ fn a_pose_from_a_robot_not_in_the_roster_is_refused_by_every_node() {
                 )],
                 false => Vec::new(),
             }
-        }),
-    );
-    assert_refused("not in the roster", &base, &attacked, published, None);
+        })
+    });
 }

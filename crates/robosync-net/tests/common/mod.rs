@@ -7,7 +7,7 @@ use robosync_link::PresharedKey;
 use robosync_net::{
     run_node_with, Lockstep, LockstepClock, MemoryBus, NodeConfig, NodeRecord, SessionIdentity,
 };
-use robosync_scenario::Scenario;
+use robosync_scenario::{Mode, SafetyConfig, Scenario};
 use std::sync::atomic::AtomicBool;
 
 /// A free TCP port on 127.0.0.1 (the OS picks it; the listener is closed again).
@@ -79,6 +79,46 @@ pub fn psk_config(
         psk: Some(PresharedKey::from_bytes([9; 32])),
         identity: None,
     }
+}
+
+/// Robot `robot`'s configuration in fleet `test` in mode `cipher`: [`session_config`] with
+/// `kps` and `roster` in the session modes, [`psk_config`] otherwise.
+pub fn mode_config(
+    cipher: Mode,
+    robot: usize,
+    time_scale: f64,
+    origin_unix_ns: u64,
+    duration_s: f64,
+    kps: &[StaticKeypair],
+    roster: &Roster,
+) -> NodeConfig {
+    match cipher.is_session() {
+        true => session_config(
+            robot,
+            "test",
+            time_scale,
+            origin_unix_ns,
+            duration_s,
+            kps,
+            roster,
+        ),
+        false => psk_config(robot, time_scale, origin_unix_ns, duration_s),
+    }
+}
+
+/// The paper's leader at the origin, its follower 0.5 m behind it and a second follower
+/// (`follower2`) 0.6 m to its right, with `[safety]`, in mode `cipher`.
+pub fn safe_three_robots(cipher: Mode) -> Scenario {
+    let mut s = Scenario::paper();
+    s.robots[1].x_m = -0.5;
+    let mut f2 = s.robots[1].clone();
+    f2.id = "follower2".into();
+    f2.x_m = 0.0;
+    f2.y_m = -0.6;
+    s.robots.push(f2);
+    s.link.cipher = cipher;
+    s.safety = Some(SafetyConfig::default());
+    s
 }
 
 /// The wall reading at which every lockstep run of the tests starts, ns since the Unix
