@@ -29,6 +29,7 @@
 //!   fleet` writes the same run folder as `robosync run`.
 //! * [`fleet`]: a whole fleet on one machine, every node a child process (`robosync
 //!   fleet`): plan, spawn, wait, stop, gather.
+//! * [`proc`]: a process's resident memory, read from `/proc/PID/status` (Linux).
 //! * `live` (feature `live`): a node's live channels to Foxglove and a fleet's one server.
 //! * [`bench`]: the link latency benchmark behind `robosync bench link`.
 //!
@@ -56,6 +57,7 @@ pub mod node;
 pub mod node_recording;
 pub mod physics;
 pub mod pki;
+pub mod proc;
 pub mod ros2;
 pub mod security;
 pub mod session;

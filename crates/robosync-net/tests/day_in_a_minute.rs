@@ -54,14 +54,6 @@ fn cpu_s() -> f64 {
     (ticks(11) + ticks(12)) / 100.0
 }
 
-/// VmRSS of this process, bytes (Linux; `None` elsewhere).
-fn rss_bytes() -> Option<u64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
-    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb * 1024)
-}
-
 fn scenario(cipher: Mode, duration_s: f64) -> Scenario {
     let mut s = Scenario::paper();
     for n in 2..=FOLLOWERS {
@@ -266,7 +258,7 @@ fn mib(b: u64) -> f64 {
 /// Runs the leader and the followers of `s` in turn on this thread, reading VmRSS every
 /// simulated minute.
 fn run_day(s: &Scenario) -> Day {
-    let rss0 = rss_bytes().unwrap();
+    let rss0 = common::rss_bytes().unwrap();
     let duration_s = s.duration_s;
     let (kps, roster) = common::keys(s, "day");
     let log = Mutex::new(DayLog::new(s));
@@ -292,7 +284,7 @@ fn run_day(s: &Scenario) -> Day {
     let sample = |mono: Duration| {
         let t_now = mono.as_secs_f64() - LEAD_NS as f64 * 1e-9;
         while next_sample <= t_now {
-            let rss = rss_bytes().unwrap();
+            let rss = common::rss_bytes().unwrap();
             log.lock().unwrap().rss.push((next_sample, rss));
             if next_sample > 0.0 && next_sample % 3600.0 == 0.0 {
                 eprintln!(
@@ -308,7 +300,7 @@ fn run_day(s: &Scenario) -> Day {
     let records =
         run_nodes_in_turn(s, &configs, &MemoryBus::new(), T0_NS, &observers, sample).unwrap();
     // The final reading, with every record still held.
-    let rss_final = rss_bytes().unwrap();
+    let rss_final = common::rss_bytes().unwrap();
     let wall_s = wall.elapsed().as_secs_f64();
     let mut log = log.into_inner().unwrap();
     log.rss.push((duration_s, rss_final));
@@ -574,7 +566,7 @@ fn check(s: &Scenario, day: &Day) {
 
 #[test]
 fn half_an_hour_in_chaos_session_rekeys_every_120_s_without_losing_a_frame() {
-    if rss_bytes().is_none() {
+    if common::rss_bytes().is_none() {
         eprintln!("no /proc/self/status: skipped");
         return;
     }
@@ -587,7 +579,7 @@ fn half_an_hour_in_chaos_session_rekeys_every_120_s_without_losing_a_frame() {
 #[test]
 #[ignore = "the full day: 17·10⁶ node steps, run in release (see the module docs)"]
 fn a_day_in_session_mode_has_720_sessions_per_link_in_flat_memory() {
-    if rss_bytes().is_none() {
+    if common::rss_bytes().is_none() {
         eprintln!("no /proc/self/status: skipped");
         return;
     }

@@ -18,17 +18,9 @@ const DURATION_S: f64 = 1000.0;
 /// traces (4096 frames at 50 Hz) are full by then.
 const EARLY_S: f64 = 250.0;
 
-/// VmRSS of this process, bytes (Linux; `None` elsewhere).
-fn rss_bytes() -> Option<u64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
-    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb * 1024)
-}
-
 #[test]
 fn a_follower_s_memory_does_not_grow_over_1000_simulated_seconds() {
-    let Some(rss0) = rss_bytes() else {
+    let Some(rss0) = common::rss_bytes() else {
         eprintln!("no /proc/self/status: soak skipped");
         return;
     };
@@ -65,7 +57,7 @@ fn a_follower_s_memory_does_not_grow_over_1000_simulated_seconds() {
         scope.spawn(|| {
             while !done.load(Ordering::SeqCst) {
                 let t = (unix_ns() as f64 - origin as f64) * 1e-9 * SCALE;
-                if let Some(r) = rss_bytes() {
+                if let Some(r) = common::rss_bytes() {
                     samples.lock().unwrap().push((t, r));
                 }
                 std::thread::sleep(Duration::from_millis(50));
@@ -76,7 +68,7 @@ fn a_follower_s_memory_does_not_grow_over_1000_simulated_seconds() {
         let (l, f): (NodeRecord, NodeRecord) =
             (l.join().unwrap().unwrap(), f.join().unwrap().unwrap());
         // The final measurement, with both records still held.
-        let rss_final = rss_bytes().unwrap();
+        let rss_final = common::rss_bytes().unwrap();
         done.store(true, Ordering::SeqCst);
         (l, f, rss_final)
     });

@@ -289,20 +289,12 @@ fn measure(scenario: Scenario, threads: Option<usize>, rounds: u32) -> anyhow::R
 /// returns the current resident set (`VmRSS`), bytes; `None` when either is unavailable.
 fn reset_peak_rss() -> Option<u64> {
     std::fs::write("/proc/self/clear_refs", "5").ok()?;
-    proc_status_bytes("VmRSS:")
+    robosync_net::proc::vm_rss_bytes(std::process::id())
 }
 
 /// The process's peak resident set size (Linux `VmHWM`), bytes.
 fn peak_rss_bytes() -> Option<u64> {
-    proc_status_bytes("VmHWM:")
-}
-
-/// A `kB` field of `/proc/self/status`, bytes.
-fn proc_status_bytes(field: &str) -> Option<u64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with(field))?;
-    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib * 1024)
+    robosync_net::proc::vm_hwm_bytes(std::process::id())
 }
 
 #[cfg(test)]

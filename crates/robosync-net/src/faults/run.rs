@@ -4,14 +4,14 @@
 
 use super::schedule::{Action, Fault, FaultSchedule, STARVE_PERIOD_S};
 use crate::clock::unix_ns;
-use crate::fleet::{read_node_record, Fleet, FleetError, FleetPlan};
+use crate::fleet::{read_node_record, signal, Fleet, FleetError, FleetPlan, Sig};
 use crate::merge::merge_records;
 use crate::node::NodeRecord;
 use crate::WaitEnd;
 use robosync_records::RobotSeries;
 use robosync_scenario::Scenario;
 use std::path::Path;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 /// How often the run looks at its clock, its faults and its nodes.
@@ -123,18 +123,8 @@ pub fn run_faults(
             sampled = Instant::now();
             sample_memory(&mut log, now);
         }
-        if fleet.poll() == 0 {
-            fleet.join_relays();
-            break WaitEnd::Exited;
-        }
-        if fleet.elapsed_s() > fleet.deadline().as_secs_f64() {
-            break WaitEnd::TimedOut;
-        }
-        if stop.load(Ordering::SeqCst) {
-            break WaitEnd::Stopped;
-        }
-        if !fleet.failed.is_empty() {
-            break WaitEnd::Failed;
+        if let Some(end) = fleet.ended(stop) {
+            break end;
         }
         std::thread::sleep(TICK);
     };
@@ -162,9 +152,7 @@ fn carry_out(
     match f.action {
         Action::Kill => {
             if let Some(i) = running {
-                let (_, mut c) = fleet.children.remove(i);
-                let _ = c.kill(); // SIGKILL, by its handle
-                let _ = c.wait();
+                fleet.kill_node(i);
                 frozen.retain(|p| *p != pid);
                 if let Some(p) = log.processes.iter_mut().rev().find(|p| p.pid == pid) {
                     p.killed = true;
@@ -228,47 +216,13 @@ fn duty_cycle(starving: &mut Vec<Starving>, now_s: f64, wall_s: f64) {
     starving.retain(|s| now_s < s.until_s || s.frozen);
 }
 
-#[derive(Clone, Copy)]
-enum Sig {
-    Stop,
-    Cont,
-}
-
-/// SIGSTOP or SIGCONT to `pid` (a process this fleet started; nothing elsewhere).
-fn signal(pid: u32, sig: Sig) {
-    #[cfg(unix)]
-    if let Ok(pid) = i32::try_from(pid) {
-        use nix::sys::signal::Signal;
-        let s = match sig {
-            Sig::Stop => Signal::SIGSTOP,
-            Sig::Cont => Signal::SIGCONT,
-        };
-        let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), s);
-    }
-    #[cfg(not(unix))]
-    let _ = (pid, sig);
-}
-
-/// VmRSS of every process not killed, from /proc/PID/status (Linux; nothing elsewhere).
+/// VmRSS of every process not killed, KiB, from /proc/PID/status (Linux; nothing elsewhere).
 fn sample_memory(log: &mut FaultLog, now_s: f64) {
     for p in log.processes.iter_mut().filter(|p| !p.killed) {
-        if let Some(kib) = vm_rss_kib(p.pid) {
-            p.memory.push((now_s, kib));
+        if let Some(bytes) = crate::proc::vm_rss_bytes(p.pid) {
+            p.memory.push((now_s, bytes / 1024));
         }
     }
-}
-
-/// The resident set of `pid`, KiB.
-pub fn vm_rss_kib(pid: u32) -> Option<u64> {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))?
-        .trim()
-        .trim_end_matches("kB")
-        .trim()
-        .parse()
-        .ok()
 }
 
 /// What [`gather`] returns: every process's record with whether it came from its flight

@@ -10,6 +10,11 @@ use robosync_net::{
 use robosync_scenario::{Mode, SafetyConfig, Scenario};
 use std::sync::atomic::AtomicBool;
 
+/// VmRSS of this test process, bytes (Linux; `None` elsewhere).
+pub fn rss_bytes() -> Option<u64> {
+    robosync_net::proc::vm_rss_bytes(std::process::id())
+}
+
 /// A free TCP port on 127.0.0.1 (the OS picks it; the listener is closed again).
 pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
