@@ -23,10 +23,8 @@
 
 mod common;
 
-use common::netns::{ip, Lab, RECOVERY_JSON5};
-use common::{
-    bin, keygen_psk, read_json, run_bounded, sleep_until_unix_ns, three_robot_scenario, unix_ns,
-};
+use common::netns::star_fleet;
+use common::{bin, read_json, run_bounded};
 use robosync_net::faults::{check, Bounds, Process, Recovery};
 use robosync_net::NodeRecord;
 use std::time::{Duration, Instant};
@@ -131,89 +129,17 @@ const TIMEOUT_S: f64 = 0.5;
 #[test]
 fn a_link_cut_in_network_namespaces_keeps_the_invariants() {
     // Leader namespace with v1 10.98.1.1 and v2 10.98.2.1; followers with eth0 10.98.k.2.
-    let mut lab = match Lab::star(98, &["fl", "ff1", "ff2"]) {
-        Ok(lab) => lab,
-        Err(why) => {
-            println!("skipped: network namespaces are not available here ({why})");
-            return;
-        }
-    };
-    let dir = tempfile::tempdir().unwrap();
-    let scenario = three_robot_scenario(dir.path());
-    let key = dir.path().join("fleet.key");
-    let zenoh = dir.path().join("recovery.json5");
-    std::fs::write(&zenoh, RECOVERY_JSON5).unwrap();
-    keygen_psk(&key);
-    let origin = unix_ns() + 3_000_000_000;
     let (cut_at_s, restore_at_s, duration_s) = (4.0, 6.0, 9.0);
-    let record = |id: &str| dir.path().join(format!("{id}.json"));
-    let common = |mut v: Vec<String>| {
-        v.extend([
-            scenario.display().to_string(),
-            "--set".into(),
-            "link.cipher=\"aead\"".into(),
-            "--set".into(),
-            format!("duration_s={duration_s}"),
-            "--set".into(),
-            "metrics.settle_s=4".into(),
-            "--fleet".into(),
-            "cut".into(),
-            "--origin-unix-ns".into(),
-            origin.to_string(),
-            "--psk".into(),
-            key.display().to_string(),
-            "--zenoh-config".into(),
-            zenoh.display().to_string(),
-        ]);
-        v
+    let Some(mut fleet) = star_fleet(98, ["fl", "ff1", "ff2"], "cut", duration_s) else {
+        return;
     };
-    let s = |x: &str| x.to_string();
-    lab.spawn(
-        "leader",
-        0,
-        &common(vec![
-            s("leader"),
-            s("--listen"),
-            s("tcp/10.98.1.1:7447"),
-            s("--listen"),
-            s("tcp/10.98.2.1:7447"),
-        ]),
-    );
-    for (k, id) in [(1, "follower"), (2, "follower2")] {
-        lab.spawn(
-            id,
-            k,
-            &common(vec![
-                s("follower"),
-                s("--id"),
-                s(id),
-                s("--connect"),
-                format!("tcp/10.98.{k}.1:7447"),
-                s("--record"),
-                record(id).display().to_string(),
-            ]),
-        );
-    }
-    let at = |t_s: f64| sleep_until_unix_ns(origin + (t_s * 1e9) as u64);
-    let sim_now = || (unix_ns() as f64 - origin as f64) / 1e9;
-    at(cut_at_s);
-    let f1 = lab.namespaces[1].clone();
-    ip(&["-n", &f1, "link", "set", "eth0", "down"]).unwrap();
-    let t_cut = sim_now();
-    at(restore_at_s);
-    ip(&["-n", &f1, "link", "set", "eth0", "up"]).unwrap();
-    let t_restore = sim_now();
-    for (name, out) in lab.wait_all(Duration::from_secs(60)) {
-        assert!(
-            out.status.success(),
-            "{name} failed: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
+    fleet.spawn_nodes(&["--set", "metrics.settle_s=4"]);
+    let (t_cut, t_restore) = fleet.cut_link(1, cut_at_s, restore_at_s);
+    fleet.lab.wait_all_succeeded(Duration::from_secs(60));
     let processes: Vec<Process> = ["follower", "follower2"]
         .iter()
         .map(|id| Process {
-            record: serde_json::from_slice::<NodeRecord>(&std::fs::read(record(id)).unwrap())
+            record: serde_json::from_slice::<NodeRecord>(&std::fs::read(fleet.record(id)).unwrap())
                 .unwrap(),
             follower: true,
             from_flight: false,
@@ -230,7 +156,7 @@ fn a_link_cut_in_network_namespaces_keeps_the_invariants() {
         slack_s: 0.3,
         recovery_s: 1.0,
         memory_growth_kib: 8192,
-        origin_unix_ns: origin,
+        origin_unix_ns: fleet.origin,
         time_scale: 1.0,
         memory_warmup_s: 2.0,
     };
@@ -270,5 +196,5 @@ fn a_link_cut_in_network_namespaces_keeps_the_invariants() {
             .any(|(t, s)| *s && *t > t_cut && *t < t_restore),
         "the follower never stopped during the cut"
     );
-    drop(lab);
+    drop(fleet);
 }

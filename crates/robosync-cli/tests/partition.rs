@@ -11,10 +11,8 @@
 
 mod common;
 
-use common::netns::{ip, Lab, RECOVERY_JSON5};
-use common::{
-    keygen_psk, read_json, record_series, sleep_until_unix_ns, three_robot_scenario, unix_ns,
-};
+use common::netns::{star_fleet, stderr_of};
+use common::{read_json, record_series};
 use std::time::Duration;
 
 /// Seconds of silence after which a follower stops (`link.timeout_s` of the paper preset).
@@ -25,92 +23,15 @@ const SLACK_S: f64 = 0.15;
 #[test]
 fn a_follower_cut_off_for_two_seconds_stops_in_time_and_resumes_while_the_other_is_unaffected() {
     // Leader namespace with v1 10.99.1.1 and v2 10.99.2.1; followers with eth0 10.99.k.2.
-    let mut lab = match Lab::star(99, &["l", "f1", "f2"]) {
-        Ok(lab) => lab,
-        Err(why) => {
-            println!("skipped: network namespaces are not available here ({why})");
-            return;
-        }
-    };
-    let dir = tempfile::tempdir().unwrap();
-    let scenario = three_robot_scenario(dir.path());
-    let key = dir.path().join("fleet.key");
-    let zenoh = dir.path().join("recovery.json5");
-    std::fs::write(&zenoh, RECOVERY_JSON5).unwrap();
-    keygen_psk(&key);
-    let origin = unix_ns() + 3_000_000_000;
     let (cut_at_s, restore_at_s, duration_s) = (5.0, 7.0, 11.0);
-    let record = |id: &str| dir.path().join(format!("{id}.json"));
-    let common = |mut v: Vec<String>| {
-        v.extend([
-            scenario.display().to_string(),
-            "--set".into(),
-            "link.cipher=\"aead\"".into(),
-            "--set".into(),
-            format!("duration_s={duration_s}"),
-            "--fleet".into(),
-            "partition".into(),
-            "--origin-unix-ns".into(),
-            origin.to_string(),
-            "--psk".into(),
-            key.display().to_string(),
-            "--zenoh-config".into(),
-            zenoh.display().to_string(),
-        ]);
-        v
+    let Some(mut fleet) = star_fleet(99, ["l", "f1", "f2"], "partition", duration_s) else {
+        return;
     };
-    let s = |x: &str| x.to_string();
-    lab.spawn(
-        "leader",
-        0,
-        &common(vec![
-            s("leader"),
-            s("--listen"),
-            s("tcp/10.99.1.1:7447"),
-            s("--listen"),
-            s("tcp/10.99.2.1:7447"),
-        ]),
-    );
-    for (k, id) in [(1, "follower"), (2, "follower2")] {
-        lab.spawn(
-            id,
-            k,
-            &common(vec![
-                s("follower"),
-                s("--id"),
-                s(id),
-                s("--connect"),
-                format!("tcp/10.99.{k}.1:7447"),
-                s("--record"),
-                record(id).display().to_string(),
-            ]),
-        );
-    }
-    let at = |t_s: f64| sleep_until_unix_ns(origin + (t_s * 1e9) as u64);
-    let sim_now = || (unix_ns() as f64 - origin as f64) / 1e9;
-    at(cut_at_s);
-    let f1 = lab.namespaces[1].clone();
-    ip(&["-n", &f1, "link", "set", "eth0", "down"]).unwrap();
-    let t_cut = sim_now();
-    at(restore_at_s);
-    ip(&["-n", &f1, "link", "set", "eth0", "up"]).unwrap();
-    let t_restore = sim_now();
-    let outputs = lab.wait_all(Duration::from_secs(60));
-    for (name, out) in &outputs {
-        assert!(
-            out.status.success(),
-            "{name} failed: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
-    let stderr_of = |name: &str| {
-        outputs
-            .iter()
-            .find(|(n, _)| n == name)
-            .map(|(_, o)| String::from_utf8_lossy(&o.stderr).to_string())
-            .unwrap()
-    };
-    let read = |id: &str| read_json(&record(id));
+    fleet.spawn_nodes(&[]);
+    let (t_cut, t_restore) = fleet.cut_link(1, cut_at_s, restore_at_s);
+    let outputs = fleet.lab.wait_all_succeeded(Duration::from_secs(60));
+    let stderr_of = |name: &str| stderr_of(&outputs, name);
+    let read = |id: &str| read_json(&fleet.record(id));
 
     // The cut-off follower.
     let rec = read("follower");
@@ -171,5 +92,5 @@ fn a_follower_cut_off_for_two_seconds_stops_in_time_and_resumes_while_the_other_
         "follower2 stopped: {}",
         stderr_of("follower2")
     );
-    drop(lab);
+    drop(fleet);
 }

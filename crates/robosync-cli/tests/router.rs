@@ -14,11 +14,8 @@
 
 mod common;
 
-use common::netns::{Lab, RECOVERY_JSON5};
-use common::{
-    assert_success, bin, keygen_psk, read_json, record_series, sleep_until_unix_ns,
-    three_robot_scenario, unix_ns,
-};
+use common::netns::{star_fleet, stderr_of};
+use common::{assert_success, bin, read_json, record_series};
 use std::time::Duration;
 
 /// Seconds of silence after which a follower stops (`link.timeout_s` of the paper preset).
@@ -29,20 +26,12 @@ const SLACK_S: f64 = 0.25;
 #[test]
 fn nodes_on_two_hosts_meet_through_a_router_that_keeps_strangers_out_and_survives_a_restart() {
     // Router namespace with v1 10.98.1.1 (leader host) and v2 10.98.2.1 (followers host).
-    let mut lab = match Lab::star(98, &["router", "leader", "followers"]) {
-        Ok(lab) => lab,
-        Err(why) => {
-            println!("skipped: network namespaces are not available here ({why})");
-            return;
-        }
+    let (kill_at_s, restart_at_s, duration_s) = (5.0, 6.0, 10.0);
+    let hosts = ["router", "leader", "followers"];
+    let Some(mut fleet) = star_fleet(98, hosts, "lab", duration_s) else {
+        return;
     };
-    let dir = tempfile::tempdir().unwrap();
-    let scenario = three_robot_scenario(dir.path());
-    let key = dir.path().join("fleet.key");
-    keygen_psk(&key);
-    let zenoh = dir.path().join("recovery.json5");
-    std::fs::write(&zenoh, RECOVERY_JSON5).unwrap();
-    let pki = dir.path().join("pki");
+    let pki = fleet.dir.path().join("pki");
     assert_success(
         &bin()
             .args([
@@ -61,6 +50,8 @@ fn nodes_on_two_hosts_meet_through_a_router_that_keeps_strangers_out_and_survive
             .output()
             .unwrap(),
     );
+    // t = 0 three seconds after the certificates.
+    fleet.start_clock();
     let tls = |id: &str| -> Vec<String> {
         let f = |name: String| pki.join(name).display().to_string();
         vec![
@@ -73,18 +64,9 @@ fn nodes_on_two_hosts_meet_through_a_router_that_keeps_strangers_out_and_survive
         ]
     };
     let s = |x: &str| x.to_string();
-    let scenario_args = || {
-        vec![
-            scenario.display().to_string(),
-            s("--fleet"),
-            s("lab"),
-            s("--zenoh-config"),
-            zenoh.display().to_string(),
-        ]
-    };
     let router_args = |duration_s: f64| {
         let mut v = vec![s("router")];
-        v.extend(scenario_args());
+        v.extend(fleet.scenario_args());
         v.extend([
             s("--listen"),
             s("tls/10.98.1.1:7447"),
@@ -96,9 +78,6 @@ fn nodes_on_two_hosts_meet_through_a_router_that_keeps_strangers_out_and_survive
         v.extend(tls("router"));
         v
     };
-    let origin = unix_ns() + 3_000_000_000;
-    let (kill_at_s, restart_at_s, duration_s) = (5.0, 6.0, 10.0);
-    let record = |id: &str| dir.path().join(format!("{id}.json"));
     let node = |role: &str, id: Option<&str>, host: u8| {
         let mut v = vec![s(role)];
         if let Some(id) = id {
@@ -106,19 +85,11 @@ fn nodes_on_two_hosts_meet_through_a_router_that_keeps_strangers_out_and_survive
                 s("--id"),
                 s(id),
                 s("--record"),
-                record(id).display().to_string(),
+                fleet.record(id).display().to_string(),
             ]);
         }
-        v.extend(scenario_args());
+        let mut v = fleet.node_args(v);
         v.extend([
-            s("--set"),
-            s("link.cipher=\"aead\""),
-            s("--set"),
-            format!("duration_s={duration_s}"),
-            s("--origin-unix-ns"),
-            origin.to_string(),
-            s("--psk"),
-            key.display().to_string(),
             s("--mode"),
             s("client"),
             s("--connect"),
@@ -127,18 +98,15 @@ fn nodes_on_two_hosts_meet_through_a_router_that_keeps_strangers_out_and_survive
         v.extend(tls(id.unwrap_or("leader")));
         v
     };
-    lab.spawn("router", 0, &router_args(60.0));
-    lab.spawn("leader", 1, &node("leader", None, 1));
-    for id in ["follower", "follower2"] {
-        lab.spawn(id, 2, &node("follower", Some(id), 2));
-    }
+    let router_again = router_args(duration_s - restart_at_s + 3.0);
+    let router = router_args(60.0);
+    let leader = node("leader", None, 1);
+    let followers = ["follower", "follower2"].map(|id| (id, node("follower", Some(id), 2)));
     // The stranger: a certificate of the fleet's CA naming no robot, on the followers' host,
     // listening to everything of the fleet and forging frames into it from t = 1 s to 4 s.
-    let at = |t_s: f64| sleep_until_unix_ns(origin + (t_s * 1e9) as u64);
-    at(1.0);
     let mut stranger = vec![
         s("attacker"),
-        scenario.display().to_string(),
+        fleet.scenario.display().to_string(),
         s("--fleet"),
         s("lab"),
     ];
@@ -151,25 +119,21 @@ fn nodes_on_two_hosts_meet_through_a_router_that_keeps_strangers_out_and_survive
         s("--json"),
     ]);
     stranger.extend(tls("stranger"));
-    lab.spawn("stranger", 2, &stranger);
-    let sim_now = || (unix_ns() as f64 - origin as f64) / 1e9;
-    at(kill_at_s);
-    let first_router = lab.kill("router");
-    let t_kill = sim_now();
-    at(restart_at_s);
-    lab.spawn("router2", 0, &router_args(duration_s - restart_at_s + 3.0));
-    let t_restart = sim_now();
-    let outputs = lab.wait_all(Duration::from_secs(60));
-    let text = |name: &str| {
-        outputs
-            .iter()
-            .find(|(n, _)| n == name)
-            .map(|(_, o)| String::from_utf8_lossy(&o.stderr).to_string())
-            .unwrap()
-    };
-    for (name, out) in &outputs {
-        assert!(out.status.success(), "{name} failed: {}", text(name));
+    fleet.lab.spawn("router", 0, &router);
+    fleet.lab.spawn("leader", 1, &leader);
+    for (id, args) in &followers {
+        fleet.lab.spawn(id, 2, args);
     }
+    fleet.at(1.0);
+    fleet.lab.spawn("stranger", 2, &stranger);
+    fleet.at(kill_at_s);
+    let first_router = fleet.lab.kill("router");
+    let t_kill = fleet.sim_now();
+    fleet.at(restart_at_s);
+    fleet.lab.spawn("router2", 0, &router_again);
+    let t_restart = fleet.sim_now();
+    let outputs = fleet.lab.wait_all_succeeded(Duration::from_secs(60));
+    let text = |name: &str| stderr_of(&outputs, name);
     let router_log = String::from_utf8_lossy(&first_router.stderr).to_string();
     assert!(
         router_log.contains("router mode") && router_log.contains("access control enforced"),
@@ -186,7 +150,7 @@ fn nodes_on_two_hosts_meet_through_a_router_that_keeps_strangers_out_and_survive
     assert_eq!(report["injected"], 0, "{report}");
 
     for id in ["follower", "follower2"] {
-        let rec = read_json(&record(id));
+        let rec = read_json(&fleet.record(id));
         let stats = &rec["stats"];
         assert_eq!(stats["frames_accepted_twice"], 0, "{id}: {stats}");
         assert_eq!(
@@ -245,5 +209,5 @@ fn nodes_on_two_hosts_meet_through_a_router_that_keeps_strangers_out_and_survive
             text(id)
         );
     }
-    drop(lab);
+    drop(fleet);
 }
