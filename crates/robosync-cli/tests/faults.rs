@@ -23,7 +23,7 @@
 
 mod common;
 
-use common::netns::star_fleet;
+use common::netns::{star_fleet, TIMEOUT_S};
 use common::{bin, read_json, run_bounded};
 use robosync_net::faults::{check, Bounds, Process, Recovery};
 use robosync_net::NodeRecord;
@@ -122,9 +122,6 @@ fn ten_nodes_keep_their_invariants_through_kills_restarts_a_freeze_and_starvatio
     let nodes = read_json(&dir.path().join("run/nodes.json"));
     assert_eq!(nodes["by_node"].as_object().unwrap().len(), 10);
 }
-
-/// Seconds of silence after which a follower stops (`link.timeout_s` of the paper preset).
-const TIMEOUT_S: f64 = 0.5;
 
 #[test]
 fn a_link_cut_in_network_namespaces_keeps_the_invariants() {

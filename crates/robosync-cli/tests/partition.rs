@@ -11,12 +11,10 @@
 
 mod common;
 
-use common::netns::{star_fleet, stderr_of};
+use common::netns::{star_fleet, stderr_of, TIMEOUT_S};
 use common::{read_json, record_series};
 use std::time::Duration;
 
-/// Seconds of silence after which a follower stops (`link.timeout_s` of the paper preset).
-const TIMEOUT_S: f64 = 0.5;
 /// Slack for scheduling on a loaded machine and the 10 ms recording period.
 const SLACK_S: f64 = 0.15;
 

@@ -164,6 +164,10 @@ impl Lab {
     }
 }
 
+/// Seconds of silence after which a follower of a [`StarFleet`] stops (`link.timeout_s` of
+/// the paper preset, which [`three_robot_scenario`] extends).
+pub const TIMEOUT_S: f64 = 0.5;
+
 /// What every node of a [`StarFleet`] has to start in: t = 0 this long after [`star_fleet`]
 /// (or [`StarFleet::start_clock`]).
 pub const START_LEAD: Duration = Duration::from_secs(3);
