@@ -36,9 +36,9 @@ fn every_node_hears_every_other_one_in_each_mode() {
         Mode::ChaosSession,
     ] {
         let s = common::safe_three_robots(cipher);
-        let (kps, roster) = common::keys(&s, "test");
+        let keys = common::keys(&s, "test");
         let recs = run_some(&s, &[0, 1, 2], |i, origin| {
-            common::mode_config(cipher, i, SCALE, origin, 3.0, &kps, &roster)
+            common::mode_config(cipher, i, SCALE, origin, 3.0, &keys)
         });
         for r in &recs {
             let st = &r.stats;
@@ -124,10 +124,10 @@ fn a_follower_stops_when_a_neighbour_within_the_sensing_radius_falls_silent() {
 fn three_safe_nodes_give_the_same_records_on_every_run_in_a_session_mode_and_a_preshared_one() {
     for cipher in [Mode::ChaosSession, Mode::Aead] {
         let s = common::safe_three_robots(cipher);
-        let (kps, roster) = common::keys(&s, "test");
+        let keys = common::keys(&s, "test");
         let run = || {
             run_some(&s, &[0, 1, 2], |i, origin| {
-                common::mode_config(cipher, i, SCALE, origin, 1.5, &kps, &roster)
+                common::mode_config(cipher, i, SCALE, origin, 1.5, &keys)
             })
         };
         let first = run();

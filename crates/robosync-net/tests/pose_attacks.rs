@@ -100,9 +100,9 @@ fn run(s: &Scenario, configs: &[NodeConfig], mut attack: Attack<'_>) -> (Vec<Nod
 
 fn configs(s: &Scenario, cipher: Mode) -> Vec<NodeConfig> {
     let origin = common::T0_NS + LEAD_NS;
-    let (kps, roster) = common::keys(s, "test");
+    let keys = common::keys(s, "test");
     (0..3)
-        .map(|i| common::mode_config(cipher, i, SCALE, origin, DURATION_S, &kps, &roster))
+        .map(|i| common::mode_config(cipher, i, SCALE, origin, DURATION_S, &keys))
         .collect()
 }
 

@@ -87,16 +87,17 @@ pub fn psk_config(
 }
 
 /// Robot `robot`'s configuration in fleet `test` in mode `cipher`: [`session_config`] with
-/// `kps` and `roster` in the session modes, [`psk_config`] otherwise.
+/// the key pairs and roster of `keys` (from [`keys`]) in the session modes, [`psk_config`]
+/// otherwise.
 pub fn mode_config(
     cipher: Mode,
     robot: usize,
     time_scale: f64,
     origin_unix_ns: u64,
     duration_s: f64,
-    kps: &[StaticKeypair],
-    roster: &Roster,
+    keys: &(Vec<StaticKeypair>, Roster),
 ) -> NodeConfig {
+    let (kps, roster) = keys;
     match cipher.is_session() {
         true => session_config(
             robot,
