@@ -41,9 +41,11 @@ pub struct PackNeighbours {
     /// Lanes with a robot (the filter leaves the others be).
     used: [bool; LANES],
     /// Slot `k`: the point ahead of each lane's `k`-th neighbour that yields (read where
-    /// `k < count[l]`); one slot more than the largest count, which a gather writes past.
+    /// `k < count[l]`); as many slots as a gather may write.
     ax: Vec<Lanes>,
     ay: Vec<Lanes>,
+    /// Slot `k`: the robot of each lane's `k`-th yielding neighbour.
+    jx: Vec<[u32; LANES]>,
     /// Neighbours that do not yield, per lane, and their slots: point ahead, velocity, and
     /// how many yielding neighbours came before each in the lane's list.
     whole: [usize; LANES],
@@ -68,6 +70,7 @@ impl Default for PackNeighbours {
             used: [false; LANES],
             ax: vec![[0.0; LANES]],
             ay: vec![[0.0; LANES]],
+            jx: vec![[0; LANES]],
             whole: [0; LANES],
             wx: Vec::new(),
             wy: Vec::new(),
@@ -111,39 +114,47 @@ impl PackNeighbours {
             if i == leader {
                 continue;
             }
-            let (me, centre) = (ahead[i], centres[i]);
-            let mut closest = self.closest_sq;
+            let me = ahead[i];
+            let near = sf.grid.near(i);
+            // Room for every robot around (each is written before the count moves on).
+            let room = near.iter().map(|row| row.len()).sum::<usize>() + 1;
+            if self.ax.len() < room {
+                self.ax.resize(room, [0.0; LANES]);
+                self.ay.resize(room, [0.0; LANES]);
+                self.jx.resize(room, [0; LANES]);
+            }
+            // Slices held in locals: the stores below cannot move the vectors under them.
+            let (ax, ay, jx) = (&mut self.ax[..], &mut self.ay[..], &mut self.jx[..]);
             let mut k = 0;
-            let (ax, ay) = (&mut self.ax, &mut self.ay);
             let mut leader_at = None;
-            for &j in sf.grid.near(i).iter().copied().flatten() {
-                let j = j as usize;
-                let a = ahead[j];
-                let within = (j != i) & ((a - me).norm_sq() < r2);
-                let is_leader = j == leader;
-                if k + 1 == ax.len() {
-                    ax.push([0.0; LANES]);
-                    ay.push([0.0; LANES]);
-                }
+            for &j in near.iter().copied().flatten() {
+                let a = ahead[j as usize];
+                let within = (j as usize != i) & ((a - me).norm_sq() < r2);
+                let is_leader = j as usize == leader;
                 ax[k][l] = a.x;
                 ay[k][l] = a.y;
+                jx[k][l] = j;
                 k += usize::from(within & !is_leader);
                 if within & is_leader {
                     leader_at = Some(k);
                 }
-                // The centres' distance where the pair counts, else infinity (d² + ∞): the
-                // distance is computed for every robot, so no branch is taken at random.
-                let counted = within & ((j > i) | is_leader);
-                let d2 = (centres[j] - centre).norm_sq();
-                let d2 = d2 + if counted { 0.0 } else { f64::INFINITY };
-                // `f64::min` without its NaN fix-up on the loop's path (a NaN is not less).
-                closest = if d2 < closest { d2 } else { closest };
             }
             self.count[l] = k;
-            self.closest_sq = closest;
+            // The pairs the meter counts: those with a robot of higher index, and the leader.
+            let centre = centres[i];
+            let mut closest = self.closest_sq;
+            for slot in &self.jx[..k] {
+                let j = slot[l] as usize;
+                let d2 = (centres[j] - centre).norm_sq();
+                let d2 = d2 + if j > i { 0.0 } else { f64::INFINITY };
+                // `f64::min` without its NaN fix-up (a NaN is not less).
+                closest = if d2 < closest { d2 } else { closest };
+            }
             if let Some(at) = leader_at {
+                closest = closest.min((centres[leader] - centre).norm_sq());
                 self.push_whole(l, ahead[leader], sf.leader_velocity, at);
             }
+            self.closest_sq = closest;
         }
     }
 
@@ -424,11 +435,13 @@ fn filter_lanes<const FIRST: bool>(
         let mut unsure = 0;
         for l in 0..LANES {
             let (nx, ny, b, d2) = constraint(l);
-            unsure |= live(l) & !mask(surely_admits(nx, ny, b, ux[l], uy[l]));
+            // The rounded difference has the sign of the exact one: `f ≥ 0` is `n·u ≤ b`,
+            // and `admits` allows more.
+            let f = b - (nx * ux[l] + ny * uy[l]);
+            unsure |= live(l) & !mask(f >= 0.0);
             if FIRST {
                 let m = &mut nb.margins;
                 let here = k < nb.count[l];
-                let f = b - (nx * ux[l] + ny * uy[l]);
                 let f = if here { f } else { f64::INFINITY };
                 // A NaN slack stays NaN (it is neither less nor more than anything).
                 let keep = f >= m.slack[l] || m.slack[l].is_nan();

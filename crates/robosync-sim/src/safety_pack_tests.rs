@@ -19,6 +19,7 @@ impl PackNeighbours {
                 if k + 1 >= self.ax.len() {
                     self.ax.resize(k + 2, [0.0; LANES]);
                     self.ay.resize(k + 2, [0.0; LANES]);
+                    self.jx.resize(k + 2, [0; LANES]);
                 }
                 (self.ax[k][l], self.ay[k][l]) = (n.ahead.x, n.ahead.y);
                 self.count[l] += 1;
