@@ -101,12 +101,19 @@ fn rounds_run_the_fleet_again_and_report_the_fastest() {
     assert!(human.status.success());
     let text = String::from_utf8(human.stdout).unwrap();
     assert!(text.contains("the fastest of 2 rounds: "), "{text}");
-    for bad in [&["--rounds", "0"][..], &["--rounds", "2", "--safety"][..]] {
+    for bad in [&["--rounds", "0"][..], &["--rounds", "101"][..]] {
         let refused = robosync(&[&args[..], bad].concat(), dir.path());
         assert!(!refused.status.success());
         let e = stderr(&refused);
         assert!(e.contains("--rounds"), "{e}");
     }
+    // With --safety each round runs the fleet without and then with the filter.
+    let safe = ok_json(&robosync(
+        &[&args[..], &["--rounds", "2", "--safety", "--json"]].concat(),
+        dir.path(),
+    ));
+    let ratio = safe["ratio_with_over_without"].as_f64().unwrap();
+    assert!(ratio > 0.0 && ratio.is_finite(), "{safe}");
 }
 
 #[test]

@@ -6,10 +6,12 @@
 //! and no two robot centres come closer than the simulator's bound (the radius minus
 //! 2·look-ahead + 1 cm).
 //!
-//! Time: the 30-follower fleet is 31 debug processes on a shared 2-core machine, so it runs
-//! its 8 simulated seconds at half speed (`--time-scale 0.5`: 16 s of wall-clock time after a
-//! 10 s start-up); each run is bounded by 150 s of wall-clock time (the fleet's own deadline
-//! is start-up + duration / time scale + 30 s = 56 s).
+//! Time: the 30-follower fleet is 31 processes on a shared 2-core machine, each needing about
+//! 0.14 s of CPU per simulated second (benchmarks/fleet_scale.sh), so it runs its 6 simulated
+//! seconds at a quarter of real time (`--time-scale 0.25`: 24 s of wall-clock time after a
+//! 10 s start-up; at half speed the nodes need more than the two cores and fall behind, and
+//! late poses are refused as not fresh); each run is bounded by 150 s of wall-clock time (the
+//! fleet's own deadline is start-up + duration / time scale + 30 s = 64 s).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on the first surprise
 
 mod common;
@@ -18,10 +20,10 @@ use common::{bin, ok_json, run_bounded};
 use std::time::Duration;
 
 const SWAP: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scenarios/swap.toml");
-const DURATION_S: f64 = 8.0;
+const DURATION_S: f64 = 6.0;
 const PERIOD_S: f64 = 0.02;
 
-/// The swap of `followers` followers for [`DURATION_S`] of simulated time at half speed.
+/// The swap of `followers` followers for [`DURATION_S`] of simulated time at a quarter speed.
 /// Returns summary.json with nodes.json under "nodes".
 fn fleet_swap(dir: &std::path::Path, followers: usize) -> serde_json::Value {
     let followers = format!("fleet.followers={followers}");
@@ -37,7 +39,7 @@ fn fleet_swap(dir: &std::path::Path, followers: usize) -> serde_json::Value {
     }
     args.extend([
         "--time-scale",
-        "0.5",
+        "0.25",
         "--startup-s",
         "10",
         "--out",
@@ -95,7 +97,7 @@ fn thirty_real_followers_send_as_many_pose_frames_each_as_ten_and_keep_apart() {
         // late, never twice; the last period may or may not be in).
         for f in &per_period {
             assert!(
-                (0.95..=1.0 + 1.0 / 400.0).contains(f),
+                (0.95..=1.0 + PERIOD_S / DURATION_S).contains(f),
                 "{followers}: {per_period:?}"
             );
         }
