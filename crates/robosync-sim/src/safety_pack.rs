@@ -277,13 +277,12 @@ fn admits(nx: f64, ny: f64, b: f64, ux: f64, uy: f64) -> bool {
     nx * ux + ny * uy <= b + 1e-12 * (1.0 + b.abs() + n_norm * u_norm)
 }
 
-/// A test that passes only where [`admits`] does, without its square roots: the allowance
-/// without its `‖n‖ ‖u‖` term. Rounding is monotone, so a bound whose sum lacks a term
-/// `≥ 0` rounds to no more than the whole bound (and a NaN anywhere fails both). Where it
-/// fails, [`admits`] decides.
+/// The slack `b − n·u` of a constraint, rounded. The rounded difference has the sign of the
+/// exact one, so `slack ≥ 0` is `n·u ≤ b`, which [`admits`] allows with room to spare: the
+/// test without square roots, where [`admits`] decides only when it fails (a NaN fails both).
 #[inline(always)]
-fn surely_admits(nx: f64, ny: f64, b: f64, ux: f64, uy: f64) -> bool {
-    nx * ux + ny * uy <= b + 1e-12 * (1.0 + b.abs())
+fn slack(nx: f64, ny: f64, b: f64, ux: f64, uy: f64) -> f64 {
+    b - (nx * ux + ny * uy)
 }
 
 /// The lanes' state at one RK4 stage, structure of arrays (what the loops over the lanes
@@ -435,9 +434,7 @@ fn filter_lanes<const FIRST: bool>(
         let mut unsure = 0;
         for l in 0..LANES {
             let (nx, ny, b, d2) = constraint(l);
-            // The rounded difference has the sign of the exact one: `f ≥ 0` is `n·u ≤ b`,
-            // and `admits` allows more.
-            let f = b - (nx * ux[l] + ny * uy[l]);
+            let f = slack(nx, ny, b, ux[l], uy[l]);
             unsure |= live(l) & !mask(f >= 0.0);
             if FIRST {
                 let m = &mut nb.margins;
@@ -487,7 +484,7 @@ fn filter_lanes<const FIRST: bool>(
         let mut unsure = 0;
         for l in 0..LANES {
             for (nx, ny, b) in walls(l) {
-                unsure |= !mask(surely_admits(nx, ny, b, ux[l], uy[l]));
+                unsure |= !mask(slack(nx, ny, b, ux[l], uy[l]) >= 0.0);
             }
         }
         if unsure != 0 {

@@ -294,16 +294,7 @@ impl<'a> Simulation<'a> {
             };
             *a = point_ahead(pos[i], r, l);
         };
-        match pool {
-            Some(pool) => pool.install(|| {
-                self.ahead
-                    .par_iter_mut()
-                    .enumerate()
-                    .with_min_len(ROBOTS_PER_TASK)
-                    .for_each(point)
-            }),
-            None => self.ahead.iter_mut().enumerate().for_each(point),
-        }
+        per_robot(pool, &mut self.ahead, point);
         let (grid, ahead, pos) = (&mut self.grid, &self.ahead, &self.pos);
         let parallel = pool.is_some();
         let mut work = || {
@@ -455,15 +446,25 @@ impl<'a> Simulation<'a> {
                 *p = packs[s.pack].position(s.lane);
             }
         };
-        match pool {
-            Some(pool) => pool.install(|| {
-                self.pos
-                    .par_iter_mut()
-                    .enumerate()
-                    .with_min_len(ROBOTS_PER_TASK)
-                    .for_each(take)
-            }),
-            None => self.pos.iter_mut().enumerate().for_each(take),
-        }
+        per_robot(pool, &mut self.pos, take);
+    }
+}
+
+/// `f(i, &mut item)` for every robot's item, on `pool` in tasks of [`ROBOTS_PER_TASK`] when
+/// given (each call writes only its own item, so the result is the same).
+fn per_robot<T: Send>(
+    pool: Option<&rayon::ThreadPool>,
+    items: &mut [T],
+    f: impl Fn((usize, &mut T)) + Send + Sync,
+) {
+    match pool {
+        Some(pool) => pool.install(|| {
+            items
+                .par_iter_mut()
+                .enumerate()
+                .with_min_len(ROBOTS_PER_TASK)
+                .for_each(f)
+        }),
+        None => items.iter_mut().enumerate().for_each(f),
     }
 }
