@@ -87,6 +87,11 @@ impl NeighbourGrid {
         }
     }
 
+    /// The cells' width, m.
+    pub fn cell_m(&self) -> f64 {
+        self.cell_m
+    }
+
     /// Rebuilds the grid over `points` (the storage is reused); the cells computed on the
     /// current rayon pool when `parallel`. When no robot changed its cell, nothing changes.
     pub fn rebuild(&mut self, points: &[Vec2], parallel: bool) {
@@ -375,6 +380,12 @@ impl CollisionMeter {
                 .fold(f64::INFINITY, f64::min)
         };
         self.record(closest, t_s, counts);
+    }
+
+    /// A closest pair no nearer than this (squared) changes nothing [`CollisionMeter::record`]
+    /// keeps: it is not below the closest so far, nor below the radius.
+    pub fn floor_sq(&self) -> f64 {
+        self.min_sq.max(self.radius_m * self.radius_m)
     }
 
     /// Records the squared distance of the closest pair at `t_s` (measured elsewhere: the

@@ -244,20 +244,36 @@ impl Default for Margins {
 }
 
 impl Margins {
-    /// Whether lane `l` at point ahead `(mx, my)` with velocity `(ux, uy)` keeps every
-    /// yielding neighbour's constraint (false when unsure).
+    /// How far lane `l` at point ahead `(mx, my)` with velocity `(ux, uy)` is from the first
+    /// stage's, `(δ, Δ)` as `|x| + |y|`.
     #[inline(always)]
-    fn holds(&self, l: usize, g: f64, (mx, my): (f64, f64), (ux, uy): (f64, f64)) -> bool {
+    fn moved(&self, l: usize, (mx, my): (f64, f64), (ux, uy): (f64, f64)) -> (f64, f64) {
         let len = |x: f64, y: f64| x.abs() + y.abs();
-        let du = len(ux - self.u1x[l], uy - self.u1y[l]);
         let dm = len(mx - self.m1x[l], my - self.m1y[l]);
-        let u1 = len(self.u1x[l], self.u1y[l]);
-        let d = self.reach_sq[l].sqrt() * (1.0 + 1e-9);
-        let used = 2.0 * (d + dm) * du + dm * (g * (d + dm * 0.5) + 2.0 * u1);
-        let allowance = 1e-9 * (1.0 + g * d * d + 2.0 * d * (u1 + du));
-        // NaN anywhere: not sure.
-        self.slack[l] - used >= allowance
+        let du = len(ux - self.u1x[l], uy - self.u1y[l]);
+        (dm, du)
     }
+
+    /// Whether lane `l`, moved by `(δ, Δ)` from the first stage, keeps every yielding
+    /// neighbour's constraint (false when unsure).
+    #[inline(always)]
+    fn holds(&self, l: usize, g: f64, (dm, du): (f64, f64)) -> bool {
+        let u1 = self.u1x[l].abs() + self.u1y[l].abs();
+        still_holds(self.slack[l], self.reach_sq[l], g, u1, (dm, du))
+    }
+}
+
+/// Whether every yielding neighbour's constraint still holds after a move of `(δ, Δ)`
+/// (`|x| + |y|`), from a point where the least slack was `slack`, the farthest of them at a
+/// squared distance `reach_sq`, at velocity `u1` (`|x| + |y|`): the bound of [`Margins`]
+/// with its allowance (false when unsure, a NaN included).
+#[inline(always)]
+pub fn still_holds(slack: f64, reach_sq: f64, g: f64, u1: f64, (dm, du): (f64, f64)) -> bool {
+    let d = reach_sq.sqrt() * (1.0 + 1e-9);
+    let used = 2.0 * (d + dm) * du + dm * (g * (d + dm * 0.5) + 2.0 * u1);
+    let allowance = 1e-9 * (1.0 + g * d * d + 2.0 * d * (u1 + du));
+    // NaN anywhere: not sure.
+    slack - used >= allowance
 }
 
 /// One mask per lane: all ones (true) or zero.
@@ -283,6 +299,12 @@ fn admits(nx: f64, ny: f64, b: f64, ux: f64, uy: f64) -> bool {
 #[inline(always)]
 fn slack(nx: f64, ny: f64, b: f64, ux: f64, uy: f64) -> f64 {
     b - (nx * ux + ny * uy)
+}
+
+/// Whether a slack is below zero or not a number (the constraint may be broken).
+#[inline(always)]
+fn negative(f: f64) -> bool {
+    (f < 0.0) | f.is_nan()
 }
 
 /// The lanes' state at one RK4 stage, structure of arrays (what the loops over the lanes
@@ -370,6 +392,110 @@ impl Derivs {
 /// What the filter did to the lanes' commands at a stage: replaced them, found none safe.
 type Verdicts = ([bool; LANES], [bool; LANES]);
 
+/// The lanes' points ahead, saturated speeds and the velocities of their points ahead
+/// under the saturated nominal commands at a stage (`point_ahead`, the speed limit,
+/// `ahead_velocity`).
+struct Nominal {
+    mex: Lanes,
+    mey: Lanes,
+    ux: Lanes,
+    uy: Lanes,
+    sat: Lanes,
+}
+
+impl Nominal {
+    #[inline(always)]
+    fn of(params: &SafetyParams, s: &Stage, nu: &Lanes, omega: &Lanes) -> Nominal {
+        let la = params.look_ahead_m;
+        let vmax = params.max_speed_mps;
+        let mut n = Nominal {
+            mex: [0.0; LANES],
+            mey: [0.0; LANES],
+            ux: [0.0; LANES],
+            uy: [0.0; LANES],
+            sat: [0.0; LANES],
+        };
+        for l in 0..LANES {
+            let (rx, ry) = (s.rx[l], s.ry[l]);
+            n.mex[l] = s.px[l] + rx * la;
+            n.mey[l] = s.py[l] + ry * la;
+            n.sat[l] = if nu[l].abs() > vmax {
+                vmax.copysign(nu[l])
+            } else {
+                nu[l]
+            };
+            let turn = la * omega[l];
+            n.ux[l] = rx * n.sat[l] + -ry * turn;
+            n.uy[l] = ry * n.sat[l] + rx * turn;
+        }
+        n
+    }
+
+    /// Where the constraints of the neighbours that do not yield, then the walls, break the
+    /// lanes' commands (`!admits`, NaN included), into `broken`.
+    #[inline(always)]
+    fn break_whole_and_walls(
+        &self,
+        params: &SafetyParams,
+        nb: &PackNeighbours,
+        whole: usize,
+        broken: &mut Masks,
+    ) {
+        let (mex, mey, ux, uy) = (&self.mex, &self.mey, &self.ux, &self.uy);
+        let r2 = params.radius_m * params.radius_m;
+        let g = params.gain_per_s;
+        for w in 0..whole {
+            let (ax, ay, vx, vy) = (&nb.wx[w], &nb.wy[w], &nb.wvx[w], &nb.wvy[w]);
+            for l in 0..LANES {
+                if w < nb.whole[l] {
+                    // neighbour_constraint of one that does not yield: the whole pair.
+                    let (dx, dy) = (mex[l] - ax[l], mey[l] - ay[l]);
+                    let h = (dx * dx + dy * dy) - r2;
+                    let b = g * h - 2.0 * (dx * vx[l] + dy * vy[l]);
+                    broken[l] |= !mask(admits(dx * -2.0, dy * -2.0, b, ux[l], uy[l]));
+                }
+            }
+        }
+        if let Some(a) = &params.arena {
+            let m = params.radius_m * 0.5;
+            // wall_constraint 0 to 3.
+            let walls = |l: usize| {
+                [
+                    (-1.0, 0.0, g * (mex[l] - a.min.x - m)),
+                    (1.0, 0.0, g * (a.max.x - mex[l] - m)),
+                    (0.0, -1.0, g * (mey[l] - a.min.y - m)),
+                    (0.0, 1.0, g * (a.max.y - mey[l] - m)),
+                ]
+            };
+            let mut unsure = 0;
+            for l in 0..LANES {
+                for (nx, ny, b) in walls(l) {
+                    unsure |= !mask(slack(nx, ny, b, ux[l], uy[l]) >= 0.0);
+                }
+            }
+            if unsure != 0 {
+                for l in 0..LANES {
+                    for (nx, ny, b) in walls(l) {
+                        broken[l] |= !mask(admits(nx, ny, b, ux[l], uy[l]));
+                    }
+                }
+            }
+        }
+    }
+
+    /// The saturated command where no constraint broke it; whether some used lane is left
+    /// for the QP.
+    #[inline(always)]
+    fn pass(&self, nb: &PackNeighbours, broken: &Masks, nu: &mut Lanes) -> ([bool; LANES], bool) {
+        let ok = broken.map(|b| b == 0);
+        for l in 0..LANES {
+            nu[l] = if ok[l] { self.sat[l] } else { nu[l] };
+        }
+        let left = ok.iter().zip(&nb.used).any(|(&ok, &used)| !ok && used);
+        (ok, left)
+    }
+}
+
 /// Filters the stage's nominal twists `(nu, omega)` of the lanes at the poses of `s` (the
 /// filter's inputs of [`SafetyStep::step`]) in place, and says what it did per lane.
 ///
@@ -383,26 +509,10 @@ fn filter_lanes<const FIRST: bool>(
     nu: &mut Lanes,
     omega: &mut Lanes,
 ) -> Verdicts {
-    let la = params.look_ahead_m;
-    let vmax = params.max_speed_mps;
     let r2 = params.radius_m * params.radius_m;
     let g = params.gain_per_s;
-    let (mut mex, mut mey) = ([0.0; LANES], [0.0; LANES]);
-    let (mut ux, mut uy, mut sat) = ([0.0; LANES], [0.0; LANES], [0.0; LANES]);
-    for l in 0..LANES {
-        let (rx, ry) = (s.rx[l], s.ry[l]);
-        // point_ahead, the saturated nominal and its ahead_velocity.
-        mex[l] = s.px[l] + rx * la;
-        mey[l] = s.py[l] + ry * la;
-        sat[l] = if nu[l].abs() > vmax {
-            vmax.copysign(nu[l])
-        } else {
-            nu[l]
-        };
-        let turn = la * omega[l];
-        ux[l] = rx * sat[l] + -ry * turn;
-        uy[l] = ry * sat[l] + rx * turn;
-    }
+    let nominal = Nominal::of(params, s, nu, omega);
+    let (mex, mey, ux, uy) = (&nominal.mex, &nominal.mey, &nominal.ux, &nominal.uy);
     // Set where a lane's nominal command breaks a constraint (`!admits`, NaN included):
     // first the test without square roots over the lanes, then, for a slot where some lane
     // failed it, `admits` itself.
@@ -412,13 +522,13 @@ fn filter_lanes<const FIRST: bool>(
     let mut check: Masks = nb.used.map(mask);
     if FIRST {
         let m = &mut nb.margins;
-        (m.m1x, m.m1y, m.u1x, m.u1y) = (mex, mey, ux, uy);
+        (m.m1x, m.m1y, m.u1x, m.u1y) = (*mex, *mey, *ux, *uy);
         m.slack = [f64::INFINITY; LANES];
         m.reach_sq = [0.0; LANES];
     } else {
         for l in 0..LANES {
-            let holds = nb.margins.holds(l, g, (mex[l], mey[l]), (ux[l], uy[l]));
-            check[l] &= !mask(holds);
+            let moved = nb.margins.moved(l, (mex[l], mey[l]), (ux[l], uy[l]));
+            check[l] &= !mask(nb.margins.holds(l, g, moved));
         }
     }
     let any_check = check.iter().any(|&c| c != 0);
@@ -458,49 +568,10 @@ fn filter_lanes<const FIRST: bool>(
             }
         }
     }
-    for w in 0..whole {
-        let (ax, ay, vx, vy) = (&nb.wx[w], &nb.wy[w], &nb.wvx[w], &nb.wvy[w]);
-        for l in 0..LANES {
-            if w < nb.whole[l] {
-                // neighbour_constraint of one that does not yield: the whole pair.
-                let (dx, dy) = (mex[l] - ax[l], mey[l] - ay[l]);
-                let h = (dx * dx + dy * dy) - r2;
-                let b = g * h - 2.0 * (dx * vx[l] + dy * vy[l]);
-                broken[l] |= !mask(admits(dx * -2.0, dy * -2.0, b, ux[l], uy[l]));
-            }
-        }
-    }
-    if let Some(a) = &params.arena {
-        let m = params.radius_m * 0.5;
-        // wall_constraint 0 to 3.
-        let walls = |l: usize| {
-            [
-                (-1.0, 0.0, g * (mex[l] - a.min.x - m)),
-                (1.0, 0.0, g * (a.max.x - mex[l] - m)),
-                (0.0, -1.0, g * (mey[l] - a.min.y - m)),
-                (0.0, 1.0, g * (a.max.y - mey[l] - m)),
-            ]
-        };
-        let mut unsure = 0;
-        for l in 0..LANES {
-            for (nx, ny, b) in walls(l) {
-                unsure |= !mask(slack(nx, ny, b, ux[l], uy[l]) >= 0.0);
-            }
-        }
-        if unsure != 0 {
-            for l in 0..LANES {
-                for (nx, ny, b) in walls(l) {
-                    broken[l] |= !mask(admits(nx, ny, b, ux[l], uy[l]));
-                }
-            }
-        }
-    }
-    let ok = broken.map(|b| b == 0);
+    nominal.break_whole_and_walls(params, nb, whole, &mut broken);
+    let (ok, left) = nominal.pass(nb, &broken, nu);
     let mut what = ([false; LANES], [false; LANES]);
-    for l in 0..LANES {
-        nu[l] = if ok[l] { sat[l] } else { nu[l] };
-    }
-    if ok.iter().zip(&nb.used).all(|(&ok, &used)| ok || !used) {
+    if !left {
         return what;
     }
     for l in 0..LANES {
@@ -680,6 +751,249 @@ fn step_with<const LIMIT: bool>(
         p.infeasible_steps[l] += u32::from(first.1[l]);
     }
     far.normalise(p);
+}
+
+/// What one step of a block ([`block_step`]) kept of each lane for the check after the
+/// block: the first stage's point ahead and its velocity, how far the later stages moved
+/// them (`|x| + |y|`), and whether some lane would have needed the QP.
+#[derive(Clone, Copy, Debug)]
+pub struct BlockMoves {
+    /// The first stage's point ahead.
+    pub m1x: Lanes,
+    /// The first stage's point ahead, y.
+    pub m1y: Lanes,
+    /// The first stage's velocity of the point ahead.
+    pub u1x: Lanes,
+    /// The first stage's velocity of the point ahead, y.
+    pub u1y: Lanes,
+    /// The farthest a later stage's point ahead was from the first's.
+    pub dm: Lanes,
+    /// The farthest a later stage's velocity was from the first's.
+    pub du: Lanes,
+    /// Some used lane's command broke a wall's or the leader's constraint: the step needs
+    /// the QP with every neighbour, and the block is run again step by step.
+    pub needs_qp: bool,
+}
+
+/// One lane's stage in a block's step: its derivative, and its point ahead and velocity.
+struct BlockStage {
+    d: LaneDeriv,
+    mx: f64,
+    my: f64,
+    ux: f64,
+    uy: f64,
+    broken: bool,
+}
+
+/// One RK4 step of every lane of `p` in a block whose pairs between followers are checked
+/// after it: the filter of every stage with the walls, the speed limit and the leader
+/// (`(point ahead, velocity)`, a neighbour of the lanes where `near_leader`) only, lane by
+/// lane in the kernel's form ([`crate::kernel::step_lane`]). Where every other constraint
+/// holds (what the check shows), these are the bits of [`step`] with every neighbour.
+pub fn block_step(
+    p: &mut Pack,
+    st: &SafeStep<'_>,
+    params: &SafetyParams,
+    leader: (Vec2, Vec2),
+    near_leader: &[bool; LANES],
+    used: &[bool; LANES],
+) -> BlockMoves {
+    match InstructionSet::detected() {
+        #[cfg(target_arch = "x86_64")]
+        InstructionSet::Avx512f => {
+            // SAFETY: the CPU has been checked to support AVX-512F.
+            #[allow(unsafe_code)]
+            unsafe {
+                block_step_avx512(p, st, params, leader, near_leader, used)
+            }
+        }
+        #[cfg(target_arch = "x86_64")]
+        InstructionSet::Avx2 => {
+            // SAFETY: the CPU has been checked to support AVX2.
+            #[allow(unsafe_code)]
+            unsafe {
+                block_step_avx2(p, st, params, leader, near_leader, used)
+            }
+        }
+        _ => block_step_any(p, st, params, leader, near_leader, used),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn block_step_avx2(
+    p: &mut Pack,
+    st: &SafeStep<'_>,
+    params: &SafetyParams,
+    leader: (Vec2, Vec2),
+    near_leader: &[bool; LANES],
+    used: &[bool; LANES],
+) -> BlockMoves {
+    block_step_any(p, st, params, leader, near_leader, used)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn block_step_avx512(
+    p: &mut Pack,
+    st: &SafeStep<'_>,
+    params: &SafetyParams,
+    leader: (Vec2, Vec2),
+    near_leader: &[bool; LANES],
+    used: &[bool; LANES],
+) -> BlockMoves {
+    block_step_any(p, st, params, leader, near_leader, used)
+}
+
+#[inline(always)]
+fn block_step_any(
+    p: &mut Pack,
+    st: &SafeStep<'_>,
+    params: &SafetyParams,
+    leader: (Vec2, Vec2),
+    near_leader: &[bool; LANES],
+    used: &[bool; LANES],
+) -> BlockMoves {
+    let limit = st.drive.filter(|d| d.max_wheel_speed_radps.is_finite());
+    let d = limit.unwrap_or(st.energy_drive);
+    let q = params;
+    let near = near_leader.iter().any(|&n| n);
+    let (l, n) = (leader, near_leader);
+    match (limit.is_some(), st.params.is_some(), near) {
+        (true, true, true) => block_step_with::<true, true, true>(p, st, q, d, l, n, used),
+        (false, true, true) => block_step_with::<false, true, true>(p, st, q, d, l, n, used),
+        (true, true, false) => block_step_with::<true, true, false>(p, st, q, d, l, n, used),
+        (false, true, false) => block_step_with::<false, true, false>(p, st, q, d, l, n, used),
+        (true, false, _) => block_step_with::<true, false, false>(p, st, q, d, l, n, used),
+        (false, false, _) => block_step_with::<false, false, false>(p, st, q, d, l, n, used),
+    }
+}
+
+/// `stage` of a step with [`filter_lanes`] for one lane, with the walls, the speed limit
+/// and the leader (its point ahead and velocity; a neighbour where `near`) only, as
+/// selects (the lane loop stays vector code). A constraint is taken as broken where the
+/// rounded slack is negative, without [`admits`]' allowance: the block is then run again
+/// step by step, which decides it exactly. With `FILTER` off the filter only measures.
+#[inline(always)]
+fn block_stage<const LIMIT: bool, const FILTER: bool, const NEAR: bool>(
+    k: &LaneParams,
+    s: &Lane,
+    (lrx, lry): (f64, f64),
+    params: &SafetyParams,
+    (near, lax, lav): (bool, Vec2, Vec2),
+    c: &StepConsts,
+) -> BlockStage {
+    let ctl = lane_control(k, s, lrx, lry);
+    let (la, vmax) = (params.look_ahead_m, params.max_speed_mps);
+    let (mx, my) = (s.px + s.rx * la, s.py + s.ry * la);
+    let nu = ctl.nu;
+    let sat = if nu.abs() > vmax {
+        vmax.copysign(nu)
+    } else {
+        nu
+    };
+    let turn = la * ctl.omega;
+    let ux = s.rx * sat + -s.ry * turn;
+    let uy = s.ry * sat + s.rx * turn;
+    let g = params.gain_per_s;
+    let r2 = params.radius_m * params.radius_m;
+    let mut broken = false;
+    if NEAR {
+        // The whole pair with the leader (Nominal::break_whole_and_walls).
+        let (dx, dy) = (mx - lax.x, my - lax.y);
+        let hh = (dx * dx + dy * dy) - r2;
+        let b = g * hh - 2.0 * (dx * lav.x + dy * lav.y);
+        broken |= near & negative(slack(dx * -2.0, dy * -2.0, b, ux, uy));
+    }
+    if let Some(a) = &params.arena {
+        let m = params.radius_m * 0.5;
+        for (nx, ny, b) in [
+            (-1.0, 0.0, g * (mx - a.min.x - m)),
+            (1.0, 0.0, g * (a.max.x - mx - m)),
+            (0.0, -1.0, g * (my - a.min.y - m)),
+            (0.0, 1.0, g * (a.max.y - my - m)),
+        ] {
+            broken |= negative(slack(nx, ny, b, ux, uy));
+        }
+    }
+    let nu = if FILTER { sat } else { nu };
+    let d = lane_plant::<LIMIT>(s, &ctl, nu, ctl.omega, c.wheels);
+    BlockStage {
+        d,
+        mx,
+        my,
+        ux,
+        uy,
+        broken: FILTER & broken,
+    }
+}
+
+#[inline(always)]
+fn block_step_with<const LIMIT: bool, const FILTER: bool, const NEAR: bool>(
+    p: &mut Pack,
+    st: &SafeStep<'_>,
+    params: &SafetyParams,
+    d: &DiffDrive,
+    (lax, lav): (Vec2, Vec2),
+    near_leader: &[bool; LANES],
+    used: &[bool; LANES],
+) -> BlockMoves {
+    let c = StepConsts::new(st.dt, d, st.energy_drive);
+    let (dt, h) = (c.dt, c.h);
+    let mut out = BlockMoves {
+        m1x: [0.0; LANES],
+        m1y: [0.0; LANES],
+        u1x: [0.0; LANES],
+        u1y: [0.0; LANES],
+        dm: [0.0; LANES],
+        du: [0.0; LANES],
+        needs_qp: false,
+    };
+    let mut broken = [false; LANES];
+    let mut far = FarLanes::new();
+    for l in 0..LANES {
+        let (dx, dy) = (p.px[l] - p.true_x[l], p.py[l] - p.true_y[l]);
+        p.push_error(l, dx * dx + dy * dy, st.settled);
+        let (rx, ry) = unit(p.rx[l], p.ry[l]);
+        let (rdx, rdy) = unit(p.rdx[l], p.rdy[l]);
+        let s = Lane {
+            px: p.px[l],
+            py: p.py[l],
+            rx,
+            ry,
+            xx: p.xix[l],
+            xy: p.xiy[l],
+        };
+        let k = LaneParams::of(p, l);
+        let near = near_leader[l];
+        let stage = |s: &Lane, lrx: f64, lry: f64| {
+            block_stage::<LIMIT, FILTER, NEAR>(&k, s, (lrx, lry), params, (near, lax, lav), &c)
+        };
+        let k1 = stage(&s, rdx, rdy);
+        let k2 = stage(&s.plus(&k1.d.d, h), k1.d.hx, k1.d.hy);
+        let k3 = stage(&s.plus(&k2.d.d, h), k2.d.hx, k2.d.hy);
+        let k4 = stage(&s.plus(&k3.d.d, dt), k3.d.hx, k3.d.hy);
+        finish_lane(p, l, &s, [&k1.d, &k2.d, &k3.d, &k4.d], &c, &mut far);
+        let len = |x: f64, y: f64| x.abs() + y.abs();
+        let m = [&k2, &k3, &k4].map(|k| len(k.mx - k1.mx, k.my - k1.my));
+        let u = [&k2, &k3, &k4].map(|k| len(k.ux - k1.ux, k.uy - k1.uy));
+        // The largest, NaN when one is (their sum is NaN exactly then: none is negative).
+        let largest = |v: [f64; 3]| {
+            let top = v[0].max(v[1]).max(v[2]);
+            if (v[0] + v[1] + v[2]).is_nan() {
+                f64::NAN
+            } else {
+                top
+            }
+        };
+        let (dm, du) = (largest(m), largest(u));
+        (out.m1x[l], out.m1y[l], out.u1x[l], out.u1y[l]) = (k1.mx, k1.my, k1.ux, k1.uy);
+        (out.dm[l], out.du[l]) = (dm, du);
+        broken[l] = used[l] & (k1.broken | k2.broken | k3.broken | k4.broken);
+    }
+    far.normalise(p);
+    out.needs_qp = broken.iter().any(|&b| b);
+    out
 }
 
 #[cfg(test)]

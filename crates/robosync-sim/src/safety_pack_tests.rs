@@ -376,10 +376,8 @@ fn a_lane_skips_its_neighbours_only_where_every_constraint_holds() {
             },
             params.look_ahead_m,
         );
-        if nb
-            .margins
-            .holds(3, params.gain_per_s, (me.x, me.y), (u.x, u.y))
-        {
+        let moved = nb.margins.moved(3, (me.x, me.y), (u.x, u.y));
+        if nb.margins.holds(3, params.gain_per_s, moved) {
             sure += 1;
             for n in &yielding {
                 let c: HalfPlane = neighbour_constraint(me, n, &params);

@@ -4,7 +4,7 @@ use super::sim_report::Measured;
 use anyhow::Context;
 use clap::Args;
 use robosync_scenario::Scenario;
-use robosync_sim::engine::{run_reported, run_with, RunOptions};
+use robosync_sim::engine::{run_reported, EngineReport, RunOptions};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -165,14 +165,14 @@ fn safety_pair(robots: usize, duration: f64) -> anyhow::Result<(Scenario, Scenar
     Ok((plain, safe))
 }
 
-/// Runs `s` and returns its output and wall seconds.
+/// Runs `s` and returns its output, the engine's report and wall seconds.
 fn timed(
     s: &Scenario,
     threads: Option<usize>,
-) -> anyhow::Result<(robosync_records::RunOutput, f64)> {
+) -> anyhow::Result<(robosync_records::RunOutput, EngineReport, f64)> {
     let start = Instant::now();
-    let out = run_with(s, &RunOptions { threads }, |_, _| {})?;
-    Ok((out, start.elapsed().as_secs_f64()))
+    let (out, report) = run_reported(s, &RunOptions { threads }, |_, _| {})?;
+    Ok((out, report, start.elapsed().as_secs_f64()))
 }
 
 /// `robosync bench sim --safety`.
@@ -182,15 +182,15 @@ fn bench_safety(a: &BenchSimArgs) -> anyhow::Result<ExitCode> {
         a.duration.unwrap_or(1.0),
     )?;
     let robots = plain.robots.len() as f64;
-    let (mut p_out, mut p_s) = timed(&plain, a.threads)?;
-    let (mut s_out, mut s_s) = timed(&safe, a.threads)?;
+    let (mut p_out, _, mut p_s) = timed(&plain, a.threads)?;
+    let (mut s_out, mut s_report, mut s_s) = timed(&safe, a.threads)?;
     for _ in 1..a.rounds {
         let (p, s) = (timed(&plain, a.threads)?, timed(&safe, a.threads)?);
-        if p.1 < p_s {
-            (p_out, p_s) = p;
+        if p.2 < p_s {
+            (p_out, _, p_s) = p;
         }
-        if s.1 < s_s {
-            (s_out, s_s) = s;
+        if s.2 < s_s {
+            (s_out, s_report, s_s) = s;
         }
     }
     let (p_rate, s_rate) = (
@@ -198,6 +198,7 @@ fn bench_safety(a: &BenchSimArgs) -> anyhow::Result<ExitCode> {
         robots * s_out.steps as f64 / s_s,
     );
     let report = s_out.safety.unwrap_or_default();
+    let blocks = s_report.safe_blocks.unwrap_or_default();
     let summary = serde_json::json!({
         "robots": plain.robots.len(),
         "steps": p_out.steps,
@@ -207,6 +208,11 @@ fn bench_safety(a: &BenchSimArgs) -> anyhow::Result<ExitCode> {
         "seconds_without_filter": p_s,
         "seconds_with_filter": s_s,
         "safety": report,
+        "safe_blocks": {
+            "held": blocks.held,
+            "steps_held": blocks.steps_held,
+            "replayed": blocks.replayed,
+        },
     });
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&summary)?)?;
@@ -218,6 +224,13 @@ fn bench_safety(a: &BenchSimArgs) -> anyhow::Result<ExitCode> {
             s_rate / p_rate
         )?;
         outln!("{}", report.describe())?;
+        outln!(
+            "blocks with the filter checked after them: {} held ({} of {} steps), {} run again step by step",
+            blocks.held,
+            blocks.steps_held,
+            s_out.steps,
+            blocks.replayed
+        )?;
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -68,6 +68,7 @@ mod leader;
 mod packs;
 mod plan;
 mod report;
+mod safe_block;
 mod step;
 
 use leader::Leader;
@@ -76,7 +77,8 @@ pub(crate) use plan::{formation_offsets, held_base_of, held_link_of};
 pub use plan::{planned_state, PlannedState};
 use plan::{LaneRobots, Plan, SafetyPlan, StateCounts};
 pub(crate) use report::lane_metrics;
-pub use report::{EngineReport, Integrator, NonFinite, PathUse, Phases};
+pub use report::{EngineReport, Integrator, NonFinite, PathUse, Phases, SafeBlockCounts};
+use safe_block::SafeBlocks;
 pub(crate) use step::run_reported_in;
 use step::Simulation;
 

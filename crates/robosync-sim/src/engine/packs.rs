@@ -54,7 +54,7 @@ impl PackStep<'_, '_> {
     ) {
         let plan = self.plan;
         if let (Some(rp), Some(params)) = (realism, plan.realism.as_ref()) {
-            let held_fixed = self.held_fixed();
+            let held_fixed = plan.held_fixed(self.step);
             for (l, i) in lanes.iter().enumerate() {
                 let Some(i) = *i else { continue };
                 if !held_fixed {
@@ -115,16 +115,6 @@ impl PackStep<'_, '_> {
         }
     }
 
-    /// On an ideal channel frames arrive only when they are sent: with fixed offsets the
-    /// references set at the last send still hold at this step (setting them again would
-    /// write the same bits).
-    fn held_fixed(&self) -> bool {
-        let plan = self.plan;
-        self.step % plan.per_frame != 0
-            && plan.scenario.channel.model == robosync_link::ChannelParams::IDEAL
-            && !plan.motion.is_moving()
-    }
-
     /// The pack through one step with the safety filter, all lanes at once
     /// ([`safety_pack::step`], the bits of [`PackStep::step_safe`] lane by lane; never
     /// blocked), `nb` the storage of the lanes' neighbours.
@@ -136,7 +126,7 @@ impl PackStep<'_, '_> {
         nb: &mut PackNeighbours,
     ) {
         let plan = self.plan;
-        let held_fixed = self.held_fixed();
+        let held_fixed = plan.held_fixed(self.step);
         let star = plan.star.then(|| plan.star_base(self.pos, self.offsets));
         for (l, i) in lanes.iter().enumerate() {
             let Some(i) = *i else { continue };

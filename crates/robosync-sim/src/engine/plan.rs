@@ -150,6 +150,9 @@ pub(super) struct Plan<'a> {
     /// every follower listens to the leader alone (so its metric needs only the leader's
     /// path).
     pub(super) blocked: bool,
+    /// `[safety]` on packs where a block would be exact without it: blocks of steps whose
+    /// filter is checked after them ([`super::safe_block`]).
+    pub(super) safe_blocks: bool,
     /// Every follower listens to the leader alone: its metric's reference point is the
     /// leader's position plus the offsets ([`Plan::star_base`]).
     pub(super) star: bool,
@@ -231,6 +234,13 @@ impl<'a> Plan<'a> {
                 && star_like
                 && (realism.is_none() || path == FollowerPath::Packs)
                 && scenario.safety.is_none(),
+            safe_blocks: ideal
+                && !motion.is_moving()
+                && star_like
+                && realism.is_none()
+                && path == FollowerPath::Packs
+                && scenario.safety.is_some()
+                && !followers.is_empty(),
             star: star_like,
             safety: scenario.safety.map(|c| SafetyPlan {
                 params: c.params(),
@@ -309,6 +319,15 @@ impl<'a> Plan<'a> {
         Vec2::ZERO + (pos[l] - off[l].position)
     }
 
+    /// On an ideal channel frames arrive only when they are sent: with fixed offsets the
+    /// references set at the last send still hold at `step` (setting them again would
+    /// write the same bits).
+    pub(super) fn held_fixed(&self, step: usize) -> bool {
+        step % self.per_frame != 0
+            && self.scenario.channel.model == robosync_link::ChannelParams::IDEAL
+            && !self.motion.is_moving()
+    }
+
     /// Robot i's state, last desired heading and gains.
     pub(super) fn state_of(
         &self,
@@ -329,7 +348,9 @@ impl<'a> Plan<'a> {
     /// blocked, else one.
     pub(super) fn block_len(&self, step: usize) -> usize {
         // With realism a recorded row shows the command applied during its own step.
-        if !self.blocked || (self.realism.is_some() && step % self.per_record == 0) {
+        if !(self.blocked || self.safe_blocks)
+            || (self.realism.is_some() && step % self.per_record == 0)
+        {
             return 1;
         }
         let next = |every: usize| (step / every + 1) * every;

@@ -130,6 +130,20 @@ pub struct EngineReport {
     pub non_finite: Option<NonFinite>,
     /// Where the wall time went.
     pub phases: Phases,
+    /// `[safety]` in blocks of steps checked after them ([`super::safe_block`]), when the
+    /// run could take them.
+    pub safe_blocks: Option<SafeBlockCounts>,
+}
+
+/// How the blocks of steps with `[safety]` went.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SafeBlockCounts {
+    /// Blocks whose check held.
+    pub held: u64,
+    /// The steps in them.
+    pub steps_held: u64,
+    /// Blocks run again step by step (a constraint nearly active, a lane that needed the QP).
+    pub replayed: u64,
 }
 
 /// The wall time of a run's three phases, s (measured with the monotonic clock; they vary
@@ -159,7 +173,8 @@ impl Simulation<'_> {
             &mut self.offsets,
         );
         self.follower_positions(None);
-        self.look_around(t_end, false, None, true);
+        let heading = self.leader.state.heading.vector();
+        self.look_around(t_end, false, None, true, heading);
         let plan = &self.plan;
         let settled_end = t_end >= plan.settle;
         self.leader.err.push_sq(
@@ -243,6 +258,11 @@ impl Simulation<'_> {
             packs: self.packs.len(),
             non_finite: self.non_finite(metrics),
             phases: Phases::default(),
+            safe_blocks: plan.safe_blocks.then_some(SafeBlockCounts {
+                held: self.blocks.held,
+                steps_held: self.blocks.steps_held,
+                replayed: self.blocks.replayed,
+            }),
         }
     }
 

@@ -72,6 +72,8 @@ pub(super) struct Simulation<'a> {
     pub(super) pack_neighbours: Vec<PackNeighbours>,
     /// The velocity of the leader's point ahead over the current step (`[safety]`).
     pub(super) leader_velocity: Vec2,
+    /// `[safety]` in blocks of steps ([`Plan::safe_blocks`]).
+    pub(super) blocks: SafeBlocks,
     /// The first step not yet integrated.
     pub(super) step: usize,
 }
@@ -145,6 +147,7 @@ impl<'a> Simulation<'a> {
             scratch: Vec::new(),
             pack_neighbours: Vec::new(),
             leader_velocity: Vec2::ZERO,
+            blocks: SafeBlocks::default(),
             step: 0,
             plan,
             leader,
@@ -182,22 +185,27 @@ impl<'a> Simulation<'a> {
         if recording {
             self.record(t);
         }
-        let len = self.plan.block_len(step);
+        let mut len = self.plan.block_len(step);
+        if self.plan.safe_blocks {
+            len = self.blocks.admit(len);
+            if len > 1 {
+                self.safe_block(pool, t, len);
+                self.step += len;
+                self.pos[self.plan.leader_i] = self.leader.state.position;
+                self.follower_positions(self.plan.parallel.then_some(pool));
+                return Ok(());
+            }
+        }
         // Filtered packs measure the closest pair from the neighbours they gather.
-        let packs_measure = self.plan.safety.is_some()
-            && self.plan.path == FollowerPath::Packs
-            && !self.packs.is_empty();
-        self.look_around(t, true, self.plan.parallel.then_some(pool), !packs_measure);
+        let packs_measure = self.packs_measure();
+        let heading = self.leader.state.heading.vector();
+        let pool_if = self.plan.parallel.then_some(pool);
+        self.look_around(t, true, pool_if, !packs_measure, heading);
         // The leader first: its path over the block is what blocked followers' metrics use.
         self.step_leader(len);
         self.step_packs(pool, t, len);
-        if let (Some(m), true) = (self.meter.as_mut(), packs_measure) {
-            let closest = self
-                .pack_neighbours
-                .iter_mut()
-                .map(PackNeighbours::take_closest)
-                .fold(f64::INFINITY, f64::min);
-            m.record(closest, t, true);
+        if packs_measure {
+            self.record_closest(t);
         }
         if self.plan.realism.is_some() && recording {
             self.record_applied();
@@ -208,6 +216,25 @@ impl<'a> Simulation<'a> {
             self.follower_positions(self.plan.parallel.then_some(pool));
         }
         Ok(())
+    }
+
+    /// Whether the filtered packs measure the closest pair from the neighbours they gather.
+    fn packs_measure(&self) -> bool {
+        self.plan.safety.is_some()
+            && self.plan.path == FollowerPath::Packs
+            && !self.packs.is_empty()
+    }
+
+    /// The closest pair the packs gathered at the step from `t`, into the meter.
+    pub(super) fn record_closest(&mut self, t: f64) {
+        if let Some(m) = self.meter.as_mut() {
+            let closest = self
+                .pack_neighbours
+                .iter_mut()
+                .map(PackNeighbours::take_closest)
+                .fold(f64::INFINITY, f64::min);
+            m.record(closest, t, true);
+        }
     }
 
     /// Every sender samples its state (ξ̇ from the references in force before this frame
@@ -271,19 +298,19 @@ impl<'a> Simulation<'a> {
     }
 
     /// With `[safety]`: every robot's point ahead and the grid over them at the current
-    /// step's start, and, when `measure`, the closest pair measured (`counts`: the instant
-    /// stands for a step), on `pool` when given.
+    /// step's start (the leader's heading `leader_r`), and, when `measure`, the closest pair
+    /// measured (`counts`: the instant stands for a step), on `pool` when given.
     pub(super) fn look_around(
         &mut self,
         t: f64,
         counts: bool,
         pool: Option<&rayon::ThreadPool>,
         measure: bool,
+        leader_r: Vec2,
     ) {
         let Some(sp) = self.plan.safety else { return };
         let l = sp.params.look_ahead_m;
         let (packs, slot_of, pos) = (&self.packs, &self.plan.slot_of, &self.pos);
-        let leader_r = self.leader.state.heading.vector();
         let point = |(i, a): (usize, &mut Vec2)| {
             let r = match slot_of[i] {
                 Some(s) => {
@@ -316,9 +343,11 @@ impl<'a> Simulation<'a> {
         }
     }
 
-    /// The leader through `len` steps, its path kept.
+    /// The leader through `len` steps, its path kept (with `[safety]`, its point ahead,
+    /// heading and the velocity of its point ahead too).
     pub(super) fn step_leader(&mut self, len: usize) {
         self.leader_path.clear();
+        self.blocks.leader.clear();
         let safety = safety_view(
             self.plan.safety,
             &self.grid,
@@ -326,11 +355,14 @@ impl<'a> Simulation<'a> {
             self.plan.leader_i,
             Vec2::ZERO,
         );
-        let heading = self.leader.state.heading.vector();
         for s in 0..len {
             let k = self.step + s;
             let ts = k as f64 * self.plan.dt;
-            self.leader_path.push(self.leader.state.position);
+            let (position, heading) = (
+                self.leader.state.position,
+                self.leader.state.heading.vector(),
+            );
+            self.leader_path.push(position);
             self.leader.step(
                 &self.plan,
                 &self.held,
@@ -340,11 +372,15 @@ impl<'a> Simulation<'a> {
                 safety.as_ref(),
                 &mut self.scratch,
             );
-        }
-        // With [safety] a block is one step: what the followers read of the leader's motion.
-        if let Some(sp) = self.plan.safety {
-            self.leader_velocity =
-                ahead_velocity(heading, self.leader.applied, sp.params.look_ahead_m);
+            // What the followers read of the leader's motion over the step.
+            if let Some(sp) = self.plan.safety {
+                let la = sp.params.look_ahead_m;
+                let steps = &mut self.blocks.leader;
+                steps.ahead.push(point_ahead(position, heading, la));
+                steps.heading.push(heading);
+                self.leader_velocity = ahead_velocity(heading, self.leader.applied, la);
+                steps.velocity.push(self.leader_velocity);
+            }
         }
     }
 
@@ -452,7 +488,7 @@ impl<'a> Simulation<'a> {
 
 /// `f(i, &mut item)` for every robot's item, on `pool` in tasks of [`ROBOTS_PER_TASK`] when
 /// given (each call writes only its own item, so the result is the same).
-fn per_robot<T: Send>(
+pub(super) fn per_robot<T: Send>(
     pool: Option<&rayon::ThreadPool>,
     items: &mut [T],
     f: impl Fn((usize, &mut T)) + Send + Sync,
