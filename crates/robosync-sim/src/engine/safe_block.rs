@@ -185,8 +185,39 @@ struct BlockInputs<'s, 'a> {
 
 impl BlockInputs<'_, '_> {
     /// Pass 2 for one pack: the block's steps with the leader as its lanes' only neighbour,
-    /// each lane's trace kept in `trace` (one per lane).
+    /// each lane's trace kept in `trace` (one per lane) and its summary in `summaries`.
     fn pack(
+        &self,
+        p: &mut Pack,
+        lanes: &LaneRobots,
+        out: (&mut [RobotTrace], &mut [Summary]),
+    ) -> Moves {
+        match InstructionSet::detected() {
+            #[cfg(target_arch = "x86_64")]
+            InstructionSet::Avx2 | InstructionSet::Avx512f => {
+                // SAFETY: the CPU has been checked to support AVX2.
+                #[allow(unsafe_code)]
+                unsafe {
+                    self.pack_avx2(p, lanes, out)
+                }
+            }
+            _ => self.pack_any(p, lanes, out),
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn pack_avx2(
+        &self,
+        p: &mut Pack,
+        lanes: &LaneRobots,
+        out: (&mut [RobotTrace], &mut [Summary]),
+    ) -> Moves {
+        self.pack_any(p, lanes, out)
+    }
+
+    #[inline(always)]
+    fn pack_any(
         &self,
         p: &mut Pack,
         lanes: &LaneRobots,
@@ -209,6 +240,11 @@ impl BlockInputs<'_, '_> {
         let r2 = sp.sensing_m * sp.sensing_m;
         let used = lanes.map(|i| i.is_some());
         let own = lanes.map(|i| i.map(|i| self.offsets[i].position));
+        // The lanes' summaries, step by step (Summary).
+        let (c0x, c0y) = (p.px, p.py);
+        let (mut a0x, mut a0y) = ([0.0; LANES], [0.0; LANES]);
+        let zero = [0.0f64; LANES];
+        let (mut moved, mut centre_moved, mut speed, mut stage_moved) = (zero, zero, zero, zero);
         for k in 0..steps {
             // Plan::star_base with the leader where it was at this step.
             let base = Vec2::ZERO + (self.leader_path[k] - leader_offset);
@@ -223,6 +259,15 @@ impl BlockInputs<'_, '_> {
                 let a = point_ahead(c, Vec2::new(p.rx[l], p.ry[l]), la);
                 (ax[l], ay[l]) = (a.x, a.y);
                 (tr.cx[k], tr.cy[k], tr.ax[k], tr.ay[k]) = (c.x, c.y, a.x, a.y);
+            }
+            if k == 0 {
+                (a0x, a0y) = (ax, ay);
+            }
+            for l in 0..LANES {
+                let m = (ax[l] - a0x[l]).abs() + (ay[l] - a0y[l]).abs();
+                let mc = (p.px[l] - c0x[l]).abs() + (p.py[l] - c0y[l]).abs();
+                moved[l] = largest(moved[l], m);
+                centre_moved[l] = largest(centre_moved[l], mc);
             }
             let (leader_ahead, leader_velocity) = (self.leader.ahead[k], self.leader.velocity[k]);
             let near = std::array::from_fn(|l| {
@@ -250,21 +295,28 @@ impl BlockInputs<'_, '_> {
                 };
             }
             for (l, tr) in trace.iter_mut().enumerate() {
-                (tr.ux[k], tr.uy[k], tr.du[k]) = (moves.u1x[l], moves.u1y[l], moves.du[l]);
-                tr.dm[k] =
-                    (moves.m1x[l] - ax[l]).abs() + (moves.m1y[l] - ay[l]).abs() + moves.dm[l];
+                let dm = (moves.m1x[l] - ax[l]).abs() + (moves.m1y[l] - ay[l]).abs() + moves.dm[l];
+                (tr.ux[k], tr.uy[k], tr.du[k], tr.dm[k]) =
+                    (moves.u1x[l], moves.u1y[l], moves.du[l], dm);
+                let u = moves.u1x[l].abs() + moves.u1y[l].abs() + moves.du[l];
+                speed[l] = largest(speed[l], u);
+                stage_moved[l] = largest(stage_moved[l], dm);
             }
         }
         // The farthest any lane's point ahead got from where it was at the start.
         let mut farthest = 0.0f64;
-        for ((tr, sm), _) in trace
-            .iter()
-            .zip(summaries)
-            .zip(lanes)
-            .filter(|(_, i)| i.is_some())
-        {
-            *sm = tr.summary(steps);
-            farthest = largest(farthest, sm.moved);
+        for (l, sm) in summaries.iter_mut().enumerate() {
+            *sm = Summary {
+                moved: moved[l],
+                centre_moved: centre_moved[l],
+                speed: speed[l],
+                stage_moved: stage_moved[l],
+                cx: c0x[l],
+                cy: c0y[l],
+            };
+            if lanes[l].is_some() {
+                farthest = largest(farthest, moved[l]);
+            }
         }
         Moves {
             needs_qp: false,
@@ -292,13 +344,14 @@ impl RobotTrace {
     }
 }
 
-/// The larger of `a` and `b`, NaN when either is.
+/// The larger of `a` and `b`, neither negative, NaN when either is (their sum is NaN exactly
+/// then): selects, so that loops of it stay vector code.
 #[inline(always)]
 fn largest(a: f64, b: f64) -> f64 {
-    if a.is_nan() || b > a || b.is_nan() {
-        b
+    if (a + b).is_nan() {
+        f64::NAN
     } else {
-        a
+        a.max(b)
     }
 }
 
