@@ -1,7 +1,7 @@
 //! Decoder smoke run: many random and mutated inputs through `decode` and every mode's
 //! receiver, none may panic and none may be accepted by an authenticated mode.
 //!
-//! Inputs per run: `ROBOSYNC_FUZZ_INPUTS` (default 50 000; CI sets 1 000 000 in release mode).
+//! Inputs per run: `ROBOSYNC_FUZZ_INPUTS` (default 50 000; CI sets 1 000 000, in the test build).
 // Helpers outside #[test] functions build fixtures; a failed setup must panic the test.
 #![allow(clippy::unwrap_used)]
 

@@ -265,7 +265,7 @@ impl Margins {
 
 /// Whether every yielding neighbour's constraint still holds after a move of `(δ, Δ)`
 /// (`|x| + |y|`), from a point where the least slack was `slack`, the farthest of them at a
-/// squared distance `reach_sq`, at velocity `u1` (`|x| + |y|`): the bound of [`Margins`]
+/// squared distance `reach_sq`, at velocity `u1` (`|x| + |y|`): the bound of the margins
 /// with its allowance (false when unsure, a NaN included).
 #[inline(always)]
 pub fn still_holds(slack: f64, reach_sq: f64, g: f64, u1: f64, (dm, du): (f64, f64)) -> bool {
@@ -788,8 +788,10 @@ struct BlockStage {
 /// One RK4 step of every lane of `p` in a block whose pairs between followers are checked
 /// after it: the filter of every stage with the walls, the speed limit and the leader
 /// (`(point ahead, velocity)`, a neighbour of the lanes where `near_leader`) only, lane by
-/// lane in the kernel's form ([`crate::kernel::step_lane`]). Where every other constraint
-/// holds (what the check shows), these are the bits of [`step`] with every neighbour.
+/// lane in the kernel's form (its `step_lane`, the loop over the lanes vector code);
+/// `params` are the filter's, acting when `st.params` is set (else it only measures). Where
+/// every other constraint holds (what the check shows), these are the bits of [`step`] with
+/// every neighbour. Lanes without a robot (`used`) are stepped and never read.
 pub fn block_step(
     p: &mut Pack,
     st: &SafeStep<'_>,

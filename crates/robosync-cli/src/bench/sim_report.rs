@@ -211,7 +211,7 @@ fn describe_path(i: &Integrator) -> String {
         ),
         Integrator::ScalarSafety => "scalar RK4 through the [safety] filter".into(),
         Integrator::VectorSafety { instruction_set } => format!(
-            "[safety] filter over packs ({}), one step at a time",
+            "[safety] filter over packs ({}), in blocks checked after them where the run allows, else one step at a time",
             instruction_set.name()
         ),
         _ => "scalar RK4".into(),

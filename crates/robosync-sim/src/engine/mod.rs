@@ -30,10 +30,13 @@
 //! lane by lane; in blocks under the same conditions as the kernel, except that a recorded
 //! row's step is a block of its own, so that the row shows the command applied in it).
 //!
-//! With `[safety]` on, the followers step one step at a time through the filtered pack step
+//! With `[safety]` on, the followers step through the filtered pack step
 //! ([`crate::safety_pack`]: the barrier certificate's test over the lanes at once, the QP of
 //! a lane whose command it changes on the scalar path; the bits of the scalar filtered step
-//! [`SafetyStep::step`] lane by lane, which the tests check on whole runs).
+//! [`SafetyStep::step`] lane by lane, which the tests check on whole runs): in blocks of
+//! steps checked after them where a block would be exact without the filter
+//! (`safe_block`: a block whose check fails runs again step by step), else one step at a
+//! time.
 //! Either way every robot's
 //! `energy_rad2_per_s` sums `(ω_L² + ω_R²)·step_s` of the command applied in each step.
 //!

@@ -14,7 +14,8 @@ pub enum Integrator {
     ScalarSafety,
     /// [`rk4_step`] through the `[safety]` filter over packs of [`LANES`] followers
     /// ([`crate::safety_pack`]: the filter's test of the nominal command over the lanes at
-    /// once, the QP of a lane that needs it on the scalar path), one step at a time.
+    /// once, the QP of a lane that needs it on the scalar path): in blocks of steps checked
+    /// after them when [`EngineReport::safe_blocks`] is set, else one step at a time.
     VectorSafety {
         /// The build of the pack step that ran.
         instruction_set: InstructionSet,
@@ -130,8 +131,8 @@ pub struct EngineReport {
     pub non_finite: Option<NonFinite>,
     /// Where the wall time went.
     pub phases: Phases,
-    /// `[safety]` in blocks of steps checked after them ([`super::safe_block`]), when the
-    /// run could take them.
+    /// `[safety]` in blocks of steps checked after them (the engine's `safe_block`), when
+    /// the run could take them.
     pub safe_blocks: Option<SafeBlockCounts>,
 }
 

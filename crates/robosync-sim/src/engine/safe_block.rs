@@ -10,21 +10,30 @@
 //!
 //! 1. **The leader** through the block (it keeps to its path: it has no neighbours), its
 //!    point ahead, heading and the velocity of its point ahead kept per step.
-//! 2. **Every pack** through the block with the filter on its walls, the speed limit and the
-//!    leader (whole pairs, exactly as a step does them), and no yielding neighbour. Each step
-//!    keeps, per lane, the point ahead and the centre at the step's start, the first stage's
-//!    velocity of the point ahead, and how far the later stages moved both
-//!    ([`PackNeighbours::moved`]). A lane that needs the QP (a wall or the leader) ends the
-//!    attempt.
-//! 3. **The check**, per follower and step: its neighbours are the robots whose points ahead
-//!    are within the sensing radius, found among the candidates of a grid over the points at
-//!    the block's start with cells wider by twice the farthest any point moved in the block
-//!    (no other robot can have come within the radius). Against each, the constraint's slack
-//!    at the step's start, then the bound of [`still_holds`] for the stages' moves, must
-//!    leave the allowance of the packs' own test: then every stage's command passes every
+//! 2. **Every pack** through the block ([`safety_pack::block_step`]) with the filter on its
+//!    walls, the speed limit and the leader (the whole pair), and no yielding neighbour.
+//!    Each step keeps, per lane, the point ahead and the centre at the step's start, the
+//!    first stage's velocity of the point ahead, and how far the later stages moved both;
+//!    a summary of the block per lane bounds them all. A lane whose command a wall or the
+//!    leader might break (a negative rounded slack) would need the QP: the attempt ends.
+//! 3. **The check**, per follower and step. Its neighbours are the robots whose points ahead
+//!    are within the sensing radius; they are among its candidates, the robots within the
+//!    sensing radius plus twice a skin of a grid over the points at the block's start, as
+//!    long as no point moved farther than the skin (else the block fails and the skin
+//!    doubles). A candidate whose constraint the summaries settle for the whole block
+//!    ([`pair_holds`]) is not read step by step; for the others, the constraint's slack at
+//!    each step's start, then the bound of [`still_holds`] for the stages' moves, must leave
+//!    the allowance of the packs' own test. Then every stage's command passes every
 //!    constraint in the step-by-step filter, which therefore leaves the commands as this
 //!    block did, bit for bit. The same pass takes the closest pair of every step (the pairs
-//!    [`crate::safety::CollisionMeter`] measures).
+//!    [`crate::safety::CollisionMeter`] measures), skipping pairs that stay beyond what the
+//!    meter would record ([`crate::safety::CollisionMeter::floor_sq`]).
+//!
+//! Passes 2 and 3 run together per task of [`SAFE_PACKS_PER_TASK`] packs: the task's traces
+//! stay in the core's cache between its steps and the check of its followers whose
+//! candidates are all in the task. The others (a task's edges) are checked after every task,
+//! from copies of their traces and their candidates' (a candidate in another task is itself
+//! such a follower: candidates are mutual).
 //!
 //! When the check fails (or a NaN appears anywhere), the packs go back to the block's start
 //! and the block runs step by step, reading the leader's kept steps; the next blocks then
