@@ -91,6 +91,11 @@ pub(super) fn json(m: &Measured) -> anyhow::Result<serde_json::Value> {
         "paths": paths,
         "instruction_set": vector_isa,
         "packs": report.packs,
+        "safe_blocks": report.safe_blocks.map(|b| serde_json::json!({
+            "held": b.held,
+            "steps_held": b.steps_held,
+            "replayed": b.replayed,
+        })),
         "frames_sent": out.link.frames_sent,
         "cipher": serde_json::to_value(scenario.link.cipher)?,
         "worst_follower_start_error_m": m.start_error_m,
@@ -151,6 +156,15 @@ pub(super) fn print(m: &Measured) -> anyhow::Result<()> {
             (_, n) => format!("{n} followers"),
         };
         outln!("path: {who}: {}", describe_path(&p.integrator))?;
+    }
+    if let Some(b) = report.safe_blocks {
+        outln!(
+            "blocks with the filter checked after them: {} held ({} of {} steps), {} run again step by step",
+            b.held,
+            b.steps_held,
+            out.steps,
+            b.replayed
+        )?;
     }
     let ph = report.phases;
     outln!(

@@ -539,7 +539,7 @@ impl CheckInputs<'_> {
             // The leader's constraints were checked in the block; the others' unless no
             // stage of any step can come near them ([`pair_holds`]).
             let d0 = (self.points[j as usize] - me_a0).norm_sq().sqrt();
-            let yields = !leader && !pair_holds(sm, so, d0, (g, rr));
+            let yields = sp.active && !leader && !pair_holds(sm, so, d0, (g, rr));
             // The meter's pairs: with a robot of higher index, and the leader; unless the
             // pair stays beyond what the meter would record.
             let counted = leader || j as usize > i;
