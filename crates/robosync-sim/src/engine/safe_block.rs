@@ -864,3 +864,61 @@ impl Simulation<'_> {
         self.step = first;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernel::Lcg;
+    use robosync_core::safety::{neighbour_constraint, HalfPlane, Neighbour};
+
+    /// A point within `r` of `c` as `|x| + |y|`.
+    fn near(g: &mut Lcg, c: Vec2, r: f64) -> Vec2 {
+        let (x, y) = (g.next(), g.next());
+        let s = r / (x.abs() + y.abs()).max(1.0);
+        c + Vec2::new(x, y) * s
+    }
+
+    #[test]
+    fn a_pair_settled_for_the_block_keeps_its_constraint_wherever_the_moves_allow() {
+        // Random pairs and block-wide moves; wherever pair_holds says the constraint holds,
+        // every stage point and velocity the summaries allow passes it as the filter tests it.
+        let params = robosync_scenario::SafetyConfig::default().params();
+        let (g, rr) = (params.gain_per_s, params.radius_m * params.radius_m);
+        let mut rng = Lcg(7);
+        let (mut sure, mut unsure) = (0, 0);
+        for case in 0..4000 {
+            let scale = [0.001, 0.01, 0.05, 0.2][case % 4];
+            let a_me = Vec2::new(rng.next(), rng.next()) * 1.5;
+            let a_o = Vec2::new(rng.next(), rng.next()) * 1.5;
+            let me = Summary {
+                moved: rng.unit() * scale,
+                stage_moved: rng.unit() * scale * 0.1,
+                speed: rng.unit() * 1.5,
+                ..Summary::default()
+            };
+            let o = Summary {
+                moved: rng.unit() * scale,
+                ..Summary::default()
+            };
+            let d0 = (a_o - a_me).norm_sq().sqrt();
+            if !pair_holds(&me, &o, d0, (g, rr)) {
+                unsure += 1;
+                continue;
+            }
+            sure += 1;
+            for _ in 0..20 {
+                // A step's point ahead, a stage's point within it, the other's point.
+                let step = near(&mut rng, a_me, me.moved);
+                let m = near(&mut rng, step, me.stage_moved);
+                let b = near(&mut rng, a_o, o.moved);
+                let u = near(&mut rng, Vec2::ZERO, me.speed);
+                let c: HalfPlane = neighbour_constraint(m, &Neighbour::yielding(b), &params);
+                assert!(
+                    c.admits(u),
+                    "case {case}: {me:?} {o:?} at {m:?}, {b:?} with {u:?}"
+                );
+            }
+        }
+        assert!(sure > 1000 && unsure > 500, "{sure} sure, {unsure} unsure");
+    }
+}
