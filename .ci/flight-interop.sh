@@ -11,6 +11,8 @@ cd "$(dirname "$0")/.."
 venv="${CARGO_TARGET_DIR:-target}/flight-interop-venv"
 [ -x "$venv/bin/python" ] || timeout 600 python3 -m venv "$venv"
 timeout 600 "$venv/bin/pip" install --quiet "mcap>=1.2,<2"
+# --workspace --all-features: the test build of .ci/run's first step (a -p of its own would
+# build the dependencies again with other features).
 ROBOSYNC_FLIGHT_PYTHON="$(pwd)/$venv/bin/python" timeout 1200 \
-    cargo test --quiet -p robosync-cli --test cli_flight -- --nocapture 2>&1 \
+    cargo test --quiet --workspace --all-features --test cli_flight -- --nocapture 2>&1 \
     | grep -E "^(leader|follower|killed|python|test result)"

@@ -23,7 +23,7 @@ use crate::kernel::{
 };
 use crate::safety::SafetyStep;
 use robosync_core::kinematics::Twist;
-use robosync_core::safety::{filter_neighbours, Neighbour, SafetyParams};
+use robosync_core::safety::{filter_neighbours, Arena, Neighbour, SafetyParams};
 use robosync_core::{DiffDrive, Vec2};
 
 /// The neighbours of a pack's lanes over one step, slot by slot, and the scratch list the
@@ -307,6 +307,53 @@ fn negative(f: f64) -> bool {
     (f < 0.0) | f.is_nan()
 }
 
+/// One lane's point ahead `(mx, my)` at position `(px, py)` and heading `(rx, ry)`, its
+/// saturated speed and the velocity `(ux, uy)` of its point ahead under the saturated
+/// nominal twist `(nu, omega)` (`point_ahead`, the speed limit, `ahead_velocity`).
+#[inline(always)]
+fn nominal_lane(
+    params: &SafetyParams,
+    (px, py, rx, ry): (f64, f64, f64, f64),
+    (nu, omega): (f64, f64),
+) -> (f64, f64, f64, f64, f64) {
+    let (la, vmax) = (params.look_ahead_m, params.max_speed_mps);
+    let (mx, my) = (px + rx * la, py + ry * la);
+    let sat = if nu.abs() > vmax {
+        vmax.copysign(nu)
+    } else {
+        nu
+    };
+    let turn = la * omega;
+    (mx, my, sat, rx * sat + -ry * turn, ry * sat + rx * turn)
+}
+
+/// `neighbour_constraint` of a neighbour that does not yield, at point ahead `(ax, ay)` with
+/// velocity `(vx, vy)`, for a lane at `(mx, my)`: the whole pair, `(n_x, n_y, b)`.
+#[inline(always)]
+fn whole_pair(
+    params: &SafetyParams,
+    (mx, my): (f64, f64),
+    (ax, ay, vx, vy): (f64, f64, f64, f64),
+) -> (f64, f64, f64) {
+    let r2 = params.radius_m * params.radius_m;
+    let (dx, dy) = (mx - ax, my - ay);
+    let h = (dx * dx + dy * dy) - r2;
+    let b = params.gain_per_s * h - 2.0 * (dx * vx + dy * vy);
+    (dx * -2.0, dy * -2.0, b)
+}
+
+/// `wall_constraint` 0 to 3 of `arena` for a lane at `(mx, my)`, each `(n_x, n_y, b)`.
+#[inline(always)]
+fn walls(params: &SafetyParams, a: &Arena, (mx, my): (f64, f64)) -> [(f64, f64, f64); 4] {
+    let (g, m) = (params.gain_per_s, params.radius_m * 0.5);
+    [
+        (-1.0, 0.0, g * (mx - a.min.x - m)),
+        (1.0, 0.0, g * (a.max.x - mx - m)),
+        (0.0, -1.0, g * (my - a.min.y - m)),
+        (0.0, 1.0, g * (a.max.y - my - m)),
+    ]
+}
+
 /// The lanes' state at one RK4 stage, structure of arrays (what the loops over the lanes
 /// read and write, so that they compile to vector instructions).
 #[derive(Clone, Copy)]
@@ -406,8 +453,6 @@ struct Nominal {
 impl Nominal {
     #[inline(always)]
     fn of(params: &SafetyParams, s: &Stage, nu: &Lanes, omega: &Lanes) -> Nominal {
-        let la = params.look_ahead_m;
-        let vmax = params.max_speed_mps;
         let mut n = Nominal {
             mex: [0.0; LANES],
             mey: [0.0; LANES],
@@ -416,17 +461,9 @@ impl Nominal {
             sat: [0.0; LANES],
         };
         for l in 0..LANES {
-            let (rx, ry) = (s.rx[l], s.ry[l]);
-            n.mex[l] = s.px[l] + rx * la;
-            n.mey[l] = s.py[l] + ry * la;
-            n.sat[l] = if nu[l].abs() > vmax {
-                vmax.copysign(nu[l])
-            } else {
-                nu[l]
-            };
-            let turn = la * omega[l];
-            n.ux[l] = rx * n.sat[l] + -ry * turn;
-            n.uy[l] = ry * n.sat[l] + rx * turn;
+            let pose = (s.px[l], s.py[l], s.rx[l], s.ry[l]);
+            (n.mex[l], n.mey[l], n.sat[l], n.ux[l], n.uy[l]) =
+                nominal_lane(params, pose, (nu[l], omega[l]));
         }
         n
     }
@@ -442,31 +479,18 @@ impl Nominal {
         broken: &mut Masks,
     ) {
         let (mex, mey, ux, uy) = (&self.mex, &self.mey, &self.ux, &self.uy);
-        let r2 = params.radius_m * params.radius_m;
-        let g = params.gain_per_s;
         for w in 0..whole {
             let (ax, ay, vx, vy) = (&nb.wx[w], &nb.wy[w], &nb.wvx[w], &nb.wvy[w]);
             for l in 0..LANES {
                 if w < nb.whole[l] {
-                    // neighbour_constraint of one that does not yield: the whole pair.
-                    let (dx, dy) = (mex[l] - ax[l], mey[l] - ay[l]);
-                    let h = (dx * dx + dy * dy) - r2;
-                    let b = g * h - 2.0 * (dx * vx[l] + dy * vy[l]);
-                    broken[l] |= !mask(admits(dx * -2.0, dy * -2.0, b, ux[l], uy[l]));
+                    let other = (ax[l], ay[l], vx[l], vy[l]);
+                    let (nx, ny, b) = whole_pair(params, (mex[l], mey[l]), other);
+                    broken[l] |= !mask(admits(nx, ny, b, ux[l], uy[l]));
                 }
             }
         }
         if let Some(a) = &params.arena {
-            let m = params.radius_m * 0.5;
-            // wall_constraint 0 to 3.
-            let walls = |l: usize| {
-                [
-                    (-1.0, 0.0, g * (mex[l] - a.min.x - m)),
-                    (1.0, 0.0, g * (a.max.x - mex[l] - m)),
-                    (0.0, -1.0, g * (mey[l] - a.min.y - m)),
-                    (0.0, 1.0, g * (a.max.y - mey[l] - m)),
-                ]
-            };
+            let walls = |l: usize| walls(params, a, (mex[l], mey[l]));
             let mut unsure = 0;
             for l in 0..LANES {
                 for (nx, ny, b) in walls(l) {
@@ -886,35 +910,15 @@ fn block_stage<const LIMIT: bool, const FILTER: bool, const NEAR: bool>(
     c: &StepConsts,
 ) -> BlockStage {
     let ctl = lane_control(k, s, lrx, lry);
-    let (la, vmax) = (params.look_ahead_m, params.max_speed_mps);
-    let (mx, my) = (s.px + s.rx * la, s.py + s.ry * la);
     let nu = ctl.nu;
-    let sat = if nu.abs() > vmax {
-        vmax.copysign(nu)
-    } else {
-        nu
-    };
-    let turn = la * ctl.omega;
-    let ux = s.rx * sat + -s.ry * turn;
-    let uy = s.ry * sat + s.rx * turn;
-    let g = params.gain_per_s;
-    let r2 = params.radius_m * params.radius_m;
+    let (mx, my, sat, ux, uy) = nominal_lane(params, (s.px, s.py, s.rx, s.ry), (nu, ctl.omega));
     let mut broken = false;
     if NEAR {
-        // The whole pair with the leader (Nominal::break_whole_and_walls).
-        let (dx, dy) = (mx - lax.x, my - lax.y);
-        let hh = (dx * dx + dy * dy) - r2;
-        let b = g * hh - 2.0 * (dx * lav.x + dy * lav.y);
-        broken |= near & negative(slack(dx * -2.0, dy * -2.0, b, ux, uy));
+        let (nx, ny, b) = whole_pair(params, (mx, my), (lax.x, lax.y, lav.x, lav.y));
+        broken |= near & negative(slack(nx, ny, b, ux, uy));
     }
     if let Some(a) = &params.arena {
-        let m = params.radius_m * 0.5;
-        for (nx, ny, b) in [
-            (-1.0, 0.0, g * (mx - a.min.x - m)),
-            (1.0, 0.0, g * (a.max.x - mx - m)),
-            (0.0, -1.0, g * (my - a.min.y - m)),
-            (0.0, 1.0, g * (a.max.y - my - m)),
-        ] {
+        for (nx, ny, b) in walls(params, a, (mx, my)) {
             broken |= negative(slack(nx, ny, b, ux, uy));
         }
     }
