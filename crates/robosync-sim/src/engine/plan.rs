@@ -42,6 +42,11 @@ impl StateCounts {
             + self.realism * size_of::<RealismState>()
             + self.realism_packs
                 * (size_of::<RealismPack>() + self.delay_steps * 2 * size_of::<[f64; LANES]>())
+            + if self.safety {
+                super::safe_block::state_bytes(self.robots, self.packs)
+            } else {
+                0
+            }
     }
 }
 

@@ -128,8 +128,11 @@ impl LeaderSteps {
 pub(super) struct SafeBlocks {
     /// The packs at the block's start.
     snapshot: Vec<Pack>,
-    /// `trace[pack * LANES + lane]`: each follower's steps, and its summary.
-    trace: Vec<RobotTrace>,
+    /// The steps of the followers checked after every task and of their candidates
+    /// (`kept_at[pack * LANES + lane]` says where, `u32::MAX`: not kept), and every
+    /// follower's summary.
+    kept: Vec<RobotTrace>,
+    kept_at: Vec<u32>,
     summaries: Vec<Summary>,
     /// The leader over the block.
     pub(super) leader: LeaderSteps,
@@ -145,6 +148,16 @@ pub(super) struct SafeBlocks {
     pub(super) held: u64,
     pub(super) steps_held: u64,
     pub(super) replayed: u64,
+}
+
+/// The most the blocks with `[safety]` of a run of `robots` robots in `packs` packs hold:
+/// every robot's point ahead and summary, a snapshot of every pack, and a trace kept for
+/// every follower (the bound: a task keeps only those checked after every task and their
+/// candidates, on a line a few per task).
+pub(super) fn state_bytes(robots: usize, packs: usize) -> usize {
+    use std::mem::size_of;
+    robots * (size_of::<Vec2>() + size_of::<Summary>() + size_of::<u32>())
+        + packs * (size_of::<Pack>() + LANES * size_of::<RobotTrace>())
 }
 
 impl SafeBlocks {
@@ -523,7 +536,9 @@ impl CheckInputs<'_> {
         let (g, rr) = (p.gain_per_s, p.radius_m * p.radius_m);
         let r2 = sp.sensing_m * sp.sensing_m;
         let n = self.steps;
-        let me = &view.trace[slot - view.base];
+        let Some(me) = view.trace(slot - view.base) else {
+            return false;
+        };
         let mut slack = [f64::INFINITY; SAFE_BLOCK_STEPS];
         let mut reach_sq = [0.0f64; SAFE_BLOCK_STEPS];
         let mut closest = [f64::INFINITY; SAFE_BLOCK_STEPS];
@@ -552,10 +567,11 @@ impl CheckInputs<'_> {
             if !(yields || metered) {
                 continue;
             }
-            let o = if leader {
-                self.leader.0
-            } else {
-                &view.trace[at]
+            let o = match (leader, view.trace(at)) {
+                (true, _) => self.leader.0,
+                (false, Some(o)) => o,
+                // Not kept (cannot happen: candidates are mutual): the check fails.
+                (false, None) => return false,
             };
             let k3 = (g, rr, r2);
             let acc = (&mut nan, &mut slack, &mut reach_sq, &mut closest);
@@ -587,7 +603,7 @@ impl CheckInputs<'_> {
     /// and robots; false when one is not in the view.
     fn candidates(&self, view: &View<'_>, i: usize, cands: &mut Vec<(usize, u32)>) -> bool {
         let plan = self.plan;
-        let (lo, hi) = (view.base, view.base + view.trace.len());
+        let (lo, hi) = (view.base, view.base + view.summaries.len());
         let mut inside = true;
         cands.clear();
         self.grid
@@ -606,11 +622,30 @@ impl CheckInputs<'_> {
     }
 }
 
-/// The traces and summaries of the followers in `base..base + trace.len()`.
+/// The traces and summaries of the followers in `base..base + summaries.len()`: a task's
+/// traces, or those kept for after every task.
 struct View<'v> {
     base: usize,
-    trace: &'v [RobotTrace],
+    traces: Traces<'v>,
     summaries: &'v [Summary],
+}
+
+enum Traces<'v> {
+    Task(&'v [RobotTrace]),
+    Kept {
+        at: &'v [u32],
+        kept: &'v [RobotTrace],
+    },
+}
+
+impl View<'_> {
+    /// The trace of the follower `rel` places after `base`, when the view has it.
+    fn trace(&self, rel: usize) -> Option<&RobotTrace> {
+        match self.traces {
+            Traces::Task(t) => t.get(rel),
+            Traces::Kept { at, kept } => kept.get(*at.get(rel)? as usize),
+        }
+    }
 }
 
 /// Followers' packs per task of a block: their traces (about 2 kB a follower) stay in the
@@ -629,6 +664,8 @@ struct TaskOutcome {
     moves: Moves,
     checked: Checked,
     deferred: Vec<(usize, usize)>,
+    /// The traces those need, by follower.
+    kept: Vec<(usize, RobotTrace)>,
 }
 
 impl TaskOutcome {
@@ -637,6 +674,7 @@ impl TaskOutcome {
             moves: Moves::NONE,
             checked: Checked::new(),
             deferred: Vec::new(),
+            kept: Vec::new(),
         }
     }
 
@@ -644,6 +682,7 @@ impl TaskOutcome {
         self.moves = self.moves.and(o.moves);
         self.checked = self.checked.and(o.checked);
         self.deferred.append(&mut o.deferred);
+        self.kept.append(&mut o.kept);
         self
     }
 }
@@ -661,7 +700,6 @@ impl Simulation<'_> {
             .snapshot
             .resize_with(self.packs.len(), || self.packs[0].clone());
         let slots = self.packs.len() * LANES;
-        blocks.trace.resize(slots, RobotTrace::default());
         blocks.summaries.resize(slots, Summary::default());
         // The leader's steps as a trace, and its summary.
         let mut leader = RobotTrace::default();
@@ -723,9 +761,9 @@ impl Simulation<'_> {
         let chunk = SAFE_PACKS_PER_TASK * LANES;
         type Task<'x> = (
             ((usize, (&'x mut [Pack], &'x [LaneRobots])), &'x mut [Pack]),
-            (&'x mut [RobotTrace], &'x mut [Summary]),
+            &'x mut [Summary],
         );
-        let task = |(((k, (ps, ls)), snap), (kept, sm)): Task<'_>| {
+        let task = |(((k, (ps, ls)), snap), sm): Task<'_>| {
             let base = k * chunk;
             TASK_TRACE.with_borrow_mut(|tr| {
                 tr.resize(ps.len() * LANES, RobotTrace::default());
@@ -745,10 +783,11 @@ impl Simulation<'_> {
                 }
                 let view = View {
                     base,
-                    trace: tr,
+                    traces: Traces::Task(tr),
                     summaries: sm,
                 };
                 let mut cands = Vec::new();
+                let mut keep = vec![false; tr.len()];
                 for (q, lanes) in ls.iter().enumerate() {
                     for (l, i) in lanes.iter().enumerate() {
                         let Some(i) = *i else { continue };
@@ -759,12 +798,15 @@ impl Simulation<'_> {
                         // Checked after every task: it, and its candidates here, are kept.
                         out.deferred.push((i, slot));
                         for &(at, _) in &cands {
-                            if at < tr.len() {
-                                kept[at] = tr[at];
+                            if let Some(k) = keep.get_mut(at) {
+                                *k = true;
                             }
                         }
-                        kept[slot - base] = tr[slot - base];
+                        keep[slot - base] = true;
                     }
+                }
+                for (at, _) in keep.iter().enumerate().filter(|(_, &k)| k) {
+                    out.kept.push((base + at, tr[at]));
                 }
                 out
             })
@@ -776,12 +818,7 @@ impl Simulation<'_> {
                     .zip(plan.lane_robot.par_chunks(SAFE_PACKS_PER_TASK))
                     .enumerate()
                     .zip(blocks.snapshot.par_chunks_mut(SAFE_PACKS_PER_TASK))
-                    .zip(
-                        blocks
-                            .trace
-                            .par_chunks_mut(chunk)
-                            .zip(blocks.summaries.par_chunks_mut(chunk)),
-                    )
+                    .zip(blocks.summaries.par_chunks_mut(chunk))
                     .map(task)
                     .reduce(TaskOutcome::new, TaskOutcome::and)
             })
@@ -791,12 +828,7 @@ impl Simulation<'_> {
                 .zip(plan.lane_robot.chunks(SAFE_PACKS_PER_TASK))
                 .enumerate()
                 .zip(blocks.snapshot.chunks_mut(SAFE_PACKS_PER_TASK))
-                .zip(
-                    blocks
-                        .trace
-                        .chunks_mut(chunk)
-                        .zip(blocks.summaries.chunks_mut(chunk)),
-                )
+                .zip(blocks.summaries.chunks_mut(chunk))
                 .map(task)
                 .fold(TaskOutcome::new(), TaskOutcome::and)
         };
@@ -804,7 +836,16 @@ impl Simulation<'_> {
             moves,
             mut checked,
             deferred,
+            kept,
         } = out;
+        // The kept traces where the check after every task finds them.
+        blocks.kept_at.clear();
+        blocks.kept_at.resize(slots, u32::MAX);
+        blocks.kept.clear();
+        for (slot, tr) in kept {
+            blocks.kept_at[slot] = blocks.kept.len() as u32;
+            blocks.kept.push(tr);
+        }
         let moves = moves.and(Moves {
             needs_qp: false,
             farthest: leader_summary.moved,
@@ -814,7 +855,10 @@ impl Simulation<'_> {
         if held {
             let view = View {
                 base: 0,
-                trace: &blocks.trace,
+                traces: Traces::Kept {
+                    at: &blocks.kept_at,
+                    kept: &blocks.kept,
+                },
                 summaries: &blocks.summaries,
             };
             let mut cands = Vec::new();
