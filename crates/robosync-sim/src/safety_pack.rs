@@ -494,7 +494,7 @@ impl Nominal {
             let mut unsure = 0;
             for l in 0..LANES {
                 for (nx, ny, b) in walls(l) {
-                    unsure |= !mask(slack(nx, ny, b, ux[l], uy[l]) >= 0.0);
+                    unsure |= mask(negative(slack(nx, ny, b, ux[l], uy[l])));
                 }
             }
             if unsure != 0 {
@@ -799,6 +799,18 @@ pub struct BlockMoves {
     pub needs_qp: bool,
 }
 
+/// Who the lanes of a block's step have as a neighbour: the leader (`(point ahead,
+/// velocity)`) where `near_leader`; `used`: the lanes with a robot.
+#[derive(Clone, Copy, Debug)]
+pub struct BlockLanes {
+    /// The leader's point ahead and its velocity over the step.
+    pub leader: (Vec2, Vec2),
+    /// The lanes whose point ahead is within the sensing radius of the leader's.
+    pub near_leader: [bool; LANES],
+    /// The lanes with a robot.
+    pub used: [bool; LANES],
+}
+
 /// One lane's stage in a block's step: its derivative, and its point ahead and velocity.
 struct BlockStage {
     d: LaneDeriv,
@@ -811,18 +823,16 @@ struct BlockStage {
 
 /// One RK4 step of every lane of `p` in a block whose pairs between followers are checked
 /// after it: the filter of every stage with the walls, the speed limit and the leader
-/// (`(point ahead, velocity)`, a neighbour of the lanes where `near_leader`) only, lane by
+/// (a neighbour of the lanes where [`BlockLanes::near_leader`]) only, lane by
 /// lane in the kernel's form (its `step_lane`, the loop over the lanes vector code);
 /// `params` are the filter's, acting when `st.params` is set (else it only measures). Where
 /// every other constraint holds (what the check shows), these are the bits of [`step`] with
-/// every neighbour. Lanes without a robot (`used`) are stepped and never read.
+/// every neighbour. Lanes without a robot are stepped and never read.
 pub fn block_step(
     p: &mut Pack,
     st: &SafeStep<'_>,
     params: &SafetyParams,
-    leader: (Vec2, Vec2),
-    near_leader: &[bool; LANES],
-    used: &[bool; LANES],
+    lanes: &BlockLanes,
 ) -> BlockMoves {
     match InstructionSet::detected() {
         #[cfg(target_arch = "x86_64")]
@@ -830,7 +840,7 @@ pub fn block_step(
             // SAFETY: the CPU has been checked to support AVX-512F.
             #[allow(unsafe_code)]
             unsafe {
-                block_step_avx512(p, st, params, leader, near_leader, used)
+                block_step_avx512(p, st, params, lanes)
             }
         }
         #[cfg(target_arch = "x86_64")]
@@ -838,10 +848,10 @@ pub fn block_step(
             // SAFETY: the CPU has been checked to support AVX2.
             #[allow(unsafe_code)]
             unsafe {
-                block_step_avx2(p, st, params, leader, near_leader, used)
+                block_step_avx2(p, st, params, lanes)
             }
         }
-        _ => block_step_any(p, st, params, leader, near_leader, used),
+        _ => block_step_any(p, st, params, lanes),
     }
 }
 
@@ -851,11 +861,9 @@ fn block_step_avx2(
     p: &mut Pack,
     st: &SafeStep<'_>,
     params: &SafetyParams,
-    leader: (Vec2, Vec2),
-    near_leader: &[bool; LANES],
-    used: &[bool; LANES],
+    lanes: &BlockLanes,
 ) -> BlockMoves {
-    block_step_any(p, st, params, leader, near_leader, used)
+    block_step_any(p, st, params, lanes)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -864,11 +872,9 @@ fn block_step_avx512(
     p: &mut Pack,
     st: &SafeStep<'_>,
     params: &SafetyParams,
-    leader: (Vec2, Vec2),
-    near_leader: &[bool; LANES],
-    used: &[bool; LANES],
+    lanes: &BlockLanes,
 ) -> BlockMoves {
-    block_step_any(p, st, params, leader, near_leader, used)
+    block_step_any(p, st, params, lanes)
 }
 
 #[inline(always)]
@@ -876,22 +882,20 @@ fn block_step_any(
     p: &mut Pack,
     st: &SafeStep<'_>,
     params: &SafetyParams,
-    leader: (Vec2, Vec2),
-    near_leader: &[bool; LANES],
-    used: &[bool; LANES],
+    lanes: &BlockLanes,
 ) -> BlockMoves {
     let limit = st.drive.filter(|d| d.max_wheel_speed_radps.is_finite());
     let d = limit.unwrap_or(st.energy_drive);
     let q = params;
-    let near = near_leader.iter().any(|&n| n);
-    let (l, n) = (leader, near_leader);
+    let near = lanes.near_leader.iter().any(|&n| n);
+    let l = lanes;
     match (limit.is_some(), st.params.is_some(), near) {
-        (true, true, true) => block_step_with::<true, true, true>(p, st, q, d, l, n, used),
-        (false, true, true) => block_step_with::<false, true, true>(p, st, q, d, l, n, used),
-        (true, true, false) => block_step_with::<true, true, false>(p, st, q, d, l, n, used),
-        (false, true, false) => block_step_with::<false, true, false>(p, st, q, d, l, n, used),
-        (true, false, _) => block_step_with::<true, false, false>(p, st, q, d, l, n, used),
-        (false, false, _) => block_step_with::<false, false, false>(p, st, q, d, l, n, used),
+        (true, true, true) => block_step_with::<true, true, true>(p, st, q, d, l),
+        (false, true, true) => block_step_with::<false, true, true>(p, st, q, d, l),
+        (true, true, false) => block_step_with::<true, true, false>(p, st, q, d, l),
+        (false, true, false) => block_step_with::<false, true, false>(p, st, q, d, l),
+        (true, false, _) => block_step_with::<true, false, false>(p, st, q, d, l),
+        (false, false, _) => block_step_with::<false, false, false>(p, st, q, d, l),
     }
 }
 
@@ -940,10 +944,9 @@ fn block_step_with<const LIMIT: bool, const FILTER: bool, const NEAR: bool>(
     st: &SafeStep<'_>,
     params: &SafetyParams,
     d: &DiffDrive,
-    (lax, lav): (Vec2, Vec2),
-    near_leader: &[bool; LANES],
-    used: &[bool; LANES],
+    lanes: &BlockLanes,
 ) -> BlockMoves {
+    let ((lax, lav), near_leader, used) = (lanes.leader, &lanes.near_leader, &lanes.used);
     let c = StepConsts::new(st.dt, d, st.energy_drive);
     let (dt, h) = (c.dt, c.h);
     let mut out = BlockMoves {

@@ -128,10 +128,10 @@ impl LeaderSteps {
 pub(super) struct SafeBlocks {
     /// The packs at the block's start.
     snapshot: Vec<Pack>,
-    /// The steps of the followers checked after every task and of their candidates
-    /// (`kept_at[pack * LANES + lane]` says where, `u32::MAX`: not kept), and every
-    /// follower's summary.
-    kept: Vec<RobotTrace>,
+    /// The steps of the followers checked after every task and of their candidates, per task
+    /// (reused from block to block; `kept_at[pack * LANES + lane]` says where in its task's
+    /// list, `u32::MAX`: not kept), and every follower's summary.
+    kept: Vec<Vec<RobotTrace>>,
     kept_at: Vec<u32>,
     summaries: Vec<Summary>,
     /// The leader over the block.
@@ -262,11 +262,6 @@ impl BlockInputs<'_, '_> {
         let r2 = sp.sensing_m * sp.sensing_m;
         let used = lanes.map(|i| i.is_some());
         let own = lanes.map(|i| i.map(|i| self.offsets[i].position));
-        // The lanes' summaries, step by step (Summary).
-        let (c0x, c0y) = (p.px, p.py);
-        let (mut a0x, mut a0y) = ([0.0; LANES], [0.0; LANES]);
-        let zero = [0.0f64; LANES];
-        let (mut moved, mut centre_moved, mut speed, mut stage_moved) = (zero, zero, zero, zero);
         for k in 0..steps {
             // Plan::star_base with the leader where it was at this step.
             let base = Vec2::ZERO + (self.leader_path[k] - leader_offset);
@@ -282,15 +277,6 @@ impl BlockInputs<'_, '_> {
                 (ax[l], ay[l]) = (a.x, a.y);
                 (tr.cx[k], tr.cy[k], tr.ax[k], tr.ay[k]) = (c.x, c.y, a.x, a.y);
             }
-            if k == 0 {
-                (a0x, a0y) = (ax, ay);
-            }
-            for l in 0..LANES {
-                let m = (ax[l] - a0x[l]).abs() + (ay[l] - a0y[l]).abs();
-                let mc = (p.px[l] - c0x[l]).abs() + (p.py[l] - c0y[l]).abs();
-                moved[l] = largest(moved[l], m);
-                centre_moved[l] = largest(centre_moved[l], mc);
-            }
             let (leader_ahead, leader_velocity) = (self.leader.ahead[k], self.leader.velocity[k]);
             let near = std::array::from_fn(|l| {
                 lanes[l].is_some() && (leader_ahead - Vec2::new(ax[l], ay[l])).norm_sq() < r2
@@ -302,14 +288,12 @@ impl BlockInputs<'_, '_> {
                 drive: plan.drive.as_ref(),
                 energy_drive: &plan.energy_drive,
             };
-            let moves = safety_pack::block_step(
-                p,
-                &step,
-                &sp.params,
-                (leader_ahead, leader_velocity),
-                &near,
-                &used,
-            );
+            let lanes = safety_pack::BlockLanes {
+                leader: (leader_ahead, leader_velocity),
+                near_leader: near,
+                used,
+            };
+            let moves = safety_pack::block_step(p, &step, &sp.params, &lanes);
             if moves.needs_qp {
                 return Moves {
                     needs_qp: true,
@@ -320,24 +304,14 @@ impl BlockInputs<'_, '_> {
                 let dm = (moves.m1x[l] - ax[l]).abs() + (moves.m1y[l] - ay[l]).abs() + moves.dm[l];
                 (tr.ux[k], tr.uy[k], tr.du[k], tr.dm[k]) =
                     (moves.u1x[l], moves.u1y[l], moves.du[l], dm);
-                let u = moves.u1x[l].abs() + moves.u1y[l].abs() + moves.du[l];
-                speed[l] = largest(speed[l], u);
-                stage_moved[l] = largest(stage_moved[l], dm);
             }
         }
         // The farthest any lane's point ahead got from where it was at the start.
         let mut farthest = 0.0f64;
-        for (l, sm) in summaries.iter_mut().enumerate() {
-            *sm = Summary {
-                moved: moved[l],
-                centre_moved: centre_moved[l],
-                speed: speed[l],
-                stage_moved: stage_moved[l],
-                cx: c0x[l],
-                cy: c0y[l],
-            };
-            if lanes[l].is_some() {
-                farthest = largest(farthest, moved[l]);
+        for ((tr, sm), i) in trace.iter().zip(summaries).zip(lanes) {
+            *sm = tr.summary(steps);
+            if i.is_some() {
+                farthest = largest(farthest, sm.moved);
             }
         }
         Moves {
@@ -349,6 +323,7 @@ impl BlockInputs<'_, '_> {
 
 impl RobotTrace {
     /// The summary of the block's first `n` steps.
+    #[inline(always)]
     fn summary(&self, n: usize) -> Summary {
         let (mut speed, mut stage_moved) = (0.0f64, 0.0f64);
         for k in 0..n {
@@ -632,9 +607,11 @@ struct View<'v> {
 
 enum Traces<'v> {
     Task(&'v [RobotTrace]),
+    /// Every task's kept traces, `per_task` followers a task.
     Kept {
         at: &'v [u32],
-        kept: &'v [RobotTrace],
+        kept: &'v [Vec<RobotTrace>],
+        per_task: usize,
     },
 }
 
@@ -643,7 +620,9 @@ impl View<'_> {
     fn trace(&self, rel: usize) -> Option<&RobotTrace> {
         match self.traces {
             Traces::Task(t) => t.get(rel),
-            Traces::Kept { at, kept } => kept.get(*at.get(rel)? as usize),
+            Traces::Kept { at, kept, per_task } => {
+                kept.get(rel / per_task)?.get(*at.get(rel)? as usize)
+            }
         }
     }
 }
@@ -664,8 +643,6 @@ struct TaskOutcome {
     moves: Moves,
     checked: Checked,
     deferred: Vec<(usize, usize)>,
-    /// The traces those need, by follower.
-    kept: Vec<(usize, RobotTrace)>,
 }
 
 impl TaskOutcome {
@@ -674,7 +651,6 @@ impl TaskOutcome {
             moves: Moves::NONE,
             checked: Checked::new(),
             deferred: Vec::new(),
-            kept: Vec::new(),
         }
     }
 
@@ -682,7 +658,6 @@ impl TaskOutcome {
         self.moves = self.moves.and(o.moves);
         self.checked = self.checked.and(o.checked);
         self.deferred.append(&mut o.deferred);
-        self.kept.append(&mut o.kept);
         self
     }
 }
@@ -759,11 +734,15 @@ impl Simulation<'_> {
             meter_floor_sq: self.meter.map_or(f64::INFINITY, |m| m.floor_sq()),
         };
         let chunk = SAFE_PACKS_PER_TASK * LANES;
+        blocks
+            .kept
+            .resize_with(self.packs.len().div_ceil(SAFE_PACKS_PER_TASK), Vec::new);
+        blocks.kept_at.resize(slots, u32::MAX);
         type Task<'x> = (
             ((usize, (&'x mut [Pack], &'x [LaneRobots])), &'x mut [Pack]),
-            &'x mut [Summary],
+            (&'x mut [Summary], (&'x mut [u32], &'x mut Vec<RobotTrace>)),
         );
-        let task = |(((k, (ps, ls)), snap), sm): Task<'_>| {
+        let task = |(((k, (ps, ls)), snap), (sm, (kept_at, kept))): Task<'_>| {
             let base = k * chunk;
             TASK_TRACE.with_borrow_mut(|tr| {
                 tr.resize(ps.len() * LANES, RobotTrace::default());
@@ -787,7 +766,9 @@ impl Simulation<'_> {
                     summaries: sm,
                 };
                 let mut cands = Vec::new();
-                let mut keep = vec![false; tr.len()];
+                // Marks the traces to keep (0), then says where they are.
+                kept_at.fill(u32::MAX);
+                kept.clear();
                 for (q, lanes) in ls.iter().enumerate() {
                     for (l, i) in lanes.iter().enumerate() {
                         let Some(i) = *i else { continue };
@@ -798,15 +779,16 @@ impl Simulation<'_> {
                         // Checked after every task: it, and its candidates here, are kept.
                         out.deferred.push((i, slot));
                         for &(at, _) in &cands {
-                            if let Some(k) = keep.get_mut(at) {
-                                *k = true;
+                            if let Some(k) = kept_at.get_mut(at) {
+                                *k = 0;
                             }
                         }
-                        keep[slot - base] = true;
+                        kept_at[slot - base] = 0;
                     }
                 }
-                for (at, _) in keep.iter().enumerate().filter(|(_, &k)| k) {
-                    out.kept.push((base + at, tr[at]));
+                for (at, k) in kept_at.iter_mut().enumerate().filter(|(_, k)| **k == 0) {
+                    *k = kept.len() as u32;
+                    kept.push(tr[at]);
                 }
                 out
             })
@@ -818,7 +800,14 @@ impl Simulation<'_> {
                     .zip(plan.lane_robot.par_chunks(SAFE_PACKS_PER_TASK))
                     .enumerate()
                     .zip(blocks.snapshot.par_chunks_mut(SAFE_PACKS_PER_TASK))
-                    .zip(blocks.summaries.par_chunks_mut(chunk))
+                    .zip(
+                        blocks.summaries.par_chunks_mut(chunk).zip(
+                            blocks
+                                .kept_at
+                                .par_chunks_mut(chunk)
+                                .zip(blocks.kept.par_iter_mut()),
+                        ),
+                    )
                     .map(task)
                     .reduce(TaskOutcome::new, TaskOutcome::and)
             })
@@ -828,7 +817,12 @@ impl Simulation<'_> {
                 .zip(plan.lane_robot.chunks(SAFE_PACKS_PER_TASK))
                 .enumerate()
                 .zip(blocks.snapshot.chunks_mut(SAFE_PACKS_PER_TASK))
-                .zip(blocks.summaries.chunks_mut(chunk))
+                .zip(
+                    blocks
+                        .summaries
+                        .chunks_mut(chunk)
+                        .zip(blocks.kept_at.chunks_mut(chunk).zip(blocks.kept.iter_mut())),
+                )
                 .map(task)
                 .fold(TaskOutcome::new(), TaskOutcome::and)
         };
@@ -836,16 +830,7 @@ impl Simulation<'_> {
             moves,
             mut checked,
             deferred,
-            kept,
         } = out;
-        // The kept traces where the check after every task finds them.
-        blocks.kept_at.clear();
-        blocks.kept_at.resize(slots, u32::MAX);
-        blocks.kept.clear();
-        for (slot, tr) in kept {
-            blocks.kept_at[slot] = blocks.kept.len() as u32;
-            blocks.kept.push(tr);
-        }
         let moves = moves.and(Moves {
             needs_qp: false,
             farthest: leader_summary.moved,
@@ -858,6 +843,7 @@ impl Simulation<'_> {
                 traces: Traces::Kept {
                     at: &blocks.kept_at,
                     kept: &blocks.kept,
+                    per_task: chunk,
                 },
                 summaries: &blocks.summaries,
             };
